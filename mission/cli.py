@@ -1,0 +1,63 @@
+"""The `mission` command line: one sub-command per module in :mod:`mission.commands`."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from mission import __version__
+from mission.errors import EXIT_USAGE, MissionError
+
+# Sub-command name -> module under mission.commands. Order is the order of `mission --help`.
+COMMANDS: dict[str, str] = {
+    "plan": "plan",
+    "validate": "validate",
+    "datasets": "datasets",
+    "bench": "bench",
+    "export": "export",
+    "upload": "upload",
+    "download": "download",
+    "clear": "clear",
+    "sim": "sim",
+    "run": "run",
+    "analyze": "analyze",
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="mission",
+        description="Plan, upload, drive, log and analyse weed-removal missions.",
+    )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    for name, module_name in COMMANDS.items():
+        try:
+            module = importlib.import_module(f"mission.commands.{module_name}")
+        except ModuleNotFoundError as exc:
+            if exc.name == f"mission.commands.{module_name}":
+                continue  # command not built yet
+            raise
+        module.add_parser(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except MissionError as exc:
+        print(f"mission {args.command}: error: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        print(f"mission {args.command}: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Reading and analysing logged runs (MCAP). Never touches a live link."""
