@@ -7,7 +7,7 @@ import importlib
 import sys
 
 from mission import __version__
-from mission.errors import EXIT_USAGE, MissionError
+from mission.errors import MissionError
 
 # Sub-command name -> module under mission.commands. Order is the order of `mission --help`.
 COMMANDS: dict[str, str] = {
@@ -33,7 +33,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    for name, module_name in COMMANDS.items():
+    for module_name in COMMANDS.values():
         try:
             module = importlib.import_module(f"mission.commands.{module_name}")
         except ModuleNotFoundError as exc:

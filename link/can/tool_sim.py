@@ -1,0 +1,352 @@
+"""The simulated extraction tool: answers triggers on a CAN bus and decides, from ground truth,
+whether each weed was extracted.
+
+Only this simulator decides extraction: a weed is extracted when its *true* position stays
+inside the tool footprint (see :mod:`link.can.footprint`) at every pose sampled while the tool
+works, from actuation to ``extraction_time_s`` later. The trigger's offsets are the
+companion's estimate; they are range-checked by the DBC and recorded, never trusted.
+
+Ground truth comes through two plain inputs, so ``link`` needs no simulator or planner:
+``truth_pose(t) -> (x, y, yaw)``, the true GNSS-antenna pose in ENU at clock time ``t`` (the
+tool only ever asks for ``t`` = the current clock reading, so a live simulator can answer
+from its current state), and ``weed_truth``, weed index -> true (x, y).
+
+Time is the injectable ``clock`` (seconds); the tool does work only inside :meth:`ToolSim.poll`,
+which the owner calls often (every few ms of clock time, and at least ~5 times per extraction).
+
+Run it as a separate process on a bus (it prints ``READY <spec for the companion>``)::
+
+    python -m link.can.tool_sim --can slcan-server:127.0.0.1:0 --tool-width 0.6 \\
+        --tool-length 0.3 --scenario scenario.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import heapq
+import json
+import random
+import signal
+import sys
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import can
+
+from link.can.bus import FrameReader, open_bus, parse_can_spec
+from link.can.footprint import Pose2, ToolFootprint
+from link.can.protocol import (
+    HEARTBEAT_TIMEOUT_CYCLES,
+    CompanionHeartbeat,
+    FaultCode,
+    Protocol,
+    ProtocolError,
+    ToolHeartbeat,
+    ToolMessage,
+    ToolState,
+    ToolStatus,
+    Trigger,
+    TriggerResult,
+)
+
+Clock = Callable[[], float]
+PoseSource = Callable[[float], Pose2]
+
+
+@dataclass(frozen=True)
+class ToolFaults:
+    """Faults to inject; all drawn from one seeded generator, so runs repeat exactly."""
+
+    drop_fraction: float = 0.0  # trigger frames ignored, re-sends included; 1.0 = never answers
+    answer_delay_s: float = 0.0  # each trigger is handled this late: late ack, late actuation
+    fault_after: int | None = None  # the n-th actuation (1-based) ends in FAULT, which latches
+    heartbeat: bool = True  # send ToolHeartbeat frames
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.drop_fraction <= 1.0:
+            raise ValueError(f"drop_fraction must be in [0, 1], got {self.drop_fraction}")
+        if self.answer_delay_s < 0:
+            raise ValueError("answer_delay_s must be >= 0")
+        if self.fault_after is not None and self.fault_after < 1:
+            raise ValueError("fault_after counts actuations from 1")
+
+
+@dataclass(frozen=True)
+class Actuation:
+    """One finished extraction attempt, with the ground truth that decided it."""
+
+    trigger: Trigger
+    t_start: float
+    t_end: float
+    result: TriggerResult
+    tool_pose_start: Pose2  # true tool centre (x, y, yaw) at actuation
+    weed_offset_start: tuple[float, float] | None  # true (along, lateral) of the weed then
+    samples: int  # poses sampled during the attempt
+
+
+@dataclass
+class _Job:
+    trigger: Trigger
+    t_received: float
+    last_status: ToolStatus | None = None
+    t_start: float = 0.0
+    t_end: float = 0.0
+    pose_start: Pose2 = (0.0, 0.0, 0.0)
+    inside: list[bool] = field(default_factory=list)
+
+
+class ToolSim:
+    """The tool's firmware, simulated. Owns nothing but its bus reader; close() to stop it."""
+
+    def __init__(
+        self,
+        bus: can.BusABC,
+        *,
+        truth_pose: PoseSource,
+        weed_truth: Mapping[int, tuple[float, float]],
+        tool_width_m: float,
+        tool_length_m: float,
+        antenna_to_tool_m: float = 0.0,
+        extraction_time_s: float = 0.2,
+        clock: Clock = time.monotonic,
+        faults: ToolFaults = ToolFaults(),
+        require_armed: bool = True,
+        protocol: Protocol | None = None,
+    ) -> None:
+        if extraction_time_s < 0:
+            raise ValueError("extraction_time_s must be >= 0")
+        self.footprint = ToolFootprint(tool_width_m, tool_length_m, antenna_to_tool_m)
+        self.extraction_time_s = extraction_time_s
+        self.faults = faults
+        self.require_armed = require_armed
+        self._bus = bus
+        self._reader = FrameReader(bus)
+        self._truth_pose = truth_pose
+        self._weed_truth = weed_truth
+        self._clock = clock
+        self._proto = protocol or Protocol()
+        self._rng = random.Random(faults.seed)
+        self._hb_period = self._proto.cycle_time_s(ToolHeartbeat)
+        self._companion_timeout = HEARTBEAT_TIMEOUT_CYCLES * self._proto.cycle_time_s(
+            CompanionHeartbeat)
+        self._jobs: dict[tuple[int, int], _Job] = {}
+        self._events: list[tuple[float, int, str, tuple[int, int]]] = []
+        self._event_count = 0
+        self._active: _Job | None = None
+        self._companion_seen: float | None = None
+        self._companion_armed = False
+        self._fault = FaultCode.NONE
+        self._hb_counter = 0
+        self._next_hb = clock()
+        self.actuations: list[Actuation] = []
+        self.extractions = 0  # finished attempts, as the heartbeat reports them
+        self.counts = {"triggers": 0, "dropped": 0, "duplicates": 0, "rejected": 0,
+                       "malformed": 0, "send_errors": 0}
+
+    # -- state ---------------------------------------------------------------------------
+
+    @property
+    def state(self) -> ToolState:
+        if self._fault != FaultCode.NONE:
+            return ToolState.FAULT
+        if self._active is not None:
+            return ToolState.BUSY
+        return ToolState.READY if self._armed(self._clock()) else ToolState.DISARMED
+
+    def _armed(self, now: float) -> bool:
+        if not self.require_armed:
+            return True
+        return (self._companion_armed and self._companion_seen is not None
+                and now - self._companion_seen <= self._companion_timeout)
+
+    # -- the loop ------------------------------------------------------------------------
+
+    def poll(self) -> None:
+        """Handle received frames, due work and the heartbeat, at the current clock time."""
+        now = self._clock()
+        for frame in self._reader.drain():
+            try:
+                msg = self._proto.decode(frame)
+            except ProtocolError:
+                self.counts["malformed"] += 1
+                continue
+            if isinstance(msg, CompanionHeartbeat):
+                self._companion_seen, self._companion_armed = now, msg.armed
+            elif isinstance(msg, Trigger):
+                self._on_trigger(msg, now)
+        while self._events and self._events[0][0] <= now:
+            _, _, kind, key = heapq.heappop(self._events)
+            job = self._jobs[key]
+            if kind == "handle":
+                self._handle(job, now)
+            else:
+                self._finish(job, now)
+        if self._active is not None and now > self._active.t_start:
+            self._sample(self._active, now)
+        if self.faults.heartbeat and now >= self._next_hb:
+            self._send(ToolHeartbeat(self._hb_counter, self.state, self._fault,
+                                     self.extractions % 65536))
+            self._hb_counter = (self._hb_counter + 1) % 256
+            self._next_hb = max(self._next_hb + self._hb_period, now)
+
+    def close(self) -> None:
+        self._reader.stop()
+
+    # -- trigger handling ----------------------------------------------------------------
+
+    def _on_trigger(self, trig: Trigger, now: float) -> None:
+        self.counts["triggers"] += 1
+        if self._rng.random() < self.faults.drop_fraction:
+            self.counts["dropped"] += 1
+            return
+        key = (trig.weed_index, trig.seq)
+        job = self._jobs.get(key)
+        if job is not None:  # a re-send: never actuate twice, repeat the latest answer
+            self.counts["duplicates"] += 1
+            if job.last_status is not None:
+                self._send(job.last_status)
+            return
+        self._jobs[key] = _Job(trig, now)
+        self._schedule(now + self.faults.answer_delay_s, "handle", key)
+
+    def _handle(self, job: _Job, now: float) -> None:
+        if self._fault != FaultCode.NONE:
+            self._answer(job, TriggerResult.FAULT)
+        elif not self._armed(now) or self._active is not None:
+            self.counts["rejected"] += 1
+            self._answer(job, TriggerResult.REJECTED)
+        else:
+            self._active = job
+            job.t_start, job.t_end = now, now + self.extraction_time_s
+            job.pose_start = self._truth_pose(now)
+            self._sample(job, now)
+            self._answer(job, TriggerResult.ACCEPTED)
+            key = (job.trigger.weed_index, job.trigger.seq)
+            self._schedule(job.t_end, "finish", key)
+
+    def _finish(self, job: _Job, now: float) -> None:
+        self._sample(job, now)
+        self._active = None
+        self.extractions += 1
+        if self.faults.fault_after is not None and self.extractions == self.faults.fault_after:
+            self._fault = FaultCode.ACTUATOR_STALL
+            result = TriggerResult.FAULT
+        elif job.inside and all(job.inside):
+            result = TriggerResult.EXTRACTED
+        else:
+            result = TriggerResult.MISSED
+        weed = self._weed_truth.get(job.trigger.weed_index)
+        self.actuations.append(Actuation(
+            trigger=job.trigger, t_start=job.t_start, t_end=now, result=result,
+            tool_pose_start=self.footprint.tool_centre(job.pose_start),
+            weed_offset_start=None if weed is None else self.footprint.offset_of(
+                job.pose_start, weed),
+            samples=len(job.inside),
+        ))
+        self._answer(job, result)
+
+    def _sample(self, job: _Job, now: float) -> None:
+        """Is the true weed under the tool right now? An unknown weed never is."""
+        weed = self._weed_truth.get(job.trigger.weed_index)
+        pose = self._truth_pose(now)
+        job.inside.append(weed is not None and self.footprint.contains(pose, weed))
+
+    def _answer(self, job: _Job, result: TriggerResult) -> None:
+        status = ToolStatus(job.trigger.weed_index, job.trigger.seq, self.state, result,
+                            self._fault)
+        job.last_status = status
+        self._send(status)
+
+    def _schedule(self, t: float, kind: str, key: tuple[int, int]) -> None:
+        self._event_count += 1
+        heapq.heappush(self._events, (t, self._event_count, kind, key))
+
+    def _send(self, msg: ToolMessage) -> None:
+        try:
+            self._bus.send(self._proto.encode(msg))
+        except can.CanError:
+            self.counts["send_errors"] += 1
+
+
+# -- command line: the tool as its own process -----------------------------------------------
+
+
+def _load_scenario(path: Path | None) -> tuple[Pose2, dict[int, tuple[float, float]]]:
+    """A static truth: ``{"pose": [x, y, yaw], "weeds": [[x, y], ...]}`` (index = position)."""
+    if path is None:
+        return (0.0, 0.0, 0.0), {}
+    data = json.loads(path.read_text())
+    x, y, yaw = (float(v) for v in data.get("pose", (0.0, 0.0, 0.0)))
+    weeds = {i: (float(w[0]), float(w[1])) for i, w in enumerate(data.get("weeds", []))}
+    return (x, y, yaw), weeds
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m link.can.tool_sim", description=__doc__.split(
+        "\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--can", required=True, help="bus, e.g. slcan-server:127.0.0.1:0 or "
+                    "socketcan:vcan0")
+    ap.add_argument("--tool-width", type=float, required=True, help="m, across track")
+    ap.add_argument("--tool-length", type=float, required=True, help="m, along track")
+    ap.add_argument("--antenna-to-tool", type=float, default=0.0, help="m, tool ahead (+)")
+    ap.add_argument("--extraction-time", type=float, default=0.2, help="s")
+    ap.add_argument("--scenario", type=Path, help="JSON: static true pose and weed positions")
+    ap.add_argument("--drop-fraction", type=float, default=0.0)
+    ap.add_argument("--answer-delay", type=float, default=0.0, help="s")
+    ap.add_argument("--fault-after", type=int)
+    ap.add_argument("--no-heartbeat", action="store_true")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--max-runtime", type=float, default=600.0,
+                    help="s; the process ends by itself after this (no orphans)")
+    args = ap.parse_args(argv)
+    try:
+        spec = parse_can_spec(args.can)
+        pose, weeds = _load_scenario(args.scenario)
+        faults = ToolFaults(args.drop_fraction, args.answer_delay, args.fault_after,
+                            not args.no_heartbeat, args.seed)
+    except (ValueError, OSError) as exc:
+        print(f"tool_sim: {exc}", file=sys.stderr)
+        return 2
+    stop = False
+
+    def _stop(_signum: int, _frame: object) -> None:
+        nonlocal stop
+        stop = True
+
+    signal.signal(signal.SIGTERM, _stop)
+    signal.signal(signal.SIGINT, _stop)
+    try:
+        bus = open_bus(spec)
+    except OSError as exc:
+        print(f"tool_sim: {exc}", file=sys.stderr)
+        return 1
+    try:
+        try:
+            tool = ToolSim(bus, truth_pose=lambda _t: pose, weed_truth=weeds,
+                           tool_width_m=args.tool_width, tool_length_m=args.tool_length,
+                           antenna_to_tool_m=args.antenna_to_tool,
+                           extraction_time_s=args.extraction_time, faults=faults)
+        except ValueError as exc:
+            print(f"tool_sim: {exc}", file=sys.stderr)
+            return 2
+        if spec.interface == "slcan-server":
+            ready = f"slcan:socket://{bus.host}:{bus.port}"  # type: ignore[attr-defined]
+        else:
+            ready = str(spec)
+        print(f"READY {ready}", flush=True)
+        deadline = time.monotonic() + args.max_runtime
+        while not stop and time.monotonic() < deadline:
+            tool.poll()
+            time.sleep(0.001)
+        tool.close()
+        print(f"STOPPED {json.dumps(tool.counts)} extractions={tool.extractions}", flush=True)
+    finally:
+        bus.shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,203 @@
+"""Mission items as plain values, and the MAVLink enums the rest of the code names.
+
+A :class:`MissionItem` is what travels in MISSION_ITEM_INT: latitude/longitude are integers
+in degrees x 1e7 (the precision the wire carries), params are float32 on the wire.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from enum import IntEnum
+
+import numpy as np
+
+from link.mavlink import mavutil
+
+mavlink = mavutil.mavlink
+
+
+class MissionType(IntEnum):
+    MISSION = 0
+    FENCE = 1
+    RALLY = 2
+
+
+class Frame(IntEnum):
+    GLOBAL = 0
+    MISSION = 2  # no coordinates (DO_ commands)
+    GLOBAL_RELATIVE_ALT = 3
+
+
+class Cmd(IntEnum):
+    NAV_WAYPOINT = 16
+    DO_CHANGE_SPEED = 178
+    NAV_FENCE_RETURN_POINT = 5000
+    NAV_FENCE_POLYGON_VERTEX_INCLUSION = 5001
+    NAV_FENCE_POLYGON_VERTEX_EXCLUSION = 5002
+
+
+class Autopilot(IntEnum):
+    GENERIC = 0
+    ARDUPILOTMEGA = 3
+    INVALID = 8
+    PX4 = 12
+
+
+class MissionResult(IntEnum):
+    ACCEPTED = 0
+    ERROR = 1
+    UNSUPPORTED_FRAME = 2
+    UNSUPPORTED = 3
+    NO_SPACE = 4
+    INVALID = 5
+    INVALID_PARAM1 = 6
+    INVALID_PARAM2 = 7
+    INVALID_PARAM3 = 8
+    INVALID_PARAM4 = 9
+    INVALID_PARAM5_X = 10
+    INVALID_PARAM6_Y = 11
+    INVALID_PARAM7 = 12
+    INVALID_SEQUENCE = 13
+    DENIED = 14
+    OPERATION_CANCELLED = 15
+
+
+# What each MAV_MISSION_RESULT means to someone holding the ground station.
+RESULT_MESSAGES: dict[int, str] = {
+    MissionResult.ACCEPTED: "mission accepted",
+    MissionResult.ERROR: "the vehicle reported a generic mission error",
+    MissionResult.UNSUPPORTED_FRAME: "the vehicle does not support the coordinate frame of an item",
+    MissionResult.UNSUPPORTED: "the vehicle does not support a command in the mission",
+    MissionResult.NO_SPACE: "the mission has more items than the vehicle can store",
+    MissionResult.INVALID: "one of the item parameters is invalid",
+    MissionResult.INVALID_PARAM1: "param1 of an item is invalid",
+    MissionResult.INVALID_PARAM2: "param2 of an item is invalid",
+    MissionResult.INVALID_PARAM3: "param3 of an item is invalid",
+    MissionResult.INVALID_PARAM4: "param4 of an item is invalid",
+    MissionResult.INVALID_PARAM5_X: "the latitude (x / param5) of an item is invalid",
+    MissionResult.INVALID_PARAM6_Y: "the longitude (y / param6) of an item is invalid",
+    MissionResult.INVALID_PARAM7: "the altitude (z / param7) of an item is invalid",
+    MissionResult.INVALID_SEQUENCE: "an item arrived out of sequence",
+    MissionResult.DENIED: "the vehicle is busy (another transfer in progress, or it refuses now)",
+    MissionResult.OPERATION_CANCELLED: "the transfer was cancelled",
+}
+
+
+def result_name(code: int) -> str:
+    try:
+        return f"MAV_MISSION_{MissionResult(code).name}"
+    except ValueError:
+        return f"MAV_MISSION_RESULT {code}"
+
+
+def describe_result(code: int) -> str:
+    """``"MAV_MISSION_NO_SPACE: the mission has more items ..."`` for any code, known or not."""
+    text = RESULT_MESSAGES.get(code, "unknown result code")
+    return f"{result_name(code)}: {text}"
+
+
+def _f32(v: float) -> float:
+    return float(np.float32(v))
+
+
+@dataclass(frozen=True)
+class MissionItem:
+    """One MISSION_ITEM_INT. ``x``/``y`` are degrees x 1e7 for global frames."""
+
+    seq: int
+    command: int
+    frame: int = Frame.GLOBAL_RELATIVE_ALT
+    param1: float = 0.0
+    param2: float = 0.0
+    param3: float = 0.0
+    param4: float = 0.0
+    x: int = 0
+    y: int = 0
+    z: float = 0.0
+    autocontinue: int = 1
+    current: int = 0
+    mission_type: int = MissionType.MISSION
+
+    @property
+    def lat(self) -> float:
+        return self.x / 1e7
+
+    @property
+    def lon(self) -> float:
+        return self.y / 1e7
+
+    def with_seq(self, seq: int) -> MissionItem:
+        return replace(self, seq=seq)
+
+    def wire(self) -> MissionItem:
+        """The item as it comes back from the wire: float fields rounded to float32."""
+        return replace(
+            self,
+            param1=_f32(self.param1),
+            param2=_f32(self.param2),
+            param3=_f32(self.param3),
+            param4=_f32(self.param4),
+            z=_f32(self.z),
+        )
+
+    def to_message(self, target_system: int, target_component: int):
+        return mavlink.MAVLink_mission_item_int_message(
+            target_system, target_component, self.seq, self.frame, self.command, self.current,
+            self.autocontinue, self.param1, self.param2, self.param3, self.param4,
+            self.x, self.y, self.z, self.mission_type,
+        )
+
+    @classmethod
+    def from_message(cls, msg) -> MissionItem:
+        """From MISSION_ITEM_INT, or from the legacy float MISSION_ITEM (lat/lon rounded)."""
+        if msg.get_type() == "MISSION_ITEM":
+            x, y = int(round(msg.x * 1e7)), int(round(msg.y * 1e7))
+        else:
+            x, y = int(msg.x), int(msg.y)
+        return cls(
+            seq=int(msg.seq), command=int(msg.command), frame=int(msg.frame),
+            param1=float(msg.param1), param2=float(msg.param2), param3=float(msg.param3),
+            param4=float(msg.param4), x=x, y=y, z=float(msg.z),
+            autocontinue=int(msg.autocontinue), current=int(msg.current),
+            mission_type=int(getattr(msg, "mission_type", 0) or 0),
+        )
+
+    def to_legacy_message(self, target_system: int, target_component: int):
+        """MISSION_ITEM (float lat/lon), for vehicles asked with the legacy MISSION_REQUEST."""
+        return mavlink.MAVLink_mission_item_message(
+            target_system, target_component, self.seq, self.frame, self.command, self.current,
+            self.autocontinue, self.param1, self.param2, self.param3, self.param4,
+            self.x / 1e7, self.y / 1e7, self.z, self.mission_type,
+        )
+
+
+def _same_float(a: float, b: float) -> bool:
+    fa, fb = np.float32(a), np.float32(b)
+    if math.isnan(fa) and math.isnan(fb):
+        return True
+    return bool(fa == fb)
+
+
+def item_differences(sent: MissionItem, got: MissionItem, *, by_kind: bool = False) -> list[str]:
+    """Fields in which a downloaded item differs from the uploaded one ([] when equal).
+
+    ``by_kind`` compares the command only: ArduPilot returns its current home at seq 0.
+    """
+    if sent.command != got.command:
+        return [f"command {sent.command} != {got.command}"]
+    if by_kind:
+        return []
+    diffs = []
+    for name in ("frame", "x", "y", "autocontinue", "mission_type"):
+        if getattr(sent, name) != getattr(got, name):
+            diffs.append(f"{name} {getattr(sent, name)} != {getattr(got, name)}")
+    for name in ("param1", "param2", "param3", "param4", "z"):
+        if not _same_float(getattr(sent, name), getattr(got, name)):
+            diffs.append(f"{name} {getattr(sent, name)!r} != {getattr(got, name)!r}")
+    return diffs
+
+
+def renumber(items: list[MissionItem]) -> list[MissionItem]:
+    """Items with seq 0..n-1 in list order (a slice of a mission becomes a mission)."""
+    return [it if it.seq == i else it.with_seq(i) for i, it in enumerate(items)]

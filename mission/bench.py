@@ -1,0 +1,171 @@
+"""Benchmark runner: planners on the thesis datasets, set beside the thesis's published rows.
+
+Used by `mission bench` and benchmarks/plan_bench.py. Every figure in a table is measured in the
+run that prints it; ratios to our own planners come from the same run.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import subprocess
+import sys
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+
+from planner.params import PlanParams
+from planner.pipeline import PlanOutcome, run_planner
+
+
+@dataclass(frozen=True)
+class BenchRow:
+    planner: str
+    points: int
+    case: int
+    metrics: dict
+    valid: bool
+    violations: str
+
+    @property
+    def key(self) -> tuple[int, int]:
+        return (self.points, self.case)
+
+
+def machine_info() -> str:
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    import numpy
+
+    try:
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                                timeout=5, check=False).stdout.strip() or "unknown"
+    except (OSError, subprocess.TimeoutExpired):
+        commit = "unknown"
+    return (f"{cpu}, {os.cpu_count()} logical cores, Python {platform.python_version()}, "
+            f"numpy {numpy.__version__}, {platform.system()} {platform.release()}, "
+            f"commit {commit}, {datetime.now(UTC).strftime('%Y-%m-%d %H:%M UTC')}")
+
+
+def run_bench(
+    planners: Sequence[str],
+    datasets: Iterable[tuple[int, int]],
+    params: PlanParams,
+    *,
+    progress: bool = True,
+    on_row: Callable[[BenchRow], None] | None = None,
+) -> list[BenchRow]:
+    """Run each planner on each (points, case) dataset; one progress bar for the whole run."""
+    from tqdm import tqdm
+
+    from planner.datasets import thesis_problem
+
+    jobs = [(p, n, c) for (n, c) in datasets for p in planners]
+    rows: list[BenchRow] = []
+    bar = tqdm(jobs, desc="bench", unit="plan", disable=not progress, file=sys.stderr, dynamic_ncols=True)
+    for planner, n, case in bar:
+        bar.set_postfix_str(f"{planner} {n}/{case}")
+        problem = thesis_problem(n, case, params)
+        outcome: PlanOutcome = run_planner(problem, params, planner)
+        row = BenchRow(planner, n, case, outcome.metrics.as_dict(), outcome.validation.ok,
+                       "" if outcome.validation.ok else outcome.validation.summary().splitlines()[0])
+        rows.append(row)
+        if on_row:
+            on_row(row)
+    return rows
+
+
+def _separator(head: str) -> str:
+    return "|" + "|".join(["---"] * (head.count("|") - 1)) + "|"
+
+
+def _ratio(value: float | None, ref: float | None) -> str:
+    if value is None or ref is None or ref == 0:
+        return "—"
+    return f"{value / ref:.2f}"
+
+
+def behavioral_vs_thesis_table(rows: Sequence[BenchRow]) -> str:
+    """Issue-2 benchmark: our behavioral planner beside chapter 6 Table 2, with the targets."""
+    from mission.reference import behavioral_table
+
+    ref = behavioral_table()
+    head = ("| points | case | compute s (thesis) | ratio | route m (thesis) | ratio | straight m | curved m "
+            "| turns (thesis) | field time s (thesis) | energy (thesis model) | coverage | valid | targets met |")
+    lines = [head, _separator(head)]
+    for r in rows:
+        if r.planner != "behavioral":
+            continue
+        t = ref[r.key]
+        m = r.metrics
+        c_ratio = m["compute_time_s"] / t.compute_s
+        r_ratio = m["route_length_m"] / t.route_m
+        met = []
+        met.append("compute ✓" if c_ratio <= 0.2 else "compute ✗")
+        met.append("route ✓" if r_ratio <= 1.15 else "route ✗")
+        met.append("coverage ✓" if m["coverage"] >= 1.0 else "coverage ✗")
+        lines.append(
+            f"| {r.points} | {r.case} | {m['compute_time_s']:.3f} ({t.compute_s:.3f}) | {c_ratio:.3f} "
+            f"| {m['route_length_m']:.0f} ({t.route_m:.0f}) | {r_ratio:.2f} | {m['straight_length_m']:.0f} "
+            f"| {m['curved_length_m']:.0f} | {m['turns']} ({t.turns}) | {m['field_time_s']:.0f} ({t.field_time_s:.0f}) "
+            f"| {m['energy']:.0f} ({m['energy_thesis']:.0f} vs {t.energy:.0f}) | {100 * m['coverage']:.2f} % "
+            f"| {'yes' if r.valid else 'NO: ' + r.violations} | {', '.join(met)} |"
+        )
+    return "\n".join(lines)
+
+
+def comparison_table(rows: Sequence[BenchRow]) -> str:
+    """Issue-4 benchmark: every planner, with ratios to the thesis's row for the same approach
+    (graph -> graph search, lawnmower -> lawnmower, behavioral/optimized -> graph search) and
+    to our own graph and behavioral on the same data in this run."""
+    from mission.reference import comparison_table as thesis
+
+    ref = thesis()
+    ours = {(r.planner, r.key): r for r in rows}
+    thesis_of = {"behavioral": "behavioral", "graph": "graph_search", "lawnmower": "lawnmower",
+                 "optimized": "graph_search"}
+    head = ("| planner | points | case | route m | straight m | curved m | turns | field time s | energy "
+            "| energy (thesis model) | compute s | coverage | valid | route / thesis | energy_thesis / thesis "
+            "| route / our graph | energy / our graph | turns / our graph | route / our behavioral |")
+    lines = [head, _separator(head)]
+    for r in rows:
+        m = r.metrics
+        t = ref[thesis_of.get(r.planner, "graph_search")][r.key]
+        g = ours.get(("graph", r.key))
+        b = ours.get(("behavioral", r.key))
+        lines.append(
+            f"| {r.planner} | {r.points} | {r.case} | {m['route_length_m']:.0f} | {m['straight_length_m']:.0f} "
+            f"| {m['curved_length_m']:.0f} | {m['turns']} | {m['field_time_s']:.0f} | {m['energy']:.0f} "
+            f"| {m['energy_thesis']:.0f} | {m['compute_time_s']:.2f} | {100 * m['coverage']:.2f} % "
+            f"| {'yes' if r.valid else 'NO'} | {_ratio(m['route_length_m'], t.route_m)} "
+            f"| {_ratio(m['energy_thesis'], t.energy)} "
+            f"| {_ratio(m['route_length_m'], g.metrics['route_length_m'] if g else None)} "
+            f"| {_ratio(m['energy'], g.metrics['energy'] if g else None)} "
+            f"| {_ratio(m['turns'], g.metrics['turns'] if g else None)} "
+            f"| {_ratio(m['route_length_m'], b.metrics['route_length_m'] if b else None)} |"
+        )
+    return "\n".join(lines)
+
+
+def replace_section(doc: Path, name: str, body: str) -> None:
+    """Replace the text between <!-- BEGIN name --> and <!-- END name --> (append if absent)."""
+    from mission.atomic import atomic_write_text
+
+    begin, end = f"<!-- BEGIN {name} -->", f"<!-- END {name} -->"
+    text = doc.read_text(encoding="utf-8") if doc.exists() else "# Benchmarks\n"
+    block = f"{begin}\n{body.rstrip()}\n{end}"
+    if begin in text and end in text:
+        pre, rest = text.split(begin, 1)
+        _, post = rest.split(end, 1)
+        text = pre + block + post
+    else:
+        text = text.rstrip() + "\n\n" + block + "\n"
+    atomic_write_text(doc, text)

@@ -1,0 +1,42 @@
+"""`mission download CONNECTION`: read the autopilot's mission (or fence) back."""
+
+from __future__ import annotations
+
+import argparse
+
+from link.mavlink.items import Cmd, MissionType
+from mission.atomic import atomic_write_text
+from mission.commands.upload import add_link_arguments, open_client
+from mission.exports import items_wpl
+
+
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser("download", help="download the mission from an autopilot",
+                              description=__doc__.splitlines()[0])
+    add_link_arguments(p)
+    p.add_argument("--fence", action="store_true", help="download the fence instead")
+    p.add_argument("-o", "--output", default=None, metavar="FILE",
+                   help="write QGC WPL 110 (.waypoints); default: a table on stdout")
+    p.set_defaults(func=run)
+
+
+def _row(it) -> str:
+    try:
+        name = Cmd(it.command).name
+    except ValueError:
+        name = str(it.command)
+    return (f"{it.seq:5d} {name:<36} frame {it.frame:<2d} {it.lat:12.7f} {it.lon:12.7f} "
+            f"{it.z:8.2f}  p1 {it.param1:g} p2 {it.param2:g}")
+
+
+def run(args: argparse.Namespace) -> int:
+    mtype = MissionType.FENCE if args.fence else MissionType.MISSION
+    with open_client(args) as client:
+        items = client.download(mtype)
+    if args.output:
+        atomic_write_text(args.output, items_wpl(items))
+        print(f"wrote {len(items)} items to {args.output}")
+    else:
+        for it in items:
+            print(_row(it))
+    return 0

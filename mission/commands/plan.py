@@ -1,0 +1,178 @@
+"""`mission plan SURVEY`: a drivable coverage path from a GNSS weed survey."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path as FsPath
+
+from shapely.geometry import Point, Polygon
+
+from mission.errors import EXIT_FAILURE, InputError
+from planner.registry import DEFAULT_PLANNER, PLANNERS
+from planner.types import Pose
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "plan",
+        help="plan a coverage path from a weed survey",
+        description="Plan a drivable coverage path that brings the tool over every reachable weed. "
+        "Writes plan.json (see docs/plan-format.md).",
+    )
+    p.add_argument("survey", help="weed survey: CSV (lat/lon, x/y or easting/northing) or GeoJSON points")
+    p.add_argument("-o", "--output", default="plan.json", help="plan file to write (default: ./plan.json)")
+    p.add_argument("--planner", default=DEFAULT_PLANNER, choices=sorted(PLANNERS),
+                   help=f"planning strategy (default: {DEFAULT_PLANNER}); see docs/planners.md")
+    p.add_argument("--origin", help="local frame origin LAT,LON[,ALT] (default: south-west corner of the weeds)")
+    p.add_argument("--crs", help="CRS of easting/northing columns, e.g. EPSG:32633")
+    p.add_argument("--field", help="field boundary GeoJSON Polygon (WGS84); default: weeds' bounding box + headland")
+    p.add_argument("--obstacles", help="keep-out zones GeoJSON (Polygon/MultiPolygon features, WGS84)")
+    p.add_argument("--start", help="start pose X,Y,YAW_DEG in ENU metres, yaw CCW from east "
+                   "(default: middle of the field's south edge, heading north)")
+    p.add_argument("--robot", help="robot/planner parameters TOML (default: configs/robot.toml values)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="override one parameter, e.g. --set robot.turning_radius_m=2.5 (repeatable)")
+    p.add_argument("--plot", metavar="PNG", help="also draw the plan to this PNG")
+    p.add_argument("--geojson", metavar="FILE", help="also write the plan as GeoJSON (path, weeds, field, obstacles)")
+    p.add_argument("-q", "--quiet", action="store_true", help="print only errors")
+    p.set_defaults(func=run)
+
+
+def parse_start(text: str) -> Pose:
+    parts = text.split(",")
+    try:
+        if len(parts) != 3:
+            raise ValueError
+        x, y, yaw_deg = (float(v) for v in parts)
+    except ValueError:
+        raise InputError(f"--start expects X,Y,YAW_DEG (three numbers), got {text!r}") from None
+    if not all(math.isfinite(v) for v in (x, y, yaw_deg)):
+        raise InputError(f"--start values must be finite, got {text!r}")
+    return Pose(x, y, math.radians(yaw_deg))
+
+
+def default_start(field: Polygon, turning_radius: float) -> Pose:
+    """Middle of the field's south edge, one turning radius inside, heading north.
+
+    Inside the field even for odd shapes: the point of the field shrunk by R nearest to
+    the middle of the bounding box's south side.
+    """
+    minx, miny, maxx, _ = field.bounds
+    wanted = Point((minx + maxx) / 2.0, miny)
+    inner = field.buffer(-turning_radius)
+    region = inner if not inner.is_empty else field
+    from shapely.ops import nearest_points
+
+    p = nearest_points(region, wanted)[0]
+    return Pose(float(p.x), float(p.y), math.pi / 2.0)
+
+
+def run(args: argparse.Namespace) -> int:
+    from mission.config import load_params, params_to_dict
+    from mission.fieldio import check_weeds_in_field, default_field, read_field, read_obstacles
+    from mission.geo import EnuFrame, Origin
+    from mission.planfile import build_plan, write_plan
+    from mission.survey import read_survey
+    from planner.pipeline import run_planner
+    from planner.problem import make_problem
+
+    say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, file=sys.stderr))
+    params = load_params(args.robot, args.overrides)
+    origin = Origin.parse(args.origin) if args.origin else None
+    survey = read_survey(args.survey, origin=origin, crs=args.crs)
+    frame = EnuFrame(survey.origin)
+
+    if args.field:
+        field = read_field(args.field, frame)
+        check_weeds_in_field(survey, field, args.field)
+    else:
+        field = default_field(survey.xy, params.field.headland_margin_m)
+
+    warnings: list[str] = []
+    obstacles = None
+    obstacle_names: tuple[str, ...] = ()
+    obstacle_polygons: tuple = ()
+    if args.obstacles:
+        obs = read_obstacles(args.obstacles, frame, field)
+        obstacles, obstacle_names, obstacle_polygons = obs.geometry, obs.names, obs.polygons
+        warnings.extend(obs.warnings)
+        for w in obs.warnings:
+            say(f"warning: {args.obstacles}: {w}")
+
+    start = parse_start(args.start) if args.start else default_start(field, params.robot.turning_radius_m)
+    if not field.covers(Point(start.x, start.y)):
+        raise InputError(f"start pose ({start.x:.2f}, {start.y:.2f}) lies outside the field", column="--start")
+    if obstacles is not None:
+        grown = obstacles.buffer(params.obstacles.safe_margin_m)
+        if grown.contains(Point(start.x, start.y)):
+            raise InputError(
+                f"start pose ({start.x:.2f}, {start.y:.2f}) lies inside an obstacle grown by the "
+                f"{params.obstacles.safe_margin_m:g} m safe margin",
+                column="--start",
+            )
+
+    problem = make_problem(survey.ids, survey.xy, survey.sigma, field, start, params.robot, obstacles)
+    if obstacles is not None:
+        from planner.obstacles import mark_unreachable
+
+        problem = mark_unreachable(problem, params)
+
+    say(f"planning {len(survey.ids)} weeds from {args.survey} with the {args.planner} planner …")
+    outcome = run_planner(problem, params, args.planner)
+    plan = build_plan(
+        outcome,
+        problem,
+        origin=survey.origin,
+        weed_lat=survey.lat,
+        weed_lon=survey.lon,
+        params_dict=params_to_dict(params),
+        survey_source=str(args.survey),
+        obstacle_polygons=obstacle_polygons,
+        obstacle_names=obstacle_names,
+        warnings=warnings,
+    )
+    report = outcome.validation
+    if not report.ok:
+        print(f"mission plan: the plan failed validation; nothing written.\n{report.summary()}", file=sys.stderr)
+        return EXIT_FAILURE
+
+    write_plan(args.output, plan)
+    if args.plot:
+        from mission.plot import write_plan_plot
+
+        write_plan_plot(args.plot, plan)
+    if args.geojson:
+        from mission.exports import write_geojson
+
+        write_geojson(args.geojson, plan)
+    if not args.quiet:
+        print_summary(plan, FsPath(args.output), args)
+    return 0
+
+
+def print_summary(plan: dict, output: FsPath, args: argparse.Namespace) -> None:
+    m = plan["metrics"]
+    lines = [
+        f"plan: {output}  (planner {plan['planner']}, origin {plan['origin']['lat']:.7f}, {plan['origin']['lon']:.7f})",
+        f"  weeds {m['weeds']}  targets {m['targets']}  unreachable {m['unreachable']}  "
+        f"coverage {100 * m['coverage']:.2f} %",
+        f"  route {m['route_length_m']:.1f} m  (straight {m['straight_length_m']:.1f} m, "
+        f"curved {m['curved_length_m']:.1f} m)  turns {m['turns']}",
+        f"  field time {m['field_time_s'] / 60:.1f} min  energy {m['energy']:.0f}  "
+        f"compute {m['compute_time_s']:.2f} s  waypoints {len(plan['waypoints'])}",
+    ]
+    if m.get("repaired_weeds"):
+        lines.append(f"  repaired {len(m['repaired_weeds'])} weeds (+{m['repair_length_m']:.1f} m)")
+    for u in plan["unreachable"][:5]:
+        lines.append(f"  unreachable {u['id']}: {u['reason']} {u['detail']}")
+    if len(plan["unreachable"]) > 5:
+        lines.append(f"  … and {len(plan['unreachable']) - 5} more unreachable (see plan.json)")
+    if args.plot:
+        lines.append(f"  plot: {args.plot}")
+    if args.geojson:
+        lines.append(f"  geojson: {args.geojson}")
+    print("\n".join(lines))
+
+

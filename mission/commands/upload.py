@@ -1,0 +1,130 @@
+"""`mission upload CONNECTION`: put plan.json's mission (and optionally its fence) on the autopilot.
+
+Also holds the link options and the error translation that `download` and `clear` share.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import os
+import sys
+from collections.abc import Iterator
+
+from link.mavlink.connection import MavLink, Target
+from link.mavlink.errors import LinkError
+from link.mavlink.items import MissionType
+from link.mavlink.mission_client import MissionClient
+from link.mavlink.signing import SigningKey
+from mission.errors import InputError, MissionError
+from mission.mission_items import (
+    DEFAULT_FENCE_MARGIN_M,
+    plan_fence_items,
+    plan_mission_items,
+    read_plan,
+)
+
+SIGNING_ENV = "MISSION_SIGNING_KEY"
+
+
+def add_link_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("connection", metavar="CONNECTION",
+                   help="pymavlink connection: udp:HOST:PORT (listen), udpout:HOST:PORT, "
+                        "tcp:HOST:PORT, tcpin:HOST:PORT, /dev/ttyUSB0 (with --baud) or DEVICE,BAUD")
+    p.add_argument("--baud", type=int, default=57600, help="serial baud rate (default 57600)")
+    p.add_argument("--target-system", type=int, default=None, metavar="ID",
+                   help="autopilot system id (default: the first autopilot heard)")
+    p.add_argument("--target-component", type=int, default=None, metavar="ID")
+    p.add_argument("--source-system", type=int, default=255, metavar="ID",
+                   help="our system id (default 255, a ground station)")
+    p.add_argument("--signing-key", default=None, metavar="KEY",
+                   help=f"MAVLink 2 signing: 64 hex digits, or a passphrase hashed with SHA-256 "
+                        f"as QGroundControl does (default: ${SIGNING_ENV} if set)")
+    p.add_argument("--mavlink1", action="store_true", help="send MAVLink 1 frames (no signing)")
+    p.add_argument("--timeout", type=float, default=10.0, metavar="S",
+                   help="seconds to wait for the HEARTBEAT, and at most without progress (10)")
+    p.add_argument("--retries", type=int, default=10,
+                   help="consecutive retransmissions before a transfer fails (10)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _signing_key(args: argparse.Namespace) -> SigningKey | None:
+    text = args.signing_key if args.signing_key is not None else os.environ.get(SIGNING_ENV)
+    if text is None:
+        return None
+    try:
+        return SigningKey.parse(text)
+    except ValueError as exc:
+        raise InputError(f"--signing-key: {exc}") from None
+
+
+@contextlib.contextmanager
+def open_client(args: argparse.Namespace) -> Iterator[MissionClient]:
+    """Open the link, wait for the autopilot, yield a client; LinkError -> MissionError."""
+    if args.timeout <= 0:
+        raise InputError("--timeout must be positive")
+    if args.retries < 0:
+        raise InputError("--retries must be >= 0")
+    try:
+        link = MavLink(args.connection, baud=args.baud, source_system=args.source_system,
+                       signing_key=_signing_key(args), mavlink1=args.mavlink1)
+    except LinkError as exc:
+        raise MissionError(str(exc)) from None
+    try:
+        target = link.wait_heartbeat(args.timeout, args.target_system, args.target_component)
+        print(f"connected to {describe(target)} on {args.connection}"
+              f"{' (signed)' if link.signed else ''}", file=sys.stderr)
+        yield MissionClient(link, target, retries=args.retries, timeout_s=args.timeout,
+                            progress=False if args.no_progress else None,
+                            statustext=lambda t: print(f"vehicle: {t}", file=sys.stderr))
+    except LinkError as exc:
+        raise MissionError(str(exc)) from None
+    finally:
+        link.close()
+
+
+def describe(target: Target) -> str:
+    return f"{target.name} (system {target.system}, component {target.component})"
+
+
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser("upload", help="upload plan.json's mission to an autopilot",
+                              description=__doc__.splitlines()[0])
+    add_link_arguments(p)
+    p.add_argument("--plan", default="plan.json", help="plan file (default ./plan.json)")
+    p.add_argument("--verify", action="store_true",
+                   help="download the mission again and compare it item by item")
+    p.add_argument("--fence", action="store_true",
+                   help="also upload the field as inclusion and obstacles as exclusion polygons")
+    p.add_argument("--fence-margin", type=float, default=DEFAULT_FENCE_MARGIN_M, metavar="M",
+                   help=f"position error the fence tolerates around the path, m ({DEFAULT_FENCE_MARGIN_M})")
+    p.set_defaults(func=run)
+
+
+def _upload(client: MissionClient, items, mission_type: int, what: str, verify: bool) -> int:
+    stats = client.upload(items, mission_type)
+    rtt = f", round trip {stats.srtt_s * 1000:.0f} ms" if stats.srtt_s is not None else ""
+    print(f"uploaded {len(items)} {what} items in {stats.duration_s:.1f} s "
+          f"({stats.retransmissions} retransmissions{rtt})")
+    if not verify:
+        return 0
+    diffs = client.verify(items, mission_type)
+    if diffs:
+        for d in diffs[:20]:
+            print(f"  {d}", file=sys.stderr)
+        raise MissionError(f"verification failed: {len(diffs)} differences in the {what}")
+    print(f"verified {len(items)} {what} items: no differences")
+    return 0
+
+
+def run(args: argparse.Namespace) -> int:
+    plan = read_plan(args.plan)
+    fence = None
+    if args.fence:
+        fence = plan_fence_items(plan, margin_m=args.fence_margin)
+    with open_client(args) as client:
+        items = plan_mission_items(plan, ardupilot=client.target.is_ardupilot)
+        _upload(client, items, MissionType.MISSION, "mission", args.verify)
+        if fence is not None:
+            _upload(client, fence, MissionType.FENCE, "fence", args.verify)
+    return 0

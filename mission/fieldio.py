@@ -1,0 +1,288 @@
+"""Field boundary and keep-out obstacles: GeoJSON (WGS84 lon/lat) in, ENU shapely polygons out.
+
+Boundary files come from farm GIS tools and hand-drawn maps, so obstacles are repaired where
+that is safe (self-intersections, overlaps) and rejected with the feature named where it is not.
+Positions without a height are placed at the frame origin's height, the same reference the
+survey's default origin uses, so 2-D boundaries and 3-D weed fixes share one horizontal frame.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import numbers
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import shapely
+from shapely.geometry import GeometryCollection, MultiPolygon, Polygon, box
+from shapely.geometry.base import BaseGeometry
+from shapely.geometry.polygon import orient
+from shapely.validation import explain_validity
+
+from mission.errors import InputError
+from mission.geo import EnuFrame
+from mission.survey import Survey
+
+
+def read_field(path: str | Path, frame: EnuFrame) -> Polygon:
+    """The operational area: a Polygon, or a Feature / FeatureCollection holding exactly one."""
+    source = str(path)
+    doc = _load_json(path)
+    if isinstance(doc, dict) and doc.get("type") == "FeatureCollection":
+        features = _features(doc, source)
+        if len(features) != 1:
+            raise InputError(
+                f"a field boundary is one Polygon, but the FeatureCollection has "
+                f"{len(features)} features",
+                file=source,
+            )
+        geom, where = _feature_geometry(features[0], 0, source), "features[0]"
+    elif isinstance(doc, dict) and doc.get("type") == "Feature":
+        geom, where = _feature_geometry(doc, None, source), "the Feature"
+    else:
+        geom, where = doc, "the file"
+    gtype = geom.get("type") if isinstance(geom, dict) else type(geom).__name__
+    coords = geom.get("coordinates") if isinstance(geom, dict) else None
+    if gtype == "MultiPolygon" and isinstance(coords, list) and len(coords) == 1:
+        gtype, coords = "Polygon", coords[0]  # a one-part MultiPolygon is a Polygon
+    if gtype != "Polygon":
+        raise InputError(f"{where} has geometry {gtype!r}; the field boundary must be one Polygon",
+                         file=source, column="geometry")
+    poly = _polygon(coords, frame, source, where)
+    if not poly.is_valid:
+        raise InputError(
+            f"{where}: the field boundary is not a valid polygon ({explain_validity(poly)}); "
+            "fix it in the source file (an automatic repair could change the area you drive)",
+            file=source,
+            column="geometry",
+        )
+    return orient(poly, 1.0)
+
+
+def default_field(xy: np.ndarray, margin_m: float) -> Polygon:
+    """Bounding box of the weeds grown by ``margin_m`` (room for the turns at the headland)."""
+    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+    if len(xy) == 0:
+        raise InputError("cannot build a default field without any weed")
+    if not math.isfinite(margin_m) or margin_m < 0:
+        raise InputError(f"field.headland_margin_m must be >= 0, got {margin_m}")
+    lo = xy.min(axis=0) - margin_m
+    hi = xy.max(axis=0) + margin_m
+    return box(lo[0], lo[1], hi[0], hi[1])
+
+
+@dataclass(frozen=True)
+class Obstacles:
+    """Keep-out zones in ENU metres.
+
+    ``polygons[k]`` came from the feature named ``names[k]`` (a MultiPolygon feature gives one
+    entry per part, all with the feature's name). ``geometry`` is their union.
+    """
+
+    geometry: BaseGeometry
+    polygons: tuple[Polygon, ...]
+    names: tuple[str, ...]
+    warnings: tuple[str, ...]
+
+    def __len__(self) -> int:
+        return len(self.polygons)
+
+
+def read_obstacles(path: str | Path, frame: EnuFrame, field: Polygon | None = None) -> Obstacles:
+    """Polygon / MultiPolygon features; an empty FeatureCollection means no obstacles."""
+    source = str(path)
+    doc = _load_json(path)
+    if isinstance(doc, dict) and doc.get("type") == "FeatureCollection":
+        features = _features(doc, source)
+    elif isinstance(doc, dict) and doc.get("type") == "Feature":
+        features = [doc]
+    else:
+        kind = doc.get("type") if isinstance(doc, dict) else type(doc).__name__
+        raise InputError(f"expected a GeoJSON FeatureCollection of Polygons, got {kind!r}",
+                         file=source)
+
+    polygons: list[Polygon] = []
+    names: list[str] = []
+    warnings: list[str] = []
+    for i, feat in enumerate(features):
+        geom = _feature_geometry(feat, i, source)
+        given = _feature_name(feat)
+        name = given if given is not None else f"obstacle {i + 1}"
+        label = f"features[{i}]" + (f" ({given!r})" if given is not None else "")
+        gtype = geom.get("type")
+        if gtype == "Polygon":
+            parts = [geom.get("coordinates")]
+        elif gtype == "MultiPolygon" and isinstance(geom.get("coordinates"), list):
+            parts = geom["coordinates"]
+        else:
+            raise InputError(f"{label} has geometry {gtype!r}; obstacles must be Polygon or "
+                             "MultiPolygon", file=source, column="geometry")
+        if not parts:
+            raise InputError(f"{label} has an empty geometry", file=source, column="geometry")
+        first = len(polygons)
+        for coords in parts:
+            poly = _polygon(coords, frame, source, label)
+            if not poly.is_valid:
+                reason = explain_validity(poly)
+                repaired = _polygonal_parts(shapely.make_valid(poly))
+                if not repaired:
+                    raise InputError(f"{label} is not a valid polygon ({reason}) and has no area "
+                                     "left after repair", file=source, column="geometry")
+                warnings.append(f"{label} was invalid ({reason}): repaired with make_valid, "
+                                f"{len(repaired)} polygon(s) kept")
+            else:
+                repaired = [poly]
+            for part in repaired:
+                polygons.append(orient(part, 1.0))
+                names.append(name)
+        if field is not None:
+            _field_warning(polygons[first:], field, label, warnings)
+
+    warnings.extend(_overlap_warnings(polygons, names))
+    geometry = shapely.union_all(polygons) if polygons else GeometryCollection()
+    return Obstacles(
+        geometry=geometry,
+        polygons=tuple(polygons),
+        names=tuple(names),
+        warnings=tuple(warnings),
+    )
+
+
+def check_weeds_in_field(survey: Survey, field: Polygon, field_source: str) -> None:
+    """Every weed must lie inside (or on) the field boundary; name the first that does not."""
+    xy = np.asarray(survey.xy, dtype=float).reshape(-1, 2)
+    inside = shapely.covers(field, shapely.points(xy)) if len(xy) else np.ones(0, bool)
+    outside = np.flatnonzero(~inside)
+    if outside.size == 0:
+        return
+    i = int(outside[0])
+    location = {"line": survey.lines[i]} if survey.format == "csv" else {}
+    prefix = "" if survey.format == "csv" else f"{survey.where(i)}: "
+    distance = field.distance(shapely.Point(xy[i]))  # to the nearest ring, holes included
+    raise InputError(
+        f"{prefix}weed {survey.ids[i]!r} at x={xy[i, 0]:.2f} m, y={xy[i, 1]:.2f} m lies "
+        f"{distance:.2f} m outside the field boundary {field_source} "
+        f"({outside.size} of {len(xy)} weeds are outside)",
+        file=survey.source,
+        **location,
+    )
+
+
+def polygon_to_lonlat(poly: Polygon, frame: EnuFrame) -> list[list[list[float]]]:
+    """GeoJSON Polygon ``coordinates``: exterior counter-clockwise first, then the holes."""
+    poly = orient(poly, 1.0)  # RFC 7946: exterior CCW, holes CW
+    rings = []
+    for ring in (poly.exterior, *poly.interiors):
+        xy = np.asarray(ring.coords, dtype=float)[:, :2]
+        # On the tangent plane (z = 0) rather than at the ground: the horizontal error is
+        # d^3 / 2R^2, 12 micrometres at 1 km.
+        lat, lon, _ = frame.to_geodetic(xy[:, 0], xy[:, 1])
+        rings.append([[float(a), float(b)] for a, b in zip(lon, lat, strict=True)])
+    return rings
+
+
+# --- helpers --------------------------------------------------------------------------------
+
+
+def _load_json(path: str | Path) -> Any:
+    source = str(path)
+    try:
+        text = Path(path).read_text(encoding="utf-8-sig")
+    except OSError as exc:
+        raise InputError(f"cannot read: {exc.strerror or exc}", file=source) from None
+    except UnicodeDecodeError as exc:
+        raise InputError(f"not valid UTF-8 text (byte {exc.start})", file=source) from None
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise InputError(f"invalid JSON: {exc.msg} (character {exc.colno})", file=source,
+                         line=exc.lineno) from None
+
+
+def _features(doc: dict, source: str) -> list:
+    features = doc.get("features")
+    if not isinstance(features, list):
+        raise InputError("FeatureCollection has no 'features' array", file=source)
+    return features
+
+
+def _feature_geometry(feat: Any, i: int | None, source: str) -> dict:
+    where = "the Feature" if i is None else f"features[{i}]"
+    if not isinstance(feat, dict) or feat.get("type") != "Feature":
+        raise InputError(f"{where} is not a GeoJSON Feature", file=source)
+    geom = feat.get("geometry")
+    if not isinstance(geom, dict):
+        name = _feature_name(feat)
+        label = where + (f" ({name!r})" if name is not None else "")
+        raise InputError(f"{label} has no geometry", file=source, column="geometry")
+    return geom
+
+
+def _feature_name(feat: dict) -> str | None:
+    """``properties.name``, else the feature ``id``, else None."""
+    props = feat.get("properties") if isinstance(feat.get("properties"), dict) else {}
+    name = props.get("name", feat.get("id"))
+    return None if name is None else str(name)
+
+
+def _polygon(coords: Any, frame: EnuFrame, source: str, where: str) -> Polygon:
+    """GeoJSON Polygon coordinates (rings of [lon, lat(, alt)]) -> ENU Polygon."""
+    if not isinstance(coords, list) or not coords:
+        raise InputError(f"{where} has an empty polygon", file=source, column="coordinates")
+    rings = [_ring(ring, frame, source, f"{where} ring {k}") for k, ring in enumerate(coords)]
+    return Polygon(rings[0], rings[1:])
+
+
+def _ring(ring: Any, frame: EnuFrame, source: str, where: str) -> np.ndarray:
+    if not isinstance(ring, list) or any(
+        not isinstance(p, list) or len(p) not in (2, 3) for p in ring
+    ):
+        raise InputError(f"{where}: positions must be [lon, lat] or [lon, lat, alt]",
+                         file=source, column="coordinates")
+    for p in ring:
+        for v in p:
+            if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(v):
+                raise InputError(f"{where}: {v!r} is not a finite number", file=source,
+                                 column="coordinates")
+    lon = np.array([p[0] for p in ring], dtype=float)
+    lat = np.array([p[1] for p in ring], dtype=float)
+    alt = np.array([p[2] if len(p) == 3 else frame.origin.alt for p in ring], dtype=float)
+    if np.any(np.abs(lat) > 90) or np.any(np.abs(lon) > 180):
+        raise InputError(f"{where}: longitude/latitude out of range (positions are [lon, lat])",
+                         file=source, column="coordinates")
+    x, y, _ = frame.to_enu(lat, lon, alt)
+    xy = np.column_stack([x, y])
+    distinct = np.unique(np.round(xy, 6), axis=0)
+    if len(distinct) < 3:
+        raise InputError(f"{where} has fewer than 3 distinct positions", file=source,
+                         column="coordinates")
+    return xy
+
+
+def _polygonal_parts(geom: BaseGeometry) -> list[Polygon]:
+    if isinstance(geom, Polygon):
+        return [geom] if not geom.is_empty and geom.area > 0 else []
+    if isinstance(geom, MultiPolygon | GeometryCollection):
+        return [p for g in geom.geoms for p in _polygonal_parts(g)]
+    return []  # lines and points: no area to keep out
+
+
+def _field_warning(polys: list[Polygon], field: Polygon, label: str, out: list[str]) -> None:
+    geom = shapely.union_all(polys)
+    if not geom.intersects(field):
+        out.append(f"{label} lies outside the field")
+    elif not field.covers(geom):
+        out.append(f"{label} extends beyond the field boundary")
+
+
+def _overlap_warnings(polygons: list[Polygon], names: list[str]) -> list[str]:
+    if len(polygons) < 2:
+        return []
+    tree = shapely.STRtree(polygons)
+    a, b = tree.query(polygons, predicate="intersects")
+    pairs = sorted({(int(i), int(j)) for i, j in zip(a, b, strict=True) if i < j})
+    return [f"obstacles {names[i]!r} and {names[j]!r} overlap: merged" for i, j in pairs
+            if polygons[i].intersection(polygons[j]).area > 0]

@@ -1,0 +1,286 @@
+"""From ``plan.json`` to MAVLink mission and fence items.
+
+Mission: one NAV_WAYPOINT per plan waypoint (lat/lon as int degrees x 1e7, altitude 0 relative
+to home), a DO_CHANGE_SPEED first and wherever the planned speed changes (straight 0.8 <->
+curved 0.4 m/s). A waypoint's ``speed_mps`` is the speed of the leg that ends at it, so the
+change is placed just before that waypoint. ArduPilot keeps its home at seq 0, so for ArduPilot
+a home item (the plan origin) comes first; PX4 has none.
+
+Fence (see docs/mavlink.md): the autopilot checks its position estimate, which may sit up to
+``margin_m`` from the planned path. So the inclusion polygon is the field grown wherever the
+path comes closer than ``margin_m`` to its edge, and each obstacle's exclusion is shrunk away
+from the path to keep ``margin_m`` clear. Polygons beyond ArduPilot's 70 vertices are
+simplified outward (an inclusion only grows, so it still holds the path; an exclusion only
+grows, and never closer than ``margin_m`` to the path).
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from dataclasses import dataclass
+from pathlib import Path as FsPath
+from typing import Any
+
+import numpy as np
+from shapely.geometry import LineString, MultiPolygon, Point, Polygon
+from shapely.geometry.base import BaseGeometry
+from shapely.ops import unary_union
+
+from link.mavlink.fence import ARDUPILOT_MAX_VERTICES, fence_items
+from link.mavlink.items import Cmd, Frame, MissionItem
+from mission.errors import InputError, MissionError
+from mission.geo import EnuFrame, Origin
+
+DEFAULT_FENCE_MARGIN_M = 0.5  # position error + tracking error the fence must tolerate
+_EXCLUSION_SLACK_M = 0.2  # room an exclusion may grow by when simplified
+
+
+# ---------------------------------------------------------------------- reading the plan
+
+
+def read_plan(path: str | FsPath) -> dict[str, Any]:
+    """Load ``plan.json`` and check the fields upload/export use; InputError names the field."""
+    from mission.planfile import load_plan
+
+    plan = load_plan(path)
+    check_plan(plan, str(path))
+    return plan
+
+
+def _number(value: Any, file: str, where: str, lo: float = -math.inf, hi: float = math.inf) -> float:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
+        raise InputError(f"must be a finite number, got {value!r}", file=file, column=where)
+    if not lo <= value <= hi:
+        raise InputError(f"{value} is outside [{lo:g}, {hi:g}]", file=file, column=where)
+    return float(value)
+
+
+def _ring(value: Any, file: str, where: str) -> list[tuple[float, float]]:
+    if not isinstance(value, list):
+        raise InputError("must be a list of [x, y] pairs", file=file, column=where)
+    pts = []
+    for i, p in enumerate(value):
+        if not isinstance(p, list | tuple) or len(p) < 2:
+            raise InputError("must be a pair of numbers", file=file, column=f"{where}[{i}]")
+        pts.append((_number(p[0], file, f"{where}[{i}][0]"), _number(p[1], file, f"{where}[{i}][1]")))
+    if len(pts) >= 2 and pts[0] == pts[-1]:
+        pts = pts[:-1]  # closed or open rings are both fine
+    if len(set(pts)) < 3:
+        raise InputError("a polygon needs at least 3 distinct vertices", file=file, column=where)
+    return pts
+
+
+def check_plan(plan: dict[str, Any], file: str) -> None:
+    """Type and range checks of origin, waypoints, field and obstacles."""
+    o = plan.get("origin")
+    if not isinstance(o, dict):
+        raise InputError("must be an object with lat, lon, alt", file=file, column="origin")
+    _number(o.get("lat"), file, "origin.lat", -90, 90)
+    _number(o.get("lon"), file, "origin.lon", -180, 180)
+    _number(o.get("alt", 0.0), file, "origin.alt")
+    wps = plan.get("waypoints")
+    if not isinstance(wps, list) or not wps:
+        raise InputError("must be a non-empty list", file=file, column="waypoints")
+    for i, w in enumerate(wps):
+        where = f"waypoints[{i}]"
+        if not isinstance(w, dict):
+            raise InputError("must be an object", file=file, column=where)
+        for key in ("lat", "lon", "x", "y", "speed_mps"):
+            if key not in w:
+                raise InputError("missing", file=file, column=f"{where}.{key}")
+        _number(w["lat"], file, f"{where}.lat", -90, 90)
+        _number(w["lon"], file, f"{where}.lon", -180, 180)
+        _number(w["x"], file, f"{where}.x")
+        _number(w["y"], file, f"{where}.y")
+        speed = _number(w["speed_mps"], file, f"{where}.speed_mps")
+        if speed <= 0:
+            raise InputError(f"must be positive, got {speed}", file=file, column=f"{where}.speed_mps")
+    field = plan.get("field")
+    if not isinstance(field, dict) or "enu" not in field:
+        raise InputError("must be an object with an 'enu' ring", file=file, column="field")
+    _ring(field["enu"], file, "field.enu")
+    if "wgs84" in field:
+        _ring(field["wgs84"], file, "field.wgs84")
+    obstacles = plan.get("obstacles", [])
+    if not isinstance(obstacles, list):
+        raise InputError("must be a list", file=file, column="obstacles")
+    for i, ob in enumerate(obstacles):
+        if not isinstance(ob, dict) or "enu" not in ob:
+            raise InputError("must be an object with an 'enu' ring", file=file, column=f"obstacles[{i}]")
+        _ring(ob["enu"], file, f"obstacles[{i}].enu")
+    poses = plan.get("path", {}).get("poses", []) if isinstance(plan.get("path"), dict) else None
+    if not isinstance(poses, list):
+        raise InputError("must be a list of [x, y, yaw]", file=file, column="path.poses")
+
+
+def plan_origin(plan: dict[str, Any]) -> Origin:
+    o = plan["origin"]
+    return Origin(float(o["lat"]), float(o["lon"]), float(o.get("alt", 0.0)))
+
+
+# ---------------------------------------------------------------------- mission items
+
+
+def _change_speed(speed: float) -> MissionItem:
+    # param1 1 = ground speed, param3 -1 = throttle unchanged, param4 0 = absolute speed.
+    return MissionItem(seq=0, command=Cmd.DO_CHANGE_SPEED, frame=Frame.MISSION,
+                       param1=1.0, param2=float(speed), param3=-1.0)
+
+
+def home_item(plan: dict[str, Any]) -> MissionItem:
+    """Seq 0 for ArduPilot: the plan origin (ArduPilot replaces it with its own home)."""
+    o = plan["origin"]
+    return MissionItem(seq=0, command=Cmd.NAV_WAYPOINT, frame=Frame.GLOBAL,
+                       x=int(round(float(o["lat"]) * 1e7)), y=int(round(float(o["lon"]) * 1e7)),
+                       z=float(o.get("alt", 0.0)))
+
+
+def plan_mission_items(plan: dict[str, Any], *, ardupilot: bool) -> list[MissionItem]:
+    """The mission for the plan's waypoints, numbered from 0 (see the module docstring)."""
+    out: list[MissionItem] = [home_item(plan)] if ardupilot else []
+    speed: float | None = None
+    for w in plan["waypoints"]:
+        s = float(w["speed_mps"])
+        if speed is None or not math.isclose(s, speed, rel_tol=1e-6):
+            out.append(_change_speed(s))
+            speed = s
+        out.append(MissionItem(seq=0, command=Cmd.NAV_WAYPOINT, frame=Frame.GLOBAL_RELATIVE_ALT,
+                               x=int(round(float(w["lat"]) * 1e7)),
+                               y=int(round(float(w["lon"]) * 1e7)), z=0.0))
+    return [it.with_seq(i) for i, it in enumerate(out)]
+
+
+# ---------------------------------------------------------------------- fence geometry
+
+
+@dataclass(frozen=True)
+class FenceGeometry:
+    """Fence polygons in ENU metres, ready to convert; ``path`` is what they were sized for."""
+
+    inclusion: Polygon
+    exclusions: tuple[Polygon, ...]
+    path: BaseGeometry
+    margin_m: float
+
+
+def _vertex_count(poly: Polygon) -> int:
+    return len(poly.exterior.coords) - 1
+
+
+def simplify_outward(
+    poly: Polygon,
+    max_vertices: int,
+    *,
+    keep_clear_of: BaseGeometry | None = None,
+    clearance_m: float = 0.0,
+    name: str = "polygon",
+) -> Polygon:
+    """A polygon with at most ``max_vertices`` that contains ``poly`` (only ever enlarges it).
+
+    Grows ``poly`` by a mitred buffer ``t`` and Douglas-Peucker simplifies by less than ``t``,
+    with ``t`` increasing until the vertex count fits; each candidate is checked to contain
+    ``poly`` and to stay ``clearance_m`` from ``keep_clear_of``.
+    """
+    poly = Polygon(poly.exterior).buffer(0) if not poly.is_valid else Polygon(poly.exterior)
+    if _vertex_count(poly) <= max_vertices:
+        return poly
+    scale = math.sqrt(max(poly.area, 1e-6))
+    tol = 1e-4 * scale
+    for _ in range(60):
+        grown = poly.buffer(tol, join_style="mitre", mitre_limit=4.0)
+        cand = grown.simplify(0.9 * tol, preserve_topology=True)
+        if isinstance(cand, MultiPolygon):
+            cand = max(cand.geoms, key=lambda g: g.area)
+        cand = Polygon(cand.exterior)
+        if keep_clear_of is not None and cand.distance(keep_clear_of) < clearance_m - 1e-9:
+            break
+        if cand.is_valid and cand.covers(poly) and _vertex_count(cand) <= max_vertices:
+            return cand
+        tol *= 1.4
+    hull = poly.convex_hull
+    if (
+        isinstance(hull, Polygon)
+        and _vertex_count(hull) <= max_vertices
+        and (keep_clear_of is None or hull.distance(keep_clear_of) >= clearance_m - 1e-9)
+    ):
+        return hull
+    raise MissionError(
+        f"cannot reduce {name} to {max_vertices} vertices without bringing it within "
+        f"{clearance_m:g} m of the planned path; simplify it in the survey"
+    )
+
+
+def _plan_path_geometry(plan: dict[str, Any]) -> BaseGeometry:
+    poses = (plan.get("path") or {}).get("poses") or []
+    xy = [(float(p[0]), float(p[1])) for p in poses]
+    if len(xy) < 2:
+        xy = [(float(w["x"]), float(w["y"])) for w in plan["waypoints"]]
+    if len(xy) == 1:
+        return Point(xy[0])
+    return LineString(xy)
+
+
+def fence_geometry(
+    plan: dict[str, Any],
+    *,
+    margin_m: float = DEFAULT_FENCE_MARGIN_M,
+    max_vertices: int = ARDUPILOT_MAX_VERTICES,
+) -> FenceGeometry:
+    """Inclusion and exclusion polygons (ENU) for the plan; see the module docstring."""
+    if margin_m < 0:
+        raise InputError(f"fence margin must be >= 0, got {margin_m}")
+    path = _plan_path_geometry(plan)
+    corridor = path.buffer(margin_m) if margin_m > 0 else path
+    field = Polygon(plan["field"]["enu"]).buffer(0)
+    inc = unary_union([field, corridor])
+    if isinstance(inc, MultiPolygon):
+        inc = inc.convex_hull  # the path leaves the field and comes back elsewhere: stay simple
+    inc = Polygon(inc.exterior)  # a hole in the inclusion would be an unfenced obstacle
+    inc = simplify_outward(inc, max_vertices, name="the field boundary")
+    exclusions: list[Polygon] = []
+    keep_out = path.buffer(margin_m + _EXCLUSION_SLACK_M)
+    for i, ob in enumerate(plan.get("obstacles", [])):
+        name = ob.get("name") or f"obstacle {i + 1}"
+        raw = Polygon(ob["enu"]).buffer(0)
+        shrunk = raw.difference(keep_out)
+        parts = [shrunk] if isinstance(shrunk, Polygon) else list(getattr(shrunk, "geoms", []))
+        for part in parts:
+            if not isinstance(part, Polygon) or part.is_empty or part.area < 1e-4:
+                continue
+            if part.interiors:
+                raise MissionError(f"the planned path runs inside {name}; no exclusion fence fits")
+            exclusions.append(simplify_outward(
+                part, max_vertices, keep_clear_of=path, clearance_m=margin_m, name=name
+            ))
+    return FenceGeometry(inc, tuple(exclusions), path, margin_m)
+
+
+def _latlon_ring(poly: Polygon, frame: EnuFrame) -> list[tuple[float, float]]:
+    ring = poly.exterior
+    if not ring.is_ccw:
+        ring = type(ring)(list(ring.coords)[::-1])
+    xs, ys = np.asarray(ring.coords)[:-1].T
+    lat, lon, _ = frame.to_geodetic(xs, ys)
+    return [(float(a), float(b)) for a, b in zip(lat, lon, strict=True)]
+
+
+def fence_latlon(
+    geometry: FenceGeometry, origin: Origin
+) -> tuple[list[list[tuple[float, float]]], list[list[tuple[float, float]]]]:
+    """(inclusions, exclusions) as (lat, lon) vertex lists."""
+    frame = EnuFrame(origin)
+    return ([_latlon_ring(geometry.inclusion, frame)],
+            [_latlon_ring(p, frame) for p in geometry.exclusions])
+
+
+def plan_fence_items(
+    plan: dict[str, Any],
+    *,
+    margin_m: float = DEFAULT_FENCE_MARGIN_M,
+    max_vertices: int = ARDUPILOT_MAX_VERTICES,
+) -> list[MissionItem]:
+    """FENCE items for the plan (inclusion first, then one polygon per exclusion)."""
+    geometry = fence_geometry(plan, margin_m=margin_m, max_vertices=max_vertices)
+    inclusions, exclusions = fence_latlon(geometry, plan_origin(plan))
+    return fence_items(inclusions, exclusions)

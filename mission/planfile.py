@@ -1,0 +1,286 @@
+"""``plan.json``: writing a planning outcome, and reading it back for later commands.
+
+The format is documented in docs/plan-format.md. Every coordinate is ENU metres around
+``origin`` (x east, y north, yaw radians CCW from east); WGS84 copies are given where an
+autopilot or a GIS tool needs them.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Sequence
+from dataclasses import replace
+from datetime import UTC, datetime
+from pathlib import Path as FsPath
+from typing import Any
+
+import numpy as np
+from shapely.geometry import Polygon
+
+from mission import __version__
+from mission.atomic import atomic_write_text
+from mission.errors import InputError
+from mission.geo import EnuFrame, Origin
+from planner.pipeline import PlanOutcome
+from planner.types import Path, Pose, Problem
+
+FORMAT = "weed-mission-plan"
+VERSION = 1
+# Rounding on write: micrometres keep the validator's coverage verdict unchanged on re-read.
+XY_DECIMALS = 6
+YAW_DECIMALS = 7
+
+
+def _ring_enu(poly: Polygon) -> list[list[float]]:
+    return [[round(x, 4), round(y, 4)] for x, y in poly.exterior.coords]
+
+
+def _ring_wgs84(poly: Polygon, frame: EnuFrame) -> list[list[float]]:
+    xs, ys = np.asarray(poly.exterior.coords).T
+    lat, lon, _ = frame.to_geodetic(xs, ys, np.zeros_like(xs))
+    return [[round(float(lo), 9), round(float(la), 9)] for lo, la in zip(lon, lat, strict=True)]
+
+
+def _polygon_entry(poly: Polygon, frame: EnuFrame, **extra: Any) -> dict[str, Any]:
+    entry: dict[str, Any] = dict(extra)
+    entry["enu"] = _ring_enu(poly)
+    entry["wgs84"] = _ring_wgs84(poly, frame)
+    if poly.interiors:
+        entry["holes_enu"] = [[[round(x, 4), round(y, 4)] for x, y in r.coords] for r in poly.interiors]
+    return entry
+
+
+def _obstacle_polygons(geometry) -> list[Polygon]:
+    if geometry is None or geometry.is_empty:
+        return []
+    if isinstance(geometry, Polygon):
+        return [geometry]
+    return [g for g in getattr(geometry, "geoms", []) if isinstance(g, Polygon)]
+
+
+def build_plan(
+    outcome: PlanOutcome,
+    problem: Problem,
+    *,
+    origin: Origin,
+    weed_lat: np.ndarray,
+    weed_lon: np.ndarray,
+    params_dict: dict[str, Any],
+    survey_source: str,
+    obstacle_polygons: Sequence[Polygon] = (),
+    obstacle_names: Sequence[str] = (),
+    warnings: Sequence[str] = (),
+) -> dict[str, Any]:
+    """The plan as a JSON-ready dict (see docs/plan-format.md)."""
+    frame = EnuFrame(origin)
+    result = outcome.result
+    weeds = problem.weeds
+    ids = weeds.ids
+
+    wp_x = np.array([w.x for w in outcome.waypoints])
+    wp_y = np.array([w.y for w in outcome.waypoints])
+    wp_lat, wp_lon, _ = frame.to_geodetic(wp_x, wp_y, np.zeros_like(wp_x))
+
+    # The polygons as the user drew them (repaired), with their names; else the merged shape.
+    obstacles = list(obstacle_polygons) or _obstacle_polygons(problem.obstacles)
+    names = list(obstacle_names) if len(obstacle_names) == len(obstacles) else [
+        f"obstacle {i + 1}" for i in range(len(obstacles))
+    ]
+    metrics = outcome.metrics.as_dict()
+    metrics["behaviors"] = result.trace.get("behaviors", [])
+    if "shift_percentage" in result.trace:
+        metrics["shift_percentage"] = result.trace["shift_percentage"]
+    metrics["repaired_weeds"] = [ids[i] for i in result.repaired_weeds]
+    metrics["repair_length_m"] = round(result.repair_length_m, 4)
+
+    return {
+        "format": FORMAT,
+        "version": VERSION,
+        "generator": f"weed-mission {__version__}",
+        "created": datetime.now(UTC).isoformat(timespec="seconds"),
+        "frame": "ENU metres around origin: x east, y north, yaw radians CCW from east",
+        "origin": {"lat": origin.lat, "lon": origin.lon, "alt": origin.alt},
+        "planner": result.planner,
+        "survey": {"source": survey_source, "weeds": len(weeds)},
+        "robot": params_dict,
+        "start": {"x": problem.start.x, "y": problem.start.y, "yaw": problem.start.yaw},
+        "field": _polygon_entry(problem.field, frame),
+        "obstacles": [
+            _polygon_entry(p, frame, name=n) for p, n in zip(obstacles, names, strict=True)
+        ],
+        "weeds": [
+            {
+                "id": ids[i],
+                "lat": float(weed_lat[i]),
+                "lon": float(weed_lon[i]),
+                "x": round(float(weeds.xy[i, 0]), XY_DECIMALS),
+                "y": round(float(weeds.xy[i, 1]), XY_DECIMALS),
+                "sigma": float(weeds.sigma[i]),
+                "radius": round(float(weeds.radius[i]), XY_DECIMALS),
+            }
+            for i in range(len(weeds))
+        ],
+        "unreachable": [
+            {"id": u.weed_id, "reason": u.reason, "detail": u.detail} for u in result.unreachable
+        ],
+        "targets": [
+            {
+                "x": round(float(result.targets.xy[k, 0]), XY_DECIMALS),
+                "y": round(float(result.targets.xy[k, 1]), XY_DECIMALS),
+                "radius": round(float(result.targets.radius[k]), XY_DECIMALS),
+                "weeds": [ids[j] for j in result.targets.members[k]],
+            }
+            for k in range(len(result.targets))
+        ],
+        "route": _round_poses(result.route.poses),
+        "path": {"poses": _round_poses(result.path.poses)},
+        "waypoints": [
+            {
+                "seq": i,
+                "lat": round(float(wp_lat[i]), 9),
+                "lon": round(float(wp_lon[i]), 9),
+                "x": round(w.x, 4),
+                "y": round(w.y, 4),
+                "speed_mps": w.speed_mps,
+                "curved": w.curved,
+            }
+            for i, w in enumerate(outcome.waypoints)
+        ],
+        "metrics": metrics,
+        "validation": {
+            "ok": outcome.validation.ok,
+            "violations": len(outcome.validation.violations),
+            "min_clearance_m": outcome.validation.min_clearance_m,
+            "summary": outcome.validation.summary(),
+        },
+        "warnings": list(warnings),
+    }
+
+
+def _round_poses(poses: np.ndarray) -> list[list[float]]:
+    p = np.asarray(poses, dtype=float).reshape(-1, 3)
+    xy = np.round(p[:, :2], XY_DECIMALS)
+    yaw = np.round(p[:, 2], YAW_DECIMALS)
+    return np.column_stack([xy, yaw]).tolist()
+
+
+def dumps_plan(plan: dict[str, Any]) -> str:
+    """Readable JSON: indented structure, but each pose / ring point on one line."""
+    return _dump(plan, 0) + "\n"
+
+
+def _is_leaf_list(value: Any) -> bool:
+    return isinstance(value, list) and all(
+        isinstance(v, int | float) and not isinstance(v, bool) for v in value
+    )
+
+
+def _dump(value: Any, level: int) -> str:
+    pad = "  " * (level + 1)
+    end = "  " * level
+    if isinstance(value, dict):
+        if not value:
+            return "{}"
+        items = [f"{pad}{json.dumps(k)}: {_dump(v, level + 1)}" for k, v in value.items()]
+        return "{\n" + ",\n".join(items) + "\n" + end + "}"
+    if isinstance(value, list):
+        if not value:
+            return "[]"
+        if _is_leaf_list(value) or all(isinstance(v, str) for v in value):
+            return json.dumps(value, separators=(", ", ": "))
+        if all(_is_leaf_list(v) for v in value):
+            return "[\n" + ",\n".join(pad + json.dumps(v, separators=(",", ":")) for v in value) + "\n" + end + "]"
+        return "[\n" + ",\n".join(pad + _dump(v, level + 1) for v in value) + "\n" + end + "]"
+    if isinstance(value, float) and not math.isfinite(value):
+        return "null"
+    return json.dumps(value)
+
+
+def write_plan(path: str | FsPath, plan: dict[str, Any]) -> None:
+    atomic_write_text(path, dumps_plan(plan))
+
+
+# --------------------------------------------------------------------------- reading
+
+
+def load_plan(path: str | FsPath) -> dict[str, Any]:
+    """Read and check a plan file; bad files raise InputError naming file and field."""
+    p = FsPath(path)
+    if not p.exists():
+        raise InputError("plan file not found (run `mission plan SURVEY.csv` first, or pass --plan)", file=str(p))
+    try:
+        text = p.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"cannot read plan: {exc}", file=str(p)) from None
+    try:
+        plan = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise InputError(f"not valid JSON: {exc.msg} (column {exc.colno})", file=str(p), line=exc.lineno) from None
+    if not isinstance(plan, dict) or plan.get("format") != FORMAT:
+        raise InputError(f"not a weed-mission plan (expected \"format\": \"{FORMAT}\")", file=str(p))
+    if plan.get("version") != VERSION:
+        raise InputError(f"unsupported plan version {plan.get('version')!r} (this tool reads {VERSION})", file=str(p), column="version")
+    for key in ("origin", "robot", "weeds", "path", "waypoints", "field", "start"):
+        if key not in plan:
+            raise InputError("missing required field", file=str(p), column=key)
+    return plan
+
+
+def plan_origin(plan: dict[str, Any]) -> Origin:
+    o = plan["origin"]
+    return Origin(float(o["lat"]), float(o["lon"]), float(o.get("alt", 0.0)))
+
+
+def plan_path(plan: dict[str, Any]) -> Path:
+    """The sampled path of a plan. Curvature is re-derived from the geometry, never stored."""
+    from planner.geometry import discrete_curvature
+
+    poses = np.asarray(plan["path"]["poses"], dtype=float).reshape(-1, 3)
+    curvature = np.zeros(len(poses))
+    if len(poses) >= 2:
+        k = discrete_curvature(poses)
+        curvature[: len(k)] = k
+        curvature[len(k):] = k[-1] if len(k) else 0.0
+    return Path(poses=poses, curvature=curvature)
+
+
+def plan_problem(plan: dict[str, Any]) -> tuple[Problem, list]:
+    """Rebuild the Problem (and the listed unreachable weeds) a plan was made for."""
+    from mission.config import params_from_dict
+    from planner.params import PlanParams
+    from planner.problem import make_problem
+    from planner.types import Unreachable
+
+    params: PlanParams = params_from_dict(plan["robot"])
+    weeds = plan["weeds"]
+    ids = [w["id"] for w in weeds]
+    xy = np.array([[w["x"], w["y"]] for w in weeds], dtype=float).reshape(-1, 2)
+    sigma = np.array([w.get("sigma", 0.0) for w in weeds], dtype=float)
+    field = Polygon(plan["field"]["enu"])
+    obstacles = None
+    if plan.get("obstacles"):
+        from shapely.ops import unary_union
+
+        obstacles = unary_union([Polygon(o["enu"], o.get("holes_enu", [])) for o in plan["obstacles"]])
+    s = plan["start"]
+    problem = make_problem(ids, xy, sigma, field, Pose(s["x"], s["y"], s["yaw"]), params.robot, obstacles)
+    index = {w: i for i, w in enumerate(ids)}
+    unreachable = [
+        Unreachable(weed_index=index[u["id"]], weed_id=u["id"], reason=u["reason"], detail=u.get("detail", ""))
+        for u in plan.get("unreachable", [])
+        if u["id"] in index
+    ]
+    # The plan's own list is what the validator must judge, so the problem carries it.
+    return replace(problem, unreachable=tuple(unreachable)), unreachable
+
+
+__all__ = [
+    "build_plan",
+    "dumps_plan",
+    "write_plan",
+    "load_plan",
+    "plan_origin",
+    "plan_path",
+    "plan_problem",
+]

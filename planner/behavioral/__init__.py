@@ -1,0 +1,12 @@
+"""Behavioral coverage planner (thesis chapter "Methodology" §2, Algorithms 1-5).
+
+Modules, one job each: :mod:`config` (parameters in loop-ready form), :mod:`cone` (vision cone
+and next-point score), :mod:`intermediate` (points taken along a segment), :mod:`rollout`
+(straight lines over the sampled orientations), :mod:`turns` (turn annulus and turn headings),
+:mod:`behaviors` (one step of behavior 1 or 2), :mod:`autoshift` (Algorithm 5),
+:mod:`algorithm` (Algorithm 1's loop) and :mod:`planner` (``plan``: targets to path).
+"""
+
+from planner.behavioral.planner import plan
+
+__all__ = ["plan"]

@@ -1,0 +1,225 @@
+"""Geometry of sampled paths, computed from the samples alone (never from planner claims).
+
+These helpers back :mod:`planner.metrics` and :mod:`planner.validate`, which judge every
+planner by the same rules, so they take only sample positions and derive everything else.
+All functions are vectorised over samples; see ``docs/metrics.md`` for the estimators.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+# Pieces shorter than this have no meaningful direction (duplicated samples).
+DEGENERATE_M = 1e-9
+
+
+def wrap_angle(a: np.ndarray | float) -> np.ndarray:
+    """Wrap angles to [-pi, pi)."""
+    return (np.asarray(a, dtype=float) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def segment_lengths(xy: np.ndarray) -> np.ndarray:
+    """Length of each piece between consecutive samples: (M, 2) -> (M-1,)."""
+    xy = np.asarray(xy, dtype=float)
+    if len(xy) < 2:
+        return np.zeros(0)
+    d = np.diff(xy[:, :2], axis=0)
+    return np.hypot(d[:, 0], d[:, 1])
+
+
+def chord_headings(xy: np.ndarray) -> np.ndarray:
+    """Direction of each piece (M-1,), radians CCW from east; NaN for degenerate pieces."""
+    xy = np.asarray(xy, dtype=float)
+    if len(xy) < 2:
+        return np.zeros(0)
+    d = np.diff(xy[:, :2], axis=0)
+    th = np.arctan2(d[:, 1], d[:, 0])
+    th[np.hypot(d[:, 0], d[:, 1]) <= DEGENERATE_M] = np.nan
+    return th
+
+
+def turning_angles(poses: np.ndarray) -> np.ndarray:
+    """Signed turn of the chord direction at every sample (M,); 0 at the two ends.
+
+    Duplicated samples (pieces shorter than DEGENERATE_M) are skipped and repeat the value of
+    the sample they duplicate, so a duplicate neither hides nor invents a bend.
+    """
+    return _per_sample(poses, curvature=False)
+
+
+def vertex_curvature(poses: np.ndarray) -> np.ndarray:
+    """Signed curvature at every sample (M,), from the turn of the chords meeting there.
+
+    kappa_j = wrap(theta_j - theta_{j-1}) / ((h_{j-1} + h_j) / 2), where theta are chord
+    directions and h chord lengths. For samples anywhere on a circle of radius R this is
+    (alpha1 + alpha2) / (2 R (sin(alpha1/2) + sin(alpha2/2))), alpha = angle a chord subtends:
+    never below 1/R and above it by a relative (h/R)^2/24 (2.6e-5 at h = 0.05 m, R = 2 m),
+    even for uneven spacing. A conservative estimate; a kink shows as a large value.
+    The two end samples read 0; duplicates repeat the sample they duplicate.
+    """
+    return _per_sample(poses, curvature=True)
+
+
+def _per_sample(poses: np.ndarray, *, curvature: bool) -> np.ndarray:
+    xy = np.asarray(poses, dtype=float)[:, :2]
+    m = len(xy)
+    out = np.zeros(m)
+    if m < 3:
+        return out
+    h = segment_lengths(xy)
+    keep = np.concatenate(([True], h > DEGENERATE_M))  # sample 0 + every sample that moved
+    idx = np.flatnonzero(keep)
+    if len(idx) < 3:
+        return out
+    d = np.diff(xy[idx], axis=0)
+    hr = np.hypot(d[:, 0], d[:, 1])
+    turn = wrap_angle(np.diff(np.arctan2(d[:, 1], d[:, 0])))
+    vals = np.zeros(len(idx))
+    vals[1:-1] = turn / (0.5 * (hr[:-1] + hr[1:])) if curvature else turn
+    # Each sample takes the value of the last kept sample at or before it.
+    out[:] = vals[np.searchsorted(idx, np.arange(m), side="right") - 1]
+    return out
+
+
+def discrete_curvature(poses: np.ndarray) -> np.ndarray:
+    """Signed curvature of each piece (M-1,), from the geometry only.
+
+    A piece is as curved as the *less* curved of its two end samples (see
+    :func:`vertex_curvature`), and 0 if they bend opposite ways. So the straight piece next
+    to an arc, whose far end does not bend, reads 0, and an arc piece reads 1/R: piece
+    classification (straight/curved) is off by at most one piece per transition. The first
+    and last pieces use their one interior end. A lone kink does not make its pieces curved
+    (it is no drivable turn; :mod:`planner.validate` reports it). Degenerate pieces read 0.
+    """
+    xy = np.asarray(poses, dtype=float)[:, :2]
+    m = len(xy)
+    if m < 2:
+        return np.zeros(0)
+    if m == 2:
+        return np.zeros(1)
+    kv = vertex_curvature(xy)
+    a = kv[:-1].copy()
+    b = kv[1:].copy()
+    a[0] = b[0]  # first piece: only its far end is interior
+    b[-1] = a[-1]  # last piece: only its near end is interior
+    h = segment_lengths(xy)
+    same = np.sign(a) == np.sign(b)
+    k = np.where(same, np.sign(a) * np.minimum(np.abs(a), np.abs(b)), 0.0)
+    k[h <= DEGENERATE_M] = 0.0
+    return k
+
+
+# --------------------------------------------------------------------------------------
+# Point-to-polyline distance
+
+
+def _point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Exact distance of points p to segments [a, b] (broadcasting over leading axes)."""
+    ab = b - a
+    ap = p - a
+    den = np.einsum("...i,...i->...", ab, ab)
+    t = np.einsum("...i,...i->...", ap, ab) / np.where(den > 0, den, 1.0)
+    t = np.clip(np.where(den > 0, t, 0.0), 0.0, 1.0)
+    q = a + t[..., None] * ab
+    d = p - q
+    return np.hypot(d[..., 0], d[..., 1])
+
+
+class SegmentIndex:
+    """A k-d tree over many segments for exact nearest-segment distances.
+
+    Each segment is cut into sub-pieces of length <= ell whose centres go into the tree.
+    Any point q of a sub-piece with centre c satisfies |p - q| >= |p - c| - ell/2, which
+    turns nearest-centre queries into exact bounds; cutting long segments keeps those
+    bounds tight even where the nearest sample is far from the nearest segment point.
+    """
+
+    def __init__(self, a: np.ndarray, b: np.ndarray) -> None:
+        self.a = np.asarray(a, dtype=float).reshape(-1, 2)
+        self.b = np.asarray(b, dtype=float).reshape(-1, 2)
+        length = np.hypot(*(self.b - self.a).T)
+        pos = length[length > 0]
+        total = float(length.sum())
+        # Sub-piece length: the typical segment, but never so short that there are > 5M pieces.
+        ell = max(float(np.median(pos)) if len(pos) else 1.0, total / (4.0 * max(len(length), 1)))
+        n_sub = np.maximum(np.ceil(length / max(ell, 1e-12)).astype(np.int64), 1)
+        self.parent = np.repeat(np.arange(len(length)), n_sub)
+        first = np.cumsum(n_sub) - n_sub
+        frac = (np.arange(len(self.parent)) - first[self.parent] + 0.5) / n_sub[self.parent]
+        centres = self.a[self.parent] + frac[:, None] * (self.b - self.a)[self.parent]
+        self.half = float(np.max(length / n_sub)) / 2.0 if len(length) else 0.0
+        self.n = len(centres)
+        self.tree = cKDTree(centres) if self.n else None
+
+    def _exact(self, points: np.ndarray, seg: np.ndarray) -> np.ndarray:
+        return _point_segment_distance(points[:, None, :], self.a[seg], self.b[seg]).min(axis=1)
+
+    def bounds(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Cheap (lower, upper) bounds on each point's distance, from the nearest centre."""
+        points = np.asarray(points, dtype=float).reshape(-1, 2)
+        if self.tree is None or len(points) == 0:
+            return np.full(len(points), np.inf), np.full(len(points), np.inf)
+        dc, ic = self.tree.query(points, k=1)
+        upper = self._exact(points, self.parent[ic][:, None])
+        return np.maximum(dc - self.half, 0.0), upper
+
+    def distance(self, points: np.ndarray, *, k0: int = 8, k_max: int = 512) -> np.ndarray:
+        """Exact distance of each point to the nearest segment.
+
+        The k nearest centres give a candidate d (exact distance to their parents); every
+        unseen sub-piece is at least (k-th centre distance - ell/2) away, so once that bound
+        reaches d the answer is exact. Unsettled points retry with 4x k, then take every
+        sub-piece within d + ell/2 of them (a ball query).
+        """
+        points = np.asarray(points, dtype=float).reshape(-1, 2)
+        n = len(points)
+        if self.tree is None or n == 0:
+            return np.full(n, np.inf)
+        out = np.full(n, np.inf)
+        best = np.full(n, np.inf)
+        todo = np.arange(n)
+        k = k0
+        while len(todo) and k <= k_max:
+            kk = min(k, self.n)
+            dc, ic = self.tree.query(points[todo], k=kk)
+            dc = dc.reshape(len(todo), kk)
+            d = self._exact(points[todo], self.parent[ic.reshape(len(todo), kk)])
+            best[todo] = d
+            done = (kk == self.n) | (dc[:, -1] - self.half >= d)
+            out[todo[done]] = d[done]
+            todo = todo[~done]
+            k *= 4
+        if len(todo):
+            balls = self.tree.query_ball_point(points[todo], best[todo] + self.half)
+            counts = np.array([len(c) for c in balls])
+            out[todo] = best[todo]
+            has = counts > 0  # always, bar floating-point ties: best + ell/2 >= nearest centre
+            if has.any():
+                seg = self.parent[np.concatenate([np.asarray(c, dtype=np.int64) for c in balls])]
+                owner = np.repeat(np.arange(len(todo)), counts)
+                d = _point_segment_distance(points[todo][owner], self.a[seg], self.b[seg])
+                first = (np.cumsum(counts) - counts)[has]
+                sel = todo[has]
+                out[sel] = np.minimum(out[sel], np.minimum.reduceat(d, first))
+        return out
+
+
+def distance_to_segments(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Exact distance of each point to the nearest of the segments [a_j, b_j]."""
+    return SegmentIndex(a, b).distance(points)
+
+
+def distance_to_polyline(points: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """Exact distance of each point (N, 2) to the polyline through xy (M, 2) -> (N,).
+
+    A single-sample polyline is a point; an empty one is infinitely far.
+    """
+    xy = np.asarray(xy, dtype=float)
+    points = np.asarray(points, dtype=float).reshape(-1, 2)
+    if len(xy) == 0:
+        return np.full(len(points), np.inf)
+    xy = xy[:, :2]
+    if len(xy) == 1:
+        return np.hypot(*(points - xy[0]).T)
+    return distance_to_segments(points, xy[:-1], xy[1:])

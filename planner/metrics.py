@@ -1,0 +1,143 @@
+"""Plan metrics, measured on the sampled path: the same ruler for every planner.
+
+Everything is computed from ``path.poses`` positions (never ``path.curvature`` or planner
+claims). Definitions and the thesis cost model are documented in ``docs/metrics.md``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from planner.geometry import (
+    DEGENERATE_M,
+    discrete_curvature,
+    distance_to_polyline,
+    segment_lengths,
+    turning_angles,
+)
+from planner.params import RobotParams
+from planner.types import Path, Problem
+
+CURVED_FRACTION = 0.05  # a piece is curved when |kappa| > CURVED_FRACTION / R
+TURN_MIN_DEG = 15.0  # a curved run is a turn when it changes heading by at least this
+COVER_EPS_M = 1e-6  # slack on r_i for floating-point ties
+
+
+@dataclass(frozen=True)
+class Metrics:
+    route_length_m: float
+    straight_length_m: float
+    curved_length_m: float
+    turns: int
+    field_time_s: float
+    energy: float  # straight-metre equivalents: straight + curved_energy_factor * curved
+    energy_thesis: float  # thesis: route + (curved_energy_factor - 1) * turn curve * turns
+    field_time_thesis_s: float
+    coverage: float  # fraction of reachable weeds within r_i of the path
+    weeds: int
+    targets: int
+    unreachable: int
+    compute_time_s: float
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def _dedup(xy: np.ndarray) -> np.ndarray:
+    """Drop duplicated samples so that zero-length pieces neither split nor join runs."""
+    if len(xy) < 2:
+        return xy
+    keep = np.concatenate(([True], segment_lengths(xy) > DEGENERATE_M))
+    return xy[keep]
+
+
+def curved_runs(xy: np.ndarray, turning_radius_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Maximal runs of curved pieces bending the same way, and each run's heading change.
+
+    Returns ``(runs, dtheta)``: runs is (K, 2) of [first, last] piece index (inclusive) in
+    the deduplicated polyline, dtheta (K,) the signed heading change of each run. A run's
+    heading change sums the chord turns at its interior samples and at its two end samples;
+    an end sample shared with an opposite-bending run counts half to each. For an arc between
+    two straights this is exactly the heading change between those straights.
+    """
+    xy = _dedup(np.asarray(xy, dtype=float)[:, :2])
+    if len(xy) < 3:
+        return np.zeros((0, 2), dtype=int), np.zeros(0)
+    kappa = discrete_curvature(xy)
+    sign = np.where(np.abs(kappa) > CURVED_FRACTION / turning_radius_m, np.sign(kappa), 0.0)
+    # Run boundaries: where the (curved-and-signed) state changes.
+    change = np.flatnonzero(np.diff(sign) != 0) + 1
+    starts = np.concatenate(([0], change))
+    ends = np.concatenate((change - 1, [len(sign) - 1]))
+    curved = sign[starts] != 0
+    starts, ends = starts[curved], ends[curved]
+    if len(starts) == 0:
+        return np.zeros((0, 2), dtype=int), np.zeros(0)
+    turn = turning_angles(xy)  # per sample; piece i spans samples i and i+1
+    csum = np.concatenate(([0.0], np.cumsum(turn)))
+    interior = csum[ends + 1] - csum[starts + 1]  # samples starts+1 .. ends
+    n = len(sign)
+    before = np.where(starts > 0, sign[np.maximum(starts - 1, 0)], 0.0)
+    after = np.where(ends < n - 1, sign[np.minimum(ends + 1, n - 1)], 0.0)
+    w_start = np.where(before != 0, 0.5, 1.0)
+    w_end = np.where(after != 0, 0.5, 1.0)
+    dtheta = interior + w_start * turn[starts] + w_end * turn[ends + 1]
+    return np.stack([starts, ends], axis=1), dtheta
+
+
+def covered_mask(path_xy: np.ndarray, problem: Problem) -> np.ndarray:
+    """Weeds (all of them) whose distance to the path polyline is within r_i."""
+    if len(problem.weeds) == 0:
+        return np.zeros(0, dtype=bool)
+    d = distance_to_polyline(problem.weeds.xy, path_xy)
+    return d <= problem.weeds.radius + COVER_EPS_M
+
+
+def compute_metrics(
+    path: Path,
+    problem: Problem,
+    robot: RobotParams,
+    *,
+    n_targets: int,
+    n_unreachable: int,
+    compute_time_s: float,
+) -> Metrics:
+    """Measure a path. Curvature, turns and coverage come from the samples alone."""
+    xy = _dedup(np.asarray(path.poses, dtype=float)[:, :2])
+    h = segment_lengths(xy)
+    route = float(h.sum())
+    R = robot.turning_radius_m
+    if len(xy) >= 3:
+        kappa = discrete_curvature(xy)
+        curved = float(h[np.abs(kappa) > CURVED_FRACTION / R].sum())
+        _, dtheta = curved_runs(xy, R)
+        turns = int(np.sum(np.abs(dtheta) >= np.radians(TURN_MIN_DEG) - 1e-12))
+    else:
+        curved, turns = 0.0, 0
+    straight = route - curved
+
+    reach = problem.reachable_mask
+    if reach.any():
+        coverage = float(covered_mask(xy, problem)[reach].mean())
+    else:
+        coverage = 1.0
+
+    vs, vc = robot.v_straight_mps, robot.v_curved_mps
+    turn_curve = robot.thesis_turn_curve_m * turns
+    return Metrics(
+        route_length_m=route,
+        straight_length_m=straight,
+        curved_length_m=curved,
+        turns=turns,
+        field_time_s=straight / vs + curved / vc,
+        energy=straight + robot.curved_energy_factor * curved,
+        energy_thesis=route + (robot.curved_energy_factor - 1.0) * turn_curve,
+        field_time_thesis_s=route / vs + (1.0 / vc - 1.0 / vs) * turn_curve,
+        coverage=coverage,
+        weeds=len(problem.weeds),
+        targets=int(n_targets),
+        unreachable=int(n_unreachable),
+        compute_time_s=float(compute_time_s),
+    )

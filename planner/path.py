@@ -1,0 +1,74 @@
+"""Turning ordered poses into one sampled, drivable :class:`~planner.types.Path`."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from planner import dubins
+from planner.types import Path
+
+
+def path_through(poses: np.ndarray, radius: float, step: float = 0.05) -> Path:
+    """Dubins-join consecutive poses into one continuous path sampled every <= ``step`` m.
+
+    All N-1 joins are solved by a single vectorised :func:`planner.dubins.shortest` call and
+    sampled in one pass; each joint pose appears once (the sample that starts the next join),
+    so the result has no duplicated samples. Identical consecutive poses contribute nothing.
+    A single pose gives a one-sample path.
+    """
+    poses = np.asarray(poses, dtype=float)
+    if poses.ndim != 2 or poses.shape[1] != 3 or len(poses) == 0:
+        raise ValueError(f"poses must be a non-empty (N, 3) array, got shape {poses.shape}")
+    if len(poses) == 1:
+        single = poses.copy()
+        single[:, 2] = dubins.wrap_angle(single[:, 2])
+        return Path(poses=single, curvature=np.zeros(1))
+    sol = dubins.shortest(poses[:-1], poses[1:], radius)
+    samples, curvature, _ = dubins.sample_many(poses[:-1], sol.word, sol.segments, radius, step)
+    return Path(poses=samples, curvature=curvature)
+
+
+def concat(paths: Sequence[Path], *, tol: float = 1e-6) -> Path:
+    """Join paths end to start into one path, keeping a single sample at each joint.
+
+    At a joint the *next* path's first sample is kept (its curvature is that of the piece
+    that follows; the previous path's last entry only repeats its predecessor). Empty paths
+    are skipped. Raises ``ValueError`` if a path does not start within ``tol`` m of where the
+    previous one ends: silently bridging a gap would hide a planning bug.
+    """
+    parts = [p for p in paths if len(p.poses) > 0]
+    if not parts:
+        raise ValueError("concat needs at least one non-empty path")
+    poses: list[np.ndarray] = []
+    curvature: list[np.ndarray] = []
+    for i, p in enumerate(parts):
+        if i + 1 < len(parts):
+            gap = float(np.hypot(*(parts[i + 1].poses[0, :2] - p.poses[-1, :2])))
+            if gap > tol:
+                raise ValueError(f"path {i + 1} starts {gap:.3g} m from the end of path {i}")
+            poses.append(p.poses[:-1])
+            curvature.append(p.curvature[:-1])
+        else:
+            poses.append(p.poses)
+            curvature.append(p.curvature)
+    return Path(poses=np.concatenate(poses), curvature=np.concatenate(curvature))
+
+
+def path_length(path: Path) -> float:
+    """Arc length of a sampled path, metres.
+
+    Unlike :attr:`Path.length` (sum of chords) this is exact for pieces that are circular
+    arcs: a chord c at curvature k spans the arc ``2 asin(c |k| / 2) / |k|``. Straight pieces
+    (k == 0) count their chord.
+    """
+    if len(path.poses) < 2:
+        return 0.0
+    chord = np.hypot(*np.diff(path.poses[:, :2], axis=0).T)
+    k = np.abs(np.asarray(path.curvature[:-1], dtype=float))
+    safe_k = np.where(k > 0.0, k, 1.0)
+    arc = np.where(
+        k > 0.0, 2.0 * np.arcsin(np.clip(0.5 * chord * safe_k, 0.0, 1.0)) / safe_k, chord
+    )
+    return float(arc.sum())

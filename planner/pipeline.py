@@ -1,0 +1,56 @@
+"""One planning run: planner -> coverage repair -> metrics -> independent validation.
+
+Every planner goes through this, so every plan is repaired, measured and judged the same way.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, replace
+
+from planner.metrics import Metrics, compute_metrics
+from planner.params import PlanParams
+from planner.registry import get_planner
+from planner.repair import repair_coverage
+from planner.types import PlanResult, Problem
+from planner.validate import ValidationReport, validate
+from planner.waypoints import Waypoint, waypoints_from_path
+
+
+@dataclass(frozen=True)
+class PlanOutcome:
+    result: PlanResult
+    metrics: Metrics
+    validation: ValidationReport
+    waypoints: list[Waypoint]
+
+
+def run_planner(problem: Problem, params: PlanParams, planner: str = "behavioral") -> PlanOutcome:
+    """Plan, patch any coverage gap the smoothing left, then measure and validate.
+
+    ``compute_time_s`` covers planning and repair; validation is the judge, not the work.
+    """
+    plan_fn = get_planner(planner)
+    t0 = time.perf_counter()
+    raw = plan_fn(problem, params)
+    route, path, repaired, added = repair_coverage(raw.route, raw.path, problem, raw.targets, params)
+    compute_time = time.perf_counter() - t0
+    result = replace(
+        raw,
+        route=route,
+        path=path,
+        compute_time_s=compute_time,
+        repaired_weeds=list(repaired),
+        repair_length_m=float(added),
+    )
+    metrics = compute_metrics(
+        path,
+        problem,
+        params.robot,
+        n_targets=len(result.targets),
+        n_unreachable=len(result.unreachable),
+        compute_time_s=compute_time,
+    )
+    report = validate(path, problem, params, result.unreachable)
+    waypoints = waypoints_from_path(path, params.robot)
+    return PlanOutcome(result=result, metrics=metrics, validation=report, waypoints=waypoints)

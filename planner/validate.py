@@ -1,0 +1,329 @@
+"""Independent validator: is a sampled path drivable, safe, inside the field and complete?
+
+It judges only the sampled geometry (``path.poses``) against the problem, so it can check
+any planner, including the ones that claim too much. Each check and its tolerance is
+documented in ``docs/metrics.md``. Sample-level findings are merged into runs of
+consecutive samples, so one excursion is one violation however many samples it has.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+from shapely.geometry.base import BaseGeometry
+
+from planner.geometry import (
+    DEGENERATE_M,
+    SegmentIndex,
+    chord_headings,
+    distance_to_polyline,
+    segment_lengths,
+    vertex_curvature,
+    wrap_angle,
+)
+from planner.params import PlanParams
+from planner.types import Path, Problem, Unreachable
+
+CURVATURE_TOL = 0.01  # relative slack on 1/R for the discrete estimate
+HEADING_TOL_RAD = 0.02  # absolute slack on yaw vs chord, on top of the h/R a curve allows
+COVER_EPS_M = 1e-6  # slack on r_i for floating-point ties
+FIELD_EPS_M = 1e-6  # samples may sit this far outside the field polygon
+SPACING_EPS_M = 1e-9  # floating-point slack on max_spacing_m
+GAP_FACTOR = 5.0  # a piece longer than GAP_FACTOR * max_spacing is a jump ("gap")
+KINDS = (
+    "gap",
+    "spacing",
+    "curvature",
+    "heading",
+    "uncovered",
+    "clearance",
+    "outside_field",
+    "bad_unreachable",
+)
+
+
+@dataclass(frozen=True)
+class Violation:
+    kind: str  # one of KINDS
+    index: int  # sample index (first of the run) or weed index
+    detail: str
+
+
+@dataclass
+class ValidationReport:
+    violations: list[Violation]
+    uncovered: list[int]  # weed indices neither covered nor justifiably unreachable
+    min_clearance_m: float | None  # path to the raw obstacles; None without obstacles
+    max_curvature: float  # max |discrete curvature| over the samples, 1/m
+    max_spacing_m: float  # longest piece between consecutive samples
+
+    @property
+    def ok(self) -> bool:
+        return not self.violations
+
+    def counts(self) -> dict[str, int]:
+        return dict(Counter(v.kind for v in self.violations))
+
+    def summary(self, examples: int = 3) -> str:
+        """Short human text: the headline numbers, counts per kind, a few examples."""
+        clr = "-" if self.min_clearance_m is None else f"{self.min_clearance_m:.3f} m"
+        head = (
+            f"max spacing {self.max_spacing_m:.3f} m, max curvature {self.max_curvature:.4f} 1/m, "
+            f"min clearance {clr}"
+        )
+        if self.ok:
+            return f"valid: {head}"
+        counts = self.counts()
+        lines = [
+            f"INVALID ({len(self.violations)} violations: "
+            + ", ".join(f"{k} {counts[k]}" for k in KINDS if k in counts)
+            + f"); {head}"
+        ]
+        for kind in KINDS:
+            shown = [v for v in self.violations if v.kind == kind][:examples]
+            lines += [f"  {v.kind} @{v.index}: {v.detail}" for v in shown]
+        return "\n".join(lines)
+
+
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """[first, last] index of each run of True in a boolean array."""
+    if not mask.any():
+        return []
+    m = np.concatenate(([False], mask, [False])).astype(np.int8)
+    d = np.diff(m)
+    return list(
+        zip(np.flatnonzero(d == 1).tolist(), (np.flatnonzero(d == -1) - 1).tolist(), strict=True)
+    )
+
+
+def _sample_violations(kind: str, mask: np.ndarray, describe) -> list[Violation]:
+    return [Violation(kind, s, describe(s, e)) for s, e in _runs(mask)]
+
+
+def _span(s: int, e: int) -> str:
+    return f"sample {s}" if s == e else f"samples {s}..{e}"
+
+
+def _segments(geom: BaseGeometry) -> tuple[np.ndarray, np.ndarray]:
+    """Boundary segments of any geometry (points become zero-length segments)."""
+    a, b = [], []
+    for part in shapely.get_parts(geom):
+        if isinstance(part, shapely.Polygon):
+            rings = [part.exterior, *part.interiors]
+        else:
+            rings = [part]
+        for ring in rings:
+            c = shapely.get_coordinates(ring)
+            if len(c) == 0:
+                continue
+            if len(c) == 1:
+                c = np.vstack([c, c])
+            a.append(c[:-1])
+            b.append(c[1:])
+    if not a:
+        return np.zeros((0, 2)), np.zeros((0, 2))
+    return np.vstack(a), np.vstack(b)
+
+
+def _min_clearance(xy: np.ndarray, raw: BaseGeometry) -> float:
+    """Exact minimum distance from the path polyline to the raw obstacles (0 if it touches).
+
+    Two segments that do not cross are nearest at an endpoint of one of them, so the minimum
+    is over path samples to obstacle edges and obstacle vertices to path pieces. Cheap
+    nearest-centre bounds pick the few samples that can hold the minimum.
+    """
+    if raw.is_empty or len(xy) == 0:
+        return float("inf")
+    shapely.prepare(raw)
+    if shapely.intersects_xy(raw, xy[:, 0], xy[:, 1]).any():
+        return 0.0
+    a, b = _segments(raw)
+    index = SegmentIndex(a, b)
+    lower, upper = index.bounds(xy)
+    cand = np.flatnonzero(lower <= upper.min())
+    best = float(index.distance(xy[cand]).min())
+    if len(xy) >= 2:
+        verts = np.unique(np.vstack([a, b]), axis=0)
+        best = min(best, float(distance_to_polyline(verts, xy).min()))
+        # A piece can cross an edge only if one of its ends is within its length of it.
+        h = segment_lengths(xy)
+        near = np.flatnonzero(np.minimum(lower[:-1], lower[1:]) <= h)
+        if len(near):
+            pieces = shapely.linestrings(np.stack([xy[near], xy[near + 1]], axis=1))
+            if shapely.intersects(raw, pieces).any():
+                return 0.0
+    return best
+
+
+def _check_unreachable(
+    unreachable: Sequence[Unreachable],
+    problem: Problem,
+    grown: BaseGeometry | None,
+) -> list[Violation]:
+    """Each listed weed must be unreachable for the stated reason (see docs/metrics.md)."""
+    weeds = problem.weeds
+    out: list[Violation] = []
+    if not unreachable:
+        return out
+    free = problem.field if grown is None else problem.field.difference(grown)
+    for u in unreachable:
+        i = u.weed_index
+        if not 0 <= i < len(weeds):
+            out.append(Violation("bad_unreachable", i, f"weed index {i} out of range"))
+            continue
+        if u.weed_id != weeds.ids[i]:
+            out.append(
+                Violation("bad_unreachable", i, f"id {u.weed_id!r} != weed {i} id {weeds.ids[i]!r}")
+            )
+            continue
+        r = float(weeds.radius[i])
+        p = shapely.Point(weeds.xy[i])
+        why = None
+        if u.reason == "uncertainty":
+            if r > 0:
+                why = f"r_i = {r:.3f} m > 0"
+        elif u.reason in ("inside_obstacle", "outside_field"):
+            d_free = float("inf") if free.is_empty else float(free.distance(p))
+            if d_free <= r + COVER_EPS_M:
+                why = f"free field within r_i ({d_free:.3f} m <= {r:.3f} m)"
+            elif u.reason == "inside_obstacle" and (grown is None or grown.distance(p) >= r):
+                why = "r_i-disk does not reach any grown obstacle"
+            elif u.reason == "outside_field" and (
+                problem.field.contains(p) and problem.field.boundary.distance(p) >= r
+            ):
+                why = "r_i-disk lies inside the field"
+        else:
+            why = f"unknown reason {u.reason!r}"
+        if why is not None:
+            out.append(Violation("bad_unreachable", i, f"weed {weeds.ids[i]} ({u.reason}): {why}"))
+    return out
+
+
+def validate(
+    path: Path,
+    problem: Problem,
+    params: PlanParams,
+    unreachable: Sequence[Unreachable],
+    *,
+    max_spacing_m: float = 0.10,
+) -> ValidationReport:
+    """Check a sampled path: continuity, curvature, heading, coverage, clearance, field."""
+    poses = np.asarray(path.poses, dtype=float).reshape(-1, 3)
+    R = params.robot.turning_radius_m
+    v: list[Violation] = []
+    m = len(poses)
+
+    bad = ~np.isfinite(poses).all(axis=1)
+    if m == 0 or bad.any():
+        if m == 0:
+            v.append(Violation("gap", 0, "empty path"))
+        v += _sample_violations("gap", bad, lambda s, e: f"{_span(s, e)}: non-finite pose")
+        return ValidationReport(v, [], None, float("nan"), float("nan"))
+
+    xy = poses[:, :2]
+    yaw = poses[:, 2]
+    h = segment_lengths(xy)
+    max_spacing = float(h.max()) if len(h) else 0.0
+
+    # Start: the path begins where the robot is, facing the way it faces.
+    st = problem.start
+    d0 = float(np.hypot(xy[0, 0] - st.x, xy[0, 1] - st.y))
+    if d0 > max_spacing_m:
+        v.append(Violation("gap", 0, f"first sample {d0:.3f} m from the start pose"))
+    e0 = abs(float(wrap_angle(yaw[0] - st.yaw)))
+    if e0 > HEADING_TOL_RAD:
+        v.append(Violation("heading", 0, f"first yaw {np.degrees(e0):.2f} deg off the start yaw"))
+
+    # Continuity and spacing (piece i joins samples i and i+1).
+    gap = h > GAP_FACTOR * max_spacing_m
+    spacing = (h > max_spacing_m + SPACING_EPS_M) & ~gap
+    v += _sample_violations(
+        "gap", gap, lambda s, e: f"{_span(s, e)}: jump of {h[s : e + 1].max():.3f} m"
+    )
+    v += _sample_violations(
+        "spacing",
+        spacing,
+        lambda s, e: f"{_span(s, e)}: spacing {h[s : e + 1].max():.3f} m > {max_spacing_m:.3f} m",
+    )
+
+    # Curvature: the turn of the chords at each sample over the local arc length.
+    kv = vertex_curvature(xy)
+    max_curv = float(np.abs(kv).max()) if m else 0.0
+    limit = (1.0 + CURVATURE_TOL) / R
+    v += _sample_violations(
+        "curvature",
+        np.abs(kv) > limit,
+        lambda s, e: f"{_span(s, e)}: |kappa| {np.abs(kv[s : e + 1]).max():.4f} > {1 / R:.4f} 1/m",
+    )
+
+    # Heading: yaw along the chord; a curve of radius >= R allows h/R between the two.
+    if m >= 2:
+        th = chord_headings(xy)
+        ok_piece = h > DEGENERATE_M
+        tol = h / R + HEADING_TOL_RAD
+        err0 = np.abs(wrap_angle(yaw[:-1] - th))
+        err1 = np.abs(wrap_angle(yaw[1:] - th))
+        off = np.zeros(m, dtype=bool)
+        off[:-1] |= ok_piece & (err0 > tol)
+        off[1:] |= ok_piece & (err1 > tol)
+        err = np.zeros(m)
+        err[:-1] = np.where(ok_piece, err0, 0.0)
+        err[1:] = np.maximum(err[1:], np.where(ok_piece, err1, 0.0))
+        v += _sample_violations(
+            "heading",
+            off,
+            lambda s, e: (
+                f"{_span(s, e)}: yaw {np.degrees(err[s : e + 1].max()):.1f} deg off the motion"
+            ),
+        )
+
+    # Coverage of every reachable weed the plan does not list as unreachable.
+    weeds = problem.weeds
+    expected = problem.reachable_mask.copy()
+    for u in unreachable:
+        if 0 <= u.weed_index < len(weeds):
+            expected[u.weed_index] = False
+    uncovered: list[int] = []
+    if expected.any():
+        idx = np.flatnonzero(expected)
+        d = distance_to_polyline(weeds.xy[idx], xy)
+        miss = d > weeds.radius[idx] + COVER_EPS_M
+        for j, dist in zip(idx[miss].tolist(), d[miss].tolist(), strict=True):
+            uncovered.append(j)
+            v.append(
+                Violation(
+                    "uncovered",
+                    j,
+                    f"weed {weeds.ids[j]}: path {dist:.3f} m away > r_i {weeds.radius[j]:.3f} m",
+                )
+            )
+
+    # Clearance: no sample strictly inside the grown obstacles.
+    grown = None
+    min_clearance = None
+    if problem.obstacles is not None and not problem.obstacles.is_empty:
+        margin = params.obstacles.safe_margin_m
+        grown = problem.obstacles.buffer(margin)
+        shapely.prepare(grown)
+        inside = shapely.contains_xy(grown, xy[:, 0], xy[:, 1])
+        v += _sample_violations(
+            "clearance",
+            inside,
+            lambda s, e: f"{_span(s, e)}: inside the obstacles grown by {margin:.2f} m",
+        )
+        min_clearance = _min_clearance(xy, problem.obstacles)
+
+    # Field: every sample inside the operational area.
+    field = problem.field.buffer(FIELD_EPS_M)
+    shapely.prepare(field)
+    outside = ~shapely.intersects_xy(field, xy[:, 0], xy[:, 1])
+    v += _sample_violations(
+        "outside_field", outside, lambda s, e: f"{_span(s, e)}: outside the field"
+    )
+
+    v += _check_unreachable(unreachable, problem, grown)
+    return ValidationReport(v, uncovered, min_clearance, max_curv, max_spacing)

@@ -1,0 +1,138 @@
+"""`mission plan` / `mission validate` end to end on the bundled example, and their failure modes."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mission.cli import main as mission
+from mission.planfile import load_plan
+
+EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "pasture"
+
+
+@pytest.fixture(scope="module")
+def planned(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("plan")
+    code = mission([
+        "plan", str(EXAMPLE / "survey.csv"), "--field", str(EXAMPLE / "field.geojson"),
+        "-o", str(out / "plan.json"), "--plot", str(out / "plan.png"), "-q",
+    ])
+    assert code == 0
+    return out
+
+
+def test_plan_file_has_documented_fields(planned: Path) -> None:
+    plan = load_plan(planned / "plan.json")
+    for key in ("origin", "robot", "planner", "weeds", "unreachable", "path", "waypoints", "metrics",
+                "targets", "field", "start", "route"):
+        assert key in plan, key
+    assert plan["planner"] == "behavioral"
+    assert plan["robot"]["robot"]["turning_radius_m"] == 2.0
+    m = plan["metrics"]
+    for key in ("route_length_m", "curved_length_m", "straight_length_m", "turns", "field_time_s", "energy",
+                "coverage", "compute_time_s", "weeds", "targets", "unreachable", "energy_thesis",
+                "field_time_thesis_s", "behaviors", "repaired_weeds", "repair_length_m"):
+        assert key in m, key
+    assert m["coverage"] == 1.0
+    assert m["weeds"] == len(plan["weeds"])
+
+
+def test_plan_lists_the_uncertain_weed_unreachable_with_reason(planned: Path) -> None:
+    plan = load_plan(planned / "plan.json")
+    reasons = {u["id"]: u["reason"] for u in plan["unreachable"]}
+    # examples/make_example.py gives weed 8 sigma 0.2 m: r_i = 0.3 - 0.05 - 0.4 < 0
+    assert reasons.get("R008") == "uncertainty"
+    radius = {w["id"]: w["radius"] for w in plan["weeds"]}
+    assert all(radius[i] <= 0 for i in reasons if reasons[i] == "uncertainty")
+
+
+def test_path_samples_dense_and_waypoints_follow_path(planned: Path) -> None:
+    plan = load_plan(planned / "plan.json")
+    poses = np.asarray(plan["path"]["poses"])
+    steps = np.hypot(*np.diff(poses[:, :2], axis=0).T)
+    assert steps.max() <= 0.10 + 1e-9
+    wps = plan["waypoints"]
+    gaps = [math.hypot(b["x"] - a["x"], b["y"] - a["y"]) for a, b in zip(wps, wps[1:], strict=False)]
+    assert max(gaps) <= 10.0 + 1e-6
+    assert {w["speed_mps"] for w in wps} <= {0.8, 0.4}
+    assert [w["seq"] for w in wps] == list(range(len(wps)))
+
+
+def test_plot_is_a_png(planned: Path) -> None:
+    data = (planned / "plan.png").read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
+
+
+def test_validate_accepts_the_plan_and_rejects_a_tampered_one(planned: Path, tmp_path: Path, capsys) -> None:
+    assert mission(["validate", "--plan", str(planned / "plan.json")]) == 0
+    plan = json.loads((planned / "plan.json").read_text())
+    # Move one reachable weed 3 m away from everything: it is no longer covered.
+    listed = {u["id"] for u in plan["unreachable"]}
+    w = next(w for w in plan["weeds"] if w["id"] not in listed)
+    w["x"] += 3.0
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(plan))
+    capsys.readouterr()
+    assert mission(["validate", "--plan", str(bad)]) == 1
+    assert "uncovered" in capsys.readouterr().out
+
+
+def test_plan_is_deterministic(planned: Path, tmp_path: Path) -> None:
+    assert mission(["plan", str(EXAMPLE / "survey.csv"), "--field", str(EXAMPLE / "field.geojson"),
+                    "-o", str(tmp_path / "again.json"), "-q"]) == 0
+    a = load_plan(planned / "plan.json")
+    b = load_plan(tmp_path / "again.json")
+    assert a["path"]["poses"] == b["path"]["poses"]
+    assert a["waypoints"] == b["waypoints"]
+
+
+def test_bad_survey_exits_2_and_keeps_existing_plan(tmp_path: Path, capsys) -> None:
+    good = tmp_path / "plan.json"
+    good.write_text("precious")
+    bad = tmp_path / "survey.csv"
+    bad.write_text("id,lat,lon\n1,45.0,15.0\n2,north,15.0\n")
+    assert mission(["plan", str(bad), "-o", str(good)]) == 2
+    err = capsys.readouterr().err
+    assert "survey.csv" in err and "line 3" in err and "lat" in err
+    assert good.read_text() == "precious"
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".plan.json")] == []
+
+
+def test_unknown_parameter_is_a_usage_error(tmp_path: Path, capsys) -> None:
+    code = mission(["plan", str(EXAMPLE / "survey.csv"), "-o", str(tmp_path / "p.json"),
+                    "--set", "robot.turning_radius=3"])
+    assert code == 2
+    assert "turning_radius" in capsys.readouterr().err
+    assert not (tmp_path / "p.json").exists()
+
+
+def test_start_outside_field_is_a_usage_error(tmp_path: Path, capsys) -> None:
+    code = mission(["plan", str(EXAMPLE / "survey.csv"), "--field", str(EXAMPLE / "field.geojson"),
+                    "-o", str(tmp_path / "p.json"), "--start", "-50,-50,90"])
+    assert code == 2
+    assert "--start" in capsys.readouterr().err
+
+
+def test_validate_missing_plan_is_exit_2(tmp_path: Path) -> None:
+    cwd = os.getcwd()
+    try:
+        os.chdir(tmp_path)
+        assert mission(["validate"]) == 2
+    finally:
+        os.chdir(cwd)
+
+
+def test_explicit_start_and_other_planner(tmp_path: Path) -> None:
+    out = tmp_path / "g.json"
+    assert mission(["plan", str(EXAMPLE / "survey.csv"), "--field", str(EXAMPLE / "field.geojson"),
+                    "--planner", "graph", "--start", "30,3,90", "-o", str(out), "-q"]) == 0
+    plan = load_plan(out)
+    assert plan["planner"] == "graph"
+    assert plan["start"]["x"] == 30.0 and abs(plan["start"]["yaw"] - math.pi / 2) < 1e-12
+    assert plan["path"]["poses"][0][:2] == [30.0, 3.0]

@@ -1,0 +1,46 @@
+"""The package layering the guide fixes, checked on the source's import statements."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+
+FORBIDDEN = {
+    "planner": {"mission", "link", "replay"},  # the pure core
+    "link": {"planner", "mission", "replay"},  # speaks MAVLink/CAN, knows no planner
+    "replay": {"link", "mission"},  # reads logs, never live links
+}
+
+
+def imported_packages(path: Path) -> set[str]:
+    tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+    names: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names.update(alias.name.split(".")[0] for alias in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            names.add(node.module.split(".")[0])
+    return names
+
+
+@pytest.mark.parametrize("package", sorted(FORBIDDEN))
+def test_package_imports_respect_layering(package: str) -> None:
+    files = sorted((ROOT / package).rglob("*.py"))
+    assert files, f"{package}/ has no modules"
+    offenders = {
+        str(f.relative_to(ROOT)): sorted(imported_packages(f) & FORBIDDEN[package]) for f in files
+    }
+    offenders = {k: v for k, v in offenders.items() if v}
+    assert not offenders, f"layering broken: {offenders}"
+
+
+def test_planner_does_no_io() -> None:
+    """planner/ is pure: no file, socket or subprocess use."""
+    banned = {"socket", "subprocess", "pymavlink", "can", "mcap"}
+    for f in sorted((ROOT / "planner").rglob("*.py")):
+        assert not (imported_packages(f) & banned), f
+        assert "open(" not in f.read_text(encoding="utf-8").replace("_open(", ""), f

@@ -1,0 +1,202 @@
+"""planner.validate: every violation kind can fail and can pass, on hand-built cases."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from _paths import build_path
+from shapely.geometry import Polygon, box
+
+from planner.params import ObstacleParams, PlanParams, RobotParams
+from planner.problem import make_problem
+from planner.types import Path, Pose, Unreachable
+from planner.validate import validate
+
+PARAMS = PlanParams()
+FIELD = box(-10, -10, 40, 30)
+
+
+def _problem(xy=(), sigma=None, obstacles=None, field=FIELD, start=None):
+    start = Pose(0.0, 0.0, 0.0) if start is None else start
+    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+    ids = [f"w{i}" for i in range(len(xy))]
+    return make_problem(ids, xy, sigma, field, start, RobotParams(), obstacles)
+
+
+def _kinds(report):
+    return {v.kind for v in report.violations}
+
+
+def _check(path, problem, unreachable=(), params=PARAMS):
+    return validate(path, problem, params, list(unreachable))
+
+
+def test_good_path_is_valid():
+    p = build_path([("S", 10.0), ("L", np.pi), ("S", 5.0), ("R", 2.0)])
+    weeds = [p.poses[100, :2] + [0.0, 0.2], p.poses[180, :2], p.poses[-1, :2]]
+    r = _check(p, _problem(weeds))
+    assert r.ok, r.summary()
+    assert r.uncovered == []
+    assert r.min_clearance_m is None
+    assert r.max_curvature == pytest.approx(0.5, rel=1e-3)
+    assert r.max_spacing_m == pytest.approx(0.05, abs=1e-9)
+    assert r.summary().startswith("valid")
+
+
+def test_gap_and_spacing():
+    p = build_path([("S", 10.0)])
+    jump = Path(np.delete(p.poses, np.s_[50:80], axis=0), np.zeros(len(p.poses) - 30))
+    r = _check(jump, _problem())
+    assert _kinds(r) == {"gap"} and r.violations[0].index == 49
+    sparse = build_path([("S", 10.0)], step=0.2)
+    r = _check(sparse, _problem())
+    assert _kinds(r) == {"spacing"}
+    assert len(r.violations) == 1  # one run of consecutive pieces, not 50 violations
+    assert validate(sparse, _problem(), PARAMS, [], max_spacing_m=0.25).ok
+
+
+def test_path_must_start_at_the_start_pose():
+    p = build_path([("S", 10.0)], start=(1.0, 0.0, 0.0))
+    assert _kinds(_check(p, _problem())) == {"gap"}
+    p = build_path([("S", 10.0)], start=(0.0, 0.0, 0.3))
+    assert _kinds(_check(p, _problem())) == {"heading"}
+    assert _check(p, _problem(start=Pose(0.0, 0.0, 0.3))).ok
+
+
+@pytest.mark.parametrize(("radius", "ok"), [(2.0, True), (1.99, True), (1.96, False), (1.5, False)])
+def test_curvature_limit_with_one_percent_tolerance(radius, ok):
+    p = build_path([("S", 3.0), ("L", 3.0), ("S", 3.0)], radius=radius)
+    r = _check(p, _problem())
+    assert r.ok is ok, r.summary()
+    assert r.max_curvature == pytest.approx(1 / radius, rel=1e-3)
+    if not ok:
+        assert _kinds(r) == {"curvature"}
+
+
+def test_kink_is_a_curvature_and_heading_violation():
+    a = build_path([("S", 5.0)])
+    b = build_path([("S", 5.0)], start=(5.0, 0.0, np.pi / 2))
+    kink = Path(np.vstack([a.poses, b.poses[1:]]), np.zeros(len(a.poses) + len(b.poses) - 1))
+    r = _check(kink, _problem())
+    assert _kinds(r) == {"curvature", "heading"}
+    assert [v.index for v in r.violations if v.kind == "curvature"] == [100]
+
+
+def test_heading_must_follow_the_motion_and_wraps_around():
+    west = build_path([("S", 10.0)], start=(20.0, 0.0, np.pi))
+    poses = west.poses.copy()
+    poses[::2, 2] -= 2 * np.pi  # same heading, written as -pi
+    assert _check(Path(poses, west.curvature), _problem(start=Pose(20.0, 0.0, np.pi))).ok
+    backwards = west.poses.copy()
+    backwards[40:60, 2] += np.pi
+    r = _check(Path(backwards, west.curvature), _problem(start=Pose(20.0, 0.0, np.pi)))
+    assert _kinds(r) == {"heading"} and len(r.violations) == 1
+    assert r.violations[0].index == 40 and "samples 40..59" in r.violations[0].detail
+
+
+def test_uncovered_weeds_and_listed_unreachable():
+    p = build_path([("S", 10.0)])
+    prob = _problem([(3.0, 0.24), (6.0, 0.3), (8.0, 0.0)], sigma=[0.0, 0.0, 0.5])
+    r = _check(p, prob)
+    assert _kinds(r) == {"uncovered"} and r.uncovered == [1]  # w2 is r_i <= 0, pre-listed
+    # Listing w1 as unreachable without a valid reason moves the fault to bad_unreachable.
+    r = _check(p, prob, [Unreachable(1, "w1", "uncertainty")])
+    assert _kinds(r) == {"bad_unreachable"} and r.uncovered == []
+    # Listing the pre-decided one again is fine.
+    assert _kinds(_check(p, prob, [Unreachable(2, "w2", "uncertainty")])) == {"uncovered"}
+
+
+def test_clearance_against_grown_obstacles_and_min_clearance():
+    p = build_path([("S", 20.0)])
+    far = box(8.0, 3.0, 12.0, 5.0)  # 3 m from the path, margin 1.4 m
+    r = _check(p, _problem(obstacles=far))
+    assert r.ok and r.min_clearance_m == pytest.approx(3.0)
+    near = box(8.0, 1.0, 12.0, 5.0)  # 1 m: inside the grown obstacle
+    r = _check(p, _problem(obstacles=near))
+    assert _kinds(r) == {"clearance"} and len(r.violations) == 1
+    assert r.min_clearance_m == pytest.approx(1.0)
+    through = box(8.0, -1.0, 12.0, 5.0)
+    r = _check(p, _problem(obstacles=through))
+    assert r.min_clearance_m == 0.0
+    # A smaller margin makes the near obstacle legal.
+    small = PlanParams(obstacles=ObstacleParams(safe_margin_m=0.9))
+    assert _check(p, _problem(obstacles=near), params=small).ok
+
+
+def test_min_clearance_to_an_obstacle_corner_between_samples():
+    p = build_path([("S", 20.0)], step=0.1)  # samples at x = 10.0 and 10.1 ...
+    spike = Polygon([(10.05, 0.5), (9.0, 5.0), (11.1, 5.0)])  # ... a corner at x = 10.05
+    small = PlanParams(obstacles=ObstacleParams(safe_margin_m=0.2))
+    r = _check(p, _problem(obstacles=spike), params=small)
+    assert r.ok
+    assert r.min_clearance_m == pytest.approx(0.5, abs=1e-12)  # not the 0.5025 of the samples
+
+
+def test_outside_field():
+    p = build_path([("S", 45.0)])  # the field ends at x = 40
+    r = _check(p, _problem())
+    assert _kinds(r) == {"outside_field"}
+    assert r.violations[0].index == 801
+    assert _check(p, _problem(field=box(-10, -10, 45.0, 30))).ok  # boundary is inside
+
+
+def test_unreachable_justifications():
+    p = build_path([("S", 10.0)])
+    obstacle = box(20.0, 10.0, 30.0, 20.0)  # grown by 1.4 m
+    weeds = [
+        (25.0, 15.0),  # 0: deep inside the obstacle
+        (18.7, 15.0),  # 1: 0.1 m inside the grown obstacle, r_i 0.25 m: its disk reaches out
+        (60.0, 0.0),  # 2: far outside the field
+        (40.1, 0.0),  # 3: 0.1 m outside the field edge: its disk reaches inside
+        (5.0, 0.2),  # 4: on the path
+    ]
+    prob = _problem(weeds, obstacles=obstacle)
+
+    def bad(u):
+        return {v.index for v in _check(p, prob, u).violations if v.kind == "bad_unreachable"}
+
+    good = [
+        Unreachable(0, "w0", "inside_obstacle"),
+        Unreachable(2, "w2", "outside_field"),
+    ]
+    assert bad(good) == set()
+    assert bad([Unreachable(1, "w1", "inside_obstacle")]) == {1}
+    assert bad([Unreachable(3, "w3", "outside_field")]) == {3}
+    assert bad([Unreachable(0, "w0", "outside_field")]) == {0}  # wrong reason
+    assert bad([Unreachable(2, "w2", "inside_obstacle")]) == {2}  # wrong reason
+    assert bad([Unreachable(4, "w4", "uncertainty")]) == {4}  # r_i > 0
+    assert bad([Unreachable(4, "w4", "too_far")]) == {4}  # unknown reason
+    assert bad([Unreachable(4, "w9", "uncertainty")]) == {4}  # wrong id
+    assert bad([Unreachable(99, "w99", "uncertainty")]) == {99}
+    # Weeds 1 and 3 can be reached, so without a listing they are uncovered by this path.
+    r = _check(p, prob, good)
+    assert set(r.uncovered) == {1, 3}
+
+
+def test_non_finite_and_empty_paths_are_gaps():
+    p = build_path([("S", 2.0)])
+    poses = p.poses.copy()
+    poses[5, 1] = np.nan
+    r = _check(Path(poses, p.curvature), _problem())
+    assert [(v.kind, v.index) for v in r.violations] == [("gap", 5)]
+    assert _kinds(_check(Path(np.zeros((0, 3)), np.zeros(0)), _problem())) == {"gap"}
+
+
+def test_summary_counts_each_kind():
+    p = build_path([("S", 45.0)], step=0.2)
+    s = _check(p, _problem([(20.0, 3.0)])).summary()
+    assert s.startswith("INVALID")
+    for word in ("spacing 1", "uncovered 1", "outside_field 1"):
+        assert word in s
+
+
+@pytest.mark.slow
+def test_million_sample_path_validates():
+    loops = [("S", 100.0), ("L", 2 * np.pi), ("S", 100.0), ("R", 2 * np.pi)] * 240
+    p = build_path(loops, start=(0.0, 0.0, 0.0))
+    assert len(p.poses) > 1_000_000
+    rng = np.random.default_rng(3)
+    weeds = p.poses[rng.integers(0, len(p.poses), 5000), :2]
+    field = box(*(p.poses[:, :2].min(0) - 5), *(p.poses[:, :2].max(0) + 5))
+    r = _check(p, _problem(weeds, field=field, obstacles=box(50.0, -30.0, 51.0, -20.0)))
+    assert r.ok, r.summary()
