@@ -2,8 +2,9 @@
 
 Mission: one NAV_WAYPOINT per plan waypoint (lat/lon as int degrees x 1e7, altitude 0 relative
 to home), a DO_CHANGE_SPEED first and wherever the planned speed changes (straight 0.8 <->
-curved 0.4 m/s). A waypoint's ``speed_mps`` is the speed of the leg that ends at it, so the
-change is placed just before that waypoint. ArduPilot keeps its home at seq 0, so for ArduPilot
+curved 0.4 m/s). A waypoint's ``speed_mps`` is the planned speed from that waypoint on
+(docs/plan-format.md), so its change follows that waypoint's NAV_WAYPOINT: autopilots run the
+DO_ commands after a NAV item when the vehicle reaches it, for the leg to the next one. ArduPilot keeps its home at seq 0, so for ArduPilot
 a home item (the plan origin) comes first; PX4 has none.
 
 Fence (see docs/mavlink.md): the autopilot checks its position estimate, which may sit up to
@@ -109,9 +110,22 @@ def check_plan(plan: dict[str, Any], file: str) -> None:
         if not isinstance(ob, dict) or "enu" not in ob:
             raise InputError("must be an object with an 'enu' ring", file=file, column=f"obstacles[{i}]")
         _ring(ob["enu"], file, f"obstacles[{i}].enu")
-    poses = plan.get("path", {}).get("poses", []) if isinstance(plan.get("path"), dict) else None
-    if not isinstance(poses, list):
-        raise InputError("must be a list of [x, y, yaw]", file=file, column="path.poses")
+    path = plan.get("path")
+    poses = path.get("poses", []) if isinstance(path, dict) else None
+    try:
+        arr = np.asarray(poses, dtype=float)
+    except (TypeError, ValueError):
+        arr = None
+    if arr is None or (arr.size and (arr.ndim != 2 or arr.shape[1] < 2 or not np.isfinite(arr).all())):
+        raise InputError("must be a list of [x, y, yaw] numbers", file=file, column="path.poses")
+    weeds = plan.get("weeds", [])
+    if not isinstance(weeds, list):
+        raise InputError("must be a list", file=file, column="weeds")
+    for i, w in enumerate(weeds):
+        if not isinstance(w, dict):
+            raise InputError("must be an object", file=file, column=f"weeds[{i}]")
+        _number(w.get("lat"), file, f"weeds[{i}].lat", -90, 90)
+        _number(w.get("lon"), file, f"weeds[{i}].lon", -180, 180)
 
 
 def plan_origin(plan: dict[str, Any]) -> Origin:
@@ -139,15 +153,17 @@ def home_item(plan: dict[str, Any]) -> MissionItem:
 def plan_mission_items(plan: dict[str, Any], *, ardupilot: bool) -> list[MissionItem]:
     """The mission for the plan's waypoints, numbered from 0 (see the module docstring)."""
     out: list[MissionItem] = [home_item(plan)] if ardupilot else []
-    speed: float | None = None
-    for w in plan["waypoints"]:
-        s = float(w["speed_mps"])
-        if speed is None or not math.isclose(s, speed, rel_tol=1e-6):
-            out.append(_change_speed(s))
-            speed = s
+    wps = plan["waypoints"]
+    speed = float(wps[0]["speed_mps"])
+    out.append(_change_speed(speed))  # also the speed of the approach to the first waypoint
+    for i, w in enumerate(wps):
         out.append(MissionItem(seq=0, command=Cmd.NAV_WAYPOINT, frame=Frame.GLOBAL_RELATIVE_ALT,
                                x=int(round(float(w["lat"]) * 1e7)),
                                y=int(round(float(w["lon"]) * 1e7)), z=0.0))
+        s = float(w["speed_mps"])
+        if i + 1 < len(wps) and not math.isclose(s, speed, rel_tol=1e-6):
+            out.append(_change_speed(s))  # runs on arrival here: the leg to the next waypoint
+            speed = s
     return [it.with_seq(i) for i, it in enumerate(out)]
 
 
@@ -182,7 +198,7 @@ def simplify_outward(
     with ``t`` increasing until the vertex count fits; each candidate is checked to contain
     ``poly`` and to stay ``clearance_m`` from ``keep_clear_of``.
     """
-    poly = Polygon(poly.exterior).buffer(0) if not poly.is_valid else Polygon(poly.exterior)
+    poly = Polygon(poly.exterior)
     if _vertex_count(poly) <= max_vertices:
         return poly
     scale = math.sqrt(max(poly.area, 1e-6))
@@ -221,6 +237,14 @@ def _plan_path_geometry(plan: dict[str, Any]) -> BaseGeometry:
     return LineString(xy)
 
 
+def _corridor(path: BaseGeometry, distance: float) -> BaseGeometry:
+    """Everything within ``distance`` of ``path`` (a superset: mitred joins, square caps).
+
+    Round buffers are inscribed polygons that fall short of the distance between vertices.
+    """
+    return path.buffer(distance * (1 + 1e-9), join_style="mitre", cap_style="square", mitre_limit=5.0)
+
+
 def fence_geometry(
     plan: dict[str, Any],
     *,
@@ -231,7 +255,7 @@ def fence_geometry(
     if margin_m < 0:
         raise InputError(f"fence margin must be >= 0, got {margin_m}")
     path = _plan_path_geometry(plan)
-    corridor = path.buffer(margin_m) if margin_m > 0 else path
+    corridor = _corridor(path, margin_m) if margin_m > 0 else path
     field = Polygon(plan["field"]["enu"]).buffer(0)
     inc = unary_union([field, corridor])
     if isinstance(inc, MultiPolygon):
@@ -239,7 +263,7 @@ def fence_geometry(
     inc = Polygon(inc.exterior)  # a hole in the inclusion would be an unfenced obstacle
     inc = simplify_outward(inc, max_vertices, name="the field boundary")
     exclusions: list[Polygon] = []
-    keep_out = path.buffer(margin_m + _EXCLUSION_SLACK_M)
+    keep_out = _corridor(path, margin_m + _EXCLUSION_SLACK_M)
     for i, ob in enumerate(plan.get("obstacles", [])):
         name = ob.get("name") or f"obstacle {i + 1}"
         raw = Polygon(ob["enu"]).buffer(0)

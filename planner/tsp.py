@@ -223,6 +223,9 @@ class _LocalSearch:
     # -- 2-opt ---------------------------------------------------------------------------
 
     def try_two_opt(self, a: int) -> list[int] | None:
+        """First improving 2-opt move whose new edge joins ``a`` to one of its neighbours. Every
+        neighbour is tried (no ``d(a, c) < d(a, b)`` cut-off), so a converged search leaves no
+        improving move of that kind -- a property the tests check independently."""
         tour, pos, d, last = self.tour, self.pos, self.d, self.last
         i = int(pos[a])
         # successor side: drop (a, b=succ a) and (c, succ c), add (a, c) and (b, succ c)

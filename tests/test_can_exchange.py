@@ -104,7 +104,8 @@ def test_weed_under_the_tool_is_extracted_after_the_extraction_time(rig):
 ])
 def test_extraction_is_decided_by_the_true_pose_and_the_footprint(rig, pose, outcome):
     r = rig([(0.0, 0.0)], pose=lambda t: pose)
-    r.client.trigger("w0", 0.0, 0.0)  # the companion believes the weed is dead centre
+    # the companion believes the weed is dead centre
+    r.client.trigger("w0", lateral_offset_m=0.0, along_track_m=0.0)
     r.settle()
     assert [o.outcome for o in r.outcomes] == [outcome]
 
@@ -113,7 +114,7 @@ def test_extraction_is_decided_by_the_true_pose_and_the_footprint(rig, pose, out
                                                       (0.0, Outcome.MISSED)])
 def test_tool_sits_ahead_of_the_antenna(rig, antenna_to_tool, outcome):
     r = rig([(0.5, 0.0)], antenna_to_tool_m=antenna_to_tool)
-    r.client.trigger("w0", 0.0, 0.0)
+    r.client.trigger("w0", lateral_offset_m=0.0, along_track_m=0.0)
     r.settle()
     assert [o.outcome for o in r.outcomes] == [outcome]
 
@@ -121,11 +122,14 @@ def test_tool_sits_ahead_of_the_antenna(rig, antenna_to_tool, outcome):
 @pytest.mark.parametrize("extraction_time, outcome", [(0.1, Outcome.EXTRACTED),
                                                       (0.5, Outcome.MISSED)])
 def test_weed_must_stay_under_the_moving_tool_while_it_works(rig, extraction_time, outcome):
-    speed = 0.8
-    r = rig([(0.0, 0.0)], extraction_time_s=extraction_time)
-    t0 = r.t
-    r.tool._truth_pose = lambda t: (speed * (t - t0) - 0.001, 0.0, 0.0)  # weed at tool centre
-    r.client.trigger("w0", 0.0, 0.0)
+    speed, start = 0.8, {}
+
+    def pose(t: float) -> tuple[float, float, float]:  # still until the trigger, then 0.8 m/s
+        return (speed * (t - start.get("t", t)), 0.0, 0.0)
+
+    r = rig([(0.0, 0.0)], pose=pose, extraction_time_s=extraction_time)
+    start["t"] = r.t
+    r.client.trigger("w0", lateral_offset_m=0.0, along_track_m=0.0)  # weed at the tool centre
     r.settle()
     assert [o.outcome for o in r.outcomes] == [outcome]
     assert r.tool.actuations[0].samples >= extraction_time / STEP
@@ -134,7 +138,7 @@ def test_weed_must_stay_under_the_moving_tool_while_it_works(rig, extraction_tim
 def test_no_answer_means_bounded_resends_then_no_ack(rig):
     r = rig([(0.0, 0.0)], faults=ToolFaults(drop_fraction=1.0), ack_timeout_s=0.2,
             max_resends=2)
-    r.client.trigger("w0", 0.0, 0.0)
+    r.client.trigger("w0", lateral_offset_m=0.0, along_track_m=0.0)
     r.settle()
     [out] = r.outcomes
     assert out.outcome == Outcome.NO_ACK and out.sends == 3 and out.t_acked is None
@@ -146,7 +150,7 @@ def test_no_answer_means_bounded_resends_then_no_ack(rig):
 def test_late_answer_within_the_budget_is_used_and_the_weed_is_actuated_once(rig):
     r = rig([(0.0, 0.0)], faults=ToolFaults(answer_delay_s=0.3), ack_timeout_s=0.2,
             max_resends=2)
-    r.client.trigger("w0", 0.0, 0.0)
+    r.client.trigger("w0", lateral_offset_m=0.0, along_track_m=0.0)
     r.settle()
     [out] = r.outcomes
     assert out.outcome == Outcome.EXTRACTED and out.sends == 2
@@ -157,7 +161,7 @@ def test_late_answer_within_the_budget_is_used_and_the_weed_is_actuated_once(rig
 def test_answer_after_the_budget_is_no_ack_and_the_late_status_is_kept(rig):
     r = rig([(0.0, 0.0)], faults=ToolFaults(answer_delay_s=1.0), ack_timeout_s=0.2,
             max_resends=1)
-    r.client.trigger("w0", 0.0, 0.0)
+    r.client.trigger("w0", lateral_offset_m=0.0, along_track_m=0.0)
     r.settle()
     r.run(1.0)  # the tool still acts, late
     assert [o.outcome for o in r.outcomes] == [Outcome.NO_ACK]
@@ -167,7 +171,7 @@ def test_answer_after_the_budget_is_no_ack_and_the_late_status_is_kept(rig):
 
 def test_accepted_without_a_result_times_out(rig):
     r = rig([(0.0, 0.0)], extraction_time_s=5.0, result_timeout_s=1.0)
-    r.client.trigger("w0", 0.0, 0.0)
+    r.client.trigger("w0", lateral_offset_m=0.0, along_track_m=0.0)
     r.settle()
     [out] = r.outcomes
     assert out.outcome == Outcome.NO_ACK and out.t_acked is not None
@@ -177,12 +181,12 @@ def test_accepted_without_a_result_times_out(rig):
 
 def test_fault_state_latches_and_answers_every_later_trigger(rig):
     r = rig([(0.0, 0.0), (0.0, 0.0)], faults=ToolFaults(fault_after=1))
-    r.client.trigger("w0", 0.0, 0.0)
+    r.client.trigger("w0", lateral_offset_m=0.0, along_track_m=0.0)
     r.settle()
     r.run(0.2)
     assert r.client.tool_state == ToolState.FAULT
     assert r.client.tool_fault == FaultCode.ACTUATOR_STALL
-    r.client.trigger("w1", 0.0, 0.0)
+    r.client.trigger("w1", lateral_offset_m=0.0, along_track_m=0.0)
     r.settle()
     assert [o.outcome for o in r.outcomes] == [Outcome.FAULT, Outcome.FAULT]
     assert all(o.fault == FaultCode.ACTUATOR_STALL for o in r.outcomes)
@@ -191,8 +195,8 @@ def test_fault_state_latches_and_answers_every_later_trigger(rig):
 
 def test_a_busy_tool_rejects_and_the_weed_is_missed(rig):
     r = rig([(0.0, 0.0), (0.0, 0.0)], extraction_time_s=0.3)
-    r.client.trigger("w0", 0.0, 0.0)
-    r.client.trigger("w1", 0.0, 0.0)
+    r.client.trigger("w0", lateral_offset_m=0.0, along_track_m=0.0)
+    r.client.trigger("w1", lateral_offset_m=0.0, along_track_m=0.0)
     r.settle()
     by_id = {o.weed_id: o for o in r.outcomes}
     assert by_id["w0"].outcome == Outcome.EXTRACTED
@@ -201,7 +205,7 @@ def test_a_busy_tool_rejects_and_the_weed_is_missed(rig):
 
 def test_tool_disarms_without_an_armed_companion_heartbeat(rig):
     r = rig([(0.0, 0.0), (0.0, 0.0)], armed=False)
-    r.client.trigger("w0", 0.0, 0.0)
+    r.client.trigger("w0", lateral_offset_m=0.0, along_track_m=0.0)
     r.settle()
     assert r.outcomes[-1].outcome == Outcome.MISSED and "DISARMED" in r.outcomes[-1].detail
     r.client.armed = True
@@ -209,7 +213,7 @@ def test_tool_disarms_without_an_armed_companion_heartbeat(rig):
     assert r.client.tool_state == ToolState.READY
     r.run(1.0, client=False)  # companion silent: heartbeat lost
     assert r.tool.state == ToolState.DISARMED
-    r.client.trigger("w1", 0.0, 0.0)
+    r.client.trigger("w1", lateral_offset_m=0.0, along_track_m=0.0)
     r.settle()
     assert r.outcomes[-1].outcome == Outcome.MISSED and "DISARMED" in r.outcomes[-1].detail
 
@@ -219,7 +223,7 @@ def test_dropped_triggers_are_seeded_and_repeatable(rig):
         r = rig([(0.0, 0.0)] * 12, faults=ToolFaults(drop_fraction=0.6, seed=1),
                 max_resends=1)
         for weed_id in r.ids:
-            r.client.trigger(weed_id, 0.0, 0.0)
+            r.client.trigger(weed_id, lateral_offset_m=0.0, along_track_m=0.0)
             r.settle()
         assert r.tool.counts["dropped"] > 0
         return [(o.weed_id, o.outcome, o.sends) for o in r.outcomes]
@@ -233,14 +237,15 @@ def test_dropped_triggers_are_seeded_and_repeatable(rig):
 def test_one_trigger_per_weed_and_bad_triggers_send_nothing(rig):
     r = rig([(0.0, 0.0)])
     with pytest.raises(ProtocolError, match="lateral_offset_m"):
-        r.client.trigger("w0", 1.5, 0.0)
+        r.client.trigger("w0", lateral_offset_m=1.5, along_track_m=0.0)
     with pytest.raises(ValueError, match="not in the plan"):
-        r.client.trigger("nope", 0.0, 0.0)
+        r.client.trigger("nope", lateral_offset_m=0.0, along_track_m=0.0)
     r.run(0.05)
     assert r.tool.counts["triggers"] == 0 and r.client.pending == 0
-    r.client.trigger("w0", 0.0, 0.0)  # a refused trigger does not use up the weed
+    # a refused trigger does not use up the weed
+    r.client.trigger("w0", lateral_offset_m=0.0, along_track_m=0.0)
     with pytest.raises(ValueError, match="one trigger per weed"):
-        r.client.trigger("w0", 0.0, 0.0)
+        r.client.trigger("w0", lateral_offset_m=0.0, along_track_m=0.0)
     r.settle()
     assert len(r.outcomes) == 1
 
@@ -254,10 +259,26 @@ def test_every_outcome_arrives_within_the_bound_and_on_the_queue(rig):
     r = rig([(0.0, 0.0)] * 4, faults=ToolFaults(drop_fraction=0.5, seed=3),
             ack_timeout_s=0.1, max_resends=2, result_timeout_s=0.5)
     for weed_id in r.ids:
-        r.client.trigger(weed_id, 0.0, 0.0)
+        r.client.trigger(weed_id, lateral_offset_m=0.0, along_track_m=0.0)
         r.settle()
     bound = 3 * 0.1 + 0.5 + 2 * STEP
     assert len(r.outcomes) == 4
     assert all(o.t_done - o.t_sent <= bound for o in r.outcomes)
     queued = [r.client.outcomes.get_nowait() for _ in range(4)]
     assert queued == r.outcomes and r.client.outcomes.empty()
+
+
+def test_a_new_session_may_reuse_index_and_seq_after_the_dedupe_window(rig):
+    r = rig([(0.0, 0.0)])
+    r.client.trigger("w0", lateral_offset_m=0.0, along_track_m=0.0)
+    r.settle()
+    r.run(0.5)
+    r.client.close()
+    fresh = ToolClient(r.buses[1], r.ids, clock=r.clock)  # same weed 0, same seq 0
+    r.client = fresh  # the rig closes it
+    r.t += r.tool.dedupe_window_s
+    r.run(0.1)
+    fresh.trigger("w0", lateral_offset_m=0.0, along_track_m=0.0)
+    r.settle()
+    assert fresh.outcomes.get_nowait().outcome == Outcome.EXTRACTED
+    assert len(r.tool.actuations) == 2 and r.tool.counts["duplicates"] == 0

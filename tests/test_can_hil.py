@@ -20,6 +20,7 @@ import pytest
 from link.can.bus import open_bus, socketcan_available
 from link.can.protocol import FaultCode, ToolState
 from link.can.tool_client import Outcome, ToolClient
+from link.can.tool_sim import ToolSim
 
 REPO = Path(__file__).resolve().parents[1]
 VCAN_HINT = ("vcan0 is not available: sudo modprobe vcan && sudo ip link add dev vcan0 "
@@ -122,7 +123,7 @@ def test_silent_tool_gives_no_ack_after_resends_across_processes(tool_process, b
     tool = tool_process(backend, "--drop-fraction", "1")
     bus, client = _client(tool.client_spec, ack_timeout_s=0.1, max_resends=2)
     try:
-        client.trigger("w0", 0.0, 0.0)
+        client.trigger("w0", lateral_offset_m=0.0, along_track_m=0.0)
         assert client.wait(max_wall_s=5.0)
         out = client.outcomes.get_nowait()
         assert out.outcome == Outcome.NO_ACK and out.sends == 3
@@ -136,7 +137,7 @@ def test_fault_across_processes(tool_process, backend):
     tool = tool_process(backend, "--fault-after", "1")
     bus, client = _client(tool.client_spec)
     try:
-        client.trigger("w0", 0.0, 0.0)
+        client.trigger("w0", lateral_offset_m=0.0, along_track_m=0.0)
         assert client.wait(max_wall_s=5.0)
         out = client.outcomes.get_nowait()
         assert out.outcome == Outcome.FAULT and out.fault == FaultCode.ACTUATOR_STALL
@@ -147,3 +148,29 @@ def test_fault_across_processes(tool_process, backend):
         assert client.tool_state == ToolState.FAULT
     finally:
         _close(bus, client)
+
+
+def test_in_process_slcan_path_with_both_sides_polled_by_one_loop():
+    """The closed-loop set-up: tool and companion in one process, real SLCAN over TCP."""
+    server = open_bus("slcan-server:127.0.0.1:0")
+    tool = ToolSim(server, truth_pose=lambda t: (0.0, 0.0, 0.0), weed_truth={0: (0.0, 0.2)},
+                   tool_width_m=0.6, tool_length_m=0.3, extraction_time_s=0.02)
+    bus = open_bus(server.client_spec)
+    client = ToolClient(bus, ["w0"])
+    try:
+        end = time.monotonic() + 5.0
+        while not client.tool_alive() and time.monotonic() < end:
+            tool.poll()
+            client.poll()
+            time.sleep(0.001)
+        client.trigger("w0", lateral_offset_m=0.2, along_track_m=0.0)
+        while client.pending and time.monotonic() < end:
+            tool.poll()
+            client.poll()
+            time.sleep(0.001)
+        assert client.outcomes.get_nowait().outcome == Outcome.EXTRACTED
+    finally:
+        client.close()
+        bus.shutdown()
+        tool.close()
+        server.shutdown()

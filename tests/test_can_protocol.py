@@ -147,3 +147,11 @@ def test_unnamed_enum_value_is_a_protocol_error():
                         data=bytes([0, 0, 0, 0, 0x01, 200]), is_extended_id=False)
     with pytest.raises(ProtocolError, match="FaultCode"):
         PROTO.decode(frame)
+
+
+def test_decoded_values_outside_the_dbc_range_are_refused():
+    raw_mm = (2500).to_bytes(2, "little", signed=True)  # 2.5 m lateral: fits int16, not the DBC
+    frame = can.Message(arbitration_id=PROTO.frame_id(Trigger),
+                        data=bytes(4) + raw_mm + bytes(2), is_extended_id=False)
+    with pytest.raises(ProtocolError, match="LateralOffset"):
+        PROTO.decode(frame)

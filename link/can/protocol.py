@@ -7,10 +7,12 @@ so that callers never handle signal dictionaries or raw bytes. See docs/can-prot
 
 from __future__ import annotations
 
+import numbers
+from collections.abc import Callable
 from dataclasses import dataclass
 from enum import IntEnum
 from pathlib import Path
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import can
 import cantools
@@ -118,13 +120,6 @@ class ToolHeartbeat:
 
 ToolMessage = Trigger | ToolStatus | CompanionHeartbeat | ToolHeartbeat
 _TYPES: tuple[type, ...] = (Trigger, ToolStatus, CompanionHeartbeat, ToolHeartbeat)
-# Decoded integers are turned back into these types, field by field.
-_FIELD_TYPES: dict[str, type] = {
-    "state": ToolState,
-    "result": TriggerResult,
-    "fault": FaultCode,
-    "armed": bool,
-}
 
 
 class Protocol:
@@ -191,29 +186,35 @@ class Protocol:
         kwargs = {}
         for field, sig_name in msg_type.SIGNALS.items():
             value = values[sig_name]
-            cast = _FIELD_TYPES.get(field)
+            sig = dbc_msg.get_signal_by_name(sig_name)
+            if not sig.minimum <= value <= sig.maximum:
+                raise ProtocolError(f"{dbc_msg.name}.{sig_name} = {value:g} is outside "
+                                    f"[{sig.minimum:g}, {sig.maximum:g}]")
             try:
-                if cast is not None:
-                    kwargs[field] = cast(int(value))
-                elif isinstance(value, float) and value.is_integer() and field in _INT_FIELDS:
-                    kwargs[field] = int(value)
-                else:
-                    kwargs[field] = value
+                kwargs[field] = _CONVERT.get(field, float)(value)
             except ValueError as exc:  # an enum value the DBC range allows but no member names
                 raise ProtocolError(f"{dbc_msg.name}.{sig_name}: {exc}") from exc
         return msg_type(**kwargs)
 
 
-_INT_FIELDS = {"weed_index", "seq", "counter", "extractions"}
+_INT_FIELDS = frozenset({"weed_index", "seq", "counter", "extractions"})
+# Decoded numbers become these field types; any other field is a float.
+_CONVERT: dict[str, Callable[[Any], Any]] = {
+    "state": ToolState,
+    "result": TriggerResult,
+    "fault": FaultCode,
+    "armed": bool,
+    **{f: int for f in _INT_FIELDS},
+}
 
 
 def _raw_value(field: str, value: object) -> int | float:
     if isinstance(value, bool | IntEnum):
         return int(value)
     if field in _INT_FIELDS:
-        if isinstance(value, int):
-            return value
+        if isinstance(value, numbers.Integral):
+            return int(value)
         raise ProtocolError(f"{field} must be an integer, got {value!r}")
-    if isinstance(value, int | float):
+    if isinstance(value, numbers.Real):  # numpy scalars included
         return float(value)
     raise ProtocolError(f"{field}: cannot put {value!r} on the bus")

@@ -120,6 +120,11 @@ class SlcanServerBus(can.BusABC):
         self.channel_info = f"SLCAN emulator on tcp://{self.host}:{self.port}"
 
     @property
+    def client_spec(self) -> str:
+        """The ``--can`` spec with which the companion reaches this adapter."""
+        return f"slcan:socket://{self.host}:{self.port}"
+
+    @property
     def channel_open(self) -> bool:
         return self._open
 

@@ -177,7 +177,7 @@ class ToolClient:
 
     # -- commands ------------------------------------------------------------------------
 
-    def trigger(self, weed_id: str, lateral_offset_m: float, along_track_m: float) -> int:
+    def trigger(self, weed_id: str, *, lateral_offset_m: float, along_track_m: float) -> int:
         """Send the one trigger for ``weed_id``; returns its sequence number.
 
         ValueError (ProtocolError) for an unknown weed, a second trigger for the same weed, or

@@ -50,6 +50,7 @@ from link.can.protocol import (
     Trigger,
     TriggerResult,
 )
+from link.can.slcan_server import SlcanServerBus
 
 Clock = Callable[[], float]
 PoseSource = Callable[[float], Pose2]
@@ -114,6 +115,7 @@ class ToolSim:
         clock: Clock = time.monotonic,
         faults: ToolFaults = ToolFaults(),
         require_armed: bool = True,
+        dedupe_window_s: float = 10.0,
         protocol: Protocol | None = None,
     ) -> None:
         if extraction_time_s < 0:
@@ -122,6 +124,9 @@ class ToolSim:
         self.extraction_time_s = extraction_time_s
         self.faults = faults
         self.require_armed = require_armed
+        # A trigger equal to an answered one seen this recently is a re-send; older ones are
+        # forgotten, so a new session may reuse (weed index, seq) pairs.
+        self.dedupe_window_s = dedupe_window_s
         self._bus = bus
         self._reader = FrameReader(bus)
         self._truth_pose = truth_pose
@@ -186,6 +191,7 @@ class ToolSim:
                 self._finish(job, now)
         if self._active is not None and now > self._active.t_start:
             self._sample(self._active, now)
+        self._forget(now)
         if self.faults.heartbeat and now >= self._next_hb:
             self._send(ToolHeartbeat(self._hb_counter, self.state, self._fault,
                                      self.extractions % 65536))
@@ -260,6 +266,14 @@ class ToolSim:
         job.last_status = status
         self._send(status)
 
+    def _forget(self, now: float) -> None:
+        stale = [key for key, job in self._jobs.items()
+                 if job.last_status is not None
+                 and job.last_status.result != TriggerResult.ACCEPTED
+                 and now - job.t_received > self.dedupe_window_s]
+        for key in stale:
+            del self._jobs[key]
+
     def _schedule(self, t: float, kind: str, key: tuple[int, int]) -> None:
         self._event_count += 1
         heapq.heappush(self._events, (t, self._event_count, kind, key))
@@ -332,10 +346,7 @@ def main(argv: list[str] | None = None) -> int:
         except ValueError as exc:
             print(f"tool_sim: {exc}", file=sys.stderr)
             return 2
-        if spec.interface == "slcan-server":
-            ready = f"slcan:socket://{bus.host}:{bus.port}"  # type: ignore[attr-defined]
-        else:
-            ready = str(spec)
+        ready = bus.client_spec if isinstance(bus, SlcanServerBus) else str(spec)
         print(f"READY {ready}", flush=True)
         deadline = time.monotonic() + args.max_runtime
         while not stop and time.monotonic() < deadline:

@@ -106,6 +106,20 @@ class MavLink:
     # ------------------------------------------------------------------ basics
 
     @property
+    def source(self) -> tuple[int, int]:
+        """Our (system, component) ids."""
+        return self._conn.mav.srcSystem, self._conn.mav.srcComponent
+
+    @property
+    def local_port(self) -> int | None:
+        """The local UDP/TCP port (for tests that inject traffic)."""
+        sock = getattr(self._conn, "port", None)
+        try:
+            return sock.getsockname()[1] if sock is not None else None
+        except (OSError, AttributeError):
+            return None
+
+    @property
     def signed(self) -> bool:
         return self._signed
 
@@ -125,10 +139,6 @@ class MavLink:
             self._conn.mav.send(msg, force_mavlink1=self._mavlink1)
         except OSError as exc:
             raise LinkError(f"cannot send on {self.connection}: {exc}") from None
-
-    def frame_length(self, msg) -> int:
-        """Bytes of ``msg`` on the wire with this link's version and signing."""
-        return len(msg.pack(self._conn.mav, force_mavlink1=self._mavlink1))
 
     def _heartbeat_if_due(self, now: float) -> None:
         if now >= self._next_hb and self._can_send():

@@ -105,15 +105,7 @@ class MissionClient:
         if msg.get_srcComponent() != self.target.component:
             return False
         ts = getattr(msg, "target_system", None)
-        return ts is None or ts in (0, self._own_system)
-
-    @property
-    def _own_system(self) -> int:
-        return self.link._conn.mav.srcSystem
-
-    @property
-    def _own_component(self) -> int:
-        return self.link._conn.mav.srcComponent
+        return ts is None or ts in (0, self.link.source[0])
 
     def _recv(self, until: float, stats: TransferStats):
         """Next message from the target before ``until`` (monotonic), or None."""

@@ -401,7 +401,8 @@ class ServerRunner:
 
     @property
     def port(self) -> int:
-        sock = getattr(self._conn, "port", None) or getattr(self._conn, "listen_sock", None)
+        sock = getattr(self._conn, "listen", None) if isinstance(self._conn, mavutil.mavtcpin) \
+            else self._conn.port
         return sock.getsockname()[1]
 
     @property
@@ -466,6 +467,8 @@ class ServerRunner:
         # A UDP listener learns where to send only once a client has spoken.
         if isinstance(self._conn, mavutil.mavudp) and self._conn.udp_server:
             return bool(self._conn.clients)
+        if isinstance(self._conn, mavutil.mavtcpin):
+            return self._conn.port is not None
         return True
 
 

@@ -11,7 +11,7 @@ import os
 import sys
 from collections.abc import Iterator
 
-from link.mavlink.connection import MavLink, Target
+from link.mavlink.connection import MavLink, Target, parse_connection
 from link.mavlink.errors import LinkError
 from link.mavlink.items import MissionType
 from link.mavlink.mission_client import MissionClient
@@ -66,6 +66,10 @@ def open_client(args: argparse.Namespace) -> Iterator[MissionClient]:
     if args.retries < 0:
         raise InputError("--retries must be >= 0")
     try:
+        parse_connection(args.connection, args.baud)
+    except ValueError as exc:
+        raise InputError(f"CONNECTION: {exc}") from None
+    try:
         link = MavLink(args.connection, baud=args.baud, source_system=args.source_system,
                        signing_key=_signing_key(args), mavlink1=args.mavlink1)
     except LinkError as exc:
@@ -103,7 +107,7 @@ def add_parser(subparsers) -> None:
 
 def _upload(client: MissionClient, items, mission_type: int, what: str, verify: bool) -> int:
     stats = client.upload(items, mission_type)
-    rtt = f", round trip {stats.srtt_s * 1000:.0f} ms" if stats.srtt_s is not None else ""
+    rtt = f", round trip {stats.srtt_s * 1000:.1f} ms" if stats.srtt_s is not None else ""
     print(f"uploaded {len(items)} {what} items in {stats.duration_s:.1f} s "
           f"({stats.retransmissions} retransmissions{rtt})")
     if not verify:

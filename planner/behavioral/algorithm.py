@@ -41,17 +41,32 @@ class BehavioralOrder:
     stages: tuple[Stage, Stage]  # behavior 1, behavior 2
     remaining: np.ndarray  # target indices left for the DOTSP tail, ascending
     end_pose: np.ndarray  # (3,) pose where the DOTSP tail starts
+    at_start: int = 0  # targets already covered at the start position
 
 
-def behavioral_order(xy: np.ndarray, start: np.ndarray, s: Settings) -> BehavioralOrder:
-    """Algorithm 1 without the Dubins joins: behaviors 1 and 2, then the leftover set."""
+def behavioral_order(
+    xy: np.ndarray, start: np.ndarray, s: Settings, slack: np.ndarray | None = None
+) -> BehavioralOrder:
+    """Algorithm 1 without the Dubins joins: behaviors 1 and 2, then the leftover set.
+
+    Targets within their ``slack`` of the start position are covered before the robot moves
+    (the path begins there) and are left out of every stage.
+    """
     cov = Coverage.of(xy)
+    pose = np.asarray(start, dtype=float).reshape(3)
+    if slack is not None and len(cov.xy):
+        at_start = np.hypot(*(cov.xy - pose[:2]).T) <= np.asarray(slack, dtype=float)
+        cov.alive[at_start] = False
+    at_start_count = len(cov.xy) - int(np.count_nonzero(cov.alive))
     shift = auto_shift(
-        cov.xy, s.shift_threshold_pct, s.shift_pct_inner, s.shift_pct_outer, s.shift_rings,
+        cov.xy,
+        s.shift_threshold_pct,
+        s.shift_pct_inner,
+        s.shift_pct_outer,
+        s.shift_rings,
         centroid=cov.centroid,
     )
     stages = (Stage(CENTROID_SEEKING), Stage(CIRCUMFERENTIAL))
-    pose = np.asarray(start, dtype=float).reshape(3)
     for _ in range(len(cov.xy) + 1):  # every productive step visits >= 1 target
         stage = stages[0] if cov.covered_pct < shift.percentage else stages[1]
         step = behavior_step(cov, pose, stage.name, s)
@@ -61,4 +76,4 @@ def behavioral_order(xy: np.ndarray, start: np.ndarray, s: Settings) -> Behavior
         stage.poses.append(step.poses)
         stage.steps += 1
         pose = step.poses[-1]
-    return BehavioralOrder(shift, stages, np.flatnonzero(cov.alive), pose)
+    return BehavioralOrder(shift, stages, np.flatnonzero(cov.alive), pose, at_start_count)

@@ -16,9 +16,7 @@ import numpy as np
 from planner.behavioral.config import Settings
 
 
-def visible(
-    dx: np.ndarray, dy: np.ndarray, d2: np.ndarray, yaw: float, s: Settings
-) -> np.ndarray:
+def visible(dx: np.ndarray, dy: np.ndarray, d2: np.ndarray, yaw: float, s: Settings) -> np.ndarray:
     """Boolean mask of the points (given relative to the robot) inside the vision cone."""
     c, sn = math.cos(yaw), math.sin(yaw)
     along = dx * c + dy * sn
@@ -42,7 +40,9 @@ def closest_candidates(vis_idx: np.ndarray, d2: np.ndarray, k: int) -> np.ndarra
     return idx[order]
 
 
-def ray_balance(cand_dx: np.ndarray, cand_dy: np.ndarray, vdx: np.ndarray, vdy: np.ndarray) -> np.ndarray:
+def ray_balance(
+    cand_dx: np.ndarray, cand_dy: np.ndarray, vdx: np.ndarray, vdy: np.ndarray
+) -> np.ndarray:
     """1 - |left - right| / (left + right) of the visible points about each candidate's ray.
 
     1 means the ray splits the cone's points evenly; 0 means they all lie on one side.

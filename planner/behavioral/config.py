@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from planner.params import PlanParams
 
 # Readings of the thesis that are not (yet) fields of BehavioralParams; see docs/planners.md.
-DISTANCE_WEIGHT = 0.5  # weight of closeness vs ray balance in the candidate score (§2.4)
+DISTANCE_WEIGHT = 0.8  # weight of closeness vs ray balance in the candidate score (§2.4)
 TURN_DISTANCE_WEIGHT = 0.5  # weight of distance vs heading deviation in the turn score (§2.4)
 
 

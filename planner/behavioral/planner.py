@@ -7,6 +7,7 @@ import time
 import numpy as np
 
 from planner.behavioral.algorithm import behavioral_order
+from planner.behavioral.boundary import keep_inside
 from planner.behavioral.config import Settings
 from planner.dotsp import dubins_open_tour
 from planner.params import PlanParams
@@ -27,7 +28,7 @@ def plan(problem: Problem, params: PlanParams) -> PlanResult:
     s = Settings.from_params(params)
     targets = make_targets(problem.weeds, problem.reachable_mask)
     start = problem.start.as_array()
-    order = behavioral_order(targets.xy, start, s)
+    order = behavioral_order(targets.xy, start, s, slack=targets.radius)
 
     pieces: list[tuple[str, np.ndarray, float, int]] = []  # name, poses, radius, steps
     last = start
@@ -44,7 +45,15 @@ def plan(problem: Problem, params: PlanParams) -> PlanResult:
 
     paths: list[Path] = []
     behaviors = []
+    outside = 0
+    fixed_pieces = []
+    last = start
     for name, poses, radius, steps in pieces:
+        poses = np.vstack([last, poses[1:]])  # the previous piece's end may have a new heading
+        poses, n_out = keep_inside(poses, radius, problem.field)
+        outside += n_out
+        last = poses[-1]
+        fixed_pieces.append((name, poses, radius, steps))
         piece = path_through(poses, radius)
         paths.append(piece)
         behaviors.append(
@@ -56,7 +65,7 @@ def plan(problem: Problem, params: PlanParams) -> PlanResult:
                 "steps": steps,
             }
         )
-    route_poses = np.vstack([start] + [poses[1:] for _, poses, _, _ in pieces])
+    route_poses = np.vstack([start] + [poses[1:] for _, poses, _, _ in fixed_pieces])
     path = concat(paths)
     trace = {
         "shift_percentage": order.shift.percentage,
@@ -64,6 +73,8 @@ def plan(problem: Problem, params: PlanParams) -> PlanResult:
         "shift_ring_radii_m": [round(r, 3) for r in order.shift.radii],
         "shift_ring_share_pct": [round(p, 2) for p in order.shift.ring_share_pct],
         "behaviors": behaviors,
+        "targets_at_start": order.at_start,
+        "joins_outside_field": outside,
     }
     return PlanResult(
         planner="behavioral",

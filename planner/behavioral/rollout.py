@@ -49,8 +49,15 @@ def _wedge_half_angle(s: Settings) -> float:
     return s.cone_half_angle + inter + WEDGE_DRIFT
 
 
-def _wedge(px: np.ndarray, py: np.ndarray, cand: np.ndarray, x: float, y: float, axis: float,
-           tan_half: float) -> np.ndarray:
+def _wedge(
+    px: np.ndarray,
+    py: np.ndarray,
+    cand: np.ndarray,
+    x: float,
+    y: float,
+    axis: float,
+    tan_half: float,
+) -> np.ndarray:
     """Indices among ``cand`` of the pool points inside the wedge at (x, y) along ``axis``."""
     dx, dy = px[cand] - x, py[cand] - y
     c, s = math.cos(axis), math.sin(axis)

@@ -20,7 +20,9 @@ from planner.behavioral.config import Settings
 CCW, CW = 1, -1
 
 
-def _alive_within(tree: cKDTree, alive: np.ndarray, x: float, y: float, radius: float) -> np.ndarray:
+def _alive_within(
+    tree: cKDTree, alive: np.ndarray, x: float, y: float, radius: float
+) -> np.ndarray:
     idx = np.asarray(tree.query_ball_point((x, y), radius), dtype=np.intp)
     return np.sort(idx[alive[idx]]) if idx.size else idx
 
@@ -61,7 +63,7 @@ def select_turn_point(
 
 
 def heading_towards(p: np.ndarray, target: np.ndarray, fallback: float) -> float:
-    """Heading from ``p`` to ``target`` (behavior 1: the centroid); ``fallback`` if they coincide."""
+    """Heading from ``p`` to ``target`` (behavior 1: the centroid); ``fallback`` if equal."""
     dx, dy = float(target[0] - p[0]), float(target[1] - p[1])
     if math.hypot(dx, dy) < 1e-9:
         return fallback

@@ -1,0 +1,250 @@
+"""The simulator as a process: options, wiring (rover + CAN tool), signals, the READY line.
+
+Shared by ``python -m link.sim`` (plain numbers) and ``mission sim`` (which fills the robot
+numbers from robot.toml / the plan and the weed truth from a file). Everything here takes
+plain values; nothing reads a plan.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import math
+import signal
+import sys
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import TextIO
+
+from link.sim.clock import SimClock
+from link.sim.follower import FollowerConfig
+from link.sim.gnss import GnssConfig
+from link.sim.rover import Frame, Rover, RoverConfig, RoverHost
+from link.sim.vehicle import CarLimits
+
+
+@dataclass
+class SimOptions:
+    mavlink: list[str] = field(default_factory=lambda: ["udpin:127.0.0.1:14550"])
+    mavlink_out: list[str] = field(default_factory=list)
+    can: str | None = None
+    speedup: float = 1.0
+    duration_s: float | None = None
+    exit_when_done: bool = False
+    telemetry_hz: float = 10.0
+    step_s: float = 0.02
+    capacity: int = 700
+    seed: int = 0
+    epoch_unix_s: float | None = None
+    # vehicle
+    turning_radius_m: float = 2.0
+    cruise_speed_mps: float = 0.8
+    max_speed_mps: float = 1.2
+    accel_mps2: float = 0.5
+    decel_mps2: float = 1.0
+    curvature_rate: float = 1.0
+    wp_radius_m: float = 0.25
+    # gnss
+    gnss_sigma_m: float = 0.02
+    gnss_tau_s: float = 2.0
+    gnss_dropout_rate_hz: float = 0.0
+    gnss_dropout_s: float = 0.0
+    # tool
+    tool_width_m: float = 0.6
+    tool_length_m: float = 0.3
+    antenna_to_tool_m: float = 0.0
+    extraction_time_s: float = 0.2
+    tool_ignore_fraction: float = 0.0
+    tool_answer_delay_s: float = 0.0
+    tool_fault_after: int | None = None
+    tool_heartbeat: bool = True
+
+
+def parse_dropout(text: str) -> tuple[float, float]:
+    """``RATE/DURATION`` (dropouts per simulated second / seconds each), e.g. ``0.02/3``."""
+    rate, sep, dur = text.partition("/")
+    try:
+        r, d = float(rate), float(dur) if sep else math.nan
+    except ValueError:
+        raise ValueError(f"--gnss-dropout {text!r}: expected RATE/DURATION, e.g. 0.02/3") from None
+    if not (sep and math.isfinite(r) and math.isfinite(d) and r >= 0 and d >= 0):
+        raise ValueError(f"--gnss-dropout {text!r}: expected RATE/DURATION >= 0, e.g. 0.02/3")
+    return r, d
+
+
+def add_arguments(p: argparse.ArgumentParser, *, robot_numbers: bool = True) -> None:
+    """The options every front end shares (robot numbers only if it has no robot file)."""
+    g = p.add_argument_group("links")
+    g.add_argument("--mavlink", action="append", metavar="CONN",
+                   help="where to listen (pymavlink string; repeatable): udpin:127.0.0.1:14550 "
+                   "(default), tcpin:127.0.0.1:5760; port 0 picks a free port")
+    g.add_argument("--mavlink-out", action="append", default=[], metavar="CONN",
+                   help="also send to (and hear from) udpout:HOST:PORT")
+    g.add_argument("--can", metavar="SPEC", help="host the extraction-tool simulator on this "
+                   "bus, e.g. slcan-server:127.0.0.1:0, virtual:tool, socketcan:vcan0")
+    g = p.add_argument_group("time")
+    g.add_argument("--speedup", type=float, default=1.0, help="simulated seconds per wall second")
+    g.add_argument("--duration", type=float, help="stop after this many simulated seconds")
+    g.add_argument("--exit-when-done", action="store_true",
+                   help="exit 2 simulated seconds after the last waypoint is reached")
+    g.add_argument("--telemetry-hz", type=float, default=10.0, help="per simulated second")
+    g.add_argument("--epoch", type=float, help="SYSTEM_TIME.time_unix_usec at start, unix "
+                   "seconds (default: the wall clock at start)")
+    g = p.add_argument_group("vehicle")
+    g.add_argument("--wp-radius", type=float, default=0.25,
+                   help="waypoint radius WP_RADIUS, m (default 0.25, < the plan's arc spacing)")
+    g.add_argument("--capacity", type=int, default=700, help="mission items accepted, home "
+                   "included (small values exercise segment-by-segment missions)")
+    g.add_argument("--accel", type=float, default=0.5, help="m/s^2")
+    g.add_argument("--decel", type=float, default=1.0, help="m/s^2")
+    g.add_argument("--steer-rate", type=float, default=1.0,
+                   help="curvature rate limit, 1/(m s)")
+    g.add_argument("--seed", type=int, default=0)
+    g = p.add_argument_group("gnss")
+    g.add_argument("--gnss-sigma", type=float, default=0.02, help="1-sigma per axis, m")
+    g.add_argument("--gnss-tau", type=float, default=2.0, help="noise correlation time, s")
+    g.add_argument("--gnss-dropout", metavar="RATE/DURATION",
+                   help="dropouts per simulated second / seconds each, e.g. 0.02/3")
+    g = p.add_argument_group("tool")
+    g.add_argument("--extraction-time", type=float, default=0.2, help="s")
+    g.add_argument("--tool-ignore-fraction", type=float, default=0.0,
+                   help="fraction of trigger frames the tool ignores (re-sends included)")
+    g.add_argument("--tool-answer-delay", type=float, default=0.0, help="s")
+    g.add_argument("--tool-fault-after", type=int, metavar="N",
+                   help="the N-th actuation ends in FAULT (latched)")
+    g.add_argument("--tool-no-heartbeat", action="store_true")
+    if robot_numbers:
+        g = p.add_argument_group("robot (plain numbers)")
+        g.add_argument("--turning-radius", type=float, default=2.0, help="m")
+        g.add_argument("--speed", type=float, default=0.8, help="default speed WP_SPEED, m/s")
+        g.add_argument("--max-speed", type=float, help="m/s (default 1.5 x --speed)")
+        g.add_argument("--tool-width", type=float, default=0.6, help="m")
+        g.add_argument("--tool-length", type=float, default=0.3, help="m")
+        g.add_argument("--antenna-to-tool", type=float, default=0.0, help="m, tool ahead (+)")
+
+
+def options_from_args(args: argparse.Namespace, **robot: float) -> SimOptions:
+    """SimOptions from parsed arguments; ``robot`` overrides the plain robot numbers."""
+    rate, dur = parse_dropout(args.gnss_dropout) if args.gnss_dropout else (0.0, 0.0)
+    o = SimOptions(
+        mavlink=args.mavlink or ["udpin:127.0.0.1:14550"], mavlink_out=list(args.mavlink_out),
+        can=args.can, speedup=args.speedup, duration_s=args.duration,
+        exit_when_done=args.exit_when_done, telemetry_hz=args.telemetry_hz,
+        capacity=args.capacity, seed=args.seed, epoch_unix_s=args.epoch,
+        accel_mps2=args.accel, decel_mps2=args.decel, curvature_rate=args.steer_rate,
+        wp_radius_m=args.wp_radius, gnss_sigma_m=args.gnss_sigma, gnss_tau_s=args.gnss_tau,
+        gnss_dropout_rate_hz=rate, gnss_dropout_s=dur, extraction_time_s=args.extraction_time,
+        tool_ignore_fraction=args.tool_ignore_fraction,
+        tool_answer_delay_s=args.tool_answer_delay, tool_fault_after=args.tool_fault_after,
+        tool_heartbeat=not args.tool_no_heartbeat,
+    )
+    for name in ("turning_radius", "speed", "max_speed", "tool_width", "tool_length",
+                 "antenna_to_tool"):
+        if hasattr(args, name):
+            robot.setdefault(name, getattr(args, name))
+    o.turning_radius_m = float(robot.get("turning_radius", o.turning_radius_m))
+    o.cruise_speed_mps = float(robot.get("speed", o.cruise_speed_mps))
+    max_speed = robot.get("max_speed")
+    o.max_speed_mps = float(max_speed) if max_speed else 1.5 * o.cruise_speed_mps
+    o.tool_width_m = float(robot.get("tool_width", o.tool_width_m))
+    o.tool_length_m = float(robot.get("tool_length", o.tool_length_m))
+    o.antenna_to_tool_m = float(robot.get("antenna_to_tool", o.antenna_to_tool_m))
+    return o
+
+
+def build_rover(o: SimOptions, frame: Frame, start_xy: tuple[float, float],
+                start_yaw: float) -> Rover:
+    """The vehicle for these options (ValueError on out-of-range numbers)."""
+    if not o.speedup > 0:
+        raise ValueError(f"--speedup must be positive, got {o.speedup}")
+    if not o.step_s > 0:
+        raise ValueError("the physics step must be positive")
+    if o.duration_s is not None and not o.duration_s > 0:
+        raise ValueError(f"--duration must be positive, got {o.duration_s}")
+    cfg = RoverConfig(
+        start_xy=start_xy, start_yaw=start_yaw,
+        limits=CarLimits(o.turning_radius_m, o.max_speed_mps, o.accel_mps2, o.decel_mps2,
+                         o.curvature_rate),
+        follower=FollowerConfig(wp_radius_m=o.wp_radius_m, default_speed_mps=o.cruise_speed_mps,
+                                stop_decel_mps2=min(o.decel_mps2, 0.5)),
+        gnss=GnssConfig(o.gnss_sigma_m, o.gnss_tau_s, o.gnss_dropout_rate_hz, o.gnss_dropout_s,
+                        o.seed),
+        telemetry_hz=o.telemetry_hz, capacity=o.capacity, link_timeout_scale=o.speedup,
+    )
+    return Rover(cfg, frame, SimClock(o.speedup, epoch_unix_s=o.epoch_unix_s))
+
+
+def serve(o: SimOptions, frame: Frame, start_xy: tuple[float, float], start_yaw: float,
+          weed_truth: Mapping[int, tuple[float, float]], *, out: TextIO = sys.stdout) -> int:
+    """Run the simulator until SIGTERM/SIGINT, --duration or --exit-when-done. Returns 0.
+
+    Raises ValueError for bad options and OSError when a link cannot be opened.
+    """
+    rover = build_rover(o, frame, start_xy, start_yaw)
+    bus = tool = None
+    can_addr = None
+    if o.can:
+        from link.can.bus import open_bus, parse_can_spec
+        from link.can.tool_sim import ToolFaults, ToolSim
+
+        spec = parse_can_spec(o.can)
+        faults = ToolFaults(o.tool_ignore_fraction, o.tool_answer_delay_s, o.tool_fault_after,
+                            o.tool_heartbeat, o.seed)
+        bus = open_bus(spec)
+        try:
+            tool = ToolSim(bus, truth_pose=rover.true_pose, weed_truth=dict(weed_truth),
+                           tool_width_m=o.tool_width_m, tool_length_m=o.tool_length_m,
+                           antenna_to_tool_m=o.antenna_to_tool_m,
+                           extraction_time_s=o.extraction_time_s, clock=rover.clock,
+                           faults=faults)
+        except Exception:
+            bus.shutdown()
+            raise
+        if spec.interface == "slcan-server":
+            can_addr = f"slcan:socket://{bus.host}:{bus.port}"
+        else:
+            can_addr = str(spec)
+    try:
+        host = RoverHost(rover, o.mavlink, o.mavlink_out, tool=tool, step_s=o.step_s,
+                         duration_s=o.duration_s, exit_when_done=o.exit_when_done)
+    except Exception as exc:
+        if tool is not None:
+            tool.close()
+        if bus is not None:
+            bus.shutdown()
+        raise OSError(f"cannot open the MAVLink link: {exc}") from exc
+
+    def _stop(_signum, _frame) -> None:
+        host.stop()
+
+    old = {s: signal.signal(s, _stop) for s in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        parts = ["READY"] + [f"mavlink={a}" for a in host.addresses]
+        parts += [f"mavlink-out={a}" for a in o.mavlink_out]
+        if can_addr:
+            parts.append(f"can={can_addr}")
+        parts.append(f"speedup={o.speedup:g}")
+        print(" ".join(parts), file=out, flush=True)
+        reason = host.run()
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        host.close()
+        if tool is not None:
+            tool.close()
+        if bus is not None:
+            with contextlib.suppress(Exception):
+                bus.shutdown()
+    summary = {
+        "reason": reason, "sim_time_s": round(rover.clock.now(), 3),
+        "slipped_s": round(rover.clock.slipped_s, 3), "reached": len(rover.reached),
+        "odometer_m": round(rover.car.state.odometer_m, 3),
+        "sent": host.sent, "received": host.received,
+    }
+    if tool is not None:
+        summary["tool"] = dict(tool.counts, extractions=tool.extractions,
+                               extracted=sum(a.result.name == "EXTRACTED"
+                                             for a in tool.actuations))
+    print("STOPPED " + json.dumps(summary), file=out, flush=True)
+    return 0

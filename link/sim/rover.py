@@ -1,0 +1,545 @@
+"""The simulated ArduPilot Rover: MAVLink vehicle, mission server host, telemetry, main loop.
+
+:class:`Rover` is the vehicle without sockets: :meth:`Rover.handle` reacts to one received
+message, :meth:`Rover.step` advances the simulated clock, the car, the GNSS and the mission by
+``dt`` and returns what the vehicle sends in that time. Tests drive it directly and
+deterministically. :class:`RoverHost` puts it on pymavlink connections (and an optional
+in-process CAN tool simulator), paces the steps against wall time with the speed-up and stops
+on request, after ``duration_s`` simulated seconds, or when the mission is done.
+
+What it emulates (see docs/sim.md): HEARTBEAT as MAV_TYPE_GROUND_ROVER /
+MAV_AUTOPILOT_ARDUPILOTMEGA with Rover custom modes (MANUAL 0, HOLD 4, AUTO 10); the mission
+protocol through :class:`link.mavlink.mission_server.MissionServer` (ArduPilot flavour, home at
+seq 0); COMMAND_LONG / COMMAND_INT: COMPONENT_ARM_DISARM, DO_SET_MODE, MISSION_START,
+DO_SET_MISSION_CURRENT, DO_CHANGE_SPEED; the SET_MODE message; telemetry GLOBAL_POSITION_INT,
+GPS_RAW_INT, ATTITUDE, SYS_STATUS, SYSTEM_TIME, MISSION_CURRENT, MISSION_ITEM_REACHED.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import select
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Protocol
+
+from link.mavlink import mavutil
+from link.mavlink.items import MissionType
+from link.mavlink.mission_server import MissionServer, ServerConfig
+from link.sim.clock import SimClock
+from link.sim.follower import Event, FollowerConfig, MissionExecutor
+from link.sim.gnss import Gnss, GnssConfig, GnssFix
+from link.sim.heading import (
+    cdeg_from_plan_yaw,
+    mavlink_rate_from_plan_rate,
+    mavlink_yaw_from_plan_yaw,
+)
+from link.sim.vehicle import Car, CarLimits, CarState
+
+mavlink = mavutil.mavlink
+
+
+class Mode:
+    """ArduPilot Rover custom_mode numbers (the ones this simulator drives)."""
+
+    MANUAL = 0
+    HOLD = 4
+    AUTO = 10
+
+    NAMES = {0: "MANUAL", 4: "HOLD", 10: "AUTO"}
+
+
+FORCE_ARM_MAGIC = 21196  # COMPONENT_ARM_DISARM param2 that skips the pre-arm checks
+_SENSOR_GPS = mavlink.MAV_SYS_STATUS_SENSOR_GPS
+_SENSORS = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+            | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG | _SENSOR_GPS
+            | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS)
+
+
+class Frame(Protocol):
+    """Geodetic <-> local ENU, e.g. :class:`link.sim.frame.TopocentricFrame` or mission.geo's."""
+
+    def to_enu(self, lat, lon, alt=None): ...
+
+    def to_geodetic(self, x, y, z=None): ...
+
+
+@dataclass
+class RoverConfig:
+    start_xy: tuple[float, float] = (0.0, 0.0)  # ENU metres in ``frame``
+    start_yaw: float = 0.0  # rad, CCW from east
+    limits: CarLimits = field(default_factory=CarLimits)
+    follower: FollowerConfig = field(default_factory=FollowerConfig)
+    gnss: GnssConfig = field(default_factory=GnssConfig)
+    telemetry_hz: float = 10.0  # position, attitude, GPS, SYS_STATUS, MISSION_CURRENT
+    heartbeat_hz: float = 1.0
+    capacity: int = 700  # mission items accepted, home included
+    system_id: int = 1
+    component_id: int = 1
+    link_timeout_scale: float = 1.0  # mission-protocol timeouts x this (the host: speed-up)
+
+    def __post_init__(self) -> None:
+        if not self.telemetry_hz > 0 or not self.heartbeat_hz > 0:
+            raise ValueError("telemetry and heartbeat rates must be positive")
+        if self.capacity < 2:
+            raise ValueError("capacity must hold home and at least one item")
+
+
+class Rover:
+    """The vehicle; every time it uses is ``clock``'s (simulated seconds)."""
+
+    def __init__(self, config: RoverConfig, frame: Frame, clock: SimClock | None = None) -> None:
+        self.config = config
+        self.frame = frame
+        self.clock = clock or SimClock()
+        x0, y0 = config.start_xy
+        self.car = Car(config.limits, CarState(x0, y0, config.start_yaw))
+        self.gnss = Gnss(config.gnss)
+        self.fix: GnssFix = self.gnss.update(self.clock.now(), x0, y0)
+        self._est_offset = self.gnss.error  # autopilot estimate = truth + this
+        scale = max(config.link_timeout_scale, 1.0)
+        home_lat, home_lon, home_alt = self._geodetic(x0, y0)
+        self.server = MissionServer(ServerConfig(
+            flavour="ardupilot", system_id=config.system_id, component_id=config.component_id,
+            capacity=config.capacity, request_timeout_s=0.25 * scale,
+            transfer_timeout_s=5.0 * scale, current_interval_s=1.0 / config.telemetry_hz,
+            home=(home_lat, home_lon, home_alt),
+        ))
+        self.executor = MissionExecutor(config.follower, home_at_zero=True)
+        self.armed = False
+        self.mode = Mode.HOLD
+        self.mission_done = False
+        self.reached: list[int] = []  # every MISSION_ITEM_REACHED sent, in order
+        self.statustexts: list[str] = []
+        self._pending: list = []  # produced by a mode change, sent with the next step
+        self._mission_sig = self._signature()
+        t = self.clock.now()
+        self._next_hb = t
+        self._next_telemetry = t
+        self._next_time = t
+        self._origin_alt = home_alt
+
+    # -- geometry ----------------------------------------------------------------------
+
+    def _geodetic(self, x: float, y: float) -> tuple[float, float, float]:
+        lat, lon, alt = self.frame.to_geodetic(x, y)
+        return float(lat), float(lon), float(alt)
+
+    def _enu(self, lat: float, lon: float) -> tuple[float, float]:
+        x, y, _ = self.frame.to_enu(lat, lon)
+        return float(x), float(y)
+
+    def true_pose(self, _t: float | None = None) -> tuple[float, float, float]:
+        """Ground-truth antenna pose (x, y, yaw) in ENU; the CAN tool's ``truth_pose``."""
+        return self.car.state.pose()
+
+    def estimated_pose(self) -> tuple[float, float, float]:
+        """What the autopilot believes: GNSS position (held offset in a dropout), true yaw."""
+        s = self.car.state
+        return (s.x + self._est_offset[0], s.y + self._est_offset[1], s.yaw)
+
+    # -- receiving ---------------------------------------------------------------------
+
+    def _signature(self) -> tuple[int, int]:
+        st = self.server.stats
+        return (st.uploads_completed, st.received.get("MISSION_CLEAR_ALL", 0))
+
+    def handle(self, msg) -> list:
+        """React to one received message; returns the messages to send."""
+        mtype = msg.get_type()
+        if mtype == "BAD_DATA":
+            return []
+        now = self.clock.now()
+        out: list = []
+        if mtype in ("COMMAND_LONG", "COMMAND_INT"):
+            if self._for_me(msg):
+                out += self._on_command(msg)
+            return out
+        if mtype == "SET_MODE":
+            if msg.target_system == self.config.system_id:
+                ok, text = self._set_mode(int(msg.custom_mode))
+                # ArduPilot answers the SET_MODE message with a COMMAND_ACK for message id 11.
+                out.append(mavlink.MAVLink_command_ack_message(
+                    mavlink.MAVLINK_MSG_ID_SET_MODE,
+                    mavlink.MAV_RESULT_ACCEPTED if ok else mavlink.MAV_RESULT_FAILED, 0, 0,
+                    msg.get_srcSystem(), msg.get_srcComponent()))
+                if text:
+                    out.append(self._text(text))
+            return out
+        before_current = self.server.current
+        out += self.server.handle(msg, now)
+        sig = self._signature()
+        if sig != self._mission_sig:  # an upload completed or the mission was cleared
+            self._mission_sig = sig
+            out += self._load_mission()
+        elif mtype == "MISSION_SET_CURRENT" and self.server.current != before_current:
+            out += self._emit(self.executor.set_current(self.server.current, self._est_xy()))
+        return out
+
+    def _for_me(self, msg) -> bool:
+        return (msg.target_system in (0, self.config.system_id)
+                and msg.target_component in (0, self.config.component_id))
+
+    def _load_mission(self) -> list:
+        items = self.server.items(MissionType.MISSION)
+        running = self.executor.running
+        self.executor.load(items, self._enu)
+        self.mission_done = False
+        if running and self.mode == Mode.AUTO:
+            # ArduPilot restarts the active command when the mission changes under it.
+            return self._emit(self.executor.start(self.server.current, self._est_xy()))
+        self.executor.current = self.server.current
+        return []
+
+    def _est_xy(self) -> tuple[float, float]:
+        x, y, _ = self.estimated_pose()
+        return (x, y)
+
+    def _ack(self, msg, result: int) -> object:
+        return mavlink.MAVLink_command_ack_message(
+            msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
+
+    def _on_command(self, msg) -> list:
+        cmd = int(msg.command)
+        p1, p2 = float(msg.param1), float(msg.param2)
+        out: list = []
+        result = mavlink.MAV_RESULT_ACCEPTED
+        if cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+            result, text = self._arm(p1 >= 0.5, int(round(p2)) == FORCE_ARM_MAGIC)
+            if text:
+                out.append(self._text(text))
+        elif cmd == mavlink.MAV_CMD_DO_SET_MODE:
+            if not int(p1) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+                result = mavlink.MAV_RESULT_UNSUPPORTED
+            else:
+                ok, text = self._set_mode(int(round(p2)))
+                result = mavlink.MAV_RESULT_ACCEPTED if ok else mavlink.MAV_RESULT_FAILED
+                if text:
+                    out.append(self._text(text))
+        elif cmd == mavlink.MAV_CMD_MISSION_START:
+            if p1 != 0 or p2 != 0:
+                # ArduPilot does not run partial missions: set the current item first.
+                result = mavlink.MAV_RESULT_DENIED
+                out.append(self._text("MISSION_START: first/last item unsupported"))
+            else:
+                ok, text = self._set_mode(Mode.AUTO, restart=True)
+                result = mavlink.MAV_RESULT_ACCEPTED if ok else mavlink.MAV_RESULT_FAILED
+                if text:
+                    out.append(self._text(text))
+        elif cmd == mavlink.MAV_CMD_DO_SET_MISSION_CURRENT:
+            seq = int(round(p1))
+            total = len(self.server.items(MissionType.MISSION))
+            seq = max(seq, 1)  # seq 0 is home: ArduPilot goes to the first real item
+            if seq >= total:
+                result = mavlink.MAV_RESULT_DENIED
+                out.append(self._text(f"Mission seq {seq} out of range"))
+            else:
+                out += self.server.set_current(seq, self.clock.now())
+                out += self._emit(self.executor.set_current(seq, self._est_xy()))
+                self.mission_done = False
+        elif cmd == mavlink.MAV_CMD_DO_CHANGE_SPEED:
+            if p2 > 0:
+                self.executor.speed_mps = p2
+            else:
+                result = mavlink.MAV_RESULT_DENIED
+        else:
+            result = mavlink.MAV_RESULT_UNSUPPORTED
+        return [self._ack(msg, result), *out]
+
+    def _arm(self, arm: bool, force: bool) -> tuple[int, str]:
+        if not arm:
+            self.armed = False
+            return mavlink.MAV_RESULT_ACCEPTED, "Throttle disarmed"
+        if self.armed:
+            return mavlink.MAV_RESULT_ACCEPTED, ""
+        if not force and not self.fix.valid:
+            return mavlink.MAV_RESULT_FAILED, "PreArm: GPS 1: Bad fix"
+        self.armed = True
+        return mavlink.MAV_RESULT_ACCEPTED, "Throttle armed"
+
+    def _set_mode(self, mode: int, *, restart: bool = False) -> tuple[bool, str]:
+        if mode not in Mode.NAMES:
+            return False, f"Mode {mode} not supported by the simulator"
+        if mode == Mode.AUTO:
+            if not self.executor.has_mission:
+                return False, "No Mission. Can't set AUTO."
+            if self.mode != Mode.AUTO or restart or not self.executor.running:
+                self.mode = Mode.AUTO
+                seq = self.executor.current if not self.mission_done else None
+                events = self.executor.start(seq, self._est_xy())
+                self.mission_done = False
+                self._pending.extend(self._emit(events))
+            return True, ""
+        self.mode = mode
+        self.executor.stop()
+        return True, ""
+
+    # -- sending -----------------------------------------------------------------------
+
+    def _text(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO):
+        self.statustexts.append(text)
+        return mavlink.MAVLink_statustext_message(severity, text.encode()[:50])
+
+    def _emit(self, events: list[Event]) -> list:
+        """Mission events -> MAVLink (MISSION_CURRENT via the server, which owns ``current``)."""
+        now = self.clock.now()
+        out: list = []
+        for ev in events:
+            if ev.kind == "current":
+                out += self.server.set_current(ev.seq, now)
+            elif ev.kind == "reached":
+                self.reached.append(ev.seq)
+                out.append(mavlink.MAVLink_mission_item_reached_message(ev.seq))
+            elif ev.kind == "complete":
+                self.mission_done = True
+            elif ev.kind == "text":
+                out.append(self._text(ev.text))
+        return out
+
+    def heartbeat(self):
+        base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        if self.armed:
+            base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        if self.mode == Mode.AUTO:
+            base |= (mavlink.MAV_MODE_FLAG_AUTO_ENABLED | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
+                     | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED)
+        elif self.mode == Mode.MANUAL:
+            base |= mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+        state = mavlink.MAV_STATE_ACTIVE if self.armed else mavlink.MAV_STATE_STANDBY
+        return mavlink.MAVLink_heartbeat_message(
+            mavlink.MAV_TYPE_GROUND_ROVER, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, base, self.mode,
+            state, 3)
+
+    def telemetry(self) -> list:
+        """One round of the periodic messages, stamped with the simulated clock."""
+        clk = self.clock
+        boot_ms = clk.time_boot_ms()
+        s = self.car.state
+        ex, ey, _ = self.estimated_pose()
+        lat, lon, alt = self._geodetic(ex, ey)
+        vx_e, vy_n = s.speed * math.cos(s.yaw), s.speed * math.sin(s.yaw)
+        hdg = cdeg_from_plan_yaw(s.yaw)
+        out = [
+            mavlink.MAVLink_global_position_int_message(
+                boot_ms, int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)),
+                int(round((alt - self._origin_alt) * 1000)), int(round(vy_n * 100)),
+                int(round(vx_e * 100)), 0, hdg),
+            mavlink.MAVLink_attitude_message(
+                boot_ms, 0.0, 0.0, float(mavlink_yaw_from_plan_yaw(s.yaw)), 0.0, 0.0,
+                float(mavlink_rate_from_plan_rate(s.yaw_rate))),
+            self._gps_raw(),
+            self._sys_status(),
+        ]
+        return out
+
+    def _gps_raw(self):
+        f = self.fix
+        usec = int(round(self.clock.now() * 1e6))
+        s = self.car.state
+        if f.valid:
+            lat, lon, alt = self._geodetic(f.x, f.y)
+            vel = int(round(s.speed * 100))
+            cog = cdeg_from_plan_yaw(s.yaw) if s.speed > 0.05 else 65535
+            return mavlink.MAVLink_gps_raw_int_message(
+                usec, f.fix_type, int(round(lat * 1e7)), int(round(lon * 1e7)),
+                int(round(alt * 1000)), 80, 120, vel, cog, 24, int(round(alt * 1000)),
+                int(round(max(f.h_acc_m, 0.001) * 1000)), int(round(max(f.h_acc_m, 0.001) * 1500)),
+                20, 0, 0)
+        return mavlink.MAVLink_gps_raw_int_message(
+            usec, f.fix_type, 0, 0, 0, 65535, 65535, 65535, 65535, 0, 0, 0, 0, 0, 0, 0)
+
+    def _sys_status(self):
+        health = _SENSORS if self.fix.valid else _SENSORS & ~_SENSOR_GPS
+        return mavlink.MAVLink_sys_status_message(
+            _SENSORS, _SENSORS, health, 100, 12600, -1, -1, 0, 0, 0, 0, 0, 0)
+
+    def system_time(self) -> list:
+        return [
+            mavlink.MAVLink_system_time_message(self.clock.time_unix_usec(),
+                                                self.clock.time_boot_ms()),
+            mavlink.MAVLink_named_value_float_message(self.clock.time_boot_ms(), b"SIM_SPEED",
+                                                      float(self.clock.speedup)),
+        ]
+
+    # -- stepping ----------------------------------------------------------------------
+
+    def step(self, dt: float) -> list:
+        """Advance everything by ``dt`` simulated seconds; the messages due in that time."""
+        out: list = list(self._pending)
+        self._pending.clear()
+        t = self.clock.advance(dt)
+        s = self.car.state
+        if self.armed and self.mode == Mode.AUTO and self.executor.running:
+            v, k, events = self.executor.update(self.estimated_pose(), s.speed)
+            out += self._emit(events)
+        else:
+            v, k = 0.0, s.curvature  # HOLD / disarmed / done: brake, steering where it is
+        self.car.step(dt, v, k)
+        self.fix = self.gnss.update(t, self.car.state.x, self.car.state.y)
+        if self.fix.valid:
+            self._est_offset = self.gnss.error
+        out += self.server.tick(t)
+        if t >= self._next_hb:
+            self._next_hb = max(self._next_hb + 1.0 / self.config.heartbeat_hz, t)
+            out.append(self.heartbeat())
+            out += self.system_time()
+        if t >= self._next_telemetry:
+            self._next_telemetry = max(self._next_telemetry + 1.0 / self.config.telemetry_hz, t)
+            out += self.telemetry()
+        return out
+
+
+# ---------------------------------------------------------------------- the host loop
+
+
+def _connection_port(conn) -> int | None:
+    for attr in ("listen", "port"):
+        sock = getattr(conn, attr, None)
+        if sock is not None and hasattr(sock, "getsockname"):
+            with contextlib.suppress(OSError):
+                return int(sock.getsockname()[1])
+    return None
+
+
+def client_address(device: str, conn) -> str | None:
+    """The connection string a peer uses for our listening ``device`` (None: not listening)."""
+    kind, _, rest = device.partition(":")
+    host = rest.rpartition(":")[0] or "127.0.0.1"
+    port = _connection_port(conn)
+    if port is None:
+        return None
+    if kind in ("udpin", "udp"):
+        return f"udpout:{host}:{port}"
+    if kind == "tcpin":
+        return f"tcp:{host}:{port}"
+    return None
+
+
+class RoverHost:
+    """Runs a :class:`Rover` on pymavlink connections, paced by its clock's speed-up.
+
+    ``listen`` devices are servers (``udpin:`` / ``tcpin:``; port 0 picks a free port),
+    ``outputs`` are ``udpout:`` destinations. Every message goes to every connection.
+    ``tool`` is anything with ``poll()`` (the CAN tool simulator), polled after each step.
+    """
+
+    def __init__(
+        self,
+        rover: Rover,
+        listen: list[str],
+        outputs: list[str] = (),
+        *,
+        tool=None,
+        step_s: float = 0.02,
+        duration_s: float | None = None,
+        exit_when_done: bool = False,
+        done_grace_s: float = 2.0,
+        on_step: Callable[[Rover], None] | None = None,
+    ) -> None:
+        self.rover = rover
+        self.tool = tool
+        self.step_s = step_s
+        self.duration_s = duration_s
+        self.exit_when_done = exit_when_done
+        self.done_grace_s = done_grace_s
+        self.on_step = on_step
+        self.stop_requested = False
+        self.exit_reason = ""
+        cfg = rover.config
+        self.conns: list = []
+        self.addresses: list[str] = []
+        try:
+            for dev in [*listen, *outputs]:
+                conn = mavutil.mavlink_connection(
+                    dev, source_system=cfg.system_id, source_component=cfg.component_id)
+                self.conns.append(conn)
+                addr = client_address(dev, conn) if dev in listen else None
+                if addr:
+                    self.addresses.append(addr)
+        except Exception:
+            self.close()
+            raise
+        self.sent = 0
+        self.received = 0
+
+    def _send(self, msgs: list) -> None:
+        for m in msgs:
+            for conn in self.conns:
+                with contextlib.suppress(OSError):
+                    conn.mav.send(m)
+            self.sent += 1
+
+    def _receive(self) -> None:
+        for conn in self.conns:
+            for _ in range(200):  # bounded: a flood cannot starve the physics
+                try:
+                    msg = conn.recv_msg()
+                except (OSError, ConnectionError):
+                    msg = None
+                if msg is None:
+                    break
+                self.received += 1
+                self._send(self.rover.handle(msg))
+
+    def _fds(self) -> list:
+        fds = []
+        for conn in self.conns:
+            for attr in ("port", "listen"):
+                sock = getattr(conn, attr, None)
+                if sock is not None and hasattr(sock, "fileno"):
+                    with contextlib.suppress(OSError, ValueError):
+                        if sock.fileno() >= 0:
+                            fds.append(sock)
+        return fds
+
+    def run(self) -> str:
+        """Loop until :meth:`stop`, the duration or the end of the mission; returns why."""
+        clock = self.rover.clock
+        clock._reanchor(clock.now())
+        done_at: float | None = None
+        while not self.stop_requested:
+            self._receive()
+            due = clock.behind()
+            n = 0
+            while due >= self.step_s and n < 50 and not self.stop_requested:
+                self._send(self.rover.step(self.step_s))
+                if self.tool is not None:
+                    self.tool.poll()
+                if self.on_step is not None:
+                    self.on_step(self.rover)
+                due -= self.step_s
+                n += 1
+                if n % 5 == 0:
+                    self._receive()
+            t = clock.now()
+            if self.duration_s is not None and t >= self.duration_s:
+                self.exit_reason = "duration"
+                break
+            if self.exit_when_done and self.rover.mission_done:
+                done_at = t if done_at is None else done_at
+                if t - done_at >= self.done_grace_s:
+                    self.exit_reason = "mission complete"
+                    break
+            wait = min(clock.wall_delay(t + self.step_s), 0.005)
+            if wait > 0:
+                fds = self._fds()
+                if fds:
+                    with contextlib.suppress(OSError, ValueError):
+                        select.select(fds, [], [], wait)
+                else:
+                    time.sleep(wait)
+        if not self.exit_reason:
+            self.exit_reason = "stopped"
+        return self.exit_reason
+
+    def stop(self) -> None:
+        self.stop_requested = True
+
+    def close(self) -> None:
+        for conn in self.conns:
+            with contextlib.suppress(OSError):
+                conn.close()
+        self.conns = []
+

@@ -1,0 +1,152 @@
+"""`mission sim`: the software-in-the-loop rover (MAVLink vehicle + CAN extraction tool).
+
+This front end does the I/O: robot numbers from robot.toml (or the plan's robot block), the
+frame origin and start pose from the plan (or --origin / --start-*), and the TRUE weed
+positions from --weeds. Everything else is :mod:`link.sim`. See docs/sim.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from mission.errors import InputError, MissionError
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    from link.sim.app import add_arguments
+
+    p = sub.add_parser(
+        "sim",
+        help="run a simulated ArduPilot rover (MAVLink) with the extraction tool (CAN)",
+        description="A separate process that behaves like an ArduPilot Rover over MAVLink and "
+        "hosts the simulated extraction tool on CAN, all on one simulated clock (--speedup). "
+        "Prints 'READY mavlink=... [can=...]' once listening; runs until SIGTERM/SIGINT, "
+        "--duration or --exit-when-done.",
+    )
+    p.add_argument("--plan", help="plan.json: origin, start pose, robot block and (without "
+                   "--weeds) the weed positions")
+    p.add_argument("--robot", help="robot.toml (default: the plan's robot block, else defaults)")
+    p.add_argument("--weeds", help="TRUE weed positions: a JSON file with a 'weeds' list of "
+                   "{id, lat, lon} (a plan.json qualifies) or a survey CSV/GeoJSON; matched to "
+                   "the plan's weeds by id (default: the plan's own weeds)")
+    p.add_argument("--origin", help="LAT,LON[,ALT] of the ENU frame (default: the plan's)")
+    p.add_argument("--start-lat", type=float, help="start latitude, degrees")
+    p.add_argument("--start-lon", type=float, help="start longitude, degrees")
+    p.add_argument("--start-heading", type=float,
+                   help="start heading, degrees clockwise from north (default: the plan's)")
+    add_arguments(p, robot_numbers=False)
+    p.set_defaults(func=run)
+
+
+def _true_weeds(path: str, frame, plan_ids: list[str] | None) -> dict[int, tuple[float, float]]:
+    """Weed index (the plan's list order, else the file's) -> true ENU (x, y)."""
+    entries: list[tuple[str, float, float]] = []
+    p = Path(path)
+    if p.suffix.lower() == ".json":
+        try:
+            doc = json.loads(p.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError) as exc:
+            raise InputError(f"cannot read weeds: {exc}", file=path) from None
+        except json.JSONDecodeError as exc:
+            raise InputError(f"not valid JSON: {exc.msg}", file=path, line=exc.lineno) from None
+        weeds = doc.get("weeds") if isinstance(doc, dict) else None
+        if not isinstance(weeds, list):
+            raise InputError("expected an object with a 'weeds' list", file=path, column="weeds")
+        for i, w in enumerate(weeds):
+            try:
+                entries.append((str(w.get("id", i)), float(w["lat"]), float(w["lon"])))
+            except (AttributeError, KeyError, TypeError, ValueError):
+                raise InputError("must be an object with numeric lat and lon", file=path,
+                                 column=f"weeds[{i}]") from None
+    else:
+        from mission.survey import read_survey
+
+        s = read_survey(path)
+        entries = [(s.ids[i], float(s.lat[i]), float(s.lon[i])) for i in range(len(s))]
+    xy = {}
+    for wid, lat, lon in entries:
+        x, y, _ = frame.to_enu(lat, lon)
+        xy[wid] = (float(x), float(y))
+    if plan_ids is None:
+        return {i: xy[wid] for i, (wid, _, _) in enumerate(entries)}
+    missing = [w for w in plan_ids if w not in xy]
+    if len(missing) == len(plan_ids) and plan_ids:
+        raise InputError(f"none of the plan's weed ids are in the weeds file (first: "
+                         f"{plan_ids[0]!r})", file=path)
+    return {i: xy[w] for i, w in enumerate(plan_ids) if w in xy}
+
+
+def run(args: argparse.Namespace) -> int:
+    from link.sim.app import options_from_args, serve
+    from link.sim.heading import plan_yaw_from_heading_deg
+    from mission.config import load_params, params_from_dict
+    from mission.geo import EnuFrame, Origin
+
+    plan: dict[str, Any] | None = None
+    if args.plan:
+        from mission.planfile import load_plan, plan_origin
+
+        plan = load_plan(args.plan)
+    if args.robot or plan is None:
+        params = load_params(args.robot)
+    else:
+        params = params_from_dict(plan["robot"], source=args.plan)
+    robot = params.robot
+
+    if args.origin:
+        origin = Origin.parse(args.origin)
+    elif plan is not None:
+        origin = plan_origin(plan)
+    elif args.start_lat is not None and args.start_lon is not None:
+        origin = Origin(args.start_lat, args.start_lon)
+    else:
+        raise InputError("give --plan, or --origin / --start-lat and --start-lon")
+    frame = EnuFrame(origin)
+
+    if (args.start_lat is None) != (args.start_lon is None):
+        raise InputError("--start-lat and --start-lon go together")
+    if args.start_lat is not None:
+        x, y, _ = frame.to_enu(args.start_lat, args.start_lon)
+        start_xy = (float(x), float(y))
+    elif plan is not None:
+        if args.origin:  # the plan's start is in the plan's frame: carry it over geodetically
+            pf = EnuFrame(plan_origin(plan))
+            lat, lon, _ = pf.to_geodetic(plan["start"]["x"], plan["start"]["y"])
+            x, y, _ = frame.to_enu(lat, lon)
+            start_xy = (float(x), float(y))
+        else:
+            start_xy = (float(plan["start"]["x"]), float(plan["start"]["y"]))
+    else:
+        start_xy = (0.0, 0.0)
+    if args.start_heading is not None:
+        start_yaw = plan_yaw_from_heading_deg(args.start_heading)
+    elif plan is not None:
+        start_yaw = float(plan["start"]["yaw"])
+    else:
+        start_yaw = plan_yaw_from_heading_deg(0.0)
+
+    plan_ids = [str(w["id"]) for w in plan["weeds"]] if plan is not None else None
+    if args.weeds:
+        truth = _true_weeds(args.weeds, frame, plan_ids)
+    elif plan is not None:
+        truth = _true_weeds(args.plan, frame, plan_ids)
+    else:
+        truth = {}
+
+    try:
+        o = options_from_args(
+            args, turning_radius=robot.turning_radius_m, speed=robot.v_straight_mps,
+            max_speed=1.5 * max(robot.v_straight_mps, robot.v_curved_mps),
+            tool_width=robot.tool_width_m, tool_length=robot.tool_length_m,
+            antenna_to_tool=robot.antenna_to_tool_m)
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
+    try:
+        return serve(o, frame, start_xy, start_yaw, truth)
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
+    except OSError as exc:
+        raise MissionError(str(exc)) from None

@@ -1,0 +1,40 @@
+"""A python-can bus that reports every frame it carries, both ways, to a callback.
+
+The tool client reads and writes its bus itself; wrapping the bus is how the run log gets
+the raw frames (and every trigger re-send) without reaching into the client.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import can
+
+FrameHook = Callable[[str, can.Message], None]  # ("tx" | "rx", frame)
+
+
+class RecordingBus(can.BusABC):
+    """Delegates to ``inner``; calls ``hook("tx", frame)`` after each send and
+    ``hook("rx", frame)`` for each frame received. ``shutdown`` shuts ``inner`` down."""
+
+    def __init__(self, inner: can.BusABC, hook: FrameHook) -> None:
+        self._inner = inner
+        self._hook = hook
+        super().__init__(channel=getattr(inner, "channel_info", "recording"))
+        self.channel_info = f"recording {getattr(inner, 'channel_info', type(inner).__name__)}"
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self._inner.send(msg, timeout)
+        self._hook("tx", msg)
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        msg = self._inner.recv(timeout)
+        if msg is not None:
+            self._hook("rx", msg)
+        return msg, True
+
+    def shutdown(self) -> None:
+        try:
+            self._inner.shutdown()
+        finally:
+            super().shutdown()

@@ -1,0 +1,152 @@
+"""Driving a plan larger than the vehicle's mission memory, one segment at a time.
+
+A segment is a run of consecutive plan waypoints small enough to upload as a whole mission
+(with ArduPilot's home item and the DO_CHANGE_SPEED items :func:`plan_mission_items` adds).
+Consecutive segments overlap: segment k+1 starts at a *seam* waypoint inside segment k, and
+segment k goes on past the seam (its tail) so the rover still has a mission if the next
+upload is late. The loop uploads segment k+1 once the rover heads for a waypoint at or after
+segment k's ``handover``; the new mission's first waypoint is the seam.
+
+The seam is the latest waypoint (before the tail) that ends a straight run at least half as
+long as the segment's longest:
+while the rover is on that run, every waypoint between it and the seam lies on the same
+line, so the new mission sends it along the line it is already on, wherever on the run the
+upload completes. ``handover`` is the first waypoint of that run.
+
+Pure functions over the plan dict; nothing here talks to a vehicle.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from link.mavlink.items import Cmd, MissionItem
+from mission.mission_items import plan_mission_items
+
+_STRAIGHT_TOL_RAD = math.radians(1.0)  # legs this close in direction count as one line
+
+
+@dataclass(frozen=True)
+class Segment:
+    index: int
+    first: int  # first plan waypoint (the seam with the previous segment)
+    stop: int  # one past the last plan waypoint
+    handover: int  # upload the next segment once the rover heads for this waypoint or later
+    seam: int  # first waypoint of the next segment (== stop for the last segment)
+    items: tuple[MissionItem, ...]
+    waypoint_seqs: tuple[int, ...]  # mission seq of plan waypoints first .. stop-1
+
+    @property
+    def last(self) -> bool:
+        return self.seam >= self.stop
+
+    def seq_of(self, waypoint: int) -> int:
+        """Mission seq of a plan waypoint of this segment."""
+        if not self.first <= waypoint < self.stop:
+            raise IndexError(f"waypoint {waypoint} is not in segment {self.index} "
+                             f"({self.first}..{self.stop - 1})")
+        return self.waypoint_seqs[waypoint - self.first]
+
+    def waypoint_of(self, seq: int) -> int | None:
+        """Plan waypoint of mission item ``seq`` (the next waypoint for a DO item), or None."""
+        seqs = self.waypoint_seqs
+        i = int(np.searchsorted(seqs, seq))
+        return self.first + i if i < len(seqs) else None
+
+
+def mission_size(plan: dict[str, Any], first: int, stop: int, *, ardupilot: bool) -> int:
+    """Items of the mission for waypoints first..stop-1 (home, speed changes, waypoints)."""
+    speeds = [float(w["speed_mps"]) for w in plan["waypoints"][first:stop]]
+    changes = 1 + sum(1 for a, b in zip(speeds, speeds[1:], strict=False)
+                      if not math.isclose(a, b, rel_tol=1e-6))
+    return int(ardupilot) + len(speeds) + (changes if speeds else 0)
+
+
+def segment_items(plan: dict[str, Any], first: int, stop: int, *,
+                  ardupilot: bool) -> tuple[list[MissionItem], list[int]]:
+    """The mission for waypoints first..stop-1 and the seq of each waypoint in it."""
+    sub = dict(plan)
+    sub["waypoints"] = plan["waypoints"][first:stop]
+    items = plan_mission_items(sub, ardupilot=ardupilot)
+    start = 1 if ardupilot else 0
+    seqs = [it.seq for it in items[start:] if it.command == Cmd.NAV_WAYPOINT]
+    return items, seqs
+
+
+def _straight_run_starts(plan: dict[str, Any]) -> np.ndarray:
+    """For each waypoint j, the first waypoint of the straight run ending at j (<= j)."""
+    wps = plan["waypoints"]
+    xy = np.array([[w["x"], w["y"]] for w in wps], dtype=float).reshape(-1, 2)
+    n = len(xy)
+    start = np.arange(n)
+    for j in range(1, n):
+        straight = not wps[j].get("curved", False)
+        if not straight:
+            continue
+        start[j] = j - 1
+        if j >= 2 and not wps[j - 1].get("curved", False):
+            d1, d2 = xy[j - 1] - xy[j - 2], xy[j] - xy[j - 1]
+            if np.hypot(*d1) > 1e-6 and np.hypot(*d2) > 1e-6:
+                turn = abs(math.atan2(d1[0] * d2[1] - d1[1] * d2[0], float(d1 @ d2)))
+                if turn <= _STRAIGHT_TOL_RAD:
+                    start[j] = start[j - 1]
+    return start
+
+
+def plan_segments(plan: dict[str, Any], capacity: int, *, ardupilot: bool,
+                  tail: int | None = None) -> list[Segment]:
+    """Cut the plan's waypoints into overlapping segments of at most ``capacity`` items.
+
+    ``tail``: waypoints a segment keeps after its seam (default: a quarter of the segment,
+    at most 20). ValueError when the capacity cannot hold a useful segment.
+    """
+    n = len(plan["waypoints"])
+    if n == 0:
+        raise ValueError("the plan has no waypoints")
+    min_items = mission_size(plan, 0, min(n, 4), ardupilot=ardupilot)
+    if capacity < min_items:
+        raise ValueError(f"a mission capacity of {capacity} items cannot hold a segment "
+                         f"(at least {min_items} needed)")
+    run_start = _straight_run_starts(plan)
+    bounds: list[tuple[int, int, int, int]] = []  # first, stop, handover, seam
+    first = 0
+    while True:
+        # the longest stop that fits (sizes grow with stop: binary search)
+        lo, hi = first + 1, n
+        while lo < hi:
+            mid = (lo + hi + 1) // 2
+            if mission_size(plan, first, mid, ardupilot=ardupilot) <= capacity:
+                lo = mid
+            else:
+                hi = mid - 1
+        stop = lo
+        if stop >= n:
+            bounds.append((first, n, n, n))
+            break
+        size = stop - first
+        t = tail if tail is not None else min(20, max(size // 4, 1))
+        t = min(max(t, 1), size - 2) if size > 2 else 0
+        lo_s, hi_s = first + 1, max(first + 1, stop - 1 - t)
+        cands = np.arange(lo_s, hi_s + 1)
+        lengths = np.array([_run_length(plan["waypoints"], int(run_start[c]), int(c))
+                            for c in cands])
+        # the latest seam on a run at least half as long as the longest: long segments,
+        # and a straight to hand over on
+        good = np.flatnonzero(lengths >= 0.5 * lengths.max())
+        seam = int(cands[good[-1]])
+        handover = int(max(min(run_start[seam] + 1, seam), first + 1))
+        bounds.append((first, stop, handover, seam))
+        first = seam
+    segments = []
+    for i, (f, s, h, m) in enumerate(bounds):
+        items, seqs = segment_items(plan, f, s, ardupilot=ardupilot)
+        segments.append(Segment(i, f, s, h, m, tuple(items), tuple(seqs)))
+    return segments
+
+
+def _run_length(wps: list[dict[str, Any]], a: int, b: int) -> float:
+    return math.hypot(wps[b]["x"] - wps[a]["x"], wps[b]["y"] - wps[a]["y"])

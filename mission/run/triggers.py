@@ -1,0 +1,148 @@
+"""When to trigger the tool: which planned weed is under it, and its offsets.
+
+The tool works on one weed at a time: from actuation until ``extraction_time_s`` later the
+weed must stay inside the footprint (``length_m`` along track by ``width_m`` across, centred
+on the tool centre) while the rover keeps driving. So a weed can be started only inside a
+*window*: from when its whole extraction fits in the footprint to when it no longer does.
+
+:class:`TriggerScheduler` decides, at each loop step, from the estimated tool poses at the
+start, middle and end of an extraction that would begin after the link latency:
+
+- a weed is *feasible* when its estimated offsets at all three instants lie inside the
+  footprint shrunk by ``margin_m`` along track (the lateral edge is the footprint's: the
+  plan already brought the path within r_i of the weed);
+- a feasible weed is fired when the middle of its extraction is within ``lead_m`` of the
+  weed (the lead leaves room for a re-send within the window), or at once when waiting one
+  more step would lose it, or when another weed is queued behind it (earliest exit first);
+- each weed is fired at most once (one trigger per weed).
+
+Everything is geometry on numbers: no clock, no link. Weeds are found with a k-d tree.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+Pose3 = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class ToolReach:
+    width_m: float  # across track
+    length_m: float  # along track
+    extraction_time_s: float = 0.2
+    margin_m: float = 0.02  # kept clear of the along-track edges (estimate error)
+
+    def __post_init__(self) -> None:
+        if not (self.width_m > 0 and self.length_m > 0):
+            raise ValueError("tool footprint must have a positive size")
+        if self.extraction_time_s < 0 or self.margin_m < 0:
+            raise ValueError("extraction time and margin must be >= 0")
+
+    @property
+    def half_length(self) -> float:
+        return max(self.length_m / 2.0 - self.margin_m, 0.0)
+
+    @property
+    def half_width(self) -> float:
+        return self.width_m / 2.0
+
+
+def offsets(tool_pose: Pose3, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(along, lateral) of points from the tool centre: + ahead, + left of the heading."""
+    x, y, yaw = tool_pose
+    d = np.asarray(xy, dtype=float).reshape(-1, 2) - (x, y)
+    c, s = math.cos(yaw), math.sin(yaw)
+    return d[:, 0] * c + d[:, 1] * s, -d[:, 0] * s + d[:, 1] * c
+
+
+@dataclass(frozen=True)
+class Fire:
+    """Trigger weed ``index`` now; offsets are estimated at the start of the extraction."""
+
+    index: int
+    along_m: float
+    lateral_m: float
+    reason: str  # "centred" | "last chance" | "queued"
+
+
+class TriggerScheduler:
+    """Tracks which weeds were fired and picks the next one (see the module docstring)."""
+
+    def __init__(self, weeds_xy: np.ndarray, reach: ToolReach) -> None:
+        self.xy = np.asarray(weeds_xy, dtype=float).reshape(-1, 2)
+        self.reach = reach
+        self.fired = np.zeros(len(self.xy), dtype=bool)
+        self._tree = cKDTree(self.xy) if len(self.xy) else None
+
+    def mark_fired(self, index: int) -> None:
+        self.fired[index] = True
+
+    def candidates(self, tool_xy: tuple[float, float], radius: float) -> np.ndarray:
+        """Indices of weeds not yet fired within ``radius`` of ``tool_xy``."""
+        if self._tree is None:
+            return np.zeros(0, dtype=int)
+        idx = np.asarray(self._tree.query_ball_point(tool_xy, radius), dtype=int)
+        return idx[~self.fired[idx]] if len(idx) else idx
+
+    def choose(
+        self,
+        pose_at: Callable[[float], Pose3],
+        t_start: float,
+        *,
+        lead_m: float = 0.0,
+        step_s: float = 0.01,
+        gap_s: float = 0.0,
+    ) -> Fire | None:
+        """The weed to trigger now, if any.
+
+        ``pose_at(t)``: estimated tool-centre pose at time ``t``; ``t_start``: when an
+        extraction triggered now would begin (now + latency); ``step_s``: time to the next
+        decision (a weed that would be lost by then is fired now); ``gap_s``: dead time
+        between one extraction's end and the next one's start (result and trigger transit).
+        """
+        r = self.reach
+        T = r.extraction_time_s
+        p0, pm, p1 = pose_at(t_start), pose_at(t_start + T / 2), pose_at(t_start + T)
+        horizon = max(T, step_s)
+        p_h = p1 if T >= step_s else pose_at(t_start + horizon)
+        speed = math.hypot(p_h[0] - p0[0], p_h[1] - p0[1]) / horizon
+        reach_ahead = r.length_m / 2 + speed * (2 * T + gap_s + step_s) + lead_m
+        idx = self.candidates((pm[0], pm[1]), math.hypot(reach_ahead, r.half_width) + 0.05)
+        if len(idx) == 0:
+            return None
+        pts = self.xy[idx]
+        a0, l0 = offsets(p0, pts)
+        am, lm = offsets(pm, pts)
+        a1, l1 = offsets(p1, pts)
+        hl, hw = r.half_length, r.half_width
+        inside = (
+            (np.abs(a0) <= hl) & (np.abs(l0) <= hw)
+            & (np.abs(am) <= hl) & (np.abs(lm) <= hw)
+            & (np.abs(a1) <= hl) & (np.abs(l1) <= hw)
+        )
+        if not inside.any():
+            return None
+        k = np.flatnonzero(inside)
+        j = int(k[np.argmin(a1[k])])  # earliest exit first: its window closes soonest
+        if speed < 1e-3:
+            reason = "stopped"
+        elif am[j] <= lead_m:
+            reason = "centred"
+        elif a1[j] - speed * step_s < -hl:
+            reason = "last chance"
+        else:
+            # Would waiting for j's centred moment close another weed's window?
+            wait_j = (am[j] - lead_m) / speed
+            others = np.abs(l0) <= hw
+            others[j] = False
+            latest_start = (a1[others] + hl) / speed  # after t_start
+            if not np.any(latest_start < wait_j + T + gap_s):
+                return None
+            reason = "queued"
+        return Fire(int(idx[j]), float(a0[j]), float(l0[j]), reason)

@@ -1,0 +1,116 @@
+"""Keep the Dubins joins of a route inside the field by re-choosing headings at its poses.
+
+The thesis plans in an open field; a real field's edge cuts into the turns at the ends of the
+lines (a line ending near the edge leaves heading outwards and must loop back). Positions are
+fixed by the behaviors; only headings are free, so a join that leaves the field gets the
+cheapest heading at one of its two poses (or, failing that, at both) that keeps both joins
+touching that pose inside. Joins are screened cheaply first: a point of a join of length l
+can only leave the field if d0 + d1 <= l, with d0, d1 the end poses' distances to the edge.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import shapely
+from shapely.geometry import Polygon
+
+from planner import dubins
+
+N_HEADINGS = 16  # evenly spaced candidate yaws, besides the chord directions
+MAX_PASSES = 3
+_STEP = 0.05  # sampling step of the inside test, metres (as the drivable path)
+
+
+def _inside_joins(
+    q0: np.ndarray, q1: np.ndarray, radius: float, field: Polygon, step: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """(inside (n,) bool, length (n,)) of the shortest joins q0[i] -> q1[i]."""
+    sol = dubins.shortest(q0, q1, radius)
+    inside = np.ones(len(q0), dtype=bool)
+    if len(q0) == 0:
+        return inside, sol.length
+    d0 = shapely.distance(field.boundary, shapely.points(q0[:, :2]))
+    d1 = shapely.distance(field.boundary, shapely.points(q1[:, :2]))
+    ends_in = shapely.contains_xy(field, q0[:, 0], q0[:, 1]) & shapely.contains_xy(
+        field, q1[:, 0], q1[:, 1]
+    )
+    suspect = np.flatnonzero(~ends_in | (d0 + d1 <= sol.length))
+    if suspect.size:
+        xy, _, first = dubins.sample_many(
+            q0[suspect],
+            sol.word[suspect],
+            sol.segments[suspect],
+            radius,
+            step,
+            include_end=False,
+        )
+        out = ~shapely.contains_xy(field, xy[:, 0], xy[:, 1])
+        counts = np.diff(first)
+        n_out = np.add.reduceat(out.astype(np.int64), first[:-1]) if len(out) else 0
+        n_out = np.where(counts > 0, n_out, 0)
+        inside[suspect] = (n_out == 0) & ends_in[suspect]
+    return inside, sol.length
+
+
+def _candidates(poses: np.ndarray, k: int) -> np.ndarray:
+    grid = np.arange(N_HEADINGS) * (2.0 * math.pi / N_HEADINGS)
+    extra = [poses[k, 2]]
+    for a, b in ((k - 1, k), (k, k + 1)):
+        if 0 <= a and b < len(poses):
+            extra.append(math.atan2(poses[b, 1] - poses[a, 1], poses[b, 0] - poses[a, 0]))
+    return np.concatenate([extra, grid])
+
+
+def _try(poses: np.ndarray, ks: tuple[int, ...], radius: float, field: Polygon) -> bool:
+    """Set the yaws at ``ks`` to the cheapest combination keeping their joins inside."""
+    n = len(poses)
+    cands = [_candidates(poses, k) for k in ks]
+    combos = np.array(list(itertools.product(*cands)))  # (C, len(ks))
+    joins = sorted({j for k in ks for j in (k - 1, k) if 0 <= j < n - 1})
+    c = len(combos)
+    q0 = np.repeat(poses[None, joins], c, axis=0)  # (C, J, 3)
+    q1 = np.repeat(poses[None, [j + 1 for j in joins]], c, axis=0)
+    for col, k in enumerate(ks):
+        for jj, j in enumerate(joins):
+            if j == k:
+                q0[:, jj, 2] = combos[:, col]
+            if j + 1 == k:
+                q1[:, jj, 2] = combos[:, col]
+    inside, length = _inside_joins(q0.reshape(-1, 3), q1.reshape(-1, 3), radius, field, _STEP)
+    ok = inside.reshape(c, -1).all(axis=1)
+    if not ok.any():
+        return False
+    total = np.where(ok, length.reshape(c, -1).sum(axis=1), np.inf)
+    best = int(np.argmin(total))
+    for col, k in enumerate(ks):
+        poses[k, 2] = combos[best, col]
+    return True
+
+
+def keep_inside(poses: np.ndarray, radius: float, field: Polygon) -> tuple[np.ndarray, int]:
+    """Poses with headings changed so that every join stays inside ``field``, and the number
+    of joins still leaving it. The first pose (where the piece starts) is never changed."""
+    poses = np.array(poses, dtype=float, copy=True)
+    n = len(poses)
+    if n < 2:
+        return poses, 0
+    shapely.prepare(field)
+    bad = np.zeros(0, dtype=np.intp)
+    for _ in range(MAX_PASSES):
+        inside, _ = _inside_joins(poses[:-1], poses[1:], radius, field, _STEP)
+        bad = np.flatnonzero(~inside)
+        if bad.size == 0:
+            return poses, 0
+        for j in bad:
+            now, _ = _inside_joins(poses[j : j + 1], poses[j + 1 : j + 2], radius, field, _STEP)
+            if now[0]:
+                continue  # fixed by a neighbour's change
+            options = [(j + 1,), (j,), (j, j + 1)]
+            for ks in options:
+                if 0 not in ks and _try(poses, ks, radius, field):
+                    break
+    inside, _ = _inside_joins(poses[:-1], poses[1:], radius, field, _STEP)
+    return poses, int(np.count_nonzero(~inside))

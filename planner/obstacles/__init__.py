@@ -1,0 +1,15 @@
+"""Obstacle avoidance (thesis chapter 5 §3, Algorithms 6-11) and final-path clearance.
+
+Modules, one job each: :mod:`cspace` (grown obstacles, drivable region, unreachable weeds,
+target adjustment), :mod:`grid` (Algorithm 6: dynamic occupancy grid and buffer points per
+obstacle), :mod:`collision` (straight-move collision check, salient points), :mod:`lattice`
+(lattice graph + A*, automatic step length), :mod:`visibility` (visibility graph, Algorithm 11's
+graph), :mod:`detour` (Dubins-feasible joins that keep the clearance), :mod:`legs` (Algorithm 10
+with a bounded step-back; per-leg avoidance and the DOTSP-tail routing for the behavioral
+planner) and :mod:`clearance` (``clear_route``: any planner's final path made admissible).
+"""
+
+from planner.obstacles.clearance import clear_route
+from planner.obstacles.cspace import ObstacleSpace, adjust_targets, mark_unreachable, weed_targets
+
+__all__ = ["ObstacleSpace", "adjust_targets", "clear_route", "mark_unreachable", "weed_targets"]

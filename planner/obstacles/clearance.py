@@ -1,0 +1,314 @@
+"""Final-path clearance and field containment for any planner's output (past the thesis).
+
+The thesis checks only the straight moves, so its Dubins arcs can cut obstacle corners and
+leave the field. :func:`clear_route` checks the *sampled* drivable path instead: every piece
+between two consecutive route poses with a sample inside the obstacles grown by the safe margin,
+or outside the field, is replanned by :class:`~planner.obstacles.detour.JoinPlanner` (direct
+Dubins, visibility-graph detour, other end headings, lattice A*), and pieces that are fine are
+kept sample for sample. Route poses stay where they are (they carry the coverage), except those
+lying in the keep-out themselves, which move to the nearest admissible point; only their
+headings may change. Weeds that a replaced piece covered only in passing are then re-covered:
+each gets a route pose at an admissible point within its r_i, inserted into the piece passing
+nearest to it, with its two joins planned the same way. Bounded rounds throughout.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from planner.dubins import wrap_angle
+from planner.geometry import distance_to_polyline
+from planner.obstacles.cspace import ObstacleSpace, weed_targets
+from planner.obstacles.detour import JoinPlanner
+from planner.params import PlanParams
+from planner.path import path_through
+from planner.types import Path, Problem, Route
+
+MAX_COVER_ROUNDS = 3
+MAX_BACKTRACKS = 2
+N_INSERT_PIECES = 3  # pieces tried for a re-covered weed
+_LOCATE_TOL = 1e-6
+_COVER_EPS_M = 1e-9
+
+
+@dataclass
+class _Piece:
+    """Samples from one route pose to the next (inclusive), plus via poses in between."""
+
+    samples: np.ndarray | None  # (M, 3); None = to be planned
+    curvature: np.ndarray | None
+    via: np.ndarray  # (V, 3) route poses strictly between the two ends
+    how: str = "kept"
+
+
+def clear_route(
+    route: Route, path: Path, problem: Problem, params: PlanParams
+) -> tuple[Route, Path, dict]:
+    """Return a route and path that keep the clearance and stay in the field, with a trace.
+
+    The trace lists what was replanned: ``pieces`` (count per method), ``moved_poses`` (route
+    poses that were in the keep-out), ``recovered_weeds`` (weeds re-covered after a piece was
+    replaced), ``failed`` (pieces no method could clear; the validator will report them) and
+    ``time_s``. When the path is already admissible the inputs come back unchanged.
+    """
+    t0 = time.perf_counter()
+    space = ObstacleSpace.of(problem, params)
+    samples = np.asarray(path.poses, dtype=float)
+    ok = space.admissible(samples[:, :2])
+    trace: dict = {"pieces": {}, "moved_poses": 0, "recovered_weeds": [], "failed": 0}
+    if ok.all():
+        trace["time_s"] = round(time.perf_counter() - t0, 4)
+        return route, path, trace
+
+    planner = JoinPlanner(space, params)
+    poses = np.asarray(route.poses, dtype=float).reshape(-1, 3).copy()
+    at = _locate(poses, samples)
+    curv = np.asarray(path.curvature, dtype=float)
+    pieces = []
+    bad_prefix = np.concatenate([[0], np.cumsum(~ok)])
+    for i in range(len(poses) - 1):
+        a, b = int(at[i]), int(at[i + 1])
+        clean = bad_prefix[b + 1] - bad_prefix[a] == 0
+        if clean:
+            pieces.append(_Piece(samples[a : b + 1], curv[a : b + 1], np.zeros((0, 3))))
+        else:
+            pieces.append(_Piece(None, None, np.zeros((0, 3))))
+    # Samples after the last route pose (a planner may end its path beyond it) form a piece
+    # to a pseudo pose at the path's end.
+    tail_end = None
+    if at[-1] < len(samples) - 1:
+        tail_end = samples[-1].copy()
+        a = int(at[-1])
+        clean = bad_prefix[len(samples)] - bad_prefix[a] == 0
+        poses = np.vstack([poses, tail_end])
+        pieces.append(
+            _Piece(samples[a:], curv[a:], np.zeros((0, 3))) if clean else _Piece(None, None, np.zeros((0, 3)))
+        )
+
+    # Route poses inside the keep-out: move them out (keeping their heading), replan around.
+    bad_pose = ~space.admissible(poses[:, :2])
+    bad_pose[0] = False  # the start is where the robot is; the caller checks it
+    if bad_pose.any():
+        idx = np.flatnonzero(bad_pose)
+        poses[idx, :2] = space.project(poses[idx, :2])
+        trace["moved_poses"] = int(len(idx))
+        for i in idx:
+            pieces[i - 1].samples = None
+            if i < len(pieces):
+                pieces[i].samples = None
+
+    # Route poses facing the keep-out or the field edge too closely to drive on: choose their
+    # heading jointly with the joins into and out of them.
+    joint = [False] * len(pieces)
+    near = ~space.admissible_within(poses[:, :2], 2.0 * planner.radius)
+    for i in np.flatnonzero(near):
+        if i > 0 and planner.trapped(poses[i]):
+            pieces[i - 1].samples = None
+            joint[i - 1] = True
+            if i < len(pieces):
+                pieces[i].samples = None
+    trace["trapped_poses"] = int(sum(joint))
+
+    poses, pieces = _resolve(poses, pieces, planner, trace, joint, fixed_last=tail_end is not None)
+
+    # Re-cover weeds the replanned pieces no longer pass.
+    weeds = problem.weeds
+    reach = np.flatnonzero(problem.reachable_mask & (weeds.radius > 0))
+    before = distance_to_polyline(weeds.xy[reach], samples[:, :2]) <= weeds.radius[reach] + _COVER_EPS_M
+    for _ in range(MAX_COVER_ROUNDS):
+        new = _assemble(poses, pieces)
+        d = distance_to_polyline(weeds.xy[reach], new.poses[:, :2])
+        lost = reach[(d > weeds.radius[reach]) & before]
+        if len(lost) == 0:
+            break
+        trace["recovered_weeds"].extend(int(w) for w in lost)
+        poses, pieces = _insert_targets(poses, pieces, problem, params, lost, new, planner)
+        poses, pieces = _resolve(poses, pieces, planner, trace, fixed_last=tail_end is not None)
+
+    out_path = _assemble(poses, pieces)
+    route_poses = [poses[0]]
+    for i, p in enumerate(pieces):
+        route_poses.extend(p.via)
+        route_poses.append(poses[i + 1])
+    trace["pieces"] = dict(sorted(planner.stats.items()))
+    trace["time_s"] = round(time.perf_counter() - t0, 4)
+    return Route(np.vstack(route_poses)), out_path, trace
+
+
+def _resolve(
+    poses: np.ndarray,
+    pieces: list[_Piece],
+    planner: JoinPlanner,
+    trace: dict,
+    joint: list[bool] | None = None,
+    fixed_last: bool = False,
+):
+    """Plan every piece marked None, in route order.
+
+    Piece i runs from pose i (fixed by then) to pose i+1, whose heading may change: first both
+    headings kept (direct, then visibility detour); then pose i+1's heading chosen so that the
+    direct joins into *and out of* it are admissible; then detours to any heading. When all that
+    fails, pose i's heading is the culprit (e.g. facing the field edge too close to turn): the
+    previous piece is re-planned with pose i's heading chosen jointly, at most MAX_BACKTRACKS
+    times per piece. The start pose (index 0) never changes.
+    """
+    poses = poses.copy()
+    # joint[i]: pose i+1's heading is bad; choose it with the joins into and out of it
+    joint = list(joint) if joint is not None else [False] * len(pieces)
+    backtracks = [0] * len(pieces)
+    fixed = [False] * len(pieces)  # fixed[i]: pose i+1 must not be skipped
+    if fixed_last:
+        fixed[-1] = True
+    i = 0
+    for _ in range(10 * len(pieces) + 10):  # bounded: backtracks per piece, skips per pose
+        if i >= len(pieces):
+            break
+        piece = pieces[i]
+        if piece.samples is not None:
+            i += 1
+            continue
+        a, b = poses[i], poses[i + 1]
+        c = poses[i + 2] if i + 1 < len(pieces) else None
+        j = None if joint[i] else planner.join_fixed(a, b)
+        if j is not None:
+            _set(piece, j)
+            i += 1
+            continue
+        both = planner.pair(a, b, c, skip_own=joint[i])
+        if both is None and joint[i]:
+            both = planner.pair(a, b, c, detours=True, skip_own=True)
+        if both is not None:
+            first, second = both
+            _set(piece, first)
+            poses[i + 1, 2] = first.poses[-1, 2]
+            if second is not None:
+                _set(pieces[i + 1], second)
+            i += 1
+            continue
+        j = planner.join(a, b, free_heading=True, skip_own=joint[i])
+        if j is not None:
+            _set(piece, j)
+            if abs(float(wrap_angle(j.poses[-1, 2] - poses[i + 1, 2]))) > 1e-9:
+                poses[i + 1, 2] = j.poses[-1, 2]
+                if i + 1 < len(pieces):
+                    pieces[i + 1].samples = None
+            i += 1
+            continue
+        if i > 0 and backtracks[i] < MAX_BACKTRACKS:
+            backtracks[i] += 1
+            pieces[i - 1].samples = None
+            joint[i - 1] = True
+            i -= 1
+            continue
+        if i + 1 < len(pieces) and not fixed[i + 1]:
+            # Skip pose i+1 (its weeds are re-covered afterwards): plan a -> pose i+2.
+            trace["skipped_poses"] = trace.get("skipped_poses", 0) + 1
+            poses = np.delete(poses, i + 1, axis=0)
+            del pieces[i + 1], joint[i + 1], backtracks[i + 1], fixed[i + 1]
+            pieces[i] = _Piece(None, None, np.zeros((0, 3)))
+            continue
+        trace["failed"] += 1
+        fp = path_through(poses[i : i + 2], planner.radius)
+        piece.samples, piece.curvature, piece.via, piece.how = (
+            fp.poses, fp.curvature, np.zeros((0, 3)), "failed",
+        )
+        i += 1
+    return poses, pieces
+
+
+def _set(piece: _Piece, j) -> None:
+    piece.samples, piece.curvature, piece.via, piece.how = (
+        j.samples, j.curvature, j.poses[1:-1], j.how,
+    )
+
+
+def _assemble(poses: np.ndarray, pieces: list[_Piece]) -> Path:
+    parts = [p.samples[:-1] for p in pieces[:-1]] + [pieces[-1].samples] if pieces else [poses[:1]]
+    curvs = [p.curvature[:-1] for p in pieces[:-1]] + [pieces[-1].curvature] if pieces else [np.zeros(1)]
+    return Path(poses=np.vstack(parts), curvature=np.concatenate(curvs))
+
+
+def _insert_targets(
+    poses: np.ndarray,
+    pieces: list[_Piece],
+    problem: Problem,
+    params: PlanParams,
+    lost: np.ndarray,
+    path: Path,
+    planner: JoinPlanner,
+):
+    """Give every lost weed a route pose at an admissible point within its r_i.
+
+    Each goes into one of the ``N_INSERT_PIECES`` pieces passing nearest to it, the first whose
+    joins piece start -> weed -> piece end can be made admissible with some heading at the weed
+    (:meth:`JoinPlanner.pair`, detours allowed); failing that, into the nearest piece with the
+    path's heading there, left to :func:`_resolve`.
+    """
+    targets = weed_targets(problem, params, lost)
+    lengths = [len(p.samples) - 1 for p in pieces]
+    owner = np.append(np.repeat(np.arange(len(pieces)), lengths), len(pieces) - 1)
+    tree = cKDTree(path.poses[:, :2])
+    poses = poses.copy()
+    pieces = list(pieces)
+    for k in range(len(targets)):
+        t = targets[k]
+        _, near = tree.query(t, k=min(64, len(path.poses)))
+        near = np.atleast_1d(near)
+        cand = list(dict.fromkeys(int(owner[n]) for n in near))[:N_INSERT_PIECES]
+        # indices may have shifted by earlier insertions: map through the current poses
+        done = False
+        for i in cand:
+            i = _current_index(poses, pieces, path, i, owner)
+            if i is None:
+                continue
+            goal = np.array([t[0], t[1], path.poses[near[0], 2]])
+            both = planner.pair(poses[i], goal, poses[i + 1], detours=True)
+            if both is None:
+                continue
+            first, second = both
+            poses = np.insert(poses, i + 1, first.poses[-1], axis=0)
+            p1, p2 = _Piece(None, None, np.zeros((0, 3))), _Piece(None, None, np.zeros((0, 3)))
+            _set(p1, first)
+            _set(p2, second)
+            pieces[i : i + 1] = [p1, p2]
+            done = True
+            break
+        if not done:
+            i = _current_index(poses, pieces, path, int(owner[near[0]]), owner)
+            if i is None:
+                continue
+            poses = np.insert(poses, i + 1, [t[0], t[1], path.poses[near[0], 2]], axis=0)
+            pieces[i : i + 1] = [_Piece(None, None, np.zeros((0, 3))), _Piece(None, None, np.zeros((0, 3)))]
+    return poses, pieces
+
+
+def _current_index(poses, pieces, path, i, owner) -> int | None:
+    """Index now of the piece that was piece ``i`` of ``path`` (found by its start pose)."""
+    start = path.poses[int(np.flatnonzero(owner == i)[0])] if np.any(owner == i) else None
+    if start is None:
+        return None
+    d = np.hypot(*(poses[:-1, :2] - start[:2]).T)
+    j = int(np.argmin(d))
+    return j if d[j] < 1e-6 and pieces[j].samples is not None else None
+
+
+def _locate(poses: np.ndarray, samples: np.ndarray) -> np.ndarray:
+    """Index of the path sample at each route pose, non-decreasing along the route."""
+    tree = cKDTree(samples[:, :2])
+    near = tree.query_ball_point(poses[:, :2], r=_LOCATE_TOL)
+    out = np.empty(len(poses), dtype=np.intp)
+    prev = 0
+    for i, cands in enumerate(near):
+        cands = sorted(c for c in cands if c >= prev)
+        same = [c for c in cands if abs(float(wrap_angle(samples[c, 2] - poses[i, 2]))) <= 1e-6]
+        pick = same or cands
+        if not pick:
+            raise ValueError(
+                f"route pose {i} at ({poses[i, 0]:.3f}, {poses[i, 1]:.3f}) is not on the path"
+            )
+        out[i] = prev = pick[0]
+    return out

@@ -1,0 +1,224 @@
+"""Dubins-feasible, clearance-keeping joins between two poses.
+
+A join from pose a to pose b is tried in order of cost, each candidate sampled and checked
+against the configuration space (:class:`~planner.obstacles.cspace.ObstacleSpace`), so every
+join returned keeps the clearance and stays in the field on its *sampled arcs*, not only on its
+straight chords (the thesis's known weakness):
+
+1. the shortest Dubins path a -> b;
+2. a visibility-graph detour: the shortest obstacle-free polyline a -> b around the obstacles
+   grown by an offset >= max(R, margin), poses at its vertices heading along the bisectors,
+   Dubins-joined (rounding a grown corner on a circle of radius >= R, which the vehicle can
+   drive); larger offsets are tried next;
+3. when b's heading is free: b with other headings (shortest Dubins first), direct and by the
+   visibility detour;
+4. the lattice A* (:mod:`planner.obstacles.lattice`) with the tightest turns, ending on b by an
+   obstacle-free Dubins shot (to any allowed heading of b).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from planner import dubins
+from planner.obstacles import lattice
+from planner.obstacles.cspace import ObstacleSpace
+from planner.obstacles.visibility import VisibilityGraph, polyline_poses
+from planner.params import PlanParams
+from planner.path import path_through
+
+SAMPLE_STEP_M = 0.05
+N_HEADINGS = 16  # alternative headings for a free-heading end pose
+LATTICE_EXPANSIONS = 3000
+
+
+@dataclass(frozen=True)
+class Join:
+    poses: np.ndarray  # (K, 3) a, via poses, b (b's heading may differ from the one asked for)
+    samples: np.ndarray  # (M, 3) sampled path from a to b inclusive
+    curvature: np.ndarray  # (M,)
+    how: str  # "direct" | "heading" | "visibility" | "lattice"
+
+
+@dataclass
+class JoinPlanner:
+    """Plans joins for one problem; caches visibility graphs per offset."""
+
+    space: ObstacleSpace
+    params: PlanParams
+    graphs: dict[float, VisibilityGraph] = field(default_factory=dict)
+    stats: dict[str, int] = field(default_factory=dict)
+
+    @property
+    def radius(self) -> float:
+        return self.params.robot.turning_radius_m
+
+    def offsets(self) -> list[float]:
+        m, r = self.params.obstacles.safe_margin_m, self.radius
+        first = max(r, m + 0.25)
+        return sorted({round(first, 6), round(m + 0.25, 6), round(first + 1.0, 6)})
+
+    def graph(self, offset: float) -> VisibilityGraph:
+        g = self.graphs.get(offset)
+        if g is None:
+            g = self.graphs[offset] = VisibilityGraph(self.space, offset)
+        return g
+
+    def check(self, samples: np.ndarray) -> bool:
+        return bool(self.space.admissible(samples[:, :2]).all())
+
+    def through(self, poses: np.ndarray, how: str) -> Join | None:
+        """The Dubins chain through ``poses`` if it is admissible."""
+        path = path_through(np.asarray(poses, dtype=float), self.radius, SAMPLE_STEP_M)
+        if self.check(path.poses):
+            return Join(np.asarray(poses, dtype=float), path.poses, path.curvature, how)
+        return None
+
+    def join_fixed(self, a: np.ndarray, b: np.ndarray) -> Join | None:
+        """Direct Dubins or visibility detour, keeping both end headings."""
+        a = np.asarray(a, dtype=float).reshape(3)
+        b = np.asarray(b, dtype=float).reshape(3)
+        found = self.through(np.vstack([a, b]), "direct") or self._visibility(a, b)
+        if found is not None:
+            self._count(found.how)
+        return found
+
+    def pair(
+        self,
+        a: np.ndarray,
+        b: np.ndarray,
+        c: np.ndarray | None,
+        tries: int = 8,
+        *,
+        detours: bool = False,
+        skip_own: bool = False,
+    ) -> tuple[Join, Join | None] | None:
+        """Joins a -> b -> c with b's heading chosen to make both admissible (shortest total
+        Dubins length first); with ``c`` None only a -> b counts. Direct joins only, or with
+        ``detours`` also visibility detours; ``skip_own`` leaves out b's current heading."""
+        join = self._fixed if detours else self._direct
+        yaws = self.heading_candidates(a, b, c)
+        if skip_own:
+            yaws = yaws[np.abs(dubins.wrap_angle(yaws - b[2])) > 1e-6]
+        goals = np.column_stack([np.broadcast_to(b[:2], (len(yaws), 2)), yaws])
+        cost = dubins.distance(np.broadcast_to(a, goals.shape), goals, self.radius)
+        if c is not None:
+            cost = cost + dubins.distance(goals, np.broadcast_to(c, goals.shape), self.radius)
+        for g in np.argsort(cost, kind="stable")[:tries]:
+            first = join(a, goals[g])
+            if first is None:
+                continue
+            if c is None:
+                self._count(first.how)
+                return first, None
+            second = join(goals[g], c)
+            if second is not None:
+                self._count(first.how)
+                return first, second
+        return None
+
+    def _direct(self, a: np.ndarray, b: np.ndarray) -> Join | None:
+        return self.through(np.vstack([a, b]), "heading")
+
+    def _fixed(self, a: np.ndarray, b: np.ndarray) -> Join | None:
+        return self.through(np.vstack([a, b]), "heading") or self._visibility(a, b)
+
+    def trapped(self, pose: np.ndarray) -> bool:
+        """True when no hard-left, straight or hard-right quarter turn out of ``pose`` is
+        admissible: its heading faces the keep-out or the field edge too closely."""
+        r = self.radius
+        s = np.linspace(0.0, 0.5 * np.pi * r, 16)
+        for k in (1.0 / r, 0.0, -1.0 / r):
+            arc = dubins.advance(np.asarray(pose, dtype=float), np.full_like(s, k), s)
+            if self.check(arc):
+                return False
+        return True
+
+    def join(
+        self, a: np.ndarray, b: np.ndarray, *, free_heading: bool = False, skip_own: bool = False
+    ) -> Join | None:
+        """An admissible join a -> b (see the module docstring); None when every try failed.
+        ``skip_own`` (with ``free_heading``) never keeps b's current heading."""
+        a = np.asarray(a, dtype=float).reshape(3)
+        b = np.asarray(b, dtype=float).reshape(3)
+        skip_own = skip_own and free_heading
+        found = None
+        if not skip_own:
+            found = self.through(np.vstack([a, b]), "direct") or self._visibility(a, b)
+        if found is None and free_heading:
+            yaws = self.heading_candidates(a, b, None)
+            for yaw in yaws[1:]:
+                found = self.through(np.vstack([a, [b[0], b[1], yaw]]), "heading")
+                if found is not None:
+                    break
+            if found is None:
+                for yaw in yaws[1:5]:
+                    found = self._visibility(a, np.array([b[0], b[1], yaw]))
+                    if found is not None:
+                        break
+        if found is None:
+            found = self._lattice(a, b, free_heading, skip_own)
+        self._count("failed" if found is None else found.how)
+        return found
+
+    def _count(self, how: str) -> None:
+        self.stats[how] = self.stats.get(how, 0) + 1
+
+    def heading_candidates(self, a: np.ndarray, b: np.ndarray, c: np.ndarray | None) -> np.ndarray:
+        """Headings worth trying at b: its own, the chords a->b and b->c, the tangents of the
+        nearest keep-out boundary when it is near, and an even grid; b's own first, the rest
+        by Dubins length from a."""
+        extra = [np.arctan2(b[1] - a[1], b[0] - a[0])]
+        if c is not None:
+            extra.append(np.arctan2(c[1] - b[1], c[0] - b[0]))
+        extra.extend(self.space.boundary_tangents(b[:2], 2.0 * self.radius))
+        grid = np.arange(N_HEADINGS) * (2.0 * np.pi / N_HEADINGS)
+        yaws = np.concatenate([np.asarray(extra, dtype=float), grid])
+        goals = np.column_stack([np.broadcast_to(b[:2], (len(yaws), 2)), yaws])
+        cost = dubins.distance(np.broadcast_to(a, goals.shape), goals, self.radius)
+        return np.concatenate([[b[2]], yaws[np.argsort(cost, kind="stable")]])
+
+    def _visibility(self, a: np.ndarray, b: np.ndarray) -> Join | None:
+        for off in self.offsets():
+            poly = self.graph(off).shortest_path(a[:2], b[:2])
+            if poly is None or len(poly) < 3:
+                continue
+            poses = polyline_poses(poly, a[2], b[2])
+            found = self.through(poses, "visibility")
+            if found is not None:
+                return found
+            # Vertices closer than R to their predecessor force loops: drop them.
+            keep = [0]
+            for k in range(1, len(poses) - 1):
+                if np.hypot(*(poses[k, :2] - poses[keep[-1], :2])) >= self.radius:
+                    keep.append(k)
+            keep.append(len(poses) - 1)
+            if len(keep) < len(poses):
+                found = self.through(poses[keep], "visibility")
+                if found is not None:
+                    return found
+        return None
+
+    def _lattice(
+        self, a: np.ndarray, b: np.ndarray, free_heading: bool, skip_own: bool = False
+    ) -> Join | None:
+        r = self.radius
+        goals = b[None, :]
+        if free_heading:
+            yaws = self.heading_candidates(a, b, None)[1 if skip_own else 0 :]
+            goals = np.column_stack([np.broadcast_to(b[:2], (len(yaws), 2)), yaws])
+        res = lattice.search(
+            a,
+            goals,
+            self.space,
+            radius=r,
+            curvatures=np.array([1.0 / r, 0.0, -1.0 / r]),
+            step=max(0.5 * r, self.params.obstacles.grid_cell_m),
+            cell=self.params.obstacles.grid_cell_m,
+            max_expansions=LATTICE_EXPANSIONS,
+        )
+        if res is None:
+            return None
+        return Join(res.poses, res.samples, res.curvature, "lattice")

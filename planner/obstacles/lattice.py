@@ -1,0 +1,190 @@
+"""Lattice graph over (x, y, heading) and A* through it (thesis §3.3, Algorithm 10).
+
+The thesis grows a graph from the robot pose: each node spawns children one step length away
+at the two extreme angles of the vision cone, generation after generation, cells of the grid
+de-duplicating nodes, until the goal (a salient point) is in the graph; A* then takes the
+shortest path. Here a node's children are constant-curvature arcs of one step length turning by
+the extreme angles (curvature +-angle/step, never tighter than 1/R), optionally plus a straight
+child and the tightest turns (+-1/R) -- the set is a parameter. The graph is grown lazily by the
+A* itself (the generations it would build up front are the A* frontier), with the obstacle-free
+Dubins distance to the goal as heuristic, nodes closed per (cell, heading bin), and every
+expansion collision-checked on its sampled arc. A goal is reached either when a node lies within
+``goal_tol`` of a goal position (the thesis's salient point) or when a Dubins "shot" from a node
+to a goal pose is obstacle-free (so the result ends exactly on the goal pose).
+
+The automatic step length (thesis: a straight line fitted to experiments, step proportional to
+the distance to the salient point) is :func:`auto_step`; ``step_reductions`` retries with
+shorter steps when the goal is not found within ``max_generations``.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from planner import dubins
+from planner.obstacles.cspace import ObstacleSpace
+from planner.params import ObstacleParams
+
+SAMPLE_STEP_M = 0.05  # sampling of lattice arcs (the path sampling of planner.path)
+_HEADING_BINS = 72  # closed-set heading resolution (5 degrees)
+
+
+@dataclass(frozen=True)
+class LatticeResult:
+    poses: np.ndarray  # (K, 3) node poses from the start to the reached goal, both included
+    samples: np.ndarray  # (M, 3) the sampled path through them
+    curvature: np.ndarray  # (M,) signed curvature of the piece starting at each sample
+    expansions: int
+    generations: int  # depth of the reached node
+    step: float
+
+
+def auto_step(distance_m: float, params: ObstacleParams) -> float:
+    """Step length from the distance to the goal (thesis §3.3, its linear step-length model).
+
+    The line is chosen so that the goal lies about ``max_generations / 2`` steps away (sparse
+    far from the goal, leaving generations to densify near it), floored at ``min_step_m``.
+    """
+    return max(params.min_step_m, 2.0 * float(distance_m) / max(params.max_generations, 1))
+
+
+def _primitive_table(curvatures: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray]:
+    """Samples of every primitive in the frame of its start pose: (P, S, 3), and end poses (P, 3)."""
+    n = max(int(math.ceil(step / SAMPLE_STEP_M)), 1)
+    s = np.linspace(0.0, step, n + 1)[1:]
+    zero = np.zeros(3)
+    samples = np.stack([dubins.advance(zero, np.full_like(s, k), s) for k in curvatures])
+    return samples, samples[:, -1, :]
+
+
+def _compose(pose: np.ndarray, local: np.ndarray) -> np.ndarray:
+    """Local poses (..., 3) expressed in the frame of ``pose`` -> world poses."""
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    out = np.empty_like(local)
+    out[..., 0] = pose[0] + c * local[..., 0] - s * local[..., 1]
+    out[..., 1] = pose[1] + s * local[..., 0] + c * local[..., 1]
+    out[..., 2] = pose[2] + local[..., 2]
+    return out
+
+
+def search(
+    start: np.ndarray,
+    goals: np.ndarray,
+    space: ObstacleSpace,
+    *,
+    radius: float,
+    curvatures: np.ndarray,
+    step: float,
+    cell: float,
+    max_expansions: int = 4000,
+    max_generations: int | None = None,
+    goal_tol: float | None = None,
+    shot: bool = True,
+) -> LatticeResult | None:
+    """A* from ``start`` to any of ``goals`` (G, 3) over the lattice; None when not found.
+
+    With ``shot`` a goal pose is reached by an obstacle-free Dubins path of ``radius``; with
+    ``goal_tol`` a node within that distance of a goal position is a goal (heading free).
+    """
+    start = np.asarray(start, dtype=float).reshape(3)
+    goals = np.asarray(goals, dtype=float).reshape(-1, 3)
+    curv = np.asarray(curvatures, dtype=float)
+    if np.any(np.abs(curv) > 1.0 / radius + 1e-12):
+        raise ValueError("lattice primitives must not turn tighter than the turning radius")
+    local, ends = _primitive_table(curv, step)
+    bin_w = 2.0 * math.pi / _HEADING_BINS
+
+    def key(p: np.ndarray) -> tuple[int, int, int]:
+        return (
+            int(math.floor(p[0] / cell)),
+            int(math.floor(p[1] / cell)),
+            int(math.floor((p[2] % (2 * math.pi)) / bin_w)),
+        )
+
+    def heuristic(p: np.ndarray) -> float:
+        return float(dubins.distance(np.broadcast_to(p, goals.shape), goals, radius).min())
+
+    poses = [start]
+    parent = [-1]
+    prim = [-1]
+    depth = [0]
+    g_cost = [0.0]
+    heap = [(heuristic(start), 0, 0)]
+    closed: set[tuple[int, int, int]] = set()
+    expansions = 0
+    while heap and expansions < max_expansions:
+        _, _, node = heapq.heappop(heap)
+        p = poses[node]
+        k = key(p)
+        if k in closed:
+            continue
+        closed.add(k)
+        expansions += 1
+        if goal_tol is not None:
+            near = np.hypot(goals[:, 0] - p[0], goals[:, 1] - p[1]) <= goal_tol
+            if near.any():
+                return _result(poses, parent, prim, depth, node, local, None, expansions, step)
+        if shot:
+            tail = _shoot(p, goals, space, radius)
+            if tail is not None:
+                return _result(poses, parent, prim, depth, node, local, tail, expansions, step)
+        if max_generations is not None and depth[node] >= max_generations:
+            continue
+        world = _compose(p, local)  # (P, S, 3)
+        ok = space.admissible(world[..., :2].reshape(-1, 2)).reshape(world.shape[:2]).all(axis=1)
+        for j in np.flatnonzero(ok):
+            child = world[j, -1].copy()
+            child[2] = float(dubins.wrap_angle(child[2]))
+            if key(child) in closed:
+                continue
+            poses.append(child)
+            parent.append(node)
+            prim.append(int(j))
+            depth.append(depth[node] + 1)
+            g = g_cost[node] + step
+            g_cost.append(g)
+            heapq.heappush(heap, (g + heuristic(child), len(poses) - 1, len(poses) - 1))
+    return None
+
+
+def _shoot(
+    p: np.ndarray, goals: np.ndarray, space: ObstacleSpace, radius: float, tries: int = 2
+) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """Shortest obstacle-free Dubins path from p to one of the goals: (goal, samples, curv)."""
+    sol = dubins.shortest(np.broadcast_to(p, goals.shape), goals, radius)
+    for g in np.argsort(sol.length)[:tries]:
+        samples, curv = dubins.sample(p, int(sol.word[g]), sol.segments[g], radius, SAMPLE_STEP_M)
+        if space.admissible(samples[:, :2]).all():
+            return goals[g], samples, curv
+    return None
+
+
+def _result(poses, parent, prim, depth, node, local, tail, expansions, step) -> LatticeResult:
+    chain = [node]
+    while parent[chain[-1]] >= 0:
+        chain.append(parent[chain[-1]])
+    chain = chain[::-1]
+    pieces = [poses[chain[0]][None, :]]
+    curvs = []
+    for a, b in zip(chain[:-1], chain[1:], strict=True):
+        seg = _compose(poses[a], local[prim[b]])
+        k = local[prim[b], -1, 2] / step  # constant curvature of the primitive
+        curvs.append(np.full(len(seg), k))
+        pieces.append(seg)
+    node_poses = np.vstack([poses[i] for i in chain])
+    samples = np.vstack(pieces)
+    curvature = np.concatenate([curvs[0][:1] if curvs else [0.0], *curvs]) if curvs else np.zeros(1)
+    # curvature[i] belongs to the piece starting at sample i: shift by one
+    curvature = np.append(curvature[1:], curvature[-1])
+    if tail is not None:
+        goal, ts, tc = tail
+        samples = np.vstack([samples[:-1], ts])
+        curvature = np.concatenate([curvature[:-1], tc])
+        node_poses = np.vstack([node_poses, goal])
+    samples[:, 2] = dubins.wrap_angle(samples[:, 2])
+    node_poses[:, 2] = dubins.wrap_angle(node_poses[:, 2])
+    return LatticeResult(node_poses, samples, curvature, expansions, depth[node], step)

@@ -1,0 +1,33 @@
+"""Tuning of the optimized planner, in one frozen section (``[optimized]`` in robot.toml).
+
+Defaults are the values that won on the thesis benchmark (``benchmarks/optimized_bench.py``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class OptimizedParams:
+    # Cost the search minimises: metres + curved_weight * curved metres + turn_penalty per arc
+    # turning at least turn_min_deg. curved_weight 3 makes it the actual-geometry energy
+    # (straight + 4 x curved); the penalty stands in for the thesis's per-turn energy.
+    curved_weight: float = 3.0
+    turn_penalty_m: float = 6.0
+    turn_min_deg: float = 15.0
+    # Candidate poses per target: pass-by offsets (fraction of the target's slack) and
+    # headings (deviations from the local direction, degrees) on top of an absolute grid.
+    offset_fraction: float = 0.98
+    heading_deltas_deg: tuple[float, ...] = (10.0,)
+    heading_grid: int = 4
+    # Orders tried (each priced by a coarse heading DP; the cheapest is refined).
+    strip_widths_m: tuple[float, ...] = (0.75, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0)
+    strip_angles_deg: tuple[float, ...] = (0.0, 90.0)
+    try_tsp: bool = True
+    # Dubins-aware relocate / reverse moves on the chosen order, within this time budget.
+    local_search: bool = True
+    local_search_budget_s: float = 30.0
+    # Drop targets the path covers anyway, then re-plan: at most this many rounds.
+    prune_rounds: int = 2
+    sample_step_m: float = 0.05

@@ -1,0 +1,195 @@
+"""What happened to each weed: planned, triggered, acknowledged, extracted, or missed and why.
+
+Inputs are the plan's weeds and the logged /tool/trigger and /tool/status messages, plus the
+driven tool-centre track (to tell "never reached" from "passed but not triggered"). The
+reasons are defined in ``docs/analysis.md``; every planned weed that is not extracted gets
+exactly one.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from planner.geometry import distance_to_polyline
+from planner.params import RobotParams
+from replay.logformat import Table
+
+# Missed reasons, in the order a weed is checked for them.
+NEVER_REACHED = "never_reached"  # no trigger, and the tool never came within reach
+NOT_TRIGGERED = "not_triggered"  # no trigger although the tool passed within reach
+NO_ACK = "no_ack"  # triggered, but the tool never answered with a result
+TOOL_FAULT = "tool_fault"  # the tool answered fault
+REJECTED = "rejected"  # the tool refused (busy or disarmed)
+OUT_OF_REACH = "out_of_reach"  # the tool actuated and missed; the logged pose had it out of reach
+TOOL_MISSED = "tool_missed"  # the tool actuated and missed although the logged pose had it in reach
+REASONS = (NEVER_REACHED, NOT_TRIGGERED, NO_ACK, TOOL_FAULT, REJECTED, OUT_OF_REACH, TOOL_MISSED)
+
+FINAL_RESULTS = ("extracted", "missed", "fault", "rejected", "no_ack")
+
+
+@dataclass(frozen=True)
+class WeedOutcomes:
+    """Per-weed arrays in the plan's weed order, and the counts the summary reports."""
+
+    ids: tuple[str, ...]
+    xy: np.ndarray  # (N, 2)
+    planned: np.ndarray  # bool: reachable in the plan (not listed unreachable)
+    triggered: np.ndarray  # bool
+    acknowledged: np.ndarray  # bool: the tool answered (accepted or any tool result)
+    extracted: np.ndarray  # bool
+    in_reach: np.ndarray  # bool: inside the tool footprint at the first trigger's logged pose
+    t_trigger: np.ndarray  # first trigger time (NaN if none)
+    t_extracted: np.ndarray  # time of the extracted status (NaN if none)
+    closest_m: np.ndarray  # closest approach of the driven tool centre (m)
+    reason: tuple[str, ...]  # "" for extracted or unplanned weeds
+    extracted_not_planned: tuple[str, ...]  # ids (or "#index") extracted but not planned
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def removal_rate(self) -> float:
+        n = int(self.planned.sum())
+        return float((self.extracted & self.planned).sum() / n) if n else float("nan")
+
+    def counts(self) -> dict[str, object]:
+        p = self.planned
+        missed = {r: 0 for r in REASONS}
+        for r in self.reason:
+            if r:
+                missed[r] += 1
+        return {
+            "weeds_planned": int(p.sum()),
+            "weeds_unplanned": int((~p).sum()),
+            "weeds_triggered": int((self.triggered & p).sum()),
+            "weeds_acknowledged": int((self.acknowledged & p).sum()),
+            "weeds_extracted": int((self.extracted & p).sum()),
+            "weeds_in_reach_at_trigger": int((self.in_reach & self.triggered & p).sum()),
+            "weeds_missed": int(sum(missed.values())),
+            "missed_by_reason": missed,
+            "extracted_not_planned": len(self.extracted_not_planned),
+            "removal_rate": self.removal_rate,
+        }
+
+
+def weed_outcomes(plan: dict, triggers: Table, status: Table, track_t: np.ndarray,
+                  tool_xy: np.ndarray, robot: RobotParams) -> WeedOutcomes:
+    """Classify every plan weed from the logged triggers and statuses (vectorised over weeds).
+
+    Weeds are matched by ``weed_index`` (what travels on CAN); a ``weed_id`` that disagrees
+    with the plan's id at that index is reported in ``warnings``.
+    """
+    weeds = plan.get("weeds", [])
+    n = len(weeds)
+    ids = tuple(str(w["id"]) for w in weeds)
+    xy = np.array([[w["x"], w["y"]] for w in weeds], dtype=float).reshape(-1, 2)
+    unreachable = {str(u["id"]) for u in plan.get("unreachable", [])}
+    planned = np.array([i not in unreachable for i in ids], dtype=bool)
+    warnings: list[str] = []
+
+    def valid_index(tab: Table) -> np.ndarray:
+        idx = tab["weed_index"].astype(np.int64) if len(tab) else np.zeros(0, dtype=np.int64)
+        ok = (idx >= 0) & (idx < n)
+        if len(tab) and n:
+            known = np.flatnonzero(ok)
+            wrong = [int(k) for k in known if str(tab["weed_id"][k]) != ids[idx[k]]]
+            if wrong:
+                k = wrong[0]
+                warnings.append(f"{tab.topic}: {len(wrong)} message(s) name a weed id that is "
+                                f"not the plan's at that index (first: index {idx[k]} is "
+                                f"{ids[idx[k]]!r} in the plan, {tab['weed_id'][k]!r} in the log)")
+        return idx
+
+    t_idx = valid_index(triggers)
+    s_idx = valid_index(status)
+
+    triggered = np.zeros(n, dtype=bool)
+    t_trigger = np.full(n, np.nan)
+    first = np.full(n, -1, dtype=np.int64)
+    if len(triggers):
+        ok = (t_idx >= 0) & (t_idx < n)
+        order = np.argsort(triggers.t, kind="stable")
+        order = order[ok[order]]
+        # first trigger per weed: reverse assignment leaves the earliest
+        first[t_idx[order[::-1]]] = order[::-1]
+        triggered = first >= 0
+        t_trigger[triggered] = triggers.t[first[triggered]]
+
+    results = status["result"] if len(status) else np.zeros(0, dtype=object)
+    s_ok = (s_idx >= 0) & (s_idx < n)
+
+    def any_result(names: tuple[str, ...]) -> np.ndarray:
+        hit = np.zeros(n, dtype=bool)
+        m = s_ok & np.isin(results, names)
+        hit[s_idx[m]] = True
+        return hit
+
+    extracted = any_result(("extracted",))
+    acknowledged = any_result(("accepted", "extracted", "missed", "fault", "rejected"))
+    t_extracted = np.full(n, np.nan)
+    m = s_ok & (results == "extracted")
+    if m.any():  # earliest extracted status per weed
+        ts = status.t[m]
+        order = np.argsort(ts)[::-1]
+        t_extracted[s_idx[m][order]] = ts[order]
+    # last final result per weed decides the reason of a miss
+    last_final = np.full(n, "", dtype=object)
+    m = s_ok & np.isin(results, FINAL_RESULTS)
+    if m.any():
+        order = np.argsort(status.t[m], kind="stable")
+        last_final[s_idx[m][order]] = results[m][order]
+
+    extracted_not_planned = []
+    if len(status):
+        planned_at = np.zeros(len(status), dtype=bool)
+        planned_at[s_ok] = planned[s_idx[s_ok]]
+        bad = (results == "extracted") & ~planned_at
+        for k in np.flatnonzero(bad):
+            i = s_idx[k]
+            name = ids[i] if 0 <= i < n else f"#{i} ({status['weed_id'][k]})"
+            if name not in extracted_not_planned:
+                extracted_not_planned.append(name)
+
+    in_reach = np.zeros(n, dtype=bool)
+    if triggered.any():
+        k = first[triggered]
+        pose = np.column_stack([triggers["x"][k], triggers["y"][k], triggers["yaw"][k]])
+        along, lateral = _offsets(xy[triggered], pose)
+        # A trigger without a logged pose falls back on the offsets it carried.
+        nan = ~np.isfinite(along) | ~np.isfinite(lateral)
+        along[nan] = triggers["along_mm"][k][nan] / 1000.0
+        lateral[nan] = triggers["lateral_mm"][k][nan] / 1000.0
+        in_reach[triggered] = (np.abs(along) <= robot.tool_length_m / 2) & \
+                              (np.abs(lateral) <= robot.tool_width_m / 2)
+
+    closest = distance_to_polyline(xy, tool_xy) if n and len(tool_xy) else np.full(n, np.inf)
+    reach = robot.tool_half_width_m
+
+    reason = []
+    for i in range(n):
+        if not planned[i] or extracted[i]:
+            reason.append("")
+        elif not triggered[i]:
+            reason.append(NEVER_REACHED if closest[i] > reach else NOT_TRIGGERED)
+        elif last_final[i] == "fault":
+            reason.append(TOOL_FAULT)
+        elif last_final[i] == "rejected":
+            reason.append(REJECTED)
+        elif last_final[i] == "missed":
+            reason.append(TOOL_MISSED if in_reach[i] else OUT_OF_REACH)
+        else:  # no final result, or the companion's no_ack
+            reason.append(NO_ACK)
+
+    return WeedOutcomes(ids, xy, planned, triggered, acknowledged, extracted, in_reach,
+                        t_trigger, t_extracted, closest, tuple(reason),
+                        tuple(extracted_not_planned), warnings)
+
+
+def _offsets(weed_xy: np.ndarray, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(along, lateral) of weeds from a tool-centre pose: + ahead, + left."""
+    d = weed_xy - pose[:, :2]
+    c, s = np.cos(pose[:, 2]), np.sin(pose[:, 2])
+    return d[:, 0] * c + d[:, 1] * s, -d[:, 0] * s + d[:, 1] * c
+
+
+__all__ = ["WeedOutcomes", "weed_outcomes", "REASONS"]

@@ -1,0 +1,83 @@
+"""The UDP link emulator, and mission transfers across it with loss, duplicates, reordering."""
+
+from __future__ import annotations
+
+import socket
+import time
+
+import pytest
+
+from link.lossy import LinkProfile, LossyProxy
+from link.mavlink.connection import MavLink
+from link.mavlink.items import Cmd, MissionItem
+from link.mavlink.mission_client import MissionClient
+from link.mavlink.mission_server import ServerConfig, ServerRunner
+
+
+def test_serial_bottleneck_queues_frames_and_adds_latency():
+    p = LinkProfile(baud=57600, latency_s=0.005)
+    with LossyProxy(("127.0.0.1", 9), up=p) as proxy:
+        proxy.stop()  # schedule by hand, no traffic
+        proxy._queue.clear()
+        proxy._schedule("up", b"x" * 576, now=10.0)
+        proxy._schedule("up", b"y" * 576, now=10.0)
+        times = sorted(t for t, *_ in proxy._queue)
+    air = 576 * 10 / 57600
+    assert times == pytest.approx([10.0 + air + 0.005, 10.0 + 2 * air + 0.005])
+
+
+def test_same_seed_same_fate():
+    prof = LinkProfile(loss=0.3, duplicate=0.2, reorder=0.2)
+    fates = []
+    for _ in range(2):
+        proxy = LossyProxy(("127.0.0.1", 9), up=prof, seed=42)
+        for i in range(500):
+            proxy._schedule("up", bytes([i % 256]) * 20, now=float(i))
+        fates.append((proxy.stats.up, sorted(proxy._queue)))
+        proxy.stop()
+    assert fates[0] == fates[1]
+    st = fates[0][0]
+    assert 100 < st.lost < 200 and st.duplicated > 50 and st.reordered > 50
+
+
+def test_invalid_profiles_are_refused():
+    with pytest.raises(ValueError):
+        LinkProfile(loss=1.5)
+    with pytest.raises(ValueError):
+        LinkProfile(baud=0)
+
+
+def test_forwards_both_ways_and_stops_by_itself():
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as vehicle, \
+            socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as ground:
+        vehicle.bind(("127.0.0.1", 0))
+        vehicle.settimeout(2.0)
+        ground.settimeout(2.0)
+        proxy = LossyProxy(vehicle.getsockname(), lifetime_s=1.0).start()
+        ground.sendto(b"ping", ("127.0.0.1", proxy.port))
+        data, addr = vehicle.recvfrom(100)
+        vehicle.sendto(b"pong", addr)
+        assert data == b"ping" and ground.recvfrom(100)[0] == b"pong"
+        deadline = time.monotonic() + 3.0
+        while proxy._thread.is_alive() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert not proxy._thread.is_alive()
+        proxy.stop()
+
+
+@pytest.mark.parametrize("flavour", ["ardupilot", "px4"])
+def test_upload_survives_loss_duplicates_and_reordering(flavour):
+    prof = LinkProfile(loss=0.1, duplicate=0.1, reorder=0.2, reorder_delay_s=0.01,
+                       latency_s=0.001)
+    mission = [MissionItem(i, Cmd.NAV_WAYPOINT, x=450000000 + i, y=70000000 + 3 * i)
+               for i in range(100)]
+    with ServerRunner(ServerConfig(flavour=flavour, request_timeout_s=0.1)) as vehicle, \
+            LossyProxy(("127.0.0.1", vehicle.port), up=prof, down=prof, seed=7) as proxy:
+        with MavLink(proxy.address) as link:
+            target = link.wait_heartbeat(5.0)
+            client = MissionClient(link, target, progress=False, timeout_s=10.0)
+            stats = client.upload(mission)
+            assert client.verify(mission) == []
+        assert proxy.stats.up.lost > 0 and proxy.stats.down.duplicated > 0
+        assert proxy.stats.up.reordered > 0
+        assert stats.retransmissions > 0

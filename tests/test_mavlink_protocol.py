@@ -1,0 +1,250 @@
+"""MissionClient against the ServerRunner over 127.0.0.1 (ephemeral ports), both flavours."""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+
+import pytest
+
+from link.mavlink.connection import MavLink, parse_connection
+from link.mavlink.errors import LinkError, TransferError
+from link.mavlink.items import (
+    RESULT_MESSAGES,
+    Cmd,
+    MissionItem,
+    MissionResult,
+    MissionType,
+    describe_result,
+)
+from link.mavlink.mission_client import MissionClient, RttEstimator
+from link.mavlink.mission_server import ServerConfig, ServerRunner
+
+FLAVOURS = ["ardupilot", "px4"]
+
+
+def items(n, mtype=MissionType.MISSION):
+    return [MissionItem(i, Cmd.NAV_WAYPOINT, x=450000000 + i, y=70000000 - i, mission_type=mtype)
+            for i in range(n)]
+
+
+def connect(address, **kw):
+    link = MavLink(address, **kw)
+    target = link.wait_heartbeat(5.0)
+    return link, MissionClient(link, target, progress=False, timeout_s=5.0)
+
+
+@pytest.fixture(params=FLAVOURS)
+def vehicle(request):
+    with ServerRunner(ServerConfig(flavour=request.param, capacity=500)) as runner:
+        yield runner
+
+
+def test_upload_download_verify_and_clear(vehicle):
+    link, client = connect(vehicle.address)
+    with link:
+        ardupilot = vehicle.server.config.flavour == "ardupilot"
+        assert client.target.is_ardupilot == ardupilot
+        mission = items(120)
+        stats = client.upload(mission)
+        assert (stats.legacy_requests > 0) == ardupilot
+        assert client.verify(mission) == []
+        got = client.download()
+        assert len(got) == 120
+        if ardupilot:
+            assert got[0].x == 0  # the vehicle's home, compared by kind only
+            assert got[1:] == [i.wire() for i in mission[1:]]
+        else:
+            assert got == [i.wire() for i in mission]
+        client.clear()
+        assert len(client.download()) == (1 if ardupilot else 0)
+
+
+def test_fence_upload_is_separate_from_mission(vehicle):
+    link, client = connect(vehicle.address)
+    with link:
+        client.upload(items(5))
+        fence = items(4, MissionType.FENCE)
+        client.upload(fence, MissionType.FENCE)
+        assert client.verify(fence, MissionType.FENCE) == []
+        assert len(client.download()) == 5
+
+
+def test_verify_reports_a_changed_item(vehicle):
+    link, client = connect(vehicle.address)
+    with link:
+        mission = items(10)
+        client.upload(mission)
+        changed = list(mission)
+        changed[4] = MissionItem(4, Cmd.NAV_WAYPOINT, x=1, y=2)
+        diffs = client.verify(changed)
+        assert len(diffs) == 1 and diffs[0].startswith("item 4")
+
+
+def test_slice_upload_and_set_current(vehicle):
+    link, client = connect(vehicle.address)
+    with link:
+        mission = items(30)
+        home = mission[0] if client.target.is_ardupilot else None
+        client.upload_slice(mission, 10, 20, home=home)
+        got = client.download()
+        offset = 1 if home is not None else 0
+        assert len(got) == 10 + offset
+        assert got[offset].x == mission[10].x and got[-1].x == mission[19].x
+        client.set_current(3)
+        assert vehicle.server.current == 3
+
+
+def test_no_space_names_the_capacity():
+    with ServerRunner(ServerConfig(flavour="ardupilot", capacity=50)) as runner:
+        link, client = connect(runner.address)
+        with link, pytest.raises(TransferError) as err:
+            client.upload(items(51))
+    assert err.value.result == MissionResult.NO_SPACE
+    assert err.value.capacity == 50 and "at most 50 items" in str(err.value)
+
+
+@pytest.mark.parametrize("code", [c for c in MissionResult if c != MissionResult.ACCEPTED])
+def test_every_result_code_becomes_a_clear_error(code):
+    cfg = ServerConfig(flavour="px4", item_check=lambda it: code if it.seq == 3 else 0)
+    with ServerRunner(cfg) as runner:
+        link, client = connect(runner.address)
+        with link, pytest.raises(TransferError) as err:
+            client.upload(items(6))
+    assert err.value.result == code
+    assert f"MAV_MISSION_{code.name}" in str(err.value)
+    assert RESULT_MESSAGES[code] in str(err.value)
+
+
+def test_result_messages_are_distinct():
+    assert len(set(RESULT_MESSAGES.values())) == len(MissionResult)
+    assert "unknown" in describe_result(99)
+
+
+def test_concurrent_uploader_is_denied():
+    with ServerRunner(ServerConfig()) as runner:
+        other, _ = connect(runner.address, source_system=250)
+        with other:
+            from link.mavlink import mavutil
+
+            other.send(mavutil.mavlink.MAVLink_mission_count_message(1, 1, 10, 0))
+            deadline = time.monotonic() + 2
+            while not runner.server.upload_in_progress and time.monotonic() < deadline:
+                other.recv(0.01)
+            link, client = connect(runner.address)
+            with link, pytest.raises(TransferError) as err:
+                client.upload(items(3))
+    assert err.value.result == MissionResult.DENIED
+
+
+def test_silent_vehicle_fails_within_the_retry_bound():
+    with ServerRunner(ServerConfig()) as runner:
+        runner.server.handle = lambda msg, now: []  # heartbeats only; never answers
+        link = MavLink(runner.address)
+        with link:
+            target = link.wait_heartbeat(5.0)
+            client = MissionClient(link, target, retries=3, timeout_s=5.0, progress=False,
+                                   rtt=RttEstimator(initial_s=0.05, min_s=0.02, max_s=0.2))
+            t0 = time.monotonic()
+            with pytest.raises(TransferError, match="no answer"):
+                client.upload(items(3))
+            assert time.monotonic() - t0 < 3.0
+
+
+def test_unreachable_udp_gives_no_heartbeat_error():
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    with MavLink(f"udpout:127.0.0.1:{port}") as link, pytest.raises(LinkError, match="no HEARTBEAT"):
+        link.wait_heartbeat(0.3)
+
+
+def test_refused_tcp_is_a_link_error():
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    with pytest.raises(LinkError, match="cannot open"):
+        MavLink(f"tcp:127.0.0.1:{port}")
+
+
+def test_tcp_connection_works():
+    with ServerRunner(ServerConfig(), device="tcpin:127.0.0.1:0") as runner:
+        link, client = connect(f"tcp:127.0.0.1:{runner.port}")
+        with link:
+            client.upload(items(5))
+            assert client.verify(items(5)) == []
+
+
+def test_ctrl_c_cancels_the_upload_on_the_vehicle():
+    with ServerRunner(ServerConfig()) as runner:
+        link, client = connect(runner.address)
+        with link:
+            client.upload(items(3))
+            real_send, sent = link.send, []
+
+            def send(msg):
+                if msg.get_type() == "MISSION_ITEM_INT" and msg.seq == 5 and not sent:
+                    sent.append(msg)
+                    raise KeyboardInterrupt
+                real_send(msg)
+
+            link.send = send
+            with pytest.raises(KeyboardInterrupt):
+                client.upload(items(20))
+            deadline = time.monotonic() + 2
+            while runner.server.upload_in_progress and time.monotonic() < deadline:
+                time.sleep(0.01)
+            assert not runner.server.upload_in_progress
+            assert runner.server.stats.received.get("MISSION_ACK", 0) >= 1
+            assert len(runner.server.items()) == 3  # the previous mission is kept
+
+
+def test_target_selection_ignores_other_systems():
+    with ServerRunner(ServerConfig(system_id=1)) as a, ServerRunner(ServerConfig(system_id=7)) as b:
+        # Two vehicles, one link each; choose by --target-system on the second.
+        with MavLink(b.address) as link:
+            assert link.wait_heartbeat(5.0, target_system=7).system == 7
+        with MavLink(a.address) as link, pytest.raises(LinkError, match="system 7"):
+            link.wait_heartbeat(0.5, target_system=7)
+
+
+@pytest.mark.parametrize("text, expected", [
+    ("udp:127.0.0.1:14550", ("udp:127.0.0.1:14550", 57600)),
+    ("udpout:10.0.0.1:14550", ("udpout:10.0.0.1:14550", 57600)),
+    ("tcp:localhost:5760", ("tcp:localhost:5760", 57600)),
+    ("/dev/ttyUSB0,115200", ("/dev/ttyUSB0", 115200)),
+    ("/dev/ttyACM0", ("/dev/ttyACM0", 57600)),
+])
+def test_connection_strings(text, expected):
+    assert parse_connection(text) == expected
+
+
+@pytest.mark.parametrize("text", ["udp:14550", "tcp:host:99999", "/dev/ttyUSB0,fast", ""])
+def test_bad_connection_strings(text):
+    with pytest.raises(ValueError):
+        parse_connection(text)
+
+
+def test_rtt_estimator_adapts_and_backs_off():
+    r = RttEstimator(initial_s=1.0, min_s=0.01, max_s=2.0)
+    for _ in range(20):
+        r.sample(0.1)
+    assert 0.1 <= r.rto < 0.2
+    r.backoff()
+    r.backoff()
+    assert r.rto >= 0.4
+    r.progress()
+    assert r.rto < 0.2
+    for _ in range(10):
+        r.backoff()
+    assert r.rto == 2.0
+
+
+def test_threads_are_stopped():
+    before = threading.active_count()
+    with ServerRunner(ServerConfig()):
+        pass
+    assert threading.active_count() <= before
