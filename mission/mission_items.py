@@ -3,9 +3,9 @@
 Mission: one NAV_WAYPOINT per plan waypoint (lat/lon as int degrees x 1e7, altitude 0 relative
 to home), a DO_CHANGE_SPEED first and wherever the planned speed changes (straight 0.8 <->
 curved 0.4 m/s). A waypoint's ``speed_mps`` is the planned speed from that waypoint on
-(docs/plan-format.md), so its change follows that waypoint's NAV_WAYPOINT: autopilots run the
-DO_ commands after a NAV item when the vehicle reaches it, for the leg to the next one. ArduPilot keeps its home at seq 0, so for ArduPilot
-a home item (the plan origin) comes first; PX4 has none.
+(docs/plan-format.md); where its DO_CHANGE_SPEED goes differs between PX4 and ArduPilot
+(see plan_mission_items). ArduPilot keeps its home at seq 0, so for ArduPilot a home item (the
+plan origin) comes first; PX4 has none.
 
 Fence (see docs/mavlink.md): the autopilot checks its position estimate, which may sit up to
 ``margin_m`` from the planned path. So the inclusion polygon is the field grown wherever the
@@ -151,19 +151,31 @@ def home_item(plan: dict[str, Any]) -> MissionItem:
 
 
 def plan_mission_items(plan: dict[str, Any], *, ardupilot: bool) -> list[MissionItem]:
-    """The mission for the plan's waypoints, numbered from 0 (see the module docstring)."""
+    """The mission for the plan's waypoints, numbered from 0 (see the module docstring).
+
+    Where a DO_CHANGE_SPEED goes depends on the autopilot. PX4 runs DO items in sequence,
+    after reaching the NAV item before them, so the speed for the leg from waypoint k follows
+    NAV k. ArduPilot starts the DO items that follow a NAV item as soon as that NAV item
+    becomes the target (AP_Mission), so the same change must follow NAV k+1: it then fires on
+    reaching waypoint k, for the leg to k+1.
+    """
     out: list[MissionItem] = [home_item(plan)] if ardupilot else []
     wps = plan["waypoints"]
     speed = float(wps[0]["speed_mps"])
     out.append(_change_speed(speed))  # also the speed of the approach to the first waypoint
+    lag = 1 if ardupilot else 0
+    changes: dict[int, float] = {}  # NAV index after which a change is placed -> speed
+    for i, w in enumerate(wps[:-1]):
+        s = float(w["speed_mps"])
+        if not math.isclose(s, speed, rel_tol=1e-6):
+            changes[i + lag] = s
+            speed = s
     for i, w in enumerate(wps):
         out.append(MissionItem(seq=0, command=Cmd.NAV_WAYPOINT, frame=Frame.GLOBAL_RELATIVE_ALT,
                                x=int(round(float(w["lat"]) * 1e7)),
                                y=int(round(float(w["lon"]) * 1e7)), z=0.0))
-        s = float(w["speed_mps"])
-        if i + 1 < len(wps) and not math.isclose(s, speed, rel_tol=1e-6):
-            out.append(_change_speed(s))  # runs on arrival here: the leg to the next waypoint
-            speed = s
+        if i in changes:
+            out.append(_change_speed(changes[i]))
     return [it.with_seq(i) for i, it in enumerate(out)]
 
 

@@ -176,14 +176,29 @@ def _is_leaf_list(value: Any) -> bool:
     )
 
 
+def _is_scalar(value: Any) -> bool:
+    return value is None or isinstance(value, str | int | float | bool)
+
+
+def _finite(record: dict[str, Any]) -> bool:
+    return all(not (isinstance(v, float) and not math.isfinite(v)) for v in record.values())
+
+
+def _dump_lines(value: dict[str, Any], level: int) -> str:
+    pad = "  " * (level + 1)
+    items = [f"{pad}{json.dumps(k)}: {_dump(v, level + 1)}" for k, v in value.items()]
+    return "{\n" + ",\n".join(items) + "\n" + "  " * level + "}"
+
+
 def _dump(value: Any, level: int) -> str:
     pad = "  " * (level + 1)
     end = "  " * level
     if isinstance(value, dict):
         if not value:
             return "{}"
-        items = [f"{pad}{json.dumps(k)}: {_dump(v, level + 1)}" for k, v in value.items()]
-        return "{\n" + ",\n".join(items) + "\n" + end + "}"
+        if level >= 2 and all(_is_scalar(v) or _is_leaf_list(v) for v in value.values()):
+            return json.dumps(value, separators=(", ", ": "), allow_nan=False) if _finite(value) else _dump_lines(value, level)
+        return _dump_lines(value, level)
     if isinstance(value, list):
         if not value:
             return "[]"

@@ -59,6 +59,7 @@ class Analysis:
 def analyze(log: RunLog, plan: dict[str, Any] | None = None, *, smooth: bool = True,
             accel_sigma: float | None = None) -> Analysis:
     """Analyse a run against ``plan`` (default: the plan the log carries)."""
+    plan_source = "log" if plan is None else "given"
     plan = plan if plan is not None else log.plan
     if plan is None:
         raise RunLogError(f"{log.path}: the log carries no plan; pass --plan")
@@ -111,6 +112,7 @@ def analyze(log: RunLog, plan: dict[str, Any] | None = None, *, smooth: bool = T
     summary: dict[str, Any] = {
         "log": log.path,
         "log_complete": log.complete,
+        "plan_source": plan_source,
         "trajectory_source": source,
         "smoothed": bool(smooth and len(t) >= 3),
         "samples": len(t),

@@ -61,6 +61,7 @@ LOG_VERSION = 1
 METADATA_NAME = "weed-mission"  # MCAP metadata record: format, version, generator, created
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 PLAN_FORMAT = "weed-mission-plan"
+CHUNKED = True  # zstd chunks closed every flush; False writes plain records (tests use both)
 
 # Topics ----------------------------------------------------------------------------------
 TOPIC_FIX = "/vehicle/fix"
@@ -344,8 +345,11 @@ class RunLogWriter:
         self._seq: dict[int, int] = {}
         # No per-message index: chunks hold <= flush_interval_s of data, so the chunk index
         # alone seeks finely, and the reader need not parse one index record per message.
+        # mcap < 1.6 cannot close a chunk on demand: write unchunked records there instead.
+        self._chunked = CHUNKED and hasattr(Writer, "flush")
         self._mcap = Writer(self._file, chunk_size=256 * 1024, compression=CompressionType.ZSTD,
-                            index_types=IndexType.CHUNK | IndexType.METADATA)
+                            index_types=IndexType.CHUNK | IndexType.METADATA,
+                            use_chunking=self._chunked)
         self._mcap.start(profile="", library=generator)
         self._mcap.add_metadata(METADATA_NAME, {
             "format": LOG_FORMAT, "version": str(LOG_VERSION), "generator": generator,
@@ -423,7 +427,10 @@ class RunLogWriter:
         with self._lock:
             if self._closed or not self._dirty:
                 return
-            self._mcap.flush()
+            if self._chunked:
+                self._mcap.flush()  # closes the open chunk and flushes the file object
+            else:
+                self._file.flush()
             self._dirty = False
             fd = self._file.fileno()
         if self._fsync:

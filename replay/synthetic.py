@@ -134,15 +134,18 @@ def write_synthetic_run(
     outcomes: dict[str, str] | None = None,
     extracted_unplanned: tuple[int, ...] = (),
     log_accuracy: bool = True,
+    yaw_offset_rad: float = 0.0,
 ) -> None:
     """Drive ``plan`` and log it. Run time 0 is ``clock_start_s`` on the log clock; the vehicle
     leaves the start ``time_shift_s`` later and then follows the plan's speed profile.
 
     ``outcomes`` maps weed ids to "extracted" | "missed" | "fault" | "rejected" | "no_ack" |
     "silent" (trigger, no answer at all) | "skip" (never triggered); unlisted weeds get what the
-    tool footprint decides at the trigger pose (extracted or missed). ``stop_at_s`` ends the run
+    tool footprint decides at the trigger pose (extracted or missed). Weeds the tool passes
+    more than a tool width away are never triggered. ``stop_at_s`` ends the run
     early (run time). ``extracted_unplanned`` logs extractions for these weed indices even if
-    the plan lists them unreachable.
+    the plan lists them unreachable. ``yaw_offset_rad`` is added to the logged heading (a
+    crabbing vehicle, or a misaligned compass); the positions stay on the path.
     """
     robot = robot_params(plan)
     poses = np.asarray(plan["path"]["poses"], dtype=float)
@@ -154,6 +157,7 @@ def write_synthetic_run(
         end = min(end, stop_at_s)
     tr = np.arange(0.0, end, 1.0 / rate_hz)
     q = plan_pose_at(pp, tr - time_shift_s)
+    q[:, 2] += yaw_offset_rad
     normal = np.column_stack([-np.sin(q[:, 2]), np.cos(q[:, 2])])
     xy = q[:, :2] + lateral_offset_m * normal
     meas = xy + rng.normal(0.0, noise_m, xy.shape) if noise_m > 0 else xy
@@ -202,6 +206,8 @@ def write_synthetic_run(
             c, s = math.cos(yaw), math.sin(yaw)
             dx, dy = wxy[i, 0] - x, wxy[i, 1] - y
             along, lateral = dx * c + dy * s, -dx * s + dy * c
+            if abs(lateral) > robot.tool_width_m:
+                continue  # the companion triggers only weeds it is about to pass over
             inside = abs(along) <= robot.tool_length_m / 2 and abs(lateral) <= robot.tool_width_m / 2
             result = outcomes.get(w["id"], "extracted" if inside else "missed")
             seq = i % 256

@@ -9,11 +9,12 @@ import pytest
 from shapely.geometry import box
 
 from planner.behavioral import plan
+from planner.behavioral.planner import drop_tiny_steps
 from planner.datasets import thesis_problem
 from planner.params import PlanParams
 from planner.problem import make_problem
 from planner.registry import get_planner
-from planner.types import Pose
+from planner.types import Path, Pose
 from planner.validate import validate
 
 PARAMS = PlanParams()
@@ -59,14 +60,19 @@ def test_every_target_is_a_route_pose_or_covered_at_the_start(planned):
     # ... and the drivable path passes within its slack.
     from scipy.spatial import cKDTree
 
-    gap, _ = cKDTree(result.path.xy).query(t.xy)
-    assert np.all(gap <= t.radius + 1e-6)
+    tree = cKDTree(result.path.xy)
+    gap, _ = tree.query(t.xy)
+    assert np.all(gap <= t.radius + 1e-9)
+    # The path goes exactly through every route pose, so even a target with no slack is hit.
+    at_pose, _ = tree.query(poses[:, :2])
+    assert at_pose.max() < 1e-9
 
 
 def test_path_is_continuous_and_respects_the_turning_radius(planned):
     _, result = planned
     step = np.hypot(*np.diff(result.path.xy, axis=0).T)
-    assert step.max() <= 0.05 + 1e-9
+    assert step.max() <= 0.1  # sampling step 0.05 m, plus any dropped short step (< 0.025 m)
+    assert step.min() >= 0.025  # no near-duplicate samples (noise once written to a file)
     assert np.abs(result.path.curvature).max() <= 1.0 / PARAMS.robot.turning_radius_m + 1e-9
 
 
@@ -142,3 +148,12 @@ def test_target_at_the_start_costs_nothing():
     assert result.trace["targets_at_start"] == 1
     assert len(result.route.poses) == 2
     assert result.path.length == pytest.approx(19.5, abs=1e-6)  # straight ahead to b
+
+
+def test_drop_tiny_steps_keeps_route_poses_and_the_ends():
+    xy = np.array([[0.0, 0], [0.05, 0], [0.06, 0], [0.11, 0], [0.111, 0], [0.16, 0], [0.161, 0]])
+    path = Path(poses=np.column_stack([xy, np.zeros(len(xy))]), curvature=np.zeros(len(xy)))
+    out = drop_tiny_steps(path, np.array([3]), 0.025)
+    # 1 starts a short step and goes; 3 is a route pose, so 4 goes instead; 5 starts a short
+    # step to the last sample and goes, the last sample stays.
+    assert out.poses[:, 0].tolist() == [0.0, 0.06, 0.11, 0.161]

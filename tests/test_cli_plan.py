@@ -114,7 +114,7 @@ def test_unknown_parameter_is_a_usage_error(tmp_path: Path, capsys) -> None:
 
 def test_start_outside_field_is_a_usage_error(tmp_path: Path, capsys) -> None:
     code = mission(["plan", str(EXAMPLE / "survey.csv"), "--field", str(EXAMPLE / "field.geojson"),
-                    "-o", str(tmp_path / "p.json"), "--start", "-50,-50,90"])
+                    "-o", str(tmp_path / "p.json"), "--start=-50,-50,90"])
     assert code == 2
     assert "--start" in capsys.readouterr().err
 

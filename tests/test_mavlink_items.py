@@ -113,6 +113,26 @@ def test_mission_items_follow_waypoints_and_speed_changes():
     assert len(changes) == 1 + flips and {c.param2 for c in changes} == {0.4, 0.8}
 
 
+def test_ardupilot_speed_changes_fire_one_nav_item_later():
+    """ArduPilot starts the DO items after a NAV item when that NAV item becomes the target."""
+    plan = make_plan()
+    items = plan_mission_items(plan, ardupilot=True)[1:]  # drop home
+    speed, leg_speeds = None, []
+    for i, it in enumerate(items):
+        if it.command != Cmd.NAV_WAYPOINT:
+            if not leg_speeds:  # DO items before the first NAV run at mission start
+                speed = it.param2
+            continue
+        for follower in items[i + 1:]:  # this NAV becomes the target: its DO items start now
+            if follower.command == Cmd.NAV_WAYPOINT:
+                break
+            speed = follower.param2
+        leg_speeds.append(speed)
+    wp_speeds = [w["speed_mps"] for w in plan["waypoints"]]
+    assert leg_speeds[0] == wp_speeds[0]
+    assert leg_speeds[1:] == wp_speeds[:-1]
+
+
 def test_ardupilot_gets_home_at_seq0_px4_does_not():
     plan = make_plan()
     ap = plan_mission_items(plan, ardupilot=True)

@@ -17,7 +17,9 @@ def test_dumps_round_trips_and_puts_each_pose_on_one_line() -> None:
     text = dumps_plan(plan)
     back = json.loads(text)
     assert back["path"] == plan["path"] and back["weeds"] == plan["weeds"] and back["nan"] is None
-    assert "[0.0,1.5,0.25]" in text.splitlines()[4]
+    lines = [line.strip() for line in text.splitlines()]
+    assert "[0.0,1.5,0.25]," in lines  # one pose per line
+    assert '{"id": "a", "x": 1.0}' in lines  # one record per line
 
 
 def test_write_plan_is_atomic(tmp_path: Path, monkeypatch) -> None:

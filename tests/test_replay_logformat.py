@@ -67,7 +67,9 @@ def write_full_log(path: Path, n: int = 50) -> None:
         log.mission_reached(2)
 
 
-def test_round_trip(tmp_path: Path) -> None:
+@pytest.mark.parametrize("chunked", [True, False])
+def test_round_trip(tmp_path: Path, monkeypatch, chunked: bool) -> None:
+    monkeypatch.setattr(lf, "CHUNKED", chunked)
     path = tmp_path / "run.mcap"
     write_full_log(path)
     log = read_run_log(path)
@@ -192,8 +194,11 @@ def test_a_failed_open_leaves_no_file(tmp_path: Path) -> None:
 # -------------------------------------------------------------------------- damaged files
 
 
-def test_truncated_logs_read_up_to_the_last_intact_record(tmp_path: Path) -> None:
-    """Cut anywhere after the plan: a prefix of the messages, in order, and a warning."""
+@pytest.mark.parametrize("chunked", [True, False])
+def test_truncated_logs_read_up_to_the_last_intact_record(tmp_path: Path, monkeypatch,
+                                                          chunked: bool) -> None:
+    """Cut anywhere: a prefix of the messages, in order, and a warning."""
+    monkeypatch.setattr(lf, "CHUNKED", chunked)
     full = tmp_path / "full.mcap"
     clock = FakeClock()
     with RunLogWriter(full, plan=tiny_plan(), clock=clock) as log:

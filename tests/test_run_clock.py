@@ -33,7 +33,7 @@ def test_measured_rate_tracks_a_sped_up_vehicle_with_jittery_delivery(speedup):
 
 def test_announced_rate_and_monotonic_readings():
     wall = FakeWall()
-    clock = VehicleClock(rate=10.0, wall=wall)
+    clock = VehicleClock(rate=10.0, fixed=True, wall=wall)
     assert not clock.synced and clock.now() == 0.0
     clock.observe(5.0)
     wall.t += 0.1

@@ -69,6 +69,7 @@ def test_sim_clock_paces_and_slips() -> None:
 def test_peer_clock_follows_time_boot_ms() -> None:
     wall = FakeWall()
     p = PeerClock(rate=None, wall=wall)
+    assert not p.synced and p.now() == 0.0
     p.observe(1000)
     wall.t += 1.0
     p.observe(21000)  # 20 s of sim time in 1 s of wall time

@@ -12,11 +12,14 @@ from pathlib import Path
 
 import pytest
 
+from link.can.bus import open_bus
+from link.can.tool_client import ToolClient
 from link.mavlink import mavutil
 from link.mavlink.connection import MavLink
 from link.mavlink.errors import TransferError
 from link.mavlink.items import Cmd, Frame, MissionItem, MissionResult
 from link.mavlink.mission_client import MissionClient
+from link.sim.clock import PeerClock
 from link.sim.frame import TopocentricFrame
 
 mavlink = mavutil.mavlink
@@ -137,13 +140,32 @@ def test_plan_mission_runs_to_completion_with_the_tool_on_can(tmp_path: Path) ->
         MissionClient(link, target, progress=False).upload(items)
         link.send(command(target, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1))
         link.send(command(target, mavlink.MAV_CMD_MISSION_START))
-        last = None
+        # The companion's side of the clock convention: CAN timers on the sim's clock.
+        peer = PeerClock()
+        bus = open_bus(fields["can"])
+        tool = ToolClient(bus, [w["id"] for w in plan["weeds"]], clock=peer.now)
+        last, alive, done = None, 0, False
         deadline = time.monotonic() + 40.0
-        while proc.poll() is None and time.monotonic() < deadline:
-            m = link.recv(0.2)
-            if m is not None and m.get_type() == "GLOBAL_POSITION_INT":
-                last = m
-        assert proc.poll() == 0, "the sim did not finish the mission in time"
+        try:
+            while not done and proc.poll() is None and time.monotonic() < deadline:
+                m = link.recv(0.02)
+                if m is not None and hasattr(m, "time_boot_ms"):
+                    peer.observe(m.time_boot_ms)
+                if m is not None and m.get_type() == "GLOBAL_POSITION_INT":
+                    last = m
+                if m is not None and m.get_type() == "STATUSTEXT":
+                    done = "Mission Complete" in str(m.text)
+                if peer.synced:
+                    tool.poll()
+                    alive += tool.tool_alive()
+        finally:  # leave the CAN link before the sim exits by itself
+            tool.close()
+            bus.shutdown()
+        assert done, "the sim did not finish the mission in time"
+        proc.wait(timeout=20)  # --exit-when-done: at least one wall second later
+        assert proc.returncode == 0
+        assert alive > 0  # tool heartbeats crossed SLCAN-over-TCP and were fresh in sim time
+        assert peer.estimated_rate() == pytest.approx(40.0, rel=0.7)
         end = EnuFrame(plan_origin(plan))
         x, y, _ = end.to_enu(last.lat / 1e7, last.lon / 1e7)
         wx, wy = plan["waypoints"][-1]["x"], plan["waypoints"][-1]["y"]

@@ -87,7 +87,8 @@ def add_arguments(p: argparse.ArgumentParser, *, robot_numbers: bool = True) -> 
     g.add_argument("--speedup", type=float, default=1.0, help="simulated seconds per wall second")
     g.add_argument("--duration", type=float, help="stop after this many simulated seconds")
     g.add_argument("--exit-when-done", action="store_true",
-                   help="exit 2 simulated seconds after the last waypoint is reached")
+                   help="exit when the mission is complete and no new one came for 5 simulated "
+                   "seconds (at least 1 wall second)")
     g.add_argument("--telemetry-hz", type=float, default=10.0, help="per simulated second")
     g.add_argument("--epoch", type=float, help="SYSTEM_TIME.time_unix_usec at start, unix "
                    "seconds (default: the wall clock at start)")

@@ -70,6 +70,10 @@ class SimClock:
         """Wall seconds until the wall clock asks for simulated time ``sim_t`` (>= 0)."""
         return max((sim_t - self.target()) / self.speedup, 0.0)
 
+    def start_pacing(self) -> None:
+        """Pace from now: wall time spent before the host loop starts is not owed."""
+        self._reanchor(self._t)
+
     def _reanchor(self, sim_t: float) -> None:
         self._wall0, self._sim0 = self._wall(), sim_t
 
@@ -118,8 +122,9 @@ class PeerClock:
         return max((self._last[0] - self._first[0]) / dw, 0.0)
 
     def now(self) -> float:
+        """Estimated simulated time; 0.0 until the first reading (the sim starts at 0)."""
         if self._last is None:
-            raise RuntimeError("no time_boot_ms received yet")
+            return self._floor
         sim, wall = self._last
         t = max(sim + (self._wall() - wall) * self.estimated_rate(), self._floor)
         self._floor = t

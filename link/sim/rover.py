@@ -435,7 +435,7 @@ class RoverHost:
         step_s: float = 0.02,
         duration_s: float | None = None,
         exit_when_done: bool = False,
-        done_grace_s: float = 2.0,
+        done_grace_s: float = 5.0,
         on_step: Callable[[Rover], None] | None = None,
     ) -> None:
         self.rover = rover
@@ -497,7 +497,7 @@ class RoverHost:
     def run(self) -> str:
         """Loop until :meth:`stop`, the duration or the end of the mission; returns why."""
         clock = self.rover.clock
-        clock._reanchor(clock.now())
+        clock.start_pacing()
         done_at: float | None = None
         while not self.stop_requested:
             self._receive()
@@ -517,9 +517,12 @@ class RoverHost:
             if self.duration_s is not None and t >= self.duration_s:
                 self.exit_reason = "duration"
                 break
-            if self.exit_when_done and self.rover.mission_done:
+            if not self.rover.mission_done:
+                done_at = None  # a new mission (the next segment) arrived in time
+            elif self.exit_when_done:
                 done_at = t if done_at is None else done_at
-                if t - done_at >= self.done_grace_s:
+                # At least one wall second, so a companion can still upload the next segment.
+                if t - done_at >= max(self.done_grace_s, clock.speedup):
                     self.exit_reason = "mission complete"
                     break
             wait = min(clock.wall_delay(t + self.step_s), 0.005)

@@ -29,7 +29,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--crs", help="CRS of easting/northing columns, e.g. EPSG:32633")
     p.add_argument("--field", help="field boundary GeoJSON Polygon (WGS84); default: weeds' bounding box + headland")
     p.add_argument("--obstacles", help="keep-out zones GeoJSON (Polygon/MultiPolygon features, WGS84)")
-    p.add_argument("--start", help="start pose X,Y,YAW_DEG in ENU metres, yaw CCW from east "
+    p.add_argument("--start", help="start pose X,Y,YAW_DEG in ENU metres, yaw CCW from east; write --start=-5,2,90 for negative X "
                    "(default: middle of the field's south edge, heading north)")
     p.add_argument("--robot", help="robot/planner parameters TOML (default: configs/robot.toml values)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",

@@ -15,7 +15,7 @@ FrameHook = Callable[[str, can.Message], None]  # ("tx" | "rx", frame)
 
 class RecordingBus(can.BusABC):
     """Delegates to ``inner``; calls ``hook("tx", frame)`` after each send and
-    ``hook("rx", frame)`` for each frame received. ``shutdown`` shuts ``inner`` down."""
+    ``hook("rx", frame)`` for each frame received."""
 
     def __init__(self, inner: can.BusABC, hook: FrameHook) -> None:
         self._inner = inner
@@ -34,7 +34,5 @@ class RecordingBus(can.BusABC):
         return msg, True
 
     def shutdown(self) -> None:
-        try:
-            self._inner.shutdown()
-        finally:
-            super().shutdown()
+        """Stops this wrapper only: whoever opened ``inner`` shuts it down."""
+        super().shutdown()

@@ -43,20 +43,28 @@ class EstimatorConfig:
     max_predict_s: float = 5.0  # prediction horizon cap (a stale filter must not fly off)
 
 
-def motion(x: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """Unicycle step (midpoint heading) and its Jacobian."""
+def advance(x: np.ndarray, dt: float) -> np.ndarray:
+    """The unicycle state after ``dt`` at constant speed and yaw rate (an exact arc)."""
+    yaw, v, w = x[YAW], x[V], x[W]
+    half = 0.5 * w * dt
+    chord = v * dt * (math.sin(half) / half if abs(half) > 1e-9 else 1.0)
+    out = x.copy()
+    out[X] += chord * math.cos(yaw + half)
+    out[Y] += chord * math.sin(yaw + half)
+    out[YAW] = wrap_pi(yaw + w * dt)
+    return out
+
+
+def jacobian(x: np.ndarray, dt: float) -> np.ndarray:
+    """d advance / d x (small-angle chord: the heading change per step is tiny)."""
     yaw, v, w = x[YAW], x[V], x[W]
     ym = yaw + 0.5 * w * dt
     c, s = math.cos(ym), math.sin(ym)
-    out = x.copy()
-    out[X] += v * dt * c
-    out[Y] += v * dt * s
-    out[YAW] = wrap_pi(yaw + w * dt)
     F = np.eye(5)
     F[X, YAW], F[X, V], F[X, W] = -v * dt * s, dt * c, -0.5 * v * dt * dt * s
     F[Y, YAW], F[Y, V], F[Y, W] = v * dt * c, dt * s, 0.5 * v * dt * dt * c
     F[YAW, W] = dt
-    return out, F
+    return F
 
 
 class _Ekf(ExtendedKalmanFilter):
@@ -65,7 +73,7 @@ class _Ekf(ExtendedKalmanFilter):
     dt = 0.0
 
     def predict_x(self, u=0):
-        self.x, _ = motion(self.x, self.dt)
+        self.x = advance(self.x, self.dt)
 
 
 def _h_pos(x: np.ndarray) -> np.ndarray:
@@ -74,6 +82,8 @@ def _h_pos(x: np.ndarray) -> np.ndarray:
 
 _H_POS = np.zeros((2, 5))
 _H_POS[0, X] = _H_POS[1, Y] = 1.0
+_H_POSV = np.zeros((3, 5))
+_H_POSV[0, X] = _H_POSV[1, Y] = _H_POSV[2, V] = 1.0
 _H_YAW = np.zeros((1, 5))
 _H_YAW[0, YAW] = 1.0
 _H_V = np.zeros((1, 5))
@@ -130,7 +140,7 @@ class ToolEstimator:
             return  # a measurement older than the state is applied at the state's time
         dt = min(dt, self.config.max_predict_s)
         cfg = self.config
-        _, F = motion(self._kf.x, dt)
+        F = jacobian(self._kf.x, dt)
         c, s = math.cos(self._kf.x[YAW]), math.sin(self._kf.x[YAW])
         G = np.zeros((5, 2))
         G[X, 0], G[Y, 0], G[V, 0] = 0.5 * dt * dt * c, 0.5 * dt * dt * s, dt
@@ -150,8 +160,10 @@ class ToolEstimator:
         self.last_fix_t = t
         self._rejects = 0
 
-    def update_fix(self, t: float, x: float, y: float, sigma_m: float) -> bool:
-        """A GNSS fix of the antenna (ENU) with its 1-sigma accuracy; False if rejected."""
+    def update_fix(self, t: float, x: float, y: float, sigma_m: float,
+                   speed_mps: float | None = None) -> bool:
+        """A GNSS fix of the antenna (ENU) with its 1-sigma accuracy, and the receiver's
+        ground speed if it has one (one filter update for both); False if rejected."""
         sigma = max(float(sigma_m), self.config.min_gnss_sigma_m) if math.isfinite(sigma_m) \
             else 1.0
         if self.t is None:
@@ -173,7 +185,12 @@ class ToolEstimator:
             self._start(t, x, y, sigma)
             return True
         self._rejects = 0
-        self._kf.update(z, lambda _x: _H_POS, _h_pos, R=R)
+        if speed_mps is not None and math.isfinite(speed_mps):
+            z = np.array([x, y, speed_mps])
+            R = np.diag([sigma**2, sigma**2, self.config.speed_sigma_mps**2])
+            self._kf.update(z, lambda _x: _H_POSV, lambda s: s[[X, Y, V]], R=R)
+        else:
+            self._kf.update(z, lambda _x: _H_POS, _h_pos, R=R)
         self._kf.x[YAW] = wrap_pi(self._kf.x[YAW])
         self.last_fix_t = max(t, self.last_fix_t or t)
         return True
@@ -208,11 +225,7 @@ class ToolEstimator:
         if self.t is None:
             raise RuntimeError("no GNSS fix yet")
         dt = min(max(t - self.t, 0.0), self.config.max_predict_s)
-        x = self._kf.x
-        # integrate in short steps so a turn is followed as the arc it is
-        n = max(1, math.ceil(dt / 0.05))
-        for _ in range(n):
-            x, _ = motion(x, dt / n)
+        x = advance(self._kf.x, dt)
         return float(x[X]), float(x[Y]), float(x[YAW])
 
     def predict_pose(self, t: float) -> Pose3:

@@ -4,7 +4,8 @@ Modules, one job each: :mod:`config` (parameters in loop-ready form), :mod:`cone
 and next-point score), :mod:`intermediate` (points taken along a segment), :mod:`rollout`
 (straight lines over the sampled orientations), :mod:`turns` (turn annulus and turn headings),
 :mod:`behaviors` (one step of behavior 1 or 2), :mod:`autoshift` (Algorithm 5),
-:mod:`algorithm` (Algorithm 1's loop) and :mod:`planner` (``plan``: targets to path).
+:mod:`algorithm` (Algorithm 1's loop), :mod:`boundary` (headings that keep the Dubins joins
+inside the field) and :mod:`planner` (``plan``: targets to path).
 """
 
 from planner.behavioral.planner import plan

@@ -63,6 +63,8 @@ class Step:
 
 def behavior_step(cov: Coverage, pose: np.ndarray, behavior: str, s: Settings) -> Step:
     """Run one step from ``pose``, marking the visited targets in ``cov``."""
+    if behavior not in (CENTROID_SEEKING, CIRCUMFERENTIAL):
+        raise ValueError(f"unknown behavior {behavior!r}")
     pool = np.flatnonzero(cov.alive)
     line = best_rollout(cov.xy[pool, 0], cov.xy[pool, 1], pose, s)
     idx = pool[line.indices]
@@ -81,11 +83,9 @@ def behavior_step(cov: Coverage, pose: np.ndarray, behavior: str, s: Settings) -
     arrive = math.atan2(p[1] - end[1], p[0] - end[0])
     if behavior == CENTROID_SEEKING:
         yaw = heading_towards(p, cov.centroid, fallback=arrive)
-    elif behavior == CIRCUMFERENTIAL:
+    else:
         sense = turn_sense(end, p, s.behavior2_direction)
         yaw = heading_next_in_sense(cov.xy, cov.alive, cov.tree, p, float(end[2]), sense, s)
-    else:
-        raise ValueError(f"unknown behavior {behavior!r}")
     return Step(
         np.append(idx, tu).astype(np.intp),
         np.vstack([poses, [p[0], p[1], yaw]]),

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
+from planner import dubins
 from planner.behavioral.algorithm import behavioral_order
 from planner.behavioral.boundary import keep_inside
 from planner.behavioral.config import Settings
@@ -16,13 +18,26 @@ from planner.preprocess import make_targets
 from planner.types import Path, PlanResult, Problem, Route
 
 DOTSP = "dotsp"
+# Steps shorter than this are split-off remnants of Dubins segments (down to 1e-8 m of
+# round-off arc); at the plan file's 1e-6 m their chord heading and curvature are noise.
+MIN_SAMPLE_STEP_M = 0.025
+SAMPLE_STEP_M = 0.05  # path sampling step (as planner.path.path_through's default)
+
+
+@dataclass(frozen=True)
+class _Piece:
+    name: str
+    poses: np.ndarray  # (n + 1, 3): the previous piece's last pose, then this stage's poses
+    radius: float
+    steps: int
 
 
 def plan(problem: Problem, params: PlanParams) -> PlanResult:
     """Plan a route visiting every reachable target (thesis Algorithm 1).
 
     Each stage's poses are joined by Dubins paths of its own turning radius (the robot's for
-    behaviors 1 and 2, ``dotsp_turn_radius_m`` for the tail) and the pieces are concatenated.
+    behaviors 1 and 2, ``dotsp_turn_radius_m`` for the tail), with headings re-chosen where a
+    join would leave the field, and the pieces are concatenated.
     """
     t0 = time.perf_counter()
     s = Settings.from_params(params)
@@ -30,58 +45,83 @@ def plan(problem: Problem, params: PlanParams) -> PlanResult:
     start = problem.start.as_array()
     order = behavioral_order(targets.xy, start, s, slack=targets.radius)
 
-    pieces: list[tuple[str, np.ndarray, float, int]] = []  # name, poses, radius, steps
+    stages = [(st.name, st.pose_array, s.turning_radius, st.steps) for st in order.stages]
+    tail = targets.xy[order.remaining]
     last = start
-    for stage in order.stages:
-        poses = stage.pose_array
-        pieces.append((stage.name, np.vstack([last, poses]), s.turning_radius, stage.steps))
-        if len(poses):
-            last = poses[-1]
-    if len(order.remaining):
-        tour = dubins_open_tour(order.end_pose, targets.xy[order.remaining], s.dotsp_radius)
-    else:
-        tour = order.end_pose.reshape(1, 3)
-    pieces.append((DOTSP, tour, s.dotsp_radius, 0))
-
-    paths: list[Path] = []
-    behaviors = []
+    pieces: list[_Piece] = []
     outside = 0
-    fixed_pieces = []
-    last = start
-    for name, poses, radius, steps in pieces:
-        poses = np.vstack([last, poses[1:]])  # the previous piece's end may have a new heading
-        poses, n_out = keep_inside(poses, radius, problem.field)
+    for name, poses, radius, steps in [*stages, (DOTSP, None, s.dotsp_radius, 0)]:
+        if poses is None:  # the DOTSP tail starts where the behaviors ended, as fixed so far
+            poses = dubins_open_tour(last, tail, radius)[1:] if len(tail) else np.zeros((0, 3))
+        fixed, n_out = keep_inside(np.vstack([last, poses]), radius, problem.field)
         outside += n_out
-        last = poses[-1]
-        fixed_pieces.append((name, poses, radius, steps))
-        piece = path_through(poses, radius)
-        paths.append(piece)
-        behaviors.append(
-            {
-                "name": name,
-                "targets": len(poses) - 1,
-                "poses": len(poses) - 1,
-                "route_m": round(path_length(piece), 3),
-                "steps": steps,
-            }
-        )
-    route_poses = np.vstack([start] + [poses[1:] for _, poses, _, _ in fixed_pieces])
-    path = concat(paths)
+        pieces.append(_Piece(name, fixed, radius, steps))
+        last = fixed[-1]
+
+    sampled = [sampled_piece(p.poses, p.radius) for p in pieces]
+    paths = [pp for pp, _ in sampled]
+    offsets = np.cumsum([0] + [len(pp.poses) - 1 for pp in paths[:-1]])
+    at_pose = np.concatenate([at + off for (_, at), off in zip(sampled, offsets, strict=True)])
+    path = drop_tiny_steps(concat(paths), at_pose, MIN_SAMPLE_STEP_M)
+    route = np.vstack([start] + [p.poses[1:] for p in pieces])
     trace = {
         "shift_percentage": order.shift.percentage,
         "shift_ring": order.shift.ring_index,
         "shift_ring_radii_m": [round(r, 3) for r in order.shift.radii],
         "shift_ring_share_pct": [round(p, 2) for p in order.shift.ring_share_pct],
-        "behaviors": behaviors,
+        "behaviors": [
+            {
+                "name": p.name,
+                "targets": len(p.poses) - 1,
+                "poses": len(p.poses) - 1,
+                "route_m": round(path_length(pp), 3),
+                "steps": p.steps,
+            }
+            for p, pp in zip(pieces, paths, strict=True)
+        ],
         "targets_at_start": order.at_start,
         "joins_outside_field": outside,
     }
     return PlanResult(
         planner="behavioral",
         targets=targets,
-        route=Route(route_poses),
+        route=Route(route),
         path=path,
         unreachable=list(problem.unreachable),
         compute_time_s=time.perf_counter() - t0,
         trace=trace,
     )
+
+
+def sampled_piece(poses: np.ndarray, radius: float) -> tuple[Path, np.ndarray]:
+    """``path_through(poses, radius)`` plus the sample index of every pose on it."""
+    if len(poses) == 1:
+        return path_through(poses, radius), np.zeros(1, dtype=np.intp)
+    sol = dubins.shortest(poses[:-1], poses[1:], radius)
+    xy, curv, first = dubins.sample_many(poses[:-1], sol.word, sol.segments, radius, SAMPLE_STEP_M)
+    at = np.append(first[:-1], len(xy) - 1).astype(np.intp)
+    return Path(poses=xy, curvature=curv), at
+
+
+def drop_tiny_steps(path: Path, keep: np.ndarray, min_step: float) -> Path:
+    """Remove samples that start a step shorter than ``min_step``, never those in ``keep``
+    (route poses: a target with no slack must stay exactly on the path).
+
+    At a kept sample the sample after it goes instead. Every remaining sample is on the
+    original path, and the dropped piece is negligible, so the previous piece's curvature
+    still describes the merged one. The first and last samples always stay.
+    """
+    n = len(path.poses)
+    if n < 3:
+        return path
+    short = np.flatnonzero(np.hypot(*np.diff(path.poses[:, :2], axis=0).T) < min_step)
+    if short.size == 0:
+        return path
+    protected = np.zeros(n, dtype=bool)
+    protected[keep] = True
+    protected[[0, -1]] = True
+    drop = np.zeros(n, dtype=bool)
+    drop[short[~protected[short]]] = True
+    after = short[protected[short]] + 1
+    drop[after[~protected[after]]] = True
+    return Path(poses=path.poses[~drop], curvature=path.curvature[~drop])

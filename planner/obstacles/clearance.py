@@ -30,8 +30,9 @@ from planner.types import Path, Problem, Route
 
 MAX_COVER_ROUNDS = 3
 MAX_BACKTRACKS = 2
+MAX_SKIPS = 2  # route poses skipped in a row from one pose before a piece is given up
 N_INSERT_PIECES = 3  # pieces tried for a re-covered weed
-_LOCATE_TOL = 1e-6
+_LOCATE_TOL = 0.05  # a route pose and its path sample may be this far apart (thinned paths)
 _COVER_EPS_M = 1e-9
 
 
@@ -67,6 +68,7 @@ def clear_route(
     planner = JoinPlanner(space, params)
     poses = np.asarray(route.poses, dtype=float).reshape(-1, 3).copy()
     at = _locate(poses, samples)
+    poses = samples[at].copy()  # anchor pieces on the samples (see _locate)
     curv = np.asarray(path.curvature, dtype=float)
     pieces = []
     bad_prefix = np.concatenate([[0], np.cumsum(~ok)])
@@ -161,6 +163,7 @@ def _resolve(
     joint = list(joint) if joint is not None else [False] * len(pieces)
     backtracks = [0] * len(pieces)
     fixed = [False] * len(pieces)  # fixed[i]: pose i+1 must not be skipped
+    skips = [0] * len(pieces)
     if fixed_last:
         fixed[-1] = True
     i = 0
@@ -173,14 +176,16 @@ def _resolve(
             continue
         a, b = poses[i], poses[i + 1]
         c = poses[i + 2] if i + 1 < len(pieces) else None
+        if not joint[i] and c is not None and planner.trapped(b):
+            joint[i] = True
         j = None if joint[i] else planner.join_fixed(a, b)
         if j is not None:
             _set(piece, j)
             i += 1
             continue
         both = planner.pair(a, b, c, skip_own=joint[i])
-        if both is None and joint[i]:
-            both = planner.pair(a, b, c, detours=True, skip_own=True)
+        if both is None:
+            both = planner.pair(a, b, c, detours=True, skip_own=joint[i])
         if both is not None:
             first, second = both
             _set(piece, first)
@@ -204,11 +209,12 @@ def _resolve(
             joint[i - 1] = True
             i -= 1
             continue
-        if i + 1 < len(pieces) and not fixed[i + 1]:
+        if i + 1 < len(pieces) and not fixed[i + 1] and skips[i] < MAX_SKIPS:
+            skips[i] += 1
             # Skip pose i+1 (its weeds are re-covered afterwards): plan a -> pose i+2.
             trace["skipped_poses"] = trace.get("skipped_poses", 0) + 1
             poses = np.delete(poses, i + 1, axis=0)
-            del pieces[i + 1], joint[i + 1], backtracks[i + 1], fixed[i + 1]
+            del pieces[i + 1], joint[i + 1], backtracks[i + 1], fixed[i + 1], skips[i + 1]
             pieces[i] = _Piece(None, None, np.zeros((0, 3)))
             continue
         trace["failed"] += 1
@@ -297,18 +303,30 @@ def _current_index(poses, pieces, path, i, owner) -> int | None:
 
 
 def _locate(poses: np.ndarray, samples: np.ndarray) -> np.ndarray:
-    """Index of the path sample at each route pose, non-decreasing along the route."""
+    """Index of the path sample at each route pose, non-decreasing along the route.
+
+    A planner may thin its samples, so the nearest sample within ``_LOCATE_TOL`` (at or after
+    the previous match) stands for the pose; callers anchor pieces on that sample.
+    """
     tree = cKDTree(samples[:, :2])
     near = tree.query_ball_point(poses[:, :2], r=_LOCATE_TOL)
     out = np.empty(len(poses), dtype=np.intp)
     prev = 0
     for i, cands in enumerate(near):
         cands = sorted(c for c in cands if c >= prev)
-        same = [c for c in cands if abs(float(wrap_angle(samples[c, 2] - poses[i, 2]))) <= 1e-6]
-        pick = same or cands
-        if not pick:
+        if not cands:
             raise ValueError(
                 f"route pose {i} at ({poses[i, 0]:.3f}, {poses[i, 1]:.3f}) is not on the path"
             )
-        out[i] = prev = pick[0]
+        # the first pass of the path near the pose (it may come back later)
+        run = [cands[0]]
+        for c in cands[1:]:
+            if c - run[-1] > 3:
+                break
+            run.append(c)
+        cands = run
+        d = np.hypot(*(samples[cands, :2] - poses[i, :2]).T)
+        dyaw = np.abs(wrap_angle(samples[cands, 2] - poses[i, 2]))
+        good = [c for c, dd, dy in zip(cands, d, dyaw, strict=True) if dy <= 0.05 and dd <= d.min() + 1e-9]
+        out[i] = prev = (good or [cands[int(np.argmin(d))]])[0]
     return out

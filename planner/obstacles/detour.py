@@ -128,13 +128,17 @@ class JoinPlanner:
     def trapped(self, pose: np.ndarray) -> bool:
         """True when no hard-left, straight or hard-right quarter turn out of ``pose`` is
         admissible: its heading faces the keep-out or the field edge too closely."""
+        return bool(self.trapped_many(np.asarray(pose, dtype=float).reshape(1, 3))[0])
+
+    def trapped_many(self, poses: np.ndarray) -> np.ndarray:
+        """(N,) :meth:`trapped` for many poses in one vectorised check."""
         r = self.radius
-        s = np.linspace(0.0, 0.5 * np.pi * r, 16)
-        for k in (1.0 / r, 0.0, -1.0 / r):
-            arc = dubins.advance(np.asarray(pose, dtype=float), np.full_like(s, k), s)
-            if self.check(arc):
-                return False
-        return True
+        s = np.linspace(0.0, 0.5 * np.pi * r, 12)[1:]
+        kappa = np.array([1.0 / r, 0.0, -1.0 / r])
+        p = np.asarray(poses, dtype=float).reshape(-1, 1, 1, 3)
+        arcs = dubins.advance(p, kappa[None, :, None], s[None, None, :])  # (N, 3, S, 3)
+        ok = self.space.admissible(arcs[..., :2].reshape(-1, 2)).reshape(arcs.shape[:3])
+        return ~ok.all(axis=2).any(axis=1)
 
     def join(
         self, a: np.ndarray, b: np.ndarray, *, free_heading: bool = False, skip_own: bool = False
@@ -177,6 +181,11 @@ class JoinPlanner:
         grid = np.arange(N_HEADINGS) * (2.0 * np.pi / N_HEADINGS)
         yaws = np.concatenate([np.asarray(extra, dtype=float), grid])
         goals = np.column_stack([np.broadcast_to(b[:2], (len(yaws), 2)), yaws])
+        if not self.space.admissible_within(b[None, :2], 2.0 * self.radius)[0]:
+            # near a boundary: a heading that cannot drive on is no use, whatever leads to it
+            free = ~self.trapped_many(goals)
+            if free.any():
+                yaws, goals = yaws[free], goals[free]
         cost = dubins.distance(np.broadcast_to(a, goals.shape), goals, self.radius)
         return np.concatenate([[b[2]], yaws[np.argsort(cost, kind="stable")]])
 

@@ -28,6 +28,11 @@ from planner.optimized.headings import FieldGuard, JoinCost, _pair_costs
 _EPS = 1e-6  # a move must gain more than this (cost units)
 
 
+def _dist(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    d = np.asarray(a)[..., :2] - np.asarray(b)[..., :2]
+    return np.hypot(d[..., 0], d[..., 1])
+
+
 class DubinsLocalSearch:
     def __init__(
         self,
@@ -87,57 +92,121 @@ class DubinsLocalSearch:
         out[..., 2] = yaws[:, None, :]
         return out.reshape(g, 9, 3)
 
-    def try_relocate(self, t: int) -> list[int] | None:
+    def try_move(self, t: int) -> list[int] | None:
+        """Best improving relocate or reverse involving target t; applied. Returns the targets
+        whose surroundings changed, or None. All candidate joins are priced in one call."""
         q, pos, last = self.q, self.pos, len(self.q) - 1
         i = int(pos[t])
         if i <= 0:
             return None
         has_next = i < last
-        # gain of removing t: joins i-1 and i replaced by (i-1 -> i+1)
-        if has_next:
-            bridge = float(self.price(q[i - 1], q[i + 1]))
-            removed = self.join[i - 1] + self.join[i] - bridge
-        else:
-            bridge = 0.0
-            removed = self.join[i - 1]
-        if not removed > _EPS:
-            return None
+        src: list[np.ndarray] = []
+        dst: list[np.ndarray] = []
+
+        # relocate: gaps next to t's geometric neighbours (gap g joins pose g and g + 1)
         gaps = set()
+        rev = set()
         for u in self.nbrs[t]:
             j = int(pos[u])
             if j <= 0:
                 continue
-            for g in (j - 1, j):  # gap g: between pose g and pose g + 1 (g = last: append)
-                if g not in (i - 1, i):
-                    gaps.add(g)
-        if not gaps:
+            gaps.update(g for g in (j - 1, j) if g not in (i - 1, i))
+            # reverse a..b (joins a-1 -> rev(b), rev(a) -> b+1) to make t and u consecutive
+            if j > i:
+                rev.update(((i + 1, j), (i, j - 1)))
+            elif j < i:
+                rev.update(((j, i - 1), (j + 1, i)))
+        inner = np.array(sorted(g for g in gaps if g < last), dtype=np.intp)
+        append = last in gaps
+        rv = np.array(sorted((a, b) for a, b in rev if 1 <= a < b), dtype=np.intp).reshape(-1, 2)
+        # Euclidean lower bounds on the new joins (a join costs at least its chord, and a
+        # pass-by point is at most the slack from the centre): skip hopeless candidates.
+        c_t, s_t = self.centres[t], self.offset_fraction * self.slack[t]
+        removed_ub = self.join[i - 1] + (
+            self.join[i] - _dist(q[i - 1], q[i + 1]) if has_next else 0.0
+        )
+        if len(inner):
+            lb = _dist(q[inner], c_t) + _dist(c_t, q[inner + 1]) - 2.0 * s_t - self.join[inner]
+            inner = inner[removed_ub - lb > _EPS]
+        if append:
+            append = removed_ub - (_dist(q[last], c_t) - s_t) > _EPS
+        if len(rv):
+            ra, rb = rv[:, 0], rv[:, 1]
+            has_out = rb < last
+            nxt = np.minimum(rb + 1, last)
+            old = self.join[ra - 1] + np.where(has_out, self.join[np.minimum(rb, last - 1)], 0.0)
+            lb = _dist(q[ra - 1], q[rb]) + np.where(has_out, _dist(q[ra], q[nxt]), 0.0)
+            rv = rv[old - lb > _EPS]
+        if not (len(inner) or append or len(rv)):
             return None
-        gaps_arr = np.array(sorted(gaps), dtype=np.intp)
-        inner = gaps_arr[gaps_arr < last]
-        best = (_EPS, -1, None)
+        if has_next:
+            src.append(q[i - 1][None])
+            dst.append(q[i + 1][None])
         if len(inner):
             a, b = q[inner], q[inner + 1]
             cand = self._insert_poses(t, a, b)  # (G, 9, 3)
-            add = self.price(a[:, None, :], cand) + self.price(cand, b[:, None, :])
-            add = add - self.join[inner][:, None]
-            gain = removed - add
-            g, h = np.unravel_index(int(np.argmin(-gain)), gain.shape)
-            if gain[g, h] > best[0]:
-                best = (float(gain[g, h]), int(inner[g]), cand[g, h])
-        if last in gaps:  # append after the current end
-            a = q[last][None, :]
+            src += [np.repeat(a, 9, axis=0), cand.reshape(-1, 3)]
+            dst += [cand.reshape(-1, 3), np.repeat(b, 9, axis=0)]
+        if append:
             towards = np.array([[self.centres[t][0], self.centres[t][1], 0.0]])
-            cand = self._insert_poses(t, a, towards)[0]
-            add = self.price(a, cand)
-            gain = removed - add
-            h = int(np.argmax(gain))
-            if gain[h] > best[0]:
-                best = (float(gain[h]), last, cand[h])
-        if best[1] < 0:
+            app = self._insert_poses(t, q[last][None], towards)[0]
+            src.append(np.repeat(q[last][None], 9, axis=0))
+            dst.append(app)
+        if len(rv):
+            ra, rb = rv[:, 0], rv[:, 1]
+            flip_a, flip_b = q[ra].copy(), q[rb].copy()
+            flip_a[:, 2] += np.pi
+            flip_b[:, 2] += np.pi
+            nxt = q[np.minimum(rb + 1, last)]
+            src += [q[ra - 1], flip_a]
+            dst += [flip_b, nxt]
+        if not src:
             return None
-        _, g, pose = best
-        self._relocate(i, g, pose, bridge if has_next else None)
-        return [t, *self._around(i), *self._around(g)]
+        price = self.price(np.concatenate(src), np.concatenate(dst))
+
+        best_gain, best = _EPS, None
+        k = 0
+        if has_next:
+            bridge = float(price[0])
+            removed = self.join[i - 1] + self.join[i] - bridge
+            k = 1
+        else:
+            bridge = None
+            removed = self.join[i - 1]
+        if len(inner):
+            n = 9 * len(inner)
+            add = price[k : k + n] + price[k + n : k + 2 * n]
+            k += 2 * n
+            gain = removed - (add - np.repeat(self.join[inner], 9))
+            h = int(np.argmax(gain))
+            if gain[h] > best_gain:
+                best_gain, best = float(gain[h]), ("relocate", int(inner[h // 9]), cand[h // 9, h % 9])
+        if append:
+            gain = removed - price[k : k + 9]
+            k += 9
+            h = int(np.argmax(gain))
+            if gain[h] > best_gain:
+                best_gain, best = float(gain[h]), ("relocate", last, app[h])
+        if len(rv):
+            m = len(rv)
+            new_in, new_out = price[k : k + m], price[k + m : k + 2 * m]
+            has_out = rb < last
+            new_out = np.where(has_out, new_out, 0.0)
+            old = self.join[ra - 1] + np.where(has_out, self.join[np.minimum(rb, last - 1)], 0.0)
+            gain = old - new_in - new_out
+            h = int(np.argmax(gain))
+            if gain[h] > best_gain:
+                best_gain, best = float(gain[h]), ("reverse", h, (float(new_in[h]), float(new_out[h])))
+        if best is None:
+            return None
+        if best[0] == "relocate":
+            _, g, pose = best
+            self._relocate(i, g, pose, bridge)
+            return [t, *self._around(i), *self._around(g)]
+        _, h, (cin, cout) = best
+        ia, ib = int(ra[h]), int(rb[h])
+        self._reverse(ia, ib, cin, cout)
+        return [t, *self._around(ia), *self._around(ib)]
 
     def _around(self, idx: int) -> list[int]:
         lo, hi = max(idx - 1, 1), min(idx + 2, len(self.q) - 1)
@@ -166,51 +235,18 @@ class DubinsLocalSearch:
         lo, hi = min(i, g2 + 1), max(i, g2 + 1)
         self.pos[order[lo - 1 : hi]] = np.arange(lo, hi + 1)
 
-    def try_reverse(self, t: int) -> list[int] | None:
-        """Reverse route poses i..j (t at i, or t at j) if the two new end joins are cheaper."""
-        q, pos, last = self.q, self.pos, len(self.q) - 1
-        i = int(pos[t])
-        if i <= 0:
-            return None
-        cands = []
-        for u in self.nbrs[t]:
-            j = int(pos[u])
-            if j <= 0 or j == i:
-                continue
-            # make t and u consecutive: reversing a..b joins a-1 -> rev(b) and rev(a) -> b+1
-            if j > i:
-                cands += [(i + 1, j), (i, j - 1)]  # t, rev(u ...)  /  rev(... t), u
-            else:
-                cands += [(j, i - 1), (j + 1, i)]  # rev(... u), t  /  u, rev(t ...)
-        cands = [(a, b) for a, b in cands if 1 <= a < b]
-        if not cands:
-            return None
-        a = np.array([c[0] for c in cands])
-        b = np.array([c[1] for c in cands])
-        rev_a = q[a].copy()
-        rev_a[:, 2] += np.pi
-        rev_b = q[b].copy()
-        rev_b[:, 2] += np.pi
-        new_in = self.price(q[a - 1], rev_b)
-        has_out = b < last
-        out_to = q[np.minimum(b + 1, last)]
-        new_out = np.where(has_out, self.price(rev_a, out_to), 0.0)
-        old = self.join[a - 1] + np.where(has_out, self.join[np.minimum(b, last - 1)], 0.0)
-        gain = old - new_in - new_out
-        k = int(np.argmax(gain))
-        if not gain[k] > _EPS:
-            return None
-        ia, ib = int(a[k]), int(b[k])
+    def _reverse(self, ia: int, ib: int, cost_in: float, cost_out: float) -> None:
+        """Reverse route poses ia..ib (yaw + pi); only the joins at the two ends change."""
+        last = len(self.q) - 1
         seg = self.q[ia : ib + 1][::-1].copy()
         seg[:, 2] = wrap_angle(seg[:, 2] + np.pi)
         self.q[ia : ib + 1] = seg
         self.order[ia - 1 : ib] = self.order[ia - 1 : ib][::-1].copy()
-        self.join[ia : ib] = self.join[ia : ib][::-1].copy()
-        self.join[ia - 1] = new_in[k]
+        self.join[ia:ib] = self.join[ia:ib][::-1].copy()
+        self.join[ia - 1] = cost_in
         if ib < last:
-            self.join[ib] = new_out[k]
+            self.join[ib] = cost_out
         self.pos[self.order[ia - 1 : ib]] = np.arange(ia, ib + 1)
-        return [t, *self._around(ia), *self._around(ib)]
 
     def run(self, deadline: float | None = None, max_moves: int | None = None) -> int:
         n = len(self.order)
@@ -223,7 +259,7 @@ class DubinsLocalSearch:
                 break
             t = queue.popleft()
             active.discard(t)
-            touched = self.try_reverse(t) or self.try_relocate(t)
+            touched = self.try_move(t)
             if touched:
                 moves += 1
                 for c in touched:

@@ -22,12 +22,14 @@ class OptimizedParams:
     heading_deltas_deg: tuple[float, ...] = (10.0,)
     heading_grid: int = 4
     # Orders tried (each priced by a coarse heading DP; the cheapest is refined).
-    strip_widths_m: tuple[float, ...] = (0.75, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0)
+    strip_widths_m: tuple[float, ...] = ()
     strip_angles_deg: tuple[float, ...] = (0.0, 90.0)
     try_tsp: bool = True
     # Dubins-aware relocate / reverse moves on the chosen order, within this time budget.
     local_search: bool = True
     local_search_budget_s: float = 30.0
+    local_search_rounds: int = 3
+    n_neighbours: int = 8
     # Drop targets the path covers anyway, then re-plan: at most this many rounds.
     prune_rounds: int = 2
     sample_step_m: float = 0.05

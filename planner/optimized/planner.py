@@ -30,7 +30,6 @@ from planner.params import PlanParams
 from planner.preprocess import make_targets
 from planner.types import Path, PlanResult, Problem, Route, Targets
 
-
 _RESTORE_ROUNDS = 3  # re-plans allowed to put back dropped targets the new path misses
 _SLIVER_M = 1e-6  # pieces shorter than this are merged into their neighbour
 
@@ -86,6 +85,34 @@ class _Planner:
                 out.append(_Sequence(f"strips {w:g} m @ {ang:g} deg", order, axis))
         return out
 
+    def improve(
+        self, targets: Targets, seq: _Sequence, route: np.ndarray, cost: float, deadline: float
+    ) -> tuple[_Sequence, np.ndarray, float, list]:
+        """Alternate local search (order, fixed poses) and pose DP (poses, fixed order)."""
+        stats = []
+        if not self.opt.local_search:
+            return seq, route, cost, stats
+        axis_of = np.full(len(targets), np.nan)
+        axis_of[seq.order] = seq.axis
+        for _ in range(self.opt.local_search_rounds):
+            if time.perf_counter() > deadline:
+                break
+            ls = DubinsLocalSearch(route, seq.order, targets.xy, targets.radius, self.cost,
+                                   self.guard, offset_fraction=self.opt.offset_fraction,
+                                   n_neighbours=self.opt.n_neighbours)
+            moves = ls.run(deadline=deadline)
+            if moves == 0:
+                break
+            new_seq = _Sequence(seq.name, ls.order, axis_of[ls.order])
+            poses, new_cost = self.poses(targets, new_seq, fine=True)
+            stats.append((moves, round(cost - ls.total(), 1), round(ls.total() - new_cost, 1)))
+            if new_cost < ls.total():
+                route = np.vstack([self.start, poses])
+            else:
+                route, new_cost = ls.q, ls.total()
+            seq, cost = new_seq, new_cost
+        return seq, route, cost, stats
+
     def sample(self, poses: np.ndarray) -> tuple[Path, np.ndarray]:
         """Dubins-join the route; also the first sample index of every join."""
         sol = dubins.shortest(poses[:-1], poses[1:], self.radius)
@@ -129,25 +156,11 @@ def plan(
     best_cost, seq = min(priced, key=lambda t: t[0])
     trace["order"] = seq.name
 
-    # 3. full pose DP, Dubins local search on the order, full pose DP again
+    # 3. full pose DP, then alternate Dubins local search on the order and the pose DP
     poses, c = pl.poses(targets, seq, fine=True)
     route = np.vstack([pl.start, poses])
-    if opt.local_search:
-        ls = DubinsLocalSearch(route, seq.order, targets.xy, targets.radius, pl.cost, pl.guard,
-                               offset_fraction=opt.offset_fraction)
-        before = ls.total()
-        trace["local_search_moves"] = ls.run(deadline=t0 + opt.local_search_budget_s)
-        trace["local_search_gain"] = round(before - ls.total(), 1)
-        pos = np.argsort(ls.order)  # keep each target's preferred heading with it
-        axis_of = np.full(len(targets), np.nan)
-        axis_of[seq.order] = seq.axis
-        seq = _Sequence(seq.name, ls.order, axis_of[ls.order])
-        del pos
-        poses, c2 = pl.poses(targets, seq, fine=True)
-        if c2 <= ls.total():
-            route = np.vstack([pl.start, poses])
-        else:
-            route = ls.q
+    seq, route, c, stats = pl.improve(targets, seq, route, c, deadline=t0 + opt.local_search_budget_s)
+    trace["local_search"] = stats
     # 4. drop what is covered anyway
     path, first = pl.sample(route)
     weeds = problem.weeds

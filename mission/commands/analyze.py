@@ -1,0 +1,84 @@
+"""`mission analyze`: how well a run followed its plan, and which weeds were removed."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from mission.errors import InputError
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "analyze",
+        help="analyse run logs: path following (cross-track, ATE, RPE, heading) and weed outcomes",
+        description="Read one or more run logs (MCAP, as `mission run` writes them) and measure "
+        "the driven trajectory against the planned path and what happened to every weed. "
+        "The log carries its plan; --plan overrides it. Several logs give a comparison table. "
+        "Definitions: docs/analysis.md. Exit 2 for a file that is not a readable run log.",
+    )
+    p.add_argument("logs", nargs="+", metavar="LOG", help="run log(s), .mcap")
+    p.add_argument("--plan", help="plan file to analyse against instead of the one in the log")
+    p.add_argument("--json", action="store_true",
+                   help="print JSON (one object, or {\"runs\": [...]} for several logs)")
+    p.add_argument("--report", metavar="DIR",
+                   help="write a Markdown report with PNG plots into DIR")
+    p.add_argument("--smooth", action=argparse.BooleanOptionalAction, default=True,
+                   help="RTS-smooth the GNSS fixes before measuring (default: on)")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from replay.analysis import analyze, json_ready
+    from replay.logformat import RunLogError, read_run_log
+    from replay.report import comparison_table, render_report, summary_text
+
+    plan = None
+    if args.plan:
+        from mission.planfile import load_plan
+
+        plan = load_plan(args.plan)
+    analyses = []
+    for name in args.logs:
+        try:
+            log = read_run_log(name, require_plan=plan is None)
+            if plan is not None and log.plan is not None and not _same_plan(plan, log.plan):
+                log.warnings.append(f"{args.plan} is not the plan this run logged; "
+                                    "analysing against it as asked")
+            a = analyze(log, plan, smooth=args.smooth)
+            if args.plan:
+                a.summary["plan_source"] = str(args.plan)
+            analyses.append(a)
+        except RunLogError as exc:
+            raise InputError(str(exc).removeprefix(f"{name}: "), file=name) from None
+
+    for a in analyses:
+        for w in a.summary["warnings"]:
+            print(f"mission analyze: warning: {w}", file=sys.stderr)
+
+    if args.json:
+        out = [json_ready(a.summary) for a in analyses]
+        print(json.dumps(out[0] if len(out) == 1 else {"runs": out}, indent=2))
+    else:
+        print("\n\n".join(summary_text(a) for a in analyses))
+        if len(analyses) > 1:
+            print()
+            print(comparison_table([a.summary for a in analyses]))
+
+    if args.report:
+        from mission.atomic import atomic_write_bytes
+
+        out_dir = Path(args.report)
+        for fname, data in render_report(analyses).items():
+            atomic_write_bytes(out_dir / fname, data)
+        if not args.json:
+            print(f"report written to {out_dir / 'report.md'}")
+    return 0
+
+
+def _same_plan(a: dict, b: dict) -> bool:
+    """Same path and same weeds: enough to tell a different plan from the logged one."""
+    return a.get("path") == b.get("path") and [w.get("id") for w in a.get("weeds", [])] == \
+        [w.get("id") for w in b.get("weeds", [])]

@@ -1,0 +1,124 @@
+"""`mission run [CONNECTION]`: drive plan.json's mission and trigger the tool at every weed.
+
+The companion computer's loop (docs/run.md): upload and verify the mission (in segments if
+the vehicle holds fewer items), arm, start, follow the telemetry, estimate the tool's
+position, trigger the tool over CAN as each planned weed comes under it, log everything to
+an MCAP file, and print a summary. Ctrl-C (or SIGTERM) puts the vehicle in HOLD and closes
+the log cleanly.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import signal
+import sys
+
+from mission.errors import InputError, MissionError
+
+DEFAULT_CONNECTION = "udpout:127.0.0.1:14550"  # `mission sim`'s default listening port
+
+
+def add_parser(subparsers) -> None:
+    from mission.commands.upload import add_link_arguments
+
+    p = subparsers.add_parser("run", help="drive the mission, trigger the tool, log the run",
+                              description=__doc__.splitlines()[0])
+    add_link_arguments(p)
+    for action in p._actions:  # CONNECTION is optional here: the simulator's default port
+        if action.dest == "connection":
+            action.nargs, action.default = "?", DEFAULT_CONNECTION
+            action.help = f"{action.help} (default {DEFAULT_CONNECTION})"
+    p.add_argument("--plan", default="plan.json", help="plan file (default ./plan.json)")
+    p.add_argument("--can", required=True, metavar="SPEC",
+                   help="the tool's CAN bus: socketcan:can0, slcan:socket://HOST:PORT, "
+                        "slcan:/dev/ttyACM0, virtual:NAME")
+    p.add_argument("--log", default="run.mcap", metavar="FILE",
+                   help="run log (MCAP; never overwritten; default ./run.mcap)")
+    g = p.add_argument_group("loop")
+    g.add_argument("--capacity", type=int, metavar="N",
+                   help="mission items the vehicle holds (default: ask it by uploading)")
+    g.add_argument("--no-verify", action="store_true", help="do not read uploads back")
+    g.add_argument("--extraction-time", type=float, default=0.2, metavar="S",
+                   help="how long the tool works on one weed, s (0.2)")
+    g.add_argument("--stale-after", type=float, default=0.5, metavar="S",
+                   help="pause triggering when the last GNSS fix is older than this, s (0.5)")
+    g.add_argument("--ack-timeout", type=float, default=0.05, metavar="S",
+                   help="first re-send timeout for a trigger, s; adapted to the measured "
+                        "round trip (0.05)")
+    g.add_argument("--max-resends", type=int, default=2, help="re-sends per trigger (2)")
+    g.add_argument("--latency", type=float, default=0.0, metavar="S",
+                   help="extra delay to compensate, e.g. the GNSS fix latency, s (0)")
+    g.add_argument("--margin", type=float, default=0.02, metavar="M",
+                   help="clearance kept from the tool footprint's front and back edge, m")
+    g.add_argument("--max-time", type=float, metavar="S",
+                   help="give up (HOLD) after this long on the vehicle clock "
+                        "(default 3 x the plan's field time + 120 s)")
+    g.add_argument("--continue-on-tool-fault", action="store_true",
+                   help="keep driving when the tool latches FAULT (default: HOLD and stop)")
+    p.set_defaults(func=run)
+
+
+def _config(args: argparse.Namespace):
+    from mission.run.loop import LoopConfig
+
+    for name in ("extraction_time", "stale_after", "ack_timeout"):
+        if not getattr(args, name) > 0:
+            raise InputError(f"--{name.replace('_', '-')} must be positive")
+    if args.max_resends < 0 or args.latency < 0 or args.margin < 0:
+        raise InputError("--max-resends, --latency and --margin must be >= 0")
+    if args.capacity is not None and args.capacity < 3:
+        raise InputError("--capacity must be at least 3")
+    return LoopConfig(
+        extraction_time_s=args.extraction_time, margin_m=args.margin,
+        stale_after_s=args.stale_after, ack_timeout_s=args.ack_timeout,
+        max_resends=args.max_resends, extra_latency_s=args.latency, capacity=args.capacity,
+        verify=not args.no_verify, max_time_s=args.max_time,
+        hold_on_tool_fault=not args.continue_on_tool_fault,
+    )
+
+
+def _raise_interrupt(_signum, _frame) -> None:
+    raise KeyboardInterrupt
+
+
+def run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from link.can.bus import open_bus, parse_can_spec
+    from mission.commands.upload import open_client
+    from mission.mission_items import read_plan
+    from mission.run.loop import CompanionLoop
+
+    plan = read_plan(args.plan)
+    config = _config(args)
+    try:
+        spec = parse_can_spec(args.can)
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
+    if Path(args.log).exists():
+        raise InputError("a log already exists there; it is never overwritten (choose another "
+                         "--log or move it away)", file=args.log)
+    old = signal.signal(signal.SIGTERM, _raise_interrupt)
+    loop = None
+    try:
+        with open_client(args) as client:
+            try:
+                bus = open_bus(spec)
+            except OSError as exc:
+                raise MissionError(str(exc)) from None
+            try:
+                loop = CompanionLoop(client.link, client.target, plan, bus, args.log, config,
+                                     retries=args.retries, timeout_s=args.timeout)
+                summary = loop.run()
+            finally:
+                with contextlib.suppress(Exception):
+                    bus.shutdown()
+    except (KeyboardInterrupt, MissionError):
+        if loop is not None and loop.summary.end:
+            print("\n".join(loop.summary.lines()), file=sys.stderr)
+        raise
+    finally:
+        signal.signal(signal.SIGTERM, old)
+    print("\n".join(summary.lines()))
+    return 0

@@ -1,0 +1,797 @@
+"""The companion computer's loop: upload, arm, start, follow, trigger, log, finish.
+
+One thread owns the MAVLink socket: it reads every message, keeps the clock, the estimator
+and the mission state, polls the tool client and fires triggers. Mission transfers (the
+first upload and each later segment) run in a worker thread on a :class:`_QueueLink` that
+the loop feeds, so a segment upload while driving never stops the telemetry or the
+triggering. Every time is the vehicle's clock (:class:`~mission.run.clock.VehicleClock`).
+
+The loop never sees ground truth: it estimates where the tool is and asks the tool, which
+answers on CAN whether it extracted the weed.
+"""
+
+from __future__ import annotations
+
+import math
+import queue
+import sys
+import threading
+import time
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import can
+import numpy as np
+
+from link.can.protocol import Protocol, ProtocolError, ToolState, ToolStatus, Trigger
+from link.can.tool_client import Outcome, ToolClient, TriggerOutcome
+from link.mavlink import mavutil
+from link.mavlink.connection import MavLink, Target
+from link.mavlink.errors import LinkError, TransferError
+from link.mavlink.items import MissionItem, MissionResult, MissionType
+from link.mavlink.mission_client import MissionClient
+from link.sim.heading import plan_yaw_from_heading_deg, plan_yaw_from_mavlink_yaw
+from mission.errors import MissionError
+from mission.geo import EnuFrame
+from mission.planfile import plan_origin
+from mission.run.canlog import RecordingBus
+from mission.run.clock import VehicleClock
+from mission.run.estimator import ToolEstimator
+from mission.run.segments import Segment, plan_segments
+from mission.run.triggers import ToolReach, TriggerScheduler
+from replay.logformat import RunLogWriter
+
+mavlink = mavutil.mavlink
+
+ROVER_MODES = {0: "MANUAL", 1: "ACRO", 3: "STEERING", 4: "HOLD", 5: "LOITER", 6: "FOLLOW",
+               7: "SIMPLE", 10: "AUTO", 11: "RTL", 12: "SMART_RTL", 15: "GUIDED"}
+MODE_HOLD, MODE_AUTO = 4, 10
+_TRANSFER_TYPES = frozenset({
+    "MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK", "MISSION_COUNT", "MISSION_ITEM",
+    "MISSION_ITEM_INT", "MISSION_CURRENT", "STATUSTEXT", "COMMAND_ACK",
+})
+
+
+@dataclass(frozen=True)
+class LoopConfig:
+    extraction_time_s: float = 0.2  # the tool's actuation time (busy per weed)
+    margin_m: float = 0.02  # kept clear of the footprint's along-track edges
+    stale_after_s: float = 0.5  # no GNSS fix for this long: triggering pauses
+    ack_timeout_s: float = 0.05  # first guess; adapted to the measured CAN round trip
+    max_resends: int = 2
+    result_timeout_s: float = 3.0
+    extra_latency_s: float = 0.0  # added to the measured link latency (e.g. a GNSS delay)
+    capacity: int | None = None  # mission items the vehicle holds (None: ask it)
+    verify: bool = True
+    sync_timeout_s: float = 10.0  # wall seconds to wait for telemetry before starting
+    link_lost_s: float = 10.0  # vehicle seconds without HEARTBEAT before giving up
+    max_time_s: float | None = None  # vehicle seconds for the whole mission (None: from plan)
+    hold_on_tool_fault: bool = True
+    rate: float | None = None  # vehicle clock rate if known (else SIM_SPEED, else measured)
+
+
+@dataclass
+class RunSummary:
+    weeds: int = 0
+    reachable: int = 0
+    triggered: int = 0
+    outcomes: Counter = field(default_factory=Counter)
+    resends: int = 0
+    not_triggered: int = 0
+    segments: int = 1
+    uploads: int = 0
+    paused_s: float = 0.0
+    pauses: int = 0
+    field_time_s: float = 0.0
+    wall_time_s: float = 0.0
+    end: str = ""
+    ok: bool = False
+    log: str = ""
+
+    def lines(self) -> list[str]:
+        o = self.outcomes
+        ext = o.get("extracted", 0)
+        rate = 100.0 * ext / self.reachable if self.reachable else 0.0
+        return [
+            f"mission run: {self.end}",
+            f"  weeds {self.weeds} ({self.reachable} reachable), triggered {self.triggered}, "
+            f"extracted {ext} ({rate:.1f} % of reachable, as the tool reports)",
+            f"  missed {o.get('missed', 0)}, fault {o.get('fault', 0)}, no ack "
+            f"{o.get('no_ack', 0)}, never triggered {self.not_triggered}, re-sends "
+            f"{self.resends}",
+            f"  field time {self.field_time_s:.1f} s (vehicle clock), wall {self.wall_time_s:.1f} s, "
+            f"segments {self.segments}, uploads {self.uploads}",
+            f"  triggering paused {self.pauses} times, {self.paused_s:.1f} s in all",
+            f"  log {self.log}",
+        ]
+
+
+class _QueueLink:
+    """What :class:`MissionClient` needs of a link, fed by the loop's thread.
+
+    ``recv`` reads what the loop puts in; ``send`` queues for the loop to send, so only the
+    loop's thread ever touches the socket.
+    """
+
+    def __init__(self, link: MavLink) -> None:
+        self._link = link
+        self.inbox: queue.Queue = queue.Queue()
+        self.outbox: queue.Queue = queue.Queue()
+
+    def __getattr__(self, name: str):
+        # everything but the I/O (ids, signing state, ...) is the real link's
+        return getattr(self._link, name)
+
+    def send(self, msg) -> None:
+        self.outbox.put(msg)
+
+    def recv(self, timeout_s: float):
+        try:
+            return self.inbox.get(timeout=max(timeout_s, 0.0))
+        except queue.Empty:
+            return None
+
+
+class _Transfer:
+    """One mission transfer in a worker thread; ``error`` holds what it raised."""
+
+    def __init__(self, name: str, fn: Callable[[], Any]) -> None:
+        self.name = name
+        self.error: BaseException | None = None
+        self.result: Any = None
+        self._fn = fn
+        self.thread = threading.Thread(target=self._run, name=f"transfer {name}", daemon=True)
+        self.thread.start()
+
+    def _run(self) -> None:
+        try:
+            self.result = self._fn()
+        except BaseException as exc:  # reported to the loop, which decides
+            self.error = exc
+
+    @property
+    def done(self) -> bool:
+        return not self.thread.is_alive()
+
+
+class CompanionLoop:
+    """Drives one mission; :meth:`run` returns the summary (raises MissionError on failure)."""
+
+    def __init__(
+        self,
+        link: MavLink,
+        target: Target,
+        plan: dict[str, Any],
+        bus: can.BusABC,
+        log_path: str,
+        config: LoopConfig | None = None,
+        *,
+        retries: int = 10,
+        timeout_s: float = 10.0,
+        out: Callable[[str], None] = lambda s: print(s, file=sys.stderr, flush=True),
+    ) -> None:
+        self.cfg = config or LoopConfig()
+        self.link, self.target, self.plan = link, target, plan
+        self.log_path = log_path
+        self.out = out
+        self._retries, self._timeout_s = retries, timeout_s
+        robot = plan["robot"].get("robot", {})
+        self.tool_width = float(robot.get("tool_width_m", 0.6))
+        self.tool_length = float(robot.get("tool_length_m", 0.3))
+        self.antenna_to_tool = float(robot.get("antenna_to_tool_m", 0.0))
+        self.frame = EnuFrame(plan_origin(plan))
+        self.clock = VehicleClock(self.cfg.rate, fixed=self.cfg.rate is not None)
+        self.estimator = ToolEstimator(self.antenna_to_tool)
+        weeds = plan["weeds"]
+        self.weed_ids = [str(w["id"]) for w in weeds]
+        self.weeds_xy = np.array([[w["x"], w["y"]] for w in weeds], dtype=float).reshape(-1, 2)
+        self.scheduler = TriggerScheduler(self.weeds_xy, ToolReach(
+            self.tool_width, self.tool_length, self.cfg.extraction_time_s, self.cfg.margin_m))
+        self.summary = RunSummary(weeds=len(weeds), reachable=len(weeds) - len(
+            {u["id"] for u in plan.get("unreachable", [])}))
+        self._qlink = _QueueLink(link)
+        self._transfer: _Transfer | None = None
+        self._proto = Protocol()
+        self._inner_bus = bus
+        self._attempts: Counter = Counter()
+        self.log: RunLogWriter | None = None
+        self.tool: ToolClient | None = None
+        # vehicle state
+        self.armed = False
+        self.mode = -1
+        self.heartbeat_t: float | None = None
+        self.mission_seq = -1
+        self.fix_type = 0
+        self.satellites = 0
+        self.sim_speed: float | None = None
+        self.epoch_offset_s: float | None = None
+        self._last_gpi: Any = None
+        self.statustexts: list[str] = []
+        # mission state
+        self.segments: list[Segment] = []
+        self.seg: Segment | None = None
+        self.target_wp = 0
+        self._next_seg_uploading = False
+        self._complete = False
+        self._started_t: float | None = None
+        self._paused_since: float | None = None
+        self._tool_fault = False
+        self._can_rtt: float | None = None
+        self._mav_rtt_wall: float | None = None
+        self._last_iter_t: float | None = None
+        self._step_s = 0.01
+        self._acks: list = []
+        self._decided_t = -math.inf
+        self._handover_wp = 0
+        self._seg_done = False  # the active (not last) segment ran out before the next came
+
+    # ------------------------------------------------------------------ clock
+
+    def now(self) -> float:
+        return self.clock.now()
+
+    def log_time(self) -> float:
+        """The log's clock: the vehicle clock, shifted to Unix time when the vehicle says."""
+        return self.now() + (self.epoch_offset_s or 0.0)
+
+    # ------------------------------------------------------------------ messages
+
+    def _pump(self, wall_timeout: float = 0.0005, max_msgs: int = 200) -> None:
+        """Send queued transfer messages, read and handle what arrived (bounded)."""
+        while True:
+            try:
+                self.link.send(self._qlink.outbox.get_nowait())
+            except queue.Empty:
+                break
+        msg = self.link.recv(wall_timeout)
+        n = 0
+        while msg is not None and n < max_msgs:
+            self._handle(msg)
+            n += 1
+            msg = self.link.recv(0.0)
+        self._poll_tool()
+
+    def _from_target(self, msg) -> bool:
+        return msg.get_srcSystem() == self.target.system
+
+    def _handle(self, msg) -> None:
+        if not self._from_target(msg):
+            return
+        mtype = msg.get_type()
+        tb = getattr(msg, "time_boot_ms", None)
+        if tb is not None:
+            self.clock.observe(tb / 1000.0)
+        handler = getattr(self, f"_on_{mtype.lower()}", None)
+        if handler is not None:
+            handler(msg)
+        # after the handler: a worker woken by this message sees the state it changed
+        if self._transfer is not None and not self._transfer.done and mtype in _TRANSFER_TYPES:
+            self._qlink.inbox.put(msg)
+
+    def _on_heartbeat(self, msg) -> None:
+        if msg.get_srcComponent() != self.target.component:
+            return
+        self.heartbeat_t = self.now()
+        self.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+        self.mode = int(msg.custom_mode)
+
+    def _on_system_time(self, msg) -> None:
+        if msg.time_unix_usec and self.epoch_offset_s is None and self.log is None:
+            self.epoch_offset_s = msg.time_unix_usec / 1e6 - msg.time_boot_ms / 1000.0
+
+    def _on_named_value_float(self, msg) -> None:
+        name = msg.name if isinstance(msg.name, str) else msg.name.decode(errors="replace")
+        if name.rstrip("\x00") == "SIM_SPEED" and msg.value > 0 and self.cfg.rate is None:
+            if self.sim_speed != msg.value:
+                self.sim_speed = float(msg.value)
+                self.clock.set_rate(self.sim_speed)  # a prior: slips show in the measured rate
+
+    def _on_statustext(self, msg) -> None:
+        text = msg.text if isinstance(msg.text, str) else msg.text.decode(errors="replace")
+        text = text.rstrip("\x00")
+        self.statustexts.append(text)
+        self._event("info", f"vehicle: {text}")
+
+    def _on_gps_raw_int(self, msg) -> None:
+        self.fix_type = int(msg.fix_type)
+        self.satellites = int(msg.satellites_visible)
+        if msg.fix_type < 3:
+            return
+        t = msg.time_usec / 1e6 if msg.time_usec < 1e12 else self.now()
+        lat, lon, alt = msg.lat / 1e7, msg.lon / 1e7, msg.alt / 1000.0
+        x, y, _ = self.frame.to_enu(lat, lon)
+        h_acc = getattr(msg, "h_acc", 0) or 0
+        sigma = h_acc / 1000.0 if h_acc > 0 else (msg.eph / 100.0 if msg.eph != 65535 else 1.0)
+        speed = msg.vel / 100.0 if msg.vel != 65535 else None
+        self.estimator.update_fix(t, float(x), float(y), sigma, speed)
+        if self.log is not None:
+            self.log.fix(lat, lon, alt, horizontal_accuracy_m=sigma, t=self._lt(t))
+            if self.estimator.initialised:
+                ex, ey, eyaw = self.estimator.predict_pose(self.estimator.t)
+                self.log.estimate(ex, ey, eyaw, self.estimator.tool_covariance(), t=self._lt(t))
+
+    def _on_attitude(self, msg) -> None:
+        self.estimator.update_heading(msg.time_boot_ms / 1000.0,
+                                      float(plan_yaw_from_mavlink_yaw(msg.yaw)))
+
+    def _on_global_position_int(self, msg) -> None:
+        self._last_gpi = msg
+        if self.log is None:
+            return
+        lat, lon = msg.lat / 1e7, msg.lon / 1e7
+        x, y, _ = self.frame.to_enu(lat, lon)
+        hdg = msg.hdg / 100.0 if msg.hdg != 65535 else math.nan
+        yaw = float(plan_yaw_from_heading_deg(hdg)) if math.isfinite(hdg) else math.nan
+        self.log.telemetry(
+            lat=lat, lon=lon, alt=msg.alt / 1000.0, x=float(x), y=float(y), yaw=yaw,
+            heading_deg=hdg,
+            ground_speed_mps=math.hypot(msg.vx, msg.vy) / 100.0, mission_seq=self.mission_seq,
+            mode=ROVER_MODES.get(self.mode, str(self.mode)), armed=self.armed,
+            gps_fix_type=self.fix_type, satellites=self.satellites,
+            t=self._lt(msg.time_boot_ms / 1000.0))
+
+    def _on_mission_current(self, msg) -> None:
+        seq = int(msg.seq)
+        if seq != self.mission_seq:
+            self.mission_seq = seq
+            if self.log is not None:
+                self.log.mission_current(seq, t=self.log_time())
+        if self.seg is not None:
+            wp = self.seg.waypoint_of(seq)
+            if wp is not None:
+                self.target_wp = wp
+
+    def _on_mission_item_reached(self, msg) -> None:
+        seq = int(msg.seq)
+        if self.log is not None:
+            self.log.mission_reached(seq, t=self.log_time())
+        seg = self.seg
+        if seg is not None and self._started_t is not None and seq == seg.waypoint_seqs[-1]:
+            if seg.last:
+                self._complete = True
+            else:
+                self._seg_done = True
+                self._event("warning", f"segment {seg.index + 1} ended before the next one "
+                            "was uploaded; the rover waits for it")
+
+    def _on_mission_ack(self, msg) -> None:
+        # The vehicle switches to an uploaded mission when it acknowledges it: so does the
+        # loop, at the same message, so later MISSION_CURRENTs are read in the new numbering.
+        if (self._next_seg_uploading and int(msg.type) == MissionResult.ACCEPTED
+                and int(getattr(msg, "mission_type", 0) or 0) == MissionType.MISSION):
+            assert self.seg is not None
+            old, nxt = self.seg, self.segments[self.seg.index + 1]
+            # where the rover must go on: the waypoint it was heading for (or, if it stopped
+            # at the end of the old segment, the one after it)
+            self._handover_wp = max(old.stop if self._seg_done else self.target_wp, nxt.first)
+            self.seg = nxt
+            self._next_seg_uploading = False
+            self.summary.uploads += 1
+            self._event("info", f"segment {nxt.index + 1}/{len(self.segments)} active "
+                        f"(waypoints {nxt.first}..{nxt.stop - 1})")
+
+    def _lt(self, t: float) -> float:
+        return t + (self.epoch_offset_s or 0.0)
+
+    def _event(self, level: str, text: str, *, echo: bool | None = None) -> None:
+        """Log an event; warnings and errors are also printed unless ``echo`` is False."""
+        if self.log is not None:
+            self.log.event(level, text, t=self.log_time())
+        if echo or (echo is None and level in ("warning", "error")):
+            self.out(f"mission run: {level}: {text}")
+
+    # ------------------------------------------------------------------ CAN
+
+    def _on_frame(self, direction: str, frame: can.Message) -> None:
+        log = self.log
+        if log is None:
+            return
+        t = self.log_time()
+        log.can_frame(direction, frame.arbitration_id, bytes(frame.data),
+                      extended=frame.is_extended_id, t=t)
+        try:
+            msg = self._proto.decode(frame)
+        except ProtocolError:
+            return
+        if isinstance(msg, Trigger) and direction == "tx":
+            key = (msg.weed_index, msg.seq)
+            self._attempts[key] += 1
+            x, y, yaw = (self.estimator.predict_pose(self.now())
+                         if self.estimator.initialised else (math.nan,) * 3)
+            log.trigger(weed_index=msg.weed_index, weed_id=self._wid(msg.weed_index),
+                        can_seq=msg.seq, attempt=self._attempts[key],
+                        lateral_mm=msg.lateral_offset_m * 1000.0,
+                        along_mm=msg.along_track_m * 1000.0, x=x, y=y, yaw=yaw, t=t)
+        elif isinstance(msg, ToolStatus) and direction == "rx":
+            log.tool_status(weed_index=msg.weed_index, weed_id=self._wid(msg.weed_index),
+                            can_seq=msg.seq, state=msg.state.name.lower(),
+                            result=msg.result.name.lower(), fault=msg.fault.name.lower(), t=t)
+
+    def _wid(self, index: int) -> str:
+        return self.weed_ids[index] if 0 <= index < len(self.weed_ids) else f"#{index}"
+
+    def _on_outcome(self, o: TriggerOutcome) -> None:
+        self.summary.outcomes[o.outcome.value] += 1
+        if o.t_acked is not None:
+            rtt = o.t_acked - o.t_sent if o.sends == 1 else None
+            if rtt is not None and rtt >= 0:
+                self._can_rtt = rtt if self._can_rtt is None else 0.8 * self._can_rtt + 0.2 * rtt
+        if o.outcome == Outcome.NO_ACK and self.log is not None:
+            self.log.tool_status(weed_index=o.weed_index, weed_id=o.weed_id, can_seq=o.seq,
+                                 state="ready" if self.tool is None or self.tool.tool_state is None
+                                 else self.tool.tool_state.name.lower(),
+                                 result="no_ack", fault="none", t=self.log_time())
+        if o.outcome == Outcome.FAULT:
+            self._tool_fault = True
+            self._event("error", f"tool FAULT on weed {o.weed_id}: {o.detail}")
+        elif o.outcome != Outcome.EXTRACTED:
+            self._event("warning", f"weed {o.weed_id}: {o.outcome.value} ({o.detail})",
+                        echo=False)
+
+    # ------------------------------------------------------------------ commands
+
+    def _command(self, command: int, *params: float, what: str, tries: int = 5,
+                 wall_timeout: float = 1.0) -> None:
+        """COMMAND_LONG until its COMMAND_ACK; MissionError if refused or unanswered."""
+        p = (list(params) + [0.0] * 7)[:7]
+        for attempt in range(tries):
+            self._acks: list = []
+            self.link.send(mavlink.MAVLink_command_long_message(
+                self.target.system, self.target.component, command, attempt, *p))
+            deadline = time.monotonic() + wall_timeout
+            while time.monotonic() < deadline:
+                self._pump(0.002)
+                for ack in self._acks:
+                    if int(ack.command) != command:
+                        continue
+                    if int(ack.result) == mavlink.MAV_RESULT_ACCEPTED:
+                        return
+                    texts = "; ".join(self.statustexts[-2:])
+                    raise MissionError(f"the vehicle refused to {what} (MAV_RESULT "
+                                       f"{int(ack.result)}){': ' + texts if texts else ''}")
+        raise MissionError(f"no answer from the vehicle to '{what}' after {tries} tries")
+
+    def _on_command_ack(self, msg) -> None:
+        if hasattr(self, "_acks"):
+            self._acks.append(msg)
+
+    def _set_mode(self, mode: int, what: str) -> None:
+        self._command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                      mode, what=what)
+
+    def hold(self, reason: str) -> bool:
+        """Stop the vehicle (HOLD); True if it acknowledged."""
+        try:
+            self._set_mode(MODE_HOLD, "switch to HOLD")
+            self._event("warning", f"vehicle set to HOLD: {reason}")
+            return True
+        except (MissionError, LinkError) as exc:
+            self._event("error", f"could not set HOLD ({exc}); stop the vehicle by hand")
+            return False
+
+    # ------------------------------------------------------------------ transfers
+
+    def _client(self) -> MissionClient:
+        return MissionClient(self._qlink, self.target, retries=self._retries,
+                             timeout_s=self._timeout_s, progress=False)
+
+    def _start_transfer(self, name: str, fn: Callable[[MissionClient], Any]) -> _Transfer:
+        while not self._qlink.inbox.empty():
+            self._qlink.inbox.get_nowait()
+        client = self._client()
+        self._transfer = _Transfer(name, lambda: self._run_client(client, fn))
+        return self._transfer
+
+    def _run_client(self, client: MissionClient, fn: Callable[[MissionClient], Any]) -> Any:
+        result = fn(client)
+        if client.rtt.srtt is not None:
+            self._mav_rtt_wall = client.rtt.srtt
+        return result
+
+    def _wait_transfer(self, tr: _Transfer, wall_limit: float = 600.0) -> Any:
+        end = time.monotonic() + wall_limit
+        while not tr.done and time.monotonic() < end:
+            self._pump(0.002)
+        if not tr.done:
+            raise MissionError(f"{tr.name}: no end after {wall_limit:g} s")
+        if tr.error is not None:
+            raise tr.error
+        return tr.result
+
+    def _upload_and_verify(self, client: MissionClient, items: list[MissionItem]) -> None:
+        client.upload(items, MissionType.MISSION)
+        if self.cfg.verify:
+            diffs = client.verify(items, MissionType.MISSION)
+            if diffs:
+                raise MissionError("verification failed: " + "; ".join(diffs[:3]))
+
+    def _first_upload(self) -> None:
+        """Upload the whole plan, or its first segment when the vehicle holds fewer items."""
+        ardupilot = self.target.is_ardupilot
+        capacity = self.cfg.capacity
+        whole = plan_segments(self.plan, 10**9, ardupilot=ardupilot)[0]
+        if capacity is None or capacity >= len(whole.items):
+            tr = self._start_transfer("upload", lambda c: self._upload_and_verify(
+                c, list(whole.items)))
+            try:
+                self._wait_transfer(tr)
+                self.segments = [whole]
+            except TransferError as exc:
+                if exc.result != MissionResult.NO_SPACE:
+                    raise
+                capacity = exc.capacity or max(len(whole.items) // 2, 16)
+                self._event("info", f"the vehicle holds {capacity} items, the plan needs "
+                            f"{len(whole.items)}: driving it in segments")
+        if not self.segments:
+            assert capacity is not None
+            try:
+                self.segments = plan_segments(self.plan, capacity, ardupilot=ardupilot)
+            except ValueError as exc:
+                raise MissionError(str(exc)) from None
+            first = self.segments[0]
+            tr = self._start_transfer("upload segment 1", lambda c: self._upload_and_verify(
+                c, list(first.items)))
+            self._wait_transfer(tr)
+        self.seg = self.segments[0]
+        self.summary.segments = len(self.segments)
+        self.summary.uploads = 1
+        n = len(self.segments)
+        self._event("info", f"uploaded and verified {len(self.seg.items)} items"
+                    + (f" (segment 1 of {n})" if n > 1 else ""))
+
+    def _maybe_next_segment(self) -> None:
+        seg = self.seg
+        tr = self._transfer
+        if tr is not None and tr.done:
+            self._transfer = None
+            if tr.error is not None:
+                self._next_seg_uploading = False
+                raise MissionError(f"{tr.name} failed: {tr.error}")
+        if seg is None or seg.last or self._transfer is not None or self._next_seg_uploading:
+            return
+        if self.target_wp < seg.handover:
+            return
+        nxt = self.segments[seg.index + 1]
+        self._next_seg_uploading = True
+        self._handover_wp = nxt.first
+        self._event("info", f"uploading segment {nxt.index + 1}/{len(self.segments)} "
+                    f"(the rover heads for waypoint {self.target_wp})")
+
+        def job(client: MissionClient) -> None:
+            client.upload(list(nxt.items), MissionType.MISSION)
+            # The rover restarted at the seam; if it was already past it, put it back on track.
+            wp = self._handover_wp
+            stopped, self._seg_done = self._seg_done, False
+            if wp > nxt.first:
+                client.set_current(nxt.seq_of(min(wp, nxt.stop - 1)))
+            if stopped:
+                self._worker_command(mavlink.MAV_CMD_MISSION_START, "restart the mission")
+            if self.cfg.verify:
+                diffs = client.verify(list(nxt.items), MissionType.MISSION)
+                if diffs:
+                    raise MissionError("verification failed: " + "; ".join(diffs[:3]))
+
+        self._start_transfer(f"upload segment {nxt.index + 1}", job)
+
+    def _worker_command(self, command: int, what: str, tries: int = 5) -> None:
+        """COMMAND_LONG from a transfer worker (through the queue link)."""
+        for attempt in range(tries):
+            self._qlink.send(mavlink.MAVLink_command_long_message(
+                self.target.system, self.target.component, command, attempt, 0, 0, 0, 0, 0, 0,
+                0))
+            end = time.monotonic() + 1.0
+            while (msg := self._qlink.recv(end - time.monotonic())) is not None:
+                if msg.get_type() == "COMMAND_ACK" and int(msg.command) == command:
+                    if int(msg.result) == mavlink.MAV_RESULT_ACCEPTED:
+                        return
+                    raise MissionError(f"the vehicle refused to {what} (MAV_RESULT "
+                                       f"{int(msg.result)})")
+        raise MissionError(f"no answer from the vehicle to '{what}'")
+
+    # ------------------------------------------------------------------ tool
+
+    def _poll_tool(self) -> None:
+        if self.tool is not None:
+            self.tool.poll()
+
+    def _latency(self) -> float:
+        """Vehicle seconds from deciding a trigger to the tool acting on it."""
+        rate = self.clock.rate
+        mav = 0.5 * (self._mav_rtt_wall or 0.0) * rate
+        can_one_way = 0.5 * self._can_rtt if self._can_rtt is not None else 0.0
+        return mav + can_one_way + self.cfg.extra_latency_s
+
+    def _maybe_trigger(self, now: float) -> None:
+        tool = self.tool
+        if tool is None or self._tool_fault or tool.pending:
+            return
+        if not self.estimator.initialised or self._started_t is None:
+            return
+        reason = None
+        if self.estimator.fix_age(now) > self.cfg.stale_after_s:
+            reason = f"no GNSS fix for {self.estimator.fix_age(now):.1f} s"
+        elif not tool.tool_alive():
+            reason = "no heartbeat from the tool"
+        if reason is not None:
+            if self._paused_since is None:
+                self._paused_since = now
+                self.summary.pauses += 1
+                self._event("warning", f"triggering paused: {reason}", echo=False)
+            return
+        if self._paused_since is not None:
+            paused = now - self._paused_since
+            self.summary.paused_s += paused
+            self._event("info", f"triggering resumed after {paused:.1f} s",
+                        echo=paused >= 1.0)
+            self._paused_since = None
+        if now - self._decided_t < 0.004:
+            return  # decisions 4 ms apart in vehicle time are as good as continuous (< 4 mm)
+        self._decided_t = now
+        # re-sends within the window: the first send leads by half the re-send span
+        if self._can_rtt is not None:
+            tool.ack_timeout_s = min(max(2.0 * self._can_rtt + 0.01, 0.02), 0.3)
+        speed = max(self.estimator.speed, 0.0)
+        lead_m = 0.5 * speed * tool.ack_timeout_s * tool.max_resends
+        fire = self.scheduler.choose(
+            self.estimator.predict_pose, now + self._latency(), lead_m=lead_m,
+            step_s=self._step_s, gap_s=self._can_rtt or 0.0)
+        if fire is None:
+            return
+        self.scheduler.mark_fired(fire.index)
+        lat = min(max(fire.lateral_m, -1.0), 1.0)
+        along = min(max(fire.along_m, -5.0), 5.0)
+        try:
+            tool.trigger(self.weed_ids[fire.index], lateral_offset_m=lat, along_track_m=along)
+            self.summary.triggered += 1
+        except ValueError as exc:
+            self._event("warning", f"trigger for {self.weed_ids[fire.index]} not sent: {exc}")
+
+    # ------------------------------------------------------------------ the run
+
+    def _sync(self) -> None:
+        """Wait for the vehicle's clock and a GNSS fix."""
+        end = time.monotonic() + self.cfg.sync_timeout_s
+        while time.monotonic() < end:
+            self._pump(0.01)
+            if self.clock.synced and self.estimator.initialised and self.heartbeat_t is not None:
+                return
+        what = "a GNSS fix (GPS_RAW_INT)" if self.clock.synced else "telemetry"
+        raise MissionError(f"no {what} from the vehicle within {self.cfg.sync_timeout_s:g} s")
+
+    def _max_time(self) -> float:
+        if self.cfg.max_time_s is not None:
+            return self.cfg.max_time_s
+        ft = float(self.plan.get("metrics", {}).get("field_time_s", 0.0) or 0.0)
+        return 3.0 * ft + 120.0
+
+    def run(self) -> RunSummary:
+        wall0 = time.monotonic()
+        self._pump(0.01)
+        if self.heartbeat_t is None:
+            self._sync_heartbeat()
+        if self.armed:
+            raise MissionError(
+                f"the vehicle is armed ({ROVER_MODES.get(self.mode, self.mode)}): another "
+                "mission is running or someone is driving it; disarm it first")
+        self._sync()
+        self.log = RunLogWriter(self.log_path, plan=self.plan, clock=self.log_time,
+                                generator="weed-mission mission run")
+        self.summary.log = str(self.log_path)
+        try:
+            return self._run_logged(wall0)
+        finally:
+            self.summary.wall_time_s = time.monotonic() - wall0
+            tool, self.tool = self.tool, None
+            if tool is not None:
+                tool.close()
+                self._bus.shutdown()
+            self._event("info", f"run ended: {self.summary.end}")
+            self.log.close()
+
+    def _sync_heartbeat(self) -> None:
+        end = time.monotonic() + self.cfg.sync_timeout_s
+        while self.heartbeat_t is None and time.monotonic() < end:
+            self._pump(0.01)
+
+    def _run_logged(self, wall0: float) -> RunSummary:
+        s = self.summary
+        self._event("info", f"connected to {self.target.name}; plan with {len(self.weed_ids)} "
+                    f"weeds, {len(self.plan['waypoints'])} waypoints")
+        self._bus = bus = RecordingBus(self._inner_bus, self._on_frame)
+        self.tool = ToolClient(bus, self.weed_ids, clock=self.now,
+                               ack_timeout_s=self.cfg.ack_timeout_s,
+                               max_resends=self.cfg.max_resends,
+                               result_timeout_s=self.cfg.result_timeout_s, armed=True,
+                               on_outcome=self._on_outcome)
+        try:
+            self._first_upload()
+            self._wait_tool_alive()
+            self._command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, what="arm")
+            self._command(mavlink.MAV_CMD_MISSION_START, 0.0, 0.0, what="start the mission")
+            self._started_t = self.now()
+            self._event("info", "armed; mission started")
+            self._drive()
+        except KeyboardInterrupt:
+            s.end = "interrupted: vehicle stopped (HOLD)" if self.hold("interrupted") \
+                else "interrupted: HOLD NOT CONFIRMED, stop the vehicle by hand"
+            self._finish_counts()
+            raise
+        except (MissionError, LinkError) as exc:
+            if self._started_t is not None:
+                self.hold(str(exc))
+            s.end = f"failed: {exc}"
+            self._finish_counts()
+            raise MissionError(str(exc)) from None
+        except Exception as exc:  # a bug: still stop the vehicle before reporting it
+            if self._started_t is not None:
+                self.hold(f"internal error: {exc!r}")
+            s.end = f"internal error: {exc!r}"
+            raise
+        self._finish_counts()
+        return s
+
+    def _wait_tool_alive(self) -> None:
+        tool = self.tool
+        assert tool is not None
+        end = time.monotonic() + self.cfg.sync_timeout_s
+        while time.monotonic() < end and not tool.tool_alive():
+            self._pump(0.002)
+        if not tool.tool_alive():
+            raise MissionError("no heartbeat from the extraction tool on CAN (is it powered and "
+                               "on the bus given with --can?)")
+        if tool.tool_state == ToolState.FAULT:
+            raise MissionError(f"the extraction tool reports FAULT ({tool.tool_fault.name})")
+
+    def _drive(self) -> None:
+        s = self.summary
+        limit = self._started_t + self._max_time()
+        while True:
+            self._pump(0.0005)
+            now = self.now()
+            if self._last_iter_t is not None:
+                self._step_s = 0.9 * self._step_s + 0.1 * min(max(now - self._last_iter_t,
+                                                                  0.001), 0.2)
+            self._last_iter_t = now
+            self._maybe_trigger(now)
+            self._maybe_next_segment()
+            if self.tool is not None and self.tool.tool_state == ToolState.FAULT:
+                self._tool_fault = True
+            if self._tool_fault and self.cfg.hold_on_tool_fault:
+                self.hold("the extraction tool is in FAULT")
+                raise MissionError("the extraction tool reported FAULT; vehicle stopped")
+            if self._complete:
+                self._drain_tool()
+                s.end = "mission complete"
+                s.ok = True
+                return
+            if self.heartbeat_t is not None and now - self.heartbeat_t > self.cfg.link_lost_s:
+                raise MissionError(f"no HEARTBEAT from the vehicle for {now - self.heartbeat_t:.0f}"
+                                   " s: link lost")
+            if now > limit:
+                raise MissionError(f"the mission did not end within {self._max_time():.0f} s")
+            if not self.armed and now - self._started_t > 2.0:
+                raise MissionError("the vehicle disarmed during the mission")
+
+    def _drain_tool(self) -> None:
+        """Let the last triggers finish (bounded by the client's own budget)."""
+        tool = self.tool
+        if tool is None:
+            return
+        budget = (tool.max_resends + 1) * tool.ack_timeout_s + tool.result_timeout_s
+        end = self.now() + budget + 0.5
+        wall_end = time.monotonic() + 30.0
+        while tool.pending and self.now() < end and time.monotonic() < wall_end:
+            self._pump(0.001)
+
+    def _finish_counts(self) -> None:
+        s = self.summary
+        if self.tool is not None:
+            s.resends = self.tool.stats.resends
+        s.not_triggered = int((~self.scheduler.fired).sum())
+        if self._started_t is not None:
+            s.field_time_s = self.now() - self._started_t
+        if self._paused_since is not None:
+            s.paused_s += self.now() - self._paused_since
+            self._paused_since = None

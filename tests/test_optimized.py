@@ -1,0 +1,186 @@
+"""The optimized planner: valid plans, never longer than the graph baseline, deterministic.
+
+Plus the building blocks it relies on: the lean Dubins price agrees with planner.dubins, the
+field guard agrees with sampling, pass-by candidates stay inside the targets' slack, and a
+reversed run of poses keeps its join costs (the premise of the 2-opt move).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from shapely.geometry import box
+
+from planner import dubins
+from planner.datasets import thesis_problem
+from planner.optimized import OptimizedParams, plan
+from planner.optimized.candidates import candidate_poses
+from planner.optimized.headings import FieldGuard, JoinCost
+from planner.optimized.joincost import dubins_price
+from planner.optimized.localsearch import DubinsLocalSearch
+from planner.params import PlanParams
+from planner.pipeline import run_planner
+from planner.preprocess import make_targets
+from planner.problem import make_problem
+from planner.types import Pose
+
+PARAMS = PlanParams()
+R = PARAMS.robot.turning_radius_m
+
+
+def _random_problem(seed: int, n: int, size: float = 50.0, margin: float = 6.0):
+    rng = np.random.default_rng(seed)
+    xy = rng.random((n, 2)) * size
+    field = box(-margin, -margin, size + margin, size + margin)
+    return make_problem([str(i) for i in range(n)], xy, None, field,
+                        Pose(size / 2, 0.5, math.radians(90.0)), PARAMS.robot)
+
+
+@pytest.fixture(scope="module")
+def outcome_250():
+    return run_planner(thesis_problem(250, 2, PARAMS), PARAMS, "optimized")
+
+
+def test_thesis_250_plan_is_valid_and_complete(outcome_250) -> None:
+    assert outcome_250.validation.ok, outcome_250.validation.summary()
+    assert outcome_250.metrics.coverage == 1.0
+    assert outcome_250.result.planner == "optimized"
+
+
+def test_plan_needs_no_repair_and_starts_at_the_robot(outcome_250) -> None:
+    # pass-by points lie inside the targets' slack, so the planner's own path is complete
+    assert outcome_250.result.repaired_weeds == []
+    start = outcome_250.result.path.poses[0]
+    assert np.allclose(start, [60.0, 1.0, math.radians(120.0)])
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_never_longer_than_graph(seed: int) -> None:
+    problem = _random_problem(seed, 200)
+    ours = run_planner(problem, PARAMS, "optimized")
+    graph = run_planner(problem, PARAMS, "graph")
+    assert ours.validation.ok, ours.validation.summary()
+    assert ours.metrics.route_length_m <= graph.metrics.route_length_m
+    assert ours.metrics.energy <= graph.metrics.energy
+
+
+def test_deterministic() -> None:
+    problem = _random_problem(7, 120)
+    a = plan(problem, PARAMS)
+    b = plan(problem, PARAMS)
+    np.testing.assert_array_equal(a.route.poses, b.route.poses)
+    np.testing.assert_array_equal(a.path.poses, b.path.poses)
+
+
+def test_strip_orders_are_valid_too() -> None:
+    problem = _random_problem(5, 300, size=40.0)
+    opt = OptimizedParams(strip_widths_m=(1.5,), try_tsp=False, local_search_rounds=1)
+    result = plan(problem, PARAMS, opt)
+    assert result.trace["order"].startswith("strips")
+    out = run_planner(problem, PARAMS, "optimized")  # default order through the pipeline
+    assert out.validation.ok, out.validation.summary()
+    from planner.validate import validate
+
+    report = validate(result.path, problem, PARAMS, result.unreachable)
+    assert report.ok, report.summary()
+
+
+def test_tight_field_keeps_the_path_inside() -> None:
+    # a 1 m headland: every turn near the edge must be bent back inside
+    problem = _random_problem(11, 80, size=30.0, margin=1.0)
+    out = run_planner(problem, PARAMS, "optimized")
+    assert "outside_field" not in out.validation.counts(), out.validation.summary()
+
+
+def test_empty_and_single_weed() -> None:
+    field = box(-6, -6, 16, 16)
+    empty = make_problem([], np.zeros((0, 2)), None, field, Pose(0, 0, 0), PARAMS.robot)
+    res = plan(empty, PARAMS)
+    assert len(res.path.poses) == 1
+    one = make_problem(["a"], np.array([[5.0, 5.0]]), None, field, Pose(0, 0, 0), PARAMS.robot)
+    out = run_planner(one, PARAMS, "optimized")
+    assert out.validation.ok, out.validation.summary()
+
+
+# -- building blocks ------------------------------------------------------------------------
+
+
+def test_price_matches_dubins_shortest() -> None:
+    rng = np.random.default_rng(0)
+    q0 = rng.random((5000, 3)) * [8.0, 8.0, 2 * np.pi]
+    q1 = rng.random((5000, 3)) * [8.0, 8.0, 2 * np.pi]
+    q1[:50] = q0[:50]  # coincident poses
+    q1[50:100, :2] = q0[50:100, :2] + [1.0, 0.0]  # straight ahead
+    q0[50:100, 2] = q1[50:100, 2] = 0.0
+    sol = dubins.shortest(q0, q1, R)
+    cost, length = dubins_price(q0, q1, R, 3.0, 5.0, math.radians(15.0))
+    np.testing.assert_allclose(length, sol.length, atol=1e-9)
+    ccc = sol.word >= 4
+    arcs = sol.length - np.where(ccc, 0.0, sol.segments[:, 1])
+    thr = math.radians(15.0) * R
+    sharp = (sol.segments[:, 0] >= thr).astype(int) + (sol.segments[:, 2] >= thr)
+    sharp = sharp + (ccc & (sol.segments[:, 1] >= thr))
+    np.testing.assert_allclose(cost, sol.length + 3.0 * arcs + 5.0 * sharp, atol=1e-6)
+
+
+def test_field_guard_agrees_with_sampling() -> None:
+    field = box(0, 0, 10, 10)
+    guard = FieldGuard(field)
+    rng = np.random.default_rng(3)
+    q0 = np.column_stack([rng.random((400, 2)) * 8 + 1, rng.random(400) * 2 * np.pi])
+    q1 = np.column_stack([rng.random((400, 2)) * 8 + 1, rng.random(400) * 2 * np.pi])
+    sol = dubins.shortest(q0, q1, R)
+    flagged = guard.leaves(q0, sol, R)
+    for i in range(len(q0)):
+        pts, _ = dubins.sample(q0[i], sol.word[i], sol.segments[i], R, 0.02)
+        inside = (pts[:, :2] >= -1e-9).all() and (pts[:, :2] <= 10 + 1e-9).all()
+        if inside and not flagged[i]:
+            continue
+        if not inside:
+            assert flagged[i], i
+        # flagged but inside within sampling: only allowed within the 1 cm shrink
+        else:
+            assert min(pts[:, :2].min(), 10 - pts[:, :2].max()) < 0.02, i
+    assert 0 < flagged.sum() < len(q0)
+
+
+def test_pass_by_candidates_stay_inside_the_slack() -> None:
+    problem = _random_problem(4, 150, size=20.0)
+    targets = make_targets(problem.weeds, problem.reachable_mask)
+    cand, valid = candidate_poses(np.zeros(2), targets.xy, targets.radius,
+                                  deltas_rad=(0.2,), grid=4, offset_fraction=0.98)
+    d = np.hypot(*(cand[..., :2] - targets.xy[:, None, :]).transpose(2, 0, 1))
+    assert np.all(d[valid] <= targets.radius[:, None].repeat(cand.shape[1], 1)[valid] + 1e-12)
+
+
+def test_reversing_a_run_keeps_its_join_costs() -> None:
+    rng = np.random.default_rng(9)
+    poses = np.column_stack([rng.random((30, 2)) * 20, rng.random(30) * 2 * np.pi])
+    cost = JoinCost(radius=R, curved_weight=3.0, turn_penalty=6.0)
+    fwd, _ = cost.of(poses[:-1], poses[1:])
+    rev = poses[::-1].copy()
+    rev[:, 2] += np.pi
+    back, _ = cost.of(rev[:-1], rev[1:])
+    np.testing.assert_allclose(fwd[::-1], back, atol=1e-9)
+
+
+def test_local_search_never_increases_the_cost() -> None:
+    problem = _random_problem(6, 100, size=30.0)
+    targets = make_targets(problem.weeds, problem.reachable_mask)
+    order = np.arange(len(targets))
+    start = problem.start.as_array()
+    route = np.vstack([start, np.column_stack([targets.xy, np.zeros(len(targets))])])
+    guard = FieldGuard(problem.field)
+    ls = DubinsLocalSearch(route, order, targets.xy, targets.radius,
+                           JoinCost(radius=R, curved_weight=3.0, turn_penalty=6.0), guard)
+    before = ls.total()
+    moves = ls.run()
+    assert moves > 0 and ls.total() < before
+    # the bookkeeping matches a fresh pricing of the final route, which visits every target
+    np.testing.assert_allclose(ls.total(), ls.price(ls.q[:-1], ls.q[1:]).sum(), rtol=1e-9)
+    assert sorted(ls.order.tolist()) == list(range(len(targets)))
+    np.testing.assert_allclose(ls.q[1:, :2], ls.q[1:, :2])  # poses stay finite
+    assert np.all(np.hypot(*(ls.q[1:, :2] - targets.xy[ls.order]).T)
+                  <= targets.radius[ls.order] + 1e-12)

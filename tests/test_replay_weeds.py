@@ -1,0 +1,112 @@
+"""Weed outcomes from scripted runs: every way a weed can be missed, with the right reason."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from planner.params import RobotParams
+from replay.analysis import analyze
+from replay.logformat import TOPIC_TOOL_STATUS, TOPIC_TRIGGER, Table, read_run_log
+from replay.synthetic import arc_chain, synthetic_plan, write_synthetic_run
+from replay.weeds import weed_outcomes
+
+WEEDS = np.array([
+    [5, 0.05],  # w0 extracted
+    [10, 0.0],  # w1 tool fault
+    [15, -0.05],  # w2 no answer, companion gives up: no_ack
+    [20, 0.0],  # w3 trigger, no answer at all (log ends that way): no_ack
+    [25, 0.0],  # w4 rejected
+    [30, 0.1],  # w5 never triggered though passed: not_triggered
+    [35, 0.5],  # w6 triggered 0.5 m off the track: the tool misses, out_of_reach
+    [40, 0.0],  # w7 tool says missed although the logged pose had it in reach
+    [45, 0.0],  # w8 unreachable in the plan (sigma), yet extracted
+    [55, 0.0],  # w9 beyond the point where the run stopped: never_reached
+    [57, 0.2],  # w10 likewise
+])
+SIGMA = np.array([0.0] * 8 + [0.2] + [0.0] * 2)
+SCRIPT = {"w1": "fault", "w2": "no_ack", "w3": "silent", "w4": "rejected", "w5": "skip",
+          "w7": "missed"}
+
+
+@pytest.fixture(scope="module")
+def scripted(tmp_path_factory):
+    poses = arc_chain([("S", 60.0)])
+    plan = synthetic_plan(poses, WEEDS, sigma=SIGMA)
+    path = tmp_path_factory.mktemp("weeds") / "run.mcap"
+    write_synthetic_run(path, plan, outcomes=SCRIPT, extracted_unplanned=(8,),
+                        stop_at_s=50.0 / 0.8)
+    return analyze(read_run_log(path))
+
+
+def test_every_weed_gets_its_reason(scripted):
+    w = scripted.weeds
+    reasons = dict(zip(w.ids, w.reason, strict=True))
+    assert reasons == {
+        "w0": "", "w1": "tool_fault", "w2": "no_ack", "w3": "no_ack", "w4": "rejected",
+        "w5": "not_triggered", "w6": "out_of_reach", "w7": "tool_missed", "w8": "",
+        "w9": "never_reached", "w10": "never_reached",
+    }
+    assert w.extracted_not_planned == ("w8",)
+
+
+def test_counts_and_removal_rate(scripted):
+    s = scripted.summary
+    assert s["weeds_planned"] == 10 and s["weeds_unplanned"] == 1
+    assert s["weeds_extracted"] == 1
+    assert s["removal_rate"] == pytest.approx(0.1)
+    assert s["weeds_triggered"] == 7  # w0-w4, w6, w7
+    assert s["weeds_acknowledged"] == 5  # w0, w1, w4, w6, w7 answered
+    assert s["weeds_in_reach_at_trigger"] == 6  # all triggered but w6
+    assert s["weeds_missed"] == 9
+    assert s["missed_by_reason"] == {"never_reached": 2, "not_triggered": 1, "no_ack": 2,
+                                     "tool_fault": 1, "rejected": 1, "out_of_reach": 1,
+                                     "tool_missed": 1}
+    assert s["extracted_not_planned"] == 1 and s["extracted_not_planned_ids"] == ["w8"]
+    assert {m["id"] for m in s["missed"]} == {f"w{i}" for i in (1, 2, 3, 4, 5, 6, 7, 9, 10)}
+
+
+def test_coverage_curves_end_at_the_driven_coverage(scripted):
+    s = scripted.summary
+    # the run stopped at x = 50: w9, w10 not covered; w6 is 0.5 m off (r = 0.25 m)
+    assert s["coverage_driven"] == pytest.approx(7 / 10)
+    assert scripted.covered_frac[-1] == pytest.approx(7 / 10)
+    assert scripted.removed_frac[-1] == pytest.approx(1 / 10)
+    assert np.all(np.diff(scripted.covered_frac) >= 0)
+
+
+def _table(topic: str, **cols) -> Table:
+    n = len(next(iter(cols.values())))
+    cols.setdefault("t", np.arange(n, dtype=float))
+    return Table(topic, {k: np.asarray(v, dtype=object if isinstance(v[0], str) else None)
+                         for k, v in cols.items()})
+
+
+def test_ids_that_disagree_with_the_plan_are_reported_and_strangers_not_planned():
+    plan = {"weeds": [{"id": "a", "x": 0.0, "y": 0.0, "radius": 0.2},
+                      {"id": "b", "x": 5.0, "y": 0.0, "radius": 0.2}], "unreachable": []}
+    nan = float("nan")
+    trig = _table(TOPIC_TRIGGER, weed_index=[0, 1], weed_id=["a", "zzz"], can_seq=[0, 1],
+                  attempt=[1, 1], lateral_mm=[0.0, 0.0], along_mm=[0.0, 0.0],
+                  x=[0.0, nan], y=[0.0, nan], yaw=[0.0, nan])
+    status = _table(TOPIC_TOOL_STATUS, weed_index=[0, 1, 99], weed_id=["a", "b", "ghost"],
+                    can_seq=[0, 1, 2], state=["ready"] * 3,
+                    result=["extracted", "extracted", "extracted"], fault=["none"] * 3)
+    xy = np.column_stack([np.linspace(-1, 6, 50), np.zeros(50)])
+    out = weed_outcomes(plan, trig, status, np.arange(50.0), xy, RobotParams())
+    assert out.extracted.tolist() == [True, True]
+    assert out.in_reach.tolist() == [True, True]  # b: no logged pose, its offsets decide
+    assert out.extracted_not_planned == ("#99 (ghost)",)
+    assert len(out.warnings) == 1 and "'zzz'" in out.warnings[0]
+    assert out.removal_rate == 1.0
+
+
+def test_no_triggers_at_all():
+    plan = {"weeds": [{"id": "a", "x": 0.0, "y": 0.0, "radius": 0.2}], "unreachable": []}
+    from replay.logformat import JSON_TOPICS, _empty
+
+    trig = _empty(JSON_TOPICS[TOPIC_TRIGGER])
+    status = _empty(JSON_TOPICS[TOPIC_TOOL_STATUS])
+    xy = np.column_stack([np.linspace(-1, 1, 20), np.full(20, 2.0)])
+    out = weed_outcomes(plan, trig, status, np.arange(20.0), xy, RobotParams())
+    assert out.reason == ("never_reached",) and out.removal_rate == 0.0
