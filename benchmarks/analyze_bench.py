@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -85,10 +86,11 @@ def main() -> int:
         t_raw = best_of(args.repeat, lambda: analyze(log, smooth=False))
 
     ok = t_cli <= TARGET_S
+    load = ", ".join(f"{v:.1f}" for v in os.getloadavg())
     body = (
         "## Run analysis: one hour at 10 Hz (`mission analyze --json`)\n\n"
         "Command: `python benchmarks/analyze_bench.py`\n\n"
-        f"Measured on: {machine_info()}\n\n"
+        f"Measured on: {machine_info()}; load average {load} during the run\n\n"
         f"Synthetic log ({size_mb:.1f} MB MCAP, written in {t_build:.1f} s): {out['samples']} fixes,"
         f" {out['weeds_planned']} weeds, a {out['route_length_planned_m']:.0f} m lawnmower path of "
         f"54 000 samples, {out['duration_s']:.0f} s of run. Best of {args.repeat}.\n\n"

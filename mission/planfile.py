@@ -27,9 +27,10 @@ from planner.types import Path, Pose, Problem
 
 FORMAT = "weed-mission-plan"
 VERSION = 1
-# Rounding on write: micrometres keep the validator's coverage verdict unchanged on re-read.
+# Weeds and targets are rounded to micrometres on write. Path and route poses are written at
+# full float precision: Dubins joins can leave samples nanometres apart, and rounding those
+# would turn their chord headings into noise that the validator rightly flags on re-read.
 XY_DECIMALS = 6
-YAW_DECIMALS = 7
 
 
 def _ring_enu(poly: Polygon) -> list[list[float]]:
@@ -133,8 +134,8 @@ def build_plan(
             }
             for k in range(len(result.targets))
         ],
-        "route": _round_poses(result.route.poses),
-        "path": {"poses": _round_poses(result.path.poses)},
+        "route": _pose_list(result.route.poses),
+        "path": {"poses": _pose_list(result.path.poses)},
         "waypoints": [
             {
                 "seq": i,
@@ -158,11 +159,9 @@ def build_plan(
     }
 
 
-def _round_poses(poses: np.ndarray) -> list[list[float]]:
-    p = np.asarray(poses, dtype=float).reshape(-1, 3)
-    xy = np.round(p[:, :2], XY_DECIMALS)
-    yaw = np.round(p[:, 2], YAW_DECIMALS)
-    return np.column_stack([xy, yaw]).tolist()
+def _pose_list(poses: np.ndarray) -> list[list[float]]:
+    """Poses as lists of floats, exactly (see XY_DECIMALS)."""
+    return np.asarray(poses, dtype=float).reshape(-1, 3).tolist()
 
 
 def dumps_plan(plan: dict[str, Any]) -> str:

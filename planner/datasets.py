@@ -13,20 +13,22 @@ docs/datasets.md.
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import math
 
 import numpy as np
-import shapely
 from shapely import affinity
 from shapely.geometry import Polygon, box
-from shapely.geometry.base import BaseGeometry
 from shapely.ops import unary_union
 
+# mark_unreachable_in_obstacles moved to planner.obstacles.cspace; the old name stays here.
+from planner.obstacles.cspace import mark_unreachable
+from planner.obstacles.cspace import (
+    mark_unreachable_in_grown as mark_unreachable_in_obstacles,  # noqa: F401
+)
 from planner.params import PlanParams
 from planner.problem import make_problem
-from planner.types import Pose, Problem, Unreachable
+from planner.types import Pose, Problem
 
 # --- the 24 obstacle-free datasets (thesis chapter 6) ---------------------------------------
 
@@ -201,36 +203,7 @@ def obstacle_problem(set_id: int, params: PlanParams) -> Problem:
         robot=params.robot,
         obstacles=obstacles,
     )
-    return mark_unreachable_in_obstacles(problem, obstacles.buffer(params.obstacles.safe_margin_m))
-
-
-def mark_unreachable_in_obstacles(problem: Problem, grown: BaseGeometry) -> Problem:
-    """List weeds whose whole r-disk lies inside the grown obstacles as "inside_obstacle".
-
-    The tool centre never enters the grown obstacles, so such a weed cannot be covered. A
-    polygonal buffer lies inside the true Minkowski sum, so a disk inside the polygon is
-    inside the true grown obstacle too: the verdict is never wrongly pessimistic.
-    """
-    weeds = problem.weeds
-    candidates = np.flatnonzero(problem.reachable_mask)
-    if grown.is_empty or len(candidates) == 0:
-        return problem
-    pts = weeds.xy[candidates]
-    inside = shapely.contains_xy(grown, pts[:, 0], pts[:, 1])
-    depth = shapely.distance(grown.boundary, shapely.points(pts))
-    hit = candidates[inside & (depth >= weeds.radius[candidates])]
-    added = tuple(
-        Unreachable(
-            weed_index=int(i),
-            weed_id=weeds.ids[i],
-            reason="inside_obstacle",
-            detail=f"coverage disk (r = {weeds.radius[i]:.3f} m) inside an obstacle grown by "
-            "the safe margin",
-        )
-        for i in hit
-    )
-    merged = tuple(sorted(problem.unreachable + added, key=lambda u: u.weed_index))
-    return dataclasses.replace(problem, unreachable=merged)
+    return mark_unreachable(problem, params)
 
 
 # --- shared ------------------------------------------------------------------------------------

@@ -83,8 +83,8 @@ def plan_rows(problem: Problem, params: PlanParams) -> tuple[np.ndarray, float]:
         for a, b in _row_pieces(drivable, y, xmin, xmax):
             inside = wx[(wx >= a) & (wx <= b)]
             if len(inside):
-                # skip the row ends without weeds; keep a zero-length row a straight stub
-                segments.append((y, float(inside[0]), float(max(inside[-1], inside[0] + 1e-3))))
+                # skip the row ends without weeds; a one-weed row is a short straight stub
+                segments.append((y, float(inside[0]), float(min(b, max(inside[-1], inside[0] + 0.1)))))
     return np.array(segments, dtype=float).reshape(-1, 3), theta
 
 

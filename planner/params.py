@@ -41,13 +41,15 @@ class BehavioralParams:
     turn_inner_factor: float = 1.5  # turn annulus inner radius = factor * R
     turn_outer_factor: float = 3.0  # turn annulus initial outer radius = factor * R
     turn_growth_m: float = 2.0  # outer radius growth step
-    turn_outer_max_m: float = 20.0  # largest outer radius before behavior 2 gives way to DOTSP
+    turn_outer_max_m: float = 30.0  # largest outer radius before behavior 2 gives way to DOTSP
     shift_threshold_pct: float = 50.0  # Algorithm 5 cumulative threshold
     shift_pct_inner: float = 80.0  # shift percentage when the threshold is hit in the inner ring
     shift_pct_outer: float = 30.0  # ... in the outermost ring
     shift_rings: int = 6  # N concentric rings of Algorithm 5
     dotsp_turn_radius_m: float = 2.0  # turning radius used for the DOTSP tail
     behavior2_direction: str = "auto"  # "auto" | "ccw" | "cw"
+    candidate_distance_weight: float = 0.8  # closeness vs ray balance in the cone candidate score
+    turn_distance_weight: float = 0.5  # distance vs heading deviation in the turn-point score
 
 
 @dataclass(frozen=True)

@@ -91,7 +91,7 @@ def analyze(log: RunLog, plan: dict[str, Any] | None = None, *, smooth: bool = T
     tool_xy = xy_s + d * np.column_stack([np.cos(yaw), np.sin(yaw)])
     track = Track(t=t, xy=tool_xy, yaw=yaw, speed=np.where(moving, speed, 0.0))
 
-    proj = project(tool_xy, pp)
+    proj = project(tool_xy, pp, yaw)
     tau = estimate_time_offset(t, tool_xy, pp, proj)
     ate_m = ate(t, tool_xy, pp, tau)
     head = heading_error(track, proj)
@@ -128,7 +128,7 @@ def analyze(log: RunLog, plan: dict[str, Any] | None = None, *, smooth: bool = T
         "ate_max_m": at.max,
     }
     for delta in RPE_DELTAS_M:
-        tr, rot = rpe(track, pp, tau, delta)
+        tr, rot = rpe(track, proj, delta)
         st, sr = Stats.of(tr), Stats.of(np.degrees(rot))
         key = f"rpe_{delta:g}m"
         summary |= {f"{key}_rmse_m": st.rmse, f"{key}_mean_m": st.mean, f"{key}_max_m": st.max,

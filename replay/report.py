@@ -251,7 +251,7 @@ def render_report(analyses: Sequence[Analysis], *, max_missed: int = 50) -> dict
                f"- plan: {a.plan.get('planner', '?')} planner, {len(a.plan.get('weeds', []))} weeds,"
                f" {len(a.path.poses)} path samples; start offset {s['time_offset_s']:.3f} s"]
         md += [f"- warning: {w}" for w in s["warnings"]]
-        md += ["", "| measure | driven | plan |", "|---|---|---|"]
+        md += ["", "| measure | driven | plan |", "|---|---|---|"]  # plan errors are 0 by definition
         rows = [
             ("cross-track RMS / mean / p95 / max (m)",
              " / ".join(_fmt(s[k]) for k in ("cross_track_rmse_m", "cross_track_mean_m",
@@ -263,7 +263,8 @@ def render_report(analyses: Sequence[Analysis], *, max_missed: int = 50) -> dict
             ("heading RMS / p95 / max (°)",
              " / ".join(_fmt(s[k], '', 2) for k in ("heading_rmse_deg", "heading_p95_deg",
                                                      "heading_max_deg")), "0"),
-            ("removal rate", _pct(s["removal_rate"]), "100 %"),
+            ("removal rate (plan: weeds its path covers)", _pct(s["removal_rate"]),
+             _pct(s["coverage_planned"])),
             ("coverage", _pct(s["coverage_driven"]), _pct(s["coverage_planned"])),
             ("field time (s)", _fmt(s["field_time_s"], "", 1), _fmt(s["field_time_planned_s"], "", 1)),
             ("distance (m)", _fmt(s["distance_m"], "", 1), _fmt(s["route_length_planned_m"], "", 1)),

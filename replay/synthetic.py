@@ -91,7 +91,8 @@ def synthetic_plan(poses: np.ndarray, weeds_xy: np.ndarray, *, sigma: np.ndarray
         "frame": "ENU metres around origin: x east, y north, yaw radians CCW from east",
         "origin": {"lat": origin[0], "lon": origin[1], "alt": origin[2]},
         "planner": "synthetic", "survey": {"source": "synthetic", "weeds": len(ids)},
-        "robot": {k: asdict(v) for k, v in asdict_sections(params).items()},
+        "robot": {name: asdict(getattr(params, name))
+                  for name in ("robot", "behavioral", "obstacles", "field")},
         "start": {"x": start.x, "y": start.y, "yaw": start.yaw},
         "field": {"enu": ring.tolist(), "wgs84": np.column_stack([rlon, rlat]).tolist()},
         "obstacles": [],
@@ -113,11 +114,6 @@ def synthetic_plan(poses: np.ndarray, weeds_xy: np.ndarray, *, sigma: np.ndarray
         "validation": {"ok": True, "violations": 0, "min_clearance_m": None, "summary": ""},
         "warnings": [],
     }
-
-
-def asdict_sections(params: PlanParams) -> dict[str, Any]:
-    return {"robot": params.robot, "behavioral": params.behavioral,
-            "obstacles": params.obstacles, "field": params.field}
 
 
 def write_synthetic_run(

@@ -118,6 +118,7 @@ def rts_smooth(t: np.ndarray, xy: np.ndarray, sigma_m: np.ndarray | float = FIX_
     Qs[:, 2:4, 2:4] = (q2 * dt ** 2)[:, None, None] * eye
     Rs = (sig ** 2)[:, None, None] * eye
     kf = KalmanFilter(dim_x=4, dim_z=2)
+    kf.inv = _inv2  # S is 2 x 2: closed form, a third of np.linalg.inv's per-call cost
     kf.H = np.hstack([eye, np.zeros((2, 2))])
     v0 = (xy[min(5, n - 1)] - xy[0]) / max(t[min(5, n - 1)] - t[0], 1e-6)
     kf.x = np.concatenate([xy[0], v0])
@@ -126,6 +127,13 @@ def rts_smooth(t: np.ndarray, xy: np.ndarray, sigma_m: np.ndarray | float = FIX_
     # filterpy's smoother uses F[k+1] and Q[k+1] to go from step k to k+1: exactly our Fs, Qs.
     xs, _, _, _ = kf.rts_smoother(mu, cov, Fs=list(Fs), Qs=list(Qs))
     return xs[:, 0:2].copy(), xs[:, 2:4].copy()
+
+
+def _inv2(m: np.ndarray) -> np.ndarray:
+    """Inverse of a 2 x 2 matrix (the innovation covariance, SPD)."""
+    (a, b), (c, d) = m.tolist()
+    det = a * d - b * c
+    return np.array([[d / det, -b / det], [-c / det, a / det]])
 
 
 def window_motion(t: np.ndarray, xy: np.ndarray, half_window_s: float = 0.25
@@ -172,45 +180,73 @@ def interp_angle(t_new: np.ndarray, t: np.ndarray, angle: np.ndarray) -> np.ndar
 
 @dataclass(frozen=True)
 class Projection:
-    """Each sample's nearest point on the planned path."""
+    """Each sample against the planned path.
 
-    cross_track: np.ndarray  # (N,) signed distance, + left of the path direction
-    segment: np.ndarray  # (N,) index of the path piece holding the nearest point
-    s: np.ndarray  # (N,) arc length of the nearest point
+    ``cross_track`` is measured to the globally nearest point of the path. The other fields
+    describe the *matched* point: with headings given, the branch is the piece, among the
+    MATCH_CANDIDATES nearest, minimising (d / 0.1 m)^2 + (heading difference / 20 deg)^2, and
+    the point the nearest one within MATCH_WINDOW pieces of it along the path, so that where the path crosses or passes near itself a sample is matched to the branch it
+    is driving, not the one it crosses; without headings, the nearest point.
+    """
+
+    cross_track: np.ndarray  # (N,) signed distance to the nearest point, + left
+    segment: np.ndarray  # (N,) index of the matched path piece
+    s: np.ndarray  # (N,) arc length of the matched point
+    xy: np.ndarray  # (N, 2) the matched point
     yaw: np.ndarray  # (N,) path yaw there (interpolated along the piece)
-    curved: np.ndarray  # (N,) the nearest piece is curved
+    curved: np.ndarray  # (N,) the matched piece is curved
 
 
-def project(points: np.ndarray, pp: PlannedPath) -> Projection:
-    """Exact nearest point of the path polyline for every point (k-d tree, no loop over N).
+MATCH_CANDIDATES = 32  # nearest sub-pieces searched for the matched point
+MATCH_DIST_M = 0.1  # match cost: (d / MATCH_DIST_M)^2 + (heading difference / MATCH_ANGLE_RAD)^2
+MATCH_ANGLE_RAD = np.radians(20.0)
+MATCH_WINDOW = 8  # pieces either side of the chosen one searched for its nearest point
 
-    The exact distance comes from :class:`planner.geometry.SegmentIndex`; the piece that
-    attains it is found among the pieces of the 8 nearest sub-piece centres, and, for the rare
-    point where none does (the path passes near itself), by a ball query of radius d + ell/2.
+
+def project(points: np.ndarray, pp: PlannedPath, yaw: np.ndarray | None = None) -> Projection:
+    """Nearest and matched points of the path polyline for every point (k-d tree, vectorised).
+
+    The exact nearest distance comes from :class:`planner.geometry.SegmentIndex`; the piece
+    attaining it is found among the pieces of the nearest sub-piece centres, and, for the rare
+    point where none does, by a ball query of radius d + ell/2.
     """
     pts = np.asarray(points, dtype=float).reshape(-1, 2)
+    n = len(pts)
+    rows = np.arange(n)
     a, b = pp.poses[:-1, :2], pp.poses[1:, :2]
     idx = SegmentIndex(a, b)
     d_exact = idx.distance(pts)
-    k = min(8, idx.n)
+    k = min(MATCH_CANDIDATES if yaw is not None else 8, idx.n)
     _, ic = idx.tree.query(pts, k=k)
-    cand = idx.parent[np.asarray(ic).reshape(len(pts), k)]
+    cand = idx.parent[np.asarray(ic).reshape(n, k)]
     d_c, _ = _seg_dist(pts[:, None, :], a[cand], b[cand])
     best = np.argmin(d_c, axis=1)
-    seg = cand[np.arange(len(pts)), best]
-    bad = np.flatnonzero(d_c[np.arange(len(pts)), best] > d_exact + 1e-9)
-    for i in bad:  # bounded by N; practically empty
-        near = np.asarray(idx.tree.query_ball_point(pts[i], d_exact[i] + idx.half + 1e-9))
-        segs = np.unique(idx.parent[near])
+    near = cand[rows, best]
+    for i in np.flatnonzero(d_c[rows, best] > d_exact + 1e-9):  # practically never
+        ball = np.asarray(idx.tree.query_ball_point(pts[i], d_exact[i] + idx.half + 1e-9))
+        segs = np.unique(idx.parent[ball])
         dd, _ = _seg_dist(pts[i][None, :], a[segs], b[segs])
-        seg[i] = segs[np.argmin(dd)]
-    d, u = _seg_dist(pts, a[seg], b[seg])
-    ab = b[seg] - a[seg]
-    ap = pts - a[seg]
-    side = np.sign(ab[:, 0] * ap[:, 1] - ab[:, 1] * ap[:, 0])
+        near[i] = segs[np.argmin(dd)]
+    d, _ = _seg_dist(pts, a[near], b[near])
+    ab = b[near] - a[near]
+    ap = pts - a[near]
+    cross = np.sign(ab[:, 0] * ap[:, 1] - ab[:, 1] * ap[:, 0]) * d
+
+    seg = near
+    if yaw is not None:  # the branch being driven: close *and* running the same way
+        piece_dir = np.arctan2(*(b - a)[:, ::-1].T)
+        dpsi = wrap_angle(piece_dir[cand] - np.asarray(yaw, dtype=float)[:, None])
+        cost = (d_c / MATCH_DIST_M) ** 2 + (dpsi / MATCH_ANGLE_RAD) ** 2
+        branch = cand[rows, np.argmin(cost, axis=1)]
+        # then the nearest point of that branch: the neighbouring pieces by index
+        win = np.clip(branch[:, None] + np.arange(-MATCH_WINDOW, MATCH_WINDOW + 1), 0, len(a) - 1)
+        d_w, _ = _seg_dist(pts[:, None, :], a[win], b[win])
+        seg = win[rows, np.argmin(d_w, axis=1)]
+    _, u = _seg_dist(pts, a[seg], b[seg])
     s = pp.s[seg] + u * (pp.s[seg + 1] - pp.s[seg])
-    yaw = wrap_angle(pp.yaw_unwrapped[seg] + u * (pp.yaw_unwrapped[seg + 1] - pp.yaw_unwrapped[seg]))
-    return Projection(cross_track=side * d, segment=seg, s=s, yaw=yaw, curved=pp.curved[seg])
+    xy = a[seg] + u[:, None] * (b[seg] - a[seg])
+    yw = wrap_angle(pp.yaw_unwrapped[seg] + u * (pp.yaw_unwrapped[seg + 1] - pp.yaw_unwrapped[seg]))
+    return Projection(cross_track=cross, segment=seg, s=s, xy=xy, yaw=yw, curved=pp.curved[seg])
 
 
 def _seg_dist(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -273,13 +309,13 @@ def ate(t: np.ndarray, xy: np.ndarray, pp: PlannedPath, tau: float) -> np.ndarra
     return np.hypot(*(xy - q[:, :2]).T)
 
 
-def rpe(track: Track, pp: PlannedPath, tau: float, delta_m: float
-        ) -> tuple[np.ndarray, np.ndarray]:
+def rpe(track: Track, proj: Projection, delta_m: float) -> tuple[np.ndarray, np.ndarray]:
     """Relative pose error over ``delta_m`` of driven travel: translation (m) and rotation (rad).
 
-    For each sample i, j is the first sample having driven >= delta_m beyond i. With driven
-    poses P and time-aligned planned poses Q, E = (Q_i^-1 Q_j)^-1 (P_i^-1 P_j); returns |trans E|
-    and |rot E| for every i that has such a j.
+    For each sample i, j is the first sample having driven >= delta_m beyond i. P are the
+    driven poses, Q the matched planned poses (point and path yaw, see :class:`Projection`);
+    E = (Q_i^-1 Q_j)^-1 (P_i^-1 P_j). Returns |trans E| and |rot E| for every i with a j.
+    Matching in space, not in time, makes RPE the local shape error; timing is ATE's job.
     """
     if len(track) < 2:
         return np.zeros(0), np.zeros(0)
@@ -289,7 +325,6 @@ def rpe(track: Track, pp: PlannedPath, tau: float, delta_m: float
     j = j[i]
     if len(i) == 0:
         return np.zeros(0), np.zeros(0)
-    q = plan_pose_at(pp, track.t - tau)
 
     def rel(xy: np.ndarray, yaw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         d = xy[j] - xy[i]
@@ -298,12 +333,13 @@ def rpe(track: Track, pp: PlannedPath, tau: float, delta_m: float
             wrap_angle(yaw[j] - yaw[i])
 
     dp, dth_p = rel(track.xy, track.yaw)
-    dq, dth_q = rel(q[:, :2], q[:, 2])
+    dq, dth_q = rel(proj.xy, proj.yaw)
+    # E's translation is R(dth_q)^T (dp - dq): the same length
     return np.hypot(*(dp - dq).T), np.abs(wrap_angle(dth_p - dth_q))
 
 
 def heading_error(track: Track, proj: Projection) -> np.ndarray:
-    """Driven yaw minus the path's yaw at the nearest point, wrapped (rad); NaN when standing."""
+    """Driven yaw minus the path's yaw at the matched point, wrapped (rad); NaN when standing."""
     e = wrap_angle(track.yaw - proj.yaw)
     return np.where(track.speed >= MOVING_MPS, e, np.nan)
 

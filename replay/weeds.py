@@ -103,17 +103,12 @@ def weed_outcomes(plan: dict, triggers: Table, status: Table, track_t: np.ndarra
     t_idx = valid_index(triggers)
     s_idx = valid_index(status)
 
-    triggered = np.zeros(n, dtype=bool)
     t_trigger = np.full(n, np.nan)
-    first = np.full(n, -1, dtype=np.int64)
-    if len(triggers):
-        ok = (t_idx >= 0) & (t_idx < n)
-        order = np.argsort(triggers.t, kind="stable")
-        order = order[ok[order]]
-        # first trigger per weed: reverse assignment leaves the earliest
-        first[t_idx[order[::-1]]] = order[::-1]
-        triggered = first >= 0
-        t_trigger[triggered] = triggers.t[first[triggered]]
+    first = np.full(n, -1, dtype=np.int64)  # row of each weed's first trigger
+    rows, weeds_hit = _first_per_weed(t_idx, triggers.t if len(triggers) else np.zeros(0), n)
+    first[weeds_hit] = rows
+    triggered = first >= 0
+    t_trigger[triggered] = triggers.t[first[triggered]]
 
     results = status["result"] if len(status) else np.zeros(0, dtype=object)
     s_ok = (s_idx >= 0) & (s_idx < n)
@@ -126,18 +121,16 @@ def weed_outcomes(plan: dict, triggers: Table, status: Table, track_t: np.ndarra
 
     extracted = any_result(("extracted",))
     acknowledged = any_result(("accepted", "extracted", "missed", "fault", "rejected"))
+    st = status.t if len(status) else np.zeros(0)
     t_extracted = np.full(n, np.nan)
-    m = s_ok & (results == "extracted")
-    if m.any():  # earliest extracted status per weed
-        ts = status.t[m]
-        order = np.argsort(ts)[::-1]
-        t_extracted[s_idx[m][order]] = ts[order]
-    # last final result per weed decides the reason of a miss
+    sel = np.flatnonzero(s_ok & (results == "extracted"))
+    rows, weeds_hit = _first_per_weed(s_idx[sel], st[sel], n)
+    t_extracted[weeds_hit] = st[sel][rows]
+    # the last final answer per weed decides the reason of a miss
     last_final = np.full(n, "", dtype=object)
-    m = s_ok & np.isin(results, FINAL_RESULTS)
-    if m.any():
-        order = np.argsort(status.t[m], kind="stable")
-        last_final[s_idx[m][order]] = results[m][order]
+    sel = np.flatnonzero(s_ok & np.isin(results, FINAL_RESULTS))
+    rows, weeds_hit = _first_per_weed(s_idx[sel], -st[sel], n)
+    last_final[weeds_hit] = results[sel][rows]
 
     extracted_not_planned = []
     if len(status):
@@ -183,6 +176,19 @@ def weed_outcomes(plan: dict, triggers: Table, status: Table, track_t: np.ndarra
     return WeedOutcomes(ids, xy, planned, triggered, acknowledged, extracted, in_reach,
                         t_trigger, t_extracted, closest, tuple(reason),
                         tuple(extracted_not_planned), warnings)
+
+
+def _first_per_weed(weed: np.ndarray, t: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """For each weed index in [0, n) that occurs, the row with the smallest ``t`` (ties: the
+    first row). Returns (rows, weed indices)."""
+    weed = np.asarray(weed, dtype=np.int64)
+    ok = np.flatnonzero((weed >= 0) & (weed < n))
+    if len(ok) == 0:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    order = ok[np.lexsort((ok, np.asarray(t)[ok], weed[ok]))]  # by weed, then time, then row
+    weeds_sorted = weed[order]
+    keep = np.concatenate(([True], weeds_sorted[1:] != weeds_sorted[:-1]))
+    return order[keep], weeds_sorted[keep]
 
 
 def _offsets(weed_xy: np.ndarray, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -3,18 +3,20 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from shapely.geometry import box
 
 from planner.behavioral import plan
-from planner.behavioral.planner import drop_tiny_steps
 from planner.datasets import thesis_problem
 from planner.params import PlanParams
 from planner.problem import make_problem
 from planner.registry import get_planner
-from planner.types import Path, Pose
+from planner.types import Pose
 from planner.validate import validate
 
 PARAMS = PlanParams()
@@ -37,6 +39,7 @@ PROBLEMS = {
     "uniform-120": lambda: uniform_problem(120, seed=3),
     "thesis-250-case2": lambda: thesis_problem(250, 2, PARAMS),
     "tight-field-150": lambda: uniform_problem(150, seed=11, margin=1.0),
+    "thesis-2000-case3": lambda: thesis_problem(2000, 3, PARAMS),
 }
 
 
@@ -71,8 +74,8 @@ def test_every_target_is_a_route_pose_or_covered_at_the_start(planned):
 def test_path_is_continuous_and_respects_the_turning_radius(planned):
     _, result = planned
     step = np.hypot(*np.diff(result.path.xy, axis=0).T)
-    assert step.max() <= 0.1  # sampling step 0.05 m, plus any dropped short step (< 0.025 m)
-    assert step.min() >= 0.025  # no near-duplicate samples (noise once written to a file)
+    assert step.max() <= 0.05 + 1e-9  # the sampling step
+    assert step.min() > 0.0  # no duplicated samples
     assert np.abs(result.path.curvature).max() <= 1.0 / PARAMS.robot.turning_radius_m + 1e-9
 
 
@@ -150,10 +153,32 @@ def test_target_at_the_start_costs_nothing():
     assert result.path.length == pytest.approx(19.5, abs=1e-6)  # straight ahead to b
 
 
-def test_drop_tiny_steps_keeps_route_poses_and_the_ends():
-    xy = np.array([[0.0, 0], [0.05, 0], [0.06, 0], [0.11, 0], [0.111, 0], [0.16, 0], [0.161, 0]])
-    path = Path(poses=np.column_stack([xy, np.zeros(len(xy))]), curvature=np.zeros(len(xy)))
-    out = drop_tiny_steps(path, np.array([3]), 0.025)
-    # 1 starts a short step and goes; 3 is a route pose, so 4 goes instead; 5 starts a short
-    # step to the last sample and goes, the last sample stays.
-    assert out.poses[:, 0].tolist() == [0.0, 0.06, 0.11, 0.161]
+@settings(max_examples=40, deadline=None)
+@given(
+    pts=st.lists(
+        st.tuples(st.floats(0.0, 40.0), st.floats(0.0, 40.0)).map(
+            lambda p: (round(p[0], 1), round(p[1], 1))  # coarse grid: duplicates, collinear rows
+        ),
+        min_size=1,
+        max_size=40,
+    ),
+    yaw=st.floats(-math.pi, math.pi),
+    tight=st.booleans(),
+    direction=st.sampled_from(["auto", "ccw", "cw"]),
+)
+def test_any_small_field_is_covered_by_a_valid_path(pts, yaw, tight, direction):
+    # Tight: weeds up to 2.5 m from the edge, the start facing into the field (as the CLI's
+    # default start); otherwise a roomy field and any start heading.
+    field = box(-2.5, -7, 42.5, 42.5) if tight else box(-10, -10, 50, 50)
+    start = Pose(20.0, -5.0, math.pi / 2 if tight else yaw)
+    params = replace(PARAMS, behavioral=replace(PARAMS.behavioral, behavior2_direction=direction))
+    problem = make_problem(
+        [str(i) for i in range(len(pts))], np.array(pts), None, field, start, params.robot
+    )
+    result = plan(problem, params)
+    report = validate(result.path, problem, params, result.unreachable)
+    assert report.ok, report.summary()
+    tr = result.trace
+    assert tr["joins_outside_field"] == 0
+    visited = sum(b["targets"] for b in tr["behaviors"]) + tr["targets_at_start"]
+    assert visited == len(result.targets)

@@ -156,7 +156,7 @@ def test_best_rollout_picks_the_orientation_covering_most_points():
 def test_annulus_outer_radii_grow_from_3R_by_2m_to_the_largest():
     assert S.turn_inner == pytest.approx(3.0)  # 1.5 R
     assert annulus_outer_radii(6.0, 2.0, 20.0) == (6, 8, 10, 12, 14, 16, 18, 20)
-    assert S.turn_outers == (6, 8, 10, 12, 14, 16, 18, 20)
+    assert S.turn_outers == (6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30)  # default largest: 30 m
     assert annulus_outer_radii(6.0, 2.0, 11.0) == (6, 8, 10, 11.0)
     assert annulus_outer_radii(6.0, 2.0, 5.0) == (5.0,)
 
@@ -166,14 +166,14 @@ def make_cov(points) -> Coverage:
 
 
 def test_turn_point_skips_the_inner_disc_and_takes_the_first_non_empty_annulus():
-    cov = make_cov([[2.0, 0.0], [9.0, 0.5], [11.5, 0.0], [25.0, 0.0]])
+    cov = make_cov([[2.0, 0.0], [9.0, 0.5], [11.5, 0.0], [35.0, 0.0]])
     pose = np.array([0.0, 0.0, 0.0])
     # 2 m is inside 1.5 R; the first annulus holding a point is [3, 10] -> only the 9 m one.
     assert select_turn_point(cov.xy, cov.alive, cov.tree, pose, S) == 1
     cov.alive[1] = False
     assert select_turn_point(cov.xy, cov.alive, cov.tree, pose, S) == 2
     cov.alive[2] = False
-    assert select_turn_point(cov.xy, cov.alive, cov.tree, pose, S) is None  # 25 m > 20 m
+    assert select_turn_point(cov.xy, cov.alive, cov.tree, pose, S) is None  # 35 m > 30 m
 
 
 def test_turn_point_prefers_small_heading_deviation_at_similar_distance():

@@ -128,11 +128,13 @@ def test_validate_missing_plan_is_exit_2(tmp_path: Path) -> None:
         os.chdir(cwd)
 
 
-def test_explicit_start_and_other_planner(tmp_path: Path) -> None:
+@pytest.mark.parametrize("planner", ["graph", "lawnmower", "optimized"])
+def test_explicit_start_and_other_planners_round_trip_through_validate(tmp_path: Path, planner: str) -> None:
     out = tmp_path / "g.json"
     assert mission(["plan", str(EXAMPLE / "survey.csv"), "--field", str(EXAMPLE / "field.geojson"),
-                    "--planner", "graph", "--start", "30,3,90", "-o", str(out), "-q"]) == 0
+                    "--planner", planner, "--start", "30,3,90", "-o", str(out), "-q"]) == 0
+    assert mission(["validate", "--plan", str(out)]) == 0
     plan = load_plan(out)
-    assert plan["planner"] == "graph"
+    assert plan["planner"] == planner
     assert plan["start"]["x"] == 30.0 and abs(plan["start"]["yaw"] - math.pi / 2) < 1e-12
     assert plan["path"]["poses"][0][:2] == [30.0, 3.0]

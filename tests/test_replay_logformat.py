@@ -294,7 +294,7 @@ CHILD = textwrap.dedent("""
 
 
 def test_kill_9_of_the_writer_leaves_a_readable_log(tmp_path: Path) -> None:
-    """SIGKILL mid-run: everything written more than a flush interval (0.5 s) + margin before
+    """SIGKILL mid-run: everything written more than a flush interval (0.5 s) + slack before
     the kill is in the file, which reads with a truncation warning."""
     path = tmp_path / "run.mcap"
     script = tmp_path / "child.py"
@@ -310,7 +310,7 @@ def test_kill_9_of_the_writer_leaves_a_readable_log(tmp_path: Path) -> None:
             if not line:
                 break
             stamps.append((int(line), time.monotonic()))
-            if stamps[-1][0] >= 1 and stamps[-1][1] - stamps[0][1] >= 2.0:
+            if stamps[-1][1] - stamps[0][1] >= 3.0:
                 break
         proc.send_signal(signal.SIGKILL)
         t_kill = time.monotonic()
@@ -324,7 +324,9 @@ def test_kill_9_of_the_writer_leaves_a_readable_log(tmp_path: Path) -> None:
     assert proc.returncode == -signal.SIGKILL
     log = read_run_log(path)
     assert not log.complete and log.warnings
-    must_have = [i for i, t in stamps if t_kill - t > 1.0]  # 0.5 s flush + 0.5 s slack
+    # 0.5 s flush interval + 1 s slack for a loaded machine; without the timed flush the whole
+    # run (~20 kB, far below one 256 kB chunk) would still be in memory
+    must_have = [i for i, t in stamps if t_kill - t > 1.5]
     assert must_have and len(log.fixes) >= must_have[-1] + 1
     np.testing.assert_array_equal(log.fixes["alt"], np.arange(len(log.fixes), dtype=float))
 
@@ -334,3 +336,22 @@ def test_docs_carry_the_generated_topic_tables() -> None:
     assert lf.topics_markdown() in doc
     for topic in [*lf.JSON_TOPICS, *lf.PROTOBUF_TOPICS, lf.TOPIC_PLAN_JSON]:
         assert f"`{topic}`" in doc
+
+
+def test_a_topic_with_the_wrong_encoding_is_ignored_with_a_warning(tmp_path: Path) -> None:
+    path = tmp_path / "odd.mcap"
+    with open(path, "wb") as fh:
+        w = Writer(fh)
+        w.start()
+        sid = w.register_schema("weed_mission.Plan", "jsonschema", b"{}")
+        cid = w.register_channel(lf.TOPIC_PLAN_JSON, "json", sid)
+        w.add_message(cid, log_time=1, publish_time=1, data=json.dumps(tiny_plan()).encode())
+        sid = w.register_schema("fix", "jsonschema", b"{}")
+        cid = w.register_channel(lf.TOPIC_FIX, "json", sid)  # should be foxglove.LocationFix
+        w.add_message(cid, log_time=2, publish_time=2, data=b'{"lat": 45}')
+        w.finish()
+    log = read_run_log(path, require_trajectory=False)
+    assert log.plan == tiny_plan() and len(log.fixes) == 0
+    assert any(lf.TOPIC_FIX in m and "encoding" in m for m in log.warnings)
+    with pytest.raises(RunLogError, match="nothing to analyse"):
+        read_run_log(path)

@@ -15,6 +15,7 @@ from replay.logformat import read_run_log
 from replay.synthetic import arc_chain, synthetic_plan, write_synthetic_run
 from replay.trajectory import (
     Track,
+    ate,
     plan_pose_at,
     planned_path,
     project,
@@ -122,21 +123,44 @@ def test_rts_smoother_handles_dropouts():
     assert np.sqrt(np.mean((xy - truth) ** 2)) < 0.015
 
 
-def test_rpe_of_a_slow_vehicle():
-    """Driving 10 % slow: over a driven distance d the plan moved d / 0.9."""
-    pp = planned_path(STRAIGHT, ROBOT)
-    t = np.arange(0, 40, 0.1)
+def test_a_slow_vehicle_has_ate_but_no_rpe_or_cross_track():
+    """Driving the path exactly but 10 % slow: only the time-aligned ATE sees it."""
+    pp = planned_path(MIXED, ROBOT)
+    t = np.arange(0, pp.duration / 0.9, 0.1)
     q = plan_pose_at(pp, 0.9 * t)
     track = Track(t=t, xy=q[:, :2], yaw=q[:, 2], speed=np.full(len(t), 0.72))
+    proj = project(track.xy, pp, track.yaw)
+    assert np.abs(proj.cross_track).max() < 1e-9
     for delta in (1.0, 10.0):
-        trans, rot = rpe(track, pp, 0.0, delta)
-        dist = np.concatenate(([0.0], np.cumsum(np.hypot(*np.diff(q[:, :2], axis=0).T))))
-        j = np.searchsorted(dist, dist + delta)
-        i = np.flatnonzero(j < len(dist))
-        d = dist[j[i]] - dist[i]
-        far = plan_pose_at(pp, t[j[i]])[:, 0] >= pp.poses[-1, 0] - 1e-9  # plan already ended
-        np.testing.assert_allclose(trans[~far], d[~far] * (1 / 0.9 - 1), atol=1e-9)
-        assert np.all(rot < 1e-9)
+        trans, rot = rpe(track, proj, delta)
+        assert len(trans) > 100 and trans.max() < 1e-6 and rot.max() < 1e-6
+    err = ate(t, track.xy, pp, 0.0)
+    assert err.max() > 1.0  # 10 % of the way behind, by the end
+
+
+def test_rpe_of_a_bent_track():
+    """A track that turns 0.1 rad more than a straight plan, at one point: RPE over 1 m sees the
+    kink in the pairs spanning it, and nothing elsewhere."""
+    pp = planned_path(STRAIGHT, ROBOT)
+    x = np.arange(0.0, 30.0, 0.05)
+    kink = x > 15.0
+    xy = np.column_stack([x, np.where(kink, (x - 15.0) * np.tan(0.1), 0.0)])
+    yaw = np.where(kink, 0.1, 0.0)
+    track = Track(t=x / 0.8, xy=xy, yaw=yaw, speed=np.full(len(x), 0.8))
+    trans, rot = rpe(track, project(xy, pp, yaw), 1.0)
+    spans = (x[: len(rot)] > 14.0) & (x[: len(rot)] <= 15.0)
+    assert rot[spans].max() == pytest.approx(0.1, abs=1e-9)
+    assert rot[~spans].max() < 1e-9 and trans[~spans][:200].max() < 1e-9
+
+
+def test_heading_is_matched_to_the_branch_being_driven_at_a_crossing(tmp_path):
+    """The path crosses itself at right angles; at the crossing the nearest point is
+    ambiguous, but the heading error stays that of the branch being driven."""
+    loop = arc_chain([("S", 10.0), ("L", 1.5 * math.pi * 2.0), ("S", 10.0)])  # crosses at (8, 0)
+    log = _run(tmp_path, loop, yaw_offset_rad=math.radians(1.0))
+    s = analyze(log, smooth=False).summary
+    assert s["heading_max_deg"] == pytest.approx(1.0, abs=0.05)
+    assert s["rpe_1m_rot_rmse_deg"] < 0.05
 
 
 def test_rpe_is_zero_for_a_parallel_offset_on_a_straight(tmp_path):

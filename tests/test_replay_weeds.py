@@ -110,3 +110,23 @@ def test_no_triggers_at_all():
     xy = np.column_stack([np.linspace(-1, 1, 20), np.full(20, 2.0)])
     out = weed_outcomes(plan, trig, status, np.arange(20.0), xy, RobotParams())
     assert out.reason == ("never_reached",) and out.removal_rate == 0.0
+
+
+def test_the_last_final_answer_decides_and_a_later_extraction_wins():
+    plan = {"weeds": [{"id": i, "x": 2.0 * k, "y": 0.0, "radius": 0.2}
+                      for k, i in enumerate("abc")], "unreachable": []}
+    trig = _table(TOPIC_TRIGGER, weed_index=[0, 1, 2, 0], weed_id=["a", "b", "c", "a"],
+                  can_seq=[0, 1, 2, 3], attempt=[1, 1, 1, 1], lateral_mm=[0.0] * 4,
+                  along_mm=[0.0] * 4, x=[0.0, 2.0, 4.0, 0.0], y=[0.0] * 4, yaw=[0.0] * 4,
+                  t=[1.0, 2.0, 3.0, 9.0])
+    # rows out of time order on purpose: b's fault (t=5) comes after its rejection (t=4)
+    status = _table(TOPIC_TOOL_STATUS, weed_index=[1, 0, 1, 0, 2], weed_id=list("babac"),
+                    can_seq=[1, 0, 1, 3, 2], state=["fault", "ready", "busy", "ready", "ready"],
+                    result=["fault", "missed", "rejected", "extracted", "missed"],
+                    fault=["actuator_stall", "none", "none", "none", "none"],
+                    t=[5.0, 1.5, 4.0, 9.5, 3.5])
+    xy = np.column_stack([np.linspace(-1, 5, 60), np.zeros(60)])
+    out = weed_outcomes(plan, trig, status, np.arange(60.0), xy, RobotParams())
+    assert out.reason == ("", "tool_fault", "tool_missed")
+    assert out.t_trigger.tolist() == [1.0, 2.0, 3.0]  # the first trigger of each weed
+    assert out.t_extracted[0] == 9.5

@@ -49,7 +49,7 @@ def add_parser(subparsers) -> None:
     g.add_argument("--max-resends", type=int, default=2, help="re-sends per trigger (2)")
     g.add_argument("--latency", type=float, default=0.0, metavar="S",
                    help="extra delay to compensate, e.g. the GNSS fix latency, s (0)")
-    g.add_argument("--margin", type=float, default=0.02, metavar="M",
+    g.add_argument("--margin", type=float, default=0.03, metavar="M",
                    help="clearance kept from the tool footprint's front and back edge, m")
     g.add_argument("--max-time", type=float, metavar="S",
                    help="give up (HOLD) after this long on the vehicle clock "

@@ -57,7 +57,7 @@ _TRANSFER_TYPES = frozenset({
 @dataclass(frozen=True)
 class LoopConfig:
     extraction_time_s: float = 0.2  # the tool's actuation time (busy per weed)
-    margin_m: float = 0.02  # kept clear of the footprint's along-track edges
+    margin_m: float = 0.03  # kept clear of the footprint's along-track edges
     stale_after_s: float = 0.5  # no GNSS fix for this long: triggering pauses
     ack_timeout_s: float = 0.05  # first guess; adapted to the measured CAN round trip
     max_resends: int = 2
@@ -597,11 +597,14 @@ class CompanionLoop:
             self.tool.poll()
 
     def _latency(self) -> float:
-        """Vehicle seconds from deciding a trigger to the tool acting on it."""
-        rate = self.clock.rate
-        mav = 0.5 * (self._mav_rtt_wall or 0.0) * rate
+        """Vehicle seconds from deciding a trigger to the tool acting on it.
+
+        The clock follows the least-delayed telemetry, so it already runs with the vehicle;
+        what remains is the trigger's way to the tool: half the measured ack round trip.
+        A slow telemetry link (a radio) adds its delay through ``extra_latency_s``.
+        """
         can_one_way = 0.5 * self._can_rtt if self._can_rtt is not None else 0.0
-        return mav + can_one_way + self.cfg.extra_latency_s
+        return can_one_way + self.cfg.extra_latency_s
 
     def _maybe_trigger(self, now: float) -> None:
         tool = self.tool
@@ -629,11 +632,18 @@ class CompanionLoop:
         if now - self._decided_t < 0.004:
             return  # decisions 4 ms apart in vehicle time are as good as continuous (< 4 mm)
         self._decided_t = now
-        # re-sends within the window: the first send leads by half the re-send span
+        # Re-send soon after a missing ack (a spurious re-send costs nothing: the tool
+        # answers a duplicate by repeating itself), and fire a little before the centred
+        # moment so a re-send still lands in the window; the first send matters most, so
+        # the lead is at most an eighth of the window.
         if self._can_rtt is not None:
-            tool.ack_timeout_s = min(max(2.0 * self._can_rtt + 0.01, 0.02), 0.3)
+            tool.ack_timeout_s = min(max(1.5 * self._can_rtt + 0.005, 0.015), 0.3)
         speed = max(self.estimator.speed, 0.0)
-        lead_m = 0.5 * speed * tool.ack_timeout_s * tool.max_resends
+        lead_s = 0.0
+        if speed > 1e-3:
+            window_s = max(self.tool_length - speed * self.cfg.extraction_time_s, 0.0) / speed
+            lead_s = min(0.5 * tool.ack_timeout_s * tool.max_resends, window_s / 8.0)
+        lead_m = speed * lead_s
         fire = self.scheduler.choose(
             self.estimator.predict_pose, now + self._latency(), lead_m=lead_m,
             step_s=self._step_s, gap_s=self._can_rtt or 0.0)

@@ -11,9 +11,10 @@ start, middle and end of an extraction that would begin after the link latency:
 - a weed is *feasible* when its estimated offsets at all three instants lie inside the
   footprint shrunk by ``margin_m`` along track (the lateral edge is the footprint's: the
   plan already brought the path within r_i of the weed);
-- a feasible weed is fired when the middle of its extraction is within ``lead_m`` of the
-  weed (the lead leaves room for a re-send within the window), or at once when waiting one
-  more step would lose it, or when another weed is queued behind it (earliest exit first);
+- the feasible weed whose window closes first is fired at the earliest of: the middle of
+  its extraction within ``lead_m`` of the weed (the lead leaves room for a re-send within the
+  window); the last step before its window closes; when the next weed needs the tool soon
+  (weeds close together), the moment that leaves both equally far from their window edges;
 - each weed is fired at most once (one trigger per weed).
 
 Everything is geometry on numbers: no clock, no link. Weeds are found with a k-d tree.
@@ -36,7 +37,7 @@ class ToolReach:
     width_m: float  # across track
     length_m: float  # along track
     extraction_time_s: float = 0.2
-    margin_m: float = 0.02  # kept clear of the along-track edges (estimate error)
+    margin_m: float = 0.03  # kept clear of the along-track edges (estimate error)
 
     def __post_init__(self) -> None:
         if not (self.width_m > 0 and self.length_m > 0):
@@ -131,18 +132,21 @@ class TriggerScheduler:
         k = np.flatnonzero(inside)
         j = int(k[np.argmin(a1[k])])  # earliest exit first: its window closes soonest
         if speed < 1e-3:
-            reason = "stopped"
-        elif am[j] <= lead_m:
-            reason = "centred"
-        elif a1[j] - speed * step_s < -hl:
-            reason = "last chance"
-        else:
-            # Would waiting for j's centred moment close another weed's window?
-            wait_j = (am[j] - lead_m) / speed
-            others = np.abs(l0) <= hw
-            others[j] = False
-            latest_start = (a1[others] + hl) / speed  # after t_start
-            if not np.any(latest_start < wait_j + T + gap_s):
-                return None
-            reason = "queued"
+            return Fire(int(idx[j]), float(a0[j]), float(l0[j]), "stopped")
+        # Fire j at the first of: its centred moment; the last step before its window
+        # closes; the latest start that still leaves the next weed room for its own.
+        wait = {"centred": max(am[j] - lead_m, 0.0) / speed,
+                "last chance": (a1[j] + hl) / speed - step_s}
+        others = np.abs(l0) <= hw
+        others[j] = False
+        need = (a1[others] + hl) / speed - T - gap_s  # j's latest start for each other weed
+        need = need[need >= 0.0]  # a weed that cannot fit after j anyway does not hold j up
+        if len(need):
+            # split the slack: j has been startable for `since`, the next weed still has
+            # `need` to spare; firing when the two meet leaves both equally far from an edge
+            since = max(hl - a0[j], 0.0) / speed
+            wait["queued"] = 0.5 * (float(need.min()) - since)
+        reason = min(wait, key=wait.get)
+        if wait[reason] > 0.5 * step_s:
+            return None
         return Fire(int(idx[j]), float(a0[j]), float(l0[j]), reason)

@@ -25,34 +25,36 @@ _STEP = 0.05  # sampling step of the inside test, metres (as the drivable path)
 
 
 def _inside_joins(
-    q0: np.ndarray, q1: np.ndarray, radius: float, field: Polygon, step: float
+    q0: np.ndarray, q1: np.ndarray, radius: np.ndarray, field: Polygon, step: float
 ) -> tuple[np.ndarray, np.ndarray]:
-    """(inside (n,) bool, length (n,)) of the shortest joins q0[i] -> q1[i]."""
-    sol = dubins.shortest(q0, q1, radius)
-    inside = np.ones(len(q0), dtype=bool)
-    if len(q0) == 0:
-        return inside, sol.length
+    """(inside (n,) bool, length (n,)) of the shortest joins q0[i] -> q1[i] of radius[i]."""
+    n = len(q0)
+    inside = np.ones(n, dtype=bool)
+    length = np.zeros(n)
+    if n == 0:
+        return inside, length
     d0 = shapely.distance(field.boundary, shapely.points(q0[:, :2]))
     d1 = shapely.distance(field.boundary, shapely.points(q1[:, :2]))
     ends_in = shapely.contains_xy(field, q0[:, 0], q0[:, 1]) & shapely.contains_xy(
         field, q1[:, 0], q1[:, 1]
     )
-    suspect = np.flatnonzero(~ends_in | (d0 + d1 <= sol.length))
-    if suspect.size:
+    for r in np.unique(radius):
+        rows = np.flatnonzero(radius == r)
+        sol = dubins.shortest(q0[rows], q1[rows], float(r))
+        length[rows] = sol.length
+        sus = np.flatnonzero(~ends_in[rows] | (d0[rows] + d1[rows] <= sol.length))
+        if sus.size == 0:
+            continue
         xy, _, first = dubins.sample_many(
-            q0[suspect],
-            sol.word[suspect],
-            sol.segments[suspect],
-            radius,
-            step,
-            include_end=False,
+            q0[rows[sus]], sol.word[sus], sol.segments[sus], float(r), step, include_end=False
         )
         out = ~shapely.contains_xy(field, xy[:, 0], xy[:, 1])
-        counts = np.diff(first)
-        n_out = np.add.reduceat(out.astype(np.int64), first[:-1]) if len(out) else 0
-        n_out = np.where(counts > 0, n_out, 0)
-        inside[suspect] = (n_out == 0) & ends_in[suspect]
-    return inside, sol.length
+        n_out = np.zeros(len(sus), dtype=np.int64)
+        nonempty = np.diff(first) > 0
+        if out.size:
+            n_out[nonempty] = np.add.reduceat(out.astype(np.int64), first[:-1][nonempty])
+        inside[rows[sus]] = (n_out == 0) & ends_in[rows[sus]]
+    return inside, length
 
 
 def _candidates(poses: np.ndarray, k: int) -> np.ndarray:
@@ -64,7 +66,7 @@ def _candidates(poses: np.ndarray, k: int) -> np.ndarray:
     return np.concatenate([extra, grid])
 
 
-def _try(poses: np.ndarray, ks: tuple[int, ...], radius: float, field: Polygon) -> bool:
+def _try(poses: np.ndarray, ks: tuple[int, ...], radius: np.ndarray, field: Polygon) -> bool:
     """Set the yaws at ``ks`` to the cheapest combination keeping their joins inside."""
     n = len(poses)
     cands = [_candidates(poses, k) for k in ks]
@@ -79,7 +81,8 @@ def _try(poses: np.ndarray, ks: tuple[int, ...], radius: float, field: Polygon) 
                 q0[:, jj, 2] = combos[:, col]
             if j + 1 == k:
                 q1[:, jj, 2] = combos[:, col]
-    inside, length = _inside_joins(q0.reshape(-1, 3), q1.reshape(-1, 3), radius, field, _STEP)
+    r = np.repeat(radius[None, joins], c, axis=0).reshape(-1)
+    inside, length = _inside_joins(q0.reshape(-1, 3), q1.reshape(-1, 3), r, field, _STEP)
     ok = inside.reshape(c, -1).all(axis=1)
     if not ok.any():
         return False
@@ -90,26 +93,30 @@ def _try(poses: np.ndarray, ks: tuple[int, ...], radius: float, field: Polygon) 
     return True
 
 
-def keep_inside(poses: np.ndarray, radius: float, field: Polygon) -> tuple[np.ndarray, int]:
+def keep_inside(
+    poses: np.ndarray, radius: float | np.ndarray, field: Polygon
+) -> tuple[np.ndarray, int]:
     """Poses with headings changed so that every join stays inside ``field``, and the number
-    of joins still leaving it. The first pose (where the piece starts) is never changed."""
+    of joins still leaving it. ``radius`` is the turning radius of every join (scalar or one
+    per join). The first pose (where the robot starts) is never changed."""
     poses = np.array(poses, dtype=float, copy=True)
     n = len(poses)
     if n < 2:
         return poses, 0
+    radius = np.broadcast_to(np.asarray(radius, dtype=float), (n - 1,)).copy()
     shapely.prepare(field)
-    bad = np.zeros(0, dtype=np.intp)
     for _ in range(MAX_PASSES):
         inside, _ = _inside_joins(poses[:-1], poses[1:], radius, field, _STEP)
         bad = np.flatnonzero(~inside)
         if bad.size == 0:
             return poses, 0
         for j in bad:
-            now, _ = _inside_joins(poses[j : j + 1], poses[j + 1 : j + 2], radius, field, _STEP)
+            now, _ = _inside_joins(
+                poses[j : j + 1], poses[j + 1 : j + 2], radius[j : j + 1], field, _STEP
+            )
             if now[0]:
                 continue  # fixed by a neighbour's change
-            options = [(j + 1,), (j,), (j, j + 1)]
-            for ks in options:
+            for ks in ((j + 1,), (j,), (j, j + 1)):
                 if 0 not in ks and _try(poses, ks, radius, field):
                     break
     inside, _ = _inside_joins(poses[:-1], poses[1:], radius, field, _STEP)

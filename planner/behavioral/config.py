@@ -11,10 +11,6 @@ from dataclasses import dataclass
 
 from planner.params import PlanParams
 
-# Readings of the thesis that are not (yet) fields of BehavioralParams; see docs/planners.md.
-DISTANCE_WEIGHT = 0.8  # weight of closeness vs ray balance in the candidate score (§2.4)
-TURN_DISTANCE_WEIGHT = 0.5  # weight of distance vs heading deviation in the turn score (§2.4)
-
 
 @dataclass(frozen=True)
 class Settings:
@@ -50,6 +46,10 @@ class Settings:
             raise ValueError("cone_half_angle_deg must be in (0, 90)")
         if b.behavior2_direction not in ("auto", "ccw", "cw"):
             raise ValueError("behavior2_direction must be 'auto', 'ccw' or 'cw'")
+        w_dist = float(b.candidate_distance_weight)
+        w_turn = float(b.turn_distance_weight)
+        if not (0.0 <= w_dist <= 1.0 and 0.0 <= w_turn <= 1.0):
+            raise ValueError("score weights must be in [0, 1]")
         half = math.radians(b.cone_half_angle_deg)
         step = 2.0 * math.radians(b.orientation_span_deg) / max(b.n_orientations - 1, 1)
         return cls(
@@ -61,7 +61,7 @@ class Settings:
             n_orientations=b.n_orientations,
             orientation_step=step,
             n_candidates=b.n_candidates,
-            distance_weight=DISTANCE_WEIGHT,
+            distance_weight=w_dist,
             end_min=b.intermediate_end_min_m,
             spacing=b.intermediate_min_spacing_m,
             max_offset=b.intermediate_max_offset_m,
@@ -69,7 +69,7 @@ class Settings:
             turn_outers=annulus_outer_radii(
                 b.turn_outer_factor * r, b.turn_growth_m, b.turn_outer_max_m
             ),
-            turn_distance_weight=TURN_DISTANCE_WEIGHT,
+            turn_distance_weight=w_turn,
             shift_threshold_pct=b.shift_threshold_pct,
             shift_pct_inner=b.shift_pct_inner,
             shift_pct_outer=b.shift_pct_outer,

@@ -7,7 +7,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planner import dubins
 from planner.behavioral.algorithm import behavioral_order
 from planner.behavioral.boundary import keep_inside
 from planner.behavioral.config import Settings
@@ -15,12 +14,9 @@ from planner.dotsp import dubins_open_tour
 from planner.params import PlanParams
 from planner.path import concat, path_length, path_through
 from planner.preprocess import make_targets
-from planner.types import Path, PlanResult, Problem, Route
+from planner.types import PlanResult, Problem, Route
 
 DOTSP = "dotsp"
-# Steps shorter than this are split-off remnants of Dubins segments (down to 1e-8 m of
-# round-off arc); at the plan file's 1e-6 m their chord heading and curvature are noise.
-MIN_SAMPLE_STEP_M = 0.025
 SAMPLE_STEP_M = 0.05  # path sampling step (as planner.path.path_through's default)
 
 
@@ -47,23 +43,22 @@ def plan(problem: Problem, params: PlanParams) -> PlanResult:
 
     stages = [(st.name, st.pose_array, s.turning_radius, st.steps) for st in order.stages]
     tail = targets.xy[order.remaining]
-    last = start
-    pieces: list[_Piece] = []
-    outside = 0
-    for name, poses, radius, steps in [*stages, (DOTSP, None, s.dotsp_radius, 0)]:
-        if poses is None:  # the DOTSP tail starts where the behaviors ended, as fixed so far
-            poses = dubins_open_tour(last, tail, radius)[1:] if len(tail) else np.zeros((0, 3))
-        fixed, n_out = keep_inside(np.vstack([last, poses]), radius, problem.field)
-        outside += n_out
-        pieces.append(_Piece(name, fixed, radius, steps))
-        last = fixed[-1]
+    tour = dubins_open_tour(order.end_pose, tail, s.dotsp_radius)[1:] if len(tail) else None
+    stages.append((DOTSP, np.zeros((0, 3)) if tour is None else tour, s.dotsp_radius, 0))
 
-    sampled = [sampled_piece(p.poses, p.radius) for p in pieces]
-    paths = [pp for pp, _ in sampled]
-    offsets = np.cumsum([0] + [len(pp.poses) - 1 for pp in paths[:-1]])
-    at_pose = np.concatenate([at + off for (_, at), off in zip(sampled, offsets, strict=True)])
-    path = drop_tiny_steps(concat(paths), at_pose, MIN_SAMPLE_STEP_M)
-    route = np.vstack([start] + [p.poses[1:] for p in pieces])
+    # Fix headings over the whole route at once: a stage's first join may need a new heading
+    # at the previous stage's last pose.
+    route = np.vstack([start] + [poses for _, poses, _, _ in stages])
+    join_radius = np.concatenate([np.full(len(poses), r) for _, poses, r, _ in stages])
+    route, outside = keep_inside(route, join_radius, problem.field)
+    pieces: list[_Piece] = []
+    first = 0
+    for name, poses, radius, steps in stages:
+        pieces.append(_Piece(name, route[first : first + len(poses) + 1], radius, steps))
+        first += len(poses)
+
+    paths = [path_through(p.poses, p.radius, SAMPLE_STEP_M) for p in pieces]
+    path = concat(paths)
     trace = {
         "shift_percentage": order.shift.percentage,
         "shift_ring": order.shift.ring_index,
@@ -91,37 +86,3 @@ def plan(problem: Problem, params: PlanParams) -> PlanResult:
         compute_time_s=time.perf_counter() - t0,
         trace=trace,
     )
-
-
-def sampled_piece(poses: np.ndarray, radius: float) -> tuple[Path, np.ndarray]:
-    """``path_through(poses, radius)`` plus the sample index of every pose on it."""
-    if len(poses) == 1:
-        return path_through(poses, radius), np.zeros(1, dtype=np.intp)
-    sol = dubins.shortest(poses[:-1], poses[1:], radius)
-    xy, curv, first = dubins.sample_many(poses[:-1], sol.word, sol.segments, radius, SAMPLE_STEP_M)
-    at = np.append(first[:-1], len(xy) - 1).astype(np.intp)
-    return Path(poses=xy, curvature=curv), at
-
-
-def drop_tiny_steps(path: Path, keep: np.ndarray, min_step: float) -> Path:
-    """Remove samples that start a step shorter than ``min_step``, never those in ``keep``
-    (route poses: a target with no slack must stay exactly on the path).
-
-    At a kept sample the sample after it goes instead. Every remaining sample is on the
-    original path, and the dropped piece is negligible, so the previous piece's curvature
-    still describes the merged one. The first and last samples always stay.
-    """
-    n = len(path.poses)
-    if n < 3:
-        return path
-    short = np.flatnonzero(np.hypot(*np.diff(path.poses[:, :2], axis=0).T) < min_step)
-    if short.size == 0:
-        return path
-    protected = np.zeros(n, dtype=bool)
-    protected[keep] = True
-    protected[[0, -1]] = True
-    drop = np.zeros(n, dtype=bool)
-    drop[short[~protected[short]]] = True
-    after = short[protected[short]] + 1
-    drop[after[~protected[after]]] = True
-    return Path(poses=path.poses[~drop], curvature=path.curvature[~drop])

@@ -21,9 +21,9 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from planner.dubins import wrap_angle
-from planner.geometry import distance_to_polyline
 from planner.obstacles.cspace import ObstacleSpace, weed_targets
 from planner.obstacles.detour import JoinPlanner
+from planner.obstacles.visibility import polyline_poses
 from planner.params import PlanParams
 from planner.path import path_through
 from planner.types import Path, Problem, Route
@@ -120,11 +120,9 @@ def clear_route(
     # Re-cover weeds the replanned pieces no longer pass.
     weeds = problem.weeds
     reach = np.flatnonzero(problem.reachable_mask & (weeds.radius > 0))
-    before = distance_to_polyline(weeds.xy[reach], samples[:, :2]) <= weeds.radius[reach] + _COVER_EPS_M
     for _ in range(MAX_COVER_ROUNDS):
         new = _assemble(poses, pieces)
-        d = distance_to_polyline(weeds.xy[reach], new.poses[:, :2])
-        lost = reach[(d > weeds.radius[reach]) & before]
+        lost = _uncovered(weeds.xy[reach], weeds.radius[reach], new.poses[:, :2], reach)
         if len(lost) == 0:
             break
         trace["recovered_weeds"].extend(int(w) for w in lost)
@@ -164,6 +162,7 @@ def _resolve(
     backtracks = [0] * len(pieces)
     fixed = [False] * len(pieces)  # fixed[i]: pose i+1 must not be skipped
     skips = [0] * len(pieces)
+    split = [False] * len(pieces)
     if fixed_last:
         fixed[-1] = True
     i = 0
@@ -203,6 +202,23 @@ def _resolve(
                     pieces[i + 1].samples = None
             i += 1
             continue
+        if not split[i]:
+            # Long or tangled: cut the piece at the vertices of its visibility polyline (new,
+            # skippable route poses) and resolve the shorter pieces one by one.
+            split[i] = True
+            poly = planner.polyline(a, b)
+            if poly is not None and len(poly) > 2:
+                mids = polyline_poses(poly, a[2], b[2])[1:-1]
+                m = len(mids)
+                poses = np.insert(poses, i + 1, mids, axis=0)
+                pieces[i : i + 1] = [_Piece(None, None, np.zeros((0, 3))) for _ in range(m + 1)]
+                joint[i : i + 1] = [False] * (m + 1)
+                backtracks[i : i + 1] = [0] * (m + 1)
+                fixed[i : i + 1] = [False] * (m + 1)
+                skips[i : i + 1] = [0] * (m + 1)
+                split[i : i + 1] = [True] * (m + 1)
+                trace["split_pieces"] = trace.get("split_pieces", 0) + 1
+                continue
         if i > 0 and backtracks[i] < MAX_BACKTRACKS:
             backtracks[i] += 1
             pieces[i - 1].samples = None
@@ -215,6 +231,7 @@ def _resolve(
             trace["skipped_poses"] = trace.get("skipped_poses", 0) + 1
             poses = np.delete(poses, i + 1, axis=0)
             del pieces[i + 1], joint[i + 1], backtracks[i + 1], fixed[i + 1], skips[i + 1]
+            del split[i + 1]
             pieces[i] = _Piece(None, None, np.zeros((0, 3)))
             continue
         trace["failed"] += 1
@@ -302,31 +319,81 @@ def _current_index(poses, pieces, path, i, owner) -> int | None:
     return j if d[j] < 1e-6 and pieces[j].samples is not None else None
 
 
+def _uncovered(xy: np.ndarray, r: np.ndarray, path_xy: np.ndarray, index: np.ndarray) -> np.ndarray:
+    """Indices (from ``index``) of the weeds farther than their r from the path polyline.
+
+    Exact, but only the path pieces near a weed are measured: a piece with both ends farther
+    than r + its length from the weed cannot come within r of it.
+    """
+    if len(index) == 0:
+        return index
+    h = np.hypot(*np.diff(path_xy, axis=0).T)
+    reach = float(r.max()) + (float(h.max()) if len(h) else 0.0)
+    tree = cKDTree(path_xy)
+    near = tree.query_ball_point(xy, reach)
+    miss = np.zeros(len(index), dtype=bool)
+    counts = np.array([len(c) for c in near])
+    miss[counts == 0] = True
+    has = np.flatnonzero(counts > 0)
+    if len(has):
+        owner = np.repeat(has, counts[has])
+        samp = np.concatenate([np.asarray(near[k], dtype=np.intp) for k in has])
+        # the pieces on both sides of each near sample
+        lo = np.clip(samp - 1, 0, len(path_xy) - 2)
+        hi = np.clip(samp, 0, len(path_xy) - 2)
+        seg = np.concatenate([lo, hi])
+        own = np.concatenate([owner, owner])
+        if len(path_xy) >= 2:
+            d = distance_to_segments_pairs(xy[own], path_xy[seg], path_xy[seg + 1])
+        else:
+            d = np.hypot(*(xy[own] - path_xy[0]).T)
+        best = np.full(len(index), np.inf)
+        np.minimum.at(best, own, d)
+        miss[has] = best[has] > r[has] + _COVER_EPS_M
+    return index[miss]
+
+
+def distance_to_segments_pairs(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance of each point p[k] to its own segment a[k]-b[k]."""
+    ab = b - a
+    den = np.einsum("ij,ij->i", ab, ab)
+    t = np.einsum("ij,ij->i", p - a, ab) / np.where(den > 0, den, 1.0)
+    t = np.clip(np.where(den > 0, t, 0.0), 0.0, 1.0)
+    q = a + t[:, None] * ab
+    return np.hypot(*(p - q).T)
+
+
 def _locate(poses: np.ndarray, samples: np.ndarray) -> np.ndarray:
     """Index of the path sample at each route pose, non-decreasing along the route.
 
-    A planner may thin its samples, so the nearest sample within ``_LOCATE_TOL`` (at or after
-    the previous match) stands for the pose; callers anchor pieces on that sample.
+    A planner may thin its samples, so the first pass of the path within ``_LOCATE_TOL`` of a
+    pose (at or after the previous match) stands for it, at its nearest sample; callers anchor
+    pieces on that sample. Scans forward in growing windows, so the cost is linear.
     """
-    tree = cKDTree(samples[:, :2])
-    near = tree.query_ball_point(poses[:, :2], r=_LOCATE_TOL)
     out = np.empty(len(poses), dtype=np.intp)
     prev = 0
-    for i, cands in enumerate(near):
-        cands = sorted(c for c in cands if c >= prev)
-        if not cands:
-            raise ValueError(
-                f"route pose {i} at ({poses[i, 0]:.3f}, {poses[i, 1]:.3f}) is not on the path"
-            )
-        # the first pass of the path near the pose (it may come back later)
-        run = [cands[0]]
-        for c in cands[1:]:
-            if c - run[-1] > 3:
+    m = len(samples)
+    for i, q in enumerate(poses):
+        window = 256
+        found = -1
+        while True:
+            seg = samples[prev : prev + window, :2]
+            d = np.hypot(seg[:, 0] - q[0], seg[:, 1] - q[1])
+            hit = np.flatnonzero(d <= _LOCATE_TOL)
+            if len(hit):
+                run_end = hit[0]
+                while run_end + 1 < len(d) and d[run_end + 1] <= _LOCATE_TOL:
+                    run_end += 1
+                if run_end + 1 < len(d) or prev + window >= m:
+                    k = hit[0] + int(np.argmin(d[hit[0] : run_end + 1]))
+                    found = prev + k
+                    break
+            if prev + window >= m:
                 break
-            run.append(c)
-        cands = run
-        d = np.hypot(*(samples[cands, :2] - poses[i, :2]).T)
-        dyaw = np.abs(wrap_angle(samples[cands, 2] - poses[i, 2]))
-        good = [c for c, dd, dy in zip(cands, d, dyaw, strict=True) if dy <= 0.05 and dd <= d.min() + 1e-9]
-        out[i] = prev = (good or [cands[int(np.argmin(d))]])[0]
+            window *= 4
+        if found < 0:
+            raise ValueError(
+                f"route pose {i} at ({q[0]:.3f}, {q[1]:.3f}) is not on the path"
+            )
+        out[i] = prev = found
     return out

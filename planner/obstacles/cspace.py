@@ -29,6 +29,9 @@ from planner.params import PlanParams
 from planner.types import Problem, Targets, Unreachable
 
 EPS_M = 1e-4  # extra growth of the keep-out (and shrink of the field) over the validator's rule
+# A polygonal buffer is inscribed in the true rounded one; a fine one (chord sag
+# margin * (1 - cos(pi / 256)) ~ 1e-4 m at 1.4 m) lies within EPS_M of the exact Minkowski sum.
+_FINE_QUAD_SEGS = 64
 _PUSH_M = 1e-3  # how far a projected target is pushed into the drivable region, at most
 _COVER_EPS_M = 1e-6  # the validator's slack on r_i
 
@@ -57,10 +60,12 @@ class ObstacleSpace:
 
     @cached_property
     def keepout(self) -> BaseGeometry:
-        """The stricter keep-out used for planning (grown by margin + EPS_M)."""
+        """The stricter keep-out used for planning: the validator's polygon grown by EPS_M, united
+        with a fine buffer that holds the exact margin-grown obstacles to within ~EPS_M."""
         if self.raw is None:
             return shapely.Polygon()
-        return _prepared(self.raw.buffer(self.margin + EPS_M))
+        fine = self.raw.buffer(self.margin + EPS_M, quad_segs=_FINE_QUAD_SEGS)
+        return _prepared(shapely.union(self.grown.buffer(EPS_M), fine))
 
     @cached_property
     def keepout_boundary(self) -> BaseGeometry | None:
@@ -161,34 +166,41 @@ def mark_unreachable(problem: Problem, params: PlanParams) -> Problem:
     """The problem with every weed no admissible tool position can cover listed unreachable.
 
     A weed is unreachable iff its r_i-disk misses the drivable region (field minus obstacles
-    grown by the safe margin). The reason is "inside_obstacle" when the disk reaches a grown
-    obstacle, else "outside_field" -- the two codes :mod:`planner.validate` checks. Weeds
-    already listed (e.g. "uncertainty") keep their entry. Every other weed must be covered.
+    grown by the safe margin, as :mod:`planner.validate` grows them). The reason is
+    "inside_obstacle" when the disk reaches a grown obstacle, else "outside_field" -- the two
+    codes the validator checks. Weeds already listed (e.g. "uncertainty") keep their entry.
+    Every other weed must be covered.
     """
-    space = ObstacleSpace.of(problem, params)
+    raw = problem.obstacles
+    grown = None if raw is None or raw.is_empty else raw.buffer(params.obstacles.safe_margin_m)
+    return mark_unreachable_in_grown(problem, grown)
+
+
+def mark_unreachable_in_grown(problem: Problem, grown: BaseGeometry | None) -> Problem:
+    """:func:`mark_unreachable` with the grown obstacles given (``None``: no obstacles)."""
     weeds = problem.weeds
     cand = np.flatnonzero(problem.reachable_mask)
     if len(cand) == 0:
         return problem
-    r = weeds.radius[cand]
-    d_free = space.distance_to_free(weeds.xy[cand])
-    lost = d_free > r + _COVER_EPS_M
+    if grown is not None and grown.is_empty:
+        grown = None
+    free = problem.field if grown is None else problem.field.difference(grown)
+    shapely.prepare(free)
+    pts = shapely.points(weeds.xy[cand])
+    d_free = np.full(len(cand), np.inf) if free.is_empty else shapely.distance(free, pts)
+    lost = d_free > weeds.radius[cand] + _COVER_EPS_M
     if not lost.any():
         return problem
     idx = cand[lost]
-    pts = shapely.points(weeds.xy[idx])
-    if space.raw is not None:
-        d_obs = shapely.distance(space.grown, pts)
-    else:
-        d_obs = np.full(len(idx), np.inf)
+    d_obs = shapely.distance(grown, pts[lost]) if grown is not None else np.full(len(idx), np.inf)
     added = []
     for i, dob, dfr in zip(idx.tolist(), d_obs.tolist(), d_free[lost].tolist(), strict=True):
         ri = float(weeds.radius[i])
         if dob < ri:
             reason = "inside_obstacle"
             detail = (
-                f"coverage disk (r = {ri:.3f} m) inside the obstacles grown by the "
-                f"{space.margin:g} m safe margin ({dfr:.3f} m from the drivable region)"
+                f"coverage disk (r = {ri:.3f} m) inside the obstacles grown by the safe margin "
+                f"({dfr:.3f} m from the drivable region)"
             )
         else:
             reason = "outside_field"

@@ -31,7 +31,9 @@ from planner.path import path_through
 
 SAMPLE_STEP_M = 0.05
 N_HEADINGS = 16  # alternative headings for a free-heading end pose
-LATTICE_EXPANSIONS = 3000
+LATTICE_EXPANSIONS = 1500
+LATTICE_MAX_M = 15.0  # longer joins are split along their visibility polyline instead
+N_END_YAWS = 4  # end headings tried per visibility polyline
 
 
 @dataclass(frozen=True)
@@ -49,6 +51,7 @@ class JoinPlanner:
     space: ObstacleSpace
     params: PlanParams
     graphs: dict[float, VisibilityGraph] = field(default_factory=dict)
+    polylines: dict[tuple, np.ndarray | None] = field(default_factory=dict)
     stats: dict[str, int] = field(default_factory=dict)
 
     @property
@@ -133,7 +136,8 @@ class JoinPlanner:
     def trapped_many(self, poses: np.ndarray) -> np.ndarray:
         """(N,) :meth:`trapped` for many poses in one vectorised check."""
         r = self.radius
-        s = np.linspace(0.0, 0.5 * np.pi * r, 12)[1:]
+        # fine near the pose, where a heading a few degrees into a boundary it sits on shows
+        s = np.concatenate([np.linspace(0.02, 0.4, 10), np.linspace(0.5, 0.5 * np.pi * r, 8)])
         kappa = np.array([1.0 / r, 0.0, -1.0 / r])
         p = np.asarray(poses, dtype=float).reshape(-1, 1, 1, 3)
         arcs = dubins.advance(p, kappa[None, :, None], s[None, None, :])  # (N, 3, S, 3)
@@ -152,20 +156,64 @@ class JoinPlanner:
         if not skip_own:
             found = self.through(np.vstack([a, b]), "direct") or self._visibility(a, b)
         if found is None and free_heading:
-            yaws = self.heading_candidates(a, b, None)
-            for yaw in yaws[1:]:
+            yaws = self.heading_candidates(a, b, None)[1:]
+            for yaw in yaws:
                 found = self.through(np.vstack([a, [b[0], b[1], yaw]]), "heading")
                 if found is not None:
                     break
             if found is None:
-                for yaw in yaws[1:5]:
-                    found = self._visibility(a, np.array([b[0], b[1], yaw]))
-                    if found is not None:
-                        break
+                found = self._visibility(a, b, yaws=yaws)
         if found is None:
+            found = self._lead_in(a, b, free_heading, skip_own)
+        if found is None and np.hypot(*(a[:2] - b[:2])) <= LATTICE_MAX_M:
             found = self._lattice(a, b, free_heading, skip_own)
         self._count("failed" if found is None else found.how)
         return found
+
+    def _lead_in(
+        self, a: np.ndarray, b: np.ndarray, free_heading: bool, skip_own: bool
+    ) -> Join | None:
+        """Start with a hard turn (a quarter or half circle either way) and join from there:
+        the shortest Dubins word may turn towards an obstacle that another word avoids."""
+        r = self.radius
+        ends = [b]
+        if free_heading:
+            ends = [np.array([b[0], b[1], y]) for y in self.heading_candidates(a, b, None)[1:4]]
+            if not skip_own:
+                ends.insert(0, b)
+        for s_len in (0.5 * np.pi * r, np.pi * r):
+            for k in (1.0 / r, -1.0 / r):
+                s = np.linspace(0.0, s_len, int(np.ceil(s_len / SAMPLE_STEP_M)) + 1)
+                arc = dubins.advance(a, np.full_like(s, k), s)
+                if not self.check(arc):
+                    continue
+                via = arc[-1].copy()
+                via[2] = float(dubins.wrap_angle(via[2]))
+                for end in ends:
+                    rest = self.through(np.vstack([via, end]), "lead_in") or self._visibility(via, end)
+                    if rest is None:
+                        continue
+                    curv = np.concatenate([np.full(len(arc) - 1, k), rest.curvature])
+                    arc_s = arc[:-1].copy()
+                    arc_s[:, 2] = dubins.wrap_angle(arc_s[:, 2])
+                    return Join(
+                        np.vstack([a, rest.poses]),
+                        np.vstack([arc_s, rest.samples]),
+                        curv,
+                        "lead_in",
+                    )
+        return None
+
+    def polyline(self, a: np.ndarray, b: np.ndarray) -> np.ndarray | None:
+        """Shortest obstacle-free polyline a -> b around the obstacles (first offset)."""
+        return self._shortest(self.offsets()[0], a, b)
+
+    def _shortest(self, off: float, a: np.ndarray, b: np.ndarray) -> np.ndarray | None:
+        """Visibility-graph polyline, cached: many headings are tried between the same points."""
+        key = (off, *np.round(np.asarray(a)[:2], 9), *np.round(np.asarray(b)[:2], 9))
+        if key not in self.polylines:
+            self.polylines[key] = self.graph(off).shortest_path(a[:2], b[:2])
+        return self.polylines[key]
 
     def _count(self, how: str) -> None:
         self.stats[how] = self.stats.get(how, 0) + 1
@@ -189,25 +237,38 @@ class JoinPlanner:
         cost = dubins.distance(np.broadcast_to(a, goals.shape), goals, self.radius)
         return np.concatenate([[b[2]], yaws[np.argsort(cost, kind="stable")]])
 
-    def _visibility(self, a: np.ndarray, b: np.ndarray) -> Join | None:
+    def _visibility(
+        self, a: np.ndarray, b: np.ndarray, yaws: np.ndarray | None = None
+    ) -> Join | None:
+        """Dubins chain through the visibility polyline's vertex poses; with ``yaws`` b may end
+        on any of them (tried: the last edge's direction, then ``yaws`` in order, at most
+        ``N_END_YAWS``), else on its own heading."""
         for off in self.offsets():
-            poly = self.graph(off).shortest_path(a[:2], b[:2])
+            poly = self._shortest(off, a, b)
             if poly is None or len(poly) < 3:
                 continue
-            poses = polyline_poses(poly, a[2], b[2])
-            found = self.through(poses, "visibility")
-            if found is not None:
-                return found
-            # Vertices closer than R to their predecessor force loops: drop them.
-            keep = [0]
-            for k in range(1, len(poses) - 1):
-                if np.hypot(*(poses[k, :2] - poses[keep[-1], :2])) >= self.radius:
-                    keep.append(k)
-            keep.append(len(poses) - 1)
-            if len(keep) < len(poses):
-                found = self.through(poses[keep], "visibility")
+            if yaws is None:
+                ends = [b[2]]
+            else:
+                last = float(np.arctan2(*(poly[-1] - poly[-2])[::-1]))
+                ends = list(yaws[:N_END_YAWS])
+                if not self.trapped(np.array([b[0], b[1], last])):
+                    ends.insert(0, last)
+            for end in ends:
+                poses = polyline_poses(poly, a[2], end)
+                found = self.through(poses, "visibility")
                 if found is not None:
                     return found
+                # Vertices closer than R to their predecessor force loops: drop them.
+                keep = [0]
+                for k in range(1, len(poses) - 1):
+                    if np.hypot(*(poses[k, :2] - poses[keep[-1], :2])) >= self.radius:
+                        keep.append(k)
+                keep.append(len(poses) - 1)
+                if len(keep) < len(poses):
+                    found = self.through(poses[keep], "visibility")
+                    if found is not None:
+                        return found
         return None
 
     def _lattice(

@@ -6,8 +6,8 @@ de-duplicating nodes, until the goal (a salient point) is in the graph; A* then 
 shortest path. Here a node's children are constant-curvature arcs of one step length turning by
 the extreme angles (curvature +-angle/step, never tighter than 1/R), optionally plus a straight
 child and the tightest turns (+-1/R) -- the set is a parameter. The graph is grown lazily by the
-A* itself (the generations it would build up front are the A* frontier), with the obstacle-free
-Dubins distance to the goal as heuristic, nodes closed per (cell, heading bin), and every
+A* itself (the generations it would build up front are the A* frontier), with the (weighted)
+straight-line distance to the goal as heuristic, nodes closed per (cell, heading bin), and every
 expansion collision-checked on its sampled arc. A goal is reached either when a node lies within
 ``goal_tol`` of a goal position (the thesis's salient point) or when a Dubins "shot" from a node
 to a goal pose is obstacle-free (so the result ends exactly on the goal pose).
@@ -84,8 +84,14 @@ def search(
     max_generations: int | None = None,
     goal_tol: float | None = None,
     shot: bool = True,
+    shot_every: int = 4,
+    weight: float = 1.5,
 ) -> LatticeResult | None:
     """A* from ``start`` to any of ``goals`` (G, 3) over the lattice; None when not found.
+
+    The heuristic is ``weight`` times the straight-line distance to the nearest goal: with
+    ``weight`` 1 the search is A* proper (shortest over the lattice); above 1 it is weighted A*,
+    much faster in clutter and at most ``weight`` times longer.
 
     With ``shot`` a goal pose is reached by an obstacle-free Dubins path of ``radius``; with
     ``goal_tol`` a node within that distance of a goal position is a goal (heading free).
@@ -105,15 +111,21 @@ def search(
             int(math.floor((p[2] % (2 * math.pi)) / bin_w)),
         )
 
-    def heuristic(p: np.ndarray) -> float:
-        return float(dubins.distance(np.broadcast_to(p, goals.shape), goals, radius).min())
+    def heuristic(p: np.ndarray) -> np.ndarray:
+        """Weighted straight-line distance from each pose (N, 3) to the nearest goal."""
+        p = np.asarray(p, dtype=float).reshape(-1, 1, 3)
+        d = np.hypot(p[..., 0] - goals[None, :, 0], p[..., 1] - goals[None, :, 1]).min(axis=1)
+        return weight * d
 
     poses = [start]
     parent = [-1]
     prim = [-1]
     depth = [0]
     g_cost = [0.0]
-    heap = [(heuristic(start), 0, 0)]
+    h_start = float(heuristic(start)[0])
+    heap = [(h_start, 0, 0)]
+    h_of = [h_start]
+    best_h = np.inf
     closed: set[tuple[int, int, int]] = set()
     expansions = 0
     while heap and expansions < max_expansions:
@@ -128,7 +140,10 @@ def search(
             near = np.hypot(goals[:, 0] - p[0], goals[:, 1] - p[1]) <= goal_tol
             if near.any():
                 return _result(poses, parent, prim, depth, node, local, None, expansions, step)
-        if shot:
+        # Shots are the costly part: try one from every node that gets closer to a goal than
+        # any before, and from every shot_every-th node.
+        if shot and (h_of[node] < best_h - 1e-9 or expansions % shot_every == 1):
+            best_h = min(best_h, h_of[node])
             tail = _shoot(p, goals, space, radius)
             if tail is not None:
                 return _result(poses, parent, prim, depth, node, local, tail, expansions, step)
@@ -136,18 +151,24 @@ def search(
             continue
         world = _compose(p, local)  # (P, S, 3)
         ok = space.admissible(world[..., :2].reshape(-1, 2)).reshape(world.shape[:2]).all(axis=1)
+        kids = []
         for j in np.flatnonzero(ok):
             child = world[j, -1].copy()
             child[2] = float(dubins.wrap_angle(child[2]))
-            if key(child) in closed:
-                continue
+            if key(child) not in closed:
+                kids.append((int(j), child))
+        if not kids:
+            continue
+        hs = heuristic(np.vstack([c for _, c in kids]))
+        g = g_cost[node] + step
+        for (j, child), h in zip(kids, hs.tolist(), strict=True):
             poses.append(child)
             parent.append(node)
-            prim.append(int(j))
+            prim.append(j)
             depth.append(depth[node] + 1)
-            g = g_cost[node] + step
             g_cost.append(g)
-            heapq.heappush(heap, (g + heuristic(child), len(poses) - 1, len(poses) - 1))
+            h_of.append(h)
+            heapq.heappush(heap, (g + h, len(poses) - 1, len(poses) - 1))
     return None
 
 

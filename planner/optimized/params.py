@@ -25,9 +25,21 @@ class OptimizedParams:
     strip_widths_m: tuple[float, ...] = ()
     strip_angles_deg: tuple[float, ...] = (0.0, 90.0)
     try_tsp: bool = True
-    # Dubins-aware relocate / reverse moves on the chosen order, within this time budget.
+    # Route builders: the tour up to this many targets, corridors from this many on.
+    tour_max_targets: int = 2500
+    corridor_min_targets: int = 2500
+    corridor_widths_m: tuple[float, ...] = (0.9, 1.0, 1.2, 1.5, 2.0)
+    corridor_angles_deg: tuple[float, ...] = (0.0, 90.0)
+    corridor_station_m: float = 0.7  # polyline stations along a strip
+    corridor_lateral_step_m: float = 0.05  # lateral grid of the strip DP
+    corridor_max_corner_deg: float = 14.0  # per station (the fillet must fit between them)
+    corridor_max_slope_deg: float = 35.0  # off the strip direction
+    corridor_overlap_m: float = 0.3  # a strip's path may reach this far into its neighbours
+    # Time budget of the local search: base + per target (it stops there, still valid).
+    time_base_s: float = 0.2
+    time_per_target_s: float = 0.0025
+    # Dubins-aware relocate / reverse moves on the chosen order.
     local_search: bool = True
-    local_search_budget_s: float = 30.0
     local_search_rounds: int = 3
     n_neighbours: int = 8
     # Drop targets the path covers anyway, then re-plan: at most this many rounds.

@@ -1,14 +1,17 @@
-"""The optimized planner: choose an order, then poses, then drop what the path covers anyway.
+"""The optimized planner: two route builders, priced on one objective, the cheaper wins.
 
-1. Targets from the shared preprocessing (disks: centre + slack).
-2. Candidate orders -- a Euclidean open TSP and strips of several widths and directions --
-   are each priced by a coarse pose DP (:mod:`.headings`) with the real join cost
-   (energy + turn penalty); the cheapest wins.
-3. The winner gets the full pose DP (pass-by points and more headings).
-4. Targets that the path already covers elsewhere are dropped and the poses re-planned;
-   targets that the new path misses come back (:mod:`.prune`).
-5. The route is joined by shortest Dubins paths; the pipeline's coverage repair and
-   validator judge it like any other planner's.
+* **Tour** (sparse and clustered fields): Euclidean open-TSP order of the targets (disks:
+  centre + slack) -> pose DP over pass-by points and headings (:mod:`.headings`) ->
+  alternating Dubins-aware local search on the order (:mod:`.localsearch`) and pose DP ->
+  drop targets the path covers anyway and re-plan (:mod:`.prune`).
+* **Corridors** (dense fields): weaving strips planned by DP over the weeds themselves
+  (:mod:`.corridor`); the few weeds no strip can reach are collected by a tour appended at
+  the end.
+
+Both are priced by the same join cost (length + curved_weight x arc + turn penalty) and the
+cheaper route is returned; the pipeline's coverage repair and validator then judge it like
+any other planner's. The route is plain poses joined by shortest Dubins paths, so a later
+clearance step (obstacles) can act on it without knowing how it was made.
 """
 
 from __future__ import annotations
@@ -20,8 +23,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from planner import dubins
+from planner.geometry import distance_to_polyline
 from planner.optimized.candidates import candidate_poses
+from planner.optimized.corridor import CorridorSpec, corridor_plan
 from planner.optimized.headings import FieldGuard, JoinCost, choose_poses
+from planner.optimized.joincost import dubins_price
 from planner.optimized.localsearch import DubinsLocalSearch
 from planner.optimized.orders import strip_order, tsp_order
 from planner.optimized.params import OptimizedParams
@@ -44,6 +50,7 @@ class _Sequence:
 class _Planner:
     def __init__(self, problem: Problem, params: PlanParams, opt: OptimizedParams) -> None:
         self.problem = problem
+        self.params = params
         self.opt = opt
         self.radius = params.robot.turning_radius_m
         self.start = problem.start.as_array()
@@ -55,43 +62,45 @@ class _Planner:
             turn_min_rad=math.radians(opt.turn_min_deg),
         )
 
-    def poses(self, targets: Targets, seq: _Sequence, *, fine: bool) -> tuple[np.ndarray, float]:
+    # -- pricing -------------------------------------------------------------------------------
+
+    def price(self, route: np.ndarray) -> float:
+        """The one objective routes are compared on: energy (straight + 4 x curved metres,
+        with curved_weight 3). The turn penalty only shapes the search."""
+        if len(route) < 2:
+            return 0.0
+        c, _ = dubins_price(route[:-1], route[1:], self.radius, self.opt.curved_weight, 0.0, 0.0)
+        return float(c.sum())
+
+    def poses(
+        self, targets: Targets, seq: _Sequence, start: np.ndarray, *, fine: bool
+    ) -> tuple[np.ndarray, float]:
         xy = targets.xy[seq.order]
-        axis = seq.axis if np.all(np.isfinite(seq.axis)) and len(seq.axis) else None
+        axis = seq.axis if len(seq.axis) and np.all(np.isfinite(seq.axis)) else None
         if fine:
             deltas = tuple(math.radians(d) for d in self.opt.heading_deltas_deg)
             cand, valid = candidate_poses(
-                self.start[:2], xy, targets.radius[seq.order], deltas_rad=deltas,
+                start[:2], xy, targets.radius[seq.order], deltas_rad=deltas,
                 grid=self.opt.heading_grid, offset_fraction=self.opt.offset_fraction,
                 offsets=True, axis=axis,
             )
         else:
             cand, valid = candidate_poses(
-                self.start[:2], xy, targets.radius[seq.order], deltas_rad=(),
+                start[:2], xy, targets.radius[seq.order], deltas_rad=(),
                 grid=4, offset_fraction=0.0, offsets=False, axis=axis,
             )
-        return choose_poses(self.start, cand, valid, self.cost, self.guard)
+        return choose_poses(start, cand, valid, self.cost, self.guard)
 
-    def sequences(self, targets: Targets) -> list[_Sequence]:
-        out = []
-        if self.opt.try_tsp or not self.opt.strip_widths_m:
-            order, axis = tsp_order(targets.xy, self.start[:2])
-            out.append(_Sequence("tsp", order, axis))
-        for ang in self.opt.strip_angles_deg:
-            for w in self.opt.strip_widths_m:
-                order, axis = strip_order(
-                    targets.xy, self.start[:2], math.radians(ang), w, 2.0 * self.radius
-                )
-                out.append(_Sequence(f"strips {w:g} m @ {ang:g} deg", order, axis))
-        return out
+    # -- tour ----------------------------------------------------------------------------------
 
     def improve(
         self, targets: Targets, seq: _Sequence, route: np.ndarray, cost: float, deadline: float
     ) -> tuple[_Sequence, np.ndarray, float, list]:
         """Alternate local search (order, fixed poses) and pose DP (poses, fixed order)."""
-        stats = []
+        stats: list = []
         if not self.opt.local_search:
             return seq, route, cost, stats
+        start = route[0]
         axis_of = np.full(len(targets), np.nan)
         axis_of[seq.order] = seq.axis
         for _ in range(self.opt.local_search_rounds):
@@ -104,14 +113,114 @@ class _Planner:
             if moves == 0:
                 break
             new_seq = _Sequence(seq.name, ls.order, axis_of[ls.order])
-            poses, new_cost = self.poses(targets, new_seq, fine=True)
+            poses, new_cost = self.poses(targets, new_seq, start, fine=True)
             stats.append((moves, round(cost - ls.total(), 1), round(ls.total() - new_cost, 1)))
             if new_cost < ls.total():
-                route = np.vstack([self.start, poses])
+                route = np.vstack([start, poses])
             else:
                 route, new_cost = ls.q, ls.total()
             seq, cost = new_seq, new_cost
         return seq, route, cost, stats
+
+    def prune(
+        self, targets: Targets, seq: _Sequence, route: np.ndarray
+    ) -> tuple[_Sequence, np.ndarray, int]:
+        """Drop visited targets the path covers elsewhere; re-plan; restore what it misses."""
+        weeds = self.problem.weeds
+        start = route[0]
+        path, first = self.sample(route)
+        # ``active`` marks the visited positions of the full order; dropped ones stay in
+        # place so a target the new path misses can be put back exactly where it was.
+        full = seq
+        active = np.ones(len(full.order), dtype=bool)
+        for _ in range(self.opt.prune_rounds):
+            drop = covered_elsewhere(seq.order, first, path, targets, weeds)
+            if not drop.any():
+                break
+            trial = active.copy()
+            trial[np.flatnonzero(active)[drop]] = False
+            for _attempt in range(_RESTORE_ROUNDS):
+                kept = _Sequence(full.name, full.order[trial], full.axis[trial])
+                new_poses, _ = self.poses(targets, kept, start, fine=True)
+                new_route = np.vstack([start, new_poses])
+                new_path, new_first = self.sample(new_route)
+                gone = np.flatnonzero(~trial)
+                back = uncovered_targets(full.order[gone], new_path, targets, weeds)
+                if not back.any():
+                    break
+                trial[gone[back]] = True  # put the missed ones back, plan again
+            else:
+                break  # could not settle: keep the previous, complete plan
+            active = trial
+            seq, route, path, first = kept, new_route, new_path, new_first
+        return seq, route, int((~active).sum())
+
+    def tour(
+        self, targets: Targets, start: np.ndarray, deadline: float, trace: dict
+    ) -> np.ndarray:
+        """Route (start first) visiting every target: order, poses, local search, pruning."""
+        if len(targets) == 0:
+            return start[None, :]
+        priced = []
+        for seq in self.sequences(targets, start):
+            _, c = self.poses(targets, seq, start, fine=False)
+            priced.append((c, seq))
+        _, seq = min(priced, key=lambda t: t[0])
+        trace["order"] = seq.name
+        poses, c = self.poses(targets, seq, start, fine=True)
+        route = np.vstack([start, poses])
+        seq, route, c, trace["local_search"] = self.improve(targets, seq, route, c, deadline)
+        seq, route, trace["dropped_targets"] = self.prune(targets, seq, route)
+        return route
+
+    def sequences(self, targets: Targets, start: np.ndarray) -> list[_Sequence]:
+        out = []
+        if self.opt.try_tsp or not self.opt.strip_widths_m:
+            order, axis = tsp_order(targets.xy, start[:2])
+            out.append(_Sequence("tsp", order, axis))
+        for ang in self.opt.strip_angles_deg:
+            for w in self.opt.strip_widths_m:
+                order, axis = strip_order(
+                    targets.xy, start[:2], math.radians(ang), w, 2.0 * self.radius
+                )
+                out.append(_Sequence(f"strips {w:g} m @ {ang:g} deg", order, axis))
+        return out
+
+    # -- corridors -----------------------------------------------------------------------------
+
+    def corridors(self, deadline: float, trace: dict) -> np.ndarray | None:
+        """Best weaving-corridor route plus a clean-up tour of the weeds no strip reached."""
+        opt, weeds = self.opt, self.problem.weeds
+        mask = self.problem.reachable_mask & (weeds.radius > 0)
+        if not opt.corridor_widths_m or not mask.any():
+            return None
+        xy, r = weeds.xy[mask], weeds.radius[mask]
+        best = None
+        for ang in opt.corridor_angles_deg:
+            for w in opt.corridor_widths_m:
+                spec = CorridorSpec(
+                    theta=math.radians(ang), width=w, du=opt.corridor_station_m,
+                    dv=opt.corridor_lateral_step_m,
+                    max_corner_rad=math.radians(opt.corridor_max_corner_deg),
+                    max_slope_rad=math.radians(opt.corridor_max_slope_deg),
+                    overlap=opt.corridor_overlap_m,
+                )
+                cp = corridor_plan(xy, r, self.start, spec, self.radius, opt.curved_weight,
+                                   opt.turn_penalty_m, math.radians(opt.turn_min_deg))
+                if best is None or cp.cost < best[0].cost:
+                    best = (cp, f"{w:g} m @ {ang:g} deg")
+        cp, name = best
+        trace["corridors"] = {"spec": name, "strips": cp.n_strips, "missed": cp.missed}
+        route = cp.route
+        path, _ = self.sample(route)
+        missed = mask & (distance_to_polyline(weeds.xy, path.xy) > weeds.radius)
+        if missed.any():
+            rest = make_targets(weeds, missed)
+            sub: dict = {}
+            tail = self.tour(rest, route[-1], deadline, sub)
+            trace["corridors"]["cleanup"] = {"targets": len(rest), **sub}
+            route = np.vstack([route, tail[1:]])
+        return route
 
     def sample(self, poses: np.ndarray) -> tuple[Path, np.ndarray]:
         """Dubins-join the route; also the first sample index of every join."""
@@ -133,6 +242,7 @@ class _Planner:
         return Path(poses=xy, curvature=curv), first
 
 
+
 def plan(
     problem: Problem, params: PlanParams, opt: OptimizedParams | None = None
 ) -> PlanResult:
@@ -141,55 +251,27 @@ def plan(
     targets = make_targets(problem.weeds, problem.reachable_mask)
     pl = _Planner(problem, params, opt)
     trace: dict = {"n_targets": len(targets)}
-    if len(targets) == 0:
+    deadline = t0 + opt.time_per_target_s * len(targets) + opt.time_base_s
+    candidates = []
+    if len(targets):
+        if len(targets) <= opt.tour_max_targets:
+            sub: dict = {}
+            route = pl.tour(targets, pl.start, deadline, sub)
+            candidates.append((pl.price(route), "tour", route, sub))
+        if len(targets) >= opt.corridor_min_targets:
+            sub = {}
+            route = pl.corridors(deadline, sub)
+            if route is not None:
+                candidates.append((pl.price(route), "corridors", route, sub))
+    if candidates:
+        trace["priced"] = {name: round(c, 1) for c, name, _, _ in candidates}
+        _, name, route, sub = min(candidates, key=lambda t: t[0])
+        trace["builder"] = name
+        trace.update(sub)
+        path, _ = pl.sample(route)
+    else:
         route = pl.start[None, :]
         path = Path(poses=route.copy(), curvature=np.zeros(1))
-        return PlanResult("optimized", targets, Route(route), path, list(problem.unreachable),
-                          time.perf_counter() - t0, trace)
-
-    # 2. price every candidate order coarsely, keep the cheapest
-    priced = []
-    for seq in pl.sequences(targets):
-        _, c = pl.poses(targets, seq, fine=False)
-        priced.append((c, seq))
-    trace["orders"] = {seq.name: round(c, 1) for c, seq in priced}
-    best_cost, seq = min(priced, key=lambda t: t[0])
-    trace["order"] = seq.name
-
-    # 3. full pose DP, then alternate Dubins local search on the order and the pose DP
-    poses, c = pl.poses(targets, seq, fine=True)
-    route = np.vstack([pl.start, poses])
-    seq, route, c, stats = pl.improve(targets, seq, route, c, deadline=t0 + opt.local_search_budget_s)
-    trace["local_search"] = stats
-    # 4. drop what is covered anyway
-    path, first = pl.sample(route)
-    weeds = problem.weeds
-    # ``active`` marks the visited positions of the full order; dropped ones stay in place so
-    # that a target the new path misses can be put back exactly where it was.
-    full = seq
-    active = np.ones(len(full.order), dtype=bool)
-    for _ in range(opt.prune_rounds):
-        drop = covered_elsewhere(seq.order, first, path, targets, weeds)
-        if not drop.any():
-            break
-        trial = active.copy()
-        trial[np.flatnonzero(active)[drop]] = False
-        for _attempt in range(_RESTORE_ROUNDS):
-            kept = _Sequence(full.name, full.order[trial], full.axis[trial])
-            new_poses, _ = pl.poses(targets, kept, fine=True)
-            new_route = np.vstack([pl.start, new_poses])
-            new_path, new_first = pl.sample(new_route)
-            gone = np.flatnonzero(~trial)
-            back = uncovered_targets(full.order[gone], new_path, targets, weeds)
-            if not back.any():
-                break
-            trial[gone[back]] = True  # put the missed ones back where they were, plan again
-        else:
-            break  # could not settle: keep the previous, complete plan
-        active = trial
-        seq, route, path, first = kept, new_route, new_path, new_first
-    trace["dropped_targets"] = int((~active).sum())
-    trace["visited_targets"] = len(seq.order)
     return PlanResult(
         planner="optimized",
         targets=targets,
