@@ -13,6 +13,7 @@ FORBIDDEN = {
     "planner": {"mission", "link", "replay"},  # the pure core
     "link": {"planner", "mission", "replay"},  # speaks MAVLink/CAN, knows no planner
     "replay": {"link", "mission"},  # reads logs, never live links
+    "geodesy": {"planner", "mission", "link", "replay"},  # the shared leaf
 }
 
 

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 
+from geodesy import TopocentricFrame
 from link.can.bus import open_bus
 from link.can.tool_client import ToolClient
 from link.mavlink import mavutil
@@ -20,7 +21,6 @@ from link.mavlink.errors import TransferError
 from link.mavlink.items import Cmd, Frame, MissionItem, MissionResult
 from link.mavlink.mission_client import MissionClient
 from link.sim.clock import PeerClock
-from link.sim.frame import TopocentricFrame
 
 mavlink = mavutil.mavlink
 ROOT = Path(__file__).resolve().parents[1]

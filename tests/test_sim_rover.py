@@ -7,11 +7,11 @@ import math
 import can
 import pytest
 
+from geodesy import TopocentricFrame
 from link.can.tool_client import Outcome, ToolClient
 from link.can.tool_sim import ToolSim
 from link.mavlink import mavutil
 from link.sim.clock import SimClock
-from link.sim.frame import TopocentricFrame
 from link.sim.gnss import GnssConfig
 from link.sim.rover import Mode, Rover, RoverConfig
 

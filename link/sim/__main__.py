@@ -12,8 +12,8 @@ import json
 import sys
 from pathlib import Path
 
+from geodesy import TopocentricFrame
 from link.sim.app import add_arguments, options_from_args, serve
-from link.sim.frame import TopocentricFrame
 from link.sim.heading import plan_yaw_from_heading_deg
 
 

@@ -59,7 +59,7 @@ _SENSORS = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSO
 
 
 class Frame(Protocol):
-    """Geodetic <-> local ENU, e.g. :class:`link.sim.frame.TopocentricFrame` or mission.geo's."""
+    """Geodetic <-> local ENU, e.g. :class:`geodesy.TopocentricFrame` (mission.geo.EnuFrame is one)."""
 
     def to_enu(self, lat, lon, alt=None): ...
 

@@ -103,14 +103,15 @@ def run(args: argparse.Namespace) -> int:
     loop = None
     try:
         with open_client(args) as client:
+            loop = CompanionLoop(client.link, client.target, plan, args.log, config,
+                                 retries=args.retries, timeout_s=args.timeout)
+            loop.preflight()  # a busy vehicle is refused before the tool's bus is touched
             try:
                 bus = open_bus(spec)
             except OSError as exc:
                 raise MissionError(str(exc)) from None
             try:
-                loop = CompanionLoop(client.link, client.target, plan, bus, args.log, config,
-                                     retries=args.retries, timeout_s=args.timeout)
-                summary = loop.run()
+                summary = loop.run(bus)
             finally:
                 with contextlib.suppress(Exception):
                     bus.shutdown()

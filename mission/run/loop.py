@@ -164,7 +164,6 @@ class CompanionLoop:
         link: MavLink,
         target: Target,
         plan: dict[str, Any],
-        bus: can.BusABC,
         log_path: str,
         config: LoopConfig | None = None,
         *,
@@ -194,7 +193,7 @@ class CompanionLoop:
         self._qlink = _QueueLink(link)
         self._transfer: _Transfer | None = None
         self._proto = Protocol()
-        self._inner_bus = bus
+        self._inner_bus: can.BusABC | None = None
         self._attempts: Counter = Counter()
         self.log: RunLogWriter | None = None
         self.tool: ToolClient | None = None
@@ -676,8 +675,8 @@ class CompanionLoop:
         ft = float(self.plan.get("metrics", {}).get("field_time_s", 0.0) or 0.0)
         return 3.0 * ft + 120.0
 
-    def run(self) -> RunSummary:
-        wall0 = time.monotonic()
+    def preflight(self) -> None:
+        """Before anything is opened or written: the vehicle is idle, its clock and GNSS on."""
         self._pump(0.01)
         if self.heartbeat_t is None:
             self._sync_heartbeat()
@@ -686,6 +685,13 @@ class CompanionLoop:
                 f"the vehicle is armed ({ROVER_MODES.get(self.mode, self.mode)}): another "
                 "mission is running or someone is driving it; disarm it first")
         self._sync()
+
+    def run(self, bus: can.BusABC) -> RunSummary:
+        """Drive the mission with the tool on ``bus`` (the caller opened it and shuts it)."""
+        wall0 = time.monotonic()
+        if not self.estimator.initialised:
+            self.preflight()
+        self._inner_bus = bus
         self.log = RunLogWriter(self.log_path, plan=self.plan, clock=self.log_time,
                                 generator="weed-mission mission run")
         self.summary.log = str(self.log_path)

@@ -263,6 +263,10 @@ def plan(
             route = pl.corridors(deadline, sub)
             if route is not None:
                 candidates.append((pl.price(route), "corridors", route, sub))
+        if not candidates:  # thresholds left no builder: the tour always works
+            sub = {}
+            route = pl.tour(targets, pl.start, deadline, sub)
+            candidates.append((pl.price(route), "tour", route, sub))
     if candidates:
         trace["priced"] = {name: round(c, 1) for c, name, _, _ in candidates}
         _, name, route, sub = min(candidates, key=lambda t: t[0])
