@@ -9,6 +9,13 @@ from pathlib import Path
 from mission.errors import EXIT_FAILURE, InputError
 from planner.registry import PLANNERS
 
+COMPARISON_NOTES = """Ratios: `route / thesis` and `energy_thesis / thesis` compare with the thesis's chapter 9
+Table 1 row for the same size and case (graph → its graph search, lawnmower → its lawnmower,
+behavioral → its behavioral, optimized → its graph search; 2000/case 1 graph-search route is a
+typo and shows —); `/ our graph` and `/ our behavioral` compare with our own planners on the same
+data in the same run. `energy` is from the actual geometry (straight + 4 × curved);
+`energy_thesis` is the thesis's model (route + 3 × 7.85 m × turns) with our measured turns."""
+
 
 def _int_list(text: str, name: str) -> list[int]:
     try:
@@ -33,6 +40,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE")
     p.add_argument("--plots", metavar="DIR", help="write bar/line plots of each metric against dataset size")
     p.add_argument("-o", "--output", metavar="FILE.md", help="also write the table to this Markdown file")
+    p.add_argument("--docs", metavar="FILE.md",
+                   help="replace this run's section (<!-- BEGIN bench -->) in a Markdown file, e.g. docs/benchmarks.md")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -62,6 +71,11 @@ def run(args: argparse.Namespace) -> int:
     print(text)
     if args.output:
         atomic_write_text(args.output, text)
+    if args.docs:
+        from mission.bench import replace_section
+
+        replace_section(Path(args.docs), "bench", "## Planner comparison (`mission bench`)\n\n"
+                        + COMPARISON_NOTES + "\n\n" + text)
     if args.plots:
         from mission.bench_plots import write_bench_plots
 

@@ -223,6 +223,7 @@ class CompanionLoop:
         self._step_s = 0.01
         self._acks: list = []
         self._decided_t = -math.inf
+        self._stopping = False
         self._handover_wp = 0
         self._seg_done = False  # the active (not last) segment ran out before the next came
 
@@ -431,17 +432,27 @@ class CompanionLoop:
 
     # ------------------------------------------------------------------ commands
 
-    def _command(self, command: int, *params: float, what: str, tries: int = 5,
-                 wall_timeout: float = 1.0) -> None:
-        """COMMAND_LONG until its COMMAND_ACK; MissionError if refused or unanswered."""
+    def _command(self, command: int, *params: float, what: str,
+                 done: Callable[[], bool] | None = None, tries: int = 10) -> None:
+        """COMMAND_LONG until its COMMAND_ACK; MissionError if refused or unanswered.
+
+        ``done`` tells from the HEARTBEAT that the command took effect, so a lost ack does
+        not make us send a command twice that is not idempotent (MISSION_START restarts).
+        Between tries a heartbeat period of vehicle time passes (at least 0.3 s of wall).
+        """
         p = (list(params) + [0.0] * 7)[:7]
+        wait_wall = max(0.3, 1.5 / max(self.clock.rate, 1e-6))
         for attempt in range(tries):
-            self._acks: list = []
+            if attempt and done is not None and done():
+                return
+            self._acks = []
             self.link.send(mavlink.MAVLink_command_long_message(
                 self.target.system, self.target.component, command, attempt, *p))
-            deadline = time.monotonic() + wall_timeout
+            deadline = time.monotonic() + wait_wall
             while time.monotonic() < deadline:
                 self._pump(0.002)
+                if self._started_t is not None and not self._stopping:
+                    self._maybe_trigger(self.now())  # the rover may be driving meanwhile
                 for ack in self._acks:
                     if int(ack.command) != command:
                         continue
@@ -450,18 +461,20 @@ class CompanionLoop:
                     texts = "; ".join(self.statustexts[-2:])
                     raise MissionError(f"the vehicle refused to {what} (MAV_RESULT "
                                        f"{int(ack.result)}){': ' + texts if texts else ''}")
+        if done is not None and done():
+            return
         raise MissionError(f"no answer from the vehicle to '{what}' after {tries} tries")
 
     def _on_command_ack(self, msg) -> None:
-        if hasattr(self, "_acks"):
-            self._acks.append(msg)
+        self._acks.append(msg)
 
     def _set_mode(self, mode: int, what: str) -> None:
         self._command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                      mode, what=what)
+                      mode, what=what, done=lambda: self.mode == mode)
 
     def hold(self, reason: str) -> bool:
         """Stop the vehicle (HOLD); True if it acknowledged."""
+        self._stopping = True
         try:
             self._set_mode(MODE_HOLD, "switch to HOLD")
             self._event("warning", f"vehicle set to HOLD: {reason}")
@@ -724,9 +737,11 @@ class CompanionLoop:
         try:
             self._first_upload()
             self._wait_tool_alive()
-            self._command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, what="arm")
-            self._command(mavlink.MAV_CMD_MISSION_START, 0.0, 0.0, what="start the mission")
-            self._started_t = self.now()
+            self._command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, what="arm",
+                          done=lambda: self.armed)
+            self._started_t = self.now()  # triggering is live while the start is confirmed
+            self._command(mavlink.MAV_CMD_MISSION_START, 0.0, 0.0, what="start the mission",
+                          done=lambda: self.armed and self.mode == MODE_AUTO)
             self._event("info", "armed; mission started")
             self._drive()
         except KeyboardInterrupt:

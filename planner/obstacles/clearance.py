@@ -18,6 +18,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+import shapely
 from scipy.spatial import cKDTree
 
 from planner.dubins import wrap_angle
@@ -120,16 +121,33 @@ def clear_route(
     # Re-cover weeds the replanned pieces no longer pass.
     weeds = problem.weeds
     reach = np.flatnonzero(problem.reachable_mask & (weeds.radius > 0))
+    tried: set[int] = set()
     for _ in range(MAX_COVER_ROUNDS):
         new = _assemble(poses, pieces)
         lost = _uncovered(weeds.xy[reach], weeds.radius[reach], new.poses[:, :2], reach)
+        lost = np.array([w for w in lost.tolist() if w not in tried], dtype=np.intp)
         if len(lost) == 0:
             break
-        trace["recovered_weeds"].extend(int(w) for w in lost)
+        tried.update(lost.tolist())  # a weed that cannot be re-covered is not retried
         poses, pieces = _insert_targets(poses, pieces, problem, params, lost, new, planner)
         poses, pieces = _resolve(poses, pieces, planner, trace, fixed_last=tail_end is not None)
 
     out_path = _assemble(poses, pieces)
+    if tried:
+        still = set(_uncovered(weeds.xy[reach], weeds.radius[reach], out_path.poses[:, :2],
+                               reach).tolist())
+        trace["recovered_weeds"] = sorted(tried - still)
+        trace["uncovered_weeds"] = sorted(still)
+        # Diagnosis: a weed farther than r_i from every radius-R circle inside the drivable
+        # region sits where no forward turn fits (a concave corner's pocket); the validator's
+        # reachability rule does not know the turning radius.
+        if still:
+            idx = np.array(sorted(still), dtype=np.intp)
+            room = space.turn_room(planner.radius)
+            d = shapely.distance(room, shapely.points(weeds.xy[idx])) if not room.is_empty else None
+            trace["no_turn_room_weeds"] = (
+                sorted(idx.tolist()) if d is None else idx[d > weeds.radius[idx]].tolist()
+            )
     route_poses = [poses[0]]
     for i, p in enumerate(pieces):
         route_poses.extend(p.via)
@@ -163,6 +181,7 @@ def _resolve(
     fixed = [False] * len(pieces)  # fixed[i]: pose i+1 must not be skipped
     skips = [0] * len(pieces)
     split = [False] * len(pieces)
+    drops = 0
     if fixed_last:
         fixed[-1] = True
     i = 0
@@ -225,14 +244,26 @@ def _resolve(
             joint[i - 1] = True
             i -= 1
             continue
-        if i + 1 < len(pieces) and not fixed[i + 1] and skips[i] < MAX_SKIPS:
+        if i + 1 < len(pieces) and not fixed[i] and skips[i] < MAX_SKIPS:
             skips[i] += 1
             # Skip pose i+1 (its weeds are re-covered afterwards): plan a -> pose i+2.
             trace["skipped_poses"] = trace.get("skipped_poses", 0) + 1
             poses = np.delete(poses, i + 1, axis=0)
-            del pieces[i + 1], joint[i + 1], backtracks[i + 1], fixed[i + 1], skips[i + 1]
-            del split[i + 1]
+            # per-piece lists lose piece i+1; per-end-pose lists (joint, fixed) lose pose i+1's
+            del pieces[i + 1], backtracks[i + 1], skips[i + 1], split[i + 1]
+            del joint[i], fixed[i]
             pieces[i] = _Piece(None, None, np.zeros((0, 3)))
+            continue
+        if 0 < i and not fixed[i - 1] and drops < len(pieces):
+            # Pose i itself cannot be driven through (e.g. deep in a concave corner, where no
+            # turn of radius R fits): drop it and join pose i-1 -> pose i+1.
+            drops += 1
+            trace["skipped_poses"] = trace.get("skipped_poses", 0) + 1
+            poses = np.delete(poses, i, axis=0)
+            del pieces[i], backtracks[i], skips[i], split[i]
+            del joint[i - 1], fixed[i - 1]
+            pieces[i - 1] = _Piece(None, None, np.zeros((0, 3)))
+            i -= 1
             continue
         trace["failed"] += 1
         fp = path_through(poses[i : i + 2], planner.radius)

@@ -88,6 +88,11 @@ class ObstacleSpace:
             region = region.difference(self.keepout)
         return _prepared(region)
 
+    def turn_room(self, radius: float) -> BaseGeometry:
+        """Points on some circle of ``radius`` inside the admissible region (its morphological
+        opening): where a vehicle of that turning radius can at least turn round."""
+        return _prepared(self.admissible_region.buffer(-radius).buffer(radius))
+
     def admissible(self, xy: np.ndarray) -> np.ndarray:
         """(N,) bool: the points are inside the field and outside the keep-out."""
         xy = np.asarray(xy, dtype=float).reshape(-1, 2)

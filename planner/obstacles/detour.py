@@ -30,6 +30,7 @@ from planner.params import PlanParams
 from planner.path import path_through
 
 SAMPLE_STEP_M = 0.05
+COARSE_STEP_M = 0.4  # first-pass sampling of a candidate join
 N_HEADINGS = 16  # alternative headings for a free-heading end pose
 LATTICE_EXPANSIONS = 1500
 LATTICE_MAX_M = 15.0  # longer joins are split along their visibility polyline instead
@@ -73,8 +74,12 @@ class JoinPlanner:
         return bool(self.space.admissible(samples[:, :2]).all())
 
     def through(self, poses: np.ndarray, how: str) -> Join | None:
-        """The Dubins chain through ``poses`` if it is admissible."""
-        path = path_through(np.asarray(poses, dtype=float), self.radius, SAMPLE_STEP_M)
+        """The Dubins chain through ``poses`` if it is admissible (a coarse sampling rejects
+        most candidates cheaply: any of its points is a point of the path)."""
+        poses = np.asarray(poses, dtype=float)
+        if not self.check(path_through(poses, self.radius, COARSE_STEP_M).poses):
+            return None
+        path = path_through(poses, self.radius, SAMPLE_STEP_M)
         if self.check(path.poses):
             return Join(np.asarray(poses, dtype=float), path.poses, path.curvature, how)
         return None

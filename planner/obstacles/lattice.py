@@ -31,6 +31,8 @@ from planner.params import ObstacleParams
 
 SAMPLE_STEP_M = 0.05  # sampling of lattice arcs (the path sampling of planner.path)
 _HEADING_BINS = 72  # closed-set heading resolution (5 degrees)
+_COARSE_STEP_M = 0.4  # first-pass sampling of a Dubins shot
+_SHOT_GAIN_M = 0.5  # a shot is tried when a node is this much closer to the goal than before
 
 
 @dataclass(frozen=True)
@@ -84,7 +86,7 @@ def search(
     max_generations: int | None = None,
     goal_tol: float | None = None,
     shot: bool = True,
-    shot_every: int = 4,
+    shot_every: int = 8,
     weight: float = 1.5,
 ) -> LatticeResult | None:
     """A* from ``start`` to any of ``goals`` (G, 3) over the lattice; None when not found.
@@ -142,7 +144,7 @@ def search(
                 return _result(poses, parent, prim, depth, node, local, None, expansions, step)
         # Shots are the costly part: try one from every node that gets closer to a goal than
         # any before, and from every shot_every-th node.
-        if shot and (h_of[node] < best_h - 1e-9 or expansions % shot_every == 1):
+        if shot and (h_of[node] < best_h - _SHOT_GAIN_M * weight or expansions % shot_every == 1):
             best_h = min(best_h, h_of[node])
             tail = _shoot(p, goals, space, radius)
             if tail is not None:
@@ -178,6 +180,9 @@ def _shoot(
     """Shortest obstacle-free Dubins path from p to one of the goals: (goal, samples, curv)."""
     sol = dubins.shortest(np.broadcast_to(p, goals.shape), goals, radius)
     for g in np.argsort(sol.length)[:tries]:
+        coarse, _ = dubins.sample(p, int(sol.word[g]), sol.segments[g], radius, _COARSE_STEP_M)
+        if not space.admissible(coarse[:, :2]).all():
+            continue
         samples, curv = dubins.sample(p, int(sol.word[g]), sol.segments[g], radius, SAMPLE_STEP_M)
         if space.admissible(samples[:, :2]).all():
             return goals[g], samples, curv

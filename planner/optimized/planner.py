@@ -26,7 +26,8 @@ from planner import dubins
 from planner.geometry import distance_to_polyline
 from planner.optimized.candidates import candidate_poses
 from planner.optimized.corridor import CorridorSpec, corridor_plan
-from planner.optimized.headings import FieldGuard, JoinCost, choose_poses
+from planner.optimized.headings import FieldGuard, JoinCost, _pair_costs, choose_poses
+from planner.optimized.hybrid import dense_components, splice
 from planner.optimized.joincost import dubins_price
 from planner.optimized.localsearch import DubinsLocalSearch
 from planner.optimized.orders import strip_order, tsp_order
@@ -188,13 +189,16 @@ class _Planner:
 
     # -- corridors -----------------------------------------------------------------------------
 
-    def corridors(self, deadline: float, trace: dict) -> np.ndarray | None:
-        """Best weaving-corridor route plus a clean-up tour of the weeds no strip reached."""
-        opt, weeds = self.opt, self.problem.weeds
-        mask = self.problem.reachable_mask & (weeds.radius > 0)
-        if not opt.corridor_widths_m or not mask.any():
-            return None
-        xy, r = weeds.xy[mask], weeds.radius[mask]
+    def join_price(self, q_from: np.ndarray, q_to: np.ndarray) -> np.ndarray:
+        """Search cost of joins between pose arrays (inf where a join leaves the field)."""
+        q_from, q_to = np.broadcast_arrays(np.asarray(q_from, float), np.asarray(q_to, float))
+        c_from = self.guard.clearance(q_from[..., :2].reshape(-1, 2)).reshape(q_from.shape[:-1])
+        c_to = self.guard.clearance(q_to[..., :2].reshape(-1, 2)).reshape(q_to.shape[:-1])
+        return _pair_costs(q_from.copy(), q_to.copy(), c_from, c_to, self.cost, self.guard)
+
+    def best_corridor(self, xy: np.ndarray, r: np.ndarray, start: np.ndarray):
+        """Cheapest corridor plan over the configured widths and directions."""
+        opt = self.opt
         best = None
         for ang in opt.corridor_angles_deg:
             for w in opt.corridor_widths_m:
@@ -205,22 +209,47 @@ class _Planner:
                     max_slope_rad=math.radians(opt.corridor_max_slope_deg),
                     overlap=opt.corridor_overlap_m,
                 )
-                cp = corridor_plan(xy, r, self.start, spec, self.radius, opt.curved_weight,
+                cp = corridor_plan(xy, r, start, spec, self.radius, opt.curved_weight,
                                    opt.turn_penalty_m, math.radians(opt.turn_min_deg))
                 if best is None or cp.cost < best[0].cost:
                     best = (cp, f"{w:g} m @ {ang:g} deg")
-        cp, name = best
-        trace["corridors"] = {"spec": name, "strips": cp.n_strips, "missed": cp.missed}
-        route = cp.route
+        return best
+
+    def _mask(self) -> np.ndarray:
+        return self.problem.reachable_mask & (self.problem.weeds.radius > 0)
+
+    def _covered(self, route: np.ndarray) -> np.ndarray:
+        weeds = self.problem.weeds
         path, _ = self.sample(route)
-        missed = mask & (distance_to_polyline(weeds.xy, path.xy) > weeds.radius)
-        if missed.any():
-            rest = make_targets(weeds, missed)
-            sub: dict = {}
-            tail = self.tour(rest, route[-1], deadline, sub)
-            trace["corridors"]["cleanup"] = {"targets": len(rest), **sub}
-            route = np.vstack([route, tail[1:]])
-        return route
+        return distance_to_polyline(weeds.xy, path.xy) <= weeds.radius
+
+    def chunks(self) -> tuple[list[np.ndarray], np.ndarray, list[str]]:
+        """Corridor sweeps of the dense components: route chunks, weeds they cover, specs."""
+        opt, weeds, mask = self.opt, self.problem.weeds, self._mask()
+        idx = np.flatnonzero(mask)
+        covered = np.zeros(len(weeds), dtype=bool)
+        chunks: list[np.ndarray] = []
+        specs: list[str] = []
+        if not opt.corridor_widths_m:
+            return chunks, covered, specs
+        for comp in dense_components(weeds.xy[idx], opt.dense_cell_m, opt.dense_min_density,
+                                     opt.dense_min_weeds):
+            w = idx[comp]
+            cp, name = self.best_corridor(weeds.xy[w], weeds.radius[w], self.start)
+            chunks.append(cp.route[1:])
+            specs.append(name)
+            covered |= self._covered(cp.route[1:])
+        return chunks, covered, specs
+
+    def hybrid(
+        self, chunks: list[np.ndarray], covered: np.ndarray, deadline: float, trace: dict
+    ) -> np.ndarray:
+        """A tour of the weeds no chunk covers, with the chunks spliced into it."""
+        rest = self._mask() & ~covered
+        targets = make_targets(self.problem.weeds, rest)
+        route = self.tour(targets, self.start, deadline, trace) if rest.any() else self.start[None]
+        trace["tour_targets"] = len(targets)
+        return splice(route, chunks, self.join_price)
 
     def sample(self, poses: np.ndarray) -> tuple[Path, np.ndarray]:
         """Dubins-join the route; also the first sample index of every join."""
@@ -252,30 +281,23 @@ def plan(
     pl = _Planner(problem, params, opt)
     trace: dict = {"n_targets": len(targets)}
     deadline = t0 + opt.time_per_target_s * len(targets) + opt.time_base_s
-    candidates = []
+    route = pl.start[None, :]
     if len(targets):
-        if len(targets) <= opt.tour_max_targets:
-            sub: dict = {}
-            route = pl.tour(targets, pl.start, deadline, sub)
-            candidates.append((pl.price(route), "tour", route, sub))
-        if len(targets) >= opt.corridor_min_targets:
-            sub = {}
-            route = pl.corridors(deadline, sub)
-            if route is not None:
-                candidates.append((pl.price(route), "corridors", route, sub))
-        if not candidates:  # thresholds left no builder: the tour always works
-            sub = {}
-            route = pl.tour(targets, pl.start, deadline, sub)
-            candidates.append((pl.price(route), "tour", route, sub))
-    if candidates:
-        trace["priced"] = {name: round(c, 1) for c, name, _, _ in candidates}
-        _, name, route, sub = min(candidates, key=lambda t: t[0])
-        trace["builder"] = name
-        trace.update(sub)
-        path, _ = pl.sample(route)
-    else:
-        route = pl.start[None, :]
-        path = Path(poses=route.copy(), curvature=np.zeros(1))
+        # Corridor chunks where the weeds are dense; if they sweep most of the field, a tour
+        # collects the rest and the chunks are spliced into it, else one tour of every target.
+        chunks, covered, specs = pl.chunks() if len(targets) >= opt.hybrid_min_targets else (
+            [], np.zeros(len(problem.weeds), dtype=bool), [])
+        share = float(covered.sum()) / max(len(problem.weeds), 1)
+        trace["dense"] = {"chunks": len(chunks), "specs": specs, "swept_share": round(share, 3)}
+        if chunks and share >= opt.tour_skip_share:
+            trace["builder"] = "hybrid"
+            route = pl.hybrid(chunks, covered, deadline, trace)
+        else:
+            trace["builder"] = "tour"
+            route = pl.tour(targets, pl.start, deadline, trace)
+        trace["energy"] = round(pl.price(route), 1)
+    path, _ = pl.sample(route) if len(route) > 1 else (
+        Path(poses=route.copy(), curvature=np.zeros(1)), None)
     return PlanResult(
         planner="optimized",
         targets=targets,
