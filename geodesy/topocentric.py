@@ -34,8 +34,14 @@ class TopocentricFrame:
     def to_enu(
         self, lat: ArrayLike, lon: ArrayLike, alt: ArrayLike | None = None
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Geodetic degrees (+ ellipsoidal height, default 0) -> east, north, up metres."""
-        lat_a, lon_a, alt_a = _broadcast(lat, lon, alt)
+        """Geodetic degrees (+ ellipsoidal height) -> east, north, up metres.
+
+        Without ``alt`` a point is taken at the origin's height, not at height 0: a survey
+        without heights lies in the field, and a point h metres off the assumed height lands
+        h * d / R_earth off sideways at distance d (8 cm at 1 km for h = 500 m). This also makes
+        ``to_enu(*to_geodetic(x, y)[:2])`` give (x, y) back to a few micrometres.
+        """
+        lat_a, lon_a, alt_a = _broadcast(lat, lon, self.alt if alt is None else alt)
         x, y, z = self._transformer.transform(lon_a, lat_a, alt_a)
         return _out(x, lat_a.shape), _out(y, lat_a.shape), _out(z, lat_a.shape)
 

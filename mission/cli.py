@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 from mission import __version__
@@ -56,7 +57,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"mission {args.command}: interrupted", file=sys.stderr)
         return 130
     except BrokenPipeError:
-        return 0
+        # The reader went away (e.g. `| head`): silence the final flush and report it the way
+        # a SIGPIPE death would, never as success.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 128 + 13
 
 
 if __name__ == "__main__":  # pragma: no cover

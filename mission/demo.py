@@ -6,8 +6,11 @@ Each stage is the real `mission` command run in-process, so the demo shows what 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 from mission.cli import main as mission
@@ -25,9 +28,39 @@ def stage(title: str, argv: list[str]) -> None:
     print(f"   ({time.perf_counter() - t0:.1f} s)")
 
 
+@contextlib.contextmanager
+def simulator(plan: Path, speedup: float) -> Iterator[dict[str, str]]:
+    """`mission sim` as a subprocess on free loopback ports; always stopped on the way out."""
+    argv = [sys.executable, "-m", "mission", "sim", "--plan", str(plan), "--mavlink",
+            "udpin:127.0.0.1:0", "--can", "slcan-server:127.0.0.1:0", "--speedup", f"{speedup:g}",
+            "--exit-when-done", "--duration", "20000"]
+    print(f"\n== start the simulated rover and tool\n$ {' '.join(['mission', *argv[3:]])}",
+          flush=True)
+    sim = subprocess.Popen(argv, stdout=subprocess.PIPE, text=True)
+    try:
+        line = sim.stdout.readline() if sim.stdout else ""
+        if not line.startswith("READY"):
+            raise SystemExit(f"demo: the simulator did not start ({line.strip()!r})")
+        print(f"   {line.strip()}")
+        yield dict(f.split("=", 1) for f in line.split()[1:])
+    finally:
+        if sim.poll() is None:
+            sim.terminate()
+        try:
+            out, _ = sim.communicate(timeout=10)
+        except subprocess.TimeoutExpired:
+            sim.kill()
+            out, _ = sim.communicate()
+        stopped = [ln for ln in (out or "").splitlines() if ln.startswith("STOPPED")]
+        if stopped:
+            print(f"   simulator: {stopped[-1]}")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--out", default="demo", help="output folder (default: ./demo)")
+    ap.add_argument("--speedup", type=float, default=25.0,
+                    help="simulated seconds per wall second for the closed loop (default 25)")
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -43,6 +76,16 @@ def main(argv: list[str] | None = None) -> int:
     stage("export as QGC WPL 110 waypoints", [
         "export", "--plan", str(plan), "--format", "waypoints", "-o", str(out / "mission.waypoints"),
     ])
+
+    # The closed loop: the simulated rover and tool in their own process, `mission run` here.
+    log = out / "run.mcap"
+    log.unlink(missing_ok=True)  # the demo's own earlier log: a run log is never overwritten
+    with simulator(plan, args.speedup) as sim:
+        stage(f"drive the mission in the simulator ({args.speedup:g}x)", [
+            "run", sim["mavlink"], "--plan", str(plan), "--can", sim["can"], "--log", str(log),
+        ])
+    if (Path(__file__).parent / "commands" / "analyze.py").exists():
+        stage("analyse the run", ["analyze", str(log), "--report", str(out / "report")])
 
     print(f"\ndemo: done. Outputs in {out}/:")
     for f in sorted(out.iterdir()):

@@ -18,9 +18,7 @@ grows, and never closer than ``margin_m`` to the path).
 from __future__ import annotations
 
 import math
-import numbers
 from dataclasses import dataclass
-from pathlib import Path as FsPath
 from typing import Any
 
 import numpy as np
@@ -32,6 +30,7 @@ from link.mavlink.fence import ARDUPILOT_MAX_VERTICES, fence_items
 from link.mavlink.items import Cmd, Frame, MissionItem
 from mission.errors import InputError, MissionError
 from mission.geo import EnuFrame, Origin
+from mission.planfile import load_plan, plan_origin
 
 DEFAULT_FENCE_MARGIN_M = 0.5  # position error + tracking error the fence must tolerate
 _EXCLUSION_SLACK_M = 0.2  # room an exclusion may grow by when simplified
@@ -40,97 +39,9 @@ _EXCLUSION_SLACK_M = 0.2  # room an exclusion may grow by when simplified
 # ---------------------------------------------------------------------- reading the plan
 
 
-def read_plan(path: str | FsPath) -> dict[str, Any]:
-    """Load ``plan.json`` and check the fields upload/export use; InputError names the field."""
-    from mission.planfile import load_plan
+# The plan is read and checked in one place (mission.planfile); this name stays for callers.
+read_plan = load_plan
 
-    plan = load_plan(path)
-    check_plan(plan, str(path))
-    return plan
-
-
-def _number(value: Any, file: str, where: str, lo: float = -math.inf, hi: float = math.inf) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
-        raise InputError(f"must be a finite number, got {value!r}", file=file, column=where)
-    if not lo <= value <= hi:
-        raise InputError(f"{value} is outside [{lo:g}, {hi:g}]", file=file, column=where)
-    return float(value)
-
-
-def _ring(value: Any, file: str, where: str) -> list[tuple[float, float]]:
-    if not isinstance(value, list):
-        raise InputError("must be a list of [x, y] pairs", file=file, column=where)
-    pts = []
-    for i, p in enumerate(value):
-        if not isinstance(p, list | tuple) or len(p) < 2:
-            raise InputError("must be a pair of numbers", file=file, column=f"{where}[{i}]")
-        pts.append((_number(p[0], file, f"{where}[{i}][0]"), _number(p[1], file, f"{where}[{i}][1]")))
-    if len(pts) >= 2 and pts[0] == pts[-1]:
-        pts = pts[:-1]  # closed or open rings are both fine
-    if len(set(pts)) < 3:
-        raise InputError("a polygon needs at least 3 distinct vertices", file=file, column=where)
-    return pts
-
-
-def check_plan(plan: dict[str, Any], file: str) -> None:
-    """Type and range checks of origin, waypoints, field and obstacles."""
-    o = plan.get("origin")
-    if not isinstance(o, dict):
-        raise InputError("must be an object with lat, lon, alt", file=file, column="origin")
-    _number(o.get("lat"), file, "origin.lat", -90, 90)
-    _number(o.get("lon"), file, "origin.lon", -180, 180)
-    _number(o.get("alt", 0.0), file, "origin.alt")
-    wps = plan.get("waypoints")
-    if not isinstance(wps, list) or not wps:
-        raise InputError("must be a non-empty list", file=file, column="waypoints")
-    for i, w in enumerate(wps):
-        where = f"waypoints[{i}]"
-        if not isinstance(w, dict):
-            raise InputError("must be an object", file=file, column=where)
-        for key in ("lat", "lon", "x", "y", "speed_mps"):
-            if key not in w:
-                raise InputError("missing", file=file, column=f"{where}.{key}")
-        _number(w["lat"], file, f"{where}.lat", -90, 90)
-        _number(w["lon"], file, f"{where}.lon", -180, 180)
-        _number(w["x"], file, f"{where}.x")
-        _number(w["y"], file, f"{where}.y")
-        speed = _number(w["speed_mps"], file, f"{where}.speed_mps")
-        if speed <= 0:
-            raise InputError(f"must be positive, got {speed}", file=file, column=f"{where}.speed_mps")
-    field = plan.get("field")
-    if not isinstance(field, dict) or "enu" not in field:
-        raise InputError("must be an object with an 'enu' ring", file=file, column="field")
-    _ring(field["enu"], file, "field.enu")
-    if "wgs84" in field:
-        _ring(field["wgs84"], file, "field.wgs84")
-    obstacles = plan.get("obstacles", [])
-    if not isinstance(obstacles, list):
-        raise InputError("must be a list", file=file, column="obstacles")
-    for i, ob in enumerate(obstacles):
-        if not isinstance(ob, dict) or "enu" not in ob:
-            raise InputError("must be an object with an 'enu' ring", file=file, column=f"obstacles[{i}]")
-        _ring(ob["enu"], file, f"obstacles[{i}].enu")
-    path = plan.get("path")
-    poses = path.get("poses", []) if isinstance(path, dict) else None
-    try:
-        arr = np.asarray(poses, dtype=float)
-    except (TypeError, ValueError):
-        arr = None
-    if arr is None or (arr.size and (arr.ndim != 2 or arr.shape[1] < 2 or not np.isfinite(arr).all())):
-        raise InputError("must be a list of [x, y, yaw] numbers", file=file, column="path.poses")
-    weeds = plan.get("weeds", [])
-    if not isinstance(weeds, list):
-        raise InputError("must be a list", file=file, column="weeds")
-    for i, w in enumerate(weeds):
-        if not isinstance(w, dict):
-            raise InputError("must be an object", file=file, column=f"weeds[{i}]")
-        _number(w.get("lat"), file, f"weeds[{i}].lat", -90, 90)
-        _number(w.get("lon"), file, f"weeds[{i}].lon", -180, 180)
-
-
-def plan_origin(plan: dict[str, Any]) -> Origin:
-    o = plan["origin"]
-    return Origin(float(o["lat"]), float(o["lon"]), float(o.get("alt", 0.0)))
 
 
 # ---------------------------------------------------------------------- mission items

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+import numbers
 from collections.abc import Sequence
 from dataclasses import replace
 from datetime import UTC, datetime
@@ -34,7 +35,8 @@ XY_DECIMALS = 6
 
 
 def _ring_enu(poly: Polygon) -> list[list[float]]:
-    return [[round(x, 4), round(y, 4)] for x, y in poly.exterior.coords]
+    # Full precision: the validator judges field containment to 1e-6 m, so must the file.
+    return [[float(x), float(y)] for x, y in poly.exterior.coords]
 
 
 def _ring_wgs84(poly: Polygon, frame: EnuFrame) -> list[list[float]]:
@@ -48,7 +50,7 @@ def _polygon_entry(poly: Polygon, frame: EnuFrame, **extra: Any) -> dict[str, An
     entry["enu"] = _ring_enu(poly)
     entry["wgs84"] = _ring_wgs84(poly, frame)
     if poly.interiors:
-        entry["holes_enu"] = [[[round(x, 4), round(y, 4)] for x, y in r.coords] for r in poly.interiors]
+        entry["holes_enu"] = [[[float(x), float(y)] for x, y in r.coords] for r in poly.interiors]
     return entry
 
 
@@ -238,7 +240,113 @@ def load_plan(path: str | FsPath) -> dict[str, Any]:
     for key in ("origin", "robot", "weeds", "path", "waypoints", "field", "start"):
         if key not in plan:
             raise InputError("missing required field", file=str(p), column=key)
+    check_plan(plan, str(p))
     return plan
+
+
+def _number(value: Any, file: str, where: str, lo: float = -math.inf, hi: float = math.inf) -> float:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
+        raise InputError(f"must be a finite number, got {value!r}", file=file, column=where)
+    if not lo <= value <= hi:
+        raise InputError(f"{value} is outside [{lo:g}, {hi:g}]", file=file, column=where)
+    return float(value)
+
+
+def _ring(value: Any, file: str, where: str) -> list[tuple[float, float]]:
+    if not isinstance(value, list):
+        raise InputError("must be a list of [x, y] pairs", file=file, column=where)
+    pts = []
+    for i, p in enumerate(value):
+        if not isinstance(p, list | tuple) or len(p) < 2:
+            raise InputError("must be a pair of numbers", file=file, column=f"{where}[{i}]")
+        pts.append((_number(p[0], file, f"{where}[{i}][0]"), _number(p[1], file, f"{where}[{i}][1]")))
+    if len(pts) >= 2 and pts[0] == pts[-1]:
+        pts = pts[:-1]  # closed or open rings are both fine
+    if len(set(pts)) < 3:
+        raise InputError("a polygon needs at least 3 distinct vertices", file=file, column=where)
+    return pts
+
+
+def check_plan(plan: dict[str, Any], file: str) -> None:
+    """Type and range checks of every field a command reads; InputError names the field."""
+    o = plan.get("origin")
+    if not isinstance(o, dict):
+        raise InputError("must be an object with lat, lon, alt", file=file, column="origin")
+    _number(o.get("lat"), file, "origin.lat", -90, 90)
+    _number(o.get("lon"), file, "origin.lon", -180, 180)
+    _number(o.get("alt", 0.0), file, "origin.alt")
+    wps = plan.get("waypoints")
+    if not isinstance(wps, list) or not wps:
+        raise InputError("must be a non-empty list", file=file, column="waypoints")
+    for i, w in enumerate(wps):
+        where = f"waypoints[{i}]"
+        if not isinstance(w, dict):
+            raise InputError("must be an object", file=file, column=where)
+        for key in ("lat", "lon", "x", "y", "speed_mps"):
+            if key not in w:
+                raise InputError("missing", file=file, column=f"{where}.{key}")
+        _number(w["lat"], file, f"{where}.lat", -90, 90)
+        _number(w["lon"], file, f"{where}.lon", -180, 180)
+        _number(w["x"], file, f"{where}.x")
+        _number(w["y"], file, f"{where}.y")
+        speed = _number(w["speed_mps"], file, f"{where}.speed_mps")
+        if speed <= 0:
+            raise InputError(f"must be positive, got {speed}", file=file, column=f"{where}.speed_mps")
+    field = plan.get("field")
+    if not isinstance(field, dict) or "enu" not in field:
+        raise InputError("must be an object with an 'enu' ring", file=file, column="field")
+    _ring(field["enu"], file, "field.enu")
+    if "wgs84" in field:
+        _ring(field["wgs84"], file, "field.wgs84")
+    obstacles = plan.get("obstacles", [])
+    if not isinstance(obstacles, list):
+        raise InputError("must be a list", file=file, column="obstacles")
+    for i, ob in enumerate(obstacles):
+        if not isinstance(ob, dict) or "enu" not in ob:
+            raise InputError("must be an object with an 'enu' ring", file=file, column=f"obstacles[{i}]")
+        _ring(ob["enu"], file, f"obstacles[{i}].enu")
+    path = plan.get("path")
+    poses = path.get("poses", []) if isinstance(path, dict) else None
+    try:
+        arr = np.asarray(poses, dtype=float)
+    except (TypeError, ValueError):
+        arr = None
+    if arr is None or (arr.size and (arr.ndim != 2 or arr.shape[1] < 2 or not np.isfinite(arr).all())):
+        raise InputError("must be a list of [x, y, yaw] numbers", file=file, column="path.poses")
+    weeds = plan.get("weeds", [])
+    if not isinstance(weeds, list):
+        raise InputError("must be a list", file=file, column="weeds")
+    for i, w in enumerate(weeds):
+        if not isinstance(w, dict):
+            raise InputError("must be an object", file=file, column=f"weeds[{i}]")
+        if "id" not in w:
+            raise InputError("missing", file=file, column=f"weeds[{i}].id")
+        _number(w.get("lat"), file, f"weeds[{i}].lat", -90, 90)
+        _number(w.get("lon"), file, f"weeds[{i}].lon", -180, 180)
+        _number(w.get("x"), file, f"weeds[{i}].x")
+        _number(w.get("y"), file, f"weeds[{i}].y")
+        if _number(w.get("sigma", 0.0), file, f"weeds[{i}].sigma") < 0:
+            raise InputError("must be >= 0", file=file, column=f"weeds[{i}].sigma")
+    start = plan.get("start")
+    if not isinstance(start, dict):
+        raise InputError("must be an object with x, y, yaw", file=file, column="start")
+    for key in ("x", "y", "yaw"):
+        _number(start.get(key), file, f"start.{key}")
+    ids = {w["id"] for w in weeds}
+    unreachable = plan.get("unreachable", [])
+    if not isinstance(unreachable, list):
+        raise InputError("must be a list", file=file, column="unreachable")
+    for i, u in enumerate(unreachable):
+        if not isinstance(u, dict) or not isinstance(u.get("reason"), str):
+            raise InputError("must be an object with id and reason", file=file, column=f"unreachable[{i}]")
+        if u.get("id") not in ids:
+            raise InputError(f"names weed {u.get('id')!r}, which is not in 'weeds'", file=file,
+                             column=f"unreachable[{i}].id")
+    if not isinstance(plan.get("robot"), dict):
+        raise InputError("must be an object of parameter sections", file=file, column="robot")
+
+
+
 
 
 def plan_origin(plan: dict[str, Any]) -> Origin:
@@ -271,7 +379,7 @@ def plan_problem(plan: dict[str, Any]) -> tuple[Problem, list]:
     ids = [w["id"] for w in weeds]
     xy = np.array([[w["x"], w["y"]] for w in weeds], dtype=float).reshape(-1, 2)
     sigma = np.array([w.get("sigma", 0.0) for w in weeds], dtype=float)
-    field = Polygon(plan["field"]["enu"])
+    field = Polygon(plan["field"]["enu"], plan["field"].get("holes_enu", []))
     obstacles = None
     if plan.get("obstacles"):
         from shapely.ops import unary_union

@@ -223,3 +223,18 @@ def distance_to_polyline(points: np.ndarray, xy: np.ndarray) -> np.ndarray:
     if len(xy) == 1:
         return np.hypot(*(points - xy[0]).T)
     return distance_to_segments(points, xy[:-1], xy[1:])
+
+
+COVER_EPS_M = 1e-6  # slack on r_i for floating-point ties
+
+
+def within_reach(points: np.ndarray, radius: np.ndarray, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Which points lie within their ``radius`` of the polyline ``xy``, and their distances.
+
+    The one definition of "covered" that planners, repair, metrics and the validator share.
+    """
+    points = np.asarray(points, dtype=float).reshape(-1, 2)
+    if len(points) == 0:
+        return np.zeros(0, dtype=bool), np.zeros(0)
+    d = distance_to_polyline(points, xy)
+    return d <= np.asarray(radius, dtype=float) + COVER_EPS_M, d

@@ -13,16 +13,15 @@ import numpy as np
 from planner.geometry import (
     DEGENERATE_M,
     discrete_curvature,
-    distance_to_polyline,
     segment_lengths,
     turning_angles,
+    within_reach,
 )
 from planner.params import RobotParams
 from planner.types import Path, Problem
 
 CURVED_FRACTION = 0.05  # a piece is curved when |kappa| > CURVED_FRACTION / R
 TURN_MIN_DEG = 15.0  # a curved run is a turn when it changes heading by at least this
-COVER_EPS_M = 1e-6  # slack on r_i for floating-point ties
 
 
 @dataclass(frozen=True)
@@ -89,10 +88,7 @@ def curved_runs(xy: np.ndarray, turning_radius_m: float) -> tuple[np.ndarray, np
 
 def covered_mask(path_xy: np.ndarray, problem: Problem) -> np.ndarray:
     """Weeds (all of them) whose distance to the path polyline is within r_i."""
-    if len(problem.weeds) == 0:
-        return np.zeros(0, dtype=bool)
-    d = distance_to_polyline(problem.weeds.xy, path_xy)
-    return d <= problem.weeds.radius + COVER_EPS_M
+    return within_reach(problem.weeds.xy, problem.weeds.radius, path_xy)[0]
 
 
 def compute_metrics(

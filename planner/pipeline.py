@@ -8,11 +8,13 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, replace
 
+import numpy as np
+
 from planner.metrics import Metrics, compute_metrics
 from planner.params import PlanParams
 from planner.registry import get_planner
 from planner.repair import repair_coverage
-from planner.types import PlanResult, Problem
+from planner.types import Path, PlanResult, Problem, Route
 from planner.validate import ValidationReport, validate
 from planner.waypoints import Waypoint, waypoints_from_path
 
@@ -23,6 +25,14 @@ class PlanOutcome:
     metrics: Metrics
     validation: ValidationReport
     waypoints: list[Waypoint]
+
+
+def route_sample_indices(route: Route, path: Path) -> np.ndarray:
+    """Index of the path sample at each route pose (the path passes through them exactly)."""
+    from scipy.spatial import cKDTree
+
+    _, idx = cKDTree(path.xy).query(route.poses[:, :2])
+    return np.asarray(idx, dtype=np.intp)
 
 
 def run_planner(problem: Problem, params: PlanParams, planner: str = "behavioral") -> PlanOutcome:
@@ -52,5 +62,5 @@ def run_planner(problem: Problem, params: PlanParams, planner: str = "behavioral
         compute_time_s=compute_time,
     )
     report = validate(path, problem, params, result.unreachable)
-    waypoints = waypoints_from_path(path, params.robot)
+    waypoints = waypoints_from_path(path, params.robot, through=route_sample_indices(route, path))
     return PlanOutcome(result=result, metrics=metrics, validation=report, waypoints=waypoints)

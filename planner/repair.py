@@ -26,7 +26,7 @@ from scipy.spatial import cKDTree
 from shapely.geometry.base import BaseGeometry
 
 from planner.dubins import distance, wrap_angle
-from planner.geometry import distance_to_polyline
+from planner.geometry import distance_to_polyline, within_reach
 from planner.params import PlanParams
 from planner.path import path_through
 from planner.types import Path, Problem, Route, Targets
@@ -93,7 +93,7 @@ def _missed(xy: np.ndarray, r: np.ndarray, path_xy: np.ndarray, index: np.ndarra
     """Weed indices (from ``index``) farther than their r from the path polyline."""
     if len(index) == 0:
         return np.zeros(0, dtype=np.intp)
-    return index[distance_to_polyline(xy, path_xy) > r]
+    return index[~within_reach(xy, r, path_xy)[0]]
 
 
 class _Patchable:

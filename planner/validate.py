@@ -17,12 +17,14 @@ import shapely
 from shapely.geometry.base import BaseGeometry
 
 from planner.geometry import (
+    COVER_EPS_M,
     DEGENERATE_M,
     SegmentIndex,
     chord_headings,
     distance_to_polyline,
     segment_lengths,
     vertex_curvature,
+    within_reach,
     wrap_angle,
 )
 from planner.params import PlanParams
@@ -30,7 +32,6 @@ from planner.types import Path, Problem, Unreachable
 
 CURVATURE_TOL = 0.01  # relative slack on 1/R for the discrete estimate
 HEADING_TOL_RAD = 0.02  # absolute slack on yaw vs chord, on top of the h/R a curve allows
-COVER_EPS_M = 1e-6  # slack on r_i for floating-point ties
 FIELD_EPS_M = 1e-6  # samples may sit this far outside the field polygon
 SPACING_EPS_M = 1e-9  # floating-point slack on max_spacing_m
 GAP_FACTOR = 5.0  # a piece longer than GAP_FACTOR * max_spacing is a jump ("gap")
@@ -290,8 +291,8 @@ def validate(
     uncovered: list[int] = []
     if expected.any():
         idx = np.flatnonzero(expected)
-        d = distance_to_polyline(weeds.xy[idx], xy)
-        miss = d > weeds.radius[idx] + COVER_EPS_M
+        hit, d = within_reach(weeds.xy[idx], weeds.radius[idx], xy)
+        miss = ~hit
         for j, dist in zip(idx[miss].tolist(), d[miss].tolist(), strict=True):
             uncovered.append(j)
             v.append(

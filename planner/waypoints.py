@@ -14,10 +14,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from planner.dubins import advance
+from planner.metrics import CURVED_FRACTION as _CURVED_FRACTION  # one definition of "curved"
 from planner.params import RobotParams
 from planner.types import Path
 
-_CURVED_FRACTION = 0.05  # |curvature| above this / R counts as a curved piece
 _MAX_REFINE = 60  # bisection rounds of the verification step (each halves the worst leg)
 _DUPLICATE_M = 1e-9
 
@@ -99,6 +99,7 @@ def waypoints_from_path(
     *,
     max_chord_error_m: float = 0.05,
     max_spacing_m: float = 10.0,
+    through: np.ndarray | None = None,
 ) -> list[Waypoint]:
     """Waypoints whose connecting straight lines follow ``path`` within ``max_chord_error_m``.
 
@@ -109,7 +110,9 @@ def waypoints_from_path(
     ``max_spacing_m`` and, on arcs, than the sagitta bound for the run's tightest radius.
     The result is then *measured*: any leg that some path sample is farther than
     ``max_chord_error_m`` from (possible on paths whose curvature varies within a run) is
-    bisected until none is. First and last path samples are the first and last waypoints.
+    bisected until none is. First and last path samples are the first and last waypoints, and
+    so is every sample listed in ``through`` (the route's poses: a target with no slack must
+    be on the legs the autopilot drives, not 5 cm off them).
     The bound is checked at the samples; between samples the path can bulge by a further
     step^2 / 8R (0.16 mm for 5 cm steps at R = 2 m).
     """
@@ -156,11 +159,15 @@ def waypoints_from_path(
         curved_list.append(np.full(n, kind[i0] != 0.0))
     s_wp = np.concatenate([*s_list, [cum[-1]]])
     curved = np.concatenate([*curved_list, [kind[-1] != 0.0]])
+    sample_curved = np.concatenate([kind, kind[-1:]]) != 0.0
+    if through is not None and len(through):
+        j = np.unique(np.clip(np.asarray(through, dtype=np.intp), 0, len(poses) - 1))
+        j = j[~np.isin(cum[j], s_wp)]
+        s_wp, curved = _insert(s_wp, curved, cum[j], sample_curved[j])
 
     # Measure, and bisect the legs that stray too far from the samples. Should bisection not
     # settle (it does on any path of circular pieces), every sample of the offending legs
     # becomes a waypoint, which meets the bound trivially.
-    sample_curved = np.concatenate([kind, kind[-1:]]) != 0.0
     for rounds in range(_MAX_REFINE + 1):
         xy = _points_at(poses, k_geom, arc, cum, s_wp)
         leg = np.clip(np.searchsorted(s_wp, cum, side="right") - 1, 0, len(s_wp) - 2)

@@ -138,3 +138,16 @@ def test_explicit_start_and_other_planners_round_trip_through_validate(tmp_path:
     assert plan["planner"] == planner
     assert plan["start"]["x"] == 30.0 and abs(plan["start"]["yaw"] - math.pi / 2) < 1e-12
     assert plan["path"]["poses"][0][:2] == [30.0, 3.0]
+
+
+def test_every_reachable_weed_is_within_reach_of_the_legs_the_autopilot_drives(planned: Path) -> None:
+    """The autopilot drives straight legs between waypoints, not the sampled curve."""
+    from planner.geometry import within_reach
+
+    plan = load_plan(planned / "plan.json")
+    legs = np.array([[w["x"], w["y"]] for w in plan["waypoints"]])
+    listed = {u["id"] for u in plan["unreachable"]}
+    weeds = [w for w in plan["weeds"] if w["id"] not in listed]
+    ok, d = within_reach(np.array([[w["x"], w["y"]] for w in weeds]), np.array([w["radius"] for w in weeds]),
+                         legs)
+    assert ok.all(), f"{(~ok).sum()} weeds off the waypoint legs, worst {d.max():.3f} m"

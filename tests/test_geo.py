@@ -123,14 +123,24 @@ def test_antimeridian_is_continuous():
 
 
 def test_vectorised_shapes_and_default_altitude():
-    frame = EnuFrame(Origin(45.0, 7.0))
+    frame = EnuFrame(Origin(45.0, 7.0, 500.0))
     lat = np.full((3, 4), 45.0005)
     lon = np.full((3, 4), 7.0005)
     x, y, z = frame.to_enu(lat, lon)
     assert x.shape == y.shape == z.shape == (3, 4)
-    x1, y1, z1 = frame.to_enu(45.0005, 7.0005, 0.0)
+    x1, y1, z1 = frame.to_enu(45.0005, 7.0005, 500.0)  # default: the origin's height
     assert np.all(x == x1) and np.all(y == y1) and np.all(z == z1)
     assert lat[0, 0] == 45.0005  # inputs untouched
+
+
+def test_horizontal_round_trip_without_heights_at_a_high_origin():
+    """Plan (x, y) -> lat/lon -> (x, y) with no heights carried: back to micrometres, even at
+    500 m and 1 km out (height 0 as the default would put it 7.8 cm off)."""
+    frame = EnuFrame(Origin(45.0, 7.0, 500.0))
+    lat, lon, _ = frame.to_geodetic(np.array([1000.0, 0.0, -700.0]), np.array([0.0, 1000.0, 300.0]))
+    x, y, _ = frame.to_enu(lat, lon)
+    np.testing.assert_allclose(x, [1000.0, 0.0, -700.0], atol=2e-5)
+    np.testing.assert_allclose(y, [0.0, 1000.0, 300.0], atol=2e-5)
 
 
 @pytest.mark.parametrize(

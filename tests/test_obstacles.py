@@ -23,7 +23,10 @@ FIELD = box(0.0, 0.0, 60.0, 40.0)
 SQUARE = box(25.0, 15.0, 35.0, 25.0)  # grown: [23.6, 36.4] x [13.6, 26.4]
 
 
-def _problem(xy, obstacles=SQUARE, field=FIELD, start=Pose(5.0, 20.0, 0.0)):
+START = Pose(5.0, 20.0, 0.0)
+
+
+def _problem(xy, obstacles=SQUARE, field=FIELD, start=START):
     xy = np.asarray(xy, dtype=float).reshape(-1, 2)
     p = make_problem([f"w{i}" for i in range(len(xy))], xy, None, field, start, PARAMS.robot,
                      obstacles)

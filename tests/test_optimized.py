@@ -67,9 +67,11 @@ def test_never_longer_than_graph(seed: int) -> None:
 
 
 def test_deterministic() -> None:
+    # deterministic as long as the time budget does not cut the local search short
     problem = _random_problem(7, 120)
-    a = plan(problem, PARAMS)
-    b = plan(problem, PARAMS)
+    opt = OptimizedParams(time_base_s=1e3)
+    a = plan(problem, PARAMS, opt)
+    b = plan(problem, PARAMS, opt)
     np.testing.assert_array_equal(a.route.poses, b.route.poses)
     np.testing.assert_array_equal(a.path.poses, b.path.poses)
 
@@ -85,6 +87,20 @@ def test_strip_orders_are_valid_too() -> None:
 
     report = validate(result.path, problem, PARAMS, result.unreachable)
     assert report.ok, report.summary()
+
+
+def test_dense_cluster_goes_to_corridors_and_stays_valid() -> None:
+    rng = np.random.default_rng(21)
+    cluster = np.array([20.0, 20.0]) + rng.random((1200, 2)) * 12.0  # ~8 weeds per m^2
+    background = rng.random((150, 2)) * 40.0
+    xy = np.vstack([cluster, background])
+    field = box(-6, -6, 46, 46)
+    problem = make_problem([str(i) for i in range(len(xy))], xy, None, field,
+                           Pose(20.0, 0.5, math.radians(90.0)), PARAMS.robot)
+    out = run_planner(problem, PARAMS, "optimized")
+    assert out.result.trace["builder"] == "hybrid"
+    assert out.result.trace["dense"]["chunks"] >= 1
+    assert out.validation.ok, out.validation.summary()
 
 
 def test_tight_field_keeps_the_path_inside() -> None:

@@ -154,17 +154,17 @@ def test_mavlink_loss_and_segments(tmp_path):
 
     plan = _make_plan(tmp_path, n=8)
     log = tmp_path / "run.mcap"
-    with simulator(plan, "--exit-when-done", "--capacity", "12") as (sim, mav, can):
+    # (no --exit-when-done: the simulator would take the end of a segment for the end)
+    with simulator(plan, "--capacity", "12", speedup=10) as (sim, mav, can):
         port = int(mav.rsplit(":", 1)[1])
         lossy = LinkProfile(loss=0.10)
         with LossyProxy(("127.0.0.1", port), up=lossy, down=lossy, seed=3,
                         lifetime_s=150) as proxy:
             run = Proc(run_argv(proxy.address, can, plan, log, "--retries", "30"))
             code = run.wait(150)
-        sim.wait(30)
     assert code == 0, run.err
+    assert "mission complete" in run.out
     t = truth(sim)
-    assert t["reason"] == "mission complete"
     assert t["tool"]["extracted"] >= 7
     assert proxy.stats.up.lost > 0 and proxy.stats.down.lost > 0
     rl = read_run_log(log)

@@ -39,8 +39,8 @@ def _sweep(sched: TriggerScheduler, pose_at, t_end: float, *, dt: float = 0.005,
 
 def _inside_throughout(pose_at, t0: float, weed: np.ndarray) -> bool:
     for t in np.linspace(t0, t0 + REACH.extraction_time_s, 21):
-        a, l = offsets(pose_at(t), weed[None, :])
-        if abs(a[0]) > REACH.length_m / 2 or abs(l[0]) > REACH.width_m / 2:
+        a, lat = offsets(pose_at(t), weed[None, :])
+        if abs(a[0]) > REACH.length_m / 2 or abs(lat[0]) > REACH.width_m / 2:
             return False
     return True
 

@@ -139,3 +139,15 @@ def test_duplicate_samples_do_not_duplicate_waypoints() -> None:
     poly = xy_of(wps)
     assert np.all(np.hypot(*np.diff(poly, axis=0).T) > 0.0)
     assert not wps[1].curved  # the zero-length "curved" piece at x = 5 does not slow the robot
+
+
+def test_listed_samples_become_waypoints() -> None:
+    route = np.array([[0.0, 0.0, 0.0], [6.0, 2.0, 1.2], [3.0, 7.0, 2.8], [-2.0, 4.0, -1.0]])
+    path = path_through(route, 2.0)
+    idx = [int(np.argmin(np.hypot(*(path.xy - p[:2]).T))) for p in route]
+    without = waypoints_from_path(path, RobotParams())
+    with_route = waypoints_from_path(path, RobotParams(), through=np.array(idx))
+    pts = np.array([[w.x, w.y] for w in with_route])
+    for p in route:
+        assert np.min(np.hypot(*(pts - p[:2]).T)) < 1e-9
+    assert len(with_route) >= len(without)

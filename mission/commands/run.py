@@ -35,6 +35,7 @@ def add_parser(subparsers) -> None:
                         "slcan:/dev/ttyACM0, virtual:NAME")
     p.add_argument("--log", default="run.mcap", metavar="FILE",
                    help="run log (MCAP; never overwritten; default ./run.mcap)")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
     g = p.add_argument_group("loop")
     g.add_argument("--capacity", type=int, metavar="N",
                    help="mission items the vehicle holds (default: ask it by uploading)")
@@ -121,5 +122,10 @@ def run(args: argparse.Namespace) -> int:
         raise
     finally:
         signal.signal(signal.SIGTERM, old)
-    print("\n".join(summary.lines()))
+    if args.json:
+        import json
+
+        print(json.dumps(summary.as_dict()))
+    else:
+        print("\n".join(summary.lines()))
     return 0

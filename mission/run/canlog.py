@@ -6,6 +6,7 @@ the raw frames (and every trigger re-send) without reaching into the client.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 
 import can
@@ -20,6 +21,7 @@ class RecordingBus(can.BusABC):
     def __init__(self, inner: can.BusABC, hook: FrameHook) -> None:
         self._inner = inner
         self._hook = hook
+        self.error: can.CanError | None = None  # why receiving stopped, if it did
         super().__init__(channel=getattr(inner, "channel_info", "recording"))
         self.channel_info = f"recording {getattr(inner, 'channel_info', type(inner).__name__)}"
 
@@ -28,7 +30,14 @@ class RecordingBus(can.BusABC):
         self._hook("tx", msg)
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
-        msg = self._inner.recv(timeout)
+        if self.error is not None:  # the adapter went away: report it once, stay quiet
+            time.sleep(min(timeout or 0.05, 0.05))
+            return None, True
+        try:
+            msg = self._inner.recv(timeout)
+        except can.CanError as exc:
+            self.error = exc
+            return None, True
         if msg is not None:
             self._hook("rx", msg)
         return msg, True

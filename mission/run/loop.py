@@ -90,6 +90,18 @@ class RunSummary:
     ok: bool = False
     log: str = ""
 
+    def as_dict(self) -> dict[str, Any]:
+        """The summary as JSON-ready values (``mission run --json``)."""
+        return {
+            "end": self.end, "ok": self.ok, "weeds": self.weeds, "reachable": self.reachable,
+            "triggered": self.triggered, "outcomes": dict(self.outcomes),
+            "not_triggered": self.not_triggered, "resends": self.resends,
+            "segments": self.segments, "uploads": self.uploads,
+            "pauses": self.pauses, "paused_s": round(self.paused_s, 3),
+            "field_time_s": round(self.field_time_s, 3),
+            "wall_time_s": round(self.wall_time_s, 3), "log": self.log,
+        }
+
     def lines(self) -> list[str]:
         o = self.outcomes
         ext = o.get("extracted", 0)
@@ -218,7 +230,6 @@ class CompanionLoop:
         self._paused_since: float | None = None
         self._tool_fault = False
         self._can_rtt: float | None = None
-        self._mav_rtt_wall: float | None = None
         self._last_iter_t: float | None = None
         self._step_s = 0.01
         self._acks: list = []
@@ -493,14 +504,8 @@ class CompanionLoop:
         while not self._qlink.inbox.empty():
             self._qlink.inbox.get_nowait()
         client = self._client()
-        self._transfer = _Transfer(name, lambda: self._run_client(client, fn))
+        self._transfer = _Transfer(name, lambda: fn(client))
         return self._transfer
-
-    def _run_client(self, client: MissionClient, fn: Callable[[MissionClient], Any]) -> Any:
-        result = fn(client)
-        if client.rtt.srtt is not None:
-            self._mav_rtt_wall = client.rtt.srtt
-        return result
 
     def _wait_transfer(self, tr: _Transfer, wall_limit: float = 600.0) -> Any:
         end = time.monotonic() + wall_limit
@@ -628,7 +633,8 @@ class CompanionLoop:
         if self.estimator.fix_age(now) > self.cfg.stale_after_s:
             reason = f"no GNSS fix for {self.estimator.fix_age(now):.1f} s"
         elif not tool.tool_alive():
-            reason = "no heartbeat from the tool"
+            err = self._bus.error
+            reason = f"the tool's bus failed ({err})" if err else "no heartbeat from the tool"
         if reason is not None:
             if self._paused_since is None:
                 self._paused_since = now

@@ -90,8 +90,12 @@ class ObstacleSpace:
 
     def turn_room(self, radius: float) -> BaseGeometry:
         """Points on some circle of ``radius`` inside the admissible region (its morphological
-        opening): where a vehicle of that turning radius can at least turn round."""
-        return _prepared(self.admissible_region.buffer(-radius).buffer(radius))
+        opening): where a vehicle of that turning radius can at least turn round. Cached."""
+        key = round(float(radius), 9)
+        cache = self.__dict__.setdefault("_turn_room", {})
+        if key not in cache:
+            cache[key] = _prepared(self.admissible_region.buffer(-radius).buffer(radius))
+        return cache[key]
 
     def admissible(self, xy: np.ndarray) -> np.ndarray:
         """(N,) bool: the points are inside the field and outside the keep-out."""

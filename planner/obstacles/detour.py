@@ -21,6 +21,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+import shapely
 
 from planner import dubins
 from planner.obstacles import lattice
@@ -34,7 +35,7 @@ COARSE_STEP_M = 0.4  # first-pass sampling of a candidate join
 N_HEADINGS = 16  # alternative headings for a free-heading end pose
 LATTICE_EXPANSIONS = 1500
 LATTICE_MAX_M = 15.0  # longer joins are split along their visibility polyline instead
-N_END_YAWS = 4  # end headings tried per visibility polyline
+N_END_YAWS = 3  # end headings tried per visibility polyline
 
 
 @dataclass(frozen=True)
@@ -53,6 +54,7 @@ class JoinPlanner:
     params: PlanParams
     graphs: dict[float, VisibilityGraph] = field(default_factory=dict)
     polylines: dict[tuple, np.ndarray | None] = field(default_factory=dict)
+    lattice_failed: set[tuple] = field(default_factory=set)
     stats: dict[str, int] = field(default_factory=dict)
 
     @property
@@ -62,7 +64,7 @@ class JoinPlanner:
     def offsets(self) -> list[float]:
         m, r = self.params.obstacles.safe_margin_m, self.radius
         first = max(r, m + 0.25)
-        return sorted({round(first, 6), round(m + 0.25, 6), round(first + 1.0, 6)})
+        return sorted({round(first, 6), round(m + 0.25, 6)})
 
     def graph(self, offset: float) -> VisibilityGraph:
         g = self.graphs.get(offset)
@@ -114,7 +116,14 @@ class JoinPlanner:
         cost = dubins.distance(np.broadcast_to(a, goals.shape), goals, self.radius)
         if c is not None:
             cost = cost + dubins.distance(goals, np.broadcast_to(c, goals.shape), self.radius)
-        for g in np.argsort(cost, kind="stable")[:tries]:
+        order = np.argsort(cost, kind="stable")[:tries]
+        if not detours:
+            # one vectorised coarse check of all candidate joins weeds most of them out
+            ok = self.coarse_ok(np.broadcast_to(a, goals[order].shape), goals[order])
+            if c is not None:
+                ok &= self.coarse_ok(goals[order], np.broadcast_to(c, goals[order].shape))
+            order = order[ok]
+        for g in order:
             first = join(a, goals[g])
             if first is None:
                 continue
@@ -126,6 +135,25 @@ class JoinPlanner:
                 self._count(first.how)
                 return first, second
         return None
+
+    def coarse_ok(self, q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
+        """(N,) bool: the shortest Dubins joins q0[k] -> q1[k], sampled coarsely, are admissible
+        (a necessary condition, checked for all N in one vectorised pass)."""
+        q0 = np.asarray(q0, dtype=float).reshape(-1, 3)
+        q1 = np.asarray(q1, dtype=float).reshape(-1, 3)
+        if len(q0) == 0:
+            return np.zeros(0, dtype=bool)
+        sol = dubins.shortest(q0, q1, self.radius)
+        xy, _, first = dubins.sample_many(q0, sol.word, sol.segments, self.radius,
+                                          COARSE_STEP_M, include_end=False)
+        bad = ~self.space.admissible(xy[:, :2]) if len(xy) else np.zeros(0, dtype=bool)
+        counts = np.diff(first)
+        n_bad = np.zeros(len(q0), dtype=np.int64)
+        if len(xy):
+            has = counts > 0
+            n_bad[has] = np.add.reduceat(bad.astype(np.int64), first[:-1][has])
+        end_ok = self.space.admissible(q1[:, :2])
+        return (n_bad == 0) & end_ok
 
     def _direct(self, a: np.ndarray, b: np.ndarray) -> Join | None:
         return self.through(np.vstack([a, b]), "heading")
@@ -162,8 +190,10 @@ class JoinPlanner:
             found = self.through(np.vstack([a, b]), "direct") or self._visibility(a, b)
         if found is None and free_heading:
             yaws = self.heading_candidates(a, b, None)[1:]
-            for yaw in yaws:
-                found = self.through(np.vstack([a, [b[0], b[1], yaw]]), "heading")
+            ends = np.column_stack([np.broadcast_to(b[:2], (len(yaws), 2)), yaws])
+            ok = self.coarse_ok(np.broadcast_to(a, ends.shape), ends)
+            for end in ends[ok]:
+                found = self.through(np.vstack([a, end]), "heading")
                 if found is not None:
                     break
             if found is None:
@@ -280,10 +310,17 @@ class JoinPlanner:
         self, a: np.ndarray, b: np.ndarray, free_heading: bool, skip_own: bool = False
     ) -> Join | None:
         r = self.radius
+        key = (*np.round(a, 6), *np.round(b, 6), free_heading, skip_own)
+        if key in self.lattice_failed:
+            return None
         goals = b[None, :]
         if free_heading:
             yaws = self.heading_candidates(a, b, None)[1 if skip_own else 0 :]
             goals = np.column_stack([np.broadcast_to(b[:2], (len(yaws), 2)), yaws])
+        # Out of the turning room (a concave corner's pocket, a slot narrower than 2R) a search
+        # rarely succeeds: give it a small budget.
+        room = self.space.turn_room(r)
+        inside = shapely.intersects_xy(room, [a[0], b[0]], [a[1], b[1]]).all()
         res = lattice.search(
             a,
             goals,
@@ -292,8 +329,9 @@ class JoinPlanner:
             curvatures=np.array([1.0 / r, 0.0, -1.0 / r]),
             step=max(0.5 * r, self.params.obstacles.grid_cell_m),
             cell=self.params.obstacles.grid_cell_m,
-            max_expansions=LATTICE_EXPANSIONS,
+            max_expansions=LATTICE_EXPANSIONS if inside else LATTICE_EXPANSIONS // 5,
         )
         if res is None:
+            self.lattice_failed.add(key)
             return None
         return Join(res.poses, res.samples, res.curvature, "lattice")

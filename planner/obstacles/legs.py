@@ -37,7 +37,8 @@ from planner.params import PlanParams
 from planner.types import Problem
 
 MAX_OBSTACLES_PER_LEG = 8  # salient-point hops on one straight move before the fallback
-LATTICE_EXPANSIONS = 3000  # bound on one lattice search
+LATTICE_EXPANSIONS = 800  # bound on one lattice search (a binary tree 18 deep, de-duplicated)
+LEG_SEARCH_BUDGET = 4  # lattice searches per attempt (the move, then each step-back)
 
 
 @dataclass
@@ -49,6 +50,7 @@ class ObstacleContext:
     grids: list[ObstacleGrid]
     joins: JoinPlanner
     trace: dict[str, int] = field(default_factory=dict)
+    budget: int = LEG_SEARCH_BUDGET  # lattice searches left for the current straight move
 
     @classmethod
     def of(cls, problem: Problem, params: PlanParams) -> ObstacleContext:
@@ -57,6 +59,61 @@ class ObstacleContext:
 
     def count(self, key: str, n: int = 1) -> None:
         self.trace[key] = self.trace.get(key, 0) + n
+
+    def line_of_sight(self, x: float, y: float, px: np.ndarray, py: np.ndarray) -> np.ndarray:
+        """(N,) bool: the straight moves (x, y) -> (px[k], py[k]) miss every extended obstacle.
+
+        The vision-cone hook for the behaviors (Algorithms 8/9): a point behind an obstacle, or
+        inside one, is not "visible". Tested against the obstacles grown by the margin with
+        coarse corners (a cone heuristic, not the clearance rule), fully vectorised: moves that
+        cannot reach an obstacle's bounding circle are clear at once, the rest are crossed with
+        the polygon edges.
+        """
+        px = np.asarray(px, dtype=float).reshape(-1)
+        py = np.asarray(py, dtype=float).reshape(-1)
+        ok = np.ones(len(px), dtype=bool)
+        if not self.grids or len(px) == 0:
+            return ok
+        centres, radii, edges, owner = self._los_geometry
+        reach = float(np.sqrt(((px - x) ** 2 + (py - y) ** 2).max()))
+        dc = np.hypot(centres[:, 0] - x, centres[:, 1] - y) - radii
+        close = np.flatnonzero(dc <= reach)
+        if len(close) == 0:
+            return ok
+        e = edges[np.isin(owner, close)]  # (E, 2, 2)
+        a = np.array([x, y])
+        b = np.column_stack([px, py])
+        p, q = e[:, 0], e[:, 1]
+
+        def orient(o, u, v):  # sign of cross(u - o, v - o), broadcast (N, E)
+            return np.sign((u[..., 0] - o[..., 0]) * (v[..., 1] - o[..., 1])
+                           - (u[..., 1] - o[..., 1]) * (v[..., 0] - o[..., 0]))
+
+        A = np.broadcast_to(a, (len(b), len(e), 2))
+        B = b[:, None, :]
+        o1 = orient(A, B, p[None])
+        o2 = orient(A, B, q[None])
+        o3 = orient(p[None], q[None], A)
+        o4 = orient(p[None], q[None], B)
+        cross = (o1 * o2 <= 0) & (o3 * o4 <= 0)
+        return ok & ~cross.any(axis=1)
+
+    @property
+    def _los_geometry(self):
+        if "_los" not in self.__dict__:
+            c, r, edges, owner = [], [], [], []
+            coarse = self.space.raw.buffer(self.params.obstacles.safe_margin_m, quad_segs=2)
+            for k, poly in enumerate(shapely.get_parts(coarse)):
+                x0, y0, x1, y1 = poly.bounds
+                c.append([(x0 + x1) / 2.0, (y0 + y1) / 2.0])
+                r.append(0.5 * float(np.hypot(x1 - x0, y1 - y0)) + 1e-6)
+                for ring in [poly.exterior, *poly.interiors]:
+                    xy = shapely.get_coordinates(ring)
+                    edges.append(np.stack([xy[:-1], xy[1:]], axis=1))
+                    owner.append(np.full(len(xy) - 1, k))
+            self.__dict__["_los"] = (np.asarray(c), np.asarray(r), np.vstack(edges),
+                                     np.concatenate(owner))
+        return self.__dict__["_los"]
 
 
 @dataclass(frozen=True)
@@ -87,6 +144,7 @@ def obstacle_free_leg(
     if first_collision(p0, p1, ctx.grids) is None:
         return Leg(p1[None, :])
     ctx.count("collisions")
+    ctx.budget = LEG_SEARCH_BUDGET
     out = _around(p0, p1, ctx)
     if out is not None:
         return Leg(np.vstack(out[0] + [p1]), 0, out[1])
@@ -103,6 +161,7 @@ def obstacle_free_leg(
         tried.append(h[:2])
         k += 1
         ctx.count("step_backs")
+        ctx.budget = LEG_SEARCH_BUDGET
         out = _around(h, p1, ctx)
         if out is not None:
             return Leg(np.vstack(out[0] + [p1]), back, "step_back_" + out[1])
@@ -155,6 +214,10 @@ def _lattice_to(p0: np.ndarray, goal: np.ndarray, ctx: ObstacleContext):
     step = lattice.auto_step(float(np.hypot(*(goal - p0[:2]))), o)
     goals = np.array([[goal[0], goal[1], 0.0]])
     for k in range(o.step_reductions + 1):
+        if ctx.budget <= 0:
+            ctx.count("search_budget_exhausted")
+            return None
+        ctx.budget -= 1
         s = max(o.min_step_m, step * (1.0 - k / (o.step_reductions + 1)), r * theta)
         ctx.count("lattice_searches")
         res = lattice.search(

@@ -17,8 +17,10 @@ _SNAP = 1e-9  # rad: an arc this close to a full turn is a round-off zero turn
 
 
 def _m(x: np.ndarray) -> np.ndarray:
-    y = np.mod(x, _TWO_PI)
-    return np.where(y > _TWO_PI - _SNAP, 0.0, y)
+    """x mod 2 pi in [-_SNAP, 2 pi - _SNAP): a round-off "full turn" comes out as ~0."""
+    y = np.mod(x + _SNAP, _TWO_PI)
+    y -= _SNAP
+    return y
 
 
 def dubins_price(

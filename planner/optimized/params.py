@@ -28,21 +28,22 @@ class OptimizedParams:
     # Route builders: corridor chunks + tour when the chunks sweep at least this share of
     # the weeds, else one tour of every target.
     tour_skip_share: float = 0.5
-    corridor_widths_m: tuple[float, ...] = (0.9, 1.0, 1.2, 1.5, 2.0)
+    corridor_widths_m: tuple[float, ...] = (0.9, 1.0, 1.2)
     corridor_angles_deg: tuple[float, ...] = (0.0, 90.0)
     corridor_station_m: float = 0.7  # polyline stations along a strip
     corridor_lateral_step_m: float = 0.05  # lateral grid of the strip DP
     corridor_max_corner_deg: float = 14.0  # per station (the fillet must fit between them)
     corridor_max_slope_deg: float = 35.0  # off the strip direction
     corridor_overlap_m: float = 0.3  # a strip's path may reach this far into its neighbours
+    corridor_miss_penalty: float = 60.0  # per weed a strip leaves to the clean-up tour
     # Mixed fields: corridor chunks on dense grid cells, a tour for the rest.
-    hybrid_min_targets: int = 800
+    hybrid_min_weeds: int = 800  # smaller surveys are always one tour
     dense_cell_m: float = 5.0
     dense_min_density: float = 0.2  # weeds per square metre for a cell to count as dense
     dense_min_weeds: int = 100  # smallest dense component worth a sweep
     # Time budget of the local search: base + per target (it stops there, still valid).
     time_base_s: float = 0.2
-    time_per_target_s: float = 0.0025
+    time_per_target_s: float = 0.002
     # Dubins-aware relocate / reverse moves on the chosen order.
     local_search: bool = True
     local_search_rounds: int = 3

@@ -162,11 +162,12 @@ class _Planner:
         """Route (start first) visiting every target: order, poses, local search, pruning."""
         if len(targets) == 0:
             return start[None, :]
-        priced = []
-        for seq in self.sequences(targets, start):
-            _, c = self.poses(targets, seq, start, fine=False)
-            priced.append((c, seq))
-        _, seq = min(priced, key=lambda t: t[0])
+        seqs = self.sequences(targets, start)
+        if len(seqs) > 1:  # several orders to choose from: price them with a coarse DP
+            priced = [(self.poses(targets, q, start, fine=False)[1], i) for i, q in enumerate(seqs)]
+            seq = seqs[min(priced)[1]]
+        else:
+            seq = seqs[0]
         trace["order"] = seq.name
         poses, c = self.poses(targets, seq, start, fine=True)
         route = np.vstack([start, poses])
@@ -207,7 +208,7 @@ class _Planner:
                     dv=opt.corridor_lateral_step_m,
                     max_corner_rad=math.radians(opt.corridor_max_corner_deg),
                     max_slope_rad=math.radians(opt.corridor_max_slope_deg),
-                    overlap=opt.corridor_overlap_m,
+                    overlap=opt.corridor_overlap_m, miss_penalty=opt.corridor_miss_penalty,
                 )
                 cp = corridor_plan(xy, r, start, spec, self.radius, opt.curved_weight,
                                    opt.turn_penalty_m, math.radians(opt.turn_min_deg))
@@ -285,14 +286,20 @@ def plan(
     if len(targets):
         # Corridor chunks where the weeds are dense; if they sweep most of the field, a tour
         # collects the rest and the chunks are spliced into it, else one tour of every target.
-        chunks, covered, specs = pl.chunks() if len(targets) >= opt.hybrid_min_targets else (
+        chunks, covered, specs = pl.chunks() if pl._mask().sum() >= opt.hybrid_min_weeds else (
             [], np.zeros(len(problem.weeds), dtype=bool), [])
         share = float(covered.sum()) / max(len(problem.weeds), 1)
         trace["dense"] = {"chunks": len(chunks), "specs": specs, "swept_share": round(share, 3)}
+        route = None
         if chunks and share >= opt.tour_skip_share:
             trace["builder"] = "hybrid"
             route = pl.hybrid(chunks, covered, deadline, trace)
-        else:
+            # corridor U-turns are not field-checked while planned: a route that leaves the
+            # field (a tight headland) falls back to the tour, whose joins all are
+            if not np.all(np.isfinite(pl.join_price(route[:-1], route[1:]))):
+                trace["hybrid_left_field"] = True
+                route = None
+        if route is None:
             trace["builder"] = "tour"
             route = pl.tour(targets, pl.start, deadline, trace)
         trace["energy"] = round(pl.price(route), 1)

@@ -1,0 +1,102 @@
+"""End to end with obstacles: the five bundled sets and randomised obstacle fields.
+
+Every plan goes planner -> coverage repair -> clear_route -> validation, as the pipeline does.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import shapely
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from shapely import affinity
+from shapely.geometry import box
+
+from planner.datasets import obstacle_problem
+from planner.geometry import distance_to_polyline
+from planner.obstacles import clear_route, mark_unreachable
+from planner.obstacles.planner import plan as thesis_obstacle_plan
+from planner.params import PlanParams
+from planner.problem import make_problem
+from planner.registry import get_planner
+from planner.repair import repair_coverage
+from planner.types import Pose
+from planner.validate import validate
+
+PARAMS = PlanParams()
+MARGIN = PARAMS.obstacles.safe_margin_m
+
+
+def _plan(problem, plan_fn):
+    raw = plan_fn(problem, PARAMS)
+    route, path, _, _ = repair_coverage(raw.route, raw.path, problem, raw.targets, PARAMS)
+    route, path, trace = clear_route(route, path, problem, PARAMS)
+    return raw, path, trace
+
+
+def _assert_valid_except_pockets(problem, raw, path, trace):
+    """The validator passes, except for weeds clear_route diagnosed as lying where no turn of
+    radius R fits (concave-corner pockets; see docs/obstacles.md)."""
+    report = validate(path, problem, PARAMS, raw.unreachable)
+    kinds = set(report.counts())
+    assert kinds <= {"uncovered"}, report.summary()
+    assert set(report.uncovered) <= set(trace.get("no_turn_room_weeds", [])), report.summary()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("set_id", [1, 2, 3, 4, 5])
+def test_behavioral_on_the_five_obstacle_sets(set_id):
+    problem = obstacle_problem(set_id, PARAMS)
+    raw, path, trace = _plan(problem, get_planner("behavioral"))
+    _assert_valid_except_pockets(problem, raw, path, trace)
+    if set_id < 5:  # sets 1-4 have no concave corners: everything reachable is covered
+        assert validate(path, problem, PARAMS, raw.unreachable).ok
+
+
+@pytest.mark.slow
+def test_thesis_obstacle_variant_on_set_2():
+    problem = obstacle_problem(2, PARAMS)
+    raw, path, trace = _plan(problem, thesis_obstacle_plan)
+    assert validate(path, problem, PARAMS, raw.unreachable).ok
+    assert raw.trace["obstacles"]["collisions"] > 0  # Algorithm 10 did run
+
+
+@st.composite
+def obstacle_fields(draw):
+    n_obs = draw(st.integers(1, 3))
+    polys = []
+    for _ in range(n_obs):
+        cx = draw(st.floats(10.0, 50.0))
+        cy = draw(st.floats(8.0, 32.0))
+        w = draw(st.floats(1.0, 8.0))
+        h = draw(st.floats(1.0, 8.0))
+        ang = draw(st.floats(0.0, 180.0))
+        polys.append(affinity.rotate(box(cx - w / 2, cy - h / 2, cx + w / 2, cy + h / 2), ang))
+    seed = draw(st.integers(0, 2**31 - 1))
+    n_weeds = draw(st.integers(5, 25))
+    return shapely.union_all(polys), seed, n_weeds
+
+
+@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(obstacle_fields())
+def test_random_obstacle_fields_keep_clearance_and_cover(case):
+    obstacles, seed, n_weeds = case
+    field = box(0.0, 0.0, 60.0, 40.0)
+    start = Pose(2.5, 2.5, 0.0)
+    if obstacles.buffer(MARGIN + PARAMS.robot.turning_radius_m).contains(shapely.Point(2.5, 2.5)):
+        return  # the start must be drivable
+    rng = np.random.default_rng(seed)
+    xy = rng.uniform([1.0, 1.0], [59.0, 39.0], size=(n_weeds, 2))
+    problem = make_problem([str(i) for i in range(n_weeds)], xy, None, field, start, PARAMS.robot,
+                           obstacles)
+    problem = mark_unreachable(problem, PARAMS)
+    raw, path, trace = _plan(problem, get_planner("behavioral"))
+    grown = obstacles.buffer(MARGIN)
+    assert not shapely.contains_xy(grown, path.xy[:, 0], path.xy[:, 1]).any()
+    assert shapely.intersects_xy(field.buffer(1e-6), path.xy[:, 0], path.xy[:, 1]).all()
+    reach = np.flatnonzero(problem.reachable_mask)
+    d = distance_to_polyline(problem.weeds.xy[reach], path.xy)
+    missed = set(reach[d > problem.weeds.radius[reach] + 1e-6].tolist())
+    assert missed <= set(trace.get("no_turn_room_weeds", []))
+    _assert_valid_except_pockets(problem, raw, path, trace)

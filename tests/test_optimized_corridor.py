@@ -1,0 +1,84 @@
+"""Corridor sweeps and the hybrid: what the strip DP claims covered is covered by the path
+actually driven, fillets are true arcs, dense components are found, chunks splice in."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from planner.geometry import distance_to_polyline, vertex_curvature
+from planner.optimized.corridor import CorridorSpec, _fillet_poses, _strip_dp, corridor_plan
+from planner.optimized.hybrid import dense_components, reverse_chunk, splice
+from planner.path import path_through
+
+R = 2.0
+
+
+def test_fillet_route_is_the_rounded_polyline() -> None:
+    pts = np.array([[0.0, 0.0], [1.0, 0.1], [2.0, 0.0], [3.0, -0.15], [4.0, -0.1]])
+    poses = _fillet_poses(pts, R)
+    path = path_through(poses, R, step=0.01)
+    # drivable, and never farther from the polyline than a 14-degree fillet cuts a corner
+    assert np.abs(vertex_curvature(path.poses)).max() <= (1.0 / R) * 1.001
+    dev = R * (1.0 / math.cos(math.radians(7.0)) - 1.0)
+    assert distance_to_polyline(path.xy, pts).max() <= dev + 1e-6
+    # no loops: the rounded polyline is shorter than the polyline itself
+    assert path.length <= np.hypot(*np.diff(pts, axis=0).T).sum() + 1e-9
+
+
+def test_strip_dp_coverage_claim_holds_on_the_driven_path() -> None:
+    rng = np.random.default_rng(2)
+    u = rng.random(60) * 30.0
+    v = rng.random(60) * 1.0
+    r = np.full(60, 0.25)
+    spec = CorridorSpec(theta=0.0, width=1.0, du=0.7, dv=0.05,
+                        max_corner_rad=math.radians(14.0))
+    us, vl, cost, covered = _strip_dp(u, v, r, np.full(60, 60.0), -0.3, 1.3, spec, R,
+                                      3.0, 6.0, math.radians(15.0))
+    assert np.isfinite(cost) and covered.sum() >= 30
+    path = path_through(_fillet_poses(np.column_stack([us, vl]), R), R)
+    d = distance_to_polyline(np.column_stack([u, v]), path.xy)
+    assert np.all(d[covered] <= r[covered] + 1e-9)
+
+
+def test_corridor_plan_misses_are_counted_honestly() -> None:
+    rng = np.random.default_rng(4)
+    xy = rng.random((800, 2)) * 25.0
+    r = np.full(len(xy), 0.25)
+    start = np.array([12.0, -1.0, math.pi / 2])
+    cp = corridor_plan(xy, r, start, CorridorSpec(theta=0.0, width=0.9, du=0.7, dv=0.05,
+                                                  max_corner_rad=math.radians(14.0)),
+                       R, 3.0, 6.0, math.radians(15.0))
+    path = path_through(cp.route, R)
+    uncovered = int((distance_to_polyline(xy, path.xy) > r).sum())
+    assert uncovered <= cp.missed  # the DP's claims are conservative
+    assert np.abs(vertex_curvature(path.poses)).max() <= (1.0 / R) * 1.01
+
+
+def test_dense_components_separate_clusters_from_background() -> None:
+    rng = np.random.default_rng(5)
+    a = np.array([10.0, 10.0]) + rng.random((400, 2)) * 6
+    b = np.array([40.0, 40.0]) + rng.random((400, 2)) * 6
+    bg = rng.random((150, 2)) * 60
+    comps = dense_components(np.vstack([a, b, bg]), cell=5.0, min_density=0.2, min_weeds=100)
+    assert len(comps) == 2
+    for comp in comps:
+        assert np.isin(np.arange(800), comp).sum() >= 380  # (nearly) all of one cluster
+        assert np.isin(np.arange(800, 950), comp).sum() <= 30  # little background
+
+
+def test_splice_inserts_every_chunk_once() -> None:
+    route = np.array([[0.0, 0.0, 0.0], [20.0, 0.0, 0.0], [40.0, 0.0, 0.0]])
+    chunk = np.array([[25.0, 5.0, math.pi], [22.0, 5.0, math.pi]])
+
+    def price(a, b):
+        a, b = np.broadcast_arrays(np.asarray(a, float), np.asarray(b, float))
+        return np.hypot(*(a[..., :2] - b[..., :2]).transpose(-1, *range(a.ndim - 1)))
+
+    out = splice(route, [chunk], price)
+    assert len(out) == 5
+    np.testing.assert_allclose(out[[0, -1]], route[[0, -1]])
+    rev = reverse_chunk(chunk)
+    inserted = out[1:-1]
+    assert any(np.allclose(inserted[i : i + 2], c) for c in (chunk, rev) for i in range(2))
