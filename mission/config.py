@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from mission.errors import InputError
-from planner.params import PlanParams
+from planner.params import ParamError, PlanParams
 
 _SET = "--set"
 
@@ -55,7 +55,10 @@ def load_params(
         values[section][key] = _coerce(_parse_scalar(raw, ftype, item), ftype, f"{section}.{key}",
                                        _SET, None)
 
-    return _build(values)
+    source = str(robot_file) if robot_file is not None else None
+    if overrides:
+        source = f"{source} with --set" if source else _SET
+    return _build(values, source)
 
 
 def params_to_dict(params: PlanParams) -> dict:
@@ -80,17 +83,22 @@ def params_from_dict(data: dict, source: str = "plan.json") -> PlanParams:
         for key, value in table.items():
             ftype = _lookup_key(section, key, cls, source, None)
             values[section][key] = _coerce(value, ftype, f"{section}.{key}", source, None)
-    return _build(values)
+    return _build(values, source)
 
 
 # --- helpers --------------------------------------------------------------------------------
 
 
-def _build(values: dict[str, dict[str, Any]]) -> PlanParams:
+def _build(values: dict[str, dict[str, Any]], source: str | None = None) -> PlanParams:
+    """The parameters, range-checked by the dataclasses themselves (planner.params)."""
     defaults = PlanParams()
-    return PlanParams(
-        **{name: dataclasses.replace(getattr(defaults, name), **kv) for name, kv in values.items()}
-    )
+    built = {}
+    for name, kv in values.items():
+        try:
+            built[name] = dataclasses.replace(getattr(defaults, name), **kv)
+        except ParamError as exc:
+            raise InputError(str(exc), file=source, column=f"{name}.{exc.key}") from None
+    return PlanParams(**built)
 
 
 def _section_types() -> dict[str, type]:

@@ -7,7 +7,39 @@ Defaults: thesis chapter 6 Table 1 (robot, behavioral) and chapter 7 Table 1 (ob
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import math
+from dataclasses import dataclass, field, fields
+
+
+class ParamError(ValueError):
+    """A parameter outside its range; ``key`` names it within its section."""
+
+    def __init__(self, key: str, message: str) -> None:
+        super().__init__(f"{key} {message}")
+        self.key = key
+
+
+def _check(obj: object, rules: dict[str, tuple[float, float, str]]) -> None:
+    """Every number finite; each ruled field within (lo, hi) — ``kind`` "[]", "(]", "[)", "()"."""
+    for f in fields(obj):  # type: ignore[arg-type]
+        value = getattr(obj, f.name)
+        if isinstance(value, float) and not math.isfinite(value):
+            raise ParamError(f.name, f"must be a finite number, got {value!r}")
+    for name, (lo, hi, kind) in rules.items():
+        value = getattr(obj, name)
+        low_ok = value >= lo if kind[0] == "[" else value > lo
+        high_ok = value <= hi if kind[1] == "]" else value < hi
+        if not (low_ok and high_ok):
+            hi_text = "inf" if hi == math.inf else f"{hi:g}"
+            raise ParamError(name, f"must be in {kind[0]}{lo:g}, {hi_text}{kind[1]}, got {value!r}")
+
+
+_POS = (0.0, math.inf, "()")
+_NONNEG = (0.0, math.inf, "[)")
+_ANGLE = (0.0, 90.0, "()")
+_WEIGHT = (0.0, 1.0, "[]")
+_PERCENT = (0.0, 100.0, "[]")
+_COUNT = (1, math.inf, "[)")
 
 
 @dataclass(frozen=True)
@@ -21,6 +53,14 @@ class RobotParams:
     v_curved_mps: float = 0.4
     curved_energy_factor: float = 4.0  # energy per metre curved / per metre straight
     thesis_turn_curve_m: float = 7.85  # thesis model: fixed curved distance per turn
+
+    def __post_init__(self) -> None:
+        _check(self, {
+            "turning_radius_m": _POS, "tool_width_m": _POS, "tool_length_m": _POS,
+            "tracking_margin_m": (0.0, self.tool_width_m / 2.0, "[)"),
+            "v_straight_mps": _POS, "v_curved_mps": _POS,
+            "curved_energy_factor": _NONNEG, "thesis_turn_curve_m": _NONNEG,
+        })
 
     @property
     def tool_half_width_m(self) -> float:
@@ -51,6 +91,22 @@ class BehavioralParams:
     candidate_distance_weight: float = 0.8  # closeness vs ray balance in the cone candidate score
     turn_distance_weight: float = 0.5  # distance vs heading deviation in the turn-point score
 
+    def __post_init__(self) -> None:
+        _check(self, {
+            "cone_half_angle_deg": _ANGLE, "cone_min_range_m": _NONNEG,
+            "cone_max_range_m": (self.cone_min_range_m, math.inf, "()"),
+            "n_orientations": _COUNT, "orientation_span_deg": (0.0, 180.0, "[)"),
+            "n_candidates": _COUNT, "intermediate_end_min_m": _NONNEG,
+            "intermediate_min_spacing_m": _NONNEG, "intermediate_max_offset_m": _NONNEG,
+            "turn_inner_factor": _POS, "turn_outer_factor": (self.turn_inner_factor, math.inf, "()"),
+            "turn_growth_m": _POS, "turn_outer_max_m": _POS,
+            "shift_threshold_pct": (0.0, 100.0, "()"), "shift_pct_inner": _PERCENT,
+            "shift_pct_outer": _PERCENT, "shift_rings": _COUNT, "dotsp_turn_radius_m": _POS,
+            "candidate_distance_weight": _WEIGHT, "turn_distance_weight": _WEIGHT,
+        })
+        if self.behavior2_direction not in ("auto", "ccw", "cw"):
+            raise ParamError("behavior2_direction", f"must be auto, ccw or cw, got {self.behavior2_direction!r}")
+
 
 @dataclass(frozen=True)
 class ObstacleParams:
@@ -64,10 +120,21 @@ class ObstacleParams:
     waypoint_distance_m: float = 10.0
     step_back_retries: int = 3  # bound on Algorithm 10's step-back loop
 
+    def __post_init__(self) -> None:
+        _check(self, {
+            "buffer_distance_m": _NONNEG, "safe_margin_m": _NONNEG, "grid_cell_m": _POS,
+            "graph_angle_deg": _ANGLE, "max_generations": _COUNT, "min_step_m": _POS,
+            "step_reductions": (0, math.inf, "[)"), "waypoint_distance_m": _POS,
+            "step_back_retries": (0, math.inf, "[)"),
+        })
+
 
 @dataclass(frozen=True)
 class FieldParams:
     headland_margin_m: float = 6.0  # default field = weeds' bounding box grown by this
+
+    def __post_init__(self) -> None:
+        _check(self, {"headland_margin_m": _NONNEG})
 
 
 @dataclass(frozen=True)

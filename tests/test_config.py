@@ -52,7 +52,9 @@ def changed_value(default):
     if isinstance(default, int):
         return default + 1, str(default + 1)
     if isinstance(default, float):
-        return default + 1.25, repr(default + 1.25)
+        # a change that stays in range: weights live in [0, 1], the margin below half the tool
+        new = default / 2.0 if default < 1.0 else default + 1.25
+        return new, repr(new)
     new = "ccw" if default != "ccw" else "cw"
     return new, f'"{new}"'
 
@@ -152,3 +154,22 @@ def test_configuration_doc_lists_every_key_with_its_default():
         assert key in rows, key
         shown = rows[key].strip().strip('"')
         assert shown == str(default), (key, shown, default)
+
+
+@pytest.mark.parametrize(
+    ("override", "key"),
+    [
+        ("robot.turning_radius_m=0", "robot.turning_radius_m"),
+        ("robot.v_curved_mps=0", "robot.v_curved_mps"),
+        ("robot.tracking_margin_m=0.3", "robot.tracking_margin_m"),
+        ("behavioral.cone_half_angle_deg=95", "behavioral.cone_half_angle_deg"),
+        ("behavioral.behavior2_direction='up'", "behavioral.behavior2_direction"),
+        ("obstacles.grid_cell_m=-1", "obstacles.grid_cell_m"),
+        ("field.headland_margin_m=-2", "field.headland_margin_m"),
+        ("robot.tool_width_m=nan", "robot.tool_width_m"),
+    ],
+)
+def test_out_of_range_values_are_input_errors_naming_the_key(override: str, key: str) -> None:
+    with pytest.raises(InputError) as err:
+        load_params(None, [override])
+    assert key in str(err.value) and err.value.exit_code == 2
