@@ -30,6 +30,7 @@ from mission.bench import machine_info, replace_section  # noqa: E402
 from replay.analysis import analyze, json_ready  # noqa: E402
 from replay.logformat import read_run_log  # noqa: E402
 from replay.synthetic import lawnmower, synthetic_plan, write_synthetic_run  # noqa: E402
+from replay.trajectory import rts_smooth  # noqa: E402
 
 TARGET_S = 3.0
 ROWS, ROW_M, WEEDS = 26, 98.7, 2000
@@ -55,6 +56,14 @@ def best_of(n: int, fn) -> float:
         fn()
         best = min(best, time.perf_counter() - t0)
     return best
+
+
+def fresh_import_s(module: str, repeat: int) -> float:
+    """Wall time a fresh interpreter spends importing ``module`` (minus a bare start)."""
+    def run(code: str) -> None:
+        subprocess.run([sys.executable, "-c", code], cwd=ROOT, check=True, timeout=60)
+    return max(best_of(repeat, lambda: run(f"import {module}")) - best_of(repeat, lambda: run("")),
+               0.0)
 
 
 def main() -> int:
@@ -84,6 +93,10 @@ def main() -> int:
         t_read = best_of(args.repeat, lambda: read_run_log(log_path))
         t_smooth = best_of(args.repeat, lambda: json.dumps(json_ready(analyze(log).summary)))
         t_raw = best_of(args.repeat, lambda: analyze(log, smooth=False))
+        fix_t = log.fixes.t
+        fix_xy = np.column_stack([log.fixes["lat"], log.fixes["lon"]]) * 1e5  # ~metres: timing
+        t_rts = best_of(args.repeat, lambda: rts_smooth(fix_t, fix_xy, 0.02))
+        t_import_filterpy = fresh_import_s("filterpy.kalman", args.repeat)
 
     ok = t_cli <= TARGET_S
     load = ", ".join(f"{v:.1f}" for v in os.getloadavg())
@@ -99,7 +112,10 @@ def main() -> int:
         f"analysis, JSON) | **{t_cli:.2f}** (target ≤ {TARGET_S:.0f}: {'met' if ok else 'NOT met'}) |\n"
         f"| read + decode the log (`read_run_log`) | {t_read:.2f} |\n"
         f"| analysis with RTS smoothing (+ JSON) | {t_smooth:.2f} |\n"
-        f"| analysis without smoothing | {t_raw:.2f} |\n\n"
+        f"| analysis without smoothing | {t_raw:.2f} |\n"
+        f"| of the smoothed analysis: the RTS smoother alone (`rts_smooth`, {len(fix_t)} fixes) "
+        f"| {t_rts:.2f} |\n"
+        f"| of the whole process: importing filterpy (fresh interpreter) | {t_import_filterpy:.2f} |\n\n"
         f"Result: removal rate {100 * out['removal_rate']:.1f} %, cross-track RMS "
         f"{100 * out['cross_track_rmse_m']:.2f} cm, ATE RMSE {100 * out['ate_rmse_m']:.2f} cm "
         f"(2 cm fix noise, smoothed), start offset recovered {out['time_offset_s'] - 1000.0:+.4f} s.\n"

@@ -22,6 +22,7 @@ import argparse
 import contextlib
 import json
 import math
+import os
 import subprocess
 import sys
 import tempfile
@@ -156,9 +157,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="the small dataset only")
     ap.add_argument("--planners", default=",".join(PLANNERS))
     ap.add_argument("--no-write", action="store_true", help="print only")
+    ap.add_argument("--section", default="loop_bench",
+                    help="section of docs/benchmarks.md to write (default loop_bench)")
     args = ap.parse_args(argv)
     planners = [p for p in args.planners.split(",") if p]
     rows: list[str] = []
+    loads: list[float] = []
     with tempfile.TemporaryDirectory(prefix="loop_bench_") as tmp:
         out = Path(tmp)
         surveys = [thesis_like(out)]
@@ -176,6 +180,7 @@ def main(argv: list[str] | None = None) -> int:
                         if path is not None:
                             log = out / f"{path.stem}-{cond}.mcap"
                             res = drive(path, lossy, args.speedup, log)
+                        loads.append(os.getloadavg()[0])
                         r = row(survey, planner, obstacles, cond, path, why, res)
                         print(r, file=sys.stderr, flush=True)
                         rows.append(r)
@@ -186,7 +191,8 @@ def main(argv: list[str] | None = None) -> int:
         "",
         f"Command: `{cmd}` (speed-up {args.speedup:g})",
         "",
-        f"Measured on: {machine_info()}",
+        f"Measured on: {machine_info()}; load average (1 min) after the runs "
+        f"{min(loads, default=math.nan):.1f} .. {max(loads, default=math.nan):.1f}",
         "",
         "Removal = weeds the simulated tool extracted (its ground truth) / reachable weeds of "
         "the plan. *RTK*: GNSS 2 cm 1-sigma, correlated over 2 s; *lossy*: plus 10 % MAVLink "
@@ -202,7 +208,7 @@ def main(argv: list[str] | None = None) -> int:
     ])
     print(body)
     if not args.no_write:
-        replace_section(ROOT / "docs" / "benchmarks.md", "loop_bench", body)
+        replace_section(ROOT / "docs" / "benchmarks.md", args.section, body)
     return 0
 
 

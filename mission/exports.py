@@ -1,8 +1,9 @@
 """Plan exports for other tools: QGroundControl ``.plan``, QGC WPL 110 ``.waypoints``, GeoJSON.
 
-* ``.plan`` (QGroundControl; firmware type ArduPilot or PX4): mission items without home,
-  ``plannedHomePosition`` = the plan origin, ``geoFence`` with the same polygons
-  ``mission upload --fence`` sends.
+* ``.plan`` (QGroundControl; firmware type ArduPilot or PX4): the items ``mission upload`` sends
+  to that firmware, without ArduPilot's home item (QGC adds it), ``plannedHomePosition`` = the
+  plan origin at altitude 0 (the origin's altitude is ellipsoidal, QGC's is AMSL; every item is
+  relative to home), ``geoFence`` with the same polygons ``mission upload --fence`` sends.
 * ``.waypoints`` (QGC WPL 110, read by Mission Planner, MAVProxy ``wp load`` and QGC): one
   tab-separated line per item, line 0 the home position as those tools expect.
 * GeoJSON (RFC 7946, lon/lat): path, waypoints, weeds (with coverage status), field, obstacles.
@@ -15,21 +16,21 @@ import math
 from typing import Any
 
 import numpy as np
+from shapely.geometry import Polygon
 
-from link.mavlink.items import Cmd, Frame, MissionItem
+from link.mavlink.items import Cmd, Frame, MissionItem, renumber
+from mission.fieldio import polygon_to_lonlat
 from mission.geo import EnuFrame
 from mission.mission_items import (
     DEFAULT_FENCE_MARGIN_M,
     fence_geometry,
     fence_latlon,
-    home_item,
     plan_mission_items,
     plan_origin,
 )
 
 FIRMWARE = {"ardupilot": 3, "px4": 12}  # MAV_AUTOPILOT
 MAV_TYPE_GROUND_ROVER = 10
-_NAV_COMMANDS = {Cmd.NAV_WAYPOINT}
 
 
 def _param(v: float) -> float | None:
@@ -39,8 +40,17 @@ def _param(v: float) -> float | None:
 def qgc_plan(
     plan: dict[str, Any], *, firmware: str = "ardupilot", fence_margin_m: float = DEFAULT_FENCE_MARGIN_M
 ) -> dict[str, Any]:
-    """The QGroundControl ``.plan`` document (a dict; ``json.dumps`` it)."""
-    items = plan_mission_items(plan, ardupilot=False)  # QGC adds home itself
+    """The QGroundControl ``.plan`` document (a dict; ``json.dumps`` it).
+
+    The items are placed for ``firmware`` (DO_CHANGE_SPEED one NAV item later for ArduPilot,
+    see plan_mission_items), so a mission uploaded through QGC changes speed where ours does.
+    """
+    if firmware not in FIRMWARE:
+        raise ValueError(f"firmware must be one of {sorted(FIRMWARE)}, got {firmware!r}")
+    ardupilot = firmware == "ardupilot"
+    items = plan_mission_items(plan, ardupilot=ardupilot)
+    if ardupilot:
+        items = renumber(items[1:])  # QGC adds the home item itself
     o = plan["origin"]
     qitems = []
     for i, it in enumerate(items):
@@ -54,7 +64,7 @@ def qgc_plan(
                        it.lon if it.frame != Frame.MISSION else 0, it.z],
             "type": "SimpleItem",
         }
-        if it.command in _NAV_COMMANDS:
+        if it.command == Cmd.NAV_WAYPOINT:
             entry.update({"AMSLAltAboveTerrain": None, "Altitude": it.z, "AltitudeMode": 1})
         qitems.append(entry)
     inclusions, exclusions = fence_latlon(
@@ -76,7 +86,7 @@ def qgc_plan(
             "globalPlanAltitudeMode": 1,
             "hoverSpeed": max(speeds),
             "items": qitems,
-            "plannedHomePosition": [float(o["lat"]), float(o["lon"]), float(o.get("alt", 0.0))],
+            "plannedHomePosition": [float(o["lat"]), float(o["lon"]), 0.0],
             "vehicleType": MAV_TYPE_GROUND_ROVER,
             "version": 2,
         },
@@ -101,23 +111,31 @@ def items_wpl(items: list[MissionItem]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def downloaded_wpl(items: list[MissionItem], *, has_home: bool) -> str:
+    """QGC WPL 110 for a downloaded mission; ``has_home`` False (PX4) adds a home line.
+
+    The readers take line 0 as home, so a PX4 mission (no home item) would lose its first
+    waypoint. The added home is the first item with a position (or 0, 0 if none), altitude 0.
+    """
+    if has_home:
+        return items_wpl(renumber(items))
+    first = next((it for it in items if it.has_position), None)
+    home = MissionItem(0, Cmd.NAV_WAYPOINT, frame=Frame.GLOBAL_RELATIVE_ALT,
+                       x=first.x if first else 0, y=first.y if first else 0)
+    return items_wpl(renumber([home, *items]))
+
+
 def waypoints_wpl(plan: dict[str, Any]) -> str:
-    """QGC WPL 110 text: home at line 0 (the plan origin), then the mission."""
-    items = plan_mission_items(plan, ardupilot=True)
-    items[0] = home_item(plan)
-    return items_wpl(items)
+    """QGC WPL 110 text: home at line 0 (the plan origin), then the mission.
+
+    The tools that read it (Mission Planner, MAVProxy) are ArduPilot's: ArduPilot placement.
+    """
+    return items_wpl(plan_mission_items(plan, ardupilot=True))
 
 
-def _ring_lonlat(entry: dict[str, Any], frame: EnuFrame) -> list[list[float]]:
-    if "wgs84" in entry:
-        ring = [[float(a), float(b)] for a, b in entry["wgs84"]]
-    else:
-        xs, ys = np.asarray(entry["enu"], dtype=float).T
-        lat, lon, _ = frame.to_geodetic(xs, ys)
-        ring = [[float(a), float(b)] for a, b in zip(lon, lat, strict=True)]
-    if ring[0] != ring[-1]:
-        ring.append(ring[0])  # GeoJSON rings are closed
-    return ring
+def _polygon_lonlat(entry: dict[str, Any], frame: EnuFrame) -> list[list[list[float]]]:
+    """GeoJSON Polygon coordinates of a plan polygon, holes included (RFC 7946 orientation)."""
+    return polygon_to_lonlat(Polygon(entry["enu"], entry.get("holes_enu", [])), frame)
 
 
 def _feature(kind: str, geometry: dict[str, Any], **props: Any) -> dict[str, Any]:
@@ -127,10 +145,11 @@ def _feature(kind: str, geometry: dict[str, Any], **props: Any) -> dict[str, Any
 def geojson(plan: dict[str, Any]) -> dict[str, Any]:
     """A FeatureCollection of path, waypoints, weeds, field and obstacles (lon, lat)."""
     frame = EnuFrame(plan_origin(plan))
-    features = [_feature("field", {"type": "Polygon", "coordinates": [_ring_lonlat(plan["field"], frame)]})]
+    features = [_feature("field", {"type": "Polygon",
+                                   "coordinates": _polygon_lonlat(plan["field"], frame)})]
     for i, ob in enumerate(plan.get("obstacles", [])):
         features.append(_feature(
-            "obstacle", {"type": "Polygon", "coordinates": [_ring_lonlat(ob, frame)]},
+            "obstacle", {"type": "Polygon", "coordinates": _polygon_lonlat(ob, frame)},
             name=ob.get("name") or f"obstacle {i + 1}",
         ))
     poses = np.asarray((plan.get("path") or {}).get("poses") or [], dtype=float).reshape(-1, 3)

@@ -10,7 +10,7 @@ plan origin) comes first; PX4 has none.
 Fence (see docs/mavlink.md): the autopilot checks its position estimate, which may sit up to
 ``margin_m`` from the planned path. So the inclusion polygon is the field grown wherever the
 path comes closer than ``margin_m`` to its edge, and each obstacle's exclusion is shrunk away
-from the path to keep ``margin_m`` clear. Polygons beyond ArduPilot's 70 vertices are
+from the path to keep ``margin_m`` clear. Polygons beyond our 70-vertex cap are
 simplified outward (an inclusion only grows, so it still holds the path; an exclusion only
 grows, and never closer than ``margin_m`` to the path).
 """
@@ -21,7 +21,6 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
 from shapely.geometry import LineString, MultiPolygon, Point, Polygon
 from shapely.geometry.base import BaseGeometry
 from shapely.ops import unary_union
@@ -29,6 +28,7 @@ from shapely.ops import unary_union
 from link.mavlink.fence import ARDUPILOT_MAX_VERTICES, fence_items
 from link.mavlink.items import Cmd, Frame, MissionItem
 from mission.errors import InputError, MissionError
+from mission.fieldio import polygon_to_lonlat
 from mission.geo import EnuFrame, Origin
 from mission.planfile import load_plan, plan_origin
 
@@ -43,7 +43,6 @@ _EXCLUSION_SLACK_M = 0.2  # room an exclusion may grow by when simplified
 read_plan = load_plan
 
 
-
 # ---------------------------------------------------------------------- mission items
 
 
@@ -54,11 +53,14 @@ def _change_speed(speed: float) -> MissionItem:
 
 
 def home_item(plan: dict[str, Any]) -> MissionItem:
-    """Seq 0 for ArduPilot: the plan origin (ArduPilot replaces it with its own home)."""
+    """Seq 0 for ArduPilot: the plan origin (ArduPilot replaces it with its own home).
+
+    Altitude 0 relative to home: the origin's altitude is ellipsoidal (GNSS), and a
+    Frame.GLOBAL item would read it as above mean sea level, tens of metres off (the geoid).
+    """
     o = plan["origin"]
-    return MissionItem(seq=0, command=Cmd.NAV_WAYPOINT, frame=Frame.GLOBAL,
-                       x=int(round(float(o["lat"]) * 1e7)), y=int(round(float(o["lon"]) * 1e7)),
-                       z=float(o.get("alt", 0.0)))
+    return MissionItem.at(float(o["lat"]), float(o["lon"]), Cmd.NAV_WAYPOINT,
+                          frame=Frame.GLOBAL_RELATIVE_ALT, z=0.0)
 
 
 def plan_mission_items(plan: dict[str, Any], *, ardupilot: bool) -> list[MissionItem]:
@@ -82,9 +84,8 @@ def plan_mission_items(plan: dict[str, Any], *, ardupilot: bool) -> list[Mission
             changes[i + lag] = s
             speed = s
     for i, w in enumerate(wps):
-        out.append(MissionItem(seq=0, command=Cmd.NAV_WAYPOINT, frame=Frame.GLOBAL_RELATIVE_ALT,
-                               x=int(round(float(w["lat"]) * 1e7)),
-                               y=int(round(float(w["lon"]) * 1e7)), z=0.0))
+        out.append(MissionItem.at(float(w["lat"]), float(w["lon"]), Cmd.NAV_WAYPOINT,
+                                  frame=Frame.GLOBAL_RELATIVE_ALT, z=0.0))
         if i in changes:
             out.append(_change_speed(changes[i]))
     return [it.with_seq(i) for i, it in enumerate(out)]
@@ -187,9 +188,13 @@ def fence_geometry(
     inc = simplify_outward(inc, max_vertices, name="the field boundary")
     exclusions: list[Polygon] = []
     keep_out = _corridor(path, margin_m + _EXCLUSION_SLACK_M)
-    for i, ob in enumerate(plan.get("obstacles", [])):
-        name = ob.get("name") or f"obstacle {i + 1}"
-        raw = Polygon(ob["enu"]).buffer(0)
+    # Holes in the field (a pond, a building) are kept out like obstacles.
+    areas = [(ob.get("name") or f"obstacle {i + 1}", ob["enu"])
+             for i, ob in enumerate(plan.get("obstacles", []))]
+    areas += [(f"hole {j + 1} of the field", hole)
+              for j, hole in enumerate(plan["field"].get("holes_enu", []))]
+    for name, ring in areas:
+        raw = Polygon(ring).buffer(0)
         shrunk = raw.difference(keep_out)
         parts = [shrunk] if isinstance(shrunk, Polygon) else list(getattr(shrunk, "geoms", []))
         for part in parts:
@@ -204,12 +209,9 @@ def fence_geometry(
 
 
 def _latlon_ring(poly: Polygon, frame: EnuFrame) -> list[tuple[float, float]]:
-    ring = poly.exterior
-    if not ring.is_ccw:
-        ring = type(ring)(list(ring.coords)[::-1])
-    xs, ys = np.asarray(ring.coords)[:-1].T
-    lat, lon, _ = frame.to_geodetic(xs, ys)
-    return [(float(a), float(b)) for a, b in zip(lat, lon, strict=True)]
+    """The exterior as an open (lat, lon) ring, counter-clockwise (fence polygons have no holes)."""
+    exterior = polygon_to_lonlat(Polygon(poly.exterior), frame)[0][:-1]
+    return [(lat, lon) for lon, lat in exterior]
 
 
 def fence_latlon(

@@ -13,7 +13,12 @@ from planner.types import Pose, Problem, Unreachable, Weeds
 
 
 def coverage_radius(sigma: np.ndarray, robot: RobotParams) -> np.ndarray:
-    """r_i = tool half-width - tracking margin - 2 sigma_i (thesis §1, "Handling Data Uncertainty")."""
+    """r_i = tool half-width - tracking margin - 2 sigma_i.
+
+    The thesis (§1, "Handling Data Uncertainty") says a fix's uncertainty should define its
+    region of influence but assumes perfect RTK; 2 sigma (about 95 % in one dimension) and the
+    tracking margin are our reading.
+    """
     return robot.tool_half_width_m - robot.tracking_margin_m - 2.0 * np.asarray(sigma, dtype=float)
 
 

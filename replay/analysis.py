@@ -14,8 +14,8 @@ from typing import Any
 import numpy as np
 from scipy.spatial import cKDTree
 
+from geodesy import TopocentricFrame
 from planner.geometry import distance_to_polyline
-from replay.enu import Enu
 from replay.logformat import RunLog, RunLogError
 from replay.trajectory import (
     FIX_SIGMA_M,
@@ -173,8 +173,11 @@ def _positions(log: RunLog, plan: dict[str, Any]):
     tel = log.telemetry
     if len(log.fixes) >= 2:
         f = log.fixes
-        alt = np.where(np.isfinite(f["alt"]), f["alt"], 0.0)
-        x, y = Enu.of_plan(plan).to_enu(f["lat"], f["lon"], alt)
+        o = plan["origin"]
+        frame = TopocentricFrame(o["lat"], o["lon"], o.get("alt", 0.0))
+        # A fix without a height is taken at the origin's: the field's height, not 0.
+        alt = np.where(np.isfinite(f["alt"]), f["alt"], frame.alt)
+        x, y, _ = frame.to_enu(f["lat"], f["lon"], alt)
         t = f.t
         sigma = np.sqrt(f["h_var"])
         source = "fix"

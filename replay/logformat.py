@@ -61,7 +61,10 @@ LOG_VERSION = 1
 METADATA_NAME = "weed-mission"  # MCAP metadata record: format, version, generator, created
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 PLAN_FORMAT = "weed-mission-plan"
-CHUNKED = True  # zstd chunks closed every flush; False writes plain records (tests use both)
+#: A fix with a horizontal accuracy but no vertical one gets this many times the horizontal
+#: sigma as its vertical sigma, and the covariance type APPROXIMATED (GNSS heights are
+#: typically 1.5-2x worse than positions; 0 would claim a perfect vertical fix).
+VERTICAL_FROM_HORIZONTAL = 2.0
 
 # Topics ----------------------------------------------------------------------------------
 TOPIC_FIX = "/vehicle/fix"
@@ -345,11 +348,8 @@ class RunLogWriter:
         self._seq: dict[int, int] = {}
         # No per-message index: chunks hold <= flush_interval_s of data, so the chunk index
         # alone seeks finely, and the reader need not parse one index record per message.
-        # mcap < 1.6 cannot close a chunk on demand: write unchunked records there instead.
-        self._chunked = CHUNKED and hasattr(Writer, "flush")
         self._mcap = Writer(self._file, chunk_size=256 * 1024, compression=CompressionType.ZSTD,
-                            index_types=IndexType.CHUNK | IndexType.METADATA,
-                            use_chunking=self._chunked)
+                            index_types=IndexType.CHUNK | IndexType.METADATA)
         self._mcap.start(profile="", library=generator)
         self._mcap.add_metadata(METADATA_NAME, {
             "format": LOG_FORMAT, "version": str(LOG_VERSION), "generator": generator,
@@ -427,10 +427,7 @@ class RunLogWriter:
         with self._lock:
             if self._closed or not self._dirty:
                 return
-            if self._chunked:
-                self._mcap.flush()  # closes the open chunk and flushes the file object
-            else:
-                self._file.flush()
+            self._mcap.flush()  # closes the open chunk and flushes the file object (mcap >= 1.6)
             self._dirty = False
             fd = self._file.fileno()
         if self._fsync:
@@ -443,17 +440,23 @@ class RunLogWriter:
     def fix(self, lat: float, lon: float, alt: float, *, horizontal_accuracy_m: float | None = None,
             vertical_accuracy_m: float | None = None, t: float | None = None) -> None:
         """A GNSS fix (/vehicle/fix, foxglove.LocationFix). Accuracies are 1-sigma, metres
-        (MAVLink GPS_RAW_INT h_acc, v_acc); given, they become a diagonal ENU covariance."""
+        (MAVLink GPS_RAW_INT h_acc, v_acc); given, they become a diagonal ENU covariance
+        (DIAGONAL_KNOWN). With only the horizontal one, the vertical sigma is
+        VERTICAL_FROM_HORIZONTAL times it and the type APPROXIMATED; with none, UNKNOWN."""
         ns = self._ns(t)
         msg = LocationFix(frame_id="gnss", latitude=float(lat), longitude=float(lon),
                           altitude=float(alt))
         _timestamp(msg, ns)
         if horizontal_accuracy_m is not None and math.isfinite(horizontal_accuracy_m):
-            h2 = float(horizontal_accuracy_m) ** 2
+            h = float(horizontal_accuracy_m)
             v = vertical_accuracy_m
-            v2 = float(v) ** 2 if v is not None and math.isfinite(v) else 0.0
+            if v is not None and math.isfinite(v):
+                msg.position_covariance_type = LocationFix.DIAGONAL_KNOWN
+            else:
+                v = VERTICAL_FROM_HORIZONTAL * h
+                msg.position_covariance_type = LocationFix.APPROXIMATED
+            h2, v2 = h * h, float(v) ** 2
             msg.position_covariance.extend([h2, 0, 0, 0, h2, 0, 0, 0, v2])
-            msg.position_covariance_type = LocationFix.DIAGONAL_KNOWN
         self._add(TOPIC_FIX, ns, msg.SerializeToString())
 
     def telemetry(self, *, lat: float, lon: float, alt: float, x: float, y: float, yaw: float,

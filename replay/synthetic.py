@@ -17,12 +17,13 @@ from typing import Any
 import numpy as np
 from shapely.geometry import Polygon
 
+from geodesy import TopocentricFrame
+from geodesy.frames import along_lateral
 from planner.metrics import compute_metrics
 from planner.params import PlanParams
 from planner.problem import make_problem
 from planner.types import Path as PlannerPath
 from planner.types import Pose
-from replay.enu import Enu
 from replay.logformat import RunLogWriter
 from replay.trajectory import plan_pose_at, planned_path, project, robot_params
 
@@ -70,7 +71,7 @@ def synthetic_plan(poses: np.ndarray, weeds_xy: np.ndarray, *, sigma: np.ndarray
     poses = np.asarray(poses, dtype=float)
     weeds_xy = np.asarray(weeds_xy, dtype=float).reshape(-1, 2)
     ids = [f"w{i}" for i in range(len(weeds_xy))]
-    enu = Enu(*origin)
+    enu = TopocentricFrame(*origin)
     pts = np.vstack([poses[:, :2], weeds_xy])
     lo, hi = pts.min(axis=0) - 6.0, pts.max(axis=0) + 6.0
     ring = np.array([[lo[0], lo[1]], [hi[0], lo[1]], [hi[0], hi[1]], [lo[0], hi[1]], [lo[0], lo[1]]])
@@ -146,7 +147,8 @@ def write_synthetic_run(
     robot = robot_params(plan)
     poses = np.asarray(plan["path"]["poses"], dtype=float)
     pp = planned_path(poses, robot)
-    enu = Enu(plan["origin"]["lat"], plan["origin"]["lon"], plan["origin"].get("alt", 0.0))
+    o = plan["origin"]
+    enu = TopocentricFrame(o["lat"], o["lon"], o.get("alt", 0.0))
     rng = np.random.default_rng(seed)
     end = pp.duration + time_shift_s + 2.0
     if stop_at_s is not None:
@@ -199,9 +201,7 @@ def write_synthetic_run(
                 continue
             k = min(int(round(t_w * rate_hz)), len(tr) - 1)
             x, y, yaw = tool[k, 0], tool[k, 1], q[k, 2]
-            c, s = math.cos(yaw), math.sin(yaw)
-            dx, dy = wxy[i, 0] - x, wxy[i, 1] - y
-            along, lateral = dx * c + dy * s, -dx * s + dy * c
+            along, lateral = (float(v) for v in along_lateral((x, y, yaw), wxy[i]))
             if abs(lateral) > robot.tool_width_m:
                 continue  # the companion triggers only weeds it is about to pass over
             inside = abs(along) <= robot.tool_length_m / 2 and abs(lateral) <= robot.tool_width_m / 2

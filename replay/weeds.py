@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from geodesy.frames import along_lateral
 from planner.geometry import distance_to_polyline
 from planner.params import RobotParams
 from replay.logformat import Table
@@ -39,7 +40,7 @@ class WeedOutcomes:
     triggered: np.ndarray  # bool
     acknowledged: np.ndarray  # bool: the tool answered (accepted or any tool result)
     extracted: np.ndarray  # bool
-    in_reach: np.ndarray  # bool: inside the tool footprint at the first trigger's logged pose
+    in_reach: np.ndarray  # bool: inside the tool footprint at the acting trigger's logged pose
     t_trigger: np.ndarray  # first trigger time (NaN if none)
     t_extracted: np.ndarray  # time of the extracted status (NaN if none)
     closest_m: np.ndarray  # closest approach of the driven tool centre (m)
@@ -109,6 +110,13 @@ def weed_outcomes(plan: dict, triggers: Table, status: Table, track_t: np.ndarra
     first[weeds_hit] = rows
     triggered = first >= 0
     t_trigger[triggered] = triggers.t[first[triggered]]
+    # The trigger the tool acted on: the first transmission (attempt 1) of the weed's latest
+    # trigger. Re-sends repeat it; a new one follows only a rejected trigger (never actuated).
+    acting = first.copy()
+    if len(triggers):
+        sel = np.flatnonzero(triggers["attempt"] == 1)
+        rows, weeds_hit = _first_per_weed(t_idx[sel], -triggers.t[sel], n)
+        acting[weeds_hit] = sel[rows]
 
     results = status["result"] if len(status) else np.zeros(0, dtype=object)
     s_ok = (s_idx >= 0) & (s_idx < n)
@@ -145,9 +153,9 @@ def weed_outcomes(plan: dict, triggers: Table, status: Table, track_t: np.ndarra
 
     in_reach = np.zeros(n, dtype=bool)
     if triggered.any():
-        k = first[triggered]
+        k = acting[triggered]
         pose = np.column_stack([triggers["x"][k], triggers["y"][k], triggers["yaw"][k]])
-        along, lateral = _offsets(xy[triggered], pose)
+        along, lateral = along_lateral(pose, xy[triggered])
         # A trigger without a logged pose falls back on the offsets it carried.
         nan = ~np.isfinite(along) | ~np.isfinite(lateral)
         along[nan] = triggers["along_mm"][k][nan] / 1000.0
@@ -189,13 +197,6 @@ def _first_per_weed(weed: np.ndarray, t: np.ndarray, n: int) -> tuple[np.ndarray
     weeds_sorted = weed[order]
     keep = np.concatenate(([True], weeds_sorted[1:] != weeds_sorted[:-1]))
     return order[keep], weeds_sorted[keep]
-
-
-def _offsets(weed_xy: np.ndarray, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(along, lateral) of weeds from a tool-centre pose: + ahead, + left."""
-    d = weed_xy - pose[:, :2]
-    c, s = np.cos(pose[:, 2]), np.sin(pose[:, 2])
-    return d[:, 0] * c + d[:, 1] * s, -d[:, 0] * s + d[:, 1] * c
 
 
 __all__ = ["WeedOutcomes", "weed_outcomes", "REASONS"]

@@ -156,3 +156,91 @@ def test_slcan_to_a_closed_port_is_unavailable():
         port = s.getsockname()[1]  # bound, never listening: connection refused
         with pytest.raises(BusUnavailableError, match="cannot open"):
             open_bus(f"slcan:socket://127.0.0.1:{port}")
+
+
+class _TaggedVirtualBus(can.interfaces.virtual.VirtualBus):
+    """A VirtualBus by inheritance under another class name (e.g. a test double)."""
+
+
+def test_frame_reader_reads_cheap_buses_directly_whatever_their_class_name():
+    name = uuid.uuid4().hex
+    with _TaggedVirtualBus(channel=name) as a, _TaggedVirtualBus(channel=name) as b, \
+            SlcanServerBus("127.0.0.1:0") as server:
+        for bus in (b, server):
+            reader = FrameReader(bus)
+            try:
+                assert not reader.threaded
+            finally:
+                reader.stop()
+        reader = FrameReader(b)
+        a.send(can.Message(arbitration_id=0x123, data=b"\x07", is_extended_id=False))
+        assert [bytes(f.data) for f in reader.drain()] == [b"\x07"]  # at once: no thread
+
+
+def test_python_can_slcan_is_read_through_a_notifier_thread():
+    with SlcanServerBus("127.0.0.1:0") as server, \
+            open_bus(f"slcan:socket://127.0.0.1:{server.port}") as client:
+        reader = FrameReader(client)
+        try:
+            assert reader.threaded
+        finally:
+            reader.stop()
+
+
+class _ResetConn:
+    """A client socket whose peer sent an over-long line and reset the connection."""
+
+    def __init__(self) -> None:
+        self.chunks = [b"t123" + b"A" * 100]  # no \r: longer than any valid command
+
+    def recv(self, _n: int) -> bytes:
+        if self.chunks:
+            return self.chunks.pop()
+        raise ConnectionResetError("reset by peer")
+
+    def sendall(self, _data: bytes) -> None:
+        raise ConnectionResetError("reset by peer")
+
+    def settimeout(self, _t: float) -> None:
+        pass
+
+    def setsockopt(self, *_args: object) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+class _ListenerFirst:
+    """Hands out ``conn`` on the first accept(), then is the real listening socket."""
+
+    def __init__(self, real: socket.socket, conn: _ResetConn) -> None:
+        self.real, self.conn = real, conn
+
+    def accept(self):
+        if self.conn is not None:
+            conn, self.conn = self.conn, None
+            return conn, ("127.0.0.1", 1)
+        return self.real.accept()
+
+    def close(self) -> None:
+        self.real.close()
+
+
+def test_emulator_survives_a_client_reset_while_answering_an_overlong_line():
+    """The bell for a too-long line goes to a reset socket: the server thread must live on and
+    serve the next client."""
+    with SlcanServerBus("127.0.0.1:0") as server:
+        listener = server._listener
+        fake = _ResetConn()
+        # swap in a listener whose first client is the resetting one (the thread re-reads it)
+        server._listener = _ListenerFirst(listener, fake)
+        end = time.monotonic() + 2.0
+        while server.bells == 0 and time.monotonic() < end:
+            time.sleep(0.01)
+        assert server.bells == 1 and server._thread.is_alive()
+        with socket.create_connection((server.host, server.port), timeout=2.0) as sock:
+            assert _exchange(sock, b"O\r") == b"\r"
+            assert _exchange(sock, b"t1230\r") == b"z\r"
+        got = server.recv(timeout=1.0)
+        assert got is not None and got.arbitration_id == 0x123

@@ -193,29 +193,43 @@ def test_fault_state_latches_and_answers_every_later_trigger(rig):
     assert len(r.tool.actuations) == 1  # the faulted tool does not actuate again
 
 
-def test_a_busy_tool_rejects_and_the_weed_is_missed(rig):
+def test_a_busy_tool_rejects_and_the_weed_may_be_triggered_again(rig):
     r = rig([(0.0, 0.0), (0.0, 0.0)], extraction_time_s=0.3)
     r.client.trigger("w0", lateral_offset_m=0.0, along_track_m=0.0)
     r.client.trigger("w1", lateral_offset_m=0.0, along_track_m=0.0)
+    assert not r.client.may_trigger("w1")  # in flight
     r.settle()
     by_id = {o.weed_id: o for o in r.outcomes}
     assert by_id["w0"].outcome == Outcome.EXTRACTED
-    assert by_id["w1"].outcome == Outcome.MISSED and "BUSY" in by_id["w1"].detail
+    assert by_id["w1"].outcome == Outcome.REJECTED and "BUSY" in by_id["w1"].detail
+    assert len(r.tool.actuations) == 1  # the rejected trigger never actuated
+    # the tool never acted on w1, so the one-trigger rule gives it back; w0 stays used
+    assert r.client.may_trigger("w1") and not r.client.may_trigger("w0")
+    with pytest.raises(ValueError, match="one trigger per weed"):
+        r.client.trigger("w0", lateral_offset_m=0.0, along_track_m=0.0)
+    r.client.trigger("w1", lateral_offset_m=0.0, along_track_m=0.0)
+    r.settle()
+    assert [o.outcome for o in r.outcomes if o.weed_id == "w1"] == [Outcome.REJECTED,
+                                                                    Outcome.EXTRACTED]
+    assert not r.client.may_trigger("w1")
 
 
 def test_tool_disarms_without_an_armed_companion_heartbeat(rig):
     r = rig([(0.0, 0.0), (0.0, 0.0)], armed=False)
     r.client.trigger("w0", lateral_offset_m=0.0, along_track_m=0.0)
     r.settle()
-    assert r.outcomes[-1].outcome == Outcome.MISSED and "DISARMED" in r.outcomes[-1].detail
+    assert r.outcomes[-1].outcome == Outcome.REJECTED and "DISARMED" in r.outcomes[-1].detail
     r.client.armed = True
     r.run(0.3)
     assert r.client.tool_state == ToolState.READY
+    r.client.trigger("w0", lateral_offset_m=0.0, along_track_m=0.0)  # armed now: retried
+    r.settle()
+    assert r.outcomes[-1].outcome == Outcome.EXTRACTED and r.outcomes[-1].weed_id == "w0"
     r.run(1.0, client=False)  # companion silent: heartbeat lost
     assert r.tool.state == ToolState.DISARMED
     r.client.trigger("w1", lateral_offset_m=0.0, along_track_m=0.0)
     r.settle()
-    assert r.outcomes[-1].outcome == Outcome.MISSED and "DISARMED" in r.outcomes[-1].detail
+    assert r.outcomes[-1].outcome == Outcome.REJECTED and "DISARMED" in r.outcomes[-1].detail
 
 
 def test_dropped_triggers_are_seeded_and_repeatable(rig):

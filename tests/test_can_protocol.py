@@ -88,6 +88,22 @@ def test_trigger_has_priority_over_heartbeats():
         CompanionHeartbeat)
 
 
+CANOPEN_HEARTBEATS = range(0x700, 0x780)  # NMT error control: 0x700 + node id (1..127)
+
+
+@pytest.mark.parametrize("message_type", [Trigger, ToolStatus, CompanionHeartbeat,
+                                          ToolHeartbeat])
+def test_ids_stay_clear_of_canopen_heartbeats(message_type):
+    assert PROTO.frame_id(message_type) not in CANOPEN_HEARTBEATS
+
+
+@pytest.mark.parametrize("node", [1, 2, 127])
+def test_a_canopen_node_heartbeat_on_a_shared_bus_is_not_ours(node):
+    """A CANopen node's heartbeat (1 byte: its NMT state) is ignored, not a malformed frame."""
+    frame = can.Message(arbitration_id=0x700 + node, data=b"\x05", is_extended_id=False)
+    assert PROTO.decode(frame) is None
+
+
 @pytest.mark.parametrize("enum_type, message, signal", [
     (ToolState, "ToolStatus", "State"),
     (ToolState, "ToolHeartbeat", "State"),

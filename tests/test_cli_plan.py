@@ -151,3 +151,21 @@ def test_every_reachable_weed_is_within_reach_of_the_legs_the_autopilot_drives(p
     ok, d = within_reach(np.array([[w["x"], w["y"]] for w in weeds]), np.array([w["radius"] for w in weeds]),
                          legs)
     assert ok.all(), f"{(~ok).sum()} weeds off the waypoint legs, worst {d.max():.3f} m"
+
+
+def test_write_invalid_keeps_a_rejected_plan_for_inspection(tmp_path: Path, capsys) -> None:
+    # A tight field around the weeds: the turns cannot stay inside, validation fails.
+    import csv
+
+    rows = [("a", 45.80420, 15.96540), ("b", 45.80420, 15.96560), ("c", 45.80440, 15.96550)]
+    survey = tmp_path / "s.csv"
+    with open(survey, "w", newline="") as fh:
+        csv.writer(fh).writerows([("id", "lat", "lon"), *rows])
+    out = tmp_path / "plan.json"
+    code = mission(["plan", str(survey), "--set", "field.headland_margin_m=0.3", "-o", str(out),
+                    "--plot", str(tmp_path / "p.png"), "--write-invalid", "--start", "1,0.2,0"])
+    err = capsys.readouterr().err
+    assert code == 1 and "failed validation" in err  # 30 cm of headland: R = 2 m turns leave it
+    assert not out.exists() and (tmp_path / "plan.invalid.json").exists()
+    assert (tmp_path / "p.invalid.png").exists()
+    assert mission(["validate", "--plan", str(tmp_path / "plan.invalid.json")]) == 1

@@ -50,11 +50,33 @@ def test_qgc_plan_structure(tmp_path, plan_file, firmware, code):
     assert m["firmwareType"] == code and m["vehicleType"] == 10 and m["version"] == 2
     plan = make_plan()
     assert m["plannedHomePosition"][:2] == [plan["origin"]["lat"], plan["origin"]["lon"]]
-    expected = plan_mission_items(plan, ardupilot=False)
+    expected = plan_mission_items(plan, ardupilot=firmware == "ardupilot")
+    if firmware == "ardupilot":
+        assert expected[0].command == Cmd.NAV_WAYPOINT
+        expected = expected[1:]  # the home item: QGC adds its own
     assert len(m["items"]) == len(expected)
     for i, (q, it) in enumerate(zip(m["items"], expected, strict=True)):
         assert q["type"] == "SimpleItem" and q["doJumpId"] == i + 1 and q["command"] == it.command
         assert len(q["params"]) == 7
+        if it.command == Cmd.NAV_WAYPOINT:
+            assert q["params"][4:6] == pytest.approx([it.lat, it.lon], abs=1e-9)
+        else:
+            assert q["params"][1] == pytest.approx(it.param2)  # the speed
+    # The speed in force on each leg is the plan's, for this firmware's DO-item semantics:
+    # PX4 runs a change after reaching the NAV item before it; ArduPilot as soon as that NAV
+    # item becomes the target, i.e. when the one before it is reached.
+    lag = 1 if firmware == "ardupilot" else 0
+    speeds, nav, speed = {}, -1, None
+    for q in m["items"]:
+        if q["command"] == Cmd.DO_CHANGE_SPEED:
+            speeds[nav - lag] = q["params"][1]
+        else:
+            nav += 1
+    for i, w in enumerate(plan["waypoints"][:-1]):
+        speed = speeds.get(i, speed)
+        if i == 0:
+            speed = speeds.get(-1 - lag, speeds.get(-1, speed)) if 0 not in speeds else speeds[0]
+        assert speed == pytest.approx(w["speed_mps"]), f"leg from waypoint {i}"
     polys = doc["geoFence"]["polygons"]
     assert [p["inclusion"] for p in polys] == [True, False, False]
     field = Polygon([(lon, lat) for lon, lat in plan["field"]["wgs84"]])

@@ -39,9 +39,24 @@ def test_package_imports_respect_layering(package: str) -> None:
     assert not offenders, f"layering broken: {offenders}"
 
 
+IO_CALLS = {"open", "read_text", "write_text", "read_bytes", "write_bytes", "savetxt", "loadtxt",
+            "savez", "tofile", "fromfile", "mkdir", "unlink", "rmdir"}
+
+
+def called_names(path: Path) -> set[str]:
+    tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+    names = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Call):
+            f = node.func
+            names.add(f.attr if isinstance(f, ast.Attribute) else getattr(f, "id", ""))
+    return names
+
+
 def test_planner_does_no_io() -> None:
-    """planner/ is pure: no file, socket or subprocess use."""
-    banned = {"socket", "subprocess", "pymavlink", "can", "mcap"}
+    """planner/ is pure: no file, socket, subprocess or OS use."""
+    banned = {"socket", "subprocess", "pymavlink", "can", "mcap", "os", "pathlib", "shutil", "json",
+              "pickle", "tempfile"}
     for f in sorted((ROOT / "planner").rglob("*.py")):
         assert not (imported_packages(f) & banned), f
-        assert "open(" not in f.read_text(encoding="utf-8").replace("_open(", ""), f
+        assert not (called_names(f) & IO_CALLS), (f, called_names(f) & IO_CALLS)

@@ -65,6 +65,27 @@ def test_forwards_both_ways_and_stops_by_itself():
         proxy.stop()
 
 
+def _watch_requests(link):
+    """Wrap ``link`` so the test sees every request received and every item sent."""
+    requested: set[int] = set()
+    unrequested: list[int] = []
+    recv, send = link.recv, link.send
+
+    def watched_recv(timeout_s):
+        msg = recv(timeout_s)
+        if msg is not None and msg.get_type() in ("MISSION_REQUEST", "MISSION_REQUEST_INT"):
+            requested.add(int(msg.seq))
+        return msg
+
+    def watched_send(msg):
+        if msg.get_type() == "MISSION_ITEM_INT" and int(msg.seq) not in requested:
+            unrequested.append(int(msg.seq))
+        send(msg)
+
+    link.recv, link.send = watched_recv, watched_send
+    return unrequested
+
+
 @pytest.mark.parametrize("flavour", ["ardupilot", "px4"])
 def test_upload_survives_loss_duplicates_and_reordering(flavour):
     prof = LinkProfile(loss=0.1, duplicate=0.1, reorder=0.2, reorder_delay_s=0.01,
@@ -75,9 +96,28 @@ def test_upload_survives_loss_duplicates_and_reordering(flavour):
             LossyProxy(("127.0.0.1", vehicle.port), up=prof, down=prof, seed=7) as proxy:
         with MavLink(proxy.address) as link:
             target = link.wait_heartbeat(5.0)
+            unrequested = _watch_requests(link)
             client = MissionClient(link, target, progress=False, timeout_s=10.0)
-            stats = client.upload(mission)
+            client.upload(mission)
             assert client.verify(mission) == []
+        assert unrequested == []  # never an item nobody asked for
         assert proxy.stats.up.lost > 0 and proxy.stats.down.duplicated > 0
         assert proxy.stats.up.reordered > 0
-        assert stats.retransmissions > 0
+        assert vehicle.server.stats.rerequests > 0  # losses were repaired by the vehicle
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_ardupilot_timing_with_jitter_and_no_loss(seed):
+    """The reviewer's case: ArduPilot's own 1 s re-request, 0-30 ms jitter, no loss."""
+    prof = LinkProfile(latency_s=0.005, jitter_s=0.03)
+    mission = [MissionItem(i, Cmd.NAV_WAYPOINT, x=450000000 + i, y=70000000 + i)
+               for i in range(60)]
+    with ServerRunner(ServerConfig(flavour="ardupilot")) as vehicle, \
+            LossyProxy(("127.0.0.1", vehicle.port), up=prof, down=prof, seed=seed) as proxy:
+        with MavLink(proxy.address) as link:
+            target = link.wait_heartbeat(5.0)
+            unrequested = _watch_requests(link)
+            MissionClient(link, target, progress=False, timeout_s=10.0).upload(mission)
+    assert unrequested == []
+    assert [i.x for i in vehicle.server.items()[1:]] == [i.x for i in mission[1:]]
+    assert proxy.stats.up.lost == 0

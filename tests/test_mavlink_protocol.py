@@ -138,18 +138,83 @@ def test_concurrent_uploader_is_denied():
     assert err.value.result == MissionResult.DENIED
 
 
-def test_silent_vehicle_fails_within_the_retry_bound():
+def test_silent_vehicle_fails_after_the_configured_retries():
     with ServerRunner(ServerConfig()) as runner:
-        runner.server.handle = lambda msg, now: []  # heartbeats only; never answers
+        seen = []
+        runner.server.handle = lambda msg, now: seen.append(msg.get_type()) or []  # never answers
         link = MavLink(runner.address)
         with link:
             target = link.wait_heartbeat(5.0)
-            client = MissionClient(link, target, retries=3, timeout_s=5.0, progress=False,
+            client = MissionClient(link, target, retries=3, timeout_s=30.0, progress=False,
                                    rtt=RttEstimator(initial_s=0.05, min_s=0.02, max_s=0.2))
-            t0 = time.monotonic()
-            with pytest.raises(TransferError, match="no answer"):
+            with pytest.raises(TransferError, match="after 3 retries"):
                 client.upload(items(3))
-            assert time.monotonic() - t0 < 3.0
+            deadline = time.monotonic() + 2.0
+            while seen.count("MISSION_COUNT") < 4 and time.monotonic() < deadline:
+                time.sleep(0.01)
+    assert seen.count("MISSION_COUNT") == 4  # the first and 3 retries, no more
+    assert "MISSION_ITEM_INT" not in seen
+
+
+def _drop_first(runner, pred):
+    """Make the server lose the first message it sends that ``pred`` picks."""
+    handle, dropped = runner.server.handle, []
+
+    def lossy(msg, now):
+        out = handle(msg, now)
+        for m in out:
+            if not dropped and pred(m):
+                dropped.append(m)
+        return [m for m in out if not dropped or m is not dropped[0]]
+
+    runner.server.handle = lossy
+    return dropped
+
+
+@pytest.mark.parametrize("flavour", FLAVOURS)
+def test_lost_final_ack_is_confirmed_not_failed(flavour):
+    with ServerRunner(ServerConfig(flavour=flavour)) as runner:
+        dropped = _drop_first(runner, lambda m: m.get_type() == "MISSION_ACK" and m.type == 0)
+        link, client = connect(runner.address)
+        with link:
+            client.rtt = RttEstimator(initial_s=0.05, min_s=0.02, max_s=0.2)
+            mission = items(8)
+            client.upload(mission)
+            assert dropped and runner.server.stats.uploads_completed == 1
+            assert client.verify(mission) == []
+
+
+def test_lost_request_is_repeated_by_the_vehicle():
+    with ServerRunner(ServerConfig(flavour="ardupilot")) as runner:
+        dropped = _drop_first(runner, lambda m: m.get_type() == "MISSION_REQUEST" and m.seq == 2)
+        link, client = connect(runner.address)
+        with link:
+            mission = items(5)
+            client.upload(mission)
+            assert dropped and client.verify(mission) == []
+        assert runner.server.stats.rerequests >= 1
+        assert runner.server.stats.sent.get("MISSION_ACK", 0) == 1  # no INVALID_SEQUENCE/ERROR
+
+
+def test_component_1_is_preferred_over_another_autopilot_component():
+    from link.mavlink import mavutil
+
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    with MavLink(f"udpin:127.0.0.1:{port}") as link:
+        assert link.local_port == port
+        senders = [mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=1,
+                                              source_component=c) for c in (191, 1)]
+        try:
+            for conn in senders:  # the companion computer speaks first
+                conn.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GROUND_ROVER,
+                                        mavutil.mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, 0)
+            assert link.wait_heartbeat(5.0).component == 1
+        finally:
+            for conn in senders:
+                conn.close()
 
 
 def test_unreachable_udp_gives_no_heartbeat_error():
@@ -199,7 +264,7 @@ def test_ctrl_c_cancels_the_upload_on_the_vehicle():
                 time.sleep(0.01)
             assert not runner.server.upload_in_progress
             assert runner.server.stats.received.get("MISSION_ACK", 0) >= 1
-            assert len(runner.server.items()) == 3  # the previous mission is kept
+            assert len(runner.server.items()) == 3  # PX4 keeps the previous mission
 
 
 def test_target_selection_ignores_other_systems():

@@ -65,8 +65,8 @@ def test_no_space_reports_capacity_like_ardupilot():
     srv = MissionServer(ServerConfig(flavour="ardupilot", capacity=5))
     out = srv.handle(wire(count(6)), 0.0)
     assert ack_code(out) == MissionResult.NO_SPACE
-    texts = [m.text for m in out if m.get_type() == "STATUSTEXT"]
-    assert texts == ["Only 5 items are supported"]
+    assert types(out) == ["MISSION_ACK", "STATUSTEXT"]  # ArduPilot's order
+    assert out[1].text == "Only 5 items are supported"
 
 
 def test_second_uploader_is_denied_until_the_first_finishes():
@@ -88,11 +88,59 @@ def test_stalled_uploader_times_out_and_no_longer_blocks():
     assert ack_code(upload(srv, 1, t=2.1)) == MissionResult.ACCEPTED
 
 
-def test_item_out_of_sequence_is_rejected():
-    srv = MissionServer(ServerConfig())
+def test_ardupilot_answers_an_unrequested_item_with_invalid_sequence_and_goes_on():
+    srv = MissionServer(ServerConfig(flavour="ardupilot"))
     srv.handle(wire(count(3)), 0.0)
     assert ack_code(srv.handle(wire(item(2)), 0.1)) == MissionResult.INVALID_SEQUENCE
-    assert not srv.upload_in_progress
+    assert srv.upload_in_progress
+    srv.handle(wire(item(0)), 0.2)
+    assert ack_code(srv.handle(wire(item(0)), 0.3)) == MissionResult.INVALID_SEQUENCE  # a repeat
+    out = srv.handle(wire(item(1)), 0.4)
+    assert types(out) == ["MISSION_REQUEST"] and out[0].seq == 2
+    assert ack_code(srv.handle(wire(item(2)), 0.5)) == MissionResult.ACCEPTED
+
+
+def test_px4_ignores_an_item_out_of_sequence():
+    srv = MissionServer(ServerConfig(flavour="px4"))
+    srv.handle(wire(count(3)), 0.0)
+    assert srv.handle(wire(item(2)), 0.1) == []
+    assert srv.upload_in_progress
+    assert ack_code(upload(srv, 3, t=0.2)) == MissionResult.ACCEPTED
+
+
+@pytest.mark.parametrize("flavour", ["ardupilot", "px4"])
+def test_item_after_the_upload_ended(flavour):
+    srv = MissionServer(ServerConfig(flavour=flavour))
+    upload(srv, 3)
+    last = ack_code(srv.handle(wire(item(2)), 1.0))  # the client missed the final ACK
+    other = ack_code(srv.handle(wire(item(1)), 1.0))
+    assert other == MissionResult.ERROR
+    # PX4 acknowledges a repeat of the last item again; ArduPilot has no upload: ERROR.
+    assert last == (MissionResult.ERROR if flavour == "ardupilot" else MissionResult.ACCEPTED)
+
+
+def test_ardupilot_rerequests_after_one_second():
+    srv = MissionServer(ServerConfig(flavour="ardupilot"))
+    srv.handle(wire(count(2)), 0.0)
+    assert "MISSION_REQUEST" not in types(srv.tick(0.9))
+    again = srv.tick(1.05)
+    assert "MISSION_REQUEST" in types(again)
+
+
+def test_repeated_count():
+    ap = MissionServer(ServerConfig(flavour="ardupilot"))
+    ap.handle(wire(count(3)), 0.0)
+    ap.handle(wire(item(0)), 0.1)
+    out = ap.handle(wire(count(3)), 0.2)  # ArduPilot restarts the upload
+    assert types(out) == ["MISSION_REQUEST"] and out[0].seq == 0
+    px4 = MissionServer(ServerConfig(flavour="px4"))
+    assert px4.handle(wire(count(3)), 0.0)[0].seq == 0
+    assert px4.handle(wire(count(3)), 0.1)[0].seq == 0  # before item 0: asks again
+    px4.handle(wire(item(0)), 0.2)
+    assert ack_code(px4.handle(wire(count(3)), 0.3)) == MissionResult.ERROR  # and goes on
+    assert px4.upload_in_progress
+    out = px4.handle(wire(item(1)), 0.4)
+    assert types(out) == ["MISSION_REQUEST_INT"] and out[0].seq == 2
 
 
 def test_lost_item_is_requested_again_and_duplicates_do_not_advance():
@@ -102,13 +150,61 @@ def test_lost_item_is_requested_again_and_duplicates_do_not_advance():
     again = srv.tick(0.3)
     assert types(again) == ["MISSION_REQUEST_INT"] and again[0].seq == 0
     srv.handle(wire(item(0)), 0.35)
-    dup = srv.handle(wire(item(0)), 0.5)
-    assert types(dup) == ["MISSION_REQUEST_INT"] and dup[0].seq == 1
-    assert srv.upload_in_progress
+    assert srv.handle(wire(item(0)), 0.4) == []
+    assert srv.upload_in_progress and len(srv.items()) == 0
 
 
-def test_cancel_keeps_the_previous_mission():
-    srv = MissionServer(ServerConfig())
+def test_ardupilot_truncates_at_count_and_writes_items_as_they_arrive():
+    srv = MissionServer(ServerConfig(flavour="ardupilot"))
+    upload(srv, 6)
+    assert len(srv.items()) == 6
+    srv.handle(wire(count(4)), 1.0)
+    assert len(srv.items()) == 4  # truncated at MISSION_COUNT
+    srv.handle(wire(item(0)), 1.1)
+    srv.handle(wire(item(1, lat=460000000)), 1.2)
+    cancel = mavlink.MAVLink_mission_ack_message(1, 1, MissionResult.OPERATION_CANCELLED, 0)
+    srv.handle(wire(cancel), 1.3)
+    got = srv.items()
+    assert not srv.upload_in_progress and len(got) == 4
+    assert got[1].x == 460000001  # new
+    assert got[2].x == 450000002 and got[3].x == 450000003  # old: a partial mission
+
+
+def test_ardupilot_denies_a_download_while_it_receives():
+    srv = MissionServer(ServerConfig(flavour="ardupilot"))
+    srv.handle(wire(count(3)), 0.0)
+    out = srv.handle(wire(mavlink.MAVLink_mission_request_list_message(1, 1, 0)), 0.1)
+    assert ack_code(out) == MissionResult.DENIED
+
+
+def test_ardupilot_sends_back_what_it_stores():
+    srv = MissionServer(ServerConfig(flavour="ardupilot"))
+    speed = MissionItem(1, 178, frame=2, param1=1.0, param2=0.4, param3=-1.0)
+    srv.handle(wire(count(2)), 0.0)
+    srv.handle(wire(item(0)), 0.0)
+    srv.handle(wire(speed.to_message(1, 1)), 0.0)
+    assert srv.items()[1].frame == 0 and srv.items()[1].param2 == pytest.approx(0.4)
+    vertex = MissionItem(0, 5001, frame=0, param1=3.0, param2=0.0, x=1, y=2, z=5.0,
+                         autocontinue=1, mission_type=MissionType.FENCE)
+    srv.handle(wire(count(1, MissionType.FENCE)), 1.0)
+    srv.handle(wire(vertex.to_message(1, 1)), 1.0)
+    back = srv.items(MissionType.FENCE)[0]
+    assert (back.autocontinue, back.z, back.param1, back.x, back.y) == (0, 0.0, 3.0, 1, 2)
+
+
+@pytest.mark.parametrize("flavour", ["ardupilot", "px4"])
+def test_clear_all(flavour):
+    srv = MissionServer(ServerConfig(flavour=flavour))
+    upload(srv, 3)
+    out = srv.handle(wire(mavlink.MAVLink_mission_clear_all_message(1, 1, MissionType.ALL)), 1.0)
+    if flavour == "ardupilot":
+        assert ack_code(out) == MissionResult.UNSUPPORTED and len(srv.items()) == 3
+    else:
+        assert ack_code(out) == MissionResult.ACCEPTED and srv.items() == []
+
+
+def test_px4_cancel_keeps_the_previous_mission():
+    srv = MissionServer(ServerConfig(flavour="px4"))
     upload(srv, 2)
     srv.handle(wire(count(5)), 1.0)
     srv.handle(wire(item(0)), 1.1)

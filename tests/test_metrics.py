@@ -7,6 +7,7 @@ import pytest
 from _paths import build_path
 from shapely.geometry import box
 
+from mission.reference import behavioral_table
 from planner.metrics import compute_metrics, curved_runs
 from planner.params import RobotParams
 from planner.problem import make_problem
@@ -115,13 +116,10 @@ def test_speeds_and_energy_factor_come_from_the_robot():
     assert m.field_time_thesis_s == pytest.approx(m.route_length_m + (2.0 - 1.0) * 5.0 * m.turns)
 
 
-# Chapter 6 Table 2 of the thesis (points, case, field time s, route m, turns, energy).
+# Chapter 6 Table 2 of the thesis, every row (points, case, field time s, route m, turns, energy).
 THESIS_ROWS = [
-    (250, 1, 6282.400938, 4652.945, 48, 5783.34459),
-    (250, 2, 5125.168209, 3769.005, 41, 4734.555207),  # the worst field-time row: +0.226 %
-    (500, 1, 9520.140257, 7027.363, 75, 8793.612844),
-    (2000, 4, 20839.67217, 15547.469, 139, 18820.91894),
-    (10000, 4, 42801.16425, 32154.031, 274, 38606.73138),
+    (r.points, r.case, r.field_time_s, r.route_m, r.turns, r.energy)
+    for r in behavioral_table().values()
 ]
 
 

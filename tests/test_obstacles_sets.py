@@ -93,10 +93,11 @@ def test_random_obstacle_fields_keep_clearance_and_cover(case):
     problem = mark_unreachable(problem, PARAMS)
     raw, path, trace = _plan(problem, get_planner("behavioral"))
     grown = obstacles.buffer(MARGIN)
-    assert not shapely.contains_xy(grown, path.xy[:, 0], path.xy[:, 1]).any()
-    assert shapely.intersects_xy(field.buffer(1e-6), path.xy[:, 0], path.xy[:, 1]).all()
+    where = f"obstacles {obstacles.wkt}, seed {seed}, {n_weeds} weeds, trace {trace}"
+    assert not shapely.contains_xy(grown, path.xy[:, 0], path.xy[:, 1]).any(), where
+    assert shapely.intersects_xy(field.buffer(1e-6), path.xy[:, 0], path.xy[:, 1]).all(), where
     reach = np.flatnonzero(problem.reachable_mask)
     d = distance_to_polyline(problem.weeds.xy[reach], path.xy)
     missed = set(reach[d > problem.weeds.radius[reach] + 1e-6].tolist())
-    assert missed <= set(trace.get("no_turn_room_weeds", []))
+    assert missed <= set(trace.get("no_turn_room_weeds", [])), where
     _assert_valid_except_pockets(problem, raw, path, trace)

@@ -23,19 +23,18 @@ def test_dumps_round_trips_and_puts_each_pose_on_one_line() -> None:
 
 
 def test_write_plan_is_atomic(tmp_path: Path, monkeypatch) -> None:
+    """A failure after the new bytes were written (at the rename) keeps the old plan whole."""
     target = tmp_path / "plan.json"
     target.write_text("old")
 
-    class Boom(Exception):
-        pass
+    def fail_replace(src, dst):
+        raise OSError("disk gone")
 
-    def explode(*a, **k):
-        raise Boom
-
-    monkeypatch.setattr("mission.planfile.dumps_plan", explode)
-    with pytest.raises(Boom):
-        write_plan(target, {})
+    monkeypatch.setattr("mission.atomic.os.replace", fail_replace)
+    with pytest.raises(OSError):
+        write_plan(target, {"format": "weed-mission-plan", "version": 1})
     assert target.read_text() == "old"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["plan.json"]  # no temp file left
 
 
 @pytest.mark.parametrize(

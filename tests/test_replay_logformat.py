@@ -47,6 +47,30 @@ class FakeClock:
         return self.t
 
 
+def unchunked_copy(src: Path, dst: Path) -> Path:
+    """The same log rewritten as plain, unchunked MCAP records (as other writers produce)."""
+    with open(src, "rb") as fin, open(dst, "wb") as fout:
+        reader = make_reader(fin)
+        w = Writer(fout, use_chunking=False)
+        w.start(profile="", library="test")
+        for m in reader.iter_metadata():
+            w.add_metadata(m.name, dict(m.metadata))
+        schemas: dict[int, int] = {}
+        channels: dict[int, int] = {}
+        for schema, channel, msg in reader.iter_messages(log_time_order=False):
+            if channel.id not in channels:
+                if schema.id not in schemas:
+                    schemas[schema.id] = w.register_schema(schema.name, schema.encoding,
+                                                           schema.data)
+                channels[channel.id] = w.register_channel(channel.topic,
+                                                          channel.message_encoding,
+                                                          schemas[schema.id])
+            w.add_message(channels[channel.id], msg.log_time, msg.data, msg.publish_time,
+                          msg.sequence)
+        w.finish()
+    return dst
+
+
 def write_full_log(path: Path, n: int = 50) -> None:
     clock = FakeClock(100.0)
     with RunLogWriter(path, plan=tiny_plan(), clock=clock) as log:
@@ -68,10 +92,11 @@ def write_full_log(path: Path, n: int = 50) -> None:
 
 
 @pytest.mark.parametrize("chunked", [True, False])
-def test_round_trip(tmp_path: Path, monkeypatch, chunked: bool) -> None:
-    monkeypatch.setattr(lf, "CHUNKED", chunked)
+def test_round_trip(tmp_path: Path, chunked: bool) -> None:
     path = tmp_path / "run.mcap"
     write_full_log(path)
+    if not chunked:
+        path = unchunked_copy(path, tmp_path / "plain.mcap")
     log = read_run_log(path)
     assert log.complete and log.warnings == []
     assert log.plan == tiny_plan()
@@ -139,6 +164,38 @@ def _check_against_schema(schema: dict, msg: dict) -> None:
             assert prop["minItems"] <= len(value) <= prop["maxItems"]
 
 
+def _fixes_as_logged(path: Path) -> list[LocationFix]:
+    with open(path, "rb") as fh:
+        return [LocationFix.FromString(m.data)
+                for _, _, m in make_reader(fh).iter_messages(topics=[lf.TOPIC_FIX])]
+
+
+def test_fix_covariance_never_claims_an_unmeasured_vertical(tmp_path: Path) -> None:
+    """Both accuracies: DIAGONAL_KNOWN. Horizontal only: APPROXIMATED with a vertical sigma
+    worse than the horizontal one (never 0). None: UNKNOWN, no covariance."""
+    path = tmp_path / "run.mcap"
+    with RunLogWriter(path, plan=tiny_plan(), clock=FakeClock(1.0)) as log:
+        log.fix(45.0, 7.0, 1.0, horizontal_accuracy_m=0.02, vertical_accuracy_m=0.03)
+        log.fix(45.0, 7.0, 1.0, horizontal_accuracy_m=0.02)
+        log.fix(45.0, 7.0, 1.0, horizontal_accuracy_m=0.02, vertical_accuracy_m=float("nan"))
+        log.fix(45.0, 7.0, 1.0)
+    known, h_only, h_nan, none = _fixes_as_logged(path)
+    assert known.position_covariance_type == LocationFix.DIAGONAL_KNOWN
+    assert list(known.position_covariance) == pytest.approx(
+        [0.02 ** 2, 0, 0, 0, 0.02 ** 2, 0, 0, 0, 0.03 ** 2])
+    for fix in (h_only, h_nan):
+        assert fix.position_covariance_type == LocationFix.APPROXIMATED
+        cov = list(fix.position_covariance)
+        assert cov[0] == cov[4] == pytest.approx(0.02 ** 2)
+        assert cov[8] == pytest.approx((lf.VERTICAL_FROM_HORIZONTAL * 0.02) ** 2)
+        assert cov[8] > cov[0]
+    assert none.position_covariance_type == LocationFix.UNKNOWN
+    assert len(none.position_covariance) == 0
+    fixes = read_run_log(path).fixes
+    np.testing.assert_allclose(fixes["h_var"][:3], 0.02 ** 2)
+    assert fixes["v_var"][1] > fixes["h_var"][1] and np.isnan(fixes["v_var"][3])
+
+
 def test_json_channels_carry_their_json_schema(tmp_path: Path) -> None:
     path = tmp_path / "run.mcap"
     write_full_log(path, n=3)
@@ -195,10 +252,9 @@ def test_a_failed_open_leaves_no_file(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("chunked", [True, False])
-def test_truncated_logs_read_up_to_the_last_intact_record(tmp_path: Path, monkeypatch,
+def test_truncated_logs_read_up_to_the_last_intact_record(tmp_path: Path,
                                                           chunked: bool) -> None:
     """Cut anywhere: a prefix of the messages, in order, and a warning."""
-    monkeypatch.setattr(lf, "CHUNKED", chunked)
     full = tmp_path / "full.mcap"
     clock = FakeClock()
     with RunLogWriter(full, plan=tiny_plan(), clock=clock) as log:
@@ -207,6 +263,8 @@ def test_truncated_logs_read_up_to_the_last_intact_record(tmp_path: Path, monkey
             log.fix(45.0 + 1e-7 * i, 7.0, 0.0)
             if i % 20 == 19:
                 log.flush()  # one chunk per 2 s of log, as the 0.5 s wall-time flush would
+    if not chunked:
+        full = unchunked_copy(full, tmp_path / "plain.mcap")
     data = full.read_bytes()
     ref = read_run_log(full)
     counts = []

@@ -130,3 +130,24 @@ def test_the_last_final_answer_decides_and_a_later_extraction_wins():
     assert out.reason == ("", "tool_fault", "tool_missed")
     assert out.t_trigger.tolist() == [1.0, 2.0, 3.0]  # the first trigger of each weed
     assert out.t_extracted[0] == 9.5
+
+
+def test_a_retry_after_a_rejection_is_the_trigger_that_counts():
+    """The tool rejected weed a's first trigger (sent too early, out of reach) and acted on the
+    retry (in reach, re-sent once): a miss then is the tool's, not out of reach. Weed b was
+    re-sent from an out-of-reach pose, but the tool acted on its first transmission."""
+    plan = {"weeds": [{"id": "a", "x": 2.0, "y": 0.0, "radius": 0.2},
+                      {"id": "b", "x": 6.0, "y": 0.0, "radius": 0.2}], "unreachable": []}
+    trig = _table(TOPIC_TRIGGER, weed_index=[0, 0, 0, 1, 1], weed_id=["a", "a", "a", "b", "b"],
+                  can_seq=[0, 1, 1, 2, 2], attempt=[1, 1, 2, 1, 2], lateral_mm=[0.0] * 5,
+                  along_mm=[0.0] * 5, x=[1.0, 2.0, 3.0, 6.0, 7.0], y=[0.0] * 5, yaw=[0.0] * 5,
+                  t=[1.0, 2.0, 2.2, 6.0, 6.2])
+    status = _table(TOPIC_TOOL_STATUS, weed_index=[0, 0, 1], weed_id=["a", "a", "b"],
+                    can_seq=[0, 1, 2], state=["busy", "ready", "ready"],
+                    result=["rejected", "missed", "missed"], fault=["none"] * 3,
+                    t=[1.02, 2.6, 6.6])
+    xy = np.column_stack([np.linspace(0, 8, 80), np.zeros(80)])
+    out = weed_outcomes(plan, trig, status, np.arange(80.0), xy, RobotParams())
+    assert out.in_reach.tolist() == [True, True]
+    assert out.reason == ("tool_missed", "tool_missed")
+    assert out.t_trigger.tolist() == [1.0, 6.0]

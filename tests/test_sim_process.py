@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import json
 import os
+import select
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -27,14 +29,44 @@ ROOT = Path(__file__).resolve().parents[1]
 SQUARE = [(8.0, 0.0), (8.0, 8.0), (0.0, 8.0), (0.0, 0.0)]
 
 
+READY_TIMEOUT_S = 30.0  # interpreter start + imports (+ loading a plan), on a loaded machine
+
+
+def read_line(proc: subprocess.Popen, timeout_s: float) -> str:
+    """One line of ``proc``'s stdout, or what arrived of it by ``timeout_s``; never blocks longer.
+
+    Reads the pipe's file descriptor a byte at a time (select + os.read), so neither a child
+    that stalls before printing nor one that prints half a line can hang the test, and nothing
+    after the line is consumed (``communicate`` still gets the rest).
+    """
+    fd = proc.stdout.fileno()
+    end = time.monotonic() + timeout_s
+    data = b""
+    while not data.endswith(b"\n"):
+        left = end - time.monotonic()
+        if left <= 0 or not select.select([fd], [], [], left)[0]:
+            break
+        byte = os.read(fd, 1)
+        if not byte:  # EOF: the child exited
+            break
+        data += byte
+    return data.decode(errors="replace")
+
+
 def start_sim(*args: str) -> tuple[subprocess.Popen, dict[str, str]]:
+    # stderr goes to a file: a pipe that nobody reads can fill up and stall the child
+    err = tempfile.TemporaryFile()
     proc = subprocess.Popen([sys.executable, "-m", "mission", "sim", *args],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=err, text=True,
                             env={**os.environ, "PYTHONUNBUFFERED": "1"})
-    line = proc.stdout.readline()
+    line = read_line(proc, READY_TIMEOUT_S)
     if not line.startswith("READY"):
         stop(proc)
-        raise AssertionError(f"no READY line: {line!r} {proc.stderr.read()}")
+        with err:
+            err.seek(0)
+            raise AssertionError(f"no READY line within {READY_TIMEOUT_S:g} s: {line!r} "
+                                 f"{err.read().decode(errors='replace')}")
+    proc.stderr_file = err  # type: ignore[attr-defined]  # closed by stop()
     fields = dict(w.split("=", 1) for w in line.split()[1:])
     return proc, fields
 
@@ -48,7 +80,23 @@ def stop(proc: subprocess.Popen) -> tuple[int, str]:
     except subprocess.TimeoutExpired:
         proc.kill()
         out, _ = proc.communicate(timeout=5)
+    err = getattr(proc, "stderr_file", None)
+    if err is not None:
+        err.close()
     return proc.returncode, out
+
+
+def test_read_line_gives_up_on_a_child_that_stalls_mid_line() -> None:
+    """The READY wait is bounded: a child that prints half a line and hangs costs the timeout."""
+    proc = subprocess.Popen([sys.executable, "-c", "import sys, time; sys.stdout.write('REA');"
+                             " sys.stdout.flush(); time.sleep(60)"],
+                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    try:
+        t0 = time.monotonic()
+        assert read_line(proc, 1.0) == "REA"
+        assert time.monotonic() - t0 < 30.0  # a blocking read would wait for the child's exit
+    finally:
+        stop(proc)
 
 
 def waypoint(frame: TopocentricFrame, seq: int, x: float, y: float) -> MissionItem:

@@ -20,8 +20,16 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import can
+from can.interfaces.virtual import VirtualBus
 
 from link.can.slcan_server import SlcanServerBus, parse_address
+
+try:  # Linux only; elsewhere no bus can be a SocketcanBus
+    from can.interfaces.socketcan import SocketcanBus
+except ImportError:  # pragma: no cover - non-Linux
+    _DIRECT_BUSES: tuple[type[can.BusABC], ...] = (VirtualBus, SlcanServerBus)
+else:
+    _DIRECT_BUSES = (VirtualBus, SocketcanBus, SlcanServerBus)
 
 INTERFACES = ("socketcan", "virtual", "slcan", "slcan-server")
 SLCAN_BITRATE = 500_000  # sent to the adapter as S6; the emulator accepts any S0..S8
@@ -116,15 +124,18 @@ class FrameReader:
     which reads a serial line byte by byte) get a Notifier thread feeding a BufferedReader.
     """
 
-    _DIRECT = ("VirtualBus", "SocketcanBus", "SlcanServerBus")
-
     def __init__(self, bus: can.BusABC) -> None:
         self.bus = bus
         self._notifier: can.Notifier | None = None
         self._buffer: can.BufferedReader | None = None
-        if type(bus).__name__ not in self._DIRECT:
+        if not isinstance(bus, _DIRECT_BUSES):
             self._buffer = can.BufferedReader()
             self._notifier = can.Notifier(bus, [self._buffer], timeout=0.05)
+
+    @property
+    def threaded(self) -> bool:
+        """True when a Notifier thread reads the bus (False: ``drain`` calls ``recv(0)``)."""
+        return self._buffer is not None
 
     def drain(self, max_frames: int = 256) -> list[can.Message]:
         """Frames received so far, oldest first; at most ``max_frames``, never blocks."""

@@ -10,6 +10,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from geodesy.frames import along_lateral
+
 Pose2 = tuple[float, float, float]
 
 
@@ -33,10 +35,8 @@ class ToolFootprint:
 
     def offset_of(self, antenna_pose: Pose2, point: tuple[float, float]) -> tuple[float, float]:
         """(along_track, lateral) of ``point`` from the tool centre; + ahead, + left."""
-        cx, cy, yaw = self.tool_centre(antenna_pose)
-        dx, dy = point[0] - cx, point[1] - cy
-        c, s = math.cos(yaw), math.sin(yaw)
-        return (dx * c + dy * s, -dx * s + dy * c)
+        along, lateral = along_lateral(self.tool_centre(antenna_pose), point)
+        return float(along), float(lateral)
 
     def contains(self, antenna_pose: Pose2, point: tuple[float, float]) -> bool:
         along, lateral = self.offset_of(antenna_pose, point)

@@ -208,12 +208,15 @@ class SlcanServerBus(can.BusABC):
                     try:
                         conn.sendall(reply)
                     except OSError:
-                        return
+                        return  # the client went away: serve the next one
             if len(buffer) > _MAX_LINE:
                 buffer.clear()
                 with self._lock:
                     self.bells += 1
-                conn.sendall(BELL)
+                    try:
+                        conn.sendall(BELL)
+                    except OSError:
+                        return  # the client went away: serve the next one
 
     def _handle(self, raw: bytes) -> bytes:
         try:

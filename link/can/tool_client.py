@@ -7,11 +7,15 @@ Usage, from the loop that follows the plan::
     ...
     client.poll()          # every loop step: reads frames, re-sends, times out, heartbeats
 
-Each trigger ends in exactly one :class:`TriggerOutcome` (extracted, missed, fault or
-no_ack), delivered by ``on_outcome``, by the ``outcomes`` queue and as ``poll()``'s return
+Each trigger ends in exactly one :class:`TriggerOutcome` (extracted, missed, rejected, fault
+or no_ack), delivered by ``on_outcome``, by the ``outcomes`` queue and as ``poll()``'s return
 value, within ``(max_resends + 1) * ack_timeout_s + result_timeout_s`` of clock time after
 it was sent: nothing here waits forever. The frame carries the weed's *index* in
 ``weed_ids`` (the plan's order); the client maps it back to the string id.
+
+One trigger per weed: a weed cannot be triggered again once it was, except after a
+``rejected`` outcome (the tool was busy or disarmed and never actuated), which gives the weed
+back so that the caller may try once more while it is still under the tool.
 """
 
 from __future__ import annotations
@@ -44,7 +48,8 @@ Clock = Callable[[], float]
 
 class Outcome(StrEnum):
     EXTRACTED = "extracted"
-    MISSED = "missed"  # the tool acted and missed, or rejected the trigger (busy, disarmed)
+    MISSED = "missed"  # the tool actuated and missed
+    REJECTED = "rejected"  # the tool did not act (busy, disarmed): the weed may be re-triggered
     FAULT = "fault"
     NO_ACK = "no_ack"  # the tool never confirmed: no ack after all re-sends, or no result
 
@@ -111,7 +116,7 @@ _FINAL = {
     TriggerResult.EXTRACTED: Outcome.EXTRACTED,
     TriggerResult.MISSED: Outcome.MISSED,
     TriggerResult.FAULT: Outcome.FAULT,
-    TriggerResult.REJECTED: Outcome.MISSED,
+    TriggerResult.REJECTED: Outcome.REJECTED,
 }
 
 
@@ -175,13 +180,19 @@ class ToolClient:
     def weed_id_of(self, index: int) -> str | None:
         return self._weeds.id_of(index)
 
+    def may_trigger(self, weed_id: str) -> bool:
+        """True when :meth:`trigger` would accept ``weed_id``: never triggered, or rejected."""
+        with self._lock:
+            return self._weeds.index_of(weed_id) not in self._triggered
+
     # -- commands ------------------------------------------------------------------------
 
     def trigger(self, weed_id: str, *, lateral_offset_m: float, along_track_m: float) -> int:
         """Send the one trigger for ``weed_id``; returns its sequence number.
 
-        ValueError (ProtocolError) for an unknown weed, a second trigger for the same weed, or
-        an offset outside the DBC's range; nothing is sent then.
+        ValueError (ProtocolError) for an unknown weed, a second trigger for the same weed
+        (unless the first one ended ``rejected``), or an offset outside the DBC's range;
+        nothing is sent then.
         """
         with self._lock:
             index = self._weeds.index_of(weed_id)
@@ -278,6 +289,7 @@ class ToolClient:
         detail = st.result.name.lower()
         if st.result == TriggerResult.REJECTED:
             detail = f"rejected: tool {st.state.name}"
+            self._triggered.discard(key[0])  # never actuated: the weed may be tried again
         elif st.fault != FaultCode.NONE:
             detail = f"fault {st.fault.name}"
         done.append(self._finish(key, _FINAL[st.result], now, st, detail))

@@ -20,6 +20,22 @@ mavlink = mavutil.mavlink
 
 _NET = re.compile(r"^(udp|udpin|udpout|tcp|tcpin):([^:]+):(\d{1,5})$")
 GCS_COMPONENT = 190  # MAV_COMP_ID_MISSIONPLANNER
+AUTOPILOT_COMPONENT = 1  # MAV_COMP_ID_AUTOPILOT1
+_OTHER_COMPONENT_GRACE_S = 2.0  # how long to wait for component 1 after another autopilot spoke
+_ARMED = 128  # MAV_MODE_FLAG_SAFETY_ARMED
+_ROVER_AUTO = 10  # ArduPilot Rover custom_mode AUTO
+_PX4_MAIN_AUTO = 4  # PX4 custom_mode main mode AUTO (bits 16..23)
+
+
+def local_port(conn) -> int | None:
+    """The local TCP/UDP port of a pymavlink connection (a listening TCP server's too)."""
+    sock = getattr(conn, "listen", None) if isinstance(conn, mavutil.mavtcpin) else None
+    if sock is None:
+        sock = getattr(conn, "port", None)
+    try:
+        return int(sock.getsockname()[1]) if sock is not None else None
+    except (OSError, AttributeError, TypeError, IndexError):
+        return None
 
 
 @dataclass(frozen=True)
@@ -30,6 +46,21 @@ class Target:
     component: int
     autopilot: int
     vehicle_type: int
+    base_mode: int = 0  # from the HEARTBEAT that selected this target
+    custom_mode: int = 0
+
+    @property
+    def armed(self) -> bool:
+        return bool(self.base_mode & _ARMED)
+
+    @property
+    def in_auto(self) -> bool:
+        """Executing its mission (ArduPilot Rover AUTO, PX4 AUTO main mode), as last heard."""
+        if self.autopilot == Autopilot.ARDUPILOTMEGA:
+            return self.custom_mode == _ROVER_AUTO
+        if self.autopilot == Autopilot.PX4:
+            return (self.custom_mode >> 16) & 0xFF == _PX4_MAIN_AUTO
+        return False
 
     @property
     def is_ardupilot(self) -> bool:
@@ -113,11 +144,7 @@ class MavLink:
     @property
     def local_port(self) -> int | None:
         """The local UDP/TCP port (for tests that inject traffic)."""
-        sock = getattr(self._conn, "port", None)
-        try:
-            return sock.getsockname()[1] if sock is not None else None
-        except (OSError, AttributeError):
-            return None
+        return local_port(self._conn)
 
     @property
     def signed(self) -> bool:
@@ -128,11 +155,6 @@ class MavLink:
         """Messages dropped for a missing or wrong signature."""
         s = self._conn.mav.signing
         return int(getattr(s, "reject_count", 0)) if self._signed else 0
-
-    @property
-    def bad_signatures(self) -> int:
-        s = self._conn.mav.signing
-        return int(getattr(s, "badsig_count", 0)) if self._signed else 0
 
     def send(self, msg) -> None:
         try:
@@ -176,8 +198,14 @@ class MavLink:
         target_system: int | None = None,
         target_component: int | None = None,
     ) -> Target:
-        """The first autopilot HEARTBEAT (or the one from the given system/component)."""
+        """The autopilot to talk to: the first HEARTBEAT from one (or from the given ids).
+
+        Without ``target_component``, component 1 (MAV_COMP_ID_AUTOPILOT1) is preferred: a
+        companion computer or gimbal may also claim an autopilot type. Another component is
+        taken only if component 1 stays silent for a couple of seconds after it.
+        """
         deadline = time.monotonic() + timeout_s
+        fallback: Target | None = None
         while (remaining := deadline - time.monotonic()) > 0:
             msg = self.recv(remaining)
             if msg is None or msg.get_type() != "HEARTBEAT":
@@ -186,9 +214,18 @@ class MavLink:
                 continue
             if target_system is not None and msg.get_srcSystem() != target_system:
                 continue
-            if target_component is not None and msg.get_srcComponent() != target_component:
+            comp = msg.get_srcComponent()
+            if target_component is not None and comp != target_component:
                 continue
-            return Target(msg.get_srcSystem(), msg.get_srcComponent(), msg.autopilot, msg.type)
+            found = Target(msg.get_srcSystem(), comp, msg.autopilot, msg.type,
+                           int(msg.base_mode), int(msg.custom_mode))
+            if target_component is not None or comp == AUTOPILOT_COMPONENT:
+                return found
+            if fallback is None:
+                fallback = found
+                deadline = min(deadline, time.monotonic() + _OTHER_COMPONENT_GRACE_S)
+        if fallback is not None:
+            return fallback
         who = "an autopilot"
         if target_system is not None:
             who = f"system {target_system}" + (

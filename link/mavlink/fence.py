@@ -2,7 +2,8 @@
 
 Geometry-free: takes vertex lists in degrees, already sized and simplified by the caller.
 Each polygon is a run of items with param1 = its vertex count; inclusion polygons carry an
-inclusion group in param2 (all ours are group 0).
+inclusion group in param2 (all ours are group 0). autocontinue is 0: a vertex is never
+executed, and ArduPilot stores no autocontinue for fence items (it sends 0 back).
 """
 
 from __future__ import annotations
@@ -11,7 +12,10 @@ from collections.abc import Sequence
 
 from link.mavlink.items import Cmd, Frame, MissionItem, MissionType
 
-ARDUPILOT_MAX_VERTICES = 70  # ArduPilot's per-polygon limit
+# Our own conservative cap on vertices per polygon, not an ArduPilot rule: ArduPilot limits the
+# total number of fence items by its fence storage (MissionItemProtocol_Fence::max_items) and
+# rejects only absurd vertex counts; 70 keeps a field and a few obstacles well inside that.
+ARDUPILOT_MAX_VERTICES = 70
 
 
 def polygon_items(
@@ -25,10 +29,10 @@ def polygon_items(
         raise ValueError(f"a fence polygon needs at least 3 vertices, got {len(vs)}")
     cmd = Cmd.NAV_FENCE_POLYGON_VERTEX_INCLUSION if inclusion else Cmd.NAV_FENCE_POLYGON_VERTEX_EXCLUSION
     return [
-        MissionItem(
-            seq=0, command=cmd, frame=Frame.GLOBAL, param1=float(len(vs)),
-            param2=float(group) if inclusion else 0.0,
-            x=int(round(lat * 1e7)), y=int(round(lon * 1e7)), mission_type=MissionType.FENCE,
+        MissionItem.at(
+            lat, lon, cmd, frame=Frame.GLOBAL, param1=float(len(vs)),
+            param2=float(group) if inclusion else 0.0, autocontinue=0,
+            mission_type=MissionType.FENCE,
         )
         for lat, lon in vs
     ]

@@ -21,12 +21,27 @@ class MissionType(IntEnum):
     MISSION = 0
     FENCE = 1
     RALLY = 2
+    ALL = 255  # MISSION_CLEAR_ALL only; ArduPilot answers UNSUPPORTED to it, PX4 clears all three
+
+
+# The lists a vehicle stores (MissionType.ALL is an operation, not a list).
+STORED_TYPES = (MissionType.MISSION, MissionType.FENCE, MissionType.RALLY)
 
 
 class Frame(IntEnum):
     GLOBAL = 0
     MISSION = 2  # no coordinates (DO_ commands)
     GLOBAL_RELATIVE_ALT = 3
+
+
+# MAV_FRAMEs whose x/y are a latitude/longitude: GLOBAL, GLOBAL_RELATIVE_ALT, GLOBAL_INT,
+# GLOBAL_RELATIVE_ALT_INT, GLOBAL_TERRAIN_ALT, GLOBAL_TERRAIN_ALT_INT.
+GLOBAL_FRAMES = frozenset({0, 3, 5, 6, 10, 11})
+
+
+def deg_e7(deg: float) -> int:
+    """Degrees as the wire's integer degrees x 1e7 (nearest; about 1 cm of latitude)."""
+    return int(round(float(deg) * 1e7))
 
 
 class Cmd(IntEnum):
@@ -127,6 +142,16 @@ class MissionItem:
     def lon(self) -> float:
         return self.y / 1e7
 
+    @property
+    def has_position(self) -> bool:
+        """x/y are a latitude/longitude (not a DO_/CONDITION_ item's parameters)."""
+        return self.frame in GLOBAL_FRAMES
+
+    @classmethod
+    def at(cls, lat: float, lon: float, command: int = 16, *, seq: int = 0, **fields) -> MissionItem:
+        """An item at (lat, lon) degrees; the one place degrees become degrees x 1e7."""
+        return cls(seq=seq, command=command, x=deg_e7(lat), y=deg_e7(lon), **fields)
+
     def with_seq(self, seq: int) -> MissionItem:
         return replace(self, seq=seq)
 
@@ -152,7 +177,7 @@ class MissionItem:
     def from_message(cls, msg) -> MissionItem:
         """From MISSION_ITEM_INT, or from the legacy float MISSION_ITEM (lat/lon rounded)."""
         if msg.get_type() == "MISSION_ITEM":
-            x, y = int(round(msg.x * 1e7)), int(round(msg.y * 1e7))
+            x, y = deg_e7(msg.x), deg_e7(msg.y)
         else:
             x, y = int(msg.x), int(msg.y)
         return cls(
@@ -179,10 +204,13 @@ def _same_float(a: float, b: float) -> bool:
     return bool(fa == fb)
 
 
-def item_differences(sent: MissionItem, got: MissionItem, *, by_kind: bool = False) -> list[str]:
+def item_differences(
+    sent: MissionItem, got: MissionItem, *, by_kind: bool = False, ignore: frozenset[str] = frozenset()
+) -> list[str]:
     """Fields in which a downloaded item differs from the uploaded one ([] when equal).
 
     ``by_kind`` compares the command only: ArduPilot returns its current home at seq 0.
+    ``ignore`` names fields the vehicle does not store (see :func:`unstored_fields`).
     """
     if sent.command != got.command:
         return [f"command {sent.command} != {got.command}"]
@@ -190,12 +218,32 @@ def item_differences(sent: MissionItem, got: MissionItem, *, by_kind: bool = Fal
         return []
     diffs = []
     for name in ("frame", "x", "y", "autocontinue", "mission_type"):
-        if getattr(sent, name) != getattr(got, name):
+        if name not in ignore and getattr(sent, name) != getattr(got, name):
             diffs.append(f"{name} {getattr(sent, name)} != {getattr(got, name)}")
     for name in ("param1", "param2", "param3", "param4", "z"):
-        if not _same_float(getattr(sent, name), getattr(got, name)):
+        if name not in ignore and not _same_float(getattr(sent, name), getattr(got, name)):
             diffs.append(f"{name} {getattr(sent, name)!r} != {getattr(got, name)!r}")
     return diffs
+
+
+_FENCE_COMMANDS = frozenset({5000, 5001, 5002, 5003, 5004})  # MAV_CMD_NAV_FENCE_*
+
+
+def unstored_fields(item: MissionItem, *, ardupilot: bool) -> frozenset[str]:
+    """Fields of ``item`` a vehicle does not store, so a download cannot return them.
+
+    The frame of an item without a position means nothing: ArduPilot sends it back as 0
+    (AP_Mission::mission_cmd_to_mavlink_int sets frame 0 and only a location sets another).
+    ArduPilot keeps only type, vertex count / radius and lat/lon of a fence item and sends it
+    back with autocontinue, param2..4 and z zero (MissionItemProtocol_Fence.cpp,
+    get_item_as_mission_item).
+    """
+    out: set[str] = set()
+    if not item.has_position:
+        out.add("frame")
+    if ardupilot and (item.mission_type == MissionType.FENCE or item.command in _FENCE_COMMANDS):
+        out.update(("frame", "autocontinue", "param2", "param3", "param4", "z"))
+    return frozenset(out)
 
 
 def renumber(items: list[MissionItem]) -> list[MissionItem]:

@@ -2,13 +2,14 @@
 
 Upload: MISSION_COUNT, then one MISSION_ITEM_INT per MISSION_REQUEST_INT or legacy
 MISSION_REQUEST (ArduPilot), in whatever order and as often as the vehicle asks, until its
-MISSION_ACK. Download: MISSION_REQUEST_LIST, MISSION_COUNT, MISSION_REQUEST_INT per item,
+MISSION_ACK. Nothing is sent that was not asked for (only MISSION_COUNT is repeated, before the
+first request): the vehicle repeats its own requests. Download: MISSION_REQUEST_LIST, MISSION_COUNT, MISSION_REQUEST_INT per item,
 final MISSION_ACK.
 
 Timeouts adapt to the link: the retransmission timeout is the RFC 6298 estimate
 ``SRTT + 4 RTTVAR`` over request->answer round trips (Karn's rule: a retransmitted exchange
 gives no sample), doubled on each consecutive timeout and clamped to [min_rto, max_rto].
-After ``retries`` consecutive timeouts, or ``timeout_s`` without progress, the transfer fails.
+After ``retries`` consecutive timeouts, or ``timeout_s`` without a request, the transfer fails.
 """
 
 from __future__ import annotations
@@ -22,11 +23,19 @@ from dataclasses import dataclass, field
 from link.mavlink import mavutil
 from link.mavlink.connection import MavLink, Target
 from link.mavlink.errors import LinkError, TransferError
-from link.mavlink.items import MissionItem, MissionResult, MissionType, item_differences, renumber
+from link.mavlink.items import (
+    MissionItem,
+    MissionResult,
+    MissionType,
+    item_differences,
+    renumber,
+    unstored_fields,
+)
 
 mavlink = mavutil.mavlink
 
 _CAPACITY = re.compile(r"Only (\d+) items are supported")
+_MAYBE_STALE = frozenset({MissionResult.ERROR, MissionResult.INVALID_SEQUENCE})
 
 
 class RttEstimator:
@@ -157,7 +166,15 @@ class MissionClient:
     def upload(
         self, items: Sequence[MissionItem], mission_type: int = MissionType.MISSION
     ) -> TransferStats:
-        """Replace the vehicle's list of ``mission_type`` with ``items`` (seq must be 0..n-1)."""
+        """Replace the vehicle's list of ``mission_type`` with ``items`` (seq must be 0..n-1).
+
+        Only items the vehicle asks for are sent: ArduPilot answers any other item with
+        INVALID_SEQUENCE, or ERROR once the upload is over, and both autopilots repeat a
+        request that got no answer by themselves. Before the first request MISSION_COUNT is
+        repeated. INVALID_SEQUENCE is recoverable (mavlink.io); an ERROR is final only if the
+        vehicle then stops asking. When the final ACK does not come, the result is confirmed
+        with MISSION_REQUEST_LIST and a download instead of being guessed.
+        """
         items = list(items)
         for i, it in enumerate(items):
             if it.seq != i:
@@ -178,15 +195,28 @@ class MissionClient:
         last_sent: int | None = None  # the item we sent most recently
         highest = -1  # highest seq the vehicle has asked for
         progress_t = time.monotonic()
+        last_t = count_at  # when we last sent something the vehicle should answer
         tries = 0
+        error: tuple[int, float] | None = None  # an ERROR ack not yet known to be final
+        probe_at: float | None = None  # when we last asked MISSION_REQUEST_LIST
         try:
             while True:
-                last_t = sent_at.get(last_sent, count_at) if last_sent is not None else count_at
-                msg = self._recv(last_t + self.rtt.rto, stats)
+                until = last_t + self.rtt.rto
+                if error is not None:
+                    until = min(until, error[1] + self._error_grace())
+                msg = self._recv(until, stats)
                 now = time.monotonic()
                 if msg is None:
+                    if error is not None and now >= error[1] + self._error_grace():
+                        if highest == count - 1 and self._confirm(items, mission_type, stats):
+                            break
+                        raise TransferError(
+                            f"{self.target.name} rejected the upload of {count} items", error[0])
                     tries += 1
                     if tries > self.retries or now - progress_t > self.timeout_s:
+                        if error is not None:
+                            raise TransferError(
+                                f"{self.target.name} rejected the upload of {count} items", error[0])
                         what = (
                             "waiting for the first item request" if last_sent is None
                             else "waiting for the final acknowledgement" if highest == count - 1
@@ -194,14 +224,18 @@ class MissionClient:
                         )
                         raise self._fail_silence(f"uploading ({what})", tries - 1, progress_t)
                     self.rtt.backoff()
-                    stats.retransmissions += 1
+                    last_t = now
                     if last_sent is None:
+                        stats.retransmissions += 1
                         count_at, count_resent = now, True
                         self.link.send(count_msg)
-                    else:
-                        sent_at[last_sent] = now
-                        resent.add(last_sent)
-                        self.link.send(items[last_sent].to_message(sys_, comp))
+                    elif highest == count - 1 and count > 0:
+                        # All items sent, no ACK: did the vehicle finish (and the ACK got lost)?
+                        stats.retransmissions += 1
+                        probe_at = now
+                        self.link.send(mavlink.MAVLink_mission_request_list_message(
+                            sys_, comp, mission_type))
+                    # else: wait; the vehicle repeats its request (ArduPilot after 1 s)
                     continue
                 mtype = msg.get_type()
                 if mtype in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
@@ -213,6 +247,7 @@ class MissionClient:
                         stats.legacy_requests += 1
                     if not 0 <= seq < count:
                         continue  # nonsense request; the vehicle will time out or ack an error
+                    error = None  # still asking: an earlier ERROR was not the end
                     # Round-trip sample: our last answer (sent once) produced this request.
                     if last_sent is None and seq == 0 and not count_resent:
                         self.rtt.sample(now - count_at)
@@ -221,7 +256,7 @@ class MissionClient:
                     if seq > highest:
                         if bar is not None:
                             bar.update(seq - bar.n)
-                        highest, progress_t, tries = seq, now, 0
+                        highest = seq
                         self.rtt.progress()
                     prev = sent_at.get(seq)
                     srtt = self.rtt.srtt or 0.0
@@ -230,9 +265,20 @@ class MissionClient:
                         continue
                     if prev is not None:
                         resent.add(seq)
-                    sent_at[seq] = now
+                    progress_t, tries = now, 0  # the vehicle is asking: the transfer lives
+                    sent_at[seq] = last_t = now
                     last_sent = seq
                     self.link.send(items[seq].to_message(sys_, comp))
+                elif mtype == "MISSION_COUNT" and probe_at is not None:
+                    if int(getattr(msg, "mission_type", 0) or 0) != mission_type:
+                        continue
+                    # The vehicle is no longer receiving: the upload ended one way or the other.
+                    if self._confirm(items, mission_type, stats, int(msg.count)):
+                        break
+                    raise TransferError(
+                        f"{self.target.name} ended the upload of {count} items without "
+                        f"acknowledging it, and its list does not match",
+                        error[0] if error is not None else None)
                 elif mtype == "MISSION_ACK":
                     if int(getattr(msg, "mission_type", 0) or 0) != mission_type:
                         continue
@@ -243,11 +289,21 @@ class MissionClient:
                                 bar.update(count - bar.n)
                             break
                         continue  # a stale ACK from an earlier transfer
+                    if result == MissionResult.DENIED and probe_at is not None and highest >= 0:
+                        continue  # our probe, while it still receives (ArduPilot)
+                    if result in _MAYBE_STALE:
+                        # INVALID_SEQUENCE is recoverable (mavlink.io): an item of ours arrived
+                        # twice or late. ERROR may be final, or a late duplicate of ours hitting
+                        # a finished upload (ArduPilot), or a repeated COUNT (PX4). Decided by
+                        # whether the vehicle asks again.
+                        if error is None:
+                            error = (result, now)
+                        continue
+                    capacity = None
+                    if result == MissionResult.NO_SPACE:
+                        capacity = self._capacity(stats) or self._wait_capacity(stats)
                     raise TransferError(
-                        f"{self.target.name} rejected the upload of {count} items",
-                        result,
-                        self._capacity(stats) if result == MissionResult.NO_SPACE else None,
-                    )
+                        f"{self.target.name} rejected the upload of {count} items", result, capacity)
         except KeyboardInterrupt:
             self._cancel(mission_type)
             raise
@@ -257,6 +313,29 @@ class MissionClient:
         stats.duration_s = time.monotonic() - t0
         stats.srtt_s = self.rtt.srtt
         return stats
+
+    def _error_grace(self) -> float:
+        """How long an error ACK waits for a further request: three of ArduPilot's 1 s
+        re-requests (so one or two lost on the link do not turn a recoverable ACK final)."""
+        return max(3.5, 3.0 * self.rtt.rto)
+
+    def _wait_capacity(self, stats: TransferStats) -> int | None:
+        """ArduPilot sends "Only N items are supported" just after ACK(NO_SPACE): wait for it."""
+        until = time.monotonic() + min(max(2.0 * self.rtt.rto, 0.5), 2.0)
+        while (capacity := self._capacity(stats)) is None and time.monotonic() < until:
+            if self._recv(until, stats) is None:
+                break
+        return capacity
+
+    def _confirm(self, items: list[MissionItem], mission_type: int, stats: TransferStats,
+                 count: int | None = None) -> bool:
+        """True when the vehicle holds ``items`` (downloaded and compared): a lost final ACK."""
+        if count is not None and count != len(items):
+            return False
+        try:
+            return not self.verify(items, mission_type)
+        except TransferError:
+            return False
 
     def upload_slice(
         self,
@@ -285,6 +364,7 @@ class MissionClient:
         start = time.monotonic()
         sent_t = start
         first = True
+        struck = False
         send()
         while True:
             msg = self._recv(sent_t + self.rtt.rto, stats)
@@ -300,7 +380,14 @@ class MissionClient:
                 send()
                 continue
             if msg.get_type() == "MISSION_ACK" and int(msg.type) != MissionResult.ACCEPTED:
-                raise TransferError(f"{self.target.name} refused {what}", int(msg.type))
+                code = int(msg.type)
+                if code in _MAYBE_STALE and not struck:
+                    # Perhaps the answer to a late duplicate from an earlier transfer
+                    # (ArduPilot ACKs ERROR to an item after its upload ended): ask once more.
+                    struck, first, sent_t = True, False, now
+                    send()
+                    continue
+                raise TransferError(f"{self.target.name} refused {what}", code)
             value = accept(msg)
             if value is not None:
                 if first:
@@ -395,15 +482,19 @@ class MissionClient:
         """Download and compare with ``items``; the differences, one line each ([] when equal).
 
         ArduPilot replaces seq 0 of a mission with its current home: that item is compared by
-        kind (command) only.
+        kind (command) only. Fields the vehicle does not store are not compared
+        (:func:`~link.mavlink.items.unstored_fields`: the frame of a DO item, and for ArduPilot
+        a fence item's autocontinue, param2..4 and z).
         """
         got = self.download(mission_type)
         diffs: list[str] = []
         if len(got) != len(items):
             diffs.append(f"the vehicle holds {len(got)} items, {len(items)} were uploaded")
-        home_by_kind = self.target.is_ardupilot and mission_type == MissionType.MISSION
+        ardupilot = self.target.is_ardupilot
+        home_by_kind = ardupilot and mission_type == MissionType.MISSION
         for sent, back in zip(items, got, strict=False):
-            d = item_differences(sent, back, by_kind=home_by_kind and sent.seq == 0)
+            d = item_differences(sent, back, by_kind=home_by_kind and sent.seq == 0,
+                                 ignore=unstored_fields(sent, ardupilot=ardupilot))
             if d:
                 diffs.append(f"item {sent.seq}: " + ", ".join(d))
         return diffs

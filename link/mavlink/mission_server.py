@@ -6,9 +6,23 @@ sends the messages they return. That lets a simulated rover embed it in its own 
 tests drive it deterministically. :class:`ServerRunner` is the small threaded host used by tests
 and benchmarks (and ``python -m link.mavlink.mission_server``).
 
-Flavours: ``"ardupilot"`` requests items with the legacy MISSION_REQUEST, keeps the home
-position at seq 0 of the mission (download returns the current home there) and reports its
-capacity in a STATUSTEXT; ``"px4"`` uses MISSION_REQUEST_INT and has no home item.
+Flavours follow the real autopilots where a ground station can tell the difference.
+
+``"ardupilot"`` (libraries/GCS_MAVLink/MissionItemProtocol.cpp, MissionItemProtocol_Waypoints.cpp,
+MissionItemProtocol_Fence.cpp, GCS_Common.cpp): legacy MISSION_REQUEST; home at seq 0 (download
+returns the current home there); an item other than the one requested gets
+ACK(INVALID_SEQUENCE) and the upload goes on; an item while no upload runs gets ACK(ERROR);
+NO_SPACE is followed by the STATUSTEXT "Only N items are supported"; MISSION_COUNT truncates the
+stored mission and every item is written as it arrives (an interrupted upload leaves a partial
+mission); a repeated MISSION_COUNT restarts the upload; the request is repeated every 1 s;
+REQUEST_LIST / REQUEST_INT while receiving get DENIED; mission type ALL is UNSUPPORTED; DO items
+come back with frame 0, fence items with autocontinue, param2..4 and z zero.
+
+``"px4"`` (src/modules/mavlink/mavlink_mission.cpp): MISSION_REQUEST_INT, no home item; an item
+out of sequence is ignored; a repeat of the last item after the upload ended is ACCEPTED again,
+any other item then is ERROR; a repeated MISSION_COUNT before item 0 re-requests it, after it is
+ERROR (the upload goes on); the new list replaces the old one only when complete; the request is
+repeated every 250 ms.
 """
 
 from __future__ import annotations
@@ -21,7 +35,18 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from link.mavlink import mavutil
-from link.mavlink.items import Autopilot, Cmd, Frame, MissionItem, MissionResult, MissionType
+from link.mavlink.connection import local_port
+from link.mavlink.items import (
+    GLOBAL_FRAMES,
+    STORED_TYPES,
+    Autopilot,
+    Cmd,
+    Frame,
+    MissionItem,
+    MissionResult,
+    MissionType,
+    deg_e7,
+)
 
 mavlink = mavutil.mavlink
 
@@ -30,7 +55,10 @@ SUPPORTED_COMMANDS = frozenset(
      5003, 5004}
 )
 SUPPORTED_FRAMES = frozenset({0, 2, 3, 5, 6, 10, 11})
-_GLOBAL_FRAMES = frozenset({0, 3, 5, 6, 10, 11})
+_FENCE_COMMANDS = frozenset({5000, 5001, 5002, 5003, 5004})
+# Re-request periods: ArduPilot 1 s (MissionItemProtocol::update, wp_recv_timeout_ms),
+# PX4 250 ms (mavlink_mission.h, MAVLINK_MISSION_RETRY_TIMEOUT_DEFAULT).
+_REQUEST_TIMEOUT_S = {"ardupilot": 1.0, "px4": 0.25}
 
 Sender = tuple[int, int]
 
@@ -41,7 +69,7 @@ def default_item_check(item: MissionItem) -> int:
         return MissionResult.UNSUPPORTED
     if item.frame not in SUPPORTED_FRAMES:
         return MissionResult.UNSUPPORTED_FRAME
-    if item.frame in _GLOBAL_FRAMES and item.command != Cmd.DO_CHANGE_SPEED:
+    if item.frame in GLOBAL_FRAMES and item.command != Cmd.DO_CHANGE_SPEED:
         if abs(item.x) > 900_000_000:
             return MissionResult.INVALID_PARAM5_X
         if abs(item.y) > 1_800_000_000:
@@ -56,7 +84,7 @@ class ServerConfig:
     component_id: int = 1
     capacity: int = 700  # mission items (ArduPilot: including home at seq 0)
     fence_capacity: int = 256
-    request_timeout_s: float = 0.25  # re-request an item not received within this
+    request_timeout_s: float | None = None  # re-request period; None: the flavour's own
     transfer_timeout_s: float = 5.0  # abandon an upload without progress for this long
     current_interval_s: float = 1.0  # MISSION_CURRENT stream period
     home: tuple[float, float, float] = (0.0, 0.0, 0.0)  # lat, lon (deg), alt (m)
@@ -68,6 +96,8 @@ class ServerConfig:
             raise ValueError(f"flavour must be 'ardupilot' or 'px4', got {self.flavour!r}")
         if self.legacy_requests is None:
             self.legacy_requests = self.flavour == "ardupilot"
+        if self.request_timeout_s is None:
+            self.request_timeout_s = _REQUEST_TIMEOUT_S[self.flavour]
 
     @property
     def autopilot(self) -> int:
@@ -82,7 +112,6 @@ class _Upload:
     items: list[MissionItem] = field(default_factory=list)
     last_request_t: float = 0.0
     last_progress_t: float = 0.0
-    request_repeated: bool = False
 
 
 @dataclass
@@ -99,10 +128,9 @@ class MissionServer:
     def __init__(self, config: ServerConfig | None = None) -> None:
         self.config = config or ServerConfig()
         self.stats = ServerStats()
-        self._store: dict[int, list[MissionItem]] = {t: [] for t in MissionType}
+        self._store: dict[int, list[MissionItem]] = {int(t): [] for t in STORED_TYPES}
         self._upload: _Upload | None = None
         self._last_done: tuple[Sender, int, int, float] | None = None  # sender, type, count, t
-        self._srtt = 0.0  # server-side request->item round trip, for duplicate suppression
         self._current = 0
         self._next_current_t = 0.0
         self._clients: set[Sender] = set()
@@ -179,10 +207,10 @@ class MissionServer:
             if now - up.last_progress_t > self.config.transfer_timeout_s:
                 self._upload = None
                 out.append(self._ack(up.sender, MissionResult.OPERATION_CANCELLED, up.mission_type))
-                out.append(self._statustext("Mission upload timeout"))
+                what = "Fence" if up.mission_type == MissionType.FENCE else "Mission"
+                out.append(self._statustext(f"{what} upload timeout"))
             elif now - up.last_request_t > self.config.request_timeout_s:
                 self.stats.rerequests += 1
-                up.request_repeated = True
                 out.append(self._request(up, now))
         if now >= self._next_current_t:
             self._next_current_t = now + self.config.current_interval_s
@@ -207,25 +235,44 @@ class MissionServer:
             and now - up.last_progress_t <= self.config.transfer_timeout_s
         )
 
+    @property
+    def _ardupilot(self) -> bool:
+        return self.config.flavour == "ardupilot"
+
+    def _writes_in_place(self, mission_type: int) -> bool:
+        # ArduPilot writes mission items to storage as they arrive (truncated at MISSION_COUNT:
+        # MissionItemProtocol_Waypoints::truncate / replace_item / append_item); its fence is
+        # buffered until complete (MissionItemProtocol_Fence). PX4 fills the inactive dataman
+        # slot and switches at the end, so the old list stays until an upload completes.
+        return self._ardupilot and mission_type == MissionType.MISSION
+
     def _on_count(self, msg, sender: Sender, now: float) -> list:
         mtype = int(getattr(msg, "mission_type", 0) or 0)
-        if mtype not in (MissionType.MISSION, MissionType.FENCE, MissionType.RALLY):
+        if mtype not in self._store:
             return [self._ack(sender, MissionResult.UNSUPPORTED, mtype)]
         if self._busy_with_other(sender, now):
             return [self._ack(sender, MissionResult.DENIED, mtype)]
         count = int(msg.count)
         up = self._upload
-        if up is not None and up.sender == sender and up.count == count and up.mission_type == mtype:
-            # A repeated (or duplicated) MISSION_COUNT: our request was lost; ask again.
-            return [self._request(up, now)]
+        if up is not None and up.sender == sender and up.mission_type == mtype:
+            if not self._ardupilot:
+                # PX4: a repeat before item 0 means our request was lost; after it, ERROR
+                # (the upload goes on).
+                if not up.items and up.count == count:
+                    return [self._request(up, now)]
+                return [self._ack(sender, MissionResult.ERROR, mtype)]
+            # ArduPilot: the same uploader may restart; resources are freed and it begins again.
+            self._upload = None
         capacity = self._capacity(mtype)
         if count > capacity:
             self._upload = None
-            out = []
-            if self.config.flavour == "ardupilot":
+            out = [self._ack(sender, MissionResult.NO_SPACE, mtype)]
+            if self._ardupilot:  # the ACK first, then the text (MissionItemProtocol.cpp)
                 out.append(self._statustext(f"Only {capacity} items are supported"))
-            out.append(self._ack(sender, MissionResult.NO_SPACE, mtype))
             return out
+        if self._writes_in_place(mtype):
+            self._store[mtype] = self._store[mtype][:count] or [self._home_item()]
+            self._clamp_current()
         if count == 0:
             self._upload = None
             self._commit(mtype, [])
@@ -237,38 +284,42 @@ class MissionServer:
         item = MissionItem.from_message(msg)
         up = self._upload
         if up is None or up.sender != sender or up.mission_type != item.mission_type:
+            if self._busy_with_other(sender, now):
+                return [self._ack(sender, MissionResult.DENIED, item.mission_type)]
             done = self._last_done
             if (
-                up is None
+                not self._ardupilot
+                and up is None
                 and done is not None
                 and done[0] == sender
                 and done[1] == item.mission_type
                 and item.seq == done[2] - 1
-                and now - done[3] <= self.config.transfer_timeout_s
             ):
-                # The final ACK was lost and the client repeated its last item.
+                # PX4: "a duplicate, where we already got all items but the GCS did not
+                # receive the last ack": ACCEPTED again.
                 return [self._ack(sender, MissionResult.ACCEPTED, item.mission_type)]
-            if self._busy_with_other(sender, now):
-                return [self._ack(sender, MissionResult.DENIED, item.mission_type)]
-            return []
+            # No upload running: ERROR (ArduPilot GCS_Common.cpp handle_mission_item; PX4 too).
+            return [self._ack(sender, MissionResult.ERROR, item.mission_type)]
         expected = len(up.items)
-        if item.seq < expected:
-            # Duplicate: our request for `expected` may be lost. Re-ask, unless we just did.
-            if item.seq == expected - 1 and now - up.last_request_t >= 0.5 * self._srtt:
-                return [self._request(up, now)]
-            return []
-        if item.seq > expected:
-            self._upload = None
-            return [self._ack(sender, MissionResult.INVALID_SEQUENCE, up.mission_type)]
+        if item.seq != expected:
+            if self._ardupilot:
+                # MissionItemProtocol::handle_mission_item: not the requested item. The upload
+                # goes on; the request is repeated by update() after 1 s.
+                return [self._ack(sender, MissionResult.INVALID_SEQUENCE, up.mission_type)]
+            return []  # PX4 ignores it ("Item sequence not expected, ignore item")
+        up.last_progress_t = now
         code = int(self.config.item_check(item))
         if code != MissionResult.ACCEPTED:
             self._upload = None
             return [self._ack(sender, code, up.mission_type)]
-        if not up.request_repeated:
-            sample = now - up.last_request_t
-            self._srtt = sample if self._srtt == 0.0 else 0.875 * self._srtt + 0.125 * sample
-        up.items.append(item)
-        up.last_progress_t = now
+        stored = self._as_stored(item)
+        up.items.append(stored)
+        if self._writes_in_place(up.mission_type):
+            store = self._store[up.mission_type]
+            if item.seq < len(store):
+                store[item.seq] = stored
+            else:
+                store.append(stored)
         if len(up.items) == up.count:
             self._upload = None
             self._commit(up.mission_type, up.items)
@@ -280,17 +331,40 @@ class MissionServer:
             return out
         return [self._request(up, now)]
 
+    def _as_stored(self, item: MissionItem) -> MissionItem:
+        """The item as the vehicle will send it back (what it keeps of it)."""
+        item = item.wire()
+        if not self._ardupilot:
+            return item
+        if item.mission_type == MissionType.FENCE or item.command in _FENCE_COMMANDS:
+            # MissionItemProtocol_Fence::get_item_as_mission_item: command, param1, x, y only.
+            return MissionItem(item.seq, item.command, frame=0, param1=item.param1, x=item.x,
+                               y=item.y, autocontinue=0, mission_type=item.mission_type)
+        if item.frame not in GLOBAL_FRAMES:
+            # AP_Mission::mission_cmd_to_mavlink_int: frame 0 unless the command has a location.
+            return MissionItem(item.seq, item.command, frame=0, param1=item.param1,
+                               param2=item.param2, param3=item.param3, param4=item.param4,
+                               autocontinue=1, mission_type=item.mission_type)
+        return item
+
+    def _receiving(self, now: float) -> bool:
+        up = self._upload
+        return up is not None and now - up.last_progress_t <= self.config.transfer_timeout_s
+
     def _on_request_list(self, msg, sender: Sender, now: float) -> list:
         mtype = int(getattr(msg, "mission_type", 0) or 0)
         if mtype not in self._store:
             return [self._ack(sender, MissionResult.UNSUPPORTED, mtype)]
-        if self._busy_with_other(sender, now):
+        if self._busy_with_other(sender, now) or (self._ardupilot and self._receiving(now)):
+            # ArduPilot denies any download while it receives (MissionItemProtocol.cpp).
             return [self._ack(sender, MissionResult.DENIED, mtype)]
         count = len(self._store[mtype])
         return [mavlink.MAVLink_mission_count_message(sender[0], sender[1], count, mtype)]
 
     def _on_request(self, msg, sender: Sender, now: float) -> list:
         mtype = int(getattr(msg, "mission_type", 0) or 0)
+        if self._ardupilot and self._receiving(now):
+            return [self._ack(sender, MissionResult.DENIED, mtype)]
         items = self.items(mtype) if mtype in self._store else []
         seq = int(msg.seq)
         if seq >= len(items):
@@ -304,15 +378,22 @@ class MissionServer:
         up = self._upload
         mtype = int(getattr(msg, "mission_type", 0) or 0)
         if up is not None and up.sender == sender and up.mission_type == mtype:
-            self._upload = None  # the uploader gave up or cancelled; keep the old mission
+            # The uploader gave up or cancelled. PX4 keeps the old list; ArduPilot has already
+            # written the items it received over the old mission (a partial mission stays).
+            self._upload = None
         return []
 
     def _on_clear(self, msg, sender: Sender, now: float) -> list:
         mtype = int(getattr(msg, "mission_type", 0) or 0)
         if self._busy_with_other(sender, now):
             return [self._ack(sender, MissionResult.DENIED, mtype)]
-        types = list(self._store) if mtype == mavlink.MAV_MISSION_TYPE_ALL else [mtype]
-        if any(t not in self._store for t in types):
+        if mtype == MissionType.ALL and not self._ardupilot:
+            types = list(self._store)  # PX4 clears mission, fence and rally together
+        elif mtype in self._store:
+            types = [mtype]
+        else:
+            # ArduPilot has no protocol for MAV_MISSION_TYPE_ALL: UNSUPPORTED (GCS_Common.cpp,
+            # handle_mission_clear_all / get_prot_for_mission_type).
             return [self._ack(sender, MissionResult.UNSUPPORTED, mtype)]
         for t in types:
             self._commit(t, [])
@@ -330,23 +411,23 @@ class MissionServer:
     # ------------------------------------------------------------------ helpers
 
     def _first_seq(self) -> int:
-        return 1 if self.config.flavour == "ardupilot" else 0
+        return 1 if self._ardupilot else 0
 
     def _commit(self, mission_type: int, items: list[MissionItem]) -> None:
         items = list(items)
-        if self.config.flavour == "ardupilot" and mission_type == MissionType.MISSION:
+        if self._ardupilot and mission_type == MissionType.MISSION:
             if not items:
                 items = [self._home_item()]
         self._store[mission_type] = items
-        if mission_type == MissionType.MISSION:
-            self._current = min(self._current, max(len(items) - 1, 0))
+        self._clamp_current()
+
+    def _clamp_current(self) -> None:
+        self._current = min(self._current, max(len(self._store[MissionType.MISSION]) - 1, 0))
 
     def _home_item(self) -> MissionItem:
         lat, lon, alt = self.config.home
-        return MissionItem(
-            seq=0, command=Cmd.NAV_WAYPOINT, frame=Frame.GLOBAL,
-            x=int(round(lat * 1e7)), y=int(round(lon * 1e7)), z=alt,
-        )
+        return MissionItem(seq=0, command=Cmd.NAV_WAYPOINT, frame=Frame.GLOBAL,
+                           x=deg_e7(lat), y=deg_e7(lon), z=alt)
 
     def _request(self, up: _Upload, now: float):
         seq = len(up.items)
@@ -397,13 +478,13 @@ class ServerRunner:
         self._stop = threading.Event()
         self._lock = threading.Lock()
         self._thread = threading.Thread(target=self._run, name="mission-server", daemon=True)
-        self.bad_signatures = 0
 
     @property
     def port(self) -> int:
-        sock = getattr(self._conn, "listen", None) if isinstance(self._conn, mavutil.mavtcpin) \
-            else self._conn.port
-        return sock.getsockname()[1]
+        port = local_port(self._conn)
+        if port is None:
+            raise RuntimeError(f"the server's connection has no local port: {self._conn!r}")
+        return port
 
     @property
     def address(self) -> str:
@@ -452,12 +533,8 @@ class ServerRunner:
                 msg = None
             now = time.monotonic()
             with self._lock:
-                if msg is not None:
-                    if msg.get_type() == "BAD_DATA":
-                        if "signature" in str(getattr(msg, "reason", "")).lower():
-                            self.bad_signatures += 1
-                    else:
-                        self._send(self.server.handle(msg, now))
+                if msg is not None and msg.get_type() != "BAD_DATA":
+                    self._send(self.server.handle(msg, now))
                 self._send(self.server.tick(now))
                 if now >= next_hb and self._conn_ready():
                     next_hb = now + self._hb_interval

@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import sys
 
-from link.mavlink.items import MissionType
-from mission.commands.upload import add_link_arguments, open_client
+from link.mavlink.errors import TransferError
+from link.mavlink.items import MissionResult, MissionType
+from mission.commands.upload import add_link_arguments, check_mavlink1, open_client
 
-MAV_MISSION_TYPE_ALL = 255
+_NAMES = {MissionType.MISSION: "mission", MissionType.FENCE: "fence",
+          MissionType.RALLY: "rally points"}
 
 
 def add_parser(subparsers) -> None:
@@ -21,9 +24,23 @@ def add_parser(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    mtype = MAV_MISSION_TYPE_ALL if args.all else MissionType.FENCE if args.fence else MissionType.MISSION
+    check_mavlink1(args, fence=args.fence or args.all)
+    if args.all:
+        # One by one: ArduPilot has no handler for MAV_MISSION_TYPE_ALL and answers UNSUPPORTED
+        # (GCS_Common.cpp, handle_mission_clear_all); PX4 accepts either form.
+        types = [MissionType.MISSION, MissionType.FENCE, MissionType.RALLY]
+    else:
+        types = [MissionType.FENCE if args.fence else MissionType.MISSION]
+    cleared = []
     with open_client(args) as client:
-        client.clear(mtype)
-    what = "mission, fence and rally points" if args.all else "fence" if args.fence else "mission"
-    print(f"cleared the {what}")
+        for mtype in types:
+            try:
+                client.clear(mtype)
+            except TransferError as exc:
+                if mtype == MissionType.MISSION or exc.result != MissionResult.UNSUPPORTED:
+                    raise
+                print(f"the vehicle has no {_NAMES[mtype]} to clear ({exc})", file=sys.stderr)
+                continue
+            cleared.append(_NAMES[mtype])
+    print(f"cleared the {', '.join(cleared)}")
     return 0

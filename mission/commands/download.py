@@ -6,8 +6,9 @@ import argparse
 
 from link.mavlink.items import Cmd, MissionType
 from mission.atomic import atomic_write_text
-from mission.commands.upload import add_link_arguments, open_client
-from mission.exports import items_wpl
+from mission.commands.upload import add_link_arguments, check_mavlink1, open_client
+from mission.errors import InputError
+from mission.exports import downloaded_wpl
 
 
 def add_parser(subparsers) -> None:
@@ -16,7 +17,8 @@ def add_parser(subparsers) -> None:
     add_link_arguments(p)
     p.add_argument("--fence", action="store_true", help="download the fence instead")
     p.add_argument("-o", "--output", default=None, metavar="FILE",
-                   help="write QGC WPL 110 (.waypoints); default: a table on stdout")
+                   help="write the mission as QGC WPL 110 (.waypoints; with a home line for PX4); "
+                        "default: a table on stdout. Not with --fence")
     p.set_defaults(func=run)
 
 
@@ -30,11 +32,17 @@ def _row(it) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.fence and args.output:
+        # A .waypoints file is a mission: the readers would fly fence vertices as waypoints.
+        raise InputError("-o writes a mission (.waypoints); a fence cannot be written that way. "
+                         "Drop -o to print the fence, or use `mission export --format qgc`")
+    check_mavlink1(args, fence=args.fence)
     mtype = MissionType.FENCE if args.fence else MissionType.MISSION
     with open_client(args) as client:
         items = client.download(mtype)
+        has_home = client.target.is_ardupilot
     if args.output:
-        atomic_write_text(args.output, items_wpl(items))
+        atomic_write_text(args.output, downloaded_wpl(items, has_home=has_home))
         print(f"wrote {len(items)} items to {args.output}")
     else:
         for it in items:

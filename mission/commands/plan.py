@@ -36,6 +36,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="override one parameter, e.g. --set robot.turning_radius_m=2.5 (repeatable)")
     p.add_argument("--plot", metavar="PNG", help="also draw the plan to this PNG")
     p.add_argument("--geojson", metavar="FILE", help="also write the plan as GeoJSON (path, weeds, field, obstacles)")
+    p.add_argument("--write-invalid", action="store_true",
+                   help="when the plan fails validation, still write it (and its plot) beside the "
+                   "outputs as *.invalid.json / *.invalid.png for inspection; exit status stays 1")
     p.add_argument("-q", "--quiet", action="store_true", help="print only errors")
     p.set_defaults(func=run)
 
@@ -102,15 +105,18 @@ def run(args: argparse.Namespace) -> int:
             say(f"warning: {args.obstacles}: {w}")
 
     start = parse_start(args.start) if args.start else default_start(field, params.robot.turning_radius_m)
+    what = "start pose" if args.start else "the default start pose (middle of the field's south edge)"
+    hint = "" if args.start else "; pass --start X,Y,YAW_DEG"
     if not field.covers(Point(start.x, start.y)):
-        raise InputError(f"start pose ({start.x:.2f}, {start.y:.2f}) lies outside the field", column="--start")
+        raise InputError(f"{what} ({start.x:.2f}, {start.y:.2f}) lies outside the field{hint}",
+                         column="--start" if args.start else None)
     if obstacles is not None:
         grown = obstacles.buffer(params.obstacles.safe_margin_m)
         if grown.contains(Point(start.x, start.y)):
             raise InputError(
-                f"start pose ({start.x:.2f}, {start.y:.2f}) lies inside an obstacle grown by the "
-                f"{params.obstacles.safe_margin_m:g} m safe margin",
-                column="--start",
+                f"{what} ({start.x:.2f}, {start.y:.2f}) lies inside an obstacle grown by the "
+                f"{params.obstacles.safe_margin_m:g} m safe margin{hint}",
+                column="--start" if args.start else None,
             )
 
     problem = make_problem(survey.ids, survey.xy, survey.sigma, field, start, params.robot, obstacles)
@@ -135,7 +141,18 @@ def run(args: argparse.Namespace) -> int:
     )
     report = outcome.validation
     if not report.ok:
-        print(f"mission plan: the plan failed validation; nothing written.\n{report.summary()}", file=sys.stderr)
+        if args.write_invalid:
+            bad = FsPath(args.output).with_suffix(".invalid.json")
+            write_plan(bad, plan)
+            if args.plot:
+                from mission.plot import write_plan_plot
+
+                write_plan_plot(FsPath(args.plot).with_suffix(".invalid.png"), plan,
+                                title=f"INVALID: {report.summary().splitlines()[0][:90]}")
+            where = f"the rejected plan is in {bad}"
+        else:
+            where = "nothing written (--write-invalid keeps the rejected plan for inspection)"
+        print(f"mission plan: the plan failed validation; {where}.\n{report.summary()}", file=sys.stderr)
         return EXIT_FAILURE
 
     write_plan(args.output, plan)

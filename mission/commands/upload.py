@@ -13,7 +13,7 @@ from collections.abc import Iterator
 
 from link.mavlink.connection import MavLink, Target, parse_connection
 from link.mavlink.errors import LinkError
-from link.mavlink.items import MissionType
+from link.mavlink.items import MissionResult, MissionType
 from link.mavlink.mission_client import MissionClient
 from link.mavlink.signing import SigningKey
 from mission.errors import InputError, MissionError
@@ -25,6 +25,9 @@ from mission.mission_items import (
 )
 
 SIGNING_ENV = "MISSION_SIGNING_KEY"
+# Answers to MISSION_COUNT itself: ArduPilot has not touched its stored mission yet.
+_REFUSED_UP_FRONT = frozenset({MissionResult.NO_SPACE, MissionResult.DENIED,
+                               MissionResult.UNSUPPORTED})
 
 
 def add_link_arguments(p: argparse.ArgumentParser) -> None:
@@ -40,12 +43,25 @@ def add_link_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--signing-key", default=None, metavar="KEY",
                    help=f"MAVLink 2 signing: 64 hex digits, or a passphrase hashed with SHA-256 "
                         f"as QGroundControl does (default: ${SIGNING_ENV} if set)")
-    p.add_argument("--mavlink1", action="store_true", help="send MAVLink 1 frames (no signing)")
+    p.add_argument("--mavlink1", action="store_true",
+                   help="send MAVLink 1 frames: mission only (no signing, no fence: ArduPilot "
+                        "refuses fence and rally transfers over MAVLink 1)")
     p.add_argument("--timeout", type=float, default=10.0, metavar="S",
                    help="seconds to wait for the HEARTBEAT, and at most without progress (10)")
     p.add_argument("--retries", type=int, default=10,
                    help="consecutive retransmissions before a transfer fails (10)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def check_mavlink1(args: argparse.Namespace, *, fence: bool) -> None:
+    """--mavlink1 with a fence or rally transfer: refused before connecting (exit 2).
+
+    ArduPilot answers UNSUPPORTED to any non-mission transfer over MAVLink 1
+    (MissionItemProtocol::mavlink2_requirement_met: "Need mavlink2 for item transfer").
+    """
+    if getattr(args, "mavlink1", False) and fence:
+        raise InputError("--mavlink1 carries the mission only: fence and rally transfers need "
+                         "MAVLink 2 (ArduPilot refuses them over MAVLink 1)")
 
 
 def _signing_key(args: argparse.Namespace) -> SigningKey | None:
@@ -58,9 +74,8 @@ def _signing_key(args: argparse.Namespace) -> SigningKey | None:
         raise InputError(f"--signing-key: {exc}") from None
 
 
-@contextlib.contextmanager
-def open_client(args: argparse.Namespace) -> Iterator[MissionClient]:
-    """Open the link, wait for the autopilot, yield a client; LinkError -> MissionError."""
+def check_link_args(args: argparse.Namespace) -> None:
+    """The link options' usage errors (exit 2), before any file is read or socket opened."""
     if args.timeout <= 0:
         raise InputError("--timeout must be positive")
     if args.retries < 0:
@@ -69,6 +84,12 @@ def open_client(args: argparse.Namespace) -> Iterator[MissionClient]:
         parse_connection(args.connection, args.baud)
     except ValueError as exc:
         raise InputError(f"CONNECTION: {exc}") from None
+
+
+@contextlib.contextmanager
+def open_client(args: argparse.Namespace) -> Iterator[MissionClient]:
+    """Open the link, wait for the autopilot, yield a client; LinkError -> MissionError."""
+    check_link_args(args)
     try:
         link = MavLink(args.connection, baud=args.baud, source_system=args.source_system,
                        signing_key=_signing_key(args), mavlink1=args.mavlink1)
@@ -102,6 +123,8 @@ def add_parser(subparsers) -> None:
                    help="also upload the field as inclusion and obstacles as exclusion polygons")
     p.add_argument("--fence-margin", type=float, default=DEFAULT_FENCE_MARGIN_M, metavar="M",
                    help=f"position error the fence tolerates around the path, m ({DEFAULT_FENCE_MARGIN_M})")
+    p.add_argument("--force", action="store_true",
+                   help="upload even if the plan fails validation or the vehicle is armed in AUTO")
     p.set_defaults(func=run)
 
 
@@ -121,14 +144,61 @@ def _upload(client: MissionClient, items, mission_type: int, what: str, verify: 
     return 0
 
 
+def check_plan(plan: dict, path: str, *, force: bool) -> None:
+    """Re-run the validator on the plan (as `mission validate` does); refuse an invalid one.
+
+    The file may have been edited, or written by an older planner, since it was validated.
+    """
+    from mission.config import params_from_dict
+    from mission.planfile import plan_path, plan_problem
+    from planner.validate import validate
+
+    problem, unreachable = plan_problem(plan)
+    report = validate(plan_path(plan), problem, params_from_dict(plan["robot"]), unreachable)
+    if report.ok:
+        return
+    print(report.summary(), file=sys.stderr)
+    if not force:
+        raise MissionError(f"{path} fails validation (see above); fix the plan, or --force")
+    print(f"warning: {path} fails validation; uploading anyway (--force)", file=sys.stderr)
+
+
+def check_vehicle_idle(target: Target, *, force: bool) -> None:
+    """Refuse to replace the mission of a vehicle armed in AUTO (unless --force).
+
+    ArduPilot rewrites its stored mission item by item while it drives it, and PX4 switches
+    to the new mission at once.
+    """
+    if not (target.armed and target.in_auto):
+        if target.armed:
+            print(f"warning: {target.name} is armed", file=sys.stderr)
+        return
+    if not force:
+        raise MissionError(f"{target.name} is armed and driving its mission (AUTO); stop it "
+                           f"first, or --force")
+    print(f"warning: {target.name} is armed in AUTO; uploading anyway (--force)", file=sys.stderr)
+
+
 def run(args: argparse.Namespace) -> int:
+    check_link_args(args)
+    check_mavlink1(args, fence=args.fence)
     plan = read_plan(args.plan)
+    check_plan(plan, args.plan, force=args.force)
     fence = None
     if args.fence:
         fence = plan_fence_items(plan, margin_m=args.fence_margin)
     with open_client(args) as client:
+        check_vehicle_idle(client.target, force=args.force)
         items = plan_mission_items(plan, ardupilot=client.target.is_ardupilot)
-        _upload(client, items, MissionType.MISSION, "mission", args.verify)
         if fence is not None:
+            # Fence first: a failed fence upload must not leave a new mission under an old fence.
             _upload(client, fence, MissionType.FENCE, "fence", args.verify)
+        try:
+            _upload(client, items, MissionType.MISSION, "mission", args.verify)
+        except (LinkError, KeyboardInterrupt) as exc:
+            refused = getattr(exc, "result", None) in _REFUSED_UP_FRONT
+            if client.target.is_ardupilot and not refused:
+                print("ArduPilot writes each item as it arrives: its mission may now be partial. "
+                      "Upload again, or `mission clear`.", file=sys.stderr)
+            raise
     return 0

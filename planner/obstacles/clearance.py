@@ -29,10 +29,10 @@ from planner.params import PlanParams
 from planner.path import path_through
 from planner.types import Path, Problem, Route
 
-MAX_COVER_ROUNDS = 3
+MAX_COVER_ROUNDS = 4
+MAX_COVER_TRIES = 2  # re-cover attempts per weed
 MAX_BACKTRACKS = 2
 MAX_SKIPS = 2  # route poses skipped in a row from one pose before a piece is given up
-N_INSERT_PIECES = 3  # pieces tried for a re-covered weed
 _LOCATE_TOL = 0.05  # a route pose and its path sample may be this far apart (thinned paths)
 _COVER_EPS_M = 1e-9
 
@@ -121,22 +121,24 @@ def clear_route(
     # Re-cover weeds the replanned pieces no longer pass.
     weeds = problem.weeds
     reach = np.flatnonzero(problem.reachable_mask & (weeds.radius > 0))
-    tried: set[int] = set()
+    attempts: dict[int, int] = {}
     for _ in range(MAX_COVER_ROUNDS):
         new = _assemble(poses, pieces)
         lost = _uncovered(weeds.xy[reach], weeds.radius[reach], new.poses[:, :2], reach)
-        lost = np.array([w for w in lost.tolist() if w not in tried], dtype=np.intp)
+        lost = np.array([w for w in lost.tolist() if attempts.get(w, 0) < MAX_COVER_TRIES],
+                        dtype=np.intp)
         if len(lost) == 0:
             break
-        tried.update(lost.tolist())  # a weed that cannot be re-covered is not retried
-        poses, pieces = _insert_targets(poses, pieces, problem, params, lost, new, planner)
+        for w in lost.tolist():  # a weed that keeps failing is given up
+            attempts[w] = attempts.get(w, 0) + 1
+        poses, pieces = _insert_targets(poses, pieces, problem, params, lost, new, planner, path)
         poses, pieces = _resolve(poses, pieces, planner, trace, fixed_last=tail_end is not None)
 
     out_path = _assemble(poses, pieces)
-    if tried:
+    if attempts:
         still = set(_uncovered(weeds.xy[reach], weeds.radius[reach], out_path.poses[:, :2],
                                reach).tolist())
-        trace["recovered_weeds"] = sorted(tried - still)
+        trace["recovered_weeds"] = sorted(set(attempts) - still)
         trace["uncovered_weeds"] = sorted(still)
         # Diagnosis: a weed farther than r_i from every radius-R circle inside the drivable
         # region sits where no forward turn fits (a concave corner's pocket); the validator's
@@ -294,60 +296,89 @@ def _insert_targets(
     lost: np.ndarray,
     path: Path,
     planner: JoinPlanner,
+    hint: Path,
 ):
-    """Give every lost weed a route pose at an admissible point within its r_i.
+    """Give every lost weed a route pose at an admissible point within its r_i: on the input
+    path ``hint`` where that covered it admissibly (so a replaced straight run comes back on
+    its line), else the weed's nearest admissible point.
 
-    Each goes into one of the ``N_INSERT_PIECES`` pieces passing nearest to it, the first whose
-    joins piece start -> weed -> piece end can be made admissible with some heading at the weed
-    (:meth:`JoinPlanner.pair`, detours allowed); failing that, into the nearest piece with the
-    path's heading there, left to :func:`_resolve`.
+    The weeds are assigned to the replaced piece passing nearest to them and, per piece,
+    ordered along it, then inserted one by one, each heading chosen (the input path's there
+    first) so that its joins into and out of it are admissible (:meth:`JoinPlanner.pair`,
+    detours allowed); failing that, with that heading, the piece left to :func:`_resolve`.
     """
-    targets = weed_targets(problem, params, lost)
+    targets, hint_yaw = _targets_on(hint, problem, params, lost)
     lengths = [len(p.samples) - 1 for p in pieces]
     owner = np.append(np.repeat(np.arange(len(pieces)), lengths), len(pieces) - 1)
-    tree = cKDTree(path.poses[:, :2])
-    poses = poses.copy()
-    pieces = list(pieces)
-    for k in range(len(targets)):
-        t = targets[k]
-        _, near = tree.query(t, k=min(64, len(path.poses)))
-        near = np.atleast_1d(near)
-        cand = list(dict.fromkeys(int(owner[n]) for n in near))[:N_INSERT_PIECES]
-        # indices may have shifted by earlier insertions: map through the current poses
-        done = False
-        for i in cand:
-            i = _current_index(poses, pieces, path, i, owner)
-            if i is None:
-                continue
-            goal = np.array([t[0], t[1], path.poses[near[0], 2]])
-            both = planner.pair(poses[i], goal, poses[i + 1], detours=True)
-            if both is None:
-                continue
-            first, second = both
-            poses = np.insert(poses, i + 1, first.poses[-1], axis=0)
-            p1, p2 = _Piece(None, None, np.zeros((0, 3))), _Piece(None, None, np.zeros((0, 3)))
-            _set(p1, first)
-            _set(p2, second)
-            pieces[i : i + 1] = [p1, p2]
-            done = True
-            break
-        if not done:
-            i = _current_index(poses, pieces, path, int(owner[near[0]]), owner)
-            if i is None:
-                continue
-            poses = np.insert(poses, i + 1, [t[0], t[1], path.poses[near[0], 2]], axis=0)
-            pieces[i : i + 1] = [_Piece(None, None, np.zeros((0, 3))), _Piece(None, None, np.zeros((0, 3)))]
-    return poses, pieces
+    # A weed is lost because a piece was replaced: it goes back into the nearest replaced
+    # piece (on dense routes, e.g. lawnmower rows 0.5 m apart, the nearest piece overall is
+    # often a neighbouring run whose own coverage a new chain would break).
+    replaced = np.array([p.how != "kept" for p in pieces] + [pieces[-1].how != "kept"])
+    cand = np.flatnonzero(replaced[owner])
+    if len(cand) == 0:
+        cand = np.arange(len(owner))
+    _, near_c = cKDTree(path.poses[cand, :2]).query(targets)
+    nearest = cand[near_c]
+    groups: dict[int, list[int]] = {}
+    for k in np.argsort(nearest, kind="stable"):
+        groups.setdefault(int(owner[nearest[k]]), []).append(int(k))
+    new_poses = [poses[0]]
+    new_pieces: list[_Piece] = []
+    for i, piece in enumerate(pieces):
+        if i not in groups:
+            new_pieces.append(piece)
+            new_poses.append(poses[i + 1])
+            continue
+        b = poses[i + 1]
+        pts = targets[groups[i]]
+        cur = poses[i]
+        for k, t in zip(groups[i], pts, strict=True):
+            yaw = hint_yaw[k] if np.isfinite(hint_yaw[k]) else path.poses[nearest[k], 2]
+            goal = np.array([t[0], t[1], yaw])
+            both = planner.pair(cur, goal, b, detours=True)
+            first = _Piece(None, None, np.zeros((0, 3)))
+            if both is not None:
+                _set(first, both[0])
+                goal = both[0].poses[-1]
+            new_pieces.append(first)
+            new_poses.append(goal)
+            cur = goal
+        new_pieces.append(_Piece(None, None, np.zeros((0, 3))))
+        new_poses.append(b)
+    return np.vstack(new_poses), new_pieces
 
 
-def _current_index(poses, pieces, path, i, owner) -> int | None:
-    """Index now of the piece that was piece ``i`` of ``path`` (found by its start pose)."""
-    start = path.poses[int(np.flatnonzero(owner == i)[0])] if np.any(owner == i) else None
-    if start is None:
-        return None
-    d = np.hypot(*(poses[:-1, :2] - start[:2]).T)
-    j = int(np.argmin(d))
-    return j if d[j] < 1e-6 and pieces[j].samples is not None else None
+def _targets_on(
+    hint: Path, problem: Problem, params: PlanParams, lost: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """(targets (N, 2), headings (N,), NaN where none): the nearest point of ``hint`` to each
+    weed where it is admissible and within r_i, else the weed's own admissible target."""
+    weeds = problem.weeds
+    xy = weeds.xy[lost]
+    out = weed_targets(problem, params, lost)
+    yaw = np.full(len(lost), np.nan)
+    h = np.asarray(hint.poses, dtype=float)
+    if len(h) < 2 or len(lost) == 0:
+        return out, yaw
+    _, k = cKDTree(h[:, :2]).query(xy)
+    best_d = np.full(len(lost), np.inf)
+    best_p = np.zeros((len(lost), 2))
+    best_y = np.zeros(len(lost))
+    for s0 in (np.clip(k - 1, 0, len(h) - 2), np.clip(k, 0, len(h) - 2)):
+        a, b = h[s0, :2], h[s0 + 1, :2]
+        ab = b - a
+        den = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-18)
+        t = np.clip(np.einsum("ij,ij->i", xy - a, ab) / den, 0.0, 1.0)
+        q = a + t[:, None] * ab
+        d = np.hypot(*(xy - q).T)
+        better = d < best_d
+        best_d[better], best_p[better] = d[better], q[better]
+        best_y[better] = np.arctan2(ab[better, 1], ab[better, 0])
+    space = ObstacleSpace.of(problem, params)
+    ok = (best_d <= weeds.radius[lost] - 1e-6) & space.admissible(best_p)
+    out[ok] = best_p[ok]
+    yaw[ok] = best_y[ok]
+    return out, yaw
 
 
 def _uncovered(xy: np.ndarray, r: np.ndarray, path_xy: np.ndarray, index: np.ndarray) -> np.ndarray:

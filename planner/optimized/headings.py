@@ -138,7 +138,7 @@ class FieldGuard:
         return out
 
 
-def _pair_costs(
+def pair_costs(
     q_from: np.ndarray,
     q_to: np.ndarray,
     c_from: np.ndarray,
@@ -179,13 +179,13 @@ def choose_poses(
         return np.zeros((0, 3)), 0.0
     clear = guard.clearance(cand[..., :2].reshape(-1, 2)).reshape(k, c)
     c0 = guard.clearance(start[None, :2])[0]
-    acc = _pair_costs(start[None, :], cand[0], np.full(c, c0), clear[0], cost, guard)
+    acc = pair_costs(start[None, :], cand[0], np.full(c, c0), clear[0], cost, guard)
     acc = np.where(valid[0], acc, np.inf)
     back = np.zeros((k, c), dtype=np.intp)
     rows = max(1, _PAIRS_PER_CHUNK // (c * c))
     for lo in range(0, k - 1, rows):
         hi = min(lo + rows, k - 1)
-        trans = _pair_costs(
+        trans = pair_costs(
             cand[lo:hi, :, None, :],
             cand[lo + 1 : hi + 1, None, :, :],
             clear[lo:hi, :, None],

@@ -12,6 +12,8 @@ planner's cost (energy + turn penalty, infinite if it leaves the field). Moves:
 Candidates come from k-nearest-neighbour lists, each city's moves are priced in one
 vectorised call, and a FIFO of active cities (don't-look bits) keeps later passes local.
 Headings are re-optimised by the DP afterwards, so moves only need to be good, not final.
+Deadlines are in CPU seconds (``time.process_time``): on a shared machine a wall-clock budget
+would make the result depend on the neighbours' load.
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from planner.dubins import wrap_angle
-from planner.optimized.headings import FieldGuard, JoinCost, _pair_costs
+from planner.optimized.headings import FieldGuard, JoinCost, pair_costs
 
 _EPS = 1e-6  # a move must gain more than this (cost units)
 
@@ -54,7 +56,7 @@ class DubinsLocalSearch:
         self.cost = cost
         self.guard = guard
         self.offset_fraction = offset_fraction
-        self.pos = np.full(len(centres), -1, dtype=np.intp)  # target -> route index (0: none)
+        self.pos = np.full(len(centres), -1, dtype=np.intp)  # target -> route index (-1: not visited)
         self.pos[self.order] = np.arange(1, len(self.order) + 1)
         pts = centres[self.order]
         kq = min(n_neighbours + 1, len(pts))
@@ -70,7 +72,7 @@ class DubinsLocalSearch:
             return self.price(q_from[None], q_to[None])[0]
         c_from = self.guard.clearance(q_from[..., :2].reshape(-1, 2)).reshape(q_from.shape[:-1])
         c_to = self.guard.clearance(q_to[..., :2].reshape(-1, 2)).reshape(q_to.shape[:-1])
-        return _pair_costs(q_from, q_to, c_from, c_to, self.cost, self.guard)
+        return pair_costs(q_from, q_to, c_from, c_to, self.cost, self.guard)
 
     def total(self) -> float:
         return float(self.join.sum())
@@ -255,7 +257,7 @@ class DubinsLocalSearch:
         active = set(queue)
         moves = 0
         while queue and moves < max_moves:
-            if deadline is not None and time.perf_counter() > deadline:
+            if deadline is not None and time.process_time() > deadline:
                 break
             t = queue.popleft()
             active.discard(t)

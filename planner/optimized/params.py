@@ -39,15 +39,18 @@ class OptimizedParams:
     # Mixed fields: corridor chunks on dense grid cells, a tour for the rest.
     hybrid_min_weeds: int = 800  # smaller surveys are always one tour
     dense_cell_m: float = 5.0
-    dense_min_density: float = 0.2  # weeds per square metre for a cell to count as dense
+    # weeds per square metre for a cell to count as dense; surveys of at least
+    # dense_levels_min_weeds try every level, smaller ones the first
+    dense_min_density: tuple[float, ...] = (0.2, 0.45)
+    dense_levels_min_weeds: int = 3000
     dense_min_weeds: int = 100  # smallest dense component worth a sweep
-    # Time budget of the local search: base + per target (it stops there, still valid).
+    # CPU-time budget of the local search: base + per target (it stops there, still valid).
     time_base_s: float = 0.2
     time_per_target_s: float = 0.002
     # Dubins-aware relocate / reverse moves on the chosen order.
     local_search: bool = True
-    local_search_rounds: int = 3
+    local_search_rounds: int = 2
     n_neighbours: int = 8
     # Drop targets the path covers anyway, then re-plan: at most this many rounds.
-    prune_rounds: int = 2
+    prune_rounds: int = 1
     sample_step_m: float = 0.05

@@ -1,16 +1,17 @@
-"""The optimized planner: two route builders, priced on one objective, the cheaper wins.
+"""The optimized planner: corridor chunks where the weeds are dense, a tour for the rest.
 
-* **Tour** (sparse and clustered fields): Euclidean open-TSP order of the targets (disks:
-  centre + slack) -> pose DP over pass-by points and headings (:mod:`.headings`) ->
-  alternating Dubins-aware local search on the order (:mod:`.localsearch`) and pose DP ->
-  drop targets the path covers anyway and re-plan (:mod:`.prune`).
-* **Corridors** (dense fields): weaving strips planned by DP over the weeds themselves
-  (:mod:`.corridor`); the few weeds no strip can reach are collected by a tour appended at
-  the end.
+* **Tour** (:meth:`_Planner.tour`): Euclidean open-TSP order of the targets (disks: centre +
+  slack) -> pose DP over pass-by points and headings (:mod:`.headings`) -> alternating
+  Dubins-aware local search on the order (:mod:`.localsearch`) and pose DP -> drop targets the
+  path covers anyway and re-plan (:mod:`.prune`).
+* **Hybrid** (:meth:`_Planner.hybrid`): dense grid components (:mod:`.hybrid`) are swept by
+  weaving corridors planned by DP over the weeds themselves (:mod:`.corridor`); a tour collects
+  every weed no sweep covers and each sweep is spliced into it where it adds the least.
 
-Both are priced by the same join cost (length + curved_weight x arc + turn penalty) and the
-cheaper route is returned; the pipeline's coverage repair and validator then judge it like
-any other planner's. The route is plain poses joined by shortest Dubins paths, so a later
+The hybrid is used when its sweeps cover at least ``tour_skip_share`` of the weeds (large
+surveys try several density levels); routes are compared by their energy (straight + 4 x
+curved metres), the cheapest wins. The pipeline's coverage repair and validator then judge it
+like any other planner's. The route is plain poses joined by shortest Dubins paths, so a later
 clearance step (obstacles) can act on it without knowing how it was made.
 """
 
@@ -26,7 +27,7 @@ from planner import dubins
 from planner.geometry import distance_to_polyline
 from planner.optimized.candidates import candidate_poses
 from planner.optimized.corridor import CorridorSpec, corridor_plan
-from planner.optimized.headings import FieldGuard, JoinCost, _pair_costs, choose_poses
+from planner.optimized.headings import FieldGuard, JoinCost, choose_poses, pair_costs
 from planner.optimized.hybrid import dense_components, splice
 from planner.optimized.joincost import dubins_price
 from planner.optimized.localsearch import DubinsLocalSearch
@@ -105,7 +106,7 @@ class _Planner:
         axis_of = np.full(len(targets), np.nan)
         axis_of[seq.order] = seq.axis
         for _ in range(self.opt.local_search_rounds):
-            if time.perf_counter() > deadline:
+            if time.process_time() > deadline:
                 break
             ls = DubinsLocalSearch(route, seq.order, targets.xy, targets.radius, self.cost,
                                    self.guard, offset_fraction=self.opt.offset_fraction,
@@ -195,7 +196,7 @@ class _Planner:
         q_from, q_to = np.broadcast_arrays(np.asarray(q_from, float), np.asarray(q_to, float))
         c_from = self.guard.clearance(q_from[..., :2].reshape(-1, 2)).reshape(q_from.shape[:-1])
         c_to = self.guard.clearance(q_to[..., :2].reshape(-1, 2)).reshape(q_to.shape[:-1])
-        return _pair_costs(q_from.copy(), q_to.copy(), c_from, c_to, self.cost, self.guard)
+        return pair_costs(q_from.copy(), q_to.copy(), c_from, c_to, self.cost, self.guard)
 
     def best_corridor(self, xy: np.ndarray, r: np.ndarray, start: np.ndarray):
         """Cheapest corridor plan over the configured widths and directions."""
@@ -224,7 +225,7 @@ class _Planner:
         path, _ = self.sample(route)
         return distance_to_polyline(weeds.xy, path.xy) <= weeds.radius
 
-    def chunks(self) -> tuple[list[np.ndarray], np.ndarray, list[str]]:
+    def chunks(self, min_density: float) -> tuple[list[np.ndarray], np.ndarray, list[str]]:
         """Corridor sweeps of the dense components: route chunks, weeds they cover, specs."""
         opt, weeds, mask = self.opt, self.problem.weeds, self._mask()
         idx = np.flatnonzero(mask)
@@ -233,7 +234,7 @@ class _Planner:
         specs: list[str] = []
         if not opt.corridor_widths_m:
             return chunks, covered, specs
-        for comp in dense_components(weeds.xy[idx], opt.dense_cell_m, opt.dense_min_density,
+        for comp in dense_components(weeds.xy[idx], opt.dense_cell_m, min_density,
                                      opt.dense_min_weeds):
             w = idx[comp]
             cp, name = self.best_corridor(weeds.xy[w], weeds.radius[w], self.start)
@@ -242,12 +243,12 @@ class _Planner:
             covered |= self._covered(cp.route[1:])
         return chunks, covered, specs
 
-    def hybrid(
-        self, chunks: list[np.ndarray], covered: np.ndarray, deadline: float, trace: dict
-    ) -> np.ndarray:
+    def hybrid(self, chunks: list[np.ndarray], covered: np.ndarray, trace: dict) -> np.ndarray:
         """A tour of the weeds no chunk covers, with the chunks spliced into it."""
         rest = self._mask() & ~covered
         targets = make_targets(self.problem.weeds, rest)
+        deadline = (time.process_time() + self.opt.time_base_s
+                    + self.opt.time_per_target_s * len(targets))
         route = self.tour(targets, self.start, deadline, trace) if rest.any() else self.start[None]
         trace["tour_targets"] = len(targets)
         return splice(route, chunks, self.join_price)
@@ -277,32 +278,46 @@ def plan(
     problem: Problem, params: PlanParams, opt: OptimizedParams | None = None
 ) -> PlanResult:
     t0 = time.perf_counter()
-    opt = opt or OptimizedParams()
+    # ``PlanParams.optimized`` once the section is wired into planner.params; defaults until then
+    opt = opt or getattr(params, "optimized", None) or OptimizedParams()
     targets = make_targets(problem.weeds, problem.reachable_mask)
     pl = _Planner(problem, params, opt)
     trace: dict = {"n_targets": len(targets)}
-    deadline = t0 + opt.time_per_target_s * len(targets) + opt.time_base_s
+    # search budget in CPU seconds (see localsearch): base + per target
+    deadline = time.process_time() + opt.time_per_target_s * len(targets) + opt.time_base_s
     route = pl.start[None, :]
     if len(targets):
         # Corridor chunks where the weeds are dense; if they sweep most of the field, a tour
         # collects the rest and the chunks are spliced into it, else one tour of every target.
-        chunks, covered, specs = pl.chunks() if pl._mask().sum() >= opt.hybrid_min_weeds else (
-            [], np.zeros(len(problem.weeds), dtype=bool), [])
-        share = float(covered.sum()) / max(len(problem.weeds), 1)
-        trace["dense"] = {"chunks": len(chunks), "specs": specs, "swept_share": round(share, 3)}
-        route = None
-        if chunks and share >= opt.tour_skip_share:
-            trace["builder"] = "hybrid"
-            route = pl.hybrid(chunks, covered, deadline, trace)
+        # Large surveys have the time to try several density thresholds; the cheapest wins.
+        n_weeds = int(pl._mask().sum())
+        levels = opt.dense_min_density if n_weeds >= opt.dense_levels_min_weeds else (
+            opt.dense_min_density[:1])
+        if n_weeds < opt.hybrid_min_weeds:
+            levels = ()
+        best = None
+        for level in levels:
+            chunks, covered, specs = pl.chunks(level)
+            share = float(covered.sum()) / max(len(problem.weeds), 1)
+            if not chunks or share < opt.tour_skip_share:
+                continue
+            sub: dict = {"builder": "hybrid", "dense": {"min_density": level, "chunks": len(chunks),
+                                                        "specs": specs, "swept_share": round(share, 3)}}
+            cand = pl.hybrid(chunks, covered, sub)
             # corridor U-turns are not field-checked while planned: a route that leaves the
-            # field (a tight headland) falls back to the tour, whose joins all are
-            if not np.all(np.isfinite(pl.join_price(route[:-1], route[1:]))):
-                trace["hybrid_left_field"] = True
-                route = None
-        if route is None:
-            trace["builder"] = "tour"
-            route = pl.tour(targets, pl.start, deadline, trace)
-        trace["energy"] = round(pl.price(route), 1)
+            # field (a tight headland) is dropped, the tour's joins all are checked
+            if not np.all(np.isfinite(pl.join_price(cand[:-1], cand[1:]))):
+                continue
+            price = pl.price(cand)
+            if best is None or price < best[0]:
+                best = (price, cand, sub)
+        if best is None:
+            sub = {"builder": "tour"}
+            cand = pl.tour(targets, pl.start, deadline, sub)
+            best = (pl.price(cand), cand, sub)
+        price, route, sub = best
+        trace.update(sub)
+        trace["energy"] = round(price, 1)
     path, _ = pl.sample(route) if len(route) > 1 else (
         Path(poses=route.copy(), curvature=np.zeros(1)), None)
     return PlanResult(
