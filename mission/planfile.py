@@ -18,10 +18,12 @@ from typing import Any
 
 import numpy as np
 from shapely.geometry import Polygon
+from shapely.geometry.polygon import orient
 
 from mission import __version__
 from mission.atomic import atomic_write_text
 from mission.errors import InputError
+from mission.fieldio import polygon_to_lonlat
 from mission.geo import EnuFrame, Origin
 from planner.pipeline import PlanOutcome
 from planner.types import Path, Pose, Problem
@@ -34,23 +36,19 @@ VERSION = 1
 XY_DECIMALS = 6
 
 
-def _ring_enu(poly: Polygon) -> list[list[float]]:
-    # Full precision: the validator judges field containment to 1e-6 m, so must the file.
-    return [[float(x), float(y)] for x, y in poly.exterior.coords]
-
-
-def _ring_wgs84(poly: Polygon, frame: EnuFrame) -> list[list[float]]:
-    xs, ys = np.asarray(poly.exterior.coords).T
-    lat, lon, _ = frame.to_geodetic(xs, ys, np.zeros_like(xs))
-    return [[round(float(lo), 9), round(float(la), 9)] for lo, la in zip(lon, lat, strict=True)]
-
-
 def _polygon_entry(poly: Polygon, frame: EnuFrame, **extra: Any) -> dict[str, Any]:
+    """A polygon in both frames, oriented as GeoJSON wants (exterior CCW, holes CW).
+
+    ENU at full precision: the validator judges field containment to 1e-6 m, so must the file.
+    """
+    poly = orient(poly, 1.0)
+    rings = polygon_to_lonlat(poly, frame)
     entry: dict[str, Any] = dict(extra)
-    entry["enu"] = _ring_enu(poly)
-    entry["wgs84"] = _ring_wgs84(poly, frame)
+    entry["enu"] = [[float(x), float(y)] for x, y in poly.exterior.coords]
+    entry["wgs84"] = rings[0]
     if poly.interiors:
         entry["holes_enu"] = [[[float(x), float(y)] for x, y in r.coords] for r in poly.interiors]
+        entry["holes_wgs84"] = rings[1:]
     return entry
 
 

@@ -10,13 +10,10 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from planner.dubins import wrap_angle  # re-exported: the one angle normalisation
+
 # Pieces shorter than this have no meaningful direction (duplicated samples).
 DEGENERATE_M = 1e-9
-
-
-def wrap_angle(a: np.ndarray | float) -> np.ndarray:
-    """Wrap angles to [-pi, pi)."""
-    return (np.asarray(a, dtype=float) + np.pi) % (2.0 * np.pi) - np.pi
 
 
 def segment_lengths(xy: np.ndarray) -> np.ndarray:
@@ -114,7 +111,7 @@ def discrete_curvature(poses: np.ndarray) -> np.ndarray:
 # Point-to-polyline distance
 
 
-def _point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Exact distance of points p to segments [a, b] (broadcasting over leading axes)."""
     ab = b - a
     ap = p - a
@@ -153,7 +150,7 @@ class SegmentIndex:
         self.tree = cKDTree(centres) if self.n else None
 
     def _exact(self, points: np.ndarray, seg: np.ndarray) -> np.ndarray:
-        return _point_segment_distance(points[:, None, :], self.a[seg], self.b[seg]).min(axis=1)
+        return point_segment_distance(points[:, None, :], self.a[seg], self.b[seg]).min(axis=1)
 
     def bounds(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Cheap (lower, upper) bounds on each point's distance, from the nearest centre."""
@@ -198,7 +195,7 @@ class SegmentIndex:
             if has.any():
                 seg = self.parent[np.concatenate([np.asarray(c, dtype=np.int64) for c in balls])]
                 owner = np.repeat(np.arange(len(todo)), counts)
-                d = _point_segment_distance(points[todo][owner], self.a[seg], self.b[seg])
+                d = point_segment_distance(points[todo][owner], self.a[seg], self.b[seg])
                 first = (np.cumsum(counts) - counts)[has]
                 sel = todo[has]
                 out[sel] = np.minimum(out[sel], np.minimum.reduceat(d, first))

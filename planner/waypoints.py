@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from planner.dubins import advance
+from planner.geometry import point_segment_distance
 from planner.metrics import CURVED_FRACTION as _CURVED_FRACTION  # one definition of "curved"
 from planner.params import RobotParams
 from planner.types import Path
@@ -83,14 +84,6 @@ def _insert(
     s_all = np.concatenate([s, s_new])
     order = np.argsort(s_all, kind="stable")
     return s_all[order], np.concatenate([curved, curved_new])[order]
-
-
-def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    ab = b - a
-    den = np.einsum("ij,ij->i", ab, ab)
-    t = np.einsum("ij,ij->i", p - a, ab) / np.where(den > 0.0, den, 1.0)
-    foot = a + np.clip(t, 0.0, 1.0)[:, None] * ab
-    return np.hypot(*(p - foot).T)
 
 
 def waypoints_from_path(
@@ -171,7 +164,7 @@ def waypoints_from_path(
     for rounds in range(_MAX_REFINE + 1):
         xy = _points_at(poses, k_geom, arc, cum, s_wp)
         leg = np.clip(np.searchsorted(s_wp, cum, side="right") - 1, 0, len(s_wp) - 2)
-        err = _segment_distance(poses[:, :2], xy[leg], xy[leg + 1])
+        err = point_segment_distance(poses[:, :2], xy[leg], xy[leg + 1])
         bad = np.unique(leg[err > max_chord_error_m])
         if bad.size == 0:
             break

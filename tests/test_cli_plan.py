@@ -169,3 +169,24 @@ def test_write_invalid_keeps_a_rejected_plan_for_inspection(tmp_path: Path, caps
     assert not out.exists() and (tmp_path / "plan.invalid.json").exists()
     assert (tmp_path / "p.invalid.png").exists()
     assert mission(["validate", "--plan", str(tmp_path / "plan.invalid.json")]) == 1
+
+
+def test_validate_sees_holes_in_the_field(planned: Path, tmp_path: Path, capsys) -> None:
+    """A hole in the field (a pond inside the boundary) that the path crosses is a violation."""
+    plan = json.loads((planned / "plan.json").read_text())
+    x, y = np.asarray(plan["path"]["poses"])[len(plan["path"]["poses"]) // 2, :2]
+    plan["field"]["holes_enu"] = [[[x - 1, y - 1], [x - 1, y + 1], [x + 1, y + 1], [x + 1, y - 1], [x - 1, y - 1]]]
+    holed = tmp_path / "holed.json"
+    holed.write_text(json.dumps(plan))
+    capsys.readouterr()
+    assert mission(["validate", "--plan", str(holed)]) == 1
+    assert "outside_field" in capsys.readouterr().out
+
+
+def test_validate_names_a_missing_field_in_a_broken_plan(planned: Path, tmp_path: Path, capsys) -> None:
+    plan = json.loads((planned / "plan.json").read_text())
+    del plan["weeds"][0]["x"]
+    broken = tmp_path / "broken.json"
+    broken.write_text(json.dumps(plan))
+    assert mission(["validate", "--plan", str(broken)]) == 2
+    assert "weeds[0].x" in capsys.readouterr().err

@@ -66,17 +66,15 @@ def test_qgc_plan_structure(tmp_path, plan_file, firmware, code):
     # PX4 runs a change after reaching the NAV item before it; ArduPilot as soon as that NAV
     # item becomes the target, i.e. when the one before it is reached.
     lag = 1 if firmware == "ardupilot" else 0
-    speeds, nav, speed = {}, -1, None
+    changes, nav = [], -1  # (first leg it applies to, speed); leg i runs from waypoint i
     for q in m["items"]:
         if q["command"] == Cmd.DO_CHANGE_SPEED:
-            speeds[nav - lag] = q["params"][1]
+            changes.append((max(nav - lag, -1), q["params"][1]))
         else:
             nav += 1
     for i, w in enumerate(plan["waypoints"][:-1]):
-        speed = speeds.get(i, speed)
-        if i == 0:
-            speed = speeds.get(-1 - lag, speeds.get(-1, speed)) if 0 not in speeds else speeds[0]
-        assert speed == pytest.approx(w["speed_mps"]), f"leg from waypoint {i}"
+        in_force = [v for leg, v in changes if leg <= i][-1]
+        assert in_force == pytest.approx(w["speed_mps"]), f"leg from waypoint {i}"
     polys = doc["geoFence"]["polygons"]
     assert [p["inclusion"] for p in polys] == [True, False, False]
     field = Polygon([(lon, lat) for lon, lat in plan["field"]["wgs84"]])

@@ -10,7 +10,16 @@ import pytest
 from shapely.geometry import LineString, Polygon
 
 from link.mavlink.fence import fence_polygons
-from link.mavlink.items import Cmd, MissionItem, MissionType, item_differences
+from link.mavlink.items import (
+    GLOBAL_FRAMES,
+    Cmd,
+    Frame,
+    MissionItem,
+    MissionType,
+    deg_e7,
+    item_differences,
+    unstored_fields,
+)
 from mission.errors import InputError, MissionError
 from mission.geo import EnuFrame, Origin
 from mission.mission_items import (
@@ -140,6 +149,31 @@ def test_ardupilot_gets_home_at_seq0_px4_does_not():
     assert len(ap) == len(px4) + 1
     assert ap[0].command == Cmd.NAV_WAYPOINT and ap[0].x == round(ORIGIN.lat * 1e7)
     assert px4[0].command == Cmd.DO_CHANGE_SPEED
+    # The origin's altitude is ellipsoidal: home is 0 relative to home, not an AMSL altitude.
+    assert ap[0].frame == Frame.GLOBAL_RELATIVE_ALT and ap[0].z == 0.0
+
+
+def test_deg_e7_is_the_one_rounding():
+    assert deg_e7(45.12345678) == 451234568 and deg_e7(-7.00000004) == -70000000
+    it = MissionItem.at(45.5, -7.25, Cmd.NAV_WAYPOINT, seq=3)
+    assert (it.x, it.y, it.seq) == (455000000, -72500000, 3) and it.has_position
+    assert MissionType.ALL == 255 and 0 in GLOBAL_FRAMES and Frame.MISSION not in GLOBAL_FRAMES
+
+
+def test_verify_ignores_what_ardupilot_does_not_store():
+    speed = MissionItem(5, Cmd.DO_CHANGE_SPEED, frame=Frame.MISSION, param1=1.0, param2=0.4,
+                        param3=-1.0)
+    back = MissionItem(5, Cmd.DO_CHANGE_SPEED, frame=0, param1=1.0, param2=0.4, param3=-1.0)
+    assert item_differences(speed, back) == ["frame 2 != 0"]
+    assert item_differences(speed, back, ignore=unstored_fields(speed, ardupilot=True)) == []
+    vertex = plan_fence_items(make_plan())[0]
+    assert vertex.autocontinue == 0  # a vertex is never executed; ArduPilot stores none
+    stored = MissionItem(0, vertex.command, frame=0, param1=vertex.param1, x=vertex.x, y=vertex.y,
+                         mission_type=MissionType.FENCE, autocontinue=0)
+    assert item_differences(vertex, stored, ignore=unstored_fields(vertex, ardupilot=True)) == []
+    moved = MissionItem(0, vertex.command, frame=0, param1=vertex.param1, x=vertex.x + 1,
+                        y=vertex.y, mission_type=MissionType.FENCE)
+    assert item_differences(vertex, moved, ignore=unstored_fields(vertex, ardupilot=True))
 
 
 def test_fence_contains_path_and_exclusions_keep_clear():

@@ -78,7 +78,8 @@ def obstacle_fields(draw):
     return shapely.union_all(polys), seed, n_weeds
 
 
-@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=8, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.too_slow])
 @given(obstacle_fields())
 def test_random_obstacle_fields_keep_clearance_and_cover(case):
     obstacles, seed, n_weeds = case

@@ -31,10 +31,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from link.mavlink.items import Cmd, MissionItem
+from link.mavlink.items import GLOBAL_FRAMES, Cmd, MissionItem
 
 NAV_LAST = 95  # MAV_CMD_NAV_LAST: commands below it are navigation commands
-_GLOBAL_FRAMES = frozenset({0, 3, 5, 6, 10, 11})
 _FINAL_TOLERANCE_M = 0.02  # the last waypoint counts this close before its finish line
 
 ToEnu = Callable[[float, float], tuple[float, float]]
@@ -57,7 +56,7 @@ class FollowerConfig:
 
 
 def is_nav(item: MissionItem) -> bool:
-    return item.command < NAV_LAST and item.frame in _GLOBAL_FRAMES
+    return item.command < NAV_LAST and item.frame in GLOBAL_FRAMES
 
 
 @dataclass(frozen=True)

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 from typing import Protocol
 
 from link.mavlink import mavutil
-from link.mavlink.items import MissionType
+from link.mavlink.items import MissionType, deg_e7
 from link.mavlink.mission_server import MissionServer, ServerConfig
 from link.sim.clock import SimClock
 from link.sim.follower import Event, FollowerConfig, MissionExecutor
@@ -323,7 +323,7 @@ class Rover:
         hdg = cdeg_from_plan_yaw(s.yaw)
         out = [
             mavlink.MAVLink_global_position_int_message(
-                boot_ms, int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)),
+                boot_ms, deg_e7(lat), deg_e7(lon), int(round(alt * 1000)),
                 int(round((alt - self._origin_alt) * 1000)), int(round(vy_n * 100)),
                 int(round(vx_e * 100)), 0, hdg),
             mavlink.MAVLink_attitude_message(
@@ -343,7 +343,7 @@ class Rover:
             vel = int(round(s.speed * 100))
             cog = cdeg_from_plan_yaw(s.yaw) if s.speed > 0.05 else 65535
             return mavlink.MAVLink_gps_raw_int_message(
-                usec, f.fix_type, int(round(lat * 1e7)), int(round(lon * 1e7)),
+                usec, f.fix_type, deg_e7(lat), deg_e7(lon),
                 int(round(alt * 1000)), 80, 120, vel, cog, 24, int(round(alt * 1000)),
                 int(round(max(f.h_acc_m, 0.001) * 1000)), int(round(max(f.h_acc_m, 0.001) * 1500)),
                 20, 0, 0)

@@ -237,6 +237,7 @@ class CompanionLoop:
         self._stopping = False
         self._handover_wp = 0
         self._seg_done = False  # the active (not last) segment ran out before the next came
+        self._still_since: float | None = None
 
     # ------------------------------------------------------------------ clock
 
@@ -580,7 +581,9 @@ class CompanionLoop:
             client.upload(list(nxt.items), MissionType.MISSION)
             # The rover restarted at the seam; if it was already past it, put it back on track.
             wp = self._handover_wp
-            stopped, self._seg_done = self._seg_done, False
+            # ran out of mission before the upload (maybe its last REACHED was lost)
+            stopped = self._seg_done or abs(self.estimator.speed) < 0.05
+            self._seg_done = False
             if wp > nxt.first:
                 client.set_current(nxt.seq_of(min(wp, nxt.stop - 1)))
             if stopped:
@@ -792,6 +795,7 @@ class CompanionLoop:
                                                                   0.001), 0.2)
             self._last_iter_t = now
             self._maybe_trigger(now)
+            self._check_stopped_at_end(now)
             self._maybe_next_segment()
             if self.tool is not None and self.tool.tool_state == ToolState.FAULT:
                 self._tool_fault = True
@@ -810,6 +814,30 @@ class CompanionLoop:
                 raise MissionError(f"the mission did not end within {self._max_time():.0f} s")
             if not self.armed and now - self._started_t > 2.0:
                 raise MissionError("the vehicle disarmed during the mission")
+
+    def _check_stopped_at_end(self, now: float) -> None:
+        """The end of a mission (or segment) when its MISSION_ITEM_REACHED was lost: the rover
+        heads for the last item, stands still and is within a couple of metres of it."""
+        seg = self.seg
+        if seg is None or self._complete or self._seg_done or self.mission_seq != \
+                seg.waypoint_seqs[-1] or not self.estimator.initialised:
+            self._still_since = None
+            return
+        w = self.plan["waypoints"][seg.stop - 1]
+        x, y, _ = self.estimator.predict_antenna(now)
+        if abs(self.estimator.speed) > 0.03 or math.hypot(x - w["x"], y - w["y"]) > 2.0:
+            self._still_since = None
+            return
+        if self._still_since is None:
+            self._still_since = now
+        elif now - self._still_since >= 3.0:
+            if seg.last:
+                self._complete = True
+                self._event("info", "the rover stopped at the last waypoint: mission complete")
+            else:
+                self._seg_done = True
+                self._event("warning", f"segment {seg.index + 1} ended before the next one "
+                            "was uploaded; the rover waits for it")
 
     def _drain_tool(self) -> None:
         """Let the last triggers finish (bounded by the client's own budget)."""

@@ -172,9 +172,13 @@ def _resolve(
     Piece i runs from pose i (fixed by then) to pose i+1, whose heading may change: first both
     headings kept (direct, then visibility detour); then pose i+1's heading chosen so that the
     direct joins into *and out of* it are admissible; then detours to any heading. When all that
-    fails, pose i's heading is the culprit (e.g. facing the field edge too close to turn): the
-    previous piece is re-planned with pose i's heading chosen jointly, at most MAX_BACKTRACKS
-    times per piece. The start pose (index 0) never changes.
+    fails: a long piece is split at its visibility-polyline vertices (once); pose i's heading
+    may be the culprit (e.g. facing the field edge too close to turn), so the previous piece is
+    re-planned with it chosen jointly (at most MAX_BACKTRACKS times per piece); then pose i+1
+    is skipped (at most MAX_SKIPS in a row) or pose i itself dropped (it cannot be driven
+    through, e.g. in a concave corner); skipped weeds are re-covered by the caller. Only then
+    is the piece left as it is and counted in ``trace["failed"]``. The start pose (index 0)
+    never changes.
     """
     poses = poses.copy()
     # joint[i]: pose i+1's heading is bad; choose it with the joins into and out of it
