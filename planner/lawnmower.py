@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import dataclass
 
 import numpy as np
 from shapely import affinity
@@ -50,16 +51,22 @@ def _row_pieces(drivable: BaseGeometry, y: float, xmin: float, xmax: float) -> l
     return sorted(out)
 
 
-def plan_rows(problem: Problem, params: PlanParams) -> tuple[np.ndarray, float]:
-    """Row segments (in the row frame: rows horizontal) that carry weeds, and the frame angle.
+@dataclass(frozen=True)
+class Rows:
+    """Row segments in the row frame (rows horizontal): (S, 3) of row y, x_start < x_end."""
 
-    Returns an array (S, 3): row y, x_start, x_end with x_start < x_end.
-    """
+    segments: np.ndarray
+    angle: float  # row direction in ENU, radians CCW from east
+    pitch: float  # distance between adjacent rows, metres
+
+
+def plan_rows(problem: Problem, params: PlanParams) -> Rows:
+    """The rows that carry weeds, trimmed to their weeds, in the field minus grown obstacles."""
     mask = problem.reachable_mask & (problem.weeds.radius > 0)
     xy = problem.weeds.xy[mask]
     r = problem.weeds.radius[mask]
     if len(xy) == 0:
-        return np.zeros((0, 3)), 0.0
+        return Rows(np.zeros((0, 3)), 0.0, 0.0)
     theta = row_angle(problem)
     c, s = math.cos(-theta), math.sin(-theta)
     local = xy @ np.array([[c, s], [-s, c]])  # rotate by -theta: rows become horizontal
@@ -85,7 +92,7 @@ def plan_rows(problem: Problem, params: PlanParams) -> tuple[np.ndarray, float]:
             if len(inside):
                 # skip the row ends without weeds; a one-weed row is a short straight stub
                 segments.append((y, float(inside[0]), float(min(b, max(inside[-1], inside[0] + 0.1)))))
-    return np.array(segments, dtype=float).reshape(-1, 3), theta
+    return Rows(np.array(segments, dtype=float).reshape(-1, 3), theta, pitch)
 
 
 def order_rows(segments: np.ndarray, start_y: float, min_gap: float) -> list[tuple[int, bool]]:
@@ -123,7 +130,8 @@ def plan(problem: Problem, params: PlanParams) -> PlanResult:
     t0 = time.perf_counter()
     radius = params.robot.turning_radius_m
     targets = make_targets(problem.weeds, problem.reachable_mask)
-    segments, theta = plan_rows(problem, params)
+    rows = plan_rows(problem, params)
+    segments, theta = rows.segments, rows.angle
     c, s = math.cos(theta), math.sin(theta)
     start = problem.start.as_array()
     start_local_y = -s * start[0] + c * start[1]
@@ -145,7 +153,5 @@ def plan(problem: Problem, params: PlanParams) -> PlanResult:
         path=path,
         unreachable=list(problem.unreachable),
         compute_time_s=time.perf_counter() - t0,
-        trace={"rows": len(order), "row_angle_deg": math.degrees(theta),
-               "row_pitch_m": float(2 * problem.weeds.radius[problem.reachable_mask].min())
-               if problem.reachable_mask.any() else 0.0},
+        trace={"rows": len(order), "row_angle_deg": math.degrees(theta), "row_pitch_m": rows.pitch},
     )

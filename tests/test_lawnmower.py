@@ -34,10 +34,10 @@ def test_lawnmower_passes_the_validator(seed: int) -> None:
 def test_rows_skip_empty_rows_and_row_ends() -> None:
     xy = np.array([[10.0, 20.0], [30.0, 20.1], [50.0, 80.0], [55.0, 80.0]])
     problem, params = problem_with(xy, field=box(0, 0, 200, 100))  # rows along x (longer side)
-    segments, theta = plan_rows(problem, params)
-    assert abs(theta) < 1e-9
-    assert len(segments) == 2  # two occupied rows, nothing in between
-    np.testing.assert_allclose(segments[:, 1:], [[10.0, 30.0], [50.0, 55.0]], atol=1e-9)
+    rows = plan_rows(problem, params)
+    assert abs(rows.angle) < 1e-9 and rows.pitch == pytest.approx(0.5)
+    assert len(rows.segments) == 2  # two occupied rows, nothing in between
+    np.testing.assert_allclose(rows.segments[:, 1:], [[10.0, 30.0], [50.0, 55.0]], atol=1e-9)
 
 
 def test_row_order_keeps_u_turns_at_least_2r_apart_while_it_can() -> None:
