@@ -18,6 +18,7 @@ weeds on every set; compute time <= 1/10 of the thesis's (set 4: <= 9.4 s).
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -44,11 +45,12 @@ VARIANTS = {
 def run_one(set_id: int, variant: str, params: PlanParams) -> dict:
     problem = obstacle_problem(set_id, params)
     plan_fn = VARIANTS[variant]()
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     raw = plan_fn(problem, params)
     route, path, _, _ = repair_coverage(raw.route, raw.path, problem, raw.targets, params)
     route, path, trace = clear_route(route, path, problem, params)
     compute = time.perf_counter() - t0
+    cpu = time.process_time() - c0
     m = compute_metrics(path, problem, params.robot, n_targets=len(raw.targets),
                         n_unreachable=len(raw.unreachable), compute_time_s=compute).as_dict()
     report = validate(path, problem, params, raw.unreachable)
@@ -58,6 +60,7 @@ def run_one(set_id: int, variant: str, params: PlanParams) -> dict:
         "set": set_id,
         "variant": variant,
         "metrics": m,
+        "cpu_s": cpu,
         "valid": report.ok,
         "violations": "" if report.ok else report.summary().splitlines()[0],
         "clearance_violations": counts.get("clearance", 0),
@@ -72,7 +75,7 @@ def run_one(set_id: int, variant: str, params: PlanParams) -> dict:
 
 def table(rows: list[dict]) -> str:
     ref = obstacles_table()
-    head = ("| set | variant | compute s (thesis) | ratio | route m (thesis) | turns (thesis) "
+    head = ("| set | variant | compute s (thesis) | ratio | CPU s | route m (thesis) | turns (thesis) "
             "| field time s (thesis) | energy (thesis model vs thesis) | coverage | min clearance m "
             "| clearance viol. | unreachable (in obstacle / outside field) | pieces replanned "
             "| valid | targets met |")
@@ -89,7 +92,8 @@ def table(rows: list[dict]) -> str:
         clr = "—" if r["min_clearance_m"] is None else f"{r['min_clearance_m']:.3f}"
         lines.append(
             f"| {r['set']} | {r['variant']} | {m['compute_time_s']:.2f} ({t.compute_s:.2f}) "
-            f"| {ratio:.3f} | {m['route_length_m']:.0f} ({t.route_m:.0f}) | {m['turns']} ({t.turns}) "
+            f"| {ratio:.3f} | {r['cpu_s']:.2f} | {m['route_length_m']:.0f} ({t.route_m:.0f}) "
+            f"| {m['turns']} ({t.turns}) "
             f"| {m['field_time_s']:.0f} ({t.field_time_s:.0f}) "
             f"| {m['energy']:.0f} ({m['energy_thesis']:.0f} vs {t.energy:.0f}) "
             f"| {100 * m['coverage']:.2f} % | {clr} | {r['clearance_violations']} "
@@ -109,6 +113,7 @@ def main() -> int:
     sets = [int(s) for s in args.sets.split(",")]
     variants = args.variants.split(",")
     params = PlanParams()
+    load0 = os.getloadavg()[0]
     rows = []
     for v in variants:
         for s in sets:
@@ -122,7 +127,9 @@ def main() -> int:
         cmd += f" --variants {args.variants}"
     body = (
         "## Obstacle sets vs thesis (chapter 7, Table 2)\n\n"
-        f"Command: `{cmd}`\n\nMeasured on: {machine_info()}\n\n"
+        f"Command: `{cmd}`\n\nMeasured on: {machine_info()}; load average "
+        f"{load0:.1f} at the start, {os.getloadavg()[0]:.1f} at the end (wall-clock compute "
+        "times grow with it; the CPU column is this process's own time)\n\n"
         "2000 clustered weeds, area [-2, 0]-[90, 120] m, start (60, 1) at 45°, safe margin 1.4 m. "
         "Thesis figures in parentheses. Each run: planner -> coverage repair -> `clear_route` "
         "(see docs/obstacles.md) -> metrics -> validation; compute time covers all three steps. "

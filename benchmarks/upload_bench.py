@@ -12,16 +12,21 @@ Scenarios (loopback only: client, link emulator and vehicle-side server on 127.0
   i.e. items x (request + item frame bytes x 10 / baud + round-trip latency), with the exact
   MAVLink 2 frame length of every request and item (8N1 serial: 10 bits per byte).
 
+The vehicle side behaves like the chosen autopilot (link/mavlink/mission_server.py): losses are
+repaired by the vehicle's own re-request (PX4 every 250 ms, ArduPilot every 1 s), never by the
+client sending items nobody asked for, so the loss case measures those timers.
+
 Usage: python benchmarks/upload_bench.py [--items 2000] [--flavour px4|ardupilot] [--seed 1]
+       [--write-docs]   (replace the "upload_bench" section of docs/benchmarks.md)
 """
 
 from __future__ import annotations
 
 import argparse
 import os
-import platform
 import sys
 import time
+from pathlib import Path
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
@@ -76,23 +81,7 @@ def run_case(items, flavour, prof, seed, verify):
                 t0 = time.monotonic()
                 diffs = client.verify(items)
                 t_verify = time.monotonic() - t0
-        return stats, diffs, t_verify, proxy.stats
-
-
-def machine() -> str:
-    cpu = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.startswith("model name"):
-                    cpu = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
-    import pymavlink
-
-    return (f"{cpu}, {os.cpu_count()} cores, {platform.system()} {platform.release()}, "
-            f"Python {platform.python_version()}, pymavlink {getattr(pymavlink, '__version__', '?')}")
+        return stats, diffs, t_verify, proxy.stats, vehicle.server.stats.rerequests
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -103,41 +92,57 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--loss", type=float, default=0.10)
     ap.add_argument("--baud", type=int, default=57600)
     ap.add_argument("--latency-ms", type=float, default=5.0)
+    ap.add_argument("--write-docs", action="store_true",
+                    help="write the table into docs/benchmarks.md (section upload_bench)")
     args = ap.parse_args(argv)
     items = synthetic_mission(args.items)
     legacy = args.flavour == "ardupilot"
 
     rows = []
     prof = LinkProfile(loss=args.loss)
-    stats, diffs, t_verify, ps = run_case(items, args.flavour, prof, args.seed, verify=True)
+    stats, diffs, t_verify, ps, rereq = run_case(items, args.flavour, prof, args.seed, verify=True)
     lost = ps.up.lost + ps.down.lost
     for d in diffs[:5]:
         print(f"difference: {d}", file=sys.stderr)
     rows.append((f"{args.loss:.0%} loss each way, upload + verify", f"{stats.duration_s:.1f} s",
                  f"verify {t_verify:.1f} s", f"{len(diffs)} differences",
-                 f"{stats.retransmissions} retransmissions, {lost} frames lost",
+                 f"{lost} frames lost, {rereq} vehicle re-requests, "
+                 f"{stats.retransmissions} client repeats",
                  "PASS" if not diffs else "FAIL"))
 
     latency = args.latency_ms / 1000.0
     prof = LinkProfile(baud=args.baud, latency_s=latency)
-    stats, _, _, ps = run_case(items, args.flavour, prof, args.seed, verify=False)
+    stats, _, _, ps, rereq = run_case(items, args.flavour, prof, args.seed, verify=False)
     t_min = lockstep_minimum(items, legacy, args.baud, latency)
     ratio = stats.duration_s / t_min
     rows.append((f"{args.baud} baud, {args.latency_ms:g} ms one-way, no loss",
                  f"{stats.duration_s:.1f} s", f"lock-step minimum {t_min:.1f} s",
                  f"ratio {ratio:.2f} (target <= 1.5)",
-                 f"{stats.retransmissions} retransmissions, srtt {stats.srtt_s * 1000:.1f} ms",
+                 f"{rereq} vehicle re-requests, srtt {stats.srtt_s * 1000:.1f} ms",
                  "PASS" if ratio <= 1.5 else "FAIL"))
 
-    print(f"### Mission upload ({args.items} items, {args.flavour} flavour, seed {args.seed})\n")
-    print(f"Machine: {machine()}  ")
-    command = " ".join(["python benchmarks/upload_bench.py", *(argv or sys.argv[1:])])
-    print(f"Command: `{command}`")
-    print("\nT_min = sum over items of ((request_bytes + item_bytes) x 10 / baud + 2 x one-way latency)\n")
-    print("| link | upload | reference | result | transfer | verdict |")
-    print("|---|---|---|---|---|---|")
-    for r in rows:
-        print("| " + " | ".join(r) + " |")
+    import pymavlink
+
+    from mission.bench import machine_info, replace_section
+
+    args_text = " ".join(argv if argv is not None else sys.argv[1:])
+    lines = [
+        f"### Mission upload ({args.items} items, {args.flavour} flavour, seed {args.seed})",
+        "",
+        f"Machine: {machine_info()}, pymavlink {getattr(pymavlink, '__version__', '?')}  ",
+        f"Command: `python benchmarks/upload_bench.py {args_text}`",
+        "",
+        "T_min = sum over items of ((request_bytes + item_bytes) x 10 / baud + 2 x one-way latency)",
+        "",
+        "| link | upload | reference | result | transfer | verdict |",
+        "|---|---|---|---|---|---|",
+        *("| " + " | ".join(r) + " |" for r in rows),
+    ]
+    body = "\n".join(lines)
+    print(body)
+    if args.write_docs:
+        doc = Path(__file__).resolve().parent.parent / "docs" / "benchmarks.md"
+        replace_section(doc, "upload_bench", body)
     return 0 if all(r[-1] == "PASS" for r in rows) else 1
 
 

@@ -99,7 +99,7 @@ def test_key_never_printed_by_the_cli(tmp_path, capsys):
     plan = write_plan(tmp_path, make_plan())
     with ServerRunner(ServerConfig(flavour="px4"), signing_key=OTHER.secret) as runner:
         code = main(["upload", runner.address, "--plan", str(plan), "--signing-key", passphrase,
-                     "--timeout", "0.5", "--no-progress"])
+                     "--timeout", "0.5", "--no-progress", "--force"])
     out, err = capsys.readouterr()
     assert code == 1 and "signature" in err
     secret = SigningKey.parse(passphrase).secret.hex()

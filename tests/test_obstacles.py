@@ -165,3 +165,15 @@ def test_obstacle_space_project_lands_in_the_admissible_region(seed):
     assert space.admissible(moved).all()
     ok = space.admissible(pts)
     assert np.array_equal(moved[ok], pts[ok])
+
+
+def test_clear_route_keeps_out_of_a_hole_in_the_field():
+    # a field with a pond cut out of it: the hole is "outside the field"
+    field = box(0.0, 0.0, 60.0, 40.0).difference(box(25.0, 15.0, 35.0, 25.0))
+    p = _problem([[10.0, 20.0], [50.0, 20.0]], obstacles=None, field=field)
+    poses = np.array([[5.0, 20.0, 0.0], [10.0, 20.0, 0.0], [50.0, 20.0, 0.0]])
+    path = path_through(poses, R)
+    _, path2, trace = clear_route(Route(poses), path, p, PARAMS)
+    report = validate(path2, p, PARAMS, p.unreachable)
+    assert report.ok, report.summary()
+    assert trace["pieces"]

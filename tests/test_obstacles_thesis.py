@@ -15,7 +15,13 @@ from planner.obstacles import lattice
 from planner.obstacles.collision import first_collision, salient_points
 from planner.obstacles.cspace import ObstacleSpace, mark_unreachable
 from planner.obstacles.grid import dynamic_grids, turn_extent
-from planner.obstacles.legs import ObstacleContext, avoid_route, obstacle_free_leg, route_tail
+from planner.obstacles.legs import (
+    ObstacleContext,
+    avoid_route,
+    obstacle_free_leg,
+    plan_leg,
+    route_tail,
+)
 from planner.params import PlanParams
 from planner.problem import make_problem
 from planner.types import Pose
@@ -84,9 +90,9 @@ def test_lattice_search_reaches_a_goal_round_an_obstacle():
 def test_obstacle_free_leg_goes_round_the_obstacle():
     ctx = _ctx()
     p0, p1 = np.array([10.0, 20.0, 0.0]), np.array([50.0, 20.0, 0.0])
-    leg = obstacle_free_leg(p0, p1, ctx)
-    assert np.allclose(leg.poses[-1], p1)
-    line = shapely.LineString(np.vstack([p0[:2], leg.poses[:, :2]]))
+    poses = obstacle_free_leg(p0, p1, ctx)
+    assert np.allclose(poses[-1], p1)
+    line = shapely.LineString(np.vstack([p0[:2], poses[:, :2]]))
     assert not line.intersects(SQUARE)
     assert ctx.trace["collisions"] == 1
 
@@ -102,7 +108,7 @@ def _dead_end_ctx():
 def test_step_back_is_bounded_and_ends_on_a_dead_end():
     ctx = _dead_end_ctx()
     history = np.column_stack([np.linspace(1.0, 8.0, 8), np.full(8, 20.0), np.zeros(8)])
-    leg = obstacle_free_leg(history[-1], np.array([50.0, 20.0, 0.0]), ctx, history)
+    leg = plan_leg(history[-1], np.array([50.0, 20.0, 0.0]), ctx, history)
     # more earlier poses than retries: the bound, not the history, ends the loop
     assert ctx.trace["step_backs"] == PARAMS.obstacles.step_back_retries
     assert leg.how in ("visibility", "unresolved") or leg.how.startswith("step_back")
@@ -115,7 +121,7 @@ def test_step_back_never_retries_the_pose_it_is_at():
     same = np.repeat([[8.0, 20.0, 0.0]], 6, axis=0)
     params = replace(PARAMS, obstacles=replace(PARAMS.obstacles, step_back_retries=50))
     ctx = replace(ctx, params=params)
-    obstacle_free_leg(same[-1], np.array([50.0, 20.0, 0.0]), ctx, same)
+    plan_leg(same[-1], np.array([50.0, 20.0, 0.0]), ctx, same)
     assert ctx.trace.get("step_backs", 0) == 0
 
 
@@ -148,6 +154,6 @@ def test_route_tail_visits_points_obstacle_by_obstacle():
 def test_grid_and_space_without_obstacles():
     ctx = _ctx(obstacles=None)
     assert ctx.grids == [] and dynamic_grids(ctx.space, PARAMS) == []
-    leg = obstacle_free_leg(np.array([5.0, 5.0, 0.0]), np.array([50.0, 30.0, 0.0]), ctx)
+    leg = plan_leg(np.array([5.0, 5.0, 0.0]), np.array([50.0, 30.0, 0.0]), ctx)
     assert leg.how == "straight"
     assert isinstance(ctx.space, ObstacleSpace)

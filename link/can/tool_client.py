@@ -181,7 +181,8 @@ class ToolClient:
         return self._weeds.id_of(index)
 
     def may_trigger(self, weed_id: str) -> bool:
-        """True when :meth:`trigger` would accept ``weed_id``: never triggered, or rejected."""
+        """True when :meth:`trigger` would accept ``weed_id``: never triggered, or its trigger
+        ended ``rejected``. ValueError for a weed that is not in the plan."""
         with self._lock:
             return self._weeds.index_of(weed_id) not in self._triggered
 

@@ -6,10 +6,22 @@ obstacle), :mod:`collision` (straight-move collision check, salient points), :mo
 (lattice graph + A*, automatic step length), :mod:`visibility` (visibility graph, Algorithm 11's
 graph), :mod:`detour` (Dubins-feasible joins that keep the clearance), :mod:`legs` (Algorithm 10
 with a bounded step-back; per-leg avoidance and the DOTSP-tail routing for the behavioral
-planner) and :mod:`clearance` (``clear_route``: any planner's final path made admissible).
+planner), :mod:`clearance` (``clear_route``: any planner's final path made admissible) and
+:mod:`planner` (the behavioral planner with the thesis's obstacle variant, as a wrapper).
 """
 
 from planner.obstacles.clearance import clear_route
 from planner.obstacles.cspace import ObstacleSpace, adjust_targets, mark_unreachable, weed_targets
+from planner.obstacles.legs import ObstacleContext, avoid_route, obstacle_free_leg, route_tail
 
-__all__ = ["ObstacleSpace", "adjust_targets", "clear_route", "mark_unreachable", "weed_targets"]
+__all__ = [
+    "ObstacleContext",
+    "ObstacleSpace",
+    "adjust_targets",
+    "avoid_route",
+    "clear_route",
+    "mark_unreachable",
+    "obstacle_free_leg",
+    "route_tail",
+    "weed_targets",
+]

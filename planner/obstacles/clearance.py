@@ -8,8 +8,9 @@ Dubins, visibility-graph detour, other end headings, lattice A*), and pieces tha
 kept sample for sample. Route poses stay where they are (they carry the coverage), except those
 lying in the keep-out themselves, which move to the nearest admissible point; only their
 headings may change. Weeds that a replaced piece covered only in passing are then re-covered:
-each gets a route pose at an admissible point within its r_i, inserted into the piece passing
-nearest to it, with its two joins planned the same way. Bounded rounds throughout.
+each gets a route pose at an admissible point within its r_i (on the input path where that
+covered it), inserted into the replaced piece passing nearest to it, with its two joins planned
+the same way. Every loop is bounded; see docs/obstacles.md for the order of the attempts.
 """
 
 from __future__ import annotations
@@ -47,15 +48,22 @@ class _Piece:
     how: str = "kept"
 
 
+def _todo() -> _Piece:
+    """A piece still to be planned."""
+    return _Piece(None, None, np.zeros((0, 3)))
+
+
 def clear_route(
     route: Route, path: Path, problem: Problem, params: PlanParams
 ) -> tuple[Route, Path, dict]:
     """Return a route and path that keep the clearance and stay in the field, with a trace.
 
-    The trace lists what was replanned: ``pieces`` (count per method), ``moved_poses`` (route
-    poses that were in the keep-out), ``recovered_weeds`` (weeds re-covered after a piece was
-    replaced), ``failed`` (pieces no method could clear; the validator will report them) and
-    ``time_s``. When the path is already admissible the inputs come back unchanged.
+    The trace lists what was replanned: ``pieces`` (joins planned, per method), ``moved_poses``
+    (route poses that were in the keep-out), ``trapped_poses`` (headings facing a boundary too
+    closely), ``split_pieces`` / ``skipped_poses``, ``recovered_weeds`` (weeds re-covered after
+    a piece was replaced), ``uncovered_weeds`` and ``no_turn_room_weeds`` (those of them where
+    no radius-R turn fits), ``failed`` (pieces no method could clear; the validator will report
+    them) and ``time_s``. When the path is already admissible the inputs come back unchanged.
     """
     t0 = time.perf_counter()
     space = ObstacleSpace.of(problem, params)
@@ -79,7 +87,7 @@ def clear_route(
         if clean:
             pieces.append(_Piece(samples[a : b + 1], curv[a : b + 1], np.zeros((0, 3))))
         else:
-            pieces.append(_Piece(None, None, np.zeros((0, 3))))
+            pieces.append(_todo())
     # Samples after the last route pose (a planner may end its path beyond it) form a piece
     # to a pseudo pose at the path's end.
     tail_end = None
@@ -88,9 +96,7 @@ def clear_route(
         a = int(at[-1])
         clean = bad_prefix[len(samples)] - bad_prefix[a] == 0
         poses = np.vstack([poses, tail_end])
-        pieces.append(
-            _Piece(samples[a:], curv[a:], np.zeros((0, 3))) if clean else _Piece(None, None, np.zeros((0, 3)))
-        )
+        pieces.append(_Piece(samples[a:], curv[a:], np.zeros((0, 3))) if clean else _todo())
 
     # Route poses inside the keep-out: move them out (keeping their heading), replan around.
     bad_pose = ~space.admissible(poses[:, :2])
@@ -236,7 +242,7 @@ def _resolve(
                 mids = polyline_poses(poly, a[2], b[2])[1:-1]
                 m = len(mids)
                 poses = np.insert(poses, i + 1, mids, axis=0)
-                pieces[i : i + 1] = [_Piece(None, None, np.zeros((0, 3))) for _ in range(m + 1)]
+                pieces[i : i + 1] = [_todo() for _ in range(m + 1)]
                 joint[i : i + 1] = [False] * (m + 1)
                 backtracks[i : i + 1] = [0] * (m + 1)
                 fixed[i : i + 1] = [False] * (m + 1)
@@ -258,7 +264,7 @@ def _resolve(
             # per-piece lists lose piece i+1; per-end-pose lists (joint, fixed) lose pose i+1's
             del pieces[i + 1], backtracks[i + 1], skips[i + 1], split[i + 1]
             del joint[i], fixed[i]
-            pieces[i] = _Piece(None, None, np.zeros((0, 3)))
+            pieces[i] = _todo()
             continue
         if 0 < i and not fixed[i - 1] and drops < len(pieces):
             # Pose i itself cannot be driven through (e.g. deep in a concave corner, where no
@@ -268,7 +274,7 @@ def _resolve(
             poses = np.delete(poses, i, axis=0)
             del pieces[i], backtracks[i], skips[i], split[i]
             del joint[i - 1], fixed[i - 1]
-            pieces[i - 1] = _Piece(None, None, np.zeros((0, 3)))
+            pieces[i - 1] = _todo()
             i -= 1
             continue
         trace["failed"] += 1
@@ -340,14 +346,14 @@ def _insert_targets(
             yaw = hint_yaw[k] if np.isfinite(hint_yaw[k]) else path.poses[nearest[k], 2]
             goal = np.array([t[0], t[1], yaw])
             both = planner.pair(cur, goal, b, detours=True)
-            first = _Piece(None, None, np.zeros((0, 3)))
+            first = _todo()
             if both is not None:
                 _set(first, both[0])
                 goal = both[0].poses[-1]
             new_pieces.append(first)
             new_poses.append(goal)
             cur = goal
-        new_pieces.append(_Piece(None, None, np.zeros((0, 3))))
+        new_pieces.append(_todo())
         new_poses.append(b)
     return np.vstack(new_poses), new_pieces
 

@@ -72,6 +72,10 @@ class ObstacleSpace:
         return None if self.raw is None else _prepared(self.keepout.boundary)
 
     @cached_property
+    def field_boundary(self) -> BaseGeometry:
+        return _prepared(self.field.boundary)  # holes included
+
+    @cached_property
     def inner_field(self) -> BaseGeometry:
         return _prepared(self.field.buffer(-EPS_M))
 
@@ -137,7 +141,7 @@ class ObstacleSpace:
         "far from every boundary" test)."""
         xy = np.asarray(xy, dtype=float).reshape(-1, 2)
         pts = shapely.points(xy)
-        ok = shapely.distance(self.field.exterior, pts) > distance
+        ok = shapely.distance(self.field_boundary, pts) > distance
         ok &= shapely.contains_xy(self.inner_field, xy[:, 0], xy[:, 1])
         if self.raw is not None:
             ok &= shapely.distance(self.keepout, pts) > distance
@@ -147,7 +151,7 @@ class ObstacleSpace:
         """The two tangent headings of the nearest keep-out or field boundary, if within reach."""
         p = shapely.Point(np.asarray(xy, dtype=float).reshape(2))
         out: list[float] = []
-        for geom in (self.keepout_boundary, self.field.exterior):
+        for geom in (self.keepout_boundary, self.field_boundary):
             if geom is None or geom.is_empty or geom.distance(p) > within:
                 continue
             q = shapely.get_coordinates(shapely.shortest_line(p, geom))[1]

@@ -9,10 +9,11 @@ straight chords (the thesis's known weakness):
 2. a visibility-graph detour: the shortest obstacle-free polyline a -> b around the obstacles
    grown by an offset >= max(R, margin), poses at its vertices heading along the bisectors,
    Dubins-joined (rounding a grown corner on a circle of radius >= R, which the vehicle can
-   drive); larger offsets are tried next;
+   drive); then the obstacles grown by margin + 0.25 m (narrow passages);
 3. when b's heading is free: b with other headings (shortest Dubins first), direct and by the
    visibility detour;
-4. the lattice A* (:mod:`planner.obstacles.lattice`) with the tightest turns, ending on b by an
+4. a hard quarter or half turn first ("lead-in"), then 1.-2. from there;
+5. the lattice A* (:mod:`planner.obstacles.lattice`) with the tightest turns, ending on b by an
    obstacle-free Dubins shot (to any allowed heading of b).
 """
 
@@ -33,7 +34,7 @@ from planner.path import path_through
 SAMPLE_STEP_M = 0.05
 COARSE_STEP_M = 0.4  # first-pass sampling of a candidate join
 N_HEADINGS = 16  # alternative headings for a free-heading end pose
-LATTICE_EXPANSIONS = 1500
+LATTICE_EXPANSIONS = 800
 LATTICE_MAX_M = 15.0  # longer joins are split along their visibility polyline instead
 N_END_YAWS = 3  # end headings tried per visibility polyline
 
@@ -43,7 +44,7 @@ class Join:
     poses: np.ndarray  # (K, 3) a, via poses, b (b's heading may differ from the one asked for)
     samples: np.ndarray  # (M, 3) sampled path from a to b inclusive
     curvature: np.ndarray  # (M,)
-    how: str  # "direct" | "heading" | "visibility" | "lattice"
+    how: str  # "direct" | "heading" | "visibility" | "lead_in" | "lattice" | "recover"
 
 
 @dataclass
@@ -62,9 +63,11 @@ class JoinPlanner:
         return self.params.robot.turning_radius_m
 
     def offsets(self) -> list[float]:
+        """Visibility-graph offsets: corners rounded at >= R first (drivable), then just
+        outside the margin (narrow passages)."""
         m, r = self.params.obstacles.safe_margin_m, self.radius
-        first = max(r, m + 0.25)
-        return sorted({round(first, 6), round(m + 0.25, 6)})
+        first, tight = round(max(r, m + 0.25), 6), round(m + 0.25, 6)
+        return [first] if first == tight else [first, tight]
 
     def graph(self, offset: float) -> VisibilityGraph:
         g = self.graphs.get(offset)

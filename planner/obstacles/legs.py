@@ -1,6 +1,7 @@
 """Obstacle-free straight moves for the behavioral planner (thesis Algorithms 7-11).
 
-* :func:`obstacle_free_leg` -- Algorithm 10 "ComputeObstacleFreePath" for one straight move:
+* :func:`plan_leg` / :func:`obstacle_free_leg` -- Algorithm 10 "ComputeObstacleFreePath" for
+  one straight move:
   collision check, salient points of the first obstacle hit, then either straight to a salient
   point (robot outside the obstacle's grid) or the lattice graph + A* to it (inside the grid),
   repeated until the move's end is in sight. As printed, Algorithm 10 steps back to
@@ -13,7 +14,7 @@
   behavior 2 (near obstacles) are grouped by nearest obstacle and visited obstacle by obstacle,
   nearest first, along visibility-graph polylines, instead of the plain DOTSP.
 * :func:`avoid_route` -- the behavioral route post-processed leg by leg with
-  :func:`obstacle_free_leg` (the integration that needs no change in planner/behavioral).
+  :func:`plan_leg` (the integration that needs no change in planner/behavioral).
 
 The poses produced are straight-move waypoints, as in the thesis; their Dubins joins can still
 cut corners, which :func:`planner.obstacles.clearance.clear_route` repairs afterwards.
@@ -38,7 +39,8 @@ from planner.types import Problem
 
 MAX_OBSTACLES_PER_LEG = 8  # salient-point hops on one straight move before the fallback
 LATTICE_EXPANSIONS = 800  # bound on one lattice search (a binary tree 18 deep, de-duplicated)
-LEG_SEARCH_BUDGET = 4  # lattice searches per attempt (the move, then each step-back)
+LEG_SEARCH_BUDGET = 4  # lattice searches for a move's first attempt
+STEP_BACK_SEARCH_BUDGET = 2  # ... and for each step-back attempt
 
 
 @dataclass
@@ -127,7 +129,13 @@ def _heading(a: np.ndarray, b: np.ndarray) -> float:
     return math.atan2(float(b[1] - a[1]), float(b[0] - a[0]))
 
 
-def obstacle_free_leg(
+def obstacle_free_leg(p0: np.ndarray, p1: np.ndarray, ctx: ObstacleContext) -> np.ndarray:
+    """Poses (K, 3) to drive the straight move p0 -> p1 round the obstacles, p1 last (the
+    per-move hook for the behaviors; :func:`plan_leg` with no history, hence no step-back)."""
+    return plan_leg(p0, p1, ctx).poses
+
+
+def plan_leg(
     p0: np.ndarray,
     p1: np.ndarray,
     ctx: ObstacleContext,
@@ -161,7 +169,7 @@ def obstacle_free_leg(
         tried.append(h[:2])
         k += 1
         ctx.count("step_backs")
-        ctx.budget = LEG_SEARCH_BUDGET
+        ctx.budget = STEP_BACK_SEARCH_BUDGET
         out = _around(h, p1, ctx)
         if out is not None:
             return Leg(np.vstack(out[0] + [p1]), back, "step_back_" + out[1])
@@ -250,7 +258,7 @@ def avoid_route(poses: np.ndarray, ctx: ObstacleContext) -> tuple[np.ndarray, np
     out = [poses[0]]
     requeued: list[np.ndarray] = []
     for p in poses[1:]:
-        leg = obstacle_free_leg(out[-1], p, ctx, np.vstack(out))
+        leg = plan_leg(out[-1], p, ctx, np.vstack(out))
         if leg.stepped_back:
             requeued.extend(out[-leg.stepped_back :])
             del out[-leg.stepped_back :]
