@@ -69,7 +69,9 @@ def run_one(set_id: int, variant: str, params: PlanParams) -> dict:
         "inside": reasons.count("inside_obstacle"),
         "outside": reasons.count("outside_field"),
         "uncovered": len(report.uncovered),
-        "replanned": sum(trace.get("pieces", {}).values()),
+        # joins planned by clear_route: inside the planner (the thesis variant) and after repair
+        "replanned": sum(trace.get("pieces", {}).values())
+        + sum(raw.trace.get("clearance", {}).get("pieces", {}).values()),
     }
 
 

@@ -63,7 +63,8 @@ def load_params(
 
 def params_to_dict(params: PlanParams) -> dict:
     """``{"robot": {...}, "behavioral": {...}, ...}``, the layout of the robot file."""
-    return dataclasses.asdict(params)
+    return {name: {k: list(v) if isinstance(v, tuple) else v for k, v in section.items()}
+            for name, section in dataclasses.asdict(params).items()}
 
 
 def params_from_dict(data: dict, source: str = "plan.json") -> PlanParams:
@@ -182,6 +183,12 @@ def _coerce(value: Any, ftype: type, name: str, source: str, line: int | None) -
             return value
         raise InputError(f"{name} must be a string, got {value!r}", file=source, line=line,
                          column=column)
+    if typing.get_origin(ftype) is tuple:  # tuple[float, ...]: a TOML array
+        (item_type, _) = typing.get_args(ftype)
+        if isinstance(value, list | tuple):
+            return tuple(_coerce(v, item_type, f"{name}[{i}]", source, line) for i, v in enumerate(value))
+        raise InputError(f"{name} must be a list, e.g. [1.0, 2.0], got {value!r}", file=source,
+                         line=line, column=column)
     raise InputError(f"{name} has unsupported type {ftype!r}", file=source, line=line,
                      column=column)
 
@@ -196,7 +203,7 @@ def _split_override(item: str) -> tuple[str, str, str]:
 
 
 def _parse_scalar(raw: str, ftype: type, item: str) -> Any:
-    """A TOML scalar (``2.5``, ``true``, ``"ccw"``); a bare word is taken as a string."""
+    """A TOML value (``2.5``, ``true``, ``"ccw"``, ``[0.9, 1.2]``); a bare word is a string."""
     try:
         return tomllib.loads(f"v = {raw}")["v"]
     except tomllib.TOMLDecodeError:

@@ -55,6 +55,9 @@ def changed_value(default):
         # a change that stays in range: weights live in [0, 1], the margin below half the tool
         new = default / 2.0 if default < 1.0 else default + 1.25
         return new, repr(new)
+    if isinstance(default, tuple):
+        new = (*default, 0.5)
+        return new, "[" + ", ".join(repr(v) for v in new) + "]"
     new = "ccw" if default != "ccw" else "cw"
     return new, f'"{new}"'
 
@@ -66,7 +69,7 @@ def test_each_override_changes_only_its_field(section, key, default):
     assert getattr(getattr(params, section), key) == value
     base = params_to_dict(PlanParams())
     got = params_to_dict(params)
-    base[section][key] = value
+    base[section][key] = list(value) if isinstance(value, tuple) else value
     assert got == base
 
 

@@ -23,6 +23,7 @@ import shapely
 from scipy.spatial import cKDTree
 
 from planner.dubins import wrap_angle
+from planner.geometry import COVER_EPS_M, point_segment_distance
 from planner.obstacles.cspace import ObstacleSpace, weed_targets
 from planner.obstacles.detour import JoinPlanner
 from planner.obstacles.visibility import polyline_poses
@@ -35,7 +36,6 @@ MAX_COVER_TRIES = 2  # re-cover attempts per weed
 MAX_BACKTRACKS = 2
 MAX_SKIPS = 2  # route poses skipped in a row from one pose before a piece is given up
 _LOCATE_TOL = 0.05  # a route pose and its path sample may be this far apart (thinned paths)
-_COVER_EPS_M = 1e-9
 
 
 @dataclass
@@ -392,10 +392,11 @@ def _targets_on(
 
 
 def _uncovered(xy: np.ndarray, r: np.ndarray, path_xy: np.ndarray, index: np.ndarray) -> np.ndarray:
-    """Indices (from ``index``) of the weeds farther than their r from the path polyline.
+    """Indices (from ``index``) of the weeds the path polyline does not cover.
 
-    Exact, but only the path pieces near a weed are measured: a piece with both ends farther
-    than r + its length from the weed cannot come within r of it.
+    The same rule as :func:`planner.geometry.within_reach` (distance <= r + COVER_EPS_M), but
+    only the path pieces near a weed are measured: a piece with both ends farther than r + its
+    length from the weed cannot come within r of it.
     """
     if len(index) == 0:
         return index
@@ -416,23 +417,13 @@ def _uncovered(xy: np.ndarray, r: np.ndarray, path_xy: np.ndarray, index: np.nda
         seg = np.concatenate([lo, hi])
         own = np.concatenate([owner, owner])
         if len(path_xy) >= 2:
-            d = distance_to_segments_pairs(xy[own], path_xy[seg], path_xy[seg + 1])
+            d = point_segment_distance(xy[own], path_xy[seg], path_xy[seg + 1])
         else:
             d = np.hypot(*(xy[own] - path_xy[0]).T)
         best = np.full(len(index), np.inf)
         np.minimum.at(best, own, d)
-        miss[has] = best[has] > r[has] + _COVER_EPS_M
+        miss[has] = best[has] > r[has] + COVER_EPS_M
     return index[miss]
-
-
-def distance_to_segments_pairs(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Distance of each point p[k] to its own segment a[k]-b[k]."""
-    ab = b - a
-    den = np.einsum("ij,ij->i", ab, ab)
-    t = np.einsum("ij,ij->i", p - a, ab) / np.where(den > 0, den, 1.0)
-    t = np.clip(np.where(den > 0, t, 0.0), 0.0, 1.0)
-    q = a + t[:, None] * ab
-    return np.hypot(*(p - q).T)
 
 
 def _locate(poses: np.ndarray, samples: np.ndarray) -> np.ndarray:

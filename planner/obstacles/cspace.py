@@ -25,6 +25,7 @@ import shapely
 from shapely.geometry import Polygon
 from shapely.geometry.base import BaseGeometry
 
+from planner.geometry import COVER_EPS_M
 from planner.params import PlanParams
 from planner.types import Problem, Targets, Unreachable
 
@@ -33,7 +34,6 @@ EPS_M = 1e-4  # extra growth of the keep-out (and shrink of the field) over the 
 # margin * (1 - cos(pi / 256)) ~ 1e-4 m at 1.4 m) lies within EPS_M of the exact Minkowski sum.
 _FINE_QUAD_SEGS = 64
 _PUSH_M = 1e-3  # how far a projected target is pushed into the drivable region, at most
-_COVER_EPS_M = 1e-6  # the validator's slack on r_i
 
 
 @dataclass(frozen=True)
@@ -201,7 +201,7 @@ def mark_unreachable_in_grown(problem: Problem, grown: BaseGeometry | None) -> P
     shapely.prepare(free)
     pts = shapely.points(weeds.xy[cand])
     d_free = np.full(len(cand), np.inf) if free.is_empty else shapely.distance(free, pts)
-    lost = d_free > weeds.radius[cand] + _COVER_EPS_M
+    lost = d_free > weeds.radius[cand] + COVER_EPS_M  # the shared coverage slack
     if not lost.any():
         return problem
     idx = cand[lost]

@@ -278,8 +278,7 @@ def plan(
     problem: Problem, params: PlanParams, opt: OptimizedParams | None = None
 ) -> PlanResult:
     t0 = time.perf_counter()
-    # ``PlanParams.optimized`` once the section is wired into planner.params; defaults until then
-    opt = opt or getattr(params, "optimized", None) or OptimizedParams()
+    opt = opt or params.optimized
     targets = make_targets(problem.weeds, problem.reachable_mask)
     pl = _Planner(problem, params, opt)
     trace: dict = {"n_targets": len(targets)}
