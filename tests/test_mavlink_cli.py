@@ -191,3 +191,14 @@ def test_unreachable_endpoint_fails_within_timeout(plan_file, capsys):
 def test_bad_connection_string_is_a_clear_error(plan_file, capsys):
     assert main(["upload", "udp:nonsense", "--plan", str(plan_file)]) == 2
     assert "udp:HOST:PORT" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("flavour", ["ardupilot", "px4"])
+def test_failed_upload_tells_when_the_onboard_mission_is_partial(flavour, plan_file, capsys):
+    cfg = ServerConfig(flavour=flavour, item_check=lambda it: 5 if it.seq == 4 else 0)
+    with ServerRunner(cfg) as vehicle:
+        assert main(["upload", vehicle.address, "--plan", str(plan_file), "--no-progress",
+                     "--force"]) == 1
+    err = capsys.readouterr().err
+    assert "MAV_MISSION_INVALID" in err
+    assert ("partial" in err) == (flavour == "ardupilot")

@@ -149,13 +149,13 @@ def test_full_loop_extracts_the_weeds_and_logs_everything(tmp_path):
 
 
 def test_mavlink_loss_and_segments(tmp_path):
-    """10 % loss each way, and a vehicle that holds only 12 items: still driven to the end."""
+    """10 % loss each way, and a vehicle that holds only 16 items: still driven to the end."""
     from link.lossy import LinkProfile, LossyProxy
 
     plan = _make_plan(tmp_path, n=8)
     log = tmp_path / "run.mcap"
     # (no --exit-when-done: the simulator would take the end of a segment for the end)
-    with simulator(plan, "--capacity", "12", speedup=10) as (sim, mav, can):
+    with simulator(plan, "--capacity", "16", speedup=10) as (sim, mav, can):
         port = int(mav.rsplit(":", 1)[1])
         lossy = LinkProfile(loss=0.10)
         with LossyProxy(("127.0.0.1", port), up=lossy, down=lossy, seed=3,

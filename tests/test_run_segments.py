@@ -11,10 +11,10 @@ from mission.mission_items import plan_mission_items
 from mission.run.segments import mission_size, plan_segments
 
 
-def _plan(n_straight: int = 30, n_arc: int = 30) -> dict:
+def _plan(n_straight: int = 30, n_arc: int = 30, blocks: int = 4) -> dict:
     """A plan of straight legs (8 m) then an arc (0.5 m), alternating speeds."""
     wps, x, y, yaw = [], 0.0, 0.0, 0.0
-    for block in range(4):
+    for block in range(blocks):
         for _ in range(n_straight):
             x += 8 * math.cos(yaw)
             y += 8 * math.sin(yaw)
@@ -60,8 +60,10 @@ def test_segments_fit_overlap_and_cover_every_waypoint(capacity, ardupilot):
 
 
 def test_seams_end_straight_runs_when_there_are_any():
-    plan = _plan()
-    for s in plan_segments(plan, 60, ardupilot=True)[:-1]:
+    plan = _plan(n_straight=5, n_arc=5, blocks=12)  # a straight run in every stretch
+    segs = plan_segments(plan, 40, ardupilot=True)
+    assert len(segs) > 2
+    for s in segs[:-1]:
         w = plan["waypoints"]
         assert not w[s.seam]["curved"], s
         assert s.handover < s.seam  # the rover is on the straight when the upload starts

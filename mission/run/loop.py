@@ -238,6 +238,8 @@ class CompanionLoop:
         self._handover_wp = 0
         self._seg_done = False  # the active (not last) segment ran out before the next came
         self._still_since: float | None = None
+        self._committed = threading.Event()  # the worker's upload of the next segment ended
+        self._switched = threading.Event()  # ... and the loop reads the new numbering
 
     # ------------------------------------------------------------------ clock
 
@@ -373,6 +375,12 @@ class CompanionLoop:
         # loop, at the same message, so later MISSION_CURRENTs are read in the new numbering.
         if (self._next_seg_uploading and int(msg.type) == MissionResult.ACCEPTED
                 and int(getattr(msg, "mission_type", 0) or 0) == MissionType.MISSION):
+            self._switch_segment()
+
+    def _switch_segment(self) -> None:
+        """The next segment is the vehicle's mission now (its ACK, or the client confirmed
+        the upload by reading the list back when the ACK was lost)."""
+        if self._next_seg_uploading:
             assert self.seg is not None
             old, nxt = self.seg, self.segments[self.seg.index + 1]
             # where the rover must go on: the waypoint it was heading for (or, if it stopped
@@ -383,6 +391,7 @@ class CompanionLoop:
             self.summary.uploads += 1
             self._event("info", f"segment {nxt.index + 1}/{len(self.segments)} active "
                         f"(waypoints {nxt.first}..{nxt.stop - 1})")
+        self._switched.set()
 
     def _lt(self, t: float) -> float:
         return t + (self.epoch_offset_s or 0.0)
@@ -526,32 +535,36 @@ class CompanionLoop:
                 raise MissionError("verification failed: " + "; ".join(diffs[:3]))
 
     def _first_upload(self) -> None:
-        """Upload the whole plan, or its first segment when the vehicle holds fewer items."""
+        """Upload the whole plan, or its first segment when the vehicle holds fewer items.
+
+        The vehicle's capacity is what it says after refusing (ArduPilot's "Only N items are
+        supported"); if that message is lost, the segment size is halved until one fits.
+        """
         ardupilot = self.target.is_ardupilot
-        capacity = self.cfg.capacity
         whole = plan_segments(self.plan, 10**9, ardupilot=ardupilot)[0]
-        if capacity is None or capacity >= len(whole.items):
-            tr = self._start_transfer("upload", lambda c: self._upload_and_verify(
-                c, list(whole.items)))
+        capacity = self.cfg.capacity if self.cfg.capacity is not None else len(whole.items)
+        for _ in range(12):
+            try:
+                segments = plan_segments(self.plan, capacity, ardupilot=ardupilot)
+            except ValueError as exc:
+                raise MissionError(str(exc)) from None
+            first = segments[0]
+            tr = self._start_transfer("upload", lambda c, f=first: self._upload_and_verify(
+                c, list(f.items)))
             try:
                 self._wait_transfer(tr)
-                self.segments = [whole]
+                break
             except TransferError as exc:
                 if exc.result != MissionResult.NO_SPACE:
                     raise
-                capacity = exc.capacity or max(len(whole.items) // 2, 16)
-                self._event("info", f"the vehicle holds {capacity} items, the plan needs "
+                told = exc.capacity is not None and exc.capacity < len(first.items)
+                capacity = exc.capacity if told else len(first.items) // 2
+                self._event("info", f"the vehicle holds {'' if told else 'fewer than '}"
+                            f"{capacity if told else len(first.items)} items, the plan needs "
                             f"{len(whole.items)}: driving it in segments")
-        if not self.segments:
-            assert capacity is not None
-            try:
-                self.segments = plan_segments(self.plan, capacity, ardupilot=ardupilot)
-            except ValueError as exc:
-                raise MissionError(str(exc)) from None
-            first = self.segments[0]
-            tr = self._start_transfer("upload segment 1", lambda c: self._upload_and_verify(
-                c, list(first.items)))
-            self._wait_transfer(tr)
+        else:
+            raise MissionError("the vehicle refuses every mission size offered")
+        self.segments = segments
         self.seg = self.segments[0]
         self.summary.segments = len(self.segments)
         self.summary.uploads = 1
@@ -560,18 +573,22 @@ class CompanionLoop:
                     + (f" (segment 1 of {n})" if n > 1 else ""))
 
     def _maybe_next_segment(self) -> None:
-        seg = self.seg
         tr = self._transfer
         if tr is not None and tr.done:
             self._transfer = None
             if tr.error is not None:
                 self._next_seg_uploading = False
                 raise MissionError(f"{tr.name} failed: {tr.error}")
+        if self._next_seg_uploading and self._committed.is_set():
+            self._switch_segment()
+        seg = self.seg
         if seg is None or seg.last or self._transfer is not None or self._next_seg_uploading:
             return
         if self.target_wp < seg.handover:
             return
         nxt = self.segments[seg.index + 1]
+        self._committed.clear()
+        self._switched.clear()
         self._next_seg_uploading = True
         self._handover_wp = nxt.first
         self._event("info", f"uploading segment {nxt.index + 1}/{len(self.segments)} "
@@ -579,6 +596,9 @@ class CompanionLoop:
 
         def job(client: MissionClient) -> None:
             client.upload(list(nxt.items), MissionType.MISSION)
+            self._committed.set()  # the loop switches now if it has not seen the ACK
+            if not self._switched.wait(10.0):
+                raise MissionError("the loop did not take up the uploaded segment")
             # The rover restarted at the seam; if it was already past it, put it back on track.
             wp = self._handover_wp
             # ran out of mission before the upload (maybe its last REACHED was lost)
@@ -695,7 +715,7 @@ class CompanionLoop:
         if self.cfg.max_time_s is not None:
             return self.cfg.max_time_s
         ft = float(self.plan.get("metrics", {}).get("field_time_s", 0.0) or 0.0)
-        return 3.0 * ft + 120.0
+        return 3.0 * ft + 120.0 + 60.0 * max(len(self.segments) - 1, 0)  # uploads take time
 
     def preflight(self) -> None:
         """Before anything is opened or written: the vehicle is idle, its clock and GNSS on."""
@@ -748,6 +768,7 @@ class CompanionLoop:
             self._wait_tool_alive()
             self._command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, what="arm",
                           done=lambda: self.armed)
+            self.armed = True  # acknowledged; the next HEARTBEAT will say so too
             self._started_t = self.now()  # triggering is live while the start is confirmed
             self._command(mavlink.MAV_CMD_MISSION_START, 0.0, 0.0, what="start the mission",
                           done=lambda: self.armed and self.mode == MODE_AUTO)
@@ -812,7 +833,8 @@ class CompanionLoop:
                                    " s: link lost")
             if now > limit:
                 raise MissionError(f"the mission did not end within {self._max_time():.0f} s")
-            if not self.armed and now - self._started_t > 2.0:
+            if not self.armed and self.heartbeat_t is not None \
+                    and self.heartbeat_t > self._started_t + 1.0:
                 raise MissionError("the vehicle disarmed during the mission")
 
     def _check_stopped_at_end(self, now: float) -> None:

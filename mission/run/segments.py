@@ -101,8 +101,10 @@ def plan_segments(plan: dict[str, Any], capacity: int, *, ardupilot: bool,
                   tail: int | None = None) -> list[Segment]:
     """Cut the plan's waypoints into overlapping segments of at most ``capacity`` items.
 
-    ``tail``: waypoints a segment keeps after its seam (default: a quarter of the segment,
-    at most 20). ValueError when the capacity cannot hold a useful segment.
+    ``tail``: waypoints a segment keeps after its seam (default: half the segment). The tail
+    is the time the next upload has: on a slow link (a lossy radio, or a simulator running
+    many times faster than wall time) an upload of hundreds of items takes a while.
+    ValueError when the capacity cannot hold a useful segment.
     """
     n = len(plan["waypoints"])
     if n == 0:
@@ -128,9 +130,10 @@ def plan_segments(plan: dict[str, Any], capacity: int, *, ardupilot: bool,
             bounds.append((first, n, n, n))
             break
         size = stop - first
-        t = tail if tail is not None else min(20, max(size // 4, 1))
+        t = tail if tail is not None else max(size // 2, 1)
         t = min(max(t, 1), size - 2) if size > 2 else 0
-        lo_s, hi_s = first + 1, max(first + 1, stop - 1 - t)
+        hi_s = max(first + 1, stop - 1 - t)
+        lo_s = first + 1 + (hi_s - first - 1) // 2  # the later half: segments make progress
         cands = np.arange(lo_s, hi_s + 1)
         lengths = np.array([_run_length(plan["waypoints"], int(run_start[c]), int(c))
                             for c in cands])

@@ -60,10 +60,10 @@ def clear_route(
 
     The trace lists what was replanned: ``pieces`` (joins planned, per method), ``moved_poses``
     (route poses that were in the keep-out), ``trapped_poses`` (headings facing a boundary too
-    closely), ``split_pieces`` / ``skipped_poses``, ``recovered_weeds`` (weeds re-covered after
-    a piece was replaced), ``uncovered_weeds`` and ``no_turn_room_weeds`` (those of them where
-    no radius-R turn fits), ``failed`` (pieces no method could clear; the validator will report
-    them) and ``time_s``. When the path is already admissible the inputs come back unchanged.
+    closely), ``split_pieces`` / ``via_pieces`` / ``skipped_poses``, ``recovered_weeds``
+    (weeds re-covered after a piece was replaced), ``uncovered_weeds`` and
+    ``no_turn_room_weeds`` (those of them where no radius-R turn fits), ``failed`` (pieces no
+    method could clear; the validator will report them) and ``time_s``. When the path is already admissible the inputs come back unchanged.
     """
     t0 = time.perf_counter()
     space = ObstacleSpace.of(problem, params)
@@ -122,11 +122,13 @@ def clear_route(
                 pieces[i].samples = None
     trace["trapped_poses"] = int(sum(joint))
 
-    poses, pieces = _resolve(poses, pieces, planner, trace, joint, fixed_last=tail_end is not None)
-
-    # Re-cover weeds the replanned pieces no longer pass.
     weeds = problem.weeds
     reach = np.flatnonzero(problem.reachable_mask & (weeds.radius > 0))
+    slack_at = _slack_function(weeds.xy[reach], weeds.radius[reach])
+    last_fixed = tail_end is not None
+    poses, pieces = _resolve(poses, pieces, planner, trace, joint, last_fixed, slack_at)
+
+    # Re-cover weeds the replanned pieces no longer pass.
     attempts: dict[int, int] = {}
     for _ in range(MAX_COVER_ROUNDS):
         new = _assemble(poses, pieces)
@@ -138,7 +140,7 @@ def clear_route(
         for w in lost.tolist():  # a weed that keeps failing is given up
             attempts[w] = attempts.get(w, 0) + 1
         poses, pieces = _insert_targets(poses, pieces, problem, params, lost, new, planner, path)
-        poses, pieces = _resolve(poses, pieces, planner, trace, fixed_last=tail_end is not None)
+        poses, pieces = _resolve(poses, pieces, planner, trace, None, last_fixed, slack_at)
 
     out_path = _assemble(poses, pieces)
     if attempts:
@@ -172,6 +174,7 @@ def _resolve(
     trace: dict,
     joint: list[bool] | None = None,
     fixed_last: bool = False,
+    slack_at=None,
 ):
     """Plan every piece marked None, in route order.
 
@@ -180,9 +183,11 @@ def _resolve(
     direct joins into *and out of* it are admissible; then detours to any heading. When all that
     fails: a long piece is split at its visibility-polyline vertices (once); pose i's heading
     may be the culprit (e.g. facing the field edge too close to turn), so the previous piece is
-    re-planned with it chosen jointly (at most MAX_BACKTRACKS times per piece); then pose i+1
-    is skipped (at most MAX_SKIPS in a row) or pose i itself dropped (it cannot be driven
-    through, e.g. in a concave corner); skipped weeds are re-covered by the caller. Only then
+    re-planned with it chosen jointly (at most MAX_BACKTRACKS times per piece); then a lattice
+    path to pose i+2 that passes within pose i+1's slack (``slack_at``) replaces both pieces;
+    then pose i+1 is skipped (at most MAX_SKIPS in a row) or pose i itself bypassed the same way
+    or dropped (it cannot be driven through, e.g. in a concave corner); skipped weeds are
+    re-covered by the caller. Only then
     is the piece left as it is and counted in ``trace["failed"]``. The start pose (index 0)
     never changes.
     """
@@ -256,6 +261,20 @@ def _resolve(
             joint[i - 1] = True
             i -= 1
             continue
+        if i + 1 < len(pieces) and slack_at is not None:
+            # Before giving pose i+1 up: a lattice path a -> pose i+2 that still passes
+            # within the slack of pose i+1 (so its weeds stay covered).
+            s_b = slack_at(b[:2])
+            if s_b is not None:
+                j = planner.join_via(a, b, s_b, poses[i + 2])
+                if j is not None:
+                    poses = np.delete(poses, i + 1, axis=0)
+                    del pieces[i + 1], backtracks[i + 1], skips[i + 1], split[i + 1]
+                    del joint[i], fixed[i]
+                    _set(pieces[i], j)
+                    trace["via_pieces"] = trace.get("via_pieces", 0) + 1
+                    i += 1
+                    continue
         if i + 1 < len(pieces) and not fixed[i] and skips[i] < MAX_SKIPS:
             skips[i] += 1
             # Skip pose i+1 (its weeds are re-covered afterwards): plan a -> pose i+2.
@@ -266,6 +285,19 @@ def _resolve(
             del joint[i], fixed[i]
             pieces[i] = _todo()
             continue
+        if 0 < i and slack_at is not None:
+            # Before dropping pose i: a lattice path pose i-1 -> pose i+1 that passes within
+            # the slack of pose i.
+            s_a = slack_at(a[:2])
+            if s_a is not None:
+                j = planner.join_via(poses[i - 1], a, s_a, b)
+                if j is not None:
+                    poses = np.delete(poses, i, axis=0)
+                    del pieces[i], backtracks[i], skips[i], split[i]
+                    del joint[i - 1], fixed[i - 1]
+                    _set(pieces[i - 1], j)
+                    trace["via_pieces"] = trace.get("via_pieces", 0) + 1
+                    continue
         if 0 < i and not fixed[i - 1] and drops < len(pieces):
             # Pose i itself cannot be driven through (e.g. deep in a concave corner, where no
             # turn of radius R fits): drop it and join pose i-1 -> pose i+1.
@@ -315,7 +347,8 @@ def _insert_targets(
     The weeds are assigned to the replaced piece passing nearest to them and, per piece,
     ordered along it, then inserted one by one, each heading chosen (the input path's there
     first) so that its joins into and out of it are admissible (:meth:`JoinPlanner.pair`,
-    detours allowed); failing that, with that heading, the piece left to :func:`_resolve`.
+    detours allowed); failing that, the join into it is planned with the full machinery
+    (:meth:`JoinPlanner.join`, lattice included); what is left goes to :func:`_resolve`.
     """
     targets, hint_yaw = _targets_on(hint, problem, params, lost)
     lengths = [len(p.samples) - 1 for p in pieces]
@@ -350,12 +383,38 @@ def _insert_targets(
             if both is not None:
                 _set(first, both[0])
                 goal = both[0].poses[-1]
+            else:
+                # the full join machinery (lattice included) into the weed, any heading
+                j = planner.join(cur, goal, free_heading=True)
+                if j is not None:
+                    _set(first, j)
+                    goal = j.poses[-1]
             new_pieces.append(first)
             new_poses.append(goal)
             cur = goal
         new_pieces.append(_todo())
         new_poses.append(b)
     return np.vstack(new_poses), new_pieces
+
+
+def _slack_function(xy: np.ndarray, r: np.ndarray):
+    """slack(point) -> how far a path may pass from the point and still cover every weed the
+    point covers (min of r_j - |point - w_j| over those weeds), or None if it covers none."""
+    if len(xy) == 0:
+        return lambda p: None
+    tree = cKDTree(xy)
+    r_max = float(r.max())
+
+    def slack(p: np.ndarray) -> float | None:
+        idx = tree.query_ball_point(np.asarray(p, dtype=float)[:2], r_max)
+        if not idx:
+            return None
+        idx = np.asarray(idx, dtype=np.intp)
+        s = r[idx] - np.hypot(*(xy[idx] - np.asarray(p)[:2]).T)
+        s = s[s >= 0.0]
+        return float(s.min()) if len(s) else None
+
+    return slack
 
 
 def _targets_on(

@@ -242,6 +242,34 @@ class JoinPlanner:
                     )
         return None
 
+    def join_via(
+        self, a: np.ndarray, via: np.ndarray, slack: float, c: np.ndarray
+    ) -> Join | None:
+        """A join a -> c passing within ``slack`` of the point ``via`` (the lattice with a
+        coverage constraint): for a route pose that cannot be driven through with any heading,
+        e.g. near a concave corner, but whose weeds must still be passed. c keeps its heading."""
+        via = np.asarray(via, dtype=float)[:2]
+        if slack <= 0.0:
+            return None
+        if np.hypot(*(a[:2] - via)) + np.hypot(*(via - c[:2])) > 2.0 * LATTICE_MAX_M:
+            return None
+        r = self.radius
+        res = lattice.search(
+            a,
+            np.asarray(c, dtype=float).reshape(1, 3),
+            self.space,
+            radius=r,
+            curvatures=np.array([1.0 / r, 0.0, -1.0 / r]),
+            step=max(0.25 * r, self.params.obstacles.grid_cell_m),
+            cell=self.params.obstacles.grid_cell_m,
+            max_expansions=LATTICE_EXPANSIONS,
+            via=(via, slack),
+        )
+        self._count("failed" if res is None else "lattice_via")
+        if res is None:
+            return None
+        return Join(res.poses, res.samples, res.curvature, "lattice_via")
+
     def polyline(self, a: np.ndarray, b: np.ndarray) -> np.ndarray | None:
         """Shortest obstacle-free polyline a -> b around the obstacles (first offset)."""
         return self._shortest(self.offsets()[0], a, b)

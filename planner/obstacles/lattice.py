@@ -88,6 +88,7 @@ def search(
     shot: bool = True,
     shot_every: int = 8,
     weight: float = 1.5,
+    via: tuple[np.ndarray, float] | None = None,
 ) -> LatticeResult | None:
     """A* from ``start`` to any of ``goals`` (G, 3) over the lattice; None when not found.
 
@@ -97,6 +98,9 @@ def search(
 
     With ``shot`` a goal pose is reached by an obstacle-free Dubins path of ``radius``; with
     ``goal_tol`` a node within that distance of a goal position is a goal (heading free).
+    With ``via = (point, r)`` the path must pass within r of the point on its way (a weed to
+    cover): the state carries a "passed" flag, closed per (cell, heading, flag), and only a
+    path that has passed (or whose final shot passes) ends the search.
     """
     start = np.asarray(start, dtype=float).reshape(3)
     goals = np.asarray(goals, dtype=float).reshape(-1, 3)
@@ -113,9 +117,17 @@ def search(
             int(math.floor((p[2] % (2 * math.pi)) / bin_w)),
         )
 
-    def heuristic(p: np.ndarray) -> np.ndarray:
-        """Weighted straight-line distance from each pose (N, 3) to the nearest goal."""
+    vxy = None if via is None else np.asarray(via[0], dtype=float).reshape(2)
+    vr = 0.0 if via is None else float(via[1])
+    via_to_goal = 0.0 if vxy is None else float(np.hypot(*(goals[:, :2] - vxy).T).min())
+
+    def heuristic(p: np.ndarray, passed: bool = True) -> np.ndarray:
+        """Weighted straight-line distance from each pose (N, 3) to the nearest goal (through
+        the via point while it is not passed)."""
         p = np.asarray(p, dtype=float).reshape(-1, 1, 3)
+        if not passed:
+            d = np.maximum(np.hypot(p[:, 0, 0] - vxy[0], p[:, 0, 1] - vxy[1]) - vr, 0.0)
+            return weight * (d + via_to_goal)
         d = np.hypot(p[..., 0] - goals[None, :, 0], p[..., 1] - goals[None, :, 1]).min(axis=1)
         return weight * d
 
@@ -124,27 +136,36 @@ def search(
     prim = [-1]
     depth = [0]
     g_cost = [0.0]
-    h_start = float(heuristic(start)[0])
+    passed = [vxy is None or float(np.hypot(*(start[:2] - vxy))) <= vr]
+    h_start = float(heuristic(start, passed[0])[0])
     heap = [(h_start, 0, 0)]
     h_of = [h_start]
     best_h = np.inf
-    closed: set[tuple[int, int, int]] = set()
+    closed: set[tuple[int, int, int, bool]] = set()
     expansions = 0
     while heap and expansions < max_expansions:
         _, _, node = heapq.heappop(heap)
         p = poses[node]
-        k = key(p)
+        k = (*key(p), passed[node])
         if k in closed:
             continue
         closed.add(k)
         expansions += 1
-        if goal_tol is not None:
+        if not passed[node]:
+            # the shot may pass the via point itself
+            if shot and expansions % shot_every == 1:
+                tail = _shoot(p, goals, space, radius, via=(vxy, vr))
+                if tail is not None:
+                    return _result(poses, parent, prim, depth, node, local, tail, expansions, step)
+        elif goal_tol is not None:
             near = np.hypot(goals[:, 0] - p[0], goals[:, 1] - p[1]) <= goal_tol
             if near.any():
                 return _result(poses, parent, prim, depth, node, local, None, expansions, step)
         # Shots are the costly part: try one from every node that gets closer to a goal than
         # any before, and from every shot_every-th node.
-        if shot and (h_of[node] < best_h - _SHOT_GAIN_M * weight or expansions % shot_every == 1):
+        if passed[node] and shot and (
+            h_of[node] < best_h - _SHOT_GAIN_M * weight or expansions % shot_every == 1
+        ):
             best_h = min(best_h, h_of[node])
             tail = _shoot(p, goals, space, radius)
             if tail is not None:
@@ -153,37 +174,52 @@ def search(
             continue
         world = _compose(p, local)  # (P, S, 3)
         ok = space.admissible(world[..., :2].reshape(-1, 2)).reshape(world.shape[:2]).all(axis=1)
+        if passed[node]:
+            hits = np.ones(len(ok), dtype=bool)
+        else:
+            hits = (np.hypot(world[..., 0] - vxy[0], world[..., 1] - vxy[1]) <= vr).any(axis=1)
         kids = []
         for j in np.flatnonzero(ok):
             child = world[j, -1].copy()
             child[2] = float(dubins.wrap_angle(child[2]))
-            if key(child) not in closed:
-                kids.append((int(j), child))
+            if (*key(child), bool(hits[j])) not in closed:
+                kids.append((int(j), child, bool(hits[j])))
         if not kids:
             continue
-        hs = heuristic(np.vstack([c for _, c in kids]))
         g = g_cost[node] + step
-        for (j, child), h in zip(kids, hs.tolist(), strict=True):
+        for j, child, hit in kids:
+            h = float(heuristic(child, hit)[0])
             poses.append(child)
             parent.append(node)
             prim.append(j)
             depth.append(depth[node] + 1)
             g_cost.append(g)
             h_of.append(h)
+            passed.append(hit)
             heapq.heappush(heap, (g + h, len(poses) - 1, len(poses) - 1))
     return None
 
 
 def _shoot(
-    p: np.ndarray, goals: np.ndarray, space: ObstacleSpace, radius: float, tries: int = 2
+    p: np.ndarray,
+    goals: np.ndarray,
+    space: ObstacleSpace,
+    radius: float,
+    tries: int = 2,
+    via: tuple[np.ndarray, float] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-    """Shortest obstacle-free Dubins path from p to one of the goals: (goal, samples, curv)."""
+    """Shortest obstacle-free Dubins path from p to one of the goals: (goal, samples, curv);
+    with ``via`` it must also pass within r of the via point."""
     sol = dubins.shortest(np.broadcast_to(p, goals.shape), goals, radius)
     for g in np.argsort(sol.length)[:tries]:
         coarse, _ = dubins.sample(p, int(sol.word[g]), sol.segments[g], radius, _COARSE_STEP_M)
         if not space.admissible(coarse[:, :2]).all():
             continue
         samples, curv = dubins.sample(p, int(sol.word[g]), sol.segments[g], radius, SAMPLE_STEP_M)
+        if via is not None:
+            vxy, vr = via
+            if not (np.hypot(samples[:, 0] - vxy[0], samples[:, 1] - vxy[1]) <= vr).any():
+                continue
         if space.admissible(samples[:, :2]).all():
             return goals[g], samples, curv
     return None
