@@ -33,6 +33,8 @@ from planner.types import Path, Problem, Unreachable
 CURVATURE_TOL = 0.01  # relative slack on 1/R for the discrete estimate
 HEADING_TOL_RAD = 0.02  # absolute slack on yaw vs chord, on top of the h/R a curve allows
 FIELD_EPS_M = 1e-6  # samples may sit this far outside the field polygon
+CLEARANCE_EPS_M = 1e-6  # floating-point slack on the safe margin
+NEAR_ZONE_M = 0.1  # candidates for the exact clearance test: within margin + this (buffer error ~3 cm)
 SPACING_EPS_M = 1e-9  # floating-point slack on max_spacing_m
 GAP_FACTOR = 5.0  # a piece longer than GAP_FACTOR * max_spacing is a jump ("gap")
 KINDS = (
@@ -160,10 +162,19 @@ def _min_clearance(xy: np.ndarray, raw: BaseGeometry) -> float:
     return best
 
 
+def turn_room(free: BaseGeometry, radius: float) -> BaseGeometry:
+    """Where a vehicle of turning radius R can turn round: the points of the free space that
+    lie on some circle of radius R inside it (its morphological opening by R)."""
+    if free.is_empty:
+        return free
+    return free.buffer(-radius).buffer(radius)
+
+
 def _check_unreachable(
     unreachable: Sequence[Unreachable],
     problem: Problem,
     grown: BaseGeometry | None,
+    turning_radius: float,
 ) -> list[Violation]:
     """Each listed weed must be unreachable for the stated reason (see docs/metrics.md)."""
     weeds = problem.weeds
@@ -171,6 +182,7 @@ def _check_unreachable(
     if not unreachable:
         return out
     free = problem.field if grown is None else problem.field.difference(grown)
+    room = None
     for u in unreachable:
         i = u.weed_index
         if not 0 <= i < len(weeds):
@@ -197,6 +209,13 @@ def _check_unreachable(
                 problem.field.contains(p) and problem.field.boundary.distance(p) >= r
             ):
                 why = "r_i-disk lies inside the field"
+        elif u.reason == "no_turn_room":
+            # A forward-only vehicle must turn round somewhere near the weed to leave again;
+            # no radius-R circle in the free space comes within r_i of it (a concave pocket).
+            room = turn_room(free, turning_radius) if room is None else room
+            d_room = float("inf") if room.is_empty else float(room.distance(p))
+            if d_room <= r + COVER_EPS_M:
+                why = f"a radius-R turn fits within r_i ({d_room:.3f} m <= {r:.3f} m)"
         else:
             why = f"unknown reason {u.reason!r}"
         if why is not None:
@@ -303,18 +322,24 @@ def validate(
                 )
             )
 
-    # Clearance: no sample strictly inside the grown obstacles.
+    # Clearance: every sample at least the safe margin from the raw obstacles, measured exactly
+    # (a buffered polygon is inscribed in the true offset curve and would let corners pass).
     grown = None
     min_clearance = None
     if problem.obstacles is not None and not problem.obstacles.is_empty:
         margin = params.obstacles.safe_margin_m
         grown = problem.obstacles.buffer(margin)
-        shapely.prepare(grown)
-        inside = shapely.contains_xy(grown, xy[:, 0], xy[:, 1])
+        near_zone = problem.obstacles.buffer(margin + NEAR_ZONE_M)
+        shapely.prepare(near_zone)
+        near = np.flatnonzero(shapely.contains_xy(near_zone, xy[:, 0], xy[:, 1]))
+        too_close = np.zeros(len(xy), dtype=bool)
+        if len(near):
+            d = shapely.distance(problem.obstacles, shapely.points(xy[near]))
+            too_close[near] = d < margin - CLEARANCE_EPS_M
         v += _sample_violations(
             "clearance",
-            inside,
-            lambda s, e: f"{_span(s, e)}: inside the obstacles grown by {margin:.2f} m",
+            too_close,
+            lambda s, e: f"{_span(s, e)}: closer than {margin:.2f} m to an obstacle",
         )
         min_clearance = _min_clearance(xy, problem.obstacles)
 
@@ -326,5 +351,5 @@ def validate(
         "outside_field", outside, lambda s, e: f"{_span(s, e)}: outside the field"
     )
 
-    v += _check_unreachable(unreachable, problem, grown)
+    v += _check_unreachable(unreachable, problem, grown, params.robot.turning_radius_m)
     return ValidationReport(v, uncovered, min_clearance, max_curv, max_spacing)

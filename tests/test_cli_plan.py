@@ -154,7 +154,8 @@ def test_every_reachable_weed_is_within_reach_of_the_legs_the_autopilot_drives(p
 
 
 def test_write_invalid_keeps_a_rejected_plan_for_inspection(tmp_path: Path, capsys) -> None:
-    # A tight field around the weeds: the turns cannot stay inside, validation fails.
+    # Starting 0.5 m from the edge of a tight field, heading straight out of it: the path must
+    # leave the field, validation fails.
     import csv
 
     rows = [("a", 45.80420, 15.96540), ("b", 45.80420, 15.96560), ("c", 45.80440, 15.96550)]
@@ -163,9 +164,9 @@ def test_write_invalid_keeps_a_rejected_plan_for_inspection(tmp_path: Path, caps
         csv.writer(fh).writerows([("id", "lat", "lon"), *rows])
     out = tmp_path / "plan.json"
     code = mission(["plan", str(survey), "--set", "field.headland_margin_m=0.3", "-o", str(out),
-                    "--plot", str(tmp_path / "p.png"), "--write-invalid", "--start", "1,0.2,0"])
+                    "--plot", str(tmp_path / "p.png"), "--write-invalid", "--start=1,0.2,-90"])
     err = capsys.readouterr().err
-    assert code == 1 and "failed validation" in err  # 30 cm of headland: R = 2 m turns leave it
+    assert code == 1 and "failed validation" in err
     assert not out.exists() and (tmp_path / "plan.invalid.json").exists()
     assert (tmp_path / "p.invalid.png").exists()
     assert mission(["validate", "--plan", str(tmp_path / "plan.invalid.json")]) == 1

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from _paths import build_path
-from shapely.geometry import Polygon, box
+from shapely.geometry import Point, Polygon, box
 
 from planner.params import ObstacleParams, PlanParams, RobotParams
 from planner.problem import make_problem
@@ -200,3 +200,38 @@ def test_million_sample_path_validates():
     field = box(*(p.poses[:, :2].min(0) - 5), *(p.poses[:, :2].max(0) + 5))
     r = _check(p, _problem(weeds, field=field, obstacles=box(50.0, -30.0, 51.0, -20.0)))
     assert r.ok, r.summary()
+
+
+def test_clearance_is_exact_at_obstacle_corners() -> None:
+    """A line passing a box corner 1.399 m away (margin 1.4 m) is too close, although it lies
+    outside shapely's buffered polygon (16 segments a quarter circle, inscribed in the true
+    offset curve: 1.7 mm inside it half-way between its vertices, where this line passes)."""
+    obstacle = box(10.0, 10.0, 12.0, 12.0)
+    theta = np.radians(45.0 + 90.0 / 32.0)  # half-way between two buffer vertices
+
+    def passing(gap: float):
+        near = np.array([12.0, 12.0]) + gap * np.array([np.cos(theta), np.sin(theta)])
+        heading = theta - np.pi / 2  # tangent to the circle round the corner
+        start = (*(near - 5.0 * np.array([np.cos(heading), np.sin(heading)])), heading)
+        problem = _problem(obstacles=obstacle, start=Pose(*start))
+        return validate(build_path([("S", 10.0)], start=start), problem, PARAMS, [])
+
+    close = passing(1.399)
+    assert close.min_clearance_m == pytest.approx(1.399, abs=1e-6)
+    assert "clearance" in _kinds(close)
+    nearest = Point(12 + 1.399 * np.cos(theta), 12 + 1.399 * np.sin(theta))
+    assert not obstacle.buffer(1.4).contains(nearest)  # a buffer-based check would pass it
+    assert "clearance" not in _kinds(passing(1.4005))
+
+
+def test_no_turn_room_is_accepted_only_where_no_turning_circle_fits() -> None:
+    field = box(0.0, 0.0, 30.0, 30.0)
+    corner, open_field = (0.05, 0.05), (15.0, 15.0)  # a corner pocket and the middle
+    problem = _problem(xy=[corner, open_field], field=field, start=Pose(15.0, 2.0, 0.0))
+    path = build_path([("S", 1.0)], start=(15.0, 2.0, 0.0))
+    pocket = Unreachable(0, problem.weeds.ids[0], "no_turn_room")
+    middle = Unreachable(1, problem.weeds.ids[1], "no_turn_room")
+    report = validate(path, problem, PARAMS, [pocket])
+    assert "bad_unreachable" not in _kinds(report)
+    report = validate(path, problem, PARAMS, [pocket, middle])
+    assert [v.index for v in report.violations if v.kind == "bad_unreachable"] == [1]

@@ -7,7 +7,10 @@ or squaring ranges at every step.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
+
+import numpy as np
 
 from planner.params import PlanParams
 
@@ -35,6 +38,9 @@ class Settings:
     shift_rings: int
     dotsp_radius: float
     behavior2_direction: str
+    # With obstacles: (x, y, px, py) -> bool per point, whether the straight move to it is free
+    # (Algorithms 8/9: a point behind an obstacle is not "visible" in the cone).
+    line_of_sight: Callable[[float, float, np.ndarray, np.ndarray], np.ndarray] | None = None
 
     @classmethod
     def from_params(cls, params: PlanParams) -> Settings:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -37,6 +37,10 @@ def plan(problem: Problem, params: PlanParams) -> PlanResult:
     """
     t0 = time.perf_counter()
     s = Settings.from_params(params)
+    if problem.obstacles is not None and not problem.obstacles.is_empty:
+        from planner.obstacles.legs import ObstacleContext
+
+        s = replace(s, line_of_sight=ObstacleContext.of(problem, params).line_of_sight)
     targets = make_targets(problem.weeds, problem.reachable_mask)
     start = problem.start.as_array()
     order = behavioral_order(targets.xy, start, s, slack=targets.radius)

@@ -87,6 +87,8 @@ def rollout(px: np.ndarray, py: np.ndarray, x: float, y: float, yaw: float, s: S
         d2 = dx * dx + dy * dy
         a = alive[sub]
         vis_idx = np.flatnonzero(visible(dx, dy, d2, yaw, s) & a)
+        if s.line_of_sight is not None and vis_idx.size:
+            vis_idx = vis_idx[s.line_of_sight(x, y, sx[vis_idx], sy[vis_idx])]
         if vis_idx.size == 0:
             break
         j = choose_next(vis_idx, dx, dy, d2, s)

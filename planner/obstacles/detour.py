@@ -254,6 +254,9 @@ class JoinPlanner:
         if np.hypot(*(a[:2] - via)) + np.hypot(*(via - c[:2])) > 2.0 * LATTICE_MAX_M:
             return None
         r = self.radius
+        room = self.space.turn_room(r)
+        if room.is_empty or room.distance(shapely.Point(via)) > slack:
+            return None  # no radius-R turn passes within reach (a pocket): futile
         res = lattice.search(
             a,
             np.asarray(c, dtype=float).reshape(1, 3),
@@ -262,7 +265,7 @@ class JoinPlanner:
             curvatures=np.array([1.0 / r, 0.0, -1.0 / r]),
             step=max(0.25 * r, self.params.obstacles.grid_cell_m),
             cell=self.params.obstacles.grid_cell_m,
-            max_expansions=LATTICE_EXPANSIONS,
+            max_expansions=2 * LATTICE_EXPANSIONS,
             via=(via, slack),
         )
         self._count("failed" if res is None else "lattice_via")
