@@ -20,6 +20,22 @@ from planner.pipeline import PlanOutcome, run_planner
 
 
 @dataclass(frozen=True)
+class BenchCase:
+    """One benchmark dataset: a thesis dataset (points, case 1-4) or an obstacle set (1-5)."""
+
+    kind: str  # "thesis" | "obstacles"
+    points: int
+    case: int
+
+    def problem(self, params: PlanParams):
+        from planner.datasets import obstacle_problem, thesis_problem
+
+        if self.kind == "obstacles":
+            return obstacle_problem(self.case, params)
+        return thesis_problem(self.points, self.case, params)
+
+
+@dataclass(frozen=True)
 class BenchRow:
     planner: str
     points: int
@@ -27,10 +43,15 @@ class BenchRow:
     metrics: dict
     valid: bool
     violations: str
+    kind: str = "thesis"
 
     @property
-    def key(self) -> tuple[int, int]:
-        return (self.points, self.case)
+    def key(self) -> tuple[str, int, int]:
+        return (self.kind, self.points, self.case)
+
+    @property
+    def dataset(self) -> str:
+        return f"obstacle set {self.case}" if self.kind == "obstacles" else f"{self.points} / case {self.case}"
 
 
 def machine_info() -> str:
@@ -57,26 +78,26 @@ def machine_info() -> str:
 
 def run_bench(
     planners: Sequence[str],
-    datasets: Iterable[tuple[int, int]],
+    datasets: Iterable[tuple[int, int] | BenchCase],
     params: PlanParams,
     *,
     progress: bool = True,
     on_row: Callable[[BenchRow], None] | None = None,
 ) -> list[BenchRow]:
-    """Run each planner on each (points, case) dataset; one progress bar for the whole run."""
+    """Run each planner on each dataset ((points, case) pairs are thesis datasets); one
+    progress bar for the whole run."""
     from tqdm import tqdm
 
-    from planner.datasets import thesis_problem
-
-    jobs = [(p, n, c) for (n, c) in datasets for p in planners]
+    cases = [d if isinstance(d, BenchCase) else BenchCase("thesis", *d) for d in datasets]
+    jobs = [(p, d) for d in cases for p in planners]
     rows: list[BenchRow] = []
     bar = tqdm(jobs, desc="bench", unit="plan", disable=not progress, file=sys.stderr, dynamic_ncols=True)
-    for planner, n, case in bar:
-        bar.set_postfix_str(f"{planner} {n}/{case}")
-        problem = thesis_problem(n, case, params)
-        outcome: PlanOutcome = run_planner(problem, params, planner)
-        row = BenchRow(planner, n, case, outcome.metrics.as_dict(), outcome.validation.ok,
-                       "" if outcome.validation.ok else outcome.validation.summary().splitlines()[0])
+    for planner, d in bar:
+        bar.set_postfix_str(f"{planner} {d.kind} {d.points}/{d.case}")
+        outcome: PlanOutcome = run_planner(d.problem(params), params, planner)
+        row = BenchRow(planner, d.points, d.case, outcome.metrics.as_dict(), outcome.validation.ok,
+                       "" if outcome.validation.ok else outcome.validation.summary().splitlines()[0],
+                       kind=d.kind)
         rows.append(row)
         if on_row:
             on_row(row)
@@ -104,7 +125,7 @@ def behavioral_vs_thesis_table(rows: Sequence[BenchRow]) -> str:
     for r in rows:
         if r.planner != "behavioral":
             continue
-        t = ref[r.key]
+        t = ref[(r.points, r.case)]
         m = r.metrics
         c_ratio = m["compute_time_s"] / t.compute_s
         r_ratio = m["route_length_m"] / t.route_m
@@ -127,22 +148,27 @@ def comparison_table(rows: Sequence[BenchRow]) -> str:
     (graph -> graph search, lawnmower -> lawnmower, behavioral/optimized -> graph search) and
     to our own graph and behavioral on the same data in this run."""
     from mission.reference import comparison_table as thesis
+    from mission.reference import obstacles_table
 
     ref = thesis()
+    ref_obstacles = obstacles_table()
     ours = {(r.planner, r.key): r for r in rows}
-    thesis_of = {"behavioral": "behavioral", "graph": "graph_search", "lawnmower": "lawnmower",
-                 "optimized": "graph_search"}
-    head = ("| planner | points | case | route m | straight m | curved m | turns | field time s | energy "
+    thesis_of = {"behavioral": "behavioral", "behavioral-thesis": "behavioral",
+                 "graph": "graph_search", "lawnmower": "lawnmower", "optimized": "graph_search"}
+    head = ("| planner | dataset | route m | straight m | curved m | turns | field time s | energy "
             "| energy (thesis model) | compute s | coverage | valid | route / thesis | energy_thesis / thesis "
             "| route / our graph | energy / our graph | turns / our graph | route / our behavioral |")
     lines = [head, _separator(head)]
     for r in rows:
         m = r.metrics
-        t = ref[thesis_of.get(r.planner, "graph_search")][r.key]
+        if r.kind == "obstacles":  # chapter 7 Table 2: the thesis's behavioral with obstacles
+            t = ref_obstacles[r.case]
+        else:
+            t = ref[thesis_of.get(r.planner, "graph_search")][(r.points, r.case)]
         g = ours.get(("graph", r.key))
         b = ours.get(("behavioral", r.key))
         lines.append(
-            f"| {r.planner} | {r.points} | {r.case} | {m['route_length_m']:.0f} | {m['straight_length_m']:.0f} "
+            f"| {r.planner} | {r.dataset} | {m['route_length_m']:.0f} | {m['straight_length_m']:.0f} "
             f"| {m['curved_length_m']:.0f} | {m['turns']} | {m['field_time_s']:.0f} | {m['energy']:.0f} "
             f"| {m['energy_thesis']:.0f} | {m['compute_time_s']:.2f} | {100 * m['coverage']:.2f} % "
             f"| {'yes' if r.valid else 'NO'} | {_ratio(m['route_length_m'], t.route_m)} "

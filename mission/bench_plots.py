@@ -30,6 +30,7 @@ def write_bench_plots(rows: Sequence[BenchRow], out_dir: Path) -> list[Path]:
     """One PNG per metric: per planner, the mean over cases against size (log x), with the
     per-case values as faint points."""
     out_dir.mkdir(parents=True, exist_ok=True)
+    rows = [r for r in rows if r.kind == "thesis"]  # against dataset size: the 24 thesis sets
     planners = sorted({r.planner for r in rows})
     sizes = sorted({r.points for r in rows})
     written = []

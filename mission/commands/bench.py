@@ -34,8 +34,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--planners", default="behavioral,graph,lawnmower,optimized",
                    help="comma-separated planners (default: all)")
-    p.add_argument("--sizes", default="250,500,2000,4000,6000,10000", help="dataset sizes (default: all six)")
+    p.add_argument("--sizes", default="250,500,2000,4000,6000,10000",
+                   help="dataset sizes (default: all six; empty for none)")
     p.add_argument("--cases", default="1,2,3,4", help="distribution cases (default: 1,2,3,4)")
+    p.add_argument("--obstacle-sets", default="",
+                   help="also the obstacle sets, e.g. 1,2,3,4,5 (docs/datasets.md; compared with chapter 7 Table 2)")
     p.add_argument("--robot", help="parameters TOML (default: configs/robot.toml values)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE")
     p.add_argument("--plots", metavar="DIR", help="write bar/line plots of each metric against dataset size")
@@ -48,7 +51,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from mission.atomic import atomic_write_text
-    from mission.bench import comparison_table, machine_info, run_bench
+    from mission.bench import BenchCase, comparison_table, machine_info, run_bench
     from mission.config import load_params
     from planner.datasets import CASES, SIZES
 
@@ -64,8 +67,14 @@ def run(args: argparse.Namespace) -> int:
     for c in cases:
         if c not in CASES:
             raise InputError(f"no case {c} (cases: {', '.join(map(str, CASES))})", column="--cases")
+    obstacle_sets = _int_list(args.obstacle_sets, "--obstacle-sets")
+    for k in obstacle_sets:
+        if k not in range(1, 6):
+            raise InputError(f"no obstacle set {k} (sets: 1-5)", column="--obstacle-sets")
     params = load_params(args.robot, args.overrides)
-    rows = run_bench(planners, [(n, c) for n in sizes for c in cases], params, progress=not args.no_progress)
+    datasets = [BenchCase("thesis", n, c) for n in sizes for c in cases]
+    datasets += [BenchCase("obstacles", 2000, k) for k in obstacle_sets]
+    rows = run_bench(planners, datasets, params, progress=not args.no_progress)
     command = "mission bench " + " ".join(sys.argv[2:]) if sys.argv[1:2] == ["bench"] else "mission bench"
     text = (f"Measured on: {machine_info()}\n\nCommand: `{command}`\n\n{comparison_table(rows)}\n")
     print(text)
