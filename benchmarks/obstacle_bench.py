@@ -3,9 +3,9 @@
     .venv/bin/python benchmarks/obstacle_bench.py              # prints the table, updates docs/benchmarks.md
     .venv/bin/python benchmarks/obstacle_bench.py --sets 1,2 --no-docs
 
-Each run mirrors planner.pipeline.run_planner with the obstacle step: plan -> coverage repair ->
-clear_route (final-path clearance and field containment) -> metrics -> independent validation.
-Compute time covers planning, repair and clear_route. Variants:
+Each run is planner.pipeline.run_planner: plan -> coverage repair -> clear_route (final-path
+clearance and field containment) -> metrics -> independent validation. Compute time covers
+planning, repair and clear_route. Variants:
 
 * ``behavioral``: the behavioral planner as it is, made admissible by clear_route only;
 * ``behavioral+alg7-11``: the thesis's obstacle variant (planner.obstacles.planner: Algorithm 10
@@ -29,38 +29,29 @@ sys.path.insert(0, str(ROOT))
 from mission.bench import machine_info, replace_section  # noqa: E402
 from mission.reference import obstacles_table  # noqa: E402
 from planner.datasets import obstacle_problem  # noqa: E402
-from planner.metrics import compute_metrics  # noqa: E402
-from planner.obstacles import clear_route  # noqa: E402
 from planner.params import PlanParams  # noqa: E402
-from planner.registry import get_planner  # noqa: E402
-from planner.repair import repair_coverage  # noqa: E402
-from planner.validate import validate  # noqa: E402
+from planner.pipeline import run_planner  # noqa: E402
 
-VARIANTS = {
-    "behavioral": lambda: get_planner("behavioral"),
-    "behavioral+alg7-11": lambda: __import__("planner.obstacles.planner", fromlist=["plan"]).plan,
+VARIANTS = {  # label -> registry name
+    "behavioral": "behavioral",
+    "behavioral+alg7-11": "behavioral-thesis",
 }
 
 
 def run_one(set_id: int, variant: str, params: PlanParams) -> dict:
     problem = obstacle_problem(set_id, params)
-    plan_fn = VARIANTS[variant]()
-    t0, c0 = time.perf_counter(), time.process_time()
-    raw = plan_fn(problem, params)
-    route, path, _, _ = repair_coverage(raw.route, raw.path, problem, raw.targets, params)
-    route, path, trace = clear_route(route, path, problem, params)
-    compute = time.perf_counter() - t0
+    c0 = time.process_time()
+    outcome = run_planner(problem, params, VARIANTS[variant])
     cpu = time.process_time() - c0
-    m = compute_metrics(path, problem, params.robot, n_targets=len(raw.targets),
-                        n_unreachable=len(raw.unreachable), compute_time_s=compute).as_dict()
-    report = validate(path, problem, params, raw.unreachable)
+    report = outcome.validation
     counts = report.counts()
-    reasons = [u.reason for u in raw.unreachable]
+    reasons = [u.reason for u in outcome.result.unreachable]
+    trace = outcome.result.trace
     return {
         "set": set_id,
         "variant": variant,
-        "metrics": m,
-        "cpu_s": cpu,
+        "metrics": outcome.metrics.as_dict(),
+        "cpu_s": cpu,  # includes validation, which compute_time_s does not
         "valid": report.ok,
         "violations": "" if report.ok else report.summary().splitlines()[0],
         "clearance_violations": counts.get("clearance", 0),
@@ -68,10 +59,9 @@ def run_one(set_id: int, variant: str, params: PlanParams) -> dict:
         "min_clearance_m": report.min_clearance_m,
         "inside": reasons.count("inside_obstacle"),
         "outside": reasons.count("outside_field"),
+        "no_room": reasons.count("no_turn_room"),
         "uncovered": len(report.uncovered),
-        # joins planned by clear_route: inside the planner (the thesis variant) and after repair
-        "replanned": sum(trace.get("pieces", {}).values())
-        + sum(raw.trace.get("clearance", {}).get("pieces", {}).values()),
+        "replanned": sum(trace.get("clearance", {}).get("pieces", {}).values()),
     }
 
 
@@ -79,7 +69,7 @@ def table(rows: list[dict]) -> str:
     ref = obstacles_table()
     head = ("| set | variant | compute s (thesis) | ratio | CPU s | route m (thesis) | turns (thesis) "
             "| field time s (thesis) | energy (thesis model vs thesis) | coverage | min clearance m "
-            "| clearance viol. | unreachable (in obstacle / outside field) | pieces replanned "
+            "| clearance viol. | unreachable (in obstacle / outside field / no turn room) | pieces replanned "
             "| valid | targets met |")
     lines = [head, "|" + "|".join(["---"] * (head.count("|") - 1)) + "|"]
     for r in rows:
@@ -99,7 +89,8 @@ def table(rows: list[dict]) -> str:
             f"| {m['field_time_s']:.0f} ({t.field_time_s:.0f}) "
             f"| {m['energy']:.0f} ({m['energy_thesis']:.0f} vs {t.energy:.0f}) "
             f"| {100 * m['coverage']:.2f} % | {clr} | {r['clearance_violations']} "
-            f"| {r['inside'] + r['outside']} ({r['inside']} / {r['outside']}) | {r['replanned']} "
+            f"| {r['inside'] + r['outside'] + r['no_room']} ({r['inside']} / {r['outside']} / {r['no_room']}) "
+            f"| {r['replanned']} "
             f"| {'yes' if r['valid'] else 'NO: ' + r['violations']} | {', '.join(met)} |"
         )
     return "\n".join(lines)

@@ -157,7 +157,8 @@ def comparison_table(rows: Sequence[BenchRow]) -> str:
                  "graph": "graph_search", "lawnmower": "lawnmower", "optimized": "graph_search"}
     head = ("| planner | dataset | route m | straight m | curved m | turns | field time s | energy "
             "| energy (thesis model) | compute s | coverage | valid | route / thesis | energy_thesis / thesis "
-            "| route / our graph | energy / our graph | turns / our graph | route / our behavioral |")
+            "| route / our graph | energy / our graph | turns / our graph | route / our behavioral "
+            "| optimized targets |")
     lines = [head, _separator(head)]
     for r in rows:
         m = r.metrics
@@ -176,9 +177,41 @@ def comparison_table(rows: Sequence[BenchRow]) -> str:
             f"| {_ratio(m['route_length_m'], g.metrics['route_length_m'] if g else None)} "
             f"| {_ratio(m['energy'], g.metrics['energy'] if g else None)} "
             f"| {_ratio(m['turns'], g.metrics['turns'] if g else None)} "
-            f"| {_ratio(m['route_length_m'], b.metrics['route_length_m'] if b else None)} |"
+            f"| {_ratio(m['route_length_m'], b.metrics['route_length_m'] if b else None)} "
+            f"| {_optimized_targets(r, ref, g) if r.planner == 'optimized' else ''} |"
         )
+    cells = [_optimized_targets(r, ref, ours.get(("graph", r.key))).split()
+             for r in rows if r.planner == "optimized" and r.kind == "thesis"]
+    if cells:
+        names = cells[0][0::2]
+        met = [sum(c[2 * i + 1] == "✓" for c in cells) for i in range(len(names))]
+        lines += ["", "`optimized` targets met on the thesis datasets of this run: " + ", ".join(
+            f"{n} {k}/{len(cells)}" for n, k in zip(names, met, strict=True)) + "."]
     return "\n".join(lines)
+
+
+def _optimized_targets(r: BenchRow, ref: dict, g: BenchRow | None) -> str:
+    """Issue targets for `optimized` on a thesis dataset, each marked met (✓) or missed (✗).
+
+    route <= 0.8 x thesis graph search (our graph where the thesis figure is a typo);
+    energy_thesis <= 0.8 x thesis graph-search energy; energy and turns <= 0.8 x our graph;
+    100 % coverage; compute <= the thesis's behavioral compute time.
+    """
+    if r.kind != "thesis":
+        return "—"
+    m = r.metrics
+    gs = ref["graph_search"][(r.points, r.case)]
+    beh = ref["behavioral"][(r.points, r.case)]
+    route_ref = gs.route_m if gs.route_m is not None else (g.metrics["route_length_m"] if g else None)
+    checks = [
+        ("route", route_ref is not None and m["route_length_m"] <= 0.8 * route_ref),
+        ("E_thesis", m["energy_thesis"] <= 0.8 * gs.energy),
+        ("energy", g is not None and m["energy"] <= 0.8 * g.metrics["energy"]),
+        ("turns", g is not None and m["turns"] <= 0.8 * g.metrics["turns"]),
+        ("coverage", m["coverage"] >= 1.0),
+        ("compute", m["compute_time_s"] <= beh.compute_s),
+    ]
+    return " ".join(f"{name} {'✓' if ok else '✗'}" for name, ok in checks)
 
 
 def replace_section(doc: Path, name: str, body: str) -> None:

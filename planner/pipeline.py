@@ -9,14 +9,16 @@ import time
 from dataclasses import dataclass, replace
 
 import numpy as np
+import shapely
 
+from planner.geometry import COVER_EPS_M, within_reach
 from planner.metrics import Metrics, compute_metrics
 from planner.obstacles import clear_route
 from planner.params import PlanParams
 from planner.registry import get_planner
 from planner.repair import repair_coverage
 from planner.types import Path, PlanResult, Problem, Route, Unreachable
-from planner.validate import ValidationReport, validate
+from planner.validate import ValidationReport, turn_room, validate
 from planner.waypoints import Waypoint, waypoints_from_path
 
 
@@ -36,6 +38,30 @@ def route_sample_indices(route: Route, path: Path) -> np.ndarray:
     return np.asarray(idx, dtype=np.intp)
 
 
+def _no_turn_room(path: Path, problem: Problem, params: PlanParams, listed) -> list[Unreachable]:
+    """Weeds still uncovered after clearance that no radius-R turn can reach (the validator's
+    ``no_turn_room`` rule, applied with its own geometry)."""
+    skip = {u.weed_index for u in listed} | {u.weed_index for u in problem.unreachable}
+    idx = np.array([i for i in range(len(problem.weeds)) if i not in skip], dtype=np.intp)
+    if len(idx) == 0:
+        return []
+    hit, _ = within_reach(problem.weeds.xy[idx], problem.weeds.radius[idx], path.xy)
+    missed = idx[~hit]
+    if len(missed) == 0:
+        return []
+    free = problem.field
+    if problem.obstacles is not None and not problem.obstacles.is_empty:
+        free = free.difference(problem.obstacles.buffer(params.obstacles.safe_margin_m))
+    room = turn_room(free, params.robot.turning_radius_m)
+    d = shapely.distance(room, shapely.points(problem.weeds.xy[missed])) if not room.is_empty else None
+    out = []
+    for k, i in enumerate(missed.tolist()):
+        if d is None or d[k] > problem.weeds.radius[i] + COVER_EPS_M:
+            out.append(Unreachable(i, problem.weeds.ids[i], "no_turn_room",
+                                   "no circle of the turning radius in the free space comes within r_i"))
+    return out
+
+
 def run_planner(problem: Problem, params: PlanParams, planner: str = "behavioral") -> PlanOutcome:
     """Plan, patch any coverage gap the smoothing left, clear the path of obstacles and the
     field edge, then measure and validate.
@@ -49,13 +75,8 @@ def run_planner(problem: Problem, params: PlanParams, planner: str = "behavioral
     raw = plan_fn(problem, params)
     route, path, repaired, added = repair_coverage(raw.route, raw.path, problem, raw.targets, params)
     route, path, clearance = clear_route(route, path, problem, params)
+    no_room = _no_turn_room(path, problem, params, raw.unreachable)
     compute_time = time.perf_counter() - t0
-    listed = {u.weed_index for u in raw.unreachable}
-    no_room = [
-        Unreachable(i, problem.weeds.ids[i], "no_turn_room",
-                    "no circle of the turning radius in the free space comes within r_i")
-        for i in clearance.get("no_turn_room_weeds", []) if i not in listed
-    ]
     result = replace(
         raw,
         route=route,
