@@ -21,10 +21,20 @@ def planned(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("plan")
     code = mission([
         "plan", str(EXAMPLE / "survey.csv"), "--field", str(EXAMPLE / "field.geojson"),
-        "-o", str(out / "plan.json"), "--plot", str(out / "plan.png"), "-q",
+        "-o", str(out / "plan.json"), "--plot", str(out / "plan.png"), "--geojson", str(out / "plan.geojson"),
+        "-q",
     ])
     assert code == 0
     return out
+
+
+def test_geojson_output_has_path_weeds_and_field(planned: Path) -> None:
+    doc = json.loads((planned / "plan.geojson").read_text())
+    kinds = {f["properties"].get("kind") for f in doc["features"]}
+    assert {"path", "weed", "field"} <= kinds, kinds
+    path = next(f for f in doc["features"] if f["properties"].get("kind") == "path")
+    lon, lat = path["geometry"]["coordinates"][0][:2]
+    assert 15.9 < lon < 16.0 and 45.8 < lat < 45.81  # GeoJSON order: lon, lat
 
 
 def test_plan_file_has_documented_fields(planned: Path) -> None:

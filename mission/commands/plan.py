@@ -155,15 +155,24 @@ def run(args: argparse.Namespace) -> int:
         print(f"mission plan: the plan failed validation; {where}.\n{report.summary()}", file=sys.stderr)
         return EXIT_FAILURE
 
-    write_plan(args.output, plan)
+    # Render every output before writing any, so a failure leaves all of them as they were.
+    from mission.atomic import atomic_write_bytes, atomic_write_text
+
+    extra: list[tuple[str, bytes | str]] = []
     if args.plot:
-        from mission.plot import write_plan_plot
+        from mission.plot import render_plan
 
-        write_plan_plot(args.plot, plan)
+        extra.append((args.plot, render_plan(plan)))
     if args.geojson:
-        from mission.exports import write_geojson
+        from mission.exports import render
 
-        write_geojson(args.geojson, plan)
+        extra.append((args.geojson, render(plan, "geojson")))
+    write_plan(args.output, plan)
+    for target, content in extra:
+        if isinstance(content, bytes):
+            atomic_write_bytes(target, content)
+        else:
+            atomic_write_text(target, content)
     if not args.quiet:
         print_summary(plan, FsPath(args.output), args)
     return 0
