@@ -60,15 +60,19 @@ def best_of(n: int, fn) -> float:
 
 def fresh_import_s(module: str, repeat: int) -> float:
     """Wall time a fresh interpreter spends importing ``module`` (minus a bare start)."""
+
     def run(code: str) -> None:
         subprocess.run([sys.executable, "-c", code], cwd=ROOT, check=True, timeout=60)
-    return max(best_of(repeat, lambda: run(f"import {module}")) - best_of(repeat, lambda: run("")),
-               0.0)
+
+    return max(
+        best_of(repeat, lambda: run(f"import {module}")) - best_of(repeat, lambda: run("")), 0.0
+    )
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--repeat", type=int, default=3, help="runs per timing; the best is kept")
     ap.add_argument("--no-docs", action="store_true", help="do not update docs/benchmarks.md")
     args = ap.parse_args()
@@ -84,8 +88,9 @@ def main() -> int:
         out: dict = {}
 
         def cli() -> None:
-            res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, check=True,
-                                 timeout=120)
+            res = subprocess.run(
+                cmd, cwd=ROOT, capture_output=True, text=True, check=True, timeout=120
+            )
             out.update(json.loads(res.stdout))
 
         t_cli = best_of(args.repeat, cli)

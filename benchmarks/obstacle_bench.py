@@ -67,10 +67,12 @@ def run_one(set_id: int, variant: str, params: PlanParams) -> dict:
 
 def table(rows: list[dict]) -> str:
     ref = obstacles_table()
-    head = ("| set | variant | compute s (thesis) | ratio | CPU s | route m (thesis) | turns (thesis) "
-            "| field time s (thesis) | energy (thesis model vs thesis) | coverage | min clearance m "
-            "| clearance viol. | unreachable (in obstacle / outside field / no turn room) | pieces replanned "
-            "| valid | targets met |")
+    head = (
+        "| set | variant | compute s (thesis) | ratio | CPU s | route m (thesis) | turns (thesis) "
+        "| field time s (thesis) | energy (thesis model vs thesis) | coverage | min clearance m "
+        "| clearance viol. | unreachable (in obstacle / outside field / no turn room) | pieces replanned "
+        "| valid | targets met |"
+    )
     lines = [head, "|" + "|".join(["---"] * (head.count("|") - 1)) + "|"]
     for r in rows:
         t = ref[r["set"]]
@@ -97,8 +99,9 @@ def table(rows: list[dict]) -> str:
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--sets", default="1,2,3,4,5")
     ap.add_argument("--variants", default=",".join(VARIANTS))
     ap.add_argument("--no-docs", action="store_true", help="do not update docs/benchmarks.md")
@@ -111,8 +114,11 @@ def main() -> int:
     for v in variants:
         for s in sets:
             rows.append(run_one(s, v, params))
-            print(f"set {s} {v}: {rows[-1]['metrics']['compute_time_s']:.2f} s, "
-                  f"valid {rows[-1]['valid']}", file=sys.stderr)
+            print(
+                f"set {s} {v}: {rows[-1]['metrics']['compute_time_s']:.2f} s, "
+                f"valid {rows[-1]['valid']}",
+                file=sys.stderr,
+            )
     cmd = "python benchmarks/obstacle_bench.py"
     if args.sets != "1,2,3,4,5":
         cmd += f" --sets {args.sets}"
@@ -131,7 +137,8 @@ def main() -> int:
         "Algorithm 11 for the tail. Coverage is of the reachable weeds; min clearance is the "
         "validator's distance from the sampled path to the raw obstacles. Targets: zero clearance "
         "violations, 100 % coverage, compute ≤ 1/10 of the thesis's (ratio ≤ 0.1).\n\n"
-        + table(rows) + "\n"
+        + table(rows)
+        + "\n"
     )
     print(body)
     if not args.no_docs:

@@ -22,7 +22,9 @@ from planner.params import PlanParams  # noqa: E402
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--sizes", default=",".join(map(str, SIZES)))
     ap.add_argument("--cases", default=",".join(map(str, CASES)))
     ap.add_argument("--no-docs", action="store_true", help="do not update docs/benchmarks.md")
@@ -30,14 +32,17 @@ def main() -> int:
     sizes = [int(s) for s in args.sizes.split(",")]
     cases = [int(c) for c in args.cases.split(",")]
     rows = run_bench(["behavioral"], [(n, c) for n in sizes for c in cases], PlanParams())
-    cmd = "python benchmarks/plan_bench.py" + ("" if args.sizes == ",".join(map(str, SIZES)) else f" --sizes {args.sizes}")
+    cmd = "python benchmarks/plan_bench.py" + (
+        "" if args.sizes == ",".join(map(str, SIZES)) else f" --sizes {args.sizes}"
+    )
     body = (
         "## Behavioral planner vs thesis (chapter 6, Table 2)\n\n"
         f"Command: `{cmd}` (or `make bench`)\n\nMeasured on: {machine_info()}\n\n"
         "Thesis figures in parentheses. Targets: compute ≤ 1/5 of the thesis's (ratio ≤ 0.2), route ≤ 1.15 × "
         "the thesis's, 100 % coverage. `energy` is ours from the actual geometry (straight + 4 × curved); "
         "the thesis model (route + 3 × 7.85 m × turns) is beside the thesis's figure.\n\n"
-        + behavioral_vs_thesis_table(rows) + "\n"
+        + behavioral_vs_thesis_table(rows)
+        + "\n"
     )
     print(body)
     if not args.no_docs:

@@ -48,8 +48,16 @@ def synthetic_mission(n: int) -> list[MissionItem]:
     out = []
     for i in range(n):
         if i % 10 == 5:
-            out.append(MissionItem(i, Cmd.DO_CHANGE_SPEED, frame=Frame.MISSION, param1=1.0,
-                                   param2=0.4 if i % 20 else 0.8, param3=-1.0))
+            out.append(
+                MissionItem(
+                    i,
+                    Cmd.DO_CHANGE_SPEED,
+                    frame=Frame.MISSION,
+                    param1=1.0,
+                    param2=0.4 if i % 20 else 0.8,
+                    param3=-1.0,
+                )
+            )
         else:
             out.append(MissionItem(i, Cmd.NAV_WAYPOINT, x=451234567 + 97 * i, y=71234567 + 131 * i))
     return out
@@ -59,7 +67,11 @@ def lockstep_minimum(items: list[MissionItem], legacy: bool, baud: int, latency_
     mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
     total = 0.0
     for it in items:
-        req_cls = mavlink.MAVLink_mission_request_message if legacy else mavlink.MAVLink_mission_request_int_message
+        req_cls = (
+            mavlink.MAVLink_mission_request_message
+            if legacy
+            else mavlink.MAVLink_mission_request_int_message
+        )
         req = len(req_cls(255, 190, it.seq, 0).pack(mav))
         item = len(it.to_message(1, 1).pack(mav))
         total += (req + item) * 10.0 / baud + 2.0 * latency_s
@@ -67,10 +79,16 @@ def lockstep_minimum(items: list[MissionItem], legacy: bool, baud: int, latency_
 
 
 def run_case(items, flavour, prof, seed, verify):
-    with ServerRunner(ServerConfig(flavour=flavour, capacity=len(items) + 10),
-                      lifetime_s=900.0, heartbeat_interval_s=1.0) as vehicle, \
-            LossyProxy(("127.0.0.1", vehicle.port), up=prof, down=prof, seed=seed,
-                       lifetime_s=900.0) as proxy:
+    with (
+        ServerRunner(
+            ServerConfig(flavour=flavour, capacity=len(items) + 10),
+            lifetime_s=900.0,
+            heartbeat_interval_s=1.0,
+        ) as vehicle,
+        LossyProxy(
+            ("127.0.0.1", vehicle.port), up=prof, down=prof, seed=seed, lifetime_s=900.0
+        ) as proxy,
+    ):
         with MavLink(proxy.address) as link:
             target = link.wait_heartbeat(10.0)
             client = MissionClient(link, target, progress=False, timeout_s=30.0)
@@ -92,8 +110,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--loss", type=float, default=0.10)
     ap.add_argument("--baud", type=int, default=57600)
     ap.add_argument("--latency-ms", type=float, default=5.0)
-    ap.add_argument("--write-docs", action="store_true",
-                    help="write the table into docs/benchmarks.md (section upload_bench)")
+    ap.add_argument(
+        "--write-docs",
+        action="store_true",
+        help="write the table into docs/benchmarks.md (section upload_bench)",
+    )
     args = ap.parse_args(argv)
     items = synthetic_mission(args.items)
     legacy = args.flavour == "ardupilot"
@@ -104,22 +125,33 @@ def main(argv: list[str] | None = None) -> int:
     lost = ps.up.lost + ps.down.lost
     for d in diffs[:5]:
         print(f"difference: {d}", file=sys.stderr)
-    rows.append((f"{args.loss:.0%} loss each way, upload + verify", f"{stats.duration_s:.1f} s",
-                 f"verify {t_verify:.1f} s", f"{len(diffs)} differences",
-                 f"{lost} frames lost, {rereq} vehicle re-requests, "
-                 f"{stats.retransmissions} client repeats",
-                 "PASS" if not diffs else "FAIL"))
+    rows.append(
+        (
+            f"{args.loss:.0%} loss each way, upload + verify",
+            f"{stats.duration_s:.1f} s",
+            f"verify {t_verify:.1f} s",
+            f"{len(diffs)} differences",
+            f"{lost} frames lost, {rereq} vehicle re-requests, "
+            f"{stats.retransmissions} client repeats",
+            "PASS" if not diffs else "FAIL",
+        )
+    )
 
     latency = args.latency_ms / 1000.0
     prof = LinkProfile(baud=args.baud, latency_s=latency)
     stats, _, _, ps, rereq = run_case(items, args.flavour, prof, args.seed, verify=False)
     t_min = lockstep_minimum(items, legacy, args.baud, latency)
     ratio = stats.duration_s / t_min
-    rows.append((f"{args.baud} baud, {args.latency_ms:g} ms one-way, no loss",
-                 f"{stats.duration_s:.1f} s", f"lock-step minimum {t_min:.1f} s",
-                 f"ratio {ratio:.2f} (target <= 1.5)",
-                 f"{rereq} vehicle re-requests, srtt {stats.srtt_s * 1000:.1f} ms",
-                 "PASS" if ratio <= 1.5 else "FAIL"))
+    rows.append(
+        (
+            f"{args.baud} baud, {args.latency_ms:g} ms one-way, no loss",
+            f"{stats.duration_s:.1f} s",
+            f"lock-step minimum {t_min:.1f} s",
+            f"ratio {ratio:.2f} (target <= 1.5)",
+            f"{rereq} vehicle re-requests, srtt {stats.srtt_s * 1000:.1f} ms",
+            "PASS" if ratio <= 1.5 else "FAIL",
+        )
+    )
 
     import pymavlink
 

@@ -22,7 +22,12 @@ TREE_ENU = [(45.0, 24.0), (49.0, 23.0), (50.5, 27.0), (46.5, 29.0), (44.0, 27.0)
 
 
 def weeds(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    patches = [((15.0, 12.0), 2.0, 30), ((52.0, 12.0), 3.0, 35), ((25.0, 33.0), 1.5, 20), ((60.0, 36.0), 2.5, 25)]
+    patches = [
+        ((15.0, 12.0), 2.0, 30),
+        ((52.0, 12.0), 3.0, 35),
+        ((25.0, 33.0), 1.5, 20),
+        ((60.0, 36.0), 2.5, 25),
+    ]
     pts = [rng.normal(c, s, size=(n, 2)) for c, s, n in patches]
     pts.append(np.column_stack([rng.uniform(5, 65, 40), rng.uniform(5, 40, 40)]))
     xy = np.vstack(pts)
@@ -53,11 +58,27 @@ def main() -> None:
         coords = [[round(float(b), 9), round(float(a), 9)] for a, b in zip(la, lo, strict=True)]
         return coords + [coords[0]]
 
-    field = {"type": "FeatureCollection", "features": [{"type": "Feature", "properties": {"name": "pasture"},
-             "geometry": {"type": "Polygon", "coordinates": [ring(np.array(FIELD_ENU))]}}]}
+    field = {
+        "type": "FeatureCollection",
+        "features": [
+            {
+                "type": "Feature",
+                "properties": {"name": "pasture"},
+                "geometry": {"type": "Polygon", "coordinates": [ring(np.array(FIELD_ENU))]},
+            }
+        ],
+    }
     (HERE / "field.geojson").write_text(json.dumps(field, indent=1) + "\n")
-    obstacles = {"type": "FeatureCollection", "features": [{"type": "Feature", "properties": {"name": "oak tree"},
-                 "geometry": {"type": "Polygon", "coordinates": [ring(tree)]}}]}
+    obstacles = {
+        "type": "FeatureCollection",
+        "features": [
+            {
+                "type": "Feature",
+                "properties": {"name": "oak tree"},
+                "geometry": {"type": "Polygon", "coordinates": [ring(tree)]},
+            }
+        ],
+    }
     (HERE / "obstacles.geojson").write_text(json.dumps(obstacles, indent=1) + "\n")
     print(f"wrote {len(xy)} weeds to {HERE}")
 

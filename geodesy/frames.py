@@ -25,8 +25,9 @@ def along_lateral(pose_xy_yaw: ArrayLike, points: ArrayLike) -> tuple[np.ndarray
     pose = np.asarray(pose_xy_yaw, dtype=float)
     pts = np.asarray(points, dtype=float)
     if pose.shape[-1:] != (3,) or pts.shape[-1:] != (2,):
-        raise ValueError(f"expected poses (..., 3) and points (..., 2), got {pose.shape} and "
-                         f"{pts.shape}")
+        raise ValueError(
+            f"expected poses (..., 3) and points (..., 2), got {pose.shape} and {pts.shape}"
+        )
     dx = pts[..., 0] - pose[..., 0]
     dy = pts[..., 1] - pose[..., 1]
     c, s = np.cos(pose[..., 2]), np.sin(pose[..., 2])

@@ -66,8 +66,11 @@ def _broadcast(
     c_arr = np.zeros(()) if c is None else np.asarray(c, dtype=float)
     a_arr, b_arr, c_arr = np.broadcast_arrays(a_arr, b_arr, c_arr)
     # pyproj writes into contiguous float buffers; copies keep the caller's arrays untouched.
-    return (np.array(a_arr, dtype=float), np.array(b_arr, dtype=float),
-            np.array(c_arr, dtype=float))
+    return (
+        np.array(a_arr, dtype=float),
+        np.array(b_arr, dtype=float),
+        np.array(c_arr, dtype=float),
+    )
 
 
 def _out(values: object, shape: tuple[int, ...]) -> np.ndarray:

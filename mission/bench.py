@@ -51,7 +51,11 @@ class BenchRow:
 
     @property
     def dataset(self) -> str:
-        return f"obstacle set {self.case}" if self.kind == "obstacles" else f"{self.points} / case {self.case}"
+        return (
+            f"obstacle set {self.case}"
+            if self.kind == "obstacles"
+            else f"{self.points} / case {self.case}"
+        )
 
 
 def machine_info() -> str:
@@ -67,13 +71,23 @@ def machine_info() -> str:
     import numpy
 
     try:
-        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                                timeout=5, check=False).stdout.strip() or "unknown"
+        commit = (
+            subprocess.run(
+                ["git", "rev-parse", "--short", "HEAD"],
+                capture_output=True,
+                text=True,
+                timeout=5,
+                check=False,
+            ).stdout.strip()
+            or "unknown"
+        )
     except (OSError, subprocess.TimeoutExpired):
         commit = "unknown"
-    return (f"{cpu}, {os.cpu_count()} logical cores, Python {platform.python_version()}, "
-            f"numpy {numpy.__version__}, {platform.system()} {platform.release()}, "
-            f"commit {commit}, {datetime.now(UTC).strftime('%Y-%m-%d %H:%M UTC')}")
+    return (
+        f"{cpu}, {os.cpu_count()} logical cores, Python {platform.python_version()}, "
+        f"numpy {numpy.__version__}, {platform.system()} {platform.release()}, "
+        f"commit {commit}, {datetime.now(UTC).strftime('%Y-%m-%d %H:%M UTC')}"
+    )
 
 
 def run_bench(
@@ -91,13 +105,21 @@ def run_bench(
     cases = [d if isinstance(d, BenchCase) else BenchCase("thesis", *d) for d in datasets]
     jobs = [(p, d) for d in cases for p in planners]
     rows: list[BenchRow] = []
-    bar = tqdm(jobs, desc="bench", unit="plan", disable=not progress, file=sys.stderr, dynamic_ncols=True)
+    bar = tqdm(
+        jobs, desc="bench", unit="plan", disable=not progress, file=sys.stderr, dynamic_ncols=True
+    )
     for planner, d in bar:
         bar.set_postfix_str(f"{planner} {d.kind} {d.points}/{d.case}")
         outcome: PlanOutcome = run_planner(d.problem(params), params, planner)
-        row = BenchRow(planner, d.points, d.case, outcome.metrics.as_dict(), outcome.validation.ok,
-                       "" if outcome.validation.ok else outcome.validation.summary().splitlines()[0],
-                       kind=d.kind)
+        row = BenchRow(
+            planner,
+            d.points,
+            d.case,
+            outcome.metrics.as_dict(),
+            outcome.validation.ok,
+            "" if outcome.validation.ok else outcome.validation.summary().splitlines()[0],
+            kind=d.kind,
+        )
         rows.append(row)
         if on_row:
             on_row(row)
@@ -119,8 +141,10 @@ def behavioral_vs_thesis_table(rows: Sequence[BenchRow]) -> str:
     from mission.reference import behavioral_table
 
     ref = behavioral_table()
-    head = ("| points | case | compute s (thesis) | ratio | route m (thesis) | ratio | straight m | curved m "
-            "| turns (thesis) | field time s (thesis) | energy (thesis model) | coverage | valid | targets met |")
+    head = (
+        "| points | case | compute s (thesis) | ratio | route m (thesis) | ratio | straight m | curved m "
+        "| turns (thesis) | field time s (thesis) | energy (thesis model) | coverage | valid | targets met |"
+    )
     lines = [head, _separator(head)]
     for r in rows:
         if r.planner != "behavioral":
@@ -153,12 +177,19 @@ def comparison_table(rows: Sequence[BenchRow]) -> str:
     ref = thesis()
     ref_obstacles = obstacles_table()
     ours = {(r.planner, r.key): r for r in rows}
-    thesis_of = {"behavioral": "behavioral", "behavioral-thesis": "behavioral",
-                 "graph": "graph_search", "lawnmower": "lawnmower", "optimized": "graph_search"}
-    head = ("| planner | dataset | route m | straight m | curved m | turns | field time s | energy "
-            "| energy (thesis model) | compute s | coverage | valid | route / thesis | energy_thesis / thesis "
-            "| route / our graph | energy / our graph | turns / our graph | route / our behavioral "
-            "| optimized targets |")
+    thesis_of = {
+        "behavioral": "behavioral",
+        "behavioral-thesis": "behavioral",
+        "graph": "graph_search",
+        "lawnmower": "lawnmower",
+        "optimized": "graph_search",
+    }
+    head = (
+        "| planner | dataset | route m | straight m | curved m | turns | field time s | energy "
+        "| energy (thesis model) | compute s | coverage | valid | route / thesis | energy_thesis / thesis "
+        "| route / our graph | energy / our graph | turns / our graph | route / our behavioral "
+        "| optimized targets |"
+    )
     lines = [head, _separator(head)]
     for r in rows:
         m = r.metrics
@@ -180,13 +211,20 @@ def comparison_table(rows: Sequence[BenchRow]) -> str:
             f"| {_ratio(m['route_length_m'], b.metrics['route_length_m'] if b else None)} "
             f"| {_optimized_targets(r, ref, g) if r.planner == 'optimized' else ''} |"
         )
-    cells = [_optimized_targets(r, ref, ours.get(("graph", r.key))).split()
-             for r in rows if r.planner == "optimized" and r.kind == "thesis"]
+    cells = [
+        _optimized_targets(r, ref, ours.get(("graph", r.key))).split()
+        for r in rows
+        if r.planner == "optimized" and r.kind == "thesis"
+    ]
     if cells:
         names = cells[0][0::2]
         met = [sum(c[2 * i + 1] == "✓" for c in cells) for i in range(len(names))]
-        lines += ["", "`optimized` targets met on the thesis datasets of this run: " + ", ".join(
-            f"{n} {k}/{len(cells)}" for n, k in zip(names, met, strict=True)) + "."]
+        lines += [
+            "",
+            "`optimized` targets met on the thesis datasets of this run: "
+            + ", ".join(f"{n} {k}/{len(cells)}" for n, k in zip(names, met, strict=True))
+            + ".",
+        ]
     return "\n".join(lines)
 
 
@@ -202,7 +240,9 @@ def _optimized_targets(r: BenchRow, ref: dict, g: BenchRow | None) -> str:
     m = r.metrics
     gs = ref["graph_search"][(r.points, r.case)]
     beh = ref["behavioral"][(r.points, r.case)]
-    route_ref = gs.route_m if gs.route_m is not None else (g.metrics["route_length_m"] if g else None)
+    route_ref = (
+        gs.route_m if gs.route_m is not None else (g.metrics["route_length_m"] if g else None)
+    )
     checks = [
         ("route", route_ref is not None and m["route_length_m"] <= 0.8 * route_ref),
         ("E_thesis", m["energy_thesis"] <= 0.8 * gs.energy),

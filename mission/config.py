@@ -41,8 +41,11 @@ def load_params(
         for section, table in doc.items():
             cls = _lookup_section(section, sections, source, _key_line(text, None, section))
             if not isinstance(table, dict):
-                raise InputError(f"'{section}' must be a [{section}] table of keys",
-                                 file=source, line=_key_line(text, None, section))
+                raise InputError(
+                    f"'{section}' must be a [{section}] table of keys",
+                    file=source,
+                    line=_key_line(text, None, section),
+                )
             for key, value in table.items():
                 line = _key_line(text, section, key)
                 ftype = _lookup_key(section, key, cls, source, line)
@@ -52,8 +55,9 @@ def load_params(
         section, key, raw = _split_override(item)
         cls = _lookup_section(section, sections, _SET, None)
         ftype = _lookup_key(section, key, cls, _SET, None)
-        values[section][key] = _coerce(_parse_scalar(raw, ftype, item), ftype, f"{section}.{key}",
-                                       _SET, None)
+        values[section][key] = _coerce(
+            _parse_scalar(raw, ftype, item), ftype, f"{section}.{key}", _SET, None
+        )
 
     source = str(robot_file) if robot_file is not None else None
     if overrides:
@@ -63,8 +67,10 @@ def load_params(
 
 def params_to_dict(params: PlanParams) -> dict:
     """``{"robot": {...}, "behavioral": {...}, ...}``, the layout of the robot file."""
-    return {name: {k: list(v) if isinstance(v, tuple) else v for k, v in section.items()}
-            for name, section in dataclasses.asdict(params).items()}
+    return {
+        name: {k: list(v) if isinstance(v, tuple) else v for k, v in section.items()}
+        for name, section in dataclasses.asdict(params).items()
+    }
 
 
 def params_from_dict(data: dict, source: str = "plan.json") -> PlanParams:
@@ -79,8 +85,7 @@ def params_from_dict(data: dict, source: str = "plan.json") -> PlanParams:
     for section, table in data.items():
         cls = _lookup_section(section, sections, source, None)
         if not isinstance(table, dict):
-            raise InputError(f"'{section}' must be an object of keys", file=source,
-                             column=section)
+            raise InputError(f"'{section}' must be an object of keys", file=source, column=section)
         for key, value in table.items():
             ftype = _lookup_key(section, key, cls, source, None)
             values[section][key] = _coerce(value, ftype, f"{section}.{key}", source, None)
@@ -123,8 +128,7 @@ def _read_toml(path: str | Path) -> tuple[str, dict[str, Any]]:
         raise InputError(f"invalid TOML: {exc}", file=source, line=line) from None
 
 
-def _lookup_section(section: str, sections: dict[str, type], source: str,
-                    line: int | None) -> type:
+def _lookup_section(section: str, sections: dict[str, type], source: str, line: int | None) -> type:
     if section in sections:
         return sections[section]
     raise InputError(
@@ -163,42 +167,59 @@ def _coerce(value: Any, ftype: type, name: str, source: str, line: int | None) -
     if ftype is bool:
         if isinstance(value, bool):
             return value
-        raise InputError(f"{name} must be true or false, got {value!r}", file=source, line=line,
-                         column=column)
+        raise InputError(
+            f"{name} must be true or false, got {value!r}", file=source, line=line, column=column
+        )
     if ftype is int:
         if isinstance(value, int) and not isinstance(value, bool):
             return value
-        raise InputError(f"{name} must be an integer, got {value!r}", file=source, line=line,
-                         column=column)
+        raise InputError(
+            f"{name} must be an integer, got {value!r}", file=source, line=line, column=column
+        )
     if ftype is float:
         if isinstance(value, int | float) and not isinstance(value, bool):
             if not math.isfinite(value):
-                raise InputError(f"{name} must be a finite number, got {value!r}", file=source,
-                                 line=line, column=column)
+                raise InputError(
+                    f"{name} must be a finite number, got {value!r}",
+                    file=source,
+                    line=line,
+                    column=column,
+                )
             return float(value)
-        raise InputError(f"{name} must be a number, got {value!r}", file=source, line=line,
-                         column=column)
+        raise InputError(
+            f"{name} must be a number, got {value!r}", file=source, line=line, column=column
+        )
     if ftype is str:
         if isinstance(value, str):
             return value
-        raise InputError(f"{name} must be a string, got {value!r}", file=source, line=line,
-                         column=column)
+        raise InputError(
+            f"{name} must be a string, got {value!r}", file=source, line=line, column=column
+        )
     if typing.get_origin(ftype) is tuple:  # tuple[float, ...]: a TOML array
         (item_type, _) = typing.get_args(ftype)
         if isinstance(value, list | tuple):
-            return tuple(_coerce(v, item_type, f"{name}[{i}]", source, line) for i, v in enumerate(value))
-        raise InputError(f"{name} must be a list, e.g. [1.0, 2.0], got {value!r}", file=source,
-                         line=line, column=column)
-    raise InputError(f"{name} has unsupported type {ftype!r}", file=source, line=line,
-                     column=column)
+            return tuple(
+                _coerce(v, item_type, f"{name}[{i}]", source, line) for i, v in enumerate(value)
+            )
+        raise InputError(
+            f"{name} must be a list, e.g. [1.0, 2.0], got {value!r}",
+            file=source,
+            line=line,
+            column=column,
+        )
+    raise InputError(
+        f"{name} has unsupported type {ftype!r}", file=source, line=line, column=column
+    )
 
 
 def _split_override(item: str) -> tuple[str, str, str]:
     name, sep, raw = item.partition("=")
     parts = name.strip().split(".")
     if not sep or len(parts) != 2 or not all(parts):
-        raise InputError(f"override {item!r} must look like section.key=value "
-                         "(e.g. robot.turning_radius_m=2.5)", file=_SET)
+        raise InputError(
+            f"override {item!r} must look like section.key=value (e.g. robot.turning_radius_m=2.5)",
+            file=_SET,
+        )
     return parts[0], parts[1], raw.strip()
 
 
@@ -209,8 +230,11 @@ def _parse_scalar(raw: str, ftype: type, item: str) -> Any:
     except tomllib.TOMLDecodeError:
         if ftype is str and raw and "\n" not in raw:
             return raw
-        raise InputError(f"override {item!r}: {raw!r} is not a TOML value", file=_SET,
-                         column=item.partition("=")[0].strip()) from None
+        raise InputError(
+            f"override {item!r}: {raw!r} is not a TOML value",
+            file=_SET,
+            column=item.partition("=")[0].strip(),
+        ) from None
 
 
 def _key_line(text: str, section: str | None, key: str) -> int | None:

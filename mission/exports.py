@@ -38,7 +38,10 @@ def _param(v: float) -> float | None:
 
 
 def qgc_plan(
-    plan: dict[str, Any], *, firmware: str = "ardupilot", fence_margin_m: float = DEFAULT_FENCE_MARGIN_M
+    plan: dict[str, Any],
+    *,
+    firmware: str = "ardupilot",
+    fence_margin_m: float = DEFAULT_FENCE_MARGIN_M,
 ) -> dict[str, Any]:
     """The QGroundControl ``.plan`` document (a dict; ``json.dumps`` it).
 
@@ -59,9 +62,15 @@ def qgc_plan(
             "command": int(it.command),
             "doJumpId": i + 1,
             "frame": int(it.frame),
-            "params": [_param(it.param1), _param(it.param2), _param(it.param3), _param(it.param4),
-                       it.lat if it.frame != Frame.MISSION else 0,
-                       it.lon if it.frame != Frame.MISSION else 0, it.z],
+            "params": [
+                _param(it.param1),
+                _param(it.param2),
+                _param(it.param3),
+                _param(it.param4),
+                it.lat if it.frame != Frame.MISSION else 0,
+                it.lon if it.frame != Frame.MISSION else 0,
+                it.z,
+            ],
             "type": "SimpleItem",
         }
         if it.command == Cmd.NAV_WAYPOINT:
@@ -98,9 +107,17 @@ def qgc_plan(
 def _wpl_line(it: MissionItem, current: int) -> str:
     lat = it.lat if it.frame != Frame.MISSION else 0.0
     lon = it.lon if it.frame != Frame.MISSION else 0.0
-    fields = [str(it.seq), str(current), str(int(it.frame)), str(int(it.command)),
-              *(f"{v:.8f}" for v in (it.param1, it.param2, it.param3, it.param4)),
-              f"{lat:.8f}", f"{lon:.8f}", f"{it.z:.6f}", str(int(it.autocontinue))]
+    fields = [
+        str(it.seq),
+        str(current),
+        str(int(it.frame)),
+        str(int(it.command)),
+        *(f"{v:.8f}" for v in (it.param1, it.param2, it.param3, it.param4)),
+        f"{lat:.8f}",
+        f"{lon:.8f}",
+        f"{it.z:.6f}",
+        str(int(it.autocontinue)),
+    ]
     return "\t".join(fields)
 
 
@@ -120,8 +137,13 @@ def downloaded_wpl(items: list[MissionItem], *, has_home: bool) -> str:
     if has_home:
         return items_wpl(renumber(items))
     first = next((it for it in items if it.has_position), None)
-    home = MissionItem(0, Cmd.NAV_WAYPOINT, frame=Frame.GLOBAL_RELATIVE_ALT,
-                       x=first.x if first else 0, y=first.y if first else 0)
+    home = MissionItem(
+        0,
+        Cmd.NAV_WAYPOINT,
+        frame=Frame.GLOBAL_RELATIVE_ALT,
+        x=first.x if first else 0,
+        y=first.y if first else 0,
+    )
     return items_wpl(renumber([home, *items]))
 
 
@@ -145,31 +167,55 @@ def _feature(kind: str, geometry: dict[str, Any], **props: Any) -> dict[str, Any
 def geojson(plan: dict[str, Any]) -> dict[str, Any]:
     """A FeatureCollection of path, waypoints, weeds, field and obstacles (lon, lat)."""
     frame = EnuFrame(plan_origin(plan))
-    features = [_feature("field", {"type": "Polygon",
-                                   "coordinates": _polygon_lonlat(plan["field"], frame)})]
+    features = [
+        _feature("field", {"type": "Polygon", "coordinates": _polygon_lonlat(plan["field"], frame)})
+    ]
     for i, ob in enumerate(plan.get("obstacles", [])):
-        features.append(_feature(
-            "obstacle", {"type": "Polygon", "coordinates": _polygon_lonlat(ob, frame)},
-            name=ob.get("name") or f"obstacle {i + 1}",
-        ))
+        features.append(
+            _feature(
+                "obstacle",
+                {"type": "Polygon", "coordinates": _polygon_lonlat(ob, frame)},
+                name=ob.get("name") or f"obstacle {i + 1}",
+            )
+        )
     poses = np.asarray((plan.get("path") or {}).get("poses") or [], dtype=float).reshape(-1, 3)
     if len(poses) >= 2:
         lat, lon, _ = frame.to_geodetic(poses[:, 0], poses[:, 1])
-        features.append(_feature("path", {"type": "LineString", "coordinates": [
-            [round(float(a), 9), round(float(b), 9)] for a, b in zip(lon, lat, strict=True)
-        ]}, planner=plan.get("planner")))
+        features.append(
+            _feature(
+                "path",
+                {
+                    "type": "LineString",
+                    "coordinates": [
+                        [round(float(a), 9), round(float(b), 9)]
+                        for a, b in zip(lon, lat, strict=True)
+                    ],
+                },
+                planner=plan.get("planner"),
+            )
+        )
     for w in plan["waypoints"]:
-        features.append(_feature(
-            "waypoint", {"type": "Point", "coordinates": [float(w["lon"]), float(w["lat"])]},
-            seq=w.get("seq"), speed_mps=w.get("speed_mps"), curved=w.get("curved"),
-        ))
+        features.append(
+            _feature(
+                "waypoint",
+                {"type": "Point", "coordinates": [float(w["lon"]), float(w["lat"])]},
+                seq=w.get("seq"),
+                speed_mps=w.get("speed_mps"),
+                curved=w.get("curved"),
+            )
+        )
     unreachable = {u.get("id"): u.get("reason") for u in plan.get("unreachable", [])}
     for weed in plan.get("weeds", []):
-        features.append(_feature(
-            "weed", {"type": "Point", "coordinates": [float(weed["lon"]), float(weed["lat"])]},
-            id=weed.get("id"), sigma=weed.get("sigma"),
-            covered=weed.get("id") not in unreachable, unreachable=unreachable.get(weed.get("id")),
-        ))
+        features.append(
+            _feature(
+                "weed",
+                {"type": "Point", "coordinates": [float(weed["lon"]), float(weed["lat"])]},
+                id=weed.get("id"),
+                sigma=weed.get("sigma"),
+                covered=weed.get("id") not in unreachable,
+                unreachable=unreachable.get(weed.get("id")),
+            )
+        )
     return {"type": "FeatureCollection", "features": features}
 
 

@@ -49,8 +49,11 @@ def read_field(path: str | Path, frame: EnuFrame) -> Polygon:
     if gtype == "MultiPolygon" and isinstance(coords, list) and len(coords) == 1:
         gtype, coords = "Polygon", coords[0]  # a one-part MultiPolygon is a Polygon
     if gtype != "Polygon":
-        raise InputError(f"{where} has geometry {gtype!r}; the field boundary must be one Polygon",
-                         file=source, column="geometry")
+        raise InputError(
+            f"{where} has geometry {gtype!r}; the field boundary must be one Polygon",
+            file=source,
+            column="geometry",
+        )
     poly = _polygon(coords, frame, source, where)
     if not poly.is_valid:
         raise InputError(
@@ -101,8 +104,9 @@ def read_obstacles(path: str | Path, frame: EnuFrame, field: Polygon | None = No
         features = [doc]
     else:
         kind = doc.get("type") if isinstance(doc, dict) else type(doc).__name__
-        raise InputError(f"expected a GeoJSON FeatureCollection of Polygons, got {kind!r}",
-                         file=source)
+        raise InputError(
+            f"expected a GeoJSON FeatureCollection of Polygons, got {kind!r}", file=source
+        )
 
     polygons: list[Polygon] = []
     names: list[str] = []
@@ -118,8 +122,11 @@ def read_obstacles(path: str | Path, frame: EnuFrame, field: Polygon | None = No
         elif gtype == "MultiPolygon" and isinstance(geom.get("coordinates"), list):
             parts = geom["coordinates"]
         else:
-            raise InputError(f"{label} has geometry {gtype!r}; obstacles must be Polygon or "
-                             "MultiPolygon", file=source, column="geometry")
+            raise InputError(
+                f"{label} has geometry {gtype!r}; obstacles must be Polygon or MultiPolygon",
+                file=source,
+                column="geometry",
+            )
         if not parts:
             raise InputError(f"{label} has an empty geometry", file=source, column="geometry")
         first = len(polygons)
@@ -129,10 +136,16 @@ def read_obstacles(path: str | Path, frame: EnuFrame, field: Polygon | None = No
                 reason = explain_validity(poly)
                 repaired = _polygonal_parts(shapely.make_valid(poly))
                 if not repaired:
-                    raise InputError(f"{label} is not a valid polygon ({reason}) and has no area "
-                                     "left after repair", file=source, column="geometry")
-                warnings.append(f"{label} was invalid ({reason}): repaired with make_valid, "
-                                f"{len(repaired)} polygon(s) kept")
+                    raise InputError(
+                        f"{label} is not a valid polygon ({reason}) and has no area "
+                        "left after repair",
+                        file=source,
+                        column="geometry",
+                    )
+                warnings.append(
+                    f"{label} was invalid ({reason}): repaired with make_valid, "
+                    f"{len(repaired)} polygon(s) kept"
+                )
             else:
                 repaired = [poly]
             for part in repaired:
@@ -198,8 +211,9 @@ def _load_json(path: str | Path) -> Any:
     try:
         return json.loads(text)
     except json.JSONDecodeError as exc:
-        raise InputError(f"invalid JSON: {exc.msg} (character {exc.colno})", file=source,
-                         line=exc.lineno) from None
+        raise InputError(
+            f"invalid JSON: {exc.msg} (character {exc.colno})", file=source, line=exc.lineno
+        ) from None
 
 
 def _features(doc: dict, source: str) -> list:
@@ -240,25 +254,33 @@ def _ring(ring: Any, frame: EnuFrame, source: str, where: str) -> np.ndarray:
     if not isinstance(ring, list) or any(
         not isinstance(p, list) or len(p) not in (2, 3) for p in ring
     ):
-        raise InputError(f"{where}: positions must be [lon, lat] or [lon, lat, alt]",
-                         file=source, column="coordinates")
+        raise InputError(
+            f"{where}: positions must be [lon, lat] or [lon, lat, alt]",
+            file=source,
+            column="coordinates",
+        )
     for p in ring:
         for v in p:
             if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(v):
-                raise InputError(f"{where}: {v!r} is not a finite number", file=source,
-                                 column="coordinates")
+                raise InputError(
+                    f"{where}: {v!r} is not a finite number", file=source, column="coordinates"
+                )
     lon = np.array([p[0] for p in ring], dtype=float)
     lat = np.array([p[1] for p in ring], dtype=float)
     alt = np.array([p[2] if len(p) == 3 else frame.origin.alt for p in ring], dtype=float)
     if np.any(np.abs(lat) > 90) or np.any(np.abs(lon) > 180):
-        raise InputError(f"{where}: longitude/latitude out of range (positions are [lon, lat])",
-                         file=source, column="coordinates")
+        raise InputError(
+            f"{where}: longitude/latitude out of range (positions are [lon, lat])",
+            file=source,
+            column="coordinates",
+        )
     x, y, _ = frame.to_enu(lat, lon, alt)
     xy = np.column_stack([x, y])
     distinct = np.unique(np.round(xy, 6), axis=0)
     if len(distinct) < 3:
-        raise InputError(f"{where} has fewer than 3 distinct positions", file=source,
-                         column="coordinates")
+        raise InputError(
+            f"{where} has fewer than 3 distinct positions", file=source, column="coordinates"
+        )
     return xy
 
 
@@ -284,5 +306,8 @@ def _overlap_warnings(polygons: list[Polygon], names: list[str]) -> list[str]:
     tree = shapely.STRtree(polygons)
     a, b = tree.query(polygons, predicate="intersects")
     pairs = sorted({(int(i), int(j)) for i, j in zip(a, b, strict=True) if i < j})
-    return [f"obstacles {names[i]!r} and {names[j]!r} overlap: merged" for i, j in pairs
-            if polygons[i].intersection(polygons[j]).area > 0]
+    return [
+        f"obstacles {names[i]!r} and {names[j]!r} overlap: merged"
+        for i, j in pairs
+        if polygons[i].intersection(polygons[j]).area > 0
+    ]

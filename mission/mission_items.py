@@ -48,8 +48,14 @@ read_plan = load_plan
 
 def _change_speed(speed: float) -> MissionItem:
     # param1 1 = ground speed, param3 -1 = throttle unchanged, param4 0 = absolute speed.
-    return MissionItem(seq=0, command=Cmd.DO_CHANGE_SPEED, frame=Frame.MISSION,
-                       param1=1.0, param2=float(speed), param3=-1.0)
+    return MissionItem(
+        seq=0,
+        command=Cmd.DO_CHANGE_SPEED,
+        frame=Frame.MISSION,
+        param1=1.0,
+        param2=float(speed),
+        param3=-1.0,
+    )
 
 
 def home_item(plan: dict[str, Any]) -> MissionItem:
@@ -59,8 +65,9 @@ def home_item(plan: dict[str, Any]) -> MissionItem:
     Frame.GLOBAL item would read it as above mean sea level, tens of metres off (the geoid).
     """
     o = plan["origin"]
-    return MissionItem.at(float(o["lat"]), float(o["lon"]), Cmd.NAV_WAYPOINT,
-                          frame=Frame.GLOBAL_RELATIVE_ALT, z=0.0)
+    return MissionItem.at(
+        float(o["lat"]), float(o["lon"]), Cmd.NAV_WAYPOINT, frame=Frame.GLOBAL_RELATIVE_ALT, z=0.0
+    )
 
 
 def plan_mission_items(plan: dict[str, Any], *, ardupilot: bool) -> list[MissionItem]:
@@ -84,8 +91,15 @@ def plan_mission_items(plan: dict[str, Any], *, ardupilot: bool) -> list[Mission
             changes[i + lag] = s
             speed = s
     for i, w in enumerate(wps):
-        out.append(MissionItem.at(float(w["lat"]), float(w["lon"]), Cmd.NAV_WAYPOINT,
-                                  frame=Frame.GLOBAL_RELATIVE_ALT, z=0.0))
+        out.append(
+            MissionItem.at(
+                float(w["lat"]),
+                float(w["lon"]),
+                Cmd.NAV_WAYPOINT,
+                frame=Frame.GLOBAL_RELATIVE_ALT,
+                z=0.0,
+            )
+        )
         if i in changes:
             out.append(_change_speed(changes[i]))
     return [it.with_seq(i) for i, it in enumerate(out)]
@@ -166,7 +180,9 @@ def _corridor(path: BaseGeometry, distance: float) -> BaseGeometry:
 
     Round buffers are inscribed polygons that fall short of the distance between vertices.
     """
-    return path.buffer(distance * (1 + 1e-9), join_style="mitre", cap_style="square", mitre_limit=5.0)
+    return path.buffer(
+        distance * (1 + 1e-9), join_style="mitre", cap_style="square", mitre_limit=5.0
+    )
 
 
 def fence_geometry(
@@ -189,10 +205,14 @@ def fence_geometry(
     exclusions: list[Polygon] = []
     keep_out = _corridor(path, margin_m + _EXCLUSION_SLACK_M)
     # Holes in the field (a pond, a building) are kept out like obstacles.
-    areas = [(ob.get("name") or f"obstacle {i + 1}", ob["enu"])
-             for i, ob in enumerate(plan.get("obstacles", []))]
-    areas += [(f"hole {j + 1} of the field", hole)
-              for j, hole in enumerate(plan["field"].get("holes_enu", []))]
+    areas = [
+        (ob.get("name") or f"obstacle {i + 1}", ob["enu"])
+        for i, ob in enumerate(plan.get("obstacles", []))
+    ]
+    areas += [
+        (f"hole {j + 1} of the field", hole)
+        for j, hole in enumerate(plan["field"].get("holes_enu", []))
+    ]
     for name, ring in areas:
         raw = Polygon(ring).buffer(0)
         shrunk = raw.difference(keep_out)
@@ -202,9 +222,11 @@ def fence_geometry(
                 continue
             if part.interiors:
                 raise MissionError(f"the planned path runs inside {name}; no exclusion fence fits")
-            exclusions.append(simplify_outward(
-                part, max_vertices, keep_clear_of=path, clearance_m=margin_m, name=name
-            ))
+            exclusions.append(
+                simplify_outward(
+                    part, max_vertices, keep_clear_of=path, clearance_m=margin_m, name=name
+                )
+            )
     return FenceGeometry(inc, tuple(exclusions), path, margin_m)
 
 
@@ -219,8 +241,10 @@ def fence_latlon(
 ) -> tuple[list[list[tuple[float, float]]], list[list[tuple[float, float]]]]:
     """(inclusions, exclusions) as (lat, lon) vertex lists."""
     frame = EnuFrame(origin)
-    return ([_latlon_ring(geometry.inclusion, frame)],
-            [_latlon_ring(p, frame) for p in geometry.exclusions])
+    return (
+        [_latlon_ring(geometry.inclusion, frame)],
+        [_latlon_ring(p, frame) for p in geometry.exclusions],
+    )
 
 
 def plan_fence_items(

@@ -85,9 +85,11 @@ def build_plan(
 
     # The polygons as the user drew them (repaired), with their names; else the merged shape.
     obstacles = list(obstacle_polygons) or _obstacle_polygons(problem.obstacles)
-    names = list(obstacle_names) if len(obstacle_names) == len(obstacles) else [
-        f"obstacle {i + 1}" for i in range(len(obstacles))
-    ]
+    names = (
+        list(obstacle_names)
+        if len(obstacle_names) == len(obstacles)
+        else [f"obstacle {i + 1}" for i in range(len(obstacles))]
+    )
     metrics = outcome.metrics.as_dict()
     metrics["behaviors"] = result.trace.get("behaviors", [])
     if "shift_percentage" in result.trace:
@@ -196,7 +198,11 @@ def _dump(value: Any, level: int) -> str:
         if not value:
             return "{}"
         if level >= 2 and all(_is_scalar(v) or _is_leaf_list(v) for v in value.values()):
-            return json.dumps(value, separators=(", ", ": "), allow_nan=False) if _finite(value) else _dump_lines(value, level)
+            return (
+                json.dumps(value, separators=(", ", ": "), allow_nan=False)
+                if _finite(value)
+                else _dump_lines(value, level)
+            )
         return _dump_lines(value, level)
     if isinstance(value, list):
         if not value:
@@ -204,7 +210,13 @@ def _dump(value: Any, level: int) -> str:
         if _is_leaf_list(value) or all(isinstance(v, str) for v in value):
             return json.dumps(value, separators=(", ", ": "))
         if all(_is_leaf_list(v) for v in value):
-            return "[\n" + ",\n".join(pad + json.dumps(v, separators=(",", ":")) for v in value) + "\n" + end + "]"
+            return (
+                "[\n"
+                + ",\n".join(pad + json.dumps(v, separators=(",", ":")) for v in value)
+                + "\n"
+                + end
+                + "]"
+            )
         return "[\n" + ",\n".join(pad + _dump(v, level + 1) for v in value) + "\n" + end + "]"
     if isinstance(value, float) and not math.isfinite(value):
         return "null"
@@ -222,7 +234,9 @@ def load_plan(path: str | FsPath) -> dict[str, Any]:
     """Read and check a plan file; bad files raise InputError naming file and field."""
     p = FsPath(path)
     if not p.exists():
-        raise InputError("plan file not found (run `mission plan SURVEY.csv` first, or pass --plan)", file=str(p))
+        raise InputError(
+            "plan file not found (run `mission plan SURVEY.csv` first, or pass --plan)", file=str(p)
+        )
     try:
         text = p.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
@@ -230,11 +244,17 @@ def load_plan(path: str | FsPath) -> dict[str, Any]:
     try:
         plan = json.loads(text)
     except json.JSONDecodeError as exc:
-        raise InputError(f"not valid JSON: {exc.msg} (column {exc.colno})", file=str(p), line=exc.lineno) from None
+        raise InputError(
+            f"not valid JSON: {exc.msg} (column {exc.colno})", file=str(p), line=exc.lineno
+        ) from None
     if not isinstance(plan, dict) or plan.get("format") != FORMAT:
-        raise InputError(f"not a weed-mission plan (expected \"format\": \"{FORMAT}\")", file=str(p))
+        raise InputError(f'not a weed-mission plan (expected "format": "{FORMAT}")', file=str(p))
     if plan.get("version") != VERSION:
-        raise InputError(f"unsupported plan version {plan.get('version')!r} (this tool reads {VERSION})", file=str(p), column="version")
+        raise InputError(
+            f"unsupported plan version {plan.get('version')!r} (this tool reads {VERSION})",
+            file=str(p),
+            column="version",
+        )
     for key in ("origin", "robot", "weeds", "path", "waypoints", "field", "start"):
         if key not in plan:
             raise InputError("missing required field", file=str(p), column=key)
@@ -242,7 +262,9 @@ def load_plan(path: str | FsPath) -> dict[str, Any]:
     return plan
 
 
-def _number(value: Any, file: str, where: str, lo: float = -math.inf, hi: float = math.inf) -> float:
+def _number(
+    value: Any, file: str, where: str, lo: float = -math.inf, hi: float = math.inf
+) -> float:
     if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
         raise InputError(f"must be a finite number, got {value!r}", file=file, column=where)
     if not lo <= value <= hi:
@@ -257,7 +279,9 @@ def _ring(value: Any, file: str, where: str) -> list[tuple[float, float]]:
     for i, p in enumerate(value):
         if not isinstance(p, list | tuple) or len(p) < 2:
             raise InputError("must be a pair of numbers", file=file, column=f"{where}[{i}]")
-        pts.append((_number(p[0], file, f"{where}[{i}][0]"), _number(p[1], file, f"{where}[{i}][1]")))
+        pts.append(
+            (_number(p[0], file, f"{where}[{i}][0]"), _number(p[1], file, f"{where}[{i}][1]"))
+        )
     if len(pts) >= 2 and pts[0] == pts[-1]:
         pts = pts[:-1]  # closed or open rings are both fine
     if len(set(pts)) < 3:
@@ -289,7 +313,9 @@ def check_plan(plan: dict[str, Any], file: str) -> None:
         _number(w["y"], file, f"{where}.y")
         speed = _number(w["speed_mps"], file, f"{where}.speed_mps")
         if speed <= 0:
-            raise InputError(f"must be positive, got {speed}", file=file, column=f"{where}.speed_mps")
+            raise InputError(
+                f"must be positive, got {speed}", file=file, column=f"{where}.speed_mps"
+            )
     field = plan.get("field")
     if not isinstance(field, dict) or "enu" not in field:
         raise InputError("must be an object with an 'enu' ring", file=file, column="field")
@@ -301,7 +327,9 @@ def check_plan(plan: dict[str, Any], file: str) -> None:
         raise InputError("must be a list", file=file, column="obstacles")
     for i, ob in enumerate(obstacles):
         if not isinstance(ob, dict) or "enu" not in ob:
-            raise InputError("must be an object with an 'enu' ring", file=file, column=f"obstacles[{i}]")
+            raise InputError(
+                "must be an object with an 'enu' ring", file=file, column=f"obstacles[{i}]"
+            )
         _ring(ob["enu"], file, f"obstacles[{i}].enu")
     path = plan.get("path")
     poses = path.get("poses", []) if isinstance(path, dict) else None
@@ -309,7 +337,9 @@ def check_plan(plan: dict[str, Any], file: str) -> None:
         arr = np.asarray(poses, dtype=float)
     except (TypeError, ValueError):
         arr = None
-    if arr is None or (arr.size and (arr.ndim != 2 or arr.shape[1] < 2 or not np.isfinite(arr).all())):
+    if arr is None or (
+        arr.size and (arr.ndim != 2 or arr.shape[1] < 2 or not np.isfinite(arr).all())
+    ):
         raise InputError("must be a list of [x, y, yaw] numbers", file=file, column="path.poses")
     weeds = plan.get("weeds", [])
     if not isinstance(weeds, list):
@@ -336,15 +366,17 @@ def check_plan(plan: dict[str, Any], file: str) -> None:
         raise InputError("must be a list", file=file, column="unreachable")
     for i, u in enumerate(unreachable):
         if not isinstance(u, dict) or not isinstance(u.get("reason"), str):
-            raise InputError("must be an object with id and reason", file=file, column=f"unreachable[{i}]")
+            raise InputError(
+                "must be an object with id and reason", file=file, column=f"unreachable[{i}]"
+            )
         if u.get("id") not in ids:
-            raise InputError(f"names weed {u.get('id')!r}, which is not in 'weeds'", file=file,
-                             column=f"unreachable[{i}].id")
+            raise InputError(
+                f"names weed {u.get('id')!r}, which is not in 'weeds'",
+                file=file,
+                column=f"unreachable[{i}].id",
+            )
     if not isinstance(plan.get("robot"), dict):
         raise InputError("must be an object of parameter sections", file=file, column="robot")
-
-
-
 
 
 def plan_origin(plan: dict[str, Any]) -> Origin:
@@ -361,7 +393,7 @@ def plan_path(plan: dict[str, Any]) -> Path:
     if len(poses) >= 2:
         k = discrete_curvature(poses)
         curvature[: len(k)] = k
-        curvature[len(k):] = k[-1] if len(k) else 0.0
+        curvature[len(k) :] = k[-1] if len(k) else 0.0
     return Path(poses=poses, curvature=curvature)
 
 
@@ -382,12 +414,21 @@ def plan_problem(plan: dict[str, Any]) -> tuple[Problem, list]:
     if plan.get("obstacles"):
         from shapely.ops import unary_union
 
-        obstacles = unary_union([Polygon(o["enu"], o.get("holes_enu", [])) for o in plan["obstacles"]])
+        obstacles = unary_union(
+            [Polygon(o["enu"], o.get("holes_enu", [])) for o in plan["obstacles"]]
+        )
     s = plan["start"]
-    problem = make_problem(ids, xy, sigma, field, Pose(s["x"], s["y"], s["yaw"]), params.robot, obstacles)
+    problem = make_problem(
+        ids, xy, sigma, field, Pose(s["x"], s["y"], s["yaw"]), params.robot, obstacles
+    )
     index = {w: i for i, w in enumerate(ids)}
     unreachable = [
-        Unreachable(weed_index=index[u["id"]], weed_id=u["id"], reason=u["reason"], detail=u.get("detail", ""))
+        Unreachable(
+            weed_index=index[u["id"]],
+            weed_id=u["id"],
+            reason=u["reason"],
+            detail=u.get("detail", ""),
+        )
         for u in plan.get("unreachable", [])
         if u["id"] in index
     ]

@@ -37,19 +37,38 @@ def render_plan(plan: dict[str, Any], *, title: str | None = None, dpi: int = 13
     fig, ax = plt.subplots(figsize=(9, 9))
     try:
         field = np.asarray(plan["field"]["enu"], dtype=float)
-        ax.fill(field[:, 0], field[:, 1], facecolor="#f3f8ee", edgecolor="#5a7d3a", lw=1.2, label="field")
+        ax.fill(
+            field[:, 0],
+            field[:, 1],
+            facecolor="#f3f8ee",
+            edgecolor="#5a7d3a",
+            lw=1.2,
+            label="field",
+        )
         margin = float(plan["robot"].get("obstacles", {}).get("safe_margin_m", 0.0))
         for i, obs in enumerate(plan.get("obstacles", [])):
             ring = np.asarray(obs["enu"], dtype=float)
-            ax.fill(ring[:, 0], ring[:, 1], facecolor="#9e9e9e", edgecolor="#424242", lw=1.0,
-                    label="obstacle" if i == 0 else None)
+            ax.fill(
+                ring[:, 0],
+                ring[:, 1],
+                facecolor="#9e9e9e",
+                edgecolor="#424242",
+                lw=1.0,
+                label="obstacle" if i == 0 else None,
+            )
             if margin > 0:
                 from shapely.geometry import Polygon
 
                 grown = Polygon(ring).buffer(margin)
                 gx, gy = grown.exterior.xy
-                ax.plot(gx, gy, ls="--", lw=0.8, color="#616161",
-                        label=f"obstacle + {margin:g} m margin" if i == 0 else None)
+                ax.plot(
+                    gx,
+                    gy,
+                    ls="--",
+                    lw=0.8,
+                    color="#616161",
+                    label=f"obstacle + {margin:g} m margin" if i == 0 else None,
+                )
 
         if len(poses) >= 2:
             seg = np.stack([poses[:-1, :2], poses[1:, :2]], axis=1)
@@ -67,28 +86,51 @@ def render_plan(plan: dict[str, Any], *, title: str | None = None, dpi: int = 13
             bad = np.array([w["id"] in unreachable for w in weeds])
             ax.scatter(wx[~bad], wy[~bad], s=6, c="#2e7d32", zorder=4, label="weed")
             if bad.any():
-                ax.scatter(wx[bad], wy[bad], s=30, marker="x", c="#c62828", zorder=5,
-                           label=f"unreachable ({int(bad.sum())})")
+                ax.scatter(
+                    wx[bad],
+                    wy[bad],
+                    s=30,
+                    marker="x",
+                    c="#c62828",
+                    zorder=5,
+                    label=f"unreachable ({int(bad.sum())})",
+                )
         targets = plan.get("targets", [])
         if targets and len(targets) < len(weeds):
             tx = np.array([t["x"] for t in targets])
             ty = np.array([t["y"] for t in targets])
-            ax.scatter(tx, ty, s=14, facecolors="none", edgecolors="#6a1b9a", lw=0.6, zorder=4,
-                       label="target (merged weeds)")
+            ax.scatter(
+                tx,
+                ty,
+                s=14,
+                facecolors="none",
+                edgecolors="#6a1b9a",
+                lw=0.6,
+                zorder=4,
+                label="target (merged weeds)",
+            )
 
         s = plan["start"]
         arrow = 3.0 * radius
-        ax.annotate("", xy=(s["x"] + arrow * math.cos(s["yaw"]), s["y"] + arrow * math.sin(s["yaw"])),
-                    xytext=(s["x"], s["y"]), arrowprops={"arrowstyle": "-|>", "color": "#d32f2f", "lw": 2},
-                    zorder=6)
+        ax.annotate(
+            "",
+            xy=(s["x"] + arrow * math.cos(s["yaw"]), s["y"] + arrow * math.sin(s["yaw"])),
+            xytext=(s["x"], s["y"]),
+            arrowprops={"arrowstyle": "-|>", "color": "#d32f2f", "lw": 2},
+            zorder=6,
+        )
         ax.plot([s["x"]], [s["y"]], "o", color="#d32f2f", ms=6, zorder=6, label="start")
 
         m = plan.get("metrics", {})
-        ax.set_title(title or (
-            f"{plan.get('planner', '?')} — {m.get('weeds', len(weeds))} weeds, "
-            f"route {m.get('route_length_m', 0):.0f} m, {m.get('turns', 0)} turns, "
-            f"field time {m.get('field_time_s', 0) / 60:.1f} min, coverage {100 * m.get('coverage', 0):.1f} %"
-        ), fontsize=10)
+        ax.set_title(
+            title
+            or (
+                f"{plan.get('planner', '?')} — {m.get('weeds', len(weeds))} weeds, "
+                f"route {m.get('route_length_m', 0):.0f} m, {m.get('turns', 0)} turns, "
+                f"field time {m.get('field_time_s', 0) / 60:.1f} min, coverage {100 * m.get('coverage', 0):.1f} %"
+            ),
+            fontsize=10,
+        )
         ax.set_xlabel("east [m]")
         ax.set_ylabel("north [m]")
         ax.set_aspect("equal")

@@ -36,9 +36,13 @@ def behavioral_table() -> dict[tuple[int, int], ThesisRow]:
     for r in _read("thesis_behavioral_table.csv"):
         key = (int(r["points"]), int(r["case"]))
         rows[key] = ThesisRow(
-            points=key[0], case=key[1], compute_s=float(r["compute_s"]),
-            field_time_s=float(r["field_time_s"]), route_m=float(r["route_m"]),
-            energy=float(r["energy"]), turns=int(r["turns"]),
+            points=key[0],
+            case=key[1],
+            compute_s=float(r["compute_s"]),
+            field_time_s=float(r["field_time_s"]),
+            route_m=float(r["route_m"]),
+            energy=float(r["energy"]),
+            turns=int(r["turns"]),
         )
     return rows
 
@@ -52,7 +56,11 @@ def comparison_table() -> dict[str, dict[tuple[int, int], ThesisRow]]:
     where the two tables disagree.
     """
     ch6 = behavioral_table()
-    out: dict[str, dict[tuple[int, int], ThesisRow]] = {"behavioral": {}, "graph_search": {}, "lawnmower": {}}
+    out: dict[str, dict[tuple[int, int], ThesisRow]] = {
+        "behavioral": {},
+        "graph_search": {},
+        "lawnmower": {},
+    }
     for r in _read("thesis_comparison_table.csv"):
         key = (int(r["points"]), int(r["case"]))
         for approach in out:
@@ -60,8 +68,11 @@ def comparison_table() -> dict[str, dict[tuple[int, int], ThesisRow]]:
             if approach == "graph_search" and key == (2000, 1):
                 route = None  # published 655.67 m: typo
             out[approach][key] = ThesisRow(
-                points=key[0], case=key[1], compute_s=float(r[f"compute_s_{approach}"]),
-                field_time_s=float(r[f"field_time_s_{approach}"]), route_m=route,
+                points=key[0],
+                case=key[1],
+                compute_s=float(r[f"compute_s_{approach}"]),
+                field_time_s=float(r[f"field_time_s_{approach}"]),
+                route_m=route,
                 energy=float(r[f"energy_{approach}"]),
             )
         out["behavioral"][key] = ch6[key]  # chapter 6 wins where they disagree
@@ -74,7 +85,12 @@ def obstacles_table() -> dict[int, ThesisRow]:
     for r in _read("thesis_obstacles_table.csv"):
         s = int(r["set"])
         rows[s] = ThesisRow(
-            points=2000, case=s, compute_s=float(r["compute_s"]), field_time_s=float(r["field_time_s"]),
-            route_m=float(r["route_m"]), energy=float(r["energy"]), turns=int(r["turns"]),
+            points=2000,
+            case=s,
+            compute_s=float(r["compute_s"]),
+            field_time_s=float(r["field_time_s"]),
+            route_m=float(r["route_m"]),
+            energy=float(r["energy"]),
+            turns=int(r["turns"]),
         )
     return rows

@@ -236,8 +236,7 @@ def _csv_rows(text: str, source: str) -> _Rows:
     for line, row in records:
         if len(row) != len(header):
             raise InputError(
-                f"{len(row)} fields but the header has {len(header)} "
-                f"(delimiter {delimiter!r})",
+                f"{len(row)} fields but the header has {len(header)} (delimiter {delimiter!r})",
                 file=source,
                 line=line,
             )
@@ -258,8 +257,11 @@ def _csv_rows(text: str, source: str) -> _Rows:
             weed_id = str(len(rows.ids) + 1)
         rows.ids.append(weed_id)
         rows.attributes.append(
-            {header[j].strip(): row[j] for j in range(len(header))
-             if j not in used and header[j].strip()}
+            {
+                header[j].strip(): row[j]
+                for j in range(len(header))
+                if j not in used and header[j].strip()
+            }
         )
     return rows
 
@@ -274,8 +276,12 @@ def _map_header(header: list[str], source: str, line: int) -> dict[str, int]:
         if not norm:
             continue
         if norm in seen:
-            raise InputError(f"column {name.strip()!r} appears twice", file=source, line=line,
-                             column=name.strip())
+            raise InputError(
+                f"column {name.strip()!r} appears twice",
+                file=source,
+                line=line,
+                column=name.strip(),
+            )
         seen[norm] = j
         key = lookup.get(norm)
         if key is None:
@@ -322,17 +328,18 @@ def _norm(name: str) -> str:
 def _number(cell: str, source: str, line: int, column: str) -> float:
     text = cell.strip()
     if not text:
-        raise InputError("empty value (a number is required)", file=source, line=line,
-                         column=column)
+        raise InputError(
+            "empty value (a number is required)", file=source, line=line, column=column
+        )
     try:
         value = float(text)
     except ValueError:
         hint = " (use '.' as the decimal separator)" if "," in text else ""
-        raise InputError(f"{text!r} is not a number{hint}", file=source, line=line,
-                         column=column) from None
+        raise InputError(
+            f"{text!r} is not a number{hint}", file=source, line=line, column=column
+        ) from None
     if "_" in text or not math.isfinite(value):
-        raise InputError(f"{text!r} is not a finite number", file=source, line=line,
-                         column=column)
+        raise InputError(f"{text!r} is not a finite number", file=source, line=line, column=column)
     return value
 
 
@@ -340,8 +347,9 @@ def _geojson_rows(text: str, source: str) -> _Rows:
     try:
         doc = json.loads(text)
     except json.JSONDecodeError as exc:
-        raise InputError(f"invalid JSON: {exc.msg} (character {exc.colno})", file=source,
-                         line=exc.lineno) from None
+        raise InputError(
+            f"invalid JSON: {exc.msg} (character {exc.colno})", file=source, line=exc.lineno
+        ) from None
     if isinstance(doc, dict) and doc.get("type") == "Feature":
         features = [doc]
     elif isinstance(doc, dict) and doc.get("type") == "FeatureCollection":
@@ -350,14 +358,27 @@ def _geojson_rows(text: str, source: str) -> _Rows:
             raise InputError("FeatureCollection has no 'features' array", file=source)
     else:
         kind = doc.get("type") if isinstance(doc, dict) else type(doc).__name__
-        raise InputError(f"expected a GeoJSON FeatureCollection of Points, got {kind!r}",
-                         file=source)
+        raise InputError(
+            f"expected a GeoJSON FeatureCollection of Points, got {kind!r}", file=source
+        )
     _check_geojson_crs(doc, source)
     if not features:
         raise InputError("no weeds: the FeatureCollection has no features", file=source)
 
-    rows = _Rows("geographic", [], [], [], [], [], [], [], "coordinates[0]", "coordinates[1]",
-                 "properties.sigma", "properties.id")
+    rows = _Rows(
+        "geographic",
+        [],
+        [],
+        [],
+        [],
+        [],
+        [],
+        [],
+        "coordinates[0]",
+        "coordinates[1]",
+        "properties.sigma",
+        "properties.id",
+    )
     for i, feat in enumerate(features):
         where = f"features[{i}]"
         if not isinstance(feat, dict) or feat.get("type") != "Feature":
@@ -365,21 +386,34 @@ def _geojson_rows(text: str, source: str) -> _Rows:
         geom = feat.get("geometry")
         gtype = geom.get("type") if isinstance(geom, dict) else None
         if gtype != "Point":
-            raise InputError(f"{where} has geometry {gtype!r}; each weed must be a Point",
-                             file=source, column="geometry")
+            raise InputError(
+                f"{where} has geometry {gtype!r}; each weed must be a Point",
+                file=source,
+                column="geometry",
+            )
         coords = geom.get("coordinates")
         if not isinstance(coords, list) or len(coords) not in (2, 3):
-            raise InputError(f"{where}: Point coordinates must be [lon, lat] or [lon, lat, alt]",
-                             file=source, column="coordinates")
+            raise InputError(
+                f"{where}: Point coordinates must be [lon, lat] or [lon, lat, alt]",
+                file=source,
+                column="coordinates",
+            )
         for j, value in enumerate(coords):
-            if isinstance(value, bool) or not isinstance(value, int | float) \
-                    or not math.isfinite(value):
-                raise InputError(f"{where}: {value!r} is not a finite number", file=source,
-                                 column=f"coordinates[{j}]")
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, int | float)
+                or not math.isfinite(value)
+            ):
+                raise InputError(
+                    f"{where}: {value!r} is not a finite number",
+                    file=source,
+                    column=f"coordinates[{j}]",
+                )
         props = feat.get("properties") or {}
         if not isinstance(props, dict):
-            raise InputError(f"{where}: properties must be an object", file=source,
-                             column="properties")
+            raise InputError(
+                f"{where}: properties must be an object", file=source, column="properties"
+            )
         rows.lines.append(i)
         rows.c1.append(float(coords[0]))
         rows.c2.append(float(coords[1]))
@@ -410,12 +444,16 @@ def _geojson_sigma(props: dict, source: str, where: str) -> float:
     if not found:
         return 0.0
     if len(found) > 1:
-        raise InputError(f"{where}: properties {', '.join(k for k, _ in found)} both give sigma",
-                         file=source, column=f"properties.{found[1][0]}")
+        raise InputError(
+            f"{where}: properties {', '.join(k for k, _ in found)} both give sigma",
+            file=source,
+            column=f"properties.{found[1][0]}",
+        )
     key, value = found[0]
     if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise InputError(f"{where}: {value!r} is not a finite number", file=source,
-                         column=f"properties.{key}")
+        raise InputError(
+            f"{where}: {value!r} is not a finite number", file=source, column=f"properties.{key}"
+        )
     return float(value)
 
 
@@ -439,8 +477,9 @@ def _build(rows: _Rows, source: str, fmt: str, origin: Origin | None, crs: str |
     bad = np.flatnonzero(sigma < 0)
     if bad.size:
         i = int(bad[0])
-        raise InputError(f"{prefix(i)}sigma {sigma[i]:g} m is negative", column=rows.sigma_name,
-                         **where(i))
+        raise InputError(
+            f"{prefix(i)}sigma {sigma[i]:g} m is negative", column=rows.sigma_name, **where(i)
+        )
 
     xy_local: np.ndarray | None = None
     if rows.kind == "local":
@@ -464,11 +503,15 @@ def _build(rows: _Rows, source: str, fmt: str, origin: Origin | None, crs: str |
             )
         src = _parse_crs(crs, source)
         if rows.kind == "geographic" and not src.is_geographic:
-            raise InputError(f"crs {crs!r} is projected but the columns are lat/lon",
-                             file=source, column="crs")
+            raise InputError(
+                f"crs {crs!r} is projected but the columns are lat/lon", file=source, column="crs"
+            )
         if rows.kind == "projected" and not src.is_projected:
-            raise InputError(f"crs {crs!r} is not projected but the columns are easting/northing",
-                             file=source, column="crs")
+            raise InputError(
+                f"crs {crs!r} is not projected but the columns are easting/northing",
+                file=source,
+                column="crs",
+            )
         transformer = Transformer.from_crs(src, CRS.from_epsg(4326), always_xy=True)
         lon, lat, alt = (np.asarray(v, dtype=float) for v in transformer.transform(c1, c2, height))
     else:
@@ -481,18 +524,27 @@ def _build(rows: _Rows, source: str, fmt: str, origin: Origin | None, crs: str |
         bad = np.flatnonzero(~np.isfinite(values) | (values < lo) | (values > hi))
         if bad.size:
             i = int(bad[0])
-            given = f" (from {rows.c1_name} {c1[i]}, {rows.c2_name} {c2[i]})" \
-                if rows.kind != "geographic" or crs is not None else ""
-            raise InputError(f"{prefix(i)}{name} {values[i]} is outside [{lo:g}, {hi:g}]{given}",
-                             column=col, **where(i))
+            given = (
+                f" (from {rows.c1_name} {c1[i]}, {rows.c2_name} {c2[i]})"
+                if rows.kind != "geographic" or crs is not None
+                else ""
+            )
+            raise InputError(
+                f"{prefix(i)}{name} {values[i]} is outside [{lo:g}, {hi:g}]{given}",
+                column=col,
+                **where(i),
+            )
 
     first_seen: dict[str, int] = {}
     for i, weed_id in enumerate(rows.ids):
         if weed_id in first_seen:
             j = first_seen[weed_id]
             other = f"features[{rows.lines[j]}]" if fmt == "geojson" else f"line {rows.lines[j]}"
-            raise InputError(f"{prefix(i)}duplicate id {weed_id!r} (first on {other})",
-                             column=rows.id_name, **where(i))
+            raise InputError(
+                f"{prefix(i)}duplicate id {weed_id!r} (first on {other})",
+                column=rows.id_name,
+                **where(i),
+            )
         first_seen[weed_id] = i
 
     if origin is None:

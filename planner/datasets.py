@@ -92,8 +92,14 @@ def generate_with_labels(n: int, case: int) -> tuple[np.ndarray, np.ndarray]:
             f"no thesis dataset ({n} points, case {case}); sizes {SIZES}, cases {CASES}"
         )
     lo, hi = np.zeros(2), np.full(2, FIELD_SIZE_M)
-    return _sample(np.random.default_rng(SEEDS[(n, case)]), n, CLUSTERS[case], lo, hi,
-                   UNIFORM_SHARE if CLUSTERS[case] else 1.0)
+    return _sample(
+        np.random.default_rng(SEEDS[(n, case)]),
+        n,
+        CLUSTERS[case],
+        lo,
+        hi,
+        UNIFORM_SHARE if CLUSTERS[case] else 1.0,
+    )
 
 
 def generate(n: int, case: int) -> np.ndarray:
@@ -160,10 +166,21 @@ def obstacle_sets() -> dict[int, list[Polygon]]:
     diamond = _regular(40.0, 55.0, 4.0 * math.sqrt(2.0), 4)  # 8 m square turned 45 degrees
     long_bar = box(8.0, 74.0, 70.0, 76.5)  # 62 m x 2.5 m
     diagonal = _bar(55.0, 45.0, 45.0, 2.0, 35.0)  # 45 m x 2 m
-    l_shape = Polygon([(10.0, 20.0), (30.0, 20.0), (30.0, 26.0), (16.0, 26.0), (16.0, 45.0),
-                       (10.0, 45.0)])
-    u_shape = Polygon([(30.0, 92.0), (50.0, 92.0), (50.0, 110.0), (45.0, 110.0), (45.0, 98.0),
-                       (35.0, 98.0), (35.0, 110.0), (30.0, 110.0)])
+    l_shape = Polygon(
+        [(10.0, 20.0), (30.0, 20.0), (30.0, 26.0), (16.0, 26.0), (16.0, 45.0), (10.0, 45.0)]
+    )
+    u_shape = Polygon(
+        [
+            (30.0, 92.0),
+            (50.0, 92.0),
+            (50.0, 110.0),
+            (45.0, 110.0),
+            (45.0, 98.0),
+            (35.0, 98.0),
+            (35.0, 110.0),
+            (30.0, 110.0),
+        ]
+    )
     chevron = Polygon([(70.0, 12.0), (84.0, 20.0), (70.0, 28.0), (74.0, 20.0)])
     pentagon5 = _regular(78.0, 100.0, 5.0, 5, 90.0)
     return {
@@ -178,8 +195,14 @@ def obstacle_sets() -> dict[int, list[Polygon]]:
 def obstacle_weeds_with_labels() -> tuple[np.ndarray, np.ndarray]:
     """The shared obstacle-scenario weeds (2000, 2) and their cluster (-1: uniform part)."""
     lo, hi = np.array(OBSTACLE_WEED_BOX[:2]), np.array(OBSTACLE_WEED_BOX[2:])
-    return _sample(np.random.default_rng(OBSTACLE_SEED), OBSTACLE_N_WEEDS, OBSTACLE_CLUSTERS,
-                   lo, hi, OBSTACLE_UNIFORM_SHARE)
+    return _sample(
+        np.random.default_rng(OBSTACLE_SEED),
+        OBSTACLE_N_WEEDS,
+        OBSTACLE_CLUSTERS,
+        lo,
+        hi,
+        OBSTACLE_UNIFORM_SHARE,
+    )
 
 
 def obstacle_weeds() -> np.ndarray:

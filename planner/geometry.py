@@ -225,7 +225,9 @@ def distance_to_polyline(points: np.ndarray, xy: np.ndarray) -> np.ndarray:
 COVER_EPS_M = 1e-6  # slack on r_i for floating-point ties
 
 
-def within_reach(points: np.ndarray, radius: np.ndarray, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def within_reach(
+    points: np.ndarray, radius: np.ndarray, xy: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Which points lie within their ``radius`` of the polyline ``xy``, and their distances.
 
     The one definition of "covered" that planners, repair, metrics and the validator share.

@@ -37,7 +37,9 @@ def row_angle(problem: Problem) -> float:
     return math.atan2(longest[1], longest[0]) % math.pi
 
 
-def _row_pieces(drivable: BaseGeometry, y: float, xmin: float, xmax: float) -> list[tuple[float, float]]:
+def _row_pieces(
+    drivable: BaseGeometry, y: float, xmin: float, xmax: float
+) -> list[tuple[float, float]]:
     """x-intervals of the horizontal line at y that lie inside the drivable area."""
     cut = drivable.intersection(LineString([(xmin - 1.0, y), (xmax + 1.0, y)]))
     if cut.is_empty:
@@ -79,7 +81,9 @@ def plan_rows(problem: Problem, params: PlanParams) -> Rows:
     drivable = field_local
     if problem.obstacles is not None and not problem.obstacles.is_empty:
         grown = problem.obstacles.buffer(params.obstacles.safe_margin_m)
-        drivable = field_local.difference(affinity.rotate(grown, -theta, origin=(0, 0), use_radians=True))
+        drivable = field_local.difference(
+            affinity.rotate(grown, -theta, origin=(0, 0), use_radians=True)
+        )
     xmin, _, xmax, _ = field_local.bounds
 
     segments = []
@@ -91,7 +95,9 @@ def plan_rows(problem: Problem, params: PlanParams) -> Rows:
             inside = wx[(wx >= a) & (wx <= b)]
             if len(inside):
                 # skip the row ends without weeds; a one-weed row is a short straight stub
-                segments.append((y, float(inside[0]), float(min(b, max(inside[-1], inside[0] + 0.1)))))
+                segments.append(
+                    (y, float(inside[0]), float(min(b, max(inside[-1], inside[0] + 0.1))))
+                )
     return Rows(np.array(segments, dtype=float).reshape(-1, 3), theta, pitch)
 
 
@@ -143,7 +149,15 @@ def plan(problem: Problem, params: PlanParams) -> PlanResult:
         ends = [(xa, y), (xb, y)] if ltr else [(xb, y), (xa, y)]
         heading = theta if ltr else theta + math.pi
         for lx, ly in ends:
-            poses.append(np.array([c * lx - s * ly, s * lx + c * ly, math.atan2(math.sin(heading), math.cos(heading))]))
+            poses.append(
+                np.array(
+                    [
+                        c * lx - s * ly,
+                        s * lx + c * ly,
+                        math.atan2(math.sin(heading), math.cos(heading)),
+                    ]
+                )
+            )
     route = np.array(poses)
     path = path_through(route, radius)
     return PlanResult(

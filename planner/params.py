@@ -55,12 +55,19 @@ class RobotParams:
     thesis_turn_curve_m: float = 7.85  # thesis model: fixed curved distance per turn
 
     def __post_init__(self) -> None:
-        _check(self, {
-            "turning_radius_m": _POS, "tool_width_m": _POS, "tool_length_m": _POS,
-            "tracking_margin_m": (0.0, self.tool_width_m / 2.0, "[)"),
-            "v_straight_mps": _POS, "v_curved_mps": _POS,
-            "curved_energy_factor": _NONNEG, "thesis_turn_curve_m": _NONNEG,
-        })
+        _check(
+            self,
+            {
+                "turning_radius_m": _POS,
+                "tool_width_m": _POS,
+                "tool_length_m": _POS,
+                "tracking_margin_m": (0.0, self.tool_width_m / 2.0, "[)"),
+                "v_straight_mps": _POS,
+                "v_curved_mps": _POS,
+                "curved_energy_factor": _NONNEG,
+                "thesis_turn_curve_m": _NONNEG,
+            },
+        )
 
     @property
     def tool_half_width_m(self) -> float:
@@ -92,20 +99,35 @@ class BehavioralParams:
     turn_distance_weight: float = 0.5  # distance vs heading deviation in the turn-point score
 
     def __post_init__(self) -> None:
-        _check(self, {
-            "cone_half_angle_deg": _ANGLE, "cone_min_range_m": _NONNEG,
-            "cone_max_range_m": (self.cone_min_range_m, math.inf, "()"),
-            "n_orientations": _COUNT, "orientation_span_deg": (0.0, 180.0, "[)"),
-            "n_candidates": _COUNT, "intermediate_end_min_m": _NONNEG,
-            "intermediate_min_spacing_m": _NONNEG, "intermediate_max_offset_m": _NONNEG,
-            "turn_inner_factor": _POS, "turn_outer_factor": (self.turn_inner_factor, math.inf, "()"),
-            "turn_growth_m": _POS, "turn_outer_max_m": _POS,
-            "shift_threshold_pct": (0.0, 100.0, "()"), "shift_pct_inner": _PERCENT,
-            "shift_pct_outer": _PERCENT, "shift_rings": _COUNT, "dotsp_turn_radius_m": _POS,
-            "candidate_distance_weight": _WEIGHT, "turn_distance_weight": _WEIGHT,
-        })
+        _check(
+            self,
+            {
+                "cone_half_angle_deg": _ANGLE,
+                "cone_min_range_m": _NONNEG,
+                "cone_max_range_m": (self.cone_min_range_m, math.inf, "()"),
+                "n_orientations": _COUNT,
+                "orientation_span_deg": (0.0, 180.0, "[)"),
+                "n_candidates": _COUNT,
+                "intermediate_end_min_m": _NONNEG,
+                "intermediate_min_spacing_m": _NONNEG,
+                "intermediate_max_offset_m": _NONNEG,
+                "turn_inner_factor": _POS,
+                "turn_outer_factor": (self.turn_inner_factor, math.inf, "()"),
+                "turn_growth_m": _POS,
+                "turn_outer_max_m": _POS,
+                "shift_threshold_pct": (0.0, 100.0, "()"),
+                "shift_pct_inner": _PERCENT,
+                "shift_pct_outer": _PERCENT,
+                "shift_rings": _COUNT,
+                "dotsp_turn_radius_m": _POS,
+                "candidate_distance_weight": _WEIGHT,
+                "turn_distance_weight": _WEIGHT,
+            },
+        )
         if self.behavior2_direction not in ("auto", "ccw", "cw"):
-            raise ParamError("behavior2_direction", f"must be auto, ccw or cw, got {self.behavior2_direction!r}")
+            raise ParamError(
+                "behavior2_direction", f"must be auto, ccw or cw, got {self.behavior2_direction!r}"
+            )
 
 
 @dataclass(frozen=True)
@@ -121,12 +143,20 @@ class ObstacleParams:
     step_back_retries: int = 3  # bound on Algorithm 10's step-back loop
 
     def __post_init__(self) -> None:
-        _check(self, {
-            "buffer_distance_m": _NONNEG, "safe_margin_m": _NONNEG, "grid_cell_m": _POS,
-            "graph_angle_deg": _ANGLE, "max_generations": _COUNT, "min_step_m": _POS,
-            "step_reductions": (0, math.inf, "[)"), "waypoint_distance_m": _POS,
-            "step_back_retries": (0, math.inf, "[)"),
-        })
+        _check(
+            self,
+            {
+                "buffer_distance_m": _NONNEG,
+                "safe_margin_m": _NONNEG,
+                "grid_cell_m": _POS,
+                "graph_angle_deg": _ANGLE,
+                "max_generations": _COUNT,
+                "min_step_m": _POS,
+                "step_reductions": (0, math.inf, "[)"),
+                "waypoint_distance_m": _POS,
+                "step_back_retries": (0, math.inf, "[)"),
+            },
+        )
 
 
 @dataclass(frozen=True)
@@ -185,12 +215,22 @@ class OptimizedParams:
     sample_step_m: float = 0.05
 
     def __post_init__(self) -> None:
-        _check(self, {
-            "curved_weight": _NONNEG, "turn_penalty_m": _NONNEG, "offset_fraction": _WEIGHT,
-            "tour_skip_share": _WEIGHT, "corridor_station_m": _POS, "corridor_lateral_step_m": _POS,
-            "dense_cell_m": _POS, "time_base_s": _NONNEG, "time_per_target_s": _NONNEG,
-            "n_neighbours": _COUNT, "sample_step_m": (0.0, 0.1, "(]"),
-        })
+        _check(
+            self,
+            {
+                "curved_weight": _NONNEG,
+                "turn_penalty_m": _NONNEG,
+                "offset_fraction": _WEIGHT,
+                "tour_skip_share": _WEIGHT,
+                "corridor_station_m": _POS,
+                "corridor_lateral_step_m": _POS,
+                "dense_cell_m": _POS,
+                "time_base_s": _NONNEG,
+                "time_per_target_s": _NONNEG,
+                "n_neighbours": _COUNT,
+                "sample_step_m": (0.0, 0.1, "(]"),
+            },
+        )
 
 
 @dataclass(frozen=True)

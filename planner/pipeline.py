@@ -53,12 +53,22 @@ def _no_turn_room(path: Path, problem: Problem, params: PlanParams, listed) -> l
     if problem.obstacles is not None and not problem.obstacles.is_empty:
         free = free.difference(problem.obstacles.buffer(params.obstacles.safe_margin_m))
     room = turn_room(free, params.robot.turning_radius_m)
-    d = shapely.distance(room, shapely.points(problem.weeds.xy[missed])) if not room.is_empty else None
+    d = (
+        shapely.distance(room, shapely.points(problem.weeds.xy[missed]))
+        if not room.is_empty
+        else None
+    )
     out = []
     for k, i in enumerate(missed.tolist()):
         if d is None or d[k] > problem.weeds.radius[i] + COVER_EPS_M:
-            out.append(Unreachable(i, problem.weeds.ids[i], "no_turn_room",
-                                   "no circle of the turning radius in the free space comes within r_i"))
+            out.append(
+                Unreachable(
+                    i,
+                    problem.weeds.ids[i],
+                    "no_turn_room",
+                    "no circle of the turning radius in the free space comes within r_i",
+                )
+            )
     return out
 
 
@@ -73,7 +83,9 @@ def run_planner(problem: Problem, params: PlanParams, planner: str = "behavioral
     plan_fn = get_planner(planner)
     t0 = time.perf_counter()
     raw = plan_fn(problem, params)
-    route, path, repaired, added = repair_coverage(raw.route, raw.path, problem, raw.targets, params)
+    route, path, repaired, added = repair_coverage(
+        raw.route, raw.path, problem, raw.targets, params
+    )
     route, path, clearance = clear_route(route, path, problem, params)
     no_room = _no_turn_room(path, problem, params, raw.unreachable)
     compute_time = time.perf_counter() - t0

@@ -309,8 +309,9 @@ def _weighted_centre_iterative(w: np.ndarray, rw: np.ndarray, c0: np.ndarray) ->
         v = w - c[:, None, :]
         dist = np.hypot(v[..., 0], v[..., 1])
         j = np.argmax(dist + rho, axis=1)
-        u = np.divide(v[rows, j], dist[rows, j, None], out=np.zeros_like(c),
-                      where=dist[rows, j, None] > 0)
+        u = np.divide(
+            v[rows, j], dist[rows, j, None], out=np.zeros_like(c), where=dist[rows, j, None] > 0
+        )
         far = w[rows, j] + rho[rows, j, None] * u
         c = c + (far - c) / (t + 1)
         f = _worst(c[:, None], w, rw)[:, 0]

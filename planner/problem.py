@@ -45,4 +45,6 @@ def make_problem(
         )
         for i in np.flatnonzero(radius <= 0)
     )
-    return Problem(weeds=weeds, field=field, start=start, obstacles=obstacles, unreachable=unreachable)
+    return Problem(
+        weeds=weeds, field=field, start=start, obstacles=obstacles, unreachable=unreachable
+    )

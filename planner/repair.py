@@ -177,7 +177,7 @@ class _Patchable:
             order = np.argsort(bound, kind="stable")
             for s in range(0, len(order), _BATCH):
                 gaps = order[s : s + _BATCH]
-                worst = sorted(c[0] for c in found)[: N_CANDIDATES][-1]
+                worst = sorted(c[0] for c in found)[:N_CANDIDATES][-1]
                 if len(found) >= N_CANDIDATES and bound[gaps[0]] >= worst:
                     break
                 chord = np.arctan2(q[gaps + 1, 1] - q[gaps, 1], q[gaps + 1, 0] - q[gaps, 0])
@@ -191,7 +191,9 @@ class _Patchable:
                 )
                 h = np.argmin(cost, axis=1)
                 rows = np.arange(len(gaps))
-                found += zip(cost[rows, h].tolist(), gaps.tolist(), yaws[rows, h].tolist(), strict=True)
+                found += zip(
+                    cost[rows, h].tolist(), gaps.tolist(), yaws[rows, h].tolist(), strict=True
+                )
         found.sort(key=lambda c: (c[0], c[1]))
         return [(g, float(wrap_angle(y))) for _, g, y in found[:N_CANDIDATES]]
 
@@ -204,9 +206,7 @@ def _locate(poses: np.ndarray, samples: np.ndarray) -> np.ndarray:
     prev = 0
     for i, cands in enumerate(near):
         cands = sorted(c for c in cands if c >= prev)
-        same_yaw = [
-            c for c in cands if abs(wrap_angle(samples[c, 2] - poses[i, 2])) <= _LOCATE_TOL
-        ]
+        same_yaw = [c for c in cands if abs(wrap_angle(samples[c, 2] - poses[i, 2])) <= _LOCATE_TOL]
         pick = same_yaw or cands
         if not pick:
             raise ValueError(

@@ -34,7 +34,9 @@ CURVATURE_TOL = 0.01  # relative slack on 1/R for the discrete estimate
 HEADING_TOL_RAD = 0.02  # absolute slack on yaw vs chord, on top of the h/R a curve allows
 FIELD_EPS_M = 1e-6  # samples may sit this far outside the field polygon
 CLEARANCE_EPS_M = 1e-6  # floating-point slack on the safe margin
-NEAR_ZONE_M = 0.1  # candidates for the exact clearance test: within margin + this (buffer error ~3 cm)
+NEAR_ZONE_M = (
+    0.1  # candidates for the exact clearance test: within margin + this (buffer error ~3 cm)
+)
 SPACING_EPS_M = 1e-9  # floating-point slack on max_spacing_m
 GAP_FACTOR = 5.0  # a piece longer than GAP_FACTOR * max_spacing is a jump ("gap")
 KINDS = (

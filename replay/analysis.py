@@ -56,8 +56,13 @@ class Analysis:
     removed_frac: np.ndarray  # (N,) planned weeds extracted by then
 
 
-def analyze(log: RunLog, plan: dict[str, Any] | None = None, *, smooth: bool = True,
-            accel_sigma: float | None = None) -> Analysis:
+def analyze(
+    log: RunLog,
+    plan: dict[str, Any] | None = None,
+    *,
+    smooth: bool = True,
+    accel_sigma: float | None = None,
+) -> Analysis:
     """Analyse a run against ``plan`` (default: the plan the log carries)."""
     plan_source = "log" if plan is None else "given"
     plan = plan if plan is not None else log.plan
@@ -131,8 +136,13 @@ def analyze(log: RunLog, plan: dict[str, Any] | None = None, *, smooth: bool = T
         tr, rot = rpe(track, proj, delta)
         st, sr = Stats.of(tr), Stats.of(np.degrees(rot))
         key = f"rpe_{delta:g}m"
-        summary |= {f"{key}_rmse_m": st.rmse, f"{key}_mean_m": st.mean, f"{key}_max_m": st.max,
-                    f"{key}_rot_rmse_deg": sr.rmse, f"{key}_pairs": st.n}
+        summary |= {
+            f"{key}_rmse_m": st.rmse,
+            f"{key}_mean_m": st.mean,
+            f"{key}_max_m": st.max,
+            f"{key}_rot_rmse_deg": sr.rmse,
+            f"{key}_pairs": st.n,
+        }
     summary |= {
         "heading_rmse_deg": hd.rmse,
         "heading_mean_deg": hd.mean,
@@ -157,8 +167,9 @@ def analyze(log: RunLog, plan: dict[str, Any] | None = None, *, smooth: bool = T
         "extracted_not_planned_ids": list(weeds.extracted_not_planned),
         "warnings": list(log.warnings) + weeds.warnings,
     }
-    return Analysis(summary, plan, pp, xy, track, proj, ate_m, tau, weeds, t, covered_frac,
-                    removed_frac)
+    return Analysis(
+        summary, plan, pp, xy, track, proj, ate_m, tau, weeds, t, covered_frac, removed_frac
+    )
 
 
 def _f(v: Any) -> float | None:
@@ -195,8 +206,9 @@ def _positions(log: RunLog, plan: dict[str, Any]):
     return t, xy, sigma, yaw, source
 
 
-def _coverage_curves(plan: dict[str, Any], weeds: WeedOutcomes, track: Track
-                     ) -> tuple[np.ndarray, np.ndarray, float]:
+def _coverage_curves(
+    plan: dict[str, Any], weeds: WeedOutcomes, track: Track
+) -> tuple[np.ndarray, np.ndarray, float]:
     """Fractions of planned weeds covered (tool within r_i) and extracted, at each track time.
 
     Final coverage is exact (distance to the driven polyline); the time a weed became covered
@@ -224,6 +236,7 @@ def _coverage_curves(plan: dict[str, Any], weeds: WeedOutcomes, track: Track
 
 def json_ready(summary: dict[str, Any]) -> dict[str, Any]:
     """NaN / inf become null: strict JSON for machines."""
+
     def clean(v: Any) -> Any:
         if isinstance(v, float) and not math.isfinite(v):
             return None
@@ -234,4 +247,5 @@ def json_ready(summary: dict[str, Any]) -> dict[str, Any]:
         if isinstance(v, np.generic):
             return clean(v.item())
         return v
+
     return clean(summary)

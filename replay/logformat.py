@@ -144,8 +144,11 @@ class JsonTopic:
 
 _T = Field("t", "number", "s", "run clock time (= MCAP log time)")
 
-TELEMETRY = JsonTopic(TOPIC_TELEMETRY, "weed_mission.Telemetry",
-    "Autopilot state, one message per telemetry cycle (10 Hz typical).", (
+TELEMETRY = JsonTopic(
+    TOPIC_TELEMETRY,
+    "weed_mission.Telemetry",
+    "Autopilot state, one message per telemetry cycle (10 Hz typical).",
+    (
         _T,
         Field("lat", "number", "deg", "WGS84 latitude"),
         Field("lon", "number", "deg", "WGS84 longitude"),
@@ -158,21 +161,34 @@ TELEMETRY = JsonTopic(TOPIC_TELEMETRY, "weed_mission.Telemetry",
         Field("mission_seq", "integer", "", "current mission item (MAVLink seq)"),
         Field("mode", "string", "", "autopilot flight mode name, e.g. AUTO, HOLD, MANUAL"),
         Field("armed", "boolean", "", "motors armed"),
-        Field("gps_fix_type", "integer", "", "MAVLink GPS_FIX_TYPE (3 = 3D, 5 = RTK float, 6 = RTK fixed)"),
+        Field(
+            "gps_fix_type",
+            "integer",
+            "",
+            "MAVLink GPS_FIX_TYPE (3 = 3D, 5 = RTK float, 6 = RTK fixed)",
+        ),
         Field("satellites", "integer", "", "satellites used"),
-    ))
+    ),
+)
 
-ESTIMATE = JsonTopic(TOPIC_ESTIMATE, "weed_mission.ToolEstimate",
-    "Kalman-filter estimate of the tool-centre pose (antenna_to_tool_m ahead of the antenna).", (
+ESTIMATE = JsonTopic(
+    TOPIC_ESTIMATE,
+    "weed_mission.ToolEstimate",
+    "Kalman-filter estimate of the tool-centre pose (antenna_to_tool_m ahead of the antenna).",
+    (
         _T,
         Field("x", "number", "m", "ENU east of the tool centre"),
         Field("y", "number", "m", "ENU north of the tool centre"),
         Field("yaw", "number", "rad", "heading, CCW from east"),
         Field("covariance", "number[9]", "m, rad", "3x3 covariance of (x, y, yaw), row-major"),
-    ))
+    ),
+)
 
-TRIGGER = JsonTopic(TOPIC_TRIGGER, "weed_mission.ToolTrigger",
-    "One ToolTrigger CAN frame sent (every re-send is logged, with attempt > 1).", (
+TRIGGER = JsonTopic(
+    TOPIC_TRIGGER,
+    "weed_mission.ToolTrigger",
+    "One ToolTrigger CAN frame sent (every re-send is logged, with attempt > 1).",
+    (
         _T,
         Field("weed_index", "integer", "", "index of the weed in plan.weeds (the CAN WeedIndex)"),
         Field("weed_id", "string", "", "plan weed id"),
@@ -183,39 +199,69 @@ TRIGGER = JsonTopic(TOPIC_TRIGGER, "weed_mission.ToolTrigger",
         Field("x", "number", "m", "estimated tool-centre east when sent"),
         Field("y", "number", "m", "estimated tool-centre north when sent"),
         Field("yaw", "number", "rad", "estimated heading when sent, CCW from east"),
-    ))
+    ),
+)
 
-TOOL_STATUS = JsonTopic(TOPIC_TOOL_STATUS, "weed_mission.ToolStatus",
-    "A ToolStatus answer from the tool, or no_ack when the companion gave up waiting.", (
+TOOL_STATUS = JsonTopic(
+    TOPIC_TOOL_STATUS,
+    "weed_mission.ToolStatus",
+    "A ToolStatus answer from the tool, or no_ack when the companion gave up waiting.",
+    (
         _T,
         Field("weed_index", "integer", "", "WeedIndex answered"),
         Field("weed_id", "string", "", "plan weed id"),
         Field("can_seq", "integer", "", "Seq answered"),
         Field("state", "string", "", "tool state after handling it", TOOL_STATES),
-        Field("result", "string", "", "accepted is the ack; extracted/missed/fault/rejected are "
-              "final; no_ack: no answer after all re-sends", TOOL_RESULTS),
+        Field(
+            "result",
+            "string",
+            "",
+            "accepted is the ack; extracted/missed/fault/rejected are "
+            "final; no_ack: no answer after all re-sends",
+            TOOL_RESULTS,
+        ),
         Field("fault", "string", "", "fault code", TOOL_FAULTS),
-    ))
+    ),
+)
 
-CAN_FRAME = JsonTopic(TOPIC_CAN, "weed_mission.CanFrame", "Every raw CAN frame, both ways.", (
-    _T,
-    Field("direction", "string", "", "tx: sent by the companion, rx: received", ("tx", "rx")),
-    Field("arbitration_id", "integer", "", "CAN identifier"),
-    Field("extended", "boolean", "", "29-bit identifier"),
-    Field("data", "string", "", "payload bytes, lower-case hex"),
-))
+CAN_FRAME = JsonTopic(
+    TOPIC_CAN,
+    "weed_mission.CanFrame",
+    "Every raw CAN frame, both ways.",
+    (
+        _T,
+        Field("direction", "string", "", "tx: sent by the companion, rx: received", ("tx", "rx")),
+        Field("arbitration_id", "integer", "", "CAN identifier"),
+        Field("extended", "boolean", "", "29-bit identifier"),
+        Field("data", "string", "", "payload bytes, lower-case hex"),
+    ),
+)
 
-MISSION_CURRENT = JsonTopic(TOPIC_MISSION_CURRENT, "weed_mission.MissionCurrent",
-    "MISSION_CURRENT changed: the autopilot now heads for this item.", (
-        _T, Field("seq", "integer", "", "mission item seq")))
+MISSION_CURRENT = JsonTopic(
+    TOPIC_MISSION_CURRENT,
+    "weed_mission.MissionCurrent",
+    "MISSION_CURRENT changed: the autopilot now heads for this item.",
+    (_T, Field("seq", "integer", "", "mission item seq")),
+)
 
-MISSION_REACHED = JsonTopic(TOPIC_MISSION_REACHED, "weed_mission.MissionReached",
-    "MISSION_ITEM_REACHED: the autopilot passed this item.", (
-        _T, Field("seq", "integer", "", "mission item seq")))
+MISSION_REACHED = JsonTopic(
+    TOPIC_MISSION_REACHED,
+    "weed_mission.MissionReached",
+    "MISSION_ITEM_REACHED: the autopilot passed this item.",
+    (_T, Field("seq", "integer", "", "mission item seq")),
+)
 
 JSON_TOPICS: dict[str, JsonTopic] = {
     t.topic: t
-    for t in (TELEMETRY, ESTIMATE, TRIGGER, TOOL_STATUS, CAN_FRAME, MISSION_CURRENT, MISSION_REACHED)
+    for t in (
+        TELEMETRY,
+        ESTIMATE,
+        TRIGGER,
+        TOOL_STATUS,
+        CAN_FRAME,
+        MISSION_CURRENT,
+        MISSION_REACHED,
+    )
 }
 
 PLAN_SCHEMA: dict[str, Any] = {
@@ -275,19 +321,27 @@ def plan_geojson(plan: dict[str, Any]) -> str:
     features: list[dict[str, Any]] = []
 
     def add(kind: str, geometry: dict[str, Any], **props: Any) -> None:
-        features.append({"type": "Feature", "geometry": geometry,
-                         "properties": {"kind": kind, **props}})
+        features.append(
+            {"type": "Feature", "geometry": geometry, "properties": {"kind": kind, **props}}
+        )
 
     fld = plan.get("field", {}).get("wgs84")
     if fld:
         add("field", {"type": "Polygon", "coordinates": [fld]}, name="field")
     for ob in plan.get("obstacles", []):
         if ob.get("wgs84"):
-            add("obstacle", {"type": "Polygon", "coordinates": [ob["wgs84"]]}, name=ob.get("name", ""))
+            add(
+                "obstacle",
+                {"type": "Polygon", "coordinates": [ob["wgs84"]]},
+                name=ob.get("name", ""),
+            )
     wps = plan.get("waypoints", [])
     if len(wps) >= 2:
-        add("path", {"type": "LineString", "coordinates": [[w["lon"], w["lat"]] for w in wps]},
-            name="planned path")
+        add(
+            "path",
+            {"type": "LineString", "coordinates": [[w["lon"], w["lat"]] for w in wps]},
+            name="planned path",
+        )
     for w in plan.get("weeds", []):
         add("weed", {"type": "Point", "coordinates": [w["lon"], w["lat"]]}, name=str(w["id"]))
     return json.dumps({"type": "FeatureCollection", "features": features}, separators=(",", ":"))
@@ -332,7 +386,8 @@ class RunLogWriter:
         except FileExistsError:
             raise RunLogExistsError(
                 f"{self.path}: a log already exists there; it is never overwritten "
-                "(choose another name or move it away)") from None
+                "(choose another name or move it away)"
+            ) from None
         try:
             self._open(plan, generator, flush_interval_s)
         except BaseException:
@@ -348,38 +403,57 @@ class RunLogWriter:
         self._seq: dict[int, int] = {}
         # No per-message index: chunks hold <= flush_interval_s of data, so the chunk index
         # alone seeks finely, and the reader need not parse one index record per message.
-        self._mcap = Writer(self._file, chunk_size=256 * 1024, compression=CompressionType.ZSTD,
-                            index_types=IndexType.CHUNK | IndexType.METADATA)
+        self._mcap = Writer(
+            self._file,
+            chunk_size=256 * 1024,
+            compression=CompressionType.ZSTD,
+            index_types=IndexType.CHUNK | IndexType.METADATA,
+        )
         self._mcap.start(profile="", library=generator)
-        self._mcap.add_metadata(METADATA_NAME, {
-            "format": LOG_FORMAT, "version": str(LOG_VERSION), "generator": generator,
-            "created": datetime.now(UTC).isoformat(timespec="seconds"),
-        })
+        self._mcap.add_metadata(
+            METADATA_NAME,
+            {
+                "format": LOG_FORMAT,
+                "version": str(LOG_VERSION),
+                "generator": generator,
+                "created": datetime.now(UTC).isoformat(timespec="seconds"),
+            },
+        )
         self._channels: dict[str, int] = {}
         for spec in JSON_TOPICS.values():
-            self._channels[spec.topic] = self._json_channel(spec.topic, spec.schema_name,
-                                                            spec.json_schema())
-        self._channels[TOPIC_PLAN_JSON] = self._json_channel(TOPIC_PLAN_JSON, "weed_mission.Plan",
-                                                             PLAN_SCHEMA)
+            self._channels[spec.topic] = self._json_channel(
+                spec.topic, spec.schema_name, spec.json_schema()
+            )
+        self._channels[TOPIC_PLAN_JSON] = self._json_channel(
+            TOPIC_PLAN_JSON, "weed_mission.Plan", PLAN_SCHEMA
+        )
         for topic, cls in PROTOBUF_TOPICS.items():
             sid = self._mcap.register_schema(
-                name=cls.DESCRIPTOR.full_name, encoding="protobuf",
-                data=build_file_descriptor_set(cls).SerializeToString())
+                name=cls.DESCRIPTOR.full_name,
+                encoding="protobuf",
+                data=build_file_descriptor_set(cls).SerializeToString(),
+            )
             self._channels[topic] = self._mcap.register_channel(topic, "protobuf", sid)
         t0 = self._ns(None)
-        self._add(TOPIC_PLAN_JSON, t0, json.dumps(plan, separators=(",", ":"),
-                                                   allow_nan=False).encode())
+        self._add(
+            TOPIC_PLAN_JSON, t0, json.dumps(plan, separators=(",", ":"), allow_nan=False).encode()
+        )
         self._add(TOPIC_PLAN_GEOJSON, t0, GeoJSON(geojson=plan_geojson(plan)).SerializeToString())
         self.flush()
         self._stop = threading.Event()
-        self._flusher = threading.Thread(target=self._flush_loop, args=(flush_interval_s,),
-                                         name=f"runlog-flush {self.path.name}", daemon=True)
+        self._flusher = threading.Thread(
+            target=self._flush_loop,
+            args=(flush_interval_s,),
+            name=f"runlog-flush {self.path.name}",
+            daemon=True,
+        )
         self._flusher.start()
 
     # -- plumbing
     def _json_channel(self, topic: str, name: str, schema: dict[str, Any]) -> int:
-        sid = self._mcap.register_schema(name=name, encoding="jsonschema",
-                                         data=json.dumps(schema).encode())
+        sid = self._mcap.register_schema(
+            name=name, encoding="jsonschema", data=json.dumps(schema).encode()
+        )
         return self._mcap.register_channel(topic, "json", sid)
 
     def _sync_dir(self) -> None:
@@ -409,8 +483,9 @@ class RunLogWriter:
                 raise ValueError(f"{self.path}: log is closed")
             seq = self._seq.get(cid, 0)
             self._seq[cid] = seq + 1
-            self._mcap.add_message(channel_id=cid, log_time=ns, data=data, publish_time=ns,
-                                   sequence=seq)
+            self._mcap.add_message(
+                channel_id=cid, log_time=ns, data=data, publish_time=ns, sequence=seq
+            )
             self._dirty = True
 
     def _json(self, spec: JsonTopic, t: float | None, values: dict[str, Any]) -> None:
@@ -437,15 +512,24 @@ class RunLogWriter:
                 pass
 
     # -- topics
-    def fix(self, lat: float, lon: float, alt: float, *, horizontal_accuracy_m: float | None = None,
-            vertical_accuracy_m: float | None = None, t: float | None = None) -> None:
+    def fix(
+        self,
+        lat: float,
+        lon: float,
+        alt: float,
+        *,
+        horizontal_accuracy_m: float | None = None,
+        vertical_accuracy_m: float | None = None,
+        t: float | None = None,
+    ) -> None:
         """A GNSS fix (/vehicle/fix, foxglove.LocationFix). Accuracies are 1-sigma, metres
         (MAVLink GPS_RAW_INT h_acc, v_acc); given, they become a diagonal ENU covariance
         (DIAGONAL_KNOWN). With only the horizontal one, the vertical sigma is
         VERTICAL_FROM_HORIZONTAL times it and the type APPROXIMATED; with none, UNKNOWN."""
         ns = self._ns(t)
-        msg = LocationFix(frame_id="gnss", latitude=float(lat), longitude=float(lon),
-                          altitude=float(alt))
+        msg = LocationFix(
+            frame_id="gnss", latitude=float(lat), longitude=float(lon), altitude=float(alt)
+        )
         _timestamp(msg, ns)
         if horizontal_accuracy_m is not None and math.isfinite(horizontal_accuracy_m):
             h = float(horizontal_accuracy_m)
@@ -459,45 +543,141 @@ class RunLogWriter:
             msg.position_covariance.extend([h2, 0, 0, 0, h2, 0, 0, 0, v2])
         self._add(TOPIC_FIX, ns, msg.SerializeToString())
 
-    def telemetry(self, *, lat: float, lon: float, alt: float, x: float, y: float, yaw: float,
-                  heading_deg: float, ground_speed_mps: float, mission_seq: int, mode: str,
-                  armed: bool, gps_fix_type: int, satellites: int, t: float | None = None) -> None:
+    def telemetry(
+        self,
+        *,
+        lat: float,
+        lon: float,
+        alt: float,
+        x: float,
+        y: float,
+        yaw: float,
+        heading_deg: float,
+        ground_speed_mps: float,
+        mission_seq: int,
+        mode: str,
+        armed: bool,
+        gps_fix_type: int,
+        satellites: int,
+        t: float | None = None,
+    ) -> None:
         """Autopilot state (/vehicle/telemetry). x, y: ENU in the plan's origin."""
-        self._json(TELEMETRY, t, dict(
-            lat=lat, lon=lon, alt=alt, x=x, y=y, yaw=yaw, heading_deg=heading_deg,
-            ground_speed_mps=ground_speed_mps, mission_seq=mission_seq, mode=mode, armed=armed,
-            gps_fix_type=gps_fix_type, satellites=satellites))
+        self._json(
+            TELEMETRY,
+            t,
+            dict(
+                lat=lat,
+                lon=lon,
+                alt=alt,
+                x=x,
+                y=y,
+                yaw=yaw,
+                heading_deg=heading_deg,
+                ground_speed_mps=ground_speed_mps,
+                mission_seq=mission_seq,
+                mode=mode,
+                armed=armed,
+                gps_fix_type=gps_fix_type,
+                satellites=satellites,
+            ),
+        )
 
-    def estimate(self, x: float, y: float, yaw: float, covariance: Sequence[float] | np.ndarray,
-                 *, t: float | None = None) -> None:
+    def estimate(
+        self,
+        x: float,
+        y: float,
+        yaw: float,
+        covariance: Sequence[float] | np.ndarray,
+        *,
+        t: float | None = None,
+    ) -> None:
         """Kalman-filter tool-centre pose and its 3x3 (x, y, yaw) covariance (/tool/estimate)."""
         self._json(ESTIMATE, t, dict(x=x, y=y, yaw=yaw, covariance=covariance))
 
-    def trigger(self, *, weed_index: int, weed_id: str, can_seq: int, attempt: int,
-                lateral_mm: float, along_mm: float, x: float, y: float, yaw: float,
-                t: float | None = None) -> None:
+    def trigger(
+        self,
+        *,
+        weed_index: int,
+        weed_id: str,
+        can_seq: int,
+        attempt: int,
+        lateral_mm: float,
+        along_mm: float,
+        x: float,
+        y: float,
+        yaw: float,
+        t: float | None = None,
+    ) -> None:
         """A ToolTrigger frame sent (/tool/trigger); (x, y, yaw) the estimated tool-centre pose."""
-        self._json(TRIGGER, t, dict(
-            weed_index=weed_index, weed_id=weed_id, can_seq=can_seq, attempt=attempt,
-            lateral_mm=lateral_mm, along_mm=along_mm, x=x, y=y, yaw=yaw))
+        self._json(
+            TRIGGER,
+            t,
+            dict(
+                weed_index=weed_index,
+                weed_id=weed_id,
+                can_seq=can_seq,
+                attempt=attempt,
+                lateral_mm=lateral_mm,
+                along_mm=along_mm,
+                x=x,
+                y=y,
+                yaw=yaw,
+            ),
+        )
 
-    def tool_status(self, *, weed_index: int, weed_id: str, can_seq: int, state: str, result: str,
-                    fault: str = "none", t: float | None = None) -> None:
+    def tool_status(
+        self,
+        *,
+        weed_index: int,
+        weed_id: str,
+        can_seq: int,
+        state: str,
+        result: str,
+        fault: str = "none",
+        t: float | None = None,
+    ) -> None:
         """A ToolStatus answer, or result="no_ack" when the companion gave up (/tool/status).
 
         ``state``, ``result``, ``fault`` take the lower-case names of link.can.protocol's
         ToolState / TriggerResult / FaultCode (e.g. ``ToolState.READY.name.lower()``).
         """
-        self._json(TOOL_STATUS, t, dict(weed_index=weed_index, weed_id=weed_id, can_seq=can_seq,
-                                        state=state, result=result, fault=fault))
+        self._json(
+            TOOL_STATUS,
+            t,
+            dict(
+                weed_index=weed_index,
+                weed_id=weed_id,
+                can_seq=can_seq,
+                state=state,
+                result=result,
+                fault=fault,
+            ),
+        )
 
-    def can_frame(self, direction: str, arbitration_id: int, data: bytes, *,
-                  extended: bool = False, t: float | None = None) -> None:
+    def can_frame(
+        self,
+        direction: str,
+        arbitration_id: int,
+        data: bytes,
+        *,
+        extended: bool = False,
+        t: float | None = None,
+    ) -> None:
         """A raw CAN frame, ``direction`` "tx" (sent by us) or "rx" (/can/frames)."""
-        self._json(CAN_FRAME, t, dict(direction=direction, arbitration_id=arbitration_id,
-                                      extended=extended, data=bytes(data).hex()))
+        self._json(
+            CAN_FRAME,
+            t,
+            dict(
+                direction=direction,
+                arbitration_id=arbitration_id,
+                extended=extended,
+                data=bytes(data).hex(),
+            ),
+        )
 
-    def event(self, level: str, text: str, *, name: str = "mission", t: float | None = None) -> None:
+    def event(
+        self, level: str, text: str, *, name: str = "mission", t: float | None = None
+    ) -> None:
         """A human-readable event (/events, foxglove.Log); level debug|info|warning|error|fatal."""
         if level not in LEVELS:
             raise ValueError(f"level must be one of {', '.join(LEVELS)}, got {level!r}")
@@ -619,8 +799,10 @@ def _json_table(spec: JsonTopic, datas: list[bytes], warnings: list[str]) -> Tab
     names = set(spec.names)
     good = [r for r in rows if isinstance(r, dict) and names <= r.keys()]
     if len(good) < len(rows):
-        warnings.append(f"{spec.topic}: {len(rows) - len(good)} message(s) lack fields "
-                        f"{', '.join(spec.names)}; skipped")
+        warnings.append(
+            f"{spec.topic}: {len(rows) - len(good)} message(s) lack fields "
+            f"{', '.join(spec.names)}; skipped"
+        )
     if not good:
         return _empty(spec)
     cols: dict[str, np.ndarray] = {}
@@ -645,8 +827,13 @@ def _fix_table(datas: list[bytes], times: list[int]) -> Table:
         msg.ParseFromString(d)
         cov = msg.position_covariance
         known = msg.position_covariance_type != LocationFix.UNKNOWN and len(cov) == 9
-        out[i, 1:] = (msg.latitude, msg.longitude, msg.altitude,
-                      cov[0] if known else np.nan, cov[8] if known else np.nan)
+        out[i, 1:] = (
+            msg.latitude,
+            msg.longitude,
+            msg.altitude,
+            cov[0] if known else np.nan,
+            cov[8] if known else np.nan,
+        )
     out[:, 0] = np.asarray(times, dtype=np.int64) / 1e9
     return Table(TOPIC_FIX, {c: out[:, j].copy() for j, c in enumerate(_FIX_COLUMNS)})
 
@@ -654,11 +841,19 @@ def _fix_table(datas: list[bytes], times: list[int]) -> Table:
 # What a cut-off or damaged file raises while being walked (corrupt chunk payloads surface
 # as decompressor errors).
 _TRUNCATION_ERRORS: tuple[type[BaseException], ...] = (
-    McapError, ValueError, struct.error, EOFError, MemoryError, zstandard.ZstdError, RuntimeError)
+    McapError,
+    ValueError,
+    struct.error,
+    EOFError,
+    MemoryError,
+    zstandard.ZstdError,
+    RuntimeError,
+)
 
 
-def read_run_log(path: str | os.PathLike[str], *, require_plan: bool = True,
-                 require_trajectory: bool = True) -> RunLog:
+def read_run_log(
+    path: str | os.PathLike[str], *, require_plan: bool = True, require_trajectory: bool = True
+) -> RunLog:
     """Read a run log, also one cut short by a crash (up to its last intact record, warned).
 
     Raises :class:`RunLogError` for a file that is missing, not MCAP, of another log version,
@@ -683,8 +878,10 @@ def read_run_log(path: str | os.PathLike[str], *, require_plan: bool = True,
         t_topic.setdefault(ch.topic, []).extend(times.get(cid, []))
 
     if metadata.get("format") == LOG_FORMAT and metadata.get("version") != str(LOG_VERSION):
-        raise RunLogError(f"{p}: run-log version {metadata.get('version')} is not supported "
-                          f"(this tool reads version {LOG_VERSION})")
+        raise RunLogError(
+            f"{p}: run-log version {metadata.get('version')} is not supported "
+            f"(this tool reads version {LOG_VERSION})"
+        )
     plan = None
     plans = by_topic.get(TOPIC_PLAN_JSON, [])
     if plans:
@@ -704,26 +901,36 @@ def read_run_log(path: str | os.PathLike[str], *, require_plan: bool = True,
         lg.ParseFromString(d)
         events.append(Event(ns / 1e9, LEVEL_NAMES.get(lg.level, "unknown"), lg.message, lg.name))
 
-    tables = {topic: _json_table(spec, _sorted(by_topic.get(topic, []), t_topic.get(topic, [])),
-                                 warnings)
-              for topic, spec in JSON_TOPICS.items()}
+    tables = {
+        topic: _json_table(spec, _sorted(by_topic.get(topic, []), t_topic.get(topic, [])), warnings)
+        for topic, spec in JSON_TOPICS.items()
+    }
     fx, ft = by_topic.get(TOPIC_FIX, []), t_topic.get(TOPIC_FIX, [])
     order = np.argsort(np.asarray(ft, dtype=np.int64), kind="stable")
     fixes = _fix_table([fx[i] for i in order], [ft[i] for i in order])
 
     log = RunLog(
-        path=str(p), plan=plan, fixes=fixes, telemetry=tables[TOPIC_TELEMETRY],
-        estimates=tables[TOPIC_ESTIMATE], triggers=tables[TOPIC_TRIGGER],
-        tool_status=tables[TOPIC_TOOL_STATUS], can_frames=tables[TOPIC_CAN],
+        path=str(p),
+        plan=plan,
+        fixes=fixes,
+        telemetry=tables[TOPIC_TELEMETRY],
+        estimates=tables[TOPIC_ESTIMATE],
+        triggers=tables[TOPIC_TRIGGER],
+        tool_status=tables[TOPIC_TOOL_STATUS],
+        can_frames=tables[TOPIC_CAN],
         mission_current=tables[TOPIC_MISSION_CURRENT],
-        mission_reached=tables[TOPIC_MISSION_REACHED], events=sorted(events, key=lambda e: e.t),
-        geojson=geojson, metadata=metadata, counts={k: len(v) for k, v in by_topic.items()},
-        complete=complete, warnings=warnings)
+        mission_reached=tables[TOPIC_MISSION_REACHED],
+        events=sorted(events, key=lambda e: e.t),
+        geojson=geojson,
+        metadata=metadata,
+        counts={k: len(v) for k, v in by_topic.items()},
+        complete=complete,
+        warnings=warnings,
+    )
     if require_plan and plan is None:
         raise RunLogError(f"{p}: the log carries no plan ({TOPIC_PLAN_JSON}); pass --plan")
     if require_trajectory and len(fixes) == 0 and len(log.telemetry) == 0:
-        raise RunLogError(f"{p}: no {TOPIC_FIX} or {TOPIC_TELEMETRY} messages: "
-                          "nothing to analyse")
+        raise RunLogError(f"{p}: no {TOPIC_FIX} or {TOPIC_TELEMETRY} messages: nothing to analyse")
     return log
 
 
@@ -775,8 +982,10 @@ def _scan(fh: IO[bytes], p: Path, warnings: list[str]):
     except _TRUNCATION_ERRORS as exc:
         last = max((ts[-1] for ts in times.values() if ts), default=None)
         until = f" up to t = {last / 1e9:.3f} s" if last is not None else ""
-        warnings.append(f"{p}: log is truncated or damaged at byte {fh.tell()} "
-                        f"({type(exc).__name__}); read {n} messages{until}")
+        warnings.append(
+            f"{p}: log is truncated or damaged at byte {fh.tell()} "
+            f"({type(exc).__name__}); read {n} messages{until}"
+        )
     if not complete and not warnings:
         warnings.append(f"{p}: log has no footer (the writer did not close it)")
     _check_encodings(channels, schemas, warnings)
@@ -787,8 +996,13 @@ _RECORD_HEAD = struct.Struct("<BQ")
 _MESSAGE_HEAD = struct.Struct("<HIQQ")
 
 
-def _split_chunk(chunk: Chunk, datas: dict[int, list[bytes]], times: dict[int, list[int]],
-                 on_channel: Callable[[Channel], None], schemas: dict[int, Schema]) -> int:
+def _split_chunk(
+    chunk: Chunk,
+    datas: dict[int, list[bytes]],
+    times: dict[int, list[int]],
+    on_channel: Callable[[Channel], None],
+    schemas: dict[int, Schema],
+) -> int:
     if chunk.compression == "zstd":
         buf = zstandard.decompress(chunk.data, chunk.uncompressed_size)
     elif chunk.compression == "lz4":
@@ -812,34 +1026,42 @@ def _split_chunk(chunk: Chunk, datas: dict[int, list[bytes]], times: dict[int, l
             cid, _seq, log_time, _pub = mhead.unpack_from(buf, off)
             lst = datas.get(cid)
             if lst is not None:
-                lst.append(buf[off + 22:off + length])
+                lst.append(buf[off + 22 : off + length])
                 times[cid].append(log_time)
                 n += 1
         elif op == Opcode.CHANNEL:
-            on_channel(Channel.read(ReadDataStream(BytesIO(buf[off:off + length]))))
+            on_channel(Channel.read(ReadDataStream(BytesIO(buf[off : off + length]))))
         elif op == Opcode.SCHEMA:
-            sc = Schema.read(ReadDataStream(BytesIO(buf[off:off + length])))
+            sc = Schema.read(ReadDataStream(BytesIO(buf[off : off + length])))
             schemas[sc.id] = sc
         off += length
     return n
 
 
-def _check_encodings(channels: dict[int, Channel], schemas: dict[int, Schema],
-                     warnings: list[str]) -> None:
+def _check_encodings(
+    channels: dict[int, Channel], schemas: dict[int, Schema], warnings: list[str]
+) -> None:
     """Drop channels whose encoding is not the one this format writes for their topic."""
     for cid in list(channels):
         ch = channels[cid]
         want = "protobuf" if ch.topic in PROTOBUF_TOPICS else "json"
-        if ch.topic not in PROTOBUF_TOPICS and ch.topic not in JSON_TOPICS and \
-                ch.topic != TOPIC_PLAN_JSON:
+        if (
+            ch.topic not in PROTOBUF_TOPICS
+            and ch.topic not in JSON_TOPICS
+            and ch.topic != TOPIC_PLAN_JSON
+        ):
             continue  # a topic this format does not define: kept, never decoded
         schema = schemas.get(ch.schema_id)
         ok = ch.message_encoding == want
         if ok and want == "protobuf":
-            ok = schema is not None and schema.name == PROTOBUF_TOPICS[ch.topic].DESCRIPTOR.full_name
+            ok = (
+                schema is not None and schema.name == PROTOBUF_TOPICS[ch.topic].DESCRIPTOR.full_name
+            )
         if not ok:
-            warnings.append(f"{ch.topic}: unexpected encoding {ch.message_encoding!r} "
-                            f"(schema {schema.name if schema else None!r}); topic ignored")
+            warnings.append(
+                f"{ch.topic}: unexpected encoding {ch.message_encoding!r} "
+                f"(schema {schema.name if schema else None!r}); topic ignored"
+            )
             del channels[cid]
 
 
@@ -848,8 +1070,14 @@ def topics_markdown(specs: Iterable[JsonTopic] = JSON_TOPICS.values()) -> str:
     checks that), so the page cannot drift from the code."""
     blocks = []
     for spec in specs:
-        lines = [f"### `{spec.topic}` (`{spec.schema_name}`)", "", spec.doc, "",
-                 "| field | type | unit | meaning |", "|---|---|---|---|"]
+        lines = [
+            f"### `{spec.topic}` (`{spec.schema_name}`)",
+            "",
+            spec.doc,
+            "",
+            "| field | type | unit | meaning |",
+            "|---|---|---|---|",
+        ]
         for f in spec.fields:
             kind = f.kind + (f" ({' / '.join(f.enum)})" if f.enum else "")
             lines.append(f"| `{f.name}` | {kind} | {f.unit} | {f.doc} |")
@@ -858,9 +1086,29 @@ def topics_markdown(specs: Iterable[JsonTopic] = JSON_TOPICS.values()) -> str:
 
 
 __all__ = [
-    "LOG_FORMAT", "LOG_VERSION", "TOPIC_FIX", "TOPIC_TELEMETRY", "TOPIC_PLAN_JSON",
-    "TOPIC_PLAN_GEOJSON", "TOPIC_EVENTS", "TOPIC_ESTIMATE", "TOPIC_TRIGGER", "TOPIC_TOOL_STATUS",
-    "TOPIC_CAN", "TOPIC_MISSION_CURRENT", "TOPIC_MISSION_REACHED", "JSON_TOPICS",
-    "PROTOBUF_TOPICS", "RunLogError", "RunLogExistsError", "RunLogWriter", "RunLog", "Table",
-    "Event", "read_run_log", "encode_json", "plan_geojson", "topics_markdown",
+    "LOG_FORMAT",
+    "LOG_VERSION",
+    "TOPIC_FIX",
+    "TOPIC_TELEMETRY",
+    "TOPIC_PLAN_JSON",
+    "TOPIC_PLAN_GEOJSON",
+    "TOPIC_EVENTS",
+    "TOPIC_ESTIMATE",
+    "TOPIC_TRIGGER",
+    "TOPIC_TOOL_STATUS",
+    "TOPIC_CAN",
+    "TOPIC_MISSION_CURRENT",
+    "TOPIC_MISSION_REACHED",
+    "JSON_TOPICS",
+    "PROTOBUF_TOPICS",
+    "RunLogError",
+    "RunLogExistsError",
+    "RunLogWriter",
+    "RunLog",
+    "Table",
+    "Event",
+    "read_run_log",
+    "encode_json",
+    "plan_geojson",
+    "topics_markdown",
 ]

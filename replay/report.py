@@ -38,7 +38,9 @@ def _fmt(v: Any, unit: str = "", digits: int = 3) -> str:
 
 
 def _pct(v: Any) -> str:
-    return "—" if v is None or (isinstance(v, float) and not math.isfinite(v)) else f"{100 * v:.1f} %"
+    return (
+        "—" if v is None or (isinstance(v, float) and not math.isfinite(v)) else f"{100 * v:.1f} %"
+    )
 
 
 def summary_text(a: Analysis) -> str:
@@ -74,11 +76,18 @@ def summary_text(a: Analysis) -> str:
 
 
 COMPARE = [
-    ("log", "log"), ("removal", "removal_rate"), ("extracted", "weeds_extracted"),
-    ("planned", "weeds_planned"), ("x-track RMS m", "cross_track_rmse_m"),
-    ("x-track p95 m", "cross_track_p95_m"), ("ATE RMSE m", "ate_rmse_m"),
-    ("heading RMS °", "heading_rmse_deg"), ("field time s", "field_time_s"),
-    ("distance m", "distance_m"), ("energy", "energy"), ("complete", "log_complete"),
+    ("log", "log"),
+    ("removal", "removal_rate"),
+    ("extracted", "weeds_extracted"),
+    ("planned", "weeds_planned"),
+    ("x-track RMS m", "cross_track_rmse_m"),
+    ("x-track p95 m", "cross_track_p95_m"),
+    ("ATE RMSE m", "ate_rmse_m"),
+    ("heading RMS °", "heading_rmse_deg"),
+    ("field time s", "field_time_s"),
+    ("distance m", "distance_m"),
+    ("energy", "energy"),
+    ("complete", "log_complete"),
 ]
 
 
@@ -139,18 +148,31 @@ def plot_trajectory(a: Analysis) -> bytes:
         ax.fill(f[:, 0], f[:, 1], facecolor="#f3f8ee", edgecolor="#5a7d3a", lw=1.0, label="field")
     for i, ob in enumerate(a.plan.get("obstacles", [])):
         r = np.asarray(ob["enu"], dtype=float)
-        ax.fill(r[:, 0], r[:, 1], facecolor="#9e9e9e", edgecolor="#424242",
-                label="obstacle" if i == 0 else None)
+        ax.fill(
+            r[:, 0],
+            r[:, 1],
+            facecolor="#9e9e9e",
+            edgecolor="#424242",
+            label="obstacle" if i == 0 else None,
+        )
     p = a.path.poses
     ax.plot(p[:, 0], p[:, 1], color="#555555", lw=1.6, alpha=0.6, label="planned path")
-    ax.plot(a.track.xy[:, 0], a.track.xy[:, 1], color="#1f77b4", lw=0.8, label="driven (tool centre)")
+    ax.plot(
+        a.track.xy[:, 0], a.track.xy[:, 1], color="#1f77b4", lw=0.8, label="driven (tool centre)"
+    )
     outcome = _outcome(a)
     for name, colour in OUTCOME_COLOURS.items():
         m = outcome == name
         if m.any():
-            ax.scatter(a.weeds.xy[m, 0], a.weeds.xy[m, 1], s=14, color=colour, zorder=4,
-                       marker="x" if name == "unplanned" else "o",
-                       label=f"{name.replace('_', ' ')} ({int(m.sum())})")
+            ax.scatter(
+                a.weeds.xy[m, 0],
+                a.weeds.xy[m, 1],
+                s=14,
+                color=colour,
+                zorder=4,
+                marker="x" if name == "unplanned" else "o",
+                label=f"{name.replace('_', ' ')} ({int(m.sum())})",
+            )
     ax.set_aspect("equal")
     ax.set_xlabel("east (m)")
     ax.set_ylabel("north (m)")
@@ -179,15 +201,19 @@ def plot_cross_track(a: Analysis) -> bytes:
     ax1.axhline(0, color="#555555", lw=0.6)
     ax1.set_xlabel("distance along the planned path (m)")
     ax1.set_ylabel("cross-track (m, + left)")
-    ax1.set_title(f"Cross-track error (RMS {_fmt(a.summary['cross_track_rmse_m'], ' m')}); "
-                  f"dashed: tool half-width − tracking margin")
+    ax1.set_title(
+        f"Cross-track error (RMS {_fmt(a.summary['cross_track_rmse_m'], ' m')}); "
+        f"dashed: tool half-width − tracking margin"
+    )
     ax1.grid(alpha=0.3)
     t0 = a.track.t[0]
     ax2.plot(a.track.t - t0, a.ate_m, lw=0.6, color="#ff7f0e")
     ax2.set_xlabel("run time (s)")
     ax2.set_ylabel("ATE (m)")
-    ax2.set_title(f"Absolute trajectory error (RMSE {_fmt(a.summary['ate_rmse_m'], ' m')}, "
-                  f"start offset {_fmt(a.time_offset_s - t0, ' s', 2)})")
+    ax2.set_title(
+        f"Absolute trajectory error (RMSE {_fmt(a.summary['ate_rmse_m'], ' m')}, "
+        f"start offset {_fmt(a.time_offset_s - t0, ' s', 2)})"
+    )
     ax2.grid(alpha=0.3)
     fig.tight_layout()
     return _png(fig)
@@ -213,8 +239,15 @@ def plot_coverage(a: Analysis) -> bytes:
         radius = np.array([w.get("radius", 0.0) for w in a.plan["weeds"]], dtype=float)[planned]
         hit = np.abs(proj.cross_track) <= radius + 1e-6
         tp = np.sort(np.interp(proj.s[hit], a.path.s, a.path.t)) + (a.time_offset_s - t0)
-        ax.step(np.concatenate(([0.0], tp)), 100 * np.arange(len(tp) + 1) / int(planned.sum()),
-                where="post", color="#555555", ls="--", lw=1.0, label="plan (speed profile)")
+        ax.step(
+            np.concatenate(([0.0], tp)),
+            100 * np.arange(len(tp) + 1) / int(planned.sum()),
+            where="post",
+            color="#555555",
+            ls="--",
+            lw=1.0,
+            label="plan (speed profile)",
+        )
     ax.set_xlabel("run time (s)")
     ax.set_ylabel("% of planned weeds")
     ax.set_ylim(0, 102)
@@ -245,48 +278,114 @@ def render_report(analyses: Sequence[Analysis], *, max_missed: int = 50) -> dict
         files[names["cross_track"]] = plot_cross_track(a)
         files[names["coverage"]] = plot_coverage(a)
         md += [f"## {Path(str(s['log'])).name}", ""]
-        md += [f"- {s['samples']} positions from `{s['trajectory_source']}`"
-               f"{', RTS-smoothed' if s['smoothed'] else ''}, {s['duration_s']:.1f} s;"
-               f" log {'complete' if s['log_complete'] else '**truncated** (not closed)'}",
-               f"- plan: {a.plan.get('planner', '?')} planner, {len(a.plan.get('weeds', []))} weeds,"
-               f" {len(a.path.poses)} path samples; start offset {s['time_offset_s']:.3f} s"]
+        md += [
+            f"- {s['samples']} positions from `{s['trajectory_source']}`"
+            f"{', RTS-smoothed' if s['smoothed'] else ''}, {s['duration_s']:.1f} s;"
+            f" log {'complete' if s['log_complete'] else '**truncated** (not closed)'}",
+            f"- plan: {a.plan.get('planner', '?')} planner, {len(a.plan.get('weeds', []))} weeds,"
+            f" {len(a.path.poses)} path samples; start offset {s['time_offset_s']:.3f} s",
+        ]
         md += [f"- warning: {w}" for w in s["warnings"]]
-        md += ["", "| measure | driven | plan |", "|---|---|---|"]  # plan errors are 0 by definition
+        md += [
+            "",
+            "| measure | driven | plan |",
+            "|---|---|---|",
+        ]  # plan errors are 0 by definition
         rows = [
-            ("cross-track RMS / mean / p95 / max (m)",
-             " / ".join(_fmt(s[k]) for k in ("cross_track_rmse_m", "cross_track_mean_m",
-                                              "cross_track_p95_m", "cross_track_max_m")), "0"),
-            ("ATE RMSE / mean / median / max (m)",
-             " / ".join(_fmt(s[k]) for k in ("ate_rmse_m", "ate_mean_m", "ate_median_m",
-                                              "ate_max_m")), "0"),
-            ("RPE 1 m / 10 m RMSE (m)", f"{_fmt(s['rpe_1m_rmse_m'])} / {_fmt(s['rpe_10m_rmse_m'])}", "0"),
-            ("heading RMS / p95 / max (°)",
-             " / ".join(_fmt(s[k], '', 2) for k in ("heading_rmse_deg", "heading_p95_deg",
-                                                     "heading_max_deg")), "0"),
-            ("removal rate (plan: weeds its path covers)", _pct(s["removal_rate"]),
-             _pct(s["coverage_planned"])),
+            (
+                "cross-track RMS / mean / p95 / max (m)",
+                " / ".join(
+                    _fmt(s[k])
+                    for k in (
+                        "cross_track_rmse_m",
+                        "cross_track_mean_m",
+                        "cross_track_p95_m",
+                        "cross_track_max_m",
+                    )
+                ),
+                "0",
+            ),
+            (
+                "ATE RMSE / mean / median / max (m)",
+                " / ".join(
+                    _fmt(s[k]) for k in ("ate_rmse_m", "ate_mean_m", "ate_median_m", "ate_max_m")
+                ),
+                "0",
+            ),
+            (
+                "RPE 1 m / 10 m RMSE (m)",
+                f"{_fmt(s['rpe_1m_rmse_m'])} / {_fmt(s['rpe_10m_rmse_m'])}",
+                "0",
+            ),
+            (
+                "heading RMS / p95 / max (°)",
+                " / ".join(
+                    _fmt(s[k], "", 2)
+                    for k in ("heading_rmse_deg", "heading_p95_deg", "heading_max_deg")
+                ),
+                "0",
+            ),
+            (
+                "removal rate (plan: weeds its path covers)",
+                _pct(s["removal_rate"]),
+                _pct(s["coverage_planned"]),
+            ),
             ("coverage", _pct(s["coverage_driven"]), _pct(s["coverage_planned"])),
-            ("field time (s)", _fmt(s["field_time_s"], "", 1), _fmt(s["field_time_planned_s"], "", 1)),
-            ("distance (m)", _fmt(s["distance_m"], "", 1), _fmt(s["route_length_planned_m"], "", 1)),
-            ("straight / curved (m)", f"{_fmt(s['straight_m'], '', 1)} / {_fmt(s['curved_m'], '', 1)}",
-             f"{_fmt(s['straight_planned_m'], '', 1)} / {_fmt(s['curved_planned_m'], '', 1)}"),
-            ("energy (straight-m equivalents)", _fmt(s["energy"], "", 1), _fmt(s["energy_planned"], "", 1)),
+            (
+                "field time (s)",
+                _fmt(s["field_time_s"], "", 1),
+                _fmt(s["field_time_planned_s"], "", 1),
+            ),
+            (
+                "distance (m)",
+                _fmt(s["distance_m"], "", 1),
+                _fmt(s["route_length_planned_m"], "", 1),
+            ),
+            (
+                "straight / curved (m)",
+                f"{_fmt(s['straight_m'], '', 1)} / {_fmt(s['curved_m'], '', 1)}",
+                f"{_fmt(s['straight_planned_m'], '', 1)} / {_fmt(s['curved_planned_m'], '', 1)}",
+            ),
+            (
+                "energy (straight-m equivalents)",
+                _fmt(s["energy"], "", 1),
+                _fmt(s["energy_planned"], "", 1),
+            ),
         ]
         md += [f"| {a_} | {b} | {c} |" for a_, b, c in rows]
         md += ["", "| weeds | count |", "|---|---|"]
-        for key in ("weeds_planned", "weeds_triggered", "weeds_acknowledged", "weeds_extracted",
-                    "weeds_in_reach_at_trigger", "weeds_missed", "extracted_not_planned"):
+        for key in (
+            "weeds_planned",
+            "weeds_triggered",
+            "weeds_acknowledged",
+            "weeds_extracted",
+            "weeds_in_reach_at_trigger",
+            "weeds_missed",
+            "extracted_not_planned",
+        ):
             md.append(f"| {key.removeprefix('weeds_').replace('_', ' ')} | {s[key]} |")
         for r in REASONS:
             if s["missed_by_reason"][r]:
                 md.append(f"| missed: {r.replace('_', ' ')} | {s['missed_by_reason'][r]} |")
         if s["missed"]:
-            md += ["", "Missed weeds: " + ", ".join(
-                f"`{m['id']}` ({m['reason']})" for m in s["missed"][:max_missed])
-                + (f", … and {len(s['missed']) - max_missed} more" if len(s["missed"]) > max_missed
-                   else "")]
-        md += ["", f"![trajectory]({names['trajectory']})", "",
-               f"![cross-track error]({names['cross_track']})", "",
-               f"![coverage over time]({names['coverage']})", ""]
+            md += [
+                "",
+                "Missed weeds: "
+                + ", ".join(f"`{m['id']}` ({m['reason']})" for m in s["missed"][:max_missed])
+                + (
+                    f", … and {len(s['missed']) - max_missed} more"
+                    if len(s["missed"]) > max_missed
+                    else ""
+                ),
+            ]
+        md += [
+            "",
+            f"![trajectory]({names['trajectory']})",
+            "",
+            f"![cross-track error]({names['cross_track']})",
+            "",
+            f"![coverage over time]({names['coverage']})",
+            "",
+        ]
     files["report.md"] = ("\n".join(md).rstrip() + "\n").encode()
     return files

@@ -30,8 +30,13 @@ from replay.trajectory import plan_pose_at, planned_path, project, robot_params
 ORIGIN = (45.0, 7.0, 250.0)
 
 
-def arc_chain(segments: list[tuple[str, float]], *, radius: float = 2.0, step: float = 0.05,
-              start: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> np.ndarray:
+def arc_chain(
+    segments: list[tuple[str, float]],
+    *,
+    radius: float = 2.0,
+    step: float = 0.05,
+    start: tuple[float, float, float] = (0.0, 0.0, 0.0),
+) -> np.ndarray:
     """Poses (M, 3) along straights 'S' and arcs 'L' / 'R' of ``radius``, ``step`` apart."""
     out = [np.asarray(start, dtype=float)[None, :]]
     pose = np.asarray(start, dtype=float)
@@ -44,8 +49,9 @@ def arc_chain(segments: list[tuple[str, float]], *, radius: float = 2.0, step: f
             seg = np.column_stack([x + ds * np.cos(th), y + ds * np.sin(th), np.full_like(ds, th)])
         else:
             tt = th + kappa * ds
-            seg = np.column_stack([x + (np.sin(tt) - np.sin(th)) / kappa,
-                                   y - (np.cos(tt) - np.cos(th)) / kappa, tt])
+            seg = np.column_stack(
+                [x + (np.sin(tt) - np.sin(th)) / kappa, y - (np.cos(tt) - np.cos(th)) / kappa, tt]
+            )
         out.append(seg)
         pose = seg[-1]
     poses = np.concatenate(out)
@@ -63,9 +69,14 @@ def lawnmower(rows: int, length: float, *, radius: float = 2.0, step: float = 0.
     return arc_chain(segs, radius=radius, step=step)
 
 
-def synthetic_plan(poses: np.ndarray, weeds_xy: np.ndarray, *, sigma: np.ndarray | None = None,
-                   params: PlanParams | None = None,
-                   origin: tuple[float, float, float] = ORIGIN) -> dict[str, Any]:
+def synthetic_plan(
+    poses: np.ndarray,
+    weeds_xy: np.ndarray,
+    *,
+    sigma: np.ndarray | None = None,
+    params: PlanParams | None = None,
+    origin: tuple[float, float, float] = ORIGIN,
+) -> dict[str, Any]:
     """A plan dict in the plan.json format (docs/plan-format.md) for a given path and weeds."""
     params = params or PlanParams()
     poses = np.asarray(poses, dtype=float)
@@ -74,13 +85,20 @@ def synthetic_plan(poses: np.ndarray, weeds_xy: np.ndarray, *, sigma: np.ndarray
     enu = TopocentricFrame(*origin)
     pts = np.vstack([poses[:, :2], weeds_xy])
     lo, hi = pts.min(axis=0) - 6.0, pts.max(axis=0) + 6.0
-    ring = np.array([[lo[0], lo[1]], [hi[0], lo[1]], [hi[0], hi[1]], [lo[0], hi[1]], [lo[0], lo[1]]])
+    ring = np.array(
+        [[lo[0], lo[1]], [hi[0], lo[1]], [hi[0], hi[1]], [lo[0], hi[1]], [lo[0], lo[1]]]
+    )
     field = Polygon(ring)
     start = Pose(*poses[0])
     problem = make_problem(ids, weeds_xy, sigma, field, start, params.robot)
-    metrics = compute_metrics(PlannerPath(poses, np.zeros(len(poses))), problem, params.robot,
-                              n_targets=len(ids), n_unreachable=len(problem.unreachable),
-                              compute_time_s=0.0)
+    metrics = compute_metrics(
+        PlannerPath(poses, np.zeros(len(poses))),
+        problem,
+        params.robot,
+        n_targets=len(ids),
+        n_unreachable=len(problem.unreachable),
+        compute_time_s=0.0,
+    )
     wlat, wlon, _ = enu.to_geodetic(weeds_xy[:, 0], weeds_xy[:, 1])
     rlat, rlon, _ = enu.to_geodetic(ring[:, 0], ring[:, 1])
     wp_idx = np.unique(np.concatenate([np.arange(0, len(poses), 16), [len(poses) - 1]]))
@@ -88,29 +106,52 @@ def synthetic_plan(poses: np.ndarray, weeds_xy: np.ndarray, *, sigma: np.ndarray
     pp = planned_path(poses, params.robot)
     curved = np.concatenate([pp.curved, [False]])
     return {
-        "format": "weed-mission-plan", "version": 1, "generator": "replay.synthetic",
+        "format": "weed-mission-plan",
+        "version": 1,
+        "generator": "replay.synthetic",
         "frame": "ENU metres around origin: x east, y north, yaw radians CCW from east",
         "origin": {"lat": origin[0], "lon": origin[1], "alt": origin[2]},
-        "planner": "synthetic", "survey": {"source": "synthetic", "weeds": len(ids)},
-        "robot": {name: asdict(getattr(params, name))
-                  for name in ("robot", "behavioral", "obstacles", "field")},
+        "planner": "synthetic",
+        "survey": {"source": "synthetic", "weeds": len(ids)},
+        "robot": {
+            name: asdict(getattr(params, name))
+            for name in ("robot", "behavioral", "obstacles", "field")
+        },
         "start": {"x": start.x, "y": start.y, "yaw": start.yaw},
         "field": {"enu": ring.tolist(), "wgs84": np.column_stack([rlon, rlat]).tolist()},
         "obstacles": [],
-        "weeds": [{"id": ids[i], "lat": float(wlat[i]), "lon": float(wlon[i]),
-                   "x": float(weeds_xy[i, 0]), "y": float(weeds_xy[i, 1]),
-                   "sigma": float(problem.weeds.sigma[i]), "radius": float(problem.weeds.radius[i])}
-                  for i in range(len(ids))],
-        "unreachable": [{"id": u.weed_id, "reason": u.reason, "detail": u.detail}
-                        for u in problem.unreachable],
-        "targets": [], "route": [],
+        "weeds": [
+            {
+                "id": ids[i],
+                "lat": float(wlat[i]),
+                "lon": float(wlon[i]),
+                "x": float(weeds_xy[i, 0]),
+                "y": float(weeds_xy[i, 1]),
+                "sigma": float(problem.weeds.sigma[i]),
+                "radius": float(problem.weeds.radius[i]),
+            }
+            for i in range(len(ids))
+        ],
+        "unreachable": [
+            {"id": u.weed_id, "reason": u.reason, "detail": u.detail} for u in problem.unreachable
+        ],
+        "targets": [],
+        "route": [],
         "path": {"poses": poses.tolist()},
-        "waypoints": [{"seq": k, "lat": float(plat[k]), "lon": float(plon[k]),
-                       "x": float(poses[i, 0]), "y": float(poses[i, 1]),
-                       "speed_mps": params.robot.v_curved_mps if curved[min(i, len(curved) - 1)]
-                       else params.robot.v_straight_mps,
-                       "curved": bool(curved[min(i, len(curved) - 1)])}
-                      for k, i in enumerate(wp_idx)],
+        "waypoints": [
+            {
+                "seq": k,
+                "lat": float(plat[k]),
+                "lon": float(plon[k]),
+                "x": float(poses[i, 0]),
+                "y": float(poses[i, 1]),
+                "speed_mps": params.robot.v_curved_mps
+                if curved[min(i, len(curved) - 1)]
+                else params.robot.v_straight_mps,
+                "curved": bool(curved[min(i, len(curved) - 1)]),
+            }
+            for k, i in enumerate(wp_idx)
+        ],
         "metrics": metrics.as_dict(),
         "validation": {"ok": True, "violations": 0, "min_clearance_m": None, "summary": ""},
         "warnings": [],
@@ -161,7 +202,9 @@ def write_synthetic_run(
     meas = xy + rng.normal(0.0, noise_m, xy.shape) if noise_m > 0 else xy
     lat, lon, alt = enu.to_geodetic(meas[:, 0], meas[:, 1])
     moving = (tr >= time_shift_s) & (tr - time_shift_s <= pp.duration)
-    speed_plan = np.gradient(np.interp(tr - time_shift_s, pp.t, pp.s), tr) if len(tr) > 1 else tr * 0
+    speed_plan = (
+        np.gradient(np.interp(tr - time_shift_s, pp.t, pp.s), tr) if len(tr) > 1 else tr * 0
+    )
     d = robot.antenna_to_tool_m
     tool = xy + d * np.column_stack([np.cos(q[:, 2]), np.sin(q[:, 2])])
 
@@ -179,11 +222,23 @@ def write_synthetic_run(
 
         def step(w: RunLogWriter, k: int = k, hdg: float = hdg, acc: float | None = acc) -> None:
             w.fix(lat[k], lon[k], alt[k], horizontal_accuracy_m=acc)
-            w.telemetry(lat=lat[k], lon=lon[k], alt=alt[k], x=meas[k, 0], y=meas[k, 1],
-                        yaw=q[k, 2], heading_deg=hdg, ground_speed_mps=speed_plan[k],
-                        mission_seq=0, mode="AUTO" if moving[k] else "HOLD", armed=True,
-                        gps_fix_type=6, satellites=18)
+            w.telemetry(
+                lat=lat[k],
+                lon=lon[k],
+                alt=alt[k],
+                x=meas[k, 0],
+                y=meas[k, 1],
+                yaw=q[k, 2],
+                heading_deg=hdg,
+                ground_speed_mps=speed_plan[k],
+                mission_seq=0,
+                mode="AUTO" if moving[k] else "HOLD",
+                armed=True,
+                gps_fix_type=6,
+                satellites=18,
+            )
             w.estimate(tool[k, 0], tool[k, 1], q[k, 2], np.diag([1e-4, 1e-4, 1e-4]))
+
         at(tr[k], step)
 
     weeds = plan["weeds"]
@@ -204,32 +259,74 @@ def write_synthetic_run(
             along, lateral = (float(v) for v in along_lateral((x, y, yaw), wxy[i]))
             if abs(lateral) > robot.tool_width_m:
                 continue  # the companion triggers only weeds it is about to pass over
-            inside = abs(along) <= robot.tool_length_m / 2 and abs(lateral) <= robot.tool_width_m / 2
+            inside = (
+                abs(along) <= robot.tool_length_m / 2 and abs(lateral) <= robot.tool_width_m / 2
+            )
             result = outcomes.get(w["id"], "extracted" if inside else "missed")
             seq = i % 256
             tk = tr[k]
-            at(tk, lambda wr, i=i, w=w, seq=seq, x=x, y=y, yaw=yaw, la=lateral, al=along:
-               wr.trigger(weed_index=i, weed_id=w["id"], can_seq=seq, attempt=1,
-                          lateral_mm=1000 * la, along_mm=1000 * al, x=x, y=y, yaw=yaw))
+            at(
+                tk,
+                lambda wr, i=i, w=w, seq=seq, x=x, y=y, yaw=yaw, la=lateral, al=along: wr.trigger(
+                    weed_index=i,
+                    weed_id=w["id"],
+                    can_seq=seq,
+                    attempt=1,
+                    lateral_mm=1000 * la,
+                    along_mm=1000 * al,
+                    x=x,
+                    y=y,
+                    yaw=yaw,
+                ),
+            )
             if result == "silent":
                 continue
             if result == "no_ack":
-                at(tk + 0.3, lambda wr, i=i, w=w, seq=seq: wr.trigger(
-                    weed_index=i, weed_id=w["id"], can_seq=seq, attempt=2, lateral_mm=0,
-                    along_mm=0, x=float("nan"), y=float("nan"), yaw=float("nan")))
+                at(
+                    tk + 0.3,
+                    lambda wr, i=i, w=w, seq=seq: wr.trigger(
+                        weed_index=i,
+                        weed_id=w["id"],
+                        can_seq=seq,
+                        attempt=2,
+                        lateral_mm=0,
+                        along_mm=0,
+                        x=float("nan"),
+                        y=float("nan"),
+                        yaw=float("nan"),
+                    ),
+                )
             elif result in ("fault", "rejected"):
-                at(tk + 0.02, lambda wr, i=i, w=w, seq=seq, r=result: wr.tool_status(
-                    weed_index=i, weed_id=w["id"], can_seq=seq,
-                    state="fault" if r == "fault" else "busy", result=r,
-                    fault="actuator_stall" if r == "fault" else "none"))
+                at(
+                    tk + 0.02,
+                    lambda wr, i=i, w=w, seq=seq, r=result: wr.tool_status(
+                        weed_index=i,
+                        weed_id=w["id"],
+                        can_seq=seq,
+                        state="fault" if r == "fault" else "busy",
+                        result=r,
+                        fault="actuator_stall" if r == "fault" else "none",
+                    ),
+                )
                 continue
             else:
-                at(tk + 0.02, lambda wr, i=i, w=w, seq=seq: wr.tool_status(
-                    weed_index=i, weed_id=w["id"], can_seq=seq, state="busy", result="accepted"))
+                at(
+                    tk + 0.02,
+                    lambda wr, i=i, w=w, seq=seq: wr.tool_status(
+                        weed_index=i, weed_id=w["id"], can_seq=seq, state="busy", result="accepted"
+                    ),
+                )
             final = "no_ack" if result == "no_ack" else result
-            at(tk + 0.6, lambda wr, i=i, w=w, seq=seq, r=final: wr.tool_status(
-                weed_index=i, weed_id=w["id"], can_seq=seq,
-                state="busy" if r == "no_ack" else "ready", result=r))
+            at(
+                tk + 0.6,
+                lambda wr, i=i, w=w, seq=seq, r=final: wr.tool_status(
+                    weed_index=i,
+                    weed_id=w["id"],
+                    can_seq=seq,
+                    state="busy" if r == "no_ack" else "ready",
+                    result=r,
+                ),
+            )
 
     jobs.sort(key=lambda j: (j[0], j[1]))
     now = [clock_start_s]

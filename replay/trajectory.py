@@ -86,8 +86,12 @@ class Track:
         return len(self.t)
 
 
-def rts_smooth(t: np.ndarray, xy: np.ndarray, sigma_m: np.ndarray | float = FIX_SIGMA_M,
-               accel_sigma: float = ACCEL_SIGMA_MPS2) -> tuple[np.ndarray, np.ndarray]:
+def rts_smooth(
+    t: np.ndarray,
+    xy: np.ndarray,
+    sigma_m: np.ndarray | float = FIX_SIGMA_M,
+    accel_sigma: float = ACCEL_SIGMA_MPS2,
+) -> tuple[np.ndarray, np.ndarray]:
     """Rauch-Tung-Striebel smoothing of 2-D fixes with a constant-velocity model (filterpy).
 
     State (x, y, vx, vy); per step F = [[I, dt I], [0, I]], Q from white acceleration of
@@ -111,12 +115,12 @@ def rts_smooth(t: np.ndarray, xy: np.ndarray, sigma_m: np.ndarray | float = FIX_
     eye = np.eye(2)
     Fs = np.tile(np.eye(4), (n, 1, 1))
     Fs[:, 0:2, 2:4] = dt[:, None, None] * eye
-    q2 = accel_sigma ** 2
+    q2 = accel_sigma**2
     Qs = np.zeros((n, 4, 4))
-    Qs[:, 0:2, 0:2] = (q2 * dt ** 4 / 4)[:, None, None] * eye
-    Qs[:, 0:2, 2:4] = Qs[:, 2:4, 0:2] = (q2 * dt ** 3 / 2)[:, None, None] * eye
-    Qs[:, 2:4, 2:4] = (q2 * dt ** 2)[:, None, None] * eye
-    Rs = (sig ** 2)[:, None, None] * eye
+    Qs[:, 0:2, 0:2] = (q2 * dt**4 / 4)[:, None, None] * eye
+    Qs[:, 0:2, 2:4] = Qs[:, 2:4, 0:2] = (q2 * dt**3 / 2)[:, None, None] * eye
+    Qs[:, 2:4, 2:4] = (q2 * dt**2)[:, None, None] * eye
+    Rs = (sig**2)[:, None, None] * eye
     kf = KalmanFilter(dim_x=4, dim_z=2)
     kf.inv = _inv2  # S is 2 x 2: closed form, a third of np.linalg.inv's per-call cost
     kf.H = np.hstack([eye, np.zeros((2, 2))])
@@ -136,8 +140,9 @@ def _inv2(m: np.ndarray) -> np.ndarray:
     return np.array([[d / det, -b / det], [-c / det, a / det]])
 
 
-def window_motion(t: np.ndarray, xy: np.ndarray, half_window_s: float = 0.25
-                  ) -> tuple[np.ndarray, np.ndarray]:
+def window_motion(
+    t: np.ndarray, xy: np.ndarray, half_window_s: float = 0.25
+) -> tuple[np.ndarray, np.ndarray]:
     """Speed and direction of travel from the displacement over t +- half_window_s.
 
     A finite difference over a fixed time window, not over neighbouring samples: GNSS noise of
@@ -166,7 +171,7 @@ def moving_mask(t: np.ndarray, speed: np.ndarray, min_duration_s: float = 1.0) -
     out = np.zeros_like(m)
     for a, b in zip(starts, ends, strict=True):
         if t[b] - t[a] >= min_duration_s:
-            out[a:b + 1] = True
+            out[a : b + 1] = True
     return out
 
 
@@ -184,9 +189,10 @@ class Projection:
 
     ``cross_track`` is measured to the globally nearest point of the path. The other fields
     describe the *matched* point: with headings given, the branch is the piece, among the
-    MATCH_CANDIDATES nearest, minimising (d / 0.1 m)^2 + (heading difference / 20 deg)^2, and
-    the point the nearest one within MATCH_WINDOW pieces of it along the path, so that where the path crosses or passes near itself a sample is matched to the branch it
-    is driving, not the one it crosses; without headings, the nearest point.
+    MATCH_CANDIDATES nearest, minimising (d / 0.1 m)^2 + (heading difference / 20 deg)^2, and the
+    point the nearest one within MATCH_WINDOW pieces of it along the path, so that where the path
+    crosses or passes near itself a sample is matched to the branch it is driving, not the one it
+    crosses; without headings, the nearest point.
     """
 
     cross_track: np.ndarray  # (N,) signed distance to the nearest point, + left
@@ -279,12 +285,19 @@ class Stats:
         if len(e) == 0:
             return cls(*(float("nan"),) * 5, 0)
         ae = np.abs(e)
-        return cls(float(np.sqrt(np.mean(e * e))), float(np.mean(e if signed else ae)),
-                   float(np.median(ae)), float(np.percentile(ae, 95)), float(ae.max()), len(e))
+        return cls(
+            float(np.sqrt(np.mean(e * e))),
+            float(np.mean(e if signed else ae)),
+            float(np.median(ae)),
+            float(np.percentile(ae, 95)),
+            float(ae.max()),
+            len(e),
+        )
 
 
-def estimate_time_offset(t: np.ndarray, xy: np.ndarray, pp: PlannedPath, proj: Projection,
-                         window_s: float = 30.0) -> float:
+def estimate_time_offset(
+    t: np.ndarray, xy: np.ndarray, pp: PlannedPath, proj: Projection, window_s: float = 30.0
+) -> float:
     """Constant offset tau (s) between run clock and plan time: plan time = t - tau.
 
     Start from the median of t_i - T(s_i), T the plan time at each sample's projection (robust
@@ -298,8 +311,9 @@ def estimate_time_offset(t: np.ndarray, xy: np.ndarray, pp: PlannedPath, proj: P
         q = plan_pose_at(pp, t - tau)
         return float(np.mean(np.sum((xy - q[:, :2]) ** 2, axis=1)))
 
-    res = minimize_scalar(cost, bounds=(tau0 - window_s, tau0 + window_s), method="bounded",
-                          options={"xatol": 1e-4})
+    res = minimize_scalar(
+        cost, bounds=(tau0 - window_s, tau0 + window_s), method="bounded", options={"xatol": 1e-4}
+    )
     return float(res.x) if cost(res.x) <= cost(tau0) else tau0
 
 
@@ -329,8 +343,9 @@ def rpe(track: Track, proj: Projection, delta_m: float) -> tuple[np.ndarray, np.
     def rel(xy: np.ndarray, yaw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         d = xy[j] - xy[i]
         c, s = np.cos(yaw[i]), np.sin(yaw[i])
-        return np.column_stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]]), \
-            wrap_angle(yaw[j] - yaw[i])
+        return np.column_stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]]), wrap_angle(
+            yaw[j] - yaw[i]
+        )
 
     dp, dth_p = rel(track.xy, track.yaw)
     dq, dth_q = rel(proj.xy, proj.yaw)

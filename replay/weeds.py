@@ -73,8 +73,14 @@ class WeedOutcomes:
         }
 
 
-def weed_outcomes(plan: dict, triggers: Table, status: Table, track_t: np.ndarray,
-                  tool_xy: np.ndarray, robot: RobotParams) -> WeedOutcomes:
+def weed_outcomes(
+    plan: dict,
+    triggers: Table,
+    status: Table,
+    track_t: np.ndarray,
+    tool_xy: np.ndarray,
+    robot: RobotParams,
+) -> WeedOutcomes:
     """Classify every plan weed from the logged triggers and statuses (vectorised over weeds).
 
     Weeds are matched by ``weed_index`` (what travels on CAN); a ``weed_id`` that disagrees
@@ -96,9 +102,11 @@ def weed_outcomes(plan: dict, triggers: Table, status: Table, track_t: np.ndarra
             wrong = [int(k) for k in known if str(tab["weed_id"][k]) != ids[idx[k]]]
             if wrong:
                 k = wrong[0]
-                warnings.append(f"{tab.topic}: {len(wrong)} message(s) name a weed id that is "
-                                f"not the plan's at that index (first: index {idx[k]} is "
-                                f"{ids[idx[k]]!r} in the plan, {tab['weed_id'][k]!r} in the log)")
+                warnings.append(
+                    f"{tab.topic}: {len(wrong)} message(s) name a weed id that is "
+                    f"not the plan's at that index (first: index {idx[k]} is "
+                    f"{ids[idx[k]]!r} in the plan, {tab['weed_id'][k]!r} in the log)"
+                )
         return idx
 
     t_idx = valid_index(triggers)
@@ -160,8 +168,9 @@ def weed_outcomes(plan: dict, triggers: Table, status: Table, track_t: np.ndarra
         nan = ~np.isfinite(along) | ~np.isfinite(lateral)
         along[nan] = triggers["along_mm"][k][nan] / 1000.0
         lateral[nan] = triggers["lateral_mm"][k][nan] / 1000.0
-        in_reach[triggered] = (np.abs(along) <= robot.tool_length_m / 2) & \
-                              (np.abs(lateral) <= robot.tool_width_m / 2)
+        in_reach[triggered] = (np.abs(along) <= robot.tool_length_m / 2) & (
+            np.abs(lateral) <= robot.tool_width_m / 2
+        )
 
     closest = distance_to_polyline(xy, tool_xy) if n and len(tool_xy) else np.full(n, np.inf)
     reach = robot.tool_half_width_m
@@ -181,9 +190,21 @@ def weed_outcomes(plan: dict, triggers: Table, status: Table, track_t: np.ndarra
         else:  # no final result, or the companion's no_ack
             reason.append(NO_ACK)
 
-    return WeedOutcomes(ids, xy, planned, triggered, acknowledged, extracted, in_reach,
-                        t_trigger, t_extracted, closest, tuple(reason),
-                        tuple(extracted_not_planned), warnings)
+    return WeedOutcomes(
+        ids,
+        xy,
+        planned,
+        triggered,
+        acknowledged,
+        extracted,
+        in_reach,
+        t_trigger,
+        t_extracted,
+        closest,
+        tuple(reason),
+        tuple(extracted_not_planned),
+        warnings,
+    )
 
 
 def _first_per_weed(weed: np.ndarray, t: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:

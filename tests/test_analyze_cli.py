@@ -15,8 +15,14 @@ from replay.logformat import RunLogWriter
 from replay.synthetic import arc_chain, synthetic_plan, write_synthetic_run
 
 ROOT = Path(__file__).resolve().parent.parent
-REQUIRED_KEYS = {"removal_rate", "ate_rmse_m", "cross_track_rmse_m", "cross_track_p95_m",
-                 "weeds_planned", "weeds_extracted"}
+REQUIRED_KEYS = {
+    "removal_rate",
+    "ate_rmse_m",
+    "cross_track_rmse_m",
+    "cross_track_p95_m",
+    "weeds_planned",
+    "weeds_extracted",
+}
 
 
 @pytest.fixture(scope="module")
@@ -44,8 +50,10 @@ def test_json_has_the_documented_keys(runs, capsys):
     assert out["cross_track_rmse_m"] == pytest.approx(0.10, abs=2e-3)
     assert out["weeds_planned"] == 4 and out["weeds_extracted"] == 2  # w1 fault, w3 far away
     assert out["removal_rate"] == pytest.approx(0.5)
-    assert {m["id"]: m["reason"] for m in out["missed"]} == {"w1": "tool_fault",
-                                                            "w3": "never_reached"}
+    assert {m["id"]: m["reason"] for m in out["missed"]} == {
+        "w1": "tool_fault",
+        "w3": "never_reached",
+    }
     doc = (ROOT / "docs" / "analysis.md").read_text(encoding="utf-8")
     undocumented = [k for k in out if f"`{k}`" not in doc]
     assert not undocumented, f"keys missing from docs/analysis.md: {undocumented}"
@@ -66,8 +74,14 @@ def test_report_files(runs, capsys, tmp_path):
     rep = tmp_path / "report"
     assert main(["analyze", str(runs["good"]), str(runs["offset"]), "--report", str(rep)]) == 0
     names = sorted(p.name for p in rep.iterdir())
-    assert names == sorted(["report.md"] + [f"{s}-{k}.png" for s in ("good", "offset")
-                                            for k in ("trajectory", "cross_track", "coverage")])
+    assert names == sorted(
+        ["report.md"]
+        + [
+            f"{s}-{k}.png"
+            for s in ("good", "offset")
+            for k in ("trajectory", "cross_track", "coverage")
+        ]
+    )
     for p in rep.glob("*.png"):
         assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and p.stat().st_size > 5000
     md = (rep / "report.md").read_text(encoding="utf-8")
@@ -109,7 +123,7 @@ def test_truncated_log_is_analysed_with_a_warning(runs, capsys, tmp_path):
     assert out["samples"] > 100
 
 
-@pytest.mark.parametrize("content", [b"", b"PK\x03\x04 a zip, not a log", b"{\"format\": 1}"])
+@pytest.mark.parametrize("content", [b"", b"PK\x03\x04 a zip, not a log", b'{"format": 1}'])
 def test_foreign_files_exit_2(tmp_path, capsys, content):
     bad = tmp_path / "bad.mcap"
     bad.write_bytes(content)

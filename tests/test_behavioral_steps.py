@@ -156,7 +156,21 @@ def test_best_rollout_picks_the_orientation_covering_most_points():
 def test_annulus_outer_radii_grow_from_3R_by_2m_to_the_largest():
     assert S.turn_inner == pytest.approx(3.0)  # 1.5 R
     assert annulus_outer_radii(6.0, 2.0, 20.0) == (6, 8, 10, 12, 14, 16, 18, 20)
-    assert S.turn_outers == (6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30)  # default largest: 30 m
+    assert S.turn_outers == (
+        6,
+        8,
+        10,
+        12,
+        14,
+        16,
+        18,
+        20,
+        22,
+        24,
+        26,
+        28,
+        30,
+    )  # default largest: 30 m
     assert annulus_outer_radii(6.0, 2.0, 11.0) == (6, 8, 10, 11.0)
     assert annulus_outer_radii(6.0, 2.0, 5.0) == (5.0,)
 

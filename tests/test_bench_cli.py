@@ -10,8 +10,24 @@ from mission.cli import main as mission
 def test_bench_runs_and_writes_table_and_plots(tmp_path: Path, capsys) -> None:
     out = tmp_path / "bench.md"
     plots = tmp_path / "plots"
-    code = mission(["bench", "--planners", "behavioral,graph,lawnmower", "--sizes", "250", "--cases", "2",
-                    "--obstacle-sets", "1", "--no-progress", "-o", str(out), "--plots", str(plots)])
+    code = mission(
+        [
+            "bench",
+            "--planners",
+            "behavioral,graph,lawnmower",
+            "--sizes",
+            "250",
+            "--cases",
+            "2",
+            "--obstacle-sets",
+            "1",
+            "--no-progress",
+            "-o",
+            str(out),
+            "--plots",
+            str(plots),
+        ]
+    )
     assert code == 0
     text = out.read_text()
     assert text == capsys.readouterr().out.rstrip("\n") + "\n"
@@ -26,8 +42,16 @@ def test_bench_runs_and_writes_table_and_plots(tmp_path: Path, capsys) -> None:
     graph = [c.strip() for c in rows[1].strip("|").split("|")]
     assert graph[14] == "1.00"  # graph against itself, same run
     assert sorted(p.name for p in plots.iterdir()) == sorted(
-        f"{m}.png" for m in ("route_length_m", "energy", "field_time_s", "compute_time_s", "turns",
-                             "curved_length_m"))
+        f"{m}.png"
+        for m in (
+            "route_length_m",
+            "energy",
+            "field_time_s",
+            "compute_time_s",
+            "turns",
+            "curved_length_m",
+        )
+    )
 
 
 def test_bench_rejects_unknown_sizes_and_planners(capsys) -> None:

@@ -13,27 +13,33 @@ from link.can.bus import BusUnavailableError, CanSpec, FrameReader, open_bus, pa
 from link.can.slcan_server import SlcanServerBus, format_frame, parse_frame
 
 
-@pytest.mark.parametrize("text, spec", [
-    ("socketcan:vcan0", CanSpec("socketcan", "vcan0")),
-    ("socketcan:can0", CanSpec("socketcan", "can0")),
-    ("virtual:tool", CanSpec("virtual", "tool")),
-    ("slcan:socket://127.0.0.1:5000", CanSpec("slcan", "socket://127.0.0.1:5000")),
-    ("slcan:/dev/ttyACM0@115200", CanSpec("slcan", "/dev/ttyACM0@115200")),
-    ("slcan-server:127.0.0.1:0", CanSpec("slcan-server", "127.0.0.1:0")),
-])
+@pytest.mark.parametrize(
+    "text, spec",
+    [
+        ("socketcan:vcan0", CanSpec("socketcan", "vcan0")),
+        ("socketcan:can0", CanSpec("socketcan", "can0")),
+        ("virtual:tool", CanSpec("virtual", "tool")),
+        ("slcan:socket://127.0.0.1:5000", CanSpec("slcan", "socket://127.0.0.1:5000")),
+        ("slcan:/dev/ttyACM0@115200", CanSpec("slcan", "/dev/ttyACM0@115200")),
+        ("slcan-server:127.0.0.1:0", CanSpec("slcan-server", "127.0.0.1:0")),
+    ],
+)
 def test_parse_can_spec(text, spec):
     assert parse_can_spec(text) == spec
     assert str(spec) == text
 
 
-@pytest.mark.parametrize("text, words", [
-    ("vcan0", "INTERFACE:CHANNEL"),
-    ("socketcan:", "INTERFACE:CHANNEL"),
-    ("pcan:PCAN_USBBUS1", "unknown interface 'pcan'"),
-    ("socketcan:not a name", "not a network interface name"),
-    ("slcan:socket://127.0.0.1", "HOST:PORT"),
-    ("slcan-server:127.0.0.1:99999", "HOST:PORT"),
-])
+@pytest.mark.parametrize(
+    "text, words",
+    [
+        ("vcan0", "INTERFACE:CHANNEL"),
+        ("socketcan:", "INTERFACE:CHANNEL"),
+        ("pcan:PCAN_USBBUS1", "unknown interface 'pcan'"),
+        ("socketcan:not a name", "not a network interface name"),
+        ("slcan:socket://127.0.0.1", "HOST:PORT"),
+        ("slcan-server:127.0.0.1:99999", "HOST:PORT"),
+    ],
+)
 def test_parse_can_spec_errors_say_what_is_wrong(text, words):
     with pytest.raises(ValueError) as err:
         parse_can_spec(text)
@@ -55,12 +61,15 @@ def test_virtual_buses_with_one_name_hear_each_other():
         assert reader.drain() == []
 
 
-@pytest.mark.parametrize("msg", [
-    can.Message(arbitration_id=0x100, data=bytes(range(8)), is_extended_id=False),
-    can.Message(arbitration_id=0x7FF, data=b"", is_extended_id=False),
-    can.Message(arbitration_id=0x1ABCDEF0, data=b"\xff", is_extended_id=True),
-    can.Message(arbitration_id=0x12, is_remote_frame=True, dlc=3, is_extended_id=False),
-])
+@pytest.mark.parametrize(
+    "msg",
+    [
+        can.Message(arbitration_id=0x100, data=bytes(range(8)), is_extended_id=False),
+        can.Message(arbitration_id=0x7FF, data=b"", is_extended_id=False),
+        can.Message(arbitration_id=0x1ABCDEF0, data=b"\xff", is_extended_id=True),
+        can.Message(arbitration_id=0x12, is_remote_frame=True, dlc=3, is_extended_id=False),
+    ],
+)
 def test_slcan_frame_text_round_trip(msg):
     line = format_frame(msg)
     assert line.endswith(b"\r")
@@ -89,8 +98,10 @@ def _exchange(sock: socket.socket, command: bytes) -> bytes:
 
 
 def test_emulator_speaks_slcan_and_rings_the_bell_on_errors():
-    with SlcanServerBus("127.0.0.1:0") as server, \
-            socket.create_connection((server.host, server.port), timeout=2.0) as sock:
+    with (
+        SlcanServerBus("127.0.0.1:0") as server,
+        socket.create_connection((server.host, server.port), timeout=2.0) as sock,
+    ):
         assert _exchange(sock, b"t1232AABB\r") == b"\a"  # channel still closed
         assert _exchange(sock, b"S6\r") == b"\r"
         assert _exchange(sock, b"V\r").startswith(b"V")
@@ -131,8 +142,10 @@ def test_emulator_binds_loopback_only():
 
 
 def test_python_can_slcan_talks_to_the_emulator_over_tcp():
-    with SlcanServerBus("127.0.0.1:0") as server, \
-            open_bus(f"slcan:socket://127.0.0.1:{server.port}") as client:
+    with (
+        SlcanServerBus("127.0.0.1:0") as server,
+        open_bus(f"slcan:socket://127.0.0.1:{server.port}") as client,
+    ):
         reader = FrameReader(client)  # python-can's slcan gets a Notifier thread
         try:
             client.send(can.Message(arbitration_id=0x100, data=bytes(8), is_extended_id=False))
@@ -164,8 +177,11 @@ class _TaggedVirtualBus(can.interfaces.virtual.VirtualBus):
 
 def test_frame_reader_reads_cheap_buses_directly_whatever_their_class_name():
     name = uuid.uuid4().hex
-    with _TaggedVirtualBus(channel=name) as a, _TaggedVirtualBus(channel=name) as b, \
-            SlcanServerBus("127.0.0.1:0") as server:
+    with (
+        _TaggedVirtualBus(channel=name) as a,
+        _TaggedVirtualBus(channel=name) as b,
+        SlcanServerBus("127.0.0.1:0") as server,
+    ):
         for bus in (b, server):
             reader = FrameReader(bus)
             try:
@@ -178,8 +194,10 @@ def test_frame_reader_reads_cheap_buses_directly_whatever_their_class_name():
 
 
 def test_python_can_slcan_is_read_through_a_notifier_thread():
-    with SlcanServerBus("127.0.0.1:0") as server, \
-            open_bus(f"slcan:socket://127.0.0.1:{server.port}") as client:
+    with (
+        SlcanServerBus("127.0.0.1:0") as server,
+        open_bus(f"slcan:socket://127.0.0.1:{server.port}") as client,
+    ):
         reader = FrameReader(client)
         try:
             assert reader.threaded

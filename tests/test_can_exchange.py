@@ -23,20 +23,39 @@ STEP = 0.005
 class Rig:
     """A tool and a companion on one virtual bus, sharing a manual clock."""
 
-    def __init__(self, weeds, *, pose=lambda t: (0.0, 0.0, 0.0), faults=None,
-                 extraction_time_s=0.1, antenna_to_tool_m=0.0, **client_kwargs):
+    def __init__(
+        self,
+        weeds,
+        *,
+        pose=lambda t: (0.0, 0.0, 0.0),
+        faults=None,
+        extraction_time_s=0.1,
+        antenna_to_tool_m=0.0,
+        **client_kwargs,
+    ):
         self.t = 0.0
         name = f"virtual:{uuid.uuid4().hex}"
         self.buses = [open_bus(name), open_bus(name)]
         self.ids = [f"w{i}" for i in range(len(weeds))]
-        self.tool = ToolSim(self.buses[0], truth_pose=pose, weed_truth=dict(enumerate(weeds)),
-                            tool_width_m=WIDTH, tool_length_m=LENGTH,
-                            antenna_to_tool_m=antenna_to_tool_m,
-                            extraction_time_s=extraction_time_s, clock=self.clock,
-                            faults=faults or ToolFaults())
+        self.tool = ToolSim(
+            self.buses[0],
+            truth_pose=pose,
+            weed_truth=dict(enumerate(weeds)),
+            tool_width_m=WIDTH,
+            tool_length_m=LENGTH,
+            antenna_to_tool_m=antenna_to_tool_m,
+            extraction_time_s=extraction_time_s,
+            clock=self.clock,
+            faults=faults or ToolFaults(),
+        )
         self.outcomes: list[TriggerOutcome] = []
-        self.client = ToolClient(self.buses[1], self.ids, clock=self.clock,
-                                 on_outcome=self.outcomes.append, **client_kwargs)
+        self.client = ToolClient(
+            self.buses[1],
+            self.ids,
+            clock=self.clock,
+            on_outcome=self.outcomes.append,
+            **client_kwargs,
+        )
         self.run(0.05)  # heartbeats exchanged: the tool is armed
 
     def clock(self) -> float:
@@ -81,8 +100,7 @@ def test_weed_under_the_tool_is_extracted_after_the_extraction_time(rig):
     seq = r.client.trigger("w0", lateral_offset_m=-0.1, along_track_m=0.05)
     r.settle()
     [out] = r.outcomes
-    assert (out.weed_id, out.weed_index, out.seq, out.outcome) == ("w0", 0, seq,
-                                                                    Outcome.EXTRACTED)
+    assert (out.weed_id, out.weed_index, out.seq, out.outcome) == ("w0", 0, seq, Outcome.EXTRACTED)
     assert out.sends == 1 and out.t_acked is not None
     assert out.t_acked - out.t_sent <= 2 * STEP
     assert out.t_done - out.t_acked >= 0.25
@@ -94,14 +112,17 @@ def test_weed_under_the_tool_is_extracted_after_the_extraction_time(rig):
     assert r.client.tool_alive() and r.client.tool_state == ToolState.READY
 
 
-@pytest.mark.parametrize("pose, outcome", [
-    ((0.0, 0.1, 0.0), Outcome.EXTRACTED),  # 0.1 m right of the weed: inside the half-width
-    ((0.0, -0.1, 0.0), Outcome.EXTRACTED),
-    ((0.1, 0.0, math.pi / 2), Outcome.EXTRACTED),  # heading north, 0.1 m east: lateral again
-    ((0.0, 0.5, 0.0), Outcome.MISSED),  # 0.5 m off: beyond the 0.3 m half-width
-    ((0.5, 0.0, math.pi / 2), Outcome.MISSED),
-    ((0.2, 0.0, 0.0), Outcome.MISSED),  # 0.2 m behind: beyond the 0.15 m half-length
-])
+@pytest.mark.parametrize(
+    "pose, outcome",
+    [
+        ((0.0, 0.1, 0.0), Outcome.EXTRACTED),  # 0.1 m right of the weed: inside the half-width
+        ((0.0, -0.1, 0.0), Outcome.EXTRACTED),
+        ((0.1, 0.0, math.pi / 2), Outcome.EXTRACTED),  # heading north, 0.1 m east: lateral again
+        ((0.0, 0.5, 0.0), Outcome.MISSED),  # 0.5 m off: beyond the 0.3 m half-width
+        ((0.5, 0.0, math.pi / 2), Outcome.MISSED),
+        ((0.2, 0.0, 0.0), Outcome.MISSED),  # 0.2 m behind: beyond the 0.15 m half-length
+    ],
+)
 def test_extraction_is_decided_by_the_true_pose_and_the_footprint(rig, pose, outcome):
     r = rig([(0.0, 0.0)], pose=lambda t: pose)
     # the companion believes the weed is dead centre
@@ -110,8 +131,9 @@ def test_extraction_is_decided_by_the_true_pose_and_the_footprint(rig, pose, out
     assert [o.outcome for o in r.outcomes] == [outcome]
 
 
-@pytest.mark.parametrize("antenna_to_tool, outcome", [(0.5, Outcome.EXTRACTED),
-                                                      (0.0, Outcome.MISSED)])
+@pytest.mark.parametrize(
+    "antenna_to_tool, outcome", [(0.5, Outcome.EXTRACTED), (0.0, Outcome.MISSED)]
+)
 def test_tool_sits_ahead_of_the_antenna(rig, antenna_to_tool, outcome):
     r = rig([(0.5, 0.0)], antenna_to_tool_m=antenna_to_tool)
     r.client.trigger("w0", lateral_offset_m=0.0, along_track_m=0.0)
@@ -119,8 +141,9 @@ def test_tool_sits_ahead_of_the_antenna(rig, antenna_to_tool, outcome):
     assert [o.outcome for o in r.outcomes] == [outcome]
 
 
-@pytest.mark.parametrize("extraction_time, outcome", [(0.1, Outcome.EXTRACTED),
-                                                      (0.5, Outcome.MISSED)])
+@pytest.mark.parametrize(
+    "extraction_time, outcome", [(0.1, Outcome.EXTRACTED), (0.5, Outcome.MISSED)]
+)
 def test_weed_must_stay_under_the_moving_tool_while_it_works(rig, extraction_time, outcome):
     speed, start = 0.8, {}
 
@@ -136,8 +159,7 @@ def test_weed_must_stay_under_the_moving_tool_while_it_works(rig, extraction_tim
 
 
 def test_no_answer_means_bounded_resends_then_no_ack(rig):
-    r = rig([(0.0, 0.0)], faults=ToolFaults(drop_fraction=1.0), ack_timeout_s=0.2,
-            max_resends=2)
+    r = rig([(0.0, 0.0)], faults=ToolFaults(drop_fraction=1.0), ack_timeout_s=0.2, max_resends=2)
     r.client.trigger("w0", lateral_offset_m=0.0, along_track_m=0.0)
     r.settle()
     [out] = r.outcomes
@@ -148,8 +170,7 @@ def test_no_answer_means_bounded_resends_then_no_ack(rig):
 
 
 def test_late_answer_within_the_budget_is_used_and_the_weed_is_actuated_once(rig):
-    r = rig([(0.0, 0.0)], faults=ToolFaults(answer_delay_s=0.3), ack_timeout_s=0.2,
-            max_resends=2)
+    r = rig([(0.0, 0.0)], faults=ToolFaults(answer_delay_s=0.3), ack_timeout_s=0.2, max_resends=2)
     r.client.trigger("w0", lateral_offset_m=0.0, along_track_m=0.0)
     r.settle()
     [out] = r.outcomes
@@ -159,8 +180,7 @@ def test_late_answer_within_the_budget_is_used_and_the_weed_is_actuated_once(rig
 
 
 def test_answer_after_the_budget_is_no_ack_and_the_late_status_is_kept(rig):
-    r = rig([(0.0, 0.0)], faults=ToolFaults(answer_delay_s=1.0), ack_timeout_s=0.2,
-            max_resends=1)
+    r = rig([(0.0, 0.0)], faults=ToolFaults(answer_delay_s=1.0), ack_timeout_s=0.2, max_resends=1)
     r.client.trigger("w0", lateral_offset_m=0.0, along_track_m=0.0)
     r.settle()
     r.run(1.0)  # the tool still acts, late
@@ -209,8 +229,10 @@ def test_a_busy_tool_rejects_and_the_weed_may_be_triggered_again(rig):
         r.client.trigger("w0", lateral_offset_m=0.0, along_track_m=0.0)
     r.client.trigger("w1", lateral_offset_m=0.0, along_track_m=0.0)
     r.settle()
-    assert [o.outcome for o in r.outcomes if o.weed_id == "w1"] == [Outcome.REJECTED,
-                                                                    Outcome.EXTRACTED]
+    assert [o.outcome for o in r.outcomes if o.weed_id == "w1"] == [
+        Outcome.REJECTED,
+        Outcome.EXTRACTED,
+    ]
     assert not r.client.may_trigger("w1")
 
 
@@ -234,8 +256,7 @@ def test_tool_disarms_without_an_armed_companion_heartbeat(rig):
 
 def test_dropped_triggers_are_seeded_and_repeatable(rig):
     def run_once() -> list[tuple[str, Outcome, int]]:
-        r = rig([(0.0, 0.0)] * 12, faults=ToolFaults(drop_fraction=0.6, seed=1),
-                max_resends=1)
+        r = rig([(0.0, 0.0)] * 12, faults=ToolFaults(drop_fraction=0.6, seed=1), max_resends=1)
         for weed_id in r.ids:
             r.client.trigger(weed_id, lateral_offset_m=0.0, along_track_m=0.0)
             r.settle()
@@ -270,8 +291,13 @@ def test_tool_heartbeat_loss_is_visible(rig):
 
 
 def test_every_outcome_arrives_within_the_bound_and_on_the_queue(rig):
-    r = rig([(0.0, 0.0)] * 4, faults=ToolFaults(drop_fraction=0.5, seed=3),
-            ack_timeout_s=0.1, max_resends=2, result_timeout_s=0.5)
+    r = rig(
+        [(0.0, 0.0)] * 4,
+        faults=ToolFaults(drop_fraction=0.5, seed=3),
+        ack_timeout_s=0.1,
+        max_resends=2,
+        result_timeout_s=0.5,
+    )
     for weed_id in r.ids:
         r.client.trigger(weed_id, lateral_offset_m=0.0, along_track_m=0.0)
         r.settle()

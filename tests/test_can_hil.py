@@ -23,12 +23,17 @@ from link.can.tool_client import Outcome, ToolClient
 from link.can.tool_sim import ToolSim
 
 REPO = Path(__file__).resolve().parents[1]
-VCAN_HINT = ("vcan0 is not available: sudo modprobe vcan && sudo ip link add dev vcan0 "
-             "type vcan && sudo ip link set up vcan0")
+VCAN_HINT = (
+    "vcan0 is not available: sudo modprobe vcan && sudo ip link add dev vcan0 "
+    "type vcan && sudo ip link set up vcan0"
+)
 BACKENDS = [
     pytest.param("slcan-server:127.0.0.1:0", id="slcan-tcp"),
-    pytest.param("socketcan:vcan0", id="vcan0", marks=pytest.mark.skipif(
-        not socketcan_available("vcan0"), reason=VCAN_HINT)),
+    pytest.param(
+        "socketcan:vcan0",
+        id="vcan0",
+        marks=pytest.mark.skipif(not socketcan_available("vcan0"), reason=VCAN_HINT),
+    ),
 ]
 
 
@@ -36,12 +41,28 @@ class ToolProcess:
     """``python -m link.can.tool_sim`` as a child process; always stopped by stop()."""
 
     def __init__(self, can_spec: str, scenario: Path, *extra: str) -> None:
-        cmd = [sys.executable, "-m", "link.can.tool_sim", "--can", can_spec,
-               "--tool-width", "0.6", "--tool-length", "0.3", "--extraction-time", "0.05",
-               "--scenario", str(scenario), "--max-runtime", "60", *extra]
+        cmd = [
+            sys.executable,
+            "-m",
+            "link.can.tool_sim",
+            "--can",
+            can_spec,
+            "--tool-width",
+            "0.6",
+            "--tool-length",
+            "0.3",
+            "--extraction-time",
+            "0.05",
+            "--scenario",
+            str(scenario),
+            "--max-runtime",
+            "60",
+            *extra,
+        ]
         self.stdout = self.stderr = ""
-        self.proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE,
-                                     stderr=subprocess.PIPE, text=True)
+        self.proc = subprocess.Popen(
+            cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        )
         ready, _, _ = select.select([self.proc.stdout], [], [], 20.0)
         line = self.proc.stdout.readline() if ready else ""
         if not line.startswith("READY "):
@@ -109,8 +130,10 @@ def test_trigger_exchange_across_processes(tool_process, backend):
         client.trigger("w1", lateral_offset_m=0.5, along_track_m=0.0)
         assert client.wait(max_wall_s=5.0)
         outcomes = [client.outcomes.get_nowait() for _ in range(2)]
-        assert [(o.weed_id, o.outcome) for o in outcomes] == [("w0", Outcome.EXTRACTED),
-                                                              ("w1", Outcome.MISSED)]
+        assert [(o.weed_id, o.outcome) for o in outcomes] == [
+            ("w0", Outcome.EXTRACTED),
+            ("w1", Outcome.MISSED),
+        ]
         assert all(o.t_acked is not None for o in outcomes)
     finally:
         _close(bus, client)
@@ -153,8 +176,14 @@ def test_fault_across_processes(tool_process, backend):
 def test_in_process_slcan_path_with_both_sides_polled_by_one_loop():
     """The closed-loop set-up: tool and companion in one process, real SLCAN over TCP."""
     server = open_bus("slcan-server:127.0.0.1:0")
-    tool = ToolSim(server, truth_pose=lambda t: (0.0, 0.0, 0.0), weed_truth={0: (0.0, 0.2)},
-                   tool_width_m=0.6, tool_length_m=0.3, extraction_time_s=0.02)
+    tool = ToolSim(
+        server,
+        truth_pose=lambda t: (0.0, 0.0, 0.0),
+        weed_truth={0: (0.0, 0.2)},
+        tool_width_m=0.6,
+        tool_length_m=0.3,
+        extraction_time_s=0.02,
+    )
     bus = open_bus(server.client_spec)
     client = ToolClient(bus, ["w0"])
     try:

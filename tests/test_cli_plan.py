@@ -19,11 +19,21 @@ EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "pasture"
 @pytest.fixture(scope="module")
 def planned(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("plan")
-    code = mission([
-        "plan", str(EXAMPLE / "survey.csv"), "--field", str(EXAMPLE / "field.geojson"),
-        "-o", str(out / "plan.json"), "--plot", str(out / "plan.png"), "--geojson", str(out / "plan.geojson"),
-        "-q",
-    ])
+    code = mission(
+        [
+            "plan",
+            str(EXAMPLE / "survey.csv"),
+            "--field",
+            str(EXAMPLE / "field.geojson"),
+            "-o",
+            str(out / "plan.json"),
+            "--plot",
+            str(out / "plan.png"),
+            "--geojson",
+            str(out / "plan.geojson"),
+            "-q",
+        ]
+    )
     assert code == 0
     return out
 
@@ -39,15 +49,42 @@ def test_geojson_output_has_path_weeds_and_field(planned: Path) -> None:
 
 def test_plan_file_has_documented_fields(planned: Path) -> None:
     plan = load_plan(planned / "plan.json")
-    for key in ("origin", "robot", "planner", "weeds", "unreachable", "path", "waypoints", "metrics",
-                "targets", "field", "start", "route"):
+    for key in (
+        "origin",
+        "robot",
+        "planner",
+        "weeds",
+        "unreachable",
+        "path",
+        "waypoints",
+        "metrics",
+        "targets",
+        "field",
+        "start",
+        "route",
+    ):
         assert key in plan, key
     assert plan["planner"] == "behavioral"
     assert plan["robot"]["robot"]["turning_radius_m"] == 2.0
     m = plan["metrics"]
-    for key in ("route_length_m", "curved_length_m", "straight_length_m", "turns", "field_time_s", "energy",
-                "coverage", "compute_time_s", "weeds", "targets", "unreachable", "energy_thesis",
-                "field_time_thesis_s", "behaviors", "repaired_weeds", "repair_length_m"):
+    for key in (
+        "route_length_m",
+        "curved_length_m",
+        "straight_length_m",
+        "turns",
+        "field_time_s",
+        "energy",
+        "coverage",
+        "compute_time_s",
+        "weeds",
+        "targets",
+        "unreachable",
+        "energy_thesis",
+        "field_time_thesis_s",
+        "behaviors",
+        "repaired_weeds",
+        "repair_length_m",
+    ):
         assert key in m, key
     assert m["coverage"] == 1.0
     assert m["weeds"] == len(plan["weeds"])
@@ -68,7 +105,9 @@ def test_path_samples_dense_and_waypoints_follow_path(planned: Path) -> None:
     steps = np.hypot(*np.diff(poses[:, :2], axis=0).T)
     assert steps.max() <= 0.10 + 1e-9
     wps = plan["waypoints"]
-    gaps = [math.hypot(b["x"] - a["x"], b["y"] - a["y"]) for a, b in zip(wps, wps[1:], strict=False)]
+    gaps = [
+        math.hypot(b["x"] - a["x"], b["y"] - a["y"]) for a, b in zip(wps, wps[1:], strict=False)
+    ]
     assert max(gaps) <= 10.0 + 1e-6
     assert {w["speed_mps"] for w in wps} <= {0.8, 0.4}
     assert [w["seq"] for w in wps] == list(range(len(wps)))
@@ -79,7 +118,9 @@ def test_plot_is_a_png(planned: Path) -> None:
     assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
 
 
-def test_validate_accepts_the_plan_and_rejects_a_tampered_one(planned: Path, tmp_path: Path, capsys) -> None:
+def test_validate_accepts_the_plan_and_rejects_a_tampered_one(
+    planned: Path, tmp_path: Path, capsys
+) -> None:
     assert mission(["validate", "--plan", str(planned / "plan.json")]) == 0
     plan = json.loads((planned / "plan.json").read_text())
     # Move one reachable weed 3 m away from everything: it is no longer covered.
@@ -94,8 +135,20 @@ def test_validate_accepts_the_plan_and_rejects_a_tampered_one(planned: Path, tmp
 
 
 def test_plan_is_deterministic(planned: Path, tmp_path: Path) -> None:
-    assert mission(["plan", str(EXAMPLE / "survey.csv"), "--field", str(EXAMPLE / "field.geojson"),
-                    "-o", str(tmp_path / "again.json"), "-q"]) == 0
+    assert (
+        mission(
+            [
+                "plan",
+                str(EXAMPLE / "survey.csv"),
+                "--field",
+                str(EXAMPLE / "field.geojson"),
+                "-o",
+                str(tmp_path / "again.json"),
+                "-q",
+            ]
+        )
+        == 0
+    )
     a = load_plan(planned / "plan.json")
     b = load_plan(tmp_path / "again.json")
     assert a["path"]["poses"] == b["path"]["poses"]
@@ -115,16 +168,33 @@ def test_bad_survey_exits_2_and_keeps_existing_plan(tmp_path: Path, capsys) -> N
 
 
 def test_unknown_parameter_is_a_usage_error(tmp_path: Path, capsys) -> None:
-    code = mission(["plan", str(EXAMPLE / "survey.csv"), "-o", str(tmp_path / "p.json"),
-                    "--set", "robot.turning_radius=3"])
+    code = mission(
+        [
+            "plan",
+            str(EXAMPLE / "survey.csv"),
+            "-o",
+            str(tmp_path / "p.json"),
+            "--set",
+            "robot.turning_radius=3",
+        ]
+    )
     assert code == 2
     assert "turning_radius" in capsys.readouterr().err
     assert not (tmp_path / "p.json").exists()
 
 
 def test_start_outside_field_is_a_usage_error(tmp_path: Path, capsys) -> None:
-    code = mission(["plan", str(EXAMPLE / "survey.csv"), "--field", str(EXAMPLE / "field.geojson"),
-                    "-o", str(tmp_path / "p.json"), "--start=-50,-50,90"])
+    code = mission(
+        [
+            "plan",
+            str(EXAMPLE / "survey.csv"),
+            "--field",
+            str(EXAMPLE / "field.geojson"),
+            "-o",
+            str(tmp_path / "p.json"),
+            "--start=-50,-50,90",
+        ]
+    )
     assert code == 2
     assert "--start" in capsys.readouterr().err
 
@@ -139,10 +209,28 @@ def test_validate_missing_plan_is_exit_2(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("planner", ["graph", "lawnmower", "optimized"])
-def test_explicit_start_and_other_planners_round_trip_through_validate(tmp_path: Path, planner: str) -> None:
+def test_explicit_start_and_other_planners_round_trip_through_validate(
+    tmp_path: Path, planner: str
+) -> None:
     out = tmp_path / "g.json"
-    assert mission(["plan", str(EXAMPLE / "survey.csv"), "--field", str(EXAMPLE / "field.geojson"),
-                    "--planner", planner, "--start", "30,3,90", "-o", str(out), "-q"]) == 0
+    assert (
+        mission(
+            [
+                "plan",
+                str(EXAMPLE / "survey.csv"),
+                "--field",
+                str(EXAMPLE / "field.geojson"),
+                "--planner",
+                planner,
+                "--start",
+                "30,3,90",
+                "-o",
+                str(out),
+                "-q",
+            ]
+        )
+        == 0
+    )
     assert mission(["validate", "--plan", str(out)]) == 0
     plan = load_plan(out)
     assert plan["planner"] == planner
@@ -150,7 +238,9 @@ def test_explicit_start_and_other_planners_round_trip_through_validate(tmp_path:
     assert plan["path"]["poses"][0][:2] == [30.0, 3.0]
 
 
-def test_every_reachable_weed_is_within_reach_of_the_legs_the_autopilot_drives(planned: Path) -> None:
+def test_every_reachable_weed_is_within_reach_of_the_legs_the_autopilot_drives(
+    planned: Path,
+) -> None:
     """The autopilot drives straight legs between waypoints, not the sampled curve."""
     from planner.geometry import within_reach
 
@@ -158,8 +248,9 @@ def test_every_reachable_weed_is_within_reach_of_the_legs_the_autopilot_drives(p
     legs = np.array([[w["x"], w["y"]] for w in plan["waypoints"]])
     listed = {u["id"] for u in plan["unreachable"]}
     weeds = [w for w in plan["weeds"] if w["id"] not in listed]
-    ok, d = within_reach(np.array([[w["x"], w["y"]] for w in weeds]), np.array([w["radius"] for w in weeds]),
-                         legs)
+    ok, d = within_reach(
+        np.array([[w["x"], w["y"]] for w in weeds]), np.array([w["radius"] for w in weeds]), legs
+    )
     assert ok.all(), f"{(~ok).sum()} weeds off the waypoint legs, worst {d.max():.3f} m"
 
 
@@ -173,8 +264,20 @@ def test_write_invalid_keeps_a_rejected_plan_for_inspection(tmp_path: Path, caps
     with open(survey, "w", newline="") as fh:
         csv.writer(fh).writerows([("id", "lat", "lon"), *rows])
     out = tmp_path / "plan.json"
-    code = mission(["plan", str(survey), "--set", "field.headland_margin_m=0.3", "-o", str(out),
-                    "--plot", str(tmp_path / "p.png"), "--write-invalid", "--start=1,0.2,-90"])
+    code = mission(
+        [
+            "plan",
+            str(survey),
+            "--set",
+            "field.headland_margin_m=0.3",
+            "-o",
+            str(out),
+            "--plot",
+            str(tmp_path / "p.png"),
+            "--write-invalid",
+            "--start=1,0.2,-90",
+        ]
+    )
     err = capsys.readouterr().err
     assert code == 1 and "failed validation" in err
     assert not out.exists() and (tmp_path / "plan.invalid.json").exists()
@@ -186,7 +289,9 @@ def test_validate_sees_holes_in_the_field(planned: Path, tmp_path: Path, capsys)
     """A hole in the field (a pond inside the boundary) that the path crosses is a violation."""
     plan = json.loads((planned / "plan.json").read_text())
     x, y = np.asarray(plan["path"]["poses"])[len(plan["path"]["poses"]) // 2, :2]
-    plan["field"]["holes_enu"] = [[[x - 1, y - 1], [x - 1, y + 1], [x + 1, y + 1], [x + 1, y - 1], [x - 1, y - 1]]]
+    plan["field"]["holes_enu"] = [
+        [[x - 1, y - 1], [x - 1, y + 1], [x + 1, y + 1], [x + 1, y - 1], [x - 1, y - 1]]
+    ]
     holed = tmp_path / "holed.json"
     holed.write_text(json.dumps(plan))
     capsys.readouterr()
@@ -194,7 +299,9 @@ def test_validate_sees_holes_in_the_field(planned: Path, tmp_path: Path, capsys)
     assert "outside_field" in capsys.readouterr().out
 
 
-def test_validate_names_a_missing_field_in_a_broken_plan(planned: Path, tmp_path: Path, capsys) -> None:
+def test_validate_names_a_missing_field_in_a_broken_plan(
+    planned: Path, tmp_path: Path, capsys
+) -> None:
     plan = json.loads((planned / "plan.json").read_text())
     del plan["weeds"][0]["x"]
     broken = tmp_path / "broken.json"

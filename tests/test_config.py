@@ -84,19 +84,24 @@ def test_override_beats_file_and_int_is_accepted_for_float(tmp_path):
 
 
 def test_bare_word_override_for_string_field():
-    assert load_params(None, ["behavioral.behavior2_direction=cw"]).behavioral.behavior2_direction \
+    assert (
+        load_params(None, ["behavioral.behavior2_direction=cw"]).behavioral.behavior2_direction
         == "cw"
+    )
 
 
 @pytest.mark.parametrize(
     ("body", "line", "fragments"),
     [
-        ("[robot]\ntool_width_m = 0.5\nturnig_radius_m = 2.0\n", 3,
-         ["robot.turnig_radius_m", "did you mean 'robot.turning_radius_m'"]),
+        (
+            "[robot]\ntool_width_m = 0.5\nturnig_radius_m = 2.0\n",
+            3,
+            ["robot.turnig_radius_m", "did you mean 'robot.turning_radius_m'"],
+        ),
         ("[robto]\nturning_radius_m = 2.0\n", 1, ["[robto]", "did you mean 'robot'"]),
         ("[behavioral]\nn_orientations = 13.5\n", 2, ["behavioral.n_orientations", "integer"]),
         ("[behavioral]\nn_orientations = true\n", 2, ["integer"]),
-        ("[robot]\nturning_radius_m = \"2\"\n", 2, ["robot.turning_radius_m", "number"]),
+        ('[robot]\nturning_radius_m = "2"\n', 2, ["robot.turning_radius_m", "number"]),
         ("[robot]\nturning_radius_m = nan\n", 2, ["finite"]),
         ("[behavioral]\nbehavior2_direction = 1\n", 2, ["string"]),
         ("[robot]\nturning_radius_m = \n", 2, ["invalid TOML"]),
@@ -151,7 +156,9 @@ def test_params_dict_round_trip_and_checks():
 
 
 def test_configuration_doc_lists_every_key_with_its_default():
-    doc = (default_robot_toml().parents[1] / "docs" / "configuration.md").read_text(encoding="utf-8")
+    doc = (default_robot_toml().parents[1] / "docs" / "configuration.md").read_text(
+        encoding="utf-8"
+    )
     rows = dict(re.findall(r"^\| `(\w+)` \| `?([^|`]+?)`? \|", doc, flags=re.MULTILINE))
     for _, key, default in all_fields():
         assert key in rows, key

@@ -181,12 +181,20 @@ def test_mark_unreachable_keeps_existing_entries():
     from planner.problem import make_problem
 
     xy = np.array([[5.0, 5.0], [5.1, 5.0], [20.0, 20.0]])
-    problem = make_problem(["a", "b", "c"], xy, np.array([0.0, 0.2, 0.0]),
-                           ds.OBSTACLE_AREA, ds.OBSTACLE_START, RobotParams())
+    problem = make_problem(
+        ["a", "b", "c"],
+        xy,
+        np.array([0.0, 0.2, 0.0]),
+        ds.OBSTACLE_AREA,
+        ds.OBSTACLE_START,
+        RobotParams(),
+    )
     assert [u.reason for u in problem.unreachable] == ["uncertainty"]
     out = ds.mark_unreachable_in_obstacles(problem, Point(5, 5).buffer(3))
     assert [(u.weed_index, u.reason) for u in out.unreachable] == [
-        (0, "inside_obstacle"), (1, "uncertainty")]
+        (0, "inside_obstacle"),
+        (1, "uncertainty"),
+    ]
 
 
 # --- `mission datasets` end to end ------------------------------------------------------------
@@ -217,8 +225,10 @@ def test_command_writes_hashed_files(tmp_path, capsys):
     assert sorted(sums) == sorted(out.splitlines())
 
     frame = EnuFrame(Origin.parse(origin))
-    for name, xy in [("thesis_2000_case3.csv", ds.generate(2000, 3)),
-                     ("obstacle_weeds.csv", ds.obstacle_weeds())]:
+    for name, xy in [
+        ("thesis_2000_case3.csv", ds.generate(2000, 3)),
+        ("obstacle_weeds.csv", ds.obstacle_weeds()),
+    ]:
         with open(tmp_path / name, newline="") as fh:
             rows = list(csv.DictReader(fh))
         assert list(rows[0]) == ["id", "lat", "lon"]

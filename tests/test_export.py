@@ -34,7 +34,9 @@ def test_waypoints_load_in_mavwp(tmp_path, plan_file):
         wp = loader.wp(i)
         assert wp.command == it.command and wp.seq == i
         if it.command == Cmd.NAV_WAYPOINT:
-            assert wp.x == pytest.approx(it.lat, abs=1e-8) and wp.y == pytest.approx(it.lon, abs=1e-8)
+            assert wp.x == pytest.approx(it.lat, abs=1e-8) and wp.y == pytest.approx(
+                it.lon, abs=1e-8
+            )
         else:
             assert wp.param2 == pytest.approx(it.param2)
 
@@ -42,8 +44,22 @@ def test_waypoints_load_in_mavwp(tmp_path, plan_file):
 @pytest.mark.parametrize("firmware, code", [("ardupilot", 3), ("px4", 12)])
 def test_qgc_plan_structure(tmp_path, plan_file, firmware, code):
     out = tmp_path / "mission.plan"
-    assert main(["export", "--plan", str(plan_file), "--format", "qgc", "--firmware", firmware,
-                 "-o", str(out)]) == 0
+    assert (
+        main(
+            [
+                "export",
+                "--plan",
+                str(plan_file),
+                "--format",
+                "qgc",
+                "--firmware",
+                firmware,
+                "-o",
+                str(out),
+            ]
+        )
+        == 0
+    )
     doc = json.loads(out.read_text())
     assert doc["fileType"] == "Plan" and doc["version"] == 1
     m = doc["mission"]
@@ -84,7 +100,8 @@ def test_qgc_plan_structure(tmp_path, plan_file, firmware, code):
         assert inclusion.contains(Point(wp["lon"], wp["lat"]))
         for p in polys[1:]:
             assert not Polygon([(lon, lat) for lat, lon in p["polygon"]]).contains(
-                Point(wp["lon"], wp["lat"]))
+                Point(wp["lon"], wp["lat"])
+            )
 
 
 def test_geojson_features(tmp_path, plan_file):

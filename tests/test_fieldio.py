@@ -95,12 +95,18 @@ def test_field_with_hole_and_clockwise_ring(tmp_path):
         (feature(None), "has no geometry"),
         (polygon([(0, 0), (10, 10), (10, 0), (0, 10)]), "not a valid polygon"),
         ({"type": "Polygon", "coordinates": []}, "empty polygon"),
-        ({"type": "Polygon", "coordinates": [[[15.9, 45.8], [15.91, 45.8], [15.9, 45.8]]]},
-         "fewer than 3 distinct"),
-        ({"type": "Polygon", "coordinates": [[[200, 45], [201, 45], [201, 46], [200, 45]]]},
-         "out of range"),
-        ({"type": "Polygon", "coordinates": [[[15.9, "45.8"], [15.91, 45.8], [15.9, 45.81]]]},
-         "not a finite number"),
+        (
+            {"type": "Polygon", "coordinates": [[[15.9, 45.8], [15.91, 45.8], [15.9, 45.8]]]},
+            "fewer than 3 distinct",
+        ),
+        (
+            {"type": "Polygon", "coordinates": [[[200, 45], [201, 45], [201, 46], [200, 45]]]},
+            "out of range",
+        ),
+        (
+            {"type": "Polygon", "coordinates": [[[15.9, "45.8"], [15.91, 45.8], [15.9, 45.81]]]},
+            "not a finite number",
+        ),
         ([1, 2, 3], "'list'"),
     ],
 )
@@ -136,8 +142,14 @@ def test_obstacles_fixture_repairs_merges_and_warns():
     field = read_field(DATA / "field.geojson", FRAME)
     obs = read_obstacles(DATA / "obstacles.geojson", FRAME, field)
     # L shed 1, bow-tie repaired into 2 triangles, 2 tanks, far tree 1.
-    assert obs.names == ("concave shed", "bow-tie pond", "bow-tie pond", "tank A", "tank B",
-                         "far tree")
+    assert obs.names == (
+        "concave shed",
+        "bow-tie pond",
+        "bow-tie pond",
+        "tank A",
+        "tank B",
+        "far tree",
+    )
     assert len(obs) == 6 and all(p.is_valid for p in obs.polygons)
     shed = obs.polygons[0]
     assert shed.area == pytest.approx(7.0, abs=0.01)
@@ -161,10 +173,13 @@ def test_obstacles_without_field_do_not_warn_outside():
 def test_multipolygon_crossing_the_field_edge(tmp_path):
     doc = collection(
         feature(
-            {"type": "MultiPolygon", "coordinates": [
-                polygon([(1, 1), (3, 1), (3, 3), (1, 3)])["coordinates"],
-                polygon([(28, 10), (33, 10), (33, 12), (28, 12)])["coordinates"],
-            ]},
+            {
+                "type": "MultiPolygon",
+                "coordinates": [
+                    polygon([(1, 1), (3, 1), (3, 3), (1, 3)])["coordinates"],
+                    polygon([(28, 10), (33, 10), (33, 12), (28, 12)])["coordinates"],
+                ],
+            },
             name="rocks",
         )
     )
@@ -182,8 +197,12 @@ def test_empty_obstacle_collection(tmp_path):
 @pytest.mark.parametrize(
     ("bad", "fragment"),
     [
-        (feature({"type": "LineString", "coordinates": [[15.9, 45.8], [15.91, 45.8]]},
-                 name="fence"), "features[1] ('fence') has geometry 'LineString'"),
+        (
+            feature(
+                {"type": "LineString", "coordinates": [[15.9, 45.8], [15.91, 45.8]]}, name="fence"
+            ),
+            "features[1] ('fence') has geometry 'LineString'",
+        ),
         (feature(None, name="ghost"), "features[1] ('ghost') has no geometry"),
         (feature({"type": "Polygon", "coordinates": []}), "features[1] has an empty polygon"),
         (feature({"type": "MultiPolygon", "coordinates": []}), "features[1] has an empty geometry"),
@@ -228,9 +247,15 @@ def test_weed_in_a_field_hole_is_outside(tmp_path):
 
 
 def test_unnamed_obstacles_get_numbered_names(tmp_path):
-    doc = collection(feature(polygon([(1, 1), (2, 1), (2, 2)])),
-                     {"type": "Feature", "id": 7, "properties": {},
-                      "geometry": polygon([(5, 5), (6, 5), (6, 6)])})
+    doc = collection(
+        feature(polygon([(1, 1), (2, 1), (2, 2)])),
+        {
+            "type": "Feature",
+            "id": 7,
+            "properties": {},
+            "geometry": polygon([(5, 5), (6, 5), (6, 6)]),
+        },
+    )
     assert read_obstacles(write(tmp_path, doc), FRAME).names == ("obstacle 1", "7")
 
 
@@ -247,8 +272,9 @@ def test_polygon_to_lonlat_round_trip(tmp_path):
     field = read_field(write(tmp_path, doc), FRAME)
     rings = polygon_to_lonlat(field, FRAME)
     assert len(rings) == 2 and rings[0][0] == rings[0][-1]
-    back = read_field(write(tmp_path, {"type": "Polygon", "coordinates": rings}, "b.geojson"),
-                      FRAME)
+    back = read_field(
+        write(tmp_path, {"type": "Polygon", "coordinates": rings}, "b.geojson"), FRAME
+    )
     assert back.symmetric_difference(field).area < 1e-6
     # RFC 7946 winding: exterior counter-clockwise in lon/lat.
     assert shapely.LinearRing(rings[0]).is_ccw and not shapely.LinearRing(rings[1]).is_ccw

@@ -18,8 +18,14 @@ from planner.validate import validate
 def problem_with(xy: np.ndarray, sigma=None, field=None):
     params = PlanParams()
     field = field or box(-6, -6, 126, 126)
-    return make_problem([str(i) for i in range(len(xy))], xy, sigma, field, Pose(60, 1, math.radians(120)),
-                        params.robot), params
+    return make_problem(
+        [str(i) for i in range(len(xy))],
+        xy,
+        sigma,
+        field,
+        Pose(60, 1, math.radians(120)),
+        params.robot,
+    ), params
 
 
 @pytest.mark.parametrize("seed", [0, 1])

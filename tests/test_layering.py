@@ -39,8 +39,21 @@ def test_package_imports_respect_layering(package: str) -> None:
     assert not offenders, f"layering broken: {offenders}"
 
 
-IO_CALLS = {"open", "read_text", "write_text", "read_bytes", "write_bytes", "savetxt", "loadtxt",
-            "savez", "tofile", "fromfile", "mkdir", "unlink", "rmdir"}
+IO_CALLS = {
+    "open",
+    "read_text",
+    "write_text",
+    "read_bytes",
+    "write_bytes",
+    "savetxt",
+    "loadtxt",
+    "savez",
+    "tofile",
+    "fromfile",
+    "mkdir",
+    "unlink",
+    "rmdir",
+}
 
 
 def called_names(path: Path) -> set[str]:
@@ -55,8 +68,19 @@ def called_names(path: Path) -> set[str]:
 
 def test_planner_does_no_io() -> None:
     """planner/ is pure: no file, socket, subprocess or OS use."""
-    banned = {"socket", "subprocess", "pymavlink", "can", "mcap", "os", "pathlib", "shutil", "json",
-              "pickle", "tempfile"}
+    banned = {
+        "socket",
+        "subprocess",
+        "pymavlink",
+        "can",
+        "mcap",
+        "os",
+        "pathlib",
+        "shutil",
+        "json",
+        "pickle",
+        "tempfile",
+    }
     for f in sorted((ROOT / "planner").rglob("*.py")):
         assert not (imported_packages(f) & banned), f
         assert not (called_names(f) & IO_CALLS), (f, called_names(f) & IO_CALLS)

@@ -48,8 +48,10 @@ def test_invalid_profiles_are_refused():
 
 
 def test_forwards_both_ways_and_stops_by_itself():
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as vehicle, \
-            socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as ground:
+    with (
+        socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as vehicle,
+        socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as ground,
+    ):
         vehicle.bind(("127.0.0.1", 0))
         vehicle.settimeout(2.0)
         ground.settimeout(2.0)
@@ -88,12 +90,14 @@ def _watch_requests(link):
 
 @pytest.mark.parametrize("flavour", ["ardupilot", "px4"])
 def test_upload_survives_loss_duplicates_and_reordering(flavour):
-    prof = LinkProfile(loss=0.1, duplicate=0.1, reorder=0.2, reorder_delay_s=0.01,
-                       latency_s=0.001)
-    mission = [MissionItem(i, Cmd.NAV_WAYPOINT, x=450000000 + i, y=70000000 + 3 * i)
-               for i in range(100)]
-    with ServerRunner(ServerConfig(flavour=flavour, request_timeout_s=0.1)) as vehicle, \
-            LossyProxy(("127.0.0.1", vehicle.port), up=prof, down=prof, seed=7) as proxy:
+    prof = LinkProfile(loss=0.1, duplicate=0.1, reorder=0.2, reorder_delay_s=0.01, latency_s=0.001)
+    mission = [
+        MissionItem(i, Cmd.NAV_WAYPOINT, x=450000000 + i, y=70000000 + 3 * i) for i in range(100)
+    ]
+    with (
+        ServerRunner(ServerConfig(flavour=flavour, request_timeout_s=0.1)) as vehicle,
+        LossyProxy(("127.0.0.1", vehicle.port), up=prof, down=prof, seed=7) as proxy,
+    ):
         with MavLink(proxy.address) as link:
             target = link.wait_heartbeat(5.0)
             unrequested = _watch_requests(link)
@@ -110,10 +114,11 @@ def test_upload_survives_loss_duplicates_and_reordering(flavour):
 def test_ardupilot_timing_with_jitter_and_no_loss(seed):
     """The reviewer's case: ArduPilot's own 1 s re-request, 0-30 ms jitter, no loss."""
     prof = LinkProfile(latency_s=0.005, jitter_s=0.03)
-    mission = [MissionItem(i, Cmd.NAV_WAYPOINT, x=450000000 + i, y=70000000 + i)
-               for i in range(60)]
-    with ServerRunner(ServerConfig(flavour="ardupilot")) as vehicle, \
-            LossyProxy(("127.0.0.1", vehicle.port), up=prof, down=prof, seed=seed) as proxy:
+    mission = [MissionItem(i, Cmd.NAV_WAYPOINT, x=450000000 + i, y=70000000 + i) for i in range(60)]
+    with (
+        ServerRunner(ServerConfig(flavour="ardupilot")) as vehicle,
+        LossyProxy(("127.0.0.1", vehicle.port), up=prof, down=prof, seed=seed) as proxy,
+    ):
         with MavLink(proxy.address) as link:
             target = link.wait_heartbeat(5.0)
             unrequested = _watch_requests(link)

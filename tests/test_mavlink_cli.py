@@ -23,8 +23,18 @@ def plan_file(tmp_path):
 @pytest.mark.parametrize("flavour", ["ardupilot", "px4"])
 def test_upload_verify_fence(flavour, plan_file, capsys):
     with ServerRunner(ServerConfig(flavour=flavour)) as vehicle:
-        code = main(["upload", vehicle.address, "--plan", str(plan_file), "--verify", "--fence",
-                     "--no-progress", "--force"])  # the synthetic plan is not a valid path
+        code = main(
+            [
+                "upload",
+                vehicle.address,
+                "--plan",
+                str(plan_file),
+                "--verify",
+                "--fence",
+                "--no-progress",
+                "--force",
+            ]
+        )  # the synthetic plan is not a valid path
         out, err = capsys.readouterr()
         assert code == 0, err
         plan = make_plan()
@@ -46,8 +56,10 @@ def test_upload_reads_plan_json_from_cwd(tmp_path, monkeypatch, plan_file):
 
 def test_download_to_waypoints_and_clear(tmp_path, plan_file, capsys):
     with ServerRunner(ServerConfig(flavour="ardupilot")) as vehicle:
-        assert main(["upload", vehicle.address, "--plan", str(plan_file), "--no-progress",
-                     "--force"]) == 0
+        assert (
+            main(["upload", vehicle.address, "--plan", str(plan_file), "--no-progress", "--force"])
+            == 0
+        )
         out = tmp_path / "back.waypoints"
         assert main(["download", vehicle.address, "-o", str(out), "--no-progress"]) == 0
         loader = mavwp.MAVWPLoader()
@@ -60,8 +72,9 @@ def test_download_to_waypoints_and_clear(tmp_path, plan_file, capsys):
 
 def test_too_large_mission_names_the_capacity(plan_file, capsys):
     with ServerRunner(ServerConfig(flavour="ardupilot", capacity=10)) as vehicle:
-        code = main(["upload", vehicle.address, "--plan", str(plan_file), "--no-progress",
-                     "--force"])
+        code = main(
+            ["upload", vehicle.address, "--plan", str(plan_file), "--no-progress", "--force"]
+        )
     err = capsys.readouterr().err
     assert code == 1
     assert "MAV_MISSION_NO_SPACE" in err and "at most 10 items" in err
@@ -107,9 +120,12 @@ def valid_plan(tmp_path_factory):
     x = 2.0 + 2.5 * np.arange(5)
     lat, lon, _ = frame.to_geodetic(x, 0.15 * np.sin(np.arange(5)))
     survey = tmp / "survey.csv"
-    survey.write_text("id,lat,lon,sigma\n" + "".join(
-        f"W{i},{lat[i]:.9f},{lon[i]:.9f},0.02\n" for i in range(5)))
-    assert main(["plan", str(survey), "--planner", "graph", "-o", str(tmp / "plan.json"), "-q"]) == 0
+    survey.write_text(
+        "id,lat,lon,sigma\n" + "".join(f"W{i},{lat[i]:.9f},{lon[i]:.9f},0.02\n" for i in range(5))
+    )
+    assert (
+        main(["plan", str(survey), "--planner", "graph", "-o", str(tmp / "plan.json"), "-q"]) == 0
+    )
     return tmp / "plan.json"
 
 
@@ -121,9 +137,11 @@ def test_valid_plan_uploads_without_force(valid_plan):
 
 def test_mavlink1_with_fence_is_a_usage_error(plan_file, capsys, monkeypatch):
     _no_link(monkeypatch)
-    for argv in (["upload", "udpout:127.0.0.1:9", "--plan", str(plan_file), "--fence"],
-                 ["clear", "udpout:127.0.0.1:9", "--all"],
-                 ["download", "udpout:127.0.0.1:9", "--fence"]):
+    for argv in (
+        ["upload", "udpout:127.0.0.1:9", "--plan", str(plan_file), "--fence"],
+        ["clear", "udpout:127.0.0.1:9", "--all"],
+        ["download", "udpout:127.0.0.1:9", "--fence"],
+    ):
         assert main([*argv, "--mavlink1"]) == 2
         assert "MAVLink 2" in capsys.readouterr().err
 
@@ -137,8 +155,10 @@ def test_fence_download_to_waypoints_is_refused(tmp_path, capsys, monkeypatch):
 
 def test_px4_download_gets_a_home_line(tmp_path, plan_file):
     with ServerRunner(ServerConfig(flavour="px4")) as vehicle:
-        assert main(["upload", vehicle.address, "--plan", str(plan_file), "--no-progress",
-                     "--force"]) == 0
+        assert (
+            main(["upload", vehicle.address, "--plan", str(plan_file), "--no-progress", "--force"])
+            == 0
+        )
         out = tmp_path / "px4.waypoints"
         assert main(["download", vehicle.address, "-o", str(out), "--no-progress"]) == 0
         onboard = vehicle.server.items()
@@ -152,8 +172,20 @@ def test_px4_download_gets_a_home_line(tmp_path, plan_file):
 @pytest.mark.parametrize("flavour", ["ardupilot", "px4"])
 def test_clear_all_clears_each_list(flavour, plan_file):
     with ServerRunner(ServerConfig(flavour=flavour)) as vehicle:
-        assert main(["upload", vehicle.address, "--plan", str(plan_file), "--no-progress",
-                     "--force", "--fence"]) == 0
+        assert (
+            main(
+                [
+                    "upload",
+                    vehicle.address,
+                    "--plan",
+                    str(plan_file),
+                    "--no-progress",
+                    "--force",
+                    "--fence",
+                ]
+            )
+            == 0
+        )
         assert main(["clear", vehicle.address, "--all"]) == 0
         assert len(vehicle.server.items()) == (1 if flavour == "ardupilot" else 0)
         assert vehicle.server.items(MissionType.FENCE) == []
@@ -171,8 +203,20 @@ def test_fence_is_uploaded_before_the_mission(plan_file):
             return handle(msg, now)
 
         vehicle.server.handle = watch
-        assert main(["upload", vehicle.address, "--plan", str(plan_file), "--no-progress",
-                     "--force", "--fence"]) == 0
+        assert (
+            main(
+                [
+                    "upload",
+                    vehicle.address,
+                    "--plan",
+                    str(plan_file),
+                    "--no-progress",
+                    "--force",
+                    "--fence",
+                ]
+            )
+            == 0
+        )
     assert order[0] == MissionType.FENCE and order[-1] == MissionType.MISSION
 
 
@@ -182,8 +226,17 @@ def test_unreachable_endpoint_fails_within_timeout(plan_file, capsys):
     port = s.getsockname()[1]
     s.close()
     t0 = time.monotonic()
-    code = main(["upload", f"udpout:127.0.0.1:{port}", "--plan", str(plan_file), "--timeout", "0.5",
-                 "--force"])
+    code = main(
+        [
+            "upload",
+            f"udpout:127.0.0.1:{port}",
+            "--plan",
+            str(plan_file),
+            "--timeout",
+            "0.5",
+            "--force",
+        ]
+    )
     assert code == 1 and time.monotonic() - t0 < 5 * 0.5 + 2.0  # no hang: loose bound
     assert "no HEARTBEAT" in capsys.readouterr().err
 
@@ -197,8 +250,10 @@ def test_bad_connection_string_is_a_clear_error(plan_file, capsys):
 def test_failed_upload_tells_when_the_onboard_mission_is_partial(flavour, plan_file, capsys):
     cfg = ServerConfig(flavour=flavour, item_check=lambda it: 5 if it.seq == 4 else 0)
     with ServerRunner(cfg) as vehicle:
-        assert main(["upload", vehicle.address, "--plan", str(plan_file), "--no-progress",
-                     "--force"]) == 1
+        assert (
+            main(["upload", vehicle.address, "--plan", str(plan_file), "--no-progress", "--force"])
+            == 1
+        )
     err = capsys.readouterr().err
     assert "MAV_MISSION_INVALID" in err
     assert ("partial" in err) == (flavour == "ardupilot")

@@ -63,7 +63,10 @@ def make_plan(obstacle_vertices: int = 120, waypoint_count: int | None = None) -
     def entry(ring):
         r = np.asarray(ring, dtype=float)
         la, lo, _ = frame.to_geodetic(r[:, 0], r[:, 1])
-        return {"enu": r.tolist(), "wgs84": [[float(b), float(a)] for a, b in zip(la, lo, strict=True)]}
+        return {
+            "enu": r.tolist(),
+            "wgs84": [[float(b), float(a)] for a, b in zip(la, lo, strict=True)],
+        }
 
     field = [[0, 0], [60, 0], [60, 40], [0, 40], [0, 0]]  # closed ring
     square = [[28, 18], [34, 18], [34, 24], [28, 24]]  # open ring
@@ -78,14 +81,30 @@ def make_plan(obstacle_vertices: int = 120, waypoint_count: int | None = None) -
         "start": {"x": 5.0, "y": 5.0, "yaw": 0.0},
         "field": entry(field),
         "obstacles": [{"name": "shed", **entry(square)}, {"name": "tree", **entry(circle)}],
-        "weeds": [{"id": "w1", "lat": float(lat[1]), "lon": float(lon[1]), "x": 10.0, "y": 5.0,
-                   "sigma": 0.02, "radius": 0.2}],
+        "weeds": [
+            {
+                "id": "w1",
+                "lat": float(lat[1]),
+                "lon": float(lon[1]),
+                "x": 10.0,
+                "y": 5.0,
+                "sigma": 0.02,
+                "radius": 0.2,
+            }
+        ],
         "unreachable": [],
         "metrics": {},
         "path": {"poses": [[float(x), float(y), 0.0] for x, y in xy]},
         "waypoints": [
-            {"seq": i, "lat": float(lat[i]), "lon": float(lon[i]), "x": float(xy[i, 0]),
-             "y": float(xy[i, 1]), "speed_mps": 0.4 if curved[i] else 0.8, "curved": curved[i]}
+            {
+                "seq": i,
+                "lat": float(lat[i]),
+                "lon": float(lon[i]),
+                "x": float(xy[i, 0]),
+                "y": float(xy[i, 1]),
+                "speed_mps": 0.4 if curved[i] else 0.8,
+                "curved": curved[i],
+            }
             for i in range(len(xy))
         ],
     }
@@ -117,8 +136,10 @@ def test_mission_items_follow_waypoints_and_speed_changes():
     assert leg_speeds[0] == wp_speeds[0]
     assert leg_speeds[1:] == wp_speeds[:-1]  # the leg into waypoint k+1 runs at waypoint k's speed
     changes = [it for it in px4 if it.command == Cmd.DO_CHANGE_SPEED]
-    flips = sum(a["speed_mps"] != b["speed_mps"] for a, b in
-                zip(plan["waypoints"][:-1], plan["waypoints"][1:], strict=True))
+    flips = sum(
+        a["speed_mps"] != b["speed_mps"]
+        for a, b in zip(plan["waypoints"][:-1], plan["waypoints"][1:], strict=True)
+    )
     assert len(changes) == 1 + flips and {c.param2 for c in changes} == {0.4, 0.8}
 
 
@@ -132,7 +153,7 @@ def test_ardupilot_speed_changes_fire_one_nav_item_later():
             if not leg_speeds:  # DO items before the first NAV run at mission start
                 speed = it.param2
             continue
-        for follower in items[i + 1:]:  # this NAV becomes the target: its DO items start now
+        for follower in items[i + 1 :]:  # this NAV becomes the target: its DO items start now
             if follower.command == Cmd.NAV_WAYPOINT:
                 break
             speed = follower.param2
@@ -161,18 +182,34 @@ def test_deg_e7_is_the_one_rounding():
 
 
 def test_verify_ignores_what_ardupilot_does_not_store():
-    speed = MissionItem(5, Cmd.DO_CHANGE_SPEED, frame=Frame.MISSION, param1=1.0, param2=0.4,
-                        param3=-1.0)
+    speed = MissionItem(
+        5, Cmd.DO_CHANGE_SPEED, frame=Frame.MISSION, param1=1.0, param2=0.4, param3=-1.0
+    )
     back = MissionItem(5, Cmd.DO_CHANGE_SPEED, frame=0, param1=1.0, param2=0.4, param3=-1.0)
     assert item_differences(speed, back) == ["frame 2 != 0"]
     assert item_differences(speed, back, ignore=unstored_fields(speed, ardupilot=True)) == []
     vertex = plan_fence_items(make_plan())[0]
     assert vertex.autocontinue == 0  # a vertex is never executed; ArduPilot stores none
-    stored = MissionItem(0, vertex.command, frame=0, param1=vertex.param1, x=vertex.x, y=vertex.y,
-                         mission_type=MissionType.FENCE, autocontinue=0)
+    stored = MissionItem(
+        0,
+        vertex.command,
+        frame=0,
+        param1=vertex.param1,
+        x=vertex.x,
+        y=vertex.y,
+        mission_type=MissionType.FENCE,
+        autocontinue=0,
+    )
     assert item_differences(vertex, stored, ignore=unstored_fields(vertex, ardupilot=True)) == []
-    moved = MissionItem(0, vertex.command, frame=0, param1=vertex.param1, x=vertex.x + 1,
-                        y=vertex.y, mission_type=MissionType.FENCE)
+    moved = MissionItem(
+        0,
+        vertex.command,
+        frame=0,
+        param1=vertex.param1,
+        x=vertex.x + 1,
+        y=vertex.y,
+        mission_type=MissionType.FENCE,
+    )
     assert item_differences(vertex, moved, ignore=unstored_fields(vertex, ardupilot=True))
 
 
@@ -224,7 +261,11 @@ def test_fence_items_round_trip_polygons():
     assert [inc for inc, _ in polys] == [True, False, False]
     for inc, ring in polys:
         assert 3 <= len(ring) <= 70
-        cmd = Cmd.NAV_FENCE_POLYGON_VERTEX_INCLUSION if inc else Cmd.NAV_FENCE_POLYGON_VERTEX_EXCLUSION
+        cmd = (
+            Cmd.NAV_FENCE_POLYGON_VERTEX_INCLUSION
+            if inc
+            else Cmd.NAV_FENCE_POLYGON_VERTEX_EXCLUSION
+        )
         run = [it for it in items if it.command == cmd and it.param1 == len(ring)]
         assert run
 

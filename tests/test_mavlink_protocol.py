@@ -25,8 +25,10 @@ FLAVOURS = ["ardupilot", "px4"]
 
 
 def items(n, mtype=MissionType.MISSION):
-    return [MissionItem(i, Cmd.NAV_WAYPOINT, x=450000000 + i, y=70000000 - i, mission_type=mtype)
-            for i in range(n)]
+    return [
+        MissionItem(i, Cmd.NAV_WAYPOINT, x=450000000 + i, y=70000000 - i, mission_type=mtype)
+        for i in range(n)
+    ]
 
 
 def connect(address, **kw):
@@ -145,8 +147,14 @@ def test_silent_vehicle_fails_after_the_configured_retries():
         link = MavLink(runner.address)
         with link:
             target = link.wait_heartbeat(5.0)
-            client = MissionClient(link, target, retries=3, timeout_s=30.0, progress=False,
-                                   rtt=RttEstimator(initial_s=0.05, min_s=0.02, max_s=0.2))
+            client = MissionClient(
+                link,
+                target,
+                retries=3,
+                timeout_s=30.0,
+                progress=False,
+                rtt=RttEstimator(initial_s=0.05, min_s=0.02, max_s=0.2),
+            )
             with pytest.raises(TransferError, match="after 3 retries"):
                 client.upload(items(3))
             deadline = time.monotonic() + 2.0
@@ -205,12 +213,21 @@ def test_component_1_is_preferred_over_another_autopilot_component():
     s.close()
     with MavLink(f"udpin:127.0.0.1:{port}") as link:
         assert link.local_port == port
-        senders = [mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=1,
-                                              source_component=c) for c in (191, 1)]
+        senders = [
+            mavutil.mavlink_connection(
+                f"udpout:127.0.0.1:{port}", source_system=1, source_component=c
+            )
+            for c in (191, 1)
+        ]
         try:
             for conn in senders:  # the companion computer speaks first
-                conn.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GROUND_ROVER,
-                                        mavutil.mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, 0)
+                conn.mav.heartbeat_send(
+                    mavutil.mavlink.MAV_TYPE_GROUND_ROVER,
+                    mavutil.mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                    0,
+                    0,
+                    0,
+                )
             assert link.wait_heartbeat(5.0).component == 1
         finally:
             for conn in senders:
@@ -222,7 +239,10 @@ def test_unreachable_udp_gives_no_heartbeat_error():
     s.bind(("127.0.0.1", 0))
     port = s.getsockname()[1]
     s.close()
-    with MavLink(f"udpout:127.0.0.1:{port}") as link, pytest.raises(LinkError, match="no HEARTBEAT"):
+    with (
+        MavLink(f"udpout:127.0.0.1:{port}") as link,
+        pytest.raises(LinkError, match="no HEARTBEAT"),
+    ):
         link.wait_heartbeat(0.3)
 
 
@@ -276,13 +296,16 @@ def test_target_selection_ignores_other_systems():
             link.wait_heartbeat(0.5, target_system=7)
 
 
-@pytest.mark.parametrize("text, expected", [
-    ("udp:127.0.0.1:14550", ("udp:127.0.0.1:14550", 57600)),
-    ("udpout:10.0.0.1:14550", ("udpout:10.0.0.1:14550", 57600)),
-    ("tcp:localhost:5760", ("tcp:localhost:5760", 57600)),
-    ("/dev/ttyUSB0,115200", ("/dev/ttyUSB0", 115200)),
-    ("/dev/ttyACM0", ("/dev/ttyACM0", 57600)),
-])
+@pytest.mark.parametrize(
+    "text, expected",
+    [
+        ("udp:127.0.0.1:14550", ("udp:127.0.0.1:14550", 57600)),
+        ("udpout:10.0.0.1:14550", ("udpout:10.0.0.1:14550", 57600)),
+        ("tcp:localhost:5760", ("tcp:localhost:5760", 57600)),
+        ("/dev/ttyUSB0,115200", ("/dev/ttyUSB0", 115200)),
+        ("/dev/ttyACM0", ("/dev/ttyACM0", 57600)),
+    ],
+)
 def test_connection_strings(text, expected):
     assert parse_connection(text) == expected
 

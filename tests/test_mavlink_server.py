@@ -45,8 +45,9 @@ def upload(srv, n, src=(255, 190), t=0.0, mtype=0):
     return out
 
 
-@pytest.mark.parametrize("flavour, request_type", [("px4", "MISSION_REQUEST_INT"),
-                                                    ("ardupilot", "MISSION_REQUEST")])
+@pytest.mark.parametrize(
+    "flavour, request_type", [("px4", "MISSION_REQUEST_INT"), ("ardupilot", "MISSION_REQUEST")]
+)
 def test_upload_requests_each_item_in_the_flavours_style(flavour, request_type):
     srv = MissionServer(ServerConfig(flavour=flavour))
     out = srv.handle(wire(count(3)), 0.0)
@@ -184,8 +185,18 @@ def test_ardupilot_sends_back_what_it_stores():
     srv.handle(wire(item(0)), 0.0)
     srv.handle(wire(speed.to_message(1, 1)), 0.0)
     assert srv.items()[1].frame == 0 and srv.items()[1].param2 == pytest.approx(0.4)
-    vertex = MissionItem(0, 5001, frame=0, param1=3.0, param2=0.0, x=1, y=2, z=5.0,
-                         autocontinue=1, mission_type=MissionType.FENCE)
+    vertex = MissionItem(
+        0,
+        5001,
+        frame=0,
+        param1=3.0,
+        param2=0.0,
+        x=1,
+        y=2,
+        z=5.0,
+        autocontinue=1,
+        mission_type=MissionType.FENCE,
+    )
     srv.handle(wire(count(1, MissionType.FENCE)), 1.0)
     srv.handle(wire(vertex.to_message(1, 1)), 1.0)
     back = srv.items(MissionType.FENCE)[0]

@@ -27,8 +27,14 @@ def items(n):
 
 def client_for(link, **kw):
     target = link.wait_heartbeat(kw.pop("timeout", 5.0))
-    return MissionClient(link, target, progress=False, timeout_s=2.0, retries=4,
-                         rtt=RttEstimator(initial_s=0.1, min_s=0.02, max_s=0.3))
+    return MissionClient(
+        link,
+        target,
+        progress=False,
+        timeout_s=2.0,
+        retries=4,
+        rtt=RttEstimator(initial_s=0.1, min_s=0.02, max_s=0.3),
+    )
 
 
 def test_key_forms():
@@ -54,8 +60,14 @@ def test_unsigned_injection_is_ignored_by_the_vehicle():
             client_for(link).upload(items(4))
             with MavLink(runner.address) as intruder:  # unsigned; sees the signed heartbeat
                 target = intruder.wait_heartbeat(5.0)
-                bad = MissionClient(intruder, target, progress=False, timeout_s=1.0, retries=2,
-                                    rtt=RttEstimator(initial_s=0.05, min_s=0.02, max_s=0.2))
+                bad = MissionClient(
+                    intruder,
+                    target,
+                    progress=False,
+                    timeout_s=1.0,
+                    retries=2,
+                    rtt=RttEstimator(initial_s=0.05, min_s=0.02, max_s=0.2),
+                )
                 with pytest.raises(TransferError, match="no answer"):
                     bad.clear()
             assert len(runner.server.items()) == 4
@@ -98,8 +110,20 @@ def test_key_never_printed_by_the_cli(tmp_path, capsys):
     passphrase = "s3cret-field-key"
     plan = write_plan(tmp_path, make_plan())
     with ServerRunner(ServerConfig(flavour="px4"), signing_key=OTHER.secret) as runner:
-        code = main(["upload", runner.address, "--plan", str(plan), "--signing-key", passphrase,
-                     "--timeout", "0.5", "--no-progress", "--force"])
+        code = main(
+            [
+                "upload",
+                runner.address,
+                "--plan",
+                str(plan),
+                "--signing-key",
+                passphrase,
+                "--timeout",
+                "0.5",
+                "--no-progress",
+                "--force",
+            ]
+        )
     out, err = capsys.readouterr()
     assert code == 1 and "signature" in err
     secret = SigningKey.parse(passphrase).secret.hex()

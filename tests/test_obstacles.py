@@ -28,8 +28,9 @@ START = Pose(5.0, 20.0, 0.0)
 
 def _problem(xy, obstacles=SQUARE, field=FIELD, start=START):
     xy = np.asarray(xy, dtype=float).reshape(-1, 2)
-    p = make_problem([f"w{i}" for i in range(len(xy))], xy, None, field, start, PARAMS.robot,
-                     obstacles)
+    p = make_problem(
+        [f"w{i}" for i in range(len(xy))], xy, None, field, start, PARAMS.robot, obstacles
+    )
     return mark_unreachable(p, PARAMS)
 
 
@@ -66,11 +67,14 @@ def test_mark_unreachable_keeps_existing_entries_and_matches_datasets_helper():
     from planner import datasets
 
     xy = np.array([[30.0, 20.0], [10.0, 10.0]])
-    p = make_problem(["a", "b"], xy, np.array([0.0, 0.5]), FIELD, Pose(5, 20, 0), PARAMS.robot,
-                     SQUARE)
+    p = make_problem(
+        ["a", "b"], xy, np.array([0.0, 0.5]), FIELD, Pose(5, 20, 0), PARAMS.robot, SQUARE
+    )
     out = mark_unreachable(p, PARAMS)
     assert [(u.weed_index, u.reason) for u in out.unreachable] == [
-        (0, "inside_obstacle"), (1, "uncertainty")]
+        (0, "inside_obstacle"),
+        (1, "uncertainty"),
+    ]
     legacy = datasets.mark_unreachable_in_obstacles(p, SQUARE.buffer(MARGIN))
     assert legacy.unreachable == out.unreachable
 
@@ -145,7 +149,9 @@ def test_clear_route_covers_a_weed_inside_the_margin_near_the_grown_edge():
 
 
 def test_concave_obstacle_detour():
-    u_shape = Polygon([(20, 5), (40, 5), (40, 35), (35, 35), (35, 12), (25, 12), (25, 35), (20, 35)])
+    u_shape = Polygon(
+        [(20, 5), (40, 5), (40, 35), (35, 35), (35, 12), (25, 12), (25, 35), (20, 35)]
+    )
     p = _problem([[10.0, 20.0], [50.0, 20.0], [30.0, 30.0]], obstacles=u_shape)
     poses = np.array([[5.0, 20.0, 0.0], [10.0, 20.0, 0.0], [30.0, 30.0, 0.0], [50.0, 20.0, 0.0]])
     path = path_through(poses, R)

@@ -78,8 +78,9 @@ def obstacle_fields(draw):
     return shapely.union_all(polys), seed, n_weeds
 
 
-@settings(max_examples=8, deadline=None, derandomize=True,
-          suppress_health_check=[HealthCheck.too_slow])
+@settings(
+    max_examples=8, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow]
+)
 @given(obstacle_fields())
 def test_random_obstacle_fields_keep_clearance_and_cover(case):
     obstacles, seed, n_weeds = case
@@ -89,8 +90,9 @@ def test_random_obstacle_fields_keep_clearance_and_cover(case):
         return  # the start must be drivable
     rng = np.random.default_rng(seed)
     xy = rng.uniform([1.0, 1.0], [59.0, 39.0], size=(n_weeds, 2))
-    problem = make_problem([str(i) for i in range(n_weeds)], xy, None, field, start, PARAMS.robot,
-                           obstacles)
+    problem = make_problem(
+        [str(i) for i in range(n_weeds)], xy, None, field, start, PARAMS.robot, obstacles
+    )
     problem = mark_unreachable(problem, PARAMS)
     raw, path, trace = _plan(problem, get_planner("behavioral"))
     grown = obstacles.buffer(MARGIN)

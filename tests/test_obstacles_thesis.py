@@ -32,8 +32,9 @@ SQUARE = box(25.0, 15.0, 35.0, 25.0)
 
 
 def _ctx(obstacles=SQUARE, params=PARAMS, field=FIELD):
-    p = make_problem(["a"], np.array([[5.0, 5.0]]), None, field, Pose(5, 20, 0), params.robot,
-                     obstacles)
+    p = make_problem(
+        ["a"], np.array([[5.0, 5.0]]), None, field, Pose(5, 20, 0), params.robot, obstacles
+    )
     return ObstacleContext.of(mark_unreachable(p, params), params)
 
 
@@ -78,9 +79,16 @@ def test_auto_step_grows_with_distance_and_respects_the_minimum():
 def test_lattice_search_reaches_a_goal_round_an_obstacle():
     ctx = _ctx()
     r = PARAMS.robot.turning_radius_m
-    res = lattice.search(np.array([15.0, 20.0, 0.0]), np.array([[45.0, 20.0, 0.0]]), ctx.space,
-                         radius=r, curvatures=np.array([1 / r, 0.0, -1 / r]), step=1.0,
-                         cell=0.4, max_expansions=5000)
+    res = lattice.search(
+        np.array([15.0, 20.0, 0.0]),
+        np.array([[45.0, 20.0, 0.0]]),
+        ctx.space,
+        radius=r,
+        curvatures=np.array([1 / r, 0.0, -1 / r]),
+        step=1.0,
+        cell=0.4,
+        max_expansions=5000,
+    )
     assert res is not None
     assert np.allclose(res.samples[-1], [45.0, 20.0, 0.0], atol=1e-6)
     assert ctx.space.admissible(res.samples[:, :2]).all()
@@ -100,8 +108,9 @@ def test_obstacle_free_leg_goes_round_the_obstacle():
 def _dead_end_ctx():
     # A slot 3 m wide, closed at its east end: the thesis lattice (turns no tighter than
     # step / angle ~ 6 m) cannot turn inside it, and the goal lies beyond the closed end.
-    slot = Polygon([(10, 10), (40, 10), (40, 30), (10, 30), (10, 22.9), (34, 22.9), (34, 17.1),
-                    (10, 17.1)])
+    slot = Polygon(
+        [(10, 10), (40, 10), (40, 30), (10, 30), (10, 22.9), (34, 22.9), (34, 17.1), (10, 17.1)]
+    )
     return _ctx(obstacles=slot, field=box(0, 0, 60, 40))
 
 

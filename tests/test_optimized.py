@@ -34,8 +34,14 @@ def _random_problem(seed: int, n: int, size: float = 50.0, margin: float = 6.0):
     rng = np.random.default_rng(seed)
     xy = rng.random((n, 2)) * size
     field = box(-margin, -margin, size + margin, size + margin)
-    return make_problem([str(i) for i in range(n)], xy, None, field,
-                        Pose(size / 2, 0.5, math.radians(90.0)), PARAMS.robot)
+    return make_problem(
+        [str(i) for i in range(n)],
+        xy,
+        None,
+        field,
+        Pose(size / 2, 0.5, math.radians(90.0)),
+        PARAMS.robot,
+    )
 
 
 @pytest.fixture(scope="module")
@@ -95,8 +101,14 @@ def test_dense_cluster_goes_to_corridors_and_stays_valid() -> None:
     background = rng.random((150, 2)) * 40.0
     xy = np.vstack([cluster, background])
     field = box(-6, -6, 46, 46)
-    problem = make_problem([str(i) for i in range(len(xy))], xy, None, field,
-                           Pose(20.0, 0.5, math.radians(90.0)), PARAMS.robot)
+    problem = make_problem(
+        [str(i) for i in range(len(xy))],
+        xy,
+        None,
+        field,
+        Pose(20.0, 0.5, math.radians(90.0)),
+        PARAMS.robot,
+    )
     out = run_planner(problem, PARAMS, "optimized")
     assert out.result.trace["builder"] == "hybrid"
     assert out.result.trace["dense"]["chunks"] >= 1
@@ -165,8 +177,9 @@ def test_field_guard_agrees_with_sampling() -> None:
 def test_pass_by_candidates_stay_inside_the_slack() -> None:
     problem = _random_problem(4, 150, size=20.0)
     targets = make_targets(problem.weeds, problem.reachable_mask)
-    cand, valid = candidate_poses(np.zeros(2), targets.xy, targets.radius,
-                                  deltas_rad=(0.2,), grid=4, offset_fraction=0.98)
+    cand, valid = candidate_poses(
+        np.zeros(2), targets.xy, targets.radius, deltas_rad=(0.2,), grid=4, offset_fraction=0.98
+    )
     d = np.hypot(*(cand[..., :2] - targets.xy[:, None, :]).transpose(2, 0, 1))
     assert np.all(d[valid] <= targets.radius[:, None].repeat(cand.shape[1], 1)[valid] + 1e-12)
 
@@ -189,8 +202,14 @@ def test_local_search_never_increases_the_cost() -> None:
     start = problem.start.as_array()
     route = np.vstack([start, np.column_stack([targets.xy, np.zeros(len(targets))])])
     guard = FieldGuard(problem.field)
-    ls = DubinsLocalSearch(route, order, targets.xy, targets.radius,
-                           JoinCost(radius=R, curved_weight=3.0, turn_penalty=6.0), guard)
+    ls = DubinsLocalSearch(
+        route,
+        order,
+        targets.xy,
+        targets.radius,
+        JoinCost(radius=R, curved_weight=3.0, turn_penalty=6.0),
+        guard,
+    )
     before = ls.total()
     moves = ls.run()
     assert moves > 0 and ls.total() < before
@@ -198,5 +217,6 @@ def test_local_search_never_increases_the_cost() -> None:
     np.testing.assert_allclose(ls.total(), ls.price(ls.q[:-1], ls.q[1:]).sum(), rtol=1e-9)
     assert sorted(ls.order.tolist()) == list(range(len(targets)))
     np.testing.assert_allclose(ls.q[1:, :2], ls.q[1:, :2])  # poses stay finite
-    assert np.all(np.hypot(*(ls.q[1:, :2] - targets.xy[ls.order]).T)
-                  <= targets.radius[ls.order] + 1e-12)
+    assert np.all(
+        np.hypot(*(ls.q[1:, :2] - targets.xy[ls.order]).T) <= targets.radius[ls.order] + 1e-12
+    )

@@ -32,10 +32,10 @@ def test_strip_dp_coverage_claim_holds_on_the_driven_path() -> None:
     u = rng.random(60) * 30.0
     v = rng.random(60) * 1.0
     r = np.full(60, 0.25)
-    spec = CorridorSpec(theta=0.0, width=1.0, du=0.7, dv=0.05,
-                        max_corner_rad=math.radians(14.0))
-    us, vl, cost, covered = _strip_dp(u, v, r, np.full(60, 60.0), -0.3, 1.3, spec, R,
-                                      3.0, 6.0, math.radians(15.0))
+    spec = CorridorSpec(theta=0.0, width=1.0, du=0.7, dv=0.05, max_corner_rad=math.radians(14.0))
+    us, vl, cost, covered = _strip_dp(
+        u, v, r, np.full(60, 60.0), -0.3, 1.3, spec, R, 3.0, 6.0, math.radians(15.0)
+    )
     assert np.isfinite(cost) and covered.sum() >= 30
     path = path_through(_fillet_poses(np.column_stack([us, vl]), R), R)
     d = distance_to_polyline(np.column_stack([u, v]), path.xy)
@@ -47,9 +47,16 @@ def test_corridor_plan_misses_are_counted_honestly() -> None:
     xy = rng.random((800, 2)) * 25.0
     r = np.full(len(xy), 0.25)
     start = np.array([12.0, -1.0, math.pi / 2])
-    cp = corridor_plan(xy, r, start, CorridorSpec(theta=0.0, width=0.9, du=0.7, dv=0.05,
-                                                  max_corner_rad=math.radians(14.0)),
-                       R, 3.0, 6.0, math.radians(15.0))
+    cp = corridor_plan(
+        xy,
+        r,
+        start,
+        CorridorSpec(theta=0.0, width=0.9, du=0.7, dv=0.05, max_corner_rad=math.radians(14.0)),
+        R,
+        3.0,
+        6.0,
+        math.radians(15.0),
+    )
     path = path_through(cp.route, R)
     uncovered = int((distance_to_polyline(xy, path.xy) > r).sum())
     assert uncovered <= cp.missed  # the DP's claims are conservative

@@ -12,8 +12,15 @@ from mission.planfile import dumps_plan, load_plan, write_plan
 
 
 def test_dumps_round_trips_and_puts_each_pose_on_one_line() -> None:
-    plan = {"format": "weed-mission-plan", "version": 1, "path": {"poses": [[0.0, 1.5, 0.25], [0.05, 1.5, 0.25]]},
-            "weeds": [{"id": "a", "x": 1.0}], "empty": [], "names": ["x", "y"], "nan": float("nan")}
+    plan = {
+        "format": "weed-mission-plan",
+        "version": 1,
+        "path": {"poses": [[0.0, 1.5, 0.25], [0.05, 1.5, 0.25]]},
+        "weeds": [{"id": "a", "x": 1.0}],
+        "empty": [],
+        "names": ["x", "y"],
+        "nan": float("nan"),
+    }
     text = dumps_plan(plan)
     back = json.loads(text)
     assert back["path"] == plan["path"] and back["weeds"] == plan["weeds"] and back["nan"] is None

@@ -196,8 +196,13 @@ def test_patch_avoids_grown_obstacles_and_stays_in_the_field() -> None:
     weeds = np.array([[25.0, 6.0]])
     obstacle = box(23.0, 2.5, 27.0, 3.5)  # between the route and the weed
     problem = make_problem(
-        ids=["w"], xy=weeds, sigma=None, field=box(-20, -20, 90, 20),
-        start=Pose(0.0, 0.0, 0.0), robot=PARAMS.robot, obstacles=obstacle,
+        ids=["w"],
+        xy=weeds,
+        sigma=None,
+        field=box(-20, -20, 90, 20),
+        start=Pose(0.0, 0.0, 0.0),
+        robot=PARAMS.robot,
+        obstacles=obstacle,
     )
     targets = make_targets(problem.weeds, problem.reachable_mask)
     route, path = Route(poses), path_through(poses, R)
@@ -217,8 +222,12 @@ def test_patch_avoids_grown_obstacles_and_stays_in_the_field() -> None:
 def test_weed_without_an_admissible_patch_is_left_uncovered() -> None:
     poses = _straight_route()
     problem = make_problem(
-        ids=["w"], xy=np.array([[25.0, 6.3]]), sigma=None, field=box(-1, -1, 60, 6.2),
-        start=Pose(0.0, 0.0, 0.0), robot=PARAMS.robot,
+        ids=["w"],
+        xy=np.array([[25.0, 6.3]]),
+        sigma=None,
+        field=box(-1, -1, 60, 6.2),
+        start=Pose(0.0, 0.0, 0.0),
+        robot=PARAMS.robot,
     )  # a weed just outside the field: every patch through it leaves the field
     targets = make_targets(problem.weeds, problem.reachable_mask)
     route, path = Route(poses), path_through(poses, R)

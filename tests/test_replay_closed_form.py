@@ -48,8 +48,9 @@ def driven(u: np.ndarray, d: float) -> np.ndarray:
     return np.column_stack([x, y, phi])
 
 
-def write_run(path, plan, *, d: float, tau: float, start: float = 100.0,
-              rate_hz: float = 10.0) -> None:
+def write_run(
+    path, plan, *, d: float, tau: float, start: float = 100.0, rate_hz: float = 10.0
+) -> None:
     frame = TopocentricFrame(*ORIGIN)
     t = start + np.arange(0.0, tau + T_STRAIGHT + T_ARC + 3.0, 1.0 / rate_hz)
     pose = driven(t - start - tau, d)
@@ -57,10 +58,22 @@ def write_run(path, plan, *, d: float, tau: float, start: float = 100.0,
     with RunLogWriter(path, plan=plan, clock=lambda: start) as log:
         for k in range(len(t)):
             log.fix(lat[k], lon[k], alt[k], horizontal_accuracy_m=0.01, t=t[k])
-            log.telemetry(lat=lat[k], lon=lon[k], alt=alt[k], x=pose[k, 0], y=pose[k, 1],
-                          yaw=pose[k, 2], heading_deg=90.0 - math.degrees(pose[k, 2]),
-                          ground_speed_mps=0.0, mission_seq=0, mode="AUTO", armed=True,
-                          gps_fix_type=6, satellites=20, t=t[k])
+            log.telemetry(
+                lat=lat[k],
+                lon=lon[k],
+                alt=alt[k],
+                x=pose[k, 0],
+                y=pose[k, 1],
+                yaw=pose[k, 2],
+                heading_deg=90.0 - math.degrees(pose[k, 2]),
+                ground_speed_mps=0.0,
+                mission_seq=0,
+                mode="AUTO",
+                armed=True,
+                gps_fix_type=6,
+                satellites=20,
+                t=t[k],
+            )
 
 
 def test_plan_timing_is_the_closed_form_speed_profile() -> None:

@@ -28,11 +28,16 @@ ROOT = Path(__file__).resolve().parent.parent
 
 def tiny_plan() -> dict:
     return {
-        "format": "weed-mission-plan", "version": 1,
-        "origin": {"lat": 45.0, "lon": 7.0, "alt": 0.0}, "robot": {},
-        "field": {"enu": [[0, 0], [10, 0], [10, 10], [0, 0]],
-                  "wgs84": [[7.0, 45.0], [7.0001, 45.0], [7.0001, 45.0001], [7.0, 45.0]]},
-        "obstacles": [], "start": {"x": 0, "y": 0, "yaw": 0},
+        "format": "weed-mission-plan",
+        "version": 1,
+        "origin": {"lat": 45.0, "lon": 7.0, "alt": 0.0},
+        "robot": {},
+        "field": {
+            "enu": [[0, 0], [10, 0], [10, 10], [0, 0]],
+            "wgs84": [[7.0, 45.0], [7.0001, 45.0], [7.0001, 45.0001], [7.0, 45.0]],
+        },
+        "obstacles": [],
+        "start": {"x": 0, "y": 0, "yaw": 0},
         "weeds": [{"id": "w1", "lat": 45.00001, "lon": 7.00001, "x": 1.0, "y": 1.0}],
         "path": {"poses": [[0, 0, 0], [10, 0, 0]]},
         "waypoints": [{"seq": 0, "lat": 45.0, "lon": 7.0}, {"seq": 1, "lat": 45.0, "lon": 7.0001}],
@@ -60,13 +65,15 @@ def unchunked_copy(src: Path, dst: Path) -> Path:
         for schema, channel, msg in reader.iter_messages(log_time_order=False):
             if channel.id not in channels:
                 if schema.id not in schemas:
-                    schemas[schema.id] = w.register_schema(schema.name, schema.encoding,
-                                                           schema.data)
-                channels[channel.id] = w.register_channel(channel.topic,
-                                                          channel.message_encoding,
-                                                          schemas[schema.id])
-            w.add_message(channels[channel.id], msg.log_time, msg.data, msg.publish_time,
-                          msg.sequence)
+                    schemas[schema.id] = w.register_schema(
+                        schema.name, schema.encoding, schema.data
+                    )
+                channels[channel.id] = w.register_channel(
+                    channel.topic, channel.message_encoding, schemas[schema.id]
+                )
+            w.add_message(
+                channels[channel.id], msg.log_time, msg.data, msg.publish_time, msg.sequence
+            )
         w.finish()
     return dst
 
@@ -77,12 +84,34 @@ def write_full_log(path: Path, n: int = 50) -> None:
         for i in range(n):
             clock.t = 100.0 + 0.1 * i
             log.fix(45.0 + 1e-6 * i, 7.0, 1.5, horizontal_accuracy_m=0.02, vertical_accuracy_m=0.05)
-            log.telemetry(lat=45.0, lon=7.0, alt=1.5, x=0.1 * i, y=-0.2, yaw=np.float64(0.5),
-                          heading_deg=61.35, ground_speed_mps=float("nan"), mission_seq=i // 10,
-                          mode="AUTO", armed=True, gps_fix_type=np.int64(6), satellites=17)
+            log.telemetry(
+                lat=45.0,
+                lon=7.0,
+                alt=1.5,
+                x=0.1 * i,
+                y=-0.2,
+                yaw=np.float64(0.5),
+                heading_deg=61.35,
+                ground_speed_mps=float("nan"),
+                mission_seq=i // 10,
+                mode="AUTO",
+                armed=True,
+                gps_fix_type=np.int64(6),
+                satellites=17,
+            )
             log.estimate(0.1 * i, -0.2, 0.5, np.diag([0.01, 0.02, 0.003]))
-        log.trigger(weed_index=0, weed_id="w1", can_seq=7, attempt=2, lateral_mm=-12.0,
-                    along_mm=3.0, x=1.0, y=1.01, yaw=0.5, t=101.0)
+        log.trigger(
+            weed_index=0,
+            weed_id="w1",
+            can_seq=7,
+            attempt=2,
+            lateral_mm=-12.0,
+            along_mm=3.0,
+            x=1.0,
+            y=1.01,
+            yaw=0.5,
+            t=101.0,
+        )
         log.tool_status(weed_index=0, weed_id="w1", can_seq=7, state="busy", result="accepted")
         log.tool_status(weed_index=0, weed_id="w1", can_seq=7, state="ready", result="extracted")
         log.can_frame("tx", 0x100, b"\x00\x01\xff", t=101.0)
@@ -103,16 +132,17 @@ def test_round_trip(tmp_path: Path, chunked: bool) -> None:
     assert len(log.fixes) == 50 and len(log.telemetry) == 50 and len(log.estimates) == 50
     np.testing.assert_allclose(log.fixes.t, 100.0 + 0.1 * np.arange(50), atol=1e-9)
     np.testing.assert_allclose(log.fixes["lat"], 45.0 + 1e-6 * np.arange(50))
-    np.testing.assert_allclose(log.fixes["h_var"], 0.02 ** 2)
-    np.testing.assert_allclose(log.fixes["v_var"], 0.05 ** 2)
+    np.testing.assert_allclose(log.fixes["h_var"], 0.02**2)
+    np.testing.assert_allclose(log.fixes["v_var"], 0.05**2)
     tel = log.telemetry
     np.testing.assert_allclose(tel["x"], 0.1 * np.arange(50))
     np.testing.assert_allclose(tel.t, log.fixes.t)
     assert np.isnan(tel["ground_speed_mps"]).all()  # NaN travels as null
     assert tel["satellites"].dtype == np.int64 and tel["armed"].all()
     assert list(tel["mode"][:2]) == ["AUTO", "AUTO"]
-    np.testing.assert_allclose(log.estimates["covariance"][0].reshape(3, 3),
-                               np.diag([0.01, 0.02, 0.003]))
+    np.testing.assert_allclose(
+        log.estimates["covariance"][0].reshape(3, 3), np.diag([0.01, 0.02, 0.003])
+    )
     trig = log.triggers
     assert len(trig) == 1 and trig["weed_id"][0] == "w1" and trig["attempt"][0] == 2
     assert trig.t[0] == pytest.approx(101.0) and trig["lateral_mm"][0] == -12.0
@@ -134,9 +164,13 @@ def test_foxglove_topics_decode_with_their_protobuf_classes(tmp_path: Path) -> N
         reader = make_reader(fh, decoder_factories=[DecoderFactory()])
         seen = {}
         for schema, channel, message, decoded in reader.iter_decoded_messages(
-                topics=[lf.TOPIC_FIX, lf.TOPIC_PLAN_GEOJSON, lf.TOPIC_EVENTS]):
-            cls = {"foxglove.LocationFix": LocationFix, "foxglove.GeoJSON": GeoJSON,
-                   "foxglove.Log": Log}[schema.name]
+            topics=[lf.TOPIC_FIX, lf.TOPIC_PLAN_GEOJSON, lf.TOPIC_EVENTS]
+        ):
+            cls = {
+                "foxglove.LocationFix": LocationFix,
+                "foxglove.GeoJSON": GeoJSON,
+                "foxglove.Log": Log,
+            }[schema.name]
             ref = cls.FromString(message.data)
             assert decoded.SerializeToString() == ref.SerializeToString()
             seen.setdefault(channel.topic, []).append(ref)
@@ -150,13 +184,22 @@ def test_foxglove_topics_decode_with_their_protobuf_classes(tmp_path: Path) -> N
 def _check_against_schema(schema: dict, msg: dict) -> None:
     """Enough of JSON Schema for ours: required keys, types, enums, array sizes."""
     assert set(msg) == set(schema["required"]) == set(schema["properties"])
-    types = {"number": (int, float), "integer": int, "boolean": bool, "string": str,
-             "array": list, "null": type(None)}
+    types = {
+        "number": (int, float),
+        "integer": int,
+        "boolean": bool,
+        "string": str,
+        "array": list,
+        "null": type(None),
+    }
     for key, prop in schema["properties"].items():
         allowed = prop["type"] if isinstance(prop["type"], list) else [prop["type"]]
         value = msg[key]
-        ok = any(isinstance(value, types[a]) and not (a in ("number", "integer")
-                 and isinstance(value, bool)) for a in allowed)
+        ok = any(
+            isinstance(value, types[a])
+            and not (a in ("number", "integer") and isinstance(value, bool))
+            for a in allowed
+        )
         assert ok, (key, value, allowed)
         if "enum" in prop:
             assert value in prop["enum"]
@@ -166,8 +209,10 @@ def _check_against_schema(schema: dict, msg: dict) -> None:
 
 def _fixes_as_logged(path: Path) -> list[LocationFix]:
     with open(path, "rb") as fh:
-        return [LocationFix.FromString(m.data)
-                for _, _, m in make_reader(fh).iter_messages(topics=[lf.TOPIC_FIX])]
+        return [
+            LocationFix.FromString(m.data)
+            for _, _, m in make_reader(fh).iter_messages(topics=[lf.TOPIC_FIX])
+        ]
 
 
 def test_fix_covariance_never_claims_an_unmeasured_vertical(tmp_path: Path) -> None:
@@ -182,17 +227,18 @@ def test_fix_covariance_never_claims_an_unmeasured_vertical(tmp_path: Path) -> N
     known, h_only, h_nan, none = _fixes_as_logged(path)
     assert known.position_covariance_type == LocationFix.DIAGONAL_KNOWN
     assert list(known.position_covariance) == pytest.approx(
-        [0.02 ** 2, 0, 0, 0, 0.02 ** 2, 0, 0, 0, 0.03 ** 2])
+        [0.02**2, 0, 0, 0, 0.02**2, 0, 0, 0, 0.03**2]
+    )
     for fix in (h_only, h_nan):
         assert fix.position_covariance_type == LocationFix.APPROXIMATED
         cov = list(fix.position_covariance)
-        assert cov[0] == cov[4] == pytest.approx(0.02 ** 2)
+        assert cov[0] == cov[4] == pytest.approx(0.02**2)
         assert cov[8] == pytest.approx((lf.VERTICAL_FROM_HORIZONTAL * 0.02) ** 2)
         assert cov[8] > cov[0]
     assert none.position_covariance_type == LocationFix.UNKNOWN
     assert len(none.position_covariance) == 0
     fixes = read_run_log(path).fixes
-    np.testing.assert_allclose(fixes["h_var"][:3], 0.02 ** 2)
+    np.testing.assert_allclose(fixes["h_var"][:3], 0.02**2)
     assert fixes["v_var"][1] > fixes["h_var"][1] and np.isnan(fixes["v_var"][3])
 
 
@@ -224,13 +270,16 @@ def test_writer_refuses_an_existing_file(tmp_path: Path) -> None:
     assert path.read_bytes() == b"earlier run"
 
 
-@pytest.mark.parametrize("call", [
-    lambda w: w.tool_status(weed_index=0, weed_id="w", can_seq=0, state="busy", result="gone"),
-    lambda w: w.estimate(0, 0, 0, [1.0, 2.0]),
-    lambda w: w.event("loud", "x"),
-    lambda w: w.fix(45, 7, 0, t=-1.0),
-    lambda w: w.can_frame("sideways", 1, b""),
-])
+@pytest.mark.parametrize(
+    "call",
+    [
+        lambda w: w.tool_status(weed_index=0, weed_id="w", can_seq=0, state="busy", result="gone"),
+        lambda w: w.estimate(0, 0, 0, [1.0, 2.0]),
+        lambda w: w.event("loud", "x"),
+        lambda w: w.fix(45, 7, 0, t=-1.0),
+        lambda w: w.can_frame("sideways", 1, b""),
+    ],
+)
 def test_bad_values_raise_and_write_nothing(tmp_path: Path, call) -> None:
     path = tmp_path / "run.mcap"
     with RunLogWriter(path, plan=tiny_plan(), clock=FakeClock(1.0)) as w:
@@ -243,8 +292,9 @@ def test_bad_values_raise_and_write_nothing(tmp_path: Path, call) -> None:
 def test_a_failed_open_leaves_no_file(tmp_path: Path) -> None:
     path = tmp_path / "run.mcap"
     with pytest.raises(ValueError):
-        RunLogWriter(path, plan={"format": "weed-mission-plan", "x": float("nan")},
-                     clock=FakeClock())
+        RunLogWriter(
+            path, plan={"format": "weed-mission-plan", "x": float("nan")}, clock=FakeClock()
+        )
     assert not path.exists()
 
 
@@ -252,8 +302,7 @@ def test_a_failed_open_leaves_no_file(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("chunked", [True, False])
-def test_truncated_logs_read_up_to_the_last_intact_record(tmp_path: Path,
-                                                          chunked: bool) -> None:
+def test_truncated_logs_read_up_to_the_last_intact_record(tmp_path: Path, chunked: bool) -> None:
     """Cut anywhere: a prefix of the messages, in order, and a warning."""
     full = tmp_path / "full.mcap"
     clock = FakeClock()
@@ -296,7 +345,7 @@ def test_corrupted_chunk_ends_the_read_with_a_warning(tmp_path: Path) -> None:
     victim = chunks[3]  # fixes 20..29 (chunk 0 holds the plan)
     data = bytearray(path.read_bytes())
     mid = victim.chunk_start_offset + victim.chunk_length - 40
-    data[mid:mid + 8] = bytes(a ^ 0xFF for a in data[mid:mid + 8])
+    data[mid : mid + 8] = bytes(a ^ 0xFF for a in data[mid : mid + 8])
     path.write_bytes(bytes(data))
     log = read_run_log(path)
     assert log.warnings and "damaged" in log.warnings[0]
@@ -358,8 +407,9 @@ def test_kill_9_of_the_writer_leaves_a_readable_log(tmp_path: Path) -> None:
     script = tmp_path / "child.py"
     script.write_text(CHILD.format(plan=tiny_plan()))
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    proc = subprocess.Popen([sys.executable, str(script), str(path)], stdout=subprocess.PIPE,
-                            text=True, env=env)
+    proc = subprocess.Popen(
+        [sys.executable, str(script), str(path)], stdout=subprocess.PIPE, text=True, env=env
+    )
     stamps: list[tuple[int, float]] = []
     try:
         deadline = time.monotonic() + 30.0

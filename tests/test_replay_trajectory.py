@@ -47,15 +47,19 @@ def test_projection_is_the_exact_nearest_point_and_signed_left(poses: np.ndarray
     rng = np.random.default_rng(3)
     pts = pp.poses[rng.integers(0, len(pp.poses), 500), :2] + rng.normal(0, 0.7, (500, 2))
     proj = project(pts, pp)
-    np.testing.assert_allclose(np.abs(proj.cross_track), distance_to_polyline(pts, pp.poses),
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        np.abs(proj.cross_track), distance_to_polyline(pts, pp.poses), atol=1e-12
+    )
     # offset a point to the left of the path at a sample: positive cross-track
     k = np.arange(5, len(pp.poses) - 5, 37)
     yaw = pp.poses[k, 2]
     left = pp.poses[k, :2] + 0.1 * np.column_stack([-np.sin(yaw), np.cos(yaw)])
     np.testing.assert_allclose(project(left, pp).cross_track, 0.1, atol=1e-4)
-    np.testing.assert_allclose(project(left - 0.2 * np.column_stack([-np.sin(yaw), np.cos(yaw)]),
-                                       pp).cross_track, -0.1, atol=1e-4)
+    np.testing.assert_allclose(
+        project(left - 0.2 * np.column_stack([-np.sin(yaw), np.cos(yaw)]), pp).cross_track,
+        -0.1,
+        atol=1e-4,
+    )
 
 
 def _run(tmp_path, poses, **kw):

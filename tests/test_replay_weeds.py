@@ -11,22 +11,30 @@ from replay.logformat import TOPIC_TOOL_STATUS, TOPIC_TRIGGER, Table, read_run_l
 from replay.synthetic import arc_chain, synthetic_plan, write_synthetic_run
 from replay.weeds import weed_outcomes
 
-WEEDS = np.array([
-    [5, 0.05],  # w0 extracted
-    [10, 0.0],  # w1 tool fault
-    [15, -0.05],  # w2 no answer, companion gives up: no_ack
-    [20, 0.0],  # w3 trigger, no answer at all (log ends that way): no_ack
-    [25, 0.0],  # w4 rejected
-    [30, 0.1],  # w5 never triggered though passed: not_triggered
-    [35, 0.5],  # w6 triggered 0.5 m off the track: the tool misses, out_of_reach
-    [40, 0.0],  # w7 tool says missed although the logged pose had it in reach
-    [45, 0.0],  # w8 unreachable in the plan (sigma), yet extracted
-    [55, 0.0],  # w9 beyond the point where the run stopped: never_reached
-    [57, 0.2],  # w10 likewise
-])
+WEEDS = np.array(
+    [
+        [5, 0.05],  # w0 extracted
+        [10, 0.0],  # w1 tool fault
+        [15, -0.05],  # w2 no answer, companion gives up: no_ack
+        [20, 0.0],  # w3 trigger, no answer at all (log ends that way): no_ack
+        [25, 0.0],  # w4 rejected
+        [30, 0.1],  # w5 never triggered though passed: not_triggered
+        [35, 0.5],  # w6 triggered 0.5 m off the track: the tool misses, out_of_reach
+        [40, 0.0],  # w7 tool says missed although the logged pose had it in reach
+        [45, 0.0],  # w8 unreachable in the plan (sigma), yet extracted
+        [55, 0.0],  # w9 beyond the point where the run stopped: never_reached
+        [57, 0.2],  # w10 likewise
+    ]
+)
 SIGMA = np.array([0.0] * 8 + [0.2] + [0.0] * 2)
-SCRIPT = {"w1": "fault", "w2": "no_ack", "w3": "silent", "w4": "rejected", "w5": "skip",
-          "w7": "missed"}
+SCRIPT = {
+    "w1": "fault",
+    "w2": "no_ack",
+    "w3": "silent",
+    "w4": "rejected",
+    "w5": "skip",
+    "w7": "missed",
+}
 
 
 @pytest.fixture(scope="module")
@@ -34,8 +42,7 @@ def scripted(tmp_path_factory):
     poses = arc_chain([("S", 60.0)])
     plan = synthetic_plan(poses, WEEDS, sigma=SIGMA)
     path = tmp_path_factory.mktemp("weeds") / "run.mcap"
-    write_synthetic_run(path, plan, outcomes=SCRIPT, extracted_unplanned=(8,),
-                        stop_at_s=50.0 / 0.8)
+    write_synthetic_run(path, plan, outcomes=SCRIPT, extracted_unplanned=(8,), stop_at_s=50.0 / 0.8)
     return analyze(read_run_log(path))
 
 
@@ -43,9 +50,17 @@ def test_every_weed_gets_its_reason(scripted):
     w = scripted.weeds
     reasons = dict(zip(w.ids, w.reason, strict=True))
     assert reasons == {
-        "w0": "", "w1": "tool_fault", "w2": "no_ack", "w3": "no_ack", "w4": "rejected",
-        "w5": "not_triggered", "w6": "out_of_reach", "w7": "tool_missed", "w8": "",
-        "w9": "never_reached", "w10": "never_reached",
+        "w0": "",
+        "w1": "tool_fault",
+        "w2": "no_ack",
+        "w3": "no_ack",
+        "w4": "rejected",
+        "w5": "not_triggered",
+        "w6": "out_of_reach",
+        "w7": "tool_missed",
+        "w8": "",
+        "w9": "never_reached",
+        "w10": "never_reached",
     }
     assert w.extracted_not_planned == ("w8",)
 
@@ -59,9 +74,15 @@ def test_counts_and_removal_rate(scripted):
     assert s["weeds_acknowledged"] == 5  # w0, w1, w4, w6, w7 answered
     assert s["weeds_in_reach_at_trigger"] == 6  # all triggered but w6
     assert s["weeds_missed"] == 9
-    assert s["missed_by_reason"] == {"never_reached": 2, "not_triggered": 1, "no_ack": 2,
-                                     "tool_fault": 1, "rejected": 1, "out_of_reach": 1,
-                                     "tool_missed": 1}
+    assert s["missed_by_reason"] == {
+        "never_reached": 2,
+        "not_triggered": 1,
+        "no_ack": 2,
+        "tool_fault": 1,
+        "rejected": 1,
+        "out_of_reach": 1,
+        "tool_missed": 1,
+    }
     assert s["extracted_not_planned"] == 1 and s["extracted_not_planned_ids"] == ["w8"]
     assert {m["id"] for m in s["missed"]} == {f"w{i}" for i in (1, 2, 3, 4, 5, 6, 7, 9, 10)}
 
@@ -78,20 +99,45 @@ def test_coverage_curves_end_at_the_driven_coverage(scripted):
 def _table(topic: str, **cols) -> Table:
     n = len(next(iter(cols.values())))
     cols.setdefault("t", np.arange(n, dtype=float))
-    return Table(topic, {k: np.asarray(v, dtype=object if isinstance(v[0], str) else None)
-                         for k, v in cols.items()})
+    return Table(
+        topic,
+        {
+            k: np.asarray(v, dtype=object if isinstance(v[0], str) else None)
+            for k, v in cols.items()
+        },
+    )
 
 
 def test_ids_that_disagree_with_the_plan_are_reported_and_strangers_not_planned():
-    plan = {"weeds": [{"id": "a", "x": 0.0, "y": 0.0, "radius": 0.2},
-                      {"id": "b", "x": 5.0, "y": 0.0, "radius": 0.2}], "unreachable": []}
+    plan = {
+        "weeds": [
+            {"id": "a", "x": 0.0, "y": 0.0, "radius": 0.2},
+            {"id": "b", "x": 5.0, "y": 0.0, "radius": 0.2},
+        ],
+        "unreachable": [],
+    }
     nan = float("nan")
-    trig = _table(TOPIC_TRIGGER, weed_index=[0, 1], weed_id=["a", "zzz"], can_seq=[0, 1],
-                  attempt=[1, 1], lateral_mm=[0.0, 0.0], along_mm=[0.0, 0.0],
-                  x=[0.0, nan], y=[0.0, nan], yaw=[0.0, nan])
-    status = _table(TOPIC_TOOL_STATUS, weed_index=[0, 1, 99], weed_id=["a", "b", "ghost"],
-                    can_seq=[0, 1, 2], state=["ready"] * 3,
-                    result=["extracted", "extracted", "extracted"], fault=["none"] * 3)
+    trig = _table(
+        TOPIC_TRIGGER,
+        weed_index=[0, 1],
+        weed_id=["a", "zzz"],
+        can_seq=[0, 1],
+        attempt=[1, 1],
+        lateral_mm=[0.0, 0.0],
+        along_mm=[0.0, 0.0],
+        x=[0.0, nan],
+        y=[0.0, nan],
+        yaw=[0.0, nan],
+    )
+    status = _table(
+        TOPIC_TOOL_STATUS,
+        weed_index=[0, 1, 99],
+        weed_id=["a", "b", "ghost"],
+        can_seq=[0, 1, 2],
+        state=["ready"] * 3,
+        result=["extracted", "extracted", "extracted"],
+        fault=["none"] * 3,
+    )
     xy = np.column_stack([np.linspace(-1, 6, 50), np.zeros(50)])
     out = weed_outcomes(plan, trig, status, np.arange(50.0), xy, RobotParams())
     assert out.extracted.tolist() == [True, True]
@@ -113,18 +159,34 @@ def test_no_triggers_at_all():
 
 
 def test_the_last_final_answer_decides_and_a_later_extraction_wins():
-    plan = {"weeds": [{"id": i, "x": 2.0 * k, "y": 0.0, "radius": 0.2}
-                      for k, i in enumerate("abc")], "unreachable": []}
-    trig = _table(TOPIC_TRIGGER, weed_index=[0, 1, 2, 0], weed_id=["a", "b", "c", "a"],
-                  can_seq=[0, 1, 2, 3], attempt=[1, 1, 1, 1], lateral_mm=[0.0] * 4,
-                  along_mm=[0.0] * 4, x=[0.0, 2.0, 4.0, 0.0], y=[0.0] * 4, yaw=[0.0] * 4,
-                  t=[1.0, 2.0, 3.0, 9.0])
+    plan = {
+        "weeds": [{"id": i, "x": 2.0 * k, "y": 0.0, "radius": 0.2} for k, i in enumerate("abc")],
+        "unreachable": [],
+    }
+    trig = _table(
+        TOPIC_TRIGGER,
+        weed_index=[0, 1, 2, 0],
+        weed_id=["a", "b", "c", "a"],
+        can_seq=[0, 1, 2, 3],
+        attempt=[1, 1, 1, 1],
+        lateral_mm=[0.0] * 4,
+        along_mm=[0.0] * 4,
+        x=[0.0, 2.0, 4.0, 0.0],
+        y=[0.0] * 4,
+        yaw=[0.0] * 4,
+        t=[1.0, 2.0, 3.0, 9.0],
+    )
     # rows out of time order on purpose: b's fault (t=5) comes after its rejection (t=4)
-    status = _table(TOPIC_TOOL_STATUS, weed_index=[1, 0, 1, 0, 2], weed_id=list("babac"),
-                    can_seq=[1, 0, 1, 3, 2], state=["fault", "ready", "busy", "ready", "ready"],
-                    result=["fault", "missed", "rejected", "extracted", "missed"],
-                    fault=["actuator_stall", "none", "none", "none", "none"],
-                    t=[5.0, 1.5, 4.0, 9.5, 3.5])
+    status = _table(
+        TOPIC_TOOL_STATUS,
+        weed_index=[1, 0, 1, 0, 2],
+        weed_id=list("babac"),
+        can_seq=[1, 0, 1, 3, 2],
+        state=["fault", "ready", "busy", "ready", "ready"],
+        result=["fault", "missed", "rejected", "extracted", "missed"],
+        fault=["actuator_stall", "none", "none", "none", "none"],
+        t=[5.0, 1.5, 4.0, 9.5, 3.5],
+    )
     xy = np.column_stack([np.linspace(-1, 5, 60), np.zeros(60)])
     out = weed_outcomes(plan, trig, status, np.arange(60.0), xy, RobotParams())
     assert out.reason == ("", "tool_fault", "tool_missed")
@@ -136,16 +198,36 @@ def test_a_retry_after_a_rejection_is_the_trigger_that_counts():
     """The tool rejected weed a's first trigger (sent too early, out of reach) and acted on the
     retry (in reach, re-sent once): a miss then is the tool's, not out of reach. Weed b was
     re-sent from an out-of-reach pose, but the tool acted on its first transmission."""
-    plan = {"weeds": [{"id": "a", "x": 2.0, "y": 0.0, "radius": 0.2},
-                      {"id": "b", "x": 6.0, "y": 0.0, "radius": 0.2}], "unreachable": []}
-    trig = _table(TOPIC_TRIGGER, weed_index=[0, 0, 0, 1, 1], weed_id=["a", "a", "a", "b", "b"],
-                  can_seq=[0, 1, 1, 2, 2], attempt=[1, 1, 2, 1, 2], lateral_mm=[0.0] * 5,
-                  along_mm=[0.0] * 5, x=[1.0, 2.0, 3.0, 6.0, 7.0], y=[0.0] * 5, yaw=[0.0] * 5,
-                  t=[1.0, 2.0, 2.2, 6.0, 6.2])
-    status = _table(TOPIC_TOOL_STATUS, weed_index=[0, 0, 1], weed_id=["a", "a", "b"],
-                    can_seq=[0, 1, 2], state=["busy", "ready", "ready"],
-                    result=["rejected", "missed", "missed"], fault=["none"] * 3,
-                    t=[1.02, 2.6, 6.6])
+    plan = {
+        "weeds": [
+            {"id": "a", "x": 2.0, "y": 0.0, "radius": 0.2},
+            {"id": "b", "x": 6.0, "y": 0.0, "radius": 0.2},
+        ],
+        "unreachable": [],
+    }
+    trig = _table(
+        TOPIC_TRIGGER,
+        weed_index=[0, 0, 0, 1, 1],
+        weed_id=["a", "a", "a", "b", "b"],
+        can_seq=[0, 1, 1, 2, 2],
+        attempt=[1, 1, 2, 1, 2],
+        lateral_mm=[0.0] * 5,
+        along_mm=[0.0] * 5,
+        x=[1.0, 2.0, 3.0, 6.0, 7.0],
+        y=[0.0] * 5,
+        yaw=[0.0] * 5,
+        t=[1.0, 2.0, 2.2, 6.0, 6.2],
+    )
+    status = _table(
+        TOPIC_TOOL_STATUS,
+        weed_index=[0, 0, 1],
+        weed_id=["a", "a", "b"],
+        can_seq=[0, 1, 2],
+        state=["busy", "ready", "ready"],
+        result=["rejected", "missed", "missed"],
+        fault=["none"] * 3,
+        t=[1.02, 2.6, 6.6],
+    )
     xy = np.column_stack([np.linspace(0, 8, 80), np.zeros(80)])
     out = weed_outcomes(plan, trig, status, np.arange(80.0), xy, RobotParams())
     assert out.in_reach.tolist() == [True, True]

@@ -15,8 +15,12 @@ from mission.geo import EnuFrame, Origin
 def test_truth_is_matched_by_id_and_may_differ_from_the_plan(tmp_path: Path) -> None:
     frame = EnuFrame(Origin(45.0, 7.0))
     lat, lon, _ = frame.to_geodetic([1.0, 10.0], [2.0, -3.0])
-    truth = {"weeds": [{"id": "b", "lat": float(lat[1]), "lon": float(lon[1])},
-                       {"id": "a", "lat": float(lat[0]), "lon": float(lon[0])}]}
+    truth = {
+        "weeds": [
+            {"id": "b", "lat": float(lat[1]), "lon": float(lon[1])},
+            {"id": "a", "lat": float(lat[0]), "lon": float(lon[0])},
+        ]
+    }
     f = tmp_path / "truth.json"
     f.write_text(json.dumps(truth))
     got = _true_weeds(str(f), frame, ["a", "b", "c"])  # the plan lists a, b, c

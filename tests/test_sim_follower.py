@@ -19,13 +19,19 @@ def to_enu(lat: float, lon: float) -> tuple[float, float]:
 
 
 def wp(seq: int, x: float, y: float) -> MissionItem:
-    return MissionItem(seq=seq, command=Cmd.NAV_WAYPOINT, frame=Frame.GLOBAL_RELATIVE_ALT,
-                       x=int(round(y / M_PER_DEG * 1e7)), y=int(round(x / M_PER_DEG * 1e7)))
+    return MissionItem(
+        seq=seq,
+        command=Cmd.NAV_WAYPOINT,
+        frame=Frame.GLOBAL_RELATIVE_ALT,
+        x=int(round(y / M_PER_DEG * 1e7)),
+        y=int(round(x / M_PER_DEG * 1e7)),
+    )
 
 
 def speed(seq: int, v: float) -> MissionItem:
-    return MissionItem(seq=seq, command=Cmd.DO_CHANGE_SPEED, frame=Frame.MISSION,
-                       param1=1.0, param2=v, param3=-1.0)
+    return MissionItem(
+        seq=seq, command=Cmd.DO_CHANGE_SPEED, frame=Frame.MISSION, param1=1.0, param2=v, param3=-1.0
+    )
 
 
 def drive(items, start=(0.0, 0.0, 0.0), limit_s=200.0, dt=0.02, config=None):
@@ -67,8 +73,9 @@ def test_square_mission_reaches_every_item_in_order_within_tolerance() -> None:
     poly = [(0.0, 0.0), *SQUARE]
     corners = np.array(poly)
     errs = np.array([_dist_to_polyline(p, poly) for p in traj])
-    near_corner = np.min(np.hypot(*(traj[:, None, :] - corners[None]).transpose(2, 0, 1)),
-                         axis=1) < 7.0
+    near_corner = (
+        np.min(np.hypot(*(traj[:, None, :] - corners[None]).transpose(2, 0, 1)), axis=1) < 7.0
+    )
     assert errs[~near_corner].max() < 0.05  # straights: on the line
     assert errs.max() < 2.0  # corners: rounded by the 2 m turning radius, no wandering
     assert math.dist((car.state.x, car.state.y), SQUARE[-1]) < 0.3  # stops on the last one
@@ -89,8 +96,15 @@ def test_dense_arc_is_tracked_and_no_waypoint_is_skipped() -> None:
 
 
 def test_do_change_speed_runs_when_the_nav_item_before_it_becomes_active() -> None:
-    items = [wp(0, 0, 0), speed(1, 0.6), wp(2, 10, 0), wp(3, 20, 0), speed(4, 0.3),
-             wp(5, 30, 0), wp(6, 40, 0)]
+    items = [
+        wp(0, 0, 0),
+        speed(1, 0.6),
+        wp(2, 10, 0),
+        wp(3, 20, 0),
+        speed(4, 0.3),
+        wp(5, 30, 0),
+        wp(6, 40, 0),
+    ]
     ex, events, traj, speeds, _ = drive(items)
     kinds = [(e.kind, e.seq) for _, e in events if e.kind in ("current", "speed")]
     assert kinds[:2] == [("speed", 1), ("current", 2)]

@@ -12,8 +12,13 @@ from hypothesis import strategies as st
 from link.sim import heading as h
 
 # (plan yaw, compass heading in degrees): east, north, west, south, north-east
-CARDINAL = [(0.0, 90.0), (math.pi / 2, 0.0), (math.pi, 270.0), (-math.pi / 2, 180.0),
-            (math.pi / 4, 45.0)]
+CARDINAL = [
+    (0.0, 90.0),
+    (math.pi / 2, 0.0),
+    (math.pi, 270.0),
+    (-math.pi / 2, 180.0),
+    (math.pi / 4, 45.0),
+]
 
 angles = st.floats(-20.0, 20.0, allow_nan=False)
 
@@ -33,8 +38,10 @@ def test_cardinal_directions(yaw: float, deg: float) -> None:
 def test_round_trips(yaw: float) -> None:
     y = h.wrap_pi(yaw)
     assert -math.pi < y <= math.pi
-    for there, back in [(h.mavlink_yaw_from_plan_yaw, h.plan_yaw_from_mavlink_yaw),
-                        (h.heading_deg_from_plan_yaw, h.plan_yaw_from_heading_deg)]:
+    for there, back in [
+        (h.mavlink_yaw_from_plan_yaw, h.plan_yaw_from_mavlink_yaw),
+        (h.heading_deg_from_plan_yaw, h.plan_yaw_from_heading_deg),
+    ]:
         r = back(there(yaw))
         assert math.sin(r - yaw) == pytest.approx(0.0, abs=1e-9)
         assert math.cos(r - yaw) == pytest.approx(1.0, abs=1e-9)
@@ -55,8 +62,9 @@ def test_turning_left_lowers_the_compass_heading(yaw: float) -> None:
 def test_unknown_heading_and_arrays() -> None:
     assert math.isnan(h.plan_yaw_from_cdeg(h.UNKNOWN_CDEG))
     yaws = np.array([c[0] for c in CARDINAL])
-    np.testing.assert_allclose(h.heading_deg_from_plan_yaw(yaws), [c[1] for c in CARDINAL],
-                               atol=1e-9)
+    np.testing.assert_allclose(
+        h.heading_deg_from_plan_yaw(yaws), [c[1] for c in CARDINAL], atol=1e-9
+    )
     assert h.cdeg_from_plan_yaw(yaws).dtype.kind == "i"
 
 

@@ -56,16 +56,23 @@ def read_line(proc: subprocess.Popen, timeout_s: float) -> str:
 def start_sim(*args: str) -> tuple[subprocess.Popen, dict[str, str]]:
     # stderr goes to a file: a pipe that nobody reads can fill up and stall the child
     err = tempfile.TemporaryFile()
-    proc = subprocess.Popen([sys.executable, "-m", "mission", "sim", *args],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=err, text=True,
-                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "mission", "sim", *args],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=err,
+        text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
     line = read_line(proc, READY_TIMEOUT_S)
     if not line.startswith("READY"):
         stop(proc)
         with err:
             err.seek(0)
-            raise AssertionError(f"no READY line within {READY_TIMEOUT_S:g} s: {line!r} "
-                                 f"{err.read().decode(errors='replace')}")
+            raise AssertionError(
+                f"no READY line within {READY_TIMEOUT_S:g} s: {line!r} "
+                f"{err.read().decode(errors='replace')}"
+            )
     proc.stderr_file = err  # type: ignore[attr-defined]  # closed by stop()
     fields = dict(w.split("=", 1) for w in line.split()[1:])
     return proc, fields
@@ -88,9 +95,16 @@ def stop(proc: subprocess.Popen) -> tuple[int, str]:
 
 def test_read_line_gives_up_on_a_child_that_stalls_mid_line() -> None:
     """The READY wait is bounded: a child that prints half a line and hangs costs the timeout."""
-    proc = subprocess.Popen([sys.executable, "-c", "import sys, time; sys.stdout.write('REA');"
-                             " sys.stdout.flush(); time.sleep(60)"],
-                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            "import sys, time; sys.stdout.write('REA'); sys.stdout.flush(); time.sleep(60)",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+    )
     try:
         t0 = time.monotonic()
         assert read_line(proc, 1.0) == "REA"
@@ -101,8 +115,13 @@ def test_read_line_gives_up_on_a_child_that_stalls_mid_line() -> None:
 
 def waypoint(frame: TopocentricFrame, seq: int, x: float, y: float) -> MissionItem:
     lat, lon, _ = frame.to_geodetic(x, y)
-    return MissionItem(seq=seq, command=Cmd.NAV_WAYPOINT, frame=Frame.GLOBAL_RELATIVE_ALT,
-                       x=int(round(float(lat) * 1e7)), y=int(round(float(lon) * 1e7)))
+    return MissionItem(
+        seq=seq,
+        command=Cmd.NAV_WAYPOINT,
+        frame=Frame.GLOBAL_RELATIVE_ALT,
+        x=int(round(float(lat) * 1e7)),
+        y=int(round(float(lon) * 1e7)),
+    )
 
 
 def command(target, cmd: int, *params: float):
@@ -119,16 +138,32 @@ def wait_ack(link: MavLink, cmd: int, deadline: float) -> int:
 
 
 def test_ground_station_drives_a_square_at_speedup_20() -> None:
-    proc, fields = start_sim("--origin", "45,7", "--start-lat", "45", "--start-lon", "7",
-                             "--start-heading", "90", "--mavlink", "udpin:127.0.0.1:0",
-                             "--speedup", "20", "--capacity", "5", "--duration", "600")
+    proc, fields = start_sim(
+        "--origin",
+        "45,7",
+        "--start-lat",
+        "45",
+        "--start-lon",
+        "7",
+        "--start-heading",
+        "90",
+        "--mavlink",
+        "udpin:127.0.0.1:0",
+        "--speedup",
+        "20",
+        "--capacity",
+        "5",
+        "--duration",
+        "600",
+    )
     try:
         link = MavLink(fields["mavlink"])
         target = link.wait_heartbeat(10.0)
         assert target.is_ardupilot and target.vehicle_type == mavlink.MAV_TYPE_GROUND_ROVER
         frame = TopocentricFrame(45.0, 7.0)
-        items = [waypoint(frame, 0, 0, 0)] + [waypoint(frame, i + 1, *p)
-                                              for i, p in enumerate(SQUARE)]
+        items = [waypoint(frame, 0, 0, 0)] + [
+            waypoint(frame, i + 1, *p) for i, p in enumerate(SQUARE)
+        ]
         client = MissionClient(link, target, progress=False)
         with pytest.raises(TransferError) as exc:  # --capacity 5 holds home + 4 waypoints
             client.upload([*items, waypoint(frame, 5, 1, 1)])
@@ -137,8 +172,11 @@ def test_ground_station_drives_a_square_at_speedup_20() -> None:
         deadline = time.monotonic() + 30.0
         link.send(command(target, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1))
         assert wait_ack(link, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, deadline) == 0
-        link.send(command(target, mavlink.MAV_CMD_DO_SET_MODE,
-                          mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 10))
+        link.send(
+            command(
+                target, mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 10
+            )
+        )
         assert wait_ack(link, mavlink.MAV_CMD_DO_SET_MODE, deadline) == 0
         currents, reached, clock = [], [], []
         while time.monotonic() < deadline and reached != [1, 2, 3, 4]:
@@ -173,14 +211,36 @@ def test_plan_mission_runs_to_completion_with_the_tool_on_can(tmp_path: Path) ->
     from mission.planfile import load_plan, plan_origin
 
     plan_file = tmp_path / "plan.json"
-    subprocess.run([sys.executable, "-m", "mission", "plan", "tests/data/survey_latlon.csv",
-                    "-o", str(plan_file)], cwd=ROOT, check=True, capture_output=True,
-                   timeout=60)
+    subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "mission",
+            "plan",
+            "tests/data/survey_latlon.csv",
+            "-o",
+            str(plan_file),
+        ],
+        cwd=ROOT,
+        check=True,
+        capture_output=True,
+        timeout=60,
+    )
     plan = load_plan(plan_file)
     items = plan_mission_items(plan, ardupilot=True)
-    proc, fields = start_sim("--plan", str(plan_file), "--mavlink", "udpin:127.0.0.1:0",
-                             "--can", "slcan-server:127.0.0.1:0", "--speedup", "40",
-                             "--exit-when-done", "--duration", "1000")
+    proc, fields = start_sim(
+        "--plan",
+        str(plan_file),
+        "--mavlink",
+        "udpin:127.0.0.1:0",
+        "--can",
+        "slcan-server:127.0.0.1:0",
+        "--speedup",
+        "40",
+        "--exit-when-done",
+        "--duration",
+        "1000",
+    )
     try:
         assert fields["can"].startswith("slcan:socket://127.0.0.1:")
         link = MavLink(fields["mavlink"])

@@ -50,8 +50,10 @@ def test_arming_needs_a_gnss_fix_unless_forced() -> None:
     assert acks(out) == [mavlink.MAV_RESULT_ACCEPTED] and rover.armed
     hb = rover.heartbeat()
     assert hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
-    assert (hb.type, hb.autopilot) == (mavlink.MAV_TYPE_GROUND_ROVER,
-                                       mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA)
+    assert (hb.type, hb.autopilot) == (
+        mavlink.MAV_TYPE_GROUND_ROVER,
+        mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
+    )
 
 
 def test_auto_needs_a_mission_and_unknown_commands_are_unsupported() -> None:
@@ -61,9 +63,11 @@ def test_auto_needs_a_mission_and_unknown_commands_are_unsupported() -> None:
     assert "No Mission. Can't set AUTO." in rover.statustexts
     assert acks(rover.handle(command(mavlink.MAV_CMD_DO_SET_MODE, 1, Mode.HOLD))) == [0]
     assert acks(rover.handle(command(mavlink.MAV_CMD_NAV_TAKEOFF))) == [
-        mavlink.MAV_RESULT_UNSUPPORTED]
+        mavlink.MAV_RESULT_UNSUPPORTED
+    ]
     assert acks(rover.handle(command(mavlink.MAV_CMD_MISSION_START, 3, 5))) == [
-        mavlink.MAV_RESULT_DENIED]
+        mavlink.MAV_RESULT_DENIED
+    ]
 
 
 def test_telemetry_uses_the_simulated_clock_and_compass_headings() -> None:
@@ -87,14 +91,21 @@ def _tool_world(weed_xy):
     rover = make_rover(gnss=GnssConfig(sigma_m=0.0))
     sim_bus = can.Bus(interface="virtual", channel="sim-rover-test")
     gcs_bus = can.Bus(interface="virtual", channel="sim-rover-test")
-    tool = ToolSim(sim_bus, truth_pose=rover.true_pose, weed_truth={0: weed_xy},
-                   tool_width_m=0.6, tool_length_m=0.3, clock=rover.clock)
+    tool = ToolSim(
+        sim_bus,
+        truth_pose=rover.true_pose,
+        weed_truth={0: weed_xy},
+        tool_width_m=0.6,
+        tool_length_m=0.3,
+        clock=rover.clock,
+    )
     client = ToolClient(gcs_bus, ["w0"], clock=rover.clock)
     return rover, tool, client, (sim_bus, gcs_bus)
 
 
-@pytest.mark.parametrize(("truth", "expected"), [((0.05, 0.1), Outcome.EXTRACTED),
-                                                 ((0.0, 0.5), Outcome.MISSED)])
+@pytest.mark.parametrize(
+    ("truth", "expected"), [((0.05, 0.1), Outcome.EXTRACTED), ((0.0, 0.5), Outcome.MISSED)]
+)
 def test_the_tool_decides_from_the_true_weed_position(truth, expected) -> None:
     rover, tool, client, buses = _tool_world(truth)
     try:
@@ -138,8 +149,13 @@ def test_set_mission_current_restarts_the_drive_there() -> None:
 
     def wp(seq, x, y):
         lat, lon, _ = frame.to_geodetic(x, y)
-        return MissionItem(seq=seq, command=Cmd.NAV_WAYPOINT, frame=Frame.GLOBAL_RELATIVE_ALT,
-                           x=int(round(float(lat) * 1e7)), y=int(round(float(lon) * 1e7)))
+        return MissionItem(
+            seq=seq,
+            command=Cmd.NAV_WAYPOINT,
+            frame=Frame.GLOBAL_RELATIVE_ALT,
+            x=int(round(float(lat) * 1e7)),
+            y=int(round(float(lon) * 1e7)),
+        )
 
     items = [wp(0, 0, 0)] + [wp(i, 3.0 * i, 0.0) for i in range(1, 5)]
     acks_ = [m.type for m in upload(rover, items) if m.get_type() == "MISSION_ACK"]
@@ -151,7 +167,8 @@ def test_set_mission_current_restarts_the_drive_there() -> None:
     assert acks(out) == [0]
     assert [m.seq for m in out if m.get_type() == "MISSION_CURRENT"][-1] == 3
     assert acks(rover.handle(command(mavlink.MAV_CMD_DO_SET_MISSION_CURRENT, 9))) == [
-        mavlink.MAV_RESULT_DENIED]
+        mavlink.MAV_RESULT_DENIED
+    ]
     for _ in range(3000):
         rover.step(0.02)
         if rover.mission_done:

@@ -19,11 +19,17 @@ def _circumradius(a, b, c) -> float:
 
 
 @settings(max_examples=25, deadline=None)
-@given(st.lists(st.tuples(st.floats(-3, 3), st.floats(-50, 50), st.floats(0.005, 0.2)),
-                min_size=20, max_size=60))
+@given(
+    st.lists(
+        st.tuples(st.floats(-3, 3), st.floats(-50, 50), st.floats(0.005, 0.2)),
+        min_size=20,
+        max_size=60,
+    )
+)
 def test_never_tighter_than_turning_radius_and_accel_limited(cmds) -> None:
-    lim = CarLimits(turning_radius_m=2.0, max_speed_mps=1.2, accel_mps2=0.5, decel_mps2=1.0,
-                    curvature_rate=1.0)
+    lim = CarLimits(
+        turning_radius_m=2.0, max_speed_mps=1.2, accel_mps2=0.5, decel_mps2=1.0, curvature_rate=1.0
+    )
     car = Car(lim, CarState(speed=0.5))
     pts = [(0.0, 0.0)]
     for v_cmd, k_cmd, dt in cmds:

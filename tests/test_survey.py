@@ -100,7 +100,7 @@ def test_bom_crlf_blank_lines_quotes_and_case(tmp_path):
     text = (
         "\ufeff\r\n"
         "LAT,Longitude,Note\r\n"
-        "45.0001,7.0002,\"big, red\"\r\n"
+        '45.0001,7.0002,"big, red"\r\n'
         "\r\n"
         "   \r\n"
         "45.0003,7.0001,small\r\n"
@@ -170,10 +170,17 @@ def test_geojson_ids_from_feature_id_or_index(tmp_path):
     fc = {
         "type": "FeatureCollection",
         "features": [
-            {"type": "Feature", "id": "f-1", "properties": {"h_acc": 0.03},
-             "geometry": {"type": "Point", "coordinates": [7.0, 45.0]}},
-            {"type": "Feature", "properties": None,
-             "geometry": {"type": "Point", "coordinates": [7.001, 45.001, 3.0]}},
+            {
+                "type": "Feature",
+                "id": "f-1",
+                "properties": {"h_acc": 0.03},
+                "geometry": {"type": "Point", "coordinates": [7.0, 45.0]},
+            },
+            {
+                "type": "Feature",
+                "properties": None,
+                "geometry": {"type": "Point", "coordinates": [7.001, 45.001, 3.0]},
+            },
         ],
     }
     s = read_survey(write(tmp_path, "w.geojson", json.dumps(fc)))
@@ -183,8 +190,16 @@ def test_geojson_ids_from_feature_id_or_index(tmp_path):
 
 
 def test_geojson_detected_by_content(tmp_path):
-    fc = {"type": "FeatureCollection", "features": [
-        {"type": "Feature", "properties": {}, "geometry": {"type": "Point", "coordinates": [7, 45]}}]}
+    fc = {
+        "type": "FeatureCollection",
+        "features": [
+            {
+                "type": "Feature",
+                "properties": {},
+                "geometry": {"type": "Point", "coordinates": [7, 45]},
+            }
+        ],
+    }
     s = read_survey(write(tmp_path, "weeds.dat", json.dumps(fc)))
     assert s.format == "geojson"
 
@@ -214,7 +229,7 @@ BAD_CSV = [
     ("id;lat;lon\n1;45,5;7\n", 2, "lat", "decimal separator"),
     ("id,lat,latitude,lon\n1,45,45,7\n", 1, "latitude", "both give lat"),
     ("id,lat,lon,lat\n1,45,7,45\n", 1, "lat", "appears twice"),
-    ("id,lat,lon\n1,\"45,7\n", None, None, "malformed CSV"),
+    ('id,lat,lon\n1,"45,7\n', None, None, "malformed CSV"),
 ]
 
 
@@ -260,30 +275,62 @@ def test_missing_file(tmp_path):
 
 
 def point(coords, **props):
-    return {"type": "Feature", "properties": props,
-            "geometry": {"type": "Point", "coordinates": coords}}
+    return {
+        "type": "Feature",
+        "properties": props,
+        "geometry": {"type": "Point", "coordinates": coords},
+    }
 
 
 BAD_GEOJSON = [
     # (document, column, fragment)
-    ({"type": "FeatureCollection", "features": [
-        point([7, 45]),
-        {"type": "Feature", "properties": {},
-         "geometry": {"type": "LineString", "coordinates": [[7, 45], [7, 46]]}}]},
-     "geometry", "features[1] has geometry 'LineString'"),
-    ({"type": "FeatureCollection", "features": [point([7, 45]), point([7, 95])]},
-     "coordinates[1]", "features[1]: latitude 95.0"),
+    (
+        {
+            "type": "FeatureCollection",
+            "features": [
+                point([7, 45]),
+                {
+                    "type": "Feature",
+                    "properties": {},
+                    "geometry": {"type": "LineString", "coordinates": [[7, 45], [7, 46]]},
+                },
+            ],
+        },
+        "geometry",
+        "features[1] has geometry 'LineString'",
+    ),
+    (
+        {"type": "FeatureCollection", "features": [point([7, 45]), point([7, 95])]},
+        "coordinates[1]",
+        "features[1]: latitude 95.0",
+    ),
     ({"type": "FeatureCollection", "features": [point([7])]}, "coordinates", "features[0]"),
-    ({"type": "FeatureCollection", "features": [point([7, "45"])]}, "coordinates[1]",
-     "not a finite number"),
-    ({"type": "FeatureCollection", "features": [point([7, 45], sigma=-1)]}, "properties.sigma",
-     "features[0]: sigma -1 m is negative"),
-    ({"type": "FeatureCollection", "features": [point([7, 45], id="a"), point([7, 45], id="a")]},
-     "properties.id", "features[1]: duplicate id 'a' (first on features[0])"),
+    (
+        {"type": "FeatureCollection", "features": [point([7, "45"])]},
+        "coordinates[1]",
+        "not a finite number",
+    ),
+    (
+        {"type": "FeatureCollection", "features": [point([7, 45], sigma=-1)]},
+        "properties.sigma",
+        "features[0]: sigma -1 m is negative",
+    ),
+    (
+        {"type": "FeatureCollection", "features": [point([7, 45], id="a"), point([7, 45], id="a")]},
+        "properties.id",
+        "features[1]: duplicate id 'a' (first on features[0])",
+    ),
     ({"type": "FeatureCollection", "features": []}, None, "no features"),
     ({"type": "Polygon", "coordinates": []}, None, "FeatureCollection of Points"),
-    ({"type": "FeatureCollection", "features": [point([7, 45])],
-      "crs": {"type": "name", "properties": {"name": "EPSG:32633"}}}, "crs", "not supported"),
+    (
+        {
+            "type": "FeatureCollection",
+            "features": [point([7, 45])],
+            "crs": {"type": "name", "properties": {"name": "EPSG:32633"}},
+        },
+        "crs",
+        "not supported",
+    ),
 ]
 
 

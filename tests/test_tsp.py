@@ -65,8 +65,10 @@ def _neighbour_two_opt_gains(pts: np.ndarray, start: np.ndarray, order: np.ndarr
     lo_, hi_ = lo[ok], hi[ok]
     end = hi_ == n - 1
     nxt = np.where(end, hi_, hi_ + 1)
-    g = dist(lo_, lo_ + 1) - dist(lo_, hi_) + np.where(
-        end, 0.0, dist(hi_, nxt) - dist(lo_ + 1, nxt)
+    g = (
+        dist(lo_, lo_ + 1)
+        - dist(lo_, hi_)
+        + np.where(end, 0.0, dist(hi_, nxt) - dist(lo_ + 1, nxt))
     )
     gains.append(g)
     # drop (lo-1, lo) and (hi-1, hi), add (lo, hi) and (lo-1, hi-1); lo >= 1
@@ -126,7 +128,9 @@ def test_degenerate_inputs_give_valid_orders(pts: np.ndarray) -> None:
 
 
 def test_collinear_points_are_swept_in_one_direction() -> None:
-    pts = np.column_stack([np.random.default_rng(2).permutation(50.0 + np.arange(50)), np.zeros(50)])
+    pts = np.column_stack(
+        [np.random.default_rng(2).permutation(50.0 + np.arange(50)), np.zeros(50)]
+    )
     order = open_tour(pts, np.array([0.0, 0.0]))
     assert path_length(pts, np.zeros(2), order) == pytest.approx(99.0)
 

@@ -86,16 +86,27 @@ def open_bus(spec: CanSpec | str, *, receive_own_messages: bool = False) -> can.
         if spec.interface == "slcan":
             # No post-open sleep on a TCP "port": the 2 s default is for USB adapters that reset.
             sleep = 0.0 if "://" in spec.channel else 2.0
-            return can.Bus(interface="slcan", channel=spec.channel, bitrate=SLCAN_BITRATE,
-                           sleep_after_open=sleep)
+            return can.Bus(
+                interface="slcan",
+                channel=spec.channel,
+                bitrate=SLCAN_BITRATE,
+                sleep_after_open=sleep,
+            )
         if spec.interface == "socketcan" and not socketcan_available(spec.channel):
             raise BusUnavailableError(
                 f"--can {spec}: no SocketCAN interface {spec.channel!r} is up here"
-                + (" (create one: sudo modprobe vcan && sudo ip link add dev vcan0 type vcan"
-                   " && sudo ip link set up vcan0)" if spec.channel.startswith("vcan") else "")
+                + (
+                    " (create one: sudo modprobe vcan && sudo ip link add dev vcan0 type vcan"
+                    " && sudo ip link set up vcan0)"
+                    if spec.channel.startswith("vcan")
+                    else ""
+                )
             )
-        return can.Bus(interface=spec.interface, channel=spec.channel,
-                       receive_own_messages=receive_own_messages)
+        return can.Bus(
+            interface=spec.interface,
+            channel=spec.channel,
+            receive_own_messages=receive_own_messages,
+        )
     except BusUnavailableError:
         raise
     except (can.CanError, OSError, ImportError) as exc:

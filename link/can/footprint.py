@@ -23,8 +23,9 @@ class ToolFootprint:
 
     def __post_init__(self) -> None:
         if not (self.width_m > 0 and self.length_m > 0):
-            raise ValueError(f"tool footprint must have positive size, got "
-                             f"{self.width_m} x {self.length_m} m")
+            raise ValueError(
+                f"tool footprint must have positive size, got {self.width_m} x {self.length_m} m"
+            )
         if not math.isfinite(self.antenna_to_tool_m):
             raise ValueError("antenna_to_tool_m must be finite")
 

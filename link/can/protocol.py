@@ -188,8 +188,10 @@ class Protocol:
             value = values[sig_name]
             sig = dbc_msg.get_signal_by_name(sig_name)
             if not sig.minimum <= value <= sig.maximum:
-                raise ProtocolError(f"{dbc_msg.name}.{sig_name} = {value:g} is outside "
-                                    f"[{sig.minimum:g}, {sig.maximum:g}]")
+                raise ProtocolError(
+                    f"{dbc_msg.name}.{sig_name} = {value:g} is outside "
+                    f"[{sig.minimum:g}, {sig.maximum:g}]"
+                )
             try:
                 kwargs[field] = _CONVERT.get(field, float)(value)
             except ValueError as exc:  # an enum value the DBC range allows but no member names

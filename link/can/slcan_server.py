@@ -97,8 +97,9 @@ class SlcanServerBus(can.BusABC):
     ``allow_remote``: an open TCP port that fires an actuator must not face a network.
     """
 
-    def __init__(self, channel: str = "127.0.0.1:0", *, allow_remote: bool = False,
-                 **kwargs: Any) -> None:
+    def __init__(
+        self, channel: str = "127.0.0.1:0", *, allow_remote: bool = False, **kwargs: Any
+    ) -> None:
         host, port = parse_address(channel)
         if not allow_remote and not _is_loopback(host):
             raise ValueError(f"SLCAN emulator binds loopback only, not {host!r}")

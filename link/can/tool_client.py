@@ -88,8 +88,7 @@ class WeedIndexMap:
         if len(self._index) != len(self._ids):
             raise ValueError("weed ids must be unique")
         if len(self._ids) - 1 > max_index:
-            raise ValueError(f"{len(self._ids)} weeds: the trigger carries at most "
-                             f"{max_index + 1}")
+            raise ValueError(f"{len(self._ids)} weeds: the trigger carries at most {max_index + 1}")
 
     def index_of(self, weed_id: str) -> int:
         try:
@@ -139,8 +138,9 @@ class ToolClient:
         if ack_timeout_s <= 0 or result_timeout_s <= 0 or max_resends < 0:
             raise ValueError("timeouts must be > 0 and max_resends >= 0")
         self._proto = protocol or Protocol()
-        self._weeds = WeedIndexMap(weed_ids,
-                                   int(self._proto.signal_range(Trigger, "weed_index")[1]))
+        self._weeds = WeedIndexMap(
+            weed_ids, int(self._proto.signal_range(Trigger, "weed_index")[1])
+        )
         self._bus = bus
         self._reader = FrameReader(bus)
         self._clock = clock
@@ -207,8 +207,9 @@ class ToolClient:
             now = self._clock()
             self._triggered.add(index)
             self._seq = (seq + 1) % 256
-            self._pending[(index, seq)] = _Pending(weed_id, trig, frame, now,
-                                                   now + self.ack_timeout_s)
+            self._pending[(index, seq)] = _Pending(
+                weed_id, trig, frame, now, now + self.ack_timeout_s
+            )
             self.stats.triggers += 1
             self._send(frame)
             return seq
@@ -295,14 +296,27 @@ class ToolClient:
             detail = f"fault {st.fault.name}"
         done.append(self._finish(key, _FINAL[st.result], now, st, detail))
 
-    def _finish(self, key: tuple[int, int], outcome: Outcome, now: float,
-                status: ToolStatus | None, detail: str) -> TriggerOutcome:
+    def _finish(
+        self,
+        key: tuple[int, int],
+        outcome: Outcome,
+        now: float,
+        status: ToolStatus | None,
+        detail: str,
+    ) -> TriggerOutcome:
         p = self._pending.pop(key)
         return TriggerOutcome(
-            weed_id=p.weed_id, weed_index=key[0], seq=key[1], outcome=outcome, sends=p.sends,
-            t_sent=p.t_sent, t_acked=p.t_acked, t_done=now,
+            weed_id=p.weed_id,
+            weed_index=key[0],
+            seq=key[1],
+            outcome=outcome,
+            sends=p.sends,
+            t_sent=p.t_sent,
+            t_acked=p.t_acked,
+            t_done=now,
             tool_state=None if status is None else status.state,
-            fault=FaultCode.NONE if status is None else status.fault, detail=detail,
+            fault=FaultCode.NONE if status is None else status.fault,
+            detail=detail,
         )
 
     def _heartbeat(self, now: float) -> None:

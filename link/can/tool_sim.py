@@ -136,7 +136,8 @@ class ToolSim:
         self._rng = random.Random(faults.seed)
         self._hb_period = self._proto.cycle_time_s(ToolHeartbeat)
         self._companion_timeout = HEARTBEAT_TIMEOUT_CYCLES * self._proto.cycle_time_s(
-            CompanionHeartbeat)
+            CompanionHeartbeat
+        )
         self._jobs: dict[tuple[int, int], _Job] = {}
         self._events: list[tuple[float, int, str, tuple[int, int]]] = []
         self._event_count = 0
@@ -148,8 +149,14 @@ class ToolSim:
         self._next_hb = clock()
         self.actuations: list[Actuation] = []
         self.extractions = 0  # finished attempts, as the heartbeat reports them
-        self.counts = {"triggers": 0, "dropped": 0, "duplicates": 0, "rejected": 0,
-                       "malformed": 0, "send_errors": 0}
+        self.counts = {
+            "triggers": 0,
+            "dropped": 0,
+            "duplicates": 0,
+            "rejected": 0,
+            "malformed": 0,
+            "send_errors": 0,
+        }
 
     # -- state ---------------------------------------------------------------------------
 
@@ -164,8 +171,11 @@ class ToolSim:
     def _armed(self, now: float) -> bool:
         if not self.require_armed:
             return True
-        return (self._companion_armed and self._companion_seen is not None
-                and now - self._companion_seen <= self._companion_timeout)
+        return (
+            self._companion_armed
+            and self._companion_seen is not None
+            and now - self._companion_seen <= self._companion_timeout
+        )
 
     # -- the loop ------------------------------------------------------------------------
 
@@ -193,8 +203,9 @@ class ToolSim:
             self._sample(self._active, now)
         self._forget(now)
         if self.faults.heartbeat and now >= self._next_hb:
-            self._send(ToolHeartbeat(self._hb_counter, self.state, self._fault,
-                                     self.extractions % 65536))
+            self._send(
+                ToolHeartbeat(self._hb_counter, self.state, self._fault, self.extractions % 65536)
+            )
             self._hb_counter = (self._hb_counter + 1) % 256
             self._next_hb = max(self._next_hb + self._hb_period, now)
 
@@ -245,13 +256,19 @@ class ToolSim:
         else:
             result = TriggerResult.MISSED
         weed = self._weed_truth.get(job.trigger.weed_index)
-        self.actuations.append(Actuation(
-            trigger=job.trigger, t_start=job.t_start, t_end=now, result=result,
-            tool_pose_start=self.footprint.tool_centre(job.pose_start),
-            weed_offset_start=None if weed is None else self.footprint.offset_of(
-                job.pose_start, weed),
-            samples=len(job.inside),
-        ))
+        self.actuations.append(
+            Actuation(
+                trigger=job.trigger,
+                t_start=job.t_start,
+                t_end=now,
+                result=result,
+                tool_pose_start=self.footprint.tool_centre(job.pose_start),
+                weed_offset_start=None
+                if weed is None
+                else self.footprint.offset_of(job.pose_start, weed),
+                samples=len(job.inside),
+            )
+        )
         self._answer(job, result)
 
     def _sample(self, job: _Job, now: float) -> None:
@@ -261,16 +278,20 @@ class ToolSim:
         job.inside.append(weed is not None and self.footprint.contains(pose, weed))
 
     def _answer(self, job: _Job, result: TriggerResult) -> None:
-        status = ToolStatus(job.trigger.weed_index, job.trigger.seq, self.state, result,
-                            self._fault)
+        status = ToolStatus(
+            job.trigger.weed_index, job.trigger.seq, self.state, result, self._fault
+        )
         job.last_status = status
         self._send(status)
 
     def _forget(self, now: float) -> None:
-        stale = [key for key, job in self._jobs.items()
-                 if job.last_status is not None
-                 and job.last_status.result != TriggerResult.ACCEPTED
-                 and now - job.t_received > self.dedupe_window_s]
+        stale = [
+            key
+            for key, job in self._jobs.items()
+            if job.last_status is not None
+            and job.last_status.result != TriggerResult.ACCEPTED
+            and now - job.t_received > self.dedupe_window_s
+        ]
         for key in stale:
             del self._jobs[key]
 
@@ -299,10 +320,14 @@ def _load_scenario(path: Path | None) -> tuple[Pose2, dict[int, tuple[float, flo
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m link.can.tool_sim", description=__doc__.split(
-        "\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--can", required=True, help="bus, e.g. slcan-server:127.0.0.1:0 or "
-                    "socketcan:vcan0")
+    ap = argparse.ArgumentParser(
+        prog="python -m link.can.tool_sim",
+        description=__doc__.split("\n\n")[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    ap.add_argument(
+        "--can", required=True, help="bus, e.g. slcan-server:127.0.0.1:0 or socketcan:vcan0"
+    )
     ap.add_argument("--tool-width", type=float, required=True, help="m, across track")
     ap.add_argument("--tool-length", type=float, required=True, help="m, along track")
     ap.add_argument("--antenna-to-tool", type=float, default=0.0, help="m, tool ahead (+)")
@@ -313,14 +338,23 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--fault-after", type=int)
     ap.add_argument("--no-heartbeat", action="store_true")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--max-runtime", type=float, default=600.0,
-                    help="s; the process ends by itself after this (no orphans)")
+    ap.add_argument(
+        "--max-runtime",
+        type=float,
+        default=600.0,
+        help="s; the process ends by itself after this (no orphans)",
+    )
     args = ap.parse_args(argv)
     try:
         spec = parse_can_spec(args.can)
         pose, weeds = _load_scenario(args.scenario)
-        faults = ToolFaults(args.drop_fraction, args.answer_delay, args.fault_after,
-                            not args.no_heartbeat, args.seed)
+        faults = ToolFaults(
+            args.drop_fraction,
+            args.answer_delay,
+            args.fault_after,
+            not args.no_heartbeat,
+            args.seed,
+        )
     except (ValueError, OSError) as exc:
         print(f"tool_sim: {exc}", file=sys.stderr)
         return 2
@@ -339,10 +373,16 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     try:
         try:
-            tool = ToolSim(bus, truth_pose=lambda _t: pose, weed_truth=weeds,
-                           tool_width_m=args.tool_width, tool_length_m=args.tool_length,
-                           antenna_to_tool_m=args.antenna_to_tool,
-                           extraction_time_s=args.extraction_time, faults=faults)
+            tool = ToolSim(
+                bus,
+                truth_pose=lambda _t: pose,
+                weed_truth=weeds,
+                tool_width_m=args.tool_width,
+                tool_length_m=args.tool_length,
+                antenna_to_tool_m=args.antenna_to_tool,
+                extraction_time_s=args.extraction_time,
+                faults=faults,
+            )
         except ValueError as exc:
             print(f"tool_sim: {exc}", file=sys.stderr)
             return 2

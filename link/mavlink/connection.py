@@ -87,7 +87,9 @@ def parse_connection(text: str, baud: int | None = None) -> tuple[str, int]:
             raise ValueError(f"port {port} in {text!r} is out of range")
         return text, baud or 57600
     if text.startswith(("udp", "tcp")):
-        raise ValueError(f"{text!r}: expected udp:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT or tcpin:HOST:PORT")
+        raise ValueError(
+            f"{text!r}: expected udp:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT or tcpin:HOST:PORT"
+        )
     if not text:
         raise ValueError("empty connection string")
     return text, baud or 57600
@@ -120,8 +122,12 @@ class MavLink:
         self.connection = connection
         try:
             self._conn = mavutil.mavlink_connection(
-                device, baud=rate, source_system=source_system,
-                source_component=source_component, retries=0, autoreconnect=False,
+                device,
+                baud=rate,
+                source_system=source_system,
+                source_component=source_component,
+                retries=0,
+                autoreconnect=False,
             )
         except Exception as exc:  # pymavlink raises bare OSError/SerialException/ValueError
             raise LinkError(f"cannot open {connection}: {exc}") from None
@@ -165,9 +171,16 @@ class MavLink:
     def _heartbeat_if_due(self, now: float) -> None:
         if now >= self._next_hb and self._can_send():
             self._next_hb = now + self._hb_interval
-            self.send(mavlink.MAVLink_heartbeat_message(
-                mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE, 3
-            ))
+            self.send(
+                mavlink.MAVLink_heartbeat_message(
+                    mavlink.MAV_TYPE_GCS,
+                    mavlink.MAV_AUTOPILOT_INVALID,
+                    0,
+                    0,
+                    mavlink.MAV_STATE_ACTIVE,
+                    3,
+                )
+            )
 
     def _can_send(self) -> bool:
         c = self._conn
@@ -217,8 +230,14 @@ class MavLink:
             comp = msg.get_srcComponent()
             if target_component is not None and comp != target_component:
                 continue
-            found = Target(msg.get_srcSystem(), comp, msg.autopilot, msg.type,
-                           int(msg.base_mode), int(msg.custom_mode))
+            found = Target(
+                msg.get_srcSystem(),
+                comp,
+                msg.autopilot,
+                msg.type,
+                int(msg.base_mode),
+                int(msg.custom_mode),
+            )
             if target_component is not None or comp == AUTOPILOT_COMPONENT:
                 return found
             if fallback is None:
@@ -234,7 +253,9 @@ class MavLink:
         hint = ""
         if self._signed and self.rejected:
             hint = f"; {self.rejected} messages had no valid signature (wrong --signing-key?)"
-        raise LinkError(f"no HEARTBEAT from {who} on {self.connection} within {timeout_s:g} s{hint}")
+        raise LinkError(
+            f"no HEARTBEAT from {who} on {self.connection} within {timeout_s:g} s{hint}"
+        )
 
     def close(self) -> None:
         try:

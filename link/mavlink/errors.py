@@ -12,7 +12,9 @@ class LinkError(Exception):
 class TransferError(LinkError):
     """A mission transfer failed; ``result`` is the MAV_MISSION_RESULT when the vehicle sent one."""
 
-    def __init__(self, message: str, result: int | None = None, capacity: int | None = None) -> None:
+    def __init__(
+        self, message: str, result: int | None = None, capacity: int | None = None
+    ) -> None:
         self.result = result
         self.capacity = capacity
         if result is not None:

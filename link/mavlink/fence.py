@@ -27,11 +27,20 @@ def polygon_items(
         vs = vs[:-1]
     if len(vs) < 3:
         raise ValueError(f"a fence polygon needs at least 3 vertices, got {len(vs)}")
-    cmd = Cmd.NAV_FENCE_POLYGON_VERTEX_INCLUSION if inclusion else Cmd.NAV_FENCE_POLYGON_VERTEX_EXCLUSION
+    cmd = (
+        Cmd.NAV_FENCE_POLYGON_VERTEX_INCLUSION
+        if inclusion
+        else Cmd.NAV_FENCE_POLYGON_VERTEX_EXCLUSION
+    )
     return [
         MissionItem.at(
-            lat, lon, cmd, frame=Frame.GLOBAL, param1=float(len(vs)),
-            param2=float(group) if inclusion else 0.0, autocontinue=0,
+            lat,
+            lon,
+            cmd,
+            frame=Frame.GLOBAL,
+            param1=float(len(vs)),
+            param2=float(group) if inclusion else 0.0,
+            autocontinue=0,
             mission_type=MissionType.FENCE,
         )
         for lat, lon in vs
@@ -58,11 +67,16 @@ def fence_polygons(items: Sequence[MissionItem]) -> list[tuple[bool, list[tuple[
     items = list(items)
     while i < len(items):
         it = items[i]
-        if it.command not in (Cmd.NAV_FENCE_POLYGON_VERTEX_INCLUSION, Cmd.NAV_FENCE_POLYGON_VERTEX_EXCLUSION):
+        if it.command not in (
+            Cmd.NAV_FENCE_POLYGON_VERTEX_INCLUSION,
+            Cmd.NAV_FENCE_POLYGON_VERTEX_EXCLUSION,
+        ):
             i += 1
             continue
         n = max(int(it.param1), 1)
-        run = items[i:i + n]
-        polys.append((it.command == Cmd.NAV_FENCE_POLYGON_VERTEX_INCLUSION, [(v.lat, v.lon) for v in run]))
+        run = items[i : i + n]
+        polys.append(
+            (it.command == Cmd.NAV_FENCE_POLYGON_VERTEX_INCLUSION, [(v.lat, v.lon) for v in run])
+        )
         i += n
     return polys

@@ -148,7 +148,9 @@ class MissionItem:
         return self.frame in GLOBAL_FRAMES
 
     @classmethod
-    def at(cls, lat: float, lon: float, command: int = 16, *, seq: int = 0, **fields) -> MissionItem:
+    def at(
+        cls, lat: float, lon: float, command: int = 16, *, seq: int = 0, **fields
+    ) -> MissionItem:
         """An item at (lat, lon) degrees; the one place degrees become degrees x 1e7."""
         return cls(seq=seq, command=command, x=deg_e7(lat), y=deg_e7(lon), **fields)
 
@@ -168,9 +170,21 @@ class MissionItem:
 
     def to_message(self, target_system: int, target_component: int):
         return mavlink.MAVLink_mission_item_int_message(
-            target_system, target_component, self.seq, self.frame, self.command, self.current,
-            self.autocontinue, self.param1, self.param2, self.param3, self.param4,
-            self.x, self.y, self.z, self.mission_type,
+            target_system,
+            target_component,
+            self.seq,
+            self.frame,
+            self.command,
+            self.current,
+            self.autocontinue,
+            self.param1,
+            self.param2,
+            self.param3,
+            self.param4,
+            self.x,
+            self.y,
+            self.z,
+            self.mission_type,
         )
 
     @classmethod
@@ -181,19 +195,39 @@ class MissionItem:
         else:
             x, y = int(msg.x), int(msg.y)
         return cls(
-            seq=int(msg.seq), command=int(msg.command), frame=int(msg.frame),
-            param1=float(msg.param1), param2=float(msg.param2), param3=float(msg.param3),
-            param4=float(msg.param4), x=x, y=y, z=float(msg.z),
-            autocontinue=int(msg.autocontinue), current=int(msg.current),
+            seq=int(msg.seq),
+            command=int(msg.command),
+            frame=int(msg.frame),
+            param1=float(msg.param1),
+            param2=float(msg.param2),
+            param3=float(msg.param3),
+            param4=float(msg.param4),
+            x=x,
+            y=y,
+            z=float(msg.z),
+            autocontinue=int(msg.autocontinue),
+            current=int(msg.current),
             mission_type=int(getattr(msg, "mission_type", 0) or 0),
         )
 
     def to_legacy_message(self, target_system: int, target_component: int):
         """MISSION_ITEM (float lat/lon), for vehicles asked with the legacy MISSION_REQUEST."""
         return mavlink.MAVLink_mission_item_message(
-            target_system, target_component, self.seq, self.frame, self.command, self.current,
-            self.autocontinue, self.param1, self.param2, self.param3, self.param4,
-            self.x / 1e7, self.y / 1e7, self.z, self.mission_type,
+            target_system,
+            target_component,
+            self.seq,
+            self.frame,
+            self.command,
+            self.current,
+            self.autocontinue,
+            self.param1,
+            self.param2,
+            self.param3,
+            self.param4,
+            self.x / 1e7,
+            self.y / 1e7,
+            self.z,
+            self.mission_type,
         )
 
 
@@ -205,7 +239,11 @@ def _same_float(a: float, b: float) -> bool:
 
 
 def item_differences(
-    sent: MissionItem, got: MissionItem, *, by_kind: bool = False, ignore: frozenset[str] = frozenset()
+    sent: MissionItem,
+    got: MissionItem,
+    *,
+    by_kind: bool = False,
+    ignore: frozenset[str] = frozenset(),
 ) -> list[str]:
     """Fields in which a downloaded item differs from the uploaded one ([] when equal).
 

@@ -1,10 +1,10 @@
 """The ground station's half of the MAVLink mission protocol (mavlink.io services/mission).
 
-Upload: MISSION_COUNT, then one MISSION_ITEM_INT per MISSION_REQUEST_INT or legacy
-MISSION_REQUEST (ArduPilot), in whatever order and as often as the vehicle asks, until its
-MISSION_ACK. Nothing is sent that was not asked for (only MISSION_COUNT is repeated, before the
-first request): the vehicle repeats its own requests. Download: MISSION_REQUEST_LIST, MISSION_COUNT, MISSION_REQUEST_INT per item,
-final MISSION_ACK.
+Upload: MISSION_COUNT, then one MISSION_ITEM_INT per MISSION_REQUEST_INT or legacy MISSION_REQUEST
+(ArduPilot), in whatever order and as often as the vehicle asks, until its MISSION_ACK. Nothing is
+sent that was not asked for (only MISSION_COUNT is repeated, before the first request): the vehicle
+repeats its own requests. Download: MISSION_REQUEST_LIST, MISSION_COUNT, MISSION_REQUEST_INT per
+item, final MISSION_ACK.
 
 Timeouts adapt to the link: the retransmission timeout is the RFC 6298 estimate
 ``SRTT + 4 RTTVAR`` over request->answer round trips (Karn's rule: a retransmitted exchange
@@ -211,15 +211,19 @@ class MissionClient:
                         if highest == count - 1 and self._confirm(items, mission_type, stats):
                             break
                         raise TransferError(
-                            f"{self.target.name} rejected the upload of {count} items", error[0])
+                            f"{self.target.name} rejected the upload of {count} items", error[0]
+                        )
                     tries += 1
                     if tries > self.retries or now - progress_t > self.timeout_s:
                         if error is not None:
                             raise TransferError(
-                                f"{self.target.name} rejected the upload of {count} items", error[0])
+                                f"{self.target.name} rejected the upload of {count} items", error[0]
+                            )
                         what = (
-                            "waiting for the first item request" if last_sent is None
-                            else "waiting for the final acknowledgement" if highest == count - 1
+                            "waiting for the first item request"
+                            if last_sent is None
+                            else "waiting for the final acknowledgement"
+                            if highest == count - 1
                             else f"waiting for the request after item {last_sent}"
                         )
                         raise self._fail_silence(f"uploading ({what})", tries - 1, progress_t)
@@ -233,8 +237,9 @@ class MissionClient:
                         # All items sent, no ACK: did the vehicle finish (and the ACK got lost)?
                         stats.retransmissions += 1
                         probe_at = now
-                        self.link.send(mavlink.MAVLink_mission_request_list_message(
-                            sys_, comp, mission_type))
+                        self.link.send(
+                            mavlink.MAVLink_mission_request_list_message(sys_, comp, mission_type)
+                        )
                     # else: wait; the vehicle repeats its request (ArduPilot after 1 s)
                     continue
                 mtype = msg.get_type()
@@ -278,7 +283,8 @@ class MissionClient:
                     raise TransferError(
                         f"{self.target.name} ended the upload of {count} items without "
                         f"acknowledging it, and its list does not match",
-                        error[0] if error is not None else None)
+                        error[0] if error is not None else None,
+                    )
                 elif mtype == "MISSION_ACK":
                     if int(getattr(msg, "mission_type", 0) or 0) != mission_type:
                         continue
@@ -303,7 +309,8 @@ class MissionClient:
                     if result == MissionResult.NO_SPACE:
                         capacity = self._capacity(stats) or self._wait_capacity(stats)
                     raise TransferError(
-                        f"{self.target.name} rejected the upload of {count} items", result, capacity)
+                        f"{self.target.name} rejected the upload of {count} items", result, capacity
+                    )
         except KeyboardInterrupt:
             self._cancel(mission_type)
             raise
@@ -327,8 +334,13 @@ class MissionClient:
                 break
         return capacity
 
-    def _confirm(self, items: list[MissionItem], mission_type: int, stats: TransferStats,
-                 count: int | None = None) -> bool:
+    def _confirm(
+        self,
+        items: list[MissionItem],
+        mission_type: int,
+        stats: TransferStats,
+        count: int | None = None,
+    ) -> bool:
         """True when the vehicle holds ``items`` (downloaded and compared): a lost final ACK."""
         if count is not None and count != len(items):
             return False
@@ -357,8 +369,13 @@ class MissionClient:
 
     # ------------------------------------------------------------------ download
 
-    def _exchange(self, send: Callable[[], None], accept: Callable[[object], object], what: str,
-                  stats: TransferStats):
+    def _exchange(
+        self,
+        send: Callable[[], None],
+        accept: Callable[[object], object],
+        what: str,
+        stats: TransferStats,
+    ):
         """Send, wait for a message ``accept`` maps to non-None; resend on RTO; bounded."""
         tries = 0
         start = time.monotonic()
@@ -409,31 +426,49 @@ class MissionClient:
         sys_, comp = self.target.system, self.target.component
 
         def is_count(msg):
-            if msg.get_type() == "MISSION_COUNT" and int(getattr(msg, "mission_type", 0) or 0) == mission_type:
+            if (
+                msg.get_type() == "MISSION_COUNT"
+                and int(getattr(msg, "mission_type", 0) or 0) == mission_type
+            ):
                 return int(msg.count)
             return None
 
         try:
             count = self._exchange(
-                lambda: self.link.send(mavlink.MAVLink_mission_request_list_message(sys_, comp, mission_type)),
-                is_count, "answering the mission request list", stats,
+                lambda: self.link.send(
+                    mavlink.MAVLink_mission_request_list_message(sys_, comp, mission_type)
+                ),
+                is_count,
+                "answering the mission request list",
+                stats,
             )
             stats.items = count
             items: list[MissionItem] = []
             bar = self._bar(count, "download")
             try:
                 for seq in range(count):
+
                     def is_item(msg, seq=seq):
-                        if msg.get_type() in ("MISSION_ITEM_INT", "MISSION_ITEM") and int(msg.seq) == seq \
-                                and int(getattr(msg, "mission_type", 0) or 0) == mission_type:
+                        if (
+                            msg.get_type() in ("MISSION_ITEM_INT", "MISSION_ITEM")
+                            and int(msg.seq) == seq
+                            and int(getattr(msg, "mission_type", 0) or 0) == mission_type
+                        ):
                             return MissionItem.from_message(msg)
                         return None
 
-                    items.append(self._exchange(
-                        lambda seq=seq: self.link.send(
-                            mavlink.MAVLink_mission_request_int_message(sys_, comp, seq, mission_type)),
-                        is_item, f"sending item {seq} of {count}", stats,
-                    ))
+                    items.append(
+                        self._exchange(
+                            lambda seq=seq: self.link.send(
+                                mavlink.MAVLink_mission_request_int_message(
+                                    sys_, comp, seq, mission_type
+                                )
+                            ),
+                            is_item,
+                            f"sending item {seq} of {count}",
+                            stats,
+                        )
+                    )
                     if bar is not None:
                         bar.update(1)
             finally:
@@ -454,13 +489,20 @@ class MissionClient:
         sys_, comp = self.target.system, self.target.component
 
         def is_ack(msg):
-            if msg.get_type() == "MISSION_ACK" and int(getattr(msg, "mission_type", 0) or 0) == mission_type:
+            if (
+                msg.get_type() == "MISSION_ACK"
+                and int(getattr(msg, "mission_type", 0) or 0) == mission_type
+            ):
                 return True
             return None
 
         self._exchange(
-            lambda: self.link.send(mavlink.MAVLink_mission_clear_all_message(sys_, comp, mission_type)),
-            is_ack, "clearing the mission", stats,
+            lambda: self.link.send(
+                mavlink.MAVLink_mission_clear_all_message(sys_, comp, mission_type)
+            ),
+            is_ack,
+            "clearing the mission",
+            stats,
         )
 
     def set_current(self, seq: int) -> None:
@@ -473,7 +515,9 @@ class MissionClient:
 
         self._exchange(
             lambda: self.link.send(mavlink.MAVLink_mission_set_current_message(sys_, comp, seq)),
-            is_current, f"setting the current item to {seq}", stats,
+            is_current,
+            f"setting the current item to {seq}",
+            stats,
         )
 
     def verify(
@@ -493,8 +537,12 @@ class MissionClient:
         ardupilot = self.target.is_ardupilot
         home_by_kind = ardupilot and mission_type == MissionType.MISSION
         for sent, back in zip(items, got, strict=False):
-            d = item_differences(sent, back, by_kind=home_by_kind and sent.seq == 0,
-                                 ignore=unstored_fields(sent, ardupilot=ardupilot))
+            d = item_differences(
+                sent,
+                back,
+                by_kind=home_by_kind and sent.seq == 0,
+                ignore=unstored_fields(sent, ardupilot=ardupilot),
+            )
             if d:
                 diffs.append(f"item {sent.seq}: " + ", ".join(d))
         return diffs
@@ -504,5 +552,11 @@ class MissionClient:
             return None
         from tqdm import tqdm
 
-        return tqdm(total=total, desc=desc, unit="item", file=sys.stderr, leave=False,
-                    disable=None if self.progress is None else False)
+        return tqdm(
+            total=total,
+            desc=desc,
+            unit="item",
+            file=sys.stderr,
+            leave=False,
+            disable=None if self.progress is None else False,
+        )

@@ -51,8 +51,29 @@ from link.mavlink.items import (
 mavlink = mavutil.mavlink
 
 SUPPORTED_COMMANDS = frozenset(
-    {16, 17, 18, 19, 20, 21, 93, 112, 177, 178, 179, 181, 183, 184, 201, 206, 5000, 5001, 5002,
-     5003, 5004}
+    {
+        16,
+        17,
+        18,
+        19,
+        20,
+        21,
+        93,
+        112,
+        177,
+        178,
+        179,
+        181,
+        183,
+        184,
+        201,
+        206,
+        5000,
+        5001,
+        5002,
+        5003,
+        5004,
+    }
 )
 SUPPORTED_FRAMES = frozenset({0, 2, 3, 5, 6, 10, 11})
 _FENCE_COMMANDS = frozenset({5000, 5001, 5002, 5003, 5004})
@@ -338,13 +359,29 @@ class MissionServer:
             return item
         if item.mission_type == MissionType.FENCE or item.command in _FENCE_COMMANDS:
             # MissionItemProtocol_Fence::get_item_as_mission_item: command, param1, x, y only.
-            return MissionItem(item.seq, item.command, frame=0, param1=item.param1, x=item.x,
-                               y=item.y, autocontinue=0, mission_type=item.mission_type)
+            return MissionItem(
+                item.seq,
+                item.command,
+                frame=0,
+                param1=item.param1,
+                x=item.x,
+                y=item.y,
+                autocontinue=0,
+                mission_type=item.mission_type,
+            )
         if item.frame not in GLOBAL_FRAMES:
             # AP_Mission::mission_cmd_to_mavlink_int: frame 0 unless the command has a location.
-            return MissionItem(item.seq, item.command, frame=0, param1=item.param1,
-                               param2=item.param2, param3=item.param3, param4=item.param4,
-                               autocontinue=1, mission_type=item.mission_type)
+            return MissionItem(
+                item.seq,
+                item.command,
+                frame=0,
+                param1=item.param1,
+                param2=item.param2,
+                param3=item.param3,
+                param4=item.param4,
+                autocontinue=1,
+                mission_type=item.mission_type,
+            )
         return item
 
     def _receiving(self, now: float) -> bool:
@@ -404,8 +441,10 @@ class MissionServer:
     def _on_set_current(self, msg, sender: Sender, now: float) -> list:
         seq = int(msg.seq)
         if seq >= len(self._store[MissionType.MISSION]):
-            return [self._statustext(f"Mission seq {seq} out of range"),
-                    *self._mission_current_msgs()]
+            return [
+                self._statustext(f"Mission seq {seq} out of range"),
+                *self._mission_current_msgs(),
+            ]
         return self.set_current(seq, now)
 
     # ------------------------------------------------------------------ helpers
@@ -426,15 +465,20 @@ class MissionServer:
 
     def _home_item(self) -> MissionItem:
         lat, lon, alt = self.config.home
-        return MissionItem(seq=0, command=Cmd.NAV_WAYPOINT, frame=Frame.GLOBAL,
-                           x=deg_e7(lat), y=deg_e7(lon), z=alt)
+        return MissionItem(
+            seq=0, command=Cmd.NAV_WAYPOINT, frame=Frame.GLOBAL, x=deg_e7(lat), y=deg_e7(lon), z=alt
+        )
 
     def _request(self, up: _Upload, now: float):
         seq = len(up.items)
         up.last_request_t = now
         if self.config.legacy_requests:
-            return mavlink.MAVLink_mission_request_message(up.sender[0], up.sender[1], seq, up.mission_type)
-        return mavlink.MAVLink_mission_request_int_message(up.sender[0], up.sender[1], seq, up.mission_type)
+            return mavlink.MAVLink_mission_request_message(
+                up.sender[0], up.sender[1], seq, up.mission_type
+            )
+        return mavlink.MAVLink_mission_request_int_message(
+            up.sender[0], up.sender[1], seq, up.mission_type
+        )
 
     def _ack(self, sender: Sender, code: int, mission_type: int):
         return mavlink.MAVLink_mission_ack_message(sender[0], sender[1], int(code), mission_type)
@@ -520,8 +564,12 @@ class ServerRunner:
     def _heartbeat(self):
         cfg = self.server.config
         return mavlink.MAVLink_heartbeat_message(
-            mavlink.MAV_TYPE_GROUND_ROVER, cfg.autopilot, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-            0, mavlink.MAV_STATE_STANDBY, 3,
+            mavlink.MAV_TYPE_GROUND_ROVER,
+            cfg.autopilot,
+            mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+            0,
+            mavlink.MAV_STATE_STANDBY,
+            3,
         )
 
     def _run(self) -> None:

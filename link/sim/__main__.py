@@ -21,9 +21,10 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m link.sim", description=__doc__.split("\n\n")[0])
     p.add_argument("--start-lat", type=float, required=True, help="degrees")
     p.add_argument("--start-lon", type=float, required=True, help="degrees")
-    p.add_argument("--start-heading", type=float, default=0.0,
-                   help="degrees clockwise from north (compass)")
-    p.add_argument("--weeds", type=Path, help="JSON {\"weeds\": [[lat, lon], ...]}")
+    p.add_argument(
+        "--start-heading", type=float, default=0.0, help="degrees clockwise from north (compass)"
+    )
+    p.add_argument("--weeds", type=Path, help='JSON {"weeds": [[lat, lon], ...]}')
     add_arguments(p)
     args = p.parse_args(argv)
     try:

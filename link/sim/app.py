@@ -76,44 +76,82 @@ def parse_dropout(text: str) -> tuple[float, float]:
 def add_arguments(p: argparse.ArgumentParser, *, robot_numbers: bool = True) -> None:
     """The options every front end shares (robot numbers only if it has no robot file)."""
     g = p.add_argument_group("links")
-    g.add_argument("--mavlink", action="append", metavar="CONN",
-                   help="where to listen (pymavlink string; repeatable): udpin:127.0.0.1:14550 "
-                   "(default), tcpin:127.0.0.1:5760; port 0 picks a free port")
-    g.add_argument("--mavlink-out", action="append", default=[], metavar="CONN",
-                   help="also send to (and hear from) udpout:HOST:PORT")
-    g.add_argument("--can", metavar="SPEC", help="host the extraction-tool simulator on this "
-                   "bus, e.g. slcan-server:127.0.0.1:0, virtual:tool, socketcan:vcan0")
+    g.add_argument(
+        "--mavlink",
+        action="append",
+        metavar="CONN",
+        help="where to listen (pymavlink string; repeatable): udpin:127.0.0.1:14550 "
+        "(default), tcpin:127.0.0.1:5760; port 0 picks a free port",
+    )
+    g.add_argument(
+        "--mavlink-out",
+        action="append",
+        default=[],
+        metavar="CONN",
+        help="also send to (and hear from) udpout:HOST:PORT",
+    )
+    g.add_argument(
+        "--can",
+        metavar="SPEC",
+        help="host the extraction-tool simulator on this "
+        "bus, e.g. slcan-server:127.0.0.1:0, virtual:tool, socketcan:vcan0",
+    )
     g = p.add_argument_group("time")
     g.add_argument("--speedup", type=float, default=1.0, help="simulated seconds per wall second")
     g.add_argument("--duration", type=float, help="stop after this many simulated seconds")
-    g.add_argument("--exit-when-done", action="store_true",
-                   help="exit when the mission is complete and no new one came for 5 simulated "
-                   "seconds (at least 1 wall second)")
+    g.add_argument(
+        "--exit-when-done",
+        action="store_true",
+        help="exit when the mission is complete and no new one came for 5 simulated "
+        "seconds (at least 1 wall second)",
+    )
     g.add_argument("--telemetry-hz", type=float, default=10.0, help="per simulated second")
-    g.add_argument("--epoch", type=float, help="SYSTEM_TIME.time_unix_usec at start, unix "
-                   "seconds (default: the wall clock at start)")
+    g.add_argument(
+        "--epoch",
+        type=float,
+        help="SYSTEM_TIME.time_unix_usec at start, unix seconds (default: the wall clock at start)",
+    )
     g = p.add_argument_group("vehicle")
-    g.add_argument("--wp-radius", type=float, default=0.25,
-                   help="waypoint radius WP_RADIUS, m (default 0.25, < the plan's arc spacing)")
-    g.add_argument("--capacity", type=int, default=700, help="mission items accepted, home "
-                   "included (small values exercise segment-by-segment missions)")
+    g.add_argument(
+        "--wp-radius",
+        type=float,
+        default=0.25,
+        help="waypoint radius WP_RADIUS, m (default 0.25, < the plan's arc spacing)",
+    )
+    g.add_argument(
+        "--capacity",
+        type=int,
+        default=700,
+        help="mission items accepted, home "
+        "included (small values exercise segment-by-segment missions)",
+    )
     g.add_argument("--accel", type=float, default=0.5, help="m/s^2")
     g.add_argument("--decel", type=float, default=1.0, help="m/s^2")
-    g.add_argument("--steer-rate", type=float, default=1.0,
-                   help="curvature rate limit, 1/(m s)")
+    g.add_argument("--steer-rate", type=float, default=1.0, help="curvature rate limit, 1/(m s)")
     g.add_argument("--seed", type=int, default=0)
     g = p.add_argument_group("gnss")
     g.add_argument("--gnss-sigma", type=float, default=0.02, help="1-sigma per axis, m")
     g.add_argument("--gnss-tau", type=float, default=2.0, help="noise correlation time, s")
-    g.add_argument("--gnss-dropout", metavar="RATE/DURATION",
-                   help="dropouts per simulated second / seconds each, e.g. 0.02/3")
+    g.add_argument(
+        "--gnss-dropout",
+        metavar="RATE/DURATION",
+        help="dropouts per simulated second / seconds each, e.g. 0.02/3",
+    )
     g = p.add_argument_group("tool")
     g.add_argument("--extraction-time", type=float, default=0.2, help="s")
-    g.add_argument("--tool-ignore-fraction", type=float, default=0.0,
-                   help="fraction of trigger frames the tool ignores (re-sends included)")
+    g.add_argument(
+        "--tool-ignore-fraction",
+        type=float,
+        default=0.0,
+        help="fraction of trigger frames the tool ignores (re-sends included)",
+    )
     g.add_argument("--tool-answer-delay", type=float, default=0.0, help="s")
-    g.add_argument("--tool-fault-after", type=int, metavar="N",
-                   help="the N-th actuation ends in FAULT (latched)")
+    g.add_argument(
+        "--tool-fault-after",
+        type=int,
+        metavar="N",
+        help="the N-th actuation ends in FAULT (latched)",
+    )
     g.add_argument("--tool-no-heartbeat", action="store_true")
     if robot_numbers:
         g = p.add_argument_group("robot (plain numbers)")
@@ -129,19 +167,38 @@ def options_from_args(args: argparse.Namespace, **robot: float) -> SimOptions:
     """SimOptions from parsed arguments; ``robot`` overrides the plain robot numbers."""
     rate, dur = parse_dropout(args.gnss_dropout) if args.gnss_dropout else (0.0, 0.0)
     o = SimOptions(
-        mavlink=args.mavlink or ["udpin:127.0.0.1:14550"], mavlink_out=list(args.mavlink_out),
-        can=args.can, speedup=args.speedup, duration_s=args.duration,
-        exit_when_done=args.exit_when_done, telemetry_hz=args.telemetry_hz,
-        capacity=args.capacity, seed=args.seed, epoch_unix_s=args.epoch,
-        accel_mps2=args.accel, decel_mps2=args.decel, curvature_rate=args.steer_rate,
-        wp_radius_m=args.wp_radius, gnss_sigma_m=args.gnss_sigma, gnss_tau_s=args.gnss_tau,
-        gnss_dropout_rate_hz=rate, gnss_dropout_s=dur, extraction_time_s=args.extraction_time,
+        mavlink=args.mavlink or ["udpin:127.0.0.1:14550"],
+        mavlink_out=list(args.mavlink_out),
+        can=args.can,
+        speedup=args.speedup,
+        duration_s=args.duration,
+        exit_when_done=args.exit_when_done,
+        telemetry_hz=args.telemetry_hz,
+        capacity=args.capacity,
+        seed=args.seed,
+        epoch_unix_s=args.epoch,
+        accel_mps2=args.accel,
+        decel_mps2=args.decel,
+        curvature_rate=args.steer_rate,
+        wp_radius_m=args.wp_radius,
+        gnss_sigma_m=args.gnss_sigma,
+        gnss_tau_s=args.gnss_tau,
+        gnss_dropout_rate_hz=rate,
+        gnss_dropout_s=dur,
+        extraction_time_s=args.extraction_time,
         tool_ignore_fraction=args.tool_ignore_fraction,
-        tool_answer_delay_s=args.tool_answer_delay, tool_fault_after=args.tool_fault_after,
+        tool_answer_delay_s=args.tool_answer_delay,
+        tool_fault_after=args.tool_fault_after,
         tool_heartbeat=not args.tool_no_heartbeat,
     )
-    for name in ("turning_radius", "speed", "max_speed", "tool_width", "tool_length",
-                 "antenna_to_tool"):
+    for name in (
+        "turning_radius",
+        "speed",
+        "max_speed",
+        "tool_width",
+        "tool_length",
+        "antenna_to_tool",
+    ):
         if hasattr(args, name):
             robot.setdefault(name, getattr(args, name))
     o.turning_radius_m = float(robot.get("turning_radius", o.turning_radius_m))
@@ -154,8 +211,9 @@ def options_from_args(args: argparse.Namespace, **robot: float) -> SimOptions:
     return o
 
 
-def build_rover(o: SimOptions, frame: Frame, start_xy: tuple[float, float],
-                start_yaw: float) -> Rover:
+def build_rover(
+    o: SimOptions, frame: Frame, start_xy: tuple[float, float], start_yaw: float
+) -> Rover:
     """The vehicle for these options (ValueError on out-of-range numbers)."""
     if not o.speedup > 0:
         raise ValueError(f"--speedup must be positive, got {o.speedup}")
@@ -164,20 +222,35 @@ def build_rover(o: SimOptions, frame: Frame, start_xy: tuple[float, float],
     if o.duration_s is not None and not o.duration_s > 0:
         raise ValueError(f"--duration must be positive, got {o.duration_s}")
     cfg = RoverConfig(
-        start_xy=start_xy, start_yaw=start_yaw,
-        limits=CarLimits(o.turning_radius_m, o.max_speed_mps, o.accel_mps2, o.decel_mps2,
-                         o.curvature_rate),
-        follower=FollowerConfig(wp_radius_m=o.wp_radius_m, default_speed_mps=o.cruise_speed_mps,
-                                stop_decel_mps2=min(o.decel_mps2, 0.5)),
-        gnss=GnssConfig(o.gnss_sigma_m, o.gnss_tau_s, o.gnss_dropout_rate_hz, o.gnss_dropout_s,
-                        o.seed),
-        telemetry_hz=o.telemetry_hz, capacity=o.capacity, link_timeout_scale=o.speedup,
+        start_xy=start_xy,
+        start_yaw=start_yaw,
+        limits=CarLimits(
+            o.turning_radius_m, o.max_speed_mps, o.accel_mps2, o.decel_mps2, o.curvature_rate
+        ),
+        follower=FollowerConfig(
+            wp_radius_m=o.wp_radius_m,
+            default_speed_mps=o.cruise_speed_mps,
+            stop_decel_mps2=min(o.decel_mps2, 0.5),
+        ),
+        gnss=GnssConfig(
+            o.gnss_sigma_m, o.gnss_tau_s, o.gnss_dropout_rate_hz, o.gnss_dropout_s, o.seed
+        ),
+        telemetry_hz=o.telemetry_hz,
+        capacity=o.capacity,
+        link_timeout_scale=o.speedup,
     )
     return Rover(cfg, frame, SimClock(o.speedup, epoch_unix_s=o.epoch_unix_s))
 
 
-def serve(o: SimOptions, frame: Frame, start_xy: tuple[float, float], start_yaw: float,
-          weed_truth: Mapping[int, tuple[float, float]], *, out: TextIO = sys.stdout) -> int:
+def serve(
+    o: SimOptions,
+    frame: Frame,
+    start_xy: tuple[float, float],
+    start_yaw: float,
+    weed_truth: Mapping[int, tuple[float, float]],
+    *,
+    out: TextIO = sys.stdout,
+) -> int:
     """Run the simulator until SIGTERM/SIGINT, --duration or --exit-when-done. Returns 0.
 
     Raises ValueError for bad options and OSError when a link cannot be opened.
@@ -190,15 +263,26 @@ def serve(o: SimOptions, frame: Frame, start_xy: tuple[float, float], start_yaw:
         from link.can.tool_sim import ToolFaults, ToolSim
 
         spec = parse_can_spec(o.can)
-        faults = ToolFaults(o.tool_ignore_fraction, o.tool_answer_delay_s, o.tool_fault_after,
-                            o.tool_heartbeat, o.seed)
+        faults = ToolFaults(
+            o.tool_ignore_fraction,
+            o.tool_answer_delay_s,
+            o.tool_fault_after,
+            o.tool_heartbeat,
+            o.seed,
+        )
         bus = open_bus(spec)
         try:
-            tool = ToolSim(bus, truth_pose=rover.true_pose, weed_truth=dict(weed_truth),
-                           tool_width_m=o.tool_width_m, tool_length_m=o.tool_length_m,
-                           antenna_to_tool_m=o.antenna_to_tool_m,
-                           extraction_time_s=o.extraction_time_s, clock=rover.clock,
-                           faults=faults)
+            tool = ToolSim(
+                bus,
+                truth_pose=rover.true_pose,
+                weed_truth=dict(weed_truth),
+                tool_width_m=o.tool_width_m,
+                tool_length_m=o.tool_length_m,
+                antenna_to_tool_m=o.antenna_to_tool_m,
+                extraction_time_s=o.extraction_time_s,
+                clock=rover.clock,
+                faults=faults,
+            )
         except Exception:
             bus.shutdown()
             raise
@@ -207,8 +291,15 @@ def serve(o: SimOptions, frame: Frame, start_xy: tuple[float, float], start_yaw:
         else:
             can_addr = str(spec)
     try:
-        host = RoverHost(rover, o.mavlink, o.mavlink_out, tool=tool, step_s=o.step_s,
-                         duration_s=o.duration_s, exit_when_done=o.exit_when_done)
+        host = RoverHost(
+            rover,
+            o.mavlink,
+            o.mavlink_out,
+            tool=tool,
+            step_s=o.step_s,
+            duration_s=o.duration_s,
+            exit_when_done=o.exit_when_done,
+        )
     except Exception as exc:
         if tool is not None:
             tool.close()
@@ -238,14 +329,19 @@ def serve(o: SimOptions, frame: Frame, start_xy: tuple[float, float], start_yaw:
             with contextlib.suppress(Exception):
                 bus.shutdown()
     summary = {
-        "reason": reason, "sim_time_s": round(rover.clock.now(), 3),
-        "slipped_s": round(rover.clock.slipped_s, 3), "reached": len(rover.reached),
+        "reason": reason,
+        "sim_time_s": round(rover.clock.now(), 3),
+        "slipped_s": round(rover.clock.slipped_s, 3),
+        "reached": len(rover.reached),
         "odometer_m": round(rover.car.state.odometer_m, 3),
-        "sent": host.sent, "received": host.received,
+        "sent": host.sent,
+        "received": host.received,
     }
     if tool is not None:
-        summary["tool"] = dict(tool.counts, extractions=tool.extractions,
-                               extracted=sum(a.result.name == "EXTRACTED"
-                                             for a in tool.actuations))
+        summary["tool"] = dict(
+            tool.counts,
+            extractions=tool.extractions,
+            extracted=sum(a.result.name == "EXTRACTED" for a in tool.actuations),
+        )
     print("STOPPED " + json.dumps(summary), file=out, flush=True)
     return 0

@@ -93,7 +93,9 @@ class PeerClock:
     move the estimate backwards. Against a real autopilot the same code works with rate 1.
     """
 
-    def __init__(self, rate: float | None = None, wall: Callable[[], float] = time.monotonic) -> None:
+    def __init__(
+        self, rate: float | None = None, wall: Callable[[], float] = time.monotonic
+    ) -> None:
         self.rate = rate
         self._wall = wall
         self._first: tuple[float, float] | None = None  # (sim s, wall s)

@@ -6,14 +6,14 @@ DO commands are run when the NAV command before them becomes active (so a DO_CHA
 between waypoints j-1 and j takes effect while the rover drives *to* j-1), and DO commands
 before the first NAV command run at start. MISSION_CURRENT is the active NAV command.
 
-A waypoint is reached (MISSION_ITEM_REACHED) when the rover is within ``wp_radius_m`` of it
-or has crossed its finish line; the last one only at its finish line (the rover brakes to
-stop on it, as ArduPilot's S-curve navigation ends on the destination). ArduPilot's finish line is perpendicular to the leg at the
-waypoint; here it is the bisector of the corner the waypoint makes (perpendicular to the leg
-for the last waypoint and, to within the corner angle, for the dense waypoints of an arc), so
-a corner cut by the turning radius still counts, as ArduPilot's "fast waypoints" do. Each
-waypoint is reached in turn, none skipped: one reach per update, and a leg starts only once
-the previous waypoint is reached.
+A waypoint is reached (MISSION_ITEM_REACHED) when the rover is within ``wp_radius_m`` of it or has
+crossed its finish line; the last one only at its finish line (the rover brakes to stop on it, as
+ArduPilot's S-curve navigation ends on the destination). ArduPilot's finish line is perpendicular
+to the leg at the waypoint; here it is the bisector of the corner the waypoint makes (perpendicular
+to the leg for the last waypoint and, to within the corner angle, for the dense waypoints of an
+arc), so a corner cut by the turning radius still counts, as ArduPilot's "fast waypoints" do. Each
+waypoint is reached in turn, none skipped: one reach per update, and a leg starts only once the
+previous waypoint is reached.
 
 Steering is pure pursuit (the L1 family): the carrot is ``lookahead`` metres along the
 remaining polyline (the current leg, then the next waypoints) from the rover's projection
@@ -150,7 +150,7 @@ class MissionExecutor:
 
     @property
     def has_mission(self) -> bool:
-        return any(is_nav(it) for it in self.items[self.first_seq:])
+        return any(is_nav(it) for it in self.items[self.first_seq :])
 
     def nav_seqs(self) -> list[int]:
         return [i for i in range(self.first_seq, len(self.items)) if i in self._xy]
@@ -245,8 +245,9 @@ class MissionExecutor:
             return True  # zero-length leg with nowhere to go: at the waypoint already
         return (p[0] - dx) * n[0] + (p[1] - dy) * n[1] >= 0.0
 
-    def update(self, pose: tuple[float, float, float], speed: float) -> tuple[float, float,
-                                                                             list[Event]]:
+    def update(
+        self, pose: tuple[float, float, float], speed: float
+    ) -> tuple[float, float, list[Event]]:
         """(speed command, curvature command, events) for the rover's estimated pose."""
         if not self.running or self._leg is None:
             return 0.0, 0.0, []
@@ -271,7 +272,7 @@ class MissionExecutor:
         v = self.speed_mps
         if ends:  # brake for the last waypoint: distance left along the polyline
             here = pts[seg] + frac * (pts[seg + 1] - pts[seg])
-            rest = np.vstack([here, pts[seg + 1:]])
+            rest = np.vstack([here, pts[seg + 1 :]])
             remaining = float(np.sum(np.hypot(*np.diff(rest, axis=0).T)))
             v = min(v, math.sqrt(2.0 * cfg.stop_decel_mps2 * remaining))
         if abs(alpha) > math.pi / 2:

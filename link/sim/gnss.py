@@ -65,8 +65,9 @@ class Gnss:
     def __init__(self, config: GnssConfig | None = None) -> None:
         self.config = config or GnssConfig()
         self._rng = np.random.default_rng(self.config.seed)
-        self._err = self._rng.normal(0.0, self.config.sigma_m, 2) if self.config.sigma_m else \
-            np.zeros(2)
+        self._err = (
+            self._rng.normal(0.0, self.config.sigma_m, 2) if self.config.sigma_m else np.zeros(2)
+        )
         self._t: float | None = None
         self._dropout_until = -math.inf
         self._next_dropout = self._draw_gap(0.0)
@@ -100,8 +101,10 @@ class Gnss:
             if cfg.tau_s > 0:
                 a = math.exp(-dt / cfg.tau_s)
                 self._err = a * self._err + self._rng.normal(
-                    0.0, cfg.sigma_m * math.sqrt(1.0 - a * a), 2)
+                    0.0, cfg.sigma_m * math.sqrt(1.0 - a * a), 2
+                )
             else:
                 self._err = self._rng.normal(0.0, cfg.sigma_m, 2)
-        return GnssFix(t, x + float(self._err[0]), y + float(self._err[1]), cfg.fix_type,
-                       cfg.sigma_m)
+        return GnssFix(
+            t, x + float(self._err[0]), y + float(self._err[1]), cfg.fix_type, cfg.sigma_m
+        )

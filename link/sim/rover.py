@@ -53,9 +53,13 @@ class Mode:
 
 FORCE_ARM_MAGIC = 21196  # COMPONENT_ARM_DISARM param2 that skips the pre-arm checks
 _SENSOR_GPS = mavlink.MAV_SYS_STATUS_SENSOR_GPS
-_SENSORS = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
-            | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG | _SENSOR_GPS
-            | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS)
+_SENSORS = (
+    mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
+    | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+    | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG
+    | _SENSOR_GPS
+    | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+)
 
 
 class Frame(Protocol):
@@ -101,12 +105,18 @@ class Rover:
         self._est_offset = self.gnss.error  # autopilot estimate = truth + this
         scale = max(config.link_timeout_scale, 1.0)
         home_lat, home_lon, home_alt = self._geodetic(x0, y0)
-        self.server = MissionServer(ServerConfig(
-            flavour="ardupilot", system_id=config.system_id, component_id=config.component_id,
-            capacity=config.capacity, request_timeout_s=0.25 * scale,
-            transfer_timeout_s=5.0 * scale, current_interval_s=1.0 / config.telemetry_hz,
-            home=(home_lat, home_lon, home_alt),
-        ))
+        self.server = MissionServer(
+            ServerConfig(
+                flavour="ardupilot",
+                system_id=config.system_id,
+                component_id=config.component_id,
+                capacity=config.capacity,
+                request_timeout_s=0.25 * scale,
+                transfer_timeout_s=5.0 * scale,
+                current_interval_s=1.0 / config.telemetry_hz,
+                home=(home_lat, home_lon, home_alt),
+            )
+        )
         self.executor = MissionExecutor(config.follower, home_at_zero=True)
         self.armed = False
         self.mode = Mode.HOLD
@@ -161,10 +171,16 @@ class Rover:
             if msg.target_system == self.config.system_id:
                 ok, text = self._set_mode(int(msg.custom_mode))
                 # ArduPilot answers the SET_MODE message with a COMMAND_ACK for message id 11.
-                out.append(mavlink.MAVLink_command_ack_message(
-                    mavlink.MAVLINK_MSG_ID_SET_MODE,
-                    mavlink.MAV_RESULT_ACCEPTED if ok else mavlink.MAV_RESULT_FAILED, 0, 0,
-                    msg.get_srcSystem(), msg.get_srcComponent()))
+                out.append(
+                    mavlink.MAVLink_command_ack_message(
+                        mavlink.MAVLINK_MSG_ID_SET_MODE,
+                        mavlink.MAV_RESULT_ACCEPTED if ok else mavlink.MAV_RESULT_FAILED,
+                        0,
+                        0,
+                        msg.get_srcSystem(),
+                        msg.get_srcComponent(),
+                    )
+                )
                 if text:
                     out.append(self._text(text))
             return out
@@ -179,8 +195,10 @@ class Rover:
         return out
 
     def _for_me(self, msg) -> bool:
-        return (msg.target_system in (0, self.config.system_id)
-                and msg.target_component in (0, self.config.component_id))
+        return msg.target_system in (0, self.config.system_id) and msg.target_component in (
+            0,
+            self.config.component_id,
+        )
 
     def _load_mission(self) -> list:
         items = self.server.items(MissionType.MISSION)
@@ -199,7 +217,8 @@ class Rover:
 
     def _ack(self, msg, result: int) -> object:
         return mavlink.MAVLink_command_ack_message(
-            msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
+            msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
+        )
 
     def _on_command(self, msg) -> list:
         cmd = int(msg.command)
@@ -303,14 +322,22 @@ class Rover:
         if self.armed:
             base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
         if self.mode == Mode.AUTO:
-            base |= (mavlink.MAV_MODE_FLAG_AUTO_ENABLED | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
-                     | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED)
+            base |= (
+                mavlink.MAV_MODE_FLAG_AUTO_ENABLED
+                | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
+                | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
+            )
         elif self.mode == Mode.MANUAL:
             base |= mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
         state = mavlink.MAV_STATE_ACTIVE if self.armed else mavlink.MAV_STATE_STANDBY
         return mavlink.MAVLink_heartbeat_message(
-            mavlink.MAV_TYPE_GROUND_ROVER, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, base, self.mode,
-            state, 3)
+            mavlink.MAV_TYPE_GROUND_ROVER,
+            mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
+            base,
+            self.mode,
+            state,
+            3,
+        )
 
     def telemetry(self) -> list:
         """One round of the periodic messages, stamped with the simulated clock."""
@@ -323,12 +350,25 @@ class Rover:
         hdg = cdeg_from_plan_yaw(s.yaw)
         out = [
             mavlink.MAVLink_global_position_int_message(
-                boot_ms, deg_e7(lat), deg_e7(lon), int(round(alt * 1000)),
-                int(round((alt - self._origin_alt) * 1000)), int(round(vy_n * 100)),
-                int(round(vx_e * 100)), 0, hdg),
+                boot_ms,
+                deg_e7(lat),
+                deg_e7(lon),
+                int(round(alt * 1000)),
+                int(round((alt - self._origin_alt) * 1000)),
+                int(round(vy_n * 100)),
+                int(round(vx_e * 100)),
+                0,
+                hdg,
+            ),
             mavlink.MAVLink_attitude_message(
-                boot_ms, 0.0, 0.0, float(mavlink_yaw_from_plan_yaw(s.yaw)), 0.0, 0.0,
-                float(mavlink_rate_from_plan_rate(s.yaw_rate))),
+                boot_ms,
+                0.0,
+                0.0,
+                float(mavlink_yaw_from_plan_yaw(s.yaw)),
+                0.0,
+                0.0,
+                float(mavlink_rate_from_plan_rate(s.yaw_rate)),
+            ),
             self._gps_raw(),
             self._sys_status(),
         ]
@@ -343,24 +383,41 @@ class Rover:
             vel = int(round(s.speed * 100))
             cog = cdeg_from_plan_yaw(s.yaw) if s.speed > 0.05 else 65535
             return mavlink.MAVLink_gps_raw_int_message(
-                usec, f.fix_type, deg_e7(lat), deg_e7(lon),
-                int(round(alt * 1000)), 80, 120, vel, cog, 24, int(round(alt * 1000)),
-                int(round(max(f.h_acc_m, 0.001) * 1000)), int(round(max(f.h_acc_m, 0.001) * 1500)),
-                20, 0, 0)
+                usec,
+                f.fix_type,
+                deg_e7(lat),
+                deg_e7(lon),
+                int(round(alt * 1000)),
+                80,
+                120,
+                vel,
+                cog,
+                24,
+                int(round(alt * 1000)),
+                int(round(max(f.h_acc_m, 0.001) * 1000)),
+                int(round(max(f.h_acc_m, 0.001) * 1500)),
+                20,
+                0,
+                0,
+            )
         return mavlink.MAVLink_gps_raw_int_message(
-            usec, f.fix_type, 0, 0, 0, 65535, 65535, 65535, 65535, 0, 0, 0, 0, 0, 0, 0)
+            usec, f.fix_type, 0, 0, 0, 65535, 65535, 65535, 65535, 0, 0, 0, 0, 0, 0, 0
+        )
 
     def _sys_status(self):
         health = _SENSORS if self.fix.valid else _SENSORS & ~_SENSOR_GPS
         return mavlink.MAVLink_sys_status_message(
-            _SENSORS, _SENSORS, health, 100, 12600, -1, -1, 0, 0, 0, 0, 0, 0)
+            _SENSORS, _SENSORS, health, 100, 12600, -1, -1, 0, 0, 0, 0, 0, 0
+        )
 
     def system_time(self) -> list:
         return [
-            mavlink.MAVLink_system_time_message(self.clock.time_unix_usec(),
-                                                self.clock.time_boot_ms()),
-            mavlink.MAVLink_named_value_float_message(self.clock.time_boot_ms(), b"SIM_SPEED",
-                                                      float(self.clock.speedup)),
+            mavlink.MAVLink_system_time_message(
+                self.clock.time_unix_usec(), self.clock.time_boot_ms()
+            ),
+            mavlink.MAVLink_named_value_float_message(
+                self.clock.time_boot_ms(), b"SIM_SPEED", float(self.clock.speedup)
+            ),
         ]
 
     # -- stepping ----------------------------------------------------------------------
@@ -453,7 +510,8 @@ class RoverHost:
         try:
             for dev in [*listen, *outputs]:
                 conn = mavutil.mavlink_connection(
-                    dev, source_system=cfg.system_id, source_component=cfg.component_id)
+                    dev, source_system=cfg.system_id, source_component=cfg.component_id
+                )
                 self.conns.append(conn)
                 addr = client_address(dev, conn) if dev in listen else None
                 if addr:
@@ -545,4 +603,3 @@ class RoverHost:
             with contextlib.suppress(OSError):
                 conn.close()
         self.conns = []
-

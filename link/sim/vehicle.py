@@ -26,8 +26,13 @@ class CarLimits:
     curvature_rate: float = 1.0  # 1/(m s): 1/R reached from straight in (1/R)/rate seconds
 
     def __post_init__(self) -> None:
-        for name in ("turning_radius_m", "max_speed_mps", "accel_mps2", "decel_mps2",
-                     "curvature_rate"):
+        for name in (
+            "turning_radius_m",
+            "max_speed_mps",
+            "accel_mps2",
+            "decel_mps2",
+            "curvature_rate",
+        ):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be a positive number, got {v}")

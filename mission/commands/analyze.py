@@ -21,12 +21,20 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("logs", nargs="+", metavar="LOG", help="run log(s), .mcap")
     p.add_argument("--plan", help="plan file to analyse against instead of the one in the log")
-    p.add_argument("--json", action="store_true",
-                   help="print JSON (one object, or {\"runs\": [...]} for several logs)")
-    p.add_argument("--report", metavar="DIR",
-                   help="write a Markdown report with PNG plots into DIR")
-    p.add_argument("--smooth", action=argparse.BooleanOptionalAction, default=True,
-                   help="RTS-smooth the GNSS fixes before measuring (default: on)")
+    p.add_argument(
+        "--json",
+        action="store_true",
+        help='print JSON (one object, or {"runs": [...]} for several logs)',
+    )
+    p.add_argument(
+        "--report", metavar="DIR", help="write a Markdown report with PNG plots into DIR"
+    )
+    p.add_argument(
+        "--smooth",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="RTS-smooth the GNSS fixes before measuring (default: on)",
+    )
     p.set_defaults(func=run)
 
 
@@ -45,8 +53,9 @@ def run(args: argparse.Namespace) -> int:
         try:
             log = read_run_log(name, require_plan=plan is None)
             if plan is not None and log.plan is not None and not _same_plan(plan, log.plan):
-                log.warnings.append(f"{args.plan} is not the plan this run logged; "
-                                    "analysing against it as asked")
+                log.warnings.append(
+                    f"{args.plan} is not the plan this run logged; analysing against it as asked"
+                )
             a = analyze(log, plan, smooth=args.smooth)
             if args.plan:
                 a.summary["plan_source"] = str(args.plan)
@@ -80,5 +89,6 @@ def run(args: argparse.Namespace) -> int:
 
 def _same_plan(a: dict, b: dict) -> bool:
     """Same path and same weeds: enough to tell a different plan from the logged one."""
-    return a.get("path") == b.get("path") and [w.get("id") for w in a.get("weeds", [])] == \
-        [w.get("id") for w in b.get("weeds", [])]
+    return a.get("path") == b.get("path") and [w.get("id") for w in a.get("weeds", [])] == [
+        w.get("id") for w in b.get("weeds", [])
+    ]

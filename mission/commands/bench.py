@@ -32,19 +32,37 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "prints route, straight/curved, turns, field time, energy, compute time and coverage, with ratios "
         "to the thesis's published rows and to our own graph and behavioral planners in the same run.",
     )
-    p.add_argument("--planners", default="behavioral,graph,lawnmower,optimized",
-                   help="comma-separated planners (default: all)")
-    p.add_argument("--sizes", default="250,500,2000,4000,6000,10000",
-                   help="dataset sizes (default: all six; empty for none)")
+    p.add_argument(
+        "--planners",
+        default="behavioral,graph,lawnmower,optimized",
+        help="comma-separated planners (default: all)",
+    )
+    p.add_argument(
+        "--sizes",
+        default="250,500,2000,4000,6000,10000",
+        help="dataset sizes (default: all six; empty for none)",
+    )
     p.add_argument("--cases", default="1,2,3,4", help="distribution cases (default: 1,2,3,4)")
-    p.add_argument("--obstacle-sets", default="",
-                   help="also the obstacle sets, e.g. 1,2,3,4,5 (docs/datasets.md; compared with chapter 7 Table 2)")
+    p.add_argument(
+        "--obstacle-sets",
+        default="",
+        help="also the obstacle sets, e.g. 1,2,3,4,5 (docs/datasets.md; compared with chapter 7 Table 2)",
+    )
     p.add_argument("--robot", help="parameters TOML (default: configs/robot.toml values)")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE")
-    p.add_argument("--plots", metavar="DIR", help="write bar/line plots of each metric against dataset size")
-    p.add_argument("-o", "--output", metavar="FILE.md", help="also write the table to this Markdown file")
-    p.add_argument("--docs", metavar="FILE.md",
-                   help="replace this run's section (<!-- BEGIN bench -->) in a Markdown file, e.g. docs/benchmarks.md")
+    p.add_argument(
+        "--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE"
+    )
+    p.add_argument(
+        "--plots", metavar="DIR", help="write bar/line plots of each metric against dataset size"
+    )
+    p.add_argument(
+        "-o", "--output", metavar="FILE.md", help="also write the table to this Markdown file"
+    )
+    p.add_argument(
+        "--docs",
+        metavar="FILE.md",
+        help="replace this run's section (<!-- BEGIN bench -->) in a Markdown file, e.g. docs/benchmarks.md",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -58,12 +76,17 @@ def run(args: argparse.Namespace) -> int:
     planners = [p.strip() for p in args.planners.split(",") if p.strip()]
     for p in planners:
         if p not in PLANNERS:
-            raise InputError(f"unknown planner {p!r}; choose from {', '.join(PLANNERS)}", column="--planners")
+            raise InputError(
+                f"unknown planner {p!r}; choose from {', '.join(PLANNERS)}", column="--planners"
+            )
     sizes = _int_list(args.sizes, "--sizes")
     cases = _int_list(args.cases, "--cases")
     for n in sizes:
         if n not in SIZES:
-            raise InputError(f"no thesis dataset of {n} points (sizes: {', '.join(map(str, SIZES))})", column="--sizes")
+            raise InputError(
+                f"no thesis dataset of {n} points (sizes: {', '.join(map(str, SIZES))})",
+                column="--sizes",
+            )
     for c in cases:
         if c not in CASES:
             raise InputError(f"no case {c} (cases: {', '.join(map(str, CASES))})", column="--cases")
@@ -75,16 +98,21 @@ def run(args: argparse.Namespace) -> int:
     datasets = [BenchCase("thesis", n, c) for n in sizes for c in cases]
     datasets += [BenchCase("obstacles", 2000, k) for k in obstacle_sets]
     rows = run_bench(planners, datasets, params, progress=not args.no_progress)
-    command = "mission bench " + " ".join(sys.argv[2:]) if sys.argv[1:2] == ["bench"] else "mission bench"
-    text = (f"Measured on: {machine_info()}\n\nCommand: `{command}`\n\n{comparison_table(rows)}\n")
+    command = (
+        "mission bench " + " ".join(sys.argv[2:]) if sys.argv[1:2] == ["bench"] else "mission bench"
+    )
+    text = f"Measured on: {machine_info()}\n\nCommand: `{command}`\n\n{comparison_table(rows)}\n"
     print(text)
     if args.output:
         atomic_write_text(args.output, text)
     if args.docs:
         from mission.bench import replace_section
 
-        replace_section(Path(args.docs), "bench", "## Planner comparison (`mission bench`)\n\n"
-                        + COMPARISON_NOTES + "\n\n" + text)
+        replace_section(
+            Path(args.docs),
+            "bench",
+            "## Planner comparison (`mission bench`)\n\n" + COMPARISON_NOTES + "\n\n" + text,
+        )
     if args.plots:
         from mission.bench_plots import write_bench_plots
 

@@ -9,13 +9,17 @@ from link.mavlink.errors import TransferError
 from link.mavlink.items import MissionResult, MissionType
 from mission.commands.upload import add_link_arguments, check_mavlink1, open_client
 
-_NAMES = {MissionType.MISSION: "mission", MissionType.FENCE: "fence",
-          MissionType.RALLY: "rally points"}
+_NAMES = {
+    MissionType.MISSION: "mission",
+    MissionType.FENCE: "fence",
+    MissionType.RALLY: "rally points",
+}
 
 
 def add_parser(subparsers) -> None:
-    p = subparsers.add_parser("clear", help="clear the mission on an autopilot",
-                              description=__doc__.splitlines()[0])
+    p = subparsers.add_parser(
+        "clear", help="clear the mission on an autopilot", description=__doc__.splitlines()[0]
+    )
     add_link_arguments(p)
     g = p.add_mutually_exclusive_group()
     g.add_argument("--fence", action="store_true", help="clear the fence instead")

@@ -38,11 +38,17 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "See docs/datasets.md.",
     )
     p.add_argument("directory", metavar="DIR", help="output directory (created if missing)")
-    p.add_argument("--origin", default=DEFAULT_ORIGIN,
-                   help=f"WGS84 position LAT,LON[,ALT] of the ENU origin, the field's south-west "
-                   f"corner (default: {DEFAULT_ORIGIN}, Zagreb)")
-    p.add_argument("--obstacles", action="store_true",
-                   help="also write the five obstacle sets of thesis chapter 7")
+    p.add_argument(
+        "--origin",
+        default=DEFAULT_ORIGIN,
+        help=f"WGS84 position LAT,LON[,ALT] of the ENU origin, the field's south-west "
+        f"corner (default: {DEFAULT_ORIGIN}, Zagreb)",
+    )
+    p.add_argument(
+        "--obstacles",
+        action="store_true",
+        help="also write the five obstacle sets of thesis chapter 7",
+    )
     p.set_defaults(func=run)
 
 
@@ -65,8 +71,9 @@ def run(args: argparse.Namespace) -> int:
             frame, [datasets.OBSTACLE_AREA], [{"kind": "field"}]
         )
         for set_id, polygons in datasets.obstacle_sets().items():
-            props = [{"kind": "obstacle", "set": set_id, "index": i + 1}
-                     for i in range(len(polygons))]
+            props = [
+                {"kind": "obstacle", "set": set_id, "index": i + 1} for i in range(len(polygons))
+            ]
             files[f"obstacle_set{set_id}.geojson"] = polygons_geojson(frame, polygons, props)
 
     sums = []
@@ -89,8 +96,10 @@ def write_hashed(path: Path, text: str) -> str:
 def weeds_csv(frame: EnuFrame, xy: np.ndarray) -> str:
     """``id,lat,lon`` rows, ids "1".."N" in the generator's order."""
     lat, lon, _ = frame.to_geodetic(xy[:, 0], xy[:, 1])
-    rows = [f"{i + 1},{la:.{_DEG_DECIMALS}f},{lo:.{_DEG_DECIMALS}f}\n"
-            for i, (la, lo) in enumerate(zip(lat, lon, strict=True))]
+    rows = [
+        f"{i + 1},{la:.{_DEG_DECIMALS}f},{lo:.{_DEG_DECIMALS}f}\n"
+        for i, (la, lo) in enumerate(zip(lat, lon, strict=True))
+    ]
     return "id,lat,lon\n" + "".join(rows)
 
 
@@ -101,8 +110,13 @@ def polygons_geojson(frame: EnuFrame, polygons: list[Polygon], properties: list[
         poly = orient(poly, 1.0)
         rings = [_ring(frame, poly.exterior.coords)]
         rings += [_ring(frame, hole.coords) for hole in poly.interiors]
-        features.append({"type": "Feature", "properties": props,
-                         "geometry": {"type": "Polygon", "coordinates": rings}})
+        features.append(
+            {
+                "type": "Feature",
+                "properties": props,
+                "geometry": {"type": "Polygon", "coordinates": rings},
+            }
+        )
     body = ",\n".join(json.dumps(f) for f in features)  # one feature per line
     return '{"type": "FeatureCollection", "features": [\n' + body + "\n]}\n"
 
@@ -110,5 +124,7 @@ def polygons_geojson(frame: EnuFrame, polygons: list[Polygon], properties: list[
 def _ring(frame: EnuFrame, coords: Iterable) -> list[list[float]]:
     xy = np.asarray(coords, dtype=float)
     lat, lon, _ = frame.to_geodetic(xy[:, 0], xy[:, 1])
-    return [[round(float(lo), _DEG_DECIMALS), round(float(la), _DEG_DECIMALS)]
-            for la, lo in zip(lat, lon, strict=True)]
+    return [
+        [round(float(lo), _DEG_DECIMALS), round(float(la), _DEG_DECIMALS)]
+        for la, lo in zip(lat, lon, strict=True)
+    ]

@@ -12,13 +12,21 @@ from mission.exports import downloaded_wpl
 
 
 def add_parser(subparsers) -> None:
-    p = subparsers.add_parser("download", help="download the mission from an autopilot",
-                              description=__doc__.splitlines()[0])
+    p = subparsers.add_parser(
+        "download",
+        help="download the mission from an autopilot",
+        description=__doc__.splitlines()[0],
+    )
     add_link_arguments(p)
     p.add_argument("--fence", action="store_true", help="download the fence instead")
-    p.add_argument("-o", "--output", default=None, metavar="FILE",
-                   help="write the mission as QGC WPL 110 (.waypoints; with a home line for PX4); "
-                        "default: a table on stdout. Not with --fence")
+    p.add_argument(
+        "-o",
+        "--output",
+        default=None,
+        metavar="FILE",
+        help="write the mission as QGC WPL 110 (.waypoints; with a home line for PX4); "
+        "default: a table on stdout. Not with --fence",
+    )
     p.set_defaults(func=run)
 
 
@@ -27,15 +35,19 @@ def _row(it) -> str:
         name = Cmd(it.command).name
     except ValueError:
         name = str(it.command)
-    return (f"{it.seq:5d} {name:<36} frame {it.frame:<2d} {it.lat:12.7f} {it.lon:12.7f} "
-            f"{it.z:8.2f}  p1 {it.param1:g} p2 {it.param2:g}")
+    return (
+        f"{it.seq:5d} {name:<36} frame {it.frame:<2d} {it.lat:12.7f} {it.lon:12.7f} "
+        f"{it.z:8.2f}  p1 {it.param1:g} p2 {it.param2:g}"
+    )
 
 
 def run(args: argparse.Namespace) -> int:
     if args.fence and args.output:
         # A .waypoints file is a mission: the readers would fly fence vertices as waypoints.
-        raise InputError("-o writes a mission (.waypoints); a fence cannot be written that way. "
-                         "Drop -o to print the fence, or use `mission export --format qgc`")
+        raise InputError(
+            "-o writes a mission (.waypoints); a fence cannot be written that way. "
+            "Drop -o to print the fence, or use `mission export --format qgc`"
+        )
     check_mavlink1(args, fence=args.fence)
     mtype = MissionType.FENCE if args.fence else MissionType.MISSION
     with open_client(args) as client:

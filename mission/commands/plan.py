@@ -21,24 +21,58 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         description="Plan a drivable coverage path that brings the tool over every reachable weed. "
         "Writes plan.json (see docs/plan-format.md).",
     )
-    p.add_argument("survey", help="weed survey: CSV (lat/lon, x/y or easting/northing) or GeoJSON points")
-    p.add_argument("-o", "--output", default="plan.json", help="plan file to write (default: ./plan.json)")
-    p.add_argument("--planner", default=DEFAULT_PLANNER, choices=sorted(PLANNERS),
-                   help=f"planning strategy (default: {DEFAULT_PLANNER}); see docs/planners.md")
-    p.add_argument("--origin", help="local frame origin LAT,LON[,ALT] (default: south-west corner of the weeds)")
+    p.add_argument(
+        "survey", help="weed survey: CSV (lat/lon, x/y or easting/northing) or GeoJSON points"
+    )
+    p.add_argument(
+        "-o", "--output", default="plan.json", help="plan file to write (default: ./plan.json)"
+    )
+    p.add_argument(
+        "--planner",
+        default=DEFAULT_PLANNER,
+        choices=sorted(PLANNERS),
+        help=f"planning strategy (default: {DEFAULT_PLANNER}); see docs/planners.md",
+    )
+    p.add_argument(
+        "--origin",
+        help="local frame origin LAT,LON[,ALT] (default: south-west corner of the weeds)",
+    )
     p.add_argument("--crs", help="CRS of easting/northing columns, e.g. EPSG:32633")
-    p.add_argument("--field", help="field boundary GeoJSON Polygon (WGS84); default: weeds' bounding box + headland")
-    p.add_argument("--obstacles", help="keep-out zones GeoJSON (Polygon/MultiPolygon features, WGS84)")
-    p.add_argument("--start", help="start pose X,Y,YAW_DEG in ENU metres, yaw CCW from east; write --start=-5,2,90 for negative X "
-                   "(default: middle of the field's south edge, heading north)")
-    p.add_argument("--robot", help="robot/planner parameters TOML (default: configs/robot.toml values)")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
-                   help="override one parameter, e.g. --set robot.turning_radius_m=2.5 (repeatable)")
+    p.add_argument(
+        "--field",
+        help="field boundary GeoJSON Polygon (WGS84); default: weeds' bounding box + headland",
+    )
+    p.add_argument(
+        "--obstacles", help="keep-out zones GeoJSON (Polygon/MultiPolygon features, WGS84)"
+    )
+    p.add_argument(
+        "--start",
+        help="start pose X,Y,YAW_DEG in ENU metres, yaw CCW from east; write --start=-5,2,90 for negative X "
+        "(default: middle of the field's south edge, heading north)",
+    )
+    p.add_argument(
+        "--robot", help="robot/planner parameters TOML (default: configs/robot.toml values)"
+    )
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="SECTION.KEY=VALUE",
+        help="override one parameter, e.g. --set robot.turning_radius_m=2.5 (repeatable)",
+    )
     p.add_argument("--plot", metavar="PNG", help="also draw the plan to this PNG")
-    p.add_argument("--geojson", metavar="FILE", help="also write the plan as GeoJSON (path, weeds, field, obstacles)")
-    p.add_argument("--write-invalid", action="store_true",
-                   help="when the plan fails validation, still write it (and its plot) beside the "
-                   "outputs as *.invalid.json / *.invalid.png for inspection; exit status stays 1")
+    p.add_argument(
+        "--geojson",
+        metavar="FILE",
+        help="also write the plan as GeoJSON (path, weeds, field, obstacles)",
+    )
+    p.add_argument(
+        "--write-invalid",
+        action="store_true",
+        help="when the plan fails validation, still write it (and its plot) beside the "
+        "outputs as *.invalid.json / *.invalid.png for inspection; exit status stays 1",
+    )
     p.add_argument("-q", "--quiet", action="store_true", help="print only errors")
     p.set_defaults(func=run)
 
@@ -104,12 +138,20 @@ def run(args: argparse.Namespace) -> int:
         for w in obs.warnings:
             say(f"warning: {args.obstacles}: {w}")
 
-    start = parse_start(args.start) if args.start else default_start(field, params.robot.turning_radius_m)
-    what = "start pose" if args.start else "the default start pose (middle of the field's south edge)"
+    start = (
+        parse_start(args.start)
+        if args.start
+        else default_start(field, params.robot.turning_radius_m)
+    )
+    what = (
+        "start pose" if args.start else "the default start pose (middle of the field's south edge)"
+    )
     hint = "" if args.start else "; pass --start X,Y,YAW_DEG"
     if not field.covers(Point(start.x, start.y)):
-        raise InputError(f"{what} ({start.x:.2f}, {start.y:.2f}) lies outside the field{hint}",
-                         column="--start" if args.start else None)
+        raise InputError(
+            f"{what} ({start.x:.2f}, {start.y:.2f}) lies outside the field{hint}",
+            column="--start" if args.start else None,
+        )
     if obstacles is not None:
         grown = obstacles.buffer(params.obstacles.safe_margin_m)
         if grown.contains(Point(start.x, start.y)):
@@ -119,7 +161,9 @@ def run(args: argparse.Namespace) -> int:
                 column="--start" if args.start else None,
             )
 
-    problem = make_problem(survey.ids, survey.xy, survey.sigma, field, start, params.robot, obstacles)
+    problem = make_problem(
+        survey.ids, survey.xy, survey.sigma, field, start, params.robot, obstacles
+    )
     if obstacles is not None:
         from planner.obstacles import mark_unreachable
 
@@ -147,12 +191,18 @@ def run(args: argparse.Namespace) -> int:
             if args.plot:
                 from mission.plot import write_plan_plot
 
-                write_plan_plot(FsPath(args.plot).with_suffix(".invalid.png"), plan,
-                                title=f"INVALID: {report.summary().splitlines()[0][:90]}")
+                write_plan_plot(
+                    FsPath(args.plot).with_suffix(".invalid.png"),
+                    plan,
+                    title=f"INVALID: {report.summary().splitlines()[0][:90]}",
+                )
             where = f"the rejected plan is in {bad}"
         else:
             where = "nothing written (--write-invalid keeps the rejected plan for inspection)"
-        print(f"mission plan: the plan failed validation; {where}.\n{report.summary()}", file=sys.stderr)
+        print(
+            f"mission plan: the plan failed validation; {where}.\n{report.summary()}",
+            file=sys.stderr,
+        )
         return EXIT_FAILURE
 
     # Render every output before writing any, so a failure leaves all of them as they were.
@@ -200,5 +250,3 @@ def print_summary(plan: dict, output: FsPath, args: argparse.Namespace) -> None:
     if args.geojson:
         lines.append(f"  geojson: {args.geojson}")
     print("\n".join(lines))
-
-

@@ -26,17 +26,25 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "Prints 'READY mavlink=... [can=...]' once listening; runs until SIGTERM/SIGINT, "
         "--duration or --exit-when-done.",
     )
-    p.add_argument("--plan", help="plan.json: origin, start pose, robot block and (without "
-                   "--weeds) the weed positions")
+    p.add_argument(
+        "--plan",
+        help="plan.json: origin, start pose, robot block and (without --weeds) the weed positions",
+    )
     p.add_argument("--robot", help="robot.toml (default: the plan's robot block, else defaults)")
-    p.add_argument("--weeds", help="TRUE weed positions: a JSON file with a 'weeds' list of "
-                   "{id, lat, lon} (a plan.json qualifies) or a survey CSV/GeoJSON; matched to "
-                   "the plan's weeds by id (default: the plan's own weeds)")
+    p.add_argument(
+        "--weeds",
+        help="TRUE weed positions: a JSON file with a 'weeds' list of "
+        "{id, lat, lon} (a plan.json qualifies) or a survey CSV/GeoJSON; matched to "
+        "the plan's weeds by id (default: the plan's own weeds)",
+    )
     p.add_argument("--origin", help="LAT,LON[,ALT] of the ENU frame (default: the plan's)")
     p.add_argument("--start-lat", type=float, help="start latitude, degrees")
     p.add_argument("--start-lon", type=float, help="start longitude, degrees")
-    p.add_argument("--start-heading", type=float,
-                   help="start heading, degrees clockwise from north (default: the plan's)")
+    p.add_argument(
+        "--start-heading",
+        type=float,
+        help="start heading, degrees clockwise from north (default: the plan's)",
+    )
     add_arguments(p, robot_numbers=False)
     p.set_defaults(func=run)
 
@@ -59,8 +67,9 @@ def _true_weeds(path: str, frame, plan_ids: list[str] | None) -> dict[int, tuple
             try:
                 entries.append((str(w.get("id", i)), float(w["lat"]), float(w["lon"])))
             except (AttributeError, KeyError, TypeError, ValueError):
-                raise InputError("must be an object with numeric lat and lon", file=path,
-                                 column=f"weeds[{i}]") from None
+                raise InputError(
+                    "must be an object with numeric lat and lon", file=path, column=f"weeds[{i}]"
+                ) from None
     else:
         from mission.survey import read_survey
 
@@ -74,8 +83,9 @@ def _true_weeds(path: str, frame, plan_ids: list[str] | None) -> dict[int, tuple
         return {i: xy[wid] for i, (wid, _, _) in enumerate(entries)}
     missing = [w for w in plan_ids if w not in xy]
     if len(missing) == len(plan_ids) and plan_ids:
-        raise InputError(f"none of the plan's weed ids are in the weeds file (first: "
-                         f"{plan_ids[0]!r})", file=path)
+        raise InputError(
+            f"none of the plan's weed ids are in the weeds file (first: {plan_ids[0]!r})", file=path
+        )
     return {i: xy[w] for i, w in enumerate(plan_ids) if w in xy}
 
 
@@ -138,10 +148,14 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         o = options_from_args(
-            args, turning_radius=robot.turning_radius_m, speed=robot.v_straight_mps,
+            args,
+            turning_radius=robot.turning_radius_m,
+            speed=robot.v_straight_mps,
             max_speed=1.5 * max(robot.v_straight_mps, robot.v_curved_mps),
-            tool_width=robot.tool_width_m, tool_length=robot.tool_length_m,
-            antenna_to_tool=robot.antenna_to_tool_m)
+            tool_width=robot.tool_width_m,
+            tool_length=robot.tool_length_m,
+            antenna_to_tool=robot.antenna_to_tool_m,
+        )
     except ValueError as exc:
         raise InputError(str(exc)) from None
     try:

@@ -26,30 +26,60 @@ from mission.mission_items import (
 
 SIGNING_ENV = "MISSION_SIGNING_KEY"
 # Answers to MISSION_COUNT itself: ArduPilot has not touched its stored mission yet.
-_REFUSED_UP_FRONT = frozenset({MissionResult.NO_SPACE, MissionResult.DENIED,
-                               MissionResult.UNSUPPORTED})
+_REFUSED_UP_FRONT = frozenset(
+    {MissionResult.NO_SPACE, MissionResult.DENIED, MissionResult.UNSUPPORTED}
+)
 
 
 def add_link_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("connection", metavar="CONNECTION",
-                   help="pymavlink connection: udp:HOST:PORT (listen), udpout:HOST:PORT, "
-                        "tcp:HOST:PORT, tcpin:HOST:PORT, /dev/ttyUSB0 (with --baud) or DEVICE,BAUD")
+    p.add_argument(
+        "connection",
+        metavar="CONNECTION",
+        help="pymavlink connection: udp:HOST:PORT (listen), udpout:HOST:PORT, "
+        "tcp:HOST:PORT, tcpin:HOST:PORT, /dev/ttyUSB0 (with --baud) or DEVICE,BAUD",
+    )
     p.add_argument("--baud", type=int, default=57600, help="serial baud rate (default 57600)")
-    p.add_argument("--target-system", type=int, default=None, metavar="ID",
-                   help="autopilot system id (default: the first autopilot heard)")
+    p.add_argument(
+        "--target-system",
+        type=int,
+        default=None,
+        metavar="ID",
+        help="autopilot system id (default: the first autopilot heard)",
+    )
     p.add_argument("--target-component", type=int, default=None, metavar="ID")
-    p.add_argument("--source-system", type=int, default=255, metavar="ID",
-                   help="our system id (default 255, a ground station)")
-    p.add_argument("--signing-key", default=None, metavar="KEY",
-                   help=f"MAVLink 2 signing: 64 hex digits, or a passphrase hashed with SHA-256 "
-                        f"as QGroundControl does (default: ${SIGNING_ENV} if set)")
-    p.add_argument("--mavlink1", action="store_true",
-                   help="send MAVLink 1 frames: mission only (no signing, no fence: ArduPilot "
-                        "refuses fence and rally transfers over MAVLink 1)")
-    p.add_argument("--timeout", type=float, default=10.0, metavar="S",
-                   help="seconds to wait for the HEARTBEAT, and at most without progress (10)")
-    p.add_argument("--retries", type=int, default=10,
-                   help="consecutive retransmissions before a transfer fails (10)")
+    p.add_argument(
+        "--source-system",
+        type=int,
+        default=255,
+        metavar="ID",
+        help="our system id (default 255, a ground station)",
+    )
+    p.add_argument(
+        "--signing-key",
+        default=None,
+        metavar="KEY",
+        help=f"MAVLink 2 signing: 64 hex digits, or a passphrase hashed with SHA-256 "
+        f"as QGroundControl does (default: ${SIGNING_ENV} if set)",
+    )
+    p.add_argument(
+        "--mavlink1",
+        action="store_true",
+        help="send MAVLink 1 frames: mission only (no signing, no fence: ArduPilot "
+        "refuses fence and rally transfers over MAVLink 1)",
+    )
+    p.add_argument(
+        "--timeout",
+        type=float,
+        default=10.0,
+        metavar="S",
+        help="seconds to wait for the HEARTBEAT, and at most without progress (10)",
+    )
+    p.add_argument(
+        "--retries",
+        type=int,
+        default=10,
+        help="consecutive retransmissions before a transfer fails (10)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -60,8 +90,10 @@ def check_mavlink1(args: argparse.Namespace, *, fence: bool) -> None:
     (MissionItemProtocol::mavlink2_requirement_met: "Need mavlink2 for item transfer").
     """
     if getattr(args, "mavlink1", False) and fence:
-        raise InputError("--mavlink1 carries the mission only: fence and rally transfers need "
-                         "MAVLink 2 (ArduPilot refuses them over MAVLink 1)")
+        raise InputError(
+            "--mavlink1 carries the mission only: fence and rally transfers need "
+            "MAVLink 2 (ArduPilot refuses them over MAVLink 1)"
+        )
 
 
 def _signing_key(args: argparse.Namespace) -> SigningKey | None:
@@ -91,17 +123,30 @@ def open_client(args: argparse.Namespace) -> Iterator[MissionClient]:
     """Open the link, wait for the autopilot, yield a client; LinkError -> MissionError."""
     check_link_args(args)
     try:
-        link = MavLink(args.connection, baud=args.baud, source_system=args.source_system,
-                       signing_key=_signing_key(args), mavlink1=args.mavlink1)
+        link = MavLink(
+            args.connection,
+            baud=args.baud,
+            source_system=args.source_system,
+            signing_key=_signing_key(args),
+            mavlink1=args.mavlink1,
+        )
     except LinkError as exc:
         raise MissionError(str(exc)) from None
     try:
         target = link.wait_heartbeat(args.timeout, args.target_system, args.target_component)
-        print(f"connected to {describe(target)} on {args.connection}"
-              f"{' (signed)' if link.signed else ''}", file=sys.stderr)
-        yield MissionClient(link, target, retries=args.retries, timeout_s=args.timeout,
-                            progress=False if args.no_progress else None,
-                            statustext=lambda t: print(f"vehicle: {t}", file=sys.stderr))
+        print(
+            f"connected to {describe(target)} on {args.connection}"
+            f"{' (signed)' if link.signed else ''}",
+            file=sys.stderr,
+        )
+        yield MissionClient(
+            link,
+            target,
+            retries=args.retries,
+            timeout_s=args.timeout,
+            progress=False if args.no_progress else None,
+            statustext=lambda t: print(f"vehicle: {t}", file=sys.stderr),
+        )
     except LinkError as exc:
         raise MissionError(str(exc)) from None
     finally:
@@ -113,26 +158,45 @@ def describe(target: Target) -> str:
 
 
 def add_parser(subparsers) -> None:
-    p = subparsers.add_parser("upload", help="upload plan.json's mission to an autopilot",
-                              description=__doc__.splitlines()[0])
+    p = subparsers.add_parser(
+        "upload",
+        help="upload plan.json's mission to an autopilot",
+        description=__doc__.splitlines()[0],
+    )
     add_link_arguments(p)
     p.add_argument("--plan", default="plan.json", help="plan file (default ./plan.json)")
-    p.add_argument("--verify", action="store_true",
-                   help="download the mission again and compare it item by item")
-    p.add_argument("--fence", action="store_true",
-                   help="also upload the field as inclusion and obstacles as exclusion polygons")
-    p.add_argument("--fence-margin", type=float, default=DEFAULT_FENCE_MARGIN_M, metavar="M",
-                   help=f"position error the fence tolerates around the path, m ({DEFAULT_FENCE_MARGIN_M})")
-    p.add_argument("--force", action="store_true",
-                   help="upload even if the plan fails validation or the vehicle is armed in AUTO")
+    p.add_argument(
+        "--verify",
+        action="store_true",
+        help="download the mission again and compare it item by item",
+    )
+    p.add_argument(
+        "--fence",
+        action="store_true",
+        help="also upload the field as inclusion and obstacles as exclusion polygons",
+    )
+    p.add_argument(
+        "--fence-margin",
+        type=float,
+        default=DEFAULT_FENCE_MARGIN_M,
+        metavar="M",
+        help=f"position error the fence tolerates around the path, m ({DEFAULT_FENCE_MARGIN_M})",
+    )
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="upload even if the plan fails validation or the vehicle is armed in AUTO",
+    )
     p.set_defaults(func=run)
 
 
 def _upload(client: MissionClient, items, mission_type: int, what: str, verify: bool) -> int:
     stats = client.upload(items, mission_type)
     rtt = f", round trip {stats.srtt_s * 1000:.1f} ms" if stats.srtt_s is not None else ""
-    print(f"uploaded {len(items)} {what} items in {stats.duration_s:.1f} s "
-          f"({stats.retransmissions} retransmissions{rtt})")
+    print(
+        f"uploaded {len(items)} {what} items in {stats.duration_s:.1f} s "
+        f"({stats.retransmissions} retransmissions{rtt})"
+    )
     if not verify:
         return 0
     diffs = client.verify(items, mission_type)
@@ -174,8 +238,9 @@ def check_vehicle_idle(target: Target, *, force: bool) -> None:
             print(f"warning: {target.name} is armed", file=sys.stderr)
         return
     if not force:
-        raise MissionError(f"{target.name} is armed and driving its mission (AUTO); stop it "
-                           f"first, or --force")
+        raise MissionError(
+            f"{target.name} is armed and driving its mission (AUTO); stop it first, or --force"
+        )
     print(f"warning: {target.name} is armed in AUTO; uploading anyway (--force)", file=sys.stderr)
 
 
@@ -198,7 +263,10 @@ def run(args: argparse.Namespace) -> int:
         except (LinkError, KeyboardInterrupt) as exc:
             refused = getattr(exc, "result", None) in _REFUSED_UP_FRONT
             if client.target.is_ardupilot and not refused:
-                print("ArduPilot writes each item as it arrives: its mission may now be partial. "
-                      "Upload again, or `mission clear`.", file=sys.stderr)
+                print(
+                    "ArduPilot writes each item as it arrives: its mission may now be partial. "
+                    "Upload again, or `mission clear`.",
+                    file=sys.stderr,
+                )
             raise
     return 0

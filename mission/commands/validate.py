@@ -29,7 +29,9 @@ def run(args: argparse.Namespace) -> int:
     path = plan_path(plan)
     report = validate(path, problem, params, unreachable)
     status = "valid" if report.ok else "INVALID"
-    print(f"{args.plan}: {status} — {len(path.poses)} path samples, {len(problem.weeds)} weeds, "
-          f"{len(unreachable)} listed unreachable")
+    print(
+        f"{args.plan}: {status} — {len(path.poses)} path samples, {len(problem.weeds)} weeds, "
+        f"{len(unreachable)} listed unreachable"
+    )
     print(report.summary())
     return 0 if report.ok else EXIT_FAILURE

@@ -60,10 +60,11 @@ def clear_route(
 
     The trace lists what was replanned: ``pieces`` (joins planned, per method), ``moved_poses``
     (route poses that were in the keep-out), ``trapped_poses`` (headings facing a boundary too
-    closely), ``split_pieces`` / ``via_pieces`` / ``skipped_poses``, ``recovered_weeds``
-    (weeds re-covered after a piece was replaced), ``uncovered_weeds`` and
-    ``no_turn_room_weeds`` (those of them where no radius-R turn fits), ``failed`` (pieces no
-    method could clear; the validator will report them) and ``time_s``. When the path is already admissible the inputs come back unchanged.
+    closely), ``split_pieces`` / ``via_pieces`` / ``skipped_poses``, ``recovered_weeds`` (weeds
+    re-covered after a piece was replaced), ``uncovered_weeds`` and ``no_turn_room_weeds`` (those
+    of them where no radius-R turn fits), ``failed`` (pieces no method could clear; the validator
+    will report them) and ``time_s``. When the path is already admissible the inputs come back
+    unchanged.
     """
     t0 = time.perf_counter()
     space = ObstacleSpace.of(problem, params)
@@ -133,8 +134,9 @@ def clear_route(
     for _ in range(MAX_COVER_ROUNDS):
         new = _assemble(poses, pieces)
         lost = _uncovered(weeds.xy[reach], weeds.radius[reach], new.poses[:, :2], reach)
-        lost = np.array([w for w in lost.tolist() if attempts.get(w, 0) < MAX_COVER_TRIES],
-                        dtype=np.intp)
+        lost = np.array(
+            [w for w in lost.tolist() if attempts.get(w, 0) < MAX_COVER_TRIES], dtype=np.intp
+        )
         if len(lost) == 0:
             break
         for w in lost.tolist():  # a weed that keeps failing is given up
@@ -144,8 +146,9 @@ def clear_route(
 
     out_path = _assemble(poses, pieces)
     if attempts:
-        still = set(_uncovered(weeds.xy[reach], weeds.radius[reach], out_path.poses[:, :2],
-                               reach).tolist())
+        still = set(
+            _uncovered(weeds.xy[reach], weeds.radius[reach], out_path.poses[:, :2], reach).tolist()
+        )
         trace["recovered_weeds"] = sorted(set(attempts) - still)
         trace["uncovered_weeds"] = sorted(still)
         # Diagnosis: a weed farther than r_i from every radius-R circle inside the drivable
@@ -312,7 +315,10 @@ def _resolve(
         trace["failed"] += 1
         fp = path_through(poses[i : i + 2], planner.radius)
         piece.samples, piece.curvature, piece.via, piece.how = (
-            fp.poses, fp.curvature, np.zeros((0, 3)), "failed",
+            fp.poses,
+            fp.curvature,
+            np.zeros((0, 3)),
+            "failed",
         )
         i += 1
     return poses, pieces
@@ -320,13 +326,20 @@ def _resolve(
 
 def _set(piece: _Piece, j) -> None:
     piece.samples, piece.curvature, piece.via, piece.how = (
-        j.samples, j.curvature, j.poses[1:-1], j.how,
+        j.samples,
+        j.curvature,
+        j.poses[1:-1],
+        j.how,
     )
 
 
 def _assemble(poses: np.ndarray, pieces: list[_Piece]) -> Path:
     parts = [p.samples[:-1] for p in pieces[:-1]] + [pieces[-1].samples] if pieces else [poses[:1]]
-    curvs = [p.curvature[:-1] for p in pieces[:-1]] + [pieces[-1].curvature] if pieces else [np.zeros(1)]
+    curvs = (
+        [p.curvature[:-1] for p in pieces[:-1]] + [pieces[-1].curvature]
+        if pieces
+        else [np.zeros(1)]
+    )
     return Path(poses=np.vstack(parts), curvature=np.concatenate(curvs))
 
 
@@ -514,8 +527,6 @@ def _locate(poses: np.ndarray, samples: np.ndarray) -> np.ndarray:
                 break
             window *= 4
         if found < 0:
-            raise ValueError(
-                f"route pose {i} at ({q[0]:.3f}, {q[1]:.3f}) is not on the path"
-            )
+            raise ValueError(f"route pose {i} at ({q[0]:.3f}, {q[1]:.3f}) is not on the path")
         out[i] = prev = found
     return out

@@ -147,8 +147,9 @@ class JoinPlanner:
         if len(q0) == 0:
             return np.zeros(0, dtype=bool)
         sol = dubins.shortest(q0, q1, self.radius)
-        xy, _, first = dubins.sample_many(q0, sol.word, sol.segments, self.radius,
-                                          COARSE_STEP_M, include_end=False)
+        xy, _, first = dubins.sample_many(
+            q0, sol.word, sol.segments, self.radius, COARSE_STEP_M, include_end=False
+        )
         bad = ~self.space.admissible(xy[:, :2]) if len(xy) else np.zeros(0, dtype=bool)
         counts = np.diff(first)
         n_bad = np.zeros(len(q0), dtype=np.int64)
@@ -228,7 +229,9 @@ class JoinPlanner:
                 via = arc[-1].copy()
                 via[2] = float(dubins.wrap_angle(via[2]))
                 for end in ends:
-                    rest = self.through(np.vstack([via, end]), "lead_in") or self._visibility(via, end)
+                    rest = self.through(np.vstack([via, end]), "lead_in") or self._visibility(
+                        via, end
+                    )
                     if rest is None:
                         continue
                     curv = np.concatenate([np.full(len(arc) - 1, k), rest.curvature])
@@ -242,9 +245,7 @@ class JoinPlanner:
                     )
         return None
 
-    def join_via(
-        self, a: np.ndarray, via: np.ndarray, slack: float, c: np.ndarray
-    ) -> Join | None:
+    def join_via(self, a: np.ndarray, via: np.ndarray, slack: float, c: np.ndarray) -> Join | None:
         """A join a -> c passing within ``slack`` of the point ``via`` (the lattice with a
         coverage constraint): for a route pose that cannot be driven through with any heading,
         e.g. near a concave corner, but whose weeds must still be passed. c keeps its heading."""

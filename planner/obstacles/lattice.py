@@ -163,8 +163,10 @@ def search(
                 return _result(poses, parent, prim, depth, node, local, None, expansions, step)
         # Shots are the costly part: try one from every node that gets closer to a goal than
         # any before, and from every shot_every-th node.
-        if passed[node] and shot and (
-            h_of[node] < best_h - _SHOT_GAIN_M * weight or expansions % shot_every == 1
+        if (
+            passed[node]
+            and shot
+            and (h_of[node] < best_h - _SHOT_GAIN_M * weight or expansions % shot_every == 1)
         ):
             best_h = min(best_h, h_of[node])
             tail = _shoot(p, goals, space, radius)

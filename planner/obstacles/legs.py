@@ -88,8 +88,10 @@ class ObstacleContext:
         p, q = e[:, 0], e[:, 1]
 
         def orient(o, u, v):  # sign of cross(u - o, v - o), broadcast (N, E)
-            return np.sign((u[..., 0] - o[..., 0]) * (v[..., 1] - o[..., 1])
-                           - (u[..., 1] - o[..., 1]) * (v[..., 0] - o[..., 0]))
+            return np.sign(
+                (u[..., 0] - o[..., 0]) * (v[..., 1] - o[..., 1])
+                - (u[..., 1] - o[..., 1]) * (v[..., 0] - o[..., 0])
+            )
 
         A = np.broadcast_to(a, (len(b), len(e), 2))
         B = b[:, None, :]
@@ -113,8 +115,12 @@ class ObstacleContext:
                     xy = shapely.get_coordinates(ring)
                     edges.append(np.stack([xy[:-1], xy[1:]], axis=1))
                     owner.append(np.full(len(xy) - 1, k))
-            self.__dict__["_los"] = (np.asarray(c), np.asarray(r), np.vstack(edges),
-                                     np.concatenate(owner))
+            self.__dict__["_los"] = (
+                np.asarray(c),
+                np.asarray(r),
+                np.vstack(edges),
+                np.concatenate(owner),
+            )
         return self.__dict__["_los"]
 
 
@@ -293,7 +299,9 @@ def route_tail(start: np.ndarray, points: np.ndarray, ctx: ObstacleContext) -> n
         while group:
             cand = pts[group]
             dist = np.hypot(*(cand - cur[:2]).T)
-            vis = ctx.joins.graph(ctx.joins.offsets()[0]).visible(np.broadcast_to(cur[:2], cand.shape), cand)
+            vis = ctx.joins.graph(ctx.joins.offsets()[0]).visible(
+                np.broadcast_to(cur[:2], cand.shape), cand
+            )
             dist = np.where(vis, dist, 3.0 * dist)  # hidden points cost a detour
             j = int(np.argmin(dist))
             nxt = cand[j]

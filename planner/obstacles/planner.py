@@ -35,8 +35,13 @@ def plan(problem: Problem, params: PlanParams) -> PlanResult:
     raw = behavioral_plan(problem, params)
     if problem.obstacles is None or problem.obstacles.is_empty:
         route, path, clear = clear_route(raw.route, raw.path, problem, params)
-        return replace(raw, route=route, path=path, compute_time_s=time.perf_counter() - t0,
-                       trace={**raw.trace, "clearance": clear})
+        return replace(
+            raw,
+            route=route,
+            path=path,
+            compute_time_s=time.perf_counter() - t0,
+            trace={**raw.trace, "clearance": clear},
+        )
     ctx = ObstacleContext.of(problem, params)
     poses = np.asarray(raw.route.poses, dtype=float)
     n_tail = sum(b["poses"] for b in raw.trace.get("behaviors", []) if b.get("name") == DOTSP)
@@ -58,9 +63,18 @@ def plan(problem: Problem, params: PlanParams) -> PlanResult:
     targets = adjust_targets(raw.targets, problem, params)
     trace = {
         **raw.trace,
-        "obstacles": {**ctx.trace, "requeued_by_step_back": int(len(requeued)),
-                      "tail_points": int(len(tail_xy))},
+        "obstacles": {
+            **ctx.trace,
+            "requeued_by_step_back": int(len(requeued)),
+            "tail_points": int(len(tail_xy)),
+        },
         "clearance": clear,
     }
-    return replace(raw, targets=targets, route=route, path=path,
-                   compute_time_s=time.perf_counter() - t0, trace=trace)
+    return replace(
+        raw,
+        targets=targets,
+        route=route,
+        path=path,
+        compute_time_s=time.perf_counter() - t0,
+        trace=trace,
+    )

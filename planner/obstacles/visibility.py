@@ -110,7 +110,9 @@ def _vertices(geom) -> np.ndarray:
     return np.vstack(out) if out else np.zeros((0, 2))
 
 
-def polyline_poses(poly: np.ndarray, yaw0: float | None = None, yaw1: float | None = None) -> np.ndarray:
+def polyline_poses(
+    poly: np.ndarray, yaw0: float | None = None, yaw1: float | None = None
+) -> np.ndarray:
     """Poses along a polyline: each interior vertex heads along the bisector of its two edges
     (the tangent of a curve rounding that corner); the ends take ``yaw0`` / ``yaw1`` or their
     edge's direction."""

@@ -16,9 +16,7 @@ if TYPE_CHECKING:
     from planner.types import PlanResult, Problem
 
 
-def plan(
-    problem: Problem, params: PlanParams, opt: OptimizedParams | None = None
-) -> PlanResult:
+def plan(problem: Problem, params: PlanParams, opt: OptimizedParams | None = None) -> PlanResult:
     from planner.optimized.planner import plan as _plan
 
     return _plan(problem, params, opt)

@@ -179,8 +179,17 @@ def corridor_plan(
         top[: len(carry)] = False
         pen = np.where(top, spec.handover_penalty, spec.miss_penalty)
         us, vl, cost, cov = _strip_dp(
-            u[m], v[m], r[m], pen, lo - ext, hi + ext,
-            spec, radius, curved_weight, turn_penalty, turn_min,
+            u[m],
+            v[m],
+            r[m],
+            pen,
+            lo - ext,
+            hi + ext,
+            spec,
+            radius,
+            curved_weight,
+            turn_penalty,
+            turn_min,
         )
         total += cost
         polylines[si] = (us, vl)
@@ -202,7 +211,9 @@ def corridor_plan(
     route = np.vstack(parts)
     # price the joins between strips (and from the start) like any other join
     heads = np.cumsum([len(p) for p in parts])[:-1]
-    uturn, _ = dubins_price(route[heads - 1], route[heads], radius, curved_weight,
-                            turn_penalty, turn_min)
-    return CorridorPlan(route=route, cost=total + float(uturn.sum()), n_strips=len(rows),
-                        missed=missed)
+    uturn, _ = dubins_price(
+        route[heads - 1], route[heads], radius, curved_weight, turn_penalty, turn_min
+    )
+    return CorridorPlan(
+        route=route, cost=total + float(uturn.sum()), n_strips=len(rows), missed=missed
+    )

@@ -56,14 +56,18 @@ class DubinsLocalSearch:
         self.cost = cost
         self.guard = guard
         self.offset_fraction = offset_fraction
-        self.pos = np.full(len(centres), -1, dtype=np.intp)  # target -> route index (-1: not visited)
+        self.pos = np.full(
+            len(centres), -1, dtype=np.intp
+        )  # target -> route index (-1: not visited)
         self.pos[self.order] = np.arange(1, len(self.order) + 1)
         pts = centres[self.order]
         kq = min(n_neighbours + 1, len(pts))
         _, idx = cKDTree(pts).query(pts, k=kq)
         idx = np.asarray(idx).reshape(len(pts), kq)
-        self.nbrs = {int(self.order[i]): [int(self.order[j]) for j in row if j != i]
-                     for i, row in enumerate(idx)}
+        self.nbrs = {
+            int(self.order[i]): [int(self.order[j]) for j in row if j != i]
+            for i, row in enumerate(idx)
+        }
         self.join = self.price(self.q[:-1], self.q[1:])  # join i: pose i -> pose i+1
 
     def price(self, q_from: np.ndarray, q_to: np.ndarray) -> np.ndarray:
@@ -182,7 +186,10 @@ class DubinsLocalSearch:
             gain = removed - (add - np.repeat(self.join[inner], 9))
             h = int(np.argmax(gain))
             if gain[h] > best_gain:
-                best_gain, best = float(gain[h]), ("relocate", int(inner[h // 9]), cand[h // 9, h % 9])
+                best_gain, best = (
+                    float(gain[h]),
+                    ("relocate", int(inner[h // 9]), cand[h // 9, h % 9]),
+                )
         if append:
             gain = removed - price[k : k + 9]
             k += 9
@@ -198,7 +205,10 @@ class DubinsLocalSearch:
             gain = old - new_in - new_out
             h = int(np.argmax(gain))
             if gain[h] > best_gain:
-                best_gain, best = float(gain[h]), ("reverse", h, (float(new_in[h]), float(new_out[h])))
+                best_gain, best = (
+                    float(gain[h]),
+                    ("reverse", h, (float(new_in[h]), float(new_out[h]))),
+                )
         if best is None:
             return None
         if best[0] == "relocate":

@@ -82,14 +82,25 @@ class _Planner:
         if fine:
             deltas = tuple(math.radians(d) for d in self.opt.heading_deltas_deg)
             cand, valid = candidate_poses(
-                start[:2], xy, targets.radius[seq.order], deltas_rad=deltas,
-                grid=self.opt.heading_grid, offset_fraction=self.opt.offset_fraction,
-                offsets=True, axis=axis,
+                start[:2],
+                xy,
+                targets.radius[seq.order],
+                deltas_rad=deltas,
+                grid=self.opt.heading_grid,
+                offset_fraction=self.opt.offset_fraction,
+                offsets=True,
+                axis=axis,
             )
         else:
             cand, valid = candidate_poses(
-                start[:2], xy, targets.radius[seq.order], deltas_rad=(),
-                grid=4, offset_fraction=0.0, offsets=False, axis=axis,
+                start[:2],
+                xy,
+                targets.radius[seq.order],
+                deltas_rad=(),
+                grid=4,
+                offset_fraction=0.0,
+                offsets=False,
+                axis=axis,
             )
         return choose_poses(start, cand, valid, self.cost, self.guard)
 
@@ -108,9 +119,16 @@ class _Planner:
         for _ in range(self.opt.local_search_rounds):
             if time.process_time() > deadline:
                 break
-            ls = DubinsLocalSearch(route, seq.order, targets.xy, targets.radius, self.cost,
-                                   self.guard, offset_fraction=self.opt.offset_fraction,
-                                   n_neighbours=self.opt.n_neighbours)
+            ls = DubinsLocalSearch(
+                route,
+                seq.order,
+                targets.xy,
+                targets.radius,
+                self.cost,
+                self.guard,
+                offset_fraction=self.opt.offset_fraction,
+                n_neighbours=self.opt.n_neighbours,
+            )
             moves = ls.run(deadline=deadline)
             if moves == 0:
                 break
@@ -157,9 +175,7 @@ class _Planner:
             seq, route, path, first = kept, new_route, new_path, new_first
         return seq, route, int((~active).sum())
 
-    def tour(
-        self, targets: Targets, start: np.ndarray, deadline: float, trace: dict
-    ) -> np.ndarray:
+    def tour(self, targets: Targets, start: np.ndarray, deadline: float, trace: dict) -> np.ndarray:
         """Route (start first) visiting every target: order, poses, local search, pruning."""
         if len(targets) == 0:
             return start[None, :]
@@ -205,14 +221,25 @@ class _Planner:
         for ang in opt.corridor_angles_deg:
             for w in opt.corridor_widths_m:
                 spec = CorridorSpec(
-                    theta=math.radians(ang), width=w, du=opt.corridor_station_m,
+                    theta=math.radians(ang),
+                    width=w,
+                    du=opt.corridor_station_m,
                     dv=opt.corridor_lateral_step_m,
                     max_corner_rad=math.radians(opt.corridor_max_corner_deg),
                     max_slope_rad=math.radians(opt.corridor_max_slope_deg),
-                    overlap=opt.corridor_overlap_m, miss_penalty=opt.corridor_miss_penalty,
+                    overlap=opt.corridor_overlap_m,
+                    miss_penalty=opt.corridor_miss_penalty,
                 )
-                cp = corridor_plan(xy, r, start, spec, self.radius, opt.curved_weight,
-                                   opt.turn_penalty_m, math.radians(opt.turn_min_deg))
+                cp = corridor_plan(
+                    xy,
+                    r,
+                    start,
+                    spec,
+                    self.radius,
+                    opt.curved_weight,
+                    opt.turn_penalty_m,
+                    math.radians(opt.turn_min_deg),
+                )
                 if best is None or cp.cost < best[0].cost:
                     best = (cp, f"{w:g} m @ {ang:g} deg")
         return best
@@ -234,8 +261,9 @@ class _Planner:
         specs: list[str] = []
         if not opt.corridor_widths_m:
             return chunks, covered, specs
-        for comp in dense_components(weeds.xy[idx], opt.dense_cell_m, min_density,
-                                     opt.dense_min_weeds):
+        for comp in dense_components(
+            weeds.xy[idx], opt.dense_cell_m, min_density, opt.dense_min_weeds
+        ):
             w = idx[comp]
             cp, name = self.best_corridor(weeds.xy[w], weeds.radius[w], self.start)
             chunks.append(cp.route[1:])
@@ -247,8 +275,9 @@ class _Planner:
         """A tour of the weeds no chunk covers, with the chunks spliced into it."""
         rest = self._mask() & ~covered
         targets = make_targets(self.problem.weeds, rest)
-        deadline = (time.process_time() + self.opt.time_base_s
-                    + self.opt.time_per_target_s * len(targets))
+        deadline = (
+            time.process_time() + self.opt.time_base_s + self.opt.time_per_target_s * len(targets)
+        )
         route = self.tour(targets, self.start, deadline, trace) if rest.any() else self.start[None]
         trace["tour_targets"] = len(targets)
         return splice(route, chunks, self.join_price)
@@ -273,10 +302,7 @@ class _Planner:
         return Path(poses=xy, curvature=curv), first
 
 
-
-def plan(
-    problem: Problem, params: PlanParams, opt: OptimizedParams | None = None
-) -> PlanResult:
+def plan(problem: Problem, params: PlanParams, opt: OptimizedParams | None = None) -> PlanResult:
     t0 = time.perf_counter()
     opt = opt or params.optimized
     targets = make_targets(problem.weeds, problem.reachable_mask)
@@ -290,8 +316,11 @@ def plan(
         # collects the rest and the chunks are spliced into it, else one tour of every target.
         # Large surveys have the time to try several density thresholds; the cheapest wins.
         n_weeds = int(pl._mask().sum())
-        levels = opt.dense_min_density if n_weeds >= opt.dense_levels_min_weeds else (
-            opt.dense_min_density[:1])
+        levels = (
+            opt.dense_min_density
+            if n_weeds >= opt.dense_levels_min_weeds
+            else (opt.dense_min_density[:1])
+        )
         if n_weeds < opt.hybrid_min_weeds:
             levels = ()
         best = None
@@ -300,8 +329,15 @@ def plan(
             share = float(covered.sum()) / max(len(problem.weeds), 1)
             if not chunks or share < opt.tour_skip_share:
                 continue
-            sub: dict = {"builder": "hybrid", "dense": {"min_density": level, "chunks": len(chunks),
-                                                        "specs": specs, "swept_share": round(share, 3)}}
+            sub: dict = {
+                "builder": "hybrid",
+                "dense": {
+                    "min_density": level,
+                    "chunks": len(chunks),
+                    "specs": specs,
+                    "swept_share": round(share, 3),
+                },
+            }
             cand = pl.hybrid(chunks, covered, sub)
             # corridor U-turns are not field-checked while planned: a route that leaves the
             # field (a tight headland) is dropped, the tour's joins all are checked
@@ -317,8 +353,11 @@ def plan(
         price, route, sub = best
         trace.update(sub)
         trace["energy"] = round(price, 1)
-    path, _ = pl.sample(route) if len(route) > 1 else (
-        Path(poses=route.copy(), curvature=np.zeros(1)), None)
+    path, _ = (
+        pl.sample(route)
+        if len(route) > 1
+        else (Path(poses=route.copy(), curvature=np.zeros(1)), None)
+    )
     return PlanResult(
         planner="optimized",
         targets=targets,
