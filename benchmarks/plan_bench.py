@@ -17,8 +17,8 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from mission.bench import behavioral_vs_thesis_table, machine_info, replace_section, run_bench  # noqa: E402
+from mission.config import load_params  # noqa: E402
 from planner.datasets import CASES, SIZES  # noqa: E402
-from planner.params import PlanParams  # noqa: E402
 
 
 def main() -> int:
@@ -28,10 +28,12 @@ def main() -> int:
     ap.add_argument("--sizes", default=",".join(map(str, SIZES)))
     ap.add_argument("--cases", default=",".join(map(str, CASES)))
     ap.add_argument("--no-docs", action="store_true", help="do not update docs/benchmarks.md")
+    ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                    help="parameter override, as for `mission plan` (implies --no-docs)")
     args = ap.parse_args()
     sizes = [int(s) for s in args.sizes.split(",")]
     cases = [int(c) for c in args.cases.split(",")]
-    rows = run_bench(["behavioral"], [(n, c) for n in sizes for c in cases], PlanParams())
+    rows = run_bench(["behavioral"], [(n, c) for n in sizes for c in cases], load_params(None, args.overrides))
     cmd = "python benchmarks/plan_bench.py" + (
         "" if args.sizes == ",".join(map(str, SIZES)) else f" --sizes {args.sizes}"
     )
@@ -45,7 +47,7 @@ def main() -> int:
         + "\n"
     )
     print(body)
-    if not args.no_docs:
+    if not args.no_docs and not args.overrides:
         replace_section(ROOT / "docs" / "benchmarks.md", "plan_bench", body)
     return 0 if all(r.valid for r in rows) else 1
 
