@@ -67,15 +67,27 @@ def thesis_like(out: Path, n: int = 60, size_m: float = 24.0, seed: int = 7) -> 
     frame = EnuFrame(Origin(45.815, 15.9819, 0.0))
     lat, lon, _ = frame.to_geodetic(xy[:, 0], xy[:, 1])
     csv = out / "thesis_like.csv"
-    csv.write_text("id,lat,lon,sigma\n" + "".join(
-        f"T{i + 1:03d},{lat[i]:.9f},{lon[i]:.9f},0.02\n" for i in range(len(xy))))
+    csv.write_text(
+        "id,lat,lon,sigma\n"
+        + "".join(f"T{i + 1:03d},{lat[i]:.9f},{lon[i]:.9f},0.02\n" for i in range(len(xy)))
+    )
     return Survey(f"thesis-like {n} weeds, {size_m:g} m square", csv)
 
 
 def plan(survey: Survey, planner: str, obstacles: bool, out: Path) -> tuple[Path | None, str]:
     path = out / f"{survey.csv.stem}-{planner}{'-obst' if obstacles else ''}.json"
-    argv = [sys.executable, "-m", "mission", "plan", str(survey.csv), "--planner", planner,
-            "-o", str(path), "-q"]
+    argv = [
+        sys.executable,
+        "-m",
+        "mission",
+        "plan",
+        str(survey.csv),
+        "--planner",
+        planner,
+        "-o",
+        str(path),
+        "-q",
+    ]
     if survey.field is not None:
         argv += ["--field", str(survey.field)]
     if obstacles and survey.obstacles is not None:
@@ -89,13 +101,29 @@ def plan(survey: Survey, planner: str, obstacles: bool, out: Path) -> tuple[Path
 
 def drive(plan_path: Path, lossy: bool, speedup: float, log: Path) -> dict:
     """One closed-loop run; the run's JSON summary plus the simulator's truth."""
-    sim_argv = [sys.executable, "-m", "mission", "sim", "--plan", str(plan_path), "--mavlink",
-                "udpin:127.0.0.1:0", "--can", "slcan-server:127.0.0.1:0", "--speedup",
-                f"{speedup:g}", "--duration", "30000", "--seed", "1"]
+    sim_argv = [
+        sys.executable,
+        "-m",
+        "mission",
+        "sim",
+        "--plan",
+        str(plan_path),
+        "--mavlink",
+        "udpin:127.0.0.1:0",
+        "--can",
+        "slcan-server:127.0.0.1:0",
+        "--speedup",
+        f"{speedup:g}",
+        "--duration",
+        "30000",
+        "--seed",
+        "1",
+    ]
     if lossy:
         sim_argv += ["--tool-ignore-fraction", "0.05"]
-    sim = subprocess.Popen(sim_argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                           text=True)
+    sim = subprocess.Popen(
+        sim_argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
     result: dict = {}
     try:
         line = sim.stdout.readline() if sim.stdout else ""
@@ -107,14 +135,35 @@ def drive(plan_path: Path, lossy: bool, speedup: float, log: Path) -> dict:
             if lossy:
                 port = int(mav.rsplit(":", 1)[1])
                 profile = LinkProfile(loss=0.10)
-                proxy = stack.enter_context(LossyProxy(("127.0.0.1", port), up=profile,
-                                                       down=profile, seed=1, lifetime_s=3600))
+                proxy = stack.enter_context(
+                    LossyProxy(
+                        ("127.0.0.1", port), up=profile, down=profile, seed=1, lifetime_s=3600
+                    )
+                )
                 mav = proxy.address
             t0 = time.monotonic()
             r = subprocess.run(
-                [sys.executable, "-m", "mission", "run", mav, "--plan", str(plan_path),
-                 "--can", addr["can"], "--log", str(log), "--json", "--retries", "30"],
-                cwd=ROOT, capture_output=True, text=True, timeout=3600)
+                [
+                    sys.executable,
+                    "-m",
+                    "mission",
+                    "run",
+                    mav,
+                    "--plan",
+                    str(plan_path),
+                    "--can",
+                    addr["can"],
+                    "--log",
+                    str(log),
+                    "--json",
+                    "--retries",
+                    "30",
+                ],
+                cwd=ROOT,
+                capture_output=True,
+                text=True,
+                timeout=3600,
+            )
             result["wall_s"] = time.monotonic() - t0
             result["code"] = r.returncode
             lines = [ln for ln in r.stdout.splitlines() if ln.startswith("{")]
@@ -134,8 +183,15 @@ def drive(plan_path: Path, lossy: bool, speedup: float, log: Path) -> dict:
     return result
 
 
-def row(survey: Survey, planner: str, obstacles: bool, cond: str, plan_path: Path | None,
-        why: str, res: dict | None) -> str:
+def row(
+    survey: Survey,
+    planner: str,
+    obstacles: bool,
+    cond: str,
+    plan_path: Path | None,
+    why: str,
+    res: dict | None,
+) -> str:
     head = f"| {survey.name} | {'yes' if obstacles else 'no'} | {planner} | {cond} "
     if plan_path is None or res is None:
         return head + f"| no valid plan: {why} | | | | | |"
@@ -147,8 +203,10 @@ def row(survey: Survey, planner: str, obstacles: bool, cond: str, plan_path: Pat
     ft = run.get("field_time_s", math.nan)
     plan_ft = p["metrics"].get("field_time_s", math.nan)
     note = "" if res.get("code") == 0 else f" (run failed: {res.get('error', '')})"
-    return (head + f"| {extracted} / {reachable} | **{rate:.1f}**{note} | {ft:.0f} | "
-            f"{plan_ft:.0f} | {run.get('resends', 0)} | {res.get('wall_s', math.nan):.0f} |")
+    return (
+        head + f"| {extracted} / {reachable} | **{rate:.1f}**{note} | {ft:.0f} | "
+        f"{plan_ft:.0f} | {run.get('resends', 0)} | {res.get('wall_s', math.nan):.0f} |"
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -157,8 +215,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="the small dataset only")
     ap.add_argument("--planners", default=",".join(PLANNERS))
     ap.add_argument("--no-write", action="store_true", help="print only")
-    ap.add_argument("--section", default="loop_bench",
-                    help="section of docs/benchmarks.md to write (default loop_bench)")
+    ap.add_argument(
+        "--section",
+        default="loop_bench",
+        help="section of docs/benchmarks.md to write (default loop_bench)",
+    )
     args = ap.parse_args(argv)
     planners = [p for p in args.planners.split(",") if p]
     rows: list[str] = []
@@ -167,10 +228,17 @@ def main(argv: list[str] | None = None) -> int:
         out = Path(tmp)
         surveys = [thesis_like(out)]
         if not args.quick:
-            surveys.insert(0, Survey("example (pasture, 148 weeds)", EXAMPLE / "survey.csv",
-                                     EXAMPLE / "field.geojson", EXAMPLE / "obstacles.geojson"))
+            surveys.insert(
+                0,
+                Survey(
+                    "example (pasture, 148 weeds)",
+                    EXAMPLE / "survey.csv",
+                    EXAMPLE / "field.geojson",
+                    EXAMPLE / "obstacles.geojson",
+                ),
+            )
         for survey in surveys:
-            for obstacles in ([False, True] if survey.obstacles else [False]):
+            for obstacles in [False, True] if survey.obstacles else [False]:
                 for planner in planners:
                     path, why = plan(survey, planner, obstacles, out)
                     for cond, lossy in (("RTK", False), ("lossy", True)):
@@ -185,27 +253,30 @@ def main(argv: list[str] | None = None) -> int:
                         print(r, file=sys.stderr, flush=True)
                         rows.append(r)
     cmd = "python benchmarks/loop_bench.py" + "".join(
-        f" {a}" for a in (argv if argv is not None else sys.argv[1:]))
-    body = "\n".join([
-        "## Closed loop: `mission run` against the simulator, per planner",
-        "",
-        f"Command: `{cmd}` (speed-up {args.speedup:g})",
-        "",
-        f"Measured on: {machine_info()}; load average (1 min) after the runs "
-        f"{min(loads, default=math.nan):.1f} .. {max(loads, default=math.nan):.1f}",
-        "",
-        "Removal = weeds the simulated tool extracted (its ground truth) / reachable weeds of "
-        "the plan. *RTK*: GNSS 2 cm 1-sigma, correlated over 2 s; *lossy*: plus 10 % MAVLink "
-        "loss each way and a tool that ignores 5 % of trigger frames. Field time: vehicle "
-        "clock, start to last waypoint (plan: the plan's own estimate). Targets: >= 99.5 % "
-        "(RTK), >= 99 % (lossy). Thesis, real robot: 92.4 % without obstacles, 83.2 % with, "
-        "78.5 % for the graph-search path.",
-        "",
-        "| survey | obstacles | planner | condition | extracted | removal % | field time s "
-        "| plan field time s | re-sends | wall s |",
-        "|---|---|---|---|---|---|---|---|---|---|",
-        *rows,
-    ])
+        f" {a}" for a in (argv if argv is not None else sys.argv[1:])
+    )
+    body = "\n".join(
+        [
+            "## Closed loop: `mission run` against the simulator, per planner",
+            "",
+            f"Command: `{cmd}` (speed-up {args.speedup:g})",
+            "",
+            f"Measured on: {machine_info()}; load average (1 min) after the runs "
+            f"{min(loads, default=math.nan):.1f} .. {max(loads, default=math.nan):.1f}",
+            "",
+            "Removal = weeds the simulated tool extracted (its ground truth) / reachable weeds of "
+            "the plan. *RTK*: GNSS 2 cm 1-sigma, correlated over 2 s; *lossy*: plus 10 % MAVLink "
+            "loss each way and a tool that ignores 5 % of trigger frames. Field time: vehicle "
+            "clock, start to last waypoint (plan: the plan's own estimate). Targets: >= 99.5 % "
+            "(RTK), >= 99 % (lossy). Thesis, real robot: 92.4 % without obstacles, 83.2 % with, "
+            "78.5 % for the graph-search path.",
+            "",
+            "| survey | obstacles | planner | condition | extracted | removal % | field time s "
+            "| plan field time s | re-sends | wall s |",
+            "|---|---|---|---|---|---|---|---|---|---|",
+            *rows,
+        ]
+    )
     print(body)
     if not args.no_write:
         replace_section(ROOT / "docs" / "benchmarks.md", args.section, body)

@@ -31,11 +31,26 @@ def stage(title: str, argv: list[str]) -> None:
 @contextlib.contextmanager
 def simulator(plan: Path, speedup: float) -> Iterator[dict[str, str]]:
     """`mission sim` as a subprocess on free loopback ports; always stopped on the way out."""
-    argv = [sys.executable, "-m", "mission", "sim", "--plan", str(plan), "--mavlink",
-            "udpin:127.0.0.1:0", "--can", "slcan-server:127.0.0.1:0", "--speedup", f"{speedup:g}",
-            "--exit-when-done", "--duration", "20000"]
-    print(f"\n== start the simulated rover and tool\n$ {' '.join(['mission', *argv[3:]])}",
-          flush=True)
+    argv = [
+        sys.executable,
+        "-m",
+        "mission",
+        "sim",
+        "--plan",
+        str(plan),
+        "--mavlink",
+        "udpin:127.0.0.1:0",
+        "--can",
+        "slcan-server:127.0.0.1:0",
+        "--speedup",
+        f"{speedup:g}",
+        "--exit-when-done",
+        "--duration",
+        "20000",
+    ]
+    print(
+        f"\n== start the simulated rover and tool\n$ {' '.join(['mission', *argv[3:]])}", flush=True
+    )
     sim = subprocess.Popen(argv, stdout=subprocess.PIPE, text=True)
     try:
         line = sim.stdout.readline() if sim.stdout else ""
@@ -59,31 +74,76 @@ def simulator(plan: Path, speedup: float) -> Iterator[dict[str, str]]:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--out", default="demo", help="output folder (default: ./demo)")
-    ap.add_argument("--speedup", type=float, default=25.0,
-                    help="simulated seconds per wall second for the closed loop (default 25)")
+    ap.add_argument(
+        "--speedup",
+        type=float,
+        default=25.0,
+        help="simulated seconds per wall second for the closed loop (default 25)",
+    )
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     survey = EXAMPLE / "survey.csv"
     plan = out / "plan.json"
 
-    stage("plan the example survey", [
-        "plan", str(survey), "--field", str(EXAMPLE / "field.geojson"),
-        "-o", str(plan), "--plot", str(out / "plan.png"), "--geojson", str(out / "plan.geojson"),
-    ])
+    stage(
+        "plan the example survey",
+        [
+            "plan",
+            str(survey),
+            "--field",
+            str(EXAMPLE / "field.geojson"),
+            "-o",
+            str(plan),
+            "--plot",
+            str(out / "plan.png"),
+            "--geojson",
+            str(out / "plan.geojson"),
+        ],
+    )
     stage("validate the plan independently", ["validate", "--plan", str(plan)])
-    stage("export for QGroundControl", ["export", "--plan", str(plan), "--format", "qgc", "-o", str(out / "mission.plan")])
-    stage("export as QGC WPL 110 waypoints", [
-        "export", "--plan", str(plan), "--format", "waypoints", "-o", str(out / "mission.waypoints"),
-    ])
+    stage(
+        "export for QGroundControl",
+        [
+            "export",
+            "--plan",
+            str(plan),
+            "--format",
+            "qgc",
+            "-o",
+            str(out / "mission.plan"),
+        ],
+    )
+    stage(
+        "export as QGC WPL 110 waypoints",
+        [
+            "export",
+            "--plan",
+            str(plan),
+            "--format",
+            "waypoints",
+            "-o",
+            str(out / "mission.waypoints"),
+        ],
+    )
 
     # The closed loop: the simulated rover and tool in their own process, `mission run` here.
     log = out / "run.mcap"
     log.unlink(missing_ok=True)  # the demo's own earlier log: a run log is never overwritten
     with simulator(plan, args.speedup) as sim:
-        stage(f"drive the mission in the simulator ({args.speedup:g}x)", [
-            "run", sim["mavlink"], "--plan", str(plan), "--can", sim["can"], "--log", str(log),
-        ])
+        stage(
+            f"drive the mission in the simulator ({args.speedup:g}x)",
+            [
+                "run",
+                sim["mavlink"],
+                "--plan",
+                str(plan),
+                "--can",
+                sim["can"],
+                "--log",
+                str(log),
+            ],
+        )
     if (Path(__file__).parent / "commands" / "analyze.py").exists():
         stage("analyse the run", ["analyze", str(log), "--report", str(out / "report")])
 

@@ -18,14 +18,28 @@ def test_bad_can_spec_and_existing_log_are_input_errors(tmp_path, capsys):
     assert mission(["run", "--plan", str(plan), "--can", "virtual:t", "--log", str(log)]) == 2
     assert "never overwritten" in capsys.readouterr().err
     assert log.read_bytes() == b"earlier run"
-    assert mission(["run", "--plan", str(tmp_path / "none.json"), "--can", "virtual:t",
-                    "--log", str(tmp_path / "b.mcap")]) == 2
+    assert (
+        mission(
+            [
+                "run",
+                "--plan",
+                str(tmp_path / "none.json"),
+                "--can",
+                "virtual:t",
+                "--log",
+                str(tmp_path / "b.mcap"),
+            ]
+        )
+        == 2
+    )
 
 
 def test_recording_bus_reports_both_directions():
     seen: list[tuple[str, int]] = []
-    with can.Bus(interface="virtual", channel="rec-test") as a, \
-            can.Bus(interface="virtual", channel="rec-test") as b:
+    with (
+        can.Bus(interface="virtual", channel="rec-test") as a,
+        can.Bus(interface="virtual", channel="rec-test") as b,
+    ):
         rec = RecordingBus(a, lambda d, f: seen.append((d, f.arbitration_id)))
         rec.send(can.Message(arbitration_id=0x100, data=b"\x01", is_extended_id=False))
         b.send(can.Message(arbitration_id=0x101, data=b"\x02", is_extended_id=False))

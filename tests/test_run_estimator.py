@@ -10,8 +10,16 @@ import pytest
 from mission.run.estimator import ToolEstimator, wrap_pi
 
 
-def _drive(est: ToolEstimator, *, kappa: float, speed: float = 0.8, sigma: float = 0.02,
-           seconds: float = 20.0, rate_hz: float = 10.0, seed: int = 0):
+def _drive(
+    est: ToolEstimator,
+    *,
+    kappa: float,
+    speed: float = 0.8,
+    sigma: float = 0.02,
+    seconds: float = 20.0,
+    rate_hz: float = 10.0,
+    seed: int = 0,
+):
     """A rover on a constant-curvature arc sends fixes and headings to ``est``.
 
     Returns the RMS errors (after a settling second) of the filter's prediction to each fix
@@ -69,8 +77,10 @@ def test_a_gnss_jump_is_rejected_then_followed_if_it_persists():
     before = est.predict_antenna(t)
     assert est.update_fix(t + 0.1, before[0] + 3.0, before[1], 0.02) is False
     assert est.rejected_fixes == 1
-    accepted = [est.update_fix(t + 0.1 * (k + 2), before[0] + 3.0, before[1], 0.02)
-                for k in range(est.config.max_rejects)]
+    accepted = [
+        est.update_fix(t + 0.1 * (k + 2), before[0] + 3.0, before[1], 0.02)
+        for k in range(est.config.max_rejects)
+    ]
     assert accepted[-1] is True and est.restarts == 1
     assert est.predict_antenna(est.t)[0] == pytest.approx(before[0] + 3.0, abs=0.05)
 

@@ -36,8 +36,9 @@ def _make_plan(tmp: Path, n: int = 6, *, spacing: float = 2.5, name: str = "plan
     y = 0.15 * np.sin(np.arange(n))
     lat, lon, _ = frame.to_geodetic(x, y)
     survey = tmp / "survey.csv"
-    survey.write_text("id,lat,lon,sigma\n" + "".join(
-        f"W{i},{lat[i]:.9f},{lon[i]:.9f},0.02\n" for i in range(n)))
+    survey.write_text(
+        "id,lat,lon,sigma\n" + "".join(f"W{i},{lat[i]:.9f},{lon[i]:.9f},0.02\n" for i in range(n))
+    )
     plan = tmp / name
     assert mission(["plan", str(survey), "--planner", "graph", "-o", str(plan)]) == 0
     return plan
@@ -47,8 +48,9 @@ class Proc:
     """A subprocess that is always stopped: SIGINT, then SIGKILL after a grace period."""
 
     def __init__(self, argv: list[str], **kw) -> None:
-        self.p = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                  text=True, **kw)
+        self.p = subprocess.Popen(
+            argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw
+        )
         self.out = ""
         self.err = ""
 
@@ -86,9 +88,25 @@ class Proc:
 @contextlib.contextmanager
 def simulator(plan: Path, *extra: str, speedup: float = 20.0):
     """`mission sim` on free loopback ports; yields (proc, mavlink address, can address)."""
-    sim = Proc([PY, "-m", "mission", "sim", "--plan", str(plan), "--mavlink",
-                "udpin:127.0.0.1:0", "--can", "slcan-server:127.0.0.1:0", "--speedup",
-                str(speedup), "--duration", "3000", *extra])
+    sim = Proc(
+        [
+            PY,
+            "-m",
+            "mission",
+            "sim",
+            "--plan",
+            str(plan),
+            "--mavlink",
+            "udpin:127.0.0.1:0",
+            "--can",
+            "slcan-server:127.0.0.1:0",
+            "--speedup",
+            str(speedup),
+            "--duration",
+            "3000",
+            *extra,
+        ]
+    )
     try:
         line = sim.readline(20.0)
         assert line.startswith("READY"), (line, sim.stop())
@@ -106,8 +124,22 @@ def truth(sim: Proc) -> dict:
 
 
 def run_argv(mav: str, can: str, plan: Path, log: Path, *extra: str) -> list[str]:
-    return [PY, "-m", "mission", "run", mav, "--plan", str(plan), "--can", can, "--log",
-            str(log), "--timeout", "10", *extra]
+    return [
+        PY,
+        "-m",
+        "mission",
+        "run",
+        mav,
+        "--plan",
+        str(plan),
+        "--can",
+        can,
+        "--log",
+        str(log),
+        "--timeout",
+        "10",
+        *extra,
+    ]
 
 
 def _wait_event(log: Path, text: str, timeout: float) -> bool:
@@ -147,6 +179,18 @@ def test_full_loop_extracts_the_weeds_and_logs_everything(tmp_path):
     texts = [e.text for e in rl.events]
     assert any("mission started" in x for x in texts) and any("run ended" in x for x in texts)
 
+    # The loop's own log, analysed end to end: what analysis reports is what the tool did.
+    analyze = subprocess.run([PY, "-m", "mission", "analyze", str(log), "--json", "--report",
+                              str(tmp_path / "report")], capture_output=True, text=True, timeout=120)
+    assert analyze.returncode == 0, analyze.stderr
+    result = json.loads(analyze.stdout)
+    result = result[0] if isinstance(result, list) else result
+    assert result["weeds_planned"] == 6
+    assert result["weeds_extracted"] == t["tool"]["extracted"]
+    assert result["removal_rate"] == pytest.approx(t["tool"]["extracted"] / 6)
+    assert result["cross_track_rmse_m"] < 0.1  # RTK noise and pure-pursuit tracking
+    assert (tmp_path / "report" / "report.md").exists()
+
 
 def test_mavlink_loss_and_segments(tmp_path):
     """10 % loss each way, and a vehicle that holds only 16 items: still driven to the end."""
@@ -158,8 +202,7 @@ def test_mavlink_loss_and_segments(tmp_path):
     with simulator(plan, "--capacity", "16", speedup=10) as (sim, mav, can):
         port = int(mav.rsplit(":", 1)[1])
         lossy = LinkProfile(loss=0.10)
-        with LossyProxy(("127.0.0.1", port), up=lossy, down=lossy, seed=3,
-                        lifetime_s=150) as proxy:
+        with LossyProxy(("127.0.0.1", port), up=lossy, down=lossy, seed=3, lifetime_s=150) as proxy:
             run = Proc(run_argv(proxy.address, can, plan, log, "--retries", "30"))
             code = run.wait(150)
     assert code == 0, run.err
@@ -175,8 +218,11 @@ def test_mavlink_loss_and_segments(tmp_path):
 def test_gnss_dropout_pauses_triggering_and_resumes(tmp_path):
     plan = _make_plan(tmp_path, n=8)
     log = tmp_path / "run.mcap"
-    with simulator(plan, "--exit-when-done", "--gnss-dropout", "0.15/1.5",
-                   "--seed", "2") as (sim, mav, can):
+    with simulator(plan, "--exit-when-done", "--gnss-dropout", "0.15/1.5", "--seed", "2") as (
+        sim,
+        mav,
+        can,
+    ):
         run = Proc(run_argv(mav, can, plan, log))
         code = run.wait(120)
         sim.wait(30)
@@ -196,8 +242,9 @@ def test_gnss_dropout_pauses_triggering_and_resumes(tmp_path):
 def test_tool_that_ignores_triggers_gets_resends(tmp_path):
     plan = _make_plan(tmp_path, n=8)
     log = tmp_path / "run.mcap"
-    with simulator(plan, "--exit-when-done", "--tool-ignore-fraction", "0.3",
-                   "--seed", "5", speedup=10) as (sim, mav, can):
+    with simulator(
+        plan, "--exit-when-done", "--tool-ignore-fraction", "0.3", "--seed", "5", speedup=10
+    ) as (sim, mav, can):
         run = Proc(run_argv(mav, can, plan, log))
         code = run.wait(120)
         sim.wait(30)

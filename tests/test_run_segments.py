@@ -50,7 +50,7 @@ def test_segments_fit_overlap_and_cover_every_waypoint(capacity, ardupilot):
         assert a.first < a.handover <= a.seam < a.stop  # the seam leaves a tail
         assert b.first == a.seam
     for s in segs:
-        nav = [it for it in s.items[int(ardupilot):] if it.command == Cmd.NAV_WAYPOINT]
+        nav = [it for it in s.items[int(ardupilot) :] if it.command == Cmd.NAV_WAYPOINT]
         assert len(nav) == s.stop - s.first
         for w in (s.first, s.stop - 1):  # the seq map points at the right coordinates
             item = s.items[s.seq_of(w)]

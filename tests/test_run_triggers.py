@@ -22,8 +22,15 @@ def _straight(speed: float, y0: float = 0.0):
     return lambda t: (speed * t, y0, 0.0)
 
 
-def _sweep(sched: TriggerScheduler, pose_at, t_end: float, *, dt: float = 0.005,
-           latency: float = 0.0, lead: float = 0.0):
+def _sweep(
+    sched: TriggerScheduler,
+    pose_at,
+    t_end: float,
+    *,
+    dt: float = 0.005,
+    latency: float = 0.0,
+    lead: float = 0.0,
+):
     """Step the scheduler, honouring the tool's one-at-a-time rule; return (t, Fire) list."""
     fired, busy_until, t = [], -1.0, 0.0
     while t < t_end:
@@ -63,8 +70,8 @@ def test_a_single_weed_is_fired_once_and_centred(speed):
 def test_lead_fires_earlier_but_still_inside():
     weeds = np.array([[2.0, 0.0]])
     pose_at = _straight(0.8)
-    (t_lead, f), = _sweep(TriggerScheduler(weeds, REACH), pose_at, 5.0, lead=0.04)
-    (t_centre, _), = _sweep(TriggerScheduler(weeds, REACH), pose_at, 5.0)
+    ((t_lead, f),) = _sweep(TriggerScheduler(weeds, REACH), pose_at, 5.0, lead=0.04)
+    ((t_centre, _),) = _sweep(TriggerScheduler(weeds, REACH), pose_at, 5.0)
     assert t_lead == pytest.approx(t_centre - 0.05, abs=0.006)
     assert _inside_throughout(pose_at, t_lead, weeds[0]) and f.reason == "centred"
 

@@ -22,41 +22,87 @@ DEFAULT_CONNECTION = "udpout:127.0.0.1:14550"  # `mission sim`'s default listeni
 def add_parser(subparsers) -> None:
     from mission.commands.upload import add_link_arguments
 
-    p = subparsers.add_parser("run", help="drive the mission, trigger the tool, log the run",
-                              description=__doc__.splitlines()[0])
+    p = subparsers.add_parser(
+        "run",
+        help="drive the mission, trigger the tool, log the run",
+        description=__doc__.splitlines()[0],
+    )
     add_link_arguments(p)
     for action in p._actions:  # CONNECTION is optional here: the simulator's default port
         if action.dest == "connection":
             action.nargs, action.default = "?", DEFAULT_CONNECTION
             action.help = f"{action.help} (default {DEFAULT_CONNECTION})"
     p.add_argument("--plan", default="plan.json", help="plan file (default ./plan.json)")
-    p.add_argument("--can", required=True, metavar="SPEC",
-                   help="the tool's CAN bus: socketcan:can0, slcan:socket://HOST:PORT, "
-                        "slcan:/dev/ttyACM0, virtual:NAME")
-    p.add_argument("--log", default="run.mcap", metavar="FILE",
-                   help="run log (MCAP; never overwritten; default ./run.mcap)")
+    p.add_argument(
+        "--can",
+        required=True,
+        metavar="SPEC",
+        help="the tool's CAN bus: socketcan:can0, slcan:socket://HOST:PORT, "
+        "slcan:/dev/ttyACM0, virtual:NAME",
+    )
+    p.add_argument(
+        "--log",
+        default="run.mcap",
+        metavar="FILE",
+        help="run log (MCAP; never overwritten; default ./run.mcap)",
+    )
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     g = p.add_argument_group("loop")
-    g.add_argument("--capacity", type=int, metavar="N",
-                   help="mission items the vehicle holds (default: ask it by uploading)")
+    g.add_argument(
+        "--capacity",
+        type=int,
+        metavar="N",
+        help="mission items the vehicle holds (default: ask it by uploading)",
+    )
     g.add_argument("--no-verify", action="store_true", help="do not read uploads back")
-    g.add_argument("--extraction-time", type=float, default=0.2, metavar="S",
-                   help="how long the tool works on one weed, s (0.2)")
-    g.add_argument("--stale-after", type=float, default=0.5, metavar="S",
-                   help="pause triggering when the last GNSS fix is older than this, s (0.5)")
-    g.add_argument("--ack-timeout", type=float, default=0.05, metavar="S",
-                   help="first re-send timeout for a trigger, s; adapted to the measured "
-                        "round trip (0.05)")
+    g.add_argument(
+        "--extraction-time",
+        type=float,
+        default=0.2,
+        metavar="S",
+        help="how long the tool works on one weed, s (0.2)",
+    )
+    g.add_argument(
+        "--stale-after",
+        type=float,
+        default=0.5,
+        metavar="S",
+        help="pause triggering when the last GNSS fix is older than this, s (0.5)",
+    )
+    g.add_argument(
+        "--ack-timeout",
+        type=float,
+        default=0.05,
+        metavar="S",
+        help="first re-send timeout for a trigger, s; adapted to the measured round trip (0.05)",
+    )
     g.add_argument("--max-resends", type=int, default=2, help="re-sends per trigger (2)")
-    g.add_argument("--latency", type=float, default=0.0, metavar="S",
-                   help="extra delay to compensate, e.g. the GNSS fix latency, s (0)")
-    g.add_argument("--margin", type=float, default=0.03, metavar="M",
-                   help="clearance kept from the tool footprint's front and back edge, m")
-    g.add_argument("--max-time", type=float, metavar="S",
-                   help="give up (HOLD) after this long on the vehicle clock "
-                        "(default 3 x the plan's field time + 120 s)")
-    g.add_argument("--continue-on-tool-fault", action="store_true",
-                   help="keep driving when the tool latches FAULT (default: HOLD and stop)")
+    g.add_argument(
+        "--latency",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="extra delay to compensate, e.g. the GNSS fix latency, s (0)",
+    )
+    g.add_argument(
+        "--margin",
+        type=float,
+        default=0.03,
+        metavar="M",
+        help="clearance kept from the tool footprint's front and back edge, m",
+    )
+    g.add_argument(
+        "--max-time",
+        type=float,
+        metavar="S",
+        help="give up (HOLD) after this long on the vehicle clock "
+        "(default 3 x the plan's field time + 120 s)",
+    )
+    g.add_argument(
+        "--continue-on-tool-fault",
+        action="store_true",
+        help="keep driving when the tool latches FAULT (default: HOLD and stop)",
+    )
     p.set_defaults(func=run)
 
 
@@ -71,10 +117,15 @@ def _config(args: argparse.Namespace):
     if args.capacity is not None and args.capacity < 3:
         raise InputError("--capacity must be at least 3")
     return LoopConfig(
-        extraction_time_s=args.extraction_time, margin_m=args.margin,
-        stale_after_s=args.stale_after, ack_timeout_s=args.ack_timeout,
-        max_resends=args.max_resends, extra_latency_s=args.latency, capacity=args.capacity,
-        verify=not args.no_verify, max_time_s=args.max_time,
+        extraction_time_s=args.extraction_time,
+        margin_m=args.margin,
+        stale_after_s=args.stale_after,
+        ack_timeout_s=args.ack_timeout,
+        max_resends=args.max_resends,
+        extra_latency_s=args.latency,
+        capacity=args.capacity,
+        verify=not args.no_verify,
+        max_time_s=args.max_time,
         hold_on_tool_fault=not args.continue_on_tool_fault,
     )
 
@@ -98,14 +149,24 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise InputError(str(exc)) from None
     if Path(args.log).exists():
-        raise InputError("a log already exists there; it is never overwritten (choose another "
-                         "--log or move it away)", file=args.log)
+        raise InputError(
+            "a log already exists there; it is never overwritten (choose another "
+            "--log or move it away)",
+            file=args.log,
+        )
     old = signal.signal(signal.SIGTERM, _raise_interrupt)
     loop = None
     try:
         with open_client(args) as client:
-            loop = CompanionLoop(client.link, client.target, plan, args.log, config,
-                                 retries=args.retries, timeout_s=args.timeout)
+            loop = CompanionLoop(
+                client.link,
+                client.target,
+                plan,
+                args.log,
+                config,
+                retries=args.retries,
+                timeout_s=args.timeout,
+            )
             loop.preflight()  # a busy vehicle is refused before the tool's bus is touched
             try:
                 bus = open_bus(spec)

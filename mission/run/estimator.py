@@ -97,7 +97,9 @@ def _yaw_residual(z: np.ndarray, hx: np.ndarray) -> np.ndarray:
 class ToolEstimator:
     """Antenna state from GNSS and heading; tool-centre pose at any time."""
 
-    def __init__(self, antenna_to_tool_m: float = 0.0, config: EstimatorConfig | None = None) -> None:
+    def __init__(
+        self, antenna_to_tool_m: float = 0.0, config: EstimatorConfig | None = None
+    ) -> None:
         self.config = config or EstimatorConfig()
         self.antenna_to_tool_m = antenna_to_tool_m
         self._kf = _Ekf(dim_x=5, dim_z=2)
@@ -160,12 +162,12 @@ class ToolEstimator:
         self.last_fix_t = t
         self._rejects = 0
 
-    def update_fix(self, t: float, x: float, y: float, sigma_m: float,
-                   speed_mps: float | None = None) -> bool:
+    def update_fix(
+        self, t: float, x: float, y: float, sigma_m: float, speed_mps: float | None = None
+    ) -> bool:
         """A GNSS fix of the antenna (ENU) with its 1-sigma accuracy, and the receiver's
         ground speed if it has one (one filter update for both); False if rejected."""
-        sigma = max(float(sigma_m), self.config.min_gnss_sigma_m) if math.isfinite(sigma_m) \
-            else 1.0
+        sigma = max(float(sigma_m), self.config.min_gnss_sigma_m) if math.isfinite(sigma_m) else 1.0
         if self.t is None:
             self._start(t, x, y, sigma)
             return True
@@ -204,8 +206,13 @@ class ToolEstimator:
             return
         self._predict(t)
         sigma = self.config.heading_sigma_rad if sigma_rad is None else sigma_rad
-        self._kf.update(np.array([yaw]), lambda _x: _H_YAW, lambda x: x[[YAW]],
-                        R=np.array([[sigma**2]]), residual=_yaw_residual)
+        self._kf.update(
+            np.array([yaw]),
+            lambda _x: _H_YAW,
+            lambda x: x[[YAW]],
+            R=np.array([[sigma**2]]),
+            residual=_yaw_residual,
+        )
         self._kf.x[YAW] = wrap_pi(self._kf.x[YAW])
         self.last_heading_t = t
 
@@ -214,8 +221,12 @@ class ToolEstimator:
         if self.t is None or not math.isfinite(speed_mps):
             return
         self._predict(t)
-        self._kf.update(np.array([speed_mps]), lambda _x: _H_V, lambda x: x[[V]],
-                        R=np.array([[self.config.speed_sigma_mps**2]]))
+        self._kf.update(
+            np.array([speed_mps]),
+            lambda _x: _H_V,
+            lambda x: x[[V]],
+            R=np.array([[self.config.speed_sigma_mps**2]]),
+        )
         self._kf.x[YAW] = wrap_pi(self._kf.x[YAW])
 
     # -- looking ahead -------------------------------------------------------------------

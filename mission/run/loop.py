@@ -45,13 +45,33 @@ from replay.logformat import RunLogWriter
 
 mavlink = mavutil.mavlink
 
-ROVER_MODES = {0: "MANUAL", 1: "ACRO", 3: "STEERING", 4: "HOLD", 5: "LOITER", 6: "FOLLOW",
-               7: "SIMPLE", 10: "AUTO", 11: "RTL", 12: "SMART_RTL", 15: "GUIDED"}
+ROVER_MODES = {
+    0: "MANUAL",
+    1: "ACRO",
+    3: "STEERING",
+    4: "HOLD",
+    5: "LOITER",
+    6: "FOLLOW",
+    7: "SIMPLE",
+    10: "AUTO",
+    11: "RTL",
+    12: "SMART_RTL",
+    15: "GUIDED",
+}
 MODE_HOLD, MODE_AUTO = 4, 10
-_TRANSFER_TYPES = frozenset({
-    "MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK", "MISSION_COUNT", "MISSION_ITEM",
-    "MISSION_ITEM_INT", "MISSION_CURRENT", "STATUSTEXT", "COMMAND_ACK",
-})
+_TRANSFER_TYPES = frozenset(
+    {
+        "MISSION_REQUEST",
+        "MISSION_REQUEST_INT",
+        "MISSION_ACK",
+        "MISSION_COUNT",
+        "MISSION_ITEM",
+        "MISSION_ITEM_INT",
+        "MISSION_CURRENT",
+        "STATUSTEXT",
+        "COMMAND_ACK",
+    }
+)
 
 
 @dataclass(frozen=True)
@@ -93,13 +113,21 @@ class RunSummary:
     def as_dict(self) -> dict[str, Any]:
         """The summary as JSON-ready values (``mission run --json``)."""
         return {
-            "end": self.end, "ok": self.ok, "weeds": self.weeds, "reachable": self.reachable,
-            "triggered": self.triggered, "outcomes": dict(self.outcomes),
-            "not_triggered": self.not_triggered, "resends": self.resends,
-            "segments": self.segments, "uploads": self.uploads,
-            "pauses": self.pauses, "paused_s": round(self.paused_s, 3),
+            "end": self.end,
+            "ok": self.ok,
+            "weeds": self.weeds,
+            "reachable": self.reachable,
+            "triggered": self.triggered,
+            "outcomes": dict(self.outcomes),
+            "not_triggered": self.not_triggered,
+            "resends": self.resends,
+            "segments": self.segments,
+            "uploads": self.uploads,
+            "pauses": self.pauses,
+            "paused_s": round(self.paused_s, 3),
             "field_time_s": round(self.field_time_s, 3),
-            "wall_time_s": round(self.wall_time_s, 3), "log": self.log,
+            "wall_time_s": round(self.wall_time_s, 3),
+            "log": self.log,
         }
 
     def lines(self) -> list[str]:
@@ -198,10 +226,16 @@ class CompanionLoop:
         weeds = plan["weeds"]
         self.weed_ids = [str(w["id"]) for w in weeds]
         self.weeds_xy = np.array([[w["x"], w["y"]] for w in weeds], dtype=float).reshape(-1, 2)
-        self.scheduler = TriggerScheduler(self.weeds_xy, ToolReach(
-            self.tool_width, self.tool_length, self.cfg.extraction_time_s, self.cfg.margin_m))
-        self.summary = RunSummary(weeds=len(weeds), reachable=len(weeds) - len(
-            {u["id"] for u in plan.get("unreachable", [])}))
+        self.scheduler = TriggerScheduler(
+            self.weeds_xy,
+            ToolReach(
+                self.tool_width, self.tool_length, self.cfg.extraction_time_s, self.cfg.margin_m
+            ),
+        )
+        self.summary = RunSummary(
+            weeds=len(weeds),
+            reachable=len(weeds) - len({u["id"] for u in plan.get("unreachable", [])}),
+        )
         self._qlink = _QueueLink(link)
         self._transfer: _Transfer | None = None
         self._proto = Protocol()
@@ -327,8 +361,9 @@ class CompanionLoop:
                 self.log.estimate(ex, ey, eyaw, self.estimator.tool_covariance(), t=self._lt(t))
 
     def _on_attitude(self, msg) -> None:
-        self.estimator.update_heading(msg.time_boot_ms / 1000.0,
-                                      float(plan_yaw_from_mavlink_yaw(msg.yaw)))
+        self.estimator.update_heading(
+            msg.time_boot_ms / 1000.0, float(plan_yaw_from_mavlink_yaw(msg.yaw))
+        )
 
     def _on_global_position_int(self, msg) -> None:
         self._last_gpi = msg
@@ -339,12 +374,21 @@ class CompanionLoop:
         hdg = msg.hdg / 100.0 if msg.hdg != 65535 else math.nan
         yaw = float(plan_yaw_from_heading_deg(hdg)) if math.isfinite(hdg) else math.nan
         self.log.telemetry(
-            lat=lat, lon=lon, alt=msg.alt / 1000.0, x=float(x), y=float(y), yaw=yaw,
+            lat=lat,
+            lon=lon,
+            alt=msg.alt / 1000.0,
+            x=float(x),
+            y=float(y),
+            yaw=yaw,
             heading_deg=hdg,
-            ground_speed_mps=math.hypot(msg.vx, msg.vy) / 100.0, mission_seq=self.mission_seq,
-            mode=ROVER_MODES.get(self.mode, str(self.mode)), armed=self.armed,
-            gps_fix_type=self.fix_type, satellites=self.satellites,
-            t=self._lt(msg.time_boot_ms / 1000.0))
+            ground_speed_mps=math.hypot(msg.vx, msg.vy) / 100.0,
+            mission_seq=self.mission_seq,
+            mode=ROVER_MODES.get(self.mode, str(self.mode)),
+            armed=self.armed,
+            gps_fix_type=self.fix_type,
+            satellites=self.satellites,
+            t=self._lt(msg.time_boot_ms / 1000.0),
+        )
 
     def _on_mission_current(self, msg) -> None:
         seq = int(msg.seq)
@@ -367,14 +411,20 @@ class CompanionLoop:
                 self._complete = True
             else:
                 self._seg_done = True
-                self._event("warning", f"segment {seg.index + 1} ended before the next one "
-                            "was uploaded; the rover waits for it")
+                self._event(
+                    "warning",
+                    f"segment {seg.index + 1} ended before the next one "
+                    "was uploaded; the rover waits for it",
+                )
 
     def _on_mission_ack(self, msg) -> None:
         # The vehicle switches to an uploaded mission when it acknowledges it: so does the
         # loop, at the same message, so later MISSION_CURRENTs are read in the new numbering.
-        if (self._next_seg_uploading and int(msg.type) == MissionResult.ACCEPTED
-                and int(getattr(msg, "mission_type", 0) or 0) == MissionType.MISSION):
+        if (
+            self._next_seg_uploading
+            and int(msg.type) == MissionResult.ACCEPTED
+            and int(getattr(msg, "mission_type", 0) or 0) == MissionType.MISSION
+        ):
             self._switch_segment()
 
     def _switch_segment(self) -> None:
@@ -389,8 +439,11 @@ class CompanionLoop:
             self.seg = nxt
             self._next_seg_uploading = False
             self.summary.uploads += 1
-            self._event("info", f"segment {nxt.index + 1}/{len(self.segments)} active "
-                        f"(waypoints {nxt.first}..{nxt.stop - 1})")
+            self._event(
+                "info",
+                f"segment {nxt.index + 1}/{len(self.segments)} active "
+                f"(waypoints {nxt.first}..{nxt.stop - 1})",
+            )
         self._switched.set()
 
     def _lt(self, t: float) -> float:
@@ -410,8 +463,9 @@ class CompanionLoop:
         if log is None:
             return
         t = self.log_time()
-        log.can_frame(direction, frame.arbitration_id, bytes(frame.data),
-                      extended=frame.is_extended_id, t=t)
+        log.can_frame(
+            direction, frame.arbitration_id, bytes(frame.data), extended=frame.is_extended_id, t=t
+        )
         try:
             msg = self._proto.decode(frame)
         except ProtocolError:
@@ -419,16 +473,33 @@ class CompanionLoop:
         if isinstance(msg, Trigger) and direction == "tx":
             key = (msg.weed_index, msg.seq)
             self._attempts[key] += 1
-            x, y, yaw = (self.estimator.predict_pose(self.now())
-                         if self.estimator.initialised else (math.nan,) * 3)
-            log.trigger(weed_index=msg.weed_index, weed_id=self._wid(msg.weed_index),
-                        can_seq=msg.seq, attempt=self._attempts[key],
-                        lateral_mm=msg.lateral_offset_m * 1000.0,
-                        along_mm=msg.along_track_m * 1000.0, x=x, y=y, yaw=yaw, t=t)
+            x, y, yaw = (
+                self.estimator.predict_pose(self.now())
+                if self.estimator.initialised
+                else (math.nan,) * 3
+            )
+            log.trigger(
+                weed_index=msg.weed_index,
+                weed_id=self._wid(msg.weed_index),
+                can_seq=msg.seq,
+                attempt=self._attempts[key],
+                lateral_mm=msg.lateral_offset_m * 1000.0,
+                along_mm=msg.along_track_m * 1000.0,
+                x=x,
+                y=y,
+                yaw=yaw,
+                t=t,
+            )
         elif isinstance(msg, ToolStatus) and direction == "rx":
-            log.tool_status(weed_index=msg.weed_index, weed_id=self._wid(msg.weed_index),
-                            can_seq=msg.seq, state=msg.state.name.lower(),
-                            result=msg.result.name.lower(), fault=msg.fault.name.lower(), t=t)
+            log.tool_status(
+                weed_index=msg.weed_index,
+                weed_id=self._wid(msg.weed_index),
+                can_seq=msg.seq,
+                state=msg.state.name.lower(),
+                result=msg.result.name.lower(),
+                fault=msg.fault.name.lower(),
+                t=t,
+            )
 
     def _wid(self, index: int) -> str:
         return self.weed_ids[index] if 0 <= index < len(self.weed_ids) else f"#{index}"
@@ -440,21 +511,33 @@ class CompanionLoop:
             if rtt is not None and rtt >= 0:
                 self._can_rtt = rtt if self._can_rtt is None else 0.8 * self._can_rtt + 0.2 * rtt
         if o.outcome == Outcome.NO_ACK and self.log is not None:
-            self.log.tool_status(weed_index=o.weed_index, weed_id=o.weed_id, can_seq=o.seq,
-                                 state="ready" if self.tool is None or self.tool.tool_state is None
-                                 else self.tool.tool_state.name.lower(),
-                                 result="no_ack", fault="none", t=self.log_time())
+            self.log.tool_status(
+                weed_index=o.weed_index,
+                weed_id=o.weed_id,
+                can_seq=o.seq,
+                state="ready"
+                if self.tool is None or self.tool.tool_state is None
+                else self.tool.tool_state.name.lower(),
+                result="no_ack",
+                fault="none",
+                t=self.log_time(),
+            )
         if o.outcome == Outcome.FAULT:
             self._tool_fault = True
             self._event("error", f"tool FAULT on weed {o.weed_id}: {o.detail}")
         elif o.outcome != Outcome.EXTRACTED:
-            self._event("warning", f"weed {o.weed_id}: {o.outcome.value} ({o.detail})",
-                        echo=False)
+            self._event("warning", f"weed {o.weed_id}: {o.outcome.value} ({o.detail})", echo=False)
 
     # ------------------------------------------------------------------ commands
 
-    def _command(self, command: int, *params: float, what: str,
-                 done: Callable[[], bool] | None = None, tries: int = 10) -> None:
+    def _command(
+        self,
+        command: int,
+        *params: float,
+        what: str,
+        done: Callable[[], bool] | None = None,
+        tries: int = 10,
+    ) -> None:
         """COMMAND_LONG until its COMMAND_ACK; MissionError if refused or unanswered.
 
         ``done`` tells from the HEARTBEAT that the command took effect, so a lost ack does
@@ -467,8 +550,11 @@ class CompanionLoop:
             if attempt and done is not None and done():
                 return
             self._acks = []
-            self.link.send(mavlink.MAVLink_command_long_message(
-                self.target.system, self.target.component, command, attempt, *p))
+            self.link.send(
+                mavlink.MAVLink_command_long_message(
+                    self.target.system, self.target.component, command, attempt, *p
+                )
+            )
             deadline = time.monotonic() + wait_wall
             while time.monotonic() < deadline:
                 self._pump(0.002)
@@ -480,8 +566,10 @@ class CompanionLoop:
                     if int(ack.result) == mavlink.MAV_RESULT_ACCEPTED:
                         return
                     texts = "; ".join(self.statustexts[-2:])
-                    raise MissionError(f"the vehicle refused to {what} (MAV_RESULT "
-                                       f"{int(ack.result)}){': ' + texts if texts else ''}")
+                    raise MissionError(
+                        f"the vehicle refused to {what} (MAV_RESULT "
+                        f"{int(ack.result)}){': ' + texts if texts else ''}"
+                    )
         if done is not None and done():
             return
         raise MissionError(f"no answer from the vehicle to '{what}' after {tries} tries")
@@ -490,8 +578,13 @@ class CompanionLoop:
         self._acks.append(msg)
 
     def _set_mode(self, mode: int, what: str) -> None:
-        self._command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                      mode, what=what, done=lambda: self.mode == mode)
+        self._command(
+            mavlink.MAV_CMD_DO_SET_MODE,
+            mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+            mode,
+            what=what,
+            done=lambda: self.mode == mode,
+        )
 
     def hold(self, reason: str) -> bool:
         """Stop the vehicle (HOLD); True if it acknowledged."""
@@ -507,8 +600,13 @@ class CompanionLoop:
     # ------------------------------------------------------------------ transfers
 
     def _client(self) -> MissionClient:
-        return MissionClient(self._qlink, self.target, retries=self._retries,
-                             timeout_s=self._timeout_s, progress=False)
+        return MissionClient(
+            self._qlink,
+            self.target,
+            retries=self._retries,
+            timeout_s=self._timeout_s,
+            progress=False,
+        )
 
     def _start_transfer(self, name: str, fn: Callable[[MissionClient], Any]) -> _Transfer:
         while not self._qlink.inbox.empty():
@@ -549,8 +647,9 @@ class CompanionLoop:
             except ValueError as exc:
                 raise MissionError(str(exc)) from None
             first = segments[0]
-            tr = self._start_transfer("upload", lambda c, f=first: self._upload_and_verify(
-                c, list(f.items)))
+            tr = self._start_transfer(
+                "upload", lambda c, f=first: self._upload_and_verify(c, list(f.items))
+            )
             try:
                 self._wait_transfer(tr)
                 break
@@ -559,9 +658,12 @@ class CompanionLoop:
                     raise
                 told = exc.capacity is not None and exc.capacity < len(first.items)
                 capacity = exc.capacity if told else len(first.items) // 2
-                self._event("info", f"the vehicle holds {'' if told else 'fewer than '}"
-                            f"{capacity if told else len(first.items)} items, the plan needs "
-                            f"{len(whole.items)}: driving it in segments")
+                self._event(
+                    "info",
+                    f"the vehicle holds {'' if told else 'fewer than '}"
+                    f"{capacity if told else len(first.items)} items, the plan needs "
+                    f"{len(whole.items)}: driving it in segments",
+                )
         else:
             raise MissionError("the vehicle refuses every mission size offered")
         self.segments = segments
@@ -569,8 +671,11 @@ class CompanionLoop:
         self.summary.segments = len(self.segments)
         self.summary.uploads = 1
         n = len(self.segments)
-        self._event("info", f"uploaded and verified {len(self.seg.items)} items"
-                    + (f" (segment 1 of {n})" if n > 1 else ""))
+        self._event(
+            "info",
+            f"uploaded and verified {len(self.seg.items)} items"
+            + (f" (segment 1 of {n})" if n > 1 else ""),
+        )
 
     def _maybe_next_segment(self) -> None:
         tr = self._transfer
@@ -591,8 +696,11 @@ class CompanionLoop:
         self._switched.clear()
         self._next_seg_uploading = True
         self._handover_wp = nxt.first
-        self._event("info", f"uploading segment {nxt.index + 1}/{len(self.segments)} "
-                    f"(the rover heads for waypoint {self.target_wp})")
+        self._event(
+            "info",
+            f"uploading segment {nxt.index + 1}/{len(self.segments)} "
+            f"(the rover heads for waypoint {self.target_wp})",
+        )
 
         def job(client: MissionClient) -> None:
             client.upload(list(nxt.items), MissionType.MISSION)
@@ -618,16 +726,19 @@ class CompanionLoop:
     def _worker_command(self, command: int, what: str, tries: int = 5) -> None:
         """COMMAND_LONG from a transfer worker (through the queue link)."""
         for attempt in range(tries):
-            self._qlink.send(mavlink.MAVLink_command_long_message(
-                self.target.system, self.target.component, command, attempt, 0, 0, 0, 0, 0, 0,
-                0))
+            self._qlink.send(
+                mavlink.MAVLink_command_long_message(
+                    self.target.system, self.target.component, command, attempt, 0, 0, 0, 0, 0, 0, 0
+                )
+            )
             end = time.monotonic() + 1.0
             while (msg := self._qlink.recv(end - time.monotonic())) is not None:
                 if msg.get_type() == "COMMAND_ACK" and int(msg.command) == command:
                     if int(msg.result) == mavlink.MAV_RESULT_ACCEPTED:
                         return
-                    raise MissionError(f"the vehicle refused to {what} (MAV_RESULT "
-                                       f"{int(msg.result)})")
+                    raise MissionError(
+                        f"the vehicle refused to {what} (MAV_RESULT {int(msg.result)})"
+                    )
         raise MissionError(f"no answer from the vehicle to '{what}'")
 
     # ------------------------------------------------------------------ tool
@@ -667,8 +778,7 @@ class CompanionLoop:
         if self._paused_since is not None:
             paused = now - self._paused_since
             self.summary.paused_s += paused
-            self._event("info", f"triggering resumed after {paused:.1f} s",
-                        echo=paused >= 1.0)
+            self._event("info", f"triggering resumed after {paused:.1f} s", echo=paused >= 1.0)
             self._paused_since = None
         if now - self._decided_t < 0.004:
             return  # decisions 4 ms apart in vehicle time are as good as continuous (< 4 mm)
@@ -686,8 +796,12 @@ class CompanionLoop:
             lead_s = min(0.5 * tool.ack_timeout_s * tool.max_resends, window_s / 8.0)
         lead_m = speed * lead_s
         fire = self.scheduler.choose(
-            self.estimator.predict_pose, now + self._latency(), lead_m=lead_m,
-            step_s=self._step_s, gap_s=self._can_rtt or 0.0)
+            self.estimator.predict_pose,
+            now + self._latency(),
+            lead_m=lead_m,
+            step_s=self._step_s,
+            gap_s=self._can_rtt or 0.0,
+        )
         if fire is None:
             return
         self.scheduler.mark_fired(fire.index)
@@ -725,7 +839,8 @@ class CompanionLoop:
         if self.armed:
             raise MissionError(
                 f"the vehicle is armed ({ROVER_MODES.get(self.mode, self.mode)}): another "
-                "mission is running or someone is driving it; disarm it first")
+                "mission is running or someone is driving it; disarm it first"
+            )
         self._sync()
 
     def run(self, bus: can.BusABC) -> RunSummary:
@@ -734,8 +849,9 @@ class CompanionLoop:
         if not self.estimator.initialised:
             self.preflight()
         self._inner_bus = bus
-        self.log = RunLogWriter(self.log_path, plan=self.plan, clock=self.log_time,
-                                generator="weed-mission mission run")
+        self.log = RunLogWriter(
+            self.log_path, plan=self.plan, clock=self.log_time, generator="weed-mission mission run"
+        )
         self.summary.log = str(self.log_path)
         try:
             return self._run_logged(wall0)
@@ -755,28 +871,45 @@ class CompanionLoop:
 
     def _run_logged(self, wall0: float) -> RunSummary:
         s = self.summary
-        self._event("info", f"connected to {self.target.name}; plan with {len(self.weed_ids)} "
-                    f"weeds, {len(self.plan['waypoints'])} waypoints")
+        self._event(
+            "info",
+            f"connected to {self.target.name}; plan with {len(self.weed_ids)} "
+            f"weeds, {len(self.plan['waypoints'])} waypoints",
+        )
         self._bus = bus = RecordingBus(self._inner_bus, self._on_frame)
-        self.tool = ToolClient(bus, self.weed_ids, clock=self.now,
-                               ack_timeout_s=self.cfg.ack_timeout_s,
-                               max_resends=self.cfg.max_resends,
-                               result_timeout_s=self.cfg.result_timeout_s, armed=True,
-                               on_outcome=self._on_outcome)
+        self.tool = ToolClient(
+            bus,
+            self.weed_ids,
+            clock=self.now,
+            ack_timeout_s=self.cfg.ack_timeout_s,
+            max_resends=self.cfg.max_resends,
+            result_timeout_s=self.cfg.result_timeout_s,
+            armed=True,
+            on_outcome=self._on_outcome,
+        )
         try:
             self._first_upload()
             self._wait_tool_alive()
-            self._command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, what="arm",
-                          done=lambda: self.armed)
+            self._command(
+                mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, what="arm", done=lambda: self.armed
+            )
             self.armed = True  # acknowledged; the next HEARTBEAT will say so too
             self._started_t = self.now()  # triggering is live while the start is confirmed
-            self._command(mavlink.MAV_CMD_MISSION_START, 0.0, 0.0, what="start the mission",
-                          done=lambda: self.armed and self.mode == MODE_AUTO)
+            self._command(
+                mavlink.MAV_CMD_MISSION_START,
+                0.0,
+                0.0,
+                what="start the mission",
+                done=lambda: self.armed and self.mode == MODE_AUTO,
+            )
             self._event("info", "armed; mission started")
             self._drive()
         except KeyboardInterrupt:
-            s.end = "interrupted: vehicle stopped (HOLD)" if self.hold("interrupted") \
+            s.end = (
+                "interrupted: vehicle stopped (HOLD)"
+                if self.hold("interrupted")
                 else "interrupted: HOLD NOT CONFIRMED, stop the vehicle by hand"
+            )
             self._finish_counts()
             raise
         except (MissionError, LinkError) as exc:
@@ -800,8 +933,10 @@ class CompanionLoop:
         while time.monotonic() < end and not tool.tool_alive():
             self._pump(0.002)
         if not tool.tool_alive():
-            raise MissionError("no heartbeat from the extraction tool on CAN (is it powered and "
-                               "on the bus given with --can?)")
+            raise MissionError(
+                "no heartbeat from the extraction tool on CAN (is it powered and "
+                "on the bus given with --can?)"
+            )
         if tool.tool_state == ToolState.FAULT:
             raise MissionError(f"the extraction tool reports FAULT ({tool.tool_fault.name})")
 
@@ -812,8 +947,9 @@ class CompanionLoop:
             self._pump(0.0005)
             now = self.now()
             if self._last_iter_t is not None:
-                self._step_s = 0.9 * self._step_s + 0.1 * min(max(now - self._last_iter_t,
-                                                                  0.001), 0.2)
+                self._step_s = 0.9 * self._step_s + 0.1 * min(
+                    max(now - self._last_iter_t, 0.001), 0.2
+                )
             self._last_iter_t = now
             self._maybe_trigger(now)
             self._check_stopped_at_end(now)
@@ -829,20 +965,29 @@ class CompanionLoop:
                 s.ok = True
                 return
             if self.heartbeat_t is not None and now - self.heartbeat_t > self.cfg.link_lost_s:
-                raise MissionError(f"no HEARTBEAT from the vehicle for {now - self.heartbeat_t:.0f}"
-                                   " s: link lost")
+                raise MissionError(
+                    f"no HEARTBEAT from the vehicle for {now - self.heartbeat_t:.0f} s: link lost"
+                )
             if now > limit:
                 raise MissionError(f"the mission did not end within {self._max_time():.0f} s")
-            if not self.armed and self.heartbeat_t is not None \
-                    and self.heartbeat_t > self._started_t + 1.0:
+            if (
+                not self.armed
+                and self.heartbeat_t is not None
+                and self.heartbeat_t > self._started_t + 1.0
+            ):
                 raise MissionError("the vehicle disarmed during the mission")
 
     def _check_stopped_at_end(self, now: float) -> None:
         """The end of a mission (or segment) when its MISSION_ITEM_REACHED was lost: the rover
         heads for the last item, stands still and is within a couple of metres of it."""
         seg = self.seg
-        if seg is None or self._complete or self._seg_done or self.mission_seq != \
-                seg.waypoint_seqs[-1] or not self.estimator.initialised:
+        if (
+            seg is None
+            or self._complete
+            or self._seg_done
+            or self.mission_seq != seg.waypoint_seqs[-1]
+            or not self.estimator.initialised
+        ):
             self._still_since = None
             return
         w = self.plan["waypoints"][seg.stop - 1]
@@ -858,8 +1003,11 @@ class CompanionLoop:
                 self._event("info", "the rover stopped at the last waypoint: mission complete")
             else:
                 self._seg_done = True
-                self._event("warning", f"segment {seg.index + 1} ended before the next one "
-                            "was uploaded; the rover waits for it")
+                self._event(
+                    "warning",
+                    f"segment {seg.index + 1} ended before the next one "
+                    "was uploaded; the rover waits for it",
+                )
 
     def _drain_tool(self) -> None:
         """Let the last triggers finish (bounded by the client's own budget)."""

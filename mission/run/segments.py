@@ -47,8 +47,10 @@ class Segment:
     def seq_of(self, waypoint: int) -> int:
         """Mission seq of a plan waypoint of this segment."""
         if not self.first <= waypoint < self.stop:
-            raise IndexError(f"waypoint {waypoint} is not in segment {self.index} "
-                             f"({self.first}..{self.stop - 1})")
+            raise IndexError(
+                f"waypoint {waypoint} is not in segment {self.index} "
+                f"({self.first}..{self.stop - 1})"
+            )
         return self.waypoint_seqs[waypoint - self.first]
 
     def waypoint_of(self, seq: int) -> int | None:
@@ -61,13 +63,15 @@ class Segment:
 def mission_size(plan: dict[str, Any], first: int, stop: int, *, ardupilot: bool) -> int:
     """Items of the mission for waypoints first..stop-1 (home, speed changes, waypoints)."""
     speeds = [float(w["speed_mps"]) for w in plan["waypoints"][first:stop]]
-    changes = 1 + sum(1 for a, b in zip(speeds, speeds[1:], strict=False)
-                      if not math.isclose(a, b, rel_tol=1e-6))
+    changes = 1 + sum(
+        1 for a, b in zip(speeds, speeds[1:], strict=False) if not math.isclose(a, b, rel_tol=1e-6)
+    )
     return int(ardupilot) + len(speeds) + (changes if speeds else 0)
 
 
-def segment_items(plan: dict[str, Any], first: int, stop: int, *,
-                  ardupilot: bool) -> tuple[list[MissionItem], list[int]]:
+def segment_items(
+    plan: dict[str, Any], first: int, stop: int, *, ardupilot: bool
+) -> tuple[list[MissionItem], list[int]]:
     """The mission for waypoints first..stop-1 and the seq of each waypoint in it."""
     sub = dict(plan)
     sub["waypoints"] = plan["waypoints"][first:stop]
@@ -97,8 +101,9 @@ def _straight_run_starts(plan: dict[str, Any]) -> np.ndarray:
     return start
 
 
-def plan_segments(plan: dict[str, Any], capacity: int, *, ardupilot: bool,
-                  tail: int | None = None) -> list[Segment]:
+def plan_segments(
+    plan: dict[str, Any], capacity: int, *, ardupilot: bool, tail: int | None = None
+) -> list[Segment]:
     """Cut the plan's waypoints into overlapping segments of at most ``capacity`` items.
 
     ``tail``: waypoints a segment keeps after its seam (default: half the segment). The tail
@@ -111,8 +116,10 @@ def plan_segments(plan: dict[str, Any], capacity: int, *, ardupilot: bool,
         raise ValueError("the plan has no waypoints")
     min_items = mission_size(plan, 0, min(n, 4), ardupilot=ardupilot)
     if capacity < min_items:
-        raise ValueError(f"a mission capacity of {capacity} items cannot hold a segment "
-                         f"(at least {min_items} needed)")
+        raise ValueError(
+            f"a mission capacity of {capacity} items cannot hold a segment "
+            f"(at least {min_items} needed)"
+        )
     run_start = _straight_run_starts(plan)
     bounds: list[tuple[int, int, int, int]] = []  # first, stop, handover, seam
     first = 0
@@ -135,8 +142,9 @@ def plan_segments(plan: dict[str, Any], capacity: int, *, ardupilot: bool,
         hi_s = max(first + 1, stop - 1 - t)
         lo_s = first + 1 + (hi_s - first - 1) // 2  # the later half: segments make progress
         cands = np.arange(lo_s, hi_s + 1)
-        lengths = np.array([_run_length(plan["waypoints"], int(run_start[c]), int(c))
-                            for c in cands])
+        lengths = np.array(
+            [_run_length(plan["waypoints"], int(run_start[c]), int(c)) for c in cands]
+        )
         # the latest seam on a run at least half as long as the longest: long segments,
         # and a straight to hand over on
         good = np.flatnonzero(lengths >= 0.5 * lengths.max())

@@ -123,9 +123,12 @@ class TriggerScheduler:
         a1, l1 = offsets(p1, pts)
         hl, hw = r.half_length, r.half_width
         inside = (
-            (np.abs(a0) <= hl) & (np.abs(l0) <= hw)
-            & (np.abs(am) <= hl) & (np.abs(lm) <= hw)
-            & (np.abs(a1) <= hl) & (np.abs(l1) <= hw)
+            (np.abs(a0) <= hl)
+            & (np.abs(l0) <= hw)
+            & (np.abs(am) <= hl)
+            & (np.abs(lm) <= hw)
+            & (np.abs(a1) <= hl)
+            & (np.abs(l1) <= hw)
         )
         if not inside.any():
             return None
@@ -135,8 +138,10 @@ class TriggerScheduler:
             return Fire(int(idx[j]), float(a0[j]), float(l0[j]), "stopped")
         # Fire j at the first of: its centred moment; the last step before its window
         # closes; the latest start that still leaves the next weed room for its own.
-        wait = {"centred": max(am[j] - lead_m, 0.0) / speed,
-                "last chance": (a1[j] + hl) / speed - step_s}
+        wait = {
+            "centred": max(am[j] - lead_m, 0.0) / speed,
+            "last chance": (a1[j] + hl) / speed - step_s,
+        }
         others = np.abs(l0) <= hw
         others[j] = False
         need = (a1[others] + hl) / speed - T - gap_s  # j's latest start for each other weed
