@@ -55,7 +55,7 @@ def summary_text(a: Analysis) -> str:
         f"  p95 {_fmt(s['cross_track_p95_m'], ' m')}  max {_fmt(s['cross_track_max_m'], ' m')}",
         f"  ATE          RMSE {_fmt(s['ate_rmse_m'], ' m')}  mean {_fmt(s['ate_mean_m'], ' m')}"
         f"  median {_fmt(s['ate_median_m'], ' m')}  max {_fmt(s['ate_max_m'], ' m')}"
-        f"  (start offset {_fmt(s['time_offset_s'], ' s', 2)})",
+        f"  (plan time 0 at {_fmt(a.time_offset_s - a.track.t[0], ' s', 2)} into the log)",
         f"  RPE          1 m: {_fmt(s['rpe_1m_rmse_m'], ' m')} / {_fmt(s['rpe_1m_rot_rmse_deg'], '°', 2)}"
         f"   10 m: {_fmt(s['rpe_10m_rmse_m'], ' m')} / {_fmt(s['rpe_10m_rot_rmse_deg'], '°', 2)} (RMSE)",
         f"  heading      RMS {_fmt(s['heading_rmse_deg'], '°', 2)}  p95 {_fmt(s['heading_p95_deg'], '°', 2)}"
