@@ -1,6 +1,8 @@
-"""One planning run: planner -> coverage repair -> metrics -> independent validation.
+"""One planning run: planner -> coverage repair -> clearance (obstacles and field edge) ->
+metrics -> independent validation.
 
-Every planner goes through this, so every plan is repaired, measured and judged the same way.
+Every planner goes through this, so every plan is repaired, cleared, measured and judged the
+same way.
 """
 
 from __future__ import annotations
