@@ -38,6 +38,7 @@ sys.path.insert(0, str(ROOT))
 from link.lossy import LinkProfile, LossyProxy  # noqa: E402
 from mission.bench import machine_info, replace_section  # noqa: E402
 from mission.geo import EnuFrame, Origin  # noqa: E402
+from mission.simproc import running_sim, sim_argv  # noqa: E402
 
 PLANNERS = ("behavioral", "optimized", "graph", "lawnmower")
 EXAMPLE = ROOT / "examples" / "pasture"
@@ -101,35 +102,12 @@ def plan(survey: Survey, planner: str, obstacles: bool, out: Path) -> tuple[Path
 
 def drive(plan_path: Path, lossy: bool, speedup: float, log: Path) -> dict:
     """One closed-loop run; the run's JSON summary plus the simulator's truth."""
-    sim_argv = [
-        sys.executable,
-        "-m",
-        "mission",
-        "sim",
-        "--plan",
-        str(plan_path),
-        "--mavlink",
-        "udpin:127.0.0.1:0",
-        "--can",
-        "slcan-server:127.0.0.1:0",
-        "--speedup",
-        f"{speedup:g}",
-        "--duration",
-        "30000",
-        "--seed",
-        "1",
-    ]
+    extra = ["--duration", "30000", "--seed", "1"]
     if lossy:
-        sim_argv += ["--tool-ignore-fraction", "0.05"]
-    sim = subprocess.Popen(
-        sim_argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
-    )
+        extra += ["--tool-ignore-fraction", "0.05"]
     result: dict = {}
-    try:
-        line = sim.stdout.readline() if sim.stdout else ""
-        if not line.startswith("READY"):
-            raise RuntimeError(f"simulator did not start: {line!r}")
-        addr = dict(f.split("=", 1) for f in line.split()[1:])
+    with running_sim(sim_argv(plan_path, speedup, *extra), cwd=ROOT) as sim:
+        addr = sim.addresses
         mav = addr["mavlink"]
         with contextlib.ExitStack() as stack:
             if lossy:
@@ -170,16 +148,7 @@ def drive(plan_path: Path, lossy: bool, speedup: float, log: Path) -> dict:
             result["run"] = json.loads(lines[-1]) if lines else {}
             if r.returncode != 0:
                 result["error"] = (r.stderr.strip().splitlines() or ["?"])[-1][:100]
-    finally:
-        if sim.poll() is None:
-            sim.terminate()
-        try:
-            out, _ = sim.communicate(timeout=20)
-        except subprocess.TimeoutExpired:
-            sim.kill()
-            out, _ = sim.communicate()
-    stopped = [ln for ln in (out or "").splitlines() if ln.startswith("STOPPED ")]
-    result["truth"] = json.loads(stopped[-1].removeprefix("STOPPED ")) if stopped else {}
+    result["truth"] = sim.stopped
     return result
 
 

@@ -7,13 +7,14 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import subprocess
+import json
 import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
 
 from mission.cli import main as mission
+from mission.simproc import running_sim, sim_argv
 
 EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "pasture"
 
@@ -31,44 +32,18 @@ def stage(title: str, argv: list[str]) -> None:
 @contextlib.contextmanager
 def simulator(plan: Path, speedup: float) -> Iterator[dict[str, str]]:
     """`mission sim` as a subprocess on free loopback ports; always stopped on the way out."""
-    argv = [
-        sys.executable,
-        "-m",
-        "mission",
-        "sim",
-        "--plan",
-        str(plan),
-        "--mavlink",
-        "udpin:127.0.0.1:0",
-        "--can",
-        "slcan-server:127.0.0.1:0",
-        "--speedup",
-        f"{speedup:g}",
-        "--exit-when-done",
-        "--duration",
-        "20000",
-    ]
+    argv = sim_argv(plan, speedup, "--exit-when-done", "--duration", "20000")
     print(
         f"\n== start the simulated rover and tool\n$ {' '.join(['mission', *argv[3:]])}", flush=True
     )
-    sim = subprocess.Popen(argv, stdout=subprocess.PIPE, text=True)
     try:
-        line = sim.stdout.readline() if sim.stdout else ""
-        if not line.startswith("READY"):
-            raise SystemExit(f"demo: the simulator did not start ({line.strip()!r})")
-        print(f"   {line.strip()}")
-        yield dict(f.split("=", 1) for f in line.split()[1:])
-    finally:
-        if sim.poll() is None:
-            sim.terminate()
-        try:
-            out, _ = sim.communicate(timeout=10)
-        except subprocess.TimeoutExpired:
-            sim.kill()
-            out, _ = sim.communicate()
-        stopped = [ln for ln in (out or "").splitlines() if ln.startswith("STOPPED")]
-        if stopped:
-            print(f"   simulator: {stopped[-1]}")
+        with running_sim(argv) as sim:
+            print("   READY " + " ".join(f"{k}={v}" for k, v in sim.addresses.items()))
+            yield sim.addresses
+    except RuntimeError as exc:
+        raise SystemExit(f"demo: {exc}") from None
+    if sim.stopped:  # filled in once running_sim has stopped the child
+        print(f"   simulator: STOPPED {json.dumps(sim.stopped)}")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,0 +1,76 @@
+"""`mission sim` as a child process on free loopback ports, for the demo and the benchmarks.
+
+One place that builds the command line, waits (bounded) for the READY line, and stops the
+child, so no caller can hang on a simulator that never starts.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import select
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+
+def sim_argv(plan: Path, speedup: float, *extra: str) -> list[str]:
+    """The command line of a simulator that listens on ephemeral loopback ports."""
+    return [
+        sys.executable, "-m", "mission", "sim", "--plan", str(plan),
+        "--mavlink", "udpin:127.0.0.1:0", "--can", "slcan-server:127.0.0.1:0",
+        "--speedup", f"{speedup:g}", *extra,
+    ]  # fmt: skip
+
+
+@dataclass
+class SimProcess:
+    proc: subprocess.Popen
+    addresses: dict[str, str]  # from the READY line: mavlink=…, can=…
+    stopped: dict = field(default_factory=dict)  # the STOPPED summary, once stopped
+
+
+def _read_ready(proc: subprocess.Popen, timeout_s: float) -> str:
+    assert proc.stdout is not None
+    end = time.monotonic() + timeout_s
+    buf = ""
+    while time.monotonic() < end and proc.poll() is None:
+        ready, _, _ = select.select([proc.stdout], [], [], 0.2)
+        if ready:
+            buf = proc.stdout.readline()
+            if buf:
+                return buf
+    return buf
+
+
+@contextlib.contextmanager
+def running_sim(
+    argv: list[str], *, cwd: Path | None = None, ready_timeout_s: float = 30.0
+) -> Iterator[SimProcess]:
+    """Start the simulator, yield it once it is READY, always stop it (SIGTERM, then kill)."""
+    with tempfile.TemporaryFile(mode="w+") as err:
+        proc = subprocess.Popen(argv, cwd=cwd, stdout=subprocess.PIPE, stderr=err, text=True)
+        sim = SimProcess(proc, {})
+        try:
+            line = _read_ready(proc, ready_timeout_s)
+            if not line.startswith("READY"):
+                err.seek(0)
+                tail = (err.read().strip().splitlines() or [line.strip() or "no output"])[-1]
+                raise RuntimeError(f"the simulator did not start: {tail}")
+            sim.addresses = dict(f.split("=", 1) for f in line.split()[1:])
+            yield sim
+        finally:
+            if proc.poll() is None:
+                proc.terminate()
+            try:
+                out, _ = proc.communicate(timeout=20)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                out, _ = proc.communicate()
+            stopped = [ln for ln in (out or "").splitlines() if ln.startswith("STOPPED ")]
+            if stopped:
+                sim.stopped = json.loads(stopped[-1].removeprefix("STOPPED "))
