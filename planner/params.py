@@ -203,9 +203,9 @@ class OptimizedParams:
     dense_min_density: tuple[float, ...] = (0.2, 0.45)
     dense_levels_min_weeds: int = 3000
     dense_min_weeds: int = 100  # smallest dense component worth a sweep
-    # CPU-time budget of the local search: base + per target (it stops there, still valid).
-    time_base_s: float = 0.2
-    time_per_target_s: float = 0.002
+    # Work budget of each local-search round: cities tried, per target (a count, not a clock,
+    # so the plan is the same on every machine; the search usually settles after 1-3).
+    search_tries_per_target: int = 6
     # Dubins-aware relocate / reverse moves on the chosen order.
     local_search: bool = True
     local_search_rounds: int = 2
@@ -225,8 +225,7 @@ class OptimizedParams:
                 "corridor_station_m": _POS,
                 "corridor_lateral_step_m": _POS,
                 "dense_cell_m": _POS,
-                "time_base_s": _NONNEG,
-                "time_per_target_s": _NONNEG,
+                "search_tries_per_target": _COUNT,
                 "n_neighbours": _COUNT,
                 "sample_step_m": (0.0, 0.1, "(]"),
             },

@@ -73,11 +73,10 @@ def test_never_longer_than_graph(seed: int) -> None:
 
 
 def test_deterministic() -> None:
-    # deterministic as long as the time budget does not cut the local search short
+    # the local search is bounded by counts, not a clock: same input, same plan
     problem = _random_problem(7, 120)
-    opt = OptimizedParams(time_base_s=1e3)
-    a = plan(problem, PARAMS, opt)
-    b = plan(problem, PARAMS, opt)
+    a = plan(problem, PARAMS)
+    b = plan(problem, PARAMS)
     np.testing.assert_array_equal(a.route.poses, b.route.poses)
     np.testing.assert_array_equal(a.path.poses, b.path.poses)
 

@@ -12,13 +12,12 @@ planner's cost (energy + turn penalty, infinite if it leaves the field). Moves:
 Candidates come from k-nearest-neighbour lists, each city's moves are priced in one
 vectorised call, and a FIFO of active cities (don't-look bits) keeps later passes local.
 Headings are re-optimised by the DP afterwards, so moves only need to be good, not final.
-Deadlines are in CPU seconds (``time.process_time``): on a shared machine a wall-clock budget
-would make the result depend on the neighbours' load.
+The search is bounded by counts (moves made, cities tried), never by a clock: a time budget
+would make the plan depend on the machine and on its neighbours' load.
 """
 
 from __future__ import annotations
 
-import time
 from collections import deque
 
 import numpy as np
@@ -260,15 +259,20 @@ class DubinsLocalSearch:
             self.join[ib] = cost_out
         self.pos[self.order[ia - 1 : ib]] = np.arange(ia, ib + 1)
 
-    def run(self, deadline: float | None = None, max_moves: int | None = None) -> int:
+    def run(self, max_tries: int | None = None, max_moves: int | None = None) -> int:
+        """Improve until no city's moves gain, or a budget is spent; return the moves made.
+
+        ``max_tries`` caps how many cities are tried (default 6 per city; a search on the
+        thesis datasets settles after 1-3), ``max_moves`` the moves made (default 20 per city).
+        """
         n = len(self.order)
         max_moves = 20 * n if max_moves is None else max_moves
+        max_tries = 6 * n if max_tries is None else max_tries
         queue = deque(int(t) for t in self.order)
         active = set(queue)
-        moves = 0
-        while queue and moves < max_moves:
-            if deadline is not None and time.process_time() > deadline:
-                break
+        moves = tries = 0
+        while queue and moves < max_moves and tries < max_tries:
+            tries += 1
             t = queue.popleft()
             active.discard(t)
             touched = self.try_move(t)

@@ -107,7 +107,7 @@ class _Planner:
     # -- tour ----------------------------------------------------------------------------------
 
     def improve(
-        self, targets: Targets, seq: _Sequence, route: np.ndarray, cost: float, deadline: float
+        self, targets: Targets, seq: _Sequence, route: np.ndarray, cost: float
     ) -> tuple[_Sequence, np.ndarray, float, list]:
         """Alternate local search (order, fixed poses) and pose DP (poses, fixed order)."""
         stats: list = []
@@ -117,8 +117,6 @@ class _Planner:
         axis_of = np.full(len(targets), np.nan)
         axis_of[seq.order] = seq.axis
         for _ in range(self.opt.local_search_rounds):
-            if time.process_time() > deadline:
-                break
             ls = DubinsLocalSearch(
                 route,
                 seq.order,
@@ -129,7 +127,7 @@ class _Planner:
                 offset_fraction=self.opt.offset_fraction,
                 n_neighbours=self.opt.n_neighbours,
             )
-            moves = ls.run(deadline=deadline)
+            moves = ls.run(max_tries=self.opt.search_tries_per_target * len(targets))
             if moves == 0:
                 break
             new_seq = _Sequence(seq.name, ls.order, axis_of[ls.order])
@@ -175,7 +173,7 @@ class _Planner:
             seq, route, path, first = kept, new_route, new_path, new_first
         return seq, route, int((~active).sum())
 
-    def tour(self, targets: Targets, start: np.ndarray, deadline: float, trace: dict) -> np.ndarray:
+    def tour(self, targets: Targets, start: np.ndarray, trace: dict) -> np.ndarray:
         """Route (start first) visiting every target: order, poses, local search, pruning."""
         if len(targets) == 0:
             return start[None, :]
@@ -188,7 +186,7 @@ class _Planner:
         trace["order"] = seq.name
         poses, c = self.poses(targets, seq, start, fine=True)
         route = np.vstack([start, poses])
-        seq, route, c, trace["local_search"] = self.improve(targets, seq, route, c, deadline)
+        seq, route, c, trace["local_search"] = self.improve(targets, seq, route, c)
         seq, route, trace["dropped_targets"] = self.prune(targets, seq, route)
         return route
 
@@ -275,10 +273,7 @@ class _Planner:
         """A tour of the weeds no chunk covers, with the chunks spliced into it."""
         rest = self._mask() & ~covered
         targets = make_targets(self.problem.weeds, rest)
-        deadline = (
-            time.process_time() + self.opt.time_base_s + self.opt.time_per_target_s * len(targets)
-        )
-        route = self.tour(targets, self.start, deadline, trace) if rest.any() else self.start[None]
+        route = self.tour(targets, self.start, trace) if rest.any() else self.start[None]
         trace["tour_targets"] = len(targets)
         return splice(route, chunks, self.join_price)
 
@@ -308,8 +303,6 @@ def plan(problem: Problem, params: PlanParams, opt: OptimizedParams | None = Non
     targets = make_targets(problem.weeds, problem.reachable_mask)
     pl = _Planner(problem, params, opt)
     trace: dict = {"n_targets": len(targets)}
-    # search budget in CPU seconds (see localsearch): base + per target
-    deadline = time.process_time() + opt.time_per_target_s * len(targets) + opt.time_base_s
     route = pl.start[None, :]
     if len(targets):
         # Corridor chunks where the weeds are dense; if they sweep most of the field, a tour
@@ -348,7 +341,7 @@ def plan(problem: Problem, params: PlanParams, opt: OptimizedParams | None = Non
                 best = (price, cand, sub)
         if best is None:
             sub = {"builder": "tour"}
-            cand = pl.tour(targets, pl.start, deadline, sub)
+            cand = pl.tour(targets, pl.start, sub)
             best = (pl.price(cand), cand, sub)
         price, route, sub = best
         trace.update(sub)
