@@ -1,6 +1,6 @@
 """The reference thesis's published tables, with their known defects corrected explicitly.
 
-The CSVs in benchmarks/reference/ are verbatim copies of the thesis's tables. The corrections
+The CSVs in mission/data/ (installed with the package) are verbatim copies of the thesis's tables. The corrections
 below are the ones documented in the reference README; each is applied here, in code, so the raw
 figures stay visible and every change is reviewable.
 """
@@ -11,7 +11,7 @@ import csv
 from dataclasses import dataclass
 from pathlib import Path
 
-REFERENCE_DIR = Path(__file__).resolve().parent.parent / "benchmarks" / "reference"
+REFERENCE_DIR = Path(__file__).resolve().parent / "data"
 
 
 @dataclass(frozen=True)
