@@ -70,56 +70,73 @@ def _check_radius(radius: float) -> float:
 
 
 def _solve_normalised(d: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(6, 3, N) segment lengths in units of R for every word; inf where a word is infeasible."""
+    """(6, 3, N) segment lengths in units of R for every word; inf where a word is infeasible.
+
+    The angles of all words are reduced mod 2 pi together (three calls instead of fourteen:
+    for the small batches the joins ask for, the call count is the cost).
+    """
     sa, ca, sb, cb = np.sin(a), np.cos(a), np.sin(b), np.cos(b)
-    inf = np.full_like(d, np.inf)
-    out = np.empty((6, 3, d.size))
+    inf = np.inf
+    n = d.size
+    # LSL and LRL join the two left circles, RSR and RLR the two right ones: same centre vector.
+    lx, ly = d + sa - sb, cb - ca
+    l_dir = np.arctan2(ly, lx)
+    rx, ry = d - sa + sb, ca - cb
+    r_dir = np.arctan2(ry, rx)
+    ang = np.empty((10, n))  # angles before reduction mod 2 pi
 
     # Same-direction words: outer tangent between equal circles, always feasible.
     # LSL: left centres at (-sa, ca) and (d - sb, cb).
-    vx, vy = d + sa - sb, cb - ca
-    p = np.hypot(vx, vy)
-    th = np.where(p < _COINCIDENT, b, np.arctan2(vy, vx))
-    out[0] = _mod2pi(th - a), p, _mod2pi(b - th)
+    p_lsl = np.hypot(lx, ly)
+    th = np.where(p_lsl < _COINCIDENT, b, l_dir)
+    ang[0], ang[1] = th - a, b - th
     # RSR: right centres at (sa, -ca) and (d + sb, -cb).
-    vx, vy = d - sa + sb, ca - cb
-    p = np.hypot(vx, vy)
-    th = np.where(p < _COINCIDENT, b, np.arctan2(vy, vx))
-    out[3] = _mod2pi(a - th), p, _mod2pi(th - b)
+    p_rsr = np.hypot(rx, ry)
+    th = np.where(p_rsr < _COINCIDENT, b, r_dir)
+    ang[2], ang[3] = a - th, th - b
 
     # Opposite-direction words: inner tangent, needs centre distance >= 2.
     # LSR: left centre (-sa, ca) to right centre (d + sb, -cb).
     vx, vy = d + sa + sb, -ca - cb
     c2 = vx * vx + vy * vy
-    ok = c2 >= 4.0 - _FEAS_TOL * (1.0 + c2)
-    p = np.sqrt(np.maximum(c2 - 4.0, 0.0))
-    th = np.arctan2(vy, vx) - np.arctan2(-2.0, p)
-    out[1] = np.where(ok, _mod2pi(th - a), inf), p, np.where(ok, _mod2pi(th - b), inf)
+    ok_lsr = c2 >= 4.0 - _FEAS_TOL * (1.0 + c2)
+    p_lsr = np.sqrt(np.maximum(c2 - 4.0, 0.0))
+    th = np.arctan2(vy, vx) - np.arctan2(-2.0, p_lsr)
+    ang[4], ang[5] = th - a, th - b
     # RSL: right centre (sa, -ca) to left centre (d - sb, cb).
     vx, vy = d - sa - sb, ca + cb
     c2 = vx * vx + vy * vy
-    ok = c2 >= 4.0 - _FEAS_TOL * (1.0 + c2)
-    p = np.sqrt(np.maximum(c2 - 4.0, 0.0))
-    th = np.arctan2(vy, vx) - np.arctan2(2.0, p)
-    out[2] = np.where(ok, _mod2pi(a - th), inf), p, np.where(ok, _mod2pi(b - th), inf)
+    ok_rsl = c2 >= 4.0 - _FEAS_TOL * (1.0 + c2)
+    p_rsl = np.sqrt(np.maximum(c2 - 4.0, 0.0))
+    th = np.arctan2(vy, vx) - np.arctan2(2.0, p_rsl)
+    ang[6], ang[7] = a - th, b - th
 
     # Three-arc words: the middle circle touches both end circles, needs centre distance <= 4.
     # RLR: right centres, vector (d - sa + sb, ca - cb); cos(middle) = 1 - |v|^2 / 8.
-    vx, vy = d - sa + sb, ca - cb
-    c2 = vx * vx + vy * vy
-    ok = c2 <= 16.0 + _FEAS_TOL * (1.0 + c2)
-    p = _mod2pi(_TWO_PI - np.arccos(np.clip(1.0 - c2 / 8.0, -1.0, 1.0)))
-    t = _mod2pi(a - np.arctan2(vy, vx) + p / 2.0)
-    q = _mod2pi(a - b - t + p)
-    out[4] = np.where(ok, t, inf), p, np.where(ok, q, inf)
+    c2 = rx * rx + ry * ry
+    ok_rlr = c2 <= 16.0 + _FEAS_TOL * (1.0 + c2)
+    ang[8] = _TWO_PI - np.arccos(np.clip(1.0 - c2 / 8.0, -1.0, 1.0))
     # LRL: left centres, vector (d + sa - sb, cb - ca).
-    vx, vy = d + sa - sb, cb - ca
-    c2 = vx * vx + vy * vy
-    ok = c2 <= 16.0 + _FEAS_TOL * (1.0 + c2)
-    p = _mod2pi(_TWO_PI - np.arccos(np.clip(1.0 - c2 / 8.0, -1.0, 1.0)))
-    t = _mod2pi(np.arctan2(vy, vx) - a + p / 2.0)
-    q = _mod2pi(b - a - t + p)
-    out[5] = np.where(ok, t, inf), p, np.where(ok, q, inf)
+    c2 = lx * lx + ly * ly
+    ok_lrl = c2 <= 16.0 + _FEAS_TOL * (1.0 + c2)
+    ang[9] = _TWO_PI - np.arccos(np.clip(1.0 - c2 / 8.0, -1.0, 1.0))
+
+    ang = _mod2pi(ang)
+    p_rlr, p_lrl = ang[8], ang[9]
+    t = np.empty((2, n))
+    t[0], t[1] = a - r_dir + p_rlr / 2.0, l_dir - a + p_lrl / 2.0
+    t = _mod2pi(t)
+    q = np.empty((2, n))
+    q[0], q[1] = a - b - t[0] + p_rlr, b - a - t[1] + p_lrl
+    q = _mod2pi(q)
+
+    out = np.empty((6, 3, n))
+    out[0] = ang[0], p_lsl, ang[1]
+    out[1] = np.where(ok_lsr, ang[4], inf), p_lsr, np.where(ok_lsr, ang[5], inf)
+    out[2] = np.where(ok_rsl, ang[6], inf), p_rsl, np.where(ok_rsl, ang[7], inf)
+    out[3] = ang[2], p_rsr, ang[3]
+    out[4] = np.where(ok_rlr, t[0], inf), p_rlr, np.where(ok_rlr, q[0], inf)
+    out[5] = np.where(ok_lrl, t[1], inf), p_lrl, np.where(ok_lrl, q[1], inf)
     return out
 
 
@@ -130,7 +147,8 @@ def shortest(q0: np.ndarray, q1: np.ndarray, radius: float) -> DubinsSolution:
     q1 = np.asarray(q1, dtype=float)
     if q0.shape[-1:] != (3,) or q1.shape[-1:] != (3,):
         raise ValueError(f"poses must have a last axis of 3, got {q0.shape} and {q1.shape}")
-    q0, q1 = np.broadcast_arrays(q0, q1)
+    if q0.shape != q1.shape:
+        q0, q1 = np.broadcast_arrays(q0, q1)
     shape = q0.shape[:-1]
     q0 = q0.reshape(-1, 3)
     q1 = q1.reshape(-1, 3)
@@ -196,17 +214,16 @@ def advance(pose: np.ndarray, kappa: np.ndarray, s: np.ndarray) -> np.ndarray:
     kappa = np.asarray(kappa, dtype=float)
     s = np.asarray(s, dtype=float)
     half = 0.5 * kappa * s
-    safe_k = np.where(kappa == 0.0, 1.0, kappa)
-    chord = np.where(kappa == 0.0, s, 2.0 * np.sin(half) / safe_k)
+    straight = kappa == 0.0
+    safe_k = np.where(straight, 1.0, kappa)
+    chord = np.where(straight, s, 2.0 * np.sin(half) / safe_k)
     mid = pose[..., 2] + half
-    return np.stack(
-        [
-            pose[..., 0] + chord * np.cos(mid),
-            pose[..., 1] + chord * np.sin(mid),
-            pose[..., 2] + 2.0 * half,
-        ],
-        axis=-1,
-    )
+    x = pose[..., 0] + chord * np.cos(mid)
+    y = pose[..., 1] + chord * np.sin(mid)
+    yaw = pose[..., 2] + 2.0 * half
+    out = np.empty(x.shape + (3,))  # all three have the broadcast shape of pose, kappa, s
+    out[..., 0], out[..., 1], out[..., 2] = x, y, yaw
+    return out
 
 
 def sample_many(

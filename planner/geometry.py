@@ -140,14 +140,24 @@ class SegmentIndex:
         total = float(length.sum())
         # Sub-piece length: the typical segment, but never so short that there are > 5M pieces.
         ell = max(float(np.median(pos)) if len(pos) else 1.0, total / (4.0 * max(len(length), 1)))
+        longest = float(length.max()) if len(length) else 0.0
+        if longest <= 1.5 * ell:
+            # Evenly sampled (a path): cutting the pieces a little longer than the median in
+            # two would double the tree for no tighter bound.
+            ell = longest
         n_sub = np.maximum(np.ceil(length / max(ell, 1e-12)).astype(np.int64), 1)
-        self.parent = np.repeat(np.arange(len(length)), n_sub)
-        first = np.cumsum(n_sub) - n_sub
-        frac = (np.arange(len(self.parent)) - first[self.parent] + 0.5) / n_sub[self.parent]
-        centres = self.a[self.parent] + frac[:, None] * (self.b - self.a)[self.parent]
+        if len(n_sub) and int(n_sub.max()) == 1:
+            self.parent = np.arange(len(length))
+            centres = self.a + 0.5 * (self.b - self.a)
+        else:
+            self.parent = np.repeat(np.arange(len(length)), n_sub)
+            first = np.cumsum(n_sub) - n_sub
+            frac = (np.arange(len(self.parent)) - first[self.parent] + 0.5) / n_sub[self.parent]
+            centres = self.a[self.parent] + frac[:, None] * (self.b - self.a)[self.parent]
         self.half = float(np.max(length / n_sub)) / 2.0 if len(length) else 0.0
         self.n = len(centres)
-        self.tree = cKDTree(centres) if self.n else None
+        # Built for few queries: a faster build beats a slightly faster search.
+        self.tree = cKDTree(centres, balanced_tree=False, compact_nodes=False) if self.n else None
 
     def _exact(self, points: np.ndarray, seg: np.ndarray) -> np.ndarray:
         return point_segment_distance(points[:, None, :], self.a[seg], self.b[seg]).min(axis=1)

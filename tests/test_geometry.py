@@ -129,3 +129,16 @@ def test_distance_degenerate_inputs():
     # Zero-length segments are points.
     a = np.array([[0.0, 0.0], [5.0, 5.0]])
     np.testing.assert_allclose(distance_to_segments(np.array([[0.0, 1.0]]), a, a), [1.0])
+
+
+def test_distance_on_a_path_with_nearly_even_spacing():
+    # Sampled like a planner's path: steps a little under and over the median, so the index
+    # keeps one sub-piece per step; distances must stay exact.
+    rng = np.random.default_rng(11)
+    step = rng.uniform(0.045, 0.05, 4000)
+    heading = np.cumsum(rng.normal(0.0, 0.05, 4000))
+    xy = np.vstack(
+        [[0.0, 0.0], np.cumsum(np.c_[step * np.cos(heading), step * np.sin(heading)], 0)]
+    )
+    pts = rng.uniform(xy.min(0) - 3, xy.max(0) + 3, (400, 2))
+    np.testing.assert_allclose(distance_to_polyline(pts, xy), _brute_distance(pts, xy), atol=1e-12)

@@ -52,7 +52,7 @@ def behavioral_order(
     Targets within their ``slack`` of the start position are covered before the robot moves
     (the path begins there) and are left out of every stage.
     """
-    cov = Coverage.of(xy)
+    cov = Coverage.of(xy, s.line_of_sight)
     pose = np.asarray(start, dtype=float).reshape(3)
     if slack is not None and len(cov.xy):
         at_start = np.hypot(*(cov.xy - pose[:2]).T) <= np.asarray(slack, dtype=float)

@@ -15,6 +15,7 @@ from scipy.spatial import cKDTree
 
 from planner.behavioral.config import Settings
 from planner.behavioral.rollout import best_rollout
+from planner.behavioral.sight import SightHook, SightMemo
 from planner.behavioral.turns import (
     CCW,
     CW,
@@ -36,12 +37,20 @@ class Coverage:
     alive: np.ndarray  # (K,) bool, True = not yet visited
     tree: cKDTree
     centroid: np.ndarray  # (2,) of all targets
+    sight: SightMemo | None = None  # line of sight between targets, with obstacles
 
     @classmethod
-    def of(cls, xy: np.ndarray) -> Coverage:
+    def of(cls, xy: np.ndarray, line_of_sight: SightHook | None = None) -> Coverage:
         xy = np.asarray(xy, dtype=float).reshape(-1, 2)
         centroid = xy.mean(axis=0) if len(xy) else np.zeros(2)
-        return cls(xy=xy, alive=np.ones(len(xy), dtype=bool), tree=cKDTree(xy), centroid=centroid)
+        sight = SightMemo(line_of_sight, xy) if line_of_sight is not None else None
+        return cls(
+            xy=xy,
+            alive=np.ones(len(xy), dtype=bool),
+            tree=cKDTree(xy),
+            centroid=centroid,
+            sight=sight,
+        )
 
     @property
     def covered_pct(self) -> float:
@@ -66,7 +75,8 @@ def behavior_step(cov: Coverage, pose: np.ndarray, behavior: str, s: Settings) -
     if behavior not in (CENTROID_SEEKING, CIRCUMFERENTIAL):
         raise ValueError(f"unknown behavior {behavior!r}")
     pool = np.flatnonzero(cov.alive)
-    line = best_rollout(cov.xy[pool, 0], cov.xy[pool, 1], pose, s)
+    sight = (cov.sight, pool) if cov.sight is not None else None
+    line = best_rollout(cov.xy[pool, 0], cov.xy[pool, 1], pose, s, sight)
     idx = pool[line.indices]
     cov.alive[idx] = False
     poses = np.column_stack([cov.xy[idx], line.yaws]) if len(idx) else np.zeros((0, 3))

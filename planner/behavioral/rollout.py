@@ -23,6 +23,7 @@ import numpy as np
 from planner.behavioral.cone import choose_next, visible
 from planner.behavioral.config import Settings
 from planner.behavioral.intermediate import intermediate_points
+from planner.behavioral.sight import SightMemo
 
 WEDGE_DRIFT = math.radians(10.0)  # heading drift allowed before the rollout wedge is rebuilt
 
@@ -65,8 +66,27 @@ def _wedge(
     return cand[np.abs(dy * c - dx * s) <= along * tan_half]
 
 
-def rollout(px: np.ndarray, py: np.ndarray, x: float, y: float, yaw: float, s: Settings) -> Line:
-    """Drive cone-to-cone from (x, y, yaw) over the pool (px, py) until nothing is visible."""
+def rollout(
+    px: np.ndarray,
+    py: np.ndarray,
+    x: float,
+    y: float,
+    yaw: float,
+    s: Settings,
+    sight: tuple[SightMemo, np.ndarray] | None = None,
+    lines_from: dict[tuple[int, ...], Line] | None = None,
+) -> Line:
+    """Drive cone-to-cone from (x, y, yaw) over the pool (px, py) until nothing is visible.
+
+    With obstacles, visible points must also be in sight (``s.line_of_sight``); ``sight`` =
+    (memo, ids) answers that from a :class:`SightMemo`, pool point k being its target ids[k].
+
+    ``lines_from`` shares work between rollouts from the same (x, y) over the same pool: the
+    points taken by the first step fix everything after it (where the robot is, its heading,
+    what is left; the wedge is exact, so it does not matter), so a rollout whose first step
+    took the same points as an earlier one's returns that rollout's line.
+    """
+    memo, ids = sight if sight is not None else (None, None)
     n = len(px)
     alive = np.ones(n, dtype=bool)
     taken: list[int] = []
@@ -78,7 +98,8 @@ def rollout(px: np.ndarray, py: np.ndarray, x: float, y: float, yaw: float, s: S
     axis = yaw
     sub = _wedge(px, py, all_idx, x, y, axis, tan_half) if use_wedge else all_idx
     sx, sy = px[sub], py[sub]
-    for _ in range(n):  # every step takes at least one point
+    first: tuple[int, ...] | None = None
+    for step in range(n):  # every step takes at least one point
         if use_wedge and abs(math.remainder(yaw - axis, math.tau)) > WEDGE_DRIFT:
             axis = yaw
             sub = _wedge(px, py, np.flatnonzero(alive), x, y, axis, tan_half)
@@ -87,8 +108,11 @@ def rollout(px: np.ndarray, py: np.ndarray, x: float, y: float, yaw: float, s: S
         d2 = dx * dx + dy * dy
         a = alive[sub]
         vis_idx = np.flatnonzero(visible(dx, dy, d2, yaw, s) & a)
-        if s.line_of_sight is not None and vis_idx.size:
-            vis_idx = vis_idx[s.line_of_sight(x, y, sx[vis_idx], sy[vis_idx])]
+        if vis_idx.size:
+            if memo is not None:
+                vis_idx = vis_idx[memo.clear(x, y, ids[sub[vis_idx]])]
+            elif s.line_of_sight is not None:
+                vis_idx = vis_idx[s.line_of_sight(x, y, sx[vis_idx], sy[vis_idx])]
         if vis_idx.size == 0:
             break
         j = choose_next(vis_idx, dx, dy, d2, s)
@@ -104,17 +128,31 @@ def rollout(px: np.ndarray, py: np.ndarray, x: float, y: float, yaw: float, s: S
         yaws.append(new_yaw)
         alive[sub[j]] = False
         x, y, yaw = float(sx[j]), float(sy[j]), new_yaw
-    return Line(np.asarray(taken, dtype=np.intp), np.asarray(yaws, dtype=float))
+        if step == 0 and lines_from is not None:
+            first = tuple(taken)
+            if first in lines_from:
+                return lines_from[first]
+    line = Line(np.asarray(taken, dtype=np.intp), np.asarray(yaws, dtype=float))
+    if first is not None:
+        lines_from[first] = line
+    return line
 
 
-def best_rollout(px: np.ndarray, py: np.ndarray, pose: np.ndarray, s: Settings) -> Line:
-    """The line covering most points over the sampled orientations.
+def best_rollout(
+    px: np.ndarray,
+    py: np.ndarray,
+    pose: np.ndarray,
+    s: Settings,
+    sight: tuple[SightMemo, np.ndarray] | None = None,
+) -> Line:
+    """The line covering most points over the sampled orientations (``sight``: see rollout).
 
     Ties go to the orientation closest to the current heading (the straighter continuation),
     then to the leftmost.
     """
     x, y, yaw = float(pose[0]), float(pose[1]), float(pose[2])
-    lines = [rollout(px, py, x, y, o, s) for o in sample_orientations(yaw, s)]
+    shared: dict[tuple[int, ...], Line] = {}
+    lines = [rollout(px, py, x, y, o, s, sight, shared) for o in sample_orientations(yaw, s)]
     half = (s.n_orientations - 1) / 2.0
     key = [(-len(line), abs(half - k), k) for k, line in enumerate(lines)]
     return lines[min(range(len(lines)), key=key.__getitem__)]

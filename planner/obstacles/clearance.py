@@ -474,7 +474,8 @@ def _uncovered(xy: np.ndarray, r: np.ndarray, path_xy: np.ndarray, index: np.nda
         return index
     h = np.hypot(*np.diff(path_xy, axis=0).T)
     reach = float(r.max()) + (float(h.max()) if len(h) else 0.0)
-    tree = cKDTree(path_xy)
+    # built for one ball query (sets of neighbours; the tree's shape does not matter)
+    tree = cKDTree(path_xy, balanced_tree=False, compact_nodes=False)
     near = tree.query_ball_point(xy, reach)
     miss = np.zeros(len(index), dtype=bool)
     counts = np.array([len(c) for c in near])

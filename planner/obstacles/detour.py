@@ -82,11 +82,25 @@ class JoinPlanner:
         """The Dubins chain through ``poses`` if it is admissible (a coarse sampling rejects
         most candidates cheaply: any of its points is a point of the path)."""
         poses = np.asarray(poses, dtype=float)
-        if not self.check(path_through(poses, self.radius, COARSE_STEP_M).poses):
+        if len(poses) < 2:
+            if not self.check(path_through(poses, self.radius, COARSE_STEP_M).poses):
+                return None
+            path = path_through(poses, self.radius, SAMPLE_STEP_M)
+            if self.check(path.poses):
+                return Join(poses, path.poses, path.curvature, how)
             return None
-        path = path_through(poses, self.radius, SAMPLE_STEP_M)
-        if self.check(path.poses):
-            return Join(np.asarray(poses, dtype=float), path.poses, path.curvature, how)
+        # one Dubins solve for both samplings (what path_through does, twice)
+        sol = dubins.shortest(poses[:-1], poses[1:], self.radius)
+        coarse, _, _ = dubins.sample_many(
+            poses[:-1], sol.word, sol.segments, self.radius, COARSE_STEP_M
+        )
+        if not self.check(coarse):
+            return None
+        samples, curvature, _ = dubins.sample_many(
+            poses[:-1], sol.word, sol.segments, self.radius, SAMPLE_STEP_M
+        )
+        if self.check(samples):
+            return Join(poses, samples, curvature, how)
         return None
 
     def join_fixed(self, a: np.ndarray, b: np.ndarray) -> Join | None:

@@ -23,6 +23,7 @@ cut corners, which :func:`planner.obstacles.clearance.clear_route` repairs after
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -33,6 +34,7 @@ from planner.obstacles.collision import first_collision, salient_points
 from planner.obstacles.cspace import ObstacleSpace
 from planner.obstacles.detour import JoinPlanner
 from planner.obstacles.grid import ObstacleGrid, dynamic_grids
+from planner.obstacles.sight import SightLines
 from planner.obstacles.visibility import polyline_poses
 from planner.params import PlanParams
 from planner.types import Problem
@@ -67,61 +69,20 @@ class ObstacleContext:
 
         The vision-cone hook for the behaviors (Algorithms 8/9): a point behind an obstacle, or
         inside one, is not "visible". Tested against the obstacles grown by the margin with
-        coarse corners (a cone heuristic, not the clearance rule), fully vectorised: moves that
-        cannot reach an obstacle's bounding circle are clear at once, the rest are crossed with
-        the polygon edges.
+        coarse corners (a cone heuristic, not the clearance rule), fully vectorised
+        (:class:`~planner.obstacles.sight.SightLines`): moves that cannot reach an obstacle's
+        bounding circle are clear at once, the rest are crossed with the polygon edges.
         """
-        px = np.asarray(px, dtype=float).reshape(-1)
-        py = np.asarray(py, dtype=float).reshape(-1)
-        ok = np.ones(len(px), dtype=bool)
-        if not self.grids or len(px) == 0:
-            return ok
-        centres, radii, edges, owner = self._los_geometry
-        reach = float(np.sqrt(((px - x) ** 2 + (py - y) ** 2).max()))
-        dc = np.hypot(centres[:, 0] - x, centres[:, 1] - y) - radii
-        close = np.flatnonzero(dc <= reach)
-        if len(close) == 0:
-            return ok
-        e = edges[np.isin(owner, close)]  # (E, 2, 2)
-        a = np.array([x, y])
-        b = np.column_stack([px, py])
-        p, q = e[:, 0], e[:, 1]
-
-        def orient(o, u, v):  # sign of cross(u - o, v - o), broadcast (N, E)
-            return np.sign(
-                (u[..., 0] - o[..., 0]) * (v[..., 1] - o[..., 1])
-                - (u[..., 1] - o[..., 1]) * (v[..., 0] - o[..., 0])
-            )
-
-        A = np.broadcast_to(a, (len(b), len(e), 2))
-        B = b[:, None, :]
-        o1 = orient(A, B, p[None])
-        o2 = orient(A, B, q[None])
-        o3 = orient(p[None], q[None], A)
-        o4 = orient(p[None], q[None], B)
-        cross = (o1 * o2 <= 0) & (o3 * o4 <= 0)
-        return ok & ~cross.any(axis=1)
+        if not self.grids:
+            return np.ones(np.size(px), dtype=bool)
+        return self._sight.clear(x, y, px, py)
 
     @property
-    def _los_geometry(self):
-        if "_los" not in self.__dict__:
-            c, r, edges, owner = [], [], [], []
+    def _sight(self) -> SightLines:
+        if "_sight_lines" not in self.__dict__:
             coarse = self.space.raw.buffer(self.params.obstacles.safe_margin_m, quad_segs=2)
-            for k, poly in enumerate(shapely.get_parts(coarse)):
-                x0, y0, x1, y1 = poly.bounds
-                c.append([(x0 + x1) / 2.0, (y0 + y1) / 2.0])
-                r.append(0.5 * float(np.hypot(x1 - x0, y1 - y0)) + 1e-6)
-                for ring in [poly.exterior, *poly.interiors]:
-                    xy = shapely.get_coordinates(ring)
-                    edges.append(np.stack([xy[:-1], xy[1:]], axis=1))
-                    owner.append(np.full(len(xy) - 1, k))
-            self.__dict__["_los"] = (
-                np.asarray(c),
-                np.asarray(r),
-                np.vstack(edges),
-                np.concatenate(owner),
-            )
-        return self.__dict__["_los"]
+            self.__dict__["_sight_lines"] = SightLines.of(coarse)
+        return self.__dict__["_sight_lines"]
 
 
 @dataclass(frozen=True)
@@ -145,12 +106,13 @@ def plan_leg(
     p0: np.ndarray,
     p1: np.ndarray,
     ctx: ObstacleContext,
-    history: np.ndarray | None = None,
+    history: np.ndarray | Sequence[np.ndarray] | None = None,
 ) -> Leg:
     """Waypoints for the straight move p0 -> p1 around the obstacles (Algorithm 10, bounded).
 
     ``history`` (H, 3) are the route poses already driven, ``history[-1]`` == p0; step-backs
-    start from ``history[-1 - k]``. p1 keeps its heading.
+    start from ``history[-1 - k]``. p1 keeps its heading. A list of poses will do: it is only
+    read (and stacked) when a step-back is needed.
     """
     p0 = np.asarray(p0, dtype=float).reshape(3)
     p1 = np.asarray(p1, dtype=float).reshape(3)
@@ -264,7 +226,7 @@ def avoid_route(poses: np.ndarray, ctx: ObstacleContext) -> tuple[np.ndarray, np
     out = [poses[0]]
     requeued: list[np.ndarray] = []
     for p in poses[1:]:
-        leg = plan_leg(out[-1], p, ctx, np.vstack(out))
+        leg = plan_leg(out[-1], p, ctx, out)  # not stacked per leg: quadratic in the route
         if leg.stepped_back:
             requeued.extend(out[-leg.stepped_back :])
             del out[-leg.stepped_back :]
