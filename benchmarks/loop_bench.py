@@ -12,6 +12,7 @@ the same plus 10 % MAVLink loss each way (link/lossy.py between run and sim) and
 ignores 5 % of the trigger frames.
 
     python benchmarks/loop_bench.py [--speedup 25] [--quick] [--no-write]
+        [--only example:behavioral:lossy] [--keep DIR]
 
 prints a Markdown section and writes it into docs/benchmarks.md (section ``loop_bench``).
 """
@@ -20,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import fnmatch
 import json
 import math
 import os
@@ -50,6 +52,7 @@ class Survey:
     csv: Path
     field: Path | None = None
     obstacles: Path | None = None
+    key: str = ""  # short name for --only (example, thesis)
 
 
 def thesis_like(out: Path, n: int = 60, size_m: float = 24.0, seed: int = 7) -> Survey:
@@ -72,7 +75,7 @@ def thesis_like(out: Path, n: int = 60, size_m: float = 24.0, seed: int = 7) -> 
         "id,lat,lon,sigma\n"
         + "".join(f"T{i + 1:03d},{lat[i]:.9f},{lon[i]:.9f},0.02\n" for i in range(len(xy)))
     )
-    return Survey(f"thesis-like {n} weeds, {size_m:g} m square", csv)
+    return Survey(f"thesis-like {n} weeds, {size_m:g} m square", csv, key="thesis")
 
 
 def plan(survey: Survey, planner: str, obstacles: bool, out: Path) -> tuple[Path | None, str]:
@@ -149,6 +152,7 @@ def drive(plan_path: Path, lossy: bool, speedup: float, log: Path) -> dict:
             if r.returncode != 0:
                 result["error"] = (r.stderr.strip().splitlines() or ["?"])[-1][:100]
     result["truth"] = sim.stopped
+    log.with_suffix(".truth.json").write_text(json.dumps(sim.stopped, indent=1))
     return result
 
 
@@ -165,9 +169,15 @@ def row(
     if plan_path is None or res is None:
         return head + f"| no valid plan: {why} | | | | | |"
     p = json.loads(plan_path.read_text())
-    reachable = len(p["weeds"]) - len(p.get("unreachable", []))
-    extracted = int(res["truth"].get("tool", {}).get("extracted", 0))
-    rate = 100.0 * min(extracted, reachable) / reachable if reachable else math.nan
+    unreachable = {u["id"] for u in p.get("unreachable", [])}
+    planned = {i for i, w in enumerate(p["weeds"]) if w["id"] not in unreachable}
+    reachable = len(planned)
+    truth = res["truth"].get("tool", {})
+    if "extracted_weeds" in truth:  # distinct planned weeds, not actuations
+        extracted = len(planned & set(truth["extracted_weeds"]))
+    else:
+        extracted = min(int(truth.get("extracted", 0)), reachable)
+    rate = 100.0 * extracted / reachable if reachable else math.nan
     run = res.get("run", {})
     ft = run.get("field_time_s", math.nan)
     plan_ft = p["metrics"].get("field_time_s", math.nan)
@@ -185,6 +195,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--planners", default=",".join(PLANNERS))
     ap.add_argument("--no-write", action="store_true", help="print only")
     ap.add_argument(
+        "--only",
+        action="append",
+        default=[],
+        metavar="PATTERN",
+        help="run only the cases matching SURVEY[-obst]:PLANNER:CONDITION, shell-style "
+        "(e.g. example:behavioral:lossy, 'thesis:*:RTK'); repeatable; implies --no-write",
+    )
+    ap.add_argument("--keep", type=Path, help="keep plans and MCAP logs in this directory")
+    ap.add_argument(
         "--section",
         default="loop_bench",
         help="section of docs/benchmarks.md to write (default loop_bench)",
@@ -193,8 +212,17 @@ def main(argv: list[str] | None = None) -> int:
     planners = [p for p in args.planners.split(",") if p]
     rows: list[str] = []
     loads: list[float] = []
-    with tempfile.TemporaryDirectory(prefix="loop_bench_") as tmp:
-        out = Path(tmp)
+
+    def wanted(survey: Survey, obstacles: bool, planner: str, cond: str) -> bool:
+        name = f"{survey.key}{'-obst' if obstacles else ''}:{planner}:{cond}".lower()
+        return not args.only or any(fnmatch.fnmatchcase(name, p.lower()) for p in args.only)
+
+    with contextlib.ExitStack() as keep:
+        if args.keep is not None:
+            args.keep.mkdir(parents=True, exist_ok=True)
+            out = args.keep
+        else:
+            out = Path(keep.enter_context(tempfile.TemporaryDirectory(prefix="loop_bench_")))
         surveys = [thesis_like(out)]
         if not args.quick:
             surveys.insert(
@@ -204,15 +232,22 @@ def main(argv: list[str] | None = None) -> int:
                     EXAMPLE / "survey.csv",
                     EXAMPLE / "field.geojson",
                     EXAMPLE / "obstacles.geojson",
+                    "example",
                 ),
             )
         for survey in surveys:
             for obstacles in [False, True] if survey.obstacles else [False]:
                 for planner in planners:
+                    conds = [
+                        (c, lossy)
+                        for c, lossy in (("RTK", False), ("lossy", True))
+                        # the link conditions do not depend on the obstacles
+                        if not (lossy and obstacles) and wanted(survey, obstacles, planner, c)
+                    ]
+                    if not conds:
+                        continue
                     path, why = plan(survey, planner, obstacles, out)
-                    for cond, lossy in (("RTK", False), ("lossy", True)):
-                        if lossy and obstacles:
-                            continue  # the link conditions do not depend on the obstacles
+                    for cond, lossy in conds:
                         res = None
                         if path is not None:
                             log = out / f"{path.stem}-{cond}.mcap"
@@ -247,7 +282,7 @@ def main(argv: list[str] | None = None) -> int:
         ]
     )
     print(body)
-    if not args.no_write:
+    if not args.no_write and not args.only:
         replace_section(ROOT / "docs" / "benchmarks.md", args.section, body)
     return 0
 

@@ -163,10 +163,13 @@ def weed_outcomes(
     if triggered.any():
         k = acting[triggered]
         pose = np.column_stack([triggers["x"][k], triggers["y"][k], triggers["yaw"][k]])
+        to_go = np.maximum(np.nan_to_num(triggers["along_mm"][k] / 1000.0), 0.0)
+        pose = _acting_pose(pose, triggers.t[k], to_go, track_t, tool_xy)
         along, lateral = along_lateral(pose, xy[triggered])
-        # A trigger without a logged pose falls back on the offsets it carried.
+        # A trigger without a logged pose falls back on the offsets it carried (at the acting
+        # point the weed is expected under the tool centre: ``to_go`` ahead of the trigger).
         nan = ~np.isfinite(along) | ~np.isfinite(lateral)
-        along[nan] = triggers["along_mm"][k][nan] / 1000.0
+        along[nan] = triggers["along_mm"][k][nan] / 1000.0 - to_go[nan]
         lateral[nan] = triggers["lateral_mm"][k][nan] / 1000.0
         in_reach[triggered] = (np.abs(along) <= robot.tool_length_m / 2) & (
             np.abs(lateral) <= robot.tool_width_m / 2
@@ -205,6 +208,42 @@ def weed_outcomes(
         tuple(extracted_not_planned),
         warnings,
     )
+
+
+def _acting_pose(
+    pose: np.ndarray,
+    t: np.ndarray,
+    to_go: np.ndarray,
+    track_t: np.ndarray,
+    tool_xy: np.ndarray,
+) -> np.ndarray:
+    """Where the tool acted on each trigger: ``to_go`` metres further along the logged track.
+
+    A tool with an odometer acts when it has travelled the trigger's along-track distance
+    (docs/can-protocol.md), so a trigger sent ahead is judged at that point, not where it was
+    sent. The trigger's own pose is moved by the track's displacement over that distance (so
+    an estimate offset from the track stays offset) and takes the track's heading there.
+    Triggers with nothing to go, or without a track to walk, keep their pose.
+    """
+    out = np.array(pose, dtype=float, copy=True)
+    move = np.flatnonzero((to_go > 0) & np.all(np.isfinite(out), axis=1))
+    track_t = np.asarray(track_t, dtype=float)
+    tool_xy = np.asarray(tool_xy, dtype=float).reshape(-1, 2)
+    if len(move) == 0 or len(tool_xy) < 2 or len(track_t) != len(tool_xy):
+        return out
+    s = np.concatenate(([0.0], np.cumsum(np.hypot(*np.diff(tool_xy, axis=0).T))))
+    s_from = np.interp(t[move], track_t, s)
+    s_at = np.minimum(s_from + to_go[move], s[-1])
+
+    def at(arc: np.ndarray) -> np.ndarray:
+        return np.column_stack([np.interp(arc, s, tool_xy[:, 0]), np.interp(arc, s, tool_xy[:, 1])])
+
+    shift = at(s_at) - at(s_from)
+    ahead = at(np.minimum(s_at + 0.05, s[-1])) - at(np.maximum(s_at - 0.05, 0.0))
+    heading_known = np.hypot(ahead[:, 0], ahead[:, 1]) > 1e-6
+    out[move, :2] += shift
+    out[move[heading_known], 2] = np.arctan2(ahead[heading_known, 1], ahead[heading_known, 0])
+    return out
 
 
 def _first_per_weed(weed: np.ndarray, t: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:

@@ -233,3 +233,47 @@ def test_a_retry_after_a_rejection_is_the_trigger_that_counts():
     assert out.in_reach.tolist() == [True, True]
     assert out.reason == ("tool_missed", "tool_missed")
     assert out.t_trigger.tolist() == [1.0, 6.0]
+
+
+def test_a_trigger_sent_ahead_is_judged_where_the_tool_acted():
+    """Triggers travel ahead of the weed with the distance still to go (docs/can-protocol.md):
+    weed a was sent 1.5 m early and the track then ran over it, so its miss is the tool's;
+    weed b's track passed 0.5 m to the side, out of reach however far it went. The poses the
+    triggers were sent from have both weeds 1.5 m ahead, outside the footprint."""
+    plan = {
+        "weeds": [
+            {"id": "a", "x": 2.0, "y": 0.0, "radius": 0.2},
+            {"id": "b", "x": 2.0, "y": 10.5, "radius": 0.2},
+        ],
+        "unreachable": [],
+    }
+    trig = _table(
+        TOPIC_TRIGGER,
+        weed_index=[0, 1],
+        weed_id=["a", "b"],
+        can_seq=[0, 1],
+        attempt=[1, 1],
+        lateral_mm=[0.0, 500.0],
+        along_mm=[1500.0, 1500.0],
+        x=[0.5, 0.5],
+        y=[0.0, 10.0],
+        yaw=[0.0, 0.0],
+        t=[5.0, 25.0],
+    )
+    status = _table(
+        TOPIC_TOOL_STATUS,
+        weed_index=[0, 1],
+        weed_id=["a", "b"],
+        can_seq=[0, 1],
+        state=["ready"] * 2,
+        result=["missed", "missed"],
+        fault=["none"] * 2,
+        t=[8.0, 28.0],
+    )
+    # one track: along y = 0 (t 0..10, x -0.5..4.5), then along y = 10 (t 20..30)
+    t = np.concatenate([np.linspace(0, 10, 101), np.linspace(20, 30, 101)])
+    x = np.concatenate([np.linspace(-0.5, 4.5, 101), np.linspace(-0.5, 4.5, 101)])
+    y = np.concatenate([np.zeros(101), np.full(101, 10.0)])
+    out = weed_outcomes(plan, trig, status, t, np.column_stack([x, y]), RobotParams())
+    assert out.in_reach.tolist() == [True, False]
+    assert out.reason == ("tool_missed", "out_of_reach")

@@ -22,6 +22,7 @@ import pytest
 
 from mission.cli import main as mission
 from mission.geo import EnuFrame, Origin
+from mission.planfile import load_plan
 from replay.logformat import read_run_log
 
 pytestmark = pytest.mark.slow
@@ -170,7 +171,9 @@ def test_full_loop_extracts_the_weeds_and_logs_everything(tmp_path):
     assert rl.plan is not None and len(rl.plan["weeds"]) == 6
     assert len(rl.fixes) > 10 and len(rl.telemetry) > 10 and len(rl.estimates) > 10
     first = rl.triggers["attempt"] == 1
-    assert int(first.sum()) == t["tool"]["extractions"]  # one trigger per actuated weed
+    # one trigger per weed, each acted on; one actuation may serve several weeds
+    assert int(first.sum()) == len(t["tool"]["actuations"])
+    assert 1 <= t["tool"]["extractions"] <= int(first.sum())
     assert len(set(rl.triggers["weed_index"][first].tolist())) == int(first.sum())
     extracted = rl.tool_status["result"] == "extracted"
     assert int(extracted.sum()) == t["tool"]["extracted"]  # the run heard what the tool did
@@ -212,14 +215,15 @@ def test_mavlink_loss_and_segments(tmp_path):
     rl = read_run_log(log)
     seg_events = [e.text for e in rl.events if "active (waypoints" in e.text]
     assert len(seg_events) >= 2  # at least two segment handovers while driving
-    # The weeds the run triggered were extracted despite the loss (RTK noise may cost one), and
-    # the run heard exactly what the tool did. (How many it reaches is not asserted: a segment
-    # handover on a lossy link can leave the rover cutting a corner past a weed — a known gap,
-    # measured by benchmarks/loop_bench.py.)
+    # The handovers keep the rover on its legs, so it reaches every weed: all are triggered
+    # and extracted despite the loss (RTK noise may cost one), and the run heard exactly
+    # what the tool did.
     first = rl.triggers["attempt"] == 1
     triggered = set(rl.triggers["weed_index"][first].tolist())
-    assert len(triggered) >= 1
-    assert t["tool"]["extracted"] >= len(triggered) - 1
+    reachable = len(load_plan(plan)["weeds"]) - len(load_plan(plan).get("unreachable", []))
+    assert len(triggered) >= reachable - 1
+    assert t["tool"]["extracted"] >= reachable - 1
+    print(f"loss test: extracted {t['tool']['extracted']} of {reachable}")
     acked = set(rl.tool_status["weed_index"][rl.tool_status["result"] == "extracted"].tolist())
     assert len(acked) == t["tool"]["extracted"] and acked <= triggered
 

@@ -112,3 +112,43 @@ def test_no_weeds_and_stopped_vehicle():
     sched = TriggerScheduler(np.array([[0.05, 0.0]]), REACH)
     f = sched.choose(lambda t: (0.0, 0.0, 0.0), 0.0)
     assert f is not None and f.reason == "stopped"
+
+
+# -- triggers ahead, for a tool that times the extraction from the along-track distance ------
+
+
+def test_ahead_fires_weeds_within_the_look_ahead_with_their_distance_to_go():
+    weeds = np.array([[0.40, 0.10], [0.60, -0.20], [1.50, 0.0], [0.40, 0.45], [-0.30, 0.0]])
+    sched = TriggerScheduler(weeds, REACH)
+    fires = sched.ahead(_straight(0.8), 0.0, 0.8, ahead_m=0.5)
+    # in: 0.40 and 0.60 ahead (front edge 0.15 + 0.5); out: too far, beside, behind
+    assert [f.index for f in fires] == [0, 1]
+    assert fires[0].along_m == pytest.approx(0.40, abs=1e-6)
+    assert fires[0].lateral_m == pytest.approx(0.10, abs=1e-6)
+    assert fires[1].lateral_m == pytest.approx(-0.20, abs=1e-6)
+
+
+def test_ahead_on_a_curve_gives_the_arc_to_go_and_the_lateral_offset_then():
+    """On a left turn of radius 2 m a weed on the circle, 60 cm of arc ahead, is at 0 lateral
+    when the tool gets there although it is to the left now."""
+    r, v = 2.0, 0.4
+
+    def on_circle(t: float):
+        th = v * t / r
+        return (r * math.sin(th), r * (1 - math.cos(th)), th)
+
+    th = 0.6 / r
+    weed = np.array([[r * math.sin(th), r * (1 - math.cos(th))]])
+    sched = TriggerScheduler(weed, REACH)
+    (f,) = sched.ahead(on_circle, 0.0, v, ahead_m=0.6)
+    assert f.along_m == pytest.approx(0.6, abs=2e-3)
+    assert f.lateral_m == pytest.approx(0.0, abs=2e-3)
+    _, lat_now = offsets(on_circle(0.0), weed)
+    assert lat_now[0] > 0.08  # where a straight-line guess would have put it
+
+
+def test_ahead_does_not_fire_a_weed_twice():
+    sched = TriggerScheduler(np.array([[0.3, 0.0]]), REACH)
+    (f,) = sched.ahead(_straight(0.8), 0.0, 0.8, ahead_m=0.5)
+    sched.mark_fired(f.index)
+    assert sched.ahead(_straight(0.8), 0.01, 0.8, ahead_m=0.5) == []

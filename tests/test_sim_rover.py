@@ -175,3 +175,37 @@ def test_set_mission_current_restarts_the_drive_there() -> None:
             break
     assert rover.reached == [3, 4]  # 1 and 2 were skipped on request, not by the follower
     assert rover.true_pose()[0] == pytest.approx(12.0, abs=0.05)
+
+
+def test_exit_when_done_waits_until_the_companion_has_gone_quiet() -> None:
+    """The end of a mission is the end of the run only once nothing arrives any more: a
+    companion driving a plan in segments keeps talking while it uploads the next one."""
+    import threading
+    import time
+
+    from link.sim.rover import RoverHost
+
+    frame = TopocentricFrame(45.0, 7.0, 100.0)
+    rover = Rover(RoverConfig(), frame, SimClock(10.0))
+    host = RoverHost(
+        rover, ["udpin:127.0.0.1:0"], exit_when_done=True, done_grace_s=0.5, quiet_wall_s=0.3
+    )
+    rover.mission_done = True  # as at the end of a segment
+    reason: list[str] = []
+    thread = threading.Thread(target=lambda: reason.append(host.run()), daemon=True)
+    peer = mavutil.mavlink_connection(host.addresses[0])
+    try:
+        thread.start()
+        end = time.monotonic() + 1.5
+        while time.monotonic() < end:  # the companion talks: the simulator stays
+            peer.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+            time.sleep(0.05)
+            assert thread.is_alive()
+        thread.join(5.0)  # silence: it ends by itself, 0.3 wall s later
+        assert not thread.is_alive()
+        assert reason == ["mission complete"]
+    finally:
+        host.stop()
+        thread.join(5.0)
+        host.close()
+        peer.close()

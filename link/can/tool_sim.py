@@ -14,6 +14,20 @@ from its current state), and ``weed_truth``, weed index -> true (x, y).
 Time is the injectable ``clock`` (seconds); the tool does work only inside :meth:`ToolSim.poll`,
 which the owner calls often (every few ms of clock time, and at least ~5 times per extraction).
 
+**Distance-triggered actuation.** Given an ``odometer`` (metres the tool has travelled: on
+the robot, a wheel encoder; in the simulator, the car's odometer), the tool acts on the
+trigger's along-track distance the way a real implement controller does: it acknowledges
+the trigger at once, notes where on its own odometer the weed will be under the tool centre
+and starts the extraction when the weed arrives there, centred over the extraction time. So
+the companion may send the trigger well ahead of the weed, with time for re-sends, and no
+latency of the link or of the companion's loop turns into a position error. One actuation
+serves every queued weed that lies inside the footprint (with ``margin_m`` to spare) for the
+whole extraction; when the next weed needs the tool soon after, the start moves earlier in
+its window so that both fit. A weed whose window passed before the tool could start (it was
+busy or disarmed meanwhile, or the trigger came too late) is answered REJECTED once it is no
+longer under the tool.
+Without an odometer the tool actuates on receipt (a bench tool that cannot measure travel).
+
 Run it as a separate process on a bus (it prints ``READY <spec for the companion>``)::
 
     python -m link.can.tool_sim --can slcan-server:127.0.0.1:0 --tool-width 0.6 \\
@@ -86,6 +100,34 @@ class Actuation:
     tool_pose_start: Pose2  # true tool centre (x, y, yaw) at actuation
     weed_offset_start: tuple[float, float] | None  # true (along, lateral) of the weed then
     samples: int  # poses sampled during the attempt
+    weed_offset_end: tuple[float, float] | None = None  # ... and at the end of the attempt
+    t_received: float = 0.0  # when the trigger frame arrived
+    expected_start_mm: float | None = None  # odometer: the weed's distance ahead at the start
+    speed_mps: float = 0.0  # the tool's odometer speed at the start
+
+    def as_dict(self) -> dict:
+        """JSON-ready, for the simulator's summary of what went wrong (a debugging aid)."""
+
+        def mm(o: tuple[float, float] | None) -> list[int] | None:
+            return None if o is None else [round(1000 * o[0]), round(1000 * o[1])]
+
+        return {
+            "weed": self.trigger.weed_index,
+            "seq": self.trigger.seq,
+            "result": self.result.name.lower(),
+            "t_received": round(self.t_received, 3),
+            "t_start": round(self.t_start, 3),
+            "sent_mm": [
+                round(1000 * self.trigger.along_track_m),
+                round(1000 * self.trigger.lateral_offset_m),
+            ],
+            "true_start_mm": mm(self.weed_offset_start),
+            "true_end_mm": mm(self.weed_offset_end),
+            "expected_start_mm": None
+            if self.expected_start_mm is None
+            else round(self.expected_start_mm),
+            "speed_mps": round(self.speed_mps, 3),
+        }
 
 
 @dataclass
@@ -93,6 +135,10 @@ class _Job:
     trigger: Trigger
     t_received: float
     last_status: ToolStatus | None = None
+    odo_received: float = 0.0  # odometer reading when the frame arrived
+    mark_m: float = 0.0  # odometer reading at which the weed is under the tool centre
+    odo_start: float | None = None  # odometer reading at the start
+    speed_start: float = 0.0
     t_start: float = 0.0
     t_end: float = 0.0
     pose_start: Pose2 = (0.0, 0.0, 0.0)
@@ -117,6 +163,8 @@ class ToolSim:
         require_armed: bool = True,
         dedupe_window_s: float = 10.0,
         protocol: Protocol | None = None,
+        odometer: Callable[[], float] | None = None,
+        margin_m: float = 0.03,
     ) -> None:
         if extraction_time_s < 0:
             raise ValueError("extraction_time_s must be >= 0")
@@ -141,7 +189,14 @@ class ToolSim:
         self._jobs: dict[tuple[int, int], _Job] = {}
         self._events: list[tuple[float, int, str, tuple[int, int]]] = []
         self._event_count = 0
-        self._active: _Job | None = None
+        self._active: list[_Job] = []  # the weeds of the extraction under way
+        self._queue: list[_Job] = []  # accepted, waiting for their weed to arrive
+        self._odometer = odometer
+        self.margin_m = margin_m
+        self._odo_t: float | None = None
+        self._odo_s = 0.0
+        self._speed = 0.0  # m/s, from the odometer
+        self._poll_dt = 0.0
         self._companion_seen: float | None = None
         self._companion_armed = False
         self._fault = FaultCode.NONE
@@ -154,6 +209,7 @@ class ToolSim:
             "dropped": 0,
             "duplicates": 0,
             "rejected": 0,
+            "late": 0,  # rejected because the weed had passed before the tool could start
             "malformed": 0,
             "send_errors": 0,
         }
@@ -164,7 +220,7 @@ class ToolSim:
     def state(self) -> ToolState:
         if self._fault != FaultCode.NONE:
             return ToolState.FAULT
-        if self._active is not None:
+        if self._active:
             return ToolState.BUSY
         return ToolState.READY if self._armed(self._clock()) else ToolState.DISARMED
 
@@ -182,6 +238,7 @@ class ToolSim:
     def poll(self) -> None:
         """Handle received frames, due work and the heartbeat, at the current clock time."""
         now = self._clock()
+        self._measure_speed(now)
         for frame in self._reader.drain():
             try:
                 msg = self._proto.decode(frame)
@@ -192,15 +249,20 @@ class ToolSim:
                 self._companion_seen, self._companion_armed = now, msg.armed
             elif isinstance(msg, Trigger):
                 self._on_trigger(msg, now)
-        while self._events and self._events[0][0] <= now:
+        # (due within a microsecond: a 0.2 s extraction polled every 0.02 s ends at the
+        # tenth poll, not at the eleventh because ten float steps summed to 0.19999...)
+        while self._events and self._events[0][0] <= now + 1e-6:
             _, _, kind, key = heapq.heappop(self._events)
             job = self._jobs[key]
             if kind == "handle":
                 self._handle(job, now)
             else:
-                self._finish(job, now)
-        if self._active is not None and now > self._active.t_start:
-            self._sample(self._active, now)
+                self._finish(now)
+        for job in self._active:
+            if now > job.t_start:
+                self._sample(job, now)
+        if self._queue and not self._active:
+            self._serve_queue(now)
         self._forget(now)
         if self.faults.heartbeat and now >= self._next_hb:
             self._send(
@@ -226,30 +288,104 @@ class ToolSim:
             if job.last_status is not None:
                 self._send(job.last_status)
             return
-        self._jobs[key] = _Job(trig, now)
+        # the frame's along-track distance counts from where the tool was when it arrived
+        self._jobs[key] = _Job(trig, now, odo_received=self._odo_s)
         self._schedule(now + self.faults.answer_delay_s, "handle", key)
 
     def _handle(self, job: _Job, now: float) -> None:
         if self._fault != FaultCode.NONE:
             self._answer(job, TriggerResult.FAULT)
-        elif not self._armed(now) or self._active is not None:
+        elif not self._armed(now) or (self._odometer is None and self._active):
             self.counts["rejected"] += 1
             self._answer(job, TriggerResult.REJECTED)
+        elif self._odometer is None:
+            self._start([job], now)
         else:
-            self._active = job
+            job.mark_m = job.odo_received + job.trigger.along_track_m
+            self._queue.append(job)
+            self._queue.sort(key=lambda j: j.mark_m)
+            self._answer(job, TriggerResult.ACCEPTED)
+            if not self._active:
+                self._serve_queue(now)
+
+    # -- distance-triggered actuation ----------------------------------------------------
+
+    def _measure_speed(self, now: float) -> None:
+        if self._odometer is None:
+            return
+        s = float(self._odometer())
+        if self._odo_t is not None and now > self._odo_t:
+            dt = now - self._odo_t
+            v = (s - self._odo_s) / dt
+            a = min(dt / 0.1, 1.0)  # 0.1 s smoothing: an encoder's speed, not its noise
+            self._speed += a * (v - self._speed)
+            self._poll_dt = dt
+        self._odo_t, self._odo_s = now, s
+
+    def _serve_queue(self, now: float) -> None:
+        """Start the next extraction when its weed has arrived (see the module docstring)."""
+        s, v, T = self._odo_s, max(self._speed, 0.0), self.extraction_time_s
+        vt = v * T
+        hl = max(self.footprint.length_m / 2.0 - self.margin_m, 0.0)
+        # weeds whose window has gone: too late to be inside for a whole extraction
+        while self._queue and s > self._queue[0].mark_m + hl - vt:
+            job = self._queue[0]
+            if job.mark_m - s >= -self.footprint.length_m / 2.0:
+                break  # still under the tool: try now, the ground truth will tell
+            self._queue.pop(0)
+            self.counts["rejected"] += 1
+            self.counts["late"] += 1
+            self._answer(job, TriggerResult.REJECTED)
+        if not self._queue or not self._armed(now):
+            return  # disarmed (no companion heartbeat): nothing moves; the queue waits
+        first = self._queue[0]
+        start = max(first.mark_m - 0.5 * vt, first.mark_m - hl)  # centred over the extraction
+        gap = v * self._poll_dt  # the tool is free again one poll after the end
+        for nxt in self._queue[1:]:
+            if nxt.mark_m - start <= hl:
+                continue  # served by the same extraction
+            latest_next = nxt.mark_m + hl - vt
+            start = max(min(start, latest_next - vt - gap), first.mark_m - hl)
+            break
+        if v < 0.02 and abs(first.mark_m - s) <= hl:
+            start = s  # standing with the weed under the tool (the end of a route): act now
+        if s + 0.5 * v * self._poll_dt < start:
+            return  # not yet: the nearest poll to the start is a later one
+        batch = [j for j in self._queue if j.mark_m - s <= hl and j.mark_m - s - vt >= -hl]
+        if first not in batch:
+            batch.insert(0, first)  # late, but still under the tool
+        self._queue = [j for j in self._queue if j not in batch]
+        self._start(batch, now, acked=True)
+
+    def _start(self, jobs: list[_Job], now: float, *, acked: bool = False) -> None:
+        """One actuation for ``jobs``; the truth decides each weed on its own."""
+        self._active = jobs
+        for job in jobs:
             job.t_start, job.t_end = now, now + self.extraction_time_s
             job.pose_start = self._truth_pose(now)
+            job.odo_start, job.speed_start = self._odo_s, self._speed
             self._sample(job, now)
-            self._answer(job, TriggerResult.ACCEPTED)
-            key = (job.trigger.weed_index, job.trigger.seq)
-            self._schedule(job.t_end, "finish", key)
+            if not acked:
+                self._answer(job, TriggerResult.ACCEPTED)
+        key = (jobs[0].trigger.weed_index, jobs[0].trigger.seq)
+        self._schedule(now + self.extraction_time_s, "finish", key)
 
-    def _finish(self, job: _Job, now: float) -> None:
-        self._sample(job, now)
-        self._active = None
+    def _finish(self, now: float) -> None:
+        jobs, self._active = self._active, []
         self.extractions += 1
-        if self.faults.fault_after is not None and self.extractions == self.faults.fault_after:
+        fault = self.faults.fault_after is not None and self.extractions == self.faults.fault_after
+        if fault:
             self._fault = FaultCode.ACTUATOR_STALL
+        for job in jobs:
+            self._finish_job(job, now, fault)
+        if self._fault != FaultCode.NONE:
+            for job in self._queue:
+                self._answer(job, TriggerResult.FAULT)
+            self._queue = []
+
+    def _finish_job(self, job: _Job, now: float, fault: bool) -> None:
+        self._sample(job, now)
+        if fault:
             result = TriggerResult.FAULT
         elif job.inside and all(job.inside):
             result = TriggerResult.EXTRACTED
@@ -267,6 +403,14 @@ class ToolSim:
                 if weed is None
                 else self.footprint.offset_of(job.pose_start, weed),
                 samples=len(job.inside),
+                weed_offset_end=None
+                if weed is None
+                else self.footprint.offset_of(self._truth_pose(now), weed),
+                t_received=job.t_received,
+                expected_start_mm=None
+                if self._odometer is None or job.odo_start is None
+                else 1000.0 * (job.mark_m - job.odo_start),
+                speed_mps=job.speed_start,
             )
         )
         self._answer(job, result)

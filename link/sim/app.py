@@ -102,8 +102,9 @@ def add_arguments(p: argparse.ArgumentParser, *, robot_numbers: bool = True) -> 
     g.add_argument(
         "--exit-when-done",
         action="store_true",
-        help="exit when the mission is complete and no new one came for 5 simulated "
-        "seconds (at least 1 wall second)",
+        help="exit when the mission is complete and nothing was received for 5 simulated "
+        "seconds and at least 3 wall seconds (the companion has gone; while it drives a "
+        "plan in segments it keeps talking)",
     )
     g.add_argument("--telemetry-hz", type=float, default=10.0, help="per simulated second")
     g.add_argument(
@@ -282,6 +283,7 @@ def serve(
                 extraction_time_s=o.extraction_time_s,
                 clock=rover.clock,
                 faults=faults,
+                odometer=rover.odometer,
             )
         except Exception:
             bus.shutdown()
@@ -342,6 +344,11 @@ def serve(
             tool.counts,
             extractions=tool.extractions,
             extracted=sum(a.result.name == "EXTRACTED" for a in tool.actuations),
+            extracted_weeds=sorted(
+                {a.trigger.weed_index for a in tool.actuations if a.result.name == "EXTRACTED"}
+            ),
+            misses=[a.as_dict() for a in tool.actuations if a.result.name != "EXTRACTED"],
+            actuations=[a.as_dict() for a in tool.actuations],
         )
     print("STOPPED " + json.dumps(summary), file=out, flush=True)
     return 0

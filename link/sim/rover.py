@@ -111,7 +111,10 @@ class Rover:
                 system_id=config.system_id,
                 component_id=config.component_id,
                 capacity=config.capacity,
-                request_timeout_s=0.25 * scale,
+                # A lost item is asked for again after 0.25 s, or 40 ms of wall time when the
+                # clock runs fast: a loopback companion answers in a few ms, so waiting a
+                # quarter of a wall second per lost item made uploads under loss crawl.
+                request_timeout_s=max(0.25, 0.04 * scale),
                 transfer_timeout_s=5.0 * scale,
                 current_interval_s=1.0 / config.telemetry_hz,
                 home=(home_lat, home_lon, home_alt),
@@ -144,6 +147,10 @@ class Rover:
     def true_pose(self, _t: float | None = None) -> tuple[float, float, float]:
         """Ground-truth antenna pose (x, y, yaw) in ENU; the CAN tool's ``truth_pose``."""
         return self.car.state.pose()
+
+    def odometer(self) -> float:
+        """Metres driven: what a wheel encoder on the tool measures (the CAN tool's odometer)."""
+        return self.car.state.odometer_m
 
     def estimated_pose(self) -> tuple[float, float, float]:
         """What the autopilot believes: GNSS position (held offset in a dropout), true yaw."""
@@ -493,6 +500,7 @@ class RoverHost:
         duration_s: float | None = None,
         exit_when_done: bool = False,
         done_grace_s: float = 5.0,
+        quiet_wall_s: float = 3.0,
         on_step: Callable[[Rover], None] | None = None,
     ) -> None:
         self.rover = rover
@@ -501,6 +509,8 @@ class RoverHost:
         self.duration_s = duration_s
         self.exit_when_done = exit_when_done
         self.done_grace_s = done_grace_s
+        self.quiet_wall_s = quiet_wall_s
+        self._last_rx: float | None = None  # simulated time of the last message received
         self.on_step = on_step
         self.stop_requested = False
         self.exit_reason = ""
@@ -539,6 +549,7 @@ class RoverHost:
                 if msg is None:
                     break
                 self.received += 1
+                self._last_rx = self.rover.clock.now()
                 self._send(self.rover.handle(msg))
 
     def _fds(self) -> list:
@@ -579,8 +590,13 @@ class RoverHost:
                 done_at = None  # a new mission (the next segment) arrived in time
             elif self.exit_when_done:
                 done_at = t if done_at is None else done_at
-                # At least one wall second, so a companion can still upload the next segment.
-                if t - done_at >= max(self.done_grace_s, clock.speedup):
+                # The end of a mission is the end of the run only once the companion has
+                # gone quiet: while it drives a plan in segments it keeps talking (its
+                # heartbeat every wall second, the next upload), so the end of one segment
+                # is not taken for the end of the plan.
+                grace = max(self.done_grace_s, self.quiet_wall_s * clock.speedup)
+                quiet = t - (self._last_rx if self._last_rx is not None else -math.inf)
+                if t - done_at >= grace and quiet >= grace:
                     self.exit_reason = "mission complete"
                     break
             wait = min(clock.wall_delay(t + self.step_s), 0.005)

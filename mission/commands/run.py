@@ -92,6 +92,20 @@ def add_parser(subparsers) -> None:
         help="clearance kept from the tool footprint's front and back edge, m",
     )
     g.add_argument(
+        "--immediate-tool",
+        action="store_true",
+        help="the tool acts on receipt (it cannot measure its travel): trigger each weed at "
+        "the moment it is under the tool (default: ahead of it, with the distance to go)",
+    )
+    g.add_argument(
+        "--weed-speed",
+        type=float,
+        default=0.6,
+        metavar="MPS",
+        help="pass weeds at most this fast (MAV_CMD_DO_CHANGE_SPEED), m/s; 0 = the plan's "
+        "speed throughout (0.6)",
+    )
+    g.add_argument(
         "--max-time",
         type=float,
         metavar="S",
@@ -114,6 +128,8 @@ def _config(args: argparse.Namespace):
             raise InputError(f"--{name.replace('_', '-')} must be positive")
     if args.max_resends < 0 or args.latency < 0 or args.margin < 0:
         raise InputError("--max-resends, --latency and --margin must be >= 0")
+    if args.weed_speed < 0:
+        raise InputError("--weed-speed must be >= 0 (0: the plan's speed)")
     if args.capacity is not None and args.capacity < 3:
         raise InputError("--capacity must be at least 3")
     return LoopConfig(
@@ -127,6 +143,8 @@ def _config(args: argparse.Namespace):
         verify=not args.no_verify,
         max_time_s=args.max_time,
         hold_on_tool_fault=not args.continue_on_tool_fault,
+        trigger_ahead_s=None if args.immediate_tool else LoopConfig.trigger_ahead_s,
+        weed_speed_mps=args.weed_speed or None,
     )
 
 

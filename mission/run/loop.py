@@ -40,7 +40,7 @@ from mission.run.canlog import RecordingBus
 from mission.run.clock import VehicleClock
 from mission.run.estimator import ToolEstimator
 from mission.run.segments import Segment, plan_segments
-from mission.run.triggers import ToolReach, TriggerScheduler
+from mission.run.triggers import ToolReach, TriggerScheduler, offsets
 from replay.logformat import RunLogWriter
 
 mavlink = mavutil.mavlink
@@ -81,7 +81,22 @@ class LoopConfig:
     stale_after_s: float = 0.5  # no GNSS fix for this long: triggering pauses
     ack_timeout_s: float = 0.05  # first guess; adapted to the measured CAN round trip
     max_resends: int = 2
-    result_timeout_s: float = 3.0
+    result_timeout_s: float = 10.0  # after the ack (the tool may wait for its weed to arrive)
+    # The tool times each extraction from the trigger's along-track distance (its own
+    # odometer): triggers go out this long (vehicle seconds at the current speed) before the
+    # weed reaches the footprint. None: a tool that acts on receipt, triggered at the moment.
+    trigger_ahead_s: float | None = 0.25
+    # Speed while a weed comes under the tool (None: the plan's speed throughout). The
+    # rover travels v x extraction_time while the tool works, so the slower it passes a
+    # weed, the more estimate error the footprint absorbs: 0.6 m/s leaves 90 mm either side
+    # for the 0.3 m x 0.2 s tool, against 70 mm at 0.8 (GNSS alone: 20 mm 1-sigma). Sent as
+    # MAV_CMD_DO_CHANGE_SPEED when a weed is ``approach_m`` ahead, the plan's speed after.
+    weed_speed_mps: float | None = 0.6
+    approach_m: float = 0.8  # m ahead of the tool centre: room to slow down first
+    # A weed that would pass within this of the footprint's side is left for its planned pass
+    # when that is still to come (an incidental pass on a neighbouring leg must not use up
+    # the weed's one trigger on a likely miss). About 3 sigma of the lateral estimate error.
+    edge_m: float = 0.05
     extra_latency_s: float = 0.0  # added to the measured link latency (e.g. a GNSS delay)
     capacity: int | None = None  # mission items the vehicle holds (None: ask it)
     verify: bool = True
@@ -232,6 +247,9 @@ class CompanionLoop:
                 self.tool_width, self.tool_length, self.cfg.extraction_time_s, self.cfg.margin_m
             ),
         )
+        self._done_weeds = np.zeros(len(self.weeds_xy), dtype=bool)  # the tool answered
+        self._planned_wp = _planned_pass(plan, self.weeds_xy)  # waypoint of the closest pass
+        self._rejections: Counter = Counter()  # REJECTED answers per weed index
         self.summary = RunSummary(
             weeds=len(weeds),
             reachable=len(weeds) - len({u["id"] for u in plan.get("unreachable", [])}),
@@ -270,6 +288,11 @@ class CompanionLoop:
         self._decided_t = -math.inf
         self._stopping = False
         self._handover_wp = 0
+        self._speed_cmd: float | None = None  # the speed last commanded (None: the plan's)
+        self._speed_acked = True
+        self._speed_sent = -math.inf  # vehicle time of the last DO_CHANGE_SPEED
+        self._retarget_seq: int | None = None  # mission seq the rover must head for now
+        self._retarget_sent = -math.inf  # wall time of the last MISSION_SET_CURRENT for it
         self._seg_done = False  # the active (not last) segment ran out before the next came
         self._still_since: float | None = None
         self._committed = threading.Event()  # the worker's upload of the next segment ended
@@ -392,6 +415,10 @@ class CompanionLoop:
 
     def _on_mission_current(self, msg) -> None:
         seq = int(msg.seq)
+        if self._next_seg_uploading and self._shows_next_segment(msg):
+            self._switch_segment()
+        if self._retarget_seq is not None:
+            self._retarget(seq)
         if seq != self.mission_seq:
             self.mission_seq = seq
             if self.log is not None:
@@ -400,6 +427,48 @@ class CompanionLoop:
             wp = self.seg.waypoint_of(seq)
             if wp is not None:
                 self.target_wp = wp
+
+    def _shows_next_segment(self, msg) -> bool:
+        """The vehicle runs the segment being uploaded: MISSION_CURRENT counts its items and
+        points at its start (the vehicle restarts a replaced mission at its first item),
+        which the old segment, driven past its handover, never does. MISSION_CURRENT streams
+        at the telemetry rate, so the switch is seen at once even when the MISSION_ACK is
+        lost, and the rover is put back on its leg before it has turned for the seam."""
+        seg = self.seg
+        if seg is None or seg.last or self._started_t is None:
+            return False
+        nxt = self.segments[seg.index + 1]
+        total = getattr(msg, "total", None)
+        seam_seq = nxt.waypoint_seqs[0]
+        return (
+            total is not None
+            and int(total) == len(nxt.items)
+            and int(msg.seq) <= seam_seq
+            and seg.seq_of(seg.handover) > seam_seq
+            and self.mission_seq > seam_seq
+        )
+
+    def _retarget(self, seq: int) -> None:
+        """After a handover: MISSION_SET_CURRENT until the rover heads where it was heading.
+
+        Sent from the loop, the moment the vehicle switched, and again for every
+        MISSION_CURRENT that still shows an earlier item (at most every 20 ms of wall time),
+        so neither a lost message nor a busy transfer worker sends the rover back to the
+        seam it has already passed."""
+        target = self._retarget_seq
+        if target is None:
+            return
+        if seq >= target:
+            self._retarget_seq = None
+            return
+        wall = time.monotonic()
+        if wall - self._retarget_sent >= 0.02:
+            self._retarget_sent = wall
+            self.link.send(
+                mavlink.MAVLink_mission_set_current_message(
+                    self.target.system, self.target.component, target
+                )
+            )
 
     def _on_mission_item_reached(self, msg) -> None:
         seq = int(msg.seq)
@@ -437,6 +506,10 @@ class CompanionLoop:
             # at the end of the old segment, the one after it)
             self._handover_wp = max(old.stop if self._seg_done else self.target_wp, nxt.first)
             self.seg = nxt
+            if self._handover_wp > nxt.first:
+                self._retarget_seq = nxt.seq_of(min(self._handover_wp, nxt.stop - 1))
+                self._retarget_sent = -math.inf
+                self._retarget(-1)
             self._next_seg_uploading = False
             self.summary.uploads += 1
             self._event(
@@ -506,6 +579,14 @@ class CompanionLoop:
 
     def _on_outcome(self, o: TriggerOutcome) -> None:
         self.summary.outcomes[o.outcome.value] += 1
+        if 0 <= o.weed_index < len(self._done_weeds):
+            if o.outcome == Outcome.REJECTED and self._rejections[o.weed_index] < 3:
+                # the tool never acted on it: the weed may be triggered again while it is
+                # still ahead (honest, no ground truth involved), a few times at most
+                self._rejections[o.weed_index] += 1
+                self.scheduler.fired[o.weed_index] = False
+            else:
+                self._done_weeds[o.weed_index] = True  # no need to pass it slowly any more
         if o.t_acked is not None:
             rtt = o.t_acked - o.t_sent if o.sends == 1 else None
             if rtt is not None and rtt >= 0:
@@ -576,6 +657,70 @@ class CompanionLoop:
 
     def _on_command_ack(self, msg) -> None:
         self._acks.append(msg)
+        if int(msg.command) == mavlink.MAV_CMD_DO_CHANGE_SPEED:
+            self._speed_acked = True
+
+    def _plan_speed(self) -> float:
+        """The planned speed of the leg the rover is on (a waypoint's speed holds from it on)."""
+        wps = self.plan["waypoints"]
+        k = min(max(self.target_wp - 1, 0), len(wps) - 1)
+        return float(wps[k].get("speed_mps", 0.0) or 0.0)
+
+    def _manage_speed(self, now: float) -> None:
+        """Pass weeds at ``weed_speed_mps`` (see LoopConfig), the plan's speed elsewhere.
+
+        The command is fire-and-forget from the loop (it must not stop the triggering):
+        re-sent every 0.3 s of vehicle time until acknowledged, and again while in a weed's
+        approach the rover is still faster than asked (a mission DO_CHANGE_SPEED item met on
+        the way sets the plan's speed back)."""
+        cap = self.cfg.weed_speed_mps
+        if cap is None or not self.estimator.initialised or self._stopping:
+            return
+        plan_v = self._plan_speed()
+        want: float | None = None
+        if plan_v > cap and self._weed_ahead(now):
+            want = cap
+        resend = now - self._speed_sent >= 0.3
+        if want == self._speed_cmd:
+            too_fast = want is not None and self.estimator.speed > want + 0.05
+            if self._speed_acked and not (too_fast and resend):
+                return
+            if not resend:
+                return
+        speed = want if want is not None else plan_v
+        if speed <= 0:
+            return
+        self._speed_cmd, self._speed_acked, self._speed_sent = want, False, now
+        self.link.send(
+            mavlink.MAVLink_command_long_message(
+                self.target.system,
+                self.target.component,
+                mavlink.MAV_CMD_DO_CHANGE_SPEED,
+                0,
+                1.0,  # ground speed
+                speed,
+                -1.0,  # throttle unchanged
+                0,
+                0,
+                0,
+                0,
+            )
+        )
+
+    def _weed_ahead(self, now: float) -> bool:
+        """A planned weed not yet extracted lies between the tool and ``approach_m`` ahead."""
+        x, y, yaw = self.estimator.predict_pose(now)
+        half = self.tool_length / 2.0
+        idx = self.scheduler.candidates_all((x, y), self.cfg.approach_m + self.tool_width)
+        if len(idx) == 0:
+            return False
+        along, lateral = offsets((x, y, yaw), self.weeds_xy[idx])
+        near = (
+            (along >= -half)
+            & (along <= self.cfg.approach_m)
+            & (np.abs(lateral) <= self.tool_width / 2.0)
+        )
+        return bool(np.any(near & ~self._done_weeds[idx]))
 
     def _set_mode(self, mode: int, what: str) -> None:
         self._command(
@@ -708,12 +853,10 @@ class CompanionLoop:
             if not self._switched.wait(10.0):
                 raise MissionError("the loop did not take up the uploaded segment")
             # The rover restarted at the seam; if it was already past it, put it back on track.
-            wp = self._handover_wp
+            # (the loop itself puts the rover back on its leg: see _retarget)
             # ran out of mission before the upload (maybe its last REACHED was lost)
             stopped = self._seg_done or abs(self.estimator.speed) < 0.05
             self._seg_done = False
-            if wp > nxt.first:
-                client.set_current(nxt.seq_of(min(wp, nxt.stop - 1)))
             if stopped:
                 self._worker_command(mavlink.MAV_CMD_MISSION_START, "restart the mission")
             if self.cfg.verify:
@@ -759,7 +902,8 @@ class CompanionLoop:
 
     def _maybe_trigger(self, now: float) -> None:
         tool = self.tool
-        if tool is None or self._tool_fault or tool.pending:
+        ahead = self.cfg.trigger_ahead_s is not None
+        if tool is None or self._tool_fault or (tool.pending and not ahead):
             return
         if not self.estimator.initialised or self._started_t is None:
             return
@@ -790,6 +934,9 @@ class CompanionLoop:
         if self._can_rtt is not None:
             tool.ack_timeout_s = min(max(1.5 * self._can_rtt + 0.005, 0.015), 0.3)
         speed = max(self.estimator.speed, 0.0)
+        if ahead:
+            self._trigger_ahead(tool, now, speed)
+            return
         lead_s = 0.0
         if speed > 1e-3:
             window_s = max(self.tool_length - speed * self.cfg.extraction_time_s, 0.0) / speed
@@ -812,6 +959,28 @@ class CompanionLoop:
             self.summary.triggered += 1
         except ValueError as exc:
             self._event("warning", f"trigger for {self.weed_ids[fire.index]} not sent: {exc}")
+
+    def _trigger_ahead(self, tool: ToolClient, now: float, speed: float) -> None:
+        """Trigger every weed that will pass under the tool soon (a distance-timed tool)."""
+        assert self.cfg.trigger_ahead_s is not None
+        budget_s = (tool.max_resends + 1) * tool.ack_timeout_s  # room for every re-send
+        ahead_m = max(speed * max(self.cfg.trigger_ahead_s, 2.0 * budget_s), 0.05)
+        if tool.tool_state == ToolState.DISARMED:
+            return  # it would reject them: wait for its heartbeat to say it is armed again
+        for fire in self.scheduler.ahead(
+            self.estimator.predict_pose, now + self._latency(), speed, ahead_m
+        ):
+            edge = abs(fire.lateral_m) > self.tool_width / 2.0 - self.cfg.edge_m
+            if edge and self._planned_wp[fire.index] > self.target_wp + 1:
+                continue  # at the edge now; its planned pass comes later
+            self.scheduler.mark_fired(fire.index)
+            lat = min(max(fire.lateral_m, -1.0), 1.0)
+            along = min(max(fire.along_m, -5.0), 5.0)
+            try:
+                tool.trigger(self.weed_ids[fire.index], lateral_offset_m=lat, along_track_m=along)
+                self.summary.triggered += 1
+            except (ValueError, RuntimeError) as exc:
+                self._event("warning", f"trigger for {self.weed_ids[fire.index]} not sent: {exc}")
 
     # ------------------------------------------------------------------ the run
 
@@ -952,6 +1121,7 @@ class CompanionLoop:
                 )
             self._last_iter_t = now
             self._maybe_trigger(now)
+            self._manage_speed(now)
             self._check_stopped_at_end(now)
             self._maybe_next_segment()
             if self.tool is not None and self.tool.tool_state == ToolState.FAULT:
@@ -1030,3 +1200,18 @@ class CompanionLoop:
         if self._paused_since is not None:
             s.paused_s += self.now() - self._paused_since
             self._paused_since = None
+
+
+def _planned_pass(plan: dict[str, Any], weeds_xy: np.ndarray) -> np.ndarray:
+    """For each weed, the plan waypoint that ends the leg passing closest to it."""
+    import shapely
+
+    wps = plan["waypoints"]
+    n = len(weeds_xy)
+    if len(wps) < 2 or n == 0:
+        return np.zeros(n, dtype=int)
+    xy = np.array([[w["x"], w["y"]] for w in wps], dtype=float)
+    line = shapely.LineString(xy)
+    s = shapely.line_locate_point(line, shapely.points(weeds_xy))
+    cum = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
+    return np.minimum(np.searchsorted(cum, s, side="right"), len(wps) - 1).astype(int)

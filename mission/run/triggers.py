@@ -17,6 +17,13 @@ start, middle and end of an extraction that would begin after the link latency:
   (weeds close together), the moment that leaves both equally far from their window edges;
 - each weed is fired at most once (one trigger per weed).
 
+For a tool that times the actuation itself from the trigger's along-track distance (its
+odometer, see link/can/tool_sim.py), :meth:`TriggerScheduler.ahead` instead picks every weed
+that will pass under the tool within a look-ahead distance, with the distance the tool has
+still to travel until the weed is under its centre and the lateral offset it will have then.
+No moment matters there, so no latency or loop jitter turns into a position error, and the
+look-ahead leaves time for re-sends before the weed arrives.
+
 Everything is geometry on numbers: no clock, no link. Weeds are found with a k-d tree.
 """
 
@@ -69,7 +76,7 @@ class Fire:
     index: int
     along_m: float
     lateral_m: float
-    reason: str  # "centred" | "last chance" | "queued"
+    reason: str  # "centred" | "last chance" | "queued" | "stopped" | "ahead"
 
 
 class TriggerScheduler:
@@ -83,6 +90,12 @@ class TriggerScheduler:
 
     def mark_fired(self, index: int) -> None:
         self.fired[index] = True
+
+    def candidates_all(self, xy: tuple[float, float], radius: float) -> np.ndarray:
+        """Indices of all weeds within ``radius`` of ``xy``, fired or not."""
+        if self._tree is None:
+            return np.zeros(0, dtype=int)
+        return np.asarray(self._tree.query_ball_point(xy, radius), dtype=int)
 
     def candidates(self, tool_xy: tuple[float, float], radius: float) -> np.ndarray:
         """Indices of weeds not yet fired within ``radius`` of ``tool_xy``."""
@@ -155,3 +168,42 @@ class TriggerScheduler:
         if wait[reason] > 0.5 * step_s:
             return None
         return Fire(int(idx[j]), float(a0[j]), float(l0[j]), reason)
+
+    def ahead(
+        self,
+        pose_at: Callable[[float], Pose3],
+        t_arrive: float,
+        speed: float,
+        ahead_m: float,
+    ) -> list[Fire]:
+        """Weeds to trigger now for a distance-triggered tool, nearest first.
+
+        ``t_arrive``: when a trigger sent now reaches the tool; ``speed``: the estimated
+        speed (m/s); ``ahead_m``: how far ahead of the footprint's front edge a weed may be.
+        A weed qualifies when it lies between the footprint's rear edge and ``ahead_m``
+        beyond its front edge and, on the predicted track, passes the tool centre within the
+        footprint's half width. ``Fire.along_m`` is the distance the tool travels (from
+        ``t_arrive``) until the weed is under its centre, ``Fire.lateral_m`` the weed's
+        lateral offset then; both from the estimate, so a curving track is accounted for.
+        """
+        r = self.reach
+        half = r.length_m / 2.0
+        p0 = pose_at(t_arrive)
+        idx = self.candidates((p0[0], p0[1]), math.hypot(half + ahead_m, r.half_width) + 0.05)
+        if len(idx) == 0:
+            return []
+        a0, l0 = offsets(p0, self.xy[idx])
+        out: list[Fire] = []
+        for k in np.flatnonzero((a0 >= -half) & (a0 <= half + ahead_m)):
+            along, lat = float(a0[k]), float(l0[k])
+            if speed > 1e-3:
+                t = t_arrive + along / speed  # when the weed is under the centre, iterated
+                for _ in range(3):
+                    a, lat_a = offsets(pose_at(t), self.xy[idx[k]][None, :])
+                    t += float(a[0]) / speed
+                    lat = float(lat_a[0])
+                along = speed * (t - t_arrive)
+            if abs(lat) <= r.half_width and along >= -half:
+                out.append(Fire(int(idx[k]), along, lat, "ahead"))
+        out.sort(key=lambda f: f.along_m)
+        return out
