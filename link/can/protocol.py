@@ -1,6 +1,6 @@
 """The extraction-tool CAN protocol as typed values, encoded and decoded only through the DBC.
 
-``configs/extraction_tool.dbc`` is the single source of truth for frame ids, bit layout,
+``extraction_tool.dbc`` beside this module is the single source of truth for frame ids, bit layout,
 scaling, ranges and enum values; this module only maps its messages onto frozen dataclasses
 so that callers never handle signal dictionaries or raw bytes. See docs/can-protocol.md.
 """
@@ -19,7 +19,8 @@ import cantools
 from cantools.database.can import Database
 from cantools.database.errors import DecodeError, EncodeError
 
-DEFAULT_DBC_PATH = Path(__file__).resolve().parents[2] / "configs" / "extraction_tool.dbc"
+# ships inside the package (configs/extraction_tool.dbc is a link to it, for discovery)
+DEFAULT_DBC_PATH = Path(__file__).resolve().parent / "extraction_tool.dbc"
 
 #: A peer is lost when no heartbeat arrived for this many heartbeat cycle times.
 HEARTBEAT_TIMEOUT_CYCLES = 5
