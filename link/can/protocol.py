@@ -1,6 +1,6 @@
 """The extraction-tool CAN protocol as typed values, encoded and decoded only through the DBC.
 
-``extraction_tool.dbc`` beside this module is the single source of truth for frame ids, bit layout,
+``configs/extraction_tool.dbc`` is the single source of truth for frame ids, bit layout,
 scaling, ranges and enum values; this module only maps its messages onto frozen dataclasses
 so that callers never handle signal dictionaries or raw bytes. See docs/can-protocol.md.
 """
@@ -19,7 +19,7 @@ import cantools
 from cantools.database.can import Database
 from cantools.database.errors import DecodeError, EncodeError
 
-# ships inside the package (configs/extraction_tool.dbc is a link to it, for discovery)
+# a link to configs/extraction_tool.dbc, so the wheel ships the file inside the package
 DEFAULT_DBC_PATH = Path(__file__).resolve().parent / "extraction_tool.dbc"
 
 #: A peer is lost when no heartbeat arrived for this many heartbeat cycle times.
