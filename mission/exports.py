@@ -1,9 +1,10 @@
 """Plan exports for other tools: QGroundControl ``.plan``, QGC WPL 110 ``.waypoints``, GeoJSON.
 
 * ``.plan`` (QGroundControl; firmware type ArduPilot or PX4): the items ``mission upload`` sends
-  to that firmware, without ArduPilot's home item (QGC adds it), ``plannedHomePosition`` = the
-  plan origin at altitude 0 (the origin's altitude is ellipsoidal, QGC's is AMSL; every item is
-  relative to home), ``geoFence`` with the same polygons ``mission upload --fence`` sends.
+  to that firmware (DO_SET_REVERSE around reverse spurs; PX4 refuses plans that have them),
+  without ArduPilot's home item (QGC adds it), ``plannedHomePosition`` = the plan origin at
+  altitude 0 (the origin's altitude is ellipsoidal, QGC's is AMSL; every item is relative to
+  home), ``geoFence`` with the same polygons ``mission upload --fence`` sends.
 * ``.waypoints`` (QGC WPL 110, read by Mission Planner, MAVProxy ``wp load`` and QGC): one
   tab-separated line per item, line 0 the home position as those tools expect.
 * GeoJSON (RFC 7946, lon/lat): path, waypoints, weeds (with coverage status), field, obstacles.
@@ -192,6 +193,11 @@ def geojson(plan: dict[str, Any]) -> dict[str, Any]:
                     ],
                 },
                 planner=plan.get("planner"),
+                **(
+                    {"reverse_runs": plan["path"]["reverse_runs"]}
+                    if plan["path"].get("reverse_runs")
+                    else {}
+                ),
             )
         )
     for w in plan["waypoints"]:
@@ -202,6 +208,7 @@ def geojson(plan: dict[str, Any]) -> dict[str, Any]:
                 seq=w.get("seq"),
                 speed_mps=w.get("speed_mps"),
                 curved=w.get("curved"),
+                **({"reverse": w["reverse"]} if "reverse" in w else {}),
             )
         )
     unreachable = {u.get("id"): u.get("reason") for u in plan.get("unreachable", [])}

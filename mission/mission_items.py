@@ -5,7 +5,9 @@ to home), a DO_CHANGE_SPEED first and wherever the planned speed changes (straig
 curved 0.4 m/s). A waypoint's ``speed_mps`` is the planned speed from that waypoint on
 (docs/plan-format.md); where its DO_CHANGE_SPEED goes differs between PX4 and ArduPilot
 (see plan_mission_items). ArduPilot keeps its home at seq 0, so for ArduPilot a home item (the
-plan origin) comes first; PX4 has none.
+plan origin) comes first; PX4 has none. Reverse legs (reverse spurs, waypoint ``reverse``) get
+a DO_SET_REVERSE (param1 1 = backwards, 0 = forwards) wherever the direction changes, placed
+like the speed changes; PX4 rover missions cannot reverse, so such a plan is refused for PX4.
 
 Fence (see docs/mavlink.md): the autopilot checks its position estimate, which may sit up to
 ``margin_m`` from the planned path. So the inclusion polygon is the field grown wherever the
@@ -33,6 +35,7 @@ from mission.geo import EnuFrame, Origin
 from mission.planfile import load_plan, plan_origin
 
 DEFAULT_FENCE_MARGIN_M = 0.5  # position error + tracking error the fence must tolerate
+DO_SET_REVERSE = 194  # MAV_CMD_DO_SET_REVERSE (ArduPilot Rover); not in link.mavlink.items.Cmd
 _EXCLUSION_SLACK_M = 0.2  # room an exclusion may grow by when simplified
 
 
@@ -58,6 +61,13 @@ def _change_speed(speed: float) -> MissionItem:
     )
 
 
+def _set_reverse(reverse: bool) -> MissionItem:
+    # param1 1 = drive backwards, 0 = forwards (ArduPilot Rover's DO_SET_REVERSE).
+    return MissionItem(
+        seq=0, command=DO_SET_REVERSE, frame=Frame.MISSION, param1=1.0 if reverse else 0.0
+    )
+
+
 def home_item(plan: dict[str, Any]) -> MissionItem:
     """Seq 0 for ArduPilot: the plan origin (ArduPilot replaces it with its own home).
 
@@ -77,19 +87,35 @@ def plan_mission_items(plan: dict[str, Any], *, ardupilot: bool) -> list[Mission
     after reaching the NAV item before them, so the speed for the leg from waypoint k follows
     NAV k. ArduPilot starts the DO items that follow a NAV item as soon as that NAV item
     becomes the target (AP_Mission), so the same change must follow NAV k+1: it then fires on
-    reaching waypoint k, for the leg to k+1.
+    reaching waypoint k, for the leg to k+1. A DO_SET_REVERSE for the leg from waypoint k goes
+    in the same place (before the speed change there). PX4 has no reverse in rover missions:
+    a plan with reverse legs raises MissionError for it.
     """
-    out: list[MissionItem] = [home_item(plan)] if ardupilot else []
     wps = plan["waypoints"]
+    n_reverse = sum(1 for w in wps[:-1] if w.get("reverse", False))
+    if n_reverse and not ardupilot:
+        raise MissionError(
+            f"the plan has {n_reverse} reverse legs (reverse spurs into corners no forward turn "
+            "reaches) and PX4 rover missions cannot drive backwards; re-plan with "
+            "`--set obstacles.reverse_spurs=false` (those weeds are then listed no_turn_room) "
+            "or use ArduPilot Rover"
+        )
+    out: list[MissionItem] = [home_item(plan)] if ardupilot else []
     speed = float(wps[0]["speed_mps"])
     out.append(_change_speed(speed))  # also the speed of the approach to the first waypoint
     lag = 1 if ardupilot else 0
     changes: dict[int, float] = {}  # NAV index after which a change is placed -> speed
+    reversing = False
+    flips: dict[int, bool] = {}  # NAV index after which a DO_SET_REVERSE is placed -> reverse
     for i, w in enumerate(wps[:-1]):
         s = float(w["speed_mps"])
         if not math.isclose(s, speed, rel_tol=1e-6):
             changes[i + lag] = s
             speed = s
+        r = bool(w.get("reverse", False))
+        if r != reversing:
+            flips[i + lag] = r
+            reversing = r
     for i, w in enumerate(wps):
         out.append(
             MissionItem.at(
@@ -100,6 +126,8 @@ def plan_mission_items(plan: dict[str, Any], *, ardupilot: bool) -> list[Mission
                 z=0.0,
             )
         )
+        if i in flips:
+            out.append(_set_reverse(flips[i]))
         if i in changes:
             out.append(_change_speed(changes[i]))
     return [it.with_seq(i) for i, it in enumerate(out)]

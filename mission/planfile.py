@@ -25,6 +25,13 @@ from mission.atomic import atomic_write_text
 from mission.errors import InputError
 from mission.fieldio import polygon_to_lonlat
 from mission.geo import EnuFrame, Origin
+from planner.motion import (
+    direction_runs,
+    flags_from_runs,
+    has_reverse,
+    reverse_pieces,
+    reverse_runs,
+)
 from planner.pipeline import PlanOutcome
 from planner.types import Path, Pose, Problem
 
@@ -78,6 +85,11 @@ def build_plan(
     result = outcome.result
     weeds = problem.weeds
     ids = weeds.ids
+
+    path_entry: dict[str, Any] = {"poses": _pose_list(result.path.poses)}
+    if has_reverse(result.path):
+        path_entry["reverse_runs"] = reverse_runs(reverse_pieces(result.path))
+    any_reverse = any(w.reverse for w in outcome.waypoints)
 
     wp_x = np.array([w.x for w in outcome.waypoints])
     wp_y = np.array([w.y for w in outcome.waypoints])
@@ -137,7 +149,7 @@ def build_plan(
             for k in range(len(result.targets))
         ],
         "route": _pose_list(result.route.poses),
-        "path": {"poses": _pose_list(result.path.poses)},
+        "path": path_entry,
         "waypoints": [
             {
                 "seq": i,
@@ -147,6 +159,7 @@ def build_plan(
                 "y": round(w.y, 4),
                 "speed_mps": w.speed_mps,
                 "curved": w.curved,
+                **({"reverse": w.reverse} if any_reverse else {}),
             }
             for i, w in enumerate(outcome.waypoints)
         ],
@@ -316,6 +329,10 @@ def check_plan(plan: dict[str, Any], file: str) -> None:
             raise InputError(
                 f"must be positive, got {speed}", file=file, column=f"{where}.speed_mps"
             )
+        if not isinstance(w.get("reverse", False), bool):
+            raise InputError(
+                f"must be true or false, got {w['reverse']!r}", file=file, column=f"{where}.reverse"
+            )
     field = plan.get("field")
     if not isinstance(field, dict) or "enu" not in field:
         raise InputError("must be an object with an 'enu' ring", file=file, column="field")
@@ -341,6 +358,7 @@ def check_plan(plan: dict[str, Any], file: str) -> None:
         arr.size and (arr.ndim != 2 or arr.shape[1] < 2 or not np.isfinite(arr).all())
     ):
         raise InputError("must be a list of [x, y, yaw] numbers", file=file, column="path.poses")
+    _check_reverse_runs(path.get("reverse_runs", []), len(arr), file)
     weeds = plan.get("weeds", [])
     if not isinstance(weeds, list):
         raise InputError("must be a list", file=file, column="weeds")
@@ -379,22 +397,51 @@ def check_plan(plan: dict[str, Any], file: str) -> None:
         raise InputError("must be an object of parameter sections", file=file, column="robot")
 
 
+def _check_reverse_runs(runs: Any, m: int, file: str) -> None:
+    """``path.reverse_runs``: [first, end) piece ranges, ascending, apart, within the path."""
+    where = "path.reverse_runs"
+    if not isinstance(runs, list):
+        raise InputError("must be a list of [first, end] piece ranges", file=file, column=where)
+    prev_end = -1
+    for i, r in enumerate(runs):
+        ok = (
+            isinstance(r, list)
+            and len(r) == 2
+            and all(isinstance(v, int) and not isinstance(v, bool) for v in r)
+        )
+        if not ok:
+            raise InputError("must be a pair of integers", file=file, column=f"{where}[{i}]")
+        first, end = r
+        if not (prev_end < first < end <= m - 1):
+            raise InputError(
+                f"[{first}, {end}] must satisfy {prev_end} < first < end <= {m - 1} "
+                "(ascending, apart, pieces of the path)",
+                file=file,
+                column=f"{where}[{i}]",
+            )
+        prev_end = end
+
+
 def plan_origin(plan: dict[str, Any]) -> Origin:
     o = plan["origin"]
     return Origin(float(o["lat"]), float(o["lon"]), float(o.get("alt", 0.0)))
 
 
 def plan_path(plan: dict[str, Any]) -> Path:
-    """The sampled path of a plan. Curvature is re-derived from the geometry, never stored."""
+    """The sampled path of a plan, with its reverse pieces. Curvature is re-derived from the
+    geometry (per run of one direction, so a cusp reads as no bend), never stored."""
     from planner.geometry import discrete_curvature
 
     poses = np.asarray(plan["path"]["poses"], dtype=float).reshape(-1, 3)
-    curvature = np.zeros(len(poses))
-    if len(poses) >= 2:
-        k = discrete_curvature(poses)
-        curvature[: len(k)] = k
-        curvature[len(k) :] = k[-1] if len(k) else 0.0
-    return Path(poses=poses, curvature=curvature)
+    m = len(poses)
+    reverse = flags_from_runs(plan["path"].get("reverse_runs", []), m)
+    curvature = np.zeros(m)
+    if m >= 2:
+        rev = np.zeros(m - 1, dtype=bool) if reverse is None else reverse[: m - 1]
+        for s0, s1, _ in direction_runs(rev, m):
+            curvature[s0:s1] = discrete_curvature(poses[s0 : s1 + 1])
+        curvature[-1] = curvature[-2]
+    return Path(poses=poses, curvature=curvature, reverse=reverse)
 
 
 def plan_problem(plan: dict[str, Any]) -> tuple[Problem, list]:

@@ -1,4 +1,5 @@
-"""A picture of a plan: field, obstacles, weeds, targets, the path coloured straight/curved."""
+"""A picture of a plan: field, obstacles, weeds, targets, the path coloured straight/curved,
+reverse pieces (reverse spurs) dashed."""
 
 from __future__ import annotations
 
@@ -18,6 +19,7 @@ from mission.atomic import atomic_write_bytes  # noqa: E402
 
 STRAIGHT = "#1f77b4"
 CURVED = "#ff7f0e"
+REVERSE = "#c2185b"
 
 
 def _curved_mask(poses: np.ndarray, turning_radius: float) -> np.ndarray:
@@ -71,12 +73,27 @@ def render_plan(plan: dict[str, Any], *, title: str | None = None, dpi: int = 13
                 )
 
         if len(poses) >= 2:
+            from planner.motion import flags_from_runs
+
             seg = np.stack([poses[:-1, :2], poses[1:, :2]], axis=1)
             curved = _curved_mask(poses, radius)
+            flags = flags_from_runs(plan["path"].get("reverse_runs", []), len(poses))
+            rev = np.zeros(len(seg), dtype=bool) if flags is None else flags[: len(seg)]
             colors = np.where(curved, CURVED, STRAIGHT)
-            ax.add_collection(LineCollection(seg, colors=colors, linewidths=1.1, zorder=3))
+            fwd = ~rev
+            ax.add_collection(
+                LineCollection(seg[fwd], colors=colors[fwd], linewidths=1.1, zorder=3)
+            )
             ax.plot([], [], color=STRAIGHT, label="path (straight)")
             ax.plot([], [], color=CURVED, label="path (curved)")
+            if rev.any():
+                # drawn over the outbound pieces it drives back along
+                ax.add_collection(
+                    LineCollection(
+                        seg[rev], colors=REVERSE, linewidths=1.4, linestyles="--", zorder=4
+                    )
+                )
+                ax.plot([], [], color=REVERSE, ls="--", label="path (reverse)")
 
         weeds = plan.get("weeds", [])
         unreachable = {u["id"] for u in plan.get("unreachable", [])}

@@ -17,6 +17,7 @@ from planner.geometry import (
     turning_angles,
     within_reach,
 )
+from planner.motion import cusp_samples, direction_runs, reverse_pieces
 from planner.params import RobotParams
 from planner.types import Path, Problem
 
@@ -39,6 +40,8 @@ class Metrics:
     targets: int
     unreachable: int
     compute_time_s: float
+    reverse_length_m: float = 0.0  # driven backwards (reverse spurs), part of the straight length
+    cusps: int = 0  # direction changes, each a stop
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -91,6 +94,18 @@ def covered_mask(path_xy: np.ndarray, problem: Problem) -> np.ndarray:
     return within_reach(problem.weeds.xy, problem.weeds.radius, path_xy)[0]
 
 
+def _curved_and_turns(xy: np.ndarray, turning_radius_m: float) -> tuple[float, int]:
+    """Curved length and turns of one run of one direction."""
+    xy = _dedup(xy)
+    if len(xy) < 3:
+        return 0.0, 0
+    h = segment_lengths(xy)
+    kappa = discrete_curvature(xy)
+    curved = float(h[np.abs(kappa) > CURVED_FRACTION / turning_radius_m].sum())
+    _, dtheta = curved_runs(xy, turning_radius_m)
+    return curved, int(np.sum(np.abs(dtheta) >= np.radians(TURN_MIN_DEG) - 1e-12))
+
+
 def compute_metrics(
     path: Path,
     problem: Problem,
@@ -100,20 +115,28 @@ def compute_metrics(
     n_unreachable: int,
     compute_time_s: float,
 ) -> Metrics:
-    """Measure a path. Curvature, turns and coverage come from the samples alone."""
-    xy = _dedup(np.asarray(path.poses, dtype=float)[:, :2])
-    h = segment_lengths(xy)
-    route = float(h.sum())
-    R = robot.turning_radius_m
-    if len(xy) >= 3:
-        kappa = discrete_curvature(xy)
-        curved = float(h[np.abs(kappa) > CURVED_FRACTION / R].sum())
-        _, dtheta = curved_runs(xy, R)
-        turns = int(np.sum(np.abs(dtheta) >= np.radians(TURN_MIN_DEG) - 1e-12))
-    else:
-        curved, turns = 0.0, 0
-    straight = route - curved
+    """Measure a path. Curvature, turns and coverage come from the samples alone.
 
+    With reverse pieces (``path.reverse``) each run of one direction is measured on its own
+    (a cusp is a stop, not a bend); reverse metres are driven at ``v_curved_mps`` and every
+    cusp adds ``cusp_stop_s`` to the field time (docs/metrics.md).
+    """
+    poses = np.asarray(path.poses, dtype=float)
+    rev = reverse_pieces(path)
+    h_all = segment_lengths(poses[:, :2])
+    route = float(h_all.sum())
+    R = robot.turning_radius_m
+    curved, turns, reverse_curved = 0.0, 0, 0.0
+    for s0, s1, backwards in direction_runs(rev, len(poses)):
+        c, t = _curved_and_turns(poses[s0 : s1 + 1, :2], R)
+        curved += c
+        turns += t
+        reverse_curved += c if backwards else 0.0
+    straight = route - curved
+    reverse = float(h_all[rev].sum()) if len(rev) else 0.0
+    cusps = int(len(cusp_samples(rev)))
+
+    xy = _dedup(poses[:, :2])
     reach = problem.reachable_mask
     if reach.any():
         coverage = float(covered_mask(xy, problem)[reach].mean())
@@ -127,7 +150,11 @@ def compute_metrics(
         straight_length_m=straight,
         curved_length_m=curved,
         turns=turns,
-        field_time_s=straight / vs + curved / vc,
+        # forward straight at v_straight, forward curved and all reverse at v_curved
+        field_time_s=(straight - (reverse - reverse_curved)) / vs
+        + (curved - reverse_curved) / vc
+        + reverse / vc
+        + cusps * robot.cusp_stop_s,
         energy=straight + robot.curved_energy_factor * curved,
         energy_thesis=route + (robot.curved_energy_factor - 1.0) * turn_curve,
         field_time_thesis_s=route / vs + (1.0 / vc - 1.0 / vs) * turn_curve,
@@ -136,4 +163,6 @@ def compute_metrics(
         targets=int(n_targets),
         unreachable=int(n_unreachable),
         compute_time_s=float(compute_time_s),
+        reverse_length_m=reverse,
+        cusps=cusps,
     )

@@ -53,6 +53,7 @@ class RobotParams:
     v_curved_mps: float = 0.4
     curved_energy_factor: float = 4.0  # energy per metre curved / per metre straight
     thesis_turn_curve_m: float = 7.85  # thesis model: fixed curved distance per turn
+    cusp_stop_s: float = 3.0  # time per direction change: stop, shift, pull away (reverse spurs)
 
     def __post_init__(self) -> None:
         _check(
@@ -66,6 +67,7 @@ class RobotParams:
                 "v_curved_mps": _POS,
                 "curved_energy_factor": _NONNEG,
                 "thesis_turn_curve_m": _NONNEG,
+                "cusp_stop_s": _NONNEG,
             },
         )
 
@@ -141,6 +143,7 @@ class ObstacleParams:
     step_reductions: int = 3
     waypoint_distance_m: float = 10.0
     step_back_retries: int = 3  # bound on Algorithm 10's step-back loop
+    reverse_spurs: bool = True  # cover weeds no forward turn reaches by reversing out (ours)
 
     def __post_init__(self) -> None:
         _check(

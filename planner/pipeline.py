@@ -1,5 +1,5 @@
 """One planning run: planner -> coverage repair -> clearance (obstacles and field edge) ->
-metrics -> independent validation.
+reverse spurs (weeds no forward turn reaches) -> metrics -> independent validation.
 
 Every planner goes through this, so every plan is repaired, cleared, measured and judged the
 same way.
@@ -19,6 +19,7 @@ from planner.obstacles import clear_route
 from planner.params import PlanParams
 from planner.registry import get_planner
 from planner.repair import repair_coverage
+from planner.spurs import add_spurs
 from planner.types import Path, PlanResult, Problem, Route, Unreachable
 from planner.validate import ValidationReport, turn_room, validate
 from planner.waypoints import Waypoint, waypoints_from_path
@@ -40,15 +41,21 @@ def route_sample_indices(route: Route, path: Path) -> np.ndarray:
     return np.asarray(idx, dtype=np.intp)
 
 
-def _no_turn_room(path: Path, problem: Problem, params: PlanParams, listed) -> list[Unreachable]:
-    """Weeds still uncovered after clearance that no radius-R turn can reach (the validator's
-    ``no_turn_room`` rule, applied with its own geometry)."""
+def _missed(path: Path, problem: Problem, listed) -> np.ndarray:
+    """Weeds that must be covered (not listed unreachable) and that the path misses."""
     skip = {u.weed_index for u in listed} | {u.weed_index for u in problem.unreachable}
     idx = np.array([i for i in range(len(problem.weeds)) if i not in skip], dtype=np.intp)
     if len(idx) == 0:
-        return []
+        return idx
     hit, _ = within_reach(problem.weeds.xy[idx], problem.weeds.radius[idx], path.xy)
-    missed = idx[~hit]
+    return idx[~hit]
+
+
+def _no_turn_room(
+    missed: np.ndarray, problem: Problem, params: PlanParams, spurs_tried: bool
+) -> list[Unreachable]:
+    """Missed weeds that no radius-R turn can reach (the validator's ``no_turn_room`` rule,
+    applied with its own geometry); with spurs on, no reverse spur reached them either."""
     if len(missed) == 0:
         return []
     free = problem.field
@@ -60,17 +67,13 @@ def _no_turn_room(path: Path, problem: Problem, params: PlanParams, listed) -> l
         if not room.is_empty
         else None
     )
+    detail = "no circle of the turning radius in the free space comes within r_i"
+    if spurs_tried:
+        detail += ", and no reverse spur (straight in and back out) reaches it"
     out = []
     for k, i in enumerate(missed.tolist()):
         if d is None or d[k] > problem.weeds.radius[i] + COVER_EPS_M:
-            out.append(
-                Unreachable(
-                    i,
-                    problem.weeds.ids[i],
-                    "no_turn_room",
-                    "no circle of the turning radius in the free space comes within r_i",
-                )
-            )
+            out.append(Unreachable(i, problem.weeds.ids[i], "no_turn_room", detail))
     return out
 
 
@@ -78,9 +81,10 @@ def run_planner(problem: Problem, params: PlanParams, planner: str = "behavioral
     """Plan, patch any coverage gap the smoothing left, clear the path of obstacles and the
     field edge, then measure and validate.
 
-    ``compute_time_s`` covers planning, repair and clearance; validation is the judge, not
-    the work. Weeds the clearance step could not reach because no radius-R turn fits where
-    they are are listed unreachable ("no_turn_room"), a reason the validator re-checks.
+    ``compute_time_s`` covers planning, repair, clearance and spurs; validation is the judge,
+    not the work. Weeds the clearance step could not reach are given reverse spurs
+    (``obstacles.reverse_spurs``); those still missed because no radius-R turn fits where they
+    are are listed unreachable ("no_turn_room"), a reason the validator re-checks.
     """
     plan_fn = get_planner(planner)
     t0 = time.perf_counter()
@@ -89,7 +93,13 @@ def run_planner(problem: Problem, params: PlanParams, planner: str = "behavioral
         raw.route, raw.path, problem, raw.targets, params
     )
     route, path, clearance = clear_route(route, path, problem, params)
-    no_room = _no_turn_room(path, problem, params, raw.unreachable)
+    trace = {**raw.trace, "clearance": clearance}
+    missed = _missed(path, problem, raw.unreachable)
+    spurs_on = params.obstacles.reverse_spurs
+    if spurs_on and len(missed):
+        route, path, trace["spurs"] = add_spurs(route, path, problem, params, missed)
+        missed = np.asarray(trace["spurs"]["failed"], dtype=np.intp)  # spurs keep the rest
+    no_room = _no_turn_room(missed, problem, params, spurs_on)
     compute_time = time.perf_counter() - t0
     result = replace(
         raw,
@@ -97,7 +107,7 @@ def run_planner(problem: Problem, params: PlanParams, planner: str = "behavioral
         path=path,
         unreachable=[*raw.unreachable, *no_room],
         compute_time_s=compute_time,
-        trace={**raw.trace, "clearance": clearance},
+        trace=trace,
         repaired_weeds=list(repaired),
         repair_length_m=float(added),
     )

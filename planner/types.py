@@ -106,10 +106,15 @@ class Path:
 
     ``curvature[i]`` is the signed curvature (1/m, + = left) of the piece from sample i to
     sample i+1 (the last entry repeats the previous one).
+
+    ``reverse`` (optional, bool, indexed like ``curvature``) marks the pieces the vehicle
+    drives backwards, yaw unchanged (reverse spurs); None means every piece is forward. A
+    direction change is a stop (a cusp); see :mod:`planner.motion`.
     """
 
     poses: np.ndarray  # (M, 3)
     curvature: np.ndarray  # (M,)
+    reverse: np.ndarray | None = None  # (M,) bool, or None = all forward
 
     @property
     def xy(self) -> np.ndarray:

@@ -1,9 +1,15 @@
 """Independent validator: is a sampled path drivable, safe, inside the field and complete?
 
-It judges only the sampled geometry (``path.poses``) against the problem, so it can check
-any planner, including the ones that claim too much. Each check and its tolerance is
-documented in ``docs/metrics.md``. Sample-level findings are merged into runs of
-consecutive samples, so one excursion is one violation however many samples it has.
+It judges only the sampled geometry (``path.poses``, and ``path.reverse``, the direction the
+path says each piece is driven in) against the problem, so it can check any planner,
+including the ones that claim too much. Each check and its tolerance is documented in
+``docs/metrics.md``. Sample-level findings are merged into runs of consecutive samples, so
+one excursion is one violation however many samples it has.
+
+Reverse pieces: the motion there is yaw + pi, and each run of one direction is judged as its
+own curve (curvature, heading). A direction change (cusp) must be a stop on a straight: the
+path folds back on itself there and bends by at most CUSP_CURVATURE_FRACTION / R at the cusp
+and on either side of it.
 """
 
 from __future__ import annotations
@@ -27,6 +33,7 @@ from planner.geometry import (
     within_reach,
     wrap_angle,
 )
+from planner.motion import cusp_samples, direction_runs, reverse_pieces
 from planner.params import PlanParams
 from planner.types import Path, Problem, Unreachable
 
@@ -39,11 +46,13 @@ NEAR_ZONE_M = (
 )
 SPACING_EPS_M = 1e-9  # floating-point slack on max_spacing_m
 GAP_FACTOR = 5.0  # a piece longer than GAP_FACTOR * max_spacing is a jump ("gap")
+CUSP_CURVATURE_FRACTION = 0.05  # a cusp's straight: |kappa| <= this / R (the metrics' "curved")
 KINDS = (
     "gap",
     "spacing",
     "curvature",
     "heading",
+    "cusp",
     "uncovered",
     "clearance",
     "outside_field",
@@ -164,6 +173,48 @@ def _min_clearance(xy: np.ndarray, raw: BaseGeometry) -> float:
     return best
 
 
+def _cusp_violations(
+    xy: np.ndarray, h: np.ndarray, rev: np.ndarray, kv: np.ndarray, radius: float
+) -> list[Violation]:
+    """Each direction change must be a stop on a straight: the pieces meeting there are
+    antiparallel (the path folds back; a flag flip on a path that drives on is no stop), and
+    the samples beside it do not bend (no steering through a cusp)."""
+    out: list[Violation] = []
+    if len(rev) < 2:
+        return out
+    limit = CUSP_CURVATURE_FRACTION / radius
+    th = chord_headings(xy)
+    for j in cusp_samples(rev).tolist():
+        if not (h[j - 1] > DEGENERATE_M and h[j] > DEGENERATE_M):
+            out.append(
+                Violation("cusp", j, f"sample {j}: direction changes on a zero-length piece")
+            )
+            continue
+        fold = abs(float(wrap_angle(th[j] - th[j - 1] - np.pi)))
+        k_fold = fold / (0.5 * (h[j - 1] + h[j]))
+        if k_fold > limit:
+            out.append(
+                Violation(
+                    "cusp",
+                    j,
+                    f"sample {j}: direction changes without a stop (the path turns by "
+                    f"{np.degrees(np.pi - fold):.1f} deg there, a cusp folds back by 180)",
+                )
+            )
+            continue
+        side = max(abs(float(kv[j - 1])), abs(float(kv[min(j + 1, len(kv) - 1)])))
+        if side > limit:
+            out.append(
+                Violation(
+                    "cusp",
+                    j,
+                    f"sample {j}: direction changes on a curve (|kappa| {side:.4f} > "
+                    f"{limit:.4f} 1/m beside it); a cusp must be on a straight",
+                )
+            )
+    return out
+
+
 def turn_room(free: BaseGeometry, radius: float) -> BaseGeometry:
     """Where a vehicle of turning radius R can turn round: the points of the free space that
     lie on some circle of radius R inside it (its morphological opening by R)."""
@@ -272,8 +323,19 @@ def validate(
         lambda s, e: f"{_span(s, e)}: spacing {h[s : e + 1].max():.3f} m > {max_spacing_m:.3f} m",
     )
 
-    # Curvature: the turn of the chords at each sample over the local arc length.
-    kv = vertex_curvature(xy)
+    # Direction of each piece; a malformed flag array is reported and read as all forward.
+    try:
+        rev = reverse_pieces(path)
+    except ValueError as exc:
+        v.append(Violation("cusp", 0, f"reverse flags: {exc}"))
+        rev = np.zeros(max(m - 1, 0), dtype=bool)
+
+    # Curvature: the turn of the chords at each sample over the local arc length, per run of
+    # one direction (run ends read 0; the cusps between runs are judged below).
+    kv = np.zeros(m)
+    for s0, s1, _ in direction_runs(rev, m):
+        k_run = vertex_curvature(xy[s0 : s1 + 1])
+        kv[s0 : s1 + 1] = np.where(np.abs(k_run) > np.abs(kv[s0 : s1 + 1]), k_run, kv[s0 : s1 + 1])
     max_curv = float(np.abs(kv).max()) if m else 0.0
     limit = (1.0 + CURVATURE_TOL) / R
     v += _sample_violations(
@@ -282,9 +344,11 @@ def validate(
         lambda s, e: f"{_span(s, e)}: |kappa| {np.abs(kv[s : e + 1]).max():.4f} > {1 / R:.4f} 1/m",
     )
 
-    # Heading: yaw along the chord; a curve of radius >= R allows h/R between the two.
+    # Heading: yaw along the chord (against it on reverse pieces); a curve of radius >= R
+    # allows h/R between the two.
     if m >= 2:
         th = chord_headings(xy)
+        th = np.where(rev, wrap_angle(th + np.pi), th)  # NaN (degenerate) stays NaN
         ok_piece = h > DEGENERATE_M
         tol = h / R + HEADING_TOL_RAD
         err0 = np.abs(wrap_angle(yaw[:-1] - th))
@@ -302,6 +366,8 @@ def validate(
                 f"{_span(s, e)}: yaw {np.degrees(err[s : e + 1].max()):.1f} deg off the motion"
             ),
         )
+
+    v += _cusp_violations(xy, h, rev, kv, R)
 
     # Coverage of every reachable weed the plan does not list as unreachable.
     weeds = problem.weeds

@@ -4,7 +4,9 @@ An autopilot in waypoint mode drives straight lines between waypoints, so the wa
 be dense enough on arcs that those lines stay close to the planned curve (the tool must pass
 within a few centimetres of each weed), yet sparse on straights so the mission stays small and
 the autopilot does not slow down for every point. Each waypoint also carries the speed for the
-leg that *starts* at it, so the robot slows down exactly where the curved pieces begin.
+leg that *starts* at it, so the robot slows down exactly where the curved pieces begin, and
+whether that leg is driven in reverse (reverse spurs: the path's ``reverse`` flags), so every
+direction change (a stop) is a waypoint. Reverse legs are driven at the curved speed.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import numpy as np
 from planner.dubins import advance
 from planner.geometry import point_segment_distance
 from planner.metrics import CURVED_FRACTION as _CURVED_FRACTION  # one definition of "curved"
+from planner.motion import reverse_pieces
 from planner.params import RobotParams
 from planner.types import Path
 
@@ -25,12 +28,13 @@ _DUPLICATE_M = 1e-9
 
 @dataclass(frozen=True)
 class Waypoint:
-    """A point to drive to, with the speed (and its reason) for the leg that starts here."""
+    """A point to drive to, with the speed (and its reasons) for the leg that starts here."""
 
     x: float
     y: float
     speed_mps: float
     curved: bool
+    reverse: bool = False  # the leg that starts here is driven backwards
 
 
 def _piece_geometry(poses: np.ndarray, kappa: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -77,13 +81,17 @@ def _points_at(
     return advance(start, k[piece], s - cum[piece])[:, :2]
 
 
+# State of the leg that starts at a waypoint: bit 0 curved, bit 1 reverse.
+_CURVED, _REVERSE = 1, 2
+
+
 def _insert(
-    s: np.ndarray, curved: np.ndarray, s_new: np.ndarray, curved_new: np.ndarray
+    s: np.ndarray, state: np.ndarray, s_new: np.ndarray, state_new: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Merge new arc positions (and their kinds) into the sorted waypoint positions."""
+    """Merge new arc positions (and their leg states) into the sorted waypoint positions."""
     s_all = np.concatenate([s, s_new])
     order = np.argsort(s_all, kind="stable")
-    return s_all[order], np.concatenate([curved, curved_new])[order]
+    return s_all[order], np.concatenate([state, state_new])[order]
 
 
 def waypoints_from_path(
@@ -97,10 +105,11 @@ def waypoints_from_path(
     """Waypoints whose connecting straight lines follow ``path`` within ``max_chord_error_m``.
 
     The path is split into runs of constant kind (left arc / straight / right arc, a piece
-    being curved when |curvature| > 0.05 / R); run ends are always waypoints, so the speed
-    switches (``robot.v_curved_mps`` vs ``v_straight_mps``) fall exactly where the curvature
-    does. Within a run the waypoints are spread evenly, no farther apart than
-    ``max_spacing_m`` and, on arcs, than the sagitta bound for the run's tightest radius.
+    being curved when |curvature| > 0.05 / R, and forward / reverse); run ends are always
+    waypoints, so the speed switches (``robot.v_curved_mps`` vs ``v_straight_mps``) fall
+    exactly where the curvature does, and the direction changes on the cusps. Within a run
+    the waypoints are spread evenly, no farther apart than ``max_spacing_m`` and, on arcs,
+    than the sagitta bound for the run's tightest radius.
     The result is then *measured*: any leg that some path sample is farther than
     ``max_chord_error_m`` from (possible on paths whose curvature varies within a run) is
     bisected until none is. First and last path samples are the first and last waypoints, and
@@ -118,45 +127,49 @@ def waypoints_from_path(
     kappa = np.asarray(path.curvature, dtype=float)
     threshold = _CURVED_FRACTION / radius
 
-    def make(xy: np.ndarray, curved: np.ndarray) -> list[Waypoint]:
+    def make(xy: np.ndarray, state: np.ndarray) -> list[Waypoint]:
         return [
             Waypoint(
                 x=float(x),
                 y=float(y),
-                speed_mps=robot.v_curved_mps if c else robot.v_straight_mps,
-                curved=bool(c),
+                speed_mps=robot.v_curved_mps if st else robot.v_straight_mps,
+                curved=bool(st & _CURVED),
+                reverse=bool(st & _REVERSE),
             )
-            for (x, y), c in zip(xy, curved, strict=True)
+            for (x, y), st in zip(xy, state, strict=True)
         ]
 
     if len(poses) == 1:
-        return make(poses[:, :2], np.array([abs(kappa[0]) > threshold]))
+        return make(poses[:, :2], np.array([_CURVED if abs(kappa[0]) > threshold else 0]))
 
     k_piece = kappa[:-1]
-    kind = np.where(np.abs(k_piece) > threshold, np.sign(k_piece), 0.0)
+    rev = reverse_pieces(path)
+    # run kind: -1 / 0 / +1 (right arc / straight / left arc), offset by 3 when reversed
+    kind = np.where(np.abs(k_piece) > threshold, np.sign(k_piece), 0.0) + 3.0 * rev
+    piece_state = np.where(kind % 3.0 != 0.0, _CURVED, 0) + np.where(rev, _REVERSE, 0)
     k_geom, arc = _piece_geometry(poses, k_piece)
     cum = np.concatenate([[0.0], np.cumsum(arc)])
 
     # Even spacing within each run of constant kind; run starts are waypoints.
     run_start = np.concatenate([[0], np.flatnonzero(kind[1:] != kind[:-1]) + 1])
     run_end = np.concatenate([run_start[1:], [len(kind)]])
-    s_list, curved_list = [], []
+    s_list, state_list = [], []
     for i0, i1 in zip(run_start, run_end, strict=True):
         length = cum[i1] - cum[i0]
         spacing = max_spacing_m
-        if kind[i0] != 0.0:
+        if piece_state[i0] & _CURVED:
             tightest = 1.0 / float(np.max(np.abs(k_piece[i0:i1])))
             spacing = min(spacing, _arc_spacing(tightest, max_chord_error_m))
         n = max(1, int(np.ceil(length / spacing - 1e-9)))
         s_list.append(cum[i0] + length * np.arange(n) / n)
-        curved_list.append(np.full(n, kind[i0] != 0.0))
+        state_list.append(np.full(n, piece_state[i0]))
     s_wp = np.concatenate([*s_list, [cum[-1]]])
-    curved = np.concatenate([*curved_list, [kind[-1] != 0.0]])
-    sample_curved = np.concatenate([kind, kind[-1:]]) != 0.0
+    state = np.concatenate([*state_list, [piece_state[-1]]])
+    sample_state = np.concatenate([piece_state, piece_state[-1:]])
     if through is not None and len(through):
         j = np.unique(np.clip(np.asarray(through, dtype=np.intp), 0, len(poses) - 1))
         j = j[~np.isin(cum[j], s_wp)]
-        s_wp, curved = _insert(s_wp, curved, cum[j], sample_curved[j])
+        s_wp, state = _insert(s_wp, state, cum[j], sample_state[j])
 
     # Measure, and bisect the legs that stray too far from the samples. Should bisection not
     # settle (it does on any path of circular pieces), every sample of the offending legs
@@ -169,10 +182,10 @@ def waypoints_from_path(
         if bad.size == 0:
             break
         if rounds < _MAX_REFINE:
-            s_wp, curved = _insert(s_wp, curved, 0.5 * (s_wp[bad] + s_wp[bad + 1]), curved[bad])
+            s_wp, state = _insert(s_wp, state, 0.5 * (s_wp[bad] + s_wp[bad + 1]), state[bad])
         else:
             j = np.flatnonzero(np.isin(leg, bad))
-            s_wp, curved = _insert(s_wp, curved, cum[j], sample_curved[j])
+            s_wp, state = _insert(s_wp, state, cum[j], sample_state[j])
     xy = _points_at(poses, k_geom, arc, cum, s_wp)
     xy[0], xy[-1] = poses[0, :2], poses[-1, :2]
 
@@ -181,6 +194,6 @@ def waypoints_from_path(
     same = np.flatnonzero(np.hypot(*np.diff(xy, axis=0).T) <= _DUPLICATE_M)
     keep = np.ones(len(xy), dtype=bool)
     for i in same[::-1]:
-        curved[i], xy[i] = curved[i + 1], xy[i + 1]
+        state[i], xy[i] = state[i + 1], xy[i + 1]
         keep[i + 1] = False
-    return make(xy[keep], curved[keep])
+    return make(xy[keep], state[keep])

@@ -127,3 +127,23 @@ def test_bad_plan_is_exit_2_and_writes_nothing(tmp_path, capsys):
     out = tmp_path / "x.plan"
     assert main(["export", "--plan", str(bad), "--format", "qgc", "-o", str(out)]) == 2
     assert "plan.json" in capsys.readouterr().err and not out.exists()
+
+
+def test_exports_carry_the_reverse_legs(tmp_path):
+    from test_mavlink_items import _reverse_plan
+
+    plan_file = write_plan(tmp_path, _reverse_plan())
+    out = tmp_path / "m.waypoints"
+    assert main(["export", "--plan", str(plan_file), "--format", "waypoints", "-o", str(out)]) == 0
+    loader = mavwp.MAVWPLoader()
+    loader.load(str(out))
+    cmds = [loader.wp(i).command for i in range(loader.count())]
+    assert [loader.wp(i).param1 for i in range(loader.count()) if cmds[i] == 194] == [1.0, 0.0]
+    qgc = tmp_path / "m.plan"
+    args = ["export", "--plan", str(plan_file), "--format", "qgc", "-o", str(qgc)]
+    assert main(args) == 0
+    items = json.loads(qgc.read_text())["mission"]["items"]
+    assert [it["params"][0] for it in items if it["command"] == 194] == [1.0, 0.0]
+    px4 = tmp_path / "px4.plan"
+    assert main([*args[:-1], str(px4), "--firmware", "px4"]) == 1  # MissionError: exit 1
+    assert not px4.exists()

@@ -310,3 +310,62 @@ def test_not_json_and_missing_file(tmp_path):
         read_plan(bad)
     with pytest.raises(InputError, match="not found"):
         read_plan(tmp_path / "missing.json")
+
+
+def _reverse_plan() -> dict:
+    """make_plan with one spur: waypoint 3 starts a reverse leg to waypoint 4."""
+    plan = make_plan()
+    for i, w in enumerate(plan["waypoints"]):
+        w["reverse"] = i == 3
+        if i == 3:
+            w["speed_mps"] = 0.4
+    return plan
+
+
+def _leg_states(items: list[MissionItem], *, ardupilot: bool) -> list[tuple[bool, float]]:
+    """(reverse, speed) in force on the leg into each NAV item, replaying the DO items the
+    way each autopilot runs them (see test_ardupilot_speed_changes_fire_one_nav_item_later)."""
+    reverse, speed, legs = False, None, []
+
+    def run(it):
+        nonlocal reverse, speed
+        if it.command == 194:
+            reverse = it.param1 == 1.0
+        elif it.command == Cmd.DO_CHANGE_SPEED:
+            speed = it.param2
+
+    for i, it in enumerate(items):
+        if it.command != Cmd.NAV_WAYPOINT:
+            if not legs or not ardupilot:
+                run(it)
+            continue
+        if ardupilot:
+            for follower in items[i + 1 :]:
+                if follower.command == Cmd.NAV_WAYPOINT:
+                    break
+                run(follower)
+        legs.append((reverse, speed))
+    return legs
+
+
+def test_ardupilot_reverse_legs_get_do_set_reverse_1_then_0():
+    from pymavlink.dialects.v20 import common
+
+    plan = _reverse_plan()
+    items = plan_mission_items(plan, ardupilot=True)
+    flips = [it for it in items if it.command == common.MAV_CMD_DO_SET_REVERSE]
+    assert [it.param1 for it in flips] == [1.0, 0.0]
+    assert all(it.frame == Frame.MISSION for it in flips)
+    legs = _leg_states(items[1:], ardupilot=True)
+    wps = plan["waypoints"]
+    assert legs[1:] == [(w["reverse"], w["speed_mps"]) for w in wps[:-1]]
+    assert legs[4] == (True, 0.4) and not legs[3][0] and not legs[5][0]
+
+
+def test_px4_refuses_reverse_legs_naming_the_way_out():
+    with pytest.raises(MissionError, match="reverse_spurs=false"):
+        plan_mission_items(_reverse_plan(), ardupilot=False)
+    plan = make_plan()  # a plan without reverse legs (or with all flags false) is fine
+    for w in plan["waypoints"]:
+        w["reverse"] = False
+    assert not any(it.command == 194 for it in plan_mission_items(plan, ardupilot=False))

@@ -1,9 +1,12 @@
 """End to end with obstacles: the five bundled sets and randomised obstacle fields.
 
-Every plan goes planner -> coverage repair -> clear_route -> validation, as the pipeline does.
+Plans go through the pipeline (planner -> coverage repair -> clear_route -> reverse spurs ->
+validation); the thesis variant through the same steps by hand.
 """
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 import pytest
@@ -18,8 +21,8 @@ from planner.geometry import distance_to_polyline
 from planner.obstacles import clear_route, mark_unreachable
 from planner.obstacles.planner import plan as thesis_obstacle_plan
 from planner.params import PlanParams
+from planner.pipeline import run_planner
 from planner.problem import make_problem
-from planner.registry import get_planner
 from planner.repair import repair_coverage
 from planner.types import Pose
 from planner.validate import validate
@@ -35,23 +38,43 @@ def _plan(problem, plan_fn):
     return raw, path, trace
 
 
-def _assert_valid_except_pockets(problem, raw, path, trace):
-    """The validator passes, except for weeds clear_route diagnosed as lying where no turn of
-    radius R fits (concave-corner pockets; see docs/obstacles.md)."""
-    report = validate(path, problem, PARAMS, raw.unreachable)
-    kinds = set(report.counts())
-    assert kinds <= {"uncovered"}, report.summary()
-    assert set(report.uncovered) <= set(trace.get("no_turn_room_weeds", [])), report.summary()
+def _no_turn_room(outcome) -> set[int]:
+    return {u.weed_index for u in outcome.result.unreachable if u.reason == "no_turn_room"}
+
+
+def test_set_5_pockets_are_covered_by_reverse_spurs():
+    """Set 5's L and U have inner corners no forward turn reaches (weeds 962, 984, 1658):
+    reverse spurs cover them, and the validator accepts the whole plan."""
+    problem = obstacle_problem(5, PARAMS)
+    out = run_planner(problem, PARAMS, "behavioral")
+    assert out.validation.ok, out.validation.summary()
+    assert _no_turn_room(out) == set()
+    spurs = out.result.trace["spurs"]
+    pockets = {problem.weeds.ids.index(i) for i in ("962", "984", "1658")}
+    assert pockets <= set(spurs["weeds"]) and spurs["failed"] == []
+    assert out.metrics.cusps == 2 * spurs["spurs"] and out.metrics.coverage == 1.0
+    assert out.validation.min_clearance_m >= MARGIN - 1e-6
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("set_id", [1, 2, 3, 4, 5])
-def test_behavioral_on_the_five_obstacle_sets(set_id):
+@pytest.mark.parametrize("set_id", [1, 2, 3, 4])
+def test_behavioral_on_the_obstacle_sets(set_id):
     problem = obstacle_problem(set_id, PARAMS)
-    raw, path, trace = _plan(problem, get_planner("behavioral"))
-    _assert_valid_except_pockets(problem, raw, path, trace)
-    if set_id < 5:  # sets 1-4 have no concave corners: everything reachable is covered
-        assert validate(path, problem, PARAMS, raw.unreachable).ok
+    out = run_planner(problem, PARAMS, "behavioral")
+    assert out.validation.ok, out.validation.summary()
+    assert _no_turn_room(out) == set()  # sets 1-4 have no concave corners
+
+
+@pytest.mark.slow
+def test_set_5_without_spurs_lists_the_pockets_no_turn_room():
+    params = dataclasses.replace(
+        PARAMS, obstacles=dataclasses.replace(PARAMS.obstacles, reverse_spurs=False)
+    )
+    problem = obstacle_problem(5, params)
+    out = run_planner(problem, params, "behavioral")
+    assert out.validation.ok, out.validation.summary()  # the validator re-checks each reason
+    assert {problem.weeds.ids[i] for i in _no_turn_room(out)} == {"962", "984", "1658"}
+    assert out.result.path.reverse is None
 
 
 @pytest.mark.slow
@@ -94,13 +117,14 @@ def test_random_obstacle_fields_keep_clearance_and_cover(case):
         [str(i) for i in range(n_weeds)], xy, None, field, start, PARAMS.robot, obstacles
     )
     problem = mark_unreachable(problem, PARAMS)
-    raw, path, trace = _plan(problem, get_planner("behavioral"))
+    out = run_planner(problem, PARAMS, "behavioral")
+    path = out.result.path
     grown = obstacles.buffer(MARGIN)
-    where = f"obstacles {obstacles.wkt}, seed {seed}, {n_weeds} weeds, trace {trace}"
+    where = f"obstacles {obstacles.wkt}, seed {seed}, {n_weeds} weeds, trace {out.result.trace}"
     assert not shapely.contains_xy(grown, path.xy[:, 0], path.xy[:, 1]).any(), where
     assert shapely.intersects_xy(field.buffer(1e-6), path.xy[:, 0], path.xy[:, 1]).all(), where
     reach = np.flatnonzero(problem.reachable_mask)
     d = distance_to_polyline(problem.weeds.xy[reach], path.xy)
     missed = set(reach[d > problem.weeds.radius[reach] + 1e-6].tolist())
-    assert missed <= set(trace.get("no_turn_room_weeds", [])), where
-    _assert_valid_except_pockets(problem, raw, path, trace)
+    assert missed <= _no_turn_room(out), where
+    assert out.validation.ok, f"{out.validation.summary()}\n{where}"

@@ -60,3 +60,97 @@ def test_load_plan_rejects_bad_files_naming_them(tmp_path: Path, text: str, need
         load_plan(f)
     assert needle in str(err.value) and "p.json" in str(err.value)
     assert err.value.exit_code == 2
+
+
+def _spur_plan() -> tuple[dict, object]:
+    """plan.json dict of the L-corner problem of test_spurs (one reverse spur)."""
+    import numpy as np
+    from test_spurs import CORNER_WEED, L_SHAPE, PARAMS, _problem
+
+    from mission.config import params_to_dict
+    from mission.geo import EnuFrame, Origin
+    from mission.planfile import build_plan
+    from planner.pipeline import run_planner
+
+    problem = _problem(L_SHAPE, CORNER_WEED)
+    outcome = run_planner(problem, PARAMS, "behavioral")
+    origin = Origin(45.0, 7.0, 100.0)
+    lat, lon, _ = EnuFrame(origin).to_geodetic(
+        problem.weeds.xy[:, 0], problem.weeds.xy[:, 1], np.zeros(len(problem.weeds))
+    )
+    plan = build_plan(
+        outcome,
+        problem,
+        origin=origin,
+        weed_lat=lat,
+        weed_lon=lon,
+        params_dict=params_to_dict(PARAMS),
+        survey_source="test",
+        obstacle_polygons=[L_SHAPE],
+    )
+    return plan, outcome
+
+
+def test_plan_with_reverse_spurs_round_trips_and_revalidates(tmp_path: Path) -> None:
+    import numpy as np
+
+    from mission.planfile import plan_path, plan_problem
+    from planner.validate import validate
+
+    plan, outcome = _spur_plan()
+    runs = plan["path"]["reverse_runs"]
+    assert len(runs) == outcome.metrics.cusps // 2 >= 1
+    assert plan["metrics"]["cusps"] == outcome.metrics.cusps
+    assert [w["reverse"] for w in plan["waypoints"]] == [w.reverse for w in outcome.waypoints]
+    f = tmp_path / "plan.json"
+    write_plan(f, plan)
+    back = load_plan(f)
+    path = plan_path(back)
+    assert np.array_equal(path.reverse, outcome.result.path.reverse)
+    problem, unreachable = plan_problem(back)
+    report = validate(path, problem, _params_of(back), unreachable)
+    assert report.ok, report.summary()
+    # the same file without its directions folds back on itself: the validator notices
+    del back["path"]["reverse_runs"]
+    assert not validate(plan_path(back), problem, _params_of(back), unreachable).ok
+
+
+def _params_of(plan: dict):
+    from mission.config import params_from_dict
+
+    return params_from_dict(plan["robot"])
+
+
+def test_plans_without_directions_load_as_all_forward(tmp_path: Path) -> None:
+    from test_mavlink_items import make_plan
+
+    from mission.planfile import plan_path
+
+    plan = make_plan()
+    assert "reverse_runs" not in plan["path"] and "reverse" not in plan["waypoints"][0]
+    f = tmp_path / "old.json"
+    f.write_text(json.dumps(plan))
+    assert plan_path(load_plan(f)).reverse is None
+
+
+@pytest.mark.parametrize(
+    ("mutate", "column"),
+    [
+        (lambda p: p["path"].__setitem__("reverse_runs", [[5, 3]]), "path.reverse_runs[0]"),
+        (lambda p: p["path"].__setitem__("reverse_runs", [[1, 4], [4, 6]]), "path.reverse_runs[1]"),
+        (lambda p: p["path"].__setitem__("reverse_runs", [[1, 10**6]]), "path.reverse_runs[0]"),
+        (lambda p: p["path"].__setitem__("reverse_runs", [[1.5, 3]]), "path.reverse_runs[0]"),
+        (lambda p: p["path"].__setitem__("reverse_runs", {"a": 1}), "path.reverse_runs"),
+        (lambda p: p["waypoints"][2].__setitem__("reverse", "yes"), "waypoints[2].reverse"),
+    ],
+)
+def test_bad_directions_are_rejected_naming_the_field(tmp_path: Path, mutate, column) -> None:
+    from test_mavlink_items import make_plan
+
+    plan = make_plan()
+    mutate(plan)
+    f = tmp_path / "p.json"
+    f.write_text(json.dumps(plan))
+    with pytest.raises(InputError) as err:
+        load_plan(f)
+    assert column in str(err.value)

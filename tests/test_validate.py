@@ -235,3 +235,80 @@ def test_no_turn_room_is_accepted_only_where_no_turning_circle_fits() -> None:
     assert "bad_unreachable" not in _kinds(report)
     report = validate(path, problem, PARAMS, [pocket, middle])
     assert [v.index for v in report.violations if v.kind == "bad_unreachable"] == [1]
+
+
+# ---------------------------------------------------------------- reverse pieces and cusps
+
+
+def _line(x0: float, x1: float, step: float = 0.05) -> np.ndarray:
+    """Samples along y = 0 from x0 to x1 (either way), yaw 0 (the body faces east)."""
+    n = int(round(abs(x1 - x0) / step))
+    x = np.linspace(x0, x1, n + 1)
+    return np.column_stack([x, np.zeros_like(x), np.zeros_like(x)])
+
+
+def _chain(*legs: tuple[np.ndarray, bool]) -> Path:
+    """Concatenate legs (samples, reverse), each starting where the previous one ended."""
+    poses = [legs[0][0][:1]]
+    rev: list[bool] = []
+    for samples, backwards in legs:
+        poses.append(samples[1:])
+        rev += [backwards] * (len(samples) - 1)
+    poses = np.vstack(poses)
+    flags = np.array([*rev, rev[-1]])
+    return Path(poses, np.zeros(len(poses)), reverse=flags)
+
+
+def _spur() -> Path:
+    """Forward 5 m, reverse 2 m (yaw unchanged), forward 3 m: two cusps on a straight."""
+    return _chain((_line(0, 5), False), (_line(5, 3), True), (_line(3, 6), False))
+
+
+def test_reverse_spur_on_a_straight_is_valid_and_covers():
+    p = _spur()
+    r = _check(p, _problem([(5.2, 0.0)]))
+    assert r.ok, r.summary()
+    # the same samples read as all forward fold back on themselves: kinks
+    kinds = _kinds(_check(Path(p.poses, p.curvature), _problem([(5.2, 0.0)])))
+    assert {"curvature", "heading"} <= kinds and "cusp" not in kinds
+
+
+def test_cusp_with_curvature_is_rejected():
+    straight = build_path([("S", 3.0)])
+    arc = build_path([("L", 1.0)], start=tuple(straight.poses[-1]))
+    back = arc.poses[::-1]  # retrace the arc in reverse, yaw as it was: a curve through the cusp
+    p = _chain((straight.poses, False), (arc.poses, False), (back, True))
+    r = _check(p, _problem())
+    assert _kinds(r) == {"cusp"}, r.summary()
+    assert "on a curve" in r.violations[0].detail
+
+
+def test_reverse_piece_that_cuts_an_obstacle_is_rejected():
+    obstacle = box(-6.0, -1.0, -4.0, 1.0)  # grown by 1.4 m it reaches x = -2.6
+    p = _chain((_line(0, 5), False), (_line(5, -3), True), (_line(-3, -2), False))
+    r = _check(p, _problem(obstacles=obstacle))
+    assert _kinds(r) == {"clearance"}, r.summary()
+    assert r.min_clearance_m == pytest.approx(1.0)
+    ok = _chain((_line(0, 5), False), (_line(5, -2), True), (_line(-2, -1), False))
+    assert _check(ok, _problem(obstacles=obstacle)).ok
+
+
+@pytest.mark.parametrize("flip_yaw", [False, True])
+def test_direction_flip_not_at_a_stop_is_rejected(flip_yaw):
+    """Flags that say 'reverse' on a path that keeps driving the same way."""
+    poses = _line(0, 10)
+    rev = np.zeros(len(poses), dtype=bool)
+    rev[100:] = True
+    if flip_yaw:  # the yaw turned round to match: then it jumps by pi at the flip
+        poses[101:, 2] = np.pi
+    r = _check(Path(poses, np.zeros(len(poses)), reverse=rev), _problem())
+    cusps = [v for v in r.violations if v.kind == "cusp"]
+    assert len(cusps) == 1 and cusps[0].index == 100 and "without a stop" in cusps[0].detail
+    assert "heading" in _kinds(r)
+
+
+def test_malformed_reverse_flags_are_reported():
+    p = _spur()
+    bad = Path(p.poses, p.curvature, reverse=p.reverse[:-5])
+    r = _check(bad, _problem())
+    assert any(v.kind == "cusp" and "reverse flags" in v.detail for v in r.violations)

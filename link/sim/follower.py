@@ -5,6 +5,10 @@ Mission logic (ArduPilot's AP_Mission): seq 0 is home and is never driven; NAV c
 DO commands are run when the NAV command before them becomes active (so a DO_CHANGE_SPEED
 between waypoints j-1 and j takes effect while the rover drives *to* j-1), and DO commands
 before the first NAV command run at start. MISSION_CURRENT is the active NAV command.
+DO_SET_REVERSE (param1 1 / 0) makes the rover drive backwards / forwards to the next waypoint
+(Rover's AUTO mode): a waypoint after which the direction changes is a stop (a cusp), reached
+like the last one, and steering in reverse is the same pure pursuit with the heading turned
+round.
 
 A waypoint is reached (MISSION_ITEM_REACHED) when the rover is within ``wp_radius_m`` of it or has
 crossed its finish line; the last one only at its finish line (the rover brakes to stop on it, as
@@ -34,6 +38,7 @@ import numpy as np
 from link.mavlink.items import GLOBAL_FRAMES, Cmd, MissionItem
 
 NAV_LAST = 95  # MAV_CMD_NAV_LAST: commands below it are navigation commands
+DO_SET_REVERSE = 194  # MAV_CMD_DO_SET_REVERSE: param1 1 = backwards, 0 = forwards
 _FINAL_TOLERANCE_M = 0.02  # the last waypoint counts this close before its finish line
 
 ToEnu = Callable[[float, float], tuple[float, float]]
@@ -61,7 +66,7 @@ def is_nav(item: MissionItem) -> bool:
 
 @dataclass(frozen=True)
 class Event:
-    kind: str  # "current" | "reached" | "speed" | "complete" | "text"
+    kind: str  # "current" | "reached" | "speed" | "reverse" | "complete" | "text"
     seq: int = -1
     value: float = 0.0
     text: str = ""
@@ -127,6 +132,7 @@ class MissionExecutor:
         self.items: list[MissionItem] = []
         self._xy: dict[int, tuple[float, float]] = {}
         self.speed_mps = self.config.default_speed_mps
+        self.reverse = False  # DO_SET_REVERSE in force: drive backwards
         self.current = 1 if home_at_zero else 0
         self.running = False
         self.complete = False
@@ -168,7 +174,24 @@ class MissionExecutor:
             if it.command == Cmd.DO_CHANGE_SPEED and it.param2 > 0:
                 self.speed_mps = float(it.param2)
                 events.append(Event("speed", i, self.speed_mps))
+            elif it.command == DO_SET_REVERSE:
+                self.reverse = it.param1 >= 0.5
+                events.append(Event("reverse", i, float(self.reverse)))
         return events
+
+    def _reverse_into(self, seq: int, reverse: bool) -> bool:
+        """The direction on the leg into NAV item ``seq``: set by the DO_SET_REVERSE among
+        the DO items that follow it (they run when it becomes active), else ``reverse``."""
+        nxt = self._next_nav(seq + 1)
+        for i in range(seq + 1, nxt if nxt is not None else len(self.items)):
+            if self.items[i].command == DO_SET_REVERSE:
+                reverse = self.items[i].param1 >= 0.5
+        return reverse
+
+    def _stops_at(self, seq: int) -> bool:
+        """NAV item ``seq`` is the last, or the direction changes there (a cusp)."""
+        nxt = self._next_nav(seq + 1)
+        return nxt is None or self._reverse_into(nxt, self.reverse) != self.reverse
 
     def _activate(self, seq: int, origin: tuple[float, float]) -> list[Event]:
         """Make NAV item ``seq`` the active one and run the DO commands that follow it."""
@@ -206,14 +229,15 @@ class MissionExecutor:
     # -- driving -----------------------------------------------------------------------
 
     def _polyline(self, max_points: int = 12) -> tuple[np.ndarray, bool]:
-        """Current leg + following waypoints; True if it ends at the mission's last NAV item."""
+        """Current leg + following waypoints driven in the same direction; True if it ends
+        where the rover must stop (the mission's last NAV item, or a cusp)."""
         assert self._leg is not None
         pts = [self._leg.origin, self._leg.dest]
         i = self._leg.seq
         ends = True
         while True:
             nxt = self._next_nav(i + 1)
-            if nxt is None:
+            if nxt is None or self._reverse_into(nxt, self.reverse) != self.reverse:
                 break
             if len(pts) >= max_points:
                 ends = False
@@ -229,8 +253,9 @@ class MissionExecutor:
         dx, dy = leg.dest
         u1 = _unit(dx - ox, dy - oy)
         nxt = self._next_nav(leg.seq + 1)
-        if nxt is None and u1 is not None:
-            # The last waypoint: brake to a stop on it (ArduPilot's S-curves end there too).
+        if self._stops_at(leg.seq) and u1 is not None:
+            # The last waypoint or a cusp: brake to a stop on it (ArduPilot's S-curves end
+            # there too).
             return (p[0] - dx) * u1[0] + (p[1] - dy) * u1[1] >= -_FINAL_TOLERANCE_M
         if math.hypot(p[0] - dx, p[1] - dy) <= self.config.wp_radius_m:
             return True
@@ -266,11 +291,17 @@ class MissionExecutor:
         cfg = self.config
         pts, ends = self._polyline()
         seg, frac, _ = project_onto_polyline(np.asarray(p), pts)
-        look = max(cfg.lookahead_min_m, cfg.lookahead_time_s * max(speed, 0.0))
+        look = max(cfg.lookahead_min_m, cfg.lookahead_time_s * abs(speed))
         target, _ = point_along(pts, seg, frac, look)
-        kappa, alpha = pure_pursuit(pose, target)
+        if self.reverse:
+            # backwards: pursue with the heading turned round; the body's curvature is the
+            # motion's with the sign flipped (yaw rate = speed x curvature, speed < 0)
+            kappa, alpha = pure_pursuit((pose[0], pose[1], pose[2] + math.pi), target)
+            kappa = -kappa
+        else:
+            kappa, alpha = pure_pursuit(pose, target)
         v = self.speed_mps
-        if ends:  # brake for the last waypoint: distance left along the polyline
+        if ends:  # brake for the last waypoint or the cusp: distance left along the polyline
             here = pts[seg] + frac * (pts[seg + 1] - pts[seg])
             rest = np.vstack([here, pts[seg + 1 :]])
             remaining = float(np.sum(np.hypot(*np.diff(rest, axis=0).T)))
@@ -278,4 +309,4 @@ class MissionExecutor:
         if abs(alpha) > math.pi / 2:
             v = min(v, 0.3 * self.speed_mps)  # target behind: creep round on full lock
         v = max(v, cfg.min_speed_mps)
-        return v, kappa, events
+        return (-v if self.reverse else v), kappa, events

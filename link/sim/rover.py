@@ -27,9 +27,9 @@ from typing import Protocol
 
 from link.mavlink import mavutil
 from link.mavlink.items import MissionType, deg_e7
-from link.mavlink.mission_server import MissionServer, ServerConfig
+from link.mavlink.mission_server import MissionServer, ServerConfig, default_item_check
 from link.sim.clock import SimClock
-from link.sim.follower import Event, FollowerConfig, MissionExecutor
+from link.sim.follower import DO_SET_REVERSE, Event, FollowerConfig, MissionExecutor
 from link.sim.gnss import Gnss, GnssConfig, GnssFix
 from link.sim.heading import (
     cdeg_from_plan_yaw,
@@ -91,6 +91,13 @@ class RoverConfig:
             raise ValueError("capacity must hold home and at least one item")
 
 
+def _rover_item_check(item) -> int:
+    """The server's plausibility check, plus DO_SET_REVERSE (a Rover mission command)."""
+    if item.command == DO_SET_REVERSE and item.mission_type == MissionType.MISSION:
+        return 0  # MAV_MISSION_ACCEPTED
+    return default_item_check(item)
+
+
 class Rover:
     """The vehicle; every time it uses is ``clock``'s (simulated seconds)."""
 
@@ -118,6 +125,7 @@ class Rover:
                 transfer_timeout_s=5.0 * scale,
                 current_interval_s=1.0 / config.telemetry_hz,
                 home=(home_lat, home_lon, home_alt),
+                item_check=_rover_item_check,
             )
         )
         self.executor = MissionExecutor(config.follower, home_at_zero=True)
@@ -387,8 +395,9 @@ class Rover:
         s = self.car.state
         if f.valid:
             lat, lon, alt = self._geodetic(f.x, f.y)
-            vel = int(round(s.speed * 100))
-            cog = cdeg_from_plan_yaw(s.yaw) if s.speed > 0.05 else 65535
+            vel = int(round(abs(s.speed) * 100))  # ground speed; the course shows reversing
+            course = s.yaw if s.speed >= 0 else s.yaw + math.pi
+            cog = cdeg_from_plan_yaw(course) if abs(s.speed) > 0.05 else 65535
             return mavlink.MAVLink_gps_raw_int_message(
                 usec,
                 f.fix_type,
@@ -440,7 +449,7 @@ class Rover:
             out += self._emit(events)
         else:
             v, k = 0.0, s.curvature  # HOLD / disarmed / done: brake, steering where it is
-        self.car.step(dt, v, k)
+        self.car.step(dt, v, k, reverse_ok=True)  # Rover reverses on DO_SET_REVERSE
         self.fix = self.gnss.update(t, self.car.state.x, self.car.state.y)
         if self.fix.valid:
             self._est_offset = self.gnss.error

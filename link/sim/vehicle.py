@@ -1,7 +1,7 @@
 """A kinematic car: the true motion of the simulated rover.
 
 State: position of the reference point (the GNSS antenna, on the rear axle), yaw (CCW from
-east), forward speed and path curvature. Each step first moves speed and curvature towards
+east), speed (< 0 reversing) and path curvature. Each step first moves speed and curvature towards
 the commands within the limits (acceleration / deceleration, curvature rate = how fast the
 steering turns, |curvature| <= 1 / turning radius), then drives the exact arc of that
 curvature. Curvature is held over the step, so the drawn path is a chain of circle arcs none
@@ -47,7 +47,7 @@ class CarState:
     x: float = 0.0
     y: float = 0.0
     yaw: float = 0.0
-    speed: float = 0.0  # m/s, forward (the model does not reverse)
+    speed: float = 0.0  # m/s, + forward, - reverse
     curvature: float = 0.0  # 1/m, + = left
     odometer_m: float = 0.0
 
@@ -72,12 +72,19 @@ class Car:
         self.limits = limits
         self.state = state or CarState()
 
-    def step(self, dt: float, speed_cmd: float, curvature_cmd: float) -> CarState:
+    def step(
+        self, dt: float, speed_cmd: float, curvature_cmd: float, *, reverse_ok: bool = False
+    ) -> CarState:
+        """Move by ``dt``. A negative ``speed_cmd`` drives backwards (at most
+        ``max_speed_mps``) when ``reverse_ok``, else it brakes to a stop."""
         if dt <= 0:
             return self.state
         lim, s = self.limits, self.state
-        v_target = min(max(speed_cmd, 0.0), lim.max_speed_mps)
-        rate = lim.accel_mps2 if v_target > s.speed else lim.decel_mps2
+        floor = -lim.max_speed_mps if reverse_ok else 0.0
+        v_target = min(max(speed_cmd, floor), lim.max_speed_mps)
+        # speeding up in the direction of travel, else braking (also through zero)
+        faster = abs(v_target) > abs(s.speed) and v_target * s.speed >= 0.0
+        rate = lim.accel_mps2 if faster else lim.decel_mps2
         v0 = s.speed
         v1 = _toward(v0, v_target, rate * dt)
         k_target = max(-lim.max_curvature, min(lim.max_curvature, curvature_cmd))
@@ -94,5 +101,5 @@ class Car:
             s.y += -r * (math.cos(s.yaw + dth) - math.cos(s.yaw))
         s.yaw = wrap_pi(s.yaw + dth)
         s.speed, s.curvature = v1, k
-        s.odometer_m += ds
+        s.odometer_m += abs(ds)
         return s

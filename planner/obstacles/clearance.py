@@ -77,8 +77,8 @@ def clear_route(
 
     planner = JoinPlanner(space, params)
     poses = np.asarray(route.poses, dtype=float).reshape(-1, 3).copy()
-    at = _locate(poses, samples)
-    poses = samples[at].copy()  # anchor pieces on the samples (see _locate)
+    at = locate_route_samples(poses, samples)
+    poses = samples[at].copy()  # anchor pieces on the samples (see locate_route_samples)
     curv = np.asarray(path.curvature, dtype=float)
     pieces = []
     bad_prefix = np.concatenate([[0], np.cumsum(~ok)])
@@ -499,7 +499,7 @@ def _uncovered(xy: np.ndarray, r: np.ndarray, path_xy: np.ndarray, index: np.nda
     return index[miss]
 
 
-def _locate(poses: np.ndarray, samples: np.ndarray) -> np.ndarray:
+def locate_route_samples(poses: np.ndarray, samples: np.ndarray) -> np.ndarray:
     """Index of the path sample at each route pose, non-decreasing along the route.
 
     A planner may thin its samples, so the first pass of the path within ``_LOCATE_TOL`` of a

@@ -92,13 +92,26 @@ class ObstacleSpace:
             region = region.difference(self.keepout)
         return _prepared(region)
 
+    def turn_centres(self, radius: float) -> BaseGeometry:
+        """Centres of the disks of ``radius`` inside the admissible region (its erosion):
+        a pose whose turning circles are centred here can turn either way. Cached.
+
+        Polygonal: near a convex obstacle corner its chords cut the true offset arc by the
+        sagitta (~2 mm at R = 2 m), so it is a prefilter; paths are still checked sample by
+        sample."""
+        key = round(float(radius), 9)
+        cache = self.__dict__.setdefault("_turn_centres", {})
+        if key not in cache:
+            cache[key] = _prepared(self.admissible_region.buffer(-radius))
+        return cache[key]
+
     def turn_room(self, radius: float) -> BaseGeometry:
         """Points on some circle of ``radius`` inside the admissible region (its morphological
         opening): where a vehicle of that turning radius can at least turn round. Cached."""
         key = round(float(radius), 9)
         cache = self.__dict__.setdefault("_turn_room", {})
         if key not in cache:
-            cache[key] = _prepared(self.admissible_region.buffer(-radius).buffer(radius))
+            cache[key] = _prepared(self.turn_centres(radius).buffer(radius))
         return cache[key]
 
     def admissible(self, xy: np.ndarray) -> np.ndarray:
