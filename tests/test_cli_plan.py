@@ -308,3 +308,25 @@ def test_validate_names_a_missing_field_in_a_broken_plan(
     broken.write_text(json.dumps(plan))
     assert mission(["validate", "--plan", str(broken)]) == 2
     assert "weeds[0].x" in capsys.readouterr().err
+
+
+def test_summary_names_reverse_spurs(capsys) -> None:
+    import argparse
+
+    from mission.commands.plan import print_summary
+
+    metrics = {
+        "weeds": 3, "targets": 3, "unreachable": 0, "coverage": 1.0, "route_length_m": 80.0,
+        "straight_length_m": 60.0, "curved_length_m": 20.0, "turns": 4, "field_time_s": 200.0,
+        "energy": 140.0, "compute_time_s": 0.1, "cusps": 4, "reverse_length_m": 9.5,
+    }  # fmt: skip
+    plan = {
+        "planner": "behavioral", "origin": {"lat": 48.0, "lon": 11.0}, "metrics": metrics,
+        "waypoints": [], "unreachable": [],
+    }  # fmt: skip
+    print_summary(plan, Path("plan.json"), argparse.Namespace(plot=None, geojson=None))
+    out = capsys.readouterr().out
+    assert "reverse spurs: 2 (9.5 m backwards, 4 stops" in out
+    metrics["cusps"] = 0
+    print_summary(plan, Path("plan.json"), argparse.Namespace(plot=None, geojson=None))
+    assert "reverse" not in capsys.readouterr().out

@@ -239,6 +239,11 @@ def print_summary(plan: dict, output: FsPath, args: argparse.Namespace) -> None:
         f"  field time {m['field_time_s'] / 60:.1f} min  energy {m['energy']:.0f}  "
         f"compute {m['compute_time_s']:.2f} s  waypoints {len(plan['waypoints'])}",
     ]
+    if m.get("cusps"):
+        lines.append(
+            f"  reverse spurs: {m['cusps'] // 2} ({m['reverse_length_m']:.1f} m backwards, "
+            f"{m['cusps']} stops; needs an autopilot that reverses in missions: ArduPilot Rover)"
+        )
     if m.get("repaired_weeds"):
         lines.append(f"  repaired {len(m['repaired_weeds'])} weeds (+{m['repair_length_m']:.1f} m)")
     for u in plan["unreachable"][:5]:
