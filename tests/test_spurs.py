@@ -191,11 +191,12 @@ def _rotated_pocket_field(case: int):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("case", range(12))
+@pytest.mark.parametrize("case", range(40))
 def test_random_pockets_are_covered_and_every_cusp_is_valid(case):
+    # cases 5 and 17 end their route on a weed deep in the U's slot (clear_route must drive
+    # straight in there: the path ends, so no way out is needed)
     problem = _rotated_pocket_field(case)
     out = run_planner(problem, PARAMS, "behavioral" if case % 4 < 2 else "optimized")
-    if out.result.trace["clearance"]["failed"]:
-        pytest.skip("clear_route left a piece it could not clear (its own known residue)")
+    assert out.result.trace["clearance"]["failed"] == 0  # every piece cleared
     assert out.validation.ok, out.validation.summary()
     assert not [u for u in out.result.unreachable if u.reason == "no_turn_room"]

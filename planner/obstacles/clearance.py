@@ -116,7 +116,8 @@ def clear_route(
     joint = [False] * len(pieces)
     near = ~space.admissible_within(poses[:, :2], 2.0 * planner.radius)
     for i in np.flatnonzero(near):
-        if i > 0 and planner.trapped(poses[i]):
+        # the path's last pose may face a boundary: nothing drives on from it
+        if 0 < i < len(poses) - 1 and planner.trapped(poses[i]):
             pieces[i - 1].samples = None
             joint[i - 1] = True
             if i < len(pieces):
@@ -188,11 +189,12 @@ def _resolve(
     may be the culprit (e.g. facing the field edge too close to turn), so the previous piece is
     re-planned with it chosen jointly (at most MAX_BACKTRACKS times per piece); then a lattice
     path to pose i+2 that passes within pose i+1's slack (``slack_at``) replaces both pieces;
-    then pose i+1 is skipped (at most MAX_SKIPS in a row) or pose i itself bypassed the same way
-    or dropped (it cannot be driven through, e.g. in a concave corner); skipped weeds are
-    re-covered by the caller. Only then
-    is the piece left as it is and counted in ``trace["failed"]``. The start pose (index 0)
-    never changes.
+    then pose i+1 is skipped (at most MAX_SKIPS in a row), or, when it is the path's last pose,
+    the path ends at pose i; or pose i itself is bypassed the same way or dropped (it cannot be
+    driven through, e.g. in a concave corner); skipped weeds are re-covered by the caller. Only
+    then is the piece left as it is and counted in ``trace["failed"]``. The last piece ends the
+    path, so its end heading may face a boundary (``stop``). The start pose (index 0) never
+    changes.
     """
     poses = poses.copy()
     # joint[i]: pose i+1's heading is bad; choose it with the joins into and out of it
@@ -221,9 +223,10 @@ def _resolve(
             _set(piece, j)
             i += 1
             continue
-        both = planner.pair(a, b, c, skip_own=joint[i])
+        stop = c is None  # the path ends at b: any heading that reaches it will do
+        both = planner.pair(a, b, c, skip_own=joint[i], stop=stop)
         if both is None:
-            both = planner.pair(a, b, c, detours=True, skip_own=joint[i])
+            both = planner.pair(a, b, c, detours=True, skip_own=joint[i], stop=stop)
         if both is not None:
             first, second = both
             _set(piece, first)
@@ -232,7 +235,7 @@ def _resolve(
                 _set(pieces[i + 1], second)
             i += 1
             continue
-        j = planner.join(a, b, free_heading=True, skip_own=joint[i])
+        j = planner.join(a, b, free_heading=True, skip_own=joint[i], stop=stop)
         if j is not None:
             _set(piece, j)
             if abs(float(wrap_angle(j.poses[-1, 2] - poses[i + 1, 2]))) > 1e-9:
@@ -287,6 +290,14 @@ def _resolve(
             del pieces[i + 1], backtracks[i + 1], skips[i + 1], split[i + 1]
             del joint[i], fixed[i]
             pieces[i] = _todo()
+            continue
+        if i + 1 == len(pieces) and i > 0 and not fixed[i]:
+            # The path's last pose cannot be reached (nothing comes after it to skip to): end
+            # the path at pose i; its weeds are re-covered by the caller, or left to spurs.
+            # Dropping the poses before it instead would only unwind the route.
+            trace["skipped_poses"] = trace.get("skipped_poses", 0) + 1
+            poses = np.delete(poses, i + 1, axis=0)
+            del pieces[i], backtracks[i], skips[i], split[i], joint[i], fixed[i]
             continue
         if 0 < i and slack_at is not None:
             # Before dropping pose i: a lattice path pose i-1 -> pose i+1 that passes within

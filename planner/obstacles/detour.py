@@ -121,12 +121,14 @@ class JoinPlanner:
         *,
         detours: bool = False,
         skip_own: bool = False,
+        stop: bool = False,
     ) -> tuple[Join, Join | None] | None:
         """Joins a -> b -> c with b's heading chosen to make both admissible (shortest total
         Dubins length first); with ``c`` None only a -> b counts. Direct joins only, or with
-        ``detours`` also visibility detours; ``skip_own`` leaves out b's current heading."""
+        ``detours`` also visibility detours; ``skip_own`` leaves out b's current heading;
+        ``stop``: the path ends at b (see :meth:`heading_candidates`)."""
         join = self._fixed if detours else self._direct
-        yaws = self.heading_candidates(a, b, c)
+        yaws = self.heading_candidates(a, b, c, stop=stop)
         if skip_own:
             yaws = yaws[np.abs(dubins.wrap_angle(yaws - b[2])) > 1e-6]
         goals = np.column_stack([np.broadcast_to(b[:2], (len(yaws), 2)), yaws])
@@ -196,10 +198,17 @@ class JoinPlanner:
         return ~ok.all(axis=2).any(axis=1)
 
     def join(
-        self, a: np.ndarray, b: np.ndarray, *, free_heading: bool = False, skip_own: bool = False
+        self,
+        a: np.ndarray,
+        b: np.ndarray,
+        *,
+        free_heading: bool = False,
+        skip_own: bool = False,
+        stop: bool = False,
     ) -> Join | None:
         """An admissible join a -> b (see the module docstring); None when every try failed.
-        ``skip_own`` (with ``free_heading``) never keeps b's current heading."""
+        ``skip_own`` (with ``free_heading``) never keeps b's current heading; ``stop``: the path
+        ends at b, so b may face a boundary (see :meth:`heading_candidates`)."""
         a = np.asarray(a, dtype=float).reshape(3)
         b = np.asarray(b, dtype=float).reshape(3)
         skip_own = skip_own and free_heading
@@ -207,7 +216,7 @@ class JoinPlanner:
         if not skip_own:
             found = self.through(np.vstack([a, b]), "direct") or self._visibility(a, b)
         if found is None and free_heading:
-            yaws = self.heading_candidates(a, b, None)[1:]
+            yaws = self.heading_candidates(a, b, None, stop=stop)[1:]
             ends = np.column_stack([np.broadcast_to(b[:2], (len(yaws), 2)), yaws])
             ok = self.coarse_ok(np.broadcast_to(a, ends.shape), ends)
             for end in ends[ok]:
@@ -215,23 +224,24 @@ class JoinPlanner:
                 if found is not None:
                     break
             if found is None:
-                found = self._visibility(a, b, yaws=yaws)
+                found = self._visibility(a, b, yaws=yaws, stop=stop)
         if found is None:
-            found = self._lead_in(a, b, free_heading, skip_own)
+            found = self._lead_in(a, b, free_heading, skip_own, stop)
         if found is None and np.hypot(*(a[:2] - b[:2])) <= LATTICE_MAX_M:
-            found = self._lattice(a, b, free_heading, skip_own)
+            found = self._lattice(a, b, free_heading, skip_own, stop)
         self._count("failed" if found is None else found.how)
         return found
 
     def _lead_in(
-        self, a: np.ndarray, b: np.ndarray, free_heading: bool, skip_own: bool
+        self, a: np.ndarray, b: np.ndarray, free_heading: bool, skip_own: bool, stop: bool = False
     ) -> Join | None:
         """Start with a hard turn (a quarter or half circle either way) and join from there:
         the shortest Dubins word may turn towards an obstacle that another word avoids."""
         r = self.radius
         ends = [b]
         if free_heading:
-            ends = [np.array([b[0], b[1], y]) for y in self.heading_candidates(a, b, None)[1:4]]
+            yaws = self.heading_candidates(a, b, None, stop=stop)[1:4]
+            ends = [np.array([b[0], b[1], y]) for y in yaws]
             if not skip_own:
                 ends.insert(0, b)
         for s_len in (0.5 * np.pi * r, np.pi * r):
@@ -302,10 +312,14 @@ class JoinPlanner:
     def _count(self, how: str) -> None:
         self.stats[how] = self.stats.get(how, 0) + 1
 
-    def heading_candidates(self, a: np.ndarray, b: np.ndarray, c: np.ndarray | None) -> np.ndarray:
+    def heading_candidates(
+        self, a: np.ndarray, b: np.ndarray, c: np.ndarray | None, *, stop: bool = False
+    ) -> np.ndarray:
         """Headings worth trying at b: its own, the chords a->b and b->c, the tangents of the
         nearest keep-out boundary when it is near, and an even grid; b's own first, the rest
-        by Dubins length from a."""
+        by Dubins length from a. Near a boundary, headings that cannot drive on ("trapped")
+        are left out -- unless ``stop``: the path ends at b, and the heading that drives into a
+        dead-end slot is often the only one that reaches it."""
         extra = [np.arctan2(b[1] - a[1], b[0] - a[0])]
         if c is not None:
             extra.append(np.arctan2(c[1] - b[1], c[0] - b[0]))
@@ -313,7 +327,7 @@ class JoinPlanner:
         grid = np.arange(N_HEADINGS) * (2.0 * np.pi / N_HEADINGS)
         yaws = np.concatenate([np.asarray(extra, dtype=float), grid])
         goals = np.column_stack([np.broadcast_to(b[:2], (len(yaws), 2)), yaws])
-        if not self.space.admissible_within(b[None, :2], 2.0 * self.radius)[0]:
+        if not stop and not self.space.admissible_within(b[None, :2], 2.0 * self.radius)[0]:
             # near a boundary: a heading that cannot drive on is no use, whatever leads to it
             free = ~self.trapped_many(goals)
             if free.any():
@@ -322,11 +336,11 @@ class JoinPlanner:
         return np.concatenate([[b[2]], yaws[np.argsort(cost, kind="stable")]])
 
     def _visibility(
-        self, a: np.ndarray, b: np.ndarray, yaws: np.ndarray | None = None
+        self, a: np.ndarray, b: np.ndarray, yaws: np.ndarray | None = None, stop: bool = False
     ) -> Join | None:
         """Dubins chain through the visibility polyline's vertex poses; with ``yaws`` b may end
-        on any of them (tried: the last edge's direction, then ``yaws`` in order, at most
-        ``N_END_YAWS``), else on its own heading."""
+        on any of them (tried: the last edge's direction, unless trapped and not ``stop``, then
+        ``yaws`` in order, at most ``N_END_YAWS``), else on its own heading."""
         for off in self.offsets():
             poly = self._shortest(off, a, b)
             if poly is None or len(poly) < 3:
@@ -336,7 +350,7 @@ class JoinPlanner:
             else:
                 last = float(np.arctan2(*(poly[-1] - poly[-2])[::-1]))
                 ends = list(yaws[:N_END_YAWS])
-                if not self.trapped(np.array([b[0], b[1], last])):
+                if stop or not self.trapped(np.array([b[0], b[1], last])):
                     ends.insert(0, last)
             for end in ends:
                 poses = polyline_poses(poly, a[2], end)
@@ -356,15 +370,20 @@ class JoinPlanner:
         return None
 
     def _lattice(
-        self, a: np.ndarray, b: np.ndarray, free_heading: bool, skip_own: bool = False
+        self,
+        a: np.ndarray,
+        b: np.ndarray,
+        free_heading: bool,
+        skip_own: bool = False,
+        stop: bool = False,
     ) -> Join | None:
         r = self.radius
-        key = (*np.round(a, 6), *np.round(b, 6), free_heading, skip_own)
+        key = (*np.round(a, 6), *np.round(b, 6), free_heading, skip_own, stop)
         if key in self.lattice_failed:
             return None
         goals = b[None, :]
         if free_heading:
-            yaws = self.heading_candidates(a, b, None)[1 if skip_own else 0 :]
+            yaws = self.heading_candidates(a, b, None, stop=stop)[1 if skip_own else 0 :]
             goals = np.column_stack([np.broadcast_to(b[:2], (len(yaws), 2)), yaws])
         # Out of the turning room (a concave corner's pocket, a slot narrower than 2R) a search
         # rarely succeeds: give it a small budget.
