@@ -219,3 +219,11 @@ def test_local_search_never_increases_the_cost() -> None:
     assert np.all(
         np.hypot(*(ls.q[1:, :2] - targets.xy[ls.order]).T) <= targets.radius[ls.order] + 1e-12
     )
+
+
+def test_a_nan_gain_does_not_hide_a_real_one() -> None:
+    # inf - inf (an inadmissible join replaced by another) must not stop argmax at the NaN
+    from planner.optimized.localsearch import _finite
+
+    gain = _finite(np.array([np.nan, 2.0, -1.0]))
+    assert int(np.argmax(gain)) == 1 and gain[0] == -np.inf

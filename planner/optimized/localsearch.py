@@ -29,6 +29,12 @@ from planner.optimized.headings import FieldGuard, JoinCost, pair_costs
 _EPS = 1e-6  # a move must gain more than this (cost units)
 
 
+def _finite(gain: np.ndarray) -> np.ndarray:
+    """Gains with NaN (inf - inf: an inadmissible join replaced by another) as -inf, so
+    ``argmax`` finds the best real gain instead of stopping at the first NaN."""
+    return np.where(np.isnan(gain), -np.inf, gain)
+
+
 def _dist(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     d = np.asarray(a)[..., :2] - np.asarray(b)[..., :2]
     return np.hypot(d[..., 0], d[..., 1])
@@ -182,7 +188,8 @@ class DubinsLocalSearch:
             n = 9 * len(inner)
             add = price[k : k + n] + price[k + n : k + 2 * n]
             k += 2 * n
-            gain = removed - (add - np.repeat(self.join[inner], 9))
+            with np.errstate(invalid="ignore"):  # inf - inf where a join is inadmissible
+                gain = _finite(removed - (add - np.repeat(self.join[inner], 9)))
             h = int(np.argmax(gain))
             if gain[h] > best_gain:
                 best_gain, best = (
@@ -190,7 +197,8 @@ class DubinsLocalSearch:
                     ("relocate", int(inner[h // 9]), cand[h // 9, h % 9]),
                 )
         if append:
-            gain = removed - price[k : k + 9]
+            with np.errstate(invalid="ignore"):  # inf - inf where a join is inadmissible
+                gain = _finite(removed - price[k : k + 9])
             k += 9
             h = int(np.argmax(gain))
             if gain[h] > best_gain:
@@ -201,7 +209,8 @@ class DubinsLocalSearch:
             has_out = rb < last
             new_out = np.where(has_out, new_out, 0.0)
             old = self.join[ra - 1] + np.where(has_out, self.join[np.minimum(rb, last - 1)], 0.0)
-            gain = old - new_in - new_out
+            with np.errstate(invalid="ignore"):  # inf - inf where a join is inadmissible
+                gain = _finite(old - new_in - new_out)
             h = int(np.argmax(gain))
             if gain[h] > best_gain:
                 best_gain, best = (
