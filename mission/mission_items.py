@@ -35,7 +35,6 @@ from mission.geo import EnuFrame, Origin
 from mission.planfile import load_plan, plan_origin
 
 DEFAULT_FENCE_MARGIN_M = 0.5  # position error + tracking error the fence must tolerate
-DO_SET_REVERSE = 194  # MAV_CMD_DO_SET_REVERSE (ArduPilot Rover); not in link.mavlink.items.Cmd
 _EXCLUSION_SLACK_M = 0.2  # room an exclusion may grow by when simplified
 
 
@@ -64,7 +63,7 @@ def _change_speed(speed: float) -> MissionItem:
 def _set_reverse(reverse: bool) -> MissionItem:
     # param1 1 = drive backwards, 0 = forwards (ArduPilot Rover's DO_SET_REVERSE).
     return MissionItem(
-        seq=0, command=DO_SET_REVERSE, frame=Frame.MISSION, param1=1.0 if reverse else 0.0
+        seq=0, command=Cmd.DO_SET_REVERSE, frame=Frame.MISSION, param1=1.0 if reverse else 0.0
     )
 
 

@@ -28,6 +28,7 @@ from replay.trajectory import (
     heading_error,
     interp_angle,
     moving_mask,
+    path_reverse,
     planned_path,
     project,
     robot_params,
@@ -70,7 +71,8 @@ def analyze(
         raise RunLogError(f"{log.path}: the log carries no plan; pass --plan")
     robot = robot_params(plan)
     try:
-        pp = planned_path(np.asarray(plan["path"]["poses"], dtype=float), robot)
+        poses = np.asarray(plan["path"]["poses"], dtype=float).reshape(-1, 3)
+        pp = planned_path(poses, robot, path_reverse(plan, len(poses)))
     except (KeyError, ValueError) as exc:
         raise RunLogError(f"plan path unusable: {exc}") from None
 
@@ -84,19 +86,23 @@ def analyze(
         xy_s = xy.copy()
     speed, travel = window_motion(t, xy_s)
     moving = moving_mask(t, speed)
+    course = travel  # direction of travel, held through stops where it is undefined
+    if moving.any():
+        idx = np.maximum.accumulate(np.where(moving, np.arange(len(t)), 0))
+        idx[: np.argmax(moving)] = np.argmax(moving)
+        course = course[idx]
     if yaw_logged is not None:
-        yaw = yaw_logged
-    else:  # direction of travel, held through stops where it is undefined
-        yaw = travel
-        if moving.any():
-            idx = np.maximum.accumulate(np.where(moving, np.arange(len(t)), 0))
-            idx[: np.argmax(moving)] = np.argmax(moving)
-            yaw = yaw[idx]
+        yaw = yaw_logged  # where the body faces: backwards, the course is opposite to it
+        backwards = moving & (np.cos(travel - yaw) < 0.0)
+    else:
+        # only the course is known: on the plan's reverse pieces the body faces the other way
+        backwards = pp.backwards[project(xy_s, pp, course, np.zeros(len(t), bool)).segment]
+        yaw = course + np.pi * backwards
     d = robot.antenna_to_tool_m
     tool_xy = xy_s + d * np.column_stack([np.cos(yaw), np.sin(yaw)])
     track = Track(t=t, xy=tool_xy, yaw=yaw, speed=np.where(moving, speed, 0.0))
 
-    proj = project(tool_xy, pp, yaw)
+    proj = project(tool_xy, pp, yaw, backwards)
     tau = estimate_time_offset(t, tool_xy, pp, proj)
     ate_m = ate(t, tool_xy, pp, tau)
     head = heading_error(track, proj)

@@ -20,12 +20,13 @@ from shapely.geometry import Polygon
 from geodesy import TopocentricFrame
 from geodesy.frames import along_lateral
 from planner.metrics import compute_metrics
+from planner.motion import reverse_runs
 from planner.params import PlanParams
 from planner.problem import make_problem
 from planner.types import Path as PlannerPath
 from planner.types import Pose
 from replay.logformat import RunLogWriter
-from replay.trajectory import plan_pose_at, planned_path, project, robot_params
+from replay.trajectory import path_reverse, plan_pose_at, planned_path, project, robot_params
 
 ORIGIN = (45.0, 7.0, 250.0)
 
@@ -76,8 +77,12 @@ def synthetic_plan(
     sigma: np.ndarray | None = None,
     params: PlanParams | None = None,
     origin: tuple[float, float, float] = ORIGIN,
+    reverse: np.ndarray | None = None,
 ) -> dict[str, Any]:
-    """A plan dict in the plan.json format (docs/plan-format.md) for a given path and weeds."""
+    """A plan dict in the plan.json format (docs/plan-format.md) for a given path and weeds.
+
+    ``reverse`` (M-1,): pieces driven backwards (a reverse spur), stored as
+    ``path.reverse_runs``."""
     params = params or PlanParams()
     poses = np.asarray(poses, dtype=float)
     weeds_xy = np.asarray(weeds_xy, dtype=float).reshape(-1, 2)
@@ -91,8 +96,10 @@ def synthetic_plan(
     field = Polygon(ring)
     start = Pose(*poses[0])
     problem = make_problem(ids, weeds_xy, sigma, field, start, params.robot)
+    rev = None if reverse is None else np.asarray(reverse, dtype=bool).reshape(-1)
+    rev_samples = None if rev is None else np.concatenate([rev, rev[-1:]])
     metrics = compute_metrics(
-        PlannerPath(poses, np.zeros(len(poses))),
+        PlannerPath(poses, np.zeros(len(poses)), rev_samples),
         problem,
         params.robot,
         n_targets=len(ids),
@@ -105,6 +112,9 @@ def synthetic_plan(
     plat, plon, _ = enu.to_geodetic(poses[wp_idx, 0], poses[wp_idx, 1])
     pp = planned_path(poses, params.robot)
     curved = np.concatenate([pp.curved, [False]])
+    path: dict[str, Any] = {"poses": poses.tolist()}
+    if rev is not None and rev.any():
+        path["reverse_runs"] = reverse_runs(rev)
     return {
         "format": "weed-mission-plan",
         "version": 1,
@@ -137,7 +147,7 @@ def synthetic_plan(
         ],
         "targets": [],
         "route": [],
-        "path": {"poses": poses.tolist()},
+        "path": path,
         "waypoints": [
             {
                 "seq": k,
@@ -173,6 +183,7 @@ def write_synthetic_run(
     extracted_unplanned: tuple[int, ...] = (),
     log_accuracy: bool = True,
     yaw_offset_rad: float = 0.0,
+    log_yaw: bool = True,
 ) -> None:
     """Drive ``plan`` and log it. Run time 0 is ``clock_start_s`` on the log clock; the vehicle
     leaves the start ``time_shift_s`` later and then follows the plan's speed profile.
@@ -184,10 +195,12 @@ def write_synthetic_run(
     early (run time). ``extracted_unplanned`` logs extractions for these weed indices even if
     the plan lists them unreachable. ``yaw_offset_rad`` is added to the logged heading (a
     crabbing vehicle, or a misaligned compass); the positions stay on the path.
+    ``log_yaw`` False: telemetry without a heading (the analysis takes the course instead).
+    The plan's reverse pieces are driven backwards, yaw unchanged, at the plan's timing.
     """
     robot = robot_params(plan)
     poses = np.asarray(plan["path"]["poses"], dtype=float)
-    pp = planned_path(poses, robot)
+    pp = planned_path(poses, robot, path_reverse(plan, len(poses)))
     o = plan["origin"]
     enu = TopocentricFrame(o["lat"], o["lon"], o.get("alt", 0.0))
     rng = np.random.default_rng(seed)
@@ -228,8 +241,8 @@ def write_synthetic_run(
                 alt=alt[k],
                 x=meas[k, 0],
                 y=meas[k, 1],
-                yaw=q[k, 2],
-                heading_deg=hdg,
+                yaw=q[k, 2] if log_yaw else math.nan,
+                heading_deg=hdg if log_yaw else math.nan,
                 ground_speed_mps=speed_plan[k],
                 mission_seq=0,
                 mode="AUTO" if moving[k] else "HOLD",

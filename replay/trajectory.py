@@ -28,6 +28,8 @@ class PlannedPath:
 
     ``s`` arc length and ``t`` plan time at each sample; ``curved`` per piece (M-1,), the
     same classification as :mod:`planner.metrics` (|kappa| > CURVED_FRACTION / R).
+    ``reverse`` per piece (M-1,): driven backwards (a reverse spur; the pose yaw is still
+    where the body faces), timed at ``v_curved_mps`` like the planner's metrics.
     """
 
     poses: np.ndarray  # (M, 3)
@@ -35,6 +37,14 @@ class PlannedPath:
     t: np.ndarray  # (M,)
     curved: np.ndarray  # (M-1,) bool
     yaw_unwrapped: np.ndarray  # (M,) continuous yaw, for interpolation
+    reverse: np.ndarray | None = None  # (M-1,) bool; None: every piece forward
+
+    @property
+    def backwards(self) -> np.ndarray:
+        """(M-1,) bool: the piece is driven backwards."""
+        if self.reverse is None:
+            return np.zeros(max(len(self.poses) - 1, 0), dtype=bool)
+        return self.reverse
 
     @property
     def length(self) -> float:
@@ -45,20 +55,48 @@ class PlannedPath:
         return float(self.t[-1]) if len(self.t) else 0.0
 
 
-def planned_path(poses: np.ndarray, robot: RobotParams) -> PlannedPath:
-    """Arc length, speed-profile time and straight/curved pieces of a sampled path."""
+def planned_path(
+    poses: np.ndarray, robot: RobotParams, reverse: np.ndarray | None = None
+) -> PlannedPath:
+    """Arc length, speed-profile time and straight/curved pieces of a sampled path.
+
+    ``reverse``: per piece (M-1,) or per sample (M,, the plan's flags) of ``poses``, True
+    where the piece is driven backwards (see :func:`path_reverse`)."""
     p = np.asarray(poses, dtype=float).reshape(-1, 3)
+    rev = None
+    if reverse is not None and len(p) >= 2:
+        rev = np.asarray(reverse, dtype=bool).reshape(-1)[: len(p) - 1]
+        if len(rev) != len(p) - 1:
+            raise ValueError(f"reverse has {len(rev)} entries for a path of {len(p)} samples")
     if len(p) >= 2:  # duplicated samples have no direction and take no time
         keep = np.concatenate(([True], np.hypot(*np.diff(p[:, :2], axis=0).T) > DEGENERATE_M))
+        kept = np.flatnonzero(keep)
         p = p[keep]
+        if rev is not None and len(kept) >= 2:
+            rev = rev[kept[1:] - 1]  # the one non-degenerate piece before each kept sample
     if len(p) < 2:
         raise ValueError("the plan's path needs at least two distinct samples")
     h = np.hypot(*np.diff(p[:, :2], axis=0).T)
     curved = np.abs(discrete_curvature(p)) > CURVED_FRACTION / robot.turning_radius_m
     v = np.where(curved, robot.v_curved_mps, robot.v_straight_mps)
+    if rev is not None:
+        v = np.where(rev, robot.v_curved_mps, v)
     s = np.concatenate(([0.0], np.cumsum(h)))
     t = np.concatenate(([0.0], np.cumsum(h / v)))
-    return PlannedPath(p, s, t, curved, np.unwrap(p[:, 2]))
+    return PlannedPath(
+        p, s, t, curved, np.unwrap(p[:, 2]), rev if rev is not None and rev.any() else None
+    )
+
+
+def path_reverse(plan: dict, m: int) -> np.ndarray | None:
+    """(M-1,) reverse flags of the plan's ``path.poses`` from ``path.reverse_runs``, or None."""
+    runs = (plan.get("path") or {}).get("reverse_runs") or []
+    if not runs or m < 2:
+        return None
+    rev = np.zeros(m - 1, dtype=bool)
+    for a, b in runs:
+        rev[int(a) : int(b)] = True
+    return rev
 
 
 def plan_pose_at(pp: PlannedPath, t: np.ndarray) -> np.ndarray:
@@ -209,8 +247,18 @@ MATCH_ANGLE_RAD = np.radians(20.0)
 MATCH_WINDOW = 8  # pieces either side of the chosen one searched for its nearest point
 
 
-def project(points: np.ndarray, pp: PlannedPath, yaw: np.ndarray | None = None) -> Projection:
+def project(
+    points: np.ndarray,
+    pp: PlannedPath,
+    yaw: np.ndarray | None = None,
+    backwards: np.ndarray | None = None,
+) -> Projection:
     """Nearest and matched points of the path polyline for every point (k-d tree, vectorised).
+
+    ``yaw`` is where the body faces (the path's pose yaw is too, also on reverse pieces).
+    ``backwards`` (N,) says which samples were driven backwards: then the match compares
+    directions of travel, which tells the two legs of a reverse spur apart (they lie on one
+    line with one yaw); without it, a sample on a spur may match either leg.
 
     The exact nearest distance comes from :class:`planner.geometry.SegmentIndex`; the piece
     attaining it is found among the pieces of the nearest sub-piece centres, and, for the rare
@@ -240,13 +288,21 @@ def project(points: np.ndarray, pp: PlannedPath, yaw: np.ndarray | None = None) 
 
     seg = near
     if yaw is not None:  # the branch being driven: close *and* running the same way
-        piece_dir = np.arctan2(*(b - a)[:, ::-1].T)
-        dpsi = wrap_angle(piece_dir[cand] - np.asarray(yaw, dtype=float)[:, None])
+        piece_dir = np.arctan2(*(b - a)[:, ::-1].T)  # direction of travel
+        ref = np.asarray(yaw, dtype=float)
+        if backwards is not None:
+            ref = ref + np.pi * np.asarray(backwards, dtype=bool)  # the sample's travel
+        else:
+            piece_dir = piece_dir + np.pi * pp.backwards  # the piece's body heading
+        dpsi = wrap_angle(piece_dir[cand] - ref[:, None])
         cost = (d_c / MATCH_DIST_M) ** 2 + (dpsi / MATCH_ANGLE_RAD) ** 2
         branch = cand[rows, np.argmin(cost, axis=1)]
         # then the nearest point of that branch: the neighbouring pieces by index
         win = np.clip(branch[:, None] + np.arange(-MATCH_WINDOW, MATCH_WINDOW + 1), 0, len(a) - 1)
         d_w, _ = _seg_dist(pts[:, None, :], a[win], b[win])
+        if pp.reverse is not None:  # across a cusp the other leg lies on the same line
+            bw = pp.backwards
+            d_w = np.where(bw[win] == bw[branch][:, None], d_w, np.inf)
         seg = win[rows, np.argmin(d_w, axis=1)]
     _, u = _seg_dist(pts, a[seg], b[seg])
     s = pp.s[seg] + u * (pp.s[seg + 1] - pp.s[seg])

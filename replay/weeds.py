@@ -222,7 +222,10 @@ def _acting_pose(
     A tool with an odometer acts when it has travelled the trigger's along-track distance
     (docs/can-protocol.md), so a trigger sent ahead is judged at that point, not where it was
     sent. The trigger's own pose is moved by the track's displacement over that distance (so
-    an estimate offset from the track stays offset) and takes the track's heading there.
+    an estimate offset from the track stays offset) and takes the track's heading there: the
+    direction it arrived from (at a reverse spur's cusp the track turns back on itself, so a
+    window around the point would have no direction), turned by 180° where it opposes the
+    trigger's own heading (the body faces the other way while reversing).
     Triggers with nothing to go, or without a track to walk, keep their pose.
     """
     out = np.array(pose, dtype=float, copy=True)
@@ -239,10 +242,12 @@ def _acting_pose(
         return np.column_stack([np.interp(arc, s, tool_xy[:, 0]), np.interp(arc, s, tool_xy[:, 1])])
 
     shift = at(s_at) - at(s_from)
-    ahead = at(np.minimum(s_at + 0.05, s[-1])) - at(np.maximum(s_at - 0.05, 0.0))
+    ahead = at(s_at) - at(np.maximum(s_at - 0.1, 0.0))
     heading_known = np.hypot(ahead[:, 0], ahead[:, 1]) > 1e-6
+    course = np.arctan2(ahead[:, 1], ahead[:, 0])
+    course = np.where(np.cos(course - out[move, 2]) < 0.0, course + np.pi, course)
     out[move, :2] += shift
-    out[move[heading_known], 2] = np.arctan2(ahead[heading_known, 1], ahead[heading_known, 0])
+    out[move[heading_known], 2] = np.angle(np.exp(1j * course[heading_known]))
     return out
 
 

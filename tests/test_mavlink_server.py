@@ -255,3 +255,23 @@ def test_messages_for_other_systems_are_ignored():
     srv = MissionServer(ServerConfig())
     other = mavlink.MAVLink_mission_count_message(7, 1, 2, 0)
     assert srv.handle(wire(other), 0.0) == []
+
+
+def test_do_set_reverse_is_a_supported_mission_command():
+    """Reverse spurs need DO_SET_REVERSE (194) in the mission; an unknown command is refused."""
+    from link.mavlink.items import Cmd, Frame
+
+    srv = MissionServer(ServerConfig(flavour="ardupilot"))
+    reverse = MissionItem(2, Cmd.DO_SET_REVERSE, frame=Frame.MISSION, param1=1.0)
+    srv.handle(wire(count(3)), 0.0)
+    srv.handle(wire(item(0)), 0.0)
+    srv.handle(wire(item(1)), 0.0)
+    out = srv.handle(wire(reverse.to_message(1, 1)), 0.0)
+    assert ack_code(out) == MissionResult.ACCEPTED
+    stored = srv.items(MissionType.MISSION)
+    assert stored[2].command == Cmd.DO_SET_REVERSE and stored[2].param1 == 1.0
+
+    srv = MissionServer(ServerConfig(flavour="ardupilot"))
+    srv.handle(wire(count(1)), 0.0)
+    bogus = MissionItem(0, 193, frame=Frame.MISSION).to_message(1, 1)
+    assert ack_code(srv.handle(wire(bogus), 0.0)) == MissionResult.UNSUPPORTED

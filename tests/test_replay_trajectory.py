@@ -192,3 +192,46 @@ def test_window_motion_ignores_gnss_noise_when_standing():
     speed, head = window_motion(t, np.column_stack([0.4 * t, 0.4 * t]))
     np.testing.assert_allclose(speed, 0.4 * math.sqrt(2), rtol=1e-9)
     np.testing.assert_allclose(head, math.pi / 4)
+
+
+def _spur() -> tuple[np.ndarray, np.ndarray]:
+    """East 10 m, a spur on east (3 m in, 3 m back out, yaw east throughout), 0.1 m on, then
+    a right quarter turn and 5 m south: what planner/spurs.py makes."""
+    step = 0.05
+    lead = arc_chain([("S", 13.0)])  # the last 3 m are the spur's way in
+    n = int(round(3.0 / step))
+    out = lead[-2 : -n - 2 : -1].copy()  # back out to (10, 0), still facing east
+    on = arc_chain([("S", 0.1), ("R", math.pi), ("S", 5.0)], start=(10.0, 0.0, 0.0))
+    poses = np.vstack([lead, out, on[1:]])
+    rev = np.zeros(len(poses) - 1, dtype=bool)
+    rev[len(lead) - 1 : len(lead) - 1 + len(out)] = True
+    return poses, rev
+
+
+def test_reverse_samples_match_the_reverse_leg_and_time_at_the_reverse_speed():
+    poses, rev = _spur()
+    pp = planned_path(poses, ROBOT, rev)
+    assert pp.backwards.sum() == rev.sum()
+    dt = np.diff(pp.t)[pp.backwards]
+    np.testing.assert_allclose(dt, 0.05 / ROBOT.v_curved_mps)  # reverse at the slow speed
+    out = pp.poses[:-1][pp.backwards]  # on the way out: same line, same yaw as the way in
+    yaw = out[:, 2]
+    proj = project(out[:, :2] + [0.01, 0.0], pp, yaw, np.ones(len(out), dtype=bool))
+    assert pp.backwards[proj.segment].all()  # the leg being driven, not the one beside it
+    assert np.all(np.diff(proj.s) >= 0)  # progress along the plan while backing out
+    proj_in = project(out[:, :2] + [0.01, 0.0], pp, yaw, np.zeros(len(out), dtype=bool))
+    assert not pp.backwards[proj_in.segment].any()
+    np.testing.assert_allclose(proj.cross_track, proj_in.cross_track)
+
+
+@pytest.mark.parametrize("log_yaw", [True, False], ids=["heading", "course only"])
+def test_analysis_of_a_spur_run_is_sensible_on_the_reverse_leg(tmp_path, log_yaw):
+    poses, rev = _spur()
+    plan = synthetic_plan(poses, np.zeros((0, 2)), reverse=rev)
+    assert plan["path"]["reverse_runs"]
+    path = tmp_path / "spur.mcap"
+    write_synthetic_run(path, plan, log_yaw=log_yaw)
+    s = analyze(read_run_log(path), smooth=False).summary
+    assert s["cross_track_max_m"] < 0.01
+    assert s["heading_max_deg"] < 1.0  # no 180° from the body facing against its travel
+    assert s["ate_median_m"] < 0.07  # the plan's timing, reverse speed included

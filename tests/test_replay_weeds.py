@@ -277,3 +277,24 @@ def test_a_trigger_sent_ahead_is_judged_where_the_tool_acted():
     out = weed_outcomes(plan, trig, status, t, np.column_stack([x, y]), RobotParams())
     assert out.in_reach.tolist() == [True, False]
     assert out.reason == ("tool_missed", "out_of_reach")
+
+
+def test_a_trigger_acting_at_a_cusp_keeps_the_heading_it_arrived_with():
+    """A reverse spur: in to x = 3 facing east, back out with the yaw unchanged (a little to
+    the side). The tool acts at the cusp; the track turns back on itself there, so its
+    heading is the one it arrived with, not the direction between the two legs."""
+    from replay.weeds import _acting_pose
+
+    x_in = np.arange(0.0, 3.0001, 0.05)
+    x_out = x_in[-2::-1][:20]
+    xy = np.vstack([np.column_stack([x_in, 0 * x_in]), np.column_stack([x_out, 0 * x_out + 0.02])])
+    t = np.arange(len(xy)) * 0.1
+    k = int(np.searchsorted(x_in, 2.5))
+    pose = np.array([[xy[k, 0], 0.0, 0.0]])  # trigger at 2.5 m facing east, 0.5 m to go
+    acted = _acting_pose(pose, t[[k]], np.array([0.5]), t, xy)
+    np.testing.assert_allclose(acted[0, :2], [3.0, 0.0], atol=1e-9)
+    assert abs(acted[0, 2]) < 1e-9
+    # backing out, the body still faces east: a trigger whose pose says so keeps it
+    j = len(x_in) + 5
+    acted = _acting_pose(np.array([[xy[j, 0], 0.02, 0.0]]), t[[j]], np.array([0.1]), t, xy)
+    assert abs(acted[0, 2]) < 1e-6

@@ -72,3 +72,62 @@ def test_seams_end_straight_runs_when_there_are_any():
 def test_too_small_a_capacity_is_refused():
     with pytest.raises(ValueError, match="capacity"):
         plan_segments(_plan(), 3, ardupilot=True)
+
+
+def _spur_plan(spurs: int = 6) -> dict:
+    """Straight 8 m legs east with reverse spurs north: S -> B (4 m, forward, with a waypoint
+    half-way), B -> M -> S backwards, S -> S2 (0.1 m) forwards, on east."""
+    wps, x = [], 0.0
+
+    def add(px: float, py: float, reverse: bool = False, speed: float = 0.8) -> None:
+        wps.append({"x": px, "y": py, "speed_mps": speed, "curved": False, "reverse": reverse})
+
+    add(0.0, 0.0)
+    for _ in range(spurs):
+        for _ in range(3):
+            x += 8.0
+            add(x, 0.0)
+        wps[-1]["speed_mps"] = 0.4  # S: the spur is driven at the reverse speed
+        add(x, 2.0, speed=0.4)
+        add(x, 4.0, reverse=True, speed=0.4)  # B: the leg from B on is reversed
+        add(x, 2.0, reverse=True, speed=0.4)
+        add(x, 0.0, speed=0.4)  # S again (on the leg S2 is 0.1 m on, forwards)
+        x += 0.1
+        add(x, 0.0)
+    for i, w in enumerate(wps):
+        w.update(seq=i, lat=45.0 + w["y"] * 1e-5, lon=15.0 + w["x"] * 1e-5)
+    return {"origin": {"lat": 45.0, "lon": 15.0, "alt": 0.0}, "waypoints": wps}
+
+
+def _directions(items) -> list[bool]:
+    """Per leg k -> k+1 of the segment: the direction in force once NAV k+1 is the target."""
+    nav = [i for i, it in enumerate(items) if it.command == Cmd.NAV_WAYPOINT][1:]  # no home
+    state, out = False, []
+    for j, i in enumerate(nav):
+        end = nav[j + 1] if j + 1 < len(nav) else len(items)
+        for it in items[i + 1 : end]:
+            if it.command == Cmd.DO_SET_REVERSE:
+                state = it.param1 >= 0.5
+        if j:
+            out.append(state)
+    return out
+
+
+@pytest.mark.parametrize("capacity", [14, 17, 20, 26, 40])
+def test_segments_of_a_plan_with_spurs_keep_every_spur_whole(capacity):
+    plan = _spur_plan()
+    wps = plan["waypoints"]
+    rev = [bool(w["reverse"]) for w in wps]
+    segs = plan_segments(plan, capacity, ardupilot=True)
+    assert len(segs) > 1 and segs[-1].stop == len(wps)
+    for s in segs:
+        assert len(s.items) == mission_size(plan, s.first, s.stop, ardupilot=True) <= capacity
+        # each leg is driven in the plan's direction: the DO_SET_REVERSE 1 and its 0 are in
+        assert _directions(s.items) == rev[s.first : s.stop - 1]
+        assert not rev[s.stop - 2]  # never ends reversing: the 0 is never cut off
+        if s.first > 0:  # a later segment states the direction before it starts
+            do = [it for it in s.items[: s.seq_of(s.first)] if it.command == Cmd.DO_SET_REVERSE]
+            assert [it.param1 for it in do] == [0.0]
+        if not s.last:
+            # the rover drives forwards along the whole handover run into the seam
+            assert not any(rev[s.handover - 1 : s.seam])

@@ -47,6 +47,7 @@ def deg_e7(deg: float) -> int:
 class Cmd(IntEnum):
     NAV_WAYPOINT = 16
     DO_CHANGE_SPEED = 178
+    DO_SET_REVERSE = 194  # ArduPilot Rover: param1 1 = drive backwards, 0 = forwards
     NAV_FENCE_RETURN_POINT = 5000
     NAV_FENCE_POLYGON_VERTEX_INCLUSION = 5001
     NAV_FENCE_POLYGON_VERTEX_EXCLUSION = 5002

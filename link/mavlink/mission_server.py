@@ -66,6 +66,7 @@ SUPPORTED_COMMANDS = frozenset(
         181,
         183,
         184,
+        194,  # DO_SET_REVERSE (ArduPilot Rover; reverse spurs)
         201,
         206,
         5000,

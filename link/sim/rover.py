@@ -29,7 +29,7 @@ from link.mavlink import mavutil
 from link.mavlink.items import MissionType, deg_e7
 from link.mavlink.mission_server import MissionServer, ServerConfig, default_item_check
 from link.sim.clock import SimClock
-from link.sim.follower import DO_SET_REVERSE, Event, FollowerConfig, MissionExecutor
+from link.sim.follower import Event, FollowerConfig, MissionExecutor
 from link.sim.gnss import Gnss, GnssConfig, GnssFix
 from link.sim.heading import (
     cdeg_from_plan_yaw,
@@ -91,13 +91,6 @@ class RoverConfig:
             raise ValueError("capacity must hold home and at least one item")
 
 
-def _rover_item_check(item) -> int:
-    """The server's plausibility check, plus DO_SET_REVERSE (a Rover mission command)."""
-    if item.command == DO_SET_REVERSE and item.mission_type == MissionType.MISSION:
-        return 0  # MAV_MISSION_ACCEPTED
-    return default_item_check(item)
-
-
 class Rover:
     """The vehicle; every time it uses is ``clock``'s (simulated seconds)."""
 
@@ -125,7 +118,7 @@ class Rover:
                 transfer_timeout_s=5.0 * scale,
                 current_interval_s=1.0 / config.telemetry_hz,
                 home=(home_lat, home_lon, home_alt),
-                item_check=_rover_item_check,
+                item_check=default_item_check,  # DO_SET_REVERSE is a supported command
             )
         )
         self.executor = MissionExecutor(config.follower, home_at_zero=True)

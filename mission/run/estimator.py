@@ -1,8 +1,10 @@
 """Where the tool is: an extended Kalman filter over GNSS position and heading.
 
-State ``[x, y, yaw, v, omega]`` of the GNSS antenna (ENU metres, yaw CCW from east, forward
-speed, yaw rate) with a unicycle motion model: the rover drives along its heading, which is
-what lets the filter carry a heading measurement into the position between fixes. Process
+State ``[x, y, yaw, v, omega]`` of the GNSS antenna (ENU metres, yaw CCW from east, speed
+along the heading, yaw rate) with a unicycle motion model: the rover drives along its heading,
+which is what lets the filter carry a heading measurement into the position between fixes.
+``v`` is signed: negative while reversing (a reverse spur), where the yaw is still where the
+body faces and the caller passes the ground speed negated (see mission/run/loop.py). Process
 noise is white longitudinal and yaw acceleration. The filter runs on the vehicle's clock
 (:mod:`mission.run.clock`): measurements are applied at their own timestamps, and
 :meth:`ToolEstimator.predict_pose` looks ahead to when a trigger will act, without changing
@@ -166,7 +168,8 @@ class ToolEstimator:
         self, t: float, x: float, y: float, sigma_m: float, speed_mps: float | None = None
     ) -> bool:
         """A GNSS fix of the antenna (ENU) with its 1-sigma accuracy, and the receiver's
-        ground speed if it has one (one filter update for both); False if rejected."""
+        ground speed if it has one, signed along the heading (one filter update for both);
+        False if rejected."""
         sigma = max(float(sigma_m), self.config.min_gnss_sigma_m) if math.isfinite(sigma_m) else 1.0
         if self.t is None:
             self._start(t, x, y, sigma)
@@ -217,7 +220,7 @@ class ToolEstimator:
         self.last_heading_t = t
 
     def update_speed(self, t: float, speed_mps: float) -> None:
-        """A ground-speed measurement (m/s, forward)."""
+        """A ground-speed measurement (m/s along the heading: negative when reversing)."""
         if self.t is None or not math.isfinite(speed_mps):
             return
         self._predict(t)

@@ -98,6 +98,11 @@ class LoopConfig:
     # the weed's one trigger on a likely miss). About 3 sigma of the lateral estimate error.
     edge_m: float = 0.05
     extra_latency_s: float = 0.0  # added to the measured link latency (e.g. a GNSS delay)
+    # A weed beyond a cusp (the end of a reverse spur's forward leg) is triggered for this
+    # far before the cusp: the rover may turn back a little short of it (ArduPilot's and the
+    # simulator's finish-line tolerance, 2 cm) and the estimate is good to ~2 cm, so the tool's
+    # odometer reaches the mark before the rover backs out (it counts distance, not direction).
+    cusp_slack_m: float = 0.05
     capacity: int | None = None  # mission items the vehicle holds (None: ask it)
     verify: bool = True
     sync_timeout_s: float = 10.0  # wall seconds to wait for telemetry before starting
@@ -249,6 +254,13 @@ class CompanionLoop:
         )
         self._done_weeds = np.zeros(len(self.weeds_xy), dtype=bool)  # the tool answered
         self._planned_wp = _planned_pass(plan, self.weeds_xy)  # waypoint of the closest pass
+        # reverse spurs: the leg from waypoint k is driven backwards (yaw unchanged)
+        self._reverse_from = np.array(
+            [bool(w.get("reverse", False)) for w in plan["waypoints"]], dtype=bool
+        )
+        self._wp_xy = np.array([[w["x"], w["y"]] for w in plan["waypoints"]], dtype=float).reshape(
+            -1, 2
+        )
         self._rejections: Counter = Counter()  # REJECTED answers per weed index
         self.summary = RunSummary(
             weeds=len(weeds),
@@ -376,12 +388,52 @@ class CompanionLoop:
         h_acc = getattr(msg, "h_acc", 0) or 0
         sigma = h_acc / 1000.0 if h_acc > 0 else (msg.eph / 100.0 if msg.eph != 65535 else 1.0)
         speed = msg.vel / 100.0 if msg.vel != 65535 else None
+        if speed is not None:
+            speed *= self._speed_sign(msg.cog)
         self.estimator.update_fix(t, float(x), float(y), sigma, speed)
         if self.log is not None:
             self.log.fix(lat, lon, alt, horizontal_accuracy_m=sigma, t=self._lt(t))
             if self.estimator.initialised:
                 ex, ey, eyaw = self.estimator.predict_pose(self.estimator.t)
                 self.log.estimate(ex, ey, eyaw, self.estimator.tool_covariance(), t=self._lt(t))
+
+    def _speed_sign(self, cog_cdeg: int) -> float:
+        """-1 while the rover reverses, else +1: the filter's speed is along the heading.
+
+        The receiver's ground speed is a magnitude; its course over ground flips by 180° on a
+        reverse leg while the heading (the vehicle's yaw) does not. Without a course (slow,
+        near a cusp) the plan's direction for the leg the rover is on decides."""
+        if cog_cdeg != 65535 and self.estimator.initialised:
+            course = float(plan_yaw_from_heading_deg(cog_cdeg / 100.0))
+            yaw = float(self.estimator.state[2])
+            return -1.0 if math.cos(course - yaw) < 0.0 else 1.0
+        return -1.0 if self._leg_reverse() else 1.0
+
+    def _leg_reverse(self) -> bool:
+        """The plan drives the leg the rover is on (to ``target_wp``) backwards."""
+        k = self.target_wp - 1
+        return 0 <= k < len(self._reverse_from) and bool(self._reverse_from[k])
+
+    def _reversing(self) -> bool:
+        """On a reverse leg, or moving backwards (the filter's signed speed)."""
+        return self._leg_reverse() or self.estimator.speed < -0.02
+
+    def _forward_room(self, tool_xy: tuple[float, float]) -> float:
+        """Distance the tool still drives forwards before the next cusp (inf: no cusp near).
+
+        At the end of a forward leg into a reverse spur the rover stops: a weed beyond that
+        stop never comes under the tool centre on this pass, and the tool's odometer (a
+        magnitude) would go on counting on the way back."""
+        n = len(self._wp_xy)
+        k = self.target_wp
+        if not 1 <= k < n or self._reverse_from[k - 1]:
+            return math.inf
+        room = math.hypot(*(self._wp_xy[k] - np.asarray(tool_xy)))
+        for j in range(k, min(k + 4, n - 1)):  # a look-ahead is well under a few legs
+            if self._reverse_from[j]:
+                return room
+            room += math.hypot(*(self._wp_xy[j + 1] - self._wp_xy[j]))
+        return math.inf
 
     def _on_attitude(self, msg) -> None:
         self.estimator.update_heading(
@@ -678,7 +730,7 @@ class CompanionLoop:
             return
         plan_v = self._plan_speed()
         want: float | None = None
-        if plan_v > cap and self._weed_ahead(now):
+        if plan_v > cap and not self._reversing() and self._weed_ahead(now):
             want = cap
         resend = now - self._speed_sent >= 0.3
         if want == self._speed_cmd:
@@ -926,6 +978,11 @@ class CompanionLoop:
             self._paused_since = None
         if now - self._decided_t < 0.004:
             return  # decisions 4 ms apart in vehicle time are as good as continuous (< 4 mm)
+        if self._reversing():
+            # Backwards the predicted track runs against the heading: every weed a reverse leg
+            # passes was passed (and triggered) on the way in, and no trigger is computed from
+            # a track extrapolated backwards. The spur's weed is triggered on the forward leg.
+            return
         self._decided_t = now
         # Re-send soon after a missing ack (a spurious re-send costs nothing: the tool
         # answers a duplicate by repeating itself), and fire a little before the centred
@@ -967,15 +1024,24 @@ class CompanionLoop:
         ahead_m = max(speed * max(self.cfg.trigger_ahead_s, 2.0 * budget_s), 0.05)
         if tool.tool_state == ToolState.DISARMED:
             return  # it would reject them: wait for its heartbeat to say it is armed again
-        for fire in self.scheduler.ahead(
-            self.estimator.predict_pose, now + self._latency(), speed, ahead_m
-        ):
+        t_arrive = now + self._latency()
+        fires = self.scheduler.ahead(self.estimator.predict_pose, t_arrive, speed, ahead_m)
+        room = self._forward_room(self.estimator.predict_pose(t_arrive)[:2]) if fires else 0.0
+        for fire in fires:
             edge = abs(fire.lateral_m) > self.tool_width / 2.0 - self.cfg.edge_m
             if edge and self._planned_wp[fire.index] > self.target_wp + 1:
                 continue  # at the edge now; its planned pass comes later
+            along = fire.along_m
+            if along > room:
+                # the rover stops at a cusp first and the tool's odometer must not reach
+                # the mark on the way back: the tool acts just before the cusp, if the weed
+                # is then inside the footprint at all; else it waits for another pass
+                if along - room > self.tool_length / 2.0:
+                    continue
+                along = max(room - self.cfg.cusp_slack_m, 0.0)
             self.scheduler.mark_fired(fire.index)
             lat = min(max(fire.lateral_m, -1.0), 1.0)
-            along = min(max(fire.along_m, -5.0), 5.0)
+            along = min(max(along, -5.0), 5.0)
             try:
                 tool.trigger(self.weed_ids[fire.index], lateral_offset_m=lat, along_track_m=along)
                 self.summary.triggered += 1

@@ -13,6 +13,10 @@ while the rover is on that run, every waypoint between it and the seam lies on t
 line, so the new mission sends it along the line it is already on, wherever on the run the
 upload completes. ``handover`` is the first waypoint of that run.
 
+Reverse spurs (waypoints with ``reverse``) are never split so that the direction is left
+wrong: a segment does not end on a reverse leg, the handover run into a seam is driven
+forwards, and later segments open with DO_SET_REVERSE 0 (see :func:`segment_items`).
+
 Pure functions over the plan dict; nothing here talks to a vehicle.
 """
 
@@ -24,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from link.mavlink.items import Cmd, MissionItem
+from link.mavlink.items import Cmd, Frame, MissionItem
 from mission.mission_items import plan_mission_items
 
 _STRAIGHT_TOL_RAD = math.radians(1.0)  # legs this close in direction count as one line
@@ -61,21 +65,61 @@ class Segment:
 
 
 def mission_size(plan: dict[str, Any], first: int, stop: int, *, ardupilot: bool) -> int:
-    """Items of the mission for waypoints first..stop-1 (home, speed changes, waypoints)."""
-    speeds = [float(w["speed_mps"]) for w in plan["waypoints"][first:stop]]
+    """Items of the mission for waypoints first..stop-1 (home, speed changes, direction
+    changes, waypoints): exactly ``len(segment_items(...)[0])``."""
+    wps = plan["waypoints"][first:stop]
+    speeds = [float(w["speed_mps"]) for w in wps]
+    legs = speeds[:-1] or speeds[:1]  # the last waypoint's speed is for no leg
     changes = 1 + sum(
-        1 for a, b in zip(speeds, speeds[1:], strict=False) if not math.isclose(a, b, rel_tol=1e-6)
+        1 for a, b in zip(legs, legs[1:], strict=False) if not math.isclose(a, b, rel_tol=1e-6)
     )
-    return int(ardupilot) + len(speeds) + (changes if speeds else 0)
+    flips = 0
+    reversing = False
+    for w in wps[:-1]:  # like plan_mission_items: a DO_SET_REVERSE where the direction changes
+        r = bool(w.get("reverse", False))
+        flips += r != reversing
+        reversing = r
+    return (
+        int(ardupilot)
+        + len(speeds)
+        + (changes if speeds else 0)
+        + flips
+        + int(_explicit_forward(plan, first, ardupilot))
+    )
+
+
+def _has_reverse(plan: dict[str, Any]) -> bool:
+    return any(w.get("reverse", False) for w in plan["waypoints"][:-1])
+
+
+def _explicit_forward(plan: dict[str, Any], first: int, ardupilot: bool) -> bool:
+    """A later segment of a plan with reverse legs opens with DO_SET_REVERSE 0: the vehicle's
+    direction is then the mission's own, whatever the previous segment left it in."""
+    return ardupilot and first > 0 and _has_reverse(plan)
+
+
+def _reverse_from(plan: dict[str, Any]) -> np.ndarray:
+    """(n,) True where the leg from that waypoint on is driven backwards."""
+    return np.array([bool(w.get("reverse", False)) for w in plan["waypoints"]], dtype=bool)
 
 
 def segment_items(
     plan: dict[str, Any], first: int, stop: int, *, ardupilot: bool
 ) -> tuple[list[MissionItem], list[int]]:
-    """The mission for waypoints first..stop-1 and the seq of each waypoint in it."""
+    """The mission for waypoints first..stop-1 and the seq of each waypoint in it.
+
+    ``plan_mission_items`` of those waypoints; a later segment (``first`` > 0) of a plan with
+    reverse legs also gets a DO_SET_REVERSE 0 before its first waypoint (ArduPilot runs the
+    DO items ahead of the first NAV item at the mission's start), so it never inherits a
+    direction from the segment before it."""
     sub = dict(plan)
     sub["waypoints"] = plan["waypoints"][first:stop]
     items = plan_mission_items(sub, ardupilot=ardupilot)
+    if _explicit_forward(plan, first, ardupilot):
+        # after home and the first speed, before the first waypoint: run at the mission's start
+        forward = MissionItem(seq=0, command=Cmd.DO_SET_REVERSE, frame=Frame.MISSION, param1=0.0)
+        items = [*items[:2], forward, *items[2:]]
+        items = [it.with_seq(i) for i, it in enumerate(items)]
     start = 1 if ardupilot else 0
     seqs = [it.seq for it in items[start:] if it.command == Cmd.NAV_WAYPOINT]
     return items, seqs
@@ -121,6 +165,9 @@ def plan_segments(
             f"(at least {min_items} needed)"
         )
     run_start = _straight_run_starts(plan)
+    rev = _reverse_from(plan)
+    # prefix count of reverse legs: any reverse leg among waypoints a..b-1 in O(1)
+    rev_cum = np.concatenate([[0], np.cumsum(rev)])
     bounds: list[tuple[int, int, int, int]] = []  # first, stop, handover, seam
     first = 0
     while True:
@@ -136,6 +183,10 @@ def plan_segments(
         if stop >= n:
             bounds.append((first, n, n, n))
             break
+        # A segment never ends on a reverse leg (its DO_SET_REVERSE 0 would be left out): it
+        # stops at the spur's entry, its cusp, or after it.
+        while stop - 2 > first and rev[stop - 2]:
+            stop -= 1
         size = stop - first
         t = tail if tail is not None else max(size // 2, 1)
         t = min(max(t, 1), size - 2) if size > 2 else 0
@@ -145,6 +196,15 @@ def plan_segments(
         lengths = np.array(
             [_run_length(plan["waypoints"], int(run_start[c]), int(c)) for c in cands]
         )
+        # The rover reaches the seam forwards on its straight run (the new mission starts
+        # forwards): no reverse leg from the run's start to the seam.
+        forward = rev_cum[cands] - rev_cum[run_start[cands]] == 0
+        lengths = np.where(forward, lengths, -1.0)
+        if lengths.max() < 0:
+            raise ValueError(
+                f"no seam off the reverse spurs between waypoints {int(cands[0])} and "
+                f"{int(cands[-1])}: the capacity of {capacity} items is too small for this plan"
+            )
         # the latest seam on a run at least half as long as the longest: long segments,
         # and a straight to hand over on
         good = np.flatnonzero(lengths >= 0.5 * lengths.max())
