@@ -1099,6 +1099,41 @@ class CompanionLoop:
             self._event("info", f"run ended: {self.summary.end}")
             self.log.close()
 
+    def _fix_ok(self) -> bool:
+        """A 3D (or better) GNSS fix, fresh: what the autopilot's GPS pre-arm check wants."""
+        return self.fix_type >= 3 and self.estimator.fix_age(self.now()) <= self.cfg.stale_after_s
+
+    def _arm(self, tries: int = 3) -> None:
+        """Arm once the GNSS fix is good; retry a refusal that came from a fix lost meanwhile.
+
+        An autopilot refuses to arm without a fix (ArduPilot: "PreArm: GPS 1: Bad fix"), and a
+        receiver can drop out for a moment at any time; so the loop waits (bounded by
+        ``sync_timeout_s`` of wall time) for a fresh fix, and a refusal that names the GNSS is
+        retried once the fix is back, at most ``tries`` times. Any other refusal is final.
+        """
+        for attempt in range(tries):
+            end = time.monotonic() + self.cfg.sync_timeout_s
+            if not self._fix_ok():
+                self._event("info", "waiting for a GNSS fix before arming")
+            while not self._fix_ok():
+                if time.monotonic() > end:
+                    raise MissionError(
+                        f"no GNSS fix to arm with within {self.cfg.sync_timeout_s:g} s "
+                        f"(fix type {self.fix_type})"
+                    )
+                self._pump(0.01)
+            try:
+                self._command(
+                    mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, what="arm", done=lambda: self.armed
+                )
+                return
+            except MissionError as exc:
+                gnss = any(w in str(exc).lower() for w in ("gps", "gnss", "fix"))
+                if attempt + 1 >= tries or not gnss:
+                    raise
+                self._event("warning", f"{exc}; arming again once the GNSS fix is back")
+                self._pump(0.05)  # let the fix that was refused show up here first
+
     def _sync_heartbeat(self) -> None:
         end = time.monotonic() + self.cfg.sync_timeout_s
         while self.heartbeat_t is None and time.monotonic() < end:
@@ -1125,9 +1160,7 @@ class CompanionLoop:
         try:
             self._first_upload()
             self._wait_tool_alive()
-            self._command(
-                mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, what="arm", done=lambda: self.armed
-            )
+            self._arm()
             self.armed = True  # acknowledged; the next HEARTBEAT will say so too
             self._started_t = self.now()  # triggering is live while the start is confirmed
             self._command(
