@@ -144,6 +144,9 @@ class ObstacleParams:
     waypoint_distance_m: float = 10.0
     step_back_retries: int = 3  # bound on Algorithm 10's step-back loop
     reverse_spurs: bool = True  # cover weeds no forward turn reaches by reversing out (ours)
+    # A spur's tip lies this far past its weed, so the tool passes over the weed on the way
+    # in (as on any pass-by) instead of stopping short of it (ours)
+    spur_overshoot_m: float = 0.1
 
     def __post_init__(self) -> None:
         _check(
@@ -158,6 +161,7 @@ class ObstacleParams:
                 "step_reductions": (0, math.inf, "[)"),
                 "waypoint_distance_m": _POS,
                 "step_back_retries": (0, math.inf, "[)"),
+                "spur_overshoot_m": (0.0, 1.0, "[]"),
             },
         )
 

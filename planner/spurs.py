@@ -4,27 +4,33 @@ A forward-only car of turning radius R cannot reach into a concave corner of the
 obstacles or a dead-end pocket narrower than 2R, yet issue #3 counts a weed unreachable only
 when no admissible pose puts the tool within its r_i. A rover that can reverse covers such a
 weed with a *spur*: at an anchor pose S = (x, y, theta) it drives straight ahead a length d
-until the tool is within r_i of the weed (point B), stops, reverses straight back to S with
-its yaw unchanged, stops again, and drives on forward. The forward path visits S on a detour
-from one of its own samples q_a to a later (or the same) sample q_b, replacing the stretch
-between them:
+to a tip B, stops, reverses straight back to S with its yaw unchanged, stops again, and
+drives on forward. B lies ``obstacles.spur_overshoot_m`` *past* the weed (its lateral offset
+within r_i), so the tool centre drives over the weed on the way in and the tool acts on it
+like on any pass-by, not at the cusp: the footprint is only ``tool_length_m`` long, and a
+weed up to r_i ahead of the stop (what "within r_i" alone allows) is missed. Only where no
+such tip is admissible does a spur stop with the weed inside the footprint (within
+tool_length_m / 2 - CUSP_SPARE_M of the tool centre, ahead or behind), and the mission loop
+acts just before the cusp. The forward path visits S on a detour from one of its own
+samples q_a to a later (or the same) sample q_b, replacing the stretch between them:
 
     q_a -Dubins-> S -straight-> B -reverse-> S -straight, PAD_M-> S2 -Dubins-> q_b
 
 The short forward pad puts the second cusp on a straight, as the validator requires (a cusp
 is a stop on a straight of zero curvature). The anchors are searched vectorised: headings
 every 360 / SPUR_HEADINGS degrees, a few lateral offsets of the line from the weed, and the
-shortest d (and a few longer ones) whose straight S -> B is admissible (sampled) with both
-radius-R turning circles at S inside the admissible region. The detours are priced with
-Dubins lengths against nearby path samples, and the cheapest are tried with the real, sampled
-and checked joins (:class:`~planner.obstacles.detour.JoinPlanner`). A replaced stretch never
-contains a route pose or an earlier spur, and every weed it covered must still be covered.
-Every loop is bounded. See docs/obstacles.md ("Reverse spurs").
+shortest d (and a few longer ones) whose straight S -> B (B included) is admissible
+(sampled) with both radius-R turning circles at S inside the admissible region. The detours
+are priced with Dubins lengths against nearby path samples, and the cheapest are tried with
+the real, sampled and checked joins (:class:`~planner.obstacles.detour.JoinPlanner`). A
+replaced stretch never contains a route pose or an earlier spur, and every weed it covered
+must still be covered. Every loop is bounded. See docs/obstacles.md ("Reverse spurs").
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -44,7 +50,12 @@ SPUR_HEADINGS = 72  # headings tried per weed (every 5 degrees)
 LATERAL_FRACTIONS = (0.0, -0.6, 0.6)  # offsets of the spur line from the weed, x reach
 STEP_M = 0.05  # sample spacing along a spur
 PAD_M = 0.1  # forward straight after the return, so that cusp sits on a straight
-REACH_SPARE_M = 1e-3  # B lies within r_i - this of the weed
+REACH_SPARE_M = 1e-3  # the spur line passes within r_i - this of the weed
+# A spur that must stop with the weed under the tool: it lies within tool_length_m / 2 - this
+# of the tool centre, the loop's margin off the footprint's edges (mission.run.loop
+# LoopConfig.margin_m, 0.03 m) plus how far short of a cusp it acts (cusp_slack_m, 0.05 m).
+CUSP_SPARE_M = 0.08
+CUSP_ALONG_STEPS = 5  # weed offsets from B tried, from -(that) to +(that)
 MAX_SPUR_M = 12.0  # longest spur (S -> B)
 ANCHOR_STEP_M = 0.25  # anchor positions along the spur line
 MAX_ANCHORS = 24  # anchors per weed priced against the path (shortest first)
@@ -63,10 +74,13 @@ MAX_WEEDS = 128  # weeds tried per plan (the rest are reported failed)
 
 @dataclass(frozen=True)
 class Anchor:
-    """Where a spur leaves the forward path: pose S and the straight length d to B."""
+    """Where a spur leaves the forward path: pose S, the straight length d to B and where
+    the weed lies in B's frame (along the heading, negative: passed; left of it)."""
 
     pose: np.ndarray  # (3,) S = x, y, theta
     length_m: float  # d, S -> B
+    weed_along_m: float  # the weed's offset from B along theta (<= -overshoot: passed over)
+    weed_lateral_m: float  # ... and across it (|.| < r_i)
 
     @property
     def tip(self) -> np.ndarray:
@@ -81,65 +95,89 @@ def spur_anchors(
     space: ObstacleSpace,
     radius: float,
     *,
+    weed_along_m: Sequence[float],
     max_anchors: int = MAX_ANCHORS,
 ) -> list[Anchor]:
-    """Spur anchors for one weed, shortest spur first.
+    """Spur anchors for one weed, best tip first.
 
-    For each heading theta and lateral offset e of the spur line from the weed, B is the
-    first point of the line within ``reach_m`` - REACH_SPARE_M of the weed; S is a point
-    behind B (on an ANCHOR_STEP_M grid, at least PAD_M + STEP_M back) such that every
-    sample of S -> B is admissible and both turning circles at S lie in the admissible
-    region (their centres in :meth:`ObstacleSpace.turn_centres`). The headings with the
-    shortest such spur are kept, each with its nearest S and S moved EXTRA_BACK_M farther
-    back (more room for the joins into and out of S).
+    For each heading theta, lateral offset e of the spur line from the weed (a fraction of
+    ``reach_m`` - REACH_SPARE_M) and offset a of the weed from the tip along theta (from
+    ``weed_along_m``, in order of preference), the tip is B = weed - e n - a u; S is a point
+    behind B and the weed (on an ANCHOR_STEP_M grid, at least max(-a, 0) + PAD_M + STEP_M
+    back) such that every sample of S -> B, B included, is admissible and both turning
+    circles at S lie in the admissible region (their centres in
+    :meth:`ObstacleSpace.turn_centres`). Each heading keeps its best (a first, then the
+    shortest spur) line; the headings are ranked the same way, each with its nearest S and
+    S moved EXTRA_BACK_M farther back (more room for the joins into and out of S).
     """
     reach = float(reach_m) - REACH_SPARE_M
-    if reach <= 0.0:
+    a_off = np.asarray(weed_along_m, dtype=float).reshape(-1)  # (K,)
+    if reach <= 0.0 or len(a_off) == 0:
         return []
     w = np.asarray(weed_xy, dtype=float).reshape(2)
     th = np.arange(SPUR_HEADINGS) * (2.0 * np.pi / SPUR_HEADINGS)
     u = np.column_stack([np.cos(th), np.sin(th)])  # (H, 2)
     n = np.column_stack([-u[:, 1], u[:, 0]])
     e = np.asarray(LATERAL_FRACTIONS, dtype=float) * reach  # (L,)
-    back = np.sqrt(np.maximum(reach**2 - e**2, 0.0))
-    tip = w - e[None, :, None] * n[:, None, :] - back[None, :, None] * u[:, None, :]  # (H, L, 2)
+    tip = (
+        w
+        - e[None, :, None, None] * n[:, None, None, :]
+        - a_off[None, None, :, None] * u[:, None, None, :]
+    )  # (H, L, K, 2)
     t = np.arange(int(np.ceil(MAX_SPUR_M / STEP_M)) + 1) * STEP_M  # (T,)
-    pts = tip[:, :, None, :] - t[None, None, :, None] * u[:, None, None, :]  # (H, L, T, 2)
-    ok = space.admissible(pts.reshape(-1, 2)).reshape(pts.shape[:3])
-    n_ok = np.cumprod(ok, axis=2).sum(axis=2)  # admissible samples in a row from B back
+    pts = tip[..., None, :] - t[:, None] * u[:, None, None, None, :]  # (H, L, K, T, 2)
+    ok = space.admissible(pts.reshape(-1, 2)).reshape(pts.shape[:4])
+    n_ok = np.cumprod(ok, axis=3).sum(axis=3)  # admissible samples in a row from B back
     stride = int(round(ANCHOR_STEP_M / STEP_M))
-    first = int(np.ceil((PAD_M + STEP_M) / STEP_M - 1e-9))
-    ks = np.arange(max(stride, first), len(t), stride)  # anchor sample indices along the line
-    anchor_xy = tip[:, :, None, :] - t[ks][None, None, :, None] * u[:, None, None, :]
-    valid = ks[None, None, :] < n_ok[:, :, None]  # S and all of S -> B admissible
+    ks = np.arange(stride, len(t), stride)  # anchor sample indices along the line
+    first = (np.maximum(-a_off, 0.0) + PAD_M + STEP_M) - 1e-9  # S behind the weed and pad
+    anchor_xy = tip[..., None, :] - t[ks][:, None] * u[:, None, None, None, :]
+    valid = ks < n_ok[..., None]  # S and all of S -> B admissible: (H, L, K, A)
+    valid &= t[ks] >= first[:, None]
     centres = space.turn_centres(radius)
     good = np.zeros(valid.shape, dtype=bool)
     if not centres.is_empty and valid.any():
-        h, l_, a = np.nonzero(valid)
-        s = anchor_xy[h, l_, a]
+        h, l_, k_, a = np.nonzero(valid)
+        s = anchor_xy[h, l_, k_, a]
         left = s + radius * n[h]
         right = s - radius * n[h]
-        good[h, l_, a] = shapely.contains_xy(centres, left[:, 0], left[:, 1]) & (
+        good[h, l_, k_, a] = shapely.contains_xy(centres, left[:, 0], left[:, 1]) & (
             shapely.contains_xy(centres, right[:, 0], right[:, 1])
         )
-    has = good.any(axis=2)
-    best_a = np.argmax(good, axis=2)
-    length = np.where(has, t[ks][best_a], np.inf)  # (H, L): shortest admissible spur
-    per_heading = np.argmin(length, axis=1)
-    d = length[np.arange(SPUR_HEADINGS), per_heading]
+    has = good.any(axis=3)
+    best_a = np.argmax(good, axis=3)  # (H, L, K): nearest good S
+    length = np.where(has, t[ks][best_a], np.inf)
+    # rank (a's preference, length) per heading: a flat key, a's rank dominating
+    rank = np.where(has, np.arange(len(a_off))[None, None, :] * (2.0 * MAX_SPUR_M) + length, np.inf)
+    flat = rank.reshape(SPUR_HEADINGS, -1)
+    per_heading = np.argmin(flat, axis=1)
+    li, ki = np.unravel_index(per_heading, rank.shape[1:])
+    d = flat[np.arange(SPUR_HEADINGS), per_heading]
     order = [int(k) for k in np.argsort(d, kind="stable") if np.isfinite(d[k])]
-    out = []
-    for k in order[: max(1, max_anchors // len(EXTRA_BACK_M))]:
-        li = int(per_heading[k])
-        a0 = int(best_a[k, li])
+    out: list[tuple[int, float, Anchor]] = []
+    for h in order[: max(1, max_anchors // len(EXTRA_BACK_M))]:
+        a0 = int(best_a[h, li[h], ki[h]])
         for extra in EXTRA_BACK_M:
             # farther back along the same line: more room for the joins, if still good
             a = a0 + int(round(extra / ANCHOR_STEP_M))
-            if a < good.shape[2] and good[k, li, a]:
-                s = anchor_xy[k, li, a]
-                out.append(Anchor(np.array([s[0], s[1], th[k]]), float(t[ks][a])))
-    out.sort(key=lambda anchor: anchor.length_m)
-    return out[:max_anchors]
+            if a < good.shape[3] and good[h, li[h], ki[h], a]:
+                s = anchor_xy[h, li[h], ki[h], a]
+                pose = np.array([s[0], s[1], th[h]])
+                anchor = Anchor(pose, float(t[ks][a]), float(a_off[ki[h]]), float(e[li[h]]))
+                out.append((int(ki[h]), anchor.length_m, anchor))
+    out.sort(key=lambda item: item[:2])
+    return [anchor for *_, anchor in out[:max_anchors]]
+
+
+def cusp_offsets(tool_length_m: float, overshoot_m: float) -> np.ndarray:
+    """The fallback weed offsets from B, best first: within tool_length_m / 2 - CUSP_SPARE_M
+    of the tool centre at the cusp, fewer than ``overshoot_m`` behind it (else a
+    first-choice tip); empty when the footprint is too short for any."""
+    half = tool_length_m / 2.0 - CUSP_SPARE_M
+    if half < 0.0:
+        return np.zeros(0)
+    a = np.linspace(-half, half, CUSP_ALONG_STEPS) if half > 0.0 else np.zeros(1)
+    return a[a > -overshoot_m + 1e-9]
 
 
 def spur_samples(anchor: Anchor, step: float = STEP_M) -> tuple[np.ndarray, np.ndarray]:
@@ -204,12 +242,14 @@ def add_spurs(
 
     Returns the route with each spur's S and B inserted, the path with the spurs spliced in
     (``reverse`` set; None when no spur was added) and a trace: ``spurs`` (count),
-    ``weeds`` (indices covered by them), ``failed`` (indices no spur reaches), ``length_m``
-    (path length added) and ``time_s``.
+    ``weeds`` (indices covered by them), ``at_cusp`` (those of them whose spur stops with
+    the weed under the tool instead of passing over it: no tip past it was admissible or
+    joined), ``failed`` (indices no spur reaches), ``length_m`` (path length added) and
+    ``time_s``.
     """
     t0 = time.perf_counter()
     weeds_idx = [int(i) for i in np.asarray(weeds, dtype=np.intp).reshape(-1)]
-    trace: dict = {"spurs": 0, "weeds": [], "failed": [], "length_m": 0.0}
+    trace: dict = {"spurs": 0, "weeds": [], "at_cusp": [], "failed": [], "length_m": 0.0}
     if not weeds_idx:
         trace["time_s"] = 0.0
         return route, path, trace
@@ -227,6 +267,11 @@ def add_spurs(
     length0 = float(work.cum()[-1])
     all_w = problem.weeds
     reach = np.flatnonzero(problem.reachable_mask & (all_w.radius > 0))
+    overshoot = params.obstacles.spur_overshoot_m
+    tip_offsets = (  # the weed's offsets from B: passed over, else under the tool at the cusp
+        np.array([-overshoot]),
+        cusp_offsets(params.robot.tool_length_m, overshoot),
+    )
     for n_tried, w in enumerate(weeds_idx):
         if trace["spurs"] >= MAX_SPURS or n_tried >= MAX_WEEDS:
             trace["failed"].append(w)
@@ -235,9 +280,13 @@ def add_spurs(
         if _covered(all_w.xy[w : w + 1], r, work.poses)[0]:
             trace["weeds"].append(w)  # an earlier spur covers it too
             continue
-        if _spur_for(w, work, problem, planner, reach):
-            trace["spurs"] += 1
-            trace["weeds"].append(w)
+        for k, offsets in enumerate(tip_offsets):
+            if len(offsets) and _spur_for(w, work, problem, planner, reach, offsets):
+                trace["spurs"] += 1
+                trace["weeds"].append(w)
+                if k > 0:
+                    trace["at_cusp"].append(w)
+                break
         else:
             trace["failed"].append(w)
     if trace["spurs"] == 0:
@@ -271,12 +320,20 @@ def _route_samples(route: np.ndarray, samples: np.ndarray) -> np.ndarray:
 
 
 def _spur_for(
-    w: int, work: _Work, problem: Problem, planner: JoinPlanner, reach: np.ndarray
+    w: int,
+    work: _Work,
+    problem: Problem,
+    planner: JoinPlanner,
+    reach: np.ndarray,
+    weed_along_m: np.ndarray,
 ) -> bool:
-    """Find the cheapest admissible spur detour for weed ``w`` and splice it in; False if none."""
+    """Find the cheapest admissible spur detour for weed ``w`` whose tip has the weed at one
+    of ``weed_along_m`` along it, and splice it in; False if none."""
     weeds = problem.weeds
     radius = planner.radius
-    anchors = spur_anchors(weeds.xy[w], float(weeds.radius[w]), planner.space, radius)
+    anchors = spur_anchors(
+        weeds.xy[w], float(weeds.radius[w]), planner.space, radius, weed_along_m=weed_along_m
+    )
     if not anchors:
         return False
     poses, m = work.poses, len(work.poses)

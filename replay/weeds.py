@@ -120,11 +120,13 @@ def weed_outcomes(
     t_trigger[triggered] = triggers.t[first[triggered]]
     # The trigger the tool acted on: the first transmission (attempt 1) of the weed's latest
     # trigger. Re-sends repeat it; a new one follows only a rejected trigger (never actuated).
+    # A refresh (same Seq, another AlongTrack: the companion's later estimate) moves the
+    # tool's mark, so the last transmission that changed the offsets is the one acted on.
     acting = first.copy()
     if len(triggers):
         sel = np.flatnonzero(triggers["attempt"] == 1)
         rows, weeds_hit = _first_per_weed(t_idx[sel], -triggers.t[sel], n)
-        acting[weeds_hit] = sel[rows]
+        acting[weeds_hit] = _latest_refresh(triggers, t_idx, sel[rows])
 
     results = status["result"] if len(status) else np.zeros(0, dtype=object)
     s_ok = (s_idx >= 0) & (s_idx < n)
@@ -208,6 +210,25 @@ def weed_outcomes(
         tuple(extracted_not_planned),
         warnings,
     )
+
+
+def _latest_refresh(triggers: Table, t_idx: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """For each first transmission in ``rows``, the last later transmission of the same
+    trigger (weed and Seq) that carried other offsets than the one before it; a plain
+    re-send repeats the frame and changes nothing."""
+    out = np.array(rows, dtype=np.int64, copy=True)
+    if not len(out):
+        return out
+    seq, t = triggers["can_seq"], triggers.t
+    along, lat = triggers["along_mm"], triggers["lateral_mm"]
+    for k, r in enumerate(out.tolist()):
+        same = np.flatnonzero((t_idx == t_idx[r]) & (seq == seq[r]) & (t >= t[r]))
+        same = same[np.argsort(t[same], kind="stable")]
+        a, b = same[:-1], same[1:]
+        changed = b[(along[b] != along[a]) | (lat[b] != lat[a])]
+        if len(changed):
+            out[k] = changed[-1]
+    return out
 
 
 def _acting_pose(

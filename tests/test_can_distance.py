@@ -175,3 +175,38 @@ def test_a_rover_that_stops_with_the_weed_under_the_tool_still_extracts_it(drive
     d.v = 0.0
     d.run(1.0)
     assert [o.outcome for o in d.outcomes] == [Outcome.EXTRACTED]
+
+
+def test_a_refresh_moves_the_mark_a_plain_resend_does_not(drive):
+    """The first estimate puts the weed 0.25 m too far (a curving track extrapolated); the
+    refresh sent when the weed is 0.3 m ahead carries the fresh distance and the weed is
+    extracted. A plain re-send of the first frame would not move the mark."""
+    d = drive([(0.0, 0.0)])
+    d.trigger(0, along=0.25 - d.x)
+    d.run((-0.3 - d.x) / d.v)  # until the weed is 0.3 m ahead
+    assert d.tool.actuations == []
+    assert d.client.refresh("w0", lateral_offset_m=0.0, along_track_m=0.0 - d.x - d.v * STEP)
+    d.run(2.0)
+    assert d.tool.counts["refreshed"] == 1
+    assert [o.outcome for o in d.outcomes] == [Outcome.EXTRACTED]
+    (a,) = d.tool.actuations
+    assert a.weed_offset_start[0] == pytest.approx(0.5 * d.v * T, abs=2 * d.v * STEP)
+
+
+def test_without_the_refresh_the_first_mark_decides(drive):
+    d = drive([(0.0, 0.0)])
+    d.trigger(0, along=0.25 - d.x)
+    d.run(2.5)
+    assert [o.outcome for o in d.outcomes] == [Outcome.MISSED]
+
+
+def test_a_refresh_after_the_start_changes_nothing_and_an_unknown_weed_is_not_sent(drive):
+    d = drive([(0.0, 0.0)])
+    d.trigger(0, along=0.0 - d.x)
+    d.run((0.0 - 0.05 - d.x) / d.v)  # weed 5 cm ahead: the extraction is under way
+    assert d.tool.actuations or d.tool.state.name == "BUSY"
+    d.client.refresh("w0", lateral_offset_m=0.0, along_track_m=0.5)
+    d.run(2.0)
+    assert d.tool.counts["refreshed"] == 0 and d.tool.extractions == 1
+    assert [o.outcome for o in d.outcomes] == [Outcome.EXTRACTED]
+    assert d.client.refresh("w0", lateral_offset_m=0.0, along_track_m=0.1) is False  # done

@@ -298,3 +298,44 @@ def test_a_trigger_acting_at_a_cusp_keeps_the_heading_it_arrived_with():
     j = len(x_in) + 5
     acted = _acting_pose(np.array([[xy[j, 0], 0.02, 0.0]]), t[[j]], np.array([0.1]), t, xy)
     assert abs(acted[0, 2]) < 1e-6
+
+
+def test_a_refresh_is_the_transmission_the_tool_acted_on():
+    """Weed a: the first estimate of the distance to go was 0.3 m too long, the refresh
+    (same Seq, other along_mm) put it right, so a miss is the tool's. Weed b: a plain re-send
+    (the same frame again, from further on) changes nothing: judged from the first send."""
+    plan = {
+        "weeds": [
+            {"id": "a", "x": 2.0, "y": 0.0, "radius": 0.2},
+            {"id": "b", "x": 6.0, "y": 0.0, "radius": 0.2},
+        ],
+        "unreachable": [],
+    }
+    trig = _table(
+        TOPIC_TRIGGER,
+        weed_index=[0, 0, 1, 1],
+        weed_id=["a", "a", "b", "b"],
+        can_seq=[0, 0, 1, 1],
+        attempt=[1, 2, 1, 2],
+        lateral_mm=[0.0] * 4,
+        along_mm=[1800.0, 300.0, 1000.0, 1000.0],
+        x=[0.5, 1.7, 5.0, 5.5],
+        y=[0.0] * 4,
+        yaw=[0.0] * 4,
+        t=[5.0, 17.0, 50.0, 55.0],
+    )
+    status = _table(
+        TOPIC_TOOL_STATUS,
+        weed_index=[0, 1],
+        weed_id=["a", "b"],
+        can_seq=[0, 1],
+        state=["ready"] * 2,
+        result=["missed", "missed"],
+        fault=["none"] * 2,
+        t=[25.0, 65.0],
+    )
+    t = np.linspace(0, 80, 801)
+    xy = np.column_stack([t / 10.0, np.zeros_like(t)])  # 0.1 m/s along +x
+    out = weed_outcomes(plan, trig, status, t, xy, RobotParams())
+    assert out.in_reach.tolist() == [True, True]
+    assert out.reason == ("tool_missed", "tool_missed")

@@ -2,15 +2,15 @@
 
 An L-shaped obstacle with a weed in its inner corner, which no forward turn reaches: the
 planner covers it with a reverse spur (drive in, stop, reverse out with the yaw unchanged).
-The loop must trigger that weed on the way in, so that the tool (which times the extraction
-from its odometer, a distance travelled) acts at the cusp, not while the rover backs away,
-and must not trigger anything from a track extrapolated backwards. Ground truth is the
-simulator's STOPPED summary; the log must make sense to `mission analyze`.
+The spur's tip lies past the weed, so the loop triggers it on the way in like any pass-by
+and the tool (which times the extraction from its odometer, a distance travelled) acts
+before the cusp, not while the rover backs away; nothing may be triggered from a track
+extrapolated backwards. Ground truth is the simulator's STOPPED summary; the log must make
+sense to `mission analyze`.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import subprocess
 import sys
@@ -40,15 +40,12 @@ OTHERS = [(18.5, 4.0), (4.0, 20.0), (14.0, 15.0), (19.0, 12.0), (3.0, 3.5)]
 
 
 def _spur_plan(tmp: Path) -> Path:
-    """Plan the field with the pipeline and write plan.json.
+    """Plan the field with the pipeline (default robot: a 0.3 m long tool) and write plan.json.
 
-    The tool is 0.8 m long here: the planner ends a spur where the weed is within r_i of the
-    tool centre, up to r_i (0.21 m) ahead of it, and the loop has the tool act a few cm
-    before the cusp (``LoopConfig.cusp_slack_m``); the default 0.3 m footprint reaches only
-    0.15 m ahead (see the report on planner/spurs.py). What is tested here is the loop.
+    The spur's tip lies ``obstacles.spur_overshoot_m`` past the corner weed, so the tool
+    centre drives over the weed on the way in, as on any pass-by.
     """
-    base = PlanParams()
-    params = dataclasses.replace(base, robot=dataclasses.replace(base.robot, tool_length_m=0.8))
+    params = PlanParams()
     xy = np.array([CORNER_WEED, *OTHERS], dtype=float)
     ids = [f"W{i}" for i in range(len(xy))]
     field = box(0.0, 0.0, 22.0, 22.0)
@@ -58,7 +55,8 @@ def _spur_plan(tmp: Path) -> Path:
     problem = mark_unreachable(problem, params)
     outcome = run_planner(problem, params, "behavioral")
     assert outcome.validation.ok, outcome.validation.summary()
-    assert outcome.result.trace["spurs"]["weeds"] == [0]  # the corner weed needs the spur
+    spurs = outcome.result.trace["spurs"]
+    assert spurs["weeds"] == [0] and spurs["at_cusp"] == []  # the corner weed needs the spur
     origin = Origin(45.8, 15.96, 0.0)
     lat, lon, _ = EnuFrame(origin).to_geodetic(xy[:, 0], xy[:, 1])
     plan = build_plan(
@@ -79,7 +77,7 @@ def _spur_plan(tmp: Path) -> Path:
 
 @pytest.mark.slow
 @pytest.mark.parametrize("capacity", [None, 24], ids=["whole", "segments"])
-def test_spur_weed_is_extracted_at_the_cusp_and_the_log_analyses(tmp_path, capacity):
+def test_spur_weed_is_extracted_on_the_way_in_and_the_log_analyses(tmp_path, capacity):
     """Driven as one mission, and in segments of 24 items (six, seams around the spur)."""
     plan = _spur_plan(tmp_path)
     extra = [] if capacity is None else ["--capacity", str(capacity)]
@@ -110,9 +108,11 @@ def test_spur_weed_is_extracted_at_the_cusp_and_the_log_analyses(tmp_path, capac
     tool = truth["tool"]
     assert 0 in tool["extracted_weeds"], tool
     assert tool["extracted"] >= 5  # 6 planned; RTK noise may cost one
-    assert tool["triggers"] - tool["duplicates"] == 6, tool  # one trigger per weed (+ re-sends)
+    # one trigger per weed (+ re-sends, + at most one refresh each)
+    assert tool["triggers"] - tool["duplicates"] - tool["refreshed"] == 6, tool
+    assert tool["refreshed"] <= 6, tool
     (spur,) = [a for a in tool["actuations"] if a["weed"] == 0]
-    # the tool worked at the cusp: the weed did not move away along the track while it
+    # the tool worked on the way in: the weed did not move away along the track while it
     # worked (backing out, the weed's along offset would grow by v * extraction time)
     assert spur["true_end_mm"][0] <= spur["true_start_mm"][0] + 10.0, spur
 

@@ -73,6 +73,7 @@ class TriggerOutcome:
 class ClientStats:
     triggers: int = 0
     resends: int = 0
+    refreshes: int = 0  # same trigger, a later estimate of the distance to go
     statuses: int = 0
     unmatched_statuses: int = 0  # late answers (after we gave up) and strangers
     malformed: int = 0
@@ -213,6 +214,30 @@ class ToolClient:
             self.stats.triggers += 1
             self._send(frame)
             return seq
+
+    def refresh(self, weed_id: str, *, lateral_offset_m: float, along_track_m: float) -> bool:
+        """Send the weed's pending trigger again with a later estimate of its offsets.
+
+        Same WeedIndex and Seq, so the tool never acts twice; a distance-timed tool moves
+        its mark if it has not started on the weed (docs/can-protocol.md). Later re-sends
+        carry these offsets. False (nothing sent) when the weed has no trigger pending or
+        its offsets are out of the DBC's range.
+        """
+        with self._lock:
+            index = self._weeds.index_of(weed_id)
+            key = next((k for k in self._pending if k[0] == index), None)
+            if key is None:
+                return False
+            p = self._pending[key]
+            trig = Trigger(index, key[1], lateral_offset_m, along_track_m)
+            try:
+                frame = self._proto.encode(trig)
+            except ProtocolError:
+                return False
+            p.trigger, p.frame = trig, frame
+            self.stats.refreshes += 1
+            self._send(frame)
+            return True
 
     def poll(self) -> list[TriggerOutcome]:
         """Read answers, re-send or give up on overdue triggers, send the heartbeat when due.

@@ -208,6 +208,7 @@ class ToolSim:
             "triggers": 0,
             "dropped": 0,
             "duplicates": 0,
+            "refreshed": 0,  # re-marked by a later AlongTrack before the extraction started
             "rejected": 0,
             "late": 0,  # rejected because the weed had passed before the tool could start
             "malformed": 0,
@@ -284,13 +285,31 @@ class ToolSim:
         key = (trig.weed_index, trig.seq)
         job = self._jobs.get(key)
         if job is not None:  # a re-send: never actuate twice, repeat the latest answer
-            self.counts["duplicates"] += 1
+            if self._remark(job, trig):
+                self.counts["refreshed"] += 1
+            else:
+                self.counts["duplicates"] += 1
             if job.last_status is not None:
                 self._send(job.last_status)
             return
         # the frame's along-track distance counts from where the tool was when it arrived
         self._jobs[key] = _Job(trig, now, odo_received=self._odo_s)
         self._schedule(now + self.faults.answer_delay_s, "handle", key)
+
+    def _remark(self, job: _Job, trig: Trigger) -> bool:
+        """A refresh: the companion's later estimate of the distance to go (a frame for a known
+        trigger with another AlongTrack) moves the mark of a weed whose extraction has not
+        started; a byte-identical re-send never does (it left the companion earlier)."""
+        if self._odometer is None or trig.along_track_m == job.trigger.along_track_m:
+            return False
+        started = job.odo_start is not None or job in self._active
+        if started or (job.last_status is not None and job not in self._queue):
+            return False  # extracting, answered or given up: too late to move
+        job.trigger, job.odo_received = trig, self._odo_s
+        if job in self._queue:
+            job.mark_m = job.odo_received + trig.along_track_m
+            self._queue.sort(key=lambda j: j.mark_m)
+        return True
 
     def _handle(self, job: _Job, now: float) -> None:
         if self._fault != FaultCode.NONE:

@@ -103,6 +103,12 @@ class LoopConfig:
     # simulator's finish-line tolerance, 2 cm) and the estimate is good to ~2 cm, so the tool's
     # odometer reaches the mark before the rover backs out (it counts distance, not direction).
     cusp_slack_m: float = 0.05
+    # A trigger sent ahead carries a distance predicted along a track extrapolated from the
+    # current turn rate; where the track changes curvature (a row start after a U-turn) that
+    # prediction is centimetres off. When the weed is this close ahead of the tool centre the
+    # loop sends the trigger once more with its fresh estimate (same Seq: a refresh), which a
+    # distance-timed tool uses if it has not started on the weed. None: no refresh.
+    refresh_m: float | None = 0.3
     capacity: int | None = None  # mission items the vehicle holds (None: ask it)
     verify: bool = True
     sync_timeout_s: float = 10.0  # wall seconds to wait for telemetry before starting
@@ -119,6 +125,7 @@ class RunSummary:
     triggered: int = 0
     outcomes: Counter = field(default_factory=Counter)
     resends: int = 0
+    refreshes: int = 0
     not_triggered: int = 0
     segments: int = 1
     uploads: int = 0
@@ -141,6 +148,7 @@ class RunSummary:
             "outcomes": dict(self.outcomes),
             "not_triggered": self.not_triggered,
             "resends": self.resends,
+            "refreshes": self.refreshes,
             "segments": self.segments,
             "uploads": self.uploads,
             "pauses": self.pauses,
@@ -298,6 +306,7 @@ class CompanionLoop:
         self._step_s = 0.01
         self._acks: list = []
         self._decided_t = -math.inf
+        self._to_refresh: set[int] = set()  # weeds triggered ahead, not refreshed yet
         self._stopping = False
         self._handover_wp = 0
         self._speed_cmd: float | None = None  # the speed last commanded (None: the plan's)
@@ -1025,6 +1034,7 @@ class CompanionLoop:
         if tool.tool_state == ToolState.DISARMED:
             return  # it would reject them: wait for its heartbeat to say it is armed again
         t_arrive = now + self._latency()
+        self._refresh_triggers(tool, t_arrive, speed)
         fires = self.scheduler.ahead(self.estimator.predict_pose, t_arrive, speed, ahead_m)
         room = self._forward_room(self.estimator.predict_pose(t_arrive)[:2]) if fires else 0.0
         for fire in fires:
@@ -1045,8 +1055,29 @@ class CompanionLoop:
             try:
                 tool.trigger(self.weed_ids[fire.index], lateral_offset_m=lat, along_track_m=along)
                 self.summary.triggered += 1
+                refresh = self.cfg.refresh_m
+                if refresh is not None and along == fire.along_m and along > refresh:
+                    self._to_refresh.add(fire.index)  # not when clamped to a cusp
             except (ValueError, RuntimeError) as exc:
                 self._event("warning", f"trigger for {self.weed_ids[fire.index]} not sent: {exc}")
+
+    def _refresh_triggers(self, tool: ToolClient, t_arrive: float, speed: float) -> None:
+        """Re-send, once, each pending trigger whose weed is now ``refresh_m`` ahead, with the
+        fresh estimate of its distance to go (see LoopConfig.refresh_m)."""
+        if not self._to_refresh or self.cfg.refresh_m is None:
+            return
+        half = self.tool_length / 2.0
+        for index in list(self._to_refresh):
+            along, lat = self.scheduler.to_centre(
+                self.estimator.predict_pose, t_arrive, speed, index
+            )
+            if along > self.cfg.refresh_m:
+                continue
+            self._to_refresh.discard(index)
+            if along < -half or abs(lat) > 1.0:
+                continue  # gone past (or far off): the tool decides with what it has
+            if tool.refresh(self.weed_ids[index], lateral_offset_m=lat, along_track_m=along):
+                self.summary.refreshes += 1
 
     # ------------------------------------------------------------------ the run
 

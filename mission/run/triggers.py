@@ -169,6 +169,35 @@ class TriggerScheduler:
             return None
         return Fire(int(idx[j]), float(a0[j]), float(l0[j]), reason)
 
+    def to_centre(
+        self, pose_at: Callable[[float], Pose3], t_arrive: float, speed: float, index: int
+    ) -> tuple[float, float]:
+        """(distance the tool travels from ``t_arrive`` until weed ``index`` is under its
+        centre, the weed's lateral offset then), on the predicted track: what a trigger (or
+        a refresh of one) sent now carries."""
+        p0 = pose_at(t_arrive)
+        a0, l0 = offsets(p0, self.xy[index][None, :])
+        return self._to_centre(pose_at, t_arrive, speed, index, a0[0], l0[0])
+
+    def _to_centre(
+        self,
+        pose_at: Callable[[float], Pose3],
+        t_arrive: float,
+        speed: float,
+        index: int,
+        along0: float,
+        lateral0: float,
+    ) -> tuple[float, float]:
+        along, lat = float(along0), float(lateral0)
+        if speed > 1e-3:
+            t = t_arrive + along / speed  # when the weed is under the centre, iterated
+            for _ in range(3):
+                a, lat_a = offsets(pose_at(t), self.xy[index][None, :])
+                t += float(a[0]) / speed
+                lat = float(lat_a[0])
+            along = speed * (t - t_arrive)
+        return along, lat
+
     def ahead(
         self,
         pose_at: Callable[[float], Pose3],
@@ -195,14 +224,7 @@ class TriggerScheduler:
         a0, l0 = offsets(p0, self.xy[idx])
         out: list[Fire] = []
         for k in np.flatnonzero((a0 >= -half) & (a0 <= half + ahead_m)):
-            along, lat = float(a0[k]), float(l0[k])
-            if speed > 1e-3:
-                t = t_arrive + along / speed  # when the weed is under the centre, iterated
-                for _ in range(3):
-                    a, lat_a = offsets(pose_at(t), self.xy[idx[k]][None, :])
-                    t += float(a[0]) / speed
-                    lat = float(lat_a[0])
-                along = speed * (t - t_arrive)
+            along, lat = self._to_centre(pose_at, t_arrive, speed, int(idx[k]), a0[k], l0[k])
             if abs(lat) <= r.half_width and along >= -half:
                 out.append(Fire(int(idx[k]), along, lat, "ahead"))
         out.sort(key=lambda f: f.along_m)
