@@ -215,19 +215,34 @@ def weed_outcomes(
 def _latest_refresh(triggers: Table, t_idx: np.ndarray, rows: np.ndarray) -> np.ndarray:
     """For each first transmission in ``rows``, the last later transmission of the same
     trigger (weed and Seq) that carried other offsets than the one before it; a plain
-    re-send repeats the frame and changes nothing."""
+    re-send repeats the frame and changes nothing. Vectorised: one sort of all rows."""
     out = np.array(rows, dtype=np.int64, copy=True)
     if not len(out):
         return out
-    seq, t = triggers["can_seq"], triggers.t
-    along, lat = triggers["along_mm"], triggers["lateral_mm"]
-    for k, r in enumerate(out.tolist()):
-        same = np.flatnonzero((t_idx == t_idx[r]) & (seq == seq[r]) & (t >= t[r]))
-        same = same[np.argsort(t[same], kind="stable")]
-        a, b = same[:-1], same[1:]
-        changed = b[(along[b] != along[a]) | (lat[b] != lat[a])]
-        if len(changed):
-            out[k] = changed[-1]
+    seq = np.asarray(triggers["can_seq"], dtype=np.int64)
+    t = np.asarray(triggers.t, dtype=float)
+    along = np.asarray(triggers["along_mm"], dtype=float)
+    lat = np.asarray(triggers["lateral_mm"], dtype=float)
+    order = np.lexsort((np.arange(len(t)), t, seq, t_idx))  # by weed, Seq, time, row
+    w, q = t_idx[order], seq[order]
+    same = np.zeros(len(order), dtype=bool)
+    same[1:] = (w[1:] == w[:-1]) & (q[1:] == q[:-1])
+    changed = same.copy()
+    changed[1:] &= (along[order][1:] != along[order][:-1]) | (lat[order][1:] != lat[order][:-1])
+    # the latest changed row of each run so far (or -1), carried along the run
+    pos = np.where(changed, np.arange(len(order)), -1)
+    run_start = np.flatnonzero(~same)
+    run_id = np.cumsum(~same) - 1
+    latest = np.maximum.accumulate(np.where(pos >= 0, pos, -1))
+    latest = np.where(latest >= run_start[run_id], latest, -1)  # not from an earlier run
+    last_of_run = np.r_[run_start[1:] - 1, len(order) - 1]
+    best = latest[last_of_run]  # per run: its last changed row, in sorted positions
+    rank = np.empty(len(order), dtype=np.int64)
+    rank[order] = np.arange(len(order))
+    for_rows = best[run_id[rank[out]]]
+    # only transmissions after the first one count (a change before it is another trigger)
+    ok = (for_rows >= 0) & (for_rows > rank[out])
+    out[ok] = order[for_rows[ok]]
     return out
 
 
