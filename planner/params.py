@@ -54,6 +54,10 @@ class RobotParams:
     curved_energy_factor: float = 4.0  # energy per metre curved / per metre straight
     thesis_turn_curve_m: float = 7.85  # thesis model: fixed curved distance per turn
     cusp_stop_s: float = 3.0  # time per direction change: stop, shift, pull away (reverse spurs)
+    # The vehicle turns this much tighter at full lock than the turning_radius_m paths are
+    # planned with: a follower on an arc planned at the vehicle's own limit cannot correct any
+    # error until the arc ends (the simulator drives the vehicle with R x (1 - reserve)).
+    steering_reserve: float = 0.05
 
     def __post_init__(self) -> None:
         _check(
@@ -68,8 +72,14 @@ class RobotParams:
                 "curved_energy_factor": _NONNEG,
                 "thesis_turn_curve_m": _NONNEG,
                 "cusp_stop_s": _NONNEG,
+                "steering_reserve": (0.0, 0.5, "[)"),
             },
         )
+
+    @property
+    def vehicle_turning_radius_m(self) -> float:
+        """The vehicle's tightest turn: the planning radius less the steering reserve."""
+        return self.turning_radius_m * (1.0 - self.steering_reserve)
 
     @property
     def tool_half_width_m(self) -> float:

@@ -33,3 +33,31 @@ def test_truth_is_matched_by_id_and_may_differ_from_the_plan(tmp_path: Path) -> 
     f.write_text(json.dumps({"weeds": [{"id": "a"}]}))
     with pytest.raises(InputError, match="lat and lon"):
         _true_weeds(str(f), frame, None)
+
+
+def test_the_simulated_car_turns_tighter_than_the_plan_by_the_steering_reserve(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    import link.sim.app
+    from mission.cli import build_parser
+    from mission.commands import sim
+
+    seen = {}
+    monkeypatch.setattr(link.sim.app, "serve", lambda o, *a, **k: seen.setdefault("o", o) and 0)
+    robot = tmp_path / "robot.toml"
+    robot.write_text("[robot]\nturning_radius_m = 3.0\nsteering_reserve = 0.1\n")
+    args = build_parser().parse_args(
+        [
+            "sim",
+            "--origin",
+            "45.0,7.0",
+            "--robot",
+            str(robot),
+            "--start-lat",
+            "45.0",
+            "--start-lon",
+            "7.0",
+        ]
+    )
+    sim.run(args)
+    assert seen["o"].turning_radius_m == pytest.approx(2.7)  # 3 m planned, 10 % reserve

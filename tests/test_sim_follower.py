@@ -34,10 +34,10 @@ def speed(seq: int, v: float) -> MissionItem:
     )
 
 
-def drive(items, start=(0.0, 0.0, 0.0), limit_s=200.0, dt=0.02, config=None):
+def drive(items, start=(0.0, 0.0, 0.0), limit_s=200.0, dt=0.02, config=None, car_radius=2.0):
     ex = MissionExecutor(config or FollowerConfig())
     ex.load(items, to_enu)
-    car = Car(CarLimits(turning_radius_m=2.0), CarState(*start))
+    car = Car(CarLimits(turning_radius_m=car_radius), CarState(*start))
     events = [(0.0, e) for e in ex.start(None, start[:2])]
     traj, speeds, t = [], [], 0.0
     while t < limit_s and not ex.complete:
@@ -93,6 +93,46 @@ def test_dense_arc_is_tracked_and_no_waypoint_is_skipped() -> None:
     radial = np.hypot(traj[on_arc, 0] - 10, traj[on_arc, 1] - r) - r
     assert np.abs(radial).max() < 0.12
     assert abs(np.mean(radial)) < 0.04
+
+
+def _planned_u_turns(robot):
+    """Lawnmower-like rows and turns (the loop benchmark's worst case), as the planner's waypoints."""
+    from planner.path import path_through
+    from planner.waypoints import waypoints_from_path
+
+    # one-weed rows (0.1 m stubs) whose ends are 5 m apart along the rows: the joins are
+    # full-lock arcs of opposite senses, where the steering has to swing from lock to lock
+    rows = [(0.0, 0.0, 0.0), (10.0, 0.0, 0.0), (10.1, 0.0, 0.0), (5.0, 4.2, math.pi)]
+    rows += [(4.9, 4.2, math.pi), (10.0, 8.4, 0.0), (14.0, 8.4, 0.0)]
+    path = path_through(np.array(rows), robot.turning_radius_m)
+    items, seq, v = [wp(0, 0, 0)], 1, None
+    for w in waypoints_from_path(path, robot):
+        if w.speed_mps != v:
+            items.append(speed(seq, w.speed_mps))
+            seq, v = seq + 1, w.speed_mps
+        items.append(wp(seq, w.x, w.y))
+        seq += 1
+    return path, items
+
+
+def test_steering_reserve_lets_the_follower_hold_full_lock_arcs() -> None:
+    # A plan's arcs are at the planning radius; a car that can turn no tighter cannot correct
+    # an outward drift on them, and the error lasts into the next row's start (where a
+    # lawnmower's first weed sits). The default 5 % reserve gives the follower authority.
+    from planner.params import RobotParams
+
+    peak = {}
+    for reserve in (0.0, RobotParams().steering_reserve):
+        robot = RobotParams(steering_reserve=reserve)
+        path, items = _planned_u_turns(robot)
+        ex, _, traj, _, _ = drive(items, car_radius=robot.vehicle_turning_radius_m)
+        assert ex.complete
+        planned = path.poses[:, :2]
+        err = np.min(np.hypot(*(traj[::5, None, :] - planned[None]).transpose(2, 0, 1)), axis=1)
+        peak[reserve] = float(err.max())
+    with_reserve = peak[RobotParams().steering_reserve]
+    assert with_reserve < 0.07
+    assert with_reserve < 0.75 * peak[0.0]  # full lock leaves the follower no authority
 
 
 def test_do_change_speed_runs_when_the_nav_item_before_it_becomes_active() -> None:

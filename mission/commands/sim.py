@@ -149,7 +149,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         o = options_from_args(
             args,
-            turning_radius=robot.turning_radius_m,
+            turning_radius=robot.vehicle_turning_radius_m,
             speed=robot.v_straight_mps,
             max_speed=1.5 * max(robot.v_straight_mps, robot.v_curved_mps),
             tool_width=robot.tool_width_m,
