@@ -152,3 +152,16 @@ def test_ahead_does_not_fire_a_weed_twice():
     (f,) = sched.ahead(_straight(0.8), 0.0, 0.8, ahead_m=0.5)
     sched.mark_fired(f.index)
     assert sched.ahead(_straight(0.8), 0.01, 0.8, ahead_m=0.5) == []
+
+
+def test_ahead_skips_a_weed_already_too_far_past_the_centre_to_extract():
+    # footprint 0.3 m long, margin 0.02, 0.2 s extraction at 0.6 m/s: an extraction started
+    # now must end with the weed at >= -0.13 m, so a weed now at -0.10 m (just entered the
+    # reach from the side) cannot be extracted and keeps its one trigger for a later pass
+    sched = TriggerScheduler(np.array([[-0.10, 0.25], [0.05, 0.25]]), REACH)
+    fires = sched.ahead(_straight(0.6), 0.0, 0.6, ahead_m=0.5)
+    assert [f.index for f in fires] == [1]
+    late = -REACH.length_m / 2 + REACH.margin_m + 0.6 * REACH.extraction_time_s
+    assert fires[0].along_m >= late
+    stopped = sched.ahead(_straight(0.0), 0.0, 0.0, ahead_m=0.5)  # at rest: no travel
+    assert [f.index for f in stopped] == [0, 1]

@@ -211,7 +211,10 @@ class TriggerScheduler:
         speed (m/s); ``ahead_m``: how far ahead of the footprint's front edge a weed may be.
         A weed qualifies when it lies between the footprint's rear edge and ``ahead_m``
         beyond its front edge and, on the predicted track, passes the tool centre within the
-        footprint's half width. ``Fire.along_m`` is the distance the tool travels (from
+        footprint's half width, unless it is already so far past the centre that an
+        extraction started on arrival would carry it out of the footprint (less
+        ``margin_m``): a trigger that cannot succeed would spend the weed's one trigger, and
+        a later pass of the path may still reach it. ``Fire.along_m`` is the distance the tool travels (from
         ``t_arrive``) until the weed is under its centre, ``Fire.lateral_m`` the weed's
         lateral offset then; both from the estimate, so a curving track is accounted for.
         """
@@ -222,10 +225,12 @@ class TriggerScheduler:
         if len(idx) == 0:
             return []
         a0, l0 = offsets(p0, self.xy[idx])
+        # the latest start: the weed must still be inside when the extraction ends
+        too_late = -half + r.margin_m + max(speed, 0.0) * r.extraction_time_s
         out: list[Fire] = []
         for k in np.flatnonzero((a0 >= -half) & (a0 <= half + ahead_m)):
             along, lat = self._to_centre(pose_at, t_arrive, speed, int(idx[k]), a0[k], l0[k])
-            if abs(lat) <= r.half_width and along >= -half:
+            if abs(lat) <= r.half_width and along >= too_late:
                 out.append(Fire(int(idx[k]), along, lat, "ahead"))
         out.sort(key=lambda f: f.along_m)
         return out
