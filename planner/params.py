@@ -211,9 +211,18 @@ class OptimizedParams:
     corridor_max_corner_deg: float = 14.0  # per station (the fillet must fit between them)
     corridor_max_slope_deg: float = 35.0  # off the strip direction
     corridor_overlap_m: float = 0.3  # a strip's path may reach this far into its neighbours
-    corridor_miss_penalty: float = 60.0  # per weed a strip leaves to the clean-up tour
+    corridor_miss_penalty: float = 30.0  # per weed a strip leaves to the clean-up tour
     # Mixed fields: corridor chunks on dense grid cells, a tour for the rest.
     hybrid_min_weeds: int = 800  # smaller surveys are always one tour
+    # Surveys of at least hybrid_min_weeds are searched and compared with these weights
+    # instead (0, 0: the shortest route). Dense fields have energy and turns to spare against
+    # a point-to-point tour, not route: weighting curves there made routes 5-25 % longer.
+    dense_curved_weight: float = 0.0
+    dense_turn_penalty_m: float = 0.0
+    # Dense surveys up to this size also try one plain tour of every target beside the
+    # corridor hybrids (above it the tour won only on uniform fields, where neither meets the
+    # route target, and doubled the compute).
+    tour_max_weeds: int = 3000
     dense_cell_m: float = 5.0
     # weeds per square metre for a cell to count as dense; surveys of at least
     # dense_levels_min_weeds try every level, smaller ones the first
@@ -237,6 +246,9 @@ class OptimizedParams:
             {
                 "curved_weight": _NONNEG,
                 "turn_penalty_m": _NONNEG,
+                "dense_curved_weight": _NONNEG,
+                "dense_turn_penalty_m": _NONNEG,
+                "tour_max_weeds": (0, math.inf, "[]"),
                 "offset_fraction": _WEIGHT,
                 "tour_skip_share": _WEIGHT,
                 "corridor_station_m": _POS,

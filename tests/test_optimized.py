@@ -7,6 +7,7 @@ reversed run of poses keeps its join costs (the premise of the 2-opt move).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -112,6 +113,46 @@ def test_dense_cluster_goes_to_corridors_and_stays_valid() -> None:
     assert out.result.trace["builder"] == "hybrid"
     assert out.result.trace["dense"]["chunks"] >= 1
     assert out.validation.ok, out.validation.summary()
+
+
+def _route_cost(route: np.ndarray, curved_weight: float) -> float:
+    sol = dubins.shortest(route[:-1], route[1:], R)
+    arcs = sol.length - np.where(sol.word >= 4, 0.0, sol.segments[:, 1])  # CCC: all arc
+    return float(np.sum(sol.length + curved_weight * arcs))
+
+
+def test_dense_surveys_are_searched_for_length_small_ones_for_energy() -> None:
+    # Dense fields have energy and turns to spare but not route (docs/planners.md): from
+    # hybrid_min_weeds on, the search and the choice between builders go by length.
+    problem = _random_problem(5, 120)
+    small = plan(problem, PARAMS)
+    assert small.trace["price"] == pytest.approx(_route_cost(small.route.poses, 3.0), abs=0.1)
+    opt = dataclasses.replace(PARAMS.optimized, hybrid_min_weeds=50)
+    dense = plan(problem, dataclasses.replace(PARAMS, optimized=opt))
+    assert dense.trace["price"] == pytest.approx(_route_cost(dense.route.poses, 0.0), abs=0.1)
+    assert _route_cost(dense.route.poses, 0.0) < _route_cost(small.route.poses, 0.0)
+
+
+def test_dense_surveys_also_try_one_plain_tour() -> None:
+    rng = np.random.default_rng(8)
+    xy = np.vstack([np.array([15.0, 15.0]) + rng.random((300, 2)) * 8.0, rng.random((60, 2)) * 40])
+    problem = make_problem(
+        [str(i) for i in range(len(xy))],
+        xy,
+        None,
+        box(-6, -6, 46, 46),
+        Pose(20.0, 0.5, math.radians(90.0)),
+        PARAMS.robot,
+    )
+    got = {}
+    for cap in (0, 10_000):
+        opt = dataclasses.replace(
+            PARAMS.optimized, hybrid_min_weeds=50, dense_min_weeds=50, tour_max_weeds=cap
+        )
+        res = plan(problem, dataclasses.replace(PARAMS, optimized=opt))
+        got[cap] = (res.trace["builder"], res.trace["price"])
+    assert got[0][0] == "hybrid"  # above tour_max_weeds only the corridor hybrids compete
+    assert got[10_000][1] <= got[0][1]  # the tour competes with them, it replaces none
 
 
 def test_tight_field_keeps_the_path_inside() -> None:

@@ -9,17 +9,21 @@
   every weed no sweep covers and each sweep is spliced into it where it adds the least.
 
 The hybrid is used when its sweeps cover at least ``tour_skip_share`` of the weeds (large
-surveys try several density levels); routes are compared by their energy (straight + 4 x
-curved metres), the cheapest wins. The pipeline's coverage repair and validator then judge it
-like any other planner's. The route is plain poses joined by shortest Dubins paths, so a later
-clearance step (obstacles) can act on it without knowing how it was made.
+surveys try several density levels, and beside them one plain tour); routes are compared by
+the search's own cost, the cheapest wins. Small surveys (below ``hybrid_min_weeds``) are
+searched for energy (straight + 4 x curved metres, and a turn penalty); dense ones for length
+(``dense_curved_weight`` / ``dense_turn_penalty_m``), which they can afford: their energy and
+turns are far below a point-to-point tour's either way, their route is not. The pipeline's
+coverage repair and validator then judge it like any other planner's. The route is plain
+poses joined by shortest Dubins paths, so a later clearance step (obstacles) can act on it
+without knowing how it was made.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -67,8 +71,9 @@ class _Planner:
     # -- pricing -------------------------------------------------------------------------------
 
     def price(self, route: np.ndarray) -> float:
-        """The one objective routes are compared on: energy (straight + 4 x curved metres,
-        with curved_weight 3). The turn penalty only shapes the search."""
+        """The one objective routes are compared on: straight + (1 + curved_weight) x curved
+        metres (energy with the small surveys' 3, length with the dense ones' 0). The turn
+        penalty only shapes the search."""
         if len(route) < 2:
             return 0.0
         c, _ = dubins_price(route[:-1], route[1:], self.radius, self.opt.curved_weight, 0.0, 0.0)
@@ -301,20 +306,26 @@ def plan(problem: Problem, params: PlanParams, opt: OptimizedParams | None = Non
     t0 = time.perf_counter()
     opt = opt or params.optimized
     targets = make_targets(problem.weeds, problem.reachable_mask)
+    n_weeds = int((problem.reachable_mask & (problem.weeds.radius > 0)).sum())
+    dense = n_weeds >= opt.hybrid_min_weeds
+    if dense:  # dense surveys are searched and compared on their own weights
+        opt = replace(
+            opt, curved_weight=opt.dense_curved_weight, turn_penalty_m=opt.dense_turn_penalty_m
+        )
     pl = _Planner(problem, params, opt)
     trace: dict = {"n_targets": len(targets)}
     route = pl.start[None, :]
     if len(targets):
         # Corridor chunks where the weeds are dense; if they sweep most of the field, a tour
-        # collects the rest and the chunks are spliced into it, else one tour of every target.
-        # Large surveys have the time to try several density thresholds; the cheapest wins.
-        n_weeds = int(pl._mask().sum())
+        # collects the rest and the chunks are spliced into it. Large surveys have the time
+        # to try several density thresholds, and (up to tour_max_weeds) one tour of every
+        # target; the cheapest route wins. Small surveys are one tour.
         levels = (
             opt.dense_min_density
             if n_weeds >= opt.dense_levels_min_weeds
             else (opt.dense_min_density[:1])
         )
-        if n_weeds < opt.hybrid_min_weeds:
+        if not dense:
             levels = ()
         best = None
         for level in levels:
@@ -339,13 +350,15 @@ def plan(problem: Problem, params: PlanParams, opt: OptimizedParams | None = Non
             price = pl.price(cand)
             if best is None or price < best[0]:
                 best = (price, cand, sub)
-        if best is None:
+        if best is None or n_weeds <= opt.tour_max_weeds:
             sub = {"builder": "tour"}
             cand = pl.tour(targets, pl.start, sub)
-            best = (pl.price(cand), cand, sub)
+            price = pl.price(cand)
+            if best is None or price < best[0]:
+                best = (price, cand, sub)
         price, route, sub = best
         trace.update(sub)
-        trace["energy"] = round(price, 1)
+        trace["price"] = round(price, 1)
     path, _ = (
         pl.sample(route)
         if len(route) > 1
