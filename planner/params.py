@@ -204,7 +204,8 @@ class OptimizedParams:
     # Route builders: corridor chunks + tour when the chunks sweep at least this share of
     # the weeds, else one tour of every target.
     tour_skip_share: float = 0.5
-    corridor_widths_m: tuple[float, ...] = (0.9, 1.0, 1.2)
+    # each width is its own sweep plan (screened with a quick tour, see hybrid_finalists)
+    corridor_widths_m: tuple[float, ...] = (0.9, 1.2, 1.8, 2.1)
     corridor_angles_deg: tuple[float, ...] = (0.0, 90.0)
     corridor_station_m: float = 0.7  # polyline stations along a strip
     corridor_lateral_step_m: float = 0.05  # lateral grid of the strip DP
@@ -220,9 +221,14 @@ class OptimizedParams:
     dense_curved_weight: float = 0.0
     dense_turn_penalty_m: float = 0.0
     # Dense surveys up to this size also try one plain tour of every target beside the
-    # corridor hybrids (above it the tour won only on uniform fields, where neither meets the
-    # route target, and doubled the compute).
-    tour_max_weeds: int = 3000
+    # corridor hybrids (0: never; the wide sweeps beat it on every dense thesis dataset, and
+    # it costs as much as a hybrid).
+    tour_max_weeds: int = 0
+    # (density level, width) sweep plans are screened with a quick tour of what they miss;
+    # the best narrow one (width below this) and the best wide one get the full tour and
+    # compete on their final routes (the quick tour favours narrow sweeps: they leave it
+    # fewer weeds, the ones the full tour gains most on)
+    corridor_wide_m: float = 1.5
     dense_cell_m: float = 5.0
     # weeds per square metre for a cell to count as dense; surveys of at least
     # dense_levels_min_weeds try every level, smaller ones the first
@@ -249,6 +255,7 @@ class OptimizedParams:
                 "dense_curved_weight": _NONNEG,
                 "dense_turn_penalty_m": _NONNEG,
                 "tour_max_weeds": (0, math.inf, "[]"),
+                "corridor_wide_m": _POS,
                 "offset_fraction": _WEIGHT,
                 "tour_skip_share": _WEIGHT,
                 "corridor_station_m": _POS,

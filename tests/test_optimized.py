@@ -155,6 +155,32 @@ def test_dense_surveys_also_try_one_plain_tour() -> None:
     assert got[10_000][1] <= got[0][1]  # the tour competes with them, it replaces none
 
 
+def test_the_best_narrow_and_the_best_wide_sweep_both_compete_on_their_final_route() -> None:
+    rng = np.random.default_rng(9)
+    xy = np.vstack([np.array([10.0, 10.0]) + rng.random((400, 2)) * 12.0, rng.random((40, 2)) * 40])
+    problem = make_problem(
+        [str(i) for i in range(len(xy))],
+        xy,
+        None,
+        box(-6, -6, 46, 46),
+        Pose(20.0, 0.5, math.radians(90.0)),
+        PARAMS.robot,
+    )
+
+    def price(widths):
+        opt = dataclasses.replace(
+            PARAMS.optimized, hybrid_min_weeds=50, dense_min_weeds=50, corridor_widths_m=widths
+        )
+        res = plan(problem, dataclasses.replace(PARAMS, optimized=opt))
+        assert res.trace["builder"] == "hybrid"
+        return res.trace["price"], res.trace["dense"]
+
+    both, dense = price((0.9, 1.6))
+    assert {w for _, w, _ in dense["screened"]} == {0.9, 1.6}
+    narrow, wide = price((0.9,))[0], price((1.6,))[0]
+    assert both == pytest.approx(min(narrow, wide))
+
+
 def test_tight_field_keeps_the_path_inside() -> None:
     # a 1 m headland: every turn near the edge must be bent back inside
     problem = _random_problem(11, 80, size=30.0, margin=1.0)

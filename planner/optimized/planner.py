@@ -217,12 +217,14 @@ class _Planner:
         c_to = self.guard.clearance(q_to[..., :2].reshape(-1, 2)).reshape(q_to.shape[:-1])
         return pair_costs(q_from.copy(), q_to.copy(), c_from, c_to, self.cost, self.guard)
 
-    def best_corridor(self, xy: np.ndarray, r: np.ndarray, start: np.ndarray):
-        """Cheapest corridor plan over the configured widths and directions."""
+    def best_corridor(
+        self, xy: np.ndarray, r: np.ndarray, start: np.ndarray, widths: tuple[float, ...]
+    ):
+        """Cheapest corridor plan over these widths and the configured directions."""
         opt = self.opt
         best = None
         for ang in opt.corridor_angles_deg:
-            for w in opt.corridor_widths_m:
+            for w in widths:
                 spec = CorridorSpec(
                     theta=math.radians(ang),
                     width=w,
@@ -255,32 +257,49 @@ class _Planner:
         path, _ = self.sample(route)
         return distance_to_polyline(weeds.xy, path.xy) <= weeds.radius
 
-    def chunks(self, min_density: float) -> tuple[list[np.ndarray], np.ndarray, list[str]]:
+    def chunks(
+        self, min_density: float, widths: tuple[float, ...]
+    ) -> tuple[list[np.ndarray], np.ndarray, list[str]]:
         """Corridor sweeps of the dense components: route chunks, weeds they cover, specs."""
         opt, weeds, mask = self.opt, self.problem.weeds, self._mask()
         idx = np.flatnonzero(mask)
         covered = np.zeros(len(weeds), dtype=bool)
         chunks: list[np.ndarray] = []
         specs: list[str] = []
-        if not opt.corridor_widths_m:
+        if not widths:
             return chunks, covered, specs
         for comp in dense_components(
             weeds.xy[idx], opt.dense_cell_m, min_density, opt.dense_min_weeds
         ):
             w = idx[comp]
-            cp, name = self.best_corridor(weeds.xy[w], weeds.radius[w], self.start)
+            cp, name = self.best_corridor(weeds.xy[w], weeds.radius[w], self.start, widths)
             chunks.append(cp.route[1:])
             specs.append(name)
             covered |= self._covered(cp.route[1:])
         return chunks, covered, specs
 
-    def hybrid(self, chunks: list[np.ndarray], covered: np.ndarray, trace: dict) -> np.ndarray:
-        """A tour of the weeds no chunk covers, with the chunks spliced into it."""
+    def hybrid(
+        self, chunks: list[np.ndarray], covered: np.ndarray, trace: dict, *, quick: bool = False
+    ) -> np.ndarray:
+        """A tour of the weeds no chunk covers, with the chunks spliced into it. ``quick``:
+        the tour is only the TSP order with a coarse pose DP, to screen candidates."""
         rest = self._mask() & ~covered
         targets = make_targets(self.problem.weeds, rest)
-        route = self.tour(targets, self.start, trace) if rest.any() else self.start[None]
+        if not rest.any():
+            route = self.start[None]
+        elif quick:
+            order, axis = tsp_order(targets.xy, self.start[:2])
+            poses, _ = self.poses(targets, _Sequence("tsp", order, axis), self.start, fine=False)
+            route = np.vstack([self.start, poses])
+        else:
+            route = self.tour(targets, self.start, trace)
         trace["tour_targets"] = len(targets)
         return splice(route, chunks, self.join_price)
+
+    def admissible(self, route: np.ndarray) -> bool:
+        """Corridor U-turns are not field-checked while planned: a route that leaves the
+        field (a tight headland) is dropped; the tour's joins all are checked."""
+        return bool(np.all(np.isfinite(self.join_price(route[:-1], route[1:]))))
 
     def sample(self, poses: np.ndarray) -> tuple[Path, np.ndarray]:
         """Dubins-join the route; also the first sample index of every join."""
@@ -328,24 +347,38 @@ def plan(problem: Problem, params: PlanParams, opt: OptimizedParams | None = Non
         if not dense:
             levels = ()
         best = None
+        # Screen every (density level, corridor width) with a quick tour of what the sweeps
+        # miss; the corridors' own cost misjudges what their misses cost the tour. The best
+        # narrow and the best wide plan get the full tour and compete on their final routes.
+        screened = []
         for level in levels:
-            chunks, covered, specs = pl.chunks(level)
-            share = float(covered.sum()) / max(len(problem.weeds), 1)
-            if not chunks or share < opt.tour_skip_share:
-                continue
+            for width in opt.corridor_widths_m:
+                chunks, covered, specs = pl.chunks(level, (width,))
+                share = float(covered.sum()) / max(len(problem.weeds), 1)
+                if not chunks or share < opt.tour_skip_share:
+                    continue
+                quick = pl.hybrid(chunks, covered, {}, quick=True)
+                if pl.admissible(quick):
+                    screened.append((pl.price(quick), level, width, chunks, covered, specs))
+        screened.sort(key=lambda c: c[0])
+        finalists = [
+            next(iter(c for c in screened if (c[2] >= opt.corridor_wide_m) == wide), None)
+            for wide in (False, True)
+        ]
+        for _, level, width, chunks, covered, specs in filter(None, finalists):
             sub: dict = {
                 "builder": "hybrid",
                 "dense": {
                     "min_density": level,
+                    "width_m": width,
                     "chunks": len(chunks),
                     "specs": specs,
-                    "swept_share": round(share, 3),
+                    "swept_share": round(float(covered.sum()) / len(problem.weeds), 3),
+                    "screened": [(c[1], c[2], round(c[0], 1)) for c in screened],
                 },
             }
             cand = pl.hybrid(chunks, covered, sub)
-            # corridor U-turns are not field-checked while planned: a route that leaves the
-            # field (a tight headland) is dropped, the tour's joins all are checked
-            if not np.all(np.isfinite(pl.join_price(cand[:-1], cand[1:]))):
+            if not pl.admissible(cand):
                 continue
             price = pl.price(cand)
             if best is None or price < best[0]:
