@@ -205,7 +205,7 @@ class OptimizedParams:
     # the weeds, else one tour of every target.
     tour_skip_share: float = 0.5
     # each width is its own sweep plan (screened with a quick tour, see hybrid_finalists)
-    corridor_widths_m: tuple[float, ...] = (1.2, 1.8, 2.1)
+    corridor_widths_m: tuple[float, ...] = (1.2, 1.8)
     corridor_angles_deg: tuple[float, ...] = (0.0, 90.0)
     corridor_station_m: float = 0.7  # polyline stations along a strip
     corridor_lateral_step_m: float = 0.05  # lateral grid of the strip DP

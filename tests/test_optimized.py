@@ -175,10 +175,14 @@ def test_the_best_narrow_and_the_best_wide_sweep_both_compete_on_their_final_rou
         assert res.trace["builder"] == "hybrid"
         return res.trace["price"], res.trace["dense"]
 
-    both, dense = price((0.9, 1.6))
-    assert {w for _, w, _ in dense["screened"]} == {0.9, 1.6}
+    both, dense = price((0.9, 1.6))  # one of each kind: both get the full tour
     narrow, wide = price((0.9,))[0], price((1.6,))[0]
     assert both == pytest.approx(min(narrow, wide))
+    assert dense["screened"] == []
+    # two of one kind: screened with the quick tour, the cheaper one gets the full tour
+    _, dense = price((0.9, 1.2))
+    assert {w for _, w, _ in dense["screened"]} == {0.9, 1.2}
+    assert dense["width_m"] == min(dense["screened"], key=lambda c: c[2])[1]
 
 
 def test_tight_field_keeps_the_path_inside() -> None:

@@ -347,25 +347,32 @@ def plan(problem: Problem, params: PlanParams, opt: OptimizedParams | None = Non
         if not dense:
             levels = ()
         best = None
-        # Screen every (density level, corridor width) with a quick tour of what the sweeps
-        # miss; the corridors' own cost misjudges what their misses cost the tour. The best
-        # narrow and the best wide plan get the full tour and compete on their final routes.
-        screened = []
+        # Every (density level, corridor width) makes a sweep plan. Plans of one level and
+        # one kind (narrow / wide, split at corridor_wide_m) are screened with a quick tour of
+        # what they miss (the corridors' own cost misjudges what their misses cost the tour);
+        # the best of each level and kind gets the full tour, and the final routes compete.
+        # The quick tour misranks plans of different kinds and levels: no screening across.
+        groups: dict[tuple[float, bool], list] = {}
         for level in levels:
             for width in opt.corridor_widths_m:
                 chunks, covered, specs = pl.chunks(level, (width,))
                 share = float(covered.sum()) / max(len(problem.weeds), 1)
                 if not chunks or share < opt.tour_skip_share:
                     continue
-                quick = pl.hybrid(chunks, covered, {}, quick=True)
-                if pl.admissible(quick):
-                    screened.append((pl.price(quick), level, width, chunks, covered, specs))
-        screened.sort(key=lambda c: c[0])
-        finalists = [
-            next(iter(c for c in screened if (c[2] >= opt.corridor_wide_m) == wide), None)
-            for wide in (False, True)
-        ]
-        for _, level, width, chunks, covered, specs in filter(None, finalists):
+                kind = (level, width >= opt.corridor_wide_m)
+                groups.setdefault(kind, []).append((level, width, chunks, covered, specs))
+        finalists, screened = [], []
+        for plans in groups.values():
+            if len(plans) > 1:
+                priced = []
+                for sweep in plans:
+                    quick = pl.hybrid(sweep[2], sweep[3], {}, quick=True)
+                    if pl.admissible(quick):
+                        priced.append((pl.price(quick), sweep))
+                        screened.append((sweep[0], sweep[1], round(priced[-1][0], 1)))
+                plans = [min(priced, key=lambda c: c[0])[1]] if priced else []
+            finalists += plans
+        for level, width, chunks, covered, specs in finalists:
             sub: dict = {
                 "builder": "hybrid",
                 "dense": {
@@ -374,7 +381,7 @@ def plan(problem: Problem, params: PlanParams, opt: OptimizedParams | None = Non
                     "chunks": len(chunks),
                     "specs": specs,
                     "swept_share": round(float(covered.sum()) / len(problem.weeds), 3),
-                    "screened": [(c[1], c[2], round(c[0], 1)) for c in screened],
+                    "screened": screened,
                 },
             }
             cand = pl.hybrid(chunks, covered, sub)
