@@ -204,7 +204,7 @@ class OptimizedParams:
     # Route builders: corridor chunks + tour when the chunks sweep at least this share of
     # the weeds, else one tour of every target.
     tour_skip_share: float = 0.5
-    # each width is its own sweep plan (screened with a quick tour, see hybrid_finalists)
+    # each width is its own sweep plan of the dense components (see corridor_wide_m)
     corridor_widths_m: tuple[float, ...] = (1.2, 1.8)
     corridor_angles_deg: tuple[float, ...] = (0.0, 90.0)
     corridor_station_m: float = 0.7  # polyline stations along a strip
@@ -224,10 +224,10 @@ class OptimizedParams:
     # corridor hybrids (0: never; the wide sweeps beat it on every dense thesis dataset, and
     # it costs as much as a hybrid).
     tour_max_weeds: int = 0
-    # (density level, width) sweep plans are screened with a quick tour of what they miss;
-    # the best narrow one (width below this) and the best wide one get the full tour and
-    # compete on their final routes (the quick tour favours narrow sweeps: they leave it
-    # fewer weeds, the ones the full tour gains most on)
+    # Sweep plans of one density level and one kind (narrower than this, or not) are
+    # screened with a quick tour of what they miss; the best of each level and kind gets the
+    # full tour and the final routes compete (the quick tour favours narrow sweeps, which
+    # leave it fewer weeds, and misranks levels, so it never ranks across them)
     corridor_wide_m: float = 1.5
     dense_cell_m: float = 5.0
     # weeds per square metre for a cell to count as dense; surveys of at least

@@ -95,20 +95,31 @@ def test_strip_orders_are_valid_too() -> None:
     assert report.ok, report.summary()
 
 
-def test_dense_cluster_goes_to_corridors_and_stays_valid() -> None:
-    rng = np.random.default_rng(21)
-    cluster = np.array([20.0, 20.0]) + rng.random((1200, 2)) * 12.0  # ~8 weeds per m^2
-    background = rng.random((150, 2)) * 40.0
-    xy = np.vstack([cluster, background])
-    field = box(-6, -6, 46, 46)
-    problem = make_problem(
+def _clustered_problem(seed: int, corner, size: float, n_cluster: int, n_background: int):
+    """A square cluster of weeds in a 40 m field with a uniform background."""
+    rng = np.random.default_rng(seed)
+    cluster = np.array(corner) + rng.random((n_cluster, 2)) * size
+    xy = np.vstack([cluster, rng.random((n_background, 2)) * 40.0])
+    return make_problem(
         [str(i) for i in range(len(xy))],
         xy,
         None,
-        field,
+        box(-6, -6, 46, 46),
         Pose(20.0, 0.5, math.radians(90.0)),
         PARAMS.robot,
     )
+
+
+def _dense_params(**optimized) -> PlanParams:
+    """Small test surveys planned the way dense ones are (length objective, corridors)."""
+    opt = dataclasses.replace(
+        PARAMS.optimized, hybrid_min_weeds=50, dense_min_weeds=50, **optimized
+    )
+    return dataclasses.replace(PARAMS, optimized=opt)
+
+
+def test_dense_cluster_goes_to_corridors_and_stays_valid() -> None:
+    problem = _clustered_problem(21, (20.0, 20.0), 12.0, 1200, 150)  # ~8 weeds per m^2
     out = run_planner(problem, PARAMS, "optimized")
     assert out.result.trace["builder"] == "hybrid"
     assert out.result.trace["dense"]["chunks"] >= 1
@@ -127,51 +138,26 @@ def test_dense_surveys_are_searched_for_length_small_ones_for_energy() -> None:
     problem = _random_problem(5, 120)
     small = plan(problem, PARAMS)
     assert small.trace["price"] == pytest.approx(_route_cost(small.route.poses, 3.0), abs=0.1)
-    opt = dataclasses.replace(PARAMS.optimized, hybrid_min_weeds=50)
-    dense = plan(problem, dataclasses.replace(PARAMS, optimized=opt))
+    dense = plan(problem, _dense_params())
     assert dense.trace["price"] == pytest.approx(_route_cost(dense.route.poses, 0.0), abs=0.1)
     assert _route_cost(dense.route.poses, 0.0) < _route_cost(small.route.poses, 0.0)
 
 
 def test_dense_surveys_also_try_one_plain_tour() -> None:
-    rng = np.random.default_rng(8)
-    xy = np.vstack([np.array([15.0, 15.0]) + rng.random((300, 2)) * 8.0, rng.random((60, 2)) * 40])
-    problem = make_problem(
-        [str(i) for i in range(len(xy))],
-        xy,
-        None,
-        box(-6, -6, 46, 46),
-        Pose(20.0, 0.5, math.radians(90.0)),
-        PARAMS.robot,
-    )
+    problem = _clustered_problem(8, (15.0, 15.0), 8.0, 300, 60)
     got = {}
     for cap in (0, 10_000):
-        opt = dataclasses.replace(
-            PARAMS.optimized, hybrid_min_weeds=50, dense_min_weeds=50, tour_max_weeds=cap
-        )
-        res = plan(problem, dataclasses.replace(PARAMS, optimized=opt))
+        res = plan(problem, _dense_params(tour_max_weeds=cap))
         got[cap] = (res.trace["builder"], res.trace["price"])
     assert got[0][0] == "hybrid"  # above tour_max_weeds only the corridor hybrids compete
     assert got[10_000][1] <= got[0][1]  # the tour competes with them, it replaces none
 
 
 def test_the_best_narrow_and_the_best_wide_sweep_both_compete_on_their_final_route() -> None:
-    rng = np.random.default_rng(9)
-    xy = np.vstack([np.array([10.0, 10.0]) + rng.random((400, 2)) * 12.0, rng.random((40, 2)) * 40])
-    problem = make_problem(
-        [str(i) for i in range(len(xy))],
-        xy,
-        None,
-        box(-6, -6, 46, 46),
-        Pose(20.0, 0.5, math.radians(90.0)),
-        PARAMS.robot,
-    )
+    problem = _clustered_problem(9, (10.0, 10.0), 12.0, 400, 40)
 
     def price(widths):
-        opt = dataclasses.replace(
-            PARAMS.optimized, hybrid_min_weeds=50, dense_min_weeds=50, corridor_widths_m=widths
-        )
-        res = plan(problem, dataclasses.replace(PARAMS, optimized=opt))
+        res = plan(problem, _dense_params(corridor_widths_m=widths))
         assert res.trace["builder"] == "hybrid"
         return res.trace["price"], res.trace["dense"]
 

@@ -214,9 +214,10 @@ class TriggerScheduler:
         footprint's half width, unless it is already so far past the centre that an
         extraction started on arrival would carry it out of the footprint (less
         ``margin_m``): a trigger that cannot succeed would spend the weed's one trigger, and
-        a later pass of the path may still reach it. ``Fire.along_m`` is the distance the tool travels (from
-        ``t_arrive``) until the weed is under its centre, ``Fire.lateral_m`` the weed's
-        lateral offset then; both from the estimate, so a curving track is accounted for.
+        a later pass of the path may still reach it. ``Fire.along_m`` is the distance the
+        tool travels (from ``t_arrive``) until the weed is under its centre,
+        ``Fire.lateral_m`` the weed's lateral offset then; both from the estimate, so a
+        curving track is accounted for.
         """
         r = self.reach
         half = r.length_m / 2.0
