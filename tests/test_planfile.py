@@ -64,30 +64,15 @@ def test_load_plan_rejects_bad_files_naming_them(tmp_path: Path, text: str, need
 
 def _spur_plan() -> tuple[dict, object]:
     """plan.json dict of the L-corner problem of test_spurs (one reverse spur)."""
-    import numpy as np
+    from _plans import plan_dict
     from test_spurs import CORNER_WEED, L_SHAPE, PARAMS, _problem
 
-    from mission.config import params_to_dict
-    from mission.geo import EnuFrame, Origin
-    from mission.planfile import build_plan
+    from mission.geo import Origin
     from planner.pipeline import run_planner
 
     problem = _problem(L_SHAPE, CORNER_WEED)
     outcome = run_planner(problem, PARAMS, "behavioral")
-    origin = Origin(45.0, 7.0, 100.0)
-    lat, lon, _ = EnuFrame(origin).to_geodetic(
-        problem.weeds.xy[:, 0], problem.weeds.xy[:, 1], np.zeros(len(problem.weeds))
-    )
-    plan = build_plan(
-        outcome,
-        problem,
-        origin=origin,
-        weed_lat=lat,
-        weed_lon=lon,
-        params_dict=params_to_dict(PARAMS),
-        survey_source="test",
-        obstacle_polygons=[L_SHAPE],
-    )
+    plan = plan_dict(outcome, problem, PARAMS, Origin(45.0, 7.0, 100.0), obstacles=[L_SHAPE])
     return plan, outcome
 
 

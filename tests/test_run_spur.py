@@ -18,11 +18,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _plans import plan_dict
 from shapely.geometry import Polygon, box
 
-from mission.config import params_to_dict
 from mission.geo import EnuFrame, Origin
-from mission.planfile import build_plan, write_plan
+from mission.planfile import write_plan
 from mission.run.loop import CompanionLoop
 from mission.simproc import running_sim, sim_argv
 from planner.obstacles import mark_unreachable
@@ -57,17 +57,13 @@ def _spur_plan(tmp: Path) -> Path:
     assert outcome.validation.ok, outcome.validation.summary()
     spurs = outcome.result.trace["spurs"]
     assert spurs["weeds"] == [0] and spurs["at_cusp"] == []  # the corner weed needs the spur
-    origin = Origin(45.8, 15.96, 0.0)
-    lat, lon, _ = EnuFrame(origin).to_geodetic(xy[:, 0], xy[:, 1])
-    plan = build_plan(
+    plan = plan_dict(
         outcome,
         problem,
-        origin=origin,
-        weed_lat=lat,
-        weed_lon=lon,
-        params_dict=params_to_dict(params),
-        survey_source="test_run_spur",
-        obstacle_polygons=[L_SHAPE],
+        params,
+        Origin(45.8, 15.96, 0.0),
+        source="test_run_spur",
+        obstacles=[L_SHAPE],
     )
     assert any(w.get("reverse") for w in plan["waypoints"])
     path = tmp / "plan.json"
