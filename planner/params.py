@@ -207,12 +207,24 @@ class OptimizedParams:
     # each width is its own sweep plan of the dense components (see corridor_wide_m)
     corridor_widths_m: tuple[float, ...] = (1.2, 1.8)
     corridor_angles_deg: tuple[float, ...] = (0.0, 90.0)
-    corridor_station_m: float = 0.7  # polyline stations along a strip
+    # Polyline stations along a strip, and the largest corner at one: two fillets of R must
+    # fit between stations (2 R tan(corner / 2) <= station, with room for a straight piece,
+    # so a corner below 15 deg stays a corner and is not merged into a turn).
+    corridor_station_m: float = 0.6
     corridor_lateral_step_m: float = 0.05  # lateral grid of the strip DP
-    corridor_max_corner_deg: float = 14.0  # per station (the fillet must fit between them)
+    corridor_max_corner_deg: float = 14.9
     corridor_max_slope_deg: float = 35.0  # off the strip direction
     corridor_overlap_m: float = 0.3  # a strip's path may reach this far into its neighbours
     corridor_miss_penalty: float = 30.0  # per weed a strip leaves to the clean-up tour
+    # Backbone sweeps: where a density level's dense components hold at most
+    # max_density weeds per square metre on average and span at least min_area_share of
+    # the cells with weeds (a field moderately dense throughout), these wide widths make one
+    # more sweep plan, its own kind. About half the weeds lie on the wide strips and the
+    # tour of the rest hangs on them: shorter than narrow sweeps at 0.28-0.42 weeds/m^2,
+    # longer at 0.7 and above.
+    corridor_backbone_widths_m: tuple[float, ...] = (3.6,)
+    corridor_backbone_max_density: float = 0.45
+    corridor_backbone_min_area_share: float = 0.5
     # Mixed fields: corridor chunks on dense grid cells, a tour for the rest.
     hybrid_min_weeds: int = 800  # smaller surveys are always one tour
     # Surveys of at least hybrid_min_weeds are searched and compared with these weights
@@ -242,6 +254,10 @@ class OptimizedParams:
     local_search: bool = True
     local_search_rounds: int = 2
     n_neighbours: int = 8
+    # Dense surveys' tours (clean-up of what the sweeps miss) have targets at about R apart,
+    # where the Euclidean order is far from the Dubins one: more candidates find moves that
+    # 8 do not (routes 3-12 % shorter on the thesis's 4000-10000-weed sets).
+    dense_n_neighbours: int = 40
     # Drop targets the path covers anyway, then re-plan: at most this many rounds.
     prune_rounds: int = 1
     sample_step_m: float = 0.05
@@ -256,6 +272,9 @@ class OptimizedParams:
                 "dense_turn_penalty_m": _NONNEG,
                 "tour_max_weeds": (0, math.inf, "[]"),
                 "corridor_wide_m": _POS,
+                "corridor_backbone_max_density": _NONNEG,
+                "corridor_backbone_min_area_share": _WEIGHT,
+                "dense_n_neighbours": _COUNT,
                 "offset_fraction": _WEIGHT,
                 "tour_skip_share": _WEIGHT,
                 "corridor_station_m": _POS,

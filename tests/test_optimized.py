@@ -171,6 +171,41 @@ def test_the_best_narrow_and_the_best_wide_sweep_both_compete_on_their_final_rou
     assert dense["width_m"] == min(dense["screened"], key=lambda c: c[2])[1]
 
 
+def test_dense_surveys_search_with_their_own_neighbour_lists(monkeypatch) -> None:
+    import planner.optimized.planner as planner_module
+
+    seen = []
+
+    class Recording(DubinsLocalSearch):
+        def __init__(self, *args, **kwargs) -> None:
+            seen.append(kwargs["n_neighbours"])
+            super().__init__(*args, **kwargs)
+
+    monkeypatch.setattr(planner_module, "DubinsLocalSearch", Recording)
+    problem = _random_problem(5, 120)
+    plan(problem, PARAMS)
+    assert set(seen) == {PARAMS.optimized.n_neighbours}
+    seen.clear()
+    plan(problem, _dense_params(dense_n_neighbours=13))
+    assert set(seen) == {13}
+
+
+def test_a_moderately_dense_field_also_tries_a_wide_backbone_sweep() -> None:
+    # ~0.3 weeds per m^2 everywhere: one dense component sparse enough for the backbone
+    problem = _random_problem(12, 480, size=40.0)
+    out = run_planner(problem, _dense_params(), "optimized")
+    dense = out.result.trace["dense"]
+    finals = {w: p for _, w, p in dense["finalists"]}
+    assert set(finals) >= {3.6} and len(finals) >= 2
+    assert out.result.trace["price"] == pytest.approx(min(finals.values()), abs=0.2)
+    assert dense["width_m"] == min(finals, key=finals.get)
+    assert out.validation.ok, out.validation.summary()
+    # a cluster of ~8 weeds per m^2 is too dense for it
+    cluster = _clustered_problem(21, (20.0, 20.0), 12.0, 1200, 150)
+    res = plan(cluster, _dense_params())
+    assert 3.6 not in {w for _, w, _ in res.trace["dense"]["finalists"]}
+
+
 def test_tight_field_keeps_the_path_inside() -> None:
     # a 1 m headland: every turn near the edge must be bent back inside
     problem = _random_problem(11, 80, size=30.0, margin=1.0)

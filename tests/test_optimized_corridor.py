@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from planner.geometry import distance_to_polyline, vertex_curvature
 from planner.optimized.corridor import CorridorSpec, _fillet_poses, _strip_dp, corridor_plan
@@ -89,3 +90,65 @@ def test_splice_inserts_every_chunk_once() -> None:
     rev = reverse_chunk(chunk)
     inserted = out[1:-1]
     assert any(np.allclose(inserted[i : i + 2], c) for c in (chunk, rev) for i in range(2))
+
+
+def _dense_strip_cost(u, v, r, penalty, v_lo, v_hi, spec, curved_weight, turn_penalty, turn_min):
+    """Reference: the same DP over (previous, current) lateral index, nv^3 per station, with
+    the slope limit as an inf cost instead of a band. Only its optimum is compared."""
+    du = spec.du
+    n_st = max(2, int(math.ceil((u.max() - u.min()) / du)) + 1)
+    u0 = 0.5 * (u.min() + u.max()) - 0.5 * (n_st - 1) * du
+    vs = np.linspace(v_lo, v_hi, int(round((v_hi - v_lo) / spec.dv)) + 1)
+    need = r - R * (1.0 / math.cos(spec.max_corner_rad / 2.0) - 1.0) - 1e-4
+    dvv = vs[None, :] - vs[:, None]
+    ang = np.arctan2(dvv, du)
+    length = np.where(np.abs(ang) <= spec.max_slope_rad + 1e-12, np.hypot(du, dvv), np.inf)
+    k_of = np.clip(np.floor((u - u0) / du).astype(int), 0, n_st - 2)
+    frac = (u - (u0 + du * k_of)) / du
+    piece = np.repeat(length[None], n_st - 1, axis=0)
+    for t in range(len(u)):
+        at = vs[:, None] + dvv * frac[t]
+        piece[k_of[t]] += np.where(np.abs(at - v[t]) > need[t], penalty[t], 0.0)
+    turn = np.abs(ang[None, :, :] - ang[:, :, None])
+    corner = curved_weight * R * turn + turn_penalty * (turn >= turn_min)
+    corner = np.where(turn <= spec.max_corner_rad + 1e-12, corner, np.inf)
+    cost = piece[0]
+    for k in range(1, n_st - 1):
+        cost = (cost[:, :, None] + corner).min(axis=0) + piece[k]
+    return float(cost.min())
+
+
+def test_banded_strip_dp_finds_the_dense_dp_optimum_and_drives_it() -> None:
+    rng = np.random.default_rng(11)
+    for trial in range(16):
+        n = int(rng.integers(1, 40))
+        width = float(rng.choice([0.6, 1.2, 1.8, 3.6]))
+        u = rng.random(n) * float(rng.uniform(1.0, 20.0))
+        v = rng.random(n) * width
+        if trial < 4:  # weeds alternating across a wide strip: the steepest steps are used
+            n, width = 6, 3.6
+            u, v = 3.0 * np.arange(n), np.where(np.arange(n) % 2, width, 0.0)
+        r = np.full(n, 0.25)
+        pen = rng.choice([3.0, 30.0], n)
+        spec = CorridorSpec(
+            theta=0.0,
+            width=width,
+            du=float(rng.choice([0.6, 1.0])),
+            dv=0.1,
+            max_corner_rad=math.radians(float(rng.choice([14.9, 20.0]))),
+        )
+        weights = (float(rng.choice([0.0, 3.0])), float(rng.choice([0.0, 6.0])))
+        args = (u, v, r, pen, -0.3, width + 0.3, spec)
+        us, vl, cost, covered = _strip_dp(*args, R, *weights, math.radians(15.0))
+        ref = _dense_strip_cost(*args, *weights, math.radians(15.0))
+        assert cost == pytest.approx(ref, rel=1e-9, abs=1e-9), trial
+        # the polyline returned costs what the DP says
+        seg = np.hypot(np.diff(us), np.diff(vl))
+        turn = np.abs(np.diff(np.arctan2(np.diff(vl), np.diff(us))))
+        realised = (
+            seg.sum()
+            + (weights[0] * R * turn + weights[1] * (turn >= math.radians(15.0))).sum()
+            + pen[~covered].sum()
+        )
+        assert realised == pytest.approx(cost, rel=1e-9, abs=1e-9), trial
+        assert np.all(turn <= spec.max_corner_rad + 1e-9)

@@ -67,51 +67,72 @@ def _strip_dp(
     turn_min: float,
 ) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
     """Polyline (stations u_k, lateral v_k) through one strip, along +u; and which weeds it
-    covers. Missing weed t costs ``penalty[t]``."""
+    covers. Missing weed t costs ``penalty[t]``.
+
+    The state at a station is (lateral index, last lateral step). The slope limit bounds a
+    step to ``|d| <= D`` grid cells, so a station costs ``nv (2D + 1)^2`` instead of the
+    ``nv^3`` of a (previous, current) lateral state: wide strips stay affordable."""
     du = spec.du
     n_st = max(2, int(math.ceil((u.max() - u.min()) / du)) + 1)
     u0 = 0.5 * (u.min() + u.max()) - 0.5 * (n_st - 1) * du
     us = u0 + du * np.arange(n_st)
     nv = max(1, int(round((v_hi - v_lo) / spec.dv)) + 1)
     vs = np.linspace(v_lo, v_hi, nv) if nv > 1 else np.array([0.5 * (v_lo + v_hi)])
+    step = float(vs[1] - vs[0]) if nv > 1 else 0.0
     dev = radius * (1.0 / math.cos(spec.max_corner_rad / 2.0) - 1.0)
     need = r - dev - 1e-4  # conservative coverage radius
 
-    # per piece (station k -> k+1) and lateral pair (i, j): length and uncovered weeds
-    dvv = vs[None, :] - vs[:, None]  # (i, j): v_j - v_i
-    ang = np.arctan2(dvv, du)
-    seg_len = np.hypot(du, dvv)
-    slope_ok = np.abs(ang) <= spec.max_slope_rad + 1e-12
+    # lateral steps d = -D..D (column c = d + D); a piece k goes from station k to k + 1
+    span = int(math.floor(du * math.tan(spec.max_slope_rad) / step + 1e-9)) if step > 0 else 0
+    span = min(span, nv - 1)
+    steps = np.arange(-span, span + 1)
+    ang = np.arctan2(steps * step, du)
+    seg_len = np.hypot(du, steps * step)
+    start_ok = (np.arange(nv)[:, None] + steps[None, :] >= 0) & (
+        np.arange(nv)[:, None] + steps[None, :] < nv
+    )  # (i, c): the piece from lateral index i with step d stays on the grid
     k_of = np.clip(np.floor((u - u0) / du).astype(np.int64), 0, n_st - 2)
     frac = (u - us[k_of]) / du
-    miss = np.zeros((n_st - 1, nv, nv))
+    piece = np.broadcast_to(
+        np.where(start_ok, seg_len[None, :], np.inf), (n_st - 1, nv, len(steps))
+    ).copy()
     order = np.argsort(k_of, kind="stable")
     bounds = np.searchsorted(k_of[order], np.arange(n_st))
     for k in np.flatnonzero(np.diff(bounds)):
         idx = order[bounds[k] : bounds[k + 1]]
-        vp = vs[:, None, None] + dvv[:, :, None] * frac[idx][None, None, :]  # (i, j, t)
+        vp = vs[:, None, None] + (steps * step)[None, :, None] * frac[idx][None, None, :]
         out = np.abs(vp - v[idx][None, None, :]) > need[idx][None, None, :]
-        miss[k] = (out * penalty[idx][None, None, :]).sum(axis=2)
-    piece = np.where(slope_ok, seg_len, np.inf)[None] + miss  # (K, i, j)
+        piece[k] += (out * penalty[idx][None, None, :]).sum(axis=2)
 
-    # corner cost by the two lateral steps: turn = ang(j - i) - ang(i - h)
-    turn = np.abs(ang[None, :, :] - ang[:, :, None])  # (h, i, j) via ang[h,i], ang[i,j]
+    turn = np.abs(ang[None, :] - ang[:, None])  # (c1, c2)
     corner = curved_weight * radius * turn + turn_penalty * (turn >= turn_min)
     corner = np.where(turn <= spec.max_corner_rad + 1e-12, corner, np.inf)
 
-    cost = piece[0].copy()  # state (i, j): last two lateral indices
-    back = np.zeros((n_st - 1, nv, nv), dtype=np.intp)
+    # cost at station k + 1 of (j, c) is the value of the piece that started at j - d
+    src = np.arange(nv)[:, None] - steps[None, :]
+    gather = np.where((src >= 0) & (src < nv), src * len(steps) + np.arange(len(steps)), -1)
+    flat_inf = np.full(nv * len(steps) + 1, np.inf)
+
+    def arrive(val: np.ndarray) -> np.ndarray:
+        flat_inf[:-1] = val.ravel()
+        return flat_inf[gather]  # index -1: the inf sentinel
+
+    cost = arrive(piece[0])  # state at station 1
+    back = np.zeros((n_st - 1, nv, len(steps)), dtype=np.intp)
     for k in range(1, n_st - 1):
-        total = cost[:, :, None] + corner  # (h, i, j)
-        b = np.argmin(total, axis=0)  # (i, j)
+        total = cost[:, :, None] + corner[None, :, :]  # (i, c1, c2)
+        b = np.argmin(total, axis=1)  # (i, c2)
         back[k] = b
-        cost = np.take_along_axis(total, b[None], axis=0)[0] + piece[k]
-    i, j = np.unravel_index(int(np.argmin(cost)), cost.shape)
-    best = float(cost[i, j])
+        best_in = np.take_along_axis(total, b[:, None, :], axis=1)[:, 0, :]
+        cost = arrive(best_in + piece[k])
+    j, c = np.unravel_index(int(np.argmin(cost)), cost.shape)
+    best = float(cost[j, c])
     lat = np.empty(n_st, dtype=np.intp)
-    lat[-1], lat[-2] = j, i
-    for k in range(n_st - 2, 0, -1):
-        lat[k - 1] = back[k, lat[k], lat[k + 1]]
+    lat[-1] = j
+    for k in range(n_st - 1, 0, -1):
+        lat[k - 1] = lat[k] - steps[c]
+        if k > 1:
+            c = back[k - 1, lat[k - 1], c]
     vl = vs[lat]
     at = vl[k_of] + (vl[k_of + 1] - vl[k_of]) * frac
     return us, vl, best, np.abs(at - v) <= need

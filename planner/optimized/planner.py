@@ -257,21 +257,37 @@ class _Planner:
         path, _ = self.sample(route)
         return distance_to_polyline(weeds.xy, path.xy) <= weeds.radius
 
+    def components(self, min_density: float) -> list[np.ndarray]:
+        """Weed indices of each dense component at this density level."""
+        opt, weeds = self.opt, self.problem.weeds
+        idx = np.flatnonzero(self._mask())
+        comps = dense_components(weeds.xy[idx], opt.dense_cell_m, min_density, opt.dense_min_weeds)
+        return [idx[c] for c in comps]
+
+    def extent(self, comps: list[np.ndarray]) -> tuple[float, float]:
+        """Weeds per square metre of the grid cells the components occupy, and their share
+        of all the cells any weed occupies."""
+        xy, cell = self.problem.weeds.xy, self.opt.dense_cell_m
+        mask = self._mask()
+        lo = xy[mask].min(axis=0)
+
+        def cells(pts: np.ndarray) -> int:
+            return len(np.unique(np.floor((pts - lo) / cell), axis=0))
+
+        swept = sum(cells(xy[c]) for c in comps)
+        return sum(len(c) for c in comps) / (swept * cell * cell), swept / cells(xy[mask])
+
     def chunks(
-        self, min_density: float, widths: tuple[float, ...]
+        self, comps: list[np.ndarray], widths: tuple[float, ...]
     ) -> tuple[list[np.ndarray], np.ndarray, list[str]]:
         """Corridor sweeps of the dense components: route chunks, weeds they cover, specs."""
-        opt, weeds, mask = self.opt, self.problem.weeds, self._mask()
-        idx = np.flatnonzero(mask)
+        weeds = self.problem.weeds
         covered = np.zeros(len(weeds), dtype=bool)
         chunks: list[np.ndarray] = []
         specs: list[str] = []
         if not widths:
             return chunks, covered, specs
-        for comp in dense_components(
-            weeds.xy[idx], opt.dense_cell_m, min_density, opt.dense_min_weeds
-        ):
-            w = idx[comp]
+        for w in comps:
             cp, name = self.best_corridor(weeds.xy[w], weeds.radius[w], self.start, widths)
             chunks.append(cp.route[1:])
             specs.append(name)
@@ -329,7 +345,10 @@ def plan(problem: Problem, params: PlanParams, opt: OptimizedParams | None = Non
     dense = n_weeds >= opt.hybrid_min_weeds
     if dense:  # dense surveys are searched and compared on their own weights
         opt = replace(
-            opt, curved_weight=opt.dense_curved_weight, turn_penalty_m=opt.dense_turn_penalty_m
+            opt,
+            curved_weight=opt.dense_curved_weight,
+            turn_penalty_m=opt.dense_turn_penalty_m,
+            n_neighbours=opt.dense_n_neighbours,
         )
     pl = _Planner(problem, params, opt)
     trace: dict = {"n_targets": len(targets)}
@@ -348,19 +367,29 @@ def plan(problem: Problem, params: PlanParams, opt: OptimizedParams | None = Non
             levels = ()
         best = None
         # Every (density level, corridor width) makes a sweep plan. Plans of one level and
-        # one kind (narrow / wide, split at corridor_wide_m) are screened with a quick tour of
-        # what they miss (the corridors' own cost misjudges what their misses cost the tour);
-        # the best of each level and kind gets the full tour, and the final routes compete.
-        # The quick tour misranks plans of different kinds and levels: no screening across.
-        groups: dict[tuple[float, bool], list] = {}
+        # one kind (narrow / wide, split at corridor_wide_m, and backbone: the wide sweeps of
+        # a moderately dense level) are screened with a quick tour of what they miss (the
+        # corridors' own cost misjudges what their misses cost the tour); the best of each
+        # level and kind gets the full tour, and the final routes compete. The quick tour
+        # misranks plans of different kinds and levels: no screening across.
+        groups: dict[tuple[float, object], list] = {}
         for level in levels:
-            for width in opt.corridor_widths_m:
-                chunks, covered, specs = pl.chunks(level, (width,))
+            comps = pl.components(level)
+            widths = [(w, w >= opt.corridor_wide_m) for w in opt.corridor_widths_m]
+            if comps:
+                density, area_share = pl.extent(comps)
+                if (
+                    density <= opt.corridor_backbone_max_density
+                    and area_share >= opt.corridor_backbone_min_area_share
+                ):
+                    widths += [(w, "backbone") for w in opt.corridor_backbone_widths_m]
+            for width, kind in widths:
+                chunks, covered, specs = pl.chunks(comps, (width,))
                 share = float(covered.sum()) / max(len(problem.weeds), 1)
-                if not chunks or share < opt.tour_skip_share:
+                # a backbone sweeps about half the weeds by design: exempt from the share
+                if not chunks or (share < opt.tour_skip_share and kind != "backbone"):
                     continue
-                kind = (level, width >= opt.corridor_wide_m)
-                groups.setdefault(kind, []).append((level, width, chunks, covered, specs))
+                groups.setdefault((level, kind), []).append((level, width, chunks, covered, specs))
         finalists, screened = [], []
         for plans in groups.values():
             if len(plans) > 1:
@@ -372,6 +401,7 @@ def plan(problem: Problem, params: PlanParams, opt: OptimizedParams | None = Non
                         screened.append((sweep[0], sweep[1], round(priced[-1][0], 1)))
                 plans = [min(priced, key=lambda c: c[0])[1]] if priced else []
             finalists += plans
+        finals: list = []
         for level, width, chunks, covered, specs in finalists:
             sub: dict = {
                 "builder": "hybrid",
@@ -388,8 +418,11 @@ def plan(problem: Problem, params: PlanParams, opt: OptimizedParams | None = Non
             if not pl.admissible(cand):
                 continue
             price = pl.price(cand)
+            finals.append((level, width, round(price, 1)))
             if best is None or price < best[0]:
                 best = (price, cand, sub)
+        if best is not None:
+            best[2]["dense"]["finalists"] = finals
         if best is None or n_weeds <= opt.tour_max_weeds:
             sub = {"builder": "tour"}
             cand = pl.tour(targets, pl.start, sub)
