@@ -4,7 +4,7 @@ optimal by dynamic programming.
 The field is cut into strips of width ``w`` along a direction theta. In each strip the path is
 a polyline over stations ``du`` apart along the strip, its lateral position at each station
 taken from a grid of step ``dv`` across the strip; the corners are rounded with arcs of the
-turning radius R (fillets). A DP over (previous, current) lateral position picks the polyline
+turning radius R (fillets). A DP over (lateral position, last lateral step) picks the polyline
 that covers every weed of the strip for the least
 
     length + curved_weight * fillet arc + turn_penalty * (fillets of >= turn_min)
