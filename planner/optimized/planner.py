@@ -372,10 +372,12 @@ def plan(problem: Problem, params: PlanParams, opt: OptimizedParams | None = Non
         # corridors' own cost misjudges what their misses cost the tour); the best of each
         # level and kind gets the full tour, and the final routes compete. The quick tour
         # misranks plans of different kinds and levels: no screening across.
-        groups: dict[tuple[float, object], list] = {}
+        groups: dict[tuple[float, str], list] = {}
         for level in levels:
             comps = pl.components(level)
-            widths = [(w, w >= opt.corridor_wide_m) for w in opt.corridor_widths_m]
+            widths = [
+                (w, "wide" if w >= opt.corridor_wide_m else "narrow") for w in opt.corridor_widths_m
+            ]
             if comps:
                 density, area_share = pl.extent(comps)
                 if (
