@@ -152,3 +152,32 @@ def test_banded_strip_dp_finds_the_dense_dp_optimum_and_drives_it() -> None:
         )
         assert realised == pytest.approx(cost, rel=1e-9, abs=1e-9), trial
         assert np.all(turn <= spec.max_corner_rad + 1e-9)
+
+
+def test_a_larger_robot_gets_corners_whose_fillets_fit_between_stations() -> None:
+    from planner import dubins
+    from planner.optimized.corridor import fitting_corner
+
+    radius, station = 3.0, 0.6
+    rng = np.random.default_rng(5)
+    xy = rng.random((400, 2)) * 20.0
+    start = np.array([10.0, -1.0, math.pi / 2])
+
+    def long_joins(corner: float) -> tuple[int, int]:
+        spec = CorridorSpec(theta=0.0, width=1.8, du=station, dv=0.05, max_corner_rad=corner)
+        cp = corridor_plan(xy, np.full(len(xy), 0.25), start, spec, radius, 0.0, 0.0, 1.0)
+        detour = dubins.distance(cp.route[:-1], cp.route[1:], radius) - np.hypot(
+            *np.diff(cp.route[:, :2], axis=0).T
+        )
+        return int((detour > 1.0).sum()), cp.n_strips  # loops, and the U-turns
+
+    # 14.9 deg fillets of R = 3 m need 0.78 m: they overlap at 0.6 m stations and the route
+    # doubles back in loops; the fitted corner leaves only the U-turns (and the start)
+    loops, strips = long_joins(math.radians(14.9))
+    assert loops > 2 * strips
+    fitted = fitting_corner(station, radius, math.radians(14.9))
+    assert 2.0 * radius * math.tan(fitted / 2.0) <= station - 0.05 + 1e-12
+    long, strips = long_joins(fitted)
+    assert long <= strips
+    # the default robot is unaffected
+    assert fitting_corner(station, 2.0, math.radians(14.9)) == pytest.approx(math.radians(14.9))

@@ -45,6 +45,14 @@ class CorridorSpec:
     handover_penalty: float = 3.0  # ... at this cost if missed
 
 
+def fitting_corner(station: float, radius: float, corner: float, gap: float = 0.05) -> float:
+    """The largest corner (radians) at most ``corner`` whose fillets of ``radius`` fit between
+    stations ``station`` apart with a straight piece of ``gap`` left between them (two
+    fillets share a piece: 2 R tan(c / 2) <= station - gap). Larger fillets would overlap and
+    the route would double back; a larger robot radius therefore gets smaller corners."""
+    return min(corner, 2.0 * math.atan(max(station - gap, 0.0) / (2.0 * radius)))
+
+
 @dataclass(frozen=True)
 class CorridorPlan:
     route: np.ndarray  # (N, 3) poses, start pose first

@@ -30,7 +30,7 @@ import numpy as np
 from planner import dubins
 from planner.geometry import distance_to_polyline
 from planner.optimized.candidates import candidate_poses
-from planner.optimized.corridor import CorridorSpec, corridor_plan
+from planner.optimized.corridor import CorridorSpec, corridor_plan, fitting_corner
 from planner.optimized.headings import FieldGuard, JoinCost, choose_poses, pair_costs
 from planner.optimized.hybrid import dense_components, splice
 from planner.optimized.joincost import dubins_price
@@ -230,7 +230,11 @@ class _Planner:
                     width=w,
                     du=opt.corridor_station_m,
                     dv=opt.corridor_lateral_step_m,
-                    max_corner_rad=math.radians(opt.corridor_max_corner_deg),
+                    max_corner_rad=fitting_corner(
+                        opt.corridor_station_m,
+                        self.radius,
+                        math.radians(opt.corridor_max_corner_deg),
+                    ),
                     max_slope_rad=math.radians(opt.corridor_max_slope_deg),
                     overlap=opt.corridor_overlap_m,
                     miss_penalty=opt.corridor_miss_penalty,
