@@ -2,6 +2,8 @@
 
     .venv/bin/python benchmarks/optimized_bench.py                      # all 24 datasets
     .venv/bin/python benchmarks/optimized_bench.py --sizes 250,500 --cases 1,2
+    .venv/bin/python benchmarks/optimized_bench.py --sizes 4000 --cases 1 \
+        --set optimized.corridor_backbone_widths_m=[]           # a variant, as `mission plan --set`
 
 Targets (issue "optimized"), per dataset: route <= 0.80 x thesis graph-search route (2000/1,
 a published typo: 0.80 x our graph); thesis-model energy <= 0.80 x thesis graph-search energy;
@@ -20,6 +22,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from mission.config import load_params  # noqa: E402
+from mission.errors import InputError  # noqa: E402
 from mission.reference import behavioral_table, comparison_table  # noqa: E402
 from planner.datasets import CASES, SIZES, thesis_problem  # noqa: E402
 from planner.params import PlanParams  # noqa: E402
@@ -61,8 +65,20 @@ def main() -> int:
     )
     ap.add_argument("--sizes", default=",".join(map(str, SIZES)))
     ap.add_argument("--cases", default=",".join(map(str, CASES)))
+    ap.add_argument(
+        "--set",
+        action="append",
+        metavar="SECTION.KEY=VALUE",
+        help="override a parameter for every planner of the run (repeatable)",
+    )
     args = ap.parse_args()
-    params = PlanParams()
+    try:
+        params = load_params(None, args.set)
+    except InputError as exc:
+        print(f"optimized_bench: {exc}", file=sys.stderr)
+        return 2
+    if args.set:
+        print("with " + ", ".join(args.set))
     thesis_graph = comparison_table()["graph_search"]
     thesis_beh = behavioral_table()
     print(HEADER)
