@@ -68,7 +68,7 @@ def run_one(set_id: int, variant: str, params: PlanParams) -> dict:
 def table(rows: list[dict]) -> str:
     ref = obstacles_table()
     head = (
-        "| set | variant | compute s (thesis) | ratio | CPU s | route m (thesis) | turns (thesis) "
+        "| set | variant | compute s (thesis) | ratio | CPU s | route m (thesis) | turns ≥15° | turns ≥120° (thesis) "
         "| field time s (thesis) | energy (thesis model vs thesis) | coverage | min clearance m "
         "| clearance viol. | unreachable (in obstacle / outside field / no turn room) | pieces replanned "
         "| valid | targets met |"
@@ -87,7 +87,7 @@ def table(rows: list[dict]) -> str:
         lines.append(
             f"| {r['set']} | {r['variant']} | {m['compute_time_s']:.2f} ({t.compute_s:.2f}) "
             f"| {ratio:.3f} | {r['cpu_s']:.2f} | {m['route_length_m']:.0f} ({t.route_m:.0f}) "
-            f"| {m['turns']} ({t.turns}) "
+            f"| {m['turns']} | {m['turns_thesis']} ({t.turns}) "
             f"| {m['field_time_s']:.0f} ({t.field_time_s:.0f}) "
             f"| {m['energy']:.0f} ({m['energy_thesis']:.0f} vs {t.energy:.0f}) "
             f"| {100 * m['coverage']:.2f} % | {clr} | {r['clearance_violations']} "

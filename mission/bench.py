@@ -143,7 +143,8 @@ def behavioral_vs_thesis_table(rows: Sequence[BenchRow]) -> str:
     ref = behavioral_table()
     head = (
         "| points | case | compute s (thesis) | ratio | route m (thesis) | ratio | straight m | curved m "
-        "| turns (thesis) | field time s (thesis) | energy (thesis model) | coverage | valid | targets met |"
+        "| turns ≥15° | turns ≥120° (thesis) | field time s (thesis) | energy (thesis model) | coverage "
+        "| valid | targets met |"
     )
     lines = [head, _separator(head)]
     for r in rows:
@@ -160,7 +161,8 @@ def behavioral_vs_thesis_table(rows: Sequence[BenchRow]) -> str:
         lines.append(
             f"| {r.points} | {r.case} | {m['compute_time_s']:.3f} ({t.compute_s:.3f}) | {c_ratio:.3f} "
             f"| {m['route_length_m']:.0f} ({t.route_m:.0f}) | {r_ratio:.2f} | {m['straight_length_m']:.0f} "
-            f"| {m['curved_length_m']:.0f} | {m['turns']} ({t.turns}) | {m['field_time_s']:.0f} ({t.field_time_s:.0f}) "
+            f"| {m['curved_length_m']:.0f} | {m['turns']} | {m['turns_thesis']} ({t.turns}) "
+            f"| {m['field_time_s']:.0f} ({t.field_time_s:.0f}) "
             f"| {m['energy']:.0f} ({m['energy_thesis']:.0f} vs {t.energy:.0f}) | {100 * m['coverage']:.2f} % "
             f"| {'yes' if r.valid else 'NO: ' + r.violations} | {', '.join(met)} |"
         )
@@ -185,7 +187,7 @@ def comparison_table(rows: Sequence[BenchRow]) -> str:
         "optimized": "graph_search",
     }
     head = (
-        "| planner | dataset | route m | straight m | curved m | turns | field time s | energy "
+        "| planner | dataset | route m | straight m | curved m | turns ≥15° / ≥120° | field time s | energy "
         "| energy (thesis model) | compute s | coverage | valid | route / thesis | energy_thesis / thesis "
         "| route / our graph | energy / our graph | turns / our graph | route / our behavioral "
         "| optimized targets |"
@@ -201,7 +203,8 @@ def comparison_table(rows: Sequence[BenchRow]) -> str:
         b = ours.get(("behavioral", r.key))
         lines.append(
             f"| {r.planner} | {r.dataset} | {m['route_length_m']:.0f} | {m['straight_length_m']:.0f} "
-            f"| {m['curved_length_m']:.0f} | {m['turns']} | {m['field_time_s']:.0f} | {m['energy']:.0f} "
+            f"| {m['curved_length_m']:.0f} | {m['turns']} / {m['turns_thesis']} "
+            f"| {m['field_time_s']:.0f} | {m['energy']:.0f} "
             f"| {m['energy_thesis']:.0f} | {m['compute_time_s']:.2f} | {100 * m['coverage']:.2f} % "
             f"| {'yes' if r.valid else 'NO'} | {_ratio(m['route_length_m'], t.route_m)} "
             f"| {_ratio(m['energy_thesis'], t.energy)} "

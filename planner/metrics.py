@@ -23,6 +23,10 @@ from planner.types import Path, Problem
 
 CURVED_FRACTION = 0.05  # a piece is curved when |kappa| > CURVED_FRACTION / R
 TURN_MIN_DEG = 15.0  # a curved run is a turn when it changes heading by at least this
+# The thesis never defines its turn. Counting the curved runs of at least this heading change
+# in our behavioral planner's paths reproduces its published turn counts (chapter 6, 24 rows,
+# rms log error 0.13) and its lawnmower's; a >= 15 deg count is twice them (docs/metrics.md).
+THESIS_TURN_MIN_DEG = 120.0
 
 
 @dataclass(frozen=True)
@@ -30,10 +34,11 @@ class Metrics:
     route_length_m: float
     straight_length_m: float
     curved_length_m: float
-    turns: int
+    turns: int  # curved runs turning >= TURN_MIN_DEG
+    turns_thesis: int  # curved runs turning >= THESIS_TURN_MIN_DEG: the thesis's turns
     field_time_s: float
     energy: float  # straight-metre equivalents: straight + curved_energy_factor * curved
-    energy_thesis: float  # thesis: route + (curved_energy_factor - 1) * turn curve * turns
+    energy_thesis: float  # thesis: route + (curved_energy_factor - 1) * turn curve * turns_thesis
     field_time_thesis_s: float
     coverage: float  # fraction of reachable weeds within r_i of the path
     weeds: int
@@ -94,16 +99,21 @@ def covered_mask(path_xy: np.ndarray, problem: Problem) -> np.ndarray:
     return within_reach(problem.weeds.xy, problem.weeds.radius, path_xy)[0]
 
 
-def _curved_and_turns(xy: np.ndarray, turning_radius_m: float) -> tuple[float, int]:
-    """Curved length and turns of one run of one direction."""
+def _curved_and_turns(xy: np.ndarray, turning_radius_m: float) -> tuple[float, int, int]:
+    """Curved length, turns and thesis turns of one run of one direction."""
     xy = _dedup(xy)
     if len(xy) < 3:
-        return 0.0, 0
+        return 0.0, 0, 0
     h = segment_lengths(xy)
     kappa = discrete_curvature(xy)
     curved = float(h[np.abs(kappa) > CURVED_FRACTION / turning_radius_m].sum())
     _, dtheta = curved_runs(xy, turning_radius_m)
-    return curved, int(np.sum(np.abs(dtheta) >= np.radians(TURN_MIN_DEG) - 1e-12))
+    turned = np.abs(dtheta)
+    return (
+        curved,
+        int(np.sum(turned >= np.radians(TURN_MIN_DEG) - 1e-12)),
+        int(np.sum(turned >= np.radians(THESIS_TURN_MIN_DEG) - 1e-12)),
+    )
 
 
 def compute_metrics(
@@ -126,11 +136,12 @@ def compute_metrics(
     h_all = segment_lengths(poses[:, :2])
     route = float(h_all.sum())
     R = robot.turning_radius_m
-    curved, turns, reverse_curved = 0.0, 0, 0.0
+    curved, turns, turns_thesis, reverse_curved = 0.0, 0, 0, 0.0
     for s0, s1, backwards in direction_runs(rev, len(poses)):
-        c, t = _curved_and_turns(poses[s0 : s1 + 1, :2], R)
+        c, t, tt = _curved_and_turns(poses[s0 : s1 + 1, :2], R)
         curved += c
         turns += t
+        turns_thesis += tt
         reverse_curved += c if backwards else 0.0
     straight = route - curved
     reverse = float(h_all[rev].sum()) if len(rev) else 0.0
@@ -144,12 +155,13 @@ def compute_metrics(
         coverage = 1.0
 
     vs, vc = robot.v_straight_mps, robot.v_curved_mps
-    turn_curve = robot.thesis_turn_curve_m * turns
+    turn_curve = robot.thesis_turn_curve_m * turns_thesis
     return Metrics(
         route_length_m=route,
         straight_length_m=straight,
         curved_length_m=curved,
         turns=turns,
+        turns_thesis=turns_thesis,
         # forward straight at v_straight, forward curved and all reverse at v_curved
         field_time_s=(straight - (reverse - reverse_curved)) / vs
         + (curved - reverse_curved) / vc

@@ -54,6 +54,9 @@ class RobotParams:
     curved_energy_factor: float = 4.0  # energy per metre curved / per metre straight
     thesis_turn_curve_m: float = 7.85  # thesis model: fixed curved distance per turn
     cusp_stop_s: float = 3.0  # time per direction change: stop, shift, pull away (reverse spurs)
+    # Straight driven past the last pose: an autopilot stops at the last waypoint once within
+    # its acceptance radius (WP_RADIUS), and a weed in that final stretch would be left behind.
+    end_run_out_m: float = 0.6
     # The vehicle turns this much tighter at full lock than the turning_radius_m paths are
     # planned with: a follower on an arc planned at the vehicle's own limit cannot correct any
     # error until the arc ends (the simulator drives the vehicle with R x (1 - reserve)).
@@ -72,6 +75,7 @@ class RobotParams:
                 "curved_energy_factor": _NONNEG,
                 "thesis_turn_curve_m": _NONNEG,
                 "cusp_stop_s": _NONNEG,
+                "end_run_out_m": _NONNEG,
                 "steering_reserve": (0.0, 0.5, "[)"),
             },
         )

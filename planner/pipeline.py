@@ -19,6 +19,7 @@ from planner.obstacles import clear_route
 from planner.params import PlanParams
 from planner.registry import get_planner
 from planner.repair import repair_coverage
+from planner.runout import add_run_out
 from planner.spurs import add_spurs
 from planner.types import Path, PlanResult, Problem, Route, Unreachable
 from planner.validate import ValidationReport, turn_room, validate
@@ -99,6 +100,7 @@ def run_planner(problem: Problem, params: PlanParams, planner: str = "behavioral
     if spurs_on and len(missed):
         route, path, trace["spurs"] = add_spurs(route, path, problem, params, missed)
         missed = np.asarray(trace["spurs"]["failed"], dtype=np.intp)  # spurs keep the rest
+    route, path, trace["run_out"] = add_run_out(route, path, problem, params)
     no_room = _no_turn_room(missed, problem, params, spurs_on)
     compute_time = time.perf_counter() - t0
     result = replace(

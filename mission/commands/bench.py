@@ -14,7 +14,9 @@ Table 1 row for the same size and case (graph → its graph search, lawnmower �
 behavioral → its behavioral, optimized → its graph search; 2000/case 1 graph-search route is a
 typo and shows —); `/ our graph` and `/ our behavioral` compare with our own planners on the same
 data in the same run. `energy` is from the actual geometry (straight + 4 × curved);
-`energy_thesis` is the thesis's model (route + 3 × 7.85 m × turns) with our measured turns."""
+`energy_thesis` is the thesis's model (route + 3 × 7.85 m × turns) with our measured turns of
+≥ 120° (the thesis's turns: that threshold reproduces its published counts on our behavioral
+paths, docs/metrics.md); `turns` and `turns / our graph` count every bend of ≥ 15°."""
 
 
 def _int_list(text: str, name: str) -> list[int]:

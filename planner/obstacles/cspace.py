@@ -122,6 +122,11 @@ class ObstacleSpace:
             ok &= ~shapely.intersects_xy(self.keepout, xy[:, 0], xy[:, 1])
         return ok
 
+    def segment_admissible(self, xy: np.ndarray) -> bool:
+        """The polyline through ``xy`` lies wholly in the admissible region, pieces included."""
+        line = shapely.linestrings(np.asarray(xy, dtype=float).reshape(-1, 2))
+        return bool(shapely.contains(self.admissible_region, line))
+
     def project(self, xy: np.ndarray, limit: np.ndarray | None = None) -> np.ndarray:
         """Nearest admissible point to each point (admissible points come back unchanged).
 
