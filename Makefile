@@ -19,6 +19,7 @@ demo: $(STAMP)
 
 lint: $(STAMP)
 	$(BIN)/ruff check mission planner link replay tests benchmarks
+	$(BIN)/ruff format --check mission planner link replay tests benchmarks
 
 test: $(STAMP) lint
 	$(BIN)/python -m pytest -q

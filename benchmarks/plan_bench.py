@@ -28,12 +28,20 @@ def main() -> int:
     ap.add_argument("--sizes", default=",".join(map(str, SIZES)))
     ap.add_argument("--cases", default=",".join(map(str, CASES)))
     ap.add_argument("--no-docs", action="store_true", help="do not update docs/benchmarks.md")
-    ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
-                    help="parameter override, as for `mission plan` (implies --no-docs)")
+    ap.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="SECTION.KEY=VALUE",
+        help="parameter override, as for `mission plan` (implies --no-docs)",
+    )
     args = ap.parse_args()
     sizes = [int(s) for s in args.sizes.split(",")]
     cases = [int(c) for c in args.cases.split(",")]
-    rows = run_bench(["behavioral"], [(n, c) for n in sizes for c in cases], load_params(None, args.overrides))
+    rows = run_bench(
+        ["behavioral"], [(n, c) for n in sizes for c in cases], load_params(None, args.overrides)
+    )
     cmd = "python benchmarks/plan_bench.py" + (
         "" if args.sizes == ",".join(map(str, SIZES)) else f" --sizes {args.sizes}"
     )

@@ -183,8 +183,12 @@ def test_full_loop_extracts_the_weeds_and_logs_everything(tmp_path):
     assert any("mission started" in x for x in texts) and any("run ended" in x for x in texts)
 
     # The loop's own log, analysed end to end: what analysis reports is what the tool did.
-    analyze = subprocess.run([PY, "-m", "mission", "analyze", str(log), "--json", "--report",
-                              str(tmp_path / "report")], capture_output=True, text=True, timeout=120)
+    analyze = subprocess.run(
+        [PY, "-m", "mission", "analyze", str(log), "--json", "--report", str(tmp_path / "report")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert analyze.returncode == 0, analyze.stderr
     result = json.loads(analyze.stdout)
     result = result[0] if isinstance(result, list) else result

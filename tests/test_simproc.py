@@ -12,12 +12,15 @@ from mission.simproc import running_sim, sim_argv
 def test_ready_child_is_parsed_stopped_and_summarised() -> None:
     child = (
         "import signal, sys, time\n"
-        "signal.signal(signal.SIGTERM, lambda *a: (print('STOPPED {\"reason\": \"stopped\"}'), sys.exit(0)))\n"
+        'signal.signal(signal.SIGTERM, lambda *a: (print(\'STOPPED {"reason": "stopped"}\'), sys.exit(0)))\n'
         "print('READY mavlink=udpout:127.0.0.1:9 can=slcan:socket://127.0.0.1:9', flush=True)\n"
         "time.sleep(30)\n"
     )
     with running_sim([sys.executable, "-c", child], ready_timeout_s=10) as sim:
-        assert sim.addresses == {"mavlink": "udpout:127.0.0.1:9", "can": "slcan:socket://127.0.0.1:9"}
+        assert sim.addresses == {
+            "mavlink": "udpout:127.0.0.1:9",
+            "can": "slcan:socket://127.0.0.1:9",
+        }
         proc = sim.proc
     assert proc.poll() is not None
     assert sim.stopped == {"reason": "stopped"}
