@@ -13,8 +13,8 @@ import sys
 from pathlib import Path
 
 from geodesy import TopocentricFrame
+from link.mavlink.heading import plan_yaw_from_heading_deg
 from link.sim.app import add_arguments, options_from_args, serve
-from link.sim.heading import plan_yaw_from_heading_deg
 
 
 def main(argv: list[str] | None = None) -> int:

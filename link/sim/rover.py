@@ -26,16 +26,16 @@ from dataclasses import dataclass, field
 from typing import Protocol
 
 from link.mavlink import mavutil
+from link.mavlink.heading import (
+    cdeg_from_plan_yaw,
+    mavlink_rate_from_plan_rate,
+    mavlink_yaw_from_plan_yaw,
+)
 from link.mavlink.items import MissionType, deg_e7
 from link.mavlink.mission_server import MissionServer, ServerConfig, default_item_check
 from link.sim.clock import SimClock
 from link.sim.follower import Event, FollowerConfig, MissionExecutor
 from link.sim.gnss import Gnss, GnssConfig, GnssFix
-from link.sim.heading import (
-    cdeg_from_plan_yaw,
-    mavlink_rate_from_plan_rate,
-    mavlink_yaw_from_plan_yaw,
-)
 from link.sim.vehicle import Car, CarLimits, CarState
 
 mavlink = mavutil.mavlink

@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from link.sim.heading import wrap_pi
+from link.mavlink.heading import wrap_pi
 
 
 @dataclass(frozen=True)

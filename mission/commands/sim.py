@@ -90,8 +90,8 @@ def _true_weeds(path: str, frame, plan_ids: list[str] | None) -> dict[int, tuple
 
 
 def run(args: argparse.Namespace) -> int:
+    from link.mavlink.heading import plan_yaw_from_heading_deg
     from link.sim.app import options_from_args, serve
-    from link.sim.heading import plan_yaw_from_heading_deg
     from mission.config import load_params, params_from_dict
     from mission.geo import EnuFrame, Origin
 

@@ -30,9 +30,9 @@ from link.can.tool_client import Outcome, ToolClient, TriggerOutcome
 from link.mavlink import mavutil
 from link.mavlink.connection import MavLink, Target
 from link.mavlink.errors import LinkError, TransferError
+from link.mavlink.heading import plan_yaw_from_heading_deg, plan_yaw_from_mavlink_yaw
 from link.mavlink.items import MissionItem, MissionResult, MissionType
 from link.mavlink.mission_client import MissionClient
-from link.sim.heading import plan_yaw_from_heading_deg, plan_yaw_from_mavlink_yaw
 from mission.errors import MissionError
 from mission.geo import EnuFrame
 from mission.planfile import plan_origin

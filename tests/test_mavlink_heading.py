@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from link.sim import heading as h
+from link.mavlink import heading as h
 
 # (plan yaw, compass heading in degrees): east, north, west, south, north-east
 CARDINAL = [
