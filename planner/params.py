@@ -194,7 +194,7 @@ class OptimizedParams:
     # turning at least turn_min_deg. curved_weight 3 makes it the actual-geometry energy
     # (straight + 4 x curved); the penalty is a shaping price that keeps the bends few.
     curved_weight: float = 3.0
-    turn_penalty_m: float = 3.0
+    turn_penalty_m: float = 1.0
     turn_min_deg: float = 15.0
     # Candidate poses per target: pass-by offsets (fraction of the target's slack) and
     # headings (deviations from the local direction, degrees) on top of an absolute grid.
