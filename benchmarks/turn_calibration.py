@@ -2,6 +2,7 @@
 
     .venv/bin/python benchmarks/turn_calibration.py                 # all 24 datasets (~1 min)
     .venv/bin/python benchmarks/turn_calibration.py --sizes 250,500
+    .venv/bin/python benchmarks/turn_calibration.py --optimized       # + sensitivity (~5 min)
 
 The thesis publishes a turn count per row but never defines a turn. Our behavioral planner
 follows its algorithm, so counting the curved runs of our behavioral paths whose heading
@@ -11,6 +12,10 @@ reference README) and give an independent check. For each T this prints the rms 
 of log(ours / thesis) over the rows. ``planner.metrics.THESIS_TURN_MIN_DEG`` is the T with
 the smallest behavioral rms; ``energy_thesis`` and ``field_time_thesis_s`` count those turns.
 Only the thesis's tables and our behavioral and lawnmower paths enter the fit.
+
+``--optimized`` also plans each dataset with ``optimized`` and prints, for each T, on how many
+rows its thesis-model energy (route + 23.55 m per turn of >= T) meets the issue's target of
+0.8 x the thesis's graph-search energy: how much the verdict hangs on the threshold.
 """
 
 from __future__ import annotations
@@ -51,12 +56,16 @@ def main() -> int:
     )
     ap.add_argument("--sizes", default=",".join(map(str, SIZES)))
     ap.add_argument("--cases", default=",".join(map(str, CASES)))
+    ap.add_argument(
+        "--optimized", action="store_true", help="also check the optimized E_thesis target per T"
+    )
     args = ap.parse_args()
     params = load_params(None, None)
     R = params.robot.turning_radius_m
     per_turn = (params.robot.curved_energy_factor - 1.0) * params.robot.thesis_turn_curve_m
     beh_ref, cmp_ref = behavioral_table(), comparison_table()["lawnmower"]
-    rows = []
+    graph_ref = comparison_table()["graph_search"]
+    rows, optimized = [], []
     for n in (int(v) for v in args.sizes.split(",")):
         for case in (int(v) for v in args.cases.split(",")):
             problem = thesis_problem(n, case, params)
@@ -71,6 +80,10 @@ def main() -> int:
                     (lm.energy - lm.route_m) / per_turn,
                 )
             )
+            if args.optimized:
+                out = run_planner(problem, params, "optimized")
+                target = 0.8 * graph_ref[(n, case)].energy
+                optimized.append((out.metrics.route_length_m, run_headings(out, R), target))
             print(f"planned {n}/{case}", file=sys.stderr, flush=True)
 
     def log_errors(col: int, ref: int, t: float) -> np.ndarray:
@@ -95,6 +108,16 @@ def main() -> int:
             f"| {n} | {case} | {int(np.sum(bh >= t - 1e-9))} ({int(np.sum(bh >= 15 - 1e-9))}) "
             f"| {bref} | {int(np.sum(lh >= t - 1e-9))} ({int(np.sum(lh >= 15 - 1e-9))}) | {lref:.0f} |"
         )
+    if optimized:
+        print("\n`optimized`, thesis-model energy target (<= 0.8 x thesis graph search) per T:\n")
+        print("| T (deg) | rows met | largest energy / target |")
+        print("|---|---|---|")
+        for t in THRESHOLDS_DEG:
+            ratio = [
+                (route + per_turn * np.sum(h >= t - 1e-9)) / target
+                for route, h, target in optimized
+            ]
+            print(f"| {t} | {sum(r <= 1.0 for r in ratio)}/{len(ratio)} | {max(ratio):.2f} |")
     return 0
 
 

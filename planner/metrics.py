@@ -25,7 +25,7 @@ CURVED_FRACTION = 0.05  # a piece is curved when |kappa| > CURVED_FRACTION / R
 TURN_MIN_DEG = 15.0  # a curved run is a turn when it changes heading by at least this
 # The thesis never defines its turn. Counting the curved runs of at least this heading change
 # in our behavioral planner's paths reproduces its published turn counts (chapter 6, 24 rows,
-# rms log error 0.13) and its lawnmower's; a >= 15 deg count is twice them (docs/metrics.md).
+# rms log error 0.13) and its lawnmower's; a >= 15 deg count is 2-3.4 x them (docs/metrics.md).
 THESIS_TURN_MIN_DEG = 120.0
 
 

@@ -80,9 +80,9 @@ def _no_turn_room(
 
 def run_planner(problem: Problem, params: PlanParams, planner: str = "behavioral") -> PlanOutcome:
     """Plan, patch any coverage gap the smoothing left, clear the path of obstacles and the
-    field edge, then measure and validate.
+    field edge, run out straight past the end (``planner.runout``), then measure and validate.
 
-    ``compute_time_s`` covers planning, repair, clearance and spurs; validation is the judge,
+    ``compute_time_s`` covers planning, repair, clearance, spurs and the run-out; validation is the judge,
     not the work. Weeds the clearance step could not reach are given reverse spurs
     (``obstacles.reverse_spurs``); those still missed because no radius-R turn fits where they
     are are listed unreachable ("no_turn_room"), a reason the validator re-checks.
