@@ -32,22 +32,15 @@ sys.path.insert(0, str(ROOT))
 from mission.config import load_params  # noqa: E402
 from mission.reference import behavioral_table, comparison_table  # noqa: E402
 from planner.datasets import CASES, SIZES, thesis_problem  # noqa: E402
-from planner.metrics import THESIS_TURN_MIN_DEG, curved_runs  # noqa: E402
-from planner.motion import direction_runs, reverse_pieces  # noqa: E402
+from planner.metrics import THESIS_TURN_MIN_DEG, run_turns  # noqa: E402
 from planner.pipeline import run_planner  # noqa: E402
 
 THRESHOLDS_DEG = (15, 30, 45, 60, 75, 90, 105, 115, 120, 125, 135, 150, 165, 180)
 
 
 def run_headings(outcome, turning_radius_m: float) -> np.ndarray:
-    """|heading change| (degrees) of every curved run of a planned path."""
-    path = outcome.result.path
-    poses = np.asarray(path.poses, dtype=float)
-    out = []
-    for s0, s1, _ in direction_runs(reverse_pieces(path), len(poses)):
-        _, dtheta = curved_runs(poses[s0 : s1 + 1, :2], turning_radius_m)
-        out.append(np.degrees(np.abs(dtheta)))
-    return np.concatenate(out) if out else np.zeros(0)
+    """|heading change| (degrees) of every curved run of a planned path, as the metrics see it."""
+    return np.degrees(run_turns(outcome.result.path, turning_radius_m))
 
 
 def main() -> int:

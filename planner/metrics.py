@@ -99,21 +99,31 @@ def covered_mask(path_xy: np.ndarray, problem: Problem) -> np.ndarray:
     return within_reach(problem.weeds.xy, problem.weeds.radius, path_xy)[0]
 
 
-def _curved_and_turns(xy: np.ndarray, turning_radius_m: float) -> tuple[float, int, int]:
-    """Curved length, turns and thesis turns of one run of one direction."""
+def _curved_and_turned(xy: np.ndarray, turning_radius_m: float) -> tuple[float, np.ndarray]:
+    """Curved length and |heading change| of each curved run, for one run of one direction."""
     xy = _dedup(xy)
     if len(xy) < 3:
-        return 0.0, 0, 0
+        return 0.0, np.zeros(0)
     h = segment_lengths(xy)
     kappa = discrete_curvature(xy)
     curved = float(h[np.abs(kappa) > CURVED_FRACTION / turning_radius_m].sum())
     _, dtheta = curved_runs(xy, turning_radius_m)
-    turned = np.abs(dtheta)
-    return (
-        curved,
-        int(np.sum(turned >= np.radians(TURN_MIN_DEG) - 1e-12)),
-        int(np.sum(turned >= np.radians(THESIS_TURN_MIN_DEG) - 1e-12)),
-    )
+    return curved, np.abs(dtheta)
+
+
+def run_turns(path: Path, turning_radius_m: float) -> np.ndarray:
+    """|heading change| (rad) of every curved run of the path, each direction run on its own:
+    what ``turns`` and ``turns_thesis`` count against their thresholds."""
+    poses = np.asarray(path.poses, dtype=float)
+    out = [
+        _curved_and_turned(poses[s0 : s1 + 1, :2], turning_radius_m)[1]
+        for s0, s1, _ in direction_runs(reverse_pieces(path), len(poses))
+    ]
+    return np.concatenate(out) if out else np.zeros(0)
+
+
+def _count_at_least(turned: np.ndarray, min_deg: float) -> int:
+    return int(np.sum(turned >= np.radians(min_deg) - 1e-12))
 
 
 def compute_metrics(
@@ -136,13 +146,15 @@ def compute_metrics(
     h_all = segment_lengths(poses[:, :2])
     route = float(h_all.sum())
     R = robot.turning_radius_m
-    curved, turns, turns_thesis, reverse_curved = 0.0, 0, 0, 0.0
+    curved, reverse_curved, turned = 0.0, 0.0, []
     for s0, s1, backwards in direction_runs(rev, len(poses)):
-        c, t, tt = _curved_and_turns(poses[s0 : s1 + 1, :2], R)
+        c, t = _curved_and_turned(poses[s0 : s1 + 1, :2], R)
         curved += c
-        turns += t
-        turns_thesis += tt
         reverse_curved += c if backwards else 0.0
+        turned.append(t)
+    turned = np.concatenate(turned) if turned else np.zeros(0)
+    turns = _count_at_least(turned, TURN_MIN_DEG)
+    turns_thesis = _count_at_least(turned, THESIS_TURN_MIN_DEG)
     straight = route - curved
     reverse = float(h_all[rev].sum()) if len(rev) else 0.0
     cusps = int(len(cusp_samples(rev)))

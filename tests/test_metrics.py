@@ -8,7 +8,7 @@ from _paths import build_path
 from shapely.geometry import box
 
 from mission.reference import behavioral_table
-from planner.metrics import compute_metrics, curved_runs
+from planner.metrics import compute_metrics, curved_runs, run_turns
 from planner.params import RobotParams
 from planner.problem import make_problem
 from planner.types import Path, Pose
@@ -87,8 +87,12 @@ def test_arc_misaligned_with_samples_is_within_one_piece():
     ],
 )
 def test_turn_count(segments, turns, thesis_turns):
-    m = _metrics(build_path(segments))
+    path = build_path(segments)
+    m = _metrics(path)
     assert (m.turns, m.turns_thesis) == (turns, thesis_turns)
+    turned = np.degrees(run_turns(path, ROBOT.turning_radius_m))  # what the counts are made of
+    assert int(np.sum(turned >= 15 - 1e-9)) == turns
+    assert int(np.sum(turned >= 120 - 1e-9)) == thesis_turns
 
 
 def test_run_heading_change_is_the_change_between_straights():
