@@ -1,41 +1,290 @@
-"""Atomic file output: write beside the target, fsync, rename. A failure never clobbers."""
+"""Atomic file output: write a temporary file beside the target, fsync, rename over it.
+
+A failure never clobbers: the target keeps its old bytes until the rename, and the temporary
+file is removed on any error. Every output of every command goes through :func:`write_files`
+(or its one-file forms), which adds the rules an output path from the command line needs:
+
+* A symlink is written *through*: the temporary file goes beside the link's final target and
+  replaces that, so the link stays a link.
+* Only a regular file (or nothing) is replaced. A directory, FIFO, socket or device
+  (``-o /dev/stdout``) is refused with :class:`OutputError` (exit 2) rather than replaced by a
+  regular file.
+* A new file gets mode ``0o666 & ~umask`` (the kernel applies the umask to the ``open``); a
+  replaced file keeps its mode.
+* Several outputs of one command are all-or-nothing: every temporary file is written first,
+  then all are renamed; if a rename fails, the ones already renamed are put back.
+* Temporary names are ``.NAME.tmp-PID-RANDOM``. One left by a killed process (its PID no longer
+  runs) is removed by the next write of the same target.
+"""
 
 from __future__ import annotations
 
 import contextlib
 import os
-import tempfile
-from collections.abc import Iterator
+import re
+import secrets
+import stat
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import IO
+
+from mission.errors import InputError
+
+# Room for the ".tmp-PID-RANDOM" suffix within the usual 255-byte file-name limit.
+_NAME_KEEP = 200
+
+
+class OutputError(InputError):
+    """An output that cannot be written where asked (exit 2; names the path)."""
+
+    def __init__(self, message: str, path: str | os.PathLike[str]) -> None:
+        super().__init__(message, file=os.fspath(path))
+
+
+@dataclass
+class _Pending:
+    shown: str  # the path as given, for messages
+    target: Path  # where the bytes go: the given path with symlinks resolved
+    tmp: Path | None = None
+    backup: Path | None = None  # hard link to the old file while a batch commits
+    existed: bool = False
+
+
+def write_files(outputs: Sequence[tuple[str | os.PathLike[str], bytes | str]]) -> None:
+    """Write every ``(path, content)`` or none: all temporary files first, then the renames.
+
+    ``str`` content is written as UTF-8. Raises :class:`OutputError` naming the path that
+    cannot be written; then no target has changed.
+    """
+    pending: list[_Pending] = []
+    seen: dict[Path, str] = {}
+    try:
+        for path, content in outputs:
+            p = _resolve(path)
+            if p.target in seen:
+                raise OutputError(
+                    f"names the same file as {seen[p.target]}; give each output its own path",
+                    p.shown,
+                )
+            seen[p.target] = p.shown
+            pending.append(p)
+            data = content.encode("utf-8") if isinstance(content, str) else bytes(content)
+            _write_temp(p, data)
+        _commit(pending)
+    finally:
+        for p in pending:
+            _remove(p.tmp)
+            _remove(p.backup)
+
+
+def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:
+    write_files([(path, text)])
+
+
+def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
+    write_files([(path, data)])
 
 
 @contextlib.contextmanager
 def atomic_open(path: str | os.PathLike[str], mode: str = "w", **kwargs) -> Iterator[IO]:
-    """Open a temporary file next to ``path``; on clean exit rename it over ``path``.
+    """A file object on a temporary file beside ``path``; renamed over it on a clean exit.
 
     On an exception the temporary file is removed and ``path`` is left as it was.
     """
-    target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    p = _resolve(path)
     try:
+        fd = _create_temp(p)
         with os.fdopen(fd, mode, **kwargs) as fh:
             yield fh
             fh.flush()
             os.fsync(fh.fileno())
-        os.replace(tmp, target)
-    except BaseException:
+        _commit([p])
+    finally:
+        _remove(p.tmp)
+
+
+# --- steps ------------------------------------------------------------------------------------
+
+
+def check_output(path: str | os.PathLike[str]) -> None:
+    """Refuse now an output path that :func:`write_files` would refuse later (nothing is
+    created), so a long computation does not end in "cannot write"."""
+    _resolve(path, create_parent=False)
+
+
+def _resolve(path: str | os.PathLike[str], *, create_parent: bool = True) -> _Pending:
+    """Where ``path`` really is, refusing anything an atomic rename must not replace."""
+    shown = os.fspath(path)
+    if not shown:
+        raise OutputError("empty output path", "''")
+    target = Path(os.path.realpath(shown))
+    try:
+        st = os.stat(shown)  # follows symlinks, as an open() would
+    except FileNotFoundError:
+        st = None  # a new file (or a dangling symlink: it is created at the link's target)
+    except NotADirectoryError:
+        raise OutputError(_parent_problem(Path(shown)), shown) from None
+    except OSError as exc:
+        raise OutputError(f"cannot write: {exc.strerror or exc}", shown) from None
+    if st is not None and not stat.S_ISREG(st.st_mode):
+        raise OutputError(
+            f"is {_kind(st.st_mode)}, not a regular file; outputs are written to a temporary "
+            "file renamed over the target, so only a regular file can be replaced",
+            shown,
+        )
+    if st is None and not create_parent:
+        parent = next((d for d in target.parents if d.exists()), None)
+        if parent is not None and not parent.is_dir():
+            raise OutputError(_parent_problem(target), shown)
+    elif st is None:
+        try:
+            target.parent.mkdir(parents=True, exist_ok=True)
+        except (FileExistsError, NotADirectoryError):
+            raise OutputError(_parent_problem(target), shown) from None
+        except OSError as exc:
+            raise OutputError(
+                f"cannot create the directory {target.parent}: {exc.strerror or exc}", shown
+            ) from None
+    return _Pending(shown=shown, target=target, existed=st is not None)
+
+
+def _write_temp(p: _Pending, data: bytes) -> None:
+    fd = _create_temp(p)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+    except OSError as exc:
+        raise OutputError(f"cannot write: {exc.strerror or exc}", p.shown) from None
+
+
+def _create_temp(p: _Pending) -> int:
+    """Create ``.NAME.tmp-PID-RANDOM`` beside the target (after sweeping stale ones)."""
+    _clean_stale(p.target)
+    mode = 0o666  # the kernel takes the umask (or the directory's default ACL) off this
+    existing = None
+    if p.existed:
+        with contextlib.suppress(OSError):
+            existing = stat.S_IMODE(os.stat(p.target).st_mode)
+    for _ in range(8):
+        tmp = p.target.with_name(_temp_name(p.target.name))
+        try:
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC, mode)
+        except FileExistsError:
+            continue
+        except OSError as exc:
+            raise OutputError(
+                f"cannot write in {p.target.parent}: {exc.strerror or exc}", p.shown
+            ) from None
+        p.tmp = tmp
+        if existing is not None:
+            with contextlib.suppress(OSError):
+                os.fchmod(fd, existing)  # a replaced file keeps its mode
+        return fd
+    raise OutputError(f"cannot create a temporary file in {p.target.parent}", p.shown)
+
+
+def _commit(pending: list[_Pending]) -> None:
+    """Rename every temporary file over its target; on a failure put back the renamed ones."""
+    if len(pending) > 1:
+        for p in pending:
+            if p.existed:
+                p.backup = p.target.with_name(_temp_name(p.target.name))
+                try:
+                    os.link(p.target, p.backup)
+                except OSError:
+                    p.backup = None  # no hard links here: that target cannot be rolled back
+    done: list[_Pending] = []
+    for p in pending:
+        assert p.tmp is not None
+        try:
+            os.replace(p.tmp, p.target)
+        except OSError as exc:
+            for q in reversed(done):
+                with contextlib.suppress(OSError):
+                    if q.backup is not None:
+                        os.replace(q.backup, q.target)
+                        q.backup = None
+                    elif not q.existed:
+                        os.unlink(q.target)
+            raise OutputError(f"cannot write: {exc.strerror or exc}", p.shown) from None
+        p.tmp = None
+        done.append(p)
+    for parent in {p.target.parent for p in pending}:
+        _sync_dir(parent)
+
+
+# --- helpers ----------------------------------------------------------------------------------
+
+
+def _temp_name(name: str) -> str:
+    return f".{name[:_NAME_KEEP]}.tmp-{os.getpid()}-{secrets.token_hex(4)}"
+
+
+def _clean_stale(target: Path) -> None:
+    """Remove temporary files of ``target`` whose writer process is gone (killed mid-write)."""
+    pattern = re.compile(re.escape(f".{target.name[:_NAME_KEEP]}.tmp-") + r"(\d+)-[0-9a-f]{8}")
+    try:
+        entries = list(os.scandir(target.parent))
+    except OSError:
+        return
+    for entry in entries:
+        m = pattern.fullmatch(entry.name)
+        if m is None or int(m.group(1)) == os.getpid() or _alive(int(m.group(1))):
+            continue
+        with contextlib.suppress(OSError):
+            if entry.is_file(follow_symlinks=False):
+                os.unlink(entry.path)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError, ValueError):
+        return True  # another user's process (or a PID we cannot ask about): leave it
+    return True
+
+
+def _remove(path: Path | None) -> None:
+    if path is not None:
         with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
+            os.unlink(path)
 
 
-def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:
-    with atomic_open(path, "w", encoding="utf-8") as fh:
-        fh.write(text)
+def _sync_dir(directory: Path) -> None:
+    """Make the renames durable (best effort: not every file system can fsync a directory)."""
+    try:
+        fd = os.open(directory, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
 
 
-def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
-    with atomic_open(path, "wb") as fh:
-        fh.write(data)
+def _parent_problem(path: Path) -> str:
+    for parent in path.parents:
+        if parent.exists() and not parent.is_dir():
+            return f"{parent} is a file, not a directory"
+    return "a parent of the path is not a directory"
+
+
+def _kind(mode: int) -> str:
+    if stat.S_ISDIR(mode):
+        return "a directory"
+    if stat.S_ISFIFO(mode):
+        return "a FIFO (pipe)"
+    if stat.S_ISCHR(mode):
+        return "a character device"
+    if stat.S_ISBLK(mode):
+        return "a block device"
+    if stat.S_ISSOCK(mode):
+        return "a socket"
+    return "not a regular file"

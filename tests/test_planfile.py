@@ -38,7 +38,7 @@ def test_write_plan_is_atomic(tmp_path: Path, monkeypatch) -> None:
         raise OSError("disk gone")
 
     monkeypatch.setattr("mission.atomic.os.replace", fail_replace)
-    with pytest.raises(OSError):
+    with pytest.raises(InputError, match="disk gone"):  # exit 2, naming the file
         write_plan(target, {"format": "weed-mission-plan", "version": 1})
     assert target.read_text() == "old"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["plan.json"]  # no temp file left

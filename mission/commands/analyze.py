@@ -77,11 +77,10 @@ def run(args: argparse.Namespace) -> int:
             print(comparison_table([a.summary for a in analyses]))
 
     if args.report:
-        from mission.atomic import atomic_write_bytes
+        from mission.atomic import write_files
 
         out_dir = Path(args.report)
-        for fname, data in render_report(analyses).items():
-            atomic_write_bytes(out_dir / fname, data)
+        write_files([(out_dir / fname, data) for fname, data in render_report(analyses).items()])
         if not args.json:
             print(f"report written to {out_dir / 'report.md'}")
     return 0

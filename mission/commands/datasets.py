@@ -76,21 +76,15 @@ def run(args: argparse.Namespace) -> int:
             ]
             files[f"obstacle_set{set_id}.geojson"] = polygons_geojson(frame, polygons, props)
 
-    sums = []
-    for name, text in files.items():
-        sums.append(f"{write_hashed(out / name, text)}  {name}\n")
-        print(sums[-1], end="")
-    write_hashed(out / "SHA256SUMS", "".join(sums))
+    # All files or none: a failure half-way must not leave a directory whose SHA256SUMS lies.
+    from mission.atomic import write_files
+
+    blobs = {name: text.encode("utf-8") for name, text in files.items()}  # no newline translation
+    sums = [f"{hashlib.sha256(data).hexdigest()}  {name}\n" for name, data in blobs.items()]
+    blobs["SHA256SUMS"] = "".join(sums).encode("utf-8")
+    write_files([(out / name, data) for name, data in blobs.items()])
+    print("".join(sums), end="")
     return 0
-
-
-def write_hashed(path: Path, text: str) -> str:
-    """Write ``text`` atomically as UTF-8 bytes (no newline translation); return its SHA-256."""
-    from mission.atomic import atomic_write_bytes
-
-    data = text.encode("utf-8")
-    atomic_write_bytes(path, data)
-    return hashlib.sha256(data).hexdigest()
 
 
 def weeds_csv(frame: EnuFrame, xy: np.ndarray) -> str:

@@ -110,12 +110,17 @@ def run(args: argparse.Namespace) -> int:
     from mission.config import load_params, params_to_dict
     from mission.fieldio import check_weeds_in_field, default_field, read_field, read_obstacles
     from mission.geo import EnuFrame, Origin
-    from mission.planfile import build_plan, write_plan
+    from mission.planfile import build_plan
     from mission.survey import read_survey
     from planner.pipeline import run_planner
     from planner.problem import make_problem
 
     say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, file=sys.stderr))
+    from mission.atomic import check_output
+
+    for target in (args.output, args.plot, args.geojson):
+        if target:
+            check_output(target)  # before minutes of planning, not after
     params = load_params(args.robot, args.overrides)
     origin = Origin.parse(args.origin) if args.origin else None
     survey = read_survey(args.survey, origin=origin, crs=args.crs)
@@ -186,16 +191,19 @@ def run(args: argparse.Namespace) -> int:
     report = outcome.validation
     if not report.ok:
         if args.write_invalid:
-            bad = FsPath(args.output).with_suffix(".invalid.json")
-            write_plan(bad, plan)
-            if args.plot:
-                from mission.plot import write_plan_plot
+            from mission.atomic import write_files
+            from mission.planfile import dumps_plan
 
-                write_plan_plot(
-                    FsPath(args.plot).with_suffix(".invalid.png"),
-                    plan,
-                    title=f"INVALID: {report.summary().splitlines()[0][:90]}",
+            bad = FsPath(args.output).with_suffix(".invalid.json")
+            rejected: list[tuple[FsPath, bytes | str]] = [(bad, dumps_plan(plan))]
+            if args.plot:
+                from mission.plot import render_plan
+
+                title = f"INVALID: {report.summary().splitlines()[0][:90]}"
+                rejected.append(
+                    (FsPath(args.plot).with_suffix(".invalid.png"), render_plan(plan, title=title))
                 )
+            write_files(rejected)
             where = f"the rejected plan is in {bad}"
         else:
             where = "nothing written (--write-invalid keeps the rejected plan for inspection)"
@@ -205,24 +213,20 @@ def run(args: argparse.Namespace) -> int:
         )
         return EXIT_FAILURE
 
-    # Render every output before writing any, so a failure leaves all of them as they were.
-    from mission.atomic import atomic_write_bytes, atomic_write_text
+    # Render every output, then write them all or none (mission.atomic.write_files).
+    from mission.atomic import write_files
+    from mission.planfile import dumps_plan
 
-    extra: list[tuple[str, bytes | str]] = []
+    outputs: list[tuple[str, bytes | str]] = [(args.output, dumps_plan(plan))]
     if args.plot:
         from mission.plot import render_plan
 
-        extra.append((args.plot, render_plan(plan)))
+        outputs.append((args.plot, render_plan(plan)))
     if args.geojson:
         from mission.exports import render
 
-        extra.append((args.geojson, render(plan, "geojson")))
-    write_plan(args.output, plan)
-    for target, content in extra:
-        if isinstance(content, bytes):
-            atomic_write_bytes(target, content)
-        else:
-            atomic_write_text(target, content)
+        outputs.append((args.geojson, render(plan, "geojson")))
+    write_files(outputs)
     if not args.quiet:
         print_summary(plan, FsPath(args.output), args)
     return 0
