@@ -8,7 +8,6 @@ survey's default origin uses, so 2-D boundaries and 3-D weed fixes share one hor
 
 from __future__ import annotations
 
-import json
 import math
 import numbers
 from dataclasses import dataclass
@@ -24,6 +23,7 @@ from shapely.validation import explain_validity
 
 from mission.errors import InputError
 from mission.geo import EnuFrame
+from mission.jsonio import parse_json
 from mission.survey import Survey
 
 
@@ -208,12 +208,7 @@ def _load_json(path: str | Path) -> Any:
         raise InputError(f"cannot read: {exc.strerror or exc}", file=source) from None
     except UnicodeDecodeError as exc:
         raise InputError(f"not valid UTF-8 text (byte {exc.start})", file=source) from None
-    try:
-        return json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise InputError(
-            f"invalid JSON: {exc.msg} (character {exc.colno})", file=source, line=exc.lineno
-        ) from None
+    return parse_json(text, source)
 
 
 def _features(doc: dict, source: str) -> list:

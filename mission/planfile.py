@@ -25,6 +25,7 @@ from mission.atomic import atomic_write_text
 from mission.errors import InputError
 from mission.fieldio import polygon_to_lonlat
 from mission.geo import EnuFrame, Origin
+from mission.jsonio import parse_json
 from planner.motion import (
     direction_runs,
     flags_from_runs,
@@ -254,25 +255,26 @@ def load_plan(path: str | FsPath) -> dict[str, Any]:
         text = p.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         raise InputError(f"cannot read plan: {exc}", file=str(p)) from None
-    try:
-        plan = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise InputError(
-            f"not valid JSON: {exc.msg} (column {exc.colno})", file=str(p), line=exc.lineno
-        ) from None
+    plan = parse_json(text, str(p))
+    check_plan_document(plan, str(p))
+    return plan
+
+
+def check_plan_document(plan: Any, file: str) -> None:
+    """A parsed plan document (plan.json, or the copy a run log carries) is one this tool
+    reads: format, version, required fields, then :func:`check_plan`."""
     if not isinstance(plan, dict) or plan.get("format") != FORMAT:
-        raise InputError(f'not a weed-mission plan (expected "format": "{FORMAT}")', file=str(p))
+        raise InputError(f'not a weed-mission plan (expected "format": "{FORMAT}")', file=file)
     if plan.get("version") != VERSION:
         raise InputError(
             f"unsupported plan version {plan.get('version')!r} (this tool reads {VERSION})",
-            file=str(p),
+            file=file,
             column="version",
         )
     for key in ("origin", "robot", "weeds", "path", "waypoints", "field", "start"):
         if key not in plan:
-            raise InputError("missing required field", file=str(p), column=key)
-    check_plan(plan, str(p))
-    return plan
+            raise InputError("missing required field", file=file, column=key)
+    check_plan(plan, file)
 
 
 def _number(
@@ -395,6 +397,9 @@ def check_plan(plan: dict[str, Any], file: str) -> None:
             )
     if not isinstance(plan.get("robot"), dict):
         raise InputError("must be an object of parameter sections", file=file, column="robot")
+    from mission.config import params_from_dict
+
+    params_from_dict(plan["robot"], source=file)  # here, so an error names this file
 
 
 def _check_reverse_runs(runs: Any, m: int, file: str) -> None:
@@ -488,6 +493,7 @@ __all__ = [
     "dumps_plan",
     "write_plan",
     "load_plan",
+    "check_plan_document",
     "plan_origin",
     "plan_path",
     "plan_problem",

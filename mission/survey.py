@@ -10,7 +10,6 @@ from __future__ import annotations
 import csv
 import difflib
 import io
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,6 +21,7 @@ from pyproj.exceptions import CRSError
 
 from mission.errors import InputError
 from mission.geo import EnuFrame, Origin
+from mission.jsonio import parse_json
 
 # Canonical column -> accepted header names (compared case-insensitively, spaces/hyphens as "_").
 ALIASES: dict[str, tuple[str, ...]] = {
@@ -344,12 +344,7 @@ def _number(cell: str, source: str, line: int, column: str) -> float:
 
 
 def _geojson_rows(text: str, source: str) -> _Rows:
-    try:
-        doc = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise InputError(
-            f"invalid JSON: {exc.msg} (character {exc.colno})", file=source, line=exc.lineno
-        ) from None
+    doc = parse_json(text, source)
     if isinstance(doc, dict) and doc.get("type") == "Feature":
         features = [doc]
     elif isinstance(doc, dict) and doc.get("type") == "FeatureCollection":

@@ -48,6 +48,7 @@ import zstandard
 from foxglove_schemas_protobuf.GeoJSON_pb2 import GeoJSON
 from foxglove_schemas_protobuf.LocationFix_pb2 import LocationFix
 from foxglove_schemas_protobuf.Log_pb2 import Log
+from google.protobuf.message import DecodeError
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.opcode import Opcode
@@ -87,8 +88,22 @@ TOOL_RESULTS = ("accepted", "extracted", "missed", "fault", "rejected", "no_ack"
 TOOL_FAULTS = ("none", "actuator_stall", "overcurrent", "unspecified")
 
 
+#: Decompression budget. A chunk may inflate to at most MAX_CHUNK_BYTES, and to at most
+#: MAX_CHUNK_RATIO times its compressed size once past CHUNK_RATIO_FLOOR. The writer's chunks
+#: hold 256 KiB (or one larger message: the plan, a few MB even for big fields) and real log
+#: data inflates 3-30x; a decompression bomb (a 32 KB chunk claiming 1 GiB) is refused before
+#: anything is inflated, and a chunk that inflates past its declared size is cut off there.
+MAX_CHUNK_BYTES = 256 * 1024 * 1024
+MAX_CHUNK_RATIO = 200
+CHUNK_RATIO_FLOOR = 16 * 1024 * 1024
+
+
 class RunLogError(Exception):
     """A file that is not a readable run log: not MCAP, another version, or missing topics."""
+
+
+class _HostileChunk(McapError):
+    """A chunk over the decompression budget: damaged, or built to exhaust memory."""
 
 
 class RunLogExistsError(FileExistsError):
@@ -766,6 +781,7 @@ class RunLog:
     counts: dict[str, int]  # messages per topic
     complete: bool  # the footer was reached: the writer closed the log
     warnings: list[str] = field(default_factory=list)
+    damage: str | None = None  # where and why reading stopped early (truncated or damaged)
 
 
 _FIX_COLUMNS = ("t", "lat", "lon", "alt", "h_var", "v_var")
@@ -789,12 +805,12 @@ def _json_table(spec: JsonTopic, datas: list[bytes], warnings: list[str]) -> Tab
         return _empty(spec)
     try:  # one parse for all messages: much faster than one json.loads each
         rows = json.loads(b"[" + b",".join(datas) + b"]")
-    except ValueError:
+    except (ValueError, RecursionError):
         rows = []
         for i, d in enumerate(datas):
             try:
                 rows.append(json.loads(d))
-            except ValueError:
+            except (ValueError, RecursionError):  # RecursionError: nested too deeply
                 warnings.append(f"{spec.topic}: message {i} is not valid JSON; skipped")
     names = set(spec.names)
     good = [r for r in rows if isinstance(r, dict) and names <= r.keys()]
@@ -805,6 +821,35 @@ def _json_table(spec: JsonTopic, datas: list[bytes], warnings: list[str]) -> Tab
         )
     if not good:
         return _empty(spec)
+    try:
+        return _columns(spec, good)
+    except (TypeError, ValueError, OverflowError):
+        pass  # some message has a field of the wrong type: sort them out one by one
+    typed = [r for r in good if all(_typed(f, r[f.name]) for f in spec.fields)]
+    warnings.append(
+        f"{spec.topic}: {len(good) - len(typed)} message(s) have fields of the wrong type; skipped"
+    )
+    return _columns(spec, typed) if typed else _empty(spec)
+
+
+def _typed(f: Field, v: Any) -> bool:
+    """``v`` is a JSON value of the field's kind (what the columns below can hold)."""
+    if f.kind == "number":
+        return v is None or (isinstance(v, int | float) and not isinstance(v, bool))
+    if f.kind == "integer":
+        return isinstance(v, int) and not isinstance(v, bool) and -(2**63) <= v < 2**63
+    if f.kind == "boolean":
+        return isinstance(v, bool)
+    if f.kind == "number[9]":
+        return (
+            isinstance(v, list)
+            and len(v) == 9
+            and all(isinstance(x, int | float) and not isinstance(x, bool) for x in v)
+        )
+    return isinstance(v, str)
+
+
+def _columns(spec: JsonTopic, good: list[dict[str, Any]]) -> Table:
     cols: dict[str, np.ndarray] = {}
     for f in spec.fields:
         vals = [r[f.name] for r in good]
@@ -819,10 +864,21 @@ def _json_table(spec: JsonTopic, datas: list[bytes], warnings: list[str]) -> Tab
     return Table(spec.topic, cols)
 
 
-def _fix_table(datas: list[bytes], times: list[int]) -> Table:
+def _fix_table(datas: list[bytes], times: list[int], warnings: list[str]) -> Table:
+    good, bad = [], 0
+    msg = LocationFix()
+    for d, ns in zip(datas, times, strict=True):
+        try:
+            msg.ParseFromString(d)
+        except DecodeError:
+            bad += 1
+        else:
+            good.append((d, ns))
+    if bad:
+        warnings.append(f"{TOPIC_FIX}: {bad} message(s) are not a LocationFix; skipped")
+        datas, times = [d for d, _ in good], [ns for _, ns in good]
     n = len(datas)
     out = np.full((n, len(_FIX_COLUMNS)), np.nan)
-    msg = LocationFix()
     for i, d in enumerate(datas):
         msg.ParseFromString(d)
         cov = msg.position_covariance
@@ -848,6 +904,10 @@ _TRUNCATION_ERRORS: tuple[type[BaseException], ...] = (
     MemoryError,
     zstandard.ZstdError,
     RuntimeError,
+    IndexError,
+    KeyError,
+    TypeError,
+    OverflowError,
 )
 
 
@@ -858,7 +918,9 @@ def read_run_log(
 
     Raises :class:`RunLogError` for a file that is missing, not MCAP, of another log version,
     without /plan/json (when ``require_plan``) or without any /vehicle/fix or
-    /vehicle/telemetry message (when ``require_trajectory``).
+    /vehicle/telemetry message (when ``require_trajectory``). When such a lack comes from
+    damage (a cut, a bad CRC, garbage, a chunk over the decompression budget), the error says
+    the log is damaged and where, not merely that the topic is missing.
     """
     p = Path(path)
     try:
@@ -870,7 +932,7 @@ def read_run_log(
         if fh.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
             raise RunLogError(f"{p}: not an MCAP file (no MCAP magic at the start)")
         fh.seek(0)
-        channels, datas, times, metadata, complete = _scan(fh, p, warnings)
+        channels, datas, times, metadata, complete, damage = _scan(fh, p, warnings)
     by_topic: dict[str, list[bytes]] = {}
     t_topic: dict[str, list[int]] = {}
     for cid, ch in channels.items():
@@ -883,22 +945,32 @@ def read_run_log(
             f"(this tool reads version {LOG_VERSION})"
         )
     plan = None
+    plan_problem = None  # why a /plan/json message that is there cannot be used
     plans = by_topic.get(TOPIC_PLAN_JSON, [])
     if plans:
         try:
             plan = json.loads(plans[0])
-        except ValueError:
-            warnings.append(f"{TOPIC_PLAN_JSON}: not valid JSON; ignored")
+        except (ValueError, RecursionError):  # RecursionError: nested too deeply
+            plan_problem = "is not valid JSON"
         if plan is not None and (not isinstance(plan, dict) or plan.get("format") != PLAN_FORMAT):
-            warnings.append(f"{TOPIC_PLAN_JSON}: not a weed-mission plan; ignored")
+            plan_problem = "is not a weed-mission plan"
             plan = None
+        if plan_problem:
+            warnings.append(f"{TOPIC_PLAN_JSON}: {plan_problem}; ignored")
     geojson = None
     if by_topic.get(TOPIC_PLAN_GEOJSON):
-        geojson = GeoJSON.FromString(by_topic[TOPIC_PLAN_GEOJSON][0]).geojson
+        try:
+            geojson = GeoJSON.FromString(by_topic[TOPIC_PLAN_GEOJSON][0]).geojson
+        except DecodeError:
+            warnings.append(f"{TOPIC_PLAN_GEOJSON}: not a foxglove.GeoJSON message; ignored")
     events = []
     lg = Log()
     for d, ns in zip(by_topic.get(TOPIC_EVENTS, []), t_topic.get(TOPIC_EVENTS, []), strict=True):
-        lg.ParseFromString(d)
+        try:
+            lg.ParseFromString(d)
+        except DecodeError:
+            warnings.append(f"{TOPIC_EVENTS}: a message is not a foxglove.Log; skipped")
+            continue
         events.append(Event(ns / 1e9, LEVEL_NAMES.get(lg.level, "unknown"), lg.message, lg.name))
 
     tables = {
@@ -907,7 +979,7 @@ def read_run_log(
     }
     fx, ft = by_topic.get(TOPIC_FIX, []), t_topic.get(TOPIC_FIX, [])
     order = np.argsort(np.asarray(ft, dtype=np.int64), kind="stable")
-    fixes = _fix_table([fx[i] for i in order], [ft[i] for i in order])
+    fixes = _fix_table([fx[i] for i in order], [ft[i] for i in order], warnings)
 
     log = RunLog(
         path=str(p),
@@ -926,10 +998,25 @@ def read_run_log(
         counts={k: len(v) for k, v in by_topic.items()},
         complete=complete,
         warnings=warnings,
+        damage=damage,
     )
     if require_plan and plan is None:
+        if plan_problem:
+            raise RunLogError(
+                f"{p}: the log's plan ({TOPIC_PLAN_JSON}) {plan_problem}; pass --plan"
+            )
+        if damage:
+            raise RunLogError(
+                f"{p}: {damage}; no plan ({TOPIC_PLAN_JSON}) could be read before it "
+                "(pass --plan to analyse what was read)"
+            )
         raise RunLogError(f"{p}: the log carries no plan ({TOPIC_PLAN_JSON}); pass --plan")
     if require_trajectory and len(fixes) == 0 and len(log.telemetry) == 0:
+        if damage:
+            raise RunLogError(
+                f"{p}: {damage}; no {TOPIC_FIX} or {TOPIC_TELEMETRY} message could be read "
+                "before it"
+            )
         raise RunLogError(f"{p}: no {TOPIC_FIX} or {TOPIC_TELEMETRY} messages: nothing to analyse")
     return log
 
@@ -954,6 +1041,7 @@ def _scan(fh: IO[bytes], p: Path, warnings: list[str]):
     times: dict[int, list[int]] = {}
     metadata: dict[str, str] = {}
     complete = False
+    damage: str | None = None
     n = 0
 
     def on_channel(ch: Channel) -> None:
@@ -961,7 +1049,11 @@ def _scan(fh: IO[bytes], p: Path, warnings: list[str]):
         datas.setdefault(ch.id, [])
         times.setdefault(ch.id, [])
 
-    reader = StreamReader(fh, validate_crcs=True, emit_chunks=True, record_size_limit=1 << 31)
+    size = os.fstat(fh.fileno()).st_size
+    # No record is longer than the file: a garbage length fails at once, allocating nothing.
+    reader = StreamReader(
+        fh, validate_crcs=True, emit_chunks=True, record_size_limit=max(1, min(size, 1 << 31))
+    )
     try:
         for rec in reader.records:
             if isinstance(rec, Chunk):
@@ -979,17 +1071,18 @@ def _scan(fh: IO[bytes], p: Path, warnings: list[str]):
                 metadata = dict(rec.metadata)
             elif isinstance(rec, Footer):
                 complete = True
+    except _HostileChunk as exc:
+        damage = f"damaged or hostile log: {exc} (chunk ending at byte {fh.tell()})"
     except _TRUNCATION_ERRORS as exc:
+        damage = f"log is truncated or damaged at byte {fh.tell()} ({type(exc).__name__})"
+    if damage:
         last = max((ts[-1] for ts in times.values() if ts), default=None)
         until = f" up to t = {last / 1e9:.3f} s" if last is not None else ""
-        warnings.append(
-            f"{p}: log is truncated or damaged at byte {fh.tell()} "
-            f"({type(exc).__name__}); read {n} messages{until}"
-        )
+        warnings.append(f"{p}: {damage}; read {n} messages{until}")
     if not complete and not warnings:
         warnings.append(f"{p}: log has no footer (the writer did not close it)")
     _check_encodings(channels, schemas, warnings)
-    return channels, datas, times, metadata, complete
+    return channels, datas, times, metadata, complete, damage
 
 
 _RECORD_HEAD = struct.Struct("<BQ")
@@ -1003,16 +1096,7 @@ def _split_chunk(
     on_channel: Callable[[Channel], None],
     schemas: dict[int, Schema],
 ) -> int:
-    if chunk.compression == "zstd":
-        buf = zstandard.decompress(chunk.data, chunk.uncompressed_size)
-    elif chunk.compression == "lz4":
-        import lz4.frame
-
-        buf = lz4.frame.decompress(chunk.data)
-    elif chunk.compression == "":
-        buf = chunk.data
-    else:
-        raise McapError(f"unsupported chunk compression {chunk.compression!r}")
+    buf = _inflate(chunk)
     if chunk.uncompressed_crc != 0 and zlib.crc32(buf) != chunk.uncompressed_crc:
         raise ValueError("chunk CRC mismatch")
     off, end, n = 0, len(buf), 0
@@ -1036,6 +1120,49 @@ def _split_chunk(
             schemas[sc.id] = sc
         off += length
     return n
+
+
+def _inflate(chunk: Chunk) -> bytes:
+    """The chunk's records, within the decompression budget (MAX_CHUNK_BYTES, MAX_CHUNK_RATIO).
+
+    The declared ``uncompressed_size`` is checked before anything is inflated, and no more
+    than it (plus one byte, to notice a lie) is ever produced: zstandard's one-shot
+    ``decompress`` would trust a frame's own content size, whatever it says.
+    """
+    declared, packed = chunk.uncompressed_size, len(chunk.data)
+    limit = min(MAX_CHUNK_BYTES, max(CHUNK_RATIO_FLOOR, MAX_CHUNK_RATIO * packed))
+    if declared > limit:
+        raise _HostileChunk(
+            f"a chunk of {packed} bytes declares {declared} bytes uncompressed, over the "
+            f"decompression limit of {limit} bytes"
+        )
+    if chunk.compression == "zstd":
+        reader = zstandard.ZstdDecompressor().stream_reader(chunk.data, read_across_frames=True)
+        out = bytearray(declared + 1)
+        view, got = memoryview(out), 0
+        with reader:
+            while got <= declared:
+                k = reader.readinto(view[got:])
+                if not k:
+                    break
+                got += k
+        view.release()
+        del out[got:]
+        buf = bytes(out)
+    elif chunk.compression == "lz4":
+        import lz4.frame
+
+        buf = lz4.frame.LZ4FrameDecompressor().decompress(chunk.data, max_length=declared + 1)
+    elif chunk.compression == "":
+        buf = chunk.data
+    else:
+        raise McapError(f"unsupported chunk compression {chunk.compression!r}")
+    if len(buf) != declared:
+        raise _HostileChunk(
+            f"a chunk inflates to {'more than ' if len(buf) > declared else ''}"
+            f"{min(len(buf), declared)} bytes, not the {declared} it declares"
+        )
+    return buf
 
 
 def _check_encodings(

@@ -52,6 +52,12 @@ def run(args: argparse.Namespace) -> int:
     for name in args.logs:
         try:
             log = read_run_log(name, require_plan=plan is None)
+            if plan is None and log.plan is not None:
+                from mission.planfile import check_plan_document
+                from replay.logformat import TOPIC_PLAN_JSON
+
+                # The logged copy is as untrusted as any plan.json: the same checks.
+                check_plan_document(log.plan, f"{name} ({TOPIC_PLAN_JSON})")
             if plan is not None and log.plan is not None and not _same_plan(plan, log.plan):
                 log.warnings.append(
                     f"{args.plan} is not the plan this run logged; analysing against it as asked"
