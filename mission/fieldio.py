@@ -24,13 +24,24 @@ from shapely.validation import explain_validity
 from mission.errors import InputError
 from mission.geo import EnuFrame
 from mission.jsonio import parse_json
-from mission.survey import Survey
+from mission.survey import Survey, check_geojson_crs
+
+#: A boundary vertex this far from the survey's origin is no part of the field being planned.
+FAR_FROM_SURVEY_M = 50_000.0
+#: Narrower than this on average (2 area / perimeter), a polygon is a line: it has no area.
+MIN_WIDTH_M = 1e-3
 
 
-def read_field(path: str | Path, frame: EnuFrame) -> Polygon:
-    """The operational area: a Polygon, or a Feature / FeatureCollection holding exactly one."""
+def read_field(path: str | Path, frame: EnuFrame, warnings: list[str] | None = None) -> Polygon:
+    """The operational area: a Polygon, or a Feature / FeatureCollection holding exactly one.
+
+    Notes on what was accepted but not as written (an unclosed ring) go to ``warnings``.
+    """
     source = str(path)
+    notes = warnings if warnings is not None else []
     doc = _load_json(path)
+    if isinstance(doc, dict):
+        check_geojson_crs(doc, source)
     if isinstance(doc, dict) and doc.get("type") == "FeatureCollection":
         features = _features(doc, source)
         if len(features) != 1:
@@ -54,7 +65,7 @@ def read_field(path: str | Path, frame: EnuFrame) -> Polygon:
             file=source,
             column="geometry",
         )
-    poly = _polygon(coords, frame, source, where)
+    poly = _polygon(coords, frame, source, where, notes)
     if not poly.is_valid:
         raise InputError(
             f"{where}: the field boundary is not a valid polygon ({explain_validity(poly)}); "
@@ -62,6 +73,7 @@ def read_field(path: str | Path, frame: EnuFrame) -> Polygon:
             file=source,
             column="geometry",
         )
+    _check_area(poly, coords[0], source, where, "the field boundary")
     return orient(poly, 1.0)
 
 
@@ -98,6 +110,8 @@ def read_obstacles(path: str | Path, frame: EnuFrame, field: Polygon | None = No
     """Polygon / MultiPolygon features; an empty FeatureCollection means no obstacles."""
     source = str(path)
     doc = _load_json(path)
+    if isinstance(doc, dict):
+        check_geojson_crs(doc, source)
     if isinstance(doc, dict) and doc.get("type") == "FeatureCollection":
         features = _features(doc, source)
     elif isinstance(doc, dict) and doc.get("type") == "Feature":
@@ -131,10 +145,14 @@ def read_obstacles(path: str | Path, frame: EnuFrame, field: Polygon | None = No
             raise InputError(f"{label} has an empty geometry", file=source, column="geometry")
         first = len(polygons)
         for coords in parts:
-            poly = _polygon(coords, frame, source, label)
+            poly = _polygon(coords, frame, source, label, warnings)
             if not poly.is_valid:
                 reason = explain_validity(poly)
-                repaired = _polygonal_parts(shapely.make_valid(poly))
+                repaired = [
+                    part
+                    for part in _polygonal_parts(shapely.make_valid(poly))
+                    if 2.0 * part.area / part.length >= MIN_WIDTH_M  # slivers of the repair
+                ]
                 if not repaired:
                     raise InputError(
                         f"{label} is not a valid polygon ({reason}) and has no area "
@@ -147,6 +165,7 @@ def read_obstacles(path: str | Path, frame: EnuFrame, field: Polygon | None = No
                     f"{len(repaired)} polygon(s) kept"
                 )
             else:
+                _check_area(poly, coords[0], source, label, "the obstacle")
                 repaired = [poly]
             for part in repaired:
                 polygons.append(orient(part, 1.0))
@@ -222,11 +241,13 @@ def _feature_geometry(feat: Any, i: int | None, source: str) -> dict:
     where = "the Feature" if i is None else f"features[{i}]"
     if not isinstance(feat, dict) or feat.get("type") != "Feature":
         raise InputError(f"{where} is not a GeoJSON Feature", file=source)
+    check_geojson_crs(feat, source, where)
     geom = feat.get("geometry")
     if not isinstance(geom, dict):
         name = _feature_name(feat)
         label = where + (f" ({name!r})" if name is not None else "")
         raise InputError(f"{label} has no geometry", file=source, column="geometry")
+    check_geojson_crs(geom, source, f"{where}.geometry")
     return geom
 
 
@@ -237,15 +258,28 @@ def _feature_name(feat: dict) -> str | None:
     return None if name is None else str(name)
 
 
-def _polygon(coords: Any, frame: EnuFrame, source: str, where: str) -> Polygon:
+def _polygon(coords: Any, frame: EnuFrame, source: str, where: str, notes: list[str]) -> Polygon:
     """GeoJSON Polygon coordinates (rings of [lon, lat(, alt)]) -> ENU Polygon."""
     if not isinstance(coords, list) or not coords:
         raise InputError(f"{where} has an empty polygon", file=source, column="coordinates")
-    rings = [_ring(ring, frame, source, f"{where} ring {k}") for k, ring in enumerate(coords)]
+    rings = [
+        _ring(ring, frame, source, f"{where} ring {k}", notes) for k, ring in enumerate(coords)
+    ]
     return Polygon(rings[0], rings[1:])
 
 
-def _ring(ring: Any, frame: EnuFrame, source: str, where: str) -> np.ndarray:
+def _lonlat_plane(ring: list) -> Polygon:
+    """The ring in the plane where GeoJSON draws its edges straight (RFC 7946: lon/lat as
+    Cartesian), scaled to metres near the ring. Positions on one parallel have no area here,
+    though the parallel's curve gives them some on the ENU tangent plane."""
+    lon = np.array([p[0] for p in ring], dtype=float)
+    lat = np.array([p[1] for p in ring], dtype=float)
+    k_lat = math.pi / 180.0 * 6_371_000.0
+    k_lon = k_lat * math.cos(math.radians(float(np.mean(lat))))
+    return Polygon(np.column_stack([(lon - lon[0]) * k_lon, (lat - lat[0]) * k_lat]))
+
+
+def _ring(ring: Any, frame: EnuFrame, source: str, where: str, notes: list[str]) -> np.ndarray:
     if not isinstance(ring, list) or any(
         not isinstance(p, list) or len(p) not in (2, 3) for p in ring
     ):
@@ -276,7 +310,53 @@ def _ring(ring: Any, frame: EnuFrame, source: str, where: str) -> np.ndarray:
         raise InputError(
             f"{where} has fewer than 3 distinct positions", file=source, column="coordinates"
         )
+    _check_axis_order(xy, lon, lat, frame, source, where)
+    if ring[0][:2] != ring[-1][:2]:
+        notes.append(
+            f"{where} is not closed (RFC 7946: its first and last positions must be equal); "
+            "read as closed"
+        )
     return xy
+
+
+def _check_axis_order(
+    xy: np.ndarray, lon: np.ndarray, lat: np.ndarray, frame: EnuFrame, source: str, where: str
+) -> None:
+    """Refuse a ring written [lat, lon]: far from the survey as given, near it swapped.
+
+    A legacy ``crs`` of EPSG:4326 invites this (that CRS's own axis order is lat, lon), but a
+    GeoJSON position is [lon, lat] whatever the CRS; a swapped obstacle would land thousands of
+    km away and silently stop keeping anything out.
+    """
+    near = float(np.min(np.hypot(xy[:, 0], xy[:, 1])))
+    if near <= FAR_FROM_SURVEY_M or np.any(np.abs(lon) > 90):
+        return
+    sx, sy, _ = frame.to_enu(lon, lat, np.full_like(lat, frame.origin.alt))
+    swapped = float(np.max(np.hypot(sx, sy)))
+    if swapped > FAR_FROM_SURVEY_M:
+        return
+    raise InputError(
+        f"{where}: its positions read as [lon, lat] lie {near / 1000:.0f} km from the survey, "
+        f"but read as [lat, lon] within {swapped:.0f} m of it: the file gives latitude first. "
+        "GeoJSON positions are [lon, lat] (RFC 7946), also under a crs of EPSG:4326; swap "
+        "the first two numbers of every position",
+        file=source,
+        column="coordinates",
+    )
+
+
+def _check_area(poly: Polygon, exterior: list, source: str, where: str, what: str) -> None:
+    """A valid polygon whose mean width (2 area / perimeter) is under MIN_WIDTH_M, in ENU or
+    in the lon/lat plane its file draws it in, has no area: its positions lie on a line."""
+    for shape in (poly, _lonlat_plane(exterior)):
+        width = 2.0 * abs(shape.area) / shape.length if shape.length > 0 else 0.0
+        if width < MIN_WIDTH_M:
+            raise InputError(
+                f"{where}: {what} has no area (its positions lie on a line, mean width "
+                f"{width:.2g} m); draw a polygon around the area (a fence as a thin strip)",
+                file=source,
+                column="coordinates",
+            )
 
 
 def _polygonal_parts(geom: BaseGeometry) -> list[Polygon]:

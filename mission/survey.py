@@ -356,7 +356,7 @@ def _geojson_rows(text: str, source: str) -> _Rows:
         raise InputError(
             f"expected a GeoJSON FeatureCollection of Points, got {kind!r}", file=source
         )
-    _check_geojson_crs(doc, source)
+    check_geojson_crs(doc, source)
     if not features:
         raise InputError("no weeds: the FeatureCollection has no features", file=source)
 
@@ -378,7 +378,10 @@ def _geojson_rows(text: str, source: str) -> _Rows:
         where = f"features[{i}]"
         if not isinstance(feat, dict) or feat.get("type") != "Feature":
             raise InputError(f"{where} is not a GeoJSON Feature", file=source)
+        check_geojson_crs(feat, source, where)
         geom = feat.get("geometry")
+        if isinstance(geom, dict):
+            check_geojson_crs(geom, source, f"{where}.geometry")
         gtype = geom.get("type") if isinstance(geom, dict) else None
         if gtype != "Point":
             raise InputError(
@@ -420,18 +423,42 @@ def _geojson_rows(text: str, source: str) -> _Rows:
     return rows
 
 
-def _check_geojson_crs(doc: dict, source: str) -> None:
-    """Old (2008) GeoJSON may name a CRS; accept only WGS84 lon/lat, as RFC 7946 requires."""
-    crs = doc.get("crs")
+def check_geojson_crs(obj: dict, source: str, where: str | None = None) -> str | None:
+    """Old (2008) GeoJSON may name a CRS on the document, a feature or a geometry; accept only
+    WGS84 (EPSG:4326, CRS84 and their URNs, as pyproj reads them), whose positions GeoJSON
+    writes as [lon, lat] whatever the CRS's own axis order. Returns the name, or None.
+
+    Any other CRS is refused (coordinates must be WGS84 lon/lat, RFC 7946) rather than guessed.
+    """
+    crs = obj.get("crs")
     if crs is None:
-        return
-    name = crs.get("properties", {}).get("name") if isinstance(crs, dict) else None
-    if name not in _WGS84_NAMES:
+        return None
+    props = crs.get("properties") if isinstance(crs, dict) else None
+    name = props.get("name") if isinstance(props, dict) else None
+    prefix = f"{where}: " if where else ""
+    if not isinstance(name, str) or crs.get("type") != "name":
         raise InputError(
-            f"GeoJSON crs {name!r} is not supported: coordinates must be WGS84 lon/lat (RFC 7946)",
+            f"{prefix}GeoJSON crs {crs!r:.80} is not supported: give none (RFC 7946: WGS84 "
+            'lon/lat) or {"type": "name", "properties": {"name": "EPSG:4326"}}',
             file=source,
             column="crs",
         )
+    if name not in _WGS84_NAMES and not _is_wgs84_name(name):
+        raise InputError(
+            f"{prefix}GeoJSON crs {name!r} is not supported: coordinates must be WGS84 lon/lat "
+            "(RFC 7946); reproject the file to EPSG:4326",
+            file=source,
+            column="crs",
+        )
+    return name
+
+
+def _is_wgs84_name(name: str) -> bool:
+    try:
+        crs = CRS.from_user_input(name)
+    except CRSError:
+        return False
+    return crs.equals(CRS.from_epsg(4326), ignore_axis_order=True)
 
 
 def _geojson_sigma(props: dict, source: str, where: str) -> float:

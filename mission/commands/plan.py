@@ -126,13 +126,17 @@ def run(args: argparse.Namespace) -> int:
     survey = read_survey(args.survey, origin=origin, crs=args.crs)
     frame = EnuFrame(survey.origin)
 
+    warnings: list[str] = []
     if args.field:
-        field = read_field(args.field, frame)
+        field_notes: list[str] = []
+        field = read_field(args.field, frame, field_notes)
         check_weeds_in_field(survey, field, args.field)
+        warnings.extend(field_notes)
+        for w in field_notes:
+            say(f"warning: {args.field}: {w}")
     else:
         field = default_field(survey.xy, params.field.headland_margin_m)
 
-    warnings: list[str] = []
     obstacles = None
     obstacle_names: tuple[str, ...] = ()
     obstacle_polygons: tuple = ()
