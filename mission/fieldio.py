@@ -24,7 +24,7 @@ from shapely.validation import explain_validity
 from mission.errors import InputError
 from mission.geo import EnuFrame
 from mission.jsonio import parse_json
-from mission.survey import Survey, check_geojson_crs
+from mission.survey import MAX_HEIGHT_M, Survey, check_geojson_crs
 
 #: A boundary vertex this far from the survey's origin is no part of the field being planned.
 FAR_FROM_SURVEY_M = 50_000.0
@@ -297,6 +297,12 @@ def _ring(ring: Any, frame: EnuFrame, source: str, where: str, notes: list[str])
     lon = np.array([p[0] for p in ring], dtype=float)
     lat = np.array([p[1] for p in ring], dtype=float)
     alt = np.array([p[2] if len(p) == 3 else frame.origin.alt for p in ring], dtype=float)
+    if np.any(np.abs(alt) > MAX_HEIGHT_M):
+        raise InputError(
+            f"{where}: a height beyond ±{MAX_HEIGHT_M:g} m is no place on the ground",
+            file=source,
+            column="coordinates",
+        )
     if np.any(np.abs(lat) > 90) or np.any(np.abs(lon) > 180):
         raise InputError(
             f"{where}: longitude/latitude out of range (positions are [lon, lat])",

@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import math
 import numbers
+import re
 from collections.abc import Sequence
 from dataclasses import replace
 from datetime import UTC, datetime
@@ -42,6 +43,7 @@ VERSION = 1
 # full float precision: Dubins joins can leave samples nanometres apart, and rounding those
 # would turn their chord headings into noise that the validator rightly flags on re-read.
 XY_DECIMALS = 6
+_CONTROL = re.compile(r"[\x00-\x1f\x7f-\x9f]")  # no weed id holds one (mission.survey)
 
 
 def _polygon_entry(poly: Polygon, frame: EnuFrame, **extra: Any) -> dict[str, Any]:
@@ -292,7 +294,7 @@ def _ring(value: Any, file: str, where: str) -> list[tuple[float, float]]:
         raise InputError("must be a list of [x, y] pairs", file=file, column=where)
     pts = []
     for i, p in enumerate(value):
-        if not isinstance(p, list | tuple) or len(p) < 2:
+        if not isinstance(p, list | tuple) or len(p) != 2:
             raise InputError("must be a pair of numbers", file=file, column=f"{where}[{i}]")
         pts.append(
             (_number(p[0], file, f"{where}[{i}][0]"), _number(p[1], file, f"{where}[{i}][1]"))
@@ -302,6 +304,23 @@ def _ring(value: Any, file: str, where: str) -> list[tuple[float, float]]:
     if len(set(pts)) < 3:
         raise InputError("a polygon needs at least 3 distinct vertices", file=file, column=where)
     return pts
+
+
+def _holes(entry: dict[str, Any], file: str, where: str) -> None:
+    """``holes_enu`` rings, then the whole polygon: the writer only writes valid ones, and the
+    geometry the commands build from an invalid one fails deep inside GEOS."""
+    holes = entry.get("holes_enu", [])
+    if not isinstance(holes, list):
+        raise InputError("must be a list of rings", file=file, column=f"{where}.holes_enu")
+    for k, hole in enumerate(holes):
+        _ring(hole, file, f"{where}.holes_enu[{k}]")
+    poly = Polygon(entry["enu"], holes)
+    if not poly.is_valid:
+        from shapely.validation import explain_validity
+
+        raise InputError(
+            f"not a valid polygon ({explain_validity(poly)})", file=file, column=f"{where}.enu"
+        )
 
 
 def check_plan(plan: dict[str, Any], file: str) -> None:
@@ -341,6 +360,7 @@ def check_plan(plan: dict[str, Any], file: str) -> None:
     _ring(field["enu"], file, "field.enu")
     if "wgs84" in field:
         _ring(field["wgs84"], file, "field.wgs84")
+    _holes(field, file, "field")
     obstacles = plan.get("obstacles", [])
     if not isinstance(obstacles, list):
         raise InputError("must be a list", file=file, column="obstacles")
@@ -350,14 +370,15 @@ def check_plan(plan: dict[str, Any], file: str) -> None:
                 "must be an object with an 'enu' ring", file=file, column=f"obstacles[{i}]"
             )
         _ring(ob["enu"], file, f"obstacles[{i}].enu")
+        _holes(ob, file, f"obstacles[{i}]")
     path = plan.get("path")
-    poses = path.get("poses", []) if isinstance(path, dict) else None
+    poses = path.get("poses") if isinstance(path, dict) else None
     try:
         arr = np.asarray(poses, dtype=float)
     except (TypeError, ValueError):
         arr = None
     if arr is None or (
-        arr.size and (arr.ndim != 2 or arr.shape[1] < 2 or not np.isfinite(arr).all())
+        arr.size and (arr.ndim != 2 or arr.shape[1] != 3 or not np.isfinite(arr).all())
     ):
         raise InputError("must be a list of [x, y, yaw] numbers", file=file, column="path.poses")
     _check_reverse_runs(path.get("reverse_runs", []), len(arr), file)
@@ -369,6 +390,15 @@ def check_plan(plan: dict[str, Any], file: str) -> None:
             raise InputError("must be an object", file=file, column=f"weeds[{i}]")
         if "id" not in w:
             raise InputError("missing", file=file, column=f"weeds[{i}].id")
+        wid = w["id"]
+        if isinstance(wid, bool) or not isinstance(wid, str | int):
+            raise InputError(
+                f"must be a string, got {wid!r:.60}", file=file, column=f"weeds[{i}].id"
+            )
+        if isinstance(wid, str) and _CONTROL.search(wid):
+            raise InputError(
+                f"{wid!r:.60} contains a control character", file=file, column=f"weeds[{i}].id"
+            )
         _number(w.get("lat"), file, f"weeds[{i}].lat", -90, 90)
         _number(w.get("lon"), file, f"weeds[{i}].lon", -180, 180)
         _number(w.get("x"), file, f"weeds[{i}].x")
@@ -389,7 +419,11 @@ def check_plan(plan: dict[str, Any], file: str) -> None:
             raise InputError(
                 "must be an object with id and reason", file=file, column=f"unreachable[{i}]"
             )
-        if u.get("id") not in ids:
+        if (
+            isinstance(u.get("id"), bool)
+            or not isinstance(u.get("id"), str | int)
+            or (u["id"] not in ids)
+        ):
             raise InputError(
                 f"names weed {u.get('id')!r}, which is not in 'weeds'",
                 file=file,

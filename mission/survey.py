@@ -11,6 +11,7 @@ import csv
 import difflib
 import io
 import math
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -36,6 +37,10 @@ ALIASES: dict[str, tuple[str, ...]] = {
     "easting": ("easting",),
     "northing": ("northing",),
 }
+#: No survey height lies further from the ellipsoid (m); beyond, the ENU conversion overflows.
+MAX_HEIGHT_M = 100_000.0
+#: Characters no weed id may hold: C0/C1 controls, NUL first (C strings, logs, terminals).
+_CONTROL = re.compile(r"[\x00-\x1f\x7f-\x9f]")
 _GEOJSON_EXTENSIONS = (".geojson", ".json")
 _WGS84_NAMES = ("urn:ogc:def:crs:OGC:1.3:CRS84", "urn:ogc:def:crs:EPSG::4326", "EPSG:4326")
 
@@ -539,9 +544,11 @@ def _build(rows: _Rows, source: str, fmt: str, origin: Origin | None, crs: str |
     else:
         lat, lon, alt = c2, c1, height
 
+    height_col = "coordinates[2]" if fmt == "geojson" else ("z" if rows.kind == "local" else "alt")
     for values, name, lo, hi, col in (
         (lat, "latitude", -90.0, 90.0, rows.c2_name),
         (lon, "longitude", -180.0, 180.0, rows.c1_name),
+        (alt, "height (m)", -MAX_HEIGHT_M, MAX_HEIGHT_M, height_col),
     ):
         bad = np.flatnonzero(~np.isfinite(values) | (values < lo) | (values > hi))
         if bad.size:
@@ -557,6 +564,15 @@ def _build(rows: _Rows, source: str, fmt: str, origin: Origin | None, crs: str |
                 **where(i),
             )
 
+    for i, weed_id in enumerate(rows.ids):
+        bad_char = _CONTROL.search(weed_id)
+        if bad_char:
+            raise InputError(
+                f"{prefix(i)}id {weed_id!r} contains the control character "
+                f"{bad_char.group()!r}; ids are printed, logged and sent to the tool",
+                column=rows.id_name,
+                **where(i),
+            )
     first_seen: dict[str, int] = {}
     for i, weed_id in enumerate(rows.ids):
         if weed_id in first_seen:

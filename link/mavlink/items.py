@@ -37,6 +37,7 @@ class Frame(IntEnum):
 # MAV_FRAMEs whose x/y are a latitude/longitude: GLOBAL, GLOBAL_RELATIVE_ALT, GLOBAL_INT,
 # GLOBAL_RELATIVE_ALT_INT, GLOBAL_TERRAIN_ALT, GLOBAL_TERRAIN_ALT_INT.
 GLOBAL_FRAMES = frozenset({0, 3, 5, 6, 10, 11})
+INT32_MAX = 2**31 - 1  # MISSION_ITEM_INT x / y: "unset"
 
 
 def deg_e7(deg: float) -> int:
@@ -192,7 +193,9 @@ class MissionItem:
     def from_message(cls, msg) -> MissionItem:
         """From MISSION_ITEM_INT, or from the legacy float MISSION_ITEM (lat/lon rounded)."""
         if msg.get_type() == "MISSION_ITEM":
-            x, y = deg_e7(msg.x), deg_e7(msg.y)
+            # A NaN or infinite float lat/lon has no integer form: MAVLink's "unset" INT32_MAX
+            # stands for it, so a downloaded mission can still be shown (and flagged).
+            x, y = (deg_e7(v) if math.isfinite(v) else INT32_MAX for v in (msg.x, msg.y))
         else:
             x, y = int(msg.x), int(msg.y)
         return cls(
