@@ -24,6 +24,7 @@ import os
 import re
 import secrets
 import stat
+import time
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -224,19 +225,34 @@ def _temp_name(name: str) -> str:
 
 
 def _clean_stale(target: Path) -> None:
-    """Remove temporary files of ``target`` whose writer process is gone (killed mid-write)."""
+    """Remove temporary files of ``target`` whose writer process is gone (killed mid-write).
+
+    Also those of earlier versions (``.NAME.XXXXXXXX.tmp``, no PID) once an hour old.
+    """
     pattern = re.compile(re.escape(f".{target.name[:_NAME_KEEP]}.tmp-") + r"(\d+)-[0-9a-f]{8}")
+    legacy = re.compile(re.escape(f".{target.name}.") + r"[a-z0-9_]{8}\.tmp")
     try:
         entries = list(os.scandir(target.parent))
     except OSError:
         return
+    now = time.time()
     for entry in entries:
         m = pattern.fullmatch(entry.name)
-        if m is None or int(m.group(1)) == os.getpid() or _alive(int(m.group(1))):
-            continue
-        with contextlib.suppress(OSError):
-            if entry.is_file(follow_symlinks=False):
-                os.unlink(entry.path)
+        if m is not None:
+            stale = int(m.group(1)) != os.getpid() and not _alive(int(m.group(1)))
+        else:
+            stale = legacy.fullmatch(entry.name) is not None and _older(entry, now, 3600.0)
+        if stale:
+            with contextlib.suppress(OSError):
+                if entry.is_file(follow_symlinks=False):
+                    os.unlink(entry.path)
+
+
+def _older(entry: os.DirEntry, now: float, seconds: float) -> bool:
+    try:
+        return now - entry.stat(follow_symlinks=False).st_mtime > seconds
+    except OSError:
+        return False
 
 
 def _alive(pid: int) -> bool:

@@ -158,8 +158,14 @@ def test_stale_temp_of_a_killed_writer_is_cleaned_on_the_next_write(tmp_path: Pa
     live.write_text("in progress")
     other = tmp_path / f".other.json.tmp-{dead.pid}-0123abcd"  # another target: kept
     other.write_text("")
+    legacy_old = tmp_path / ".plan.json.a1b2c3d4.tmp"  # earlier versions' mkstemp names
+    legacy_old.write_text("")
+    os.utime(legacy_old, (0, 0))
+    legacy_new = tmp_path / ".plan.json.e5f6g7h8.tmp"  # maybe still being written: kept
+    legacy_new.write_text("")
     atomic_write_text(tmp_path / "plan.json", "{}")
     assert not stale.exists() and live.exists() and other.exists()
+    assert not legacy_old.exists() and legacy_new.exists()
 
 
 def test_a_killed_write_leaves_only_a_recognisable_temp(tmp_path: Path) -> None:

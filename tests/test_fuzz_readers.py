@@ -271,3 +271,43 @@ def test_cli_exits_2_without_traceback(tmp_path: Path, argv_tail: list[str], con
     assert proc.returncode == 2, proc.stderr
     assert "Traceback" not in proc.stderr and str(f) in proc.stderr, proc.stderr
     assert not (tmp_path / "out.json").exists()
+
+
+@pytest.fixture(scope="module")
+def small_log(tmp_path_factory) -> bytes:
+    from test_replay_hostile import _log
+
+    return _log(tmp_path_factory.mktemp("log") / "run.mcap", fixes=5).read_bytes()
+
+
+@FUZZ
+@given(data=st.data())
+def test_damaged_run_logs_read_or_exit_2(workdir: Path, small_log: bytes, data) -> None:
+    """The run-log reader under the same rule: a cut, flipped or spliced log is read up to the
+    damage or refused with RunLogError (exit 2 in `mission analyze`)."""
+    from replay.logformat import RunLogError, read_run_log
+
+    buf = bytearray(small_log)
+    for _ in range(data.draw(st.integers(1, 3))):
+        i = data.draw(st.integers(0, len(buf) - 1))
+        op = data.draw(st.sampled_from(["flip", "cut", "insert", "set64"]))
+        if op == "flip":
+            buf[i] ^= data.draw(st.integers(1, 255))
+        elif op == "cut":
+            del buf[i:]
+            if not buf:
+                break
+        elif op == "insert":
+            buf[i:i] = data.draw(st.binary(min_size=1, max_size=16))
+        else:  # a length or size field set to something huge
+            buf[i : i + 8] = data.draw(st.sampled_from([2**63 - 1, 2**32, 1 << 30])).to_bytes(
+                8, "little"
+            )
+    path = workdir / "run.mcap"
+    path.write_bytes(bytes(buf))
+    try:
+        log = read_run_log(path, require_plan=False, require_trajectory=False)
+    except RunLogError as exc:
+        assert str(path) in str(exc)
+    else:
+        assert log.path == str(path)
