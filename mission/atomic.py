@@ -60,6 +60,8 @@ def write_files(outputs: Sequence[tuple[str | os.PathLike[str], bytes | str]]) -
     """
     pending: list[_Pending] = []
     seen: dict[Path, str] = {}
+    for path, _ in outputs:
+        check_output(path)  # every path first: a bad last one must not leave new directories
     try:
         for path, content in outputs:
             p = _resolve(path)

@@ -98,7 +98,9 @@ def test_batch_writes_nothing_when_one_output_is_bad(tmp_path: Path) -> None:
     a.write_text("old a")
     (tmp_path / "afile").write_text("")
     with pytest.raises(OutputError) as err:
-        write_files([(a, "new a"), (tmp_path / "b.json", b"b"), (tmp_path / "afile" / "c", "c")])
+        write_files(
+            [(a, "new a"), (tmp_path / "new" / "b.json", b"b"), (tmp_path / "afile" / "c", "c")]
+        )
     assert "afile" in str(err.value)
     assert a.read_text() == "old a"
     assert _names(tmp_path) == ["a.json", "afile"]
