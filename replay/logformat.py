@@ -96,6 +96,9 @@ TOOL_FAULTS = ("none", "actuator_stall", "overcurrent", "unspecified")
 MAX_CHUNK_BYTES = 256 * 1024 * 1024
 MAX_CHUNK_RATIO = 200
 CHUNK_RATIO_FLOOR = 16 * 1024 * 1024
+#: All chunks of one file together inflate to at most MAX_CHUNK_BYTES + MAX_LOG_RATIO x the
+#: file's size, so many small bombs cannot add up to unbounded work either.
+MAX_LOG_RATIO = 50
 
 
 class RunLogError(Exception):
@@ -1050,6 +1053,7 @@ def _scan(fh: IO[bytes], p: Path, warnings: list[str]):
         times.setdefault(ch.id, [])
 
     size = os.fstat(fh.fileno()).st_size
+    budget = MAX_CHUNK_BYTES + MAX_LOG_RATIO * size  # bytes all chunks may inflate to
     # No record is longer than the file: a garbage length fails at once, allocating nothing.
     reader = StreamReader(
         fh, validate_crcs=True, emit_chunks=True, record_size_limit=max(1, min(size, 1 << 31))
@@ -1057,6 +1061,14 @@ def _scan(fh: IO[bytes], p: Path, warnings: list[str]):
     try:
         for rec in reader.records:
             if isinstance(rec, Chunk):
+                _check_declared(rec)  # the chunk's own limit first: the more telling message
+                budget -= rec.uncompressed_size
+                if budget < 0:
+                    raise _HostileChunk(
+                        f"the chunks inflate to more than {MAX_CHUNK_BYTES + MAX_LOG_RATIO * size} "
+                        f"bytes in all, {MAX_LOG_RATIO} times the file's {size} bytes plus "
+                        f"{MAX_CHUNK_BYTES}"
+                    )
                 n += _split_chunk(rec, datas, times, on_channel, schemas)
             elif isinstance(rec, Message):
                 if rec.channel_id in datas:
@@ -1106,6 +1118,8 @@ def _split_chunk(
         off += 9
         if off + length > end:
             raise McapError("chunk record overruns its chunk")
+        if op == 0:  # reserved, never written: zeros (a bomb's favourite filling) or garbage
+            raise McapError(f"invalid record opcode 0 at offset {off - 9} of a chunk")
         if op == Opcode.MESSAGE:
             cid, _seq, log_time, _pub = mhead.unpack_from(buf, off)
             lst = datas.get(cid)
@@ -1122,13 +1136,8 @@ def _split_chunk(
     return n
 
 
-def _inflate(chunk: Chunk) -> bytes:
-    """The chunk's records, within the decompression budget (MAX_CHUNK_BYTES, MAX_CHUNK_RATIO).
-
-    The declared ``uncompressed_size`` is checked before anything is inflated, and no more
-    than it (plus one byte, to notice a lie) is ever produced: zstandard's one-shot
-    ``decompress`` would trust a frame's own content size, whatever it says.
-    """
+def _check_declared(chunk: Chunk) -> int:
+    """The chunk's declared uncompressed size, if within MAX_CHUNK_BYTES and MAX_CHUNK_RATIO."""
     declared, packed = chunk.uncompressed_size, len(chunk.data)
     limit = min(MAX_CHUNK_BYTES, max(CHUNK_RATIO_FLOOR, MAX_CHUNK_RATIO * packed))
     if declared > limit:
@@ -1136,6 +1145,17 @@ def _inflate(chunk: Chunk) -> bytes:
             f"a chunk of {packed} bytes declares {declared} bytes uncompressed, over the "
             f"decompression limit of {limit} bytes"
         )
+    return declared
+
+
+def _inflate(chunk: Chunk) -> bytes:
+    """The chunk's records, within the decompression budget (MAX_CHUNK_BYTES, MAX_CHUNK_RATIO).
+
+    The declared ``uncompressed_size`` is checked before anything is inflated, and no more
+    than it (plus one byte, to notice a lie) is ever produced: zstandard's one-shot
+    ``decompress`` would trust a frame's own content size, whatever it says.
+    """
+    declared = _check_declared(chunk)
     if chunk.compression == "zstd":
         reader = zstandard.ZstdDecompressor().stream_reader(chunk.data, read_across_frames=True)
         out = bytearray(declared + 1)

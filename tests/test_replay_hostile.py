@@ -168,6 +168,33 @@ def test_chunk_over_the_size_limit_is_refused_even_at_a_plausible_ratio(tmp_path
         read_run_log(f)
 
 
+def test_many_plausible_chunks_are_bounded_in_all(tmp_path: Path):
+    """Chunks each within the per-chunk limits still may not inflate without end together."""
+    from replay import logformat
+
+    payload = logformat.CHUNK_RATIO_FLOOR - 9 - 22
+    records = (
+        struct.pack("<BQ", 0x05, 22 + payload)
+        + struct.pack("<HIQQ", 999, 0, 0, 0)  # a channel nobody declared: skipped
+        + b"\0" * payload
+    )
+    one = _chunk(len(records), zstandard.ZstdCompressor().compress(records))
+    f = tmp_path / "many.mcap"
+    f.write_bytes(_header() + one * 40)
+    t0 = time.monotonic()
+    with pytest.raises(RunLogError, match="damaged or hostile log: the chunks inflate to more"):
+        read_run_log(f)
+    assert time.monotonic() - t0 < 20.0
+
+
+def test_a_chunk_of_zeros_is_damage_at_once(tmp_path: Path):
+    zeros = b"\0" * 4096
+    f = tmp_path / "zeros.mcap"
+    f.write_bytes(_header() + _chunk(len(zeros), zstandard.ZstdCompressor().compress(zeros)))
+    with pytest.raises(RunLogError, match="damaged"):
+        read_run_log(f)
+
+
 def test_real_logs_are_within_the_budget(tmp_path: Path):
     log = read_run_log(_log(tmp_path / "run.mcap"))
     assert log.damage is None and log.plan is not None and len(log.fixes) == 20
