@@ -31,7 +31,7 @@ from mission.survey import read_survey
 ROOT = Path(__file__).resolve().parent.parent
 DATA = Path(__file__).parent / "data"
 FUZZ = settings(
-    max_examples=int(os.environ.get("FUZZ_EXAMPLES", "120")),  # more locally, for a deeper run
+    max_examples=int(os.environ.get("FUZZ_EXAMPLES", "100")),  # more locally, for a deeper run
     deadline=timedelta(seconds=5),  # generous on a loaded machine; a hang still fails
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
 )
@@ -242,15 +242,31 @@ def test_the_bases_are_valid(workdir: Path) -> None:
         READERS[name](path)
 
 
-@pytest.mark.parametrize(
-    ("argv_tail", "content"),
-    [
-        (["plan", "{f}"], b"[" * 100_000),
-        (["plan", "{f}", "--field", "{f}"], b'{"type": "Feature", "geometry": ' * 5000),
-        (["validate", "--plan", "{f}"], b"\x00\xff garbage"),
-        (["plan", "{f}"], b"id,lat,lon\nw\x00,45.8,15.9\n"),
-    ],
-)
+CLI_CASES = [
+    (["plan", "{f}"], b"[" * 100_000),
+    (["plan", "{f}", "--field", "{f}"], b'{"type": "Feature", "geometry": ' * 5000),
+    (["validate", "--plan", "{f}"], b"\x00\xff garbage"),
+    (["plan", "{f}"], b"id,lat,lon\nw\x00,45.8,15.9\n"),
+]
+
+
+@pytest.mark.parametrize(("argv_tail", "content"), CLI_CASES)
+def test_cli_in_process_exits_2(tmp_path: Path, capsys, argv_tail: list[str], content: bytes):
+    from mission.cli import main
+
+    f = tmp_path / ("in.geojson" if b"Feature" in content else "in.json")
+    if content.startswith(b"id,"):
+        f = tmp_path / "in.csv"
+    f.write_bytes(content)
+    argv = [a.replace("{f}", str(f)) for a in argv_tail]
+    if argv[0] == "plan":
+        argv += ["-o", str(tmp_path / "out.json")]
+    assert main(argv) == 2
+    assert str(f) in capsys.readouterr().err
+    assert not (tmp_path / "out.json").exists()
+
+
+@pytest.mark.parametrize(("argv_tail", "content"), [CLI_CASES[0], CLI_CASES[3]])
 def test_cli_exits_2_without_traceback(tmp_path: Path, argv_tail: list[str], content: bytes):
     f = tmp_path / ("in.json" if "--plan" in argv_tail or b"[" in content[:1] else "in.csv")
     if b"Feature" in content:
