@@ -800,6 +800,16 @@ def _empty(spec: JsonTopic) -> Table:
     return Table(spec.topic, cols)
 
 
+def _json_int(text: str) -> int | float:
+    """An integer literal as ``int``, or as ``float`` (possibly ``inf``) beyond 300 digits, so
+    a logged value cannot overflow later in ``float()`` (as in mission/jsonio.py)."""
+    return int(text) if len(text) <= 300 else float(text)
+
+
+def _loads(data: bytes) -> Any:
+    return json.loads(data, parse_int=_json_int)
+
+
 _DTYPES = {"number": float, "integer": np.int64, "boolean": bool, "string": object}
 
 
@@ -807,12 +817,12 @@ def _json_table(spec: JsonTopic, datas: list[bytes], warnings: list[str]) -> Tab
     if not datas:
         return _empty(spec)
     try:  # one parse for all messages: much faster than one json.loads each
-        rows = json.loads(b"[" + b",".join(datas) + b"]")
+        rows = _loads(b"[" + b",".join(datas) + b"]")
     except (ValueError, RecursionError):
         rows = []
         for i, d in enumerate(datas):
             try:
-                rows.append(json.loads(d))
+                rows.append(_loads(d))
             except (ValueError, RecursionError):  # RecursionError: nested too deeply
                 warnings.append(f"{spec.topic}: message {i} is not valid JSON; skipped")
     names = set(spec.names)
@@ -952,7 +962,7 @@ def read_run_log(
     plans = by_topic.get(TOPIC_PLAN_JSON, [])
     if plans:
         try:
-            plan = json.loads(plans[0])
+            plan = _loads(plans[0])
         except (ValueError, RecursionError):  # RecursionError: nested too deeply
             plan_problem = "is not valid JSON"
         if plan is not None and (not isinstance(plan, dict) or plan.get("format") != PLAN_FORMAT):

@@ -36,11 +36,18 @@ FUZZ = settings(
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
 )
 
+# Integers of hundreds to thousands of digits: valid JSON, beyond the float range, under
+# Python's 4300-digit int limit (so they parse as int, then overflow float()).
+HUGE_INT = st.builds(
+    lambda n, neg: (-1 if neg else 1) * (10**n - 1), st.integers(300, 4000), st.booleans()
+)
+
 # JSON values of every kind, with the numbers and strings that tend to break readers.
 JSON = st.recursive(
     st.none()
     | st.booleans()
     | st.integers(min_value=-(2**70), max_value=2**70)
+    | HUGE_INT
     | st.floats(allow_nan=True, allow_infinity=True)
     | st.sampled_from([0, -1, 1e308, -1e308, 91.0, 181.0, 1e-320, ""])
     | st.text(max_size=12),
@@ -91,7 +98,7 @@ def _mutate(doc: Any, data: st.DataObject) -> Any:
             break  # nested already: more would only exercise this helper
         paths = _paths(doc)
         path = data.draw(st.sampled_from(paths))
-        action = data.draw(st.sampled_from(["replace", "drop", "nest"]))
+        action = data.draw(st.sampled_from(["replace", "drop", "nest", "huge"]))
         if not path:
             if action == "replace":
                 doc = data.draw(JSON)
@@ -104,6 +111,8 @@ def _mutate(doc: Any, data: st.DataObject) -> Any:
             del parent[last]
         elif action == "drop" and isinstance(parent, list):
             parent.pop(last)
+        elif action == "huge" and _is_number(parent[last]):
+            parent[last] = data.draw(HUGE_INT)  # where a number belongs: the likeliest crash
         elif action == "nest":
             value = parent[last]
             for _ in range(data.draw(st.sampled_from([2, 50, 900, 5000]))):
@@ -112,6 +121,10 @@ def _mutate(doc: Any, data: st.DataObject) -> Any:
         else:
             parent[last] = data.draw(JSON)
     return doc
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
 
 
 def _depth(doc: Any) -> int:

@@ -39,7 +39,8 @@ def test_deep_or_huge_json_is_exit_2_naming_the_file(tmp_path: Path, name, read,
     with pytest.raises(InputError) as err:
         read(f)
     assert err.value.exit_code == 2 and err.value.file == str(f)
-    assert "not valid JSON" in str(err.value)
+    if text != "[" + "9" * 5000 + "]":  # that one is valid JSON: refused by what it holds
+        assert "not valid JSON" in str(err.value)
 
 
 def test_sigma_1e308_gives_a_sane_message():
@@ -157,3 +158,77 @@ def test_legacy_float_item_with_nan_position_does_not_crash():
     )
     item = MissionItem.from_message(msg)
     assert item.x == INT32_MAX and item.y == 159_000_000
+
+
+BIG_INT = "1" * 400  # parses as a Python int, yet overflows float() and math.isfinite()
+
+
+def _survey_doc(sigma: str = "0.02", lon: str = "15.9") -> str:
+    point = f'{{"type": "Point", "coordinates": [{lon}, 45.8]}}'
+    feat = (
+        f'{{"type": "Feature", "properties": {{"id": "a", "sigma": {sigma}}}, "geometry": {point}}}'
+    )
+    return f'{{"type": "FeatureCollection", "features": [{feat}]}}'
+
+
+@pytest.mark.parametrize("digits", [BIG_INT, "-" + BIG_INT, "9" * 309, "1" * 4000])
+@pytest.mark.parametrize(
+    ("name", "make", "read", "where"),
+    [
+        ("s.geojson", lambda n: _survey_doc(sigma=n), read_survey, "sigma"),
+        ("s.geojson", lambda n: _survey_doc(lon=n), read_survey, "coordinates[0]"),
+        (
+            "f.geojson",
+            lambda n: json.dumps(
+                {"type": "Polygon", "coordinates": [[[0, 0], [1, 0], [1, 1], [0, 1], [0, 0]]]}
+            ).replace("[1, 1]", f"[{n}, 1]"),
+            lambda p: read_field(p, FRAME),
+            "",
+        ),
+        (
+            "o.geojson",
+            lambda n: json.dumps(
+                {"type": "Polygon", "coordinates": [[[0, 0], [1, 0], [1, 1], [0, 1], [0, 0]]]}
+            ).replace("[1, 1]", f"[{n}, 1]"),
+            lambda p: read_obstacles(p, FRAME),
+            "",
+        ),
+    ],
+)
+def test_integer_of_hundreds_of_digits_is_refused_not_a_crash(
+    tmp_path: Path, digits, name, make, read, where
+):
+    f = tmp_path / name
+    f.write_text(make(digits))
+    with pytest.raises(InputError) as err:
+        read(f)
+    assert err.value.exit_code == 2 and err.value.file == str(f)
+    assert where in (err.value.column or "") + str(err.value)
+
+
+def test_integer_of_hundreds_of_digits_in_a_plan_is_refused(tmp_path: Path):
+    for field in ("sigma", "x"):
+        plan = make_plan()
+        f = write_plan(tmp_path, plan)
+        f.write_text(json.dumps(plan).replace(f'"{field}": ', f'"{field}": {BIG_INT}, "_": ', 1))
+        with pytest.raises(InputError) as err:
+            load_plan(f)
+        assert err.value.exit_code == 2 and field in (err.value.column or ""), err.value
+
+
+def test_integer_of_hundreds_of_digits_on_the_command_line_is_exit_2(tmp_path: Path, capsys):
+    survey = tmp_path / "s.geojson"
+    survey.write_text(_survey_doc(sigma=BIG_INT))
+    assert mission(["plan", str(survey), "-o", str(tmp_path / "plan.json")]) == 2
+    assert "not a finite number" in capsys.readouterr().err
+    plan = make_plan()
+    plan["weeds"][0]["sigma"] = int(BIG_INT)
+    from replay.logformat import RunLogWriter
+
+    clock = iter(range(100))
+    with RunLogWriter(tmp_path / "run.mcap", plan=plan, clock=lambda: float(next(clock))) as w:
+        for _ in range(5):
+            w.fix(45.8, 15.9, 100.0, horizontal_accuracy_m=0.02)
+    assert mission(["analyze", str(tmp_path / "run.mcap")]) == 2
+    err = capsys.readouterr().err
+    assert "/plan/json" in err and "weeds[0].sigma" in err, err
