@@ -12,7 +12,9 @@ file is removed on any error. Every output of every command goes through :func:`
 * A new file gets mode ``0o666 & ~umask`` (the kernel applies the umask to the ``open``); a
   replaced file keeps its mode.
 * Several outputs of one command are all-or-nothing: every temporary file is written first,
-  then all are renamed; if a rename fails, the ones already renamed are put back.
+  and every file about to be replaced is backed up (hard link, else a copy); then all are
+  renamed, and if a rename fails, the ones already renamed are put back. Should putting back
+  fail too, the error names each output left with its new content.
 * Temporary names are ``.NAME.tmp-PID-RANDOM``. One left by a killed process (its PID no longer
   runs) is removed by the next write of the same target.
 """
@@ -23,6 +25,7 @@ import contextlib
 import os
 import re
 import secrets
+import shutil
 import stat
 import time
 from collections.abc import Iterator, Sequence
@@ -48,7 +51,7 @@ class _Pending:
     shown: str  # the path as given, for messages
     target: Path  # where the bytes go: the given path with symlinks resolved
     tmp: Path | None = None
-    backup: Path | None = None  # hard link to the old file while a batch commits
+    backup: Path | None = None  # the old file's bytes (hard link or copy) while a batch commits
     existed: bool = False
 
 
@@ -190,33 +193,94 @@ def _create_temp(p: _Pending) -> int:
 
 
 def _commit(pending: list[_Pending]) -> None:
-    """Rename every temporary file over its target; on a failure put back the renamed ones."""
+    """Rename every temporary file over its target; on a failure put back the renamed ones.
+
+    For several outputs every replaced file gets a backup *before the first rename* (a hard
+    link, or a copy of its bytes where the file system has no hard links: vfat, exFAT, SMB,
+    some FUSE, ``protected_hardlinks``), so a failed rename can always be undone. A backup
+    that cannot be made fails the write with nothing replaced.
+    """
     if len(pending) > 1:
         for p in pending:
             if p.existed:
-                p.backup = p.target.with_name(_temp_name(p.target.name))
-                try:
-                    os.link(p.target, p.backup)
-                except OSError:
-                    p.backup = None  # no hard links here: that target cannot be rolled back
+                _make_backup(p)
     done: list[_Pending] = []
     for p in pending:
         assert p.tmp is not None
         try:
             os.replace(p.tmp, p.target)
         except OSError as exc:
-            for q in reversed(done):
-                with contextlib.suppress(OSError):
-                    if q.backup is not None:
-                        os.replace(q.backup, q.target)
-                        q.backup = None
-                    elif not q.existed:
-                        os.unlink(q.target)
-            raise OutputError(f"cannot write: {exc.strerror or exc}", p.shown) from None
+            reason = f"cannot write: {exc.strerror or exc}"
+            stuck = _roll_back(done)
+            if stuck:
+                reason += (
+                    "; putting back the outputs already written failed, so these now hold "
+                    "the NEW content: " + "; ".join(stuck)
+                )
+            raise OutputError(reason, p.shown) from None
         p.tmp = None
         done.append(p)
     for parent in {p.target.parent for p in pending}:
         _sync_dir(parent)
+
+
+def _make_backup(p: _Pending) -> None:
+    """A second name for the old bytes of ``p.target``: a hard link, else a copy."""
+    for _ in range(8):
+        backup = p.target.with_name(_temp_name(p.target.name))
+        try:
+            os.link(p.target, backup)
+        except FileExistsError:
+            continue
+        except OSError:
+            break  # no hard links here: copy the bytes instead
+        p.backup = backup
+        return
+    for _ in range(8):
+        backup = p.target.with_name(_temp_name(p.target.name))
+        try:
+            fd = os.open(backup, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC, 0o600)
+        except FileExistsError:
+            continue
+        except OSError as exc:
+            raise OutputError(
+                f"cannot back up the old file before replacing it: {exc.strerror or exc}",
+                p.shown,
+            ) from None
+        p.backup = backup
+        try:
+            with os.fdopen(fd, "wb") as out, open(p.target, "rb") as old:
+                shutil.copyfileobj(old, out)
+                out.flush()
+                os.fsync(out.fileno())
+            shutil.copystat(p.target, backup)  # the mode too: a rollback restores it
+        except OSError as exc:
+            raise OutputError(
+                f"cannot back up the old file before replacing it: {exc.strerror or exc}",
+                p.shown,
+            ) from None
+        return
+    raise OutputError(f"cannot create a backup file in {p.target.parent}", p.shown)
+
+
+def _roll_back(done: list[_Pending]) -> list[str]:
+    """Put back the old file (or remove the new one) of each renamed output, last first.
+
+    Returns a line for each output that could not be put back (it keeps the new content).
+    """
+    stuck: list[str] = []
+    for q in reversed(done):
+        try:
+            if q.backup is not None:
+                os.replace(q.backup, q.target)
+                q.backup = None
+            elif not q.existed:
+                os.unlink(q.target)
+        except OSError as exc:
+            kept = f" (old content kept in {q.backup})" if q.backup is not None else ""
+            stuck.append(f"{q.shown}: {exc.strerror or exc}{kept}")
+            q.backup = None  # never remove the only copy of the old bytes
+    return stuck
 
 
 # --- helpers ----------------------------------------------------------------------------------

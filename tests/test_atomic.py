@@ -130,6 +130,64 @@ def test_batch_puts_back_renamed_files_when_a_later_rename_fails(
     assert _names(tmp_path) == ["a", "c"]
 
 
+def _no_hard_links(monkeypatch) -> None:
+    def link(src, dst, **kw):
+        raise PermissionError(1, "Operation not permitted")  # vfat, SMB, protected_hardlinks
+
+    monkeypatch.setattr("mission.atomic.os.link", link)
+
+
+def _fail_rename_of(monkeypatch, victim: Path, also_restore: bool = False) -> None:
+    """os.replace fails for ``victim``'s temp file (and, if asked, for every restore)."""
+    real_replace = os.replace
+
+    def replace(src, dst):
+        if Path(dst) == victim and Path(src).name.startswith(f".{victim.name}.tmp-"):
+            raise OSError(28, "No space left on device")
+        if also_restore and Path(dst) != victim and Path(src).name.startswith("."):
+            if Path(dst).exists() and Path(dst).read_bytes().startswith(b"new"):
+                raise OSError(5, "Input/output error")
+        return real_replace(src, dst)
+
+    monkeypatch.setattr("mission.atomic.os.replace", replace)
+
+
+def test_batch_without_hard_links_still_puts_back_renamed_files(
+    tmp_path: Path, monkeypatch
+) -> None:
+    a, b, c = (tmp_path / n for n in ("a", "b", "c"))
+    a.write_text("old a")
+    a.chmod(0o640)
+    b.write_text("old b")
+    c.write_text("old c")
+    _no_hard_links(monkeypatch)
+    _fail_rename_of(monkeypatch, c)
+    with pytest.raises(OutputError) as err:
+        write_files([(a, "new a"), (b, "new b"), (c, "new c")])
+    assert str(c) in str(err.value) and "No space left" in str(err.value)
+    assert (a.read_text(), b.read_text(), c.read_text()) == ("old a", "old b", "old c")
+    assert stat.S_IMODE(a.stat().st_mode) == 0o640
+    assert _names(tmp_path) == ["a", "b", "c"]
+    write_files([(a, "new a"), (b, "new b")])  # and without a failure it just writes
+    assert (a.read_text(), b.read_text()) == ("new a", "new b")
+    assert _names(tmp_path) == ["a", "b", "c"]
+
+
+def test_failed_roll_back_names_the_files_left_new(tmp_path: Path, monkeypatch) -> None:
+    a, b, c = (tmp_path / n for n in ("a", "b", "c"))
+    for f in (a, b, c):
+        f.write_text(f"old {f.name}")
+    _fail_rename_of(monkeypatch, c, also_restore=True)
+    with pytest.raises(OutputError) as err:
+        write_files([(a, "new a"), (b, "new b"), (c, "new c")])
+    msg = str(err.value)
+    assert "No space left" in msg and "NEW content" in msg
+    assert f"{a}: Input/output error" in msg and f"{b}: Input/output error" in msg, msg
+    assert c.read_text() == "old c"
+    kept = sorted(n for n in _names(tmp_path) if n.startswith("."))  # the old bytes are kept
+    assert len(kept) == 2 and all(n in msg for n in kept), (kept, msg)
+
+
 def test_two_outputs_naming_one_file_are_refused(tmp_path: Path) -> None:
     a = tmp_path / "a"
     (tmp_path / "l").symlink_to("a")
