@@ -15,17 +15,20 @@ file is removed on any error. Every output of every command goes through :func:`
   and every file about to be replaced is backed up (hard link, else a copy); then all are
   renamed, and if a rename fails, the ones already renamed are put back. Should putting back
   fail too, the error names each output left with its new content.
-* Temporary names are ``.NAME.tmp-PID-RANDOM``. One left by a killed process (its PID no longer
-  runs) is removed by the next write of the same target.
+* Temporary names (and batch backups) are ``.NAME.tmp-HOST-PID-RANDOM``. One left by a killed
+  process is removed by a later write of the same target once it is from this host, its PID no
+  longer runs, and it is 10 minutes old (see :func:`_clean_stale`).
 """
 
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import os
 import re
 import secrets
 import shutil
+import socket
 import stat
 import time
 from collections.abc import Iterator, Sequence
@@ -35,8 +38,15 @@ from typing import IO
 
 from mission.errors import InputError
 
-# Room for the ".tmp-PID-RANDOM" suffix within the usual 255-byte file-name limit.
+# Room for the ".tmp-HOST-PID-RANDOM" suffix within the usual 255-byte file-name limit.
 _NAME_KEEP = 200
+
+# This host in temporary names: 8 hex digits of a hash of the host name (any characters, any
+# length), so a sweep never judges another machine's temp files by PIDs of this one.
+HOST_TAG = hashlib.sha256(socket.gethostname().encode("utf-8", "replace")).hexdigest()[:8]
+
+# A killed writer's temp file is removed only once unchanged this long (seconds).
+STALE_AFTER_S = 600.0
 
 
 class OutputError(InputError):
@@ -287,15 +297,20 @@ def _roll_back(done: list[_Pending]) -> list[str]:
 
 
 def _temp_name(name: str) -> str:
-    return f".{name[:_NAME_KEEP]}.tmp-{os.getpid()}-{secrets.token_hex(4)}"
+    return f".{name[:_NAME_KEEP]}.tmp-{HOST_TAG}-{os.getpid()}-{secrets.token_hex(4)}"
 
 
 def _clean_stale(target: Path) -> None:
-    """Remove temporary files of ``target`` whose writer process is gone (killed mid-write).
+    """Remove temporary files and backups of ``target`` left by a killed writer.
 
-    Also those of earlier versions (``.NAME.XXXXXXXX.tmp``, no PID) once an hour old.
+    One is stale only if all three hold: this host wrote it (its tag; on NFS another machine's
+    PIDs mean nothing here), its PID no longer runs, and it has not changed for
+    :data:`STALE_AFTER_S` (the PID check is blind across PID namespaces that share a host name:
+    a container's writer). Earlier versions' ``.NAME.XXXXXXXX.tmp`` go once an hour old.
     """
-    pattern = re.compile(re.escape(f".{target.name[:_NAME_KEEP]}.tmp-") + r"(\d+)-[0-9a-f]{8}")
+    pattern = re.compile(
+        re.escape(f".{target.name[:_NAME_KEEP]}.tmp-") + r"([0-9a-f]{8})-(\d+)-[0-9a-f]{8}"
+    )
     legacy = re.compile(re.escape(f".{target.name}.") + r"[a-z0-9_]{8}\.tmp")
     try:
         entries = list(os.scandir(target.parent))
@@ -305,7 +320,13 @@ def _clean_stale(target: Path) -> None:
     for entry in entries:
         m = pattern.fullmatch(entry.name)
         if m is not None:
-            stale = int(m.group(1)) != os.getpid() and not _alive(int(m.group(1)))
+            pid = int(m.group(2))
+            stale = (
+                m.group(1) == HOST_TAG
+                and pid != os.getpid()
+                and not _alive(pid)
+                and _older(entry, now, STALE_AFTER_S)
+            )
         else:
             stale = legacy.fullmatch(entry.name) is not None and _older(entry, now, 3600.0)
         if stale:
@@ -315,10 +336,13 @@ def _clean_stale(target: Path) -> None:
 
 
 def _older(entry: os.DirEntry, now: float, seconds: float) -> bool:
+    """Unchanged for ``seconds``: ctime as well as mtime (a hard-link backup or a copy keeps
+    the old file's mtime, but linking or creating it sets the ctime)."""
     try:
-        return now - entry.stat(follow_symlinks=False).st_mtime > seconds
+        st = entry.stat(follow_symlinks=False)
     except OSError:
         return False
+    return now - max(st.st_mtime, st.st_ctime) > seconds
 
 
 def _alive(pid: int) -> bool:

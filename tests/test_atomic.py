@@ -10,7 +10,14 @@ from pathlib import Path
 
 import pytest
 
-from mission.atomic import OutputError, atomic_open, atomic_write_text, check_output, write_files
+from mission.atomic import (
+    HOST_TAG,
+    OutputError,
+    atomic_open,
+    atomic_write_text,
+    check_output,
+    write_files,
+)
 from mission.cli import main as mission
 
 EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "pasture"
@@ -209,26 +216,81 @@ def test_failed_rename_leaves_no_temp_file(tmp_path: Path, monkeypatch) -> None:
     assert target.read_text() == "old" and _names(tmp_path) == ["plan.json"]
 
 
-def test_stale_temp_of_a_killed_writer_is_cleaned_on_the_next_write(tmp_path: Path) -> None:
+def _dead_pid() -> int:
     dead = subprocess.Popen([sys.executable, "-c", "pass"])
     dead.wait()
-    stale = tmp_path / f".plan.json.tmp-{dead.pid}-0123abcd"
+    return dead.pid
+
+
+def _later(monkeypatch, seconds: float) -> None:
+    """The sweep's clock, ``seconds`` ahead (file times cannot be set back: ctime)."""
+    import time
+    from types import SimpleNamespace
+
+    monkeypatch.setattr("mission.atomic.time", SimpleNamespace(time=lambda: time.time() + seconds))
+
+
+def test_stale_temp_of_a_killed_writer_is_cleaned_on_the_next_write(
+    tmp_path: Path, monkeypatch
+) -> None:
+    dead = _dead_pid()
+    stale = tmp_path / f".plan.json.tmp-{HOST_TAG}-{dead}-0123abcd"
     stale.write_text("half a plan")
-    live = tmp_path / f".plan.json.tmp-{os.getppid()}-0123abcd"  # a running process: kept
+    live = tmp_path / f".plan.json.tmp-{HOST_TAG}-{os.getppid()}-0123abcd"  # running: kept
     live.write_text("in progress")
-    other = tmp_path / f".other.json.tmp-{dead.pid}-0123abcd"  # another target: kept
+    other = tmp_path / f".other.json.tmp-{HOST_TAG}-{dead}-0123abcd"  # another target: kept
     other.write_text("")
-    legacy_old = tmp_path / ".plan.json.a1b2c3d4.tmp"  # earlier versions' mkstemp names
-    legacy_old.write_text("")
-    os.utime(legacy_old, (0, 0))
-    legacy_new = tmp_path / ".plan.json.e5f6g7h8.tmp"  # maybe still being written: kept
-    legacy_new.write_text("")
+    legacy = tmp_path / ".plan.json.a1b2c3d4.tmp"  # earlier versions' mkstemp names
+    legacy.write_text("")
+    atomic_write_text(tmp_path / "plan.json", "{}")
+    assert stale.exists(), "a fresh temp is kept: its PID may be another PID namespace's"
+    _later(monkeypatch, 11 * 60)
     atomic_write_text(tmp_path / "plan.json", "{}")
     assert not stale.exists() and live.exists() and other.exists()
-    assert not legacy_old.exists() and legacy_new.exists()
+    assert legacy.exists()  # maybe still being written: an hour
+    _later(monkeypatch, 3601)
+    atomic_write_text(tmp_path / "plan.json", "{}")
+    assert not legacy.exists() and live.exists()
 
 
-def test_a_killed_write_leaves_only_a_recognisable_temp(tmp_path: Path) -> None:
+def test_temp_of_another_host_is_never_judged_by_pid(tmp_path: Path, monkeypatch) -> None:
+    """On NFS another machine's live writer has a PID that is dead here."""
+    _later(monkeypatch, 86_400)
+    tag = "0" * 8 if HOST_TAG != "0" * 8 else "1" * 8
+    foreign = tmp_path / f".plan.json.tmp-{tag}-{_dead_pid()}-0123abcd"
+    foreign.write_text("another machine writing")
+    write_files([(tmp_path / "plan.json", "{}"), (tmp_path / "other", "x")])
+    assert foreign.exists()
+
+
+def test_batch_backup_of_an_old_file_survives_a_sweep(tmp_path: Path, monkeypatch) -> None:
+    """A hard-link backup has the old file's mtime; a sweep by a writer that cannot see this
+    one's PID (another PID namespace) must still leave it, or the roll-back has nothing."""
+    import mission.atomic as atomic
+
+    a, b = tmp_path / "a", tmp_path / "b"
+    a.write_text("old a")
+    os.utime(a, (0, 0))  # an old file: its backup link has an mtime of 1970
+    b.write_text("old b")
+    real_replace = os.replace
+
+    def replace(src, dst):
+        if Path(dst) == b:
+            with monkeypatch.context() as m:  # another writer of `a` sweeps, seeing no PIDs
+                m.setattr(atomic, "_alive", lambda pid: False)
+                m.setattr(atomic.os, "getpid", lambda: 1)
+                atomic._clean_stale(a)
+            raise OSError(28, "No space left on device")
+        return real_replace(src, dst)
+
+    monkeypatch.setattr("mission.atomic.os.replace", replace)
+    with pytest.raises(OutputError):
+        write_files([(a, "new a"), (b, "new b")])
+    assert a.read_text() == "old a" and b.read_text() == "old b"
+    assert _names(tmp_path) == ["a", "b"]
+
+
+def test_a_killed_write_leaves_only_a_recognisable_temp(tmp_path: Path, monkeypatch) -> None:
     """SIGKILL while the temp file is open: the target is untouched and the next write cleans."""
     target = tmp_path / "plan.json"
     target.write_text("old")
@@ -248,8 +310,9 @@ def test_a_killed_write_leaves_only_a_recognisable_temp(tmp_path: Path) -> None:
         proc.kill()
         proc.wait(timeout=10)
     left = [n for n in _names(tmp_path) if n != "plan.json"]
-    assert len(left) == 1 and left[0].startswith(f".plan.json.tmp-{proc.pid}-"), left
+    assert len(left) == 1 and left[0].startswith(f".plan.json.tmp-{HOST_TAG}-{proc.pid}-"), left
     assert target.read_text() == "old"
+    _later(monkeypatch, 11 * 60)  # swept once 10 minutes old
     atomic_write_text(target, "new")
     assert _names(tmp_path) == ["plan.json"] and target.read_text() == "new"
 
