@@ -125,8 +125,32 @@ def atomic_open(path: str | os.PathLike[str], mode: str = "w", **kwargs) -> Iter
 
 def check_output(path: str | os.PathLike[str]) -> None:
     """Refuse now an output path that :func:`write_files` would refuse later (nothing is
-    created), so a long computation does not end in "cannot write"."""
-    _resolve(path, create_parent=False)
+    created), so a long computation does not end in "cannot write".
+
+    Besides what :func:`_resolve` refuses, the directory that will hold the file (or the
+    nearest existing one, where the rest is created) must be writable: a read-only file system
+    (for every user) or missing write/search permission. Permission is what ``access(2)``
+    says, so it cannot see through root's bypass of mode bits (root is refused only on a
+    read-only mount), ACL subtleties or a server that refuses later (NFS, FUSE): those still
+    end in a clear "cannot write" after the work, with nothing replaced.
+    """
+    p = _resolve(path, create_parent=False)
+    directory = next((d for d in p.target.parents if d.exists()), None)
+    if directory is None or not directory.is_dir():
+        return  # _resolve has refused a file in the way; nothing more to say here
+    if _read_only(directory):
+        raise OutputError(f"cannot write in {directory}: read-only file system", p.shown)
+    mode = os.W_OK | os.X_OK
+    eff = os.access in os.supports_effective_ids
+    if not os.access(directory, mode, effective_ids=eff):
+        raise OutputError(f"cannot write in {directory}: permission denied", p.shown)
+
+
+def _read_only(directory: Path) -> bool:
+    try:
+        return bool(os.statvfs(directory).f_flag & os.ST_RDONLY)
+    except (OSError, AttributeError):
+        return False  # no statvfs here: the write will tell
 
 
 def _resolve(path: str | os.PathLike[str], *, create_parent: bool = True) -> _Pending:

@@ -350,3 +350,75 @@ def test_export_cli_output_that_is_not_a_file_is_exit_2(tmp_path: Path, capsys, 
     code = mission(["export", "--plan", str(plan), "--format", "geojson", "-o", str(out)])
     err = capsys.readouterr().err
     assert code == 2 and str(out) in err and "not a regular file" in err
+
+
+def _check_as_non_root(path: Path) -> str:
+    """check_output(path) as a user without root's bypass of mode bits; the error text."""
+    if os.geteuid() != 0:
+        with pytest.raises(OutputError) as err:
+            check_output(path)
+        return str(err.value)
+    r, w = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child: drop to nobody, check, report through the pipe, never return
+        code = 1
+        try:
+            os.close(r)
+            os.setgid(65534)
+            os.setuid(65534)
+            try:
+                check_output(path)
+                os.write(w, b"accepted")
+            except OutputError as exc:
+                os.write(w, str(exc).encode())
+                code = 0
+        finally:
+            os._exit(code)
+    os.close(w)
+    with os.fdopen(r, "rb") as fh:
+        text = fh.read().decode()
+    _, status = os.waitpid(pid, 0)
+    assert os.waitstatus_to_exitcode(status) == 0, text
+    return text
+
+
+def test_output_directory_without_write_permission_is_refused_before_the_work() -> None:
+    import tempfile
+
+    base = Path(tempfile.mkdtemp(prefix="atomic-ro-"))  # not under root's private tmp_path
+    try:
+        base.chmod(0o755)
+        ro = base / "ro"
+        ro.mkdir(mode=0o555)
+        ro.chmod(0o555)
+        text = _check_as_non_root(ro / "plan.json")
+        assert str(ro) in text and "permission denied" in text, text
+        text = _check_as_non_root(ro / "new" / "sub" / "plan.png")  # its parents to be created
+        assert str(ro) in text and "permission denied" in text, text
+    finally:
+        (base / "ro").chmod(0o755)
+        import shutil
+
+        shutil.rmtree(base)
+
+
+def test_read_only_file_system_is_refused_for_every_user(tmp_path: Path, monkeypatch, capsys):
+    real = os.statvfs
+
+    class ReadOnly:
+        def __init__(self, st):
+            self.f_flag = st.f_flag | os.ST_RDONLY
+
+    monkeypatch.setattr(
+        "mission.atomic.os.statvfs",
+        lambda d: ReadOnly(real(d)) if Path(d) == tmp_path / "ro" else real(d),
+    )
+    (tmp_path / "ro").mkdir()
+    with pytest.raises(OutputError, match="read-only file system") as err:
+        check_output(tmp_path / "ro" / "plan.json")
+    assert err.value.exit_code == 2
+    check_output(tmp_path / "plan.json")  # elsewhere: fine
+    out = tmp_path / "ro" / "plan.json"
+    code = mission(["plan", str(EXAMPLE / "survey.csv"), "-o", str(out), "-q"])
+    err_text = capsys.readouterr().err
+    assert code == 2 and "read-only file system" in err_text and not out.exists(), err_text
