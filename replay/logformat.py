@@ -50,7 +50,7 @@ from foxglove_schemas_protobuf.LocationFix_pb2 import LocationFix
 from foxglove_schemas_protobuf.Log_pb2 import Log
 from google.protobuf.message import DecodeError
 from mcap.data_stream import ReadDataStream
-from mcap.exceptions import McapError
+from mcap.exceptions import EndOfFile, McapError
 from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
@@ -1068,8 +1068,10 @@ def _scan(fh: IO[bytes], p: Path, warnings: list[str]):
     reader = StreamReader(
         fh, validate_crcs=True, emit_chunks=True, record_size_limit=max(1, min(size, 1 << 31))
     )
+    boundary = len(MCAP_MAGIC)  # where the last whole record ended: a clean cut ends there
     try:
         for rec in reader.records:
+            boundary = fh.tell()  # the reader reads exactly each record, no further
             if isinstance(rec, Chunk):
                 _check_declared(rec)  # the chunk's own limit first: the more telling message
                 budget -= rec.uncompressed_size
@@ -1095,14 +1097,20 @@ def _scan(fh: IO[bytes], p: Path, warnings: list[str]):
                 complete = True
     except _HostileChunk as exc:
         damage = f"damaged or hostile log: {exc} (chunk ending at byte {fh.tell()})"
+    except EndOfFile:
+        if complete or boundary != size:  # no closing magic, or the end is inside a record
+            damage = f"log is truncated or damaged at byte {fh.tell()} (EndOfFile)"
     except _TRUNCATION_ERRORS as exc:
         damage = f"log is truncated or damaged at byte {fh.tell()} ({type(exc).__name__})"
+    last = max((ts[-1] for ts in times.values() if ts), default=None)
+    until = f" up to t = {last / 1e9:.3f} s" if last is not None else ""
     if damage:
-        last = max((ts[-1] for ts in times.values() if ts), default=None)
-        until = f" up to t = {last / 1e9:.3f} s" if last is not None else ""
         warnings.append(f"{p}: {damage}; read {n} messages{until}")
-    if not complete and not warnings:
-        warnings.append(f"{p}: log has no footer (the writer did not close it)")
+    elif not complete:  # every record whole, then nothing: killed between writes, or still open
+        warnings.append(
+            f"{p}: log ends without a footer (the writer stopped: killed, or still writing); "
+            f"read {n} messages{until}"
+        )
     _check_encodings(channels, schemas, warnings)
     return channels, datas, times, metadata, complete, damage
 

@@ -325,3 +325,25 @@ def test_killed_log_opens_with_the_stream_reader(tmp_path: Path):
 
     with open(f, "rb") as fh, pytest.raises(Exception):  # noqa: B017  (no footer to seek from)
         list(make_reader(fh).iter_messages())
+
+
+def test_log_cut_between_records_is_no_footer_not_damage(tmp_path: Path, capsys):
+    """kill -9 between two writes leaves whole records and no footer: not "damaged"."""
+    f = _log(tmp_path / "killed.mcap", close=False)
+    log = read_run_log(f)
+    assert log.damage is None and not log.complete and len(log.fixes) == 20
+    (w,) = log.warnings
+    assert "ends without a footer (the writer stopped" in w and "damaged" not in w, w
+    assert "read 22 messages up to t = 20.000 s" in w
+    assert _analyze(f, capsys)[0] == 0
+    # One byte less ends inside a record: that is a cut mid-write (or damage) and says so.
+    g = tmp_path / "cut.mcap"
+    g.write_bytes(f.read_bytes()[:-1])
+    log = read_run_log(g, require_plan=False, require_trajectory=False)
+    assert log.damage is not None and "truncated or damaged" in log.damage
+    assert len(log.fixes) < 20 and "truncated or damaged" in log.warnings[0]
+    # A closed log missing its closing magic is still reported.
+    h = tmp_path / "nomagic.mcap"
+    h.write_bytes(_log(tmp_path / "closed.mcap").read_bytes()[: -len(MCAP_MAGIC)])
+    log = read_run_log(h)
+    assert log.complete and log.damage is not None
