@@ -11,6 +11,7 @@ import json
 import math
 import numbers
 import re
+import sys
 from collections.abc import Sequence
 from dataclasses import replace
 from datetime import UTC, datetime
@@ -43,7 +44,10 @@ VERSION = 1
 # full float precision: Dubins joins can leave samples nanometres apart, and rounding those
 # would turn their chord headings into noise that the validator rightly flags on re-read.
 XY_DECIMALS = 6
-_CONTROL = re.compile(r"[\x00-\x1f\x7f-\x9f]")  # no weed id holds one (mission.survey)
+# A new survey refuses every C0/C1 control in an id (mission.survey). A plan or run log may
+# come from a version that accepted them: only NUL is refused there (no C string, CAN frame or
+# log viewer carries it intact), the rest is read with a warning.
+_CONTROL = re.compile(r"[\x00-\x1f\x7f-\x9f]")
 
 
 def _polygon_entry(poly: Polygon, frame: EnuFrame, **extra: Any) -> dict[str, Any]:
@@ -323,6 +327,26 @@ def _holes(entry: dict[str, Any], file: str, where: str) -> None:
         )
 
 
+def _check_id(wid: str, file: str, i: int) -> list[str]:
+    """NUL refused; ``[column]`` if the id holds another control character (warned about)."""
+    if "\x00" in wid:
+        raise InputError(
+            f"{wid!r:.60} contains the control character NUL; re-plan from a survey without it",
+            file=file,
+            column=f"weeds[{i}].id",
+        )
+    return [f"weeds[{i}].id"] if _CONTROL.search(wid) else []
+
+
+def _warn_odd_ids(columns: list[str], file: str) -> None:
+    more = f" and {len(columns) - 1} more" if len(columns) > 1 else ""
+    print(
+        f"warning: {file}: {columns[0]}{more} hold control characters (tab, CR, ...), which "
+        "surveys no longer accept; the plan is read as written",
+        file=sys.stderr,
+    )
+
+
 def check_plan(plan: dict[str, Any], file: str) -> None:
     """Type and range checks of every field a command reads; InputError names the field."""
     o = plan.get("origin")
@@ -385,6 +409,7 @@ def check_plan(plan: dict[str, Any], file: str) -> None:
     weeds = plan.get("weeds", [])
     if not isinstance(weeds, list):
         raise InputError("must be a list", file=file, column="weeds")
+    odd_ids: list[str] = []
     for i, w in enumerate(weeds):
         if not isinstance(w, dict):
             raise InputError("must be an object", file=file, column=f"weeds[{i}]")
@@ -395,16 +420,16 @@ def check_plan(plan: dict[str, Any], file: str) -> None:
             raise InputError(
                 f"must be a string, got {wid!r:.60}", file=file, column=f"weeds[{i}].id"
             )
-        if isinstance(wid, str) and _CONTROL.search(wid):
-            raise InputError(
-                f"{wid!r:.60} contains a control character", file=file, column=f"weeds[{i}].id"
-            )
+        if isinstance(wid, str):
+            odd_ids += _check_id(wid, file, i)
         _number(w.get("lat"), file, f"weeds[{i}].lat", -90, 90)
         _number(w.get("lon"), file, f"weeds[{i}].lon", -180, 180)
         _number(w.get("x"), file, f"weeds[{i}].x")
         _number(w.get("y"), file, f"weeds[{i}].y")
         if _number(w.get("sigma", 0.0), file, f"weeds[{i}].sigma") < 0:
             raise InputError("must be >= 0", file=file, column=f"weeds[{i}].sigma")
+    if odd_ids:
+        _warn_odd_ids(odd_ids, file)
     start = plan.get("start")
     if not isinstance(start, dict):
         raise InputError("must be an object with x, y, yaw", file=file, column="start")

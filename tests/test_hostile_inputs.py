@@ -75,7 +75,7 @@ def test_sigma_1e308_plans_and_prints_a_short_line(tmp_path: Path, capsys):
     assert mission(["validate", "--plan", str(tmp_path / "plan.json")]) == 0
 
 
-@pytest.mark.parametrize("bad", ["a\x00b", "line\nbreak", "bell\x07"])
+@pytest.mark.parametrize("bad", ["a\x00b", "line\nbreak", "bell\x07", "tab\there", "c\rr"])
 def test_control_character_in_a_survey_id_is_refused(tmp_path: Path, bad: str):
     csv = tmp_path / "s.csv"
     quoted = '"' + bad + '"'
@@ -232,3 +232,21 @@ def test_integer_of_hundreds_of_digits_on_the_command_line_is_exit_2(tmp_path: P
     assert mission(["analyze", str(tmp_path / "run.mcap")]) == 2
     err = capsys.readouterr().err
     assert "/plan/json" in err and "weeds[0].sigma" in err, err
+
+
+MAIN_PLAN = Path(__file__).parent / "data" / "main_plan_pasture_tab_ids.json"
+MAIN_LOG = Path(__file__).parent / "data" / "main_run_pasture_tab_ids.mcap"
+
+
+def test_plan_and_log_written_by_main_still_load(capsys):
+    """Written by main's code (pasture field and obstacles, six of its weeds, two ids holding a
+    tab and a CR, which main's survey reader let through): read with a warning, not refused."""
+    plan = load_plan(MAIN_PLAN)
+    assert [w["id"] for w in plan["weeds"]][2:4] == ["R\t003", "R0\r04"]
+    err = capsys.readouterr().err
+    assert "weeds[2].id and 1 more hold control characters" in err, err
+    assert mission(["validate", "--plan", str(MAIN_PLAN)]) == 0
+    capsys.readouterr()
+    assert mission(["analyze", str(MAIN_LOG), "--json"]) == 0
+    out, err = capsys.readouterr()
+    assert json.loads(out) and "control characters" in err and "error" not in err, err
