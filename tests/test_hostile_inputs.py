@@ -250,3 +250,22 @@ def test_plan_and_log_written_by_main_still_load(capsys):
     assert mission(["analyze", str(MAIN_LOG), "--json"]) == 0
     out, err = capsys.readouterr()
     assert json.loads(out) and "control characters" in err and "error" not in err, err
+
+
+@pytest.mark.parametrize(
+    "text",
+    [
+        DEEP,
+        '{"weeds": [{"id": "a", "lat": ' + BIG_INT + ', "lon": 15.9}]}',
+        '{"weeds": [{"lat": 1e999, "lon": 0}]}',
+    ],
+)
+def test_sim_true_weeds_file_that_is_hostile_is_exit_2(tmp_path: Path, text: str):
+    from mission.commands.sim import _true_weeds
+    from mission.geo import EnuFrame, Origin
+
+    f = tmp_path / "truth.json"
+    f.write_text(text)
+    with pytest.raises(InputError) as err:
+        _true_weeds(str(f), EnuFrame(Origin(45.8, 15.9)), None)
+    assert err.value.exit_code == 2 and err.value.file == str(f)

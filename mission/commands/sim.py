@@ -8,7 +8,7 @@ positions from --weeds. Everything else is :mod:`link.sim`. See docs/sim.md.
 from __future__ import annotations
 
 import argparse
-import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -54,19 +54,23 @@ def _true_weeds(path: str, frame, plan_ids: list[str] | None) -> dict[int, tuple
     entries: list[tuple[str, float, float]] = []
     p = Path(path)
     if p.suffix.lower() == ".json":
+        from mission.jsonio import parse_json
+
         try:
-            doc = json.loads(p.read_text(encoding="utf-8"))
+            text = p.read_text(encoding="utf-8")
         except (OSError, UnicodeDecodeError) as exc:
             raise InputError(f"cannot read weeds: {exc}", file=path) from None
-        except json.JSONDecodeError as exc:
-            raise InputError(f"not valid JSON: {exc.msg}", file=path, line=exc.lineno) from None
+        doc = parse_json(text, path)  # deep nesting, huge integers: exit 2, not a traceback
         weeds = doc.get("weeds") if isinstance(doc, dict) else None
         if not isinstance(weeds, list):
             raise InputError("expected an object with a 'weeds' list", file=path, column="weeds")
         for i, w in enumerate(weeds):
             try:
-                entries.append((str(w.get("id", i)), float(w["lat"]), float(w["lon"])))
-            except (AttributeError, KeyError, TypeError, ValueError):
+                lat, lon = float(w["lat"]), float(w["lon"])
+                if not (math.isfinite(lat) and math.isfinite(lon)):
+                    raise ValueError("not finite")
+                entries.append((str(w.get("id", i)), lat, lon))
+            except (AttributeError, KeyError, TypeError, ValueError, OverflowError):
                 raise InputError(
                     "must be an object with numeric lat and lon", file=path, column=f"weeds[{i}]"
                 ) from None
