@@ -15,6 +15,8 @@ file is removed on any error. Every output of every command goes through :func:`
   and every file about to be replaced is backed up (hard link, else a copy); then all are
   renamed, and if a rename fails, the ones already renamed are put back. Should putting back
   fail too, the error names each output left with its new content.
+* :func:`check_output` finds most of this before the work starts, including a directory on a
+  read-only file system or without write permission (as ``access(2)`` sees it: not for root).
 * Temporary names (and batch backups) are ``.NAME.tmp-HOST-PID-RANDOM``. One left by a killed
   process is removed by a later write of the same target once it is from this host, its PID no
   longer runs, and it is 10 minutes old (see :func:`_clean_stale`).
