@@ -132,29 +132,37 @@ def test_bomb_lying_about_its_size_is_cut_off_at_the_declared_size(tmp_path: Pat
     assert time.monotonic() - t0 < 5.0
 
 
+# The child's own peak memory: VmHWM belongs to the address space exec made, whereas
+# wait4's ru_maxrss keeps the forked parent's size (a pytest process that has grown large).
+_PEAK = (
+    "import sys\n"
+    "from mission.cli import main\n"
+    "code = main(['analyze', sys.argv[1]])\n"
+    "hwm = [ln for ln in open('/proc/self/status') if ln.startswith('VmHWM:')]\n"
+    "print(hwm[0].split()[1] if hwm else -1)\n"
+    "sys.exit(code)\n"
+)
+
+
 def test_bomb_in_a_subprocess_stays_small(tmp_path: Path, gib_bomb: bytes):
     """The issue's case end to end: bounded time and memory, exit 2."""
     bomb = tmp_path / "bomb.mcap"
     bomb.write_bytes(_header() + _chunk(1 << 30, gib_bomb))
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     t0 = time.monotonic()
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "mission", "analyze", str(bomb)],
+    proc = subprocess.run(
+        [sys.executable, "-c", _PEAK, str(bomb)],
         env=env,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
+        capture_output=True,
+        text=True,
+        timeout=120,
     )
-    try:
-        err = proc.stderr.read().decode()
-        _, status, usage = os.wait4(proc.pid, 0)
-    finally:
-        proc.stderr.close()
-        if proc.poll() is None:
-            proc.kill()
-    proc.returncode = os.waitstatus_to_exitcode(status)
-    assert proc.returncode == 2 and "damaged or hostile" in err, err
+    assert proc.returncode == 2 and "damaged or hostile" in proc.stderr, proc.stderr
     assert time.monotonic() - t0 < 60.0
-    assert usage.ru_maxrss < 400 * 1024, usage.ru_maxrss  # KiB: far below the bomb's 1 GiB
+    peak_kib = int(proc.stdout.split()[-1])
+    if peak_kib < 0:
+        pytest.skip("no /proc/self/status VmHWM here")
+    assert peak_kib < 400 * 1024, peak_kib  # far below the bomb's 1 GiB
 
 
 def test_chunk_over_the_size_limit_is_refused_even_at_a_plausible_ratio(tmp_path: Path):
