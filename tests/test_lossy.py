@@ -9,7 +9,7 @@ import pytest
 
 from link.lossy import LinkProfile, LossyProxy
 from link.mavlink.connection import MavLink
-from link.mavlink.items import Cmd, MissionItem
+from link.mavlink.items import Cmd, MissionItem, MissionResult
 from link.mavlink.mission_client import MissionClient
 from link.mavlink.mission_server import ServerConfig, ServerRunner
 
@@ -68,7 +68,9 @@ def test_forwards_both_ways_and_stops_by_itself():
 
 
 def _watch_requests(link):
-    """Wrap ``link`` so the test sees every request received and every item sent."""
+    """Wrap ``link``: the items sent that the vehicle had not asked for (the client's repeats
+    after a timeout, mavlink.io: the item asked for last and the next, whose request may be
+    the lost message)."""
     requested: set[int] = set()
     unrequested: list[int] = []
     recv, send = link.recv, link.send
@@ -88,6 +90,19 @@ def _watch_requests(link):
     return unrequested
 
 
+def _watch_acks(runner):
+    """The MISSION_ACK results the vehicle sends, in order."""
+    handle, results = runner.server.handle, []
+
+    def watched(msg, now):
+        out = handle(msg, now)
+        results.extend(int(m.type) for m in out if m.get_type() == "MISSION_ACK")
+        return out
+
+    runner.server.handle = watched
+    return results
+
+
 @pytest.mark.parametrize("flavour", ["ardupilot", "px4"])
 def test_upload_survives_loss_duplicates_and_reordering(flavour):
     prof = LinkProfile(loss=0.1, duplicate=0.1, reorder=0.2, reorder_delay_s=0.01, latency_s=0.001)
@@ -98,16 +113,20 @@ def test_upload_survives_loss_duplicates_and_reordering(flavour):
         ServerRunner(ServerConfig(flavour=flavour, request_timeout_s=0.1)) as vehicle,
         LossyProxy(("127.0.0.1", vehicle.port), up=prof, down=prof, seed=7) as proxy,
     ):
+        acks = _watch_acks(vehicle)
         with MavLink(proxy.address) as link:
             target = link.wait_heartbeat(5.0)
             unrequested = _watch_requests(link)
             client = MissionClient(link, target, progress=False, timeout_s=10.0)
-            client.upload(mission)
+            stats = client.upload(mission)
+            uploaded = len(acks)
             assert client.verify(mission) == []
-        assert unrequested == []  # never an item nobody asked for
+        # Losses were repaired by the client's repeats; no item reached the vehicle after its
+        # upload ended (ArduPilot would answer ERROR), and the repeats stay few.
+        assert stats.retransmissions > 0 and 0 < len(unrequested) < len(mission)
+        assert MissionResult.ERROR not in acks[:uploaded] and acks[uploaded - 1] == 0
         assert proxy.stats.up.lost > 0 and proxy.stats.down.duplicated > 0
         assert proxy.stats.up.reordered > 0
-        assert vehicle.server.stats.rerequests > 0  # losses were repaired by the vehicle
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -119,10 +138,15 @@ def test_ardupilot_timing_with_jitter_and_no_loss(seed):
         ServerRunner(ServerConfig(flavour="ardupilot")) as vehicle,
         LossyProxy(("127.0.0.1", vehicle.port), up=prof, down=prof, seed=seed) as proxy,
     ):
+        acks = _watch_acks(vehicle)
         with MavLink(proxy.address) as link:
             target = link.wait_heartbeat(5.0)
             unrequested = _watch_requests(link)
             MissionClient(link, target, progress=False, timeout_s=10.0).upload(mission)
-    assert unrequested == []
     assert [i.x for i in vehicle.server.items()[1:]] == [i.x for i in mission[1:]]
     assert proxy.stats.up.lost == 0
+    # A repeat after a spurious timeout (a late request) is answered at most with
+    # INVALID_SEQUENCE, never ERROR; the vehicle never had to ask twice.
+    assert set(acks) <= {MissionResult.ACCEPTED, MissionResult.INVALID_SEQUENCE}
+    assert acks[-1] == MissionResult.ACCEPTED and vehicle.server.stats.rerequests == 0
+    assert len(unrequested) <= len(mission) // 4

@@ -192,16 +192,56 @@ def test_lost_final_ack_is_confirmed_not_failed(flavour):
             assert client.verify(mission) == []
 
 
-def test_lost_request_is_repeated_by_the_vehicle():
+def test_lost_request_is_repaired_by_the_client():
+    """The request for item 2 is lost: on its timeout the client sends item 1 again and item 2
+    (whose request may be what was lost), before ArduPilot's own 1 s re-request."""
     with ServerRunner(ServerConfig(flavour="ardupilot")) as runner:
         dropped = _drop_first(runner, lambda m: m.get_type() == "MISSION_REQUEST" and m.seq == 2)
+        acks = []
+        handle = runner.server.handle
+
+        def watched(msg, now):
+            out = handle(msg, now)
+            acks.extend(int(m.type) for m in out if m.get_type() == "MISSION_ACK")
+            return out
+
+        runner.server.handle = watched
         link, client = connect(runner.address)
         with link:
+            client.rtt = RttEstimator(initial_s=0.05, min_s=0.02, max_s=0.2)
             mission = items(5)
-            client.upload(mission)
+            t0 = time.monotonic()
+            stats = client.upload(mission)
+            took = time.monotonic() - t0
             assert dropped and client.verify(mission) == []
-        assert runner.server.stats.rerequests >= 1
-        assert runner.server.stats.sent.get("MISSION_ACK", 0) == 1  # no INVALID_SEQUENCE/ERROR
+        assert runner.server.stats.rerequests == 0 and took < 0.9
+        assert stats.retransmissions >= 1
+        # Item 1 again: INVALID_SEQUENCE (recoverable, the upload goes on); never ERROR.
+        assert acks[:2] == [MissionResult.INVALID_SEQUENCE, MissionResult.ACCEPTED]
+
+
+def test_re_requests_without_progress_hit_the_no_progress_timeout():
+    """The vehicle keeps asking for item 5, which never reaches it: asking again is not
+    progress, so the upload fails after timeout_s, not when the vehicle gives up."""
+    with ServerRunner(ServerConfig(flavour="px4", transfer_timeout_s=60.0)) as runner:
+        handle = runner.server.handle
+
+        def lose_items_from_5(msg, now):
+            if msg.get_type() == "MISSION_ITEM_INT" and msg.seq >= 5:
+                return []
+            return handle(msg, now)
+
+        runner.server.handle = lose_items_from_5
+        link, client = connect(runner.address)
+        with link:
+            client.timeout_s = 1.5
+            t0 = time.monotonic()
+            with pytest.raises(TransferError, match="after item 5") as err:
+                client.upload(items(20))
+            took = time.monotonic() - t0
+        assert runner.server.stats.rerequests >= 3  # it did keep asking
+        assert 1.5 <= took < 1.5 + 1.0, took
+        assert err.value.result is None
 
 
 def test_component_1_is_preferred_over_another_autopilot_component():

@@ -1,15 +1,16 @@
 """The ground station's half of the MAVLink mission protocol (mavlink.io services/mission).
 
 Upload: MISSION_COUNT, then one MISSION_ITEM_INT per MISSION_REQUEST_INT or legacy MISSION_REQUEST
-(ArduPilot), in whatever order and as often as the vehicle asks, until its MISSION_ACK. Nothing is
-sent that was not asked for (only MISSION_COUNT is repeated, before the first request): the vehicle
-repeats its own requests. Download: MISSION_REQUEST_LIST, MISSION_COUNT, MISSION_REQUEST_INT per
-item, final MISSION_ACK.
+(ArduPilot), in whatever order and as often as the vehicle asks, until its MISSION_ACK. When the
+next request does not come in time, the last item asked for (and the one after it, whose request
+may be the lost message) is sent again; MISSION_COUNT is repeated before the first request.
+Download: MISSION_REQUEST_LIST, MISSION_COUNT, MISSION_REQUEST_INT per item, final MISSION_ACK.
 
 Timeouts adapt to the link: the retransmission timeout is the RFC 6298 estimate
 ``SRTT + 4 RTTVAR`` over request->answer round trips (Karn's rule: a retransmitted exchange
 gives no sample), doubled on each consecutive timeout and clamped to [min_rto, max_rto].
-After ``retries`` consecutive timeouts, or ``timeout_s`` without a request, the transfer fails.
+After ``retries`` consecutive timeouts, or ``timeout_s`` without progress, the transfer fails.
+Every wait goes through :meth:`MavLink.recv`, which keeps our 1 Hz HEARTBEAT going.
 """
 
 from __future__ import annotations
@@ -64,6 +65,11 @@ class RttEstimator:
 
     def progress(self) -> None:
         self._backoff = 1.0
+
+    @property
+    def horizon(self) -> float:
+        """The longest a round trip is expected to take, SRTT + 4 RTTVAR (0 before a sample)."""
+        return 0.0 if self.srtt is None else self.srtt + 4.0 * self.rttvar
 
     @property
     def rto(self) -> float:
@@ -168,12 +174,19 @@ class MissionClient:
     ) -> TransferStats:
         """Replace the vehicle's list of ``mission_type`` with ``items`` (seq must be 0..n-1).
 
-        Only items the vehicle asks for are sent: ArduPilot answers any other item with
-        INVALID_SEQUENCE, or ERROR once the upload is over, and both autopilots repeat a
-        request that got no answer by themselves. Before the first request MISSION_COUNT is
-        repeated. INVALID_SEQUENCE is recoverable (mavlink.io); an ERROR is final only if the
-        vehicle then stops asking. When the final ACK does not come, the result is confirmed
-        with MISSION_REQUEST_LIST and a download instead of being guessed.
+        Every request is answered. When the next request does not come within the RTO, an
+        item or a request was lost (mavlink.io: a message that needs an answer is resent on
+        timeout): the items from the one the vehicle asked for last to the one after the
+        highest sent go again (never past the last; usually two). A vehicle drops an item it
+        did not expect (MAVSDK, PX4) or answers INVALID_SEQUENCE (ArduPilot), which is
+        recoverable; an ERROR is final only if the vehicle then stops asking. Before the first
+        request MISSION_COUNT is repeated. When the final ACK does not come, the last item goes
+        again (PX4 ACKs it again) and, in turn, MISSION_REQUEST_LIST asks whether the vehicle
+        finished: its list is then downloaded and compared.
+
+        Fails after ``timeout_s`` without progress (a request for an item not asked for before,
+        or the final ACK: re-requests of one item are not progress), or after ``retries``
+        consecutive timeouts.
         """
         items = list(items)
         for i, it in enumerate(items):
@@ -181,145 +194,18 @@ class MissionClient:
                 raise ValueError(f"item {i} has seq {it.seq}; renumber the items first")
             if it.mission_type != mission_type:
                 raise ValueError(f"item {i} has mission_type {it.mission_type}, not {mission_type}")
-        count = len(items)
-        stats = TransferStats(items=count)
-        t0 = time.monotonic()
-        bar = self._bar(count, "upload")
-        sys_, comp = self.target.system, self.target.component
-        sent_at: dict[int, float] = {}
-        resent: set[int] = set()
-        count_msg = mavlink.MAVLink_mission_count_message(sys_, comp, count, mission_type)
-        count_at = time.monotonic()
-        count_resent = False
-        self.link.send(count_msg)
-        last_sent: int | None = None  # the item we sent most recently
-        highest = -1  # highest seq the vehicle has asked for
-        progress_t = time.monotonic()
-        last_t = count_at  # when we last sent something the vehicle should answer
-        tries = 0
-        error: tuple[int, float] | None = None  # an ERROR ack not yet known to be final
-        probe_at: float | None = None  # when we last asked MISSION_REQUEST_LIST
+        up = _Upload(self, items, mission_type)
         try:
-            while True:
-                until = last_t + self.rtt.rto
-                if error is not None:
-                    until = min(until, error[1] + self._error_grace())
-                msg = self._recv(until, stats)
-                now = time.monotonic()
-                if msg is None:
-                    if error is not None and now >= error[1] + self._error_grace():
-                        if highest == count - 1 and self._confirm(items, mission_type, stats):
-                            break
-                        raise TransferError(
-                            f"{self.target.name} rejected the upload of {count} items", error[0]
-                        )
-                    tries += 1
-                    if tries > self.retries or now - progress_t > self.timeout_s:
-                        if error is not None:
-                            raise TransferError(
-                                f"{self.target.name} rejected the upload of {count} items", error[0]
-                            )
-                        what = (
-                            "waiting for the first item request"
-                            if last_sent is None
-                            else "waiting for the final acknowledgement"
-                            if highest == count - 1
-                            else f"waiting for the request after item {last_sent}"
-                        )
-                        raise self._fail_silence(f"uploading ({what})", tries - 1, progress_t)
-                    self.rtt.backoff()
-                    last_t = now
-                    if last_sent is None:
-                        stats.retransmissions += 1
-                        count_at, count_resent = now, True
-                        self.link.send(count_msg)
-                    elif highest == count - 1 and count > 0:
-                        # All items sent, no ACK: did the vehicle finish (and the ACK got lost)?
-                        stats.retransmissions += 1
-                        probe_at = now
-                        self.link.send(
-                            mavlink.MAVLink_mission_request_list_message(sys_, comp, mission_type)
-                        )
-                    # else: wait; the vehicle repeats its request (ArduPilot after 1 s)
-                    continue
-                mtype = msg.get_type()
-                if mtype in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
-                    if int(getattr(msg, "mission_type", 0) or 0) != mission_type:
-                        continue
-                    seq = int(msg.seq)
-                    stats.requests += 1
-                    if mtype == "MISSION_REQUEST":
-                        stats.legacy_requests += 1
-                    if not 0 <= seq < count:
-                        continue  # nonsense request; the vehicle will time out or ack an error
-                    error = None  # still asking: an earlier ERROR was not the end
-                    # Round-trip sample: our last answer (sent once) produced this request.
-                    if last_sent is None and seq == 0 and not count_resent:
-                        self.rtt.sample(now - count_at)
-                    elif last_sent is not None and seq == last_sent + 1 and last_sent not in resent:
-                        self.rtt.sample(now - sent_at[last_sent])
-                    if seq > highest:
-                        if bar is not None:
-                            bar.update(seq - bar.n)
-                        highest = seq
-                        self.rtt.progress()
-                    prev = sent_at.get(seq)
-                    srtt = self.rtt.srtt or 0.0
-                    if prev is not None and now - prev < 0.5 * srtt:
-                        stats.duplicates_ignored += 1  # our answer is still on its way
-                        continue
-                    if prev is not None:
-                        resent.add(seq)
-                    progress_t, tries = now, 0  # the vehicle is asking: the transfer lives
-                    sent_at[seq] = last_t = now
-                    last_sent = seq
-                    self.link.send(items[seq].to_message(sys_, comp))
-                elif mtype == "MISSION_COUNT" and probe_at is not None:
-                    if int(getattr(msg, "mission_type", 0) or 0) != mission_type:
-                        continue
-                    # The vehicle is no longer receiving: the upload ended one way or the other.
-                    if self._confirm(items, mission_type, stats, int(msg.count)):
-                        break
-                    raise TransferError(
-                        f"{self.target.name} ended the upload of {count} items without "
-                        f"acknowledging it, and its list does not match",
-                        error[0] if error is not None else None,
-                    )
-                elif mtype == "MISSION_ACK":
-                    if int(getattr(msg, "mission_type", 0) or 0) != mission_type:
-                        continue
-                    result = int(msg.type)
-                    if result == MissionResult.ACCEPTED:
-                        if count == 0 or highest == count - 1:
-                            if bar is not None:
-                                bar.update(count - bar.n)
-                            break
-                        continue  # a stale ACK from an earlier transfer
-                    if result == MissionResult.DENIED and probe_at is not None and highest >= 0:
-                        continue  # our probe, while it still receives (ArduPilot)
-                    if result in _MAYBE_STALE:
-                        # INVALID_SEQUENCE is recoverable (mavlink.io): an item of ours arrived
-                        # twice or late. ERROR may be final, or a late duplicate of ours hitting
-                        # a finished upload (ArduPilot), or a repeated COUNT (PX4). Decided by
-                        # whether the vehicle asks again.
-                        if error is None:
-                            error = (result, now)
-                        continue
-                    capacity = None
-                    if result == MissionResult.NO_SPACE:
-                        capacity = self._capacity(stats) or self._wait_capacity(stats)
-                    raise TransferError(
-                        f"{self.target.name} rejected the upload of {count} items", result, capacity
-                    )
+            up.run()
         except KeyboardInterrupt:
             self._cancel(mission_type)
             raise
         finally:
-            if bar is not None:
-                bar.close()
-        stats.duration_s = time.monotonic() - t0
-        stats.srtt_s = self.rtt.srtt
-        return stats
+            if up.bar is not None:
+                up.bar.close()
+        up.stats.duration_s = time.monotonic() - up.t0
+        up.stats.srtt_s = self.rtt.srtt
+        return up.stats
 
     def _error_grace(self) -> float:
         """How long an error ACK waits for a further request: three of ArduPilot's 1 s
@@ -384,11 +270,15 @@ class MissionClient:
         struck = False
         send()
         while True:
-            msg = self._recv(sent_t + self.rtt.rto, stats)
+            msg = self._recv(min(sent_t + self.rtt.rto, start + self.timeout_s), stats)
             now = time.monotonic()
             if msg is None:
+                if now >= start + self.timeout_s:
+                    raise self._fail_silence(what, tries, start)
+                if now < sent_t + self.rtt.rto:
+                    continue
                 tries += 1
-                if tries > self.retries or now - start > self.timeout_s:
+                if tries > self.retries:
                     raise self._fail_silence(what, tries - 1, start)
                 self.rtt.backoff()
                 stats.retransmissions += 1
@@ -560,3 +450,228 @@ class MissionClient:
             leave=False,
             disable=None if self.progress is None else False,
         )
+
+
+class _Done(Exception):
+    """The upload ended successfully (internal control flow of :class:`_Upload`)."""
+
+
+class _Upload:
+    """One upload's state: what was sent when, what the vehicle asked for, the deadlines."""
+
+    def __init__(self, client: MissionClient, items: list[MissionItem], mission_type: int) -> None:
+        self.c = client
+        self.items = items
+        self.mission_type = mission_type
+        self.count = len(items)
+        self.stats = TransferStats(items=self.count)
+        self.t0 = time.monotonic()
+        self.bar = client._bar(self.count, "upload")
+        self.sys, self.comp = client.target.system, client.target.component
+        self.sent_at: dict[int, float] = {}
+        self.resent: set[int] = set()  # Karn: no RTT sample from these
+        self.count_msg = mavlink.MAVLink_mission_count_message(
+            self.sys, self.comp, self.count, mission_type
+        )
+        self.count_at = self.t0
+        self.count_resent = False
+        self.last_sent: int | None = None  # the item we sent most recently
+        self.highest = -1  # highest seq the vehicle has asked for
+        self.progress_t = self.t0  # last progress: the no-progress timeout counts from here
+        self.last_t = self.t0  # when we last sent something the vehicle should answer
+        self.tries = 0  # consecutive timeouts
+        # A result that may not be final (ERROR, INVALID_SEQUENCE, a list that did not match):
+        # (message, MAV_MISSION_RESULT or None, when). Final if the vehicle asks nothing more.
+        self.error: tuple[str, int | None, float] | None = None
+        self.probe_at: float | None = None  # when we last sent MISSION_REQUEST_LIST
+
+    # -------------------------------------------------------------- helpers
+
+    @property
+    def all_sent(self) -> bool:
+        """The last item went out: the vehicle may hold them all, a silence may be a lost ACK."""
+        return self.count > 0 and (self.count - 1) in self.sent_at
+
+    def _window(self) -> range:
+        """The items the vehicle may be waiting for: from the one it asked for last up to the
+        one after the highest we sent (it takes items in order, whether asked for or not)."""
+        top = max(self.sent_at, default=self.highest) + 1
+        return range(max(self.highest, 0), min(top, self.count - 1) + 1)
+
+    def _deadline(self) -> float:
+        return self.progress_t + self.c.timeout_s
+
+    def _progress(self, now: float) -> None:
+        self.progress_t = now
+        self.c.rtt.progress()
+
+    def _send_item(self, seq: int, now: float, *, retransmission: bool) -> None:
+        if retransmission or seq in self.sent_at:
+            self.resent.add(seq)
+        if retransmission:
+            self.stats.retransmissions += 1
+        self.sent_at[seq] = now
+        self.last_sent = seq
+        self.c.link.send(self.items[seq].to_message(self.sys, self.comp))
+
+    def _probe(self, now: float) -> None:
+        self.stats.retransmissions += 1
+        self.probe_at = now
+        self.c.link.send(
+            mavlink.MAVLink_mission_request_list_message(self.sys, self.comp, self.mission_type)
+        )
+
+    def _what(self) -> str:
+        if self.last_sent is None:
+            return "waiting for the first item request"
+        if self.all_sent:
+            return "waiting for the final acknowledgement"
+        return f"waiting for the request after item {self.highest}"
+
+    def _rejected(self, result: int | None, message: str | None = None) -> TransferError:
+        return TransferError(
+            message or f"{self.c.target.name} rejected the upload of {self.count} items", result
+        )
+
+    # -------------------------------------------------------------- the loop
+
+    def run(self) -> None:
+        self.c.link.send(self.count_msg)
+        grace = self.c._error_grace
+        try:
+            while True:
+                until = min(self.last_t + self.c.rtt.rto, self._deadline())
+                if self.error is not None:
+                    until = min(until, self.error[2] + grace())
+                msg = self.c._recv(until, self.stats)
+                now = time.monotonic()
+                if msg is None:
+                    self._on_silence(now)
+                    continue
+                mtype = msg.get_type()
+                if int(getattr(msg, "mission_type", 0) or 0) != self.mission_type:
+                    continue
+                if mtype in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
+                    self._on_request(msg, now)
+                elif mtype == "MISSION_COUNT" and self.probe_at is not None:
+                    self._on_probe_answer(int(msg.count), now)
+                elif mtype == "MISSION_ACK":
+                    self._on_ack(int(msg.type), now)
+        except _Done:
+            if self.bar is not None:
+                self.bar.update(self.count - self.bar.n)
+
+    def _on_silence(self, now: float) -> None:
+        c = self.c
+        if self.error is not None and now >= self.error[2] + c._error_grace():
+            message, result, _ = self.error
+            if result is not None and self.all_sent and self._confirm():
+                raise _Done
+            raise self._rejected(result, message)
+        if now >= self._deadline():
+            if self.error is not None:
+                raise self._rejected(self.error[1], self.error[0])
+            raise c._fail_silence(f"uploading ({self._what()})", self.tries, self.progress_t)
+        if now < self.last_t + c.rtt.rto:
+            return  # woken early (a deadline that has not passed)
+        self.tries += 1
+        if self.tries > c.retries:
+            if self.error is not None:
+                raise self._rejected(self.error[1], self.error[0])
+            raise c._fail_silence(f"uploading ({self._what()})", self.tries - 1, self.progress_t)
+        c.rtt.backoff()
+        self.last_t = now
+        if self.last_sent is None:
+            self.stats.retransmissions += 1
+            self.count_at, self.count_resent = now, True
+            c.link.send(self.count_msg)
+        elif self.all_sent and self.tries % 2 == 0:
+            self._probe(now)  # did the vehicle finish, and its ACK got lost?
+        else:
+            # An item or a request was lost; the vehicle may be waiting for any item of the
+            # window (it takes items in order whether asked for or not). Less than the whole
+            # window could leave it waiting for one we do not send while our repeats keep
+            # resetting its own re-request timer (MAVSDK refreshes it on any item).
+            for seq in self._window():
+                self._send_item(seq, now, retransmission=True)
+
+    def _on_request(self, msg, now: float) -> None:
+        c = self.c
+        seq = int(msg.seq)
+        self.stats.requests += 1
+        if msg.get_type() == "MISSION_REQUEST":
+            self.stats.legacy_requests += 1
+        if not 0 <= seq < self.count:
+            return  # nonsense request; the vehicle will time out or ack an error
+        self.error = None  # still asking: an earlier error was not the end
+        # Round-trip sample: our last answer (sent once) produced this request.
+        if self.last_sent is None and seq == 0 and not self.count_resent:
+            c.rtt.sample(now - self.count_at)
+        elif (
+            self.last_sent is not None
+            and seq == self.last_sent + 1
+            and self.last_sent not in self.resent
+        ):
+            c.rtt.sample(now - self.sent_at[self.last_sent])
+        if seq > self.highest:
+            if self.bar is not None:
+                self.bar.update(seq - self.bar.n)
+            self.highest = seq
+            self._progress(now)
+        prev = self.sent_at.get(seq)
+        if prev is not None and now - prev < c.rtt.horizon:
+            # Sent less than a round trip ago: the vehicle asked before our copy arrived (a
+            # repeat after a timeout, a duplicated request). Answering would put a second copy
+            # on the link, which ArduPilot answers with ERROR once it has all items; if ours was
+            # lost, our own timeout repeats it.
+            self.stats.duplicates_ignored += 1
+            return
+        self.tries = 0  # the vehicle is asking: the link lives
+        self.last_t = now
+        self._send_item(seq, now, retransmission=False)
+
+    def _on_probe_answer(self, count: int, now: float) -> None:
+        # The vehicle answers our MISSION_REQUEST_LIST: it is no longer receiving (or it
+        # answers from its old list while it still receives: then it asks again).
+        if self._confirm(count):
+            raise _Done
+        if self.error is None:  # an error the vehicle sent explains more than this
+            self.error = (
+                f"{self.c.target.name} ended the upload of {self.count} items without "
+                "acknowledging it, and its list does not match",
+                None,
+                now,
+            )
+
+    def _on_ack(self, result: int, now: float) -> None:
+        c = self.c
+        if result == MissionResult.ACCEPTED:
+            if self.count == 0 or (self.count - 1) in self.sent_at:
+                raise _Done
+            return  # a stale ACK from an earlier transfer
+        if result == MissionResult.DENIED and self.probe_at is not None and self.highest >= 0:
+            return  # our probe, while it still receives (ArduPilot)
+        if result in _MAYBE_STALE:
+            # INVALID_SEQUENCE is recoverable (mavlink.io): an item of ours arrived twice or
+            # early. ERROR may be final, or a late duplicate of ours hitting a finished upload
+            # (ArduPilot: our repeat of the last item after a lost ACK), or a repeated COUNT
+            # (PX4). Decided by whether the vehicle asks again.
+            if self.error is None:  # the first: later ones may answer our repeats
+                self.error = (
+                    f"{c.target.name} rejected the upload of {self.count} items",
+                    result,
+                    now,
+                )
+            if result == MissionResult.ERROR and self.all_sent and self.probe_at is None:
+                self.last_t = now
+                self._probe(now)  # most likely it finished and our repeat came late
+            return
+        capacity = None
+        if result == MissionResult.NO_SPACE:
+            capacity = c._capacity(self.stats) or c._wait_capacity(self.stats)
+        raise TransferError(
+            f"{c.target.name} rejected the upload of {self.count} items", result, capacity
+        )
+
+    def _confirm(self, count: int | None = None) -> bool:
+        return self.c._confirm(self.items, self.mission_type, self.stats, count)
