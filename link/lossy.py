@@ -4,6 +4,7 @@ The proxy listens on ``127.0.0.1`` for the ground side and forwards to the vehic
 whatever the vehicle answers goes back to the last ground address seen. Each direction has
 its own :class:`LinkProfile`. Everything random comes from one seeded RNG, so a run can be
 repeated; the thread stops after ``lifetime_s`` even if nobody calls :meth:`LossyProxy.stop`.
+A ``tap`` sees every datagram as it arrives (tests count HEARTBEATs, or drop chosen messages).
 
 Bandwidth models a telemetry radio's serial side: a datagram of ``n`` bytes occupies the link
 for ``n * 10 / baud`` seconds (8N1: ten bits per byte) and datagrams queue behind each other;
@@ -19,6 +20,7 @@ import select
 import socket
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 
@@ -53,6 +55,7 @@ class DirectionStats:
     duplicated: int = 0
     reordered: int = 0
     overflowed: int = 0
+    tapped: int = 0  # dropped by the tap
     bytes: int = 0
 
 
@@ -74,8 +77,12 @@ class LossyProxy:
         seed: int = 0,
         listen: tuple[str, int] = ("127.0.0.1", 0),
         lifetime_s: float = 120.0,
+        tap: Callable[[str, bytes], bool | None] | None = None,
     ) -> None:
+        """``tap(direction, datagram)`` ("up" = ground to vehicle) is called in the proxy's
+        thread for every datagram received, before loss; returning False drops it."""
         self.upstream = upstream
+        self._tap = tap
         self.profiles = {"up": up or LinkProfile(), "down": down or LinkProfile()}
         self.stats = ProxyStats()
         self._rng = random.Random(seed)
@@ -127,6 +134,9 @@ class LossyProxy:
         st = self._stats(direction)
         st.received += 1
         st.bytes += len(data)
+        if self._tap is not None and self._tap(direction, data) is False:
+            st.tapped += 1
+            return
         rng = self._rng
         copies = 2 if rng.random() < p.duplicate else 1
         if copies == 2:

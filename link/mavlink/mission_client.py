@@ -73,7 +73,8 @@ class RttEstimator:
 
     @property
     def rto(self) -> float:
-        return min(max(self._rto * self._backoff, self.min_s), self.max_s)
+        # RFC 6298: the bounded RTO is what backs off (5.5), so a floor-clamped one doubles too.
+        return min(max(self._rto, self.min_s) * self._backoff, self.max_s)
 
 
 @dataclass
