@@ -12,9 +12,9 @@ Scenarios (loopback only: client, link emulator and vehicle-side server on 127.0
   i.e. items x (request + item frame bytes x 10 / baud + round-trip latency), with the exact
   MAVLink 2 frame length of every request and item (8N1 serial: 10 bits per byte).
 
-The vehicle side behaves like the chosen autopilot (link/mavlink/mission_server.py): losses are
-repaired by the vehicle's own re-request (PX4 every 250 ms, ArduPilot every 1 s), never by the
-client sending items nobody asked for, so the loss case measures those timers.
+The vehicle side behaves like the chosen autopilot (link/mavlink/mission_server.py). Losses are
+repaired by the client's repeats after its RTO (the item window, docs/mavlink.md), or by the
+vehicle's own re-request (PX4 every 250 ms, ArduPilot every 1 s) where that comes first.
 
 Usage: python benchmarks/upload_bench.py [--items 2000] [--flavour px4|ardupilot] [--seed 1]
        [--write-docs]   (replace the "upload_bench" section of docs/benchmarks.md)

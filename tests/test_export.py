@@ -7,9 +7,9 @@ import json
 import pytest
 from pymavlink import mavwp
 from shapely.geometry import Point, Polygon, shape
-from test_mavlink_items import make_plan, write_plan
+from test_mavlink_items import _reverse_plan, make_plan, write_plan
 
-from link.mavlink.items import Cmd
+from link.mavlink.items import Cmd, MissionItem, item_differences
 from mission.cli import main
 from mission.mission_items import plan_mission_items
 
@@ -147,3 +147,25 @@ def test_exports_carry_the_reverse_legs(tmp_path):
     px4 = tmp_path / "px4.plan"
     assert main([*args[:-1], str(px4), "--firmware", "px4"]) == 1  # MissionError: exit 1
     assert not px4.exists()
+
+
+@pytest.mark.parametrize("which", ["plan", "reverse spurs"])
+def test_waypoints_in_mavwp_equal_our_items_field_by_field(tmp_path, which):
+    """pymavlink's mavwp (what MAVProxy's `wp load` uses) reads back every item we meant:
+    seq, current (1 on the home line only), frame, command, params, lat/lon to 1e-7 degree,
+    altitude, autocontinue."""
+    plan = make_plan() if which == "plan" else _reverse_plan()
+    path = write_plan(tmp_path, plan)
+    out = tmp_path / "m.waypoints"
+    assert main(["export", "--plan", str(path), "--format", "waypoints", "-o", str(out)]) == 0
+    loader = mavwp.MAVWPLoader()
+    expected = plan_mission_items(plan, ardupilot=True)
+    assert loader.load(str(out)) == len(expected)
+    for it in expected:
+        wp = loader.wp(it.seq)
+        assert (wp.seq, wp.current) == (it.seq, 1 if it.seq == 0 else 0)
+        got = MissionItem.from_message(wp)  # MISSION_ITEM: degrees back to degrees x 1e7
+        assert item_differences(it, got) == [], it.seq
+        assert wp.z == pytest.approx(it.z, abs=1e-6)
+    if which == "reverse spurs":
+        assert Cmd.DO_SET_REVERSE in {it.command for it in expected}
