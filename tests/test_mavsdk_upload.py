@@ -24,7 +24,7 @@ from link.lossy import LinkProfile, LossyProxy
 from link.mavlink import mavutil
 from link.mavlink.connection import GCS_COMPONENT, MavLink
 from link.mavlink.errors import TransferError
-from link.mavlink.items import Cmd, Frame, MissionItem
+from link.mavlink.items import Cmd, Frame, MissionItem, item_differences
 from link.mavlink.mission_client import MissionClient
 
 mavlink = mavutil.mavlink
@@ -169,6 +169,26 @@ def test_2000_items_at_10_percent_loss_arrive_identical():
     gap = sniff.max_heartbeat_gap(t0, t1)
     assert gap < 1.5, gap
     assert len([t for t in sniff.heartbeats if t0 <= t <= t1]) >= int(t1 - t0)
+
+
+def test_verify_downloads_it_back_from_mavsdk_at_10_percent_loss():
+    """--verify against MAVSDK's sending side (MISSION_REQUEST_LIST, a request per item, our
+    final ACK), under the same loss: what the lost-ACK confirmation relies on too."""
+    mission = varied_mission(300)
+    with (
+        MavsdkVehicle() as vehicle,
+        LossyProxy(vehicle.address, up=LOSS, down=LOSS, seed=SEED) as proxy,
+    ):
+        link, client = connect(proxy)
+        with link:
+            client.upload(mission)
+            assert client.verify(mission) == []
+            back = client.download()
+        got = vehicle.wait_mission(5.0)
+    assert differences(mission, got.data["items"]) == []
+    assert len(back) == len(mission)
+    assert [d for s, b in zip(mission, back, strict=True) if (d := item_differences(s, b))] == []
+    assert proxy.stats.up.lost > 0 and proxy.stats.down.lost > 0
 
 
 @pytest.mark.parametrize("how", ["vehicle killed", "uplink cut"])
