@@ -360,15 +360,26 @@ def test_rtt_estimator_adapts_and_backs_off():
     r = RttEstimator(initial_s=1.0, min_s=0.01, max_s=2.0)
     for _ in range(20):
         r.sample(0.1)
-    assert 0.1 <= r.rto < 0.2
+    # A steady link (RTTVAR -> 0): at least twice the round trip, so a few ms of queueing
+    # behind a HEARTBEAT on a serial link do not fire a repeat.
+    assert r.rto == pytest.approx(0.2, rel=0.01)
+    r.sample(0.3)  # a jump: the variance term takes over
+    assert r.rto == pytest.approx(0.125 + 4 * 0.05, rel=0.01)  # SRTT + 4 RTTVAR
+    for _ in range(20):
+        r.sample(0.1)
     r.backoff()
     r.backoff()
-    assert r.rto >= 0.4
+    assert r.rto >= 0.79
     r.progress()
-    assert r.rto < 0.2
+    assert r.rto < 0.21
     for _ in range(10):
         r.backoff()
     assert r.rto == 2.0
+    tiny = RttEstimator(min_s=0.02)
+    tiny.sample(0.0002)  # loopback: the floor, and the backoff doubles the floor (RFC 6298 5.5)
+    assert tiny.rto == pytest.approx(0.02)
+    tiny.backoff()
+    assert tiny.rto == pytest.approx(0.04)
 
 
 def test_threads_are_stopped():

@@ -7,7 +7,7 @@ may be the lost message) is sent again; MISSION_COUNT is repeated before the fir
 Download: MISSION_REQUEST_LIST, MISSION_COUNT, MISSION_REQUEST_INT per item, final MISSION_ACK.
 
 Timeouts adapt to the link: the retransmission timeout is the RFC 6298 estimate
-``SRTT + 4 RTTVAR`` over request->answer round trips (Karn's rule: a retransmitted exchange
+``SRTT + max(4 RTTVAR, SRTT)`` over request->answer round trips (Karn's rule: a retransmitted exchange
 gives no sample), doubled on each consecutive timeout and clamped to [min_rto, max_rto].
 After ``retries`` consecutive timeouts, or ``timeout_s`` without progress, the transfer fails.
 Every wait goes through :meth:`MavLink.recv`, which keeps our 1 Hz HEARTBEAT going.
@@ -40,7 +40,8 @@ _MAYBE_STALE = frozenset({MissionResult.ERROR, MissionResult.INVALID_SEQUENCE})
 
 
 class RttEstimator:
-    """RFC 6298 retransmission timeout from measured round trips, with exponential backoff."""
+    """RFC 6298 retransmission timeout from measured round trips (at least 2 SRTT), with
+    exponential backoff."""
 
     def __init__(self, initial_s: float = 1.0, min_s: float = 0.02, max_s: float = 5.0) -> None:
         self.min_s, self.max_s = min_s, max_s
@@ -56,7 +57,9 @@ class RttEstimator:
         else:
             self.rttvar = 0.75 * self.rttvar + 0.25 * abs(self.srtt - rtt)
             self.srtt = 0.875 * self.srtt + 0.125 * rtt
-        self._rto = self.srtt + max(4.0 * self.rttvar, 0.005)
+        # RFC 6298's SRTT + 4 RTTVAR, but at least twice the round trip: on a steady serial
+        # link RTTVAR goes to 0, and a few ms behind a HEARTBEAT would fire spurious repeats.
+        self._rto = self.srtt + max(4.0 * self.rttvar, self.srtt, 0.005)
         self._backoff = 1.0
         self.samples += 1
 
@@ -68,8 +71,9 @@ class RttEstimator:
 
     @property
     def horizon(self) -> float:
-        """The longest a round trip is expected to take, SRTT + 4 RTTVAR (0 before a sample)."""
-        return 0.0 if self.srtt is None else self.srtt + 4.0 * self.rttvar
+        """The longest a round trip is expected to take: the RTO before floor and backoff
+        (0 before a sample)."""
+        return 0.0 if self.srtt is None else self._rto
 
     @property
     def rto(self) -> float:
@@ -619,9 +623,10 @@ class _Upload:
                 self.bar.update(seq - self.bar.n)
             self.highest = seq
             self._progress(now)
+            self.tries = 0
         prev = self.sent_at.get(seq)
         if prev is not None and now - prev < c.rtt.horizon:
-            # Sent less than a round trip ago: the vehicle asked before our copy arrived (a
+            # Sent within a round trip (the RTO): the vehicle asked before our copy arrived (a
             # repeat after a timeout, a duplicated request). Answering would put a second copy
             # on the link, which ArduPilot answers with ERROR once it has all items; if ours was
             # lost, our own timeout repeats it.
