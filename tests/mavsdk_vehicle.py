@@ -105,9 +105,15 @@ class MavsdkVehicle:
         deadline = time.monotonic() + timeout_s
         while (remaining := deadline - time.monotonic()) > 0:
             try:
-                ev = self.events.get(timeout=remaining)
+                ev = self.events.get(timeout=min(remaining, 0.1))
             except queue.Empty:
-                break
+                if self._proc.poll() is not None and self.events.empty():
+                    time.sleep(0.1)  # let the stderr reader finish
+                    raise RuntimeError(
+                        f"MAVSDK vehicle exited with {self._proc.returncode} (is the `mavsdk` "
+                        f"test extra installed?): {''.join(self.stderr[-20:])}"
+                    ) from None
+                continue
             if ev.data.get("event") == kind:
                 return ev.data
         raise TimeoutError(f"MAVSDK vehicle: no {kind!r} within {timeout_s:g} s")
