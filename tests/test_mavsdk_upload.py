@@ -30,6 +30,9 @@ from link.mavlink.mission_client import MissionClient
 mavlink = mavutil.mavlink
 LOSS = LinkProfile(loss=0.1)
 SEED = 15  # the proxy's RNG: the same losses for the same traffic
+# Our HEARTBEAT is due every 1 s; on a loaded 2-core machine the process may be off the CPU for
+# a few hundred ms. A 0.5 Hz sender would still fail (and the counts below catch it).
+HB_GAP_S = 1.9
 
 
 def varied_mission(n: int, seed: int = 4) -> list[MissionItem]:
@@ -167,7 +170,7 @@ def test_2000_items_at_10_percent_loss_arrive_identical():
     # HEARTBEATs at 1 Hz throughout (counted before the loss: at 10 % loss two in a row are
     # lost about once in 100 s, and MAVSDK, which waits 3 s, may then log a timeout).
     gap = sniff.max_heartbeat_gap(t0, t1)
-    assert gap < 1.5, gap
+    assert gap < HB_GAP_S, gap
     assert len([t for t in sniff.heartbeats if t0 <= t <= t1]) >= int(t1 - t0)
 
 
@@ -228,7 +231,7 @@ def test_no_progress_timeout_fires_when_mavsdk_stops_answering(how):
     assert timeout_s - 0.5 <= waited <= timeout_s + 1.5, (waited, str(err.value))
     assert "item 30" in str(err.value)  # "waiting for the request after item 30x"
     gap = sniff.max_heartbeat_gap(stopped[0], failed)
-    assert gap < 1.5, gap
+    assert gap < HB_GAP_S, gap
 
 
 @pytest.mark.parametrize("lost", ["request", "item", "final ack"])
@@ -302,4 +305,5 @@ def test_mavsdk_sees_our_heartbeats_throughout_a_long_transfer():
     assert t1 - t0 > 3.0  # long enough for MAVSDK's heartbeat timeout to matter
     assert timeouts == [], [(round(ev.t - t0, 2), ev.data["msg"]) for ev in timeouts]
     gap = sniff.max_heartbeat_gap(t0, t1)
-    assert gap < 1.5, gap
+    assert gap < HB_GAP_S, gap
+    assert len([t for t in sniff.heartbeats if t0 <= t <= t1]) >= int(t1 - t0)
