@@ -2,15 +2,17 @@
 
 Upload: MISSION_COUNT, then one MISSION_ITEM_INT per MISSION_REQUEST_INT or legacy MISSION_REQUEST
 (ArduPilot), in whatever order and as often as the vehicle asks, until its MISSION_ACK. When the
-next request does not come in time, the last item asked for (and the one after it, whose request
-may be the lost message) is sent again; MISSION_COUNT is repeated before the first request.
-Download: MISSION_REQUEST_LIST, MISSION_COUNT, MISSION_REQUEST_INT per item, final MISSION_ACK.
+next request does not come in time, the items from the one asked for last to the one after the
+highest sent (usually two: the lost message may be the next request) are sent again; before the
+first request MISSION_COUNT is repeated. Download: MISSION_REQUEST_LIST, MISSION_COUNT,
+MISSION_REQUEST_INT per item, final MISSION_ACK.
 
 Timeouts adapt to the link: the retransmission timeout is the RFC 6298 estimate
-``SRTT + max(4 RTTVAR, SRTT)`` over request->answer round trips (Karn's rule: a retransmitted exchange
-gives no sample), doubled on each consecutive timeout and clamped to [min_rto, max_rto].
-After ``retries`` consecutive timeouts, or ``timeout_s`` without progress, the transfer fails.
-Every wait goes through :meth:`MavLink.recv`, which keeps our 1 Hz HEARTBEAT going.
+``SRTT + 4 RTTVAR``, but at least ``2 SRTT``, over request->answer round trips (Karn's rule: a
+retransmitted exchange gives no sample), clamped to [min_rto, max_rto] and doubled on each
+consecutive timeout. After ``retries`` consecutive timeouts, or ``timeout_s`` without progress,
+the transfer fails. Every wait goes through :meth:`MavLink.recv`, which keeps our 1 Hz HEARTBEAT
+going.
 """
 
 from __future__ import annotations
