@@ -103,28 +103,47 @@ def _watch_acks(runner):
     return results
 
 
-@pytest.mark.parametrize("flavour", ["ardupilot", "px4"])
-def test_upload_survives_loss_duplicates_and_reordering(flavour):
+def _watch_last_item(link, last: int, acks: list[int]) -> list[int]:
+    """Wrap ``link.send``: how many ACKs the vehicle had sent when item ``last`` first went out
+    (after it, a lost final ACK makes the client repeat that item, which ArduPilot answers
+    with ERROR: documented, not a failure)."""
+    mark: list[int] = []
+    send = link.send
+
+    def watched_send(msg):
+        if not mark and msg.get_type() == "MISSION_ITEM_INT" and int(msg.seq) == last:
+            mark.append(len(acks))
+        send(msg)
+
+    link.send = watched_send
+    return mark
+
+
+@pytest.mark.parametrize(("flavour", "seed"), [("ardupilot", 7), ("px4", 7), ("ardupilot", 1)])
+def test_upload_survives_loss_duplicates_and_reordering(flavour, seed):
     prof = LinkProfile(loss=0.1, duplicate=0.1, reorder=0.2, reorder_delay_s=0.01, latency_s=0.001)
     mission = [
         MissionItem(i, Cmd.NAV_WAYPOINT, x=450000000 + i, y=70000000 + 3 * i) for i in range(100)
     ]
     with (
         ServerRunner(ServerConfig(flavour=flavour, request_timeout_s=0.1)) as vehicle,
-        LossyProxy(("127.0.0.1", vehicle.port), up=prof, down=prof, seed=7) as proxy,
+        LossyProxy(("127.0.0.1", vehicle.port), up=prof, down=prof, seed=seed) as proxy,
     ):
         acks = _watch_acks(vehicle)
         with MavLink(proxy.address) as link:
             target = link.wait_heartbeat(5.0)
             unrequested = _watch_requests(link)
+            last_sent = _watch_last_item(link, len(mission) - 1, acks)
             client = MissionClient(link, target, progress=False, timeout_s=10.0)
             stats = client.upload(mission)
             uploaded = len(acks)
             assert client.verify(mission) == []
-        # Losses were repaired by the client's repeats; no item reached the vehicle after its
-        # upload ended (ArduPilot would answer ERROR), and the repeats stay few.
+        # Losses were repaired by the client's repeats; no ERROR before the last item went out
+        # (after it, ERROR is ArduPilot's answer to our repeat when its ACCEPTED was lost), the
+        # vehicle accepted, and the repeats stay few.
         assert stats.retransmissions > 0 and 0 < len(unrequested) < len(mission)
-        assert MissionResult.ERROR not in acks[:uploaded] and acks[uploaded - 1] == 0
+        assert MissionResult.ERROR not in acks[: last_sent[0]]
+        assert MissionResult.ACCEPTED in acks[last_sent[0] : uploaded]
         assert proxy.stats.up.lost > 0 and proxy.stats.down.duplicated > 0
         assert proxy.stats.up.reordered > 0
 
@@ -150,3 +169,34 @@ def test_ardupilot_timing_with_jitter_and_no_loss(seed):
     assert set(acks) <= {MissionResult.ACCEPTED, MissionResult.INVALID_SEQUENCE}
     assert acks[-1] == MissionResult.ACCEPTED and vehicle.server.stats.rerequests == 0
     assert len(unrequested) <= len(mission) // 4
+
+
+def test_rtt_step_mid_upload_rto_follows():
+    """The round trip grows from 5 to 60 ms mid-upload: the backed-off RTO must hold until a
+    clean sample (RFC 6298 5.7), so SRTT follows and repeats stay few; clearing the backoff on
+    answers to repeats kept the RTO below the round trip and repeated every item."""
+    fast = LinkProfile(latency_s=0.0025)
+    slow = LinkProfile(latency_s=0.03)
+    n, step = 150, 40
+    mission = [MissionItem(i, Cmd.NAV_WAYPOINT, x=450000000 + i, y=70000000 + i) for i in range(n)]
+    with (
+        ServerRunner(ServerConfig(flavour="ardupilot")) as vehicle,
+        LossyProxy(("127.0.0.1", vehicle.port), up=fast, down=fast) as proxy,
+    ):
+        with MavLink(proxy.address) as link:
+            target = link.wait_heartbeat(5.0)
+            recv = link.recv
+
+            def stepping_recv(timeout_s):
+                msg = recv(timeout_s)
+                if msg is not None and msg.get_type() in ("MISSION_REQUEST", "MISSION_REQUEST_INT"):
+                    if int(msg.seq) == step:
+                        proxy.profiles.update(up=slow, down=slow)
+                return msg
+
+            link.recv = stepping_recv
+            client = MissionClient(link, target, progress=False, timeout_s=10.0)
+            stats = client.upload(mission)
+    assert [i.x for i in vehicle.server.items()[1:]] == [i.x for i in mission[1:]]
+    assert stats.srtt_s is not None and stats.srtt_s > 0.045
+    assert stats.retransmissions <= 20, stats

@@ -370,7 +370,7 @@ def test_rtt_estimator_adapts_and_backs_off():
     r.backoff()
     r.backoff()
     assert r.rto >= 0.79
-    r.progress()
+    r.sample(0.1)  # only a clean sample undoes the backoff (RFC 6298 5.7)
     assert r.rto < 0.21
     for _ in range(10):
         r.backoff()

@@ -66,16 +66,16 @@ class RttEstimator:
         self.samples += 1
 
     def backoff(self) -> None:
+        """Double the RTO. Only a clean sample (:meth:`sample`) undoes it (RFC 6298 5.7): an
+        answer to a repeated message says nothing about the round trip, and clearing the backoff
+        on it would keep the RTO below a round trip that has grown, repeating every message."""
         self._backoff = min(self._backoff * 2.0, 64.0)
-
-    def progress(self) -> None:
-        self._backoff = 1.0
 
     @property
     def horizon(self) -> float:
-        """The longest a round trip is expected to take: the RTO before floor and backoff
-        (0 before a sample)."""
-        return 0.0 if self.srtt is None else self._rto
+        """The longest a round trip is expected to take: the RTO before the floor and backoff,
+        never more than :attr:`rto` (0 before a sample)."""
+        return 0.0 if self.srtt is None else min(self._rto, self.rto)
 
     @property
     def rto(self) -> float:
@@ -134,7 +134,10 @@ class MissionClient:
         while (remaining := until - time.monotonic()) > 0:
             msg = self.link.recv(remaining)
             if msg is None:
-                return None
+                # A thread that woke late must not call a timeout while the answer waits.
+                msg = self.link.recv(0.0)
+                if msg is None:
+                    return None
             if not self._from_target(msg):
                 continue
             if msg.get_type() == "STATUSTEXT":
@@ -306,8 +309,6 @@ class MissionClient:
             if value is not None:
                 if first:
                     self.rtt.sample(now - sent_t)
-                else:
-                    self.rtt.progress()
                 return value
 
     def download(self, mission_type: int = MissionType.MISSION) -> list[MissionItem]:
@@ -501,16 +502,17 @@ class _Upload:
 
     def _window(self) -> range:
         """The items the vehicle may be waiting for: from the one it asked for last up to the
-        one after the highest we sent (it takes items in order, whether asked for or not)."""
-        top = max(self.sent_at, default=self.highest) + 1
+        one after the highest we sent (it takes items in order, whether asked for or not), but
+        no further than two past the highest asked for: earlier repeats must not grow it."""
+        top = min(max(self.sent_at, default=self.highest) + 1, self.highest + 2)
         return range(max(self.highest, 0), min(top, self.count - 1) + 1)
 
     def _deadline(self) -> float:
         return self.progress_t + self.c.timeout_s
 
     def _progress(self, now: float) -> None:
+        # The backoff stays: only a clean RTT sample clears it (RttEstimator.backoff).
         self.progress_t = now
-        self.c.rtt.progress()
 
     def _send_item(self, seq: int, now: float, *, retransmission: bool) -> None:
         if retransmission or seq in self.sent_at:
