@@ -179,17 +179,67 @@ def _drop_first(runner, pred):
     return dropped
 
 
+def _watch_incoming(runner) -> list[str]:
+    """The types of the messages the server receives, in order."""
+    handle, seen = runner.server.handle, []
+
+    def watched(msg, now):
+        seen.append(msg.get_type())
+        return handle(msg, now)
+
+    runner.server.handle = watched
+    return seen
+
+
 @pytest.mark.parametrize("flavour", FLAVOURS)
 def test_lost_final_ack_is_confirmed_not_failed(flavour):
     with ServerRunner(ServerConfig(flavour=flavour)) as runner:
         dropped = _drop_first(runner, lambda m: m.get_type() == "MISSION_ACK" and m.type == 0)
+        seen = _watch_incoming(runner)
         link, client = connect(runner.address)
         with link:
             client.rtt = RttEstimator(initial_s=0.05, min_s=0.02, max_s=0.2)
             mission = items(8)
             client.upload(mission)
+            during_upload = list(seen)
             assert dropped and runner.server.stats.uploads_completed == 1
             assert client.verify(mission) == []
+    if flavour == "px4":
+        # PX4 is never probed (MISSION_REQUEST_LIST could end its upload early): the repeated
+        # last item gets its ACK again.
+        assert "MISSION_REQUEST_LIST" not in during_upload
+        assert during_upload.count("MISSION_ITEM_INT") > len(mission)
+
+
+@pytest.mark.parametrize("flavour", FLAVOURS)
+def test_download_ignores_stale_errors_and_other_mission_types(flavour):
+    """Two stale ERRORs (ArduPilot answers each late item of a finished upload) and a refusal
+    for another mission type, all before the first item: the download still succeeds."""
+    with ServerRunner(ServerConfig(flavour=flavour)) as runner:
+        handle, injected = runner.server.handle, []
+
+        def stale(msg, now):
+            out = handle(msg, now)
+            if msg.get_type() == "MISSION_REQUEST_INT" and int(msg.seq) == 0 and not injected:
+                sender = (msg.get_srcSystem(), msg.get_srcComponent())
+                injected.append(
+                    [
+                        runner.server._ack(sender, MissionResult.DENIED, MissionType.FENCE),
+                        runner.server._ack(sender, MissionResult.ERROR, MissionType.MISSION),
+                        runner.server._ack(sender, MissionResult.ERROR, MissionType.MISSION),
+                    ]
+                )
+                return injected[0] + out
+            return out
+
+        link, client = connect(runner.address)
+        with link:
+            client.rtt = RttEstimator(initial_s=0.05, min_s=0.02, max_s=0.2)
+            mission = items(4)
+            client.upload(mission)
+            runner.server.handle = stale
+            got = client.download()
+        assert injected and len(got) == len(mission)
 
 
 def test_lost_request_is_repaired_by_the_client():

@@ -67,6 +67,10 @@ class Target:
         return self.autopilot == Autopilot.ARDUPILOTMEGA
 
     @property
+    def is_px4(self) -> bool:
+        return self.autopilot == Autopilot.PX4
+
+    @property
     def name(self) -> str:
         names = {Autopilot.ARDUPILOTMEGA: "ArduPilot", Autopilot.PX4: "PX4"}
         return names.get(self.autopilot, f"autopilot type {self.autopilot}")

@@ -39,6 +39,7 @@ mavlink = mavutil.mavlink
 
 _CAPACITY = re.compile(r"Only (\d+) items are supported")
 _MAYBE_STALE = frozenset({MissionResult.ERROR, MissionResult.INVALID_SEQUENCE})
+_STALE_STRIKES = 3  # maybe-stale refusals an exchange ignores (then asks again) before failing
 
 
 class RttEstimator:
@@ -271,13 +272,17 @@ class MissionClient:
         accept: Callable[[object], object],
         what: str,
         stats: TransferStats,
+        mission_type: int | None = None,
     ):
-        """Send, wait for a message ``accept`` maps to non-None; resend on RTO; bounded."""
+        """Send, wait for a message ``accept`` maps to non-None; resend on RTO; bounded.
+
+        A refusing MISSION_ACK fails it, unless it is for another ``mission_type`` (None: any
+        counts), or one of the first few ERROR / INVALID_SEQUENCE (perhaps stale)."""
         tries = 0
         start = time.monotonic()
         sent_t = start
         first = True
-        struck = False
+        strikes = 0
         send()
         while True:
             msg = self._recv(min(sent_t + self.rtt.rto, start + self.timeout_s), stats)
@@ -296,12 +301,17 @@ class MissionClient:
                 sent_t = now
                 send()
                 continue
-            if msg.get_type() == "MISSION_ACK" and int(msg.type) != MissionResult.ACCEPTED:
+            if (
+                msg.get_type() == "MISSION_ACK"
+                and int(msg.type) != MissionResult.ACCEPTED
+                and mission_type in (None, int(getattr(msg, "mission_type", 0) or 0))
+            ):
                 code = int(msg.type)
-                if code in _MAYBE_STALE and not struck:
+                if code in _MAYBE_STALE and strikes < _STALE_STRIKES:
                     # Perhaps the answer to a late duplicate from an earlier transfer
-                    # (ArduPilot ACKs ERROR to an item after its upload ended): ask once more.
-                    struck, first, sent_t = True, False, now
+                    # (ArduPilot ACKs ERROR to each item after its upload ended; the upload's
+                    # window may have sent several): ask again.
+                    strikes, first, sent_t = strikes + 1, False, now
                     send()
                     continue
                 raise TransferError(f"{self.target.name} refused {what}", code)
@@ -339,6 +349,7 @@ class MissionClient:
                 is_count,
                 "answering the mission request list",
                 stats,
+                mission_type,
             )
             stats.items = count
             items: list[MissionItem] = []
@@ -365,6 +376,7 @@ class MissionClient:
                             is_item,
                             f"sending item {seq} of {count}",
                             stats,
+                            mission_type,
                         )
                     )
                     if bar is not None:
@@ -373,7 +385,8 @@ class MissionClient:
                 if bar is not None:
                     bar.close()
             self.link.send(self._ack(mission_type, MissionResult.ACCEPTED))
-        except KeyboardInterrupt:
+        except (KeyboardInterrupt, TransferError):
+            # The vehicle may be in its sending state: end it rather than leave it busy.
             self._cancel(mission_type)
             raise
         stats.duration_s = time.monotonic() - t0
@@ -401,6 +414,7 @@ class MissionClient:
             is_ack,
             "clearing the mission",
             stats,
+            mission_type,
         )
 
     def set_current(self, seq: int) -> None:
@@ -492,6 +506,12 @@ class _Upload:
         # (message, MAV_MISSION_RESULT or None, when). Final if the vehicle asks nothing more.
         self.error: tuple[str, int | None, float] | None = None
         self.probe_at: float | None = None  # when we last sent MISSION_REQUEST_LIST
+        self.probe_open = False  # a probe the vehicle has not answered (it may be sending)
+        # PX4 must not be probed: while receiving it takes MISSION_REQUEST_LIST as the end of
+        # the upload when its OLD list has one or two items fewer (mavlink_mission.cpp
+        # handle_mission_request_list, maybe_completed), answers from the old list, and stays
+        # in its sending state 5 s. The repeated last item suffices: idle, it ACKs a repeat.
+        self.may_probe = not client.target.is_px4
 
     # -------------------------------------------------------------- helpers
 
@@ -525,7 +545,7 @@ class _Upload:
 
     def _probe(self, now: float) -> None:
         self.stats.retransmissions += 1
-        self.probe_at = now
+        self.probe_at, self.probe_open = now, True
         self.c.link.send(
             mavlink.MAVLink_mission_request_list_message(self.sys, self.comp, self.mission_type)
         )
@@ -546,6 +566,20 @@ class _Upload:
 
     def run(self) -> None:
         self.c.link.send(self.count_msg)
+        done = False
+        try:
+            self._loop()
+            done = True
+        finally:
+            if self.probe_open:
+                # The vehicle may have begun sending its list on our last probe: close it.
+                result = MissionResult.ACCEPTED if done else MissionResult.OPERATION_CANCELLED
+                try:
+                    self.c.link.send(self.c._ack(self.mission_type, result))
+                except LinkError:
+                    pass
+
+    def _loop(self) -> None:
         grace = self.c._error_grace
         try:
             while True:
@@ -594,7 +628,7 @@ class _Upload:
             self.stats.retransmissions += 1
             self.count_at, self.count_resent = now, True
             c.link.send(self.count_msg)
-        elif self.all_sent and self.tries % 2 == 0:
+        elif self.all_sent and self.may_probe and self.tries % 2 == 0:
             self._probe(now)  # did the vehicle finish, and its ACK got lost?
         else:
             # An item or a request was lost; the vehicle may be waiting for any item of the
@@ -643,7 +677,11 @@ class _Upload:
     def _on_probe_answer(self, count: int, now: float) -> None:
         # The vehicle answers our MISSION_REQUEST_LIST: it is no longer receiving (or it
         # answers from its old list while it still receives: then it asks again).
-        if self._confirm(count):
+        self.probe_open = False
+        if count != self.count:
+            # Close the send the probe began (the download in _confirm closes its own).
+            self.c.link.send(self.c._ack(self.mission_type, MissionResult.ACCEPTED))
+        elif self._confirm(count):
             raise _Done
         if self.error is None:  # an error the vehicle sent explains more than this
             self.error = (
@@ -656,10 +694,14 @@ class _Upload:
     def _on_ack(self, result: int, now: float) -> None:
         c = self.c
         if result == MissionResult.ACCEPTED:
-            if self.count == 0 or (self.count - 1) in self.sent_at:
+            # Ours only once the vehicle asked for the last item, or for the one before when
+            # our window then sent the last (its request may be the lost message): anything
+            # earlier is a stale ACK from an earlier transfer.
+            if self.count == 0 or (self.all_sent and self.highest >= self.count - 2):
                 raise _Done
-            return  # a stale ACK from an earlier transfer
+            return
         if result == MissionResult.DENIED and self.probe_at is not None and self.highest >= 0:
+            self.probe_open = False
             return  # our probe, while it still receives (ArduPilot)
         if result in _MAYBE_STALE:
             # INVALID_SEQUENCE is recoverable (mavlink.io): an item of ours arrived twice or
@@ -672,7 +714,12 @@ class _Upload:
                     result,
                     now,
                 )
-            if result == MissionResult.ERROR and self.all_sent and self.probe_at is None:
+            if (
+                result == MissionResult.ERROR
+                and self.all_sent
+                and self.may_probe
+                and self.probe_at is None
+            ):
                 self.last_t = now
                 self._probe(now)  # most likely it finished and our repeat came late
             return
