@@ -16,7 +16,7 @@ The vehicle side behaves like the chosen autopilot (link/mavlink/mission_server.
 repaired by the client's repeats after its RTO (the item window, docs/mavlink.md), or by the
 vehicle's own re-request (PX4 every 250 ms, ArduPilot every 1 s) where that comes first.
 
-Usage: python benchmarks/upload_bench.py [--items 2000] [--flavour px4|ardupilot] [--seed 1]
+Usage: python benchmarks/upload_bench.py [--items 2000] [--flavour px4 ardupilot] [--seed 1]
        [--write-docs]   (replace the "upload_bench" section of docs/benchmarks.md)
 """
 
@@ -105,7 +105,9 @@ def run_case(items, flavour, prof, seed, verify):
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--items", type=int, default=2000)
-    ap.add_argument("--flavour", choices=("px4", "ardupilot"), default="px4")
+    ap.add_argument(
+        "--flavour", choices=("px4", "ardupilot"), nargs="+", default=["px4", "ardupilot"]
+    )
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--loss", type=float, default=0.10)
     ap.add_argument("--baud", type=int, default=57600)
@@ -117,16 +119,50 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = ap.parse_args(argv)
     items = synthetic_mission(args.items)
-    legacy = args.flavour == "ardupilot"
+    rows = []
+    for flavour in args.flavour:
+        rows += flavour_rows(items, flavour, args)
 
+    import pymavlink
+
+    from mission.bench import machine_info, replace_section
+
+    args_text = " ".join(argv if argv is not None else sys.argv[1:])
+    load = " / ".join(f"{x:.1f}" for x in os.getloadavg())
+    lines = [
+        f"### Mission upload ({args.items} items, {', '.join(args.flavour)} flavour, "
+        f"seed {args.seed})",
+        "",
+        f"Machine: {machine_info()}, pymavlink {getattr(pymavlink, '__version__', '?')}, "
+        f"load average at the end {load} (1 / 5 / 15 min)  ",
+        f"Command: `python benchmarks/upload_bench.py {args_text}`",
+        "",
+        "T_min = sum over items of ((request_bytes + item_bytes) x 10 / baud + 2 x one-way latency)",
+        "",
+        "| flavour | link | upload | reference | result | transfer | verdict |",
+        "|---|---|---|---|---|---|---|",
+        *("| " + " | ".join(r) + " |" for r in rows),
+    ]
+    body = "\n".join(lines)
+    print(body)
+    if args.write_docs:
+        doc = Path(__file__).resolve().parent.parent / "docs" / "benchmarks.md"
+        replace_section(doc, "upload_bench", body)
+    return 0 if all(r[-1] == "PASS" for r in rows) else 1
+
+
+def flavour_rows(items: list[MissionItem], flavour: str, args) -> list[tuple[str, ...]]:
+    """The loss row and the radio row for one vehicle flavour."""
+    legacy = flavour == "ardupilot"
     rows = []
     prof = LinkProfile(loss=args.loss)
-    stats, diffs, t_verify, ps, rereq = run_case(items, args.flavour, prof, args.seed, verify=True)
+    stats, diffs, t_verify, ps, rereq = run_case(items, flavour, prof, args.seed, verify=True)
     lost = ps.up.lost + ps.down.lost
     for d in diffs[:5]:
         print(f"difference: {d}", file=sys.stderr)
     rows.append(
         (
+            flavour,
             f"{args.loss:.0%} loss each way, upload + verify",
             f"{stats.duration_s:.1f} s",
             f"verify {t_verify:.1f} s",
@@ -139,43 +175,23 @@ def main(argv: list[str] | None = None) -> int:
 
     latency = args.latency_ms / 1000.0
     prof = LinkProfile(baud=args.baud, latency_s=latency)
-    stats, _, _, ps, rereq = run_case(items, args.flavour, prof, args.seed, verify=False)
+    stats, _, _, ps, rereq = run_case(items, flavour, prof, args.seed, verify=False)
     t_min = lockstep_minimum(items, legacy, args.baud, latency)
     ratio = stats.duration_s / t_min
     rows.append(
         (
+            flavour,
             f"{args.baud} baud, {args.latency_ms:g} ms one-way, no loss",
             f"{stats.duration_s:.1f} s",
             f"lock-step minimum {t_min:.1f} s",
             f"ratio {ratio:.2f} (target <= 1.5)",
-            f"{rereq} vehicle re-requests, srtt {stats.srtt_s * 1000:.1f} ms",
+            f"{rereq} vehicle re-requests, {stats.retransmissions} client repeats, "
+            f"srtt {stats.srtt_s * 1000:.1f} ms",
             "PASS" if ratio <= 1.5 else "FAIL",
         )
     )
 
-    import pymavlink
-
-    from mission.bench import machine_info, replace_section
-
-    args_text = " ".join(argv if argv is not None else sys.argv[1:])
-    lines = [
-        f"### Mission upload ({args.items} items, {args.flavour} flavour, seed {args.seed})",
-        "",
-        f"Machine: {machine_info()}, pymavlink {getattr(pymavlink, '__version__', '?')}  ",
-        f"Command: `python benchmarks/upload_bench.py {args_text}`",
-        "",
-        "T_min = sum over items of ((request_bytes + item_bytes) x 10 / baud + 2 x one-way latency)",
-        "",
-        "| link | upload | reference | result | transfer | verdict |",
-        "|---|---|---|---|---|---|",
-        *("| " + " | ".join(r) + " |" for r in rows),
-    ]
-    body = "\n".join(lines)
-    print(body)
-    if args.write_docs:
-        doc = Path(__file__).resolve().parent.parent / "docs" / "benchmarks.md"
-        replace_section(doc, "upload_bench", body)
-    return 0 if all(r[-1] == "PASS" for r in rows) else 1
+    return rows
 
 
 if __name__ == "__main__":
