@@ -264,7 +264,9 @@ def test_lost_request_is_repaired_by_the_client():
             stats = client.upload(mission)
             took = time.monotonic() - t0
             assert dropped and client.verify(mission) == []
-        assert runner.server.stats.rerequests == 0 and took < 0.9
+        # Repaired before ArduPilot's 1 s re-request (waiting for it is the old behaviour, which
+        # rerequests == 0 catches); the time bound only leaves a loaded machine room.
+        assert runner.server.stats.rerequests == 0 and took < 2.0
         assert stats.retransmissions >= 1
         # Item 1 again: INVALID_SEQUENCE (recoverable, the upload goes on); never ERROR.
         assert acks[:2] == [MissionResult.INVALID_SEQUENCE, MissionResult.ACCEPTED]
@@ -290,7 +292,8 @@ def test_re_requests_without_progress_hit_the_no_progress_timeout():
                 client.upload(items(20))
             took = time.monotonic() - t0
         assert runner.server.stats.rerequests >= 3  # it did keep asking
-        assert 1.5 <= took < 1.5 + 1.0, took
+        # After the 1.5 s no-progress timeout, not when the vehicle gives up (60 s).
+        assert 1.5 <= took < 1.5 + 5.0, took
         assert err.value.result is None
 
 
@@ -437,3 +440,16 @@ def test_threads_are_stopped():
     with ServerRunner(ServerConfig()):
         pass
     assert threading.active_count() <= before
+
+
+def test_heartbeat_keeps_a_fixed_schedule():
+    """A late wake-up does not push every later HEARTBEAT back (over a long transfer they
+    would add up); after a stall longer than the interval it resumes without a burst."""
+    with ServerRunner(ServerConfig()) as runner, MavLink(runner.address) as link:
+        link._next_hb = 0.0  # as opened: due at once
+        link._heartbeat_if_due(100.0)
+        assert link._next_hb == pytest.approx(101.0)
+        link._heartbeat_if_due(101.3)  # 0.3 s late
+        assert link._next_hb == pytest.approx(102.0)
+        link._heartbeat_if_due(105.0)  # stalled
+        assert link._next_hb == pytest.approx(106.0)

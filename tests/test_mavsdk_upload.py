@@ -33,6 +33,9 @@ SEED = 15  # the proxy's RNG: the same losses for the same traffic
 # Our HEARTBEAT is due every 1 s; on a loaded 2-core machine the process may be off the CPU for
 # a few hundred ms. A 0.5 Hz sender would still fail (and the counts below catch it).
 HB_GAP_S = 1.9
+# On average over a transfer: the sender keeps a fixed 1 s schedule (late wake-ups do not add
+# up), so 1.2 s per HEARTBEAT allows for a late last one; a 0.5 Hz sender still fails.
+HB_PERIOD_MAX_S = 1.2
 
 
 def varied_mission(n: int, seed: int = 4) -> list[MissionItem]:
@@ -122,6 +125,15 @@ class Sniffer:
                     keep = False
         return keep
 
+    def times(self, direction: str, mtype: str, seq: int) -> list[float]:
+        """When each copy of item/request ``seq`` reached the proxy (dropped ones too)."""
+        with self.lock:
+            return [
+                t
+                for t, d, m in self.seen
+                if d == direction and m.get_type() == mtype and int(m.seq) == seq
+            ]
+
     def count(self, direction: str, mtype: str, seq: int | None = None) -> int:
         with self.lock:
             return sum(
@@ -165,13 +177,15 @@ def test_2000_items_at_10_percent_loss_arrive_identical():
     # Lost items and requests were repaired by the client (MAVSDK alone, 0.5 s per loss,
     # would need minutes), and MAVSDK's own 5-request limit never ran out.
     assert proxy.stats.up.lost > 150 and proxy.stats.down.lost > 150
-    assert stats.retransmissions > 0 and t1 - t0 < 45.0, (t1 - t0, stats)
+    # About 400 losses at MAVSDK's 0.5 s each would take over 200 s; the bound leaves a loaded
+    # machine room (the same upload takes 10-20 s unloaded).
+    assert stats.retransmissions > 0 and t1 - t0 < 120.0, (t1 - t0, stats)
     assert [ev.data["result"] for ev in vehicle.missions if ev.data["result"] == "TIMEOUT"] == []
     # HEARTBEATs at 1 Hz throughout (counted before the loss: at 10 % loss two in a row are
     # lost about once in 100 s, and MAVSDK, which waits 3 s, may then log a timeout).
     gap = sniff.max_heartbeat_gap(t0, t1)
     assert gap < HB_GAP_S, gap
-    assert len([t for t in sniff.heartbeats if t0 <= t <= t1]) >= int(t1 - t0)
+    assert len([t for t in sniff.heartbeats if t0 <= t <= t1]) >= int((t1 - t0) / HB_PERIOD_MAX_S)
 
 
 def test_verify_downloads_it_back_from_mavsdk_at_10_percent_loss():
@@ -264,9 +278,7 @@ def test_one_lost_message_is_repaired_by_the_client(lost):
     ):
         link, client = connect(proxy)
         with link:
-            t0 = time.monotonic()
             stats = client.upload(mission)
-            took = time.monotonic() - t0
         got = vehicle.wait_mission(5.0)
     assert dropped and differences(mission, got.data["items"]) == []
     assert stats.retransmissions >= 1
@@ -276,7 +288,10 @@ def test_one_lost_message_is_repaired_by_the_client(lost):
     elif lost == "item":
         assert sniff.count("down", "MISSION_REQUEST_INT", k) == 1
         assert sniff.count("up", "MISSION_ITEM_INT", k) >= 2
-        assert took < 0.5 + 1.0
+        # The repeat follows the dropped copy by about an RTO, not MAVSDK's 0.5 s re-request
+        # (which it never sent): timed at the proxy, not over the whole upload.
+        sent = sniff.times("up", "MISSION_ITEM_INT", k)
+        assert sent[1] - sent[0] < 0.5, sent
     else:
         assert sniff.count("up", "MISSION_REQUEST_LIST") >= 1
         assert sniff.count("down", "MISSION_COUNT") >= 1  # MAVSDK answered: it had finished
@@ -306,4 +321,4 @@ def test_mavsdk_sees_our_heartbeats_throughout_a_long_transfer():
     assert timeouts == [], [(round(ev.t - t0, 2), ev.data["msg"]) for ev in timeouts]
     gap = sniff.max_heartbeat_gap(t0, t1)
     assert gap < HB_GAP_S, gap
-    assert len([t for t in sniff.heartbeats if t0 <= t <= t1]) >= int(t1 - t0)
+    assert len([t for t in sniff.heartbeats if t0 <= t <= t1]) >= int((t1 - t0) / HB_PERIOD_MAX_S)

@@ -174,7 +174,10 @@ class MavLink:
 
     def _heartbeat_if_due(self, now: float) -> None:
         if now >= self._next_hb and self._can_send():
-            self._next_hb = now + self._hb_interval
+            # On a fixed schedule, so that late wake-ups do not add up over a transfer; after
+            # a stall of more than an interval, resume from now rather than send a burst.
+            due = self._next_hb + self._hb_interval
+            self._next_hb = due if due > now else now + self._hb_interval
             self.send(
                 mavlink.MAVLink_heartbeat_message(
                     mavlink.MAV_TYPE_GCS,
