@@ -10,9 +10,9 @@ MISSION_REQUEST_INT per item, final MISSION_ACK.
 Timeouts adapt to the link: the retransmission timeout is the RFC 6298 estimate
 ``SRTT + 4 RTTVAR``, but at least ``2 SRTT``, over request->answer round trips (Karn's rule: a
 retransmitted exchange gives no sample), clamped to [min_rto, max_rto] and doubled on each
-consecutive timeout. After ``retries`` consecutive timeouts, or ``timeout_s`` without progress,
-the transfer fails. Every wait goes through :meth:`MavLink.recv`, which keeps our 1 Hz HEARTBEAT
-going.
+consecutive timeout; only a clean sample undoes the backoff. After ``retries`` consecutive
+timeouts, or ``timeout_s`` without progress, the transfer fails. Every wait goes through
+:meth:`MavLink.recv`, which keeps our 1 Hz HEARTBEAT going.
 """
 
 from __future__ import annotations
@@ -192,8 +192,9 @@ class MissionClient:
         did not expect (MAVSDK, PX4) or answers INVALID_SEQUENCE (ArduPilot), which is
         recoverable; an ERROR is final only if the vehicle then stops asking. Before the first
         request MISSION_COUNT is repeated. When the final ACK does not come, the last item goes
-        again (PX4 ACKs it again) and, in turn, MISSION_REQUEST_LIST asks whether the vehicle
-        finished: its list is then downloaded and compared.
+        again (PX4 ACKs it again) and, in turn (never with PX4, which can take it as the end
+        of its upload), MISSION_REQUEST_LIST asks whether the vehicle finished: its list is then
+        downloaded and compared.
 
         Fails after ``timeout_s`` without progress (a request for an item not asked for before,
         or the final ACK: re-requests of one item are not progress), or after ``retries``
