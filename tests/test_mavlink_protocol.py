@@ -179,29 +179,122 @@ def _drop_first(runner, pred):
     return dropped
 
 
+def _watch_incoming(runner) -> list[str]:
+    """The types of the messages the server receives, in order."""
+    handle, seen = runner.server.handle, []
+
+    def watched(msg, now):
+        seen.append(msg.get_type())
+        return handle(msg, now)
+
+    runner.server.handle = watched
+    return seen
+
+
 @pytest.mark.parametrize("flavour", FLAVOURS)
 def test_lost_final_ack_is_confirmed_not_failed(flavour):
     with ServerRunner(ServerConfig(flavour=flavour)) as runner:
         dropped = _drop_first(runner, lambda m: m.get_type() == "MISSION_ACK" and m.type == 0)
+        seen = _watch_incoming(runner)
         link, client = connect(runner.address)
         with link:
             client.rtt = RttEstimator(initial_s=0.05, min_s=0.02, max_s=0.2)
             mission = items(8)
             client.upload(mission)
+            during_upload = list(seen)
             assert dropped and runner.server.stats.uploads_completed == 1
             assert client.verify(mission) == []
+    if flavour == "px4":
+        # PX4 is never probed (MISSION_REQUEST_LIST could end its upload early): the repeated
+        # last item gets its ACK again.
+        assert "MISSION_REQUEST_LIST" not in during_upload
+        assert during_upload.count("MISSION_ITEM_INT") > len(mission)
 
 
-def test_lost_request_is_repeated_by_the_vehicle():
-    with ServerRunner(ServerConfig(flavour="ardupilot")) as runner:
-        dropped = _drop_first(runner, lambda m: m.get_type() == "MISSION_REQUEST" and m.seq == 2)
+@pytest.mark.parametrize("flavour", FLAVOURS)
+def test_download_ignores_stale_errors_and_other_mission_types(flavour):
+    """Two stale ERRORs (ArduPilot answers each late item of a finished upload) and a refusal
+    for another mission type, all before the first item: the download still succeeds."""
+    with ServerRunner(ServerConfig(flavour=flavour)) as runner:
+        handle, injected = runner.server.handle, []
+
+        def stale(msg, now):
+            out = handle(msg, now)
+            if msg.get_type() == "MISSION_REQUEST_INT" and int(msg.seq) == 0 and not injected:
+                sender = (msg.get_srcSystem(), msg.get_srcComponent())
+                injected.append(
+                    [
+                        runner.server._ack(sender, MissionResult.DENIED, MissionType.FENCE),
+                        runner.server._ack(sender, MissionResult.ERROR, MissionType.MISSION),
+                        runner.server._ack(sender, MissionResult.ERROR, MissionType.MISSION),
+                    ]
+                )
+                return injected[0] + out
+            return out
+
         link, client = connect(runner.address)
         with link:
-            mission = items(5)
+            client.rtt = RttEstimator(initial_s=0.05, min_s=0.02, max_s=0.2)
+            mission = items(4)
             client.upload(mission)
+            runner.server.handle = stale
+            got = client.download()
+        assert injected and len(got) == len(mission)
+
+
+def test_lost_request_is_repaired_by_the_client():
+    """The request for item 2 is lost: on its timeout the client sends item 1 again and item 2
+    (whose request may be what was lost), before ArduPilot's own 1 s re-request."""
+    with ServerRunner(ServerConfig(flavour="ardupilot")) as runner:
+        dropped = _drop_first(runner, lambda m: m.get_type() == "MISSION_REQUEST" and m.seq == 2)
+        acks = []
+        handle = runner.server.handle
+
+        def watched(msg, now):
+            out = handle(msg, now)
+            acks.extend(int(m.type) for m in out if m.get_type() == "MISSION_ACK")
+            return out
+
+        runner.server.handle = watched
+        link, client = connect(runner.address)
+        with link:
+            client.rtt = RttEstimator(initial_s=0.05, min_s=0.02, max_s=0.2)
+            mission = items(5)
+            t0 = time.monotonic()
+            stats = client.upload(mission)
+            took = time.monotonic() - t0
             assert dropped and client.verify(mission) == []
-        assert runner.server.stats.rerequests >= 1
-        assert runner.server.stats.sent.get("MISSION_ACK", 0) == 1  # no INVALID_SEQUENCE/ERROR
+        # Repaired before ArduPilot's 1 s re-request (waiting for it is the old behaviour, which
+        # rerequests == 0 catches); the time bound only leaves a loaded machine room.
+        assert runner.server.stats.rerequests == 0 and took < 2.0
+        assert stats.retransmissions >= 1
+        # Item 1 again: INVALID_SEQUENCE (recoverable, the upload goes on); never ERROR.
+        assert acks[:2] == [MissionResult.INVALID_SEQUENCE, MissionResult.ACCEPTED]
+
+
+def test_re_requests_without_progress_hit_the_no_progress_timeout():
+    """The vehicle keeps asking for item 5, which never reaches it: asking again is not
+    progress, so the upload fails after timeout_s, not when the vehicle gives up."""
+    with ServerRunner(ServerConfig(flavour="px4", transfer_timeout_s=60.0)) as runner:
+        handle = runner.server.handle
+
+        def lose_items_from_5(msg, now):
+            if msg.get_type() == "MISSION_ITEM_INT" and msg.seq >= 5:
+                return []
+            return handle(msg, now)
+
+        runner.server.handle = lose_items_from_5
+        link, client = connect(runner.address)
+        with link:
+            client.timeout_s = 1.5
+            t0 = time.monotonic()
+            with pytest.raises(TransferError, match="after item 5") as err:
+                client.upload(items(20))
+            took = time.monotonic() - t0
+        assert runner.server.stats.rerequests >= 3  # it did keep asking
+        # After the 1.5 s no-progress timeout, not when the vehicle gives up (60 s).
+        assert 1.5 <= took < 1.5 + 5.0, took
+        assert err.value.result is None
 
 
 def test_component_1_is_preferred_over_another_autopilot_component():
@@ -320,15 +413,26 @@ def test_rtt_estimator_adapts_and_backs_off():
     r = RttEstimator(initial_s=1.0, min_s=0.01, max_s=2.0)
     for _ in range(20):
         r.sample(0.1)
-    assert 0.1 <= r.rto < 0.2
+    # A steady link (RTTVAR -> 0): at least twice the round trip, so a few ms of queueing
+    # behind a HEARTBEAT on a serial link do not fire a repeat.
+    assert r.rto == pytest.approx(0.2, rel=0.01)
+    r.sample(0.3)  # a jump: the variance term takes over
+    assert r.rto == pytest.approx(0.125 + 4 * 0.05, rel=0.01)  # SRTT + 4 RTTVAR
+    for _ in range(20):
+        r.sample(0.1)
     r.backoff()
     r.backoff()
-    assert r.rto >= 0.4
-    r.progress()
-    assert r.rto < 0.2
+    assert r.rto >= 0.79
+    r.sample(0.1)  # only a clean sample undoes the backoff (RFC 6298 5.7)
+    assert r.rto < 0.21
     for _ in range(10):
         r.backoff()
     assert r.rto == 2.0
+    tiny = RttEstimator(min_s=0.02)
+    tiny.sample(0.0002)  # loopback: the floor, and the backoff doubles the floor (RFC 6298 5.5)
+    assert tiny.rto == pytest.approx(0.02)
+    tiny.backoff()
+    assert tiny.rto == pytest.approx(0.04)
 
 
 def test_threads_are_stopped():
@@ -336,3 +440,34 @@ def test_threads_are_stopped():
     with ServerRunner(ServerConfig()):
         pass
     assert threading.active_count() <= before
+
+
+def test_heartbeat_keeps_a_fixed_schedule():
+    """A late wake-up does not push every later HEARTBEAT back (over a long transfer they
+    would add up); after a stall longer than the interval it resumes without a burst."""
+    with ServerRunner(ServerConfig()) as runner, MavLink(runner.address) as link:
+        link._next_hb = 0.0  # as opened: due at once
+        link._heartbeat_if_due(100.0)
+        assert link._next_hb == pytest.approx(101.0)
+        link._heartbeat_if_due(101.3)  # 0.3 s late
+        assert link._next_hb == pytest.approx(102.0)
+        link._heartbeat_if_due(105.0)  # stalled
+        assert link._next_hb == pytest.approx(106.0)
+
+
+def test_repeat_window_does_not_grow_with_consecutive_timeouts():
+    """The vehicle asked for item 5 last; our earlier repeats already reached item 7. The
+    window stays within two past the highest request instead of one further per timeout."""
+    from link.mavlink.connection import Target
+    from link.mavlink.items import Autopilot
+    from link.mavlink.mission_client import _Upload
+
+    client = MissionClient(None, Target(1, 1, Autopilot.ARDUPILOTMEGA, 10), progress=False)
+    up = _Upload(client, items(20), MissionType.MISSION)
+    up.highest = 5
+    up.sent_at = {i: 0.0 for i in range(6)}
+    assert list(up._window()) == [5, 6]  # the usual two
+    up.sent_at.update({6: 0.0, 7: 0.0, 8: 0.0})
+    assert list(up._window()) == [5, 6, 7]
+    up.highest, up.sent_at = 18, {i: 0.0 for i in range(20)}
+    assert list(up._window()) == [18, 19]  # never past the last
