@@ -1,5 +1,6 @@
-"""One planning run: planner -> coverage repair -> clearance (obstacles and field edge) ->
-reverse spurs (weeds no forward turn reaches) -> metrics -> independent validation.
+"""One planning run: weeds cut off from the start -> planner -> coverage repair -> clearance
+(obstacles and field edge) -> reverse spurs (weeds no forward turn reaches) -> metrics ->
+independent validation.
 
 Every planner goes through this, so every plan is repaired, cleared, measured and judged the
 same way.
@@ -16,6 +17,7 @@ import shapely
 from planner.geometry import COVER_EPS_M, within_reach
 from planner.metrics import Metrics, compute_metrics
 from planner.obstacles import clear_route
+from planner.obstacles.components import mark_disconnected
 from planner.params import PlanParams
 from planner.registry import get_planner
 from planner.repair import repair_coverage
@@ -86,9 +88,15 @@ def run_planner(problem: Problem, params: PlanParams, planner: str = "behavioral
     not the work. Weeds the clearance step could not reach are given reverse spurs
     (``obstacles.reverse_spurs``); those still missed because no radius-R turn fits where they
     are are listed unreachable ("no_turn_room"), a reason the validator re-checks.
+
+    Before any planner runs, weeds that lie only in parts of the free space the start cannot
+    reach (a wall across the field, a start ringed in by obstacles) are listed unreachable
+    ("disconnected", :mod:`planner.obstacles.components`), so every planner plans the start's
+    part only.
     """
     plan_fn = get_planner(planner)
     t0 = time.perf_counter()
+    problem = mark_disconnected(problem, params)
     raw = plan_fn(problem, params)
     route, path, repaired, added = repair_coverage(
         raw.route, raw.path, problem, raw.targets, params

@@ -54,7 +54,9 @@ class Unreachable:
 
     weed_index: int
     weed_id: str
-    reason: str  # machine-readable code, e.g. "uncertainty" / "inside_obstacle" / "outside_field"
+    # machine-readable code: "uncertainty", "inside_obstacle", "outside_field", "disconnected",
+    # "no_turn_room" (docs/metrics.md says how the validator checks each)
+    reason: str
     detail: str = ""
 
 

@@ -223,6 +223,16 @@ def turn_room(free: BaseGeometry, radius: float) -> BaseGeometry:
     return free.buffer(-radius).buffer(radius)
 
 
+def _start_part(free: BaseGeometry, start) -> BaseGeometry:
+    """The connected part(s) of the free space nearest the start (holding it when it is in F);
+    parts meeting in a point are apart."""
+    parts = [g for g in shapely.get_parts(free) if g.area > 0.0]
+    if not parts:
+        return shapely.Polygon()
+    d = [g.distance(shapely.Point(start.x, start.y)) for g in parts]
+    return shapely.union_all([g for g, dg in zip(parts, d, strict=True) if dg <= min(d) + 1e-9])
+
+
 def _check_unreachable(
     unreachable: Sequence[Unreachable],
     problem: Problem,
@@ -235,7 +245,7 @@ def _check_unreachable(
     if not unreachable:
         return out
     free = problem.field if grown is None else problem.field.difference(grown)
-    room = None
+    room = home = None
     for u in unreachable:
         i = u.weed_index
         if not 0 <= i < len(weeds):
@@ -269,6 +279,12 @@ def _check_unreachable(
             d_room = float("inf") if room.is_empty else float(room.distance(p))
             if d_room <= r + COVER_EPS_M:
                 why = f"a radius-R turn fits within r_i ({d_room:.3f} m <= {r:.3f} m)"
+        elif u.reason == "disconnected":
+            # Every path is a curve in F from the start: the disk must miss the start's part.
+            home = _start_part(free, problem.start) if home is None else home
+            d_home = float("inf") if home.is_empty else float(home.distance(p))
+            if d_home <= r + COVER_EPS_M:
+                why = f"the start's part of the free space is within r_i ({d_home:.3f} m)"
         else:
             why = f"unknown reason {u.reason!r}"
         if why is not None:

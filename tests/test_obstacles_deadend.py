@@ -83,10 +83,12 @@ def test_pose_no_path_reaches_is_given_up_not_driven_through(last):
 
 
 def test_pipeline_lists_an_island_weed_unreachable_and_the_plan_valid():
-    """End to end: the weed no path reaches is listed ``no_turn_room`` (which the validator
-    re-checks), not served by an inadmissible piece."""
+    """End to end: the island is a part of the free space of its own, so its weed is listed
+    ``disconnected`` before planning (which the validator re-checks), not served by an
+    inadmissible piece. (Without that step clear_route gives the pose up, as above, and the
+    weed would be ``no_turn_room``.)"""
     p = _problem([(10.0, 20.0), ISLAND_WEED, (10.0, 35.0), (35.0, 35.0)], RING)
     out = run_planner(p, PARAMS, "behavioral")
     assert out.result.trace["clearance"]["failed"] == 0
     assert out.validation.ok, out.validation.summary()
-    assert [(u.weed_index, u.reason) for u in out.result.unreachable] == [(1, "no_turn_room")]
+    assert [(u.weed_index, u.reason) for u in out.result.unreachable] == [(1, "disconnected")]
