@@ -13,7 +13,7 @@ import math
 import re
 import tomllib
 import typing
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -62,7 +62,27 @@ def load_params(
     source = str(robot_file) if robot_file is not None else None
     if overrides:
         source = f"{source} with --set" if source else _SET
-    return _build(values, source)
+    return _build(values, source, lambda key: param_origin(key, robot_file, overrides))
+
+
+def param_origin(
+    key: str, robot_file: str | Path | None = None, overrides: Sequence[str] | None = ()
+) -> tuple[str, int | None] | None:
+    """Where ``section.key`` was set: ``("--set", None)`` when an override sets it (the last
+    one wins), ``(robot file, line)`` when the file does, None when it kept its default."""
+    for item in reversed(list(overrides or ())):
+        if item.partition("=")[0].strip() == key:
+            return _SET, None
+    if robot_file is not None:
+        section, _, name = key.partition(".")
+        try:
+            text, doc = _read_toml(robot_file)
+        except InputError:
+            return None
+        table = doc.get(section)
+        if isinstance(table, dict) and name in table:
+            return str(robot_file), _key_line(text, section, name)
+    return None
 
 
 def params_to_dict(params: PlanParams) -> dict:
@@ -95,15 +115,23 @@ def params_from_dict(data: dict, source: str = "plan.json") -> PlanParams:
 # --- helpers --------------------------------------------------------------------------------
 
 
-def _build(values: dict[str, dict[str, Any]], source: str | None = None) -> PlanParams:
-    """The parameters, range-checked by the dataclasses themselves (planner.params)."""
+def _build(
+    values: dict[str, dict[str, Any]],
+    source: str | None = None,
+    origin: Callable[[str], tuple[str, int | None] | None] | None = None,
+) -> PlanParams:
+    """The parameters, range-checked by the dataclasses themselves (planner.params); an
+    error names the file (and line) or ``--set`` the offending key came from."""
     defaults = PlanParams()
     built = {}
     for name, kv in values.items():
         try:
             built[name] = dataclasses.replace(getattr(defaults, name), **kv)
         except ParamError as exc:
-            raise InputError(str(exc), file=source, column=f"{name}.{exc.key}") from None
+            key = f"{name}.{exc.key}"
+            where = origin(key) if origin is not None else None
+            file, line = where if where is not None else (source, None)
+            raise InputError(str(exc), file=file, line=line, column=key) from None
     return PlanParams(**built)
 
 

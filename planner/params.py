@@ -9,37 +9,68 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, fields
+from typing import ClassVar
 
 
 class ParamError(ValueError):
-    """A parameter outside its range; ``key`` names it within its section."""
+    """A parameter outside its range; ``key`` names it within its section (or, for a check
+    against the field, as ``section.key``)."""
 
     def __init__(self, key: str, message: str) -> None:
         super().__init__(f"{key} {message}")
         self.key = key
 
 
-def _check(obj: object, rules: dict[str, tuple[float, float, str]]) -> None:
-    """Every number finite; each ruled field within (lo, hi) — ``kind`` "[]", "(]", "[)", "()"."""
+MAX_ITEMS = 8  # longest list a list parameter takes (each entry is a whole plan variant)
+
+
+@dataclass(frozen=True)
+class Range:
+    """The values a numeric parameter may take: ``lo``..``hi``, ends closed ("[", "]") or open
+    ("(", ")"). A list parameter takes at most MAX_ITEMS entries, each in the range."""
+
+    lo: float
+    hi: float
+    kind: str = "[]"
+
+    def __contains__(self, value: float) -> bool:
+        low_ok = value >= self.lo if self.kind[0] == "[" else value > self.lo
+        high_ok = value <= self.hi if self.kind[1] == "]" else value < self.hi
+        return bool(low_ok and high_ok)
+
+    def text(self) -> str:
+        """As docs/configuration.md writes it, e.g. ``[0.25, 50]``."""
+        return f"{self.kind[0]}{self.lo:g}, {self.hi:g}{self.kind[1]}"
+
+
+def _check(obj: object) -> None:
+    """Every number finite and within its section's ``RANGES`` (each entry of a list)."""
+    ranges: dict[str, Range] = type(obj).RANGES  # type: ignore[attr-defined]
     for f in fields(obj):  # type: ignore[arg-type]
         value = getattr(obj, f.name)
-        if isinstance(value, float) and not math.isfinite(value):
-            raise ParamError(f.name, f"must be a finite number, got {value!r}")
-    for name, (lo, hi, kind) in rules.items():
-        value = getattr(obj, name)
-        low_ok = value >= lo if kind[0] == "[" else value > lo
-        high_ok = value <= hi if kind[1] == "]" else value < hi
-        if not (low_ok and high_ok):
-            hi_text = "inf" if hi == math.inf else f"{hi:g}"
-            raise ParamError(name, f"must be in {kind[0]}{lo:g}, {hi_text}{kind[1]}, got {value!r}")
+        if isinstance(value, bool | str):
+            continue
+        items = value if isinstance(value, tuple) else (value,)
+        if isinstance(value, tuple) and len(value) > MAX_ITEMS:
+            raise ParamError(f.name, f"takes at most {MAX_ITEMS} entries, got {len(value)}")
+        for item in items:
+            if isinstance(item, float) and not math.isfinite(item):
+                raise ParamError(f.name, f"must be a finite number, got {item!r}")
+            rng = ranges[f.name]  # every numeric parameter has one (tests/test_config.py)
+            if item not in rng:
+                each = " (each entry)" if isinstance(value, tuple) else ""
+                raise ParamError(
+                    f.name,
+                    f"must be in {rng.text()}{each}, got {item!r} (docs/configuration.md)",
+                )
 
 
-_POS = (0.0, math.inf, "()")
-_NONNEG = (0.0, math.inf, "[)")
-_ANGLE = (0.0, 90.0, "()")
-_WEIGHT = (0.0, 1.0, "[]")
-_PERCENT = (0.0, 100.0, "[]")
-_COUNT = (1, math.inf, "[)")
+_ANGLE = Range(0.0, 90.0, "()")
+_WEIGHT = Range(0.0, 1.0)
+_PERCENT = Range(0.0, 100.0)
+_RADIUS = Range(0.25, 50.0)  # turning radii: 5 path samples (0.05 m) .. a large tractor's
+_DIRECTION = Range(-360.0, 360.0)  # a direction in degrees
+_WEEDS = Range(0, 10_000_000)  # a survey size
 
 
 @dataclass(frozen=True)
@@ -62,23 +93,30 @@ class RobotParams:
     # error until the arc ends (the simulator drives the vehicle with R x (1 - reserve)).
     steering_reserve: float = 0.05
 
+    # Physical ranges of a field weeding robot (docs/configuration.md says why).
+    RANGES: ClassVar[dict[str, Range]] = {
+        "turning_radius_m": _RADIUS,
+        "tool_width_m": Range(0.02, 6.0),
+        "tool_length_m": Range(0.01, 3.0),
+        "tracking_margin_m": Range(0.0, 1.0),
+        "antenna_to_tool_m": Range(-10.0, 10.0),
+        "v_straight_mps": Range(0.01, 10.0),
+        "v_curved_mps": Range(0.01, 10.0),
+        "curved_energy_factor": Range(0.0, 100.0),
+        "thesis_turn_curve_m": Range(0.0, 100.0),
+        "cusp_stop_s": Range(0.0, 600.0),
+        "end_run_out_m": Range(0.0, 50.0),
+        "steering_reserve": Range(0.0, 0.5, "[)"),
+    }
+
     def __post_init__(self) -> None:
-        _check(
-            self,
-            {
-                "turning_radius_m": _POS,
-                "tool_width_m": _POS,
-                "tool_length_m": _POS,
-                "tracking_margin_m": (0.0, self.tool_width_m / 2.0, "[)"),
-                "v_straight_mps": _POS,
-                "v_curved_mps": _POS,
-                "curved_energy_factor": _NONNEG,
-                "thesis_turn_curve_m": _NONNEG,
-                "cusp_stop_s": _NONNEG,
-                "end_run_out_m": _NONNEG,
-                "steering_reserve": (0.0, 0.5, "[)"),
-            },
-        )
+        _check(self)
+        if self.tracking_margin_m >= self.tool_width_m / 2.0:
+            raise ParamError(
+                "tracking_margin_m",
+                f"must be < tool_width_m / 2 ({self.tool_width_m / 2.0:g}), "
+                f"got {self.tracking_margin_m!r}",
+            )
 
     @property
     def vehicle_turning_radius_m(self) -> float:
@@ -114,32 +152,43 @@ class BehavioralParams:
     candidate_distance_weight: float = 0.8  # closeness vs ray balance in the cone candidate score
     turn_distance_weight: float = 0.5  # distance vs heading deviation in the turn-point score
 
+    RANGES: ClassVar[dict[str, Range]] = {
+        "cone_half_angle_deg": _ANGLE,
+        "cone_min_range_m": Range(0.0, 100.0),
+        "cone_max_range_m": Range(0.0, 1000.0, "(]"),
+        "n_orientations": Range(1, 361),
+        "orientation_span_deg": Range(0.0, 180.0, "[)"),
+        "n_candidates": Range(1, 50),
+        "intermediate_end_min_m": Range(0.0, 100.0),
+        "intermediate_min_spacing_m": Range(0.0, 100.0),
+        "intermediate_max_offset_m": Range(0.0, 10.0),
+        "turn_inner_factor": Range(0.0, 20.0, "(]"),
+        "turn_outer_factor": Range(0.0, 50.0, "(]"),
+        "turn_growth_m": Range(0.5, 100.0),
+        "turn_outer_max_m": Range(0.0, 500.0, "(]"),
+        "shift_threshold_pct": Range(0.0, 100.0, "()"),
+        "shift_pct_inner": _PERCENT,
+        "shift_pct_outer": _PERCENT,
+        "shift_rings": Range(1, 100),
+        "dotsp_turn_radius_m": _RADIUS,
+        "candidate_distance_weight": _WEIGHT,
+        "turn_distance_weight": _WEIGHT,
+    }
+
     def __post_init__(self) -> None:
-        _check(
-            self,
-            {
-                "cone_half_angle_deg": _ANGLE,
-                "cone_min_range_m": _NONNEG,
-                "cone_max_range_m": (self.cone_min_range_m, math.inf, "()"),
-                "n_orientations": _COUNT,
-                "orientation_span_deg": (0.0, 180.0, "[)"),
-                "n_candidates": _COUNT,
-                "intermediate_end_min_m": _NONNEG,
-                "intermediate_min_spacing_m": _NONNEG,
-                "intermediate_max_offset_m": _NONNEG,
-                "turn_inner_factor": _POS,
-                "turn_outer_factor": (self.turn_inner_factor, math.inf, "()"),
-                "turn_growth_m": _POS,
-                "turn_outer_max_m": _POS,
-                "shift_threshold_pct": (0.0, 100.0, "()"),
-                "shift_pct_inner": _PERCENT,
-                "shift_pct_outer": _PERCENT,
-                "shift_rings": _COUNT,
-                "dotsp_turn_radius_m": _POS,
-                "candidate_distance_weight": _WEIGHT,
-                "turn_distance_weight": _WEIGHT,
-            },
-        )
+        _check(self)
+        if self.cone_max_range_m <= self.cone_min_range_m:
+            raise ParamError(
+                "cone_max_range_m",
+                f"must be > cone_min_range_m ({self.cone_min_range_m:g}), "
+                f"got {self.cone_max_range_m!r}",
+            )
+        if self.turn_outer_factor <= self.turn_inner_factor:
+            raise ParamError(
+                "turn_outer_factor",
+                f"must be > turn_inner_factor ({self.turn_inner_factor:g}), "
+                f"got {self.turn_outer_factor!r}",
+            )
         if self.behavior2_direction not in ("auto", "ccw", "cw"):
             raise ParamError(
                 "behavior2_direction", f"must be auto, ccw or cw, got {self.behavior2_direction!r}"
@@ -162,30 +211,31 @@ class ObstacleParams:
     # in (as on any pass-by) instead of stopping short of it (ours)
     spur_overshoot_m: float = 0.1
 
+    RANGES: ClassVar[dict[str, Range]] = {
+        "buffer_distance_m": Range(0.0, 20.0),
+        "safe_margin_m": Range(0.0, 20.0),
+        "grid_cell_m": Range(0.1, 5.0),
+        "graph_angle_deg": _ANGLE,
+        "max_generations": Range(1, 200),
+        "min_step_m": Range(0.1, 50.0),
+        "step_reductions": Range(0, 20),
+        "waypoint_distance_m": Range(0.1, 1000.0),
+        "step_back_retries": Range(0, 20),
+        "spur_overshoot_m": Range(0.0, 1.0),
+    }
+
     def __post_init__(self) -> None:
-        _check(
-            self,
-            {
-                "buffer_distance_m": _NONNEG,
-                "safe_margin_m": _NONNEG,
-                "grid_cell_m": _POS,
-                "graph_angle_deg": _ANGLE,
-                "max_generations": _COUNT,
-                "min_step_m": _POS,
-                "step_reductions": (0, math.inf, "[)"),
-                "waypoint_distance_m": _POS,
-                "step_back_retries": (0, math.inf, "[)"),
-                "spur_overshoot_m": (0.0, 1.0, "[]"),
-            },
-        )
+        _check(self)
 
 
 @dataclass(frozen=True)
 class FieldParams:
     headland_margin_m: float = 6.0  # default field = weeds' bounding box grown by this
 
+    RANGES: ClassVar[dict[str, Range]] = {"headland_margin_m": Range(0.0, 100.0)}
+
     def __post_init__(self) -> None:
-        _check(self, {"headland_margin_m": _NONNEG})
+        _check(self)
 
 
 @dataclass(frozen=True)
@@ -266,29 +316,46 @@ class OptimizedParams:
     prune_rounds: int = 1
     sample_step_m: float = 0.05
 
+    RANGES: ClassVar[dict[str, Range]] = {
+        "curved_weight": Range(0.0, 100.0),
+        "turn_penalty_m": Range(0.0, 1000.0),
+        "turn_min_deg": Range(0.0, 180.0),
+        "offset_fraction": _WEIGHT,
+        "heading_deltas_deg": Range(0.0, 180.0),
+        "heading_grid": Range(0, 72),
+        "strip_widths_m": Range(0.1, 100.0),
+        "strip_angles_deg": _DIRECTION,
+        "tour_skip_share": _WEIGHT,
+        "corridor_widths_m": Range(0.1, 20.0),
+        "corridor_angles_deg": _DIRECTION,
+        "corridor_station_m": Range(0.1, 10.0),
+        "corridor_lateral_step_m": Range(0.01, 1.0),
+        "corridor_max_corner_deg": Range(0.0, 90.0, "(]"),
+        "corridor_max_slope_deg": Range(0.0, 89.0),
+        "corridor_overlap_m": Range(0.0, 10.0),
+        "corridor_miss_penalty": Range(0.0, 10_000.0),
+        "corridor_backbone_widths_m": Range(0.1, 50.0),
+        "corridor_backbone_max_density": Range(0.0, 100.0),
+        "corridor_backbone_min_area_share": _WEIGHT,
+        "hybrid_min_weeds": _WEEDS,
+        "dense_curved_weight": Range(0.0, 100.0),
+        "dense_turn_penalty_m": Range(0.0, 1000.0),
+        "tour_max_weeds": _WEEDS,
+        "corridor_wide_m": Range(0.0, 100.0, "(]"),
+        "dense_cell_m": Range(0.5, 100.0),
+        "dense_min_density": Range(0.0, 100.0),
+        "dense_levels_min_weeds": _WEEDS,
+        "dense_min_weeds": Range(1, 10_000_000),
+        "search_tries_per_target": Range(1, 100),
+        "local_search_rounds": Range(0, 20),
+        "n_neighbours": Range(1, 100),
+        "dense_n_neighbours": Range(1, 200),
+        "prune_rounds": Range(0, 20),
+        "sample_step_m": Range(0.01, 0.1),
+    }
+
     def __post_init__(self) -> None:
-        _check(
-            self,
-            {
-                "curved_weight": _NONNEG,
-                "turn_penalty_m": _NONNEG,
-                "dense_curved_weight": _NONNEG,
-                "dense_turn_penalty_m": _NONNEG,
-                "tour_max_weeds": (0, math.inf, "[]"),
-                "corridor_wide_m": _POS,
-                "corridor_backbone_max_density": _NONNEG,
-                "corridor_backbone_min_area_share": _WEIGHT,
-                "dense_n_neighbours": _COUNT,
-                "offset_fraction": _WEIGHT,
-                "tour_skip_share": _WEIGHT,
-                "corridor_station_m": _POS,
-                "corridor_lateral_step_m": _POS,
-                "dense_cell_m": _POS,
-                "search_tries_per_target": _COUNT,
-                "n_neighbours": _COUNT,
-                "sample_step_m": (0.0, 0.1, "(]"),
-            },
-        )
+        _check(self)
 
 
 @dataclass(frozen=True)

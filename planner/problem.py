@@ -5,10 +5,11 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
+import shapely
 from shapely.geometry import Polygon
 from shapely.geometry.base import BaseGeometry
 
-from planner.params import RobotParams
+from planner.params import ParamError, PlanParams, RobotParams
 from planner.types import Pose, Problem, Unreachable, Weeds
 
 
@@ -47,4 +48,24 @@ def make_problem(
     )
     return Problem(
         weeds=weeds, field=field, start=start, obstacles=obstacles, unreachable=unreachable
+    )
+
+
+def check_fits_field(field: Polygon, params: PlanParams) -> None:
+    """Refuse a turning radius no circle of which fits in the field (``ParamError`` naming
+    ``robot.turning_radius_m``).
+
+    The robot could not turn anywhere: every join between two weeds would leave the field, and
+    the planners would search long (minutes at R = 20 m in a 45 m-wide field) for a plan that
+    cannot validate. Cheap: one inward buffer; the inscribed circle only for the message.
+    """
+    radius = params.robot.turning_radius_m
+    if field.is_empty or not field.buffer(-radius).is_empty:
+        return
+    inscribed = shapely.maximum_inscribed_circle(field, 0.01 * radius).length
+    raise ParamError(
+        "robot.turning_radius_m",
+        f"= {radius:g} m: no circle of that radius fits in the field (the largest circle in it "
+        f"has radius {inscribed:.2f} m), so the robot could not turn anywhere and every weed "
+        "would be unreachable; use a larger field or check the radius",
     )

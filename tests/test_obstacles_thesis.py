@@ -128,7 +128,8 @@ def test_step_back_never_retries_the_pose_it_is_at():
     # The printed Algorithm 10 steps back to P_c[-1], i.e. where it already is, for ever.
     ctx = _dead_end_ctx()
     same = np.repeat([[8.0, 20.0, 0.0]], 6, axis=0)
-    params = replace(PARAMS, obstacles=replace(PARAMS.obstacles, step_back_retries=50))
+    # the largest bound allowed, well above the 6 poses of history
+    params = replace(PARAMS, obstacles=replace(PARAMS.obstacles, step_back_retries=20))
     ctx = replace(ctx, params=params)
     plan_leg(same[-1], np.array([50.0, 20.0, 0.0]), ctx, same)
     assert ctx.trace.get("step_backs", 0) == 0

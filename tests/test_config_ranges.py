@@ -1,0 +1,197 @@
+"""Every numeric parameter has a documented range, checked where the parameters are built;
+values a robot cannot have (issue 14: a 1e9 m turning radius, 1e8 orientations, a 1e6 m
+headland) are exit-2 errors at once, naming the key and where it was set, not hangs."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import re
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from shapely.geometry import box
+
+from mission.config import default_robot_toml, load_params, param_origin
+from mission.errors import InputError
+from planner.params import MAX_ITEMS, ParamError, PlanParams, Range, RobotParams
+from planner.problem import check_fits_field
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLE = ROOT / "examples" / "pasture"
+DOC = ROOT / "docs" / "configuration.md"
+
+
+def _sections():
+    defaults = PlanParams()
+    for section in dataclasses.fields(PlanParams):
+        yield section.name, getattr(defaults, section.name)
+
+
+def _numeric(value) -> bool:
+    return not isinstance(value, bool | str)
+
+
+def test_every_numeric_parameter_has_a_range_holding_its_default():
+    for name, sub in _sections():
+        numeric = {f.name for f in dataclasses.fields(sub) if _numeric(getattr(sub, f.name))}
+        assert set(type(sub).RANGES) == numeric, name  # no key without a range, no stale one
+        for key in numeric:
+            value = getattr(sub, key)
+            for item in value if isinstance(value, tuple) else (value,):
+                assert item in type(sub).RANGES[key], (name, key, item)
+
+
+def _doc_ranges() -> dict[tuple[str, str], str]:
+    out, section = {}, None
+    for line in DOC.read_text(encoding="utf-8").splitlines():
+        m = re.match(r"^## \[(\w+)\]", line)
+        if m:
+            section = m.group(1)
+        m = re.match(r"^\| `(\w+)` \|[^|]*\|[^|]*\| ([^|]*) \|", line)
+        if m and section:
+            out[(section, m.group(1))] = m.group(2).strip()
+    return out
+
+
+def test_configuration_doc_states_each_range_as_the_code_checks_it():
+    doc = _doc_ranges()
+    for name, sub in _sections():
+        for f in dataclasses.fields(sub):
+            shown = doc[(name, f.name)]
+            value = getattr(sub, f.name)
+            if not _numeric(value):
+                assert shown == "–", (name, f.name, shown)
+                continue
+            text = type(sub).RANGES[f.name].text()
+            want = f"each in {text}, ≤ {MAX_ITEMS} entries" if isinstance(value, tuple) else text
+            assert shown.startswith(want), (name, f.name, shown, want)
+
+
+def test_range_ends():
+    closed, half_open = Range(0.0, 1.0), Range(0.0, 1.0, "(]")
+    assert 0.0 in closed and 1.0 in closed and 1.0000001 not in closed
+    assert 0.0 not in half_open and 1.0 in half_open
+    assert half_open.text() == "(0, 1]"
+
+
+@pytest.mark.parametrize(
+    ("override", "ok"),
+    [
+        ("robot.turning_radius_m=50", True),
+        ("robot.turning_radius_m=50.01", False),
+        ("robot.turning_radius_m=0.25", True),
+        ("robot.turning_radius_m=0.2", False),
+        ("behavioral.n_orientations=361", True),
+        ("behavioral.n_orientations=362", False),
+        ("field.headland_margin_m=100", True),
+        ("field.headland_margin_m=100.5", False),
+        ("obstacles.grid_cell_m=0.000001", False),
+        ("optimized.sample_step_m=0.000001", False),
+        ("behavioral.turn_growth_m=0.001", False),
+        ("robot.antenna_to_tool_m=-10", True),
+        ("robot.antenna_to_tool_m=-11", False),
+        ("optimized.corridor_widths_m=[1,2,3,4,5,6,7,8]", True),
+        ("optimized.corridor_widths_m=[1,2,3,4,5,6,7,8,9]", False),
+        ("optimized.corridor_widths_m=[1.2,500]", False),
+    ],
+)
+def test_bounds_are_inclusive_as_documented(override: str, ok: bool) -> None:
+    if ok:
+        load_params(None, [override])
+        return
+    with pytest.raises(InputError) as err:
+        load_params(None, [override])
+    key = override.partition("=")[0]
+    assert err.value.column == key and err.value.file == "--set" and err.value.exit_code == 2
+
+
+def test_a_file_value_out_of_range_names_the_file_and_line(tmp_path):
+    robot = tmp_path / "robot.toml"
+    robot.write_text("[robot]\ntool_width_m = 0.6\nturning_radius_m = 1e6\n", encoding="utf-8")
+    with pytest.raises(InputError) as err:
+        load_params(robot, ["robot.v_straight_mps=1.0"])  # an unrelated --set does not blur it
+    assert (err.value.file, err.value.line) == (str(robot), 3)
+    assert "robot.turning_radius_m" in str(err.value) and "[0.25, 50]" in str(err.value)
+    with pytest.raises(InputError) as err:
+        load_params(robot, ["robot.turning_radius_m=1e9"])  # the override is the culprit
+    assert err.value.file == "--set" and "1000000000.0" in str(err.value)
+
+
+def test_param_origin():
+    key = "robot.turning_radius_m"
+    assert param_origin(key) is None
+    assert param_origin(key, None, [f"{key}=3", "robot.tool_width_m=1"]) == ("--set", None)
+    lines = default_robot_toml().read_text(encoding="utf-8").splitlines()
+    line = 1 + next(n for n, ln in enumerate(lines) if ln.startswith("turning_radius_m"))
+    assert param_origin(key, default_robot_toml()) == (str(default_robot_toml()), line)
+    assert param_origin("robot.tool_width_m", default_robot_toml(), [f"{key}=3"])[0] != "--set"
+
+
+def test_a_turning_circle_must_fit_in_the_field():
+    field = box(0.0, 0.0, 60.0, 20.0)  # largest inscribed circle: radius 10 m
+    check_fits_field(field, PlanParams(robot=RobotParams(turning_radius_m=9.9)))
+    with pytest.raises(ParamError) as err:
+        check_fits_field(field, PlanParams(robot=RobotParams(turning_radius_m=10.5)))
+    assert err.value.key == "robot.turning_radius_m" and "radius 10.00 m" in str(err.value)
+
+
+def _plan_cli(tmp_path: Path, *extra: str, timeout: float = 90.0):
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    args = [sys.executable, "-m", "mission", "plan", str(EXAMPLE / "survey.csv")]
+    args += ["--field", str(EXAMPLE / "field.geojson"), "-o", str(tmp_path / "plan.json")]
+    t0 = time.perf_counter()
+    proc = subprocess.run(
+        [*args, *extra], capture_output=True, text=True, timeout=timeout, env=env, cwd=tmp_path
+    )
+    return proc, time.perf_counter() - t0
+
+
+@pytest.mark.parametrize(
+    ("override", "fragment"),
+    [
+        ("robot.turning_radius_m=1e9", "must be in [0.25, 50]"),  # was: a traceback
+        ("robot.turning_radius_m=1e6", "must be in [0.25, 50]"),  # was: killed after 24 s
+        ("robot.turning_radius_m=1e4", "must be in [0.25, 50]"),  # was: > 180 s
+        ("behavioral.n_orientations=100000000", "must be in [1, 361]"),  # was: > 180 s
+        ("field.headland_margin_m=1e6", "must be in [0, 100]"),  # was: > 180 s
+        ("robot.turning_radius_m=30", "no circle of that radius fits in the field"),
+    ],
+)
+def test_issue_cases_exit_2_fast_via_the_cli(tmp_path: Path, override: str, fragment: str):
+    proc, elapsed = _plan_cli(tmp_path, "--set", override)
+    key = override.partition("=")[0]
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    assert fragment in proc.stderr and f"'{key}'" in proc.stderr and "--set" in proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert not (tmp_path / "plan.json").exists()
+    assert elapsed < 30.0  # start-up and reading the inputs only (about 2 s)
+
+
+def test_a_robot_file_radius_too_large_for_the_field_names_the_file(tmp_path: Path):
+    robot = tmp_path / "big.toml"
+    robot.write_text("[robot]\nturning_radius_m = 40.0\n", encoding="utf-8")
+    proc, _ = _plan_cli(tmp_path, "--robot", str(robot))
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    assert f"{robot}, line 2" in proc.stderr and "no circle of that radius" in proc.stderr
+
+
+def test_robot_toml_comments_give_each_range():
+    section = None
+    seen = set()
+    for line in default_robot_toml().read_text(encoding="utf-8").splitlines():
+        m = re.match(r"^\[(\w+)\]", line)
+        if m:
+            section = m.group(1)
+        m = re.match(r"^(\w+)\s*=.*?# (.*)$", line)
+        if not (m and section):
+            continue
+        sub = getattr(PlanParams(), section)
+        value = getattr(sub, m.group(1))
+        if _numeric(value):
+            assert type(sub).RANGES[m.group(1)].text() in m.group(2), line
+            seen.add((section, m.group(1)))
+    assert seen == {(n, k) for n, sub in _sections() for k in type(sub).RANGES}
