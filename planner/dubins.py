@@ -234,6 +234,7 @@ def sample_many(
     step: float,
     *,
     include_end: bool = True,
+    stride: int = 1,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Sample N Dubins paths in one vectorised pass, concatenated.
 
@@ -242,6 +243,10 @@ def sample_many(
     start where the previous one ends concatenate without duplicated joint samples).
     Returns ``(poses (K, 3), curvature (K,), start_index (N + 1,))``; path i's samples are
     ``poses[start_index[i]:start_index[i + 1]]``. Zero-length segments produce no samples.
+
+    ``stride`` > 1 keeps only every stride-th sample of each segment (its first included),
+    computed exactly as the full sampling computes them: a cheap subset for a screening test
+    whose verdict on a sample carries over to the full sampling.
     """
     r = _check_radius(radius)
     if not step > 0.0:
@@ -260,11 +265,16 @@ def sample_many(
 
     counts = np.where(seg > 1e-12 * r, np.ceil(seg / step), 0).astype(np.int64)  # (N, 3)
     flat = counts.ravel()
+    ds = np.divide(seg.ravel(), flat, out=np.zeros(flat.size), where=flat > 0)
+    if stride > 1:
+        counts = -(-counts // stride)  # samples 0, stride, 2 stride, ... of each segment
+        flat = counts.ravel()
     total = int(flat.sum())
     seg_id = np.repeat(np.arange(flat.size), flat)
     first = np.cumsum(flat) - flat
     k = np.arange(total) - first[seg_id]
-    ds = np.divide(seg.ravel(), flat, out=np.zeros(flat.size), where=flat > 0)
+    if stride > 1:
+        k = k * stride
     seg_start = starts[:, :3].reshape(-1, 3)
     kap = kappa.ravel()
     poses = advance(seg_start[seg_id], kap[seg_id], k * ds[seg_id])

@@ -237,3 +237,23 @@ def test_sample_many_matches_sample_and_skips_joint_duplicates() -> None:
         keep = len(one) if i == 19 else len(one) - 1
         np.testing.assert_allclose(poses[start[i] : start[i + 1]], one[:keep], atol=1e-12)
         np.testing.assert_array_equal(curv[start[i] : start[i + 1]], c1[:keep])
+
+
+@pytest.mark.parametrize("stride", [2, 8])
+def test_sample_many_stride_is_an_exact_subset_of_each_segment(stride: int) -> None:
+    """The screening subset (planner.behavioral.boundary) must be bit-identical to samples of
+    the full sampling, so a sample found outside there is outside in the full test too."""
+    rng = np.random.default_rng(5)
+    q0, q1 = random_pairs(rng, 30, R)
+    sol = dubins.shortest(q0, q1, R)
+    full, _, fs = dubins.sample_many(q0, sol.word, sol.segments, R, 0.05, include_end=False)
+    sub, _, ss = dubins.sample_many(
+        q0, sol.word, sol.segments, R, 0.05, include_end=False, stride=stride
+    )
+    for i in range(30):
+        counts = np.where(sol.segments[i] > 1e-12 * R, np.ceil(sol.segments[i] / 0.05), 0)
+        firsts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(int)
+        want = np.concatenate(
+            [np.arange(f, f + int(c), stride) for f, c in zip(firsts, counts, strict=True)]
+        )
+        np.testing.assert_array_equal(sub[ss[i] : ss[i + 1]], full[fs[i] : fs[i + 1]][want])

@@ -22,6 +22,7 @@ from planner import dubins
 N_HEADINGS = 16  # evenly spaced candidate yaws, besides the chord directions
 MAX_PASSES = 3
 _STEP = 0.05  # sampling step of the inside test, metres (as the drivable path)
+_SCREEN_STRIDE = 8  # the first pass tests every 8th sample only (most failing joins fail there)
 
 
 def _inside_joins(
@@ -42,19 +43,32 @@ def _inside_joins(
         rows = np.flatnonzero(radius == r)
         sol = dubins.shortest(q0[rows], q1[rows], float(r))
         length[rows] = sol.length
-        sus = np.flatnonzero(~ends_in[rows] | (d0[rows] + d1[rows] <= sol.length))
-        if sus.size == 0:
-            continue
-        xy, _, first = dubins.sample_many(
-            q0[rows[sus]], sol.word[sus], sol.segments[sus], float(r), step, include_end=False
-        )
-        out = ~shapely.contains_xy(field, xy[:, 0], xy[:, 1])
-        n_out = np.zeros(len(sus), dtype=np.int64)
-        nonempty = np.diff(first) > 0
-        if out.size:
-            n_out[nonempty] = np.add.reduceat(out.astype(np.int64), first[:-1][nonempty])
-        inside[rows[sus]] = (n_out == 0) & ends_in[rows[sus]]
+        sus = np.flatnonzero(ends_in[rows] & (d0[rows] + d1[rows] <= sol.length))
+        inside[rows[~ends_in[rows]]] = False
+        # Screen with every _SCREEN_STRIDE-th sample (a subset of the full sampling, computed
+        # identically): a join with one of them outside is out, the rest get the full test.
+        for stride in (_SCREEN_STRIDE, 1):
+            if sus.size == 0:
+                break
+            ok = _all_inside(q0[rows[sus]], sol, sus, float(r), field, step, stride)
+            inside[rows[sus[~ok]]] = False
+            sus = sus[ok]
     return inside, length
+
+
+def _all_inside(
+    q0: np.ndarray, sol, sus: np.ndarray, r: float, field: Polygon, step: float, stride: int
+) -> np.ndarray:
+    """(len(sus),) bool: every sample (every stride-th) of the joins ``sus`` is in the field."""
+    xy, _, first = dubins.sample_many(
+        q0, sol.word[sus], sol.segments[sus], r, step, include_end=False, stride=stride
+    )
+    out = ~shapely.contains_xy(field, xy[:, 0], xy[:, 1])
+    n_out = np.zeros(len(sus), dtype=np.int64)
+    nonempty = np.diff(first) > 0
+    if out.size:
+        n_out[nonempty] = np.add.reduceat(out.astype(np.int64), first[:-1][nonempty])
+    return n_out == 0
 
 
 def _candidates(poses: np.ndarray, k: int) -> np.ndarray:
