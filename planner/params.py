@@ -322,7 +322,7 @@ class OptimizedParams:
         "turn_min_deg": Range(0.0, 180.0),
         "offset_fraction": _WEIGHT,
         "heading_deltas_deg": Range(0.0, 180.0),
-        "heading_grid": Range(0, 72),
+        "heading_grid": Range(0, 36),
         "strip_widths_m": Range(0.1, 100.0),
         "strip_angles_deg": _DIRECTION,
         "tour_skip_share": _WEIGHT,
@@ -347,10 +347,10 @@ class OptimizedParams:
         "dense_levels_min_weeds": _WEEDS,
         "dense_min_weeds": Range(1, 10_000_000),
         "search_tries_per_target": Range(1, 100),
-        "local_search_rounds": Range(0, 20),
+        "local_search_rounds": Range(0, 10),
         "n_neighbours": Range(1, 100),
         "dense_n_neighbours": Range(1, 200),
-        "prune_rounds": Range(0, 20),
+        "prune_rounds": Range(0, 10),
         "sample_step_m": Range(0.01, 0.1),
     }
 
