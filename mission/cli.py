@@ -8,7 +8,8 @@ import os
 import sys
 
 from mission import __version__
-from mission.errors import MissionError
+from mission.errors import EXIT_USAGE, MissionError
+from planner.params import ParamError
 
 # Sub-command name -> module under mission.commands. Order is the order of `mission --help`.
 COMMANDS: dict[str, str] = {
@@ -53,6 +54,10 @@ def main(argv: list[str] | None = None) -> int:
     except MissionError as exc:
         print(f"mission {args.command}: error: {exc}", file=sys.stderr)
         return exc.exit_code
+    except ParamError as exc:
+        # A parameter the problem rules out (a radius the field cannot hold) is bad input.
+        print(f"mission {args.command}: error: column '{exc.key}': {exc}", file=sys.stderr)
+        return EXIT_USAGE
     except KeyboardInterrupt:
         print(f"mission {args.command}: interrupted", file=sys.stderr)
         return 130

@@ -195,3 +195,18 @@ def test_robot_toml_comments_give_each_range():
             assert type(sub).RANGES[m.group(1)].text() in m.group(2), line
             seen.add((section, m.group(1)))
     assert seen == {(n, k) for n, sub in _sections() for k in type(sub).RANGES}
+
+
+def test_a_param_error_escaping_a_command_is_exit_2_without_a_traceback(monkeypatch, capsys):
+    """e.g. `mission bench --set robot.turning_radius_m=...` on a field that cannot hold it:
+    run_planner raises ParamError, the CLI reports it as bad input."""
+    import mission.commands.validate as validate_command
+    from mission.cli import main as mission
+
+    def refuse(args):
+        raise ParamError("robot.turning_radius_m", "= 49 m: no circle of that radius fits")
+
+    monkeypatch.setattr(validate_command, "run", refuse)
+    assert mission(["validate"]) == 2
+    err = capsys.readouterr().err
+    assert "column 'robot.turning_radius_m'" in err and "no circle" in err
