@@ -174,3 +174,14 @@ def test_cli_plans_the_start_side_of_a_wall_and_validate_agrees(tmp_path: Path, 
     capsys.readouterr()
     assert mission(["validate", "--plan", str(tampered)]) == 1
     assert "bad_unreachable" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("planner", sorted(PLANNERS))
+def test_nothing_reachable_is_a_valid_empty_plan(planner):
+    """A start ringed in with no weed inside: every weed is listed, the path is the run-out."""
+    p = _problem(SOUTH + NORTH, RING, POCKET_START)
+    out = run_planner(p, PARAMS, planner)
+    assert out.validation.ok, out.validation.summary()
+    listed = {i for i, why in _reasons(out.result.unreachable).items() if why == "disconnected"}
+    assert listed == set(range(len(SOUTH) + len(NORTH))) - {1, 6}  # 1, 6: inside_obstacle
+    assert out.result.path.length <= PARAMS.robot.end_run_out_m + 1e-6
