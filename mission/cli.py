@@ -55,7 +55,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"mission {args.command}: error: {exc}", file=sys.stderr)
         return exc.exit_code
     except ParamError as exc:
-        # A parameter the problem rules out (a radius the field cannot hold) is bad input.
+        # A parameter error escaping a command (not caught where the file is read) is bad input.
         print(f"mission {args.command}: error: column '{exc.key}': {exc}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:

@@ -19,7 +19,6 @@ from planner.metrics import Metrics, compute_metrics
 from planner.obstacles import clear_route
 from planner.obstacles.components import mark_disconnected
 from planner.params import PlanParams
-from planner.problem import check_fits_field
 from planner.registry import get_planner
 from planner.repair import repair_coverage
 from planner.runout import add_run_out
@@ -90,14 +89,13 @@ def run_planner(problem: Problem, params: PlanParams, planner: str = "behavioral
     (``obstacles.reverse_spurs``); those still missed because no radius-R turn fits where they
     are are listed unreachable ("no_turn_room"), a reason the validator re-checks.
 
-    A turning radius no circle of which fits in the field is refused first
-    (:func:`~planner.problem.check_fits_field`, ``ParamError``). Before any planner runs,
-    weeds that lie only in parts of the free space the start cannot reach (a wall across the
-    field, a start ringed in by obstacles) are listed unreachable ("disconnected",
+    A turning radius the field barely holds is not refused (a straight pass needs no turn;
+    ``mission plan`` warns with :func:`~planner.problem.turn_room_warnings`). Before any
+    planner runs, weeds that lie only in parts of the free space the start cannot reach (a
+    wall across the field, a start ringed in by obstacles) are listed unreachable ("disconnected",
     :mod:`planner.obstacles.components`), so every planner plans the start's part only.
     """
     plan_fn = get_planner(planner)
-    check_fits_field(problem.field, params)
     t0 = time.perf_counter()
     problem = mark_disconnected(problem, params)
     raw = plan_fn(problem, params)

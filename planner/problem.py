@@ -9,7 +9,7 @@ import shapely
 from shapely.geometry import Polygon
 from shapely.geometry.base import BaseGeometry
 
-from planner.params import ParamError, PlanParams, RobotParams
+from planner.params import PlanParams, RobotParams
 from planner.types import Pose, Problem, Unreachable, Weeds
 
 
@@ -51,21 +51,50 @@ def make_problem(
     )
 
 
-def check_fits_field(field: Polygon, params: PlanParams) -> None:
-    """Refuse a turning radius no circle of which fits in the field (``ParamError`` naming
-    ``robot.turning_radius_m``).
+ROOM_SHARE_WARN = 0.1  # warn when the turning circles' centres fit in less of the field
 
-    The robot could not turn anywhere: every join between two weeds would leave the field, and
-    the planners would search long (minutes at R = 20 m in a 45 m-wide field) for a plan that
-    cannot validate. Cheap: one inward buffer; the inscribed circle only for the message.
+
+def turn_room_warnings(field: Polygon, params: PlanParams) -> list[str]:
+    """Warnings, not refusals, about a turning radius the field barely holds (empty: none).
+
+    No circle of R fitting in the field does not make the problem infeasible: a straight pass
+    needs no turn (a 3 m strip with R = 2 m and its weeds on one line plans and validates),
+    and the weeds no turn reaches are the validator-checked ``no_turn_room`` ones. But a
+    radius whose circles fit in only a small share of the field makes most joins leave it:
+    the planners search long (minutes on ``examples/pasture`` at R = 20 m) and the plan
+    usually fails validation. Checked for ``robot.turning_radius_m`` and, where larger, for
+    ``behavioral.dotsp_turn_radius_m`` (the behavioral planner turns its DOTSP tail on
+    ``max(dotsp, R)``). Cheap: one inward buffer per radius, the inscribed circle only for
+    the text. Pure: the caller prints or records them.
     """
-    radius = params.robot.turning_radius_m
-    if field.is_empty or not field.buffer(-radius).is_empty:
-        return
-    inscribed = shapely.maximum_inscribed_circle(field, 0.01 * radius).length
-    raise ParamError(
-        "robot.turning_radius_m",
-        f"= {radius:g} m: no circle of that radius fits in the field (the largest circle in it "
-        f"has radius {inscribed:.2f} m), so the robot could not turn anywhere and every weed "
-        "would be unreachable; use a larger field or check the radius",
-    )
+    if field.is_empty or field.area <= 0.0:
+        return []
+    robot_r = params.robot.turning_radius_m
+    radii = [("robot.turning_radius_m", robot_r)]
+    dotsp = params.behavioral.dotsp_turn_radius_m
+    if dotsp > robot_r:
+        radii.append(("behavioral.dotsp_turn_radius_m (behavioral planner)", dotsp))
+    out: list[str] = []
+    inscribed = None
+    for key, radius in radii:
+        share = field.buffer(-radius).area / field.area
+        if share >= ROOM_SHARE_WARN:
+            continue
+        if inscribed is None:
+            inscribed = shapely.maximum_inscribed_circle(field, 0.01 * radius).length
+        if share <= 0.0:
+            what = (
+                "no circle of that radius fits in the field, so the robot cannot turn "
+                "anywhere in it: only weeds on straight passes can be covered"
+            )
+        else:
+            what = (
+                f"circles of that radius fit in only {100.0 * share:.1f} % of the field, so "
+                "most turns would leave it: planning can take minutes and the plan may fail "
+                "validation"
+            )
+        out.append(
+            f"{key} = {radius:g} m: {what} (the largest circle in the field has radius "
+            f"{inscribed:.2f} m)"
+        )
+    return out

@@ -5,6 +5,7 @@ headland) are exit-2 errors at once, naming the key and where it was set, not ha
 from __future__ import annotations
 
 import dataclasses
+import json
 import os
 import re
 import subprocess
@@ -12,13 +13,24 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from shapely.geometry import box
 
 from mission.config import default_robot_toml, load_params, param_origin
 from mission.errors import InputError
-from planner.params import MAX_ITEMS, ParamError, PlanParams, Range, RobotParams
-from planner.problem import check_fits_field
+from planner.params import (
+    MAX_ITEMS,
+    BehavioralParams,
+    ParamError,
+    PlanParams,
+    Range,
+    RobotParams,
+)
+from planner.pipeline import run_planner
+from planner.problem import make_problem, turn_room_warnings
+from planner.registry import PLANNERS
+from planner.types import Pose
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "examples" / "pasture"
@@ -131,12 +143,66 @@ def test_param_origin():
     assert param_origin("robot.tool_width_m", default_robot_toml(), [f"{key}=3"])[0] != "--set"
 
 
-def test_a_turning_circle_must_fit_in_the_field():
+def test_a_turning_circle_the_field_barely_holds_is_a_warning_not_a_refusal():
     field = box(0.0, 0.0, 60.0, 20.0)  # largest inscribed circle: radius 10 m
-    check_fits_field(field, PlanParams(robot=RobotParams(turning_radius_m=9.9)))
-    with pytest.raises(ParamError) as err:
-        check_fits_field(field, PlanParams(robot=RobotParams(turning_radius_m=10.5)))
-    assert err.value.key == "robot.turning_radius_m" and "radius 10.00 m" in str(err.value)
+    assert turn_room_warnings(field, PlanParams(robot=RobotParams(turning_radius_m=2.0))) == []
+    tight = turn_room_warnings(field, PlanParams(robot=RobotParams(turning_radius_m=9.5)))
+    assert len(tight) == 1 and "robot.turning_radius_m = 9.5 m" in tight[0]
+    assert "fit in only 3.4 %" in tight[0] and "radius 10.00 m" in tight[0]
+    none = turn_room_warnings(field, PlanParams(robot=RobotParams(turning_radius_m=10.5)))
+    assert len(none) == 1 and "no circle of that radius fits" in none[0]
+    # the behavioral DOTSP tail turns on max(dotsp, R): a larger dotsp radius is checked too
+    dotsp = PlanParams(behavioral=BehavioralParams(dotsp_turn_radius_m=12.0))
+    (w,) = turn_room_warnings(field, dotsp)
+    assert w.startswith("behavioral.dotsp_turn_radius_m") and "12 m" in w
+    smaller = PlanParams(
+        robot=RobotParams(turning_radius_m=10.5),
+        behavioral=BehavioralParams(dotsp_turn_radius_m=3.0),  # below R: R is what counts
+    )
+    assert [x.split(" ")[0] for x in turn_room_warnings(field, smaller)] == [
+        "robot.turning_radius_m"
+    ]
+
+
+STRIP = box(0.0, 0.0, 100.0, 3.0)  # no circle of R = 2 m fits; a straight pass needs none
+STRIP_WEEDS = [(x, 1.5) for x in range(5, 96, 10)]
+
+
+@pytest.mark.parametrize("planner", sorted(PLANNERS))
+def test_a_strip_narrower_than_a_turn_plans_a_valid_straight_pass(planner: str):
+    xy = np.asarray(STRIP_WEEDS, dtype=float)
+    params = PlanParams()
+    ids = [f"w{k}" for k in range(len(xy))]
+    problem = make_problem(ids, xy, None, STRIP, Pose(1.0, 1.5, 0.0), params.robot)
+    out = run_planner(problem, params, planner)
+    assert out.validation.ok, out.validation.summary()
+    assert out.result.unreachable == [] and out.metrics.coverage == 1.0
+
+
+def test_the_cli_plans_the_strip_and_warns(tmp_path: Path, capsys):
+    from mission.cli import main as mission
+    from mission.geo import EnuFrame, Origin
+
+    frame = EnuFrame(Origin.parse("45.80,15.96"))
+    x, y = np.asarray(STRIP.exterior.coords).T
+    lat, lon, _ = frame.to_geodetic(x, y)
+    ring = [[a, b] for a, b in zip(lon.tolist(), lat.tolist(), strict=True)]
+    field = tmp_path / "strip.geojson"
+    geometry = {"type": "Polygon", "coordinates": [ring]}
+    field.write_text(json.dumps({"type": "Feature", "properties": {}, "geometry": geometry}))
+    wx, wy = np.asarray(STRIP_WEEDS, dtype=float).T
+    lat, lon, _ = frame.to_geodetic(wx, wy)
+    survey = tmp_path / "survey.csv"
+    rows = [f"w{k},{a:.10f},{b:.10f}" for k, (a, b) in enumerate(zip(lat, lon, strict=True))]
+    survey.write_text("id,lat,lon\n" + "\n".join(rows) + "\n", encoding="utf-8")
+    out = tmp_path / "plan.json"
+    args = ["plan", str(survey), "--field", str(field), "--origin", "45.80,15.96"]
+    assert mission([*args, "--start=1,1.5,0", "-o", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert "warning: robot.turning_radius_m = 2 m: no circle of that radius fits" in err
+    plan = json.loads(out.read_text())
+    assert plan["validation"]["ok"] and plan["metrics"]["coverage"] == 1.0
+    assert any("no circle of that radius fits" in w for w in plan["warnings"])
 
 
 def _plan_cli(tmp_path: Path, *extra: str, timeout: float = 90.0):
@@ -158,7 +224,7 @@ def _plan_cli(tmp_path: Path, *extra: str, timeout: float = 90.0):
         ("robot.turning_radius_m=1e4", "must be in [0.25, 50]"),  # was: > 180 s
         ("behavioral.n_orientations=100000000", "must be in [1, 361]"),  # was: > 180 s
         ("field.headland_margin_m=1e6", "must be in [0, 100]"),  # was: > 180 s
-        ("robot.turning_radius_m=30", "no circle of that radius fits in the field"),
+        ("robot.turning_radius_m=60", "must be in [0.25, 50]"),
     ],
 )
 def test_issue_cases_exit_2_fast_via_the_cli(tmp_path: Path, override: str, fragment: str):
@@ -169,14 +235,6 @@ def test_issue_cases_exit_2_fast_via_the_cli(tmp_path: Path, override: str, frag
     assert "Traceback" not in proc.stderr
     assert not (tmp_path / "plan.json").exists()
     assert elapsed < 30.0  # start-up and reading the inputs only (about 2 s)
-
-
-def test_a_robot_file_radius_too_large_for_the_field_names_the_file(tmp_path: Path):
-    robot = tmp_path / "big.toml"
-    robot.write_text("[robot]\nturning_radius_m = 40.0\n", encoding="utf-8")
-    proc, _ = _plan_cli(tmp_path, "--robot", str(robot))
-    assert proc.returncode == 2, proc.stderr[-2000:]
-    assert f"{robot}, line 2" in proc.stderr and "no circle of that radius" in proc.stderr
 
 
 def test_robot_toml_comments_give_each_range():

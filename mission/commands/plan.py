@@ -106,21 +106,6 @@ def default_start(field: Polygon, turning_radius: float) -> Pose:
     return Pose(float(p.x), float(p.y), math.pi / 2.0)
 
 
-def _check_fits_field(field: Polygon, params, args: argparse.Namespace) -> None:
-    """A turning radius the field cannot hold is bad input (exit 2), named where it was set."""
-    from mission.config import param_origin
-    from planner.params import ParamError
-    from planner.problem import check_fits_field
-
-    try:
-        check_fits_field(field, params)
-    except ParamError as exc:
-        where = param_origin(exc.key, args.robot, args.overrides)
-        file, line = where if where is not None else (None, None)
-        what = f"the field of {args.field}" if args.field else "the default field"
-        raise InputError(f"{exc} ({what})", file=file, line=line, column=exc.key) from None
-
-
 def run(args: argparse.Namespace) -> int:
     from mission.config import load_params, params_to_dict
     from mission.fieldio import check_weeds_in_field, default_field, read_field, read_obstacles
@@ -128,7 +113,7 @@ def run(args: argparse.Namespace) -> int:
     from mission.planfile import build_plan, write_plan
     from mission.survey import read_survey
     from planner.pipeline import run_planner
-    from planner.problem import make_problem
+    from planner.problem import make_problem, turn_room_warnings
 
     say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, file=sys.stderr))
     params = load_params(args.robot, args.overrides)
@@ -141,9 +126,11 @@ def run(args: argparse.Namespace) -> int:
         check_weeds_in_field(survey, field, args.field)
     else:
         field = default_field(survey.xy, params.field.headland_margin_m)
-    _check_fits_field(field, params, args)
-
     warnings: list[str] = []
+    what_field = f"the field of {args.field}" if args.field else "the default field"
+    for w in turn_room_warnings(field, params):
+        warnings.append(f"{w} ({what_field})")
+        say(f"warning: {w} ({what_field})")
     obstacles = None
     obstacle_names: tuple[str, ...] = ()
     obstacle_polygons: tuple = ()
