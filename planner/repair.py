@@ -27,6 +27,7 @@ from shapely.geometry.base import BaseGeometry
 
 from planner.dubins import distance, wrap_angle
 from planner.geometry import distance_to_polyline, within_reach
+from planner.obstacles.cspace import weed_targets
 from planner.params import PlanParams
 from planner.path import path_through
 from planner.types import Path, Problem, Route, Targets
@@ -65,6 +66,10 @@ def repair_coverage(
             k = target_of.get(w)
             x = targets.xy[k] if k is not None else weeds.xy[w]
             piece = state.insert(np.asarray(x, dtype=float))
+            if piece is None and problem.obstacles is not None:
+                # A target in the keep-out or beyond a wall (a planner that does not adjust
+                # its targets): aim at the weed's nearest point in the start's part instead.
+                piece = state.insert(weed_targets(problem, params, np.array([w]))[0])
             # other pending weeds the new piece happens to cover need no pose of their own
             if pending and piece is not None:
                 p = np.array(pending)

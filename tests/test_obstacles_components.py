@@ -5,6 +5,7 @@ reason only where it is true."""
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import time
 from pathlib import Path
@@ -17,7 +18,7 @@ from shapely.geometry import Polygon, box
 
 from mission.cli import main as mission
 from mission.geo import EnuFrame, Origin
-from planner.obstacles import mark_unreachable
+from planner.obstacles import ObstacleSpace, mark_unreachable, weed_targets
 from planner.obstacles.components import mark_disconnected
 from planner.params import PlanParams
 from planner.pipeline import run_planner
@@ -185,3 +186,35 @@ def test_nothing_reachable_is_a_valid_empty_plan(planner):
     listed = {i for i, why in _reasons(out.result.unreachable).items() if why == "disconnected"}
     assert listed == set(range(len(SOUTH) + len(NORTH))) - {1, 6}  # 1, 6: inside_obstacle
     assert out.result.path.length <= PARAMS.robot.end_run_out_m + 1e-6
+
+
+THIN_WALL = box(-1.0, 19.99, 61.0, 20.01)  # 0.02 m thick, across the field
+STRADDLE = [(30.0, 20.08), (10.0, 8.0), (45.0, 12.0)]  # weed 0: inside the grown wall
+
+
+def _straddle_problem():
+    params = PlanParams(obstacles=dataclasses.replace(PARAMS.obstacles, safe_margin_m=0.1))
+    xy = np.asarray(STRADDLE, dtype=float)
+    p = make_problem(["s", "a", "b"], xy, None, FIELD, START, params.robot, THIN_WALL)
+    return mark_unreachable(p, params), params
+
+
+def test_a_weed_straddling_a_wall_is_aimed_at_from_the_start_side():
+    """Its disk reaches both parts; the nearest admissible point lies beyond the wall, but the
+    target must lie in the start's part (y < 20 - margin), still within r_i."""
+    p, params = _straddle_problem()
+    assert mark_disconnected(p, params).unreachable == ()
+    (t,) = weed_targets(p, params, np.array([0]))
+    assert t[1] < 19.99 - 0.1 and np.hypot(*(t - STRADDLE[0])) <= p.weeds.radius[0]
+    space = ObstacleSpace.of(p, params)
+    assert space.reachable(t)[0] and not space.reachable(np.array([30.0, 20.2]))[0]
+    assert space.admissible(np.array([30.0, 20.2]))[0]  # beyond the wall: admissible, cut off
+
+
+@pytest.mark.parametrize("planner", sorted(PLANNERS))
+def test_every_planner_covers_a_weed_straddling_a_wall_from_the_start_side(planner):
+    p, params = _straddle_problem()
+    out = run_planner(p, params, planner)
+    assert out.validation.ok, out.validation.summary()
+    assert out.result.unreachable == [] and out.metrics.coverage == 1.0
+    assert np.asarray(out.result.path.xy)[:, 1].max() < 19.99 - 0.1 + 1e-6  # never beyond

@@ -11,7 +11,9 @@ is admissible there. The field is shrunk by ``EPS_M`` the same way.
 A weed is reachable iff some admissible tool position lies within its r_i, i.e. its distance to
 the drivable region (field minus grown obstacles) is at most r_i -- the validator's definition.
 Targets of reachable weeds that lie inside the margin are moved onto the drivable side, within
-r_i of the weed (:func:`adjust_targets`), so planners never aim into the keep-out.
+r_i of the weed (:func:`adjust_targets`), so planners never aim into the keep-out; where the
+obstacles split the drivable region, onto the start's part of it (a weed straddling a wall is
+aimed at from the start's side).
 """
 
 from __future__ import annotations
@@ -43,13 +45,15 @@ class ObstacleSpace:
     field: Polygon  # operational area
     raw: BaseGeometry | None  # obstacles as given
     margin: float  # safe margin, metres
+    start: tuple[float, float] | None = None  # the robot's start: targets go to its part
 
     @classmethod
     def of(cls, problem: Problem, params: PlanParams) -> ObstacleSpace:
         raw = problem.obstacles
         if raw is not None and raw.is_empty:
             raw = None
-        return cls(field=problem.field, raw=raw, margin=params.obstacles.safe_margin_m)
+        start = (float(problem.start.x), float(problem.start.y))
+        return cls(field=problem.field, raw=raw, margin=params.obstacles.safe_margin_m, start=start)
 
     @cached_property
     def grown(self) -> BaseGeometry:
@@ -92,6 +96,30 @@ class ObstacleSpace:
             region = region.difference(self.keepout)
         return _prepared(region)
 
+    @cached_property
+    def home_region(self) -> BaseGeometry | None:
+        """The part(s) of the admissible region nearest the start when obstacles split it,
+        else None (the whole region is the start's). A path from the start stays in this
+        part, so a target is moved into it (:meth:`project`): a weed whose disk straddles a
+        wall is aimed at from the start's side, not beyond the wall."""
+        if self.raw is None or self.start is None:
+            return None
+        parts = [g for g in shapely.get_parts(self.admissible_region) if g.area > 0.0]
+        if len(parts) < 2:
+            return None
+        d = shapely.distance(np.asarray(parts, dtype=object), shapely.Point(self.start))
+        near = [g for g, dg in zip(parts, d.tolist(), strict=True) if dg <= float(d.min()) + 1e-9]
+        return _prepared(shapely.union_all(near))
+
+    def reachable(self, xy: np.ndarray) -> np.ndarray:
+        """(N,) bool: admissible and in the start's part of the admissible region."""
+        xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+        ok = self.admissible(xy)
+        home = self.home_region
+        if home is not None and ok.any():
+            ok &= shapely.intersects_xy(home, xy[:, 0], xy[:, 1])
+        return ok
+
     def turn_centres(self, radius: float) -> BaseGeometry:
         """Centres of the disks of ``radius`` inside the admissible region (its erosion):
         a pose whose turning circles are centred here can turn either way. Cached.
@@ -128,15 +156,17 @@ class ObstacleSpace:
         return bool(shapely.contains(self.admissible_region, line))
 
     def project(self, xy: np.ndarray, limit: np.ndarray | None = None) -> np.ndarray:
-        """Nearest admissible point to each point (admissible points come back unchanged).
+        """Nearest admissible point in the start's part to each point (such points come back
+        unchanged; without a split, the nearest admissible point).
 
-        Points are projected onto the admissible region and pushed ``_PUSH_M`` into it; with
-        ``limit`` the push never takes a point farther than ``limit`` from where it started
-        (so a target stays within r_i of its weed).
+        Points are projected onto the region and pushed ``_PUSH_M`` into it; with ``limit``
+        the push never takes a point farther than ``limit`` from where it started (so a
+        target stays within r_i of its weed).
         """
         xy = np.asarray(xy, dtype=float).reshape(-1, 2).copy()
-        bad = np.flatnonzero(~self.admissible(xy))
-        region = self.admissible_region
+        bad = np.flatnonzero(~self.reachable(xy))
+        home = self.home_region
+        region = self.admissible_region if home is None else home
         if len(bad) == 0 or region.is_empty:
             return xy
         pts = shapely.points(xy[bad])
@@ -149,7 +179,7 @@ class ObstacleSpace:
             push = np.clip(np.minimum(push, 0.5 * (lim - d)), 0.0, None)
         out = near + u * push[:, None]
         # The push follows the projection direction; if that left the region, keep the foot.
-        still = ~self.admissible(out)
+        still = ~self.reachable(out)
         out[still] = near[still]
         xy[bad] = out
         return xy
@@ -264,7 +294,7 @@ def adjust_targets(targets: Targets, problem: Problem, params: PlanParams) -> Ta
     xy = np.asarray(targets.xy, dtype=float).reshape(-1, 2)
     if len(xy) == 0:
         return targets
-    bad = ~space.admissible(xy)
+    bad = ~space.reachable(xy)
     if not bad.any() and all(reach[list(m)].all() for m in targets.members if m):
         return targets
     moved = space.project(xy)
@@ -282,7 +312,7 @@ def adjust_targets(targets: Targets, problem: Problem, params: PlanParams) -> Ta
             continue
         m = np.asarray(mem, dtype=np.intp)
         slack = weeds.radius[m] - np.hypot(*(weeds.xy[m] - moved[k]).T)
-        if np.all(slack >= 0.0) and space.admissible(moved[k])[0]:
+        if np.all(slack >= 0.0) and space.reachable(moved[k])[0]:
             out_xy.append(moved[k])
             out_r.append(float(max(slack.min() - 1e-9, 0.0)))
             out_m.append(mem)
