@@ -419,11 +419,27 @@ def validate(
         too_close = np.zeros(len(xy), dtype=bool)
         if len(near):
             d = shapely.distance(problem.obstacles, shapely.points(xy[near]))
-            too_close[near] = d < margin - CLEARANCE_EPS_M
+            # touching or inside an obstacle is a violation whatever the margin (even 0)
+            too_close[near] = (d < margin - CLEARANCE_EPS_M) | (d <= 0.0)
+        # A piece between two clear samples can still cross a thin obstacle (at a small
+        # margin): test the pieces that start or end near one, and every long one.
+        crossing = np.zeros(len(xy), dtype=bool)
+        if len(xy) >= 2:
+            near_end = np.zeros(len(xy), dtype=bool)
+            near_end[near] = True
+            cand = np.flatnonzero(near_end[:-1] | near_end[1:] | (h > NEAR_ZONE_M))
+            if len(cand):
+                pieces = shapely.linestrings(np.stack([xy[cand], xy[cand + 1]], axis=1))
+                hit = cand[shapely.intersects(problem.obstacles, pieces)]
+                crossing[hit] = True
+                crossing[hit + 1] = True
         v += _sample_violations(
             "clearance",
-            too_close,
-            lambda s, e: f"{_span(s, e)}: closer than {margin:.2f} m to an obstacle",
+            too_close | crossing,
+            lambda s, e: (
+                f"{_span(s, e)}: closer than {margin:.2f} m to an obstacle"
+                + (" (the path crosses it)" if crossing[s : e + 1].any() else "")
+            ),
         )
         min_clearance = _min_clearance(xy, problem.obstacles)
 

@@ -123,6 +123,23 @@ def test_clearance_against_grown_obstacles_and_min_clearance():
     assert _check(p, _problem(obstacles=near), params=small).ok
 
 
+@pytest.mark.parametrize("margin", [0.0, 0.01])
+def test_a_path_through_an_obstacle_is_a_clearance_violation_at_any_margin(margin: float):
+    """At margin 0 no sample is 'closer than the margin'; a sample inside the wall, or a piece
+    across a wall thinner than the sample spacing, must still fail."""
+    params = PlanParams(obstacles=ObstacleParams(safe_margin_m=margin))
+    p = build_path([("S", 20.0)], step=0.05)  # samples at x = 10.00, 10.05, ...
+    wall = box(9.99, -5.0, 10.01, 5.0)  # holds the sample at x = 10
+    r = _check(p, _problem(obstacles=wall), params=params)
+    assert _kinds(r) == {"clearance"} and r.min_clearance_m == 0.0, r.summary()
+    thin = box(10.024, -5.0, 10.026, 5.0)  # between two samples, each 0.024 m from it
+    r = _check(p, _problem(obstacles=thin), params=params)
+    assert _kinds(r) == {"clearance"} and r.min_clearance_m == 0.0, r.summary()
+    assert "crosses" in r.violations[0].detail
+    beside = box(9.0, 0.3, 11.0, 5.0)  # 0.3 m off the path: fine at these margins
+    assert _check(p, _problem(obstacles=beside), params=params).ok
+
+
 def test_min_clearance_to_an_obstacle_corner_between_samples():
     p = build_path([("S", 20.0)], step=0.1)  # samples at x = 10.0 and 10.1 ...
     spike = Polygon([(10.05, 0.5), (9.0, 5.0), (11.1, 5.0)])  # ... a corner at x = 10.05
