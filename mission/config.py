@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from mission.errors import InputError
-from planner.params import ParamError, PlanParams
+from planner.params import ParamError, PlanParams, plan_file_ranges
 
 _SET = "--set"
 
@@ -96,7 +96,10 @@ def params_to_dict(params: PlanParams) -> dict:
 def params_from_dict(data: dict, source: str = "plan.json") -> PlanParams:
     """Inverse of :func:`params_to_dict`, e.g. for the ``robot`` block of a plan file.
 
-    Checked like a robot file; keys a plan does not list keep their defaults.
+    Checked like a robot file, but against the loosened ranges
+    (:func:`planner.params.plan_file_ranges`: values older plans legally hold, e.g.
+    R = 0.2 m or step_back_retries = 50, still read); keys a plan does not list keep their
+    defaults.
     """
     sections = _section_types()
     values: dict[str, dict[str, Any]] = {name: {} for name in sections}
@@ -109,7 +112,8 @@ def params_from_dict(data: dict, source: str = "plan.json") -> PlanParams:
         for key, value in table.items():
             ftype = _lookup_key(section, key, cls, source, None)
             values[section][key] = _coerce(value, ftype, f"{section}.{key}", source, None)
-    return _build(values, source)
+    with plan_file_ranges():  # a plan written before the ranges still reads
+        return _build(values, source)
 
 
 # --- helpers --------------------------------------------------------------------------------

@@ -7,7 +7,10 @@ Defaults: thesis chapter 6 Table 1 (robot, behavioral) and chapter 7 Table 1 (ob
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass, field, fields
 from typing import ClassVar
 
@@ -22,6 +25,20 @@ class ParamError(ValueError):
 
 
 MAX_ITEMS = 8  # longest list a list parameter takes (each entry is a whole plan variant)
+_PLAN_FILE = contextvars.ContextVar("plan_file_ranges", default=False)
+
+
+@contextlib.contextmanager
+def plan_file_ranges() -> Iterator[None]:
+    """Within this block parameters are checked as an existing plan file's are: each range
+    loosened to :meth:`Range.loose` and lists of any length. Reading a plan written before
+    the ranges (R = 0.2 m, step_back_retries = 50) must not refuse it: the ranges guard new
+    plans against a hang, not old ones against being validated, simulated or uploaded."""
+    token = _PLAN_FILE.set(True)
+    try:
+        yield
+    finally:
+        _PLAN_FILE.reset(token)
 
 
 @dataclass(frozen=True)
@@ -32,6 +49,9 @@ class Range:
     lo: float
     hi: float
     kind: str = "[]"
+    # False: ``hi`` bounds a work or physical size (plan files may exceed it); True: it is
+    # the quantity's own limit (an angle below 90 deg, a weight, a share), kept for plan files
+    strict_hi: bool = False
 
     def __contains__(self, value: float) -> bool:
         low_ok = value >= self.lo if self.kind[0] == "[" else value > self.lo
@@ -42,21 +62,36 @@ class Range:
         """As docs/configuration.md writes it, e.g. ``[0.25, 50]``."""
         return f"{self.kind[0]}{self.lo:g}, {self.hi:g}{self.kind[1]}"
 
+    def loose(self) -> Range:
+        """The range a plan file's value is checked against: the sign the quantity must have
+        (a positive lower end becomes "> 0", a negative one none) and no upper end unless it
+        is ``strict_hi`` -- what the parameters were checked against before the ranges."""
+        if self.lo > 0:
+            lo, left = 0.0, "("
+        elif self.lo == 0:
+            lo, left = 0.0, self.kind[0]
+        else:
+            lo, left = -math.inf, "("
+        hi, right = (self.hi, self.kind[1]) if self.strict_hi else (math.inf, ")")
+        return Range(lo, hi, left + right, self.strict_hi)
+
 
 def _check(obj: object) -> None:
     """Every number finite and within its section's ``RANGES`` (each entry of a list)."""
     ranges: dict[str, Range] = type(obj).RANGES  # type: ignore[attr-defined]
+    plan_file = _PLAN_FILE.get()
     for f in fields(obj):  # type: ignore[arg-type]
         value = getattr(obj, f.name)
         if isinstance(value, bool | str):
             continue
         items = value if isinstance(value, tuple) else (value,)
-        if isinstance(value, tuple) and len(value) > MAX_ITEMS:
+        if isinstance(value, tuple) and len(value) > MAX_ITEMS and not plan_file:
             raise ParamError(f.name, f"takes at most {MAX_ITEMS} entries, got {len(value)}")
         for item in items:
             if isinstance(item, float) and not math.isfinite(item):
                 raise ParamError(f.name, f"must be a finite number, got {item!r}")
             rng = ranges[f.name]  # every numeric parameter has one (tests/test_config.py)
+            rng = rng.loose() if plan_file else rng
             if item not in rng:
                 each = " (each entry)" if isinstance(value, tuple) else ""
                 raise ParamError(
@@ -65,9 +100,9 @@ def _check(obj: object) -> None:
                 )
 
 
-_ANGLE = Range(0.0, 90.0, "()")
-_WEIGHT = Range(0.0, 1.0)
-_PERCENT = Range(0.0, 100.0)
+_ANGLE = Range(0.0, 90.0, "()", strict_hi=True)
+_WEIGHT = Range(0.0, 1.0, strict_hi=True)
+_PERCENT = Range(0.0, 100.0, strict_hi=True)
 _RADIUS = Range(0.25, 50.0)  # turning radii: 5 path samples (0.05 m) .. a large tractor's
 _DIRECTION = Range(-360.0, 360.0)  # a direction in degrees
 _WEEDS = Range(0, 10_000_000)  # a survey size
@@ -96,7 +131,7 @@ class RobotParams:
     # Physical ranges of a field weeding robot (docs/configuration.md says why).
     RANGES: ClassVar[dict[str, Range]] = {
         "turning_radius_m": _RADIUS,
-        "tool_width_m": Range(0.02, 6.0),
+        "tool_width_m": Range(0.02, 40.0),
         "tool_length_m": Range(0.01, 3.0),
         "tracking_margin_m": Range(0.0, 1.0),
         "antenna_to_tool_m": Range(-10.0, 10.0),
@@ -106,7 +141,7 @@ class RobotParams:
         "thesis_turn_curve_m": Range(0.0, 100.0),
         "cusp_stop_s": Range(0.0, 600.0),
         "end_run_out_m": Range(0.0, 50.0),
-        "steering_reserve": Range(0.0, 0.5, "[)"),
+        "steering_reserve": Range(0.0, 0.5, "[)", strict_hi=True),
     }
 
     def __post_init__(self) -> None:
@@ -157,7 +192,7 @@ class BehavioralParams:
         "cone_min_range_m": Range(0.0, 100.0),
         "cone_max_range_m": Range(0.0, 1000.0, "(]"),
         "n_orientations": Range(1, 361),
-        "orientation_span_deg": Range(0.0, 180.0, "[)"),
+        "orientation_span_deg": Range(0.0, 180.0, "[)", strict_hi=True),
         "n_candidates": Range(1, 50),
         "intermediate_end_min_m": Range(0.0, 100.0),
         "intermediate_min_spacing_m": Range(0.0, 100.0),
@@ -166,7 +201,7 @@ class BehavioralParams:
         "turn_outer_factor": Range(0.0, 50.0, "(]"),
         "turn_growth_m": Range(0.5, 100.0),
         "turn_outer_max_m": Range(0.0, 500.0, "(]"),
-        "shift_threshold_pct": Range(0.0, 100.0, "()"),
+        "shift_threshold_pct": Range(0.0, 100.0, "()", strict_hi=True),
         "shift_pct_inner": _PERCENT,
         "shift_pct_outer": _PERCENT,
         "shift_rings": Range(1, 100),
@@ -221,7 +256,7 @@ class ObstacleParams:
         "step_reductions": Range(0, 20),
         "waypoint_distance_m": Range(0.1, 1000.0),
         "step_back_retries": Range(0, 20),
-        "spur_overshoot_m": Range(0.0, 1.0),
+        "spur_overshoot_m": Range(0.0, 1.0, strict_hi=True),
     }
 
     def __post_init__(self) -> None:
@@ -348,10 +383,10 @@ class OptimizedParams:
         "dense_min_weeds": Range(1, 10_000_000),
         "search_tries_per_target": Range(1, 100),
         "local_search_rounds": Range(0, 10),
-        "n_neighbours": Range(1, 100),
+        "n_neighbours": Range(1, 200),
         "dense_n_neighbours": Range(1, 200),
         "prune_rounds": Range(0, 10),
-        "sample_step_m": Range(0.01, 0.1),
+        "sample_step_m": Range(0.01, 0.1, strict_hi=True),
     }
 
     def __post_init__(self) -> None:

@@ -83,6 +83,19 @@ def test_configuration_doc_states_each_range_as_the_code_checks_it():
             assert shown.startswith(want), (name, f.name, shown, want)
 
 
+def test_dense_values_fit_the_ranges_of_the_keys_they_replace():
+    """The optimized planner copies dense_* into curved_weight, turn_penalty_m and n_neighbours
+    (dataclasses.replace re-checks them): a legal dense value must be legal there too."""
+    ranges = type(PlanParams().optimized).RANGES
+    for dense, key in [
+        ("dense_curved_weight", "curved_weight"),
+        ("dense_turn_penalty_m", "turn_penalty_m"),
+        ("dense_n_neighbours", "n_neighbours"),
+    ]:
+        a, b = ranges[dense], ranges[key]
+        assert a.lo in b and a.hi in b, (dense, key)
+
+
 def test_range_ends():
     closed, half_open = Range(0.0, 1.0), Range(0.0, 1.0, "(]")
     assert 0.0 in closed and 1.0 in closed and 1.0000001 not in closed
@@ -104,6 +117,8 @@ def test_range_ends():
         ("obstacles.grid_cell_m=0.000001", False),
         ("optimized.sample_step_m=0.000001", False),
         ("behavioral.turn_growth_m=0.001", False),
+        ("robot.tool_width_m=40", True),  # a spot-spraying boom
+        ("robot.tool_width_m=40.5", False),
         ("robot.antenna_to_tool_m=-10", True),
         ("robot.antenna_to_tool_m=-11", False),
         ("optimized.corridor_widths_m=[1,2,3,4,5,6,7,8]", True),
@@ -268,3 +283,52 @@ def test_a_param_error_escaping_a_command_is_exit_2_without_a_traceback(monkeypa
     assert mission(["validate"]) == 2
     err = capsys.readouterr().err
     assert "column 'robot.turning_radius_m'" in err and "no circle" in err
+
+
+def test_a_plan_file_is_read_against_the_loosened_ranges():
+    """Values main accepted (R = 0.2 m, 50 step-back retries, 9 corridor widths) still read
+    from a plan; a new plan refuses them; nonsense is refused either way."""
+    from mission.config import params_from_dict
+
+    old = {
+        "robot": {"turning_radius_m": 0.2, "tool_width_m": 48.0},
+        "obstacles": {"step_back_retries": 50},
+        "optimized": {"corridor_widths_m": [1.0 + 0.1 * k for k in range(9)]},
+    }
+    p = params_from_dict(old)
+    assert p.robot.turning_radius_m == 0.2 and p.obstacles.step_back_retries == 50
+    assert len(p.optimized.corridor_widths_m) == 9
+    with pytest.raises(InputError):
+        load_params(None, ["obstacles.step_back_retries=50"])
+    for section, key, bad in [
+        ("robot", "turning_radius_m", 0.0),  # a radius must be > 0
+        ("robot", "turning_radius_m", -1.0),
+        ("behavioral", "cone_half_angle_deg", 95.0),  # an angle's own limit stays
+        ("robot", "steering_reserve", 0.5),
+    ]:
+        with pytest.raises(InputError) as err:
+            params_from_dict({section: {key: bad}})
+        assert err.value.column == f"{section}.{key}"
+    with pytest.raises(InputError, match="finite"):
+        params_from_dict({"robot": {"turning_radius_m": float("nan")}})
+    # the loosening is scoped to reading the plan
+    with pytest.raises(ParamError):
+        RobotParams(turning_radius_m=0.2)
+
+
+def test_mission_validate_reads_a_plan_written_before_the_ranges(tmp_path: Path, capsys):
+    sys.path.insert(0, str(ROOT / "tests"))
+    from _plans import plan_dict
+
+    from mission.cli import main as mission
+    from mission.geo import Origin
+
+    params = PlanParams()
+    xy = np.asarray(STRIP_WEEDS, dtype=float)
+    ids = [f"w{k}" for k in range(len(xy))]
+    problem = make_problem(ids, xy, None, STRIP, Pose(1.0, 1.5, 0.0), params.robot)
+    plan = plan_dict(run_planner(problem, params, "lawnmower"), problem, params, Origin(45.8, 16.0))
+    plan["robot"]["obstacles"]["step_back_retries"] = 50  # legal before the ranges
+    path = tmp_path / "old.json"
+    path.write_text(json.dumps(plan), encoding="utf-8")
+    assert mission(["validate", "--plan", str(path)]) == 0, capsys.readouterr().err
