@@ -416,9 +416,13 @@ def heading_error(track: Track, proj: Projection) -> np.ndarray:
 
 
 def robot_params(plan: dict) -> RobotParams:
-    """The plan's ``robot.robot`` section (defaults for keys it does not list)."""
+    """The plan's ``robot.robot`` section (defaults for keys it does not list), checked as
+    a plan file's (``plan_file_ranges``: an older plan's R = 0.2 m still reads)."""
     from dataclasses import fields
+
+    from planner.params import plan_file_ranges
 
     given = (plan.get("robot") or {}).get("robot") or {}
     names = {f.name for f in fields(RobotParams)}
-    return RobotParams(**{k: float(v) for k, v in given.items() if k in names})
+    with plan_file_ranges():
+        return RobotParams(**{k: float(v) for k, v in given.items() if k in names})

@@ -332,3 +332,10 @@ def test_mission_validate_reads_a_plan_written_before_the_ranges(tmp_path: Path,
     path = tmp_path / "old.json"
     path.write_text(json.dumps(plan), encoding="utf-8")
     assert mission(["validate", "--plan", str(path)]) == 0, capsys.readouterr().err
+
+
+def test_replay_reads_an_older_plans_robot_section():
+    from replay.trajectory import robot_params
+
+    plan = {"robot": {"robot": {"turning_radius_m": 0.2, "tool_width_m": 0.6}}}
+    assert robot_params(plan).turning_radius_m == 0.2
