@@ -7,6 +7,8 @@ All functions are vectorised over samples; see ``docs/metrics.md`` for the estim
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -233,6 +235,20 @@ def distance_to_polyline(points: np.ndarray, xy: np.ndarray) -> np.ndarray:
 
 
 COVER_EPS_M = 1e-6  # slack on r_i for floating-point ties
+# The free space's parts are cut with the obstacles grown so that the polygon *contains* the
+# exact margin offset: a polygonal buffer is inscribed in it (shapely's default 16 segments
+# per quarter circle lie up to 1.7 mm inside at 1.4 m), so a corner gap just under
+# 2 x margin, closed for the exact-distance clearance test, would otherwise look open.
+PARTS_EPS_M = 1e-4  # at least this much more than the margin
+PARTS_QUAD_SEGS = 64
+
+
+def grown_for_parts(raw, margin: float):
+    """The obstacles grown by the margin plus just enough that the buffer polygon (vertices
+    on a circle, chords inside it) circumscribes the exact offset: the keep-out the free
+    space's parts are cut with (components, validator)."""
+    circumscribe = margin * (1.0 / math.cos(math.pi / (4 * PARTS_QUAD_SEGS)) - 1.0)
+    return raw.buffer(margin + max(PARTS_EPS_M, 1.01 * circumscribe), quad_segs=PARTS_QUAD_SEGS)
 
 
 def within_reach(

@@ -28,6 +28,7 @@ from planner.geometry import (
     SegmentIndex,
     chord_headings,
     distance_to_polyline,
+    grown_for_parts,
     segment_lengths,
     vertex_curvature,
     within_reach,
@@ -238,6 +239,7 @@ def _check_unreachable(
     problem: Problem,
     grown: BaseGeometry | None,
     turning_radius: float,
+    margin: float = 0.0,
 ) -> list[Violation]:
     """Each listed weed must be unreachable for the stated reason (see docs/metrics.md)."""
     weeds = problem.weeds
@@ -280,8 +282,13 @@ def _check_unreachable(
             if d_room <= r + COVER_EPS_M:
                 why = f"a radius-R turn fits within r_i ({d_room:.3f} m <= {r:.3f} m)"
         elif u.reason == "disconnected":
-            # Every path is a curve in F from the start: the disk must miss the start's part.
-            home = _start_part(free, problem.start) if home is None else home
+            # Every path is a curve in F from the start: the disk must miss the start's part
+            # (parts cut with a keep-out that contains the exact offset, as clearance has it).
+            if home is None:
+                split = free
+                if problem.obstacles is not None and not problem.obstacles.is_empty:
+                    split = problem.field.difference(grown_for_parts(problem.obstacles, margin))
+                home = _start_part(split, problem.start)
             d_home = float("inf") if home.is_empty else float(home.distance(p))
             if d_home <= r + COVER_EPS_M:
                 why = f"the start's part of the free space is within r_i ({d_home:.3f} m)"
@@ -451,5 +458,7 @@ def validate(
         "outside_field", outside, lambda s, e: f"{_span(s, e)}: outside the field"
     )
 
-    v += _check_unreachable(unreachable, problem, grown, params.robot.turning_radius_m)
+    v += _check_unreachable(
+        unreachable, problem, grown, params.robot.turning_radius_m, params.obstacles.safe_margin_m
+    )
     return ValidationReport(v, uncovered, min_clearance, max_curv, max_spacing)

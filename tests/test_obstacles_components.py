@@ -218,3 +218,23 @@ def test_every_planner_covers_a_weed_straddling_a_wall_from_the_start_side(plann
     assert out.validation.ok, out.validation.summary()
     assert out.result.unreachable == [] and out.metrics.coverage == 1.0
     assert np.asarray(out.result.path.xy)[:, 1].max() < 19.99 - 0.1 + 1e-6  # never beyond
+
+
+def test_a_corner_gap_just_under_twice_the_margin_splits_the_free_space():
+    """Two corners 2 x 1.4 m - 2 mm apart, facing along a chord middle of shapely's default
+    buffer (where it lies 1.7 mm inside the exact offset): the exact-distance clearance test
+    finds the gap closed, so the parts must too; the validator accepts the claim."""
+    d, a = 2.0 * PARAMS.obstacles.safe_margin_m - 0.002, np.radians(2.8125)
+    west = box(-5.0, 15.0, 30.0, 20.0)
+    east = box(30.0 + d * np.cos(a), 20.0 + d * np.sin(a), 65.0, 25.0)
+    wall = shapely.union(west, east)
+    assert west.distance(east) == pytest.approx(d)
+    assert len(shapely.get_parts(FIELD.difference(wall.buffer(1.4)))) == 1  # looks open
+    p = mark_disconnected(_problem(SOUTH + NORTH, wall, START), PARAMS)
+    far = set(range(len(SOUTH), len(SOUTH) + len(NORTH)))
+    reasons = _reasons(p.unreachable)
+    assert set(reasons) == far and set(reasons.values()) == {"disconnected", "inside_obstacle"}
+    assert list(reasons.values()).count("disconnected") == 4  # one north weed is in the wall
+    path = build_path([("S", 5.0)], start=(START.x, START.y, START.yaw))
+    report = validate(path, p, PARAMS, list(p.unreachable))
+    assert "bad_unreachable" not in {v.kind for v in report.violations}, report.summary()

@@ -9,7 +9,10 @@ cannot be covered by any path, whatever the planner. Such weeds are listed unrea
 wall to them, or fails validation over them. :mod:`planner.validate` re-checks the claim on
 its own: the weed's disk misses the part of F that holds the start.
 
-Parts touching in a single point count as separate (a zero-width neck is not drivable). A
+Parts touching in a single point count as separate (a zero-width neck is not drivable). The
+obstacles are grown a hair more than the margin (:func:`planner.geometry.grown_for_parts`:
+a fine buffer that contains the exact offset), so a corner gap just under 2 x margin, which
+the exact-distance clearance test finds closed, splits F here too. A
 part merely too narrow to turn in stays connected: a straight pass through it needs no turn,
 and the pocket weeds there are the clearance step's and the reverse spurs' (``no_turn_room``).
 """
@@ -22,7 +25,7 @@ import numpy as np
 import shapely
 from shapely.geometry.base import BaseGeometry
 
-from planner.geometry import COVER_EPS_M
+from planner.geometry import COVER_EPS_M, grown_for_parts
 from planner.params import PlanParams
 from planner.types import Pose, Problem, Unreachable
 
@@ -58,7 +61,7 @@ def mark_disconnected(problem: Problem, params: PlanParams) -> Problem:
     if len(cand) == 0:
         return problem
     margin = params.obstacles.safe_margin_m
-    free = problem.field.difference(raw.buffer(margin))
+    free = problem.field.difference(grown_for_parts(raw, margin))
     parts = free_parts(free)
     if len(parts) < 2:
         return problem
