@@ -25,6 +25,9 @@ class ParamError(ValueError):
 
 
 MAX_ITEMS = 8  # longest list a list parameter takes (each entry is a whole plan variant)
+# Most corridor sweeps (levels x widths x directions) of one optimized search: 4 x the
+# default's 12, so a dense survey takes at most a few times its default time.
+MAX_SWEEP_PLANS = 48
 _PLAN_FILE = contextvars.ContextVar("plan_file_ranges", default=False)
 
 
@@ -391,6 +394,23 @@ class OptimizedParams:
 
     def __post_init__(self) -> None:
         _check(self)
+        plans = self.sweep_plans
+        if plans > MAX_SWEEP_PLANS and not _PLAN_FILE.get():
+            raise ParamError(
+                "corridor_widths_m",
+                f"with the other sweep lists makes {plans} corridor sweeps (dense_min_density "
+                f"{len(self.dense_min_density)} x (corridor_widths_m "
+                f"{len(self.corridor_widths_m)} + corridor_backbone_widths_m "
+                f"{len(self.corridor_backbone_widths_m)}) x corridor_angles_deg "
+                f"{len(self.corridor_angles_deg)}), at most {MAX_SWEEP_PLANS}",
+            )
+
+    @property
+    def sweep_plans(self) -> int:
+        """Corridor sweeps a dense survey's search builds at most: one per density level,
+        width (narrow, wide or backbone) and direction (the work is about linear in it)."""
+        widths = len(self.corridor_widths_m) + len(self.corridor_backbone_widths_m)
+        return len(self.dense_min_density) * widths * len(self.corridor_angles_deg)
 
 
 @dataclass(frozen=True)

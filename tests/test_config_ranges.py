@@ -339,3 +339,22 @@ def test_replay_reads_an_older_plans_robot_section():
 
     plan = {"robot": {"robot": {"turning_radius_m": 0.2, "tool_width_m": 0.6}}}
     assert robot_params(plan).turning_radius_m == 0.2
+
+
+def test_the_optimized_sweep_lists_are_capped_together():
+    from mission.config import params_from_dict
+
+    assert PlanParams().optimized.sweep_plans == 12
+    eight = "[0,22.5,45,67.5,90,112.5,135,157.5]"
+    load_params(None, [f"optimized.corridor_angles_deg={eight}"])  # 2 x 3 x 8 = 48: the cap
+    with pytest.raises(InputError) as err:  # 2 x 4 x 8 = 64
+        load_params(
+            None,
+            [f"optimized.corridor_angles_deg={eight}", "optimized.corridor_widths_m=[1.2,1.8,2.4]"],
+        )
+    assert err.value.column == "optimized.corridor_widths_m" and "64 corridor sweeps" in str(
+        err.value
+    )
+    angles = [22.5 * k for k in range(8)]
+    old = {"optimized": {"corridor_angles_deg": angles, "corridor_widths_m": [1.2, 1.8, 2.4]}}
+    assert params_from_dict(old).optimized.sweep_plans == 64  # an existing plan still reads
