@@ -27,7 +27,7 @@ from shapely.geometry.base import BaseGeometry
 
 from planner.dubins import distance, wrap_angle
 from planner.geometry import distance_to_polyline, within_reach
-from planner.obstacles.cspace import weed_targets
+from planner.obstacles.cspace import ObstacleSpace, weed_targets
 from planner.params import PlanParams
 from planner.path import path_through
 from planner.types import Path, Problem, Route, Targets
@@ -59,6 +59,11 @@ def repair_coverage(
     target_of = {w: k for k, members in enumerate(targets.members) for w in members}
     state = _Patchable(route.poses, path, radius, _admissible_region(problem, params))
     first_missed = missed
+    split = (
+        problem.obstacles is not None
+        and not problem.obstacles.is_empty
+        and ObstacleSpace.of(problem, params).home_region is not None
+    )
     for _ in range(MAX_ROUNDS):
         pending = list(missed)
         while pending:
@@ -66,9 +71,11 @@ def repair_coverage(
             k = target_of.get(w)
             x = targets.xy[k] if k is not None else weeds.xy[w]
             piece = state.insert(np.asarray(x, dtype=float))
-            if piece is None and problem.obstacles is not None:
-                # A target in the keep-out or beyond a wall (a planner that does not adjust
-                # its targets): aim at the weed's nearest point in the start's part instead.
+            if piece is None and split:
+                # Obstacles split the free space and the target (a planner that does not
+                # adjust its targets: the lawnmower's raw weed) lies in the keep-out or beyond
+                # a wall: aim at the weed's nearest point in the start's part instead. Only
+                # then: elsewhere the clearance step and spurs handle such weeds, as before.
                 piece = state.insert(weed_targets(problem, params, np.array([w]))[0])
             # other pending weeds the new piece happens to cover need no pose of their own
             if pending and piece is not None:
