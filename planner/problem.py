@@ -5,10 +5,11 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
+import shapely
 from shapely.geometry import Polygon
 from shapely.geometry.base import BaseGeometry
 
-from planner.params import RobotParams
+from planner.params import PlanParams, RobotParams
 from planner.types import Pose, Problem, Unreachable, Weeds
 
 #: Uncertainties above this (1000 km) count as this much in r_i; the weed is unreachable anyway.
@@ -60,3 +61,52 @@ def _uncertainty_detail(radius: float, sigma: float) -> str:
     if sigma > SIGMA_CAP_M:
         return f"sigma {sigma:.3g} m: the fix gives no usable position (r_i <= 0)"
     return f"r_i = {radius:.3f} m <= 0 (sigma {sigma:.3f} m)"
+
+
+ROOM_SHARE_WARN = 0.1  # warn when the turning circles' centres fit in less of the field
+
+
+def turn_room_warnings(field: Polygon, params: PlanParams) -> list[str]:
+    """Warnings, not refusals, about a turning radius the field barely holds (empty: none).
+
+    No circle of R fitting in the field does not make the problem infeasible: a straight pass
+    needs no turn (a 3 m strip with R = 2 m and its weeds on one line plans and validates),
+    and the weeds no turn reaches are the validator-checked ``no_turn_room`` ones. But a
+    radius whose circles fit in only a small share of the field makes most joins leave it:
+    the planners search long (minutes on ``examples/pasture`` at R = 20 m) and the plan
+    usually fails validation. Checked for ``robot.turning_radius_m`` and, where larger, for
+    ``behavioral.dotsp_turn_radius_m`` (the behavioral planner turns its DOTSP tail on
+    ``max(dotsp, R)``). Cheap: one inward buffer per radius, the inscribed circle only for
+    the text. Pure: the caller prints or records them.
+    """
+    if field.is_empty or field.area <= 0.0:
+        return []
+    robot_r = params.robot.turning_radius_m
+    radii = [("robot.turning_radius_m", robot_r)]
+    dotsp = params.behavioral.dotsp_turn_radius_m
+    if dotsp > robot_r:
+        radii.append(("behavioral.dotsp_turn_radius_m (behavioral planner)", dotsp))
+    out: list[str] = []
+    inscribed = None
+    for key, radius in radii:
+        share = field.buffer(-radius).area / field.area
+        if share >= ROOM_SHARE_WARN:
+            continue
+        if inscribed is None:
+            inscribed = shapely.maximum_inscribed_circle(field, 0.01 * radius).length
+        if share <= 0.0:
+            what = (
+                "no circle of that radius fits in the field, so the robot cannot turn "
+                "anywhere in it: only weeds on straight passes can be covered"
+            )
+        else:
+            what = (
+                f"circles of that radius fit in only {100.0 * share:.1f} % of the field, so "
+                "most turns would leave it: planning can take minutes and the plan may fail "
+                "validation"
+            )
+        out.append(
+            f"{key} = {radius:g} m: {what} (the largest circle in the field has radius "
+            f"{inscribed:.2f} m)"
+        )
+    return out

@@ -28,6 +28,7 @@ from planner.geometry import (
     SegmentIndex,
     chord_headings,
     distance_to_polyline,
+    grown_for_parts,
     segment_lengths,
     vertex_curvature,
     within_reach,
@@ -223,11 +224,22 @@ def turn_room(free: BaseGeometry, radius: float) -> BaseGeometry:
     return free.buffer(-radius).buffer(radius)
 
 
+def _start_part(free: BaseGeometry, start) -> BaseGeometry:
+    """The connected part(s) of the free space nearest the start (holding it when it is in F);
+    parts meeting in a point are apart."""
+    parts = [g for g in shapely.get_parts(free) if g.area > 0.0]
+    if not parts:
+        return shapely.Polygon()
+    d = [g.distance(shapely.Point(start.x, start.y)) for g in parts]
+    return shapely.union_all([g for g, dg in zip(parts, d, strict=True) if dg <= min(d) + 1e-9])
+
+
 def _check_unreachable(
     unreachable: Sequence[Unreachable],
     problem: Problem,
     grown: BaseGeometry | None,
     turning_radius: float,
+    margin: float = 0.0,
 ) -> list[Violation]:
     """Each listed weed must be unreachable for the stated reason (see docs/metrics.md)."""
     weeds = problem.weeds
@@ -235,7 +247,7 @@ def _check_unreachable(
     if not unreachable:
         return out
     free = problem.field if grown is None else problem.field.difference(grown)
-    room = None
+    room = home = None
     for u in unreachable:
         i = u.weed_index
         if not 0 <= i < len(weeds):
@@ -269,6 +281,17 @@ def _check_unreachable(
             d_room = float("inf") if room.is_empty else float(room.distance(p))
             if d_room <= r + COVER_EPS_M:
                 why = f"a radius-R turn fits within r_i ({d_room:.3f} m <= {r:.3f} m)"
+        elif u.reason == "disconnected":
+            # Every path is a curve in F from the start: the disk must miss the start's part
+            # (parts cut with a keep-out that contains the exact offset, as clearance has it).
+            if home is None:
+                split = free
+                if problem.obstacles is not None and not problem.obstacles.is_empty:
+                    split = problem.field.difference(grown_for_parts(problem.obstacles, margin))
+                home = _start_part(split, problem.start)
+            d_home = float("inf") if home.is_empty else float(home.distance(p))
+            if d_home <= r + COVER_EPS_M:
+                why = f"the start's part of the free space is within r_i ({d_home:.3f} m)"
         else:
             why = f"unknown reason {u.reason!r}"
         if why is not None:
@@ -403,11 +426,27 @@ def validate(
         too_close = np.zeros(len(xy), dtype=bool)
         if len(near):
             d = shapely.distance(problem.obstacles, shapely.points(xy[near]))
-            too_close[near] = d < margin - CLEARANCE_EPS_M
+            # touching or inside an obstacle is a violation whatever the margin (even 0)
+            too_close[near] = (d < margin - CLEARANCE_EPS_M) | (d <= 0.0)
+        # A piece between two clear samples can still cross a thin obstacle (at a small
+        # margin): test the pieces that start or end near one, and every long one.
+        crossing = np.zeros(len(xy), dtype=bool)
+        if len(xy) >= 2:
+            near_end = np.zeros(len(xy), dtype=bool)
+            near_end[near] = True
+            cand = np.flatnonzero(near_end[:-1] | near_end[1:] | (h > NEAR_ZONE_M))
+            if len(cand):
+                pieces = shapely.linestrings(np.stack([xy[cand], xy[cand + 1]], axis=1))
+                hit = cand[shapely.intersects(problem.obstacles, pieces)]
+                crossing[hit] = True
+                crossing[hit + 1] = True
         v += _sample_violations(
             "clearance",
-            too_close,
-            lambda s, e: f"{_span(s, e)}: closer than {margin:.2f} m to an obstacle",
+            too_close | crossing,
+            lambda s, e: (
+                f"{_span(s, e)}: closer than {margin:.2f} m to an obstacle"
+                + (" (the path crosses it)" if crossing[s : e + 1].any() else "")
+            ),
         )
         min_clearance = _min_clearance(xy, problem.obstacles)
 
@@ -419,5 +458,7 @@ def validate(
         "outside_field", outside, lambda s, e: f"{_span(s, e)}: outside the field"
     )
 
-    v += _check_unreachable(unreachable, problem, grown, params.robot.turning_radius_m)
+    v += _check_unreachable(
+        unreachable, problem, grown, params.robot.turning_radius_m, params.obstacles.safe_margin_m
+    )
     return ValidationReport(v, uncovered, min_clearance, max_curv, max_spacing)

@@ -113,7 +113,7 @@ def run(args: argparse.Namespace) -> int:
     from mission.planfile import build_plan
     from mission.survey import read_survey
     from planner.pipeline import run_planner
-    from planner.problem import make_problem
+    from planner.problem import make_problem, turn_room_warnings
 
     say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, file=sys.stderr))
     from mission.atomic import check_output
@@ -136,7 +136,10 @@ def run(args: argparse.Namespace) -> int:
             say(f"warning: {args.field}: {w}")
     else:
         field = default_field(survey.xy, params.field.headland_margin_m)
-
+    what_field = f"the field of {args.field}" if args.field else "the default field"
+    for w in turn_room_warnings(field, params):
+        warnings.append(f"{w} ({what_field})")
+        say(f"warning: {w} ({what_field})")
     obstacles = None
     obstacle_names: tuple[str, ...] = ()
     obstacle_polygons: tuple = ()
