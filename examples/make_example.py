@@ -45,7 +45,7 @@ def main() -> None:
     keep = np.array([not (44.0 <= x <= 50.5 and 23.0 <= y <= 29.0) for x, y in xy])
     xy, sigma = xy[keep], sigma[keep]
     frame = EnuFrame(ORIGIN)
-    lat, lon, _ = frame.to_geodetic(xy[:, 0], xy[:, 1], np.zeros(len(xy)))
+    lat, lon, _ = frame.to_geodetic(xy[:, 0], xy[:, 1])
     HERE.mkdir(exist_ok=True)
     with open(HERE / "survey.csv", "w", newline="") as fh:
         w = csv.writer(fh)
@@ -54,7 +54,7 @@ def main() -> None:
             w.writerow([f"R{i + 1:03d}", f"{lat[i]:.9f}", f"{lon[i]:.9f}", f"{sigma[i]:.3f}"])
 
     def ring(points: np.ndarray) -> list[list[float]]:
-        la, lo, _ = frame.to_geodetic(points[:, 0], points[:, 1], np.zeros(len(points)))
+        la, lo, _ = frame.to_geodetic(points[:, 0], points[:, 1])
         coords = [[round(float(b), 9), round(float(a), 9)] for a, b in zip(la, lo, strict=True)]
         return coords + [coords[0]]
 

@@ -38,8 +38,8 @@ class TopocentricFrame:
 
         Without ``alt`` a point is taken at the origin's height, not at height 0: a survey
         without heights lies in the field, and a point h metres off the assumed height lands
-        h * d / R_earth off sideways at distance d (8 cm at 1 km for h = 500 m). This also makes
-        ``to_enu(*to_geodetic(x, y)[:2])`` give (x, y) back to a few micrometres.
+        h * d / R_earth off sideways at distance d (8 cm at 1 km for h = 500 m). With
+        ``to_geodetic(x, y)`` (no ``z``) it is an exact two-dimensional map and its inverse.
         """
         lat_a, lon_a, alt_a = _broadcast(lat, lon, self.alt if alt is None else alt)
         x, y, z = self._transformer.transform(lon_a, lat_a, alt_a)
@@ -48,14 +48,36 @@ class TopocentricFrame:
     def to_geodetic(
         self, x: ArrayLike, y: ArrayLike, z: ArrayLike | None = None
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """East, north (, up, default 0) metres -> latitude, longitude degrees, height metres.
+        """East, north (, up) metres -> latitude, longitude degrees, ellipsoidal height metres.
 
-        With ``z`` omitted the point is taken on the local tangent plane, not on the ellipsoid:
-        the returned height then grows with the distance from the origin (about 7.8 cm at 1 km).
+        With ``z`` given, the point (x, y, z) itself. Without it, the point at the origin's
+        height whose east and north are (x, y): the exact inverse of ``to_enu(lat, lon)``, so
+        the pair is a two-dimensional map of the origin-height surface (docs/geometry.md). A
+        plan's waypoints are 2-D; taking them on the tangent plane (z = 0) instead would put
+        them d^2/2R above the field, and their latitude/longitude d^3/2R^2 off (12 um at 1 km,
+        10 cm at 20 km, 1.5 m at 50 km).
         """
         x_a, y_a, z_a = _broadcast(x, y, z)
-        lon, lat, alt = self._transformer.transform(x_a, y_a, z_a, direction="INVERSE")
+        if z is not None:
+            lon, lat, alt = self._transformer.transform(x_a, y_a, z_a, direction="INVERSE")
+            return _out(lat, x_a.shape), _out(lon, x_a.shape), _out(alt, x_a.shape)
+        # Solve height(x, y, z) = alt_0 for z. The height grows with z at the cosine of the
+        # angle between the two verticals (1 - d^2/2R^2), so each step shrinks the error by
+        # that factor's complement: two steps reach nanometres within 100 km.
+        for _ in range(_MAX_SURFACE_STEPS):
+            lon, lat, alt = (
+                np.asarray(v, dtype=float)
+                for v in self._transformer.transform(x_a, y_a, z_a, direction="INVERSE")
+            )
+            off = alt - self.alt
+            if np.all(np.abs(off) <= _SURFACE_TOL_M):
+                break
+            z_a = z_a - off
         return _out(lat, x_a.shape), _out(lon, x_a.shape), _out(alt, x_a.shape)
+
+
+_SURFACE_TOL_M = 1e-8  # height error left by to_geodetic's surface inverse (ECEF round-off ~1e-9)
+_MAX_SURFACE_STEPS = 12  # enough for a point a quarter of the earth away
 
 
 def _broadcast(

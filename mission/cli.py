@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
+import re
 import sys
 
 from mission import __version__
@@ -45,9 +46,42 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+# Options whose value is a comma-separated list of numbers that may start with a minus sign
+# (southern / western coordinates, a start pose west or south of the origin).
+NUMBER_LIST_OPTIONS = frozenset({"--origin", "--start"})
+_NUM = r"(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?"
+_NUMBER_LIST = re.compile(rf"^-{_NUM}(?:,\s*[+-]?{_NUM})*$")
+
+
+def join_number_lists(argv: list[str]) -> list[str]:
+    """``--origin -37.81,144.96`` as ``--origin=-37.81,144.96``.
+
+    argparse reads any token that starts with ``-`` and is not a plain negative number as an
+    option, so it would answer "expected one argument". A value that begins with a minus and
+    holds only digits, signs, points, exponents and commas, right after one of
+    :data:`NUMBER_LIST_OPTIONS`, is attached to its option instead. Nothing else changes; a
+    token after ``--`` is left alone.
+    """
+    out: list[str] = []
+    i = 0
+    while i < len(argv):
+        tok = argv[i]
+        if tok == "--":
+            out.extend(argv[i:])
+            break
+        nxt = argv[i + 1] if i + 1 < len(argv) else None
+        if tok in NUMBER_LIST_OPTIONS and nxt is not None and _NUMBER_LIST.match(nxt):
+            out.append(f"{tok}={nxt}")
+            i += 2
+            continue
+        out.append(tok)
+        i += 1
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(join_number_lists(sys.argv[1:] if argv is None else list(argv)))
     try:
         return int(args.func(args) or 0)
     except MissionError as exc:

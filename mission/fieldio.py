@@ -267,14 +267,14 @@ def _ring(ring: Any, frame: EnuFrame, source: str, where: str) -> np.ndarray:
                 )
     lon = np.array([p[0] for p in ring], dtype=float)
     lat = np.array([p[1] for p in ring], dtype=float)
-    alt = np.array([p[2] if len(p) == 3 else frame.origin.alt for p in ring], dtype=float)
     if np.any(np.abs(lat) > 90) or np.any(np.abs(lon) > 180):
         raise InputError(
             f"{where}: longitude/latitude out of range (positions are [lon, lat])",
             file=source,
             column="coordinates",
         )
-    x, y, _ = frame.to_enu(lat, lon, alt)
+    # The plan frame is 2-D (docs/geometry.md): a vertex's height, if given, does not move it.
+    x, y, _ = frame.to_enu(lat, lon)
     xy = np.column_stack([x, y])
     distinct = np.unique(np.round(xy, 6), axis=0)
     if len(distinct) < 3:

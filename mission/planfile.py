@@ -79,8 +79,13 @@ def build_plan(
     obstacle_polygons: Sequence[Polygon] = (),
     obstacle_names: Sequence[str] = (),
     warnings: Sequence[str] = (),
+    far_origin: bool = False,
 ) -> dict[str, Any]:
-    """The plan as a JSON-ready dict (see docs/plan-format.md)."""
+    """The plan as a JSON-ready dict (see docs/plan-format.md).
+
+    ``far_origin``: the weeds lie beyond geo.FRAME_RADIUS_M of the origin and the user said
+    so (``--far-origin``); recorded so that the validator warns instead of refusing.
+    """
     frame = EnuFrame(origin)
     result = outcome.result
     weeds = problem.weeds
@@ -93,7 +98,8 @@ def build_plan(
 
     wp_x = np.array([w.x for w in outcome.waypoints])
     wp_y = np.array([w.y for w in outcome.waypoints])
-    wp_lat, wp_lon, _ = frame.to_geodetic(wp_x, wp_y, np.zeros_like(wp_x))
+    # The exact inverse of the weeds' conversion (the 2-D plan frame, docs/geometry.md).
+    wp_lat, wp_lon, _ = frame.to_geodetic(wp_x, wp_y)
 
     # The polygons as the user drew them (repaired), with their names; else the merged shape.
     obstacles = list(obstacle_polygons) or _obstacle_polygons(problem.obstacles)
@@ -115,7 +121,12 @@ def build_plan(
         "generator": f"weed-mission {__version__}",
         "created": datetime.now(UTC).isoformat(timespec="seconds"),
         "frame": "ENU metres around origin: x east, y north, yaw radians CCW from east",
-        "origin": {"lat": origin.lat, "lon": origin.lon, "alt": origin.alt},
+        "origin": {
+            "lat": origin.lat,
+            "lon": origin.lon,
+            "alt": origin.alt,
+            **({"far_origin": True} if far_origin else {}),
+        },
         "planner": result.planner,
         "survey": {"source": survey_source, "weeds": len(weeds)},
         "robot": params_dict,

@@ -52,9 +52,9 @@ class Survey:
     lines: tuple[int, ...]
     lat: np.ndarray  # (N,) WGS84 degrees
     lon: np.ndarray  # (N,) WGS84 degrees
-    alt: np.ndarray  # (N,) ellipsoidal height, m (0 when absent)
+    alt: np.ndarray  # (N,) ellipsoidal height, m (the origin's height when absent)
     sigma: np.ndarray  # (N,) 1-sigma horizontal uncertainty, m (0 when absent)
-    xy: np.ndarray  # (N, 2) ENU metres in ``origin``
+    xy: np.ndarray  # (N, 2) plan-frame metres around ``origin`` (docs/geometry.md)
     origin: Origin
     attributes: tuple[dict, ...]  # the other CSV columns / GeoJSON properties, per weed
     source: str  # the file read
@@ -72,12 +72,12 @@ def default_origin(lat: np.ndarray, lon: np.ndarray, alt: np.ndarray) -> Origin:
     """South-west corner of the weeds' lat/lon bounding box, at the weeds' median height.
 
     The corner keeps every local coordinate >= 0, as in the thesis's field (in the southern
-    hemisphere it is nudged a few centimetres south to keep that true). The height matters
-    little for x, y but not nothing: boundary files without heights are placed at the origin's
-    height, and a point h metres off that height at distance d lands h*d/R off horizontally
-    (8 cm for h = 500 m, d = 1 km). The weeds' median height (0 when the survey has none) keeps
-    boundaries and weeds in one horizontal frame. A box spanning the antimeridian is handled by
-    taking the western edge on the shorter side.
+    hemisphere it is nudged a few centimetres south to keep that true). Heights do not move
+    x, y (the plan frame maps latitude/longitude on the origin's height surface,
+    docs/geometry.md); the weeds' median height (0 when the survey has none; NaN entries,
+    weeds without a height, are skipped) makes that surface the field's, so frame metres are
+    ground metres. A box spanning the antimeridian is handled by taking the western edge on
+    the shorter side.
     """
     lat = np.asarray(lat, dtype=float)
     lon = np.asarray(lon, dtype=float)
@@ -91,16 +91,17 @@ def default_origin(lat: np.ndarray, lon: np.ndarray, alt: np.ndarray) -> Origin:
         if west > 180.0:
             west -= 360.0
     alt = np.broadcast_to(np.asarray(alt, dtype=float), lat.shape)
-    height = float(np.median(alt))
+    known = alt[np.isfinite(alt)]
+    height = float(np.median(known)) if known.size else 0.0
     corner = Origin(float(lat.min()), west, height)
     # South of the equator the parallels bow south of the corner's tangent plane, so weeds on
     # the corner's parallel get y ~ -d^2 tan|lat| / 2N (-8 cm at 1 km, 45 S); slide the origin
     # onto the lowest of them so that x, y >= 0 holds everywhere (to micrometres).
     frame = EnuFrame(corner)
-    x, y, _ = frame.to_enu(lat, lon, alt)
+    x, y, _ = frame.to_enu(lat, lon)
     dx, dy = min(0.0, float(x.min())), min(0.0, float(y.min()))
     if dx < 0.0 or dy < 0.0:
-        la, lo, _ = frame.to_geodetic(dx, dy, 0.0)
+        la, lo, _ = frame.to_geodetic(dx, dy)
         corner = Origin(float(la), float(lo), height)
     return corner
 
@@ -181,7 +182,7 @@ class _Rows:
     lines: list[int]
     c1: list[float]  # lon | easting | x
     c2: list[float]  # lat | northing | y
-    height: list[float]  # alt (geographic/projected) or z (local); 0 when absent
+    height: list[float]  # alt (geographic/projected) or z (local); NaN (alt) / 0 (z) when absent
     sigma: list[float]
     attributes: list[dict[str, Any]]
     c1_name: str  # column names as written, for messages
@@ -247,7 +248,7 @@ def _csv_rows(text: str, source: str) -> _Rows:
         rows.lines.append(line)
         rows.c1.append(number(k1))
         rows.c2.append(number(k2))
-        rows.height.append(number(kh) if kh in columns else 0.0)
+        rows.height.append(number(kh) if kh in columns else (0.0 if kind == "local" else math.nan))
         rows.sigma.append(number("sigma") if "sigma" in columns else 0.0)
         if "id" in columns:
             weed_id = row[columns["id"]].strip()
@@ -417,7 +418,7 @@ def _geojson_rows(text: str, source: str) -> _Rows:
         rows.lines.append(i)
         rows.c1.append(float(coords[0]))
         rows.c2.append(float(coords[1]))
-        rows.height.append(float(coords[2]) if len(coords) == 3 else 0.0)
+        rows.height.append(float(coords[2]) if len(coords) == 3 else math.nan)
         rows.sigma.append(_geojson_sigma(props, source, where))
         weed_id = props.get("id", feat.get("id"))
         rows.ids.append(str(i + 1) if weed_id is None else str(weed_id))
@@ -492,7 +493,8 @@ def _build(rows: _Rows, source: str, fmt: str, origin: Origin | None, crs: str |
                 column=rows.c1_name,
             )
         xy_local = np.column_stack([c1, c2])
-        lat, lon, alt = EnuFrame(origin).to_geodetic(c1, c2, height)
+        lat, lon, _ = EnuFrame(origin).to_geodetic(c1, c2)  # the 2-D plan frame
+        alt = origin.alt + height
     elif rows.kind == "projected" or crs is not None:
         if crs is None:
             raise InputError(
@@ -513,7 +515,9 @@ def _build(rows: _Rows, source: str, fmt: str, origin: Origin | None, crs: str |
                 column="crs",
             )
         transformer = Transformer.from_crs(src, CRS.from_epsg(4326), always_xy=True)
-        lon, lat, alt = (np.asarray(v, dtype=float) for v in transformer.transform(c1, c2, height))
+        known = np.where(np.isfinite(height), height, 0.0)
+        lon, lat, alt = (np.asarray(v, dtype=float) for v in transformer.transform(c1, c2, known))
+        alt = np.where(np.isfinite(height), alt, math.nan)
     else:
         lat, lon, alt = c2, c1, height
 
@@ -549,8 +553,12 @@ def _build(rows: _Rows, source: str, fmt: str, origin: Origin | None, crs: str |
 
     if origin is None:
         origin = default_origin(lat, lon, alt)
+    # A point without a height lies at the origin's height (as geodesy.TopocentricFrame
+    # says). The plan frame is 2-D: x, y come from latitude/longitude alone, on the origin's
+    # height surface, so a weed's height never moves it sideways (docs/geometry.md).
+    alt = np.where(np.isfinite(alt), alt, origin.alt)
     if xy_local is None:
-        x, y, _ = EnuFrame(origin).to_enu(lat, lon, alt)
+        x, y, _ = EnuFrame(origin).to_enu(lat, lon)
         xy_local = np.column_stack([x, y])
 
     arrays = [np.ascontiguousarray(a, dtype=float) for a in (lat, lon, alt, sigma, xy_local)]

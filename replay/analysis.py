@@ -192,9 +192,10 @@ def _positions(log: RunLog, plan: dict[str, Any]):
         f = log.fixes
         o = plan["origin"]
         frame = TopocentricFrame(o["lat"], o["lon"], o.get("alt", 0.0))
-        # A fix without a height is taken at the origin's: the field's height, not 0.
-        alt = np.where(np.isfinite(f["alt"]), f["alt"], frame.alt)
-        x, y, _ = frame.to_enu(f["lat"], f["lon"], alt)
+        # The plan frame is 2-D (docs/geometry.md): latitude/longitude on the origin's height
+        # surface, as the planner placed the weeds and the run loop places the fixes; the
+        # fix's height does not move it sideways.
+        x, y, _ = frame.to_enu(f["lat"], f["lon"])
         t = f.t
         sigma = np.sqrt(f["h_var"])
         source = "fix"

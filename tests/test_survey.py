@@ -186,7 +186,7 @@ def test_geojson_ids_from_feature_id_or_index(tmp_path):
     s = read_survey(write(tmp_path, "w.geojson", json.dumps(fc)))
     assert s.ids == ("f-1", "2")
     assert s.sigma.tolist() == [0.03, 0.0]
-    assert s.alt.tolist() == [0.0, 3.0]
+    assert s.alt.tolist() == [3.0, 3.0]  # no height: the origin's (the median of the known)
 
 
 def test_geojson_detected_by_content(tmp_path):

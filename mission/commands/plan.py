@@ -35,7 +35,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--origin",
-        help="local frame origin LAT,LON[,ALT] (default: south-west corner of the weeds)",
+        help="local frame origin LAT,LON[,ALT], e.g. --origin -37.81,144.96 (default: south-west "
+        "corner of the weeds)",
+    )
+    p.add_argument(
+        "--far-origin",
+        action="store_true",
+        help="plan although weeds lie more than 20 km from the origin (up to 200 km; the "
+        "frame's metres are then slightly off ground metres, docs/geometry.md)",
     )
     p.add_argument("--crs", help="CRS of easting/northing columns, e.g. EPSG:32633")
     p.add_argument(
@@ -47,7 +54,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--start",
-        help="start pose X,Y,YAW_DEG in ENU metres, yaw CCW from east; write --start=-5,2,90 for negative X "
+        help="start pose X,Y,YAW_DEG in ENU metres, yaw CCW from east, e.g. --start -5,3,-90 "
         "(default: middle of the field's south edge, heading north)",
     )
     p.add_argument(
@@ -109,7 +116,7 @@ def default_start(field: Polygon, turning_radius: float) -> Pose:
 def run(args: argparse.Namespace) -> int:
     from mission.config import load_params, params_to_dict
     from mission.fieldio import check_weeds_in_field, default_field, read_field, read_obstacles
-    from mission.geo import EnuFrame, Origin
+    from mission.geo import FRAME_RADIUS_M, EnuFrame, Origin, check_extent, origin_distances
     from mission.planfile import build_plan, write_plan
     from mission.survey import read_survey
     from planner.pipeline import run_planner
@@ -120,6 +127,22 @@ def run(args: argparse.Namespace) -> int:
     origin = Origin.parse(args.origin) if args.origin else None
     survey = read_survey(args.survey, origin=origin, crs=args.crs)
     frame = EnuFrame(survey.origin)
+    warnings: list[str] = []
+    for w in check_extent(
+        survey.origin,
+        survey.lat,
+        survey.lon,
+        survey.ids,
+        allow_far=args.far_origin,
+        source=str(args.survey),
+    ):
+        warnings.append(w)
+        print(f"warning: {args.survey}: {w}", file=sys.stderr)  # even with -q: it matters
+    far = bool(
+        args.far_origin
+        and len(survey.ids)
+        and origin_distances(survey.origin, survey.lat, survey.lon).max() > FRAME_RADIUS_M
+    )
 
     if args.field:
         field = read_field(args.field, frame)
@@ -127,7 +150,6 @@ def run(args: argparse.Namespace) -> int:
     else:
         field = default_field(survey.xy, params.field.headland_margin_m)
 
-    warnings: list[str] = []
     obstacles = None
     obstacle_names: tuple[str, ...] = ()
     obstacle_polygons: tuple = ()
@@ -182,6 +204,7 @@ def run(args: argparse.Namespace) -> int:
         obstacle_polygons=obstacle_polygons,
         obstacle_names=obstacle_names,
         warnings=warnings,
+        far_origin=far,
     )
     report = outcome.validation
     if not report.ok:
