@@ -190,8 +190,7 @@ def polygon_to_lonlat(poly: Polygon, frame: EnuFrame) -> list[list[list[float]]]
     rings = []
     for ring in (poly.exterior, *poly.interiors):
         xy = np.asarray(ring.coords, dtype=float)[:, :2]
-        # On the tangent plane (z = 0) rather than at the ground: the horizontal error is
-        # d^3 / 2R^2, 12 micrometres at 1 km.
+        # The exact inverse of read_field's conversion (the 2-D plan frame, docs/geometry.md).
         lat, lon, _ = frame.to_geodetic(xy[:, 0], xy[:, 1])
         rings.append([[float(a), float(b)] for a, b in zip(lon, lat, strict=True)])
     return rings

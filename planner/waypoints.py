@@ -22,6 +22,7 @@ from planner.motion import reverse_pieces
 from planner.params import RobotParams
 from planner.types import Path
 
+MAX_CHORD_ERROR_M = 0.05  # legs stay this close to the path (also the leg check's tolerance)
 _MAX_REFINE = 60  # bisection rounds of the verification step (each halves the worst leg)
 _DUPLICATE_M = 1e-9
 
@@ -98,7 +99,7 @@ def waypoints_from_path(
     path: Path,
     robot: RobotParams,
     *,
-    max_chord_error_m: float = 0.05,
+    max_chord_error_m: float = MAX_CHORD_ERROR_M,
     max_spacing_m: float = 10.0,
     through: np.ndarray | None = None,
 ) -> list[Waypoint]:

@@ -20,7 +20,7 @@ DEFAULT_CONNECTION = "udpout:127.0.0.1:14550"  # `mission sim`'s default listeni
 
 
 def add_parser(subparsers) -> None:
-    from mission.commands.upload import add_link_arguments
+    from mission.commands.upload import add_certify_arguments, add_link_arguments
 
     p = subparsers.add_parser(
         "run",
@@ -47,6 +47,12 @@ def add_parser(subparsers) -> None:
         help="run log (MCAP; never overwritten; default ./run.mcap)",
     )
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="drive the plan even if it fails validation (logged in the MCAP and the summary)",
+    )
+    add_certify_arguments(p)
     g = p.add_argument_group("loop")
     g.add_argument(
         "--capacity",
@@ -148,6 +154,16 @@ def _config(args: argparse.Namespace):
     )
 
 
+def _mission(plan: dict, *, ardupilot: bool):
+    """The whole mission exactly as the loop uploads it (before any cut into segments)."""
+    from mission.run.segments import plan_segments
+
+    try:
+        return list(plan_segments(plan, 10**9, ardupilot=ardupilot)[0].items)
+    except ValueError as exc:
+        raise InputError(f"{plan.get('survey', {}).get('source', 'plan')}: {exc}") from None
+
+
 def _raise_interrupt(_signum, _frame) -> None:
     raise KeyboardInterrupt
 
@@ -156,12 +172,23 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from link.can.bus import open_bus, parse_can_spec
-    from mission.commands.upload import open_client
+    from mission.commands.upload import check_acceptance_radius, check_plan, open_client
     from mission.mission_items import read_plan
     from mission.run.loop import CompanionLoop
 
     plan = read_plan(args.plan)
     config = _config(args)
+    check_acceptance_radius(args)
+    # The loop's own whole-mission items, judged before anything is opened (ArduPilot's;
+    # PX4's are judged again once the vehicle has said what it is).
+    cert = check_plan(
+        plan,
+        args.plan,
+        force=args.force,
+        items=_mission(plan, ardupilot=True),
+        acceptance_radius_m=args.acceptance_radius,
+        action="driving",
+    )
     try:
         spec = parse_can_spec(args.can)
     except ValueError as exc:
@@ -176,6 +203,16 @@ def run(args: argparse.Namespace) -> int:
     loop = None
     try:
         with open_client(args) as client:
+            if not client.target.is_ardupilot:
+                cert = check_plan(
+                    plan,
+                    args.plan,
+                    force=args.force,
+                    ardupilot=False,
+                    items=_mission(plan, ardupilot=False),
+                    acceptance_radius_m=args.acceptance_radius,
+                    action="driving",
+                )
             loop = CompanionLoop(
                 client.link,
                 client.target,
@@ -185,6 +222,8 @@ def run(args: argparse.Namespace) -> int:
                 retries=args.retries,
                 timeout_s=args.timeout,
             )
+            if not cert.ok:
+                loop.note_forced(cert.summary().splitlines()[0])
             loop.preflight()  # a busy vehicle is refused before the tool's bus is touched
             try:
                 bus = open_bus(spec)

@@ -187,6 +187,7 @@ def add_parser(subparsers) -> None:
         action="store_true",
         help="upload even if the plan fails validation or the vehicle is armed in AUTO",
     )
+    add_certify_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -208,23 +209,56 @@ def _upload(client: MissionClient, items, mission_type: int, what: str, verify: 
     return 0
 
 
-def check_plan(plan: dict, path: str, *, force: bool) -> None:
-    """Re-run the validator on the plan (as `mission validate` does); refuse an invalid one.
+def add_certify_arguments(p: argparse.ArgumentParser) -> None:
+    """The options of the shared plan check (mission.certify), for upload and run."""
+    from planner.legs import DEFAULT_ACCEPTANCE_RADIUS_M
+
+    p.add_argument(
+        "--acceptance-radius",
+        type=float,
+        default=DEFAULT_ACCEPTANCE_RADIUS_M,
+        metavar="M",
+        help="the vehicle's waypoint acceptance radius (ArduPilot WP_RADIUS, PX4 NAV_ACC_RAD) "
+        f"the check assumes for corner cutting, m ({DEFAULT_ACCEPTANCE_RADIUS_M:g}; set the "
+        "vehicle's to this or less)",
+    )
+
+
+def check_acceptance_radius(args: argparse.Namespace) -> None:
+    r = args.acceptance_radius
+    if not (r >= 0 and r < float("inf")):
+        raise InputError(f"--acceptance-radius must be a finite number >= 0, got {r}")
+
+
+def check_plan(
+    plan: dict,
+    path: str,
+    *,
+    force: bool,
+    ardupilot: bool = True,
+    items=None,
+    acceptance_radius_m: float | None = None,
+    action: str = "uploading",
+):
+    """The shared check (mission.certify: the path, the items as sent, the file's agreement)
+    on the plan; refuse an invalid one unless ``force``. Returns the certificate.
 
     The file may have been edited, or written by an older planner, since it was validated.
     """
-    from mission.config import params_from_dict
-    from mission.planfile import plan_path, plan_problem
-    from planner.validate import validate
+    from mission.certify import require_valid
+    from planner.legs import DEFAULT_ACCEPTANCE_RADIUS_M
 
-    problem, unreachable = plan_problem(plan)
-    report = validate(plan_path(plan), problem, params_from_dict(plan["robot"]), unreachable)
-    if report.ok:
-        return
-    print(report.summary(), file=sys.stderr)
-    if not force:
-        raise MissionError(f"{path} fails validation (see above); fix the plan, or --force")
-    print(f"warning: {path} fails validation; uploading anyway (--force)", file=sys.stderr)
+    return require_valid(
+        plan,
+        path,
+        force=force,
+        action=action,
+        ardupilot=ardupilot,
+        items=items,
+        acceptance_radius_m=(
+            DEFAULT_ACCEPTANCE_RADIUS_M if acceptance_radius_m is None else acceptance_radius_m
+        ),
+    )
 
 
 def check_vehicle_idle(target: Target, *, force: bool) -> None:
@@ -247,14 +281,34 @@ def check_vehicle_idle(target: Target, *, force: bool) -> None:
 def run(args: argparse.Namespace) -> int:
     check_link_args(args)
     check_mavlink1(args, fence=args.fence)
+    check_acceptance_radius(args)
     plan = read_plan(args.plan)
-    check_plan(plan, args.plan, force=args.force)
+    # Judged before connecting, on the very items an ArduPilot gets (PX4's are re-judged below).
+    ardupilot_items = plan_mission_items(plan, ardupilot=True)
+    check_plan(
+        plan,
+        args.plan,
+        force=args.force,
+        items=ardupilot_items,
+        acceptance_radius_m=args.acceptance_radius,
+    )
     fence = None
     if args.fence:
         fence = plan_fence_items(plan, margin_m=args.fence_margin)
     with open_client(args) as client:
         check_vehicle_idle(client.target, force=args.force)
-        items = plan_mission_items(plan, ardupilot=client.target.is_ardupilot)
+        if client.target.is_ardupilot:
+            items = ardupilot_items
+        else:
+            items = plan_mission_items(plan, ardupilot=False)
+            check_plan(
+                plan,
+                args.plan,
+                force=args.force,
+                ardupilot=False,
+                items=items,
+                acceptance_radius_m=args.acceptance_radius,
+            )
         if fence is not None:
             # Fence first: a failed fence upload must not leave a new mission under an old fence.
             _upload(client, fence, MissionType.FENCE, "fence", args.verify)

@@ -3,35 +3,59 @@
 from __future__ import annotations
 
 import argparse
+import sys
 
 from mission.errors import EXIT_FAILURE
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
+    from planner.legs import DEFAULT_ACCEPTANCE_RADIUS_M
+
     p = sub.add_parser(
         "validate",
-        help="check a plan: continuity, spacing, curvature, heading, coverage, clearance, field",
-        description="Re-check a plan file with the same validator every planner is judged by. "
+        help="check a plan: its path, the mission as the autopilot gets it, the file's agreement",
+        description="Re-check a plan file: the path with the validator every planner is judged "
+        "by, the MAVLink mission as uploaded (straight legs between the waypoints as sent, "
+        "corners cut within the acceptance radius), and that the file's lat/lon and x, y agree "
+        "(docs/metrics.md). `mission upload` and `mission run` run the same check. "
         "Exits 0 when the plan is valid, 1 when it is not, 2 when the file is unreadable.",
     )
     p.add_argument("--plan", default="plan.json", help="plan file (default: ./plan.json)")
+    p.add_argument(
+        "--autopilot",
+        choices=("ardupilot", "px4"),
+        default="ardupilot",
+        help="judge the mission items as built for this autopilot (default ardupilot)",
+    )
+    p.add_argument(
+        "--acceptance-radius",
+        type=float,
+        default=DEFAULT_ACCEPTANCE_RADIUS_M,
+        metavar="M",
+        help="the vehicle's waypoint acceptance radius (WP_RADIUS / NAV_ACC_RAD) assumed for "
+        f"corner cutting, m ({DEFAULT_ACCEPTANCE_RADIUS_M:g})",
+    )
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from mission.config import params_from_dict
-    from mission.planfile import load_plan, plan_path, plan_problem
-    from planner.validate import validate
+    from mission.certify import certify
+    from mission.commands.upload import check_acceptance_radius
+    from mission.planfile import load_plan
 
+    check_acceptance_radius(args)
     plan = load_plan(args.plan)
-    params = params_from_dict(plan["robot"])
-    problem, unreachable = plan_problem(plan)
-    path = plan_path(plan)
-    report = validate(path, problem, params, unreachable)
-    status = "valid" if report.ok else "INVALID"
-    print(
-        f"{args.plan}: {status} — {len(path.poses)} path samples, {len(problem.weeds)} weeds, "
-        f"{len(unreachable)} listed unreachable"
+    cert = certify(
+        plan, ardupilot=args.autopilot == "ardupilot", acceptance_radius_m=args.acceptance_radius
     )
-    print(report.summary())
-    return 0 if report.ok else EXIT_FAILURE
+    for w in cert.warnings:
+        print(f"warning: {args.plan}: {w}", file=sys.stderr)
+    status = "valid" if cert.ok else "INVALID"
+    n_unreachable = len(plan.get("unreachable", []))
+    print(
+        f"{args.plan}: {status} — {len(plan['path']['poses'])} path samples, "
+        f"{len(plan['weeds'])} weeds, {n_unreachable} listed unreachable, "
+        f"{len(plan['waypoints'])} waypoints"
+    )
+    print(cert.summary())
+    return 0 if cert.ok else EXIT_FAILURE

@@ -136,6 +136,8 @@ class RunSummary:
     end: str = ""
     ok: bool = False
     log: str = ""
+    validation: str = "valid"  # the plan check's verdict (mission.certify), first line
+    forced: bool = False  # driven although the plan failed it (--force)
 
     def as_dict(self) -> dict[str, Any]:
         """The summary as JSON-ready values (``mission run --json``)."""
@@ -156,6 +158,8 @@ class RunSummary:
             "field_time_s": round(self.field_time_s, 3),
             "wall_time_s": round(self.wall_time_s, 3),
             "log": self.log,
+            "validation": self.validation,
+            "forced": self.forced,
         }
 
     def lines(self) -> list[str]:
@@ -173,6 +177,7 @@ class RunSummary:
             f"segments {self.segments}, uploads {self.uploads}",
             f"  triggering paused {self.pauses} times, {self.paused_s:.1f} s in all",
             f"  log {self.log}",
+            *([f"  FORCED: the plan failed validation ({self.validation})"] if self.forced else []),
         ]
 
 
@@ -280,6 +285,7 @@ class CompanionLoop:
         self._inner_bus: can.BusABC | None = None
         self._attempts: Counter = Counter()
         self.log: RunLogWriter | None = None
+        self._opening_events: list[tuple[str, str, str]] = []  # (level, text, name) at log open
         self.tool: ToolClient | None = None
         # vehicle state
         self.armed = False
@@ -1097,6 +1103,15 @@ class CompanionLoop:
         ft = float(self.plan.get("metrics", {}).get("field_time_s", 0.0) or 0.0)
         return 3.0 * ft + 120.0 + 60.0 * max(len(self.segments) - 1, 0)  # uploads take time
 
+    def note_forced(self, verdict: str) -> None:
+        """The plan failed the plan check and ``--force`` drives it anyway: say so in the
+        summary and, first thing, in the log (/events, name ``certify``, docs/mcap-topics.md)."""
+        self.summary.forced = True
+        self.summary.validation = verdict
+        self._opening_events.append(
+            ("warning", f"plan fails validation; driven anyway (--force): {verdict}", "certify")
+        )
+
     def preflight(self) -> None:
         """Before anything is opened or written: the vehicle is idle, its clock and GNSS on."""
         self._pump(0.01)
@@ -1119,6 +1134,8 @@ class CompanionLoop:
             self.log_path, plan=self.plan, clock=self.log_time, generator="weed-mission mission run"
         )
         self.summary.log = str(self.log_path)
+        for level, text, name in self._opening_events:
+            self.log.event(level, text, name=name, t=self.log_time())
         try:
             return self._run_logged(wall0)
         finally:

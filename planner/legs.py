@@ -1,0 +1,320 @@
+"""The executed-path check: the straight legs an autopilot drives, judged against the problem.
+
+``planner.validate`` judges the planned, densely sampled path. An autopilot in a mission
+drives something else: straight legs between the waypoints it was sent, each in the direction
+DO_SET_REVERSE says, and it cuts each corner once it is within its acceptance radius of the
+waypoint (ArduPilot Rover WP_RADIUS, PX4 NAV_ACC_RAD). This module judges those legs, in
+plan-frame metres, with the validator's own primitives. The model and every tolerance are
+in docs/metrics.md ("The executed mission"):
+
+- the executed path lies between two extremes: the legs themselves (P0) and the legs with
+  every corner cut by the chord between the points a_k = min(rho, h_in / 2, h_out / 2)
+  before and after waypoint k (P1; no cut where the direction changes: the rover stops);
+- coverage: every reachable weed within r_i of P0 *and* of P1;
+- clearance and field: every segment of P0 and P1 (so every corner triangle) at least the
+  safe margin from the raw obstacles and inside the field, measured exactly on segments;
+- turns: no waypoint asks for a sharper corner than an arc of radius R sampled at the
+  waypoints' chord tolerance gives, 2 acos(1 - e (1 + 1 %) / R), and the first leg leaves
+  the start pose within that of its heading; at a direction change the legs fold back on a
+  straight (a stop), as planner.validate requires of the path's cusps.
+
+Pure: numpy and shapely, no I/O; the caller (mission/certify.py) decodes the legs from the
+mission items and converts them to the plan frame.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+
+from planner.geometry import within_reach, wrap_angle
+from planner.params import PlanParams
+from planner.types import Problem, Unreachable
+from planner.validate import (
+    CLEARANCE_EPS_M,
+    CURVATURE_TOL,
+    CUSP_CURVATURE_FRACTION,
+    FIELD_EPS_M,
+    Violation,
+    _min_clearance,
+    _runs,
+)
+from planner.waypoints import MAX_CHORD_ERROR_M
+
+DEFAULT_ACCEPTANCE_RADIUS_M = 0.25  # WP_RADIUS of `mission sim`; set the rover's to this or less
+TURN_SLACK_RAD = 0.005  # on the corner limit: waypoint x, y are rounded to 0.1 mm
+START_TOL_M = 0.10  # the first waypoint may be this far from the start pose (the path's rule)
+DUPLICATE_M = 1e-6  # consecutive waypoints closer than this are one point
+LEG_KINDS = (
+    "leg_start",
+    "leg_turn",
+    "leg_cusp",
+    "leg_corner_cut",
+    "leg_uncovered",
+    "leg_clearance",
+    "leg_outside_field",
+)
+
+
+@dataclass
+class LegReport:
+    """Verdict on the executed legs; ``index`` of a violation is a waypoint or weed index."""
+
+    violations: list[Violation]
+    uncovered: list[int]  # weed indices the executed legs miss
+    min_clearance_m: float | None  # executed legs (both extremes) to the raw obstacles
+    max_turn_deg: float  # sharpest corner at a waypoint (not counting direction changes)
+    legs: int
+    acceptance_radius_m: float
+    max_corner_cut_m: float  # deepest corner cut (a_k tan(|turn| / 4)) from the circle
+
+    @property
+    def ok(self) -> bool:
+        return not self.violations
+
+    def counts(self) -> dict[str, int]:
+        return dict(Counter(v.kind for v in self.violations))
+
+    def headline(self) -> str:
+        clr = "-" if self.min_clearance_m is None else f"{self.min_clearance_m:.3f} m"
+        return (
+            f"{self.legs} legs, sharpest corner {self.max_turn_deg:.1f} deg, min clearance "
+            f"{clr}, corner cut up to {self.max_corner_cut_m:.3f} m (acceptance radius "
+            f"{self.acceptance_radius_m:g} m)"
+        )
+
+
+def max_corner_rad(turning_radius_m: float, chord_error_m: float = MAX_CHORD_ERROR_M) -> float:
+    """The corner between two chords of an arc of radius R whose sagitta is ``chord_error_m``
+    (the waypoints' spacing rule), for the validator's 1 % curvature slack on R."""
+    r = turning_radius_m / (1.0 + CURVATURE_TOL)
+    return 2.0 * float(np.arccos(max(-1.0, 1.0 - min(chord_error_m / r, 2.0))))
+
+
+def _dedup(xy: np.ndarray, reverse: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Drop waypoints that repeat the one before (zero-length legs carry no motion).
+
+    Returns the kept positions, the direction of each kept leg and the original index of
+    each kept waypoint (for messages).
+    """
+    keep = [0]
+    for k in range(1, len(xy)):
+        if float(np.hypot(*(xy[k] - xy[keep[-1]]))) > DUPLICATE_M:
+            keep.append(k)
+    idx = np.asarray(keep)
+    # the kept leg from idx[j] to idx[j+1] is driven like the last original leg into idx[j+1]
+    rev = reverse[idx[1:] - 1] if len(idx) > 1 else np.zeros(0, dtype=bool)
+    return xy[idx], rev.astype(bool), idx
+
+
+def _directions(xy: np.ndarray, rev: np.ndarray) -> np.ndarray:
+    """Heading of the body on each leg: the chord, turned by pi where the leg is reversed."""
+    d = np.diff(xy, axis=0)
+    th = np.arctan2(d[:, 1], d[:, 0])
+    return np.where(rev, wrap_angle(th + np.pi), th)
+
+
+def corner_cuts(xy: np.ndarray, rev: np.ndarray, rho: float) -> tuple[np.ndarray, np.ndarray]:
+    """Turn (signed, rad) and cut length a_k = min(rho, h_in / 2, h_out / 2) at each interior
+    waypoint: where the autopilot, entering its acceptance circle, starts its turn onto the
+    next leg. No cut where the direction changes: the rover stops on that waypoint."""
+    d = np.diff(xy, axis=0)
+    h = np.hypot(d[:, 0], d[:, 1])
+    turn = wrap_angle(np.diff(np.arctan2(d[:, 1], d[:, 0])))
+    a = np.minimum(rho, 0.5 * np.minimum(h[:-1], h[1:]))
+    return turn, np.where(rev[:-1] != rev[1:], 0.0, a)
+
+
+def cut_corners(xy: np.ndarray, rev: np.ndarray, rho: float) -> np.ndarray:
+    """P1, the inner extreme: each corner replaced by the chord between the points a_k
+    before and after it (:func:`corner_cuts`). Every point of a corner region lies on or
+    between P0 and P1."""
+    if len(xy) < 3 or rho <= 0.0:
+        return xy.copy()
+    _, a = corner_cuts(xy, rev, rho)
+    d = np.diff(xy, axis=0)
+    u = d / np.hypot(d[:, 0], d[:, 1])[:, None]
+    before = xy[1:-1] - a[:, None] * u[:-1]
+    after = xy[1:-1] + a[:, None] * u[1:]
+    mid = np.stack([before, after], axis=1).reshape(-1, 2)
+    return np.vstack([xy[:1], mid, xy[-1:]])
+
+
+def _segments_geoms(xy: np.ndarray) -> np.ndarray:
+    return shapely.linestrings(np.stack([xy[:-1], xy[1:]], axis=1))
+
+
+def validate_legs(
+    xy: np.ndarray,
+    reverse: np.ndarray,
+    problem: Problem,
+    params: PlanParams,
+    unreachable: list[Unreachable],
+    *,
+    turn_xy: np.ndarray | None = None,
+    acceptance_radius_m: float = DEFAULT_ACCEPTANCE_RADIUS_M,
+    wire_slack_m: float = 0.0,
+) -> LegReport:
+    """Judge the legs through waypoints ``xy`` (K, 2), leg k driven backwards if
+    ``reverse[k]``. Corners are judged on ``turn_xy`` (default ``xy``): the caller passes the
+    planned positions when ``xy`` holds the quantised ones (1e-7 deg moves a waypoint by up
+    to 6 mm, a zig-zag no controller follows but which would swamp a corner on a 5 cm leg)."""
+    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+    reverse = np.asarray(reverse, dtype=bool).reshape(-1)
+    R = params.robot.turning_radius_m
+    v: list[Violation] = []
+    if len(xy) == 0 or len(reverse) != max(len(xy) - 1, 0) or not np.isfinite(xy).all():
+        v.append(Violation("leg_start", 0, f"{len(xy)} waypoints, {len(reverse)} leg flags"))
+        return LegReport(v, [], None, float("nan"), 0, acceptance_radius_m, float("nan"))
+    txy = xy if turn_xy is None else np.asarray(turn_xy, dtype=float).reshape(-1, 2)
+    pts, rev, idx = _dedup(xy, reverse)
+    tpts = txy[idx]
+
+    # Start: the mission begins where the robot stands and leaves along its heading.
+    st = problem.start
+    d0 = float(np.hypot(pts[0, 0] - st.x, pts[0, 1] - st.y))
+    if d0 > START_TOL_M:
+        v.append(Violation("leg_start", 0, f"waypoint 0 is {d0:.3f} m from the start pose"))
+    limit = max_corner_rad(R) + TURN_SLACK_RAD
+    max_turn = 0.0
+    if len(pts) >= 2:
+        th = _directions(tpts, rev)
+        e0 = abs(float(wrap_angle(th[0] - st.yaw)))
+        if e0 > limit:
+            v.append(
+                Violation(
+                    "leg_start",
+                    0,
+                    f"the first leg leaves {np.degrees(e0):.1f} deg off the start heading "
+                    f"(> {np.degrees(limit):.1f})",
+                )
+            )
+        # Corners at interior waypoints; a direction change is a cusp, judged apart.
+        if len(th) >= 2:
+            turn = np.abs(wrap_angle(np.diff(th)))
+            cusp = rev[1:] != rev[:-1]
+            plain = np.where(cusp, 0.0, turn)
+            max_turn = float(np.degrees(plain.max()))
+            sharp = ~cusp & (turn > limit)
+            for s, e in _runs(sharp):
+                k0, k1 = int(idx[s + 1]), int(idx[e + 1])
+                where = f"waypoint {k0}" if k0 == k1 else f"waypoints {k0}..{k1}"
+                v.append(
+                    Violation(
+                        "leg_turn",
+                        k0,
+                        f"{where}: corner {np.degrees(turn[s : e + 1].max()):.1f} deg > "
+                        f"{np.degrees(limit):.1f} deg (an arc of R = {R:g} m sampled at the "
+                        f"waypoints' {MAX_CHORD_ERROR_M:g} m chord error)",
+                    )
+                )
+            h = np.hypot(*np.diff(tpts, axis=0).T)
+            for j in np.flatnonzero(cusp).tolist():
+                fold = abs(float(wrap_angle(turn[j] - np.pi)))  # 0 when the legs fold back
+                mean_h = 0.5 * (h[j] + h[j + 1])
+                if fold / mean_h > CUSP_CURVATURE_FRACTION / R:
+                    v.append(
+                        Violation(
+                            "leg_cusp",
+                            int(idx[j + 1]),
+                            f"waypoint {int(idx[j + 1])}: the direction changes but the legs "
+                            f"meet at {np.degrees(np.pi - fold):.1f} deg, not folding back",
+                        )
+                    )
+
+    # The two extremes of the executed path.
+    p0 = pts
+    p1 = cut_corners(pts, rev, acceptance_radius_m)
+    # P1's segments: 0 on leg 0, then a corner's chord (on the leg into it) and a leg's rest
+    p1_leg = np.arange(len(p1)) // 2
+
+    # Corner cutting: turning onto the next leg from the acceptance circle along the arc
+    # tangent to both legs there takes the rover a_k tan(|turn| / 4) inside the corner. That,
+    # with the wire's rounding, is charged to the tracking margin in r_i (docs/metrics.md).
+    budget = params.robot.tracking_margin_m
+    if len(pts) >= 3:
+        turn_q, a = corner_cuts(pts, rev, acceptance_radius_m)
+        cut = a * np.tan(np.minimum(np.abs(turn_q), np.pi * 0.999) / 4.0)
+        over = cut + wire_slack_m > budget + 1e-9
+        for s, e in _runs(over):
+            k0, k1 = int(idx[s + 1]), int(idx[e + 1])
+            where = f"waypoint {k0}" if k0 == k1 else f"waypoints {k0}..{k1}"
+            v.append(
+                Violation(
+                    "leg_corner_cut",
+                    k0,
+                    f"{where}: turning from the {acceptance_radius_m:g} m acceptance circle "
+                    f"cuts {float(cut[s : e + 1].max()):.3f} m inside the corner; with the "
+                    f"wire's {wire_slack_m * 1000:.1f} mm rounding that exceeds the "
+                    f"{budget:g} m tracking margin (lower the acceptance radius)",
+                )
+            )
+        max_cut = float(cut.max())
+    else:
+        max_cut = 0.0
+
+    # Coverage on the legs as sent; the wire's rounding is the only slack (its share of the
+    # tracking margin is accounted for above).
+    weeds = problem.weeds
+    expected = problem.reachable_mask.copy()
+    for u in unreachable:
+        if 0 <= u.weed_index < len(weeds):
+            expected[u.weed_index] = False
+    uncovered: list[int] = []
+    if expected.any():
+        wi = np.flatnonzero(expected)
+        hit, dist_w = within_reach(weeds.xy[wi], weeds.radius[wi] + wire_slack_m, p0)
+        for j in np.flatnonzero(~hit).tolist():
+            i = int(wi[j])
+            uncovered.append(i)
+            v.append(
+                Violation(
+                    "leg_uncovered",
+                    i,
+                    f"weed {weeds.ids[i]}: the legs pass {dist_w[j]:.3f} m away > r_i "
+                    f"{weeds.radius[i]:.3f} m (+ {wire_slack_m * 1000:.1f} mm wire rounding)",
+                )
+            )
+
+    # Clearance and field, exactly, on every segment of both extremes.
+    if len(p0) >= 2:
+        geoms = np.concatenate([_segments_geoms(p0), _segments_geoms(p1)])
+        leg_of = np.concatenate([np.arange(len(p0) - 1), p1_leg[:-1]])
+    else:
+        geoms, leg_of = shapely.points(p0), np.zeros(len(p0), dtype=int)
+    min_clearance = None
+    if problem.obstacles is not None and not problem.obstacles.is_empty:
+        margin = params.obstacles.safe_margin_m
+        dist = shapely.distance(problem.obstacles, geoms)
+        close = np.zeros(max(len(p0) - 1, 1), dtype=bool)
+        close[np.clip(leg_of[dist < margin - CLEARANCE_EPS_M], 0, len(close) - 1)] = True
+        for s, e in _runs(close):
+            k0, k1 = int(idx[s]), int(idx[min(e + 1, len(idx) - 1)])
+            v.append(
+                Violation(
+                    "leg_clearance",
+                    k0,
+                    f"legs between waypoints {k0} and {k1}: "
+                    f"{float(dist[(leg_of >= s) & (leg_of <= e)].min()):.3f} m from an "
+                    f"obstacle < {margin:.2f} m",
+                )
+            )
+        min_clearance = min(_min_clearance(p0, problem.obstacles), float(dist.min()))
+    field = problem.field.buffer(FIELD_EPS_M)
+    shapely.prepare(field)
+    out = ~shapely.covers(field, geoms)
+    outside = np.zeros(max(len(p0) - 1, 1), dtype=bool)
+    outside[np.clip(leg_of[out], 0, len(outside) - 1)] = True
+    for s, e in _runs(outside):
+        k0, k1 = int(idx[s]), int(idx[min(e + 1, len(idx) - 1)])
+        v.append(
+            Violation(
+                "leg_outside_field", k0, f"legs between waypoints {k0} and {k1} leave the field"
+            )
+        )
+    return LegReport(
+        v, uncovered, min_clearance, max_turn, max(len(p0) - 1, 0), acceptance_radius_m, max_cut
+    )
