@@ -213,7 +213,9 @@ def validate_legs(
                 )
             h = np.hypot(*np.diff(tpts, axis=0).T)
             for j in np.flatnonzero(cusp).tolist():
-                fold = abs(float(wrap_angle(turn[j] - np.pi)))  # 0 when the legs fold back
+                # The body keeps its heading through a stop: the legs fold back exactly when
+                # the heading (chord, turned by pi on reverse legs) does not change there.
+                fold = float(turn[j])
                 mean_h = 0.5 * (h[j] + h[j + 1])
                 if fold / mean_h > CUSP_CURVATURE_FRACTION / R:
                     v.append(

@@ -1,0 +1,150 @@
+"""planner.legs: every executed-leg check can fail and can pass, on hand-built legs."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from shapely.geometry import Polygon, box
+
+from planner.legs import cut_corners, max_corner_rad, validate_legs
+from planner.params import PlanParams
+from planner.problem import make_problem
+from planner.types import Pose
+
+PARAMS = PlanParams()  # R = 2 m, safe margin 1.4 m, tracking margin 0.05 m
+R = PARAMS.robot.turning_radius_m
+
+
+START = Pose(0.0, 0.0, 0.0)
+
+
+def _problem(weeds=(), field=None, obstacles=None, start=START):
+    xy = np.asarray(weeds, dtype=float).reshape(-1, 2)
+    field = box(-5, -10, 40, 10) if field is None else field
+    ids = [f"w{i}" for i in range(len(xy))]
+    return make_problem(ids, xy, None, field, start, PARAMS.robot, obstacles)
+
+
+def _arc_waypoints(n: int = 8, spacing: float = 0.85) -> np.ndarray:
+    """A straight to x = 10, then a left arc of radius R sampled like planner.waypoints."""
+    pts = [(0.0, 0.0), (10.0, 0.0)]
+    step = spacing / R
+    for k in range(1, n + 1):
+        a = k * step
+        pts.append((10.0 + R * np.sin(a), R * (1 - np.cos(a))))
+    return np.array(pts)
+
+
+def _kinds(rep):
+    return {v.kind for v in rep.violations}
+
+
+def test_straight_legs_and_an_arc_sampled_like_the_planner_pass():
+    xy = _arc_waypoints()
+    weeds = [(5.0, 0.1), xy[4] + [0.0, 0.0]]
+    rep = validate_legs(xy, np.zeros(len(xy) - 1, bool), _problem(weeds), PARAMS, [])
+    assert rep.ok, rep.violations
+    assert rep.max_turn_deg == pytest.approx(np.degrees(0.85 / R), rel=1e-6)
+    assert 0 < rep.max_corner_cut_m < PARAMS.robot.tracking_margin_m
+
+
+def test_a_corner_sharper_than_the_arc_sampling_allows_is_a_turn_violation():
+    xy = np.array([(0.0, 0.0), (5.0, 0.0), (5.0 + 0.8, 0.8 * np.tan(np.radians(40)))])
+    rep = validate_legs(xy, np.zeros(2, bool), _problem(), PARAMS, [])
+    assert _kinds(rep) == {"leg_turn"} and rep.violations[0].index == 1
+    # the same corner, a little under the limit, passes
+    ok = np.degrees(max_corner_rad(R)) - 1.0
+    xy[2] = (5.0 + 0.8, 0.8 * np.tan(np.radians(ok)))
+    assert validate_legs(xy, np.zeros(2, bool), _problem(), PARAMS, []).ok
+
+
+def test_start_must_be_where_the_robot_is_and_along_its_heading():
+    xy = np.array([(0.5, 0.0), (10.0, 0.0)])
+    assert _kinds(validate_legs(xy, np.zeros(1, bool), _problem(), PARAMS, [])) == {"leg_start"}
+    xy = np.array([(0.0, 0.0), (10.0, 10.0)])
+    assert _kinds(validate_legs(xy, np.zeros(1, bool), _problem(), PARAMS, [])) == {"leg_start"}
+    assert validate_legs(
+        xy, np.zeros(1, bool), _problem(start=Pose(0, 0, np.pi / 4)), PARAMS, []
+    ).ok
+
+
+def test_reverse_spur_folds_back_and_a_flip_without_a_fold_is_a_cusp_violation():
+    xy = np.array([(0.0, 0.0), (6.0, 0.0), (3.0, 0.0)])
+    rev = np.array([False, True])  # in, then straight back out: a cusp on a straight
+    assert validate_legs(xy, rev, _problem(), PARAMS, []).ok
+    # the same geometry without the flag: a 180 degree corner
+    assert "leg_turn" in _kinds(validate_legs(xy, np.zeros(2, bool), _problem(), PARAMS, []))
+    # a flag flip where the legs go on straight: no stop, not a cusp
+    xy = np.array([(0.0, 0.0), (6.0, 0.0), (9.0, 0.0)])
+    assert _kinds(validate_legs(xy, rev, _problem(), PARAMS, [])) >= {"leg_cusp"}
+
+
+def test_weed_off_the_legs_is_uncovered_within_the_wire_slack_it_is_not():
+    xy = np.array([(0.0, 0.0), (10.0, 0.0)])
+    prob = _problem([(5.0, 0.25)])  # r_i = 0.3 - 0.05 = 0.25: on the edge
+    assert validate_legs(xy, np.zeros(1, bool), prob, PARAMS, []).ok
+    prob = _problem([(5.0, 0.255)])
+    rep = validate_legs(xy, np.zeros(1, bool), prob, PARAMS, [])
+    assert _kinds(rep) == {"leg_uncovered"} and rep.uncovered == [0]
+    assert validate_legs(xy, np.zeros(1, bool), prob, PARAMS, [], wire_slack_m=0.006).ok
+
+
+def test_a_leg_through_an_obstacle_is_caught_between_waypoints_that_are_clear():
+    ob = box(4.0, -0.5, 6.0, 0.5)
+    xy = np.array([(0.0, 0.0), (10.0, 0.0)])  # both ends 4 m from it, the leg crosses it
+    rep = validate_legs(xy, np.zeros(1, bool), _problem(obstacles=ob), PARAMS, [])
+    assert "leg_clearance" in _kinds(rep) and rep.min_clearance_m == 0.0
+    far = box(4.0, 1.5, 6.0, 3.0)  # 1.5 m off the leg: clear of the 1.4 m margin
+    rep = validate_legs(xy, np.zeros(1, bool), _problem(obstacles=far), PARAMS, [])
+    assert rep.ok and rep.min_clearance_m == pytest.approx(1.5)
+
+
+def test_the_cut_corner_must_keep_the_margin_too():
+    """The corner region (between the legs and the chord that cuts it) is judged, not only
+    the legs: an obstacle inside a corner, clear of both legs, can be too close to the cut."""
+    turn = 0.4
+    w = np.array([10.0, 0.0])
+    u_out = np.array([np.cos(turn), np.sin(turn)])
+    xy = np.array([(0.0, 0.0), tuple(w), tuple(w + 10.0 * u_out)])
+    rev = np.zeros(2, bool)
+    bis = (u_out - [1.0, 0.0]) / np.linalg.norm(u_out - [1.0, 0.0])  # into the corner
+    c = w + 2.3 * bis  # 2.25 m from both legs; the chord at a = 5 m passes 1.31 m from it
+    ob = box(c[0] - 0.01, c[1] - 0.01, c[0] + 0.01, c[1] + 0.01)
+    np.testing.assert_allclose(cut_corners(xy, rev, 5.0)[1], w - [5.0, 0.0])
+    rep = validate_legs(xy, rev, _problem(obstacles=ob), PARAMS, [], acceptance_radius_m=0.0)
+    assert rep.ok and rep.min_clearance_m > 2.2
+    rep = validate_legs(xy, rev, _problem(obstacles=ob), PARAMS, [], acceptance_radius_m=5.0)
+    assert "leg_clearance" in _kinds(rep) and rep.min_clearance_m < 1.4
+
+
+def test_a_leg_leaving_a_concave_field_is_caught():
+    field = Polygon([(-5, -5), (20, -5), (20, 5), (12, 5), (12, -1), (8, -1), (8, 5), (-5, 5)])
+    xy = np.array([(0.0, 0.0), (18.0, 0.0)])  # both ends inside, the leg crosses the notch
+    rep = validate_legs(xy, np.zeros(1, bool), _problem(field=field), PARAMS, [])
+    assert _kinds(rep) == {"leg_outside_field"}
+    xy = np.array([(0.0, -3.0), (18.0, -3.0)])
+    rep = validate_legs(
+        xy, np.zeros(1, bool), _problem(field=field, start=Pose(0, -3, 0)), PARAMS, []
+    )
+    assert rep.ok
+
+
+def test_corner_cut_from_a_large_acceptance_radius_exceeds_the_tracking_margin():
+    xy = _arc_waypoints()
+    rev = np.zeros(len(xy) - 1, bool)
+    q = 0.007  # the wire's rounding at mid latitudes, as mission.certify passes it
+    kw = {"wire_slack_m": q}
+    assert validate_legs(xy, rev, _problem(), PARAMS, [], acceptance_radius_m=0.25, **kw).ok
+    rep = validate_legs(xy, rev, _problem(), PARAMS, [], acceptance_radius_m=2.0, **kw)
+    assert _kinds(rep) == {"leg_corner_cut"}
+    # the cut is a_k tan(turn / 4), a_k = half the chord of 0.85 m of arc
+    half_chord = R * np.sin(0.85 / (2 * R))
+    assert rep.max_corner_cut_m == pytest.approx(half_chord * np.tan(0.85 / R / 4), rel=1e-9)
+
+
+def test_duplicate_waypoints_are_one_point():
+    xy = _arc_waypoints()
+    dup = np.insert(xy, 5, xy[4], axis=0)
+    rev = np.zeros(len(dup) - 1, bool)
+    rep = validate_legs(dup, rev, _problem(), PARAMS, [])
+    assert rep.ok and rep.legs == len(xy) - 1
