@@ -1,0 +1,33 @@
+"""`mission run --force` drives a plan that fails validation, and says so in the MCAP and the
+summary (issue 14, part 2). Closed loop against `mission sim`, like tests/test_run_loop.py."""
+
+from __future__ import annotations
+
+import json
+
+from test_run_loop import Proc, _make_plan, run_argv, simulator
+
+from replay.logformat import read_run_log
+
+
+def test_forced_run_is_logged_and_summarised(tmp_path):
+    plan_file = _make_plan(tmp_path, n=3)
+    plan = json.loads(plan_file.read_text())
+    # The issue's edit: path.poses shifted by 3 m (the waypoints, which the rover drives, not)
+    plan["path"]["poses"] = [[x + 3.0, y, yaw] for x, y, yaw in plan["path"]["poses"]]
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(plan))
+    log = tmp_path / "run.mcap"
+    with simulator(bad, "--exit-when-done") as (sim, mav, can):
+        run = Proc(run_argv(mav, can, bad, log, "--force", "--json"))
+        code = run.wait(120)
+        sim.wait(30)
+    assert code == 0, run.err
+    assert "fails validation; driving anyway (--force)" in run.err
+    summary = json.loads(run.out.strip().splitlines()[-1])
+    assert summary["forced"] is True and summary["validation"].startswith("INVALID")
+    events = read_run_log(log).events
+    forced = [e for e in events if e.name == "certify"]
+    assert len(forced) == 1 and forced[0].level == "warning"
+    assert "driven anyway (--force)" in forced[0].text and "INVALID" in forced[0].text
+    assert forced[0].t <= min(e.t for e in events)  # the first thing in the log
