@@ -207,7 +207,12 @@ def run(args: argparse.Namespace) -> int:
         far_origin=far,
     )
     report = outcome.validation
-    if not report.ok:
+    # The check `validate`, `upload` and `run` make (the mission as sent, the file's own
+    # agreement): a plan written here is one they accept.
+    from mission.certify import certify
+
+    cert = certify(plan)
+    if not report.ok or not cert.ok:
         if args.write_invalid:
             bad = FsPath(args.output).with_suffix(".invalid.json")
             write_plan(bad, plan)
@@ -217,13 +222,13 @@ def run(args: argparse.Namespace) -> int:
                 write_plan_plot(
                     FsPath(args.plot).with_suffix(".invalid.png"),
                     plan,
-                    title=f"INVALID: {report.summary().splitlines()[0][:90]}",
+                    title=f"INVALID: {cert.summary().splitlines()[0][:90]}",
                 )
             where = f"the rejected plan is in {bad}"
         else:
             where = "nothing written (--write-invalid keeps the rejected plan for inspection)"
         print(
-            f"mission plan: the plan failed validation; {where}.\n{report.summary()}",
+            f"mission plan: the plan failed validation; {where}.\n{cert.summary()}",
             file=sys.stderr,
         )
         return EXIT_FAILURE
