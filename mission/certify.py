@@ -222,6 +222,29 @@ def _ring_check(
         )
 
 
+def _distance_within(
+    points: np.ndarray, polyline: np.ndarray, vertices: np.ndarray, bound: float
+) -> np.ndarray:
+    """Distance from each point to ``polyline``, exact wherever it exceeds ``bound``.
+
+    ``vertices`` are points on the polyline (its samples): the nearest of them bounds the
+    distance from above, so only the points that bound does not clear are measured exactly.
+    Below ``bound`` the value returned is that upper bound.
+    """
+    from scipy.spatial import cKDTree
+
+    from planner.geometry import distance_to_polyline
+
+    if len(points) == 0:
+        return np.zeros(0)
+    tree = cKDTree(vertices, balanced_tree=False, compact_nodes=False)
+    d, _ = tree.query(points, k=1, distance_upper_bound=4.0 * bound + 1.0)
+    far = np.flatnonzero(d > bound)
+    if len(far):
+        d[far] = distance_to_polyline(points[far], polyline)
+    return d
+
+
 def _holes_check(
     kind: str, what: str, entry: dict[str, Any], origin: Origin, out: list[Violation]
 ) -> None:
@@ -339,7 +362,13 @@ def _consistency(
                     )
                 )
         if len(wxy) >= 2:
-            d_path = distance_to_polyline(poses, wxy)
+            seg = np.diff(wxy, axis=0)
+            n = np.maximum(np.ceil(np.hypot(seg[:, 0], seg[:, 1]) / LEG_SAMPLE_M), 1).astype(int)
+            leg = np.repeat(np.arange(len(seg)), n)
+            t = (np.arange(len(leg)) - np.repeat(np.cumsum(n) - n, n)) / np.repeat(n, n)
+            pts = np.vstack([wxy[leg] + seg[leg] * t[:, None], wxy[-1:]])
+            leg = np.append(leg, len(seg) - 1)
+            d_path = _distance_within(poses, wxy, pts, LEG_PATH_TOL_M)
             for s, e in _runs(d_path > LEG_PATH_TOL_M):
                 out.append(
                     Violation(
@@ -349,12 +378,7 @@ def _consistency(
                         f"the legs (> {LEG_PATH_TOL_M:.3f} m)",
                     )
                 )
-            seg = np.diff(wxy, axis=0)
-            n = np.maximum(np.ceil(np.hypot(seg[:, 0], seg[:, 1]) / LEG_SAMPLE_M), 1).astype(int)
-            leg = np.repeat(np.arange(len(seg)), n)
-            t = (np.arange(len(leg)) - np.repeat(np.cumsum(n) - n, n)) / np.repeat(n, n)
-            pts = wxy[leg] + seg[leg] * t[:, None]
-            d_leg = distance_to_polyline(pts, poses)
+            d_leg = _distance_within(pts, poses, poses, LEG_PATH_TOL_M)
             bad = np.zeros(len(seg), dtype=bool)
             bad[leg[d_leg > LEG_PATH_TOL_M]] = True
             for s, e in _runs(bad):

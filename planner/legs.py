@@ -45,7 +45,8 @@ from planner.validate import (
 from planner.waypoints import MAX_CHORD_ERROR_M
 
 DEFAULT_ACCEPTANCE_RADIUS_M = 0.25  # WP_RADIUS of `mission sim`; set the rover's to this or less
-TURN_SLACK_RAD = 0.005  # on the corner limit: waypoint x, y are rounded to 0.1 mm
+TURN_MERGE_M = 0.04  # corners are measured over legs at least this long (see validate_legs)
+TURN_SLACK_RAD = 0.008  # on the corner limit: 0.1 mm rounding over a 4 cm leg, at both ends
 START_TOL_M = 0.10  # the first waypoint may be this far from the start pose (the path's rule)
 DUPLICATE_M = 1e-6  # consecutive waypoints closer than this are one point
 LEG_KINDS = (
@@ -94,16 +95,29 @@ def max_corner_rad(turning_radius_m: float, chord_error_m: float = MAX_CHORD_ERR
     return 2.0 * float(np.arccos(max(-1.0, 1.0 - min(chord_error_m / r, 2.0))))
 
 
-def _dedup(xy: np.ndarray, reverse: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Drop waypoints that repeat the one before (zero-length legs carry no motion).
+def _dedup(
+    xy: np.ndarray, reverse: np.ndarray, min_step: float = DUPLICATE_M, *, keep_flips: bool = False
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Drop waypoints within ``min_step`` of the one kept before (a leg that short carries no
+    motion, or no direction worth the name).
 
-    Returns the kept positions, the direction of each kept leg and the original index of
-    each kept waypoint (for messages).
+    ``keep_flips`` keeps every waypoint where the direction changes. The last waypoint is
+    always kept (in place of the one before it if those two are too close). Returns the kept
+    positions, the direction of each kept leg and the original index of each kept waypoint.
     """
+    n = len(xy)
+    flip = np.zeros(n, dtype=bool)
+    if keep_flips and n >= 3:
+        flip[1:-1] = reverse[1:] != reverse[:-1]
     keep = [0]
-    for k in range(1, len(xy)):
-        if float(np.hypot(*(xy[k] - xy[keep[-1]]))) > DUPLICATE_M:
+    for k in range(1, n):
+        if flip[k] or float(np.hypot(*(xy[k] - xy[keep[-1]]))) > min_step:
             keep.append(k)
+    if keep[-1] != n - 1 and n > 1:
+        if len(keep) > 1 and not flip[keep[-1]]:
+            keep[-1] = n - 1
+        elif float(np.hypot(*(xy[n - 1] - xy[keep[-1]]))) > DUPLICATE_M:
+            keep.append(n - 1)
     idx = np.asarray(keep)
     # the kept leg from idx[j] to idx[j+1] is driven like the last original leg into idx[j+1]
     rev = reverse[idx[1:] - 1] if len(idx) > 1 else np.zeros(0, dtype=bool)
@@ -171,7 +185,9 @@ def validate_legs(
         return LegReport(v, [], None, float("nan"), 0, acceptance_radius_m, float("nan"))
     txy = xy if turn_xy is None else np.asarray(turn_xy, dtype=float).reshape(-1, 2)
     pts, rev, idx = _dedup(xy, reverse)
-    tpts = txy[idx]
+    # Corners are measured over legs of at least TURN_MERGE_M: shorter ones (a route pose a
+    # millimetre from a waypoint) have no direction at the 0.1 mm the plan stores.
+    tpts, trev, tidx = _dedup(txy, reverse, TURN_MERGE_M, keep_flips=True)
 
     # Start: the mission begins where the robot stands and leaves along its heading.
     st = problem.start
@@ -180,8 +196,8 @@ def validate_legs(
         v.append(Violation("leg_start", 0, f"waypoint 0 is {d0:.3f} m from the start pose"))
     limit = max_corner_rad(R) + TURN_SLACK_RAD
     max_turn = 0.0
-    if len(pts) >= 2:
-        th = _directions(tpts, rev)
+    if len(tpts) >= 2:
+        th = _directions(tpts, trev)
         e0 = abs(float(wrap_angle(th[0] - st.yaw)))
         if e0 > limit:
             v.append(
@@ -195,12 +211,12 @@ def validate_legs(
         # Corners at interior waypoints; a direction change is a cusp, judged apart.
         if len(th) >= 2:
             turn = np.abs(wrap_angle(np.diff(th)))
-            cusp = rev[1:] != rev[:-1]
+            cusp = trev[1:] != trev[:-1]
             plain = np.where(cusp, 0.0, turn)
             max_turn = float(np.degrees(plain.max()))
             sharp = ~cusp & (turn > limit)
             for s, e in _runs(sharp):
-                k0, k1 = int(idx[s + 1]), int(idx[e + 1])
+                k0, k1 = int(tidx[s + 1]), int(tidx[e + 1])
                 where = f"waypoint {k0}" if k0 == k1 else f"waypoints {k0}..{k1}"
                 v.append(
                     Violation(
@@ -221,8 +237,8 @@ def validate_legs(
                     v.append(
                         Violation(
                             "leg_cusp",
-                            int(idx[j + 1]),
-                            f"waypoint {int(idx[j + 1])}: the direction changes but the legs "
+                            int(tidx[j + 1]),
+                            f"waypoint {int(tidx[j + 1])}: the direction changes but the legs "
                             f"meet at {np.degrees(np.pi - fold):.1f} deg, not folding back",
                         )
                     )

@@ -160,8 +160,8 @@ def _mission(plan: dict, *, ardupilot: bool):
 
     try:
         return list(plan_segments(plan, 10**9, ardupilot=ardupilot)[0].items)
-    except ValueError as exc:
-        raise InputError(f"{plan.get('survey', {}).get('source', 'plan')}: {exc}") from None
+    except ValueError as exc:  # a plan without waypoints
+        raise InputError(str(exc)) from None
 
 
 def _raise_interrupt(_signum, _frame) -> None:
@@ -179,16 +179,6 @@ def run(args: argparse.Namespace) -> int:
     plan = read_plan(args.plan)
     config = _config(args)
     check_acceptance_radius(args)
-    # The loop's own whole-mission items, judged before anything is opened (ArduPilot's;
-    # PX4's are judged again once the vehicle has said what it is).
-    cert = check_plan(
-        plan,
-        args.plan,
-        force=args.force,
-        items=_mission(plan, ardupilot=True),
-        acceptance_radius_m=args.acceptance_radius,
-        action="driving",
-    )
     try:
         spec = parse_can_spec(args.can)
     except ValueError as exc:
@@ -199,6 +189,16 @@ def run(args: argparse.Namespace) -> int:
             "--log or move it away)",
             file=args.log,
         )
+    # The loop's own whole-mission items, judged before anything is opened (ArduPilot's;
+    # PX4's are judged again once the vehicle has said what it is).
+    cert = check_plan(
+        plan,
+        args.plan,
+        force=args.force,
+        items=_mission(plan, ardupilot=True),
+        acceptance_radius_m=args.acceptance_radius,
+        action="driving",
+    )
     old = signal.signal(signal.SIGTERM, _raise_interrupt)
     loop = None
     try:
