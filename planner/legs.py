@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 
+from planner.dubins import advance
 from planner.geometry import within_reach, wrap_angle
 from planner.params import PlanParams
 from planner.types import Problem, Unreachable
@@ -49,6 +50,7 @@ TURN_MERGE_M = 0.04  # corners are measured over legs at least this long (see va
 TURN_SLACK_RAD = 0.008  # on the corner limit: 0.1 mm rounding over a 4 cm leg, at both ends
 START_TOL_M = 0.10  # the first waypoint may be this far from the start pose (the path's rule)
 DUPLICATE_M = 1e-6  # consecutive waypoints closer than this are one point
+ARC_SAMPLE_M = 0.02  # the modelled turns are sampled this finely (their chords: < 0.1 mm off)
 LEG_KINDS = (
     "leg_start",
     "leg_turn",
@@ -142,19 +144,37 @@ def corner_cuts(xy: np.ndarray, rev: np.ndarray, rho: float) -> tuple[np.ndarray
     return turn, np.where(rev[:-1] != rev[1:], 0.0, a)
 
 
-def cut_corners(xy: np.ndarray, rev: np.ndarray, rho: float) -> np.ndarray:
-    """P1, the inner extreme: each corner replaced by the chord between the points a_k
-    before and after it (:func:`corner_cuts`). Every point of a corner region lies on or
-    between P0 and P1."""
+def round_corners(xy: np.ndarray, rev: np.ndarray, rho: float) -> tuple[np.ndarray, np.ndarray]:
+    """P1, the modelled turns: each corner replaced by the arc tangent to both legs at the
+    points a_k before and after it (:func:`corner_cuts`), where the autopilot enters its
+    acceptance circle and where it is back on the next leg; sampled <= ARC_SAMPLE_M apart.
+
+    Returns the points and the leg each belongs to (a corner's arc: the leg into it).
+    """
     if len(xy) < 3 or rho <= 0.0:
-        return xy.copy()
-    _, a = corner_cuts(xy, rev, rho)
+        return xy.copy(), np.minimum(np.arange(len(xy)), max(len(xy) - 2, 0))
+    turn, a = corner_cuts(xy, rev, rho)
     d = np.diff(xy, axis=0)
+    th = np.arctan2(d[:, 1], d[:, 0])
     u = d / np.hypot(d[:, 0], d[:, 1])[:, None]
-    before = xy[1:-1] - a[:, None] * u[:-1]
-    after = xy[1:-1] + a[:, None] * u[1:]
-    mid = np.stack([before, after], axis=1).reshape(-1, 2)
-    return np.vstack([xy[:1], mid, xy[-1:]])
+    out = [xy[:1]]
+    leg = [np.zeros(1, dtype=int)]
+    for k in range(len(turn)):
+        mag = abs(float(turn[k]))
+        if a[k] <= 0.0 or mag < 1e-9 or mag > np.pi - 1e-6:
+            out.append(xy[k + 1][None, :])
+            leg.append(np.full(1, k))
+            continue
+        r = a[k] / np.tan(mag / 2.0)
+        n = max(2, int(np.ceil(r * mag / ARC_SAMPLE_M)) + 1)
+        s = np.linspace(0.0, r * mag, n)
+        start = np.array([*(xy[k + 1] - a[k] * u[k]), th[k]])
+        arc = advance(np.broadcast_to(start, (n, 3)), np.full(n, np.sign(turn[k]) / r), s)
+        out.append(arc[:, :2])
+        leg.append(np.full(n, k))
+    out.append(xy[-1:])
+    leg.append(np.full(1, len(xy) - 2))
+    return np.vstack(out), np.concatenate(leg)
 
 
 def _segments_geoms(xy: np.ndarray) -> np.ndarray:
@@ -171,6 +191,7 @@ def validate_legs(
     turn_xy: np.ndarray | None = None,
     acceptance_radius_m: float = DEFAULT_ACCEPTANCE_RADIUS_M,
     wire_slack_m: float = 0.0,
+    chord_error_m: float = MAX_CHORD_ERROR_M,
 ) -> LegReport:
     """Judge the legs through waypoints ``xy`` (K, 2), leg k driven backwards if
     ``reverse[k]``. Corners are judged on ``turn_xy`` (default ``xy``): the caller passes the
@@ -245,9 +266,7 @@ def validate_legs(
 
     # The two extremes of the executed path.
     p0 = pts
-    p1 = cut_corners(pts, rev, acceptance_radius_m)
-    # P1's segments: 0 on leg 0, then a corner's chord (on the leg into it) and a leg's rest
-    p1_leg = np.arange(len(p1)) // 2
+    p1, p1_leg = round_corners(pts, rev, acceptance_radius_m)
 
     # Corner cutting: turning onto the next leg from the acceptance circle along the arc
     # tangent to both legs there takes the rover a_k tan(|turn| / 4) inside the corner. That,
@@ -306,9 +325,13 @@ def validate_legs(
     min_clearance = None
     if problem.obstacles is not None and not problem.obstacles.is_empty:
         margin = params.obstacles.safe_margin_m
+        # The legs are chords of a path planned at the margin: up to the chord tolerance (and
+        # the wire's rounding) inside its arcs. That, not the full margin, is what the
+        # executed mission keeps (docs/metrics.md).
+        keep = margin - chord_error_m - wire_slack_m
         dist = shapely.distance(problem.obstacles, geoms)
         close = np.zeros(max(len(p0) - 1, 1), dtype=bool)
-        close[np.clip(leg_of[dist < margin - CLEARANCE_EPS_M], 0, len(close) - 1)] = True
+        close[np.clip(leg_of[dist < keep - CLEARANCE_EPS_M], 0, len(close) - 1)] = True
         for s, e in _runs(close):
             k0, k1 = int(idx[s]), int(idx[min(e + 1, len(idx) - 1)])
             v.append(
@@ -317,7 +340,8 @@ def validate_legs(
                     k0,
                     f"legs between waypoints {k0} and {k1}: "
                     f"{float(dist[(leg_of >= s) & (leg_of <= e)].min()):.3f} m from an "
-                    f"obstacle < {margin:.2f} m",
+                    f"obstacle < {keep:.3f} m (the {margin:g} m margin less the "
+                    f"{chord_error_m:g} m chord tolerance and the wire's rounding)",
                 )
             )
         min_clearance = min(_min_clearance(p0, problem.obstacles), float(dist.min()))

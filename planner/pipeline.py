@@ -123,5 +123,57 @@ def run_planner(problem: Problem, params: PlanParams, planner: str = "behavioral
         compute_time_s=compute_time,
     )
     report = validate(path, problem, params, result.unreachable)
-    waypoints = waypoints_from_path(path, params.robot, through=route_sample_indices(route, path))
+    waypoints = mission_waypoints(path, route, problem, params, result.unreachable)
     return PlanOutcome(result=result, metrics=metrics, validation=report, waypoints=waypoints)
+
+
+def mission_waypoints(
+    path: Path, route: Route, problem: Problem, params: PlanParams, listed: list[Unreachable]
+) -> list[Waypoint]:
+    """The autopilot's waypoints: through every route pose, and through both ends of the path
+    piece nearest to any weed the straight legs would otherwise miss.
+
+    The legs are chords of the path, up to 5 cm inside its arcs, so a weed the path covers at
+    the edge of its radius can lie outside them; a leg along that very piece is as close to
+    the weed as the path (the executed-mission check, docs/metrics.md, needs no more). The
+    path, and with it every metric, is unchanged.
+    """
+    through = route_sample_indices(route, path)
+    waypoints = waypoints_from_path(path, params.robot, through=through)
+    pieces = _pieces_for_missed_weeds(waypoints, path, problem, listed)
+    if len(pieces):
+        through = np.unique(np.concatenate([through, pieces, pieces + 1]))
+        waypoints = waypoints_from_path(path, params.robot, through=through)
+    return waypoints
+
+
+def _pieces_for_missed_weeds(
+    waypoints: list[Waypoint], path: Path, problem: Problem, listed: list[Unreachable]
+) -> np.ndarray:
+    """Index of the path piece nearest to each weed the path covers but the legs miss."""
+    from scipy.spatial import cKDTree
+
+    from planner.geometry import point_segment_distance
+
+    skip = {u.weed_index for u in listed} | {u.weed_index for u in problem.unreachable}
+    idx = np.array([i for i in range(len(problem.weeds)) if i not in skip], dtype=np.intp)
+    if len(idx) == 0 or len(waypoints) < 2 or len(path.xy) < 2:
+        return np.zeros(0, dtype=np.intp)
+    legs = np.array([(w.x, w.y) for w in waypoints], dtype=float)
+    xy, radius = problem.weeds.xy[idx], problem.weeds.radius[idx]
+    on_path, _ = within_reach(xy, radius, path.xy)
+    on_legs, _ = within_reach(xy, radius, legs)
+    need = np.flatnonzero(on_path & ~on_legs)
+    if len(need) == 0:
+        return np.zeros(0, dtype=np.intp)
+    tree = cKDTree(path.xy)
+    out = []
+    last = len(path.xy) - 2
+    for i in need.tolist():
+        _, near = tree.query(xy[i], k=min(16, len(path.xy)))
+        cand = np.unique(np.clip(np.concatenate([near - 1, near]), 0, last))
+        d = point_segment_distance(
+            np.repeat(xy[i : i + 1], len(cand), axis=0), path.xy[cand], path.xy[cand + 1]
+        )
+        out.append(int(cand[np.argmin(d)]))
+    return np.asarray(out, dtype=np.intp)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from shapely.geometry import Polygon, box
 
-from planner.legs import cut_corners, max_corner_rad, validate_legs
+from planner.legs import max_corner_rad, round_corners, validate_legs
 from planner.params import PlanParams
 from planner.problem import make_problem
 from planner.types import Pose
@@ -99,22 +99,41 @@ def test_a_leg_through_an_obstacle_is_caught_between_waypoints_that_are_clear():
     assert rep.ok and rep.min_clearance_m == pytest.approx(1.5)
 
 
-def test_the_cut_corner_must_keep_the_margin_too():
-    """The corner region (between the legs and the chord that cuts it) is judged, not only
-    the legs: an obstacle inside a corner, clear of both legs, can be too close to the cut."""
+def test_the_turn_at_a_corner_must_keep_the_margin_too():
+    """The modelled turn (the arc tangent to both legs from the acceptance circle) is judged,
+    not only the legs: an obstacle inside a corner, clear of both legs, can be too close to
+    the turn a large acceptance radius makes."""
     turn = 0.4
     w = np.array([10.0, 0.0])
     u_out = np.array([np.cos(turn), np.sin(turn)])
     xy = np.array([(0.0, 0.0), tuple(w), tuple(w + 10.0 * u_out)])
     rev = np.zeros(2, bool)
+    p1, leg = round_corners(xy, rev, 5.0)
+    np.testing.assert_allclose(p1[1], w - [5.0, 0.0])  # the turn starts 5 m before
+    np.testing.assert_allclose(p1[-2], w + 5.0 * u_out, atol=1e-9)  # ... and ends 5 m after
+    assert set(leg.tolist()) == {0, 1}
     bis = (u_out - [1.0, 0.0]) / np.linalg.norm(u_out - [1.0, 0.0])  # into the corner
-    c = w + 2.3 * bis  # 2.25 m from both legs; the chord at a = 5 m passes 1.31 m from it
+    c = w + 1.8 * bis  # 1.76 m from both legs; the turn from 5 m passes 1.29 m from it
     ob = box(c[0] - 0.01, c[1] - 0.01, c[0] + 0.01, c[1] + 0.01)
-    np.testing.assert_allclose(cut_corners(xy, rev, 5.0)[1], w - [5.0, 0.0])
     rep = validate_legs(xy, rev, _problem(obstacles=ob), PARAMS, [], acceptance_radius_m=0.0)
-    assert rep.ok and rep.min_clearance_m > 2.2
+    assert rep.ok and rep.min_clearance_m > 1.7
     rep = validate_legs(xy, rev, _problem(obstacles=ob), PARAMS, [], acceptance_radius_m=5.0)
-    assert "leg_clearance" in _kinds(rep) and rep.min_clearance_m < 1.4
+    assert "leg_clearance" in _kinds(rep) and rep.min_clearance_m < 1.35
+
+
+def test_clearance_allows_the_chord_tolerance_and_no_more():
+    """Legs are chords of a path planned at the margin: they may come the chord tolerance
+    (0.05 m) plus the wire's rounding inside it."""
+    xy = np.array([(0.0, 0.0), (10.0, 0.0)])
+    margin = PARAMS.obstacles.safe_margin_m
+    for gap, ok in ((margin - 0.049, True), (margin - 0.051, False)):
+        ob = box(4.0, gap, 6.0, gap + 1.0)
+        rep = validate_legs(xy, np.zeros(1, bool), _problem(obstacles=ob), PARAMS, [])
+        assert rep.ok is ok, rep.violations
+    ob = box(4.0, margin - 0.055, 6.0, margin + 1.0)
+    assert validate_legs(
+        xy, np.zeros(1, bool), _problem(obstacles=ob), PARAMS, [], wire_slack_m=0.007
+    ).ok
 
 
 def test_a_leg_leaving_a_concave_field_is_caught():
