@@ -7,12 +7,16 @@ waypoint (ArduPilot Rover WP_RADIUS, PX4 NAV_ACC_RAD). This module judges those 
 plan-frame metres, with the validator's own primitives. The model and every tolerance are
 in docs/metrics.md ("The executed mission"):
 
-- the executed path lies between two extremes: the legs themselves (P0) and the legs with
-  every corner cut by the chord between the points a_k = min(rho, h_in / 2, h_out / 2)
-  before and after waypoint k (P1; no cut where the direction changes: the rover stops);
-- coverage: every reachable weed within r_i of P0 *and* of P1;
-- clearance and field: every segment of P0 and P1 (so every corner triangle) at least the
-  safe margin from the raw obstacles and inside the field, measured exactly on segments;
+- the legs as sent (P0), and the modelled turns (P1): each corner turned on the arc tangent
+  to both legs at a_k = min(rho, h_in / 2, h_out / 2) before and after waypoint k, where
+  the rover enters the acceptance circle and where it is back on the next leg (no turn where
+  the direction changes: the rover stops there);
+- coverage: every reachable weed within r_i + q of P0 (q the wire's 1e-7 degree rounding);
+  the turn's depth inside the corner, a_k tan(|turn| / 4), plus q must fit in the tracking
+  margin the weeds' radius already leaves;
+- clearance and field: every segment of P0 and P1 at least the safe margin, less the chord
+  tolerance (the legs are chords of a path planned at the margin) and q, from the raw
+  obstacles, and inside the field, measured exactly on segments;
 - turns: no waypoint asks for a sharper corner than an arc of radius R sampled at the
   waypoints' chord tolerance gives, 2 acos(1 - e (1 + 1 %) / R), and the first leg leaves
   the start pose within that of its heading; at a direction change the legs fold back on a
