@@ -167,3 +167,32 @@ def test_duplicate_waypoints_are_one_point():
     rev = np.zeros(len(dup) - 1, bool)
     rep = validate_legs(dup, rev, _problem(), PARAMS, [])
     assert rep.ok and rep.legs == len(xy) - 1
+
+
+def test_mission_waypoints_put_a_leg_on_the_piece_nearest_a_weed_the_chords_miss():
+    """A weed outside an arc, covered by the path at the edge of its radius, lies outside the
+    chords between arc waypoints; the pipeline's waypoints then run along that piece."""
+    from _paths import build_path
+
+    from planner.geometry import distance_to_polyline
+    from planner.pipeline import mission_waypoints
+    from planner.types import Route
+    from planner.waypoints import waypoints_from_path
+
+    path = build_path([("S", 4.0), ("L", 3.0), ("S", 4.0)])  # 3 m of arc, R = 2 m
+    r_i = PARAMS.robot.tool_width_m / 2 - PARAMS.robot.tracking_margin_m
+    plain = waypoints_from_path(path, PARAMS.robot)
+    wp = np.array([(w.x, w.y) for w in plain])
+    # the path sample midway between two arc waypoints, and a weed just inside r_i outside it
+    mid = 0.5 * (wp[3] + wp[4])
+    j = int(np.argmin(np.hypot(*(path.xy - mid).T)))
+    yaw = path.poses[j, 2]
+    bulge = path.xy[j] + (r_i - 0.001) * np.array([np.sin(yaw), -np.cos(yaw)])
+    prob = _problem([bulge], field=box(-5, -10, 20, 20))
+    assert distance_to_polyline(bulge[None], path.xy)[0] <= r_i + 1e-6  # the path covers it
+    route = Route(path.poses[[0, -1]])
+    assert distance_to_polyline(bulge[None], wp)[0] > r_i + 0.005  # the chords do not
+    fixed = mission_waypoints(path, route, prob, PARAMS, [])
+    legs = np.array([(w.x, w.y) for w in fixed])
+    assert distance_to_polyline(bulge[None], legs)[0] <= r_i + 1e-6
+    assert len(plain) < len(fixed) <= len(plain) + 2
