@@ -290,7 +290,8 @@ def validate_legs(
                     f"{where}: turning from the {acceptance_radius_m:g} m acceptance circle "
                     f"cuts {float(cut[s : e + 1].max()):.3f} m inside the corner; with the "
                     f"wire's {wire_slack_m * 1000:.1f} mm rounding that exceeds the "
-                    f"{budget:g} m tracking margin (lower the acceptance radius)",
+                    f"{budget:g} m tracking margin (a smaller acceptance radius, or a "
+                    "waypoint that is not where the plan put it)",
                 )
             )
         max_cut = float(cut.max())
