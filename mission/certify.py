@@ -30,7 +30,12 @@ import numpy as np
 from link.mavlink.items import Cmd, MissionItem
 from mission.errors import MissionError
 from mission.geo import FAR_LIMIT_M, FRAME_RADIUS_M, SPAN_WARN_M, Origin, farthest
-from planner.legs import DEFAULT_ACCEPTANCE_RADIUS_M, LegReport, validate_legs
+from planner.legs import (
+    DEFAULT_ACCEPTANCE_RADIUS_M,
+    LegReport,
+    max_acceptance_radius,
+    validate_legs,
+)
 from planner.validate import ValidationReport, Violation
 from planner.waypoints import MAX_CHORD_ERROR_M
 
@@ -420,23 +425,61 @@ def _consistency(
     return out
 
 
+def plan_acceptance_radius(plan: dict[str, Any]) -> float:
+    """The acceptance radius the plan was certified for (``autopilot.acceptance_radius_m``,
+    written by ``mission plan``); older plans: the default."""
+    value = plan.get("autopilot", {}).get("acceptance_radius_m")
+    return DEFAULT_ACCEPTANCE_RADIUS_M if value is None else float(value)
+
+
+def fit_acceptance_radius(plan: dict[str, Any], budget_m: float | None = None) -> float | None:
+    """The largest acceptance radius, floored to the millimetre, at which the mission as sent
+    keeps every corner cut within the tracking margin (inf: no corner binds; None: the wire's
+    rounding alone exceeds the margin, so no radius does). ``mission plan`` uses it to
+    lower the default radius instead of refusing a plan it can make valid."""
+    from mission.config import params_from_dict
+    from mission.mission_items import plan_mission_items
+    from mission.planfile import plan_origin
+
+    if budget_m is None:
+        budget_m = params_from_dict(plan["robot"]).robot.tracking_margin_m
+    sent = decode_mission(plan_mission_items(plan, ardupilot=True), ardupilot=True)
+    x, y = independent_enu(plan_origin(plan), sent.lat, sent.lon)
+    if len(sent.reverse) != max(len(x) - 1, 0):
+        return None
+    rho = max_acceptance_radius(
+        np.column_stack([x, y]), sent.reverse, budget_m, wire_rounding_m(sent.lat)
+    )
+    if rho is None or math.isinf(rho):
+        return rho
+    return math.floor(rho * 1000.0) / 1000.0
+
+
 def certify(
     plan: dict[str, Any],
     *,
     ardupilot: bool = True,
     items: Sequence[MissionItem] | None = None,
-    acceptance_radius_m: float = DEFAULT_ACCEPTANCE_RADIUS_M,
+    acceptance_radius_m: float | None = None,
+    path_report: ValidationReport | None = None,
 ) -> Certificate:
     """Judge the plan, the mission items it becomes (built here unless ``items`` are given:
-    the list the caller will send) and the file's agreement with itself."""
+    the list the caller will send) and the file's agreement with itself.
+
+    ``acceptance_radius_m`` defaults to the plan's own (:func:`plan_acceptance_radius`);
+    ``path_report`` is the path validator's verdict when the caller has just computed it
+    on this very plan (``mission plan``)."""
     from mission.config import params_from_dict
     from mission.mission_items import plan_mission_items
     from mission.planfile import plan_origin, plan_path, plan_problem
     from planner.validate import validate
 
+    if acceptance_radius_m is None:
+        acceptance_radius_m = plan_acceptance_radius(plan)
     params = params_from_dict(plan["robot"])
     problem, unreachable = plan_problem(plan)
-    path_report = validate(plan_path(plan), problem, params, unreachable)
+    if path_report is None:
+        path_report = validate(plan_path(plan), problem, params, unreachable)
     if items is None:
         items = plan_mission_items(plan, ardupilot=ardupilot)
     sent = decode_mission(items, ardupilot=ardupilot)
@@ -471,7 +514,7 @@ def require_valid(
     action: str,
     ardupilot: bool = True,
     items: Sequence[MissionItem] | None = None,
-    acceptance_radius_m: float = DEFAULT_ACCEPTANCE_RADIUS_M,
+    acceptance_radius_m: float | None = None,
 ) -> Certificate:
     """Certify; refuse an invalid plan (MissionError naming --force) unless ``force``.
 
@@ -495,6 +538,8 @@ __all__ = [
     "SentMission",
     "certify",
     "decode_mission",
+    "fit_acceptance_radius",
     "independent_enu",
+    "plan_acceptance_radius",
     "require_valid",
 ]

@@ -406,6 +406,12 @@ def check_plan(plan: dict[str, Any], file: str) -> None:
             )
     if not isinstance(plan.get("robot"), dict):
         raise InputError("must be an object of parameter sections", file=file, column="robot")
+    if "autopilot" in plan:
+        ap = plan["autopilot"]
+        if not isinstance(ap, dict):
+            raise InputError("must be an object", file=file, column="autopilot")
+        if "acceptance_radius_m" in ap:
+            _number(ap["acceptance_radius_m"], file, "autopilot.acceptance_radius_m", 0.0)
 
 
 def _check_reverse_runs(runs: Any, m: int, file: str) -> None:

@@ -148,6 +148,28 @@ def corner_cuts(xy: np.ndarray, rev: np.ndarray, rho: float) -> tuple[np.ndarray
     return turn, np.where(rev[:-1] != rev[1:], 0.0, a)
 
 
+def max_acceptance_radius(
+    xy: np.ndarray, reverse: np.ndarray, budget_m: float, wire_slack_m: float = 0.0
+) -> float | None:
+    """The largest acceptance radius whose corner cuts (:func:`corner_cuts`) all pass the
+    ``leg_corner_cut`` check of :func:`validate_legs` on these legs: inf when no corner
+    binds, None when none does (the wire's rounding alone exceeds the tracking margin)."""
+    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+    reverse = np.asarray(reverse, dtype=bool).reshape(-1)
+    room = budget_m - wire_slack_m
+    if room < -1e-9:
+        return None
+    pts, rev, _ = _dedup(xy, reverse)
+    if len(pts) < 3:
+        return float("inf")
+    turn, a = corner_cuts(pts, rev, float("inf"))
+    tq = np.tan(np.minimum(np.abs(turn), np.pi * 0.999) / 4.0)
+    binding = a * tq > room + 1e-9
+    if not binding.any():
+        return float("inf")
+    return float(np.min(max(room, 0.0) / tq[binding]))
+
+
 def round_corners(xy: np.ndarray, rev: np.ndarray, rho: float) -> tuple[np.ndarray, np.ndarray]:
     """P1, the modelled turns: each corner replaced by the arc tangent to both legs at the
     points a_k before and after it (:func:`corner_cuts`), where the autopilot enters its

@@ -68,6 +68,16 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         metavar="SECTION.KEY=VALUE",
         help="override one parameter, e.g. --set robot.turning_radius_m=2.5 (repeatable)",
     )
+    p.add_argument(
+        "--acceptance-radius",
+        type=float,
+        default=None,
+        metavar="M",
+        help="the vehicle's waypoint acceptance radius (ArduPilot WP_RADIUS, PX4 NAV_ACC_RAD) "
+        "the plan is certified for and stored with (validate/upload/run default to it); "
+        "default: 0.25 m, or the largest radius below it whose corner cuts fit the tracking "
+        "margin (a warning says so)",
+    )
     p.add_argument("--plot", metavar="PNG", help="also draw the plan to this PNG")
     p.add_argument(
         "--geojson",
@@ -114,6 +124,7 @@ def default_start(field: Polygon, turning_radius: float) -> Pose:
 
 
 def run(args: argparse.Namespace) -> int:
+    from mission.commands.upload import check_acceptance_radius
     from mission.config import load_params, params_to_dict
     from mission.fieldio import check_weeds_in_field, default_field, read_field, read_obstacles
     from mission.geo import FRAME_RADIUS_M, EnuFrame, Origin, check_extent, origin_distances
@@ -123,6 +134,7 @@ def run(args: argparse.Namespace) -> int:
     from planner.problem import make_problem
 
     say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, file=sys.stderr))
+    check_acceptance_radius(args)
     params = load_params(args.robot, args.overrides)
     origin = Origin.parse(args.origin) if args.origin else None
     survey = read_survey(args.survey, origin=origin, crs=args.crs)
@@ -211,6 +223,8 @@ def run(args: argparse.Namespace) -> int:
     # agreement): a plan written here is one they accept.
     from mission.certify import certify
 
+    radius, note = choose_acceptance_radius(plan, args.acceptance_radius)
+    plan = with_acceptance_radius(plan, radius)
     cert = certify(plan)
     if not report.ok or not cert.ok:
         if args.write_invalid:
@@ -231,7 +245,11 @@ def run(args: argparse.Namespace) -> int:
             f"mission plan: the plan failed validation; {where}.\n{cert.summary()}",
             file=sys.stderr,
         )
+        if note and not cert.executed.ok:
+            print(f"  {note}", file=sys.stderr)
         return EXIT_FAILURE
+    if note:
+        print(f"warning: {note}", file=sys.stderr)  # even with -q: the vehicle must match
 
     # Render every output before writing any, so a failure leaves all of them as they were.
     from mission.atomic import atomic_write_bytes, atomic_write_text
@@ -254,6 +272,57 @@ def run(args: argparse.Namespace) -> int:
     if not args.quiet:
         print_summary(plan, FsPath(args.output), args)
     return 0
+
+
+def choose_acceptance_radius(plan: dict, requested: float | None) -> tuple[float, str]:
+    """The acceptance radius to certify and store the plan with, and a note for the user.
+
+    ``--acceptance-radius`` is taken as given. Otherwise the default (0.25 m), lowered to the
+    largest radius whose corner cuts fit the tracking margin (a small ``tracking_margin_m``
+    is allowed; the plan is then valid for a vehicle set to that radius). When the wire's
+    rounding alone exceeds the margin no radius helps, and the note says so.
+    """
+    from mission.certify import fit_acceptance_radius, wire_rounding_m
+    from mission.config import params_from_dict
+    from planner.legs import DEFAULT_ACCEPTANCE_RADIUS_M
+
+    fitted = fit_acceptance_radius(plan)
+    margin = params_from_dict(plan["robot"]).robot.tracking_margin_m
+    if fitted is None:
+        q = wire_rounding_m([float(w["lat"]) for w in plan["waypoints"]])
+        note = (
+            f"robot.tracking_margin_m {margin:g} m is less than the {q * 1000:.1f} mm the "
+            "wire's 1e-7 degree rounding can move a waypoint, which the check charges to it: "
+            f"no acceptance radius makes the mission as sent valid; raise it to >= {q:.3f} m"
+        )
+        return (DEFAULT_ACCEPTANCE_RADIUS_M if requested is None else requested), note
+    if requested is not None:
+        if requested > fitted:
+            return requested, (
+                f"--acceptance-radius {requested:g} m cuts corners deeper than the "
+                f"{margin:g} m tracking margin allows; {fitted:g} m or less would"
+            )
+        return requested, ""
+    if fitted < DEFAULT_ACCEPTANCE_RADIUS_M:
+        return fitted, (
+            f"acceptance radius lowered to {fitted:g} m (from {DEFAULT_ACCEPTANCE_RADIUS_M:g}) "
+            f"so that corner cuts fit robot.tracking_margin_m {margin:g} m; set the vehicle's "
+            "WP_RADIUS / NAV_ACC_RAD to it or less (stored in the plan as "
+            "autopilot.acceptance_radius_m)"
+        )
+    return DEFAULT_ACCEPTANCE_RADIUS_M, ""
+
+
+def with_acceptance_radius(plan: dict, radius: float) -> dict:
+    """The plan with ``autopilot.acceptance_radius_m`` after ``start`` (docs/plan-format.md)."""
+    out: dict = {}
+    for key, value in plan.items():
+        if key != "autopilot":
+            out[key] = value
+        if key == "start":
+            out["autopilot"] = {"acceptance_radius_m": radius}
+    out.setdefault("autopilot", {"acceptance_radius_m": radius})
+    return out
 
 
 def print_summary(plan: dict, output: FsPath, args: argparse.Namespace) -> None:

@@ -216,17 +216,18 @@ def add_certify_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--acceptance-radius",
         type=float,
-        default=DEFAULT_ACCEPTANCE_RADIUS_M,
+        default=None,
         metavar="M",
         help="the vehicle's waypoint acceptance radius (ArduPilot WP_RADIUS, PX4 NAV_ACC_RAD) "
-        f"the check assumes for corner cutting, m ({DEFAULT_ACCEPTANCE_RADIUS_M:g}; set the "
-        "vehicle's to this or less)",
+        "the check assumes for corner cutting, m (default: the plan's, as `mission plan` "
+        f"certified it; {DEFAULT_ACCEPTANCE_RADIUS_M:g} for older plans); set the vehicle's "
+        "to this or less",
     )
 
 
 def check_acceptance_radius(args: argparse.Namespace) -> None:
     r = args.acceptance_radius
-    if not (r >= 0 and r < float("inf")):
+    if r is not None and not (r >= 0 and r < float("inf")):
         raise InputError(f"--acceptance-radius must be a finite number >= 0, got {r}")
 
 
@@ -246,7 +247,6 @@ def check_plan(
     The file may have been edited, or written by an older planner, since it was validated.
     """
     from mission.certify import require_valid
-    from planner.legs import DEFAULT_ACCEPTANCE_RADIUS_M
 
     return require_valid(
         plan,
@@ -255,9 +255,7 @@ def check_plan(
         action=action,
         ardupilot=ardupilot,
         items=items,
-        acceptance_radius_m=(
-            DEFAULT_ACCEPTANCE_RADIUS_M if acceptance_radius_m is None else acceptance_radius_m
-        ),
+        acceptance_radius_m=acceptance_radius_m,
     )
 
 

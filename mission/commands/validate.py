@@ -30,10 +30,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--acceptance-radius",
         type=float,
-        default=DEFAULT_ACCEPTANCE_RADIUS_M,
+        default=None,
         metavar="M",
         help="the vehicle's waypoint acceptance radius (WP_RADIUS / NAV_ACC_RAD) assumed for "
-        f"corner cutting, m ({DEFAULT_ACCEPTANCE_RADIUS_M:g})",
+        "corner cutting, m (default: the plan's, as `mission plan` certified it; "
+        f"{DEFAULT_ACCEPTANCE_RADIUS_M:g} for older plans)",
     )
     p.set_defaults(func=run)
 

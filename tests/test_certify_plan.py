@@ -1,0 +1,116 @@
+"""`mission plan` and the shared check (mission.certify): a plan it writes is one
+validate/upload/run accept, at the acceptance radius stored in it; what it cannot make valid
+it refuses, saying why."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from mission.certify import certify, fit_acceptance_radius, plan_acceptance_radius
+from mission.cli import main as mission
+from mission.geo import EnuFrame, Origin
+from planner.legs import max_acceptance_radius
+
+ORIGIN = Origin(45.8, 15.96, 0.0)
+
+
+@pytest.fixture(scope="module")
+def survey(tmp_path_factory):
+    """Two rows of weeds: the path turns between them, so its arcs have corners."""
+    tmp = tmp_path_factory.mktemp("certify_plan")
+    frame = EnuFrame(ORIGIN)
+    x = np.concatenate([2.0 + 2.5 * np.arange(6), 2.0 + 2.5 * np.arange(6)])
+    y = np.concatenate([np.zeros(6), np.full(6, 6.0)])
+    lat, lon, _ = frame.to_geodetic(x, y)
+    rows = [f"W{i},{lat[i]:.10f},{lon[i]:.10f},0.02" for i in range(len(x))]
+    path = tmp / "survey.csv"
+    path.write_text("id,lat,lon,sigma\n" + "\n".join(rows) + "\n")
+    return path
+
+
+def _plan(survey, out, *extra):
+    argv = ["plan", str(survey), "--origin", "45.8,15.96,0", "-o", str(out), "-q", *extra]
+    return mission(argv)
+
+
+def test_max_acceptance_radius_is_the_largest_the_corner_cut_check_passes():
+    from shapely.geometry import box
+
+    from planner.legs import validate_legs
+    from planner.params import PlanParams
+    from planner.problem import make_problem
+    from planner.types import Pose
+
+    base = PlanParams()
+    params = dataclasses.replace(
+        base, robot=dataclasses.replace(base.robot, tracking_margin_m=0.012)
+    )
+    th = np.radians(np.arange(0, 90, 12.0))
+    xy = np.column_stack([2.0 * np.sin(th), 2.0 * (1 - np.cos(th))])
+    rev = np.zeros(len(xy) - 1, dtype=bool)
+    budget = params.robot.tracking_margin_m
+    rho = max_acceptance_radius(xy, rev, budget, 0.007)
+    assert 0.0 < rho < 0.25
+    problem = make_problem(
+        ["W"], np.array([[0.0, 0.0]]), np.zeros(1), box(-5, -5, 5, 5), Pose(0, 0, 0), params.robot
+    )
+
+    def cut_kinds(r):
+        rep = validate_legs(xy, rev, problem, params, [], acceptance_radius_m=r, wire_slack_m=0.007)
+        return {v.kind for v in rep.violations}
+
+    assert "leg_corner_cut" not in cut_kinds(rho * 0.999)
+    assert "leg_corner_cut" in cut_kinds(rho * 1.01)
+    assert max_acceptance_radius(xy, rev, 0.005, 0.007) is None  # rounding alone exceeds it
+    straight = np.column_stack([np.arange(5.0), np.zeros(5)])
+    assert max_acceptance_radius(straight, np.zeros(4, dtype=bool), budget, 0.007) == np.inf
+
+
+def test_small_tracking_margin_lowers_the_stored_acceptance_radius(survey, tmp_path, capsys):
+    out = tmp_path / "plan.json"
+    assert _plan(survey, out, "--set", "robot.tracking_margin_m=0.02") == 0
+    assert "acceptance radius lowered to" in capsys.readouterr().err
+    plan = json.loads(out.read_text())
+    radius = plan_acceptance_radius(plan)
+    assert 0.0 < radius < 0.25
+    assert certify(plan).ok
+    # at the old fixed 0.25 m the same plan's corners are cut too deep: validate says so
+    cert = certify(plan, acceptance_radius_m=0.25)
+    assert "leg_corner_cut" in cert.counts()
+    assert mission(["validate", "--plan", str(out)]) == 0
+    assert mission(["validate", "--plan", str(out), "--acceptance-radius", "0.25"]) == 1
+
+
+def test_default_margin_keeps_the_default_radius(survey, tmp_path):
+    out = tmp_path / "plan.json"
+    assert _plan(survey, out) == 0
+    plan = json.loads(out.read_text())
+    assert plan["autopilot"] == {"acceptance_radius_m": 0.25}
+    assert fit_acceptance_radius(plan) >= 0.25
+
+
+def test_plan_refuses_what_certify_rejects_and_says_why(survey, tmp_path, capsys):
+    out = tmp_path / "plan.json"
+    # margin 0: the wire's rounding alone exceeds it, no acceptance radius helps
+    assert _plan(survey, out, "--set", "robot.tracking_margin_m=0") == 1
+    err = capsys.readouterr().err
+    assert not out.exists()
+    assert "leg_corner_cut" in err and "no acceptance radius makes the mission" in err
+    # an explicit radius too large for the margin is refused, naming the one that fits
+    assert _plan(survey, out, "--acceptance-radius", "3") == 1
+    err = capsys.readouterr().err
+    assert not out.exists()
+    assert "leg_corner_cut" in err and "--acceptance-radius 3 m cuts corners deeper" in err
+
+
+def test_stored_acceptance_radius_is_checked_on_load(survey, tmp_path):
+    out = tmp_path / "plan.json"
+    assert _plan(survey, out) == 0
+    plan = json.loads(out.read_text())
+    plan["autopilot"]["acceptance_radius_m"] = -1
+    out.write_text(json.dumps(plan))
+    assert mission(["validate", "--plan", str(out)]) == 2
