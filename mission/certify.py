@@ -533,13 +533,109 @@ def require_valid(
     return cert
 
 
+def check_segments(
+    plan: dict[str, Any], segments: Sequence[Any], *, ardupilot: bool
+) -> list[Violation]:
+    """The segments a run drives (``mission.run.segments.plan_segments``: each its own
+    mission, with its home item, first speed and, for a later one, a DO_SET_REVERSE 0),
+    decoded as sent: each must hold exactly the NAV items of waypoints ``first .. stop - 1``
+    (to the wire's rounding) in the plan's directions, and together they must run from the
+    first waypoint to the last, each starting on the seam of the one before. Then every leg
+    driven is one of the certified whole mission's (:func:`certify`)."""
+    wps = plan["waypoints"]
+    n = len(wps)
+    lat = np.array([float(w["lat"]) for w in wps])
+    lon = np.array([float(w["lon"]) for w in wps])
+    want = np.array([bool(w.get("reverse", False)) for w in wps[:-1]], dtype=bool)
+    out: list[Violation] = []
+    if not segments:
+        return [Violation("mission_items", 0, "no segments")]
+    if segments[0].first != 0 or segments[-1].stop != n:
+        out.append(
+            Violation(
+                "mission_items",
+                0,
+                f"the segments run from waypoint {segments[0].first} to "
+                f"{segments[-1].stop - 1}, not 0 to {n - 1}",
+            )
+        )
+    for prev, seg in zip(segments, segments[1:], strict=False):
+        if not (prev.first < seg.first == prev.seam < prev.stop):
+            out.append(
+                Violation(
+                    "mission_items",
+                    seg.index,
+                    f"segment {seg.index + 1} starts at waypoint {seg.first}, not on segment "
+                    f"{prev.index + 1}'s seam {prev.seam} inside it ({prev.first}..{prev.stop - 1})",
+                )
+            )
+    for seg in segments:
+        name = f"segment {seg.index + 1} (waypoints {seg.first}..{seg.stop - 1})"
+        sent = decode_mission(list(seg.items), ardupilot=ardupilot)
+        k = seg.stop - seg.first
+        if len(sent.lat) != k:
+            out.append(Violation("mission_items", seg.index, f"{name}: {len(sent.lat)} NAV items"))
+            continue
+        off = np.maximum(
+            np.abs(sent.lat - lat[seg.first : seg.stop]),
+            np.abs(sent.lon - lon[seg.first : seg.stop]),
+        )
+        for a, b in _runs(off > E7_SLACK_DEG):
+            out.append(
+                Violation(
+                    "mission_items",
+                    seg.index,
+                    f"{name}: NAV items for waypoints {seg.first + a}..{seg.first + b} are not "
+                    "at those waypoints",
+                )
+            )
+        legs = want[seg.first : seg.stop - 1]
+        if len(legs) == len(sent.reverse) and not np.array_equal(legs, sent.reverse):
+            j = int(np.flatnonzero(legs != sent.reverse)[0])
+            out.append(
+                Violation(
+                    "mission_items",
+                    seg.index,
+                    f"{name}: drives the leg from waypoint {seg.first + j} "
+                    f"{'backwards' if sent.reverse[j] else 'forwards'}; the plan says otherwise",
+                )
+            )
+    return out
+
+
+def require_segments(
+    plan: dict[str, Any],
+    segments: Sequence[Any],
+    *,
+    ardupilot: bool,
+    force: bool,
+    event: Any,
+) -> None:
+    """:func:`check_segments` for the run loop: refuse (MissionError) segments that are not
+    the certified mission, or, when the run is forced, log each finding with ``event``
+    (``event(level, text)``)."""
+    bad = check_segments(plan, segments, ardupilot=ardupilot)
+    if not bad:
+        return
+    if not force:
+        raise MissionError(
+            f"the {len(segments)} mission segments are not the validated mission: "
+            + "; ".join(v.detail for v in bad[:3])
+            + (f" (and {len(bad) - 3} more)" if len(bad) > 3 else "")
+        )
+    for v in bad:
+        event("warning", f"segments differ from the validated mission (--force): {v.detail}")
+
+
 __all__ = [
     "Certificate",
     "SentMission",
     "certify",
+    "check_segments",
     "decode_mission",
     "fit_acceptance_radius",
     "independent_enu",
     "plan_acceptance_radius",
+    "require_segments",
     "require_valid",
 ]

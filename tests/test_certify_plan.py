@@ -114,3 +114,46 @@ def test_stored_acceptance_radius_is_checked_on_load(survey, tmp_path):
     plan["autopilot"]["acceptance_radius_m"] = -1
     out.write_text(json.dumps(plan))
     assert mission(["validate", "--plan", str(out)]) == 2
+
+
+def test_segments_as_sent_are_certified_and_tampering_is_named(survey, tmp_path):
+    from dataclasses import replace
+
+    from link.mavlink.items import Cmd, Frame, MissionItem
+    from mission.certify import check_segments, require_segments
+    from mission.errors import MissionError
+    from mission.run.segments import plan_segments
+
+    out = tmp_path / "plan.json"
+    assert _plan(survey, out) == 0
+    plan = json.loads(out.read_text())
+    segs = plan_segments(plan, 30, ardupilot=True)
+    assert len(segs) >= 3
+    assert check_segments(plan, segs, ardupilot=True) == []
+    assert check_segments(plan, plan_segments(plan, 30, ardupilot=False), ardupilot=False) == []
+
+    # a NAV item of the second segment moved by 1e-6 deg (11 cm north)
+    items = list(segs[1].items)
+    j = next(i for i, it in enumerate(items) if it.command == Cmd.NAV_WAYPOINT and i > 3)
+    items[j] = replace(items[j], x=items[j].x + 10)
+    moved = [segs[0], replace(segs[1], items=tuple(items)), *segs[2:]]
+    bad = check_segments(plan, moved, ardupilot=True)
+    assert len(bad) == 1 and "segment 2" in bad[0].detail and "not at those" in bad[0].detail
+
+    # a DO_SET_REVERSE 1 slipped in: the segment drives a leg backwards the plan drives forwards
+    rev = MissionItem(seq=0, command=Cmd.DO_SET_REVERSE, frame=Frame.MISSION, param1=1.0)
+    items = list(segs[2].items)
+    items = [*items[: j + 1], rev, *items[j + 1 :]]
+    flipped = [*segs[:2], replace(segs[2], items=tuple(items)), *segs[3:]]
+    bad = check_segments(plan, flipped, ardupilot=True)
+    assert any("backwards; the plan says otherwise" in v.detail for v in bad)
+
+    # a segment that does not start on the previous one's seam leaves waypoints undriven
+    gap = [segs[0], replace(segs[1], first=segs[1].first + 1), *segs[2:]]
+    assert any("seam" in v.detail for v in check_segments(plan, gap, ardupilot=True))
+
+    with pytest.raises(MissionError, match="not the validated mission"):
+        require_segments(plan, moved, ardupilot=True, force=False, event=None)
+    logged = []
+    require_segments(plan, moved, ardupilot=True, force=True, event=lambda *a: logged.append(a))
+    assert logged and logged[0][0] == "warning"

@@ -858,6 +858,7 @@ class CompanionLoop:
                 segments = plan_segments(self.plan, capacity, ardupilot=ardupilot)
             except ValueError as exc:
                 raise MissionError(str(exc)) from None
+            self._certify_segments(segments, ardupilot)
             first = segments[0]
             tr = self._start_transfer(
                 "upload", lambda c, f=first: self._upload_and_verify(c, list(f.items))
@@ -1102,6 +1103,14 @@ class CompanionLoop:
             return self.cfg.max_time_s
         ft = float(self.plan.get("metrics", {}).get("field_time_s", 0.0) or 0.0)
         return 3.0 * ft + 120.0 + 60.0 * max(len(self.segments) - 1, 0)  # uploads take time
+
+    def _certify_segments(self, segments: list[Segment], ardupilot: bool) -> None:
+        """Each segment's items as sent are the validated mission's (mission.certify)."""
+        from mission.certify import require_segments
+
+        require_segments(
+            self.plan, segments, ardupilot=ardupilot, force=self.summary.forced, event=self._event
+        )
 
     def note_forced(self, verdict: str) -> None:
         """The plan failed the plan check and ``--force`` drives it anyway: say so in the
