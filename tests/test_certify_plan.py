@@ -157,3 +157,13 @@ def test_segments_as_sent_are_certified_and_tampering_is_named(survey, tmp_path)
     logged = []
     require_segments(plan, moved, ardupilot=True, force=True, event=lambda *a: logged.append(a))
     assert logged and logged[0][0] == "warning"
+
+
+@pytest.mark.parametrize("command", [["run", "--can", "virtual:x"], ["upload"]])
+def test_run_and_upload_report_a_bad_acceptance_radius_before_reading_the_plan(
+    command, tmp_path, capsys
+):
+    missing = tmp_path / "none.json"
+    argv = [command[0], "udp:127.0.0.1:1", *command[1:], "--plan", str(missing)]
+    assert mission([*argv, "--acceptance-radius", "-1"]) == 2
+    assert "--acceptance-radius must be" in capsys.readouterr().err

@@ -176,7 +176,7 @@ def run(args: argparse.Namespace) -> int:
     from mission.mission_items import read_plan
     from mission.run.loop import CompanionLoop
 
-    plan = read_plan(args.plan)
+    # Usage errors first, then the plan (the order `mission upload` checks them in).
     config = _config(args)
     check_acceptance_radius(args)
     try:
@@ -189,6 +189,7 @@ def run(args: argparse.Namespace) -> int:
             "--log or move it away)",
             file=args.log,
         )
+    plan = read_plan(args.plan)
     # The loop's own whole-mission items, judged before anything is opened (ArduPilot's;
     # PX4's are judged again once the vehicle has said what it is).
     cert = check_plan(
