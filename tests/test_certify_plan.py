@@ -167,3 +167,46 @@ def test_run_and_upload_report_a_bad_acceptance_radius_before_reading_the_plan(
     argv = [command[0], "udp:127.0.0.1:1", *command[1:], "--plan", str(missing)]
     assert mission([*argv, "--acceptance-radius", "-1"]) == 2
     assert "--acceptance-radius must be" in capsys.readouterr().err
+
+
+def test_upload_rechecks_the_px4_items_it_sends(survey, tmp_path, monkeypatch):
+    """`upload` judges ArduPilot's items before connecting; a PX4 gets other items (no home,
+    other DO timing), judged again once the vehicle says what it is."""
+    import contextlib
+    from dataclasses import replace
+    from types import SimpleNamespace
+
+    import mission.commands.upload as upload
+    from link.mavlink.items import Cmd
+
+    out = tmp_path / "plan.json"
+    assert _plan(survey, out) == 0
+    sent: list = []
+
+    @contextlib.contextmanager
+    def px4_client(args):
+        target = SimpleNamespace(is_ardupilot=False, armed=False, in_auto=False, name="PX4")
+        yield SimpleNamespace(target=target)
+
+    monkeypatch.setattr(upload, "open_client", px4_client)
+    monkeypatch.setattr(upload, "_upload", lambda client, items, *a: sent.append(items))
+    argv = ["upload", "udpout:127.0.0.1:9", "--plan", str(out)]
+    assert mission(argv) == 0
+    assert len(sent) == 1
+    loaded = json.loads(out.read_text())
+    assert sent[0] == upload.plan_mission_items(loaded, ardupilot=False)
+    assert sent[0] != upload.plan_mission_items(loaded, ardupilot=True)
+
+    real = upload.plan_mission_items
+
+    def px4_moved(plan, *, ardupilot):
+        items = real(plan, ardupilot=ardupilot)
+        if not ardupilot:  # one PX4 NAV item 11 cm north of its waypoint
+            j = next(i for i, it in enumerate(items) if it.command == Cmd.NAV_WAYPOINT and i > 2)
+            items[j] = replace(items[j], x=items[j].x + 10)
+        return items
+
+    monkeypatch.setattr(upload, "plan_mission_items", px4_moved)
+    sent.clear()
+    assert mission(argv) == 1
+    assert sent == []
