@@ -107,9 +107,18 @@ def default_origin(lat: np.ndarray, lon: np.ndarray, alt: np.ndarray) -> Origin:
 
 
 def read_survey(
-    path: str | Path, *, origin: Origin | None = None, crs: str | None = None
+    path: str | Path,
+    *,
+    origin: Origin | None = None,
+    crs: str | None = None,
+    origin_alt_from_weeds: bool = False,
 ) -> Survey:
     """Read a survey file; ``origin`` defaults to :func:`default_origin` of the weeds.
+
+    ``origin_alt_from_weeds``: the origin was given without a height (``--origin LAT,LON``);
+    a survey of lat/lon (or easting/northing) with heights then puts it at the weeds' median
+    height, as :func:`default_origin` does, so frame metres are ground metres there
+    (docs/geometry.md, "Metric").
 
     ``crs`` names the CRS of the coordinate columns when they are not WGS84 (``"EPSG:…"``):
     projected ``easting``/``northing`` need it; geographic ``lat``/``lon`` may use it too.
@@ -129,7 +138,7 @@ def read_survey(
     else:
         rows = _csv_rows(text, source)
         fmt = "csv"
-    return _build(rows, source, fmt, origin, crs)
+    return _build(rows, source, fmt, origin, crs, origin_alt_from_weeds)
 
 
 # --- reading -------------------------------------------------------------------------------
@@ -461,7 +470,14 @@ def _geojson_sigma(props: dict, source: str, where: str) -> float:
 # --- transforming and validating ------------------------------------------------------------
 
 
-def _build(rows: _Rows, source: str, fmt: str, origin: Origin | None, crs: str | None) -> Survey:
+def _build(
+    rows: _Rows,
+    source: str,
+    fmt: str,
+    origin: Origin | None,
+    crs: str | None,
+    origin_alt_from_weeds: bool = False,
+) -> Survey:
     c1 = np.array(rows.c1, dtype=float)
     c2 = np.array(rows.c2, dtype=float)
     height = np.array(rows.height, dtype=float)
@@ -553,6 +569,10 @@ def _build(rows: _Rows, source: str, fmt: str, origin: Origin | None, crs: str |
 
     if origin is None:
         origin = default_origin(lat, lon, alt)
+    elif origin_alt_from_weeds and xy_local is None:
+        known = alt[np.isfinite(alt)]
+        if known.size:
+            origin = Origin(origin.lat, origin.lon, float(np.median(known)))
     # A point without a height lies at the origin's height (as geodesy.TopocentricFrame
     # says). The plan frame is 2-D: x, y come from latitude/longitude alone, on the origin's
     # height surface, so a weed's height never moves it sideways (docs/geometry.md).

@@ -193,3 +193,39 @@ def test_plan_with_negative_origin_and_start_as_written(tmp_path, capsys):
     assert plan["origin"]["lat"] == -37.81 and plan["origin"]["lon"] == 144.96
     assert plan["start"]["x"] == -5.0 and plan["start"]["y"] == 3.0
     assert plan["start"]["yaw"] == pytest.approx(-np.pi / 2)
+
+
+@pytest.mark.parametrize("lat0", [0.0, 30.0, 48.1374, 70.0, -45.0])
+def test_scale_error_is_radial_d2_over_2r2_and_none_across(lat0):
+    """The documented metric, at several latitudes incl. the equator (where the meridian's
+    radius of curvature, a(1 - e^2), is smallest and the radial error largest): 1 m steps at
+    20 km, radial within d^2 / 2 M_min^2 and near it; across, 1 to 1e-8."""
+    origin = Origin(lat0, 11.5755, 0.0)
+    frame = EnuFrame(origin)
+    a_axis, f = 6378137.0, 1 / 298.257223563
+    m_min = a_axis * (1 - f * (2 - f))
+    bound = FRAME_RADIUS_M**2 / (2 * m_min**2)
+    ang = np.linspace(0, 2 * np.pi, 360, endpoint=False)
+    x0, y0 = FRAME_RADIUS_M * np.cos(ang), FRAME_RADIUS_M * np.sin(ang)
+    la0, lo0, _ = frame.to_geodetic(x0, y0)
+    err = {}
+    for name, b in (("radial", ang), ("across", ang + np.pi / 2)):
+        la1, lo1, _ = frame.to_geodetic(x0 + np.cos(b), y0 + np.sin(b))
+        err[name] = np.abs(_miss_m(la0, lo0, la1, lo1) - 1.0)
+    assert err["radial"].max() < bound * 1.001 + 1e-8
+    assert err["radial"].max() > 0.95 * FRAME_RADIUS_M**2 / (2 * 6400e3**2)
+    assert err["across"].max() < 1e-8
+
+
+def test_origin_without_alt_takes_the_weeds_median_height(tmp_path):
+    origin = Origin(46.5, 8.0, 0.0)
+    lat, lon, _ = _random_points(origin, 20, 500.0, seed=8)
+    path = _csv(tmp_path / "high.csv", lat, lon, np.full(20, 3800.0))
+    assert read_survey(path, origin=origin, origin_alt_from_weeds=True).origin.alt == 3800.0
+    assert read_survey(path, origin=origin).origin.alt == 0.0  # ALT given as 0: kept
+    out = tmp_path / "plan.json"
+    argv = ["plan", str(path), "-o", str(out), "-q", "--origin"]
+    assert mission([*argv, "46.5,8.0"]) == 0
+    assert json.loads(out.read_text())["origin"]["alt"] == 3800.0
+    assert mission([*argv, "46.5,8.0,100"]) == 0
+    assert json.loads(out.read_text())["origin"]["alt"] == 100.0

@@ -36,7 +36,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--origin",
         help="local frame origin LAT,LON[,ALT], e.g. --origin -37.81,144.96 (default: south-west "
-        "corner of the weeds)",
+        "corner of the weeds; without ALT, the weeds' median height when the survey has "
+        "heights, else 0)",
     )
     p.add_argument(
         "--far-origin",
@@ -137,7 +138,8 @@ def run(args: argparse.Namespace) -> int:
     check_acceptance_radius(args)
     params = load_params(args.robot, args.overrides)
     origin = Origin.parse(args.origin) if args.origin else None
-    survey = read_survey(args.survey, origin=origin, crs=args.crs)
+    no_alt = origin is not None and len(str(args.origin).split(",")) == 2
+    survey = read_survey(args.survey, origin=origin, crs=args.crs, origin_alt_from_weeds=no_alt)
     frame = EnuFrame(survey.origin)
     warnings: list[str] = []
     for w in check_extent(
