@@ -170,6 +170,31 @@ def max_acceptance_radius(
     return float(np.min(max(room, 0.0) / tq[binding]))
 
 
+def _turn_samples(
+    xy: np.ndarray, rev: np.ndarray, rho: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every corner's modelled turn sampled <= ARC_SAMPLE_M apart, in one vectorised pass:
+    the points, the corner (= the leg into it) each belongs to, and whether it lies on an arc
+    (a corner without one, at a cusp or a straight, is its waypoint)."""
+    turn, a = corner_cuts(xy, rev, rho)
+    mag = np.abs(turn)
+    arc = (a > 0.0) & (mag >= 1e-9) & (mag <= np.pi - 1e-6)
+    r = np.where(arc, a / np.tan(np.where(arc, mag, 1.0) / 2.0), 0.0)
+    n = np.where(arc, np.maximum(2, np.ceil(r * mag / ARC_SAMPLE_M).astype(int) + 1), 1)
+    corner = np.repeat(np.arange(len(turn)), n)
+    j = np.arange(len(corner)) - np.repeat(np.cumsum(n) - n, n)
+    d = np.diff(xy, axis=0)
+    th = np.arctan2(d[:, 1], d[:, 0])
+    u = d / np.hypot(d[:, 0], d[:, 1])[:, None]
+    on_arc = arc[corner]
+    c = corner[on_arc]
+    start = np.column_stack([xy[c + 1] - a[c, None] * u[c], th[c]])
+    s_arc = r[c] * mag[c] * j[on_arc] / (n[c] - 1)
+    pts = xy[corner + 1].copy()
+    pts[on_arc] = advance(start, np.sign(turn[c]) / r[c], s_arc)[:, :2]
+    return pts, corner, on_arc
+
+
 def round_corners(xy: np.ndarray, rev: np.ndarray, rho: float) -> tuple[np.ndarray, np.ndarray]:
     """P1, the modelled turns: each corner replaced by the arc tangent to both legs at the
     points a_k before and after it (:func:`corner_cuts`), where the autopilot enters its
@@ -179,28 +204,21 @@ def round_corners(xy: np.ndarray, rev: np.ndarray, rho: float) -> tuple[np.ndarr
     """
     if len(xy) < 3 or rho <= 0.0:
         return xy.copy(), np.minimum(np.arange(len(xy)), max(len(xy) - 2, 0))
-    turn, a = corner_cuts(xy, rev, rho)
-    d = np.diff(xy, axis=0)
-    th = np.arctan2(d[:, 1], d[:, 0])
-    u = d / np.hypot(d[:, 0], d[:, 1])[:, None]
-    out = [xy[:1]]
-    leg = [np.zeros(1, dtype=int)]
-    for k in range(len(turn)):
-        mag = abs(float(turn[k]))
-        if a[k] <= 0.0 or mag < 1e-9 or mag > np.pi - 1e-6:
-            out.append(xy[k + 1][None, :])
-            leg.append(np.full(1, k))
-            continue
-        r = a[k] / np.tan(mag / 2.0)
-        n = max(2, int(np.ceil(r * mag / ARC_SAMPLE_M)) + 1)
-        s = np.linspace(0.0, r * mag, n)
-        start = np.array([*(xy[k + 1] - a[k] * u[k]), th[k]])
-        arc = advance(np.broadcast_to(start, (n, 3)), np.full(n, np.sign(turn[k]) / r), s)
-        out.append(arc[:, :2])
-        leg.append(np.full(n, k))
-    out.append(xy[-1:])
-    leg.append(np.full(1, len(xy) - 2))
-    return np.vstack(out), np.concatenate(leg)
+    pts, corner, _ = _turn_samples(xy, rev, rho)
+    return (
+        np.vstack([xy[:1], pts, xy[-1:]]),
+        np.concatenate([[0], corner, [len(xy) - 2]]),
+    )
+
+
+def turn_segments(xy: np.ndarray, rev: np.ndarray, rho: float) -> tuple[np.ndarray, np.ndarray]:
+    """The pieces of P1 that are not on P0: the chords of each modelled arc, (M, 2, 2), and
+    the leg each belongs to. (Between two arcs P1 runs on a leg, which P0 already holds.)"""
+    if len(xy) < 3 or rho <= 0.0:
+        return np.zeros((0, 2, 2)), np.zeros(0, dtype=int)
+    pts, corner, on_arc = _turn_samples(xy, rev, rho)
+    pair = on_arc[:-1] & on_arc[1:] & (corner[:-1] == corner[1:])
+    return np.stack([pts[:-1][pair], pts[1:][pair]], axis=1), corner[:-1][pair]
 
 
 def _segments_geoms(xy: np.ndarray) -> np.ndarray:
@@ -290,9 +308,10 @@ def validate_legs(
                         )
                     )
 
-    # The two extremes of the executed path.
+    # The two extremes of the executed path: the legs (P0) and the modelled turns (P1; only
+    # its arcs are measured, the rest of it runs on P0).
     p0 = pts
-    p1, p1_leg = round_corners(pts, rev, acceptance_radius_m)
+    arcs, arc_leg = turn_segments(pts, rev, acceptance_radius_m)
 
     # Corner cutting: turning onto the next leg from the acceptance circle along the arc
     # tangent to both legs there takes the rover a_k tan(|turn| / 4) inside the corner. That,
@@ -345,8 +364,8 @@ def validate_legs(
 
     # Clearance and field, exactly, on every segment of both extremes.
     if len(p0) >= 2:
-        geoms = np.concatenate([_segments_geoms(p0), _segments_geoms(p1)])
-        leg_of = np.concatenate([np.arange(len(p0) - 1), p1_leg[:-1]])
+        geoms = np.concatenate([_segments_geoms(p0), shapely.linestrings(arcs)])
+        leg_of = np.concatenate([np.arange(len(p0) - 1), arc_leg])
     else:
         geoms, leg_of = shapely.points(p0), np.zeros(len(p0), dtype=int)
     min_clearance = None

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import shapely
 from shapely.geometry import Polygon, box
 
 from planner.legs import max_corner_rad, round_corners, validate_legs
@@ -196,3 +197,22 @@ def test_mission_waypoints_put_a_leg_on_the_piece_nearest_a_weed_the_chords_miss
     legs = np.array([(w.x, w.y) for w in fixed])
     assert distance_to_polyline(bulge[None], legs)[0] <= r_i + 1e-6
     assert len(plain) < len(fixed) <= len(plain) + 2
+
+
+def test_turn_segments_are_the_arcs_of_the_modelled_turns_only():
+    """The clearance and field checks measure P1 only where it leaves P0: its arcs, whose
+    chords lie on P1 and add up to the arc lengths r |turn| (r = a / tan(|turn| / 2))."""
+    from planner.legs import corner_cuts, turn_segments
+
+    xy = np.array([(0.0, 0.0), (10.0, 0.0), (15.0, 4.0), (15.0, 12.0), (5.0, 12.0)])
+    rev = np.zeros(4, bool)
+    segs, leg = turn_segments(xy, rev, 2.0)
+    p1, _ = round_corners(xy, rev, 2.0)
+    line = shapely.linestrings(p1)
+    assert (shapely.distance(shapely.points(segs.reshape(-1, 2)), line) < 1e-9).all()
+    turn, a = corner_cuts(xy, rev, 2.0)
+    r = a / np.tan(np.abs(turn) / 2)
+    length = np.hypot(*(segs[:, 1] - segs[:, 0]).T)
+    for k in range(3):
+        np.testing.assert_allclose(length[leg == k].sum(), r[k] * abs(turn[k]), rtol=1e-4)
+    assert turn_segments(xy, rev, 0.0)[0].shape == (0, 2, 2)
