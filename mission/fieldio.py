@@ -209,8 +209,7 @@ def polygon_to_lonlat(poly: Polygon, frame: EnuFrame) -> list[list[list[float]]]
     rings = []
     for ring in (poly.exterior, *poly.interiors):
         xy = np.asarray(ring.coords, dtype=float)[:, :2]
-        # On the tangent plane (z = 0) rather than at the ground: the horizontal error is
-        # d^3 / 2R^2, 12 micrometres at 1 km.
+        # The exact inverse of read_field's conversion (the 2-D plan frame, docs/geometry.md).
         lat, lon, _ = frame.to_geodetic(xy[:, 0], xy[:, 1])
         rings.append([[float(a), float(b)] for a, b in zip(lon, lat, strict=True)])
     return rings
@@ -309,7 +308,8 @@ def _ring(ring: Any, frame: EnuFrame, source: str, where: str, notes: list[str])
             file=source,
             column="coordinates",
         )
-    x, y, _ = frame.to_enu(lat, lon, alt)
+    # The plan frame is 2-D (docs/geometry.md): a vertex's height, if given, does not move it.
+    x, y, _ = frame.to_enu(lat, lon)
     xy = np.column_stack([x, y])
     distinct = np.unique(np.round(xy, 6), axis=0)
     if len(distinct) < 3:

@@ -136,6 +136,8 @@ class RunSummary:
     end: str = ""
     ok: bool = False
     log: str = ""
+    validation: str = "valid"  # the plan check's verdict (mission.certify), first line
+    forced: bool = False  # driven although the plan failed it (--force)
 
     def as_dict(self) -> dict[str, Any]:
         """The summary as JSON-ready values (``mission run --json``)."""
@@ -156,6 +158,8 @@ class RunSummary:
             "field_time_s": round(self.field_time_s, 3),
             "wall_time_s": round(self.wall_time_s, 3),
             "log": self.log,
+            "validation": self.validation,
+            "forced": self.forced,
         }
 
     def lines(self) -> list[str]:
@@ -173,6 +177,7 @@ class RunSummary:
             f"segments {self.segments}, uploads {self.uploads}",
             f"  triggering paused {self.pauses} times, {self.paused_s:.1f} s in all",
             f"  log {self.log}",
+            *([f"  FORCED: the plan failed validation ({self.validation})"] if self.forced else []),
         ]
 
 
@@ -280,6 +285,7 @@ class CompanionLoop:
         self._inner_bus: can.BusABC | None = None
         self._attempts: Counter = Counter()
         self.log: RunLogWriter | None = None
+        self._opening_events: list[tuple[str, str, str]] = []  # (level, text, name) at log open
         self.tool: ToolClient | None = None
         # vehicle state
         self.armed = False
@@ -852,6 +858,7 @@ class CompanionLoop:
                 segments = plan_segments(self.plan, capacity, ardupilot=ardupilot)
             except ValueError as exc:
                 raise MissionError(str(exc)) from None
+            self._certify_segments(segments, ardupilot)
             first = segments[0]
             tr = self._start_transfer(
                 "upload", lambda c, f=first: self._upload_and_verify(c, list(f.items))
@@ -1097,6 +1104,23 @@ class CompanionLoop:
         ft = float(self.plan.get("metrics", {}).get("field_time_s", 0.0) or 0.0)
         return 3.0 * ft + 120.0 + 60.0 * max(len(self.segments) - 1, 0)  # uploads take time
 
+    def _certify_segments(self, segments: list[Segment], ardupilot: bool) -> None:
+        """Each segment's items as sent are the validated mission's (mission.certify)."""
+        from mission.certify import require_segments
+
+        require_segments(
+            self.plan, segments, ardupilot=ardupilot, force=self.summary.forced, event=self._event
+        )
+
+    def note_forced(self, verdict: str) -> None:
+        """The plan failed the plan check and ``--force`` drives it anyway: say so in the
+        summary and, first thing, in the log (/events, name ``certify``, docs/mcap-topics.md)."""
+        self.summary.forced = True
+        self.summary.validation = verdict
+        self._opening_events.append(
+            ("warning", f"plan fails validation; driven anyway (--force): {verdict}", "certify")
+        )
+
     def preflight(self) -> None:
         """Before anything is opened or written: the vehicle is idle, its clock and GNSS on."""
         self._pump(0.01)
@@ -1119,6 +1143,8 @@ class CompanionLoop:
             self.log_path, plan=self.plan, clock=self.log_time, generator="weed-mission mission run"
         )
         self.summary.log = str(self.log_path)
+        for level, text, name in self._opening_events:
+            self.log.event(level, text, name=name, t=self.log_time())
         try:
             return self._run_logged(wall0)
         finally:
