@@ -565,12 +565,14 @@ def _build(
         lat, lon, alt = c2, c1, height
 
     height_col = "coordinates[2]" if fmt == "geojson" else ("z" if rows.kind == "local" else "alt")
-    for values, name, lo, hi, col in (
-        (lat, "latitude", -90.0, 90.0, rows.c2_name),
-        (lon, "longitude", -180.0, 180.0, rows.c1_name),
-        (alt, "height (m)", -MAX_HEIGHT_M, MAX_HEIGHT_M, height_col),
+    for values, name, lo, hi, col, may_be_absent in (
+        (lat, "latitude", -90.0, 90.0, rows.c2_name, False),
+        (lon, "longitude", -180.0, 180.0, rows.c1_name, False),
+        # NaN: no height given (the origin's height is used below)
+        (alt, "height (m)", -MAX_HEIGHT_M, MAX_HEIGHT_M, height_col, True),
     ):
-        bad = np.flatnonzero(~np.isfinite(values) | (values < lo) | (values > hi))
+        absent = np.isnan(values) if may_be_absent else np.zeros(values.shape, dtype=bool)
+        bad = np.flatnonzero(~absent & (~np.isfinite(values) | (values < lo) | (values > hi)))
         if bad.size:
             i = int(bad[0])
             given = (

@@ -163,7 +163,6 @@ def run(args: argparse.Namespace) -> int:
         and origin_distances(survey.origin, survey.lat, survey.lon).max() > FRAME_RADIUS_M
     )
 
-    warnings: list[str] = []
     if args.field:
         field_notes: list[str] = []
         field = read_field(args.field, frame, field_notes)
