@@ -153,6 +153,9 @@ class ToolClient:
         self.outcomes: queue.SimpleQueue[TriggerOutcome] = queue.SimpleQueue()
         self.stats = ClientStats()
         self.late_statuses: list[ToolStatus] = []
+        self.frames_read = 0  # frames taken from the bus by poll()
+        # triggers given up on (no_ack) whose tool may still answer: clock time given up
+        self._unanswered: dict[tuple[int, int], float] = {}
         self._lock = threading.RLock()
         self._pending: dict[tuple[int, int], _Pending] = {}
         self._triggered: set[int] = set()
@@ -239,15 +242,37 @@ class ToolClient:
             self._send(frame)
             return True
 
-    def poll(self) -> list[TriggerOutcome]:
+    def settled(self) -> bool:
+        """Nothing pending, and no trigger given up on (``no_ack``) whose tool may still answer
+        (within ``result_timeout_s`` of giving up): the end of a run waits for this, so the log
+        holds every answer the tool sent."""
+        with self._lock:
+            now = self._clock()
+            for key, t in list(self._unanswered.items()):
+                if now - t > self.result_timeout_s:
+                    del self._unanswered[key]
+            return not self._pending and not self._unanswered
+
+    def poll(self, max_frames: int | None = None, wait_wall_s: float = 0.0) -> list[TriggerOutcome]:
         """Read answers, re-send or give up on overdue triggers, send the heartbeat when due.
 
+        ``max_frames``: read at most that many frames, waiting up to ``wait_wall_s`` for them
+        (a caller that knows they were received: the loop in lockstep, which counts them).
         Returns the outcomes decided during this call (also queued and called back).
         """
         with self._lock:
             now = self._clock()
             done: list[TriggerOutcome] = []
-            for frame in self._reader.drain():
+            if max_frames is None:
+                frames = self._reader.drain()
+            else:
+                frames = self._reader.drain(max_frames) if max_frames > 0 else []
+                end = time.monotonic() + wait_wall_s
+                while len(frames) < max_frames and time.monotonic() < end:
+                    time.sleep(0.0001)
+                    frames += self._reader.drain(max_frames - len(frames))
+            self.frames_read += len(frames)
+            for frame in frames:
                 try:
                     msg = self._proto.decode(frame)
                 except ProtocolError:
@@ -307,6 +332,8 @@ class ToolClient:
         if p is None:
             self.stats.unmatched_statuses += 1
             self.late_statuses.append(st)
+            if st.result != TriggerResult.ACCEPTED:
+                self._unanswered.pop(key, None)  # the late answer came: nothing to wait for
             return
         if st.result == TriggerResult.ACCEPTED:
             if p.t_acked is None:  # a repeated ack (answer to a re-send) changes nothing
@@ -330,6 +357,8 @@ class ToolClient:
         detail: str,
     ) -> TriggerOutcome:
         p = self._pending.pop(key)
+        if outcome == Outcome.NO_ACK:
+            self._unanswered[key] = now
         return TriggerOutcome(
             weed_id=p.weed_id,
             weed_index=key[0],

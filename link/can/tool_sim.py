@@ -202,6 +202,9 @@ class ToolSim:
         self._fault = FaultCode.NONE
         self._hb_counter = 0
         self._next_hb = clock()
+        self._rx_held: list[can.Message] = []  # read from the bus, not handled yet
+        self.frames_received = 0  # frames handled by poll()
+        self.frames_sent = 0
         self.actuations: list[Actuation] = []
         self.extractions = 0  # finished attempts, as the heartbeat reports them
         self.counts = {
@@ -236,11 +239,29 @@ class ToolSim:
 
     # -- the loop ------------------------------------------------------------------------
 
-    def poll(self) -> None:
-        """Handle received frames, due work and the heartbeat, at the current clock time."""
+    def fetch(self) -> int:
+        """Read what the bus has (without handling it); frames received so far, handled or not.
+
+        With :meth:`poll`'s ``rx_limit`` a host decides at which clock time each frame is
+        handled (the simulator's lockstep, link/sim/lockstep.py)."""
+        self._rx_held += self._reader.drain()
+        return self.frames_received + len(self._rx_held)
+
+    @property
+    def frames_delivered(self) -> int:
+        """Frames sent that the bus passed on (an SLCAN adapter with no client drops them)."""
+        return self.frames_sent - int(getattr(self._bus, "dropped", 0) or 0)
+
+    def poll(self, rx_limit: int | None = None) -> None:
+        """Handle received frames (at most ``rx_limit``), due work and the heartbeat, at the
+        current clock time."""
         now = self._clock()
         self._measure_speed(now)
-        for frame in self._reader.drain():
+        self.fetch()
+        n = len(self._rx_held) if rx_limit is None else max(min(rx_limit, len(self._rx_held)), 0)
+        frames, self._rx_held = self._rx_held[:n], self._rx_held[n:]
+        self.frames_received += n
+        for frame in frames:
             try:
                 msg = self._proto.decode(frame)
             except ProtocolError:
@@ -465,6 +486,7 @@ class ToolSim:
     def _send(self, msg: ToolMessage) -> None:
         try:
             self._bus.send(self._proto.encode(msg))
+            self.frames_sent += 1
         except can.CanError:
             self.counts["send_errors"] += 1
 

@@ -20,6 +20,7 @@ from typing import TextIO
 from link.sim.clock import SimClock
 from link.sim.follower import FollowerConfig
 from link.sim.gnss import GnssConfig
+from link.sim.lockstep import LockstepGate
 from link.sim.rover import Frame, Rover, RoverConfig, RoverHost
 from link.sim.vehicle import CarLimits
 
@@ -59,6 +60,11 @@ class SimOptions:
     tool_answer_delay_s: float = 0.0
     tool_fault_after: int | None = None
     tool_heartbeat: bool = True
+    # lockstep (link/sim/lockstep.py): wait for a companion that reports its progress
+    lockstep: bool = True
+    lockstep_delay_s: float = 0.06
+    lockstep_release_wall_s: float = 10.0
+    wait_for_companion: bool = False  # lockstep from time 0: nothing runs before it reports
 
 
 def parse_dropout(text: str) -> tuple[float, float]:
@@ -105,6 +111,36 @@ def add_arguments(p: argparse.ArgumentParser, *, robot_numbers: bool = True) -> 
         help="exit when the mission is complete and nothing was received for 5 simulated "
         "seconds and at least 3 wall seconds (the companion has gone; while it drives a "
         "plan in segments it keeps talking)",
+    )
+    g.add_argument(
+        "--no-lockstep",
+        action="store_true",
+        help="never wait for the companion: simulated time runs at --speedup whatever the "
+        "companion keeps up with (default: lockstep with a companion that reports its "
+        "progress, docs/sim.md)",
+    )
+    g.add_argument(
+        "--lockstep-delay",
+        type=float,
+        default=0.06,
+        metavar="S",
+        help="simulated delay before the companion's input takes effect, and how far the "
+        "clock may run ahead of it (0.06 s: three physics steps)",
+    )
+    g.add_argument(
+        "--lockstep-release",
+        type=float,
+        default=10.0,
+        metavar="WALL_S",
+        help="wall seconds without a report from the companion before the simulator runs "
+        "free again (a companion killed or hung; 10)",
+    )
+    g.add_argument(
+        "--wait-for-companion",
+        action="store_true",
+        help="simulated time starts only when a companion reports (lockstep from time 0: a "
+        "seeded run repeats exactly, however busy the machine); without one within "
+        "--lockstep-release wall seconds it runs free",
     )
     g.add_argument("--telemetry-hz", type=float, default=10.0, help="per simulated second")
     g.add_argument(
@@ -191,6 +227,10 @@ def options_from_args(args: argparse.Namespace, **robot: float) -> SimOptions:
         tool_answer_delay_s=args.tool_answer_delay,
         tool_fault_after=args.tool_fault_after,
         tool_heartbeat=not args.tool_no_heartbeat,
+        lockstep=not args.no_lockstep,
+        lockstep_delay_s=args.lockstep_delay,
+        lockstep_release_wall_s=args.lockstep_release,
+        wait_for_companion=args.wait_for_companion,
     )
     for name in (
         "turning_radius",
@@ -220,6 +260,13 @@ def build_rover(
         raise ValueError(f"--speedup must be positive, got {o.speedup}")
     if not o.step_s > 0:
         raise ValueError("the physics step must be positive")
+    if o.lockstep and not (o.lockstep_delay_s >= o.step_s and o.lockstep_release_wall_s > 0):
+        raise ValueError(
+            f"--lockstep-delay must be at least one physics step ({o.step_s:g} s) and "
+            "--lockstep-release positive"
+        )
+    if o.wait_for_companion and not o.lockstep:
+        raise ValueError("--wait-for-companion needs lockstep (drop --no-lockstep)")
     if o.duration_s is not None and not o.duration_s > 0:
         raise ValueError(f"--duration must be positive, got {o.duration_s}")
     cfg = RoverConfig(
@@ -292,6 +339,9 @@ def serve(
             can_addr = f"slcan:socket://{bus.host}:{bus.port}"
         else:
             can_addr = str(spec)
+    gate = None
+    if o.lockstep:
+        gate = LockstepGate(o.lockstep_delay_s, release_wall_s=o.lockstep_release_wall_s)
     try:
         host = RoverHost(
             rover,
@@ -301,6 +351,8 @@ def serve(
             step_s=o.step_s,
             duration_s=o.duration_s,
             exit_when_done=o.exit_when_done,
+            lockstep=gate,
+            wait_for_companion=o.wait_for_companion,
         )
     except Exception as exc:
         if tool is not None:
@@ -339,6 +391,8 @@ def serve(
         "sent": host.sent,
         "received": host.received,
     }
+    if gate is not None:
+        summary["lockstep"] = gate.summary()
     if tool is not None:
         summary["tool"] = dict(
             tool.counts,

@@ -20,6 +20,7 @@ from __future__ import annotations
 import contextlib
 import math
 import select
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -33,9 +34,11 @@ from link.mavlink.heading import (
 )
 from link.mavlink.items import MissionType, deg_e7
 from link.mavlink.mission_server import MissionServer, ServerConfig, default_item_check
+from link.sim import lockstep as lockstep_msgs
 from link.sim.clock import SimClock
 from link.sim.follower import Event, FollowerConfig, MissionExecutor
 from link.sim.gnss import Gnss, GnssConfig, GnssFix
+from link.sim.lockstep import LockstepGate
 from link.sim.vehicle import Car, CarLimits, CarState
 
 mavlink = mavutil.mavlink
@@ -489,6 +492,8 @@ class RoverHost:
     ``listen`` devices are servers (``udpin:`` / ``tcpin:``; port 0 picks a free port),
     ``outputs`` are ``udpout:`` destinations. Every message goes to every connection.
     ``tool`` is anything with ``poll()`` (the CAN tool simulator), polled after each step.
+    ``lockstep`` (a :class:`link.sim.lockstep.LockstepGate`) makes the clock wait for a
+    companion that reports its progress: ``--speedup`` is then a ceiling, not a promise.
     """
 
     def __init__(
@@ -504,6 +509,9 @@ class RoverHost:
         done_grace_s: float = 5.0,
         quiet_wall_s: float = 3.0,
         on_step: Callable[[Rover], None] | None = None,
+        lockstep: LockstepGate | None = None,
+        wait_for_companion: bool = False,
+        can_wait_wall_s: float = 2.0,
     ) -> None:
         self.rover = rover
         self.tool = tool
@@ -512,7 +520,13 @@ class RoverHost:
         self.exit_when_done = exit_when_done
         self.done_grace_s = done_grace_s
         self.quiet_wall_s = quiet_wall_s
+        self.lockstep = lockstep
+        self.wait_for_companion = wait_for_companion  # lockstep from time 0 (see the gate)
+        self._advert_wall = -math.inf
+        self.can_wait_wall_s = can_wait_wall_s  # counted CAN frames that never come: realign
         self._last_rx: float | None = None  # simulated time of the last message received
+        self._detached = False  # the companion said it left (lockstep): no wall grace
+        self._synced_ms: int | None = None  # time of the last LS_SYNC sent
         self.on_step = on_step
         self.stop_requested = False
         self.exit_reason = ""
@@ -541,7 +555,12 @@ class RoverHost:
                     conn.mav.send(m)
             self.sent += 1
 
+    def _tool_frames(self) -> int:
+        fetch = getattr(self.tool, "fetch", None)
+        return int(fetch()) if fetch is not None else 0
+
     def _receive(self) -> None:
+        gate = self.lockstep
         for conn in self.conns:
             for _ in range(200):  # bounded: a flood cannot starve the physics
                 try:
@@ -551,8 +570,19 @@ class RoverHost:
                 if msg is None:
                     break
                 self.received += 1
-                self._last_rx = self.rover.clock.now()
-                self._send(self.rover.handle(msg))
+                now = self.rover.clock.now()
+                self._last_rx = now
+                if gate is None:
+                    self._send(self.rover.handle(msg))
+                    continue
+                was = gate.engaged
+                for m in gate.accept(msg, now, self._tool_frames):
+                    self._send(self.rover.handle(m))
+                if was and not gate.engaged:  # the companion detached: run free from here
+                    self._detached = True
+                    self.rover.clock.start_pacing()
+                elif gate.engaged:
+                    self._detached = False
 
     def _fds(self) -> list:
         fds = []
@@ -565,25 +595,102 @@ class RoverHost:
                             fds.append(sock)
         return fds
 
+    def _poll_tool(self) -> None:
+        """The CAN tool's turn; in lockstep it reads exactly the frames reported by now."""
+        gate = self.lockstep
+        if gate is None or not gate.engaged or not hasattr(self.tool, "fetch"):
+            self.tool.poll()
+            return
+        need = gate.tool_frames_due()
+        have = self.tool.fetch()
+        if have < need:  # the frames are on their way (TCP): wait for them, bounded
+            end = time.monotonic() + self.can_wait_wall_s
+            while have < need and time.monotonic() < end:
+                time.sleep(0.0002)
+                have = self.tool.fetch()
+            if have < need:
+                gate.can_resync(have)
+                need = have
+        self.tool.poll(rx_limit=need - self.tool.frames_received)
+
+    def _step(self) -> None:
+        """One physics step; then the companion's input due now, the tool, the messages."""
+        out = self.rover.step(self.step_s)
+        gate = self.lockstep
+        t = self.rover.clock.now()
+        if gate is not None:
+            for m in gate.due(t):
+                out += self.rover.handle(m)
+            if any(m.get_type() == "HEARTBEAT" for m in out):
+                out.append(lockstep_msgs.advert(self.rover.clock.time_boot_ms(), gate.delay_s))
+        if self.tool is not None:
+            self._poll_tool()
+        if self.on_step is not None:
+            self.on_step(self.rover)
+        self._send(out)
+        self._sync()
+
+    def _sync(self) -> None:
+        """LS_SYNC for the current time, once: after every step, and at engagement (the
+        companion may have seen an older stamp than the clock's, which it must catch up to)."""
+        gate = self.lockstep
+        ms = self.rover.clock.time_boot_ms()
+        if gate is not None and gate.engaged and ms != self._synced_ms:
+            self._synced_ms = ms
+            frames = getattr(self.tool, "frames_delivered", 0)
+            self._send([lockstep_msgs.sync(ms, frames)])
+
+    def _advertise(self) -> None:
+        """Waiting at time 0 for a companion: HEARTBEAT and advert again (every 0.1 s of
+        wall time), since the ones sent at the first step went before anyone listened."""
+        w = time.monotonic()
+        if w - self._advert_wall >= 0.1:
+            self._advert_wall = w
+            ms = self.rover.clock.time_boot_ms()
+            self._send([self.rover.heartbeat(), lockstep_msgs.advert(ms, self.lockstep.delay_s)])
+            self._synced_ms = None
+            self._sync()
+
+    def _check_lost(self) -> None:
+        gate = self.lockstep
+        if gate is not None and gate.lost():
+            gate.stats.releases += 1
+            print(
+                f"sim: lockstep: no report from the companion for {gate.release_wall_s:g} s "
+                f"of wall time at t = {self.rover.clock.now():.2f} s: running free",
+                file=sys.stderr,
+                flush=True,
+            )
+            for m in gate.release():
+                self._send(self.rover.handle(m))
+            self.rover.clock.start_pacing()  # free-running from here, not racing to catch up
+
     def run(self) -> str:
         """Loop until :meth:`stop`, the duration or the end of the mission; returns why."""
         clock = self.rover.clock
         clock.start_pacing()
         done_at: float | None = None
+        gate = self.lockstep
+        if gate is not None:
+            gate.start(wait_for_companion=self.wait_for_companion)
         while not self.stop_requested:
             self._receive()
             due = clock.behind()
             n = 0
+            gated = False
             while due >= self.step_s and n < 50 and not self.stop_requested:
-                self._send(self.rover.step(self.step_s))
-                if self.tool is not None:
-                    self.tool.poll()
-                if self.on_step is not None:
-                    self.on_step(self.rover)
+                if gate is not None and not gate.may_step(clock.now() + self.step_s):
+                    gated = True
+                    break
+                self._step()
                 due -= self.step_s
                 n += 1
-                if n % 5 == 0:
+                if n % 5 == 0 or (gate is not None and gate.engaged):
                     self._receive()
+            self._check_lost()
+            self._sync()
+            if gated and gate is not None and gate.awaiting_first_report:
+                self._advertise()
             t = clock.now()
             if self.duration_s is not None and t >= self.duration_s:
                 self.exit_reason = "duration"
@@ -595,13 +702,16 @@ class RoverHost:
                 # The end of a mission is the end of the run only once the companion has
                 # gone quiet: while it drives a plan in segments it keeps talking (its
                 # heartbeat every wall second, the next upload), so the end of one segment
-                # is not taken for the end of the plan.
-                grace = max(self.done_grace_s, self.quiet_wall_s * clock.speedup)
+                # is not taken for the end of the plan. A companion in lockstep says when it
+                # leaves; then the simulated grace is enough.
+                grace = self.done_grace_s
+                if not self._detached:
+                    grace = max(grace, self.quiet_wall_s * clock.speedup)
                 quiet = t - (self._last_rx if self._last_rx is not None else -math.inf)
                 if t - done_at >= grace and quiet >= grace:
                     self.exit_reason = "mission complete"
                     break
-            wait = min(clock.wall_delay(t + self.step_s), 0.005)
+            wait = 0.002 if gated else min(clock.wall_delay(t + self.step_s), 0.005)
             if wait > 0:
                 fds = self._fds()
                 if fds:

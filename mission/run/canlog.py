@@ -22,11 +22,14 @@ class RecordingBus(can.BusABC):
         self._inner = inner
         self._hook = hook
         self.error: can.CanError | None = None  # why receiving stopped, if it did
+        self.tx_count = 0  # frames sent (the lockstep report counts them)
+        self.rx_count = 0  # frames received
         super().__init__(channel=getattr(inner, "channel_info", "recording"))
         self.channel_info = f"recording {getattr(inner, 'channel_info', type(inner).__name__)}"
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         self._inner.send(msg, timeout)
+        self.tx_count += 1
         self._hook("tx", msg)
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
@@ -40,6 +43,7 @@ class RecordingBus(can.BusABC):
             return None, True
         if msg is not None:
             self._hook("rx", msg)
+            self.rx_count += 1  # after the hook: a frame counted here is in the log
         return msg, True
 
     def shutdown(self) -> None:

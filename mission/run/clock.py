@@ -59,6 +59,7 @@ class VehicleClock:
         self._floor = 0.0
         self._lock = threading.Lock()
         self.resyncs = 0
+        self.held = False  # lockstep: the newest reading, never extrapolated (see hold())
 
     @property
     def synced(self) -> bool:
@@ -102,6 +103,13 @@ class VehicleClock:
             self.fixed = fixed and rate is not None
             self._refresh_rate()
 
+    def hold(self, held: bool = True) -> None:
+        """Read the newest stamp, not an extrapolation: against a simulator in lockstep
+        (mission/run/lockstep.py), which waits for us, the clock must never run ahead of
+        what the simulator has reached, and each step is handled at its own time."""
+        with self._lock:
+            self.held = held
+
     def observe(self, t_vehicle_s: float, wall: float | None = None) -> None:
         """A timestamp the vehicle put on a message just received (seconds)."""
         with self._lock:
@@ -131,6 +139,10 @@ class VehicleClock:
         with self._lock:
             if not self._samples:
                 return self._floor
+            if self.held:
+                t = max(self._last_t, self._floor)
+                self._floor = t
+                return t
             t = max(self._estimate(self._wall()), self._floor)
             self._floor = t
             return t

@@ -12,6 +12,7 @@ answers on CAN whether it extracted the weed.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import queue
 import sys
@@ -33,12 +34,15 @@ from link.mavlink.errors import LinkError, TransferError
 from link.mavlink.heading import plan_yaw_from_heading_deg, plan_yaw_from_mavlink_yaw
 from link.mavlink.items import MissionItem, MissionResult, MissionType
 from link.mavlink.mission_client import MissionClient
+from link.sim import lockstep as lockstep_proto
 from mission.errors import MissionError
 from mission.geo import EnuFrame
 from mission.planfile import plan_origin
 from mission.run.canlog import RecordingBus
 from mission.run.clock import VehicleClock
 from mission.run.estimator import ToolEstimator
+from mission.run.lag import Deadline, LagMonitor
+from mission.run.lockstep import LockstepPeer
 from mission.run.segments import Segment, plan_segments
 from mission.run.triggers import ToolReach, TriggerScheduler, offsets
 from replay.logformat import RunLogWriter
@@ -116,6 +120,7 @@ class LoopConfig:
     max_time_s: float | None = None  # vehicle seconds for the whole mission (None: from plan)
     hold_on_tool_fault: bool = True
     rate: float | None = None  # vehicle clock rate if known (else SIM_SPEED, else measured)
+    lockstep: bool = True  # report progress to a simulator that offers lockstep
 
 
 @dataclass
@@ -133,6 +138,9 @@ class RunSummary:
     pauses: int = 0
     field_time_s: float = 0.0
     wall_time_s: float = 0.0
+    late_triggers: int = 0  # reached the tool after it should have started (mission/run/lag.py)
+    lag_max_s: float = 0.0  # the loop's largest lag behind a message's stamp, vehicle s
+    lockstep: bool = False  # the simulator waited for the loop (docs/run.md)
     end: str = ""
     ok: bool = False
     log: str = ""
@@ -155,6 +163,9 @@ class RunSummary:
             "paused_s": round(self.paused_s, 3),
             "field_time_s": round(self.field_time_s, 3),
             "wall_time_s": round(self.wall_time_s, 3),
+            "late_triggers": self.late_triggers,
+            "lag_max_s": round(self.lag_max_s, 3),
+            "lockstep": self.lockstep,
             "log": self.log,
         }
 
@@ -172,6 +183,8 @@ class RunSummary:
             f"  field time {self.field_time_s:.1f} s (vehicle clock), wall {self.wall_time_s:.1f} s, "
             f"segments {self.segments}, uploads {self.uploads}",
             f"  triggering paused {self.pauses} times, {self.paused_s:.1f} s in all",
+            f"  late triggers {self.late_triggers}, largest lag {1000 * self.lag_max_s:.0f} ms "
+            f"(vehicle clock){', lockstep with the simulator' if self.lockstep else ''}",
             f"  log {self.log}",
         ]
 
@@ -187,6 +200,26 @@ class _QueueLink:
         self._link = link
         self.inbox: queue.Queue = queue.Queue()
         self.outbox: queue.Queue = queue.Queue()
+        self._waiting = threading.Event()  # the worker is blocked in recv on an empty inbox
+        self._fed = False
+
+    def feed_started(self) -> None:
+        """A worker starts: the next settle waits for its first messages too."""
+        self._fed = True
+
+    def feed(self, msg) -> None:
+        self._fed = True
+        self.inbox.put(msg)
+
+    def settle(self, wall_s: float) -> None:
+        """After feeding the worker: wait (bounded) until it has taken everything and waits
+        again, so what it sends in answer leaves at the same vehicle time on any machine."""
+        if not self._fed:
+            return
+        self._fed = False
+        end = time.monotonic() + wall_s
+        while (not self.inbox.empty() or not self._waiting.is_set()) and time.monotonic() < end:
+            time.sleep(0.0001)
 
     def __getattr__(self, name: str):
         # everything but the I/O (ids, signing state, ...) is the real link's
@@ -197,9 +230,16 @@ class _QueueLink:
 
     def recv(self, timeout_s: float):
         try:
+            return self.inbox.get_nowait()
+        except queue.Empty:
+            pass
+        self._waiting.set()
+        try:
             return self.inbox.get(timeout=max(timeout_s, 0.0))
         except queue.Empty:
             return None
+        finally:
+            self._waiting.clear()
 
 
 class _Transfer:
@@ -275,9 +315,12 @@ class CompanionLoop:
             reachable=len(weeds) - len({u["id"] for u in plan.get("unreachable", [])}),
         )
         self._qlink = _QueueLink(link)
+        self._ls = LockstepPeer(enabled=self.cfg.lockstep)
+        self.lag = LagMonitor()
         self._transfer: _Transfer | None = None
         self._proto = Protocol()
         self._inner_bus: can.BusABC | None = None
+        self._bus: RecordingBus | None = None
         self._attempts: Counter = Counter()
         self.log: RunLogWriter | None = None
         self.tool: ToolClient | None = None
@@ -313,7 +356,7 @@ class CompanionLoop:
         self._speed_acked = True
         self._speed_sent = -math.inf  # vehicle time of the last DO_CHANGE_SPEED
         self._retarget_seq: int | None = None  # mission seq the rover must head for now
-        self._retarget_sent = -math.inf  # wall time of the last MISSION_SET_CURRENT for it
+        self._retarget_sent = -math.inf  # vehicle time of the last MISSION_SET_CURRENT for it
         self._seg_done = False  # the active (not last) segment ran out before the next came
         self._still_since: float | None = None
         self._committed = threading.Event()  # the worker's upload of the next segment ended
@@ -330,18 +373,33 @@ class CompanionLoop:
 
     # ------------------------------------------------------------------ messages
 
+    def _send(self, msg) -> None:
+        """Send to the vehicle (the next lockstep report covers it)."""
+        self.link.send(msg)
+        self._ls.dirty = True
+
     def _pump(self, wall_timeout: float = 0.0005, max_msgs: int = 200) -> None:
-        """Send queued transfer messages, read and handle what arrived (bounded)."""
+        """Send queued transfer messages, read and handle what arrived (bounded).
+
+        In lockstep (mission/run/lockstep.py) first the report of the step just handled, and
+        reading stops at the next step's end (its LS_SYNC): one vehicle step per call."""
+        if self._ls.active and self._transfer is not None and not self._transfer.done:
+            self._qlink.settle(0.05)
         while True:
             try:
-                self.link.send(self._qlink.outbox.get_nowait())
+                self._send(self._qlink.outbox.get_nowait())
             except queue.Empty:
                 break
+        if self._ls.active:
+            self._ls.report(self.link.send, self._bus.tx_count if self._bus is not None else 0)
+        self._ls.step_done = False
         msg = self.link.recv(wall_timeout)
         n = 0
         while msg is not None and n < max_msgs:
             self._handle(msg)
             n += 1
+            if self._ls.step_done:
+                break
             msg = self.link.recv(0.0)
         self._poll_tool()
 
@@ -353,14 +411,18 @@ class CompanionLoop:
             return
         mtype = msg.get_type()
         tb = getattr(msg, "time_boot_ms", None)
-        if tb is not None:
+        if tb is not None and not (self._ls.synced and mtype != "NAMED_VALUE_INT"):
+            # (in lockstep the clock moves at each step's end, its LS_SYNC, only)
             self.clock.observe(tb / 1000.0)
+            self._ls.observed(int(tb))
+            if self._started_t is not None:  # while driving: how late is the loop?
+                self.lag.handled(tb / 1000.0, self.clock.now())
         handler = getattr(self, f"_on_{mtype.lower()}", None)
         if handler is not None:
             handler(msg)
         # after the handler: a worker woken by this message sees the state it changed
         if self._transfer is not None and not self._transfer.done and mtype in _TRANSFER_TYPES:
-            self._qlink.inbox.put(msg)
+            self._qlink.feed(msg)
 
     def _on_heartbeat(self, msg) -> None:
         if msg.get_srcComponent() != self.target.component:
@@ -374,11 +436,25 @@ class CompanionLoop:
             self.epoch_offset_s = msg.time_unix_usec / 1e6 - msg.time_boot_ms / 1000.0
 
     def _on_named_value_float(self, msg) -> None:
-        name = msg.name if isinstance(msg.name, str) else msg.name.decode(errors="replace")
-        if name.rstrip("\x00") == "SIM_SPEED" and msg.value > 0 and self.cfg.rate is None:
+        name = lockstep_proto.msg_name(msg)
+        if name == lockstep_proto.ADVERT:
+            self._ls.on_advert(float(msg.value))
+        if name == "SIM_SPEED" and msg.value > 0 and self.cfg.rate is None:
             if self.sim_speed != msg.value:
                 self.sim_speed = float(msg.value)
                 self.clock.set_rate(self.sim_speed)  # a prior: slips show in the measured rate
+
+    def _on_named_value_int(self, msg) -> None:
+        if not self._ls.active or lockstep_proto.msg_name(msg) != lockstep_proto.SYNC:
+            return
+        if not self._ls.synced:
+            self.clock.hold()
+            self.summary.lockstep = True
+            self._event("info", f"lockstep with the simulator (delay {self._ls.delay_s:g} s)")
+        bus = self._bus if self.tool is not None else None
+        self._ls.on_sync(
+            int(msg.time_boot_ms), int(msg.value), (lambda: bus.rx_count) if bus else None
+        )
 
     def _on_statustext(self, msg) -> None:
         text = msg.text if isinstance(msg.text, str) else msg.text.decode(errors="replace")
@@ -522,10 +598,10 @@ class CompanionLoop:
         if seq >= target:
             self._retarget_seq = None
             return
-        wall = time.monotonic()
-        if wall - self._retarget_sent >= 0.02:
-            self._retarget_sent = wall
-            self.link.send(
+        now = self.now()
+        if now - self._retarget_sent >= 0.02:
+            self._retarget_sent = now
+            self._send(
                 mavlink.MAVLink_mission_set_current_message(
                     self.target.system, self.target.component, target
                 )
@@ -684,21 +760,21 @@ class CompanionLoop:
 
         ``done`` tells from the HEARTBEAT that the command took effect, so a lost ack does
         not make us send a command twice that is not idempotent (MISSION_START restarts).
-        Between tries a heartbeat period of vehicle time passes (at least 0.3 s of wall).
+        Between tries 1.5 s of vehicle time passes (a heartbeat period and then some; 10 s of
+        wall time at most, a safety net against a vehicle that stopped).
         """
         p = (list(params) + [0.0] * 7)[:7]
-        wait_wall = max(0.3, 1.5 / max(self.clock.rate, 1e-6))
         for attempt in range(tries):
             if attempt and done is not None and done():
                 return
             self._acks = []
-            self.link.send(
+            self._send(
                 mavlink.MAVLink_command_long_message(
                     self.target.system, self.target.component, command, attempt, *p
                 )
             )
-            deadline = time.monotonic() + wait_wall
-            while time.monotonic() < deadline:
+            deadline = Deadline(self.now, 1.5, 10.0)
+            while not deadline.expired():
                 self._pump(0.002)
                 if self._started_t is not None and not self._stopping:
                     self._maybe_trigger(self.now())  # the rover may be driving meanwhile
@@ -707,6 +783,7 @@ class CompanionLoop:
                         continue
                     if int(ack.result) == mavlink.MAV_RESULT_ACCEPTED:
                         return
+                    self._await_statustext()  # the reason may follow the ack
                     texts = "; ".join(self.statustexts[-2:])
                     raise MissionError(
                         f"the vehicle refused to {what} (MAV_RESULT "
@@ -715,6 +792,14 @@ class CompanionLoop:
         if done is not None and done():
             return
         raise MissionError(f"no answer from the vehicle to '{what}' after {tries} tries")
+
+    def _await_statustext(self) -> None:
+        """A refusal's STATUSTEXT may come with or just after its COMMAND_ACK: read on for a
+        moment (0.2 s of vehicle time, 1 s of wall at most) so the reason is known."""
+        n = len(self.statustexts)
+        deadline = Deadline(self.now, 0.2, 1.0)
+        while len(self.statustexts) == n and not deadline.expired():
+            self._pump(0.002)
 
     def _on_command_ack(self, msg) -> None:
         self._acks.append(msg)
@@ -752,7 +837,7 @@ class CompanionLoop:
         if speed <= 0:
             return
         self._speed_cmd, self._speed_acked, self._speed_sent = want, False, now
-        self.link.send(
+        self._send(
             mavlink.MAVLink_command_long_message(
                 self.target.system,
                 self.target.component,
@@ -818,6 +903,7 @@ class CompanionLoop:
         while not self._qlink.inbox.empty():
             self._qlink.inbox.get_nowait()
         client = self._client()
+        self._qlink.feed_started()
         self._transfer = _Transfer(name, lambda: fn(client))
         return self._transfer
 
@@ -935,8 +1021,11 @@ class CompanionLoop:
                     self.target.system, self.target.component, command, attempt, 0, 0, 0, 0, 0, 0, 0
                 )
             )
-            end = time.monotonic() + 1.0
-            while (msg := self._qlink.recv(end - time.monotonic())) is not None:
+            deadline = Deadline(self.clock.now, 1.0, 10.0)
+            while not deadline.expired():
+                msg = self._qlink.recv(0.05)
+                if msg is None:
+                    continue
                 if msg.get_type() == "COMMAND_ACK" and int(msg.command) == command:
                     if int(msg.result) == mavlink.MAV_RESULT_ACCEPTED:
                         return
@@ -948,7 +1037,13 @@ class CompanionLoop:
     # ------------------------------------------------------------------ tool
 
     def _poll_tool(self) -> None:
-        if self.tool is not None:
+        if self.tool is None:
+            return
+        if self._ls.active and self._ls.synced:
+            # exactly the frames the tool had delivered by the step handled (lockstep)
+            limit = max(self._ls.can_expected - self.tool.frames_read, 0)
+            self.tool.poll(max_frames=limit, wait_wall_s=0.5)
+        else:
             self.tool.poll()
 
     def _latency(self) -> float:
@@ -958,6 +1053,8 @@ class CompanionLoop:
         what remains is the trigger's way to the tool: half the measured ack round trip.
         A slow telemetry link (a radio) adds its delay through ``extra_latency_s``.
         """
+        if self._ls.active and self._ls.synced and self._ls.delay_s is not None:
+            return self._ls.delay_s + self.cfg.extra_latency_s  # the simulator's fixed delay
         can_one_way = 0.5 * self._can_rtt if self._can_rtt is not None else 0.0
         return can_one_way + self.cfg.extra_latency_s
 
@@ -1055,6 +1152,14 @@ class CompanionLoop:
             try:
                 tool.trigger(self.weed_ids[fire.index], lateral_offset_m=lat, along_track_m=along)
                 self.summary.triggered += 1
+                late = self.lag.trigger_late_s(along, speed, self.cfg.extraction_time_s)
+                if late > 0:
+                    self._event(
+                        "warning",
+                        f"late trigger: weed {self.weed_ids[fire.index]} {1000 * late:.0f} ms "
+                        f"late ({1000 * along:.0f} mm to go)",
+                        echo=False,
+                    )
                 refresh = self.cfg.refresh_m
                 if refresh is not None and along == fire.along_m and along > refresh:
                     self._to_refresh.add(fire.index)  # not when clamped to a cusp
@@ -1082,12 +1187,16 @@ class CompanionLoop:
     # ------------------------------------------------------------------ the run
 
     def _sync(self) -> None:
-        """Wait for the vehicle's clock and a GNSS fix."""
+        """Wait for the vehicle's clock (wall time: nothing else to go by) and a GNSS fix
+        (vehicle time once the clock runs; the wall bound stays as a safety net)."""
         end = time.monotonic() + self.cfg.sync_timeout_s
-        while time.monotonic() < end:
+        deadline: Deadline | None = None
+        while time.monotonic() < end or (deadline is not None and not deadline.expired()):
             self._pump(0.01)
             if self.clock.synced and self.estimator.initialised and self.heartbeat_t is not None:
                 return
+            if deadline is None and self.clock.synced:
+                deadline = Deadline(self.now, self.cfg.sync_timeout_s)
         what = "a GNSS fix (GPS_RAW_INT)" if self.clock.synced else "telemetry"
         raise MissionError(f"no {what} from the vehicle within {self.cfg.sync_timeout_s:g} s")
 
@@ -1123,6 +1232,10 @@ class CompanionLoop:
             return self._run_logged(wall0)
         finally:
             self.summary.wall_time_s = time.monotonic() - wall0
+            self.summary.lag_max_s = self.lag.stats.max_s
+            self.summary.late_triggers = self.lag.stats.late_triggers
+            with contextlib.suppress(LinkError, OSError):
+                self._ls.detach(self.link.send)  # the simulator runs free from here
             tool, self.tool = self.tool, None
             if tool is not None:
                 tool.close()
@@ -1143,11 +1256,11 @@ class CompanionLoop:
         retried once the fix is back, at most ``tries`` times. Any other refusal is final.
         """
         for attempt in range(tries):
-            end = time.monotonic() + self.cfg.sync_timeout_s
+            deadline = Deadline(self.now, self.cfg.sync_timeout_s)
             if not self._fix_ok():
                 self._event("info", "waiting for a GNSS fix before arming")
             while not self._fix_ok():
-                if time.monotonic() > end:
+                if deadline.expired():
                     raise MissionError(
                         f"no GNSS fix to arm with within {self.cfg.sync_timeout_s:g} s "
                         f"(fix type {self.fix_type})"
@@ -1228,8 +1341,8 @@ class CompanionLoop:
     def _wait_tool_alive(self) -> None:
         tool = self.tool
         assert tool is not None
-        end = time.monotonic() + self.cfg.sync_timeout_s
-        while time.monotonic() < end and not tool.tool_alive():
+        deadline = Deadline(self.now, self.cfg.sync_timeout_s)
+        while not deadline.expired() and not tool.tool_alive():
             self._pump(0.002)
         if not tool.tool_alive():
             raise MissionError(
@@ -1310,14 +1423,15 @@ class CompanionLoop:
                 )
 
     def _drain_tool(self) -> None:
-        """Let the last triggers finish (bounded by the client's own budget)."""
+        """Let the last triggers finish, and the tool answer any it was given up on
+        (``no_ack``, it may still act), so the log holds every answer the tool sent. Bounded
+        by the client's own budget on the vehicle clock (30 s of wall as a safety net)."""
         tool = self.tool
         if tool is None:
             return
         budget = (tool.max_resends + 1) * tool.ack_timeout_s + tool.result_timeout_s
-        end = self.now() + budget + 0.5
-        wall_end = time.monotonic() + 30.0
-        while tool.pending and self.now() < end and time.monotonic() < wall_end:
+        deadline = Deadline(self.now, budget + 0.5, 30.0)
+        while not tool.settled() and not deadline.expired():
             self._pump(0.001)
 
     def _finish_counts(self) -> None:
