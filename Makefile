@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: install demo test lint bench clean
+.PHONY: install demo test test-load lint bench clean
 
 install: $(STAMP)
 
@@ -23,6 +23,14 @@ lint: $(STAMP)
 
 test: $(STAMP) lint
 	$(BIN)/python -m pytest -q
+
+# The closed-loop tests with two CPU-bound processes beside them (HOGS=N to change): the
+# loop must hold under load (lockstep with the simulator, docs/run.md).
+HOGS ?= 2
+LOOP_TESTS := tests/test_lockstep.py tests/test_run_loop.py tests/test_run_spur.py \
+	tests/test_sim_process.py tests/test_spurs_sim.py
+test-load: $(STAMP)
+	$(BIN)/python -m pytest -q --cpu-hogs $(HOGS) $(LOOP_TESTS)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/plan_bench.py

@@ -32,7 +32,10 @@ def stage(title: str, argv: list[str]) -> None:
 @contextlib.contextmanager
 def simulator(plan: Path, speedup: float) -> Iterator[dict[str, str]]:
     """`mission sim` as a subprocess on free loopback ports; always stopped on the way out."""
-    argv = sim_argv(plan, speedup, "--exit-when-done", "--duration", "20000")
+    # lockstep from time 0: the simulator waits for `mission run`, however busy the machine
+    argv = sim_argv(
+        plan, speedup, "--exit-when-done", "--wait-for-companion", "--duration", "20000"
+    )
     print(
         f"\n== start the simulated rover and tool\n$ {' '.join(['mission', *argv[3:]])}", flush=True
     )
@@ -54,6 +57,14 @@ def main(argv: list[str] | None = None) -> int:
         type=float,
         default=25.0,
         help="simulated seconds per wall second for the closed loop (default 25)",
+    )
+    ap.add_argument(
+        "--min-removal",
+        type=float,
+        default=99.5,
+        metavar="PCT",
+        help="fail (exit 1) when the run extracts fewer than PCT %% of the reachable weeds "
+        "(default 99.5)",
     )
     args = ap.parse_args(argv)
     out = Path(args.out)
@@ -117,6 +128,8 @@ def main(argv: list[str] | None = None) -> int:
                 sim["can"],
                 "--log",
                 str(log),
+                "--min-removal",
+                f"{args.min_removal:g}",
             ],
         )
     if (Path(__file__).parent / "commands" / "analyze.py").exists():

@@ -74,3 +74,20 @@ def running_sim(
             stopped = [ln for ln in (out or "").splitlines() if ln.startswith("STOPPED ")]
             if stopped:
                 sim.stopped = json.loads(stopped[-1].removeprefix("STOPPED "))
+
+
+@contextlib.contextmanager
+def cpu_hogs(n: int) -> Iterator[list[subprocess.Popen]]:
+    """``n`` CPU-bound processes (``while True: pass``) for as long as the block runs: the
+    load under which the closed loop must still hold (issue 15). Always killed on the way out."""
+    procs = [
+        subprocess.Popen([sys.executable, "-c", "while True: pass"], stdin=subprocess.DEVNULL)
+        for _ in range(max(n, 0))
+    ]
+    try:
+        yield procs
+    finally:
+        for p in procs:
+            p.kill()
+        for p in procs:
+            p.wait(timeout=10)

@@ -99,12 +99,14 @@ class LockstepGate:
         delay_s: float = DEFAULT_DELAY_S,
         *,
         release_wall_s: float = DEFAULT_RELEASE_WALL_S,
+        first_report_wall_s: float = 60.0,
         wall: Callable[[], float] = time.monotonic,
     ) -> None:
         if not delay_s > 0:
             raise ValueError(f"the lockstep delay must be positive, got {delay_s}")
         self.delay_s = float(delay_s)
         self.release_wall_s = float(release_wall_s)
+        self.first_report_wall_s = float(first_report_wall_s)
         self._wall = wall
         self.engaged = False
         self.report_t = -math.inf  # newest reported vehicle time
@@ -209,8 +211,13 @@ class LockstepGate:
         self._can_base = tool_frames - self._can_due
 
     def lost(self) -> bool:
-        """Engaged, and no report for ``release_wall_s`` of wall time: the companion is gone."""
-        return self.engaged and self._wall() - self._last_report_wall > self.release_wall_s
+        """Engaged, and no report for ``release_wall_s`` of wall time: the companion is gone.
+        (Waiting for the first one, ``first_report_wall_s``: a companion that is still
+        starting up on a busy machine.)"""
+        limit = self.release_wall_s
+        if self.awaiting_first_report:
+            limit = max(limit, self.first_report_wall_s)
+        return self.engaged and self._wall() - self._last_report_wall > limit
 
     def summary(self) -> dict:
         s = self.stats

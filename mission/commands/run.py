@@ -113,6 +113,18 @@ def add_parser(subparsers) -> None:
         "(default 3 x the plan's field time + 120 s)",
     )
     g.add_argument(
+        "--min-removal",
+        type=float,
+        metavar="PCT",
+        help="exit 1 when fewer than PCT %% of the reachable weeds were extracted (as the tool "
+        "reports); default: no target",
+    )
+    g.add_argument(
+        "--no-lockstep",
+        action="store_true",
+        help="never report progress to a simulator that offers lockstep (docs/run.md)",
+    )
+    g.add_argument(
         "--continue-on-tool-fault",
         action="store_true",
         help="keep driving when the tool latches FAULT (default: HOLD and stop)",
@@ -130,6 +142,8 @@ def _config(args: argparse.Namespace):
         raise InputError("--max-resends, --latency and --margin must be >= 0")
     if args.weed_speed < 0:
         raise InputError("--weed-speed must be >= 0 (0: the plan's speed)")
+    if args.min_removal is not None and not 0 <= args.min_removal <= 100:
+        raise InputError("--min-removal must be a percentage, 0 .. 100")
     if args.capacity is not None and args.capacity < 3:
         raise InputError("--capacity must be at least 3")
     return LoopConfig(
@@ -145,6 +159,7 @@ def _config(args: argparse.Namespace):
         hold_on_tool_fault=not args.continue_on_tool_fault,
         trigger_ahead_s=None if args.immediate_tool else LoopConfig.trigger_ahead_s,
         weed_speed_mps=args.weed_speed or None,
+        lockstep=not args.no_lockstep,
     )
 
 
@@ -207,4 +222,20 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(summary.as_dict()))
     else:
         print("\n".join(summary.lines()))
-    return 0
+    return _check_removal(summary, args.min_removal)
+
+
+def _check_removal(summary, min_pct: float | None) -> int:
+    """1 (with a message) when the removal rate the tool reports is below ``min_pct``."""
+    if min_pct is None:
+        return 0
+    pct = summary.removal_pct()
+    if pct + 1e-9 >= min_pct:
+        return 0
+    print(
+        f"mission run: removal {pct:.1f} % of the reachable weeds is below the target "
+        f"{min_pct:g} % (--min-removal): {summary.outcomes.get('extracted', 0)} of "
+        f"{summary.reachable} extracted, {summary.late_triggers} late triggers",
+        file=sys.stderr,
+    )
+    return 1

@@ -40,6 +40,7 @@ class LockstepPeer:
         self.synced = False  # syncs arrive: the simulator waits for us
         self.handled_ms: int | None = None  # newest vehicle stamp fully handled
         self.step_done = False  # a sync was handled: the loop's turn for that step
+        self.mid_step = False  # some of a step's messages handled, not yet its sync
         self.can_expected = 0  # CAN frames the tool had delivered at the latest sync (ours)
         self.can_resyncs = 0
         self.syncs = 0
@@ -71,6 +72,7 @@ class LockstepPeer:
         self.syncs += 1
         self.handled_ms = time_boot_ms
         self.step_done = True
+        self.mid_step = False
         if rx_count is None:  # no tool bus yet: nothing to wait for
             return
         need = tool_frames - self._can_base

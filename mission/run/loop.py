@@ -2,7 +2,7 @@
 
 One thread owns the MAVLink socket: it reads every message, keeps the clock, the estimator
 and the mission state, polls the tool client and fires triggers. Mission transfers (the
-first upload and each later segment) run in a worker thread on a :class:`_QueueLink` that
+first upload and each later segment) run in a worker thread on a :class:`~mission.run.queuelink.QueueLink` that
 the loop feeds, so a segment upload while driving never stops the telemetry or the
 triggering. Every time is the vehicle's clock (:class:`~mission.run.clock.VehicleClock`).
 
@@ -33,7 +33,7 @@ from link.mavlink.connection import MavLink, Target
 from link.mavlink.errors import LinkError, TransferError
 from link.mavlink.heading import plan_yaw_from_heading_deg, plan_yaw_from_mavlink_yaw
 from link.mavlink.items import MissionItem, MissionResult, MissionType
-from link.mavlink.mission_client import MissionClient
+from link.mavlink.mission_client import MissionClient, RttEstimator
 from link.sim import lockstep as lockstep_proto
 from mission.errors import MissionError
 from mission.geo import EnuFrame
@@ -43,6 +43,7 @@ from mission.run.clock import VehicleClock
 from mission.run.estimator import ToolEstimator
 from mission.run.lag import Deadline, LagMonitor
 from mission.run.lockstep import LockstepPeer
+from mission.run.queuelink import QueueLink
 from mission.run.segments import Segment, plan_segments
 from mission.run.triggers import ToolReach, TriggerScheduler, offsets
 from replay.logformat import RunLogWriter
@@ -169,10 +170,15 @@ class RunSummary:
             "log": self.log,
         }
 
+    def removal_pct(self) -> float:
+        """Weeds the tool reports extracted, % of the plan's reachable weeds."""
+        ext = self.outcomes.get("extracted", 0)
+        return 100.0 * ext / self.reachable if self.reachable else 100.0
+
     def lines(self) -> list[str]:
         o = self.outcomes
         ext = o.get("extracted", 0)
-        rate = 100.0 * ext / self.reachable if self.reachable else 0.0
+        rate = self.removal_pct() if self.reachable else 0.0
         return [
             f"mission run: {self.end}",
             f"  weeds {self.weeds} ({self.reachable} reachable), triggered {self.triggered}, "
@@ -187,59 +193,6 @@ class RunSummary:
             f"(vehicle clock){', lockstep with the simulator' if self.lockstep else ''}",
             f"  log {self.log}",
         ]
-
-
-class _QueueLink:
-    """What :class:`MissionClient` needs of a link, fed by the loop's thread.
-
-    ``recv`` reads what the loop puts in; ``send`` queues for the loop to send, so only the
-    loop's thread ever touches the socket.
-    """
-
-    def __init__(self, link: MavLink) -> None:
-        self._link = link
-        self.inbox: queue.Queue = queue.Queue()
-        self.outbox: queue.Queue = queue.Queue()
-        self._waiting = threading.Event()  # the worker is blocked in recv on an empty inbox
-        self._fed = False
-
-    def feed_started(self) -> None:
-        """A worker starts: the next settle waits for its first messages too."""
-        self._fed = True
-
-    def feed(self, msg) -> None:
-        self._fed = True
-        self.inbox.put(msg)
-
-    def settle(self, wall_s: float) -> None:
-        """After feeding the worker: wait (bounded) until it has taken everything and waits
-        again, so what it sends in answer leaves at the same vehicle time on any machine."""
-        if not self._fed:
-            return
-        self._fed = False
-        end = time.monotonic() + wall_s
-        while (not self.inbox.empty() or not self._waiting.is_set()) and time.monotonic() < end:
-            time.sleep(0.0001)
-
-    def __getattr__(self, name: str):
-        # everything but the I/O (ids, signing state, ...) is the real link's
-        return getattr(self._link, name)
-
-    def send(self, msg) -> None:
-        self.outbox.put(msg)
-
-    def recv(self, timeout_s: float):
-        try:
-            return self.inbox.get_nowait()
-        except queue.Empty:
-            pass
-        self._waiting.set()
-        try:
-            return self.inbox.get(timeout=max(timeout_s, 0.0))
-        except queue.Empty:
-            return None
-        finally:
-            self._waiting.clear()
 
 
 class _Transfer:
@@ -314,7 +267,7 @@ class CompanionLoop:
             weeds=len(weeds),
             reachable=len(weeds) - len({u["id"] for u in plan.get("unreachable", [])}),
         )
-        self._qlink = _QueueLink(link)
+        self._qlink = QueueLink(link, self.clock)
         self._ls = LockstepPeer(enabled=self.cfg.lockstep)
         self.lag = LagMonitor()
         self._transfer: _Transfer | None = None
@@ -383,14 +336,17 @@ class CompanionLoop:
 
         In lockstep (mission/run/lockstep.py) first the report of the step just handled, and
         reading stops at the next step's end (its LS_SYNC): one vehicle step per call."""
-        if self._ls.active and self._transfer is not None and not self._transfer.done:
-            self._qlink.settle(0.05)
-        while True:
+        # (in lockstep, between steps only: what the worker answers to a step's messages,
+        # and the report that covers it, go out once the whole step has been handled)
+        boundary = not (self._ls.active and self._ls.mid_step)
+        if boundary and self._transfer is not None:
+            self._transfer_done(self._transfer)
+        while boundary:
             try:
                 self._send(self._qlink.outbox.get_nowait())
             except queue.Empty:
                 break
-        if self._ls.active:
+        if boundary and self._ls.active:
             self._ls.report(self.link.send, self._bus.tx_count if self._bus is not None else 0)
         self._ls.step_done = False
         msg = self.link.recv(wall_timeout)
@@ -410,6 +366,8 @@ class CompanionLoop:
         if not self._from_target(msg):
             return
         mtype = msg.get_type()
+        if self._ls.synced:
+            self._ls.mid_step = True  # until this step's LS_SYNC (which clears it)
         tb = getattr(msg, "time_boot_ms", None)
         if tb is not None and not (self._ls.synced and mtype != "NAMED_VALUE_INT"):
             # (in lockstep the clock moves at each step's end, its LS_SYNC, only)
@@ -449,6 +407,7 @@ class CompanionLoop:
             return
         if not self._ls.synced:
             self.clock.hold()
+            self._qlink.vehicle_timeout_s = 0.25  # the worker's timeouts, on the vehicle clock
             self.summary.lockstep = True
             self._event("info", f"lockstep with the simulator (delay {self._ls.delay_s:g} s)")
         bus = self._bus if self.tool is not None else None
@@ -891,25 +850,36 @@ class CompanionLoop:
     # ------------------------------------------------------------------ transfers
 
     def _client(self) -> MissionClient:
+        # In lockstep a round trip costs a few loop steps of wall time, more on a busy
+        # machine: a retransmission timeout of at least 0.2 s of wall (and 0.25 s of vehicle
+        # time, see QueueLink) keeps a slow machine from causing retransmissions.
+        rtt = RttEstimator(min_s=0.2) if self._ls.active else None
         return MissionClient(
             self._qlink,
             self.target,
             retries=self._retries,
             timeout_s=self._timeout_s,
+            rtt=rtt,
             progress=False,
         )
 
     def _start_transfer(self, name: str, fn: Callable[[MissionClient], Any]) -> _Transfer:
-        while not self._qlink.inbox.empty():
-            self._qlink.inbox.get_nowait()
+        self._qlink.drain_inbox()
         client = self._client()
-        self._qlink.feed_started()
+        self._qlink.started()
         self._transfer = _Transfer(name, lambda: fn(client))
         return self._transfer
 
+    def _transfer_done(self, tr: _Transfer) -> bool:
+        """Has the worker ended? In lockstep first let it react to what it was fed, so the
+        answer is the same in the same vehicle step on any machine."""
+        if self._ls.active:
+            self._qlink.settle(0.05, done=lambda: tr.done)
+        return tr.done
+
     def _wait_transfer(self, tr: _Transfer, wall_limit: float = 600.0) -> Any:
         end = time.monotonic() + wall_limit
-        while not tr.done and time.monotonic() < end:
+        while not self._transfer_done(tr) and time.monotonic() < end:
             self._pump(0.002)
         if not tr.done:
             raise MissionError(f"{tr.name}: no end after {wall_limit:g} s")
@@ -971,7 +941,7 @@ class CompanionLoop:
 
     def _maybe_next_segment(self) -> None:
         tr = self._transfer
-        if tr is not None and tr.done:
+        if tr is not None and self._transfer_done(tr):
             self._transfer = None
             if tr.error is not None:
                 self._next_seg_uploading = False

@@ -1,0 +1,115 @@
+"""The link a mission-transfer worker thread uses while the loop owns the socket.
+
+:class:`QueueLink` is what :class:`~link.mavlink.mission_client.MissionClient` needs of a link:
+``recv`` reads what the loop's thread feeds it, ``send`` queues for the loop to send, so only
+the loop's thread ever touches the socket (mission/run/loop.py).
+
+Two things keep a transfer's timing on the vehicle clock when the simulator runs in lockstep
+(mission/run/lockstep.py), so that a busy machine changes nothing:
+
+* ``settle``: after feeding the worker, the loop waits (bounded) until the worker has taken
+  everything and waits again, so its answers leave in the same vehicle step on any machine.
+* ``vehicle_timeout_s``: the client's timeouts are wall time (a retransmission after its
+  round-trip estimate); with this set, ``recv`` reports a timeout only once the vehicle clock,
+  too, has moved this far. A slow machine slows the vehicle clock with it, so it no longer
+  causes retransmissions; a message that was really lost is still sent again.
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+_HARD_WALL_S = 30.0  # recv never blocks longer than this, whatever the vehicle clock does
+
+
+class QueueLink:
+    def __init__(self, link: Any, clock: Callable[[], float]) -> None:
+        self._link = link
+        self._clock = clock
+        self.inbox: queue.Queue = queue.Queue()
+        self.outbox: queue.Queue = queue.Queue()
+        self.vehicle_timeout_s: float | None = None
+        self._lock = threading.Lock()
+        self._put = 0  # messages fed
+        self._got = 0  # messages taken by the worker
+        self._idle_at = -1  # _got when the worker last began to wait on an empty inbox
+        self._waiting = threading.Event()
+        self._fed = False
+
+    def __getattr__(self, name: str):
+        # everything but the I/O (ids, signing state, ...) is the real link's
+        return getattr(self._link, name)
+
+    # -- the loop's side -----------------------------------------------------------------
+
+    def started(self) -> None:
+        """A worker starts: the next settle waits for its first messages too."""
+        self._fed = True
+
+    def feed(self, msg) -> None:
+        with self._lock:
+            self._put += 1
+            self._fed = True
+        self.inbox.put(msg)
+
+    def drain_inbox(self) -> None:
+        while not self.inbox.empty():
+            try:
+                self.inbox.get_nowait()
+            except queue.Empty:
+                break
+            with self._lock:
+                self._got += 1
+
+    def settle(self, wall_s: float, done: Callable[[], bool] = lambda: False) -> None:
+        """Wait (at most ``wall_s``) until the worker took all it was fed and waits again,
+        or has ended (``done()``)."""
+        if not self._fed:
+            return
+        self._fed = False
+        end = time.monotonic() + wall_s
+        while time.monotonic() < end and not done():
+            with self._lock:
+                if self._waiting.is_set() and self._idle_at == self._put:
+                    return
+            time.sleep(0.0001)
+
+    # -- the worker's side ---------------------------------------------------------------
+
+    def send(self, msg) -> None:
+        self.outbox.put(msg)
+
+    def _take(self, timeout_s: float):
+        try:
+            msg = self.inbox.get(timeout=timeout_s) if timeout_s > 0 else self.inbox.get_nowait()
+        except queue.Empty:
+            return None
+        with self._lock:
+            self._got += 1
+        return msg
+
+    def recv(self, timeout_s: float):
+        msg = self._take(0.0)
+        if msg is not None:
+            return msg
+        with self._lock:
+            self._idle_at = self._got
+            self._waiting.set()
+        try:
+            msg = self._take(max(timeout_s, 0.0))
+            if msg is not None or self.vehicle_timeout_s is None:
+                return msg
+            # a wall timeout: also wait until the vehicle clock has moved as far
+            end_v = self._clock() + self.vehicle_timeout_s
+            end_w = time.monotonic() + _HARD_WALL_S
+            while self._clock() < end_v and time.monotonic() < end_w:
+                msg = self._take(0.005)
+                if msg is not None:
+                    return msg
+            return None
+        finally:
+            self._waiting.clear()

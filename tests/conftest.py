@@ -1,0 +1,36 @@
+"""Session options: ``--cpu-hogs N`` (or ``CPU_HOGS=N``) runs the tests with N CPU-bound
+processes beside them, the load under which the closed loop must still hold (``make
+test-load``, docs/run.md). The hogs are started once for the session and always killed."""
+
+from __future__ import annotations
+
+import os
+
+import pytest
+
+from mission.simproc import cpu_hogs
+
+
+def pytest_addoption(parser: pytest.Parser) -> None:
+    parser.addoption(
+        "--cpu-hogs",
+        type=int,
+        default=int(os.environ.get("CPU_HOGS", "0") or 0),
+        metavar="N",
+        help="run the session with N CPU-bound hog processes (default $CPU_HOGS or 0)",
+    )
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _session_cpu_hogs(request: pytest.FixtureRequest):
+    n = int(request.config.getoption("--cpu-hogs"))
+    if n <= 0:
+        yield 0
+        return
+    with cpu_hogs(n):
+        yield n
+
+
+def pytest_report_header(config: pytest.Config) -> str | None:
+    n = int(config.getoption("--cpu-hogs"))
+    return f"cpu hogs: {n} CPU-bound processes run beside the tests" if n > 0 else None
