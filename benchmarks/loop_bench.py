@@ -12,7 +12,12 @@ the same plus 10 % MAVLink loss each way (link/lossy.py between run and sim) and
 ignores 5 % of the trigger frames.
 
     python benchmarks/loop_bench.py [--speedup 25] [--quick] [--no-write]
-        [--only example:behavioral:lossy] [--keep DIR]
+        [--only example:behavioral:lossy] [--keep DIR] [--hogs N] [--no-lockstep]
+
+``--hogs N`` runs everything beside N CPU-bound processes (issue 15: the loop must hold under
+load). The simulator runs in lockstep with `mission run` from time 0 (``--wait-for-companion``,
+docs/sim.md), so the speed-up is a ceiling and a seeded case gives the same result however busy
+the machine; ``--no-lockstep`` measures the free-running simulator instead.
 
 prints a Markdown section and writes it into docs/benchmarks.md (section ``loop_bench``).
 """
@@ -40,7 +45,7 @@ sys.path.insert(0, str(ROOT))
 from link.lossy import LinkProfile, LossyProxy  # noqa: E402
 from mission.bench import machine_info, replace_section  # noqa: E402
 from mission.geo import EnuFrame, Origin  # noqa: E402
-from mission.simproc import running_sim, sim_argv  # noqa: E402
+from mission.simproc import cpu_hogs, running_sim, sim_argv  # noqa: E402
 
 PLANNERS = ("behavioral", "optimized", "graph", "lawnmower")
 EXAMPLE = ROOT / "examples" / "pasture"
@@ -103,9 +108,10 @@ def plan(survey: Survey, planner: str, obstacles: bool, out: Path) -> tuple[Path
     return path, ""
 
 
-def drive(plan_path: Path, lossy: bool, speedup: float, log: Path) -> dict:
+def drive(plan_path: Path, lossy: bool, speedup: float, log: Path, lockstep: bool = True) -> dict:
     """One closed-loop run; the run's JSON summary plus the simulator's truth."""
     extra = ["--duration", "30000", "--seed", "1"]
+    extra += ["--wait-for-companion"] if lockstep else ["--no-lockstep"]
     if lossy:
         extra += ["--tool-ignore-fraction", "0.05"]
     result: dict = {}
@@ -167,7 +173,7 @@ def row(
 ) -> str:
     head = f"| {survey.name} | {'yes' if obstacles else 'no'} | {planner} | {cond} "
     if plan_path is None or res is None:
-        return head + f"| no valid plan: {why} | | | | | |"
+        return head + f"| no valid plan: {why} | | | | | | |"
     p = json.loads(plan_path.read_text())
     unreachable = {u["id"] for u in p.get("unreachable", [])}
     planned = {i for i, w in enumerate(p["weeds"]) if w["id"] not in unreachable}
@@ -184,7 +190,8 @@ def row(
     note = "" if res.get("code") == 0 else f" (run failed: {res.get('error', '')})"
     return (
         head + f"| {extracted} / {reachable} | **{rate:.1f}**{note} | {ft:.0f} | "
-        f"{plan_ft:.0f} | {run.get('resends', 0)} | {res.get('wall_s', math.nan):.0f} |"
+        f"{plan_ft:.0f} | {run.get('resends', 0)} | {run.get('late_triggers', '')} | "
+        f"{res.get('wall_s', math.nan):.0f} |"
     )
 
 
@@ -208,6 +215,12 @@ def main(argv: list[str] | None = None) -> int:
         default="loop_bench",
         help="section of docs/benchmarks.md to write (default loop_bench)",
     )
+    ap.add_argument(
+        "--hogs", type=int, default=0, metavar="N", help="run beside N CPU-bound processes"
+    )
+    ap.add_argument(
+        "--no-lockstep", action="store_true", help="the simulator runs free (no lockstep)"
+    )
     args = ap.parse_args(argv)
     planners = [p for p in args.planners.split(",") if p]
     rows: list[str] = []
@@ -218,6 +231,7 @@ def main(argv: list[str] | None = None) -> int:
         return not args.only or any(fnmatch.fnmatchcase(name, p.lower()) for p in args.only)
 
     with contextlib.ExitStack() as keep:
+        keep.enter_context(cpu_hogs(args.hogs))
         if args.keep is not None:
             args.keep.mkdir(parents=True, exist_ok=True)
             out = args.keep
@@ -251,7 +265,7 @@ def main(argv: list[str] | None = None) -> int:
                         res = None
                         if path is not None:
                             log = out / f"{path.stem}-{cond}.mcap"
-                            res = drive(path, lossy, args.speedup, log)
+                            res = drive(path, lossy, args.speedup, log, not args.no_lockstep)
                         loads.append(os.getloadavg()[0])
                         r = row(survey, planner, obstacles, cond, path, why, res)
                         print(r, file=sys.stderr, flush=True)
@@ -263,7 +277,10 @@ def main(argv: list[str] | None = None) -> int:
         [
             "## Closed loop: `mission run` against the simulator, per planner",
             "",
-            f"Command: `{cmd}` (speed-up {args.speedup:g})",
+            f"Command: `{cmd}` (speed-up {args.speedup:g}"
+            + (", a ceiling: lockstep" if not args.no_lockstep else ", free-running")
+            + (f"; beside {args.hogs} CPU-bound hog processes" if args.hogs else "")
+            + ")",
             "",
             f"Measured on: {machine_info()}; load average (1 min) after the runs "
             f"{min(loads, default=math.nan):.1f} .. {max(loads, default=math.nan):.1f}",
@@ -276,8 +293,8 @@ def main(argv: list[str] | None = None) -> int:
             "78.5 % for the graph-search path.",
             "",
             "| survey | obstacles | planner | condition | extracted | removal % | field time s "
-            "| plan field time s | re-sends | wall s |",
-            "|---|---|---|---|---|---|---|---|---|---|",
+            "| plan field time s | re-sends | late triggers | wall s |",
+            "|---|---|---|---|---|---|---|---|---|---|---|",
             *rows,
         ]
     )
