@@ -77,11 +77,13 @@ def running_sim(
 
 
 @contextlib.contextmanager
-def cpu_hogs(n: int) -> Iterator[list[subprocess.Popen]]:
-    """``n`` CPU-bound processes (``while True: pass``) for as long as the block runs: the
+def cpu_hogs(n: int, max_s: float = 3 * 3600.0) -> Iterator[list[subprocess.Popen]]:
+    """``n`` CPU-bound processes (a busy loop) while the block runs (``max_s`` at most): the
     load under which the closed loop must still hold (issue 15). Always killed on the way out."""
+    # (bounded: a hog whose parent was killed without its finally ends by itself)
+    code = f"import time\nend = time.monotonic() + {max_s!r}\nwhile time.monotonic() < end: pass"
     procs = [
-        subprocess.Popen([sys.executable, "-c", "while True: pass"], stdin=subprocess.DEVNULL)
+        subprocess.Popen([sys.executable, "-c", code], stdin=subprocess.DEVNULL)
         for _ in range(max(n, 0))
     ]
     try:
