@@ -48,3 +48,24 @@ def test_recording_bus_reports_both_directions():
         rec.shutdown()
     assert got is not None and got.arbitration_id == 0x101
     assert seen == [("tx", 0x100), ("rx", 0x101)]
+    assert (rec.tx_count, rec.rx_count) == (1, 1)  # what the lockstep reports count
+
+
+def test_min_removal_is_a_percentage_and_a_shortfall_exits_1(tmp_path, capsys):
+    from collections import Counter
+
+    from mission.commands.run import _check_removal
+    from mission.run.loop import RunSummary
+
+    plan = _make_plan(tmp_path, n=3)
+    argv = ["run", "--plan", str(plan), "--can", "virtual:t", "--log", str(tmp_path / "r.mcap")]
+    assert mission([*argv, "--min-removal", "150"]) == 2
+    assert "--min-removal" in capsys.readouterr().err
+    s = RunSummary(weeds=148, reachable=147, outcomes=Counter(extracted=146))
+    assert _check_removal(s, None) == 0  # no target: a field run reports, it does not judge
+    assert _check_removal(s, 99.0) == 0
+    assert _check_removal(s, 99.5) == 1  # 146 / 147 = 99.3 %
+    err = capsys.readouterr().err
+    assert "99.3 %" in err and "below the target 99.5 %" in err
+    s.outcomes = Counter(extracted=147)
+    assert _check_removal(s, 99.5) == 0
