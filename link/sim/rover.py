@@ -512,6 +512,7 @@ class RoverHost:
         lockstep: LockstepGate | None = None,
         wait_for_companion: bool = False,
         can_wait_wall_s: float = 2.0,
+        resync_wall_s: float = 0.05,
     ) -> None:
         self.rover = rover
         self.tool = tool
@@ -524,9 +525,11 @@ class RoverHost:
         self.wait_for_companion = wait_for_companion  # lockstep from time 0 (see the gate)
         self._advert_wall = -math.inf
         self.can_wait_wall_s = can_wait_wall_s  # counted CAN frames that never come: realign
+        self.resync_wall_s = resync_wall_s  # waiting this long for a report: LS_SYNC again
         self._last_rx: float | None = None  # simulated time of the last message received
         self._detached = False  # the companion said it left (lockstep): no wall grace
         self._synced_ms: int | None = None  # time of the last LS_SYNC sent
+        self._synced_wall = -math.inf  # ... and when (wall)
         self.on_step = on_step
         self.stop_requested = False
         self.exit_reason = ""
@@ -636,7 +639,7 @@ class RoverHost:
         gate = self.lockstep
         ms = self.rover.clock.time_boot_ms()
         if gate is not None and gate.engaged and ms != self._synced_ms:
-            self._synced_ms = ms
+            self._synced_ms, self._synced_wall = ms, time.monotonic()
             frames = getattr(self.tool, "frames_delivered", 0)
             self._send([lockstep_msgs.sync(ms, frames)])
 
@@ -691,6 +694,12 @@ class RoverHost:
             self._sync()
             if gated and gate is not None and gate.awaiting_first_report:
                 self._advertise()
+            elif gated and time.monotonic() - self._synced_wall > self.resync_wall_s:
+                # waiting long for a report: the last LS_SYNC may have been lost (a lossy
+                # link), and the companion reports only whole steps; say it again (harmless
+                # if it arrived: the companion handles the same step once more)
+                self._synced_ms = None
+                self._sync()
             t = clock.now()
             if self.duration_s is not None and t >= self.duration_s:
                 self.exit_reason = "duration"

@@ -68,6 +68,8 @@ class LockstepPeer:
 
     def on_sync(self, time_boot_ms: int, tool_frames: int, rx_count: Callable[[], int] | None):
         """A step ends: wait (bounded) until its CAN frames are here; the loop's turn."""
+        if self.synced and self.handled_ms is not None and time_boot_ms < self.handled_ms:
+            return  # an older step's sync, repeated late: nothing new
         self.synced = True
         self.syncs += 1
         self.handled_ms = time_boot_ms
