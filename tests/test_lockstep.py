@@ -186,6 +186,29 @@ def test_the_held_clock_never_runs_ahead_of_the_newest_stamp():
     assert clock.now() == pytest.approx(3.5)
 
 
+def test_the_companion_reports_whole_steps_and_notices_a_simulator_that_runs_free():
+    from mission.run.lockstep import LockstepPeer
+
+    sent: list = []
+    peer = LockstepPeer(wall=_Wall())
+    peer.observed(40)
+    peer.report(sent.append, 0)
+    assert sent == []  # no advert: a real autopilot, nothing is ever sent
+    peer.on_advert(0.06)
+    peer.report(sent.append, 0)
+    assert [(m.time_boot_ms, m.value) for m in sent] == [(40, 0)]
+    peer.on_sync(60, 5, None)
+    assert peer.step_done and peer.handled_ms == 60 and not peer.mid_step
+    assert not peer.handled() and peer.mid_step  # a message of the next step
+    peer.on_sync(40, 5, None)  # a stale repeat changes nothing
+    assert peer.handled_ms == 60 and peer.mid_step
+    peer.on_sync(80, 5, None)
+    assert not any(peer.handled() for _ in range(300))
+    assert peer.handled() and not peer.synced  # 301 messages, no sync: it runs free
+    peer.detach(sent.append)
+    assert sent[-1].value == lockstep.DETACH and not peer.active
+
+
 def test_late_triggers_and_deadlines():
     lag = LagMonitor()
     assert lag.trigger_late_s(0.30, 0.6, 0.2) == 0.0  # 0.3 m to go: in time

@@ -52,6 +52,7 @@ class LockstepPeer:
         self._wall = wall
         self._last: tuple[int, int] | None = None
         self._last_wall = -1e9
+        self._since_sync = 0  # messages handled since the latest sync
 
     @property
     def active(self) -> bool:
@@ -71,6 +72,7 @@ class LockstepPeer:
         if self.synced and self.handled_ms is not None and time_boot_ms < self.handled_ms:
             return  # an older step's sync, repeated late: nothing new
         self.synced = True
+        self._since_sync = 0
         self.syncs += 1
         self.handled_ms = time_boot_ms
         self.step_done = True
@@ -87,6 +89,20 @@ class LockstepPeer:
                 self._can_base = tool_frames - rx_count()
                 need = rx_count()
         self.can_expected = need
+
+    def handled(self, max_between_syncs: int = 300) -> bool:
+        """A message was handled; True when lockstep is lost: this many without a sync
+        (engaged, a step brings a dozen at most) mean the simulator runs free (it gave up on
+        us while we stalled). Back to the free-running way then (the caller unholds the
+        clock); the next report engages the simulator again and its syncs bring it back."""
+        if not self.synced:
+            return False
+        self._since_sync += 1
+        self.mid_step = True  # until this step's sync (which clears it)
+        if self._since_sync <= max_between_syncs:
+            return False
+        self.synced = self.mid_step = False
+        return True
 
     def report(self, send: Callable[[object], None], can_sent: int) -> None:
         """``LS_REPORT`` if there is news (a step handled, something sent) or as keepalive."""

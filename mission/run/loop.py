@@ -2,9 +2,10 @@
 
 One thread owns the MAVLink socket: it reads every message, keeps the clock, the estimator
 and the mission state, polls the tool client and fires triggers. Mission transfers (the
-first upload and each later segment) run in a worker thread on a :class:`~mission.run.queuelink.QueueLink` that
-the loop feeds, so a segment upload while driving never stops the telemetry or the
-triggering. Every time is the vehicle's clock (:class:`~mission.run.clock.VehicleClock`).
+first upload and each later segment) run in a worker thread on a
+:class:`~mission.run.queuelink.QueueLink` that the loop feeds, so a segment upload while
+driving never stops the telemetry or the triggering. Every time is the vehicle's clock
+(:class:`~mission.run.clock.VehicleClock`).
 
 The loop never sees ground truth: it estimates where the tool is and asks the tool, which
 answers on CAN whether it extracted the weed.
@@ -366,8 +367,9 @@ class CompanionLoop:
         if not self._from_target(msg):
             return
         mtype = msg.get_type()
-        if self._ls.synced:
-            self._ls.mid_step = True  # until this step's LS_SYNC (which clears it)
+        if self._ls.handled():
+            self.clock.hold(False)
+            self._event("warning", "lockstep lost (the simulator runs free); following its clock")
         tb = getattr(msg, "time_boot_ms", None)
         if tb is not None and not (self._ls.synced and mtype != "NAMED_VALUE_INT"):
             # (in lockstep the clock moves at each step's end, its LS_SYNC, only)
