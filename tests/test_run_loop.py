@@ -28,6 +28,9 @@ from replay.logformat import read_run_log
 pytestmark = pytest.mark.slow
 ROOT = Path(__file__).resolve().parents[1]
 PY = sys.executable
+# A run's wall-time bound: a safety net, not a target. In lockstep the simulator waits for
+# `mission run`, so on a loaded machine a run takes longer instead of going wrong.
+RUN_WALL_S = 400
 
 
 def _make_plan(tmp: Path, n: int = 6, *, spacing: float = 2.5, name: str = "plan.json") -> Path:
@@ -159,7 +162,7 @@ def test_full_loop_extracts_the_weeds_and_logs_everything(tmp_path):
     log = tmp_path / "run.mcap"
     with simulator(plan, "--exit-when-done") as (sim, mav, can):
         run = Proc(run_argv(mav, can, plan, log))
-        code = run.wait(120)
+        code = run.wait(RUN_WALL_S)
         sim.wait(30)
     assert code == 0, run.err
     assert "mission complete" in run.out
@@ -211,7 +214,7 @@ def test_mavlink_loss_and_segments(tmp_path):
         lossy = LinkProfile(loss=0.10)
         with LossyProxy(("127.0.0.1", port), up=lossy, down=lossy, seed=3, lifetime_s=150) as proxy:
             run = Proc(run_argv(proxy.address, can, plan, log, "--retries", "30"))
-            code = run.wait(150)
+            code = run.wait(RUN_WALL_S)
     assert code == 0, run.err
     assert "mission complete" in run.out
     t = truth(sim)
@@ -241,7 +244,7 @@ def test_gnss_dropout_pauses_triggering_and_resumes(tmp_path):
         can,
     ):
         run = Proc(run_argv(mav, can, plan, log))
-        code = run.wait(120)
+        code = run.wait(RUN_WALL_S)
         sim.wait(30)
     assert code == 0, run.err
     rl = read_run_log(log)
@@ -263,7 +266,7 @@ def test_tool_that_ignores_triggers_gets_resends(tmp_path):
         plan, "--exit-when-done", "--tool-ignore-fraction", "0.3", "--seed", "5", speedup=10
     ) as (sim, mav, can):
         run = Proc(run_argv(mav, can, plan, log))
-        code = run.wait(120)
+        code = run.wait(RUN_WALL_S)
         sim.wait(30)
     assert code == 0, run.err
     rl = read_run_log(log)
@@ -278,7 +281,7 @@ def test_tool_fault_stops_the_vehicle(tmp_path):
     log = tmp_path / "run.mcap"
     with simulator(plan, "--tool-fault-after", "2") as (sim, mav, can):
         run = Proc(run_argv(mav, can, plan, log))
-        code = run.wait(120)
+        code = run.wait(RUN_WALL_S)
     assert code == 1
     assert "FAULT" in run.err
     rl = read_run_log(log)

@@ -86,7 +86,7 @@ def test_spur_weed_is_extracted_on_the_way_in_and_the_log_analyses(tmp_path, cap
             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         )  # fmt: skip
         try:
-            out, err = run.communicate(timeout=90)
+            out, err = run.communicate(timeout=400)  # a safety net (lockstep: slow, not wrong)
         finally:
             if run.poll() is None:
                 run.kill()
