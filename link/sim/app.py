@@ -110,7 +110,8 @@ def add_arguments(p: argparse.ArgumentParser, *, robot_numbers: bool = True) -> 
         action="store_true",
         help="exit when the mission is complete and nothing was received for 5 simulated "
         "seconds and at least 3 wall seconds (the companion has gone; while it drives a "
-        "plan in segments it keeps talking)",
+        "plan in segments it keeps talking); 5 simulated seconds once a companion in "
+        "lockstep said it leaves",
     )
     g.add_argument(
         "--no-lockstep",
