@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import can
+import pytest
 from test_run_loop import _make_plan
 
 from mission.cli import main as mission
@@ -69,3 +70,6 @@ def test_min_removal_is_a_percentage_and_a_shortfall_exits_1(tmp_path, capsys):
     assert "99.3 %" in err and "below the target 99.5 %" in err
     s.outcomes = Counter(extracted=147)
     assert _check_removal(s, 99.5) == 0
+    s.extracted_reachable = 146  # one of the 147 was the unreachable weed, got on the way
+    assert s.removal_pct() == pytest.approx(100 * 146 / 147)
+    assert _check_removal(s, 99.5) == 1

@@ -234,7 +234,7 @@ def _check_removal(summary, min_pct: float | None) -> int:
         return 0
     print(
         f"mission run: removal {pct:.1f} % of the reachable weeds is below the target "
-        f"{min_pct:g} % (--min-removal): {summary.outcomes.get('extracted', 0)} of "
+        f"{min_pct:g} % (--min-removal): {pct * summary.reachable / 100:.0f} of the "
         f"{summary.reachable} extracted, {summary.late_triggers} late triggers",
         file=sys.stderr,
     )

@@ -143,6 +143,7 @@ class RunSummary:
     late_triggers: int = 0  # reached the tool after it should have started (mission/run/lag.py)
     lag_max_s: float = 0.0  # the loop's largest lag behind a message's stamp, vehicle s
     lockstep: bool = False  # the simulator waited for the loop (docs/run.md)
+    extracted_reachable: int | None = None  # reachable weeds the tool reports extracted
     end: str = ""
     ok: bool = False
     log: str = ""
@@ -165,6 +166,7 @@ class RunSummary:
             "paused_s": round(self.paused_s, 3),
             "field_time_s": round(self.field_time_s, 3),
             "wall_time_s": round(self.wall_time_s, 3),
+            "extracted_reachable": self.extracted_reachable,
             "late_triggers": self.late_triggers,
             "lag_max_s": round(self.lag_max_s, 3),
             "lockstep": self.lockstep,
@@ -172,9 +174,12 @@ class RunSummary:
         }
 
     def removal_pct(self) -> float:
-        """Weeds the tool reports extracted, % of the plan's reachable weeds."""
-        ext = self.outcomes.get("extracted", 0)
-        return 100.0 * ext / self.reachable if self.reachable else 100.0
+        """Reachable weeds the tool reports extracted, % of the plan's reachable weeds (an
+        unreachable weed the tool happened to get on the way does not count)."""
+        ext = self.extracted_reachable
+        if ext is None:
+            ext = self.outcomes.get("extracted", 0)
+        return 100.0 * min(ext, self.reachable) / self.reachable if self.reachable else 100.0
 
     def lines(self) -> list[str]:
         o = self.outcomes
@@ -264,6 +269,8 @@ class CompanionLoop:
             -1, 2
         )
         self._rejections: Counter = Counter()  # REJECTED answers per weed index
+        self._unreachable = {str(u["id"]) for u in plan.get("unreachable", [])}
+        self._extracted: set[str] = set()  # weed ids the tool reported extracted
         self.summary = RunSummary(
             weeds=len(weeds),
             reachable=len(weeds) - len({u["id"] for u in plan.get("unreachable", [])}),
@@ -677,6 +684,8 @@ class CompanionLoop:
 
     def _on_outcome(self, o: TriggerOutcome) -> None:
         self.summary.outcomes[o.outcome.value] += 1
+        if o.outcome == Outcome.EXTRACTED:
+            self._extracted.add(o.weed_id)
         if 0 <= o.weed_index < len(self._done_weeds):
             if o.outcome == Outcome.REJECTED and self._rejections[o.weed_index] < 3:
                 # the tool never acted on it: the weed may be triggered again while it is
@@ -1411,6 +1420,7 @@ class CompanionLoop:
         if self.tool is not None:
             s.resends = self.tool.stats.resends
         s.not_triggered = int((~self.scheduler.fired).sum())
+        s.extracted_reachable = len(self._extracted - self._unreachable)
         if self._started_t is not None:
             s.field_time_s = self.now() - self._started_t
         if self._paused_since is not None:
