@@ -273,7 +273,7 @@ def test_plan_mission_runs_to_completion_with_the_tool_on_can(tmp_path: Path) ->
         proc.wait(timeout=20)  # --exit-when-done: at least one wall second later
         assert proc.returncode == 0
         assert alive > 0  # tool heartbeats crossed SLCAN-over-TCP and were fresh in sim time
-        assert peer.estimated_rate() == pytest.approx(40.0, rel=0.7)
+        rate = peer.estimated_rate()
         end = EnuFrame(plan_origin(plan))
         x, y, _ = end.to_enu(last.lat / 1e7, last.lon / 1e7)
         wx, wy = plan["waypoints"][-1]["x"], plan["waypoints"][-1]["y"]
@@ -283,5 +283,8 @@ def test_plan_mission_runs_to_completion_with_the_tool_on_can(tmp_path: Path) ->
         rc, out = stop(proc)
     summary = json.loads(out.split("STOPPED ", 1)[1])
     assert summary["reason"] == "mission complete"
+    # the peer follows the sim's clock: 40 x, or slower where a loaded machine made it slip
+    sim_t, slipped = summary["sim_time_s"], summary["slipped_s"]
+    assert rate == pytest.approx(40.0 * sim_t / (sim_t + slipped), rel=0.7)
     nav = sum(1 for it in items[1:] if it.command == Cmd.NAV_WAYPOINT)
     assert summary["reached"] == nav
