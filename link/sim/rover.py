@@ -644,13 +644,20 @@ class RoverHost:
             self._send([lockstep_msgs.sync(ms, frames)])
 
     def _advertise(self) -> None:
-        """Waiting at time 0 for a companion: HEARTBEAT and advert again (every 0.1 s of
-        wall time), since the ones sent at the first step went before anyone listened."""
+        """Waiting at time 0 for a companion: HEARTBEAT, SYSTEM_TIME and advert again (every
+        0.1 s of wall time), since the ones sent at the first step went before anyone
+        listened."""
         w = time.monotonic()
         if w - self._advert_wall >= 0.1:
             self._advert_wall = w
             ms = self.rover.clock.time_boot_ms()
-            self._send([self.rover.heartbeat(), lockstep_msgs.advert(ms, self.lockstep.delay_s)])
+            self._send(
+                [
+                    self.rover.heartbeat(),
+                    *self.rover.system_time(),  # the clock's epoch, before the log opens
+                    lockstep_msgs.advert(ms, self.lockstep.delay_s),
+                ]
+            )
             self._synced_ms = None
             self._sync()
 
