@@ -74,3 +74,22 @@ def running_sim(
             stopped = [ln for ln in (out or "").splitlines() if ln.startswith("STOPPED ")]
             if stopped:
                 sim.stopped = json.loads(stopped[-1].removeprefix("STOPPED "))
+
+
+@contextlib.contextmanager
+def cpu_hogs(n: int, max_s: float = 3 * 3600.0) -> Iterator[list[subprocess.Popen]]:
+    """``n`` CPU-bound processes (a busy loop) while the block runs (``max_s`` at most): the
+    load under which the closed loop must still hold (issue 15). Always killed on the way out."""
+    # (bounded: a hog whose parent was killed without its finally ends by itself)
+    code = f"import time\nend = time.monotonic() + {max_s!r}\nwhile time.monotonic() < end: pass"
+    procs = [
+        subprocess.Popen([sys.executable, "-c", code], stdin=subprocess.DEVNULL)
+        for _ in range(max(n, 0))
+    ]
+    try:
+        yield procs
+    finally:
+        for p in procs:
+            p.kill()
+        for p in procs:
+            p.wait(timeout=10)

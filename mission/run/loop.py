@@ -2,9 +2,10 @@
 
 One thread owns the MAVLink socket: it reads every message, keeps the clock, the estimator
 and the mission state, polls the tool client and fires triggers. Mission transfers (the
-first upload and each later segment) run in a worker thread on a :class:`_QueueLink` that
-the loop feeds, so a segment upload while driving never stops the telemetry or the
-triggering. Every time is the vehicle's clock (:class:`~mission.run.clock.VehicleClock`).
+first upload and each later segment) run in a worker thread on a
+:class:`~mission.run.queuelink.QueueLink` that the loop feeds, so a segment upload while
+driving never stops the telemetry or the triggering. Every time is the vehicle's clock
+(:class:`~mission.run.clock.VehicleClock`).
 
 The loop never sees ground truth: it estimates where the tool is and asks the tool, which
 answers on CAN whether it extracted the weed.
@@ -12,6 +13,7 @@ answers on CAN whether it extracted the weed.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import queue
 import sys
@@ -32,13 +34,17 @@ from link.mavlink.connection import MavLink, Target
 from link.mavlink.errors import LinkError, TransferError
 from link.mavlink.heading import plan_yaw_from_heading_deg, plan_yaw_from_mavlink_yaw
 from link.mavlink.items import MissionItem, MissionResult, MissionType
-from link.mavlink.mission_client import MissionClient
+from link.mavlink.mission_client import MissionClient, RttEstimator
+from link.sim import lockstep as lockstep_proto
 from mission.errors import MissionError
 from mission.geo import EnuFrame
 from mission.planfile import plan_origin
 from mission.run.canlog import RecordingBus
 from mission.run.clock import VehicleClock
 from mission.run.estimator import ToolEstimator
+from mission.run.lag import Deadline, LagMonitor
+from mission.run.lockstep import LockstepPeer
+from mission.run.queuelink import QueueLink
 from mission.run.segments import Segment, plan_segments
 from mission.run.triggers import ToolReach, TriggerScheduler, offsets
 from replay.logformat import RunLogWriter
@@ -116,6 +122,7 @@ class LoopConfig:
     max_time_s: float | None = None  # vehicle seconds for the whole mission (None: from plan)
     hold_on_tool_fault: bool = True
     rate: float | None = None  # vehicle clock rate if known (else SIM_SPEED, else measured)
+    lockstep: bool = True  # report progress to a simulator that offers lockstep
 
 
 @dataclass
@@ -133,6 +140,10 @@ class RunSummary:
     pauses: int = 0
     field_time_s: float = 0.0
     wall_time_s: float = 0.0
+    late_triggers: int = 0  # reached the tool after it should have started (mission/run/lag.py)
+    lag_max_s: float = 0.0  # the loop's largest lag behind a message's stamp, vehicle s
+    lockstep: bool = False  # the simulator waited for the loop (docs/run.md)
+    extracted_reachable: int | None = None  # reachable weeds the tool reports extracted
     end: str = ""
     ok: bool = False
     log: str = ""
@@ -157,15 +168,27 @@ class RunSummary:
             "paused_s": round(self.paused_s, 3),
             "field_time_s": round(self.field_time_s, 3),
             "wall_time_s": round(self.wall_time_s, 3),
+            "extracted_reachable": self.extracted_reachable,
+            "late_triggers": self.late_triggers,
+            "lag_max_s": round(self.lag_max_s, 3),
+            "lockstep": self.lockstep,
             "log": self.log,
             "validation": self.validation,
             "forced": self.forced,
         }
 
+    def removal_pct(self) -> float:
+        """Reachable weeds the tool reports extracted, % of the plan's reachable weeds (an
+        unreachable weed the tool happened to get on the way does not count)."""
+        ext = self.extracted_reachable
+        if ext is None:
+            ext = self.outcomes.get("extracted", 0)
+        return 100.0 * min(ext, self.reachable) / self.reachable if self.reachable else 100.0
+
     def lines(self) -> list[str]:
         o = self.outcomes
         ext = o.get("extracted", 0)
-        rate = 100.0 * ext / self.reachable if self.reachable else 0.0
+        rate = self.removal_pct() if self.reachable else 0.0
         return [
             f"mission run: {self.end}",
             f"  weeds {self.weeds} ({self.reachable} reachable), triggered {self.triggered}, "
@@ -176,35 +199,11 @@ class RunSummary:
             f"  field time {self.field_time_s:.1f} s (vehicle clock), wall {self.wall_time_s:.1f} s, "
             f"segments {self.segments}, uploads {self.uploads}",
             f"  triggering paused {self.pauses} times, {self.paused_s:.1f} s in all",
+            f"  late triggers {self.late_triggers}, largest lag {1000 * self.lag_max_s:.0f} ms "
+            f"(vehicle clock){', lockstep with the simulator' if self.lockstep else ''}",
             f"  log {self.log}",
             *([f"  FORCED: the plan failed validation ({self.validation})"] if self.forced else []),
         ]
-
-
-class _QueueLink:
-    """What :class:`MissionClient` needs of a link, fed by the loop's thread.
-
-    ``recv`` reads what the loop puts in; ``send`` queues for the loop to send, so only the
-    loop's thread ever touches the socket.
-    """
-
-    def __init__(self, link: MavLink) -> None:
-        self._link = link
-        self.inbox: queue.Queue = queue.Queue()
-        self.outbox: queue.Queue = queue.Queue()
-
-    def __getattr__(self, name: str):
-        # everything but the I/O (ids, signing state, ...) is the real link's
-        return getattr(self._link, name)
-
-    def send(self, msg) -> None:
-        self.outbox.put(msg)
-
-    def recv(self, timeout_s: float):
-        try:
-            return self.inbox.get(timeout=max(timeout_s, 0.0))
-        except queue.Empty:
-            return None
 
 
 class _Transfer:
@@ -275,14 +274,19 @@ class CompanionLoop:
             -1, 2
         )
         self._rejections: Counter = Counter()  # REJECTED answers per weed index
+        self._unreachable = {str(u["id"]) for u in plan.get("unreachable", [])}
+        self._extracted: set[str] = set()  # weed ids the tool reported extracted
         self.summary = RunSummary(
             weeds=len(weeds),
             reachable=len(weeds) - len({u["id"] for u in plan.get("unreachable", [])}),
         )
-        self._qlink = _QueueLink(link)
+        self._qlink = QueueLink(link, self.clock)
+        self._ls = LockstepPeer(enabled=self.cfg.lockstep)
+        self.lag = LagMonitor()
         self._transfer: _Transfer | None = None
         self._proto = Protocol()
         self._inner_bus: can.BusABC | None = None
+        self._bus: RecordingBus | None = None
         self._attempts: Counter = Counter()
         self.log: RunLogWriter | None = None
         self._opening_events: list[tuple[str, str, str]] = []  # (level, text, name) at log open
@@ -319,7 +323,7 @@ class CompanionLoop:
         self._speed_acked = True
         self._speed_sent = -math.inf  # vehicle time of the last DO_CHANGE_SPEED
         self._retarget_seq: int | None = None  # mission seq the rover must head for now
-        self._retarget_sent = -math.inf  # wall time of the last MISSION_SET_CURRENT for it
+        self._retarget_sent = -math.inf  # vehicle time of the last MISSION_SET_CURRENT for it
         self._seg_done = False  # the active (not last) segment ran out before the next came
         self._still_since: float | None = None
         self._committed = threading.Event()  # the worker's upload of the next segment ended
@@ -336,18 +340,36 @@ class CompanionLoop:
 
     # ------------------------------------------------------------------ messages
 
+    def _send(self, msg) -> None:
+        """Send to the vehicle (the next lockstep report covers it)."""
+        self.link.send(msg)
+        self._ls.dirty = True
+
     def _pump(self, wall_timeout: float = 0.0005, max_msgs: int = 200) -> None:
-        """Send queued transfer messages, read and handle what arrived (bounded)."""
-        while True:
+        """Send queued transfer messages, read and handle what arrived (bounded).
+
+        In lockstep (mission/run/lockstep.py) first the report of the step just handled, and
+        reading stops at the next step's end (its LS_SYNC): one vehicle step per call."""
+        # (in lockstep, between steps only: what the worker answers to a step's messages,
+        # and the report that covers it, go out once the whole step has been handled)
+        boundary = not (self._ls.active and self._ls.mid_step)
+        if boundary and self._transfer is not None:
+            self._transfer_done(self._transfer)
+        while boundary:
             try:
-                self.link.send(self._qlink.outbox.get_nowait())
+                self._send(self._qlink.outbox.get_nowait())
             except queue.Empty:
                 break
+        if boundary and self._ls.active:
+            self._ls.report(self.link.send, self._bus.tx_count if self._bus is not None else 0)
+        self._ls.step_done = False
         msg = self.link.recv(wall_timeout)
         n = 0
         while msg is not None and n < max_msgs:
             self._handle(msg)
             n += 1
+            if self._ls.step_done:
+                break
             msg = self.link.recv(0.0)
         self._poll_tool()
 
@@ -358,15 +380,22 @@ class CompanionLoop:
         if not self._from_target(msg):
             return
         mtype = msg.get_type()
+        if self._ls.handled():
+            self.clock.hold(False)
+            self._event("warning", "lockstep lost (the simulator runs free); following its clock")
         tb = getattr(msg, "time_boot_ms", None)
-        if tb is not None:
+        if tb is not None and not (self._ls.synced and mtype != "NAMED_VALUE_INT"):
+            # (in lockstep the clock moves at each step's end, its LS_SYNC, only)
             self.clock.observe(tb / 1000.0)
+            self._ls.observed(int(tb))
+            if self._started_t is not None:  # while driving: how late is the loop?
+                self.lag.handled(tb / 1000.0, self.clock.now())
         handler = getattr(self, f"_on_{mtype.lower()}", None)
         if handler is not None:
             handler(msg)
         # after the handler: a worker woken by this message sees the state it changed
         if self._transfer is not None and not self._transfer.done and mtype in _TRANSFER_TYPES:
-            self._qlink.inbox.put(msg)
+            self._qlink.feed(msg)
 
     def _on_heartbeat(self, msg) -> None:
         if msg.get_srcComponent() != self.target.component:
@@ -380,11 +409,26 @@ class CompanionLoop:
             self.epoch_offset_s = msg.time_unix_usec / 1e6 - msg.time_boot_ms / 1000.0
 
     def _on_named_value_float(self, msg) -> None:
-        name = msg.name if isinstance(msg.name, str) else msg.name.decode(errors="replace")
-        if name.rstrip("\x00") == "SIM_SPEED" and msg.value > 0 and self.cfg.rate is None:
+        name = lockstep_proto.msg_name(msg)
+        if name == lockstep_proto.ADVERT:
+            self._ls.on_advert(float(msg.value))
+        if name == "SIM_SPEED" and msg.value > 0 and self.cfg.rate is None:
             if self.sim_speed != msg.value:
                 self.sim_speed = float(msg.value)
                 self.clock.set_rate(self.sim_speed)  # a prior: slips show in the measured rate
+
+    def _on_named_value_int(self, msg) -> None:
+        if not self._ls.active or lockstep_proto.msg_name(msg) != lockstep_proto.SYNC:
+            return
+        if not self._ls.synced:
+            self.clock.hold()
+            self._qlink.vehicle_timeout_s = 0.25  # the worker's timeouts, on the vehicle clock
+            self.summary.lockstep = True
+            self._event("info", f"lockstep with the simulator (delay {self._ls.delay_s:g} s)")
+        bus = self._bus if self.tool is not None else None
+        self._ls.on_sync(
+            int(msg.time_boot_ms), int(msg.value), (lambda: bus.rx_count) if bus else None
+        )
 
     def _on_statustext(self, msg) -> None:
         text = msg.text if isinstance(msg.text, str) else msg.text.decode(errors="replace")
@@ -528,10 +572,10 @@ class CompanionLoop:
         if seq >= target:
             self._retarget_seq = None
             return
-        wall = time.monotonic()
-        if wall - self._retarget_sent >= 0.02:
-            self._retarget_sent = wall
-            self.link.send(
+        now = self.now()
+        if now - self._retarget_sent >= 0.02:
+            self._retarget_sent = now
+            self._send(
                 mavlink.MAVLink_mission_set_current_message(
                     self.target.system, self.target.component, target
                 )
@@ -646,6 +690,8 @@ class CompanionLoop:
 
     def _on_outcome(self, o: TriggerOutcome) -> None:
         self.summary.outcomes[o.outcome.value] += 1
+        if o.outcome == Outcome.EXTRACTED:
+            self._extracted.add(o.weed_id)
         if 0 <= o.weed_index < len(self._done_weeds):
             if o.outcome == Outcome.REJECTED and self._rejections[o.weed_index] < 3:
                 # the tool never acted on it: the weed may be triggered again while it is
@@ -690,21 +736,21 @@ class CompanionLoop:
 
         ``done`` tells from the HEARTBEAT that the command took effect, so a lost ack does
         not make us send a command twice that is not idempotent (MISSION_START restarts).
-        Between tries a heartbeat period of vehicle time passes (at least 0.3 s of wall).
+        Between tries 1.5 s of vehicle time passes (a heartbeat period and then some; 10 s of
+        wall time at most, a safety net against a vehicle that stopped).
         """
         p = (list(params) + [0.0] * 7)[:7]
-        wait_wall = max(0.3, 1.5 / max(self.clock.rate, 1e-6))
         for attempt in range(tries):
             if attempt and done is not None and done():
                 return
             self._acks = []
-            self.link.send(
+            self._send(
                 mavlink.MAVLink_command_long_message(
                     self.target.system, self.target.component, command, attempt, *p
                 )
             )
-            deadline = time.monotonic() + wait_wall
-            while time.monotonic() < deadline:
+            deadline = Deadline(self.now, 1.5, 10.0)
+            while not deadline.expired():
                 self._pump(0.002)
                 if self._started_t is not None and not self._stopping:
                     self._maybe_trigger(self.now())  # the rover may be driving meanwhile
@@ -713,6 +759,7 @@ class CompanionLoop:
                         continue
                     if int(ack.result) == mavlink.MAV_RESULT_ACCEPTED:
                         return
+                    self._await_statustext()  # the reason may follow the ack
                     texts = "; ".join(self.statustexts[-2:])
                     raise MissionError(
                         f"the vehicle refused to {what} (MAV_RESULT "
@@ -721,6 +768,14 @@ class CompanionLoop:
         if done is not None and done():
             return
         raise MissionError(f"no answer from the vehicle to '{what}' after {tries} tries")
+
+    def _await_statustext(self) -> None:
+        """A refusal's STATUSTEXT may come with or just after its COMMAND_ACK: read on for a
+        moment (0.2 s of vehicle time, 1 s of wall at most) so the reason is known."""
+        n = len(self.statustexts)
+        deadline = Deadline(self.now, 0.2, 1.0)
+        while len(self.statustexts) == n and not deadline.expired():
+            self._pump(0.002)
 
     def _on_command_ack(self, msg) -> None:
         self._acks.append(msg)
@@ -758,7 +813,7 @@ class CompanionLoop:
         if speed <= 0:
             return
         self._speed_cmd, self._speed_acked, self._speed_sent = want, False, now
-        self.link.send(
+        self._send(
             mavlink.MAVLink_command_long_message(
                 self.target.system,
                 self.target.component,
@@ -812,24 +867,36 @@ class CompanionLoop:
     # ------------------------------------------------------------------ transfers
 
     def _client(self) -> MissionClient:
+        # In lockstep a round trip costs a few loop steps of wall time, more on a busy
+        # machine: a retransmission timeout of at least 0.2 s of wall (and 0.25 s of vehicle
+        # time, see QueueLink) keeps a slow machine from causing retransmissions.
+        rtt = RttEstimator(min_s=0.2) if self._ls.active else None
         return MissionClient(
             self._qlink,
             self.target,
             retries=self._retries,
             timeout_s=self._timeout_s,
+            rtt=rtt,
             progress=False,
         )
 
     def _start_transfer(self, name: str, fn: Callable[[MissionClient], Any]) -> _Transfer:
-        while not self._qlink.inbox.empty():
-            self._qlink.inbox.get_nowait()
+        self._qlink.drain_inbox()
         client = self._client()
+        self._qlink.started()
         self._transfer = _Transfer(name, lambda: fn(client))
         return self._transfer
 
+    def _transfer_done(self, tr: _Transfer) -> bool:
+        """Has the worker ended? In lockstep first let it react to what it was fed, so the
+        answer is the same in the same vehicle step on any machine."""
+        if self._ls.active:
+            self._qlink.settle(0.05, done=lambda: tr.done)
+        return tr.done
+
     def _wait_transfer(self, tr: _Transfer, wall_limit: float = 600.0) -> Any:
         end = time.monotonic() + wall_limit
-        while not tr.done and time.monotonic() < end:
+        while not self._transfer_done(tr) and time.monotonic() < end:
             self._pump(0.002)
         if not tr.done:
             raise MissionError(f"{tr.name}: no end after {wall_limit:g} s")
@@ -892,7 +959,7 @@ class CompanionLoop:
 
     def _maybe_next_segment(self) -> None:
         tr = self._transfer
-        if tr is not None and tr.done:
+        if tr is not None and self._transfer_done(tr):
             self._transfer = None
             if tr.error is not None:
                 self._next_seg_uploading = False
@@ -942,8 +1009,11 @@ class CompanionLoop:
                     self.target.system, self.target.component, command, attempt, 0, 0, 0, 0, 0, 0, 0
                 )
             )
-            end = time.monotonic() + 1.0
-            while (msg := self._qlink.recv(end - time.monotonic())) is not None:
+            deadline = Deadline(self.clock.now, 1.0, 10.0)
+            while not deadline.expired():
+                msg = self._qlink.recv(0.05)
+                if msg is None:
+                    continue
                 if msg.get_type() == "COMMAND_ACK" and int(msg.command) == command:
                     if int(msg.result) == mavlink.MAV_RESULT_ACCEPTED:
                         return
@@ -955,7 +1025,13 @@ class CompanionLoop:
     # ------------------------------------------------------------------ tool
 
     def _poll_tool(self) -> None:
-        if self.tool is not None:
+        if self.tool is None:
+            return
+        if self._ls.active and self._ls.synced:
+            # exactly the frames the tool had delivered by the step handled (lockstep)
+            limit = max(self._ls.can_expected - self.tool.frames_read, 0)
+            self.tool.poll(max_frames=limit, wait_wall_s=0.5)
+        else:
             self.tool.poll()
 
     def _latency(self) -> float:
@@ -965,6 +1041,8 @@ class CompanionLoop:
         what remains is the trigger's way to the tool: half the measured ack round trip.
         A slow telemetry link (a radio) adds its delay through ``extra_latency_s``.
         """
+        if self._ls.active and self._ls.synced and self._ls.delay_s is not None:
+            return self._ls.delay_s + self.cfg.extra_latency_s  # the simulator's fixed delay
         can_one_way = 0.5 * self._can_rtt if self._can_rtt is not None else 0.0
         return can_one_way + self.cfg.extra_latency_s
 
@@ -1062,6 +1140,14 @@ class CompanionLoop:
             try:
                 tool.trigger(self.weed_ids[fire.index], lateral_offset_m=lat, along_track_m=along)
                 self.summary.triggered += 1
+                late = self.lag.trigger_late_s(along, speed, self.cfg.extraction_time_s)
+                if late > 0:
+                    self._event(
+                        "warning",
+                        f"late trigger: weed {self.weed_ids[fire.index]} {1000 * late:.0f} ms "
+                        f"late ({1000 * along:.0f} mm to go)",
+                        echo=False,
+                    )
                 refresh = self.cfg.refresh_m
                 if refresh is not None and along == fire.along_m and along > refresh:
                     self._to_refresh.add(fire.index)  # not when clamped to a cusp
@@ -1089,12 +1175,16 @@ class CompanionLoop:
     # ------------------------------------------------------------------ the run
 
     def _sync(self) -> None:
-        """Wait for the vehicle's clock and a GNSS fix."""
+        """Wait for the vehicle's clock (wall time: nothing else to go by) and a GNSS fix
+        (vehicle time once the clock runs; the wall bound stays as a safety net)."""
         end = time.monotonic() + self.cfg.sync_timeout_s
-        while time.monotonic() < end:
+        deadline: Deadline | None = None
+        while time.monotonic() < end or (deadline is not None and not deadline.expired()):
             self._pump(0.01)
             if self.clock.synced and self.estimator.initialised and self.heartbeat_t is not None:
                 return
+            if deadline is None and self.clock.synced:
+                deadline = Deadline(self.now, self.cfg.sync_timeout_s)
         what = "a GNSS fix (GPS_RAW_INT)" if self.clock.synced else "telemetry"
         raise MissionError(f"no {what} from the vehicle within {self.cfg.sync_timeout_s:g} s")
 
@@ -1149,6 +1239,10 @@ class CompanionLoop:
             return self._run_logged(wall0)
         finally:
             self.summary.wall_time_s = time.monotonic() - wall0
+            self.summary.lag_max_s = self.lag.stats.max_s
+            self.summary.late_triggers = self.lag.stats.late_triggers
+            with contextlib.suppress(LinkError, OSError):
+                self._ls.detach(self.link.send)  # the simulator runs free from here
             tool, self.tool = self.tool, None
             if tool is not None:
                 tool.close()
@@ -1169,11 +1263,11 @@ class CompanionLoop:
         retried once the fix is back, at most ``tries`` times. Any other refusal is final.
         """
         for attempt in range(tries):
-            end = time.monotonic() + self.cfg.sync_timeout_s
+            deadline = Deadline(self.now, self.cfg.sync_timeout_s)
             if not self._fix_ok():
                 self._event("info", "waiting for a GNSS fix before arming")
             while not self._fix_ok():
-                if time.monotonic() > end:
+                if deadline.expired():
                     raise MissionError(
                         f"no GNSS fix to arm with within {self.cfg.sync_timeout_s:g} s "
                         f"(fix type {self.fix_type})"
@@ -1254,8 +1348,8 @@ class CompanionLoop:
     def _wait_tool_alive(self) -> None:
         tool = self.tool
         assert tool is not None
-        end = time.monotonic() + self.cfg.sync_timeout_s
-        while time.monotonic() < end and not tool.tool_alive():
+        deadline = Deadline(self.now, self.cfg.sync_timeout_s)
+        while not deadline.expired() and not tool.tool_alive():
             self._pump(0.002)
         if not tool.tool_alive():
             raise MissionError(
@@ -1336,14 +1430,15 @@ class CompanionLoop:
                 )
 
     def _drain_tool(self) -> None:
-        """Let the last triggers finish (bounded by the client's own budget)."""
+        """Let the last triggers finish, and the tool answer any it was given up on
+        (``no_ack``, it may still act), so the log holds every answer the tool sent. Bounded
+        by the client's own budget on the vehicle clock (30 s of wall as a safety net)."""
         tool = self.tool
         if tool is None:
             return
         budget = (tool.max_resends + 1) * tool.ack_timeout_s + tool.result_timeout_s
-        end = self.now() + budget + 0.5
-        wall_end = time.monotonic() + 30.0
-        while tool.pending and self.now() < end and time.monotonic() < wall_end:
+        deadline = Deadline(self.now, budget + 0.5, 30.0)
+        while not tool.settled() and not deadline.expired():
             self._pump(0.001)
 
     def _finish_counts(self) -> None:
@@ -1351,6 +1446,7 @@ class CompanionLoop:
         if self.tool is not None:
             s.resends = self.tool.stats.resends
         s.not_triggered = int((~self.scheduler.fired).sum())
+        s.extracted_reachable = len(self._extracted - self._unreachable)
         if self._started_t is not None:
             s.field_time_s = self.now() - self._started_t
         if self._paused_since is not None:
