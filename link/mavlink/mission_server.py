@@ -29,12 +29,14 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import math
 import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from link.mavlink import mavutil
+from link.mavlink.backlog import trim_backlog
 from link.mavlink.connection import local_port
 from link.mavlink.items import (
     GLOBAL_FRAMES,
@@ -303,6 +305,17 @@ class MissionServer:
         return [self._request(self._upload, now)]
 
     def _on_item(self, msg, sender: Sender, now: float) -> list:
+        if msg.get_type() == "MISSION_ITEM" and not (math.isfinite(msg.x) and math.isfinite(msg.y)):
+            # A float latitude/longitude that is no number cannot be stored (nor converted to
+            # degrees x 1e7): refused like an out-of-range coordinate, the upload ends.
+            code = MissionResult.INVALID_PARAM5_X
+            if math.isfinite(msg.x):
+                code = MissionResult.INVALID_PARAM6_Y
+            mtype = int(getattr(msg, "mission_type", 0) or 0)
+            up = self._upload
+            if up is not None and up.sender == sender and up.mission_type == mtype:
+                self._upload = None
+            return [self._ack(sender, code, mtype)]
         item = MissionItem.from_message(msg)
         up = self._upload
         if up is None or up.sender != sender or up.mission_type != item.mission_type:
@@ -523,6 +536,7 @@ class ServerRunner:
         self._stop = threading.Event()
         self._lock = threading.Lock()
         self._thread = threading.Thread(target=self._run, name="mission-server", daemon=True)
+        self._started = False
 
     @property
     def port(self) -> int:
@@ -536,7 +550,11 @@ class ServerRunner:
         return f"udpout:127.0.0.1:{self.port}"
 
     def start(self) -> ServerRunner:
-        self._thread.start()
+        """Start the thread; idempotent, so ``with ServerRunner(...).start() as r`` works."""
+        with self._lock:
+            if not self._thread.is_alive() and not self._started:
+                self._started = True
+                self._thread.start()
         return self
 
     def stop(self) -> None:
@@ -580,6 +598,7 @@ class ServerRunner:
                 msg = self._conn.recv_match(blocking=True, timeout=0.005)
             except (OSError, ConnectionError):
                 msg = None
+            trim_backlog(self._conn)
             now = time.monotonic()
             with self._lock:
                 if msg is not None and msg.get_type() != "BAD_DATA":

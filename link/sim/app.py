@@ -11,15 +11,18 @@ import argparse
 import contextlib
 import json
 import math
+import os
 import signal
 import sys
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import TextIO
 
+from link.mavlink.signing import SigningKey, allow_unsigned
 from link.sim.clock import SimClock
 from link.sim.follower import FollowerConfig
 from link.sim.gnss import GnssConfig
+from link.sim.params import BY_NAME
 from link.sim.rover import Frame, Rover, RoverConfig, RoverHost
 from link.sim.vehicle import CarLimits
 
@@ -37,6 +40,8 @@ class SimOptions:
     capacity: int = 700
     seed: int = 0
     epoch_unix_s: float | None = None
+    signing_key: SigningKey | None = None  # sign everything sent, accept only signed messages
+    params: dict[str, float] = field(default_factory=dict)  # --param NAME=VALUE, in order
     # vehicle
     turning_radius_m: float = 2.0
     cruise_speed_mps: float = 0.8
@@ -73,6 +78,23 @@ def parse_dropout(text: str) -> tuple[float, float]:
     return r, d
 
 
+SIGNING_ENV = "MISSION_SIGNING_KEY"  # the same variable `mission upload` / `mission run` read
+
+
+def parse_param(text: str) -> tuple[str, float]:
+    """``NAME=VALUE`` of a modelled autopilot parameter (link/sim/params.py)."""
+    name, sep, value = text.partition("=")
+    name = name.strip().upper()
+    if not sep or name not in BY_NAME:
+        known = ", ".join(BY_NAME)
+        raise ValueError(f"--param {text!r}: expected NAME=VALUE with NAME one of {known}")
+    try:
+        v = float(value)
+    except ValueError:
+        raise ValueError(f"--param {text!r}: {value!r} is not a number") from None
+    return name, v
+
+
 def add_arguments(p: argparse.ArgumentParser, *, robot_numbers: bool = True) -> None:
     """The options every front end shares (robot numbers only if it has no robot file)."""
     g = p.add_argument_group("links")
@@ -89,6 +111,14 @@ def add_arguments(p: argparse.ArgumentParser, *, robot_numbers: bool = True) -> 
         default=[],
         metavar="CONN",
         help="also send to (and hear from) udpout:HOST:PORT",
+    )
+    g.add_argument(
+        "--signing-key",
+        default=None,
+        metavar="KEY",
+        help="MAVLink 2 signing: 64 hex digits, or a passphrase hashed with SHA-256 as "
+        f"QGroundControl does (default: ${SIGNING_ENV} if set); unsigned and wrongly signed "
+        "messages are then ignored",
     )
     g.add_argument(
         "--can",
@@ -125,6 +155,15 @@ def add_arguments(p: argparse.ArgumentParser, *, robot_numbers: bool = True) -> 
         default=700,
         help="mission items accepted, home "
         "included (small values exercise segment-by-segment missions)",
+    )
+    g.add_argument(
+        "--param",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="an autopilot parameter at start (repeatable): WP_RADIUS, WP_SPEED, "
+        "CRUISE_SPEED, ATC_ACCEL_MAX, ATC_DECEL_MAX, FS_GCS_ENABLE, FS_GCS_TIMEOUT, "
+        "FS_TIMEOUT, FS_ACTION, SYSID_MYGCS (docs/sim.md); a GCS may change them (PARAM_SET)",
     )
     g.add_argument("--accel", type=float, default=0.5, help="m/s^2")
     g.add_argument("--decel", type=float, default=1.0, help="m/s^2")
@@ -167,6 +206,11 @@ def add_arguments(p: argparse.ArgumentParser, *, robot_numbers: bool = True) -> 
 def options_from_args(args: argparse.Namespace, **robot: float) -> SimOptions:
     """SimOptions from parsed arguments; ``robot`` overrides the plain robot numbers."""
     rate, dur = parse_dropout(args.gnss_dropout) if args.gnss_dropout else (0.0, 0.0)
+    key_text = args.signing_key if args.signing_key is not None else os.environ.get(SIGNING_ENV)
+    try:
+        key = SigningKey.parse(key_text) if key_text is not None else None
+    except ValueError as exc:
+        raise ValueError(f"--signing-key: {exc}") from None
     o = SimOptions(
         mavlink=args.mavlink or ["udpin:127.0.0.1:14550"],
         mavlink_out=list(args.mavlink_out),
@@ -178,6 +222,8 @@ def options_from_args(args: argparse.Namespace, **robot: float) -> SimOptions:
         capacity=args.capacity,
         seed=args.seed,
         epoch_unix_s=args.epoch,
+        signing_key=key,
+        params=dict(parse_param(t) for t in args.param),
         accel_mps2=args.accel,
         decel_mps2=args.decel,
         curvature_rate=args.steer_rate,
@@ -239,8 +285,16 @@ def build_rover(
         telemetry_hz=o.telemetry_hz,
         capacity=o.capacity,
         link_timeout_scale=o.speedup,
+        # The companion's HEARTBEAT comes every wall second, i.e. every `speedup` simulated
+        # seconds: ArduPilot's 5 s default would fire between two of them at a speed-up.
+        fs_gcs_timeout_s=5.0 * max(1.0, o.speedup),
     )
-    return Rover(cfg, frame, SimClock(o.speedup, epoch_unix_s=o.epoch_unix_s))
+    rover = Rover(cfg, frame, SimClock(o.speedup, epoch_unix_s=o.epoch_unix_s))
+    for name, value in o.params.items():
+        why = rover.set_param(name, value)
+        if why:
+            raise ValueError(f"--param {why}")
+    return rover
 
 
 def serve(
@@ -308,6 +362,11 @@ def serve(
         if bus is not None:
             bus.shutdown()
         raise OSError(f"cannot open the MAVLink link: {exc}") from exc
+    if o.signing_key is not None:  # every link signs; unsigned input becomes BAD_DATA
+        for conn in host.conns:
+            conn.setup_signing(
+                o.signing_key.secret, sign_outgoing=True, allow_unsigned_callback=allow_unsigned
+            )
 
     def _stop(_signum, _frame) -> None:
         host.stop()
@@ -338,6 +397,8 @@ def serve(
         "odometer_m": round(rover.car.state.odometer_m, 3),
         "sent": host.sent,
         "received": host.received,
+        "bad_frames": host.bad_frames,
+        "dropped_bytes": host.dropped_bytes,
     }
     if tool is not None:
         summary["tool"] = dict(

@@ -12,12 +12,17 @@ MAV_AUTOPILOT_ARDUPILOTMEGA with Rover custom modes (MANUAL 0, HOLD 4, AUTO 10);
 protocol through :class:`link.mavlink.mission_server.MissionServer` (ArduPilot flavour, home at
 seq 0); COMMAND_LONG / COMMAND_INT: COMPONENT_ARM_DISARM, DO_SET_MODE, MISSION_START,
 DO_SET_MISSION_CURRENT, DO_CHANGE_SPEED; the SET_MODE message; telemetry GLOBAL_POSITION_INT,
-GPS_RAW_INT, ATTITUDE, SYS_STATUS, SYSTEM_TIME, MISSION_CURRENT, MISSION_ITEM_REACHED.
+GPS_RAW_INT, ATTITUDE, SYS_STATUS, SYSTEM_TIME, MISSION_CURRENT, MISSION_ITEM_REACHED. As a
+ground station sees it (docs/sim.md): AUTOPILOT_VERSION with the capability bits it supports
+(REQUEST_AUTOPILOT_CAPABILITIES, REQUEST_MESSAGE), HOME_POSITION, the parameter protocol for
+the parameters in :mod:`link.sim.params`, SYS_STATUS health bits as ArduPilot sets them, and
+ArduPilot's GCS failsafe (FS_GCS_ENABLE) on the simulated clock.
 """
 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import math
 import select
 import time
@@ -26,6 +31,7 @@ from dataclasses import dataclass, field
 from typing import Protocol
 
 from link.mavlink import mavutil
+from link.mavlink.backlog import trim_backlog
 from link.mavlink.heading import (
     cdeg_from_plan_yaw,
     mavlink_rate_from_plan_rate,
@@ -36,6 +42,7 @@ from link.mavlink.mission_server import MissionServer, ServerConfig, default_ite
 from link.sim.clock import SimClock
 from link.sim.follower import Event, FollowerConfig, MissionExecutor
 from link.sim.gnss import Gnss, GnssConfig, GnssFix
+from link.sim.params import PARAMS, ParamTable, param_name
 from link.sim.vehicle import Car, CarLimits, CarState
 
 mavlink = mavutil.mavlink
@@ -53,13 +60,43 @@ class Mode:
 
 FORCE_ARM_MAGIC = 21196  # COMPONENT_ARM_DISARM param2 that skips the pre-arm checks
 _SENSOR_GPS = mavlink.MAV_SYS_STATUS_SENSOR_GPS
+_PREARM = mavlink.MAV_SYS_STATUS_PREARM_CHECK
+_FENCE = mavlink.MAV_SYS_STATUS_GEOFENCE
 _SENSORS = (
     mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
     | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
     | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG
     | _SENSOR_GPS
     | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+    | mavlink.MAV_SYS_STATUS_AHRS
+    | _PREARM
 )
+# What the simulator does of ArduPilot Rover's AUTOPILOT_VERSION.capabilities
+# (GCS_MAVLINK_Rover::capabilities + GCS_MAVLINK::capabilities): both mission item kinds,
+# C-cast float parameters, COMMAND_INT, MAVLink 2, fence and rally storage. Not claimed:
+# SET_POSITION_TARGET_* / SET_ATTITUDE_TARGET (no GUIDED mode), FTP, compass calibration.
+CAPABILITIES = (
+    mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
+    | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+    | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+    | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+    | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
+    | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+    | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
+)
+FIRMWARE_VERSION = (4, 5, 0)  # the ArduPilot Rover release whose behaviour is modelled
+_CUSTOM_VERSION = b"wmsim\x00\x00\x00"  # flight_custom_version: 8 bytes (a git hash on AP)
+# COMMAND_LONG / COMMAND_INT parameters (1-based) each handled command reads: a NaN or an
+# infinity there is refused (DENIED); MAVLink lets unused parameters be NaN.
+_USED_PARAMS = {
+    mavlink.MAV_CMD_COMPONENT_ARM_DISARM: (1, 2),
+    mavlink.MAV_CMD_DO_SET_MODE: (1, 2),
+    mavlink.MAV_CMD_MISSION_START: (1, 2),
+    mavlink.MAV_CMD_DO_SET_MISSION_CURRENT: (1,),
+    mavlink.MAV_CMD_DO_CHANGE_SPEED: (2,),
+    mavlink.MAV_CMD_REQUEST_MESSAGE: (1,),
+}
 
 
 class Frame(Protocol):
@@ -83,19 +120,36 @@ class RoverConfig:
     system_id: int = 1
     component_id: int = 1
     link_timeout_scale: float = 1.0  # mission-protocol timeouts x this (the host: speed-up)
+    # Parameters (link/sim/params.py gives each its ArduPilot name)
+    wp_speed_mps: float | None = None  # WP_SPEED; None: follower.default_speed_mps
+    cruise_speed_mps: float | None = None  # CRUISE_SPEED (used while WP_SPEED is 0)
+    fs_gcs_enable: int = 1  # FS_GCS_ENABLE (ArduPilot's default is 0: set it, docs/run.md)
+    fs_gcs_timeout_s: float = 5.0  # FS_GCS_TIMEOUT, simulated seconds
+    fs_timeout_s: float = 1.5  # FS_TIMEOUT
+    fs_action: int = 2  # FS_ACTION: Hold
+    sysid_mygcs: int = 255  # SYSID_MYGCS
 
     def __post_init__(self) -> None:
         if not self.telemetry_hz > 0 or not self.heartbeat_hz > 0:
             raise ValueError("telemetry and heartbeat rates must be positive")
         if self.capacity < 2:
             raise ValueError("capacity must hold home and at least one item")
+        if self.wp_speed_mps is None:
+            self.wp_speed_mps = self.follower.default_speed_mps
+        if self.cruise_speed_mps is None:
+            self.cruise_speed_mps = self.wp_speed_mps or self.follower.default_speed_mps
+
+    @property
+    def mission_speed_mps(self) -> float:
+        """The default mission speed: WP_SPEED, or CRUISE_SPEED when WP_SPEED is 0."""
+        return self.wp_speed_mps if self.wp_speed_mps else self.cruise_speed_mps
 
 
 class Rover:
     """The vehicle; every time it uses is ``clock``'s (simulated seconds)."""
 
     def __init__(self, config: RoverConfig, frame: Frame, clock: SimClock | None = None) -> None:
-        self.config = config
+        self.params = ParamTable(config)
         self.frame = frame
         self.clock = clock or SimClock()
         x0, y0 = config.start_xy
@@ -122,6 +176,7 @@ class Rover:
             )
         )
         self.executor = MissionExecutor(config.follower, home_at_zero=True)
+        self._apply_config()
         self.armed = False
         self.mode = Mode.HOLD
         self.mission_done = False
@@ -134,6 +189,26 @@ class Rover:
         self._next_telemetry = t
         self._next_time = t
         self._origin_alt = home_alt
+        # GCS failsafe (ArduPilot Rover's gcs_failsafe_check / failsafe_trigger)
+        self._gcs_seen_t: float | None = None  # last HEARTBEAT from SYSID_MYGCS
+        self._fs_start_t: float | None = None  # when the failsafe event began
+        self.failsafe_triggered = False
+        self.refused_commands = 0  # COMMAND_* refused for a non-finite parameter
+
+    @property
+    def config(self) -> RoverConfig:
+        """The configuration in force (parameters write into it)."""
+        return self.params.config
+
+    def _apply_config(self) -> None:
+        """Make the parts follow the parameters (after construction and every PARAM_SET)."""
+        cfg = self.config
+        old = self.executor.config.default_speed_mps
+        new = cfg.mission_speed_mps
+        self.executor.config = dataclasses.replace(cfg.follower, default_speed_mps=new)
+        if self.executor.speed_mps == old:  # no DO_CHANGE_SPEED in force: follow WP_SPEED
+            self.executor.speed_mps = new
+        self.car.limits = cfg.limits
 
     # -- geometry ----------------------------------------------------------------------
 
@@ -171,9 +246,15 @@ class Rover:
             return []
         now = self.clock.now()
         out: list = []
+        if mtype == "HEARTBEAT" and msg.get_srcSystem() == self.config.sysid_mygcs:
+            self._gcs_seen_t = now  # GCS_MAVLINK::handle_heartbeat: sysid_mygcs_seen()
         if mtype in ("COMMAND_LONG", "COMMAND_INT"):
             if self._for_me(msg):
                 out += self._on_command(msg)
+            return out
+        if mtype in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"):
+            if self._for_me(msg):
+                out += self._on_param(msg)
             return out
         if mtype == "SET_MODE":
             if msg.target_system == self.config.system_id:
@@ -230,10 +311,26 @@ class Rover:
 
     def _on_command(self, msg) -> list:
         cmd = int(msg.command)
-        p1, p2 = float(msg.param1), float(msg.param2)
+        params = [float(getattr(msg, f"param{i}")) for i in range(1, 5)]
+        used = _USED_PARAMS.get(cmd, ())
+        if any(not math.isfinite(params[i - 1]) for i in used):
+            self.refused_commands += 1
+            text = f"Command {cmd}: parameter not a number"
+            return [self._ack(msg, mavlink.MAV_RESULT_DENIED), self._text(text)]
+        p1, p2 = params[0], params[1]
         out: list = []
         result = mavlink.MAV_RESULT_ACCEPTED
-        if cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+        if cmd == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            out.append(self.autopilot_version())
+        elif cmd == mavlink.MAV_CMD_REQUEST_MESSAGE:
+            reply = self._requested(int(p1))
+            if reply is None:
+                result = mavlink.MAV_RESULT_FAILED  # GCS_MAVLINK: no such message to send
+            else:
+                out.append(reply)
+        elif cmd == mavlink.MAV_CMD_GET_HOME_POSITION:
+            out.append(self.home_position())
+        elif cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
             result, text = self._arm(p1 >= 0.5, int(round(p2)) == FORCE_ARM_MAGIC)
             if text:
                 out.append(self._text(text))
@@ -274,6 +371,88 @@ class Rover:
         else:
             result = mavlink.MAV_RESULT_UNSUPPORTED
         return [self._ack(msg, result), *out]
+
+    def _on_param(self, msg) -> list:
+        """The parameter protocol, as ArduPilot answers it (link/sim/params.py)."""
+        table = self.params
+        mtype = msg.get_type()
+        if mtype == "PARAM_REQUEST_LIST":
+            return [table.message(i) for i in range(len(PARAMS))]
+        if mtype == "PARAM_REQUEST_READ":
+            index = int(msg.param_index)
+            if index < 0:
+                found = table.index_of(param_name(msg.param_id))
+                index = -1 if found is None else found
+            return [table.message(index)] if 0 <= index < len(PARAMS) else []
+        name = param_name(msg.param_id)  # PARAM_SET
+        index = table.index_of(name)
+        if index is None:
+            return []  # ArduPilot ignores a set of a parameter it does not have
+        why = self.set_param(name, float(msg.param_value))
+        out = [table.message(index)]
+        if why:
+            out.append(self._text(why, mavlink.MAV_SEVERITY_WARNING))
+        return out
+
+    def set_param(self, name: str, value: float) -> str:
+        """Set a parameter as PARAM_SET does; returns why not ("" when in force)."""
+        why = self.params.set(name, value)
+        if not why:
+            self._apply_config()
+        return why
+
+    def autopilot_version(self):
+        major, minor, patch = FIRMWARE_VERSION
+        version = (
+            (major << 24) | (minor << 16) | (patch << 8) | mavlink.FIRMWARE_VERSION_TYPE_OFFICIAL
+        )
+        return mavlink.MAVLink_autopilot_version_message(
+            CAPABILITIES,
+            version,
+            0,
+            0,
+            0,
+            list(_CUSTOM_VERSION),
+            [0] * 8,
+            [0] * 8,
+            0,
+            0,
+            0x5753494D00000000 | self.config.system_id,  # "WSIM" + system id
+        )
+
+    def home_position(self):
+        lat, lon, alt = self.server.config.home
+        return mavlink.MAVLink_home_position_message(
+            deg_e7(lat),
+            deg_e7(lon),
+            int(round(alt * 1000)),
+            0.0,
+            0.0,
+            0.0,
+            [1.0, 0.0, 0.0, 0.0],
+            0.0,
+            0.0,
+            0.0,
+            int(round(self.clock.now() * 1e6)),
+        )
+
+    def _requested(self, msg_id: int):
+        """MAV_CMD_REQUEST_MESSAGE: the message with this id now, or None (not sent here)."""
+        makers = {
+            mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self.autopilot_version,
+            mavlink.MAVLINK_MSG_ID_HOME_POSITION: self.home_position,
+            mavlink.MAVLINK_MSG_ID_HEARTBEAT: self.heartbeat,
+            mavlink.MAVLINK_MSG_ID_SYS_STATUS: self._sys_status,
+            mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: self._gps_raw,
+            mavlink.MAVLINK_MSG_ID_SYSTEM_TIME: lambda: self.system_time()[0],
+            mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: lambda: self.telemetry()[0],
+            mavlink.MAVLINK_MSG_ID_ATTITUDE: lambda: self.telemetry()[1],
+            mavlink.MAVLINK_MSG_ID_MISSION_CURRENT: lambda: self.server.set_current(
+                self.server.current, self.clock.now()
+            )[0],
+        }
+        make = makers.get(msg_id)
+        return make() if make is not None else None
 
     def _arm(self, arm: bool, force: bool) -> tuple[int, str]:
         if not arm:
@@ -414,9 +593,20 @@ class Rover:
         )
 
     def _sys_status(self):
-        health = _SENSORS if self.fix.valid else _SENSORS & ~_SENSOR_GPS
+        """As ArduPilot's update_sensor_status_flags: a sensor's health bit is set unless it
+        has failed, so a fence that is stored but not enabled (the simulator never enforces
+        one: FENCE_ENABLE 0) is present and healthy, never "breached"; the pre-arm bit is the
+        GNSS check's result."""
+        present = enabled = _SENSORS
+        health = _SENSORS | _FENCE
+        if not self.fix.valid:
+            health &= ~_SENSOR_GPS
+            if not self.armed:
+                health &= ~_PREARM
+        if self.server.items(MissionType.FENCE):
+            present |= _FENCE
         return mavlink.MAVLink_sys_status_message(
-            _SENSORS, _SENSORS, health, 100, 12600, -1, -1, 0, 0, 0, 0, 0, 0
+            present, enabled, health, 100, 12600, -1, -1, 0, 0, 0, 0, 0, 0
         )
 
     def system_time(self) -> list:
@@ -428,6 +618,40 @@ class Rover:
                 self.clock.time_boot_ms(), b"SIM_SPEED", float(self.clock.speedup)
             ),
         ]
+
+    # -- failsafe ----------------------------------------------------------------------
+
+    def _gcs_failsafe(self, t: float) -> list:
+        """ArduPilot Rover's GCS failsafe on the simulated clock.
+
+        Only after a HEARTBEAT from SYSID_MYGCS was ever seen; the event begins when none came
+        for FS_GCS_TIMEOUT, and its action (FS_ACTION) follows once it has lasted FS_TIMEOUT,
+        unless the rover is in HOLD already (Rover/failsafe.cpp, failsafe_trigger).
+        FS_GCS_ENABLE 2 lets a mission in AUTO carry on.
+        """
+        cfg = self.config
+        seen = self._gcs_seen_t
+        on = bool(cfg.fs_gcs_enable) and seen is not None and t - seen >= cfg.fs_gcs_timeout_s
+        if not on:
+            out = [self._text("GCS Failsafe Cleared")] if self.failsafe_triggered else []
+            self._fs_start_t, self.failsafe_triggered = None, False
+            return out
+        if self._fs_start_t is None:
+            self._fs_start_t = t
+        if self.failsafe_triggered or t - self._fs_start_t <= cfg.fs_timeout_s:
+            return []
+        if self.mode == Mode.HOLD:
+            return []
+        self.failsafe_triggered = True
+        out = [self._text("GCS Failsafe", mavlink.MAV_SEVERITY_WARNING)]
+        if self.mode == Mode.AUTO and cfg.fs_gcs_enable == 2:
+            out.append(self._text("Failsafe - Continuing Auto Mode", mavlink.MAV_SEVERITY_WARNING))
+        elif cfg.fs_action == 5:
+            self.armed = False
+            out.append(self._text("Throttle disarmed"))
+        elif cfg.fs_action != 0:  # Hold; RTL and SmartRTL are not modelled: Hold instead
+            self._set_mode(Mode.HOLD)
+        return out
 
     # -- stepping ----------------------------------------------------------------------
 
@@ -447,6 +671,7 @@ class Rover:
         if self.fix.valid:
             self._est_offset = self.gnss.error
         out += self.server.tick(t)
+        out += self._gcs_failsafe(t)
         if t >= self._next_hb:
             self._next_hb = max(self._next_hb + 1.0 / self.config.heartbeat_hz, t)
             out.append(self.heartbeat())
@@ -533,6 +758,8 @@ class RoverHost:
             raise
         self.sent = 0
         self.received = 0
+        self.bad_frames = 0  # BAD_DATA: garbage, bad CRC, missing or wrong signature
+        self.dropped_bytes = 0  # unparsed input dropped above the backlog limit
 
     def _send(self, msgs: list) -> None:
         for m in msgs:
@@ -548,8 +775,12 @@ class RoverHost:
                     msg = conn.recv_msg()
                 except (OSError, ConnectionError):
                     msg = None
+                self.dropped_bytes += trim_backlog(conn)  # garbage costs bounded memory/work
                 if msg is None:
                     break
+                if msg.get_type() == "BAD_DATA":  # noise, or unsigned with --signing-key
+                    self.bad_frames += 1
+                    continue
                 self.received += 1
                 self._last_rx = self.rover.clock.now()
                 self._send(self.rover.handle(msg))
