@@ -138,7 +138,9 @@ def test_param_list_read_and_unknown_names() -> None:
     mygcs = values[names.index("SYSID_MYGCS")]
     assert mygcs.param_type == mavlink.MAV_PARAM_TYPE_INT16 and mygcs.param_value == 255.0
     # unknown: no answer, as ArduPilot
-    assert rover.handle(wire(mavlink.MAVLink_param_request_read_message(1, 1, b"NO_SUCH", -1))) == []
+    assert (
+        rover.handle(wire(mavlink.MAVLink_param_request_read_message(1, 1, b"NO_SUCH", -1))) == []
+    )
     assert rover.handle(wire(mavlink.MAVLink_param_request_read_message(1, 1, b"", 999))) == []
     assert rover.handle(param_set("NO_SUCH", 1.0)) == []
 
