@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 from typing import Protocol
 
 from link.mavlink import mavutil
-from link.mavlink.backlog import trim_backlog
+from link.mavlink.backlog import recv_msg
 from link.mavlink.heading import (
     cdeg_from_plan_yaw,
     mavlink_rate_from_plan_rate,
@@ -772,10 +772,10 @@ class RoverHost:
         for conn in self.conns:
             for _ in range(200):  # bounded: a flood cannot starve the physics
                 try:
-                    msg = conn.recv_msg()
+                    msg, dropped = recv_msg(conn)  # garbage costs bounded memory and work
                 except (OSError, ConnectionError):
-                    msg = None
-                self.dropped_bytes += trim_backlog(conn)  # garbage costs bounded memory/work
+                    msg, dropped = None, 0
+                self.dropped_bytes += dropped
                 if msg is None:
                     break
                 if msg.get_type() == "BAD_DATA":  # noise, or unsigned with --signing-key

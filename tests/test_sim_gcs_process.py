@@ -1,0 +1,169 @@
+"""`mission sim` as a process against hostile or careless ground stations: signing, a NaN
+command parameter, a flood of UDP garbage; and the threaded mission server's start()."""
+
+from __future__ import annotations
+
+import math
+import random
+import socket
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from geodesy import TopocentricFrame
+from link.mavlink import mavutil
+from link.mavlink.connection import MavLink
+from link.mavlink.errors import LinkError
+from link.mavlink.items import Cmd, MissionItem
+from link.mavlink.mission_client import MissionClient
+from link.mavlink.mission_server import ServerConfig, ServerRunner
+from link.mavlink.signing import SigningKey
+from mission.simproc import running_sim
+
+mavlink = mavutil.mavlink
+ROOT = Path(__file__).resolve().parents[1]
+KEY = "weed mission test key"
+
+
+def sim_argv(*extra: str) -> list[str]:
+    return [
+        sys.executable, "-m", "mission", "sim", "--origin", "45,7", "--start-lat", "45",
+        "--start-lon", "7", "--mavlink", "udpin:127.0.0.1:0", "--speedup", "5",
+        "--duration", "900", *extra,
+    ]  # fmt: skip
+
+
+def arm(target=None, p1: float = 1.0):
+    sysid, comp = (target.system, target.component) if target else (1, 1)
+    return mavlink.MAVLink_command_long_message(sysid, comp, 400, 0, p1, 0, 0, 0, 0, 0, 0)
+
+
+def ack_for(link, cmd: int, timeout_s: float):
+    """The COMMAND_ACK for ``cmd`` on a MavLink or a raw pymavlink connection, or None."""
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if isinstance(link, MavLink):
+            m = link.recv(0.1)
+        else:
+            m = link.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.1)
+        if m is not None and m.get_type() == "COMMAND_ACK" and m.command == cmd:
+            return m
+    return None
+
+
+def armed_now(link: MavLink, timeout_s: float = 5.0) -> bool:
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        m = link.recv(0.2)
+        if m is not None and m.get_type() == "HEARTBEAT" and m.autopilot == 3:
+            return bool(m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+    raise AssertionError("no HEARTBEAT")
+
+
+@pytest.mark.slow
+def test_signing_key_rejects_unsigned_and_wrongly_signed_commands() -> None:
+    with running_sim(sim_argv("--signing-key", KEY), cwd=ROOT) as sim:
+        addr = sim.addresses["mavlink"]
+        right = MavLink(addr, signing_key=SigningKey.parse(KEY))
+        wrong = MavLink(addr, signing_key=SigningKey.parse("not the key"))
+        unsigned = mavutil.mavlink_connection(addr, source_system=254, source_component=190)
+        try:
+            target = right.wait_heartbeat(10.0)
+            with pytest.raises(LinkError, match="no valid signature"):
+                wrong.wait_heartbeat(2.0)  # the sim signs: our key does not match
+            wrong.send(arm(target))
+            assert ack_for(wrong, 400, 2.0) is None
+            for _ in range(3):
+                unsigned.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, 0, 0, 0, 0)
+                unsigned.mav.send(arm(target))
+                time.sleep(0.1)
+            assert ack_for(unsigned, 400, 2.0) is None
+            assert not armed_now(right)
+            right.send(arm(target))
+            ack = ack_for(right, 400, 5.0)
+            assert ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED
+            assert armed_now(right)
+        finally:
+            for link in (right, wrong, unsigned):
+                link.close()
+    assert sim.stopped["bad_frames"] >= 4  # the rejected frames were seen, and dropped
+
+
+def test_a_nan_command_parameter_is_refused_and_the_sim_goes_on() -> None:
+    with running_sim(sim_argv(), cwd=ROOT) as sim:
+        link = MavLink(sim.addresses["mavlink"])
+        try:
+            target = link.wait_heartbeat(10.0)
+            link.send(arm(target, math.nan))
+            ack = ack_for(link, 400, 5.0)
+            assert ack is not None and ack.result == mavlink.MAV_RESULT_DENIED
+            link.send(arm(target))
+            ack = ack_for(link, 400, 5.0)
+            assert ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED
+            assert sim.proc.poll() is None
+        finally:
+            link.close()
+    assert sim.proc.returncode == 0 and sim.stopped["reason"] == "stopped"
+
+
+def _status_kb(pid: int, field: str) -> int:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith(field + ":"):
+            return int(line.split()[1])
+    raise AssertionError(f"no {field} for {pid}")
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not Path("/proc/self/status").exists(), reason="needs /proc")
+def test_udp_garbage_costs_bounded_memory_and_the_sim_still_takes_an_upload() -> None:
+    rng = random.Random(14)
+    frame = TopocentricFrame(45.0, 7.0)
+
+    def wp(seq, x, y):
+        lat, lon, _ = frame.to_geodetic(x, y)
+        return MissionItem.at(float(lat), float(lon), Cmd.NAV_WAYPOINT, seq=seq)
+
+    items = [wp(0, 0, 0)] + [wp(i, 3.0 * i, 0.0) for i in range(1, 6)]
+    with running_sim(sim_argv(), cwd=ROOT) as sim:
+        link = MavLink(sim.addresses["mavlink"])
+        blaster = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            target = link.wait_heartbeat(10.0)
+            pid = sim.proc.pid
+            base_kb = _status_kb(pid, "VmRSS")
+            port = int(sim.addresses["mavlink"].rsplit(":", 1)[1])
+            end, sent = time.monotonic() + 4.0, 0
+            while time.monotonic() < end and sent < 200_000:
+                n = rng.randint(1, 1400)
+                junk = bytearray(rng.randbytes(n))
+                for i in range(0, n, 97):  # frame starts with random lengths: bad-CRC frames
+                    junk[i] = 0xFD
+                blaster.sendto(bytes(junk), ("127.0.0.1", port))
+                sent += 1
+            assert sent > 1000
+            t0 = time.monotonic()
+            MissionClient(link, target, progress=False).upload(items)
+            took = time.monotonic() - t0
+            peak_kb = _status_kb(pid, "VmHWM")
+            # bounded: a few hundred kB (unbounded, 4 s of this grew it by ~50 MB and the
+            # upload then took 13 s; the report in issue 14 was 1 GB after 8 s)
+            assert peak_kb - base_kb < 20_000, (base_kb, peak_kb)
+            assert took < 5.0, f"the upload after the flood took {took:.1f} s"
+        finally:
+            blaster.close()
+            link.close()
+    assert sim.stopped["bad_frames"] > 1000
+
+
+def test_server_runner_started_then_used_as_a_context_manager() -> None:
+    runner = ServerRunner(ServerConfig(flavour="ardupilot"), lifetime_s=20.0).start()
+    with runner as again:  # used to raise "threads can only be started once"
+        assert again is runner and runner.start() is runner
+        link = MavLink(runner.address)
+        try:
+            assert link.wait_heartbeat(5.0).is_ardupilot
+        finally:
+            link.close()
+    assert not runner._thread.is_alive()
