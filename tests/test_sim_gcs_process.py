@@ -27,10 +27,10 @@ ROOT = Path(__file__).resolve().parents[1]
 KEY = "weed mission test key"
 
 
-def sim_argv(*extra: str) -> list[str]:
+def sim_argv(*extra: str, speedup: float = 5.0) -> list[str]:
     return [
         sys.executable, "-m", "mission", "sim", "--origin", "45,7", "--start-lat", "45",
-        "--start-lon", "7", "--mavlink", "udpin:127.0.0.1:0", "--speedup", "5",
+        "--start-lon", "7", "--mavlink", "udpin:127.0.0.1:0", "--speedup", f"{speedup:g}",
         "--duration", "900", *extra,
     ]  # fmt: skip
 
@@ -167,3 +167,64 @@ def test_server_runner_started_then_used_as_a_context_manager() -> None:
         finally:
             link.close()
     assert not runner._thread.is_alive()
+
+
+@pytest.mark.slow
+def test_rover_holds_when_the_companion_stops_talking() -> None:
+    """The companion (system 255) uploads, arms and starts, then dies (no more heartbeats);
+    an observer with another system id sees the rover go from AUTO to HOLD about
+    FS_GCS_TIMEOUT + FS_TIMEOUT simulated seconds after the last heartbeat."""
+    frame = TopocentricFrame(45.0, 7.0)
+    lat, lon, _ = frame.to_geodetic(300.0, 0.0)
+    items = [MissionItem.at(45.0, 7.0, seq=0), MissionItem.at(float(lat), float(lon), seq=1)]
+    argv = sim_argv("--param", "FS_GCS_TIMEOUT=5", speedup=2.0)
+    with running_sim(argv, cwd=ROOT) as sim:
+        addr = sim.addresses["mavlink"]
+        companion = MavLink(addr)
+        observer = mavutil.mavlink_connection(addr, source_system=250, source_component=190)
+        try:
+            target = companion.wait_heartbeat(10.0)
+            MissionClient(companion, target, progress=False).upload(items)
+            companion.send(arm(target))
+            assert ack_for(companion, 400, 5.0).result == 0
+            companion.send(mavlink.MAVLink_command_long_message(1, 1, 300, 0, 0, 0, 0, 0, 0, 0, 0))
+            assert ack_for(companion, 300, 5.0).result == 0
+            observer.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, 0, 0, 0, 0)  # only to be heard
+            seen = {"t": 0.0, "modes": [], "texts": []}
+
+            def drain() -> None:  # everything the observer has: its readings stay current
+                for _ in range(10_000):
+                    m = observer.recv_match(blocking=False)
+                    if m is None:
+                        return
+                    if m.get_type() == "SYSTEM_TIME":
+                        seen["t"] = m.time_boot_ms / 1000.0
+                    elif m.get_type() == "STATUSTEXT":
+                        seen["texts"].append(m.text)
+                    elif m.get_type() == "HEARTBEAT" and m.autopilot == 3:
+                        seen["modes"].append((seen["t"], m.custom_mode))
+
+            end = time.monotonic() + 4.0  # 8 simulated seconds alive: no failsafe
+            while time.monotonic() < end:
+                companion.recv(0.02)  # keeps its 1 Hz heartbeat (2 simulated seconds) going
+                drain()
+            assert seen["modes"] and {m for _, m in seen["modes"]} == {10}, seen["modes"]
+            companion.close()  # kill -9: the heartbeat stops
+            last_alive, held_at = seen["t"], None
+            end = time.monotonic() + 20.0
+            while held_at is None and time.monotonic() < end:
+                time.sleep(0.02)
+                drain()
+                held = [t for t, mode in seen["modes"] if mode == 4]
+                held_at = held[0] if held else None
+            texts = seen["texts"]
+            assert held_at is not None, "the rover kept driving"
+            assert "GCS Failsafe" in texts
+            # 5 s + 1.5 s after the last heartbeat, which came within 2 s before last_alive
+            assert last_alive + 6.5 - 2.5 <= held_at <= last_alive + 6.5 + 2.0, (
+                last_alive,
+                held_at,
+            )
+        finally:
+            companion.close()
+            observer.close()
