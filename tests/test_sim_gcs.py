@@ -381,3 +381,18 @@ def test_a_legacy_mission_item_with_nan_coordinates_is_refused() -> None:
     assert of_type(out, "MISSION_ACK")[0].type == MissionResult.INVALID_PARAM5_X
     assert not rover.server.upload_in_progress
     assert of_type(upload(rover, [wp(0, 0, 0), wp(1, 3, 0)]), "MISSION_ACK")[-1].type == 0
+
+
+def test_param_options_set_the_parameters_at_start_and_bad_ones_are_exit_2(capsys) -> None:
+    from link.sim.app import SimOptions, build_rover, parse_param
+    from mission.cli import main as mission
+
+    assert parse_param("wp_radius=0.5") == ("WP_RADIUS", 0.5)
+    rover = build_rover(
+        SimOptions(speedup=4, params={"WP_RADIUS": 0.5, "FS_ACTION": 0}), FRAME, (0, 0), 0
+    )
+    assert rover.executor.config.wp_radius_m == 0.5 and rover.config.fs_action == 0
+    assert rover.config.fs_gcs_timeout_s == 20.0  # 5 s of wall time at speed-up 4
+    for bad in ("NO_SUCH=1", "WP_RADIUS=0", "WP_RADIUS=fast", "FS_GCS_ENABLE"):
+        assert mission(["sim", "--origin", "45,7", "--param", bad, "--duration", "1"]) == 2
+        assert "--param" in capsys.readouterr().err
