@@ -128,3 +128,56 @@ def test_key_never_printed_by_the_cli(tmp_path, capsys):
     assert code == 1 and "signature" in err
     secret = SigningKey.parse(passphrase).secret.hex()
     assert passphrase not in out + err and secret not in out + err
+
+
+def _signer(secret: bytes, *, sysid: int = 255, compid: int = 190, link_id: int = 0):
+    """A MAVLink encoder that signs as ``mission run`` (or a GCS) on ``link_id`` does."""
+    mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+    mav.signing.secret_key = secret
+    mav.signing.sign_outgoing = True
+    mav.signing.link_id = link_id
+    mav.signing.timestamp = 1_000_000_000
+    return mav
+
+
+def _receiver():
+    from link.mavlink.signing import install_signature_check
+
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    mav.signing.secret_key = KEY.secret
+    mav.signing.sign_outgoing = True
+    mav.robust_parsing = True  # a rejected frame is BAD_DATA, as on a connection
+    install_signature_check(mav)
+    return mav
+
+
+def _heard(rx, tx) -> bool:
+    frame = mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3).pack(tx)
+    msgs = rx.parse_buffer(frame) or []
+    return [m.get_type() for m in msgs] == ["HEARTBEAT"]
+
+
+def test_a_wrong_key_with_a_later_timestamp_does_not_lock_out_the_right_one():
+    """Both peers are (link 0, 255, 190): a mis-keyed QGC next to `mission run`. pymavlink
+    stored the forged frame's timestamp before checking its signature."""
+    rx = _receiver()
+    right, wrong = _signer(KEY.secret), _signer(OTHER.secret)
+    assert _heard(rx, right)
+    wrong.signing.timestamp = right.signing.timestamp + 10**9  # ~3 h ahead
+    assert not _heard(rx, wrong)
+    assert _heard(rx, right) and _heard(rx, right)
+    replay = mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3).pack(right)
+    assert rx.parse_buffer(replay)[0].get_type() == "HEARTBEAT"
+    assert rx.parse_buffer(bytes(replay))[0].get_type() == "BAD_DATA"  # replay: same timestamp
+
+
+def test_signing_streams_are_capped_at_16_as_in_the_c_library():
+    rx = _receiver()
+    peers = {sysid: _signer(KEY.secret, sysid=sysid) for sysid in range(1, 18)}
+    for sysid in range(1, 17):
+        assert _heard(rx, peers[sysid])
+    assert not _heard(rx, peers[17])
+    assert _heard(rx, peers[3])  # a known stream goes on
+    for sysid in range(100, 200):  # forged (wrong key) streams never enter the table
+        assert not _heard(rx, _signer(OTHER.secret, sysid=sysid))
+    assert len(rx.signing.stream_timestamps) == 16

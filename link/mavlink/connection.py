@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from link.mavlink import mavutil
 from link.mavlink.errors import LinkError
 from link.mavlink.items import Autopilot
-from link.mavlink.signing import SigningKey, allow_unsigned
+from link.mavlink.signing import SigningKey, allow_unsigned, setup_signing
 
 mavlink = mavutil.mavlink
 
@@ -134,9 +134,7 @@ class MavLink:
         self._mavlink1 = mavlink1
         self._signed = signing_key is not None
         if signing_key is not None:
-            self._conn.setup_signing(
-                signing_key.secret, sign_outgoing=True, allow_unsigned_callback=allow_unsigned
-            )
+            setup_signing(self._conn, signing_key.secret, allow_unsigned_callback=allow_unsigned)
         self._hb_interval = heartbeat_interval_s
         self._next_hb = 0.0
 

@@ -49,6 +49,7 @@ from link.mavlink.items import (
     MissionType,
     deg_e7,
 )
+from link.mavlink.signing import setup_signing
 
 mavlink = mavutil.mavlink
 
@@ -530,7 +531,7 @@ class ServerRunner:
             device, source_system=cfg.system_id, source_component=cfg.component_id
         )
         if signing_key is not None:
-            self._conn.setup_signing(signing_key, sign_outgoing=True, allow_unsigned_callback=None)
+            setup_signing(self._conn, signing_key)
         self._hb_interval = heartbeat_interval_s
         self._deadline = time.monotonic() + lifetime_s
         self._stop = threading.Event()

@@ -18,7 +18,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import TextIO
 
-from link.mavlink.signing import SigningKey, allow_unsigned
+from link.mavlink.signing import SigningKey, allow_unsigned, setup_signing
 from link.sim.clock import SimClock
 from link.sim.follower import FollowerConfig
 from link.sim.gnss import GnssConfig
@@ -364,9 +364,7 @@ def serve(
         raise OSError(f"cannot open the MAVLink link: {exc}") from exc
     if o.signing_key is not None:  # every link signs; unsigned input becomes BAD_DATA
         for conn in host.conns:
-            conn.setup_signing(
-                o.signing_key.secret, sign_outgoing=True, allow_unsigned_callback=allow_unsigned
-            )
+            setup_signing(conn, o.signing_key.secret, allow_unsigned_callback=allow_unsigned)
 
     def _stop(_signum, _frame) -> None:
         host.stop()
