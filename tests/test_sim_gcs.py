@@ -204,6 +204,43 @@ def test_wp_speed_set_by_param_is_the_mission_speed() -> None:
     assert rover.car.state.speed == pytest.approx(0.6, abs=0.01)
 
 
+def _speed_after(rover: Rover, steps: int = 300) -> float:
+    for _ in range(steps):
+        rover.step(0.02)
+    return rover.car.state.speed
+
+
+def test_a_do_change_speed_equal_to_wp_speed_still_stays_in_force() -> None:
+    """The override is a flag, not "speed == WP_SPEED": DO_CHANGE_SPEED 0.5 while WP_SPEED is
+    0.5 must survive WP_SPEED=0.3 (it used to follow WP_SPEED then)."""
+    rover = make_rover()
+    rover.handle(param_set("WP_SPEED", 0.5))
+    upload(rover, [wp(0, 0, 0), wp(1, 60.0, 0.0)])
+    start_auto(rover)
+    assert _speed_after(rover) == pytest.approx(0.5, abs=0.01)
+    assert acks(rover.handle(command(mavlink.MAV_CMD_DO_CHANGE_SPEED, 1, 0.5))) == [0]
+    rover.handle(param_set("WP_SPEED", 0.3))
+    assert _speed_after(rover) == pytest.approx(0.5, abs=0.01)
+    # entering AUTO again starts at WP_SPEED: the override ends with the mission run
+    rover.handle(wire(mavlink.MAVLink_set_mode_message(1, 1, Mode.HOLD)))
+    assert _speed_after(rover) == 0.0
+    rover.handle(wire(mavlink.MAVLink_set_mode_message(1, 1, Mode.AUTO)))
+    assert rover.mode == Mode.AUTO
+    assert _speed_after(rover) == pytest.approx(0.3, abs=0.01)
+
+
+def test_a_do_change_speed_mission_item_is_an_override_too() -> None:
+    speed = MissionItem(
+        seq=1, command=Cmd.DO_CHANGE_SPEED, frame=Frame.MISSION, param1=1.0, param2=0.5
+    )
+    rover = make_rover()
+    rover.handle(param_set("WP_SPEED", 0.5))  # the item's speed equals WP_SPEED (both exact)
+    upload(rover, [wp(0, 0, 0), speed, wp(2, 60.0, 0.0)])
+    start_auto(rover)
+    rover.handle(param_set("WP_SPEED", 0.25))
+    assert _speed_after(rover) == pytest.approx(0.5, abs=0.01)
+
+
 # -- SYS_STATUS -----------------------------------------------------------------------------
 
 

@@ -132,6 +132,7 @@ class MissionExecutor:
         self.items: list[MissionItem] = []
         self._xy: dict[int, tuple[float, float]] = {}
         self.speed_mps = self.config.default_speed_mps
+        self.speed_override = False  # a DO_CHANGE_SPEED is in force (WP_SPEED changes no more)
         self.reverse = False  # DO_SET_REVERSE in force: drive backwards
         self.current = 1 if home_at_zero else 0
         self.running = False
@@ -172,7 +173,7 @@ class MissionExecutor:
         for i in range(start, stop):
             it = self.items[i]
             if it.command == Cmd.DO_CHANGE_SPEED and it.param2 > 0:
-                self.speed_mps = float(it.param2)
+                self.change_speed(float(it.param2))
                 events.append(Event("speed", i, self.speed_mps))
             elif it.command == DO_SET_REVERSE:
                 self.reverse = it.param1 >= 0.5
@@ -214,6 +215,16 @@ class MissionExecutor:
         self.running = True
         events = self._run_do(seq, nav)  # DO commands before the first NAV run at once
         return events + self._activate(nav, position)
+
+    def change_speed(self, speed_mps: float) -> None:
+        """DO_CHANGE_SPEED (item or command): this speed until :meth:`reset_speed`."""
+        self.speed_mps = speed_mps
+        self.speed_override = True
+
+    def reset_speed(self) -> None:
+        """Back to the default speed (WP_SPEED), as when AUTO is entered."""
+        self.speed_mps = self.config.default_speed_mps
+        self.speed_override = False
 
     def stop(self) -> None:
         self.running = False

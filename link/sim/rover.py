@@ -203,10 +203,9 @@ class Rover:
     def _apply_config(self) -> None:
         """Make the parts follow the parameters (after construction and every PARAM_SET)."""
         cfg = self.config
-        old = self.executor.config.default_speed_mps
         new = cfg.mission_speed_mps
         self.executor.config = dataclasses.replace(cfg.follower, default_speed_mps=new)
-        if self.executor.speed_mps == old:  # no DO_CHANGE_SPEED in force: follow WP_SPEED
+        if not self.executor.speed_override:  # no DO_CHANGE_SPEED in force: follow WP_SPEED
             self.executor.speed_mps = new
         self.car.limits = cfg.limits
 
@@ -365,7 +364,7 @@ class Rover:
                 self.mission_done = False
         elif cmd == mavlink.MAV_CMD_DO_CHANGE_SPEED:
             if p2 > 0:
-                self.executor.speed_mps = p2
+                self.executor.change_speed(p2)
             else:
                 result = mavlink.MAV_RESULT_DENIED
         else:
@@ -472,6 +471,8 @@ class Rover:
             if not self.executor.has_mission:
                 return False, "No Mission. Can't set AUTO."
             if self.mode != Mode.AUTO or restart or not self.executor.running:
+                if self.mode != Mode.AUTO:  # entering AUTO: WP_SPEED until a DO_CHANGE_SPEED
+                    self.executor.reset_speed()
                 self.mode = Mode.AUTO
                 seq = self.executor.current if not self.mission_done else None
                 events = self.executor.start(seq, self._est_xy())
