@@ -307,17 +307,25 @@ def test_gcs_failsafe_holds_once_the_heartbeat_stops() -> None:
     assert rover.mode == Mode.HOLD  # as ArduPilot: the ground station changes mode again
 
 
+CONTINUE = "Failsafe - Continuing Auto Mode"
+
+
 @pytest.mark.parametrize(
-    ("params", "src", "mode"),
+    ("params", "src", "mode", "armed", "triggered", "text"),
     [
-        ({}, (245, 190), Mode.AUTO),  # heartbeats from another system never arm the failsafe
-        ({"FS_GCS_ENABLE": 0}, (255, 190), Mode.AUTO),
-        ({"FS_GCS_ENABLE": 2}, (255, 190), Mode.AUTO),  # continue the mission in AUTO
-        ({"FS_ACTION": 0}, (255, 190), Mode.AUTO),  # no action
-        ({"SYSID_MYGCS": 245}, (245, 190), Mode.HOLD),
+        # heartbeats from another system never arm the failsafe
+        ({}, (245, 190), Mode.AUTO, True, False, None),
+        ({"FS_GCS_ENABLE": 0}, (255, 190), Mode.AUTO, True, False, None),
+        ({"FS_GCS_ENABLE": 2}, (255, 190), Mode.AUTO, True, True, CONTINUE),  # AUTO carries on
+        ({"FS_ACTION": 0}, (255, 190), Mode.AUTO, True, True, None),  # triggered, no action
+        ({"FS_ACTION": 1}, (255, 190), Mode.HOLD, True, True, None),  # RTL: Hold (not modelled)
+        ({"FS_ACTION": 3}, (255, 190), Mode.HOLD, True, True, None),  # SmartRTL: Hold
+        ({"FS_ACTION": 4}, (255, 190), Mode.HOLD, True, True, None),  # SmartRTL/Hold: Hold
+        ({"FS_ACTION": 5}, (255, 190), Mode.AUTO, False, True, "Throttle disarmed"),
+        ({"SYSID_MYGCS": 245}, (245, 190), Mode.HOLD, True, True, None),
     ],
 )
-def test_gcs_failsafe_parameters(params, src, mode) -> None:
+def test_gcs_failsafe_parameters(params, src, mode, armed, triggered, text) -> None:
     rover = make_rover()
     for name, value in params.items():
         assert rover.set_param(name, value) == ""
@@ -325,9 +333,16 @@ def test_gcs_failsafe_parameters(params, src, mode) -> None:
     rover.handle(heartbeat(src))
     start_auto(rover)
     _drive_with_heartbeats(rover, src, 3.0)
+    texts: list[str] = []
     for _ in range(600):  # 12 s of silence > FS_GCS_TIMEOUT + FS_TIMEOUT
-        rover.step(0.02)
-    assert rover.mode == mode and rover.armed
+        texts += [m.text for m in of_type(rover.step(0.02), "STATUSTEXT")]
+    assert (rover.mode, rover.armed, rover.failsafe_triggered) == (mode, armed, triggered)
+    assert ("GCS Failsafe" in texts) == triggered, texts
+    assert (CONTINUE in texts) == (text == CONTINUE), texts
+    if text is not None:
+        assert text in texts
+    if not armed:
+        assert _speed_after(rover) == 0.0  # disarmed: the motors stop
 
 
 def test_fs_gcs_timeout_param_sets_the_delay() -> None:
