@@ -435,6 +435,34 @@ def test_a_legacy_mission_item_with_nan_coordinates_is_refused() -> None:
     assert of_type(upload(rover, [wp(0, 0, 0), wp(1, 3, 0)]), "MISSION_ACK")[-1].type == 0
 
 
+def _legacy(seq: int, cmd: int, x: float, y: float, frame: int = 3):
+    return mavlink.MAVLink_mission_item_message(1, 1, seq, frame, cmd, 0, 1, 0, 1, 0, 0, x, y, 0, 0)
+
+
+def test_a_nan_legacy_item_is_judged_after_the_upload_and_sequence_checks() -> None:
+    rover = make_rover()
+    out = rover.handle(wire(_legacy(1, 16, math.nan, 7)))  # no upload running
+    assert of_type(out, "MISSION_ACK")[0].type == MissionResult.ERROR
+    rover.handle(wire(mavlink.MAVLink_mission_count_message(1, 1, 3, 0)))
+    rover.handle(wire(wp(0, 0, 0).to_legacy_message(1, 1)))
+    out = rover.handle(wire(_legacy(2, 16, math.nan, 7)))  # a stale item, not the one asked
+    assert of_type(out, "MISSION_ACK")[0].type == MissionResult.INVALID_SEQUENCE
+    assert rover.server.upload_in_progress  # ArduPilot: the upload goes on
+    # x/y of a command without a location are parameters: a NaN one passes (stored as 0)
+    out = rover.handle(wire(_legacy(1, Cmd.DO_CHANGE_SPEED, math.nan, math.nan, frame=2)))
+    assert not of_type(out, "MISSION_ACK") and rover.server.upload_in_progress
+    out = rover.handle(wire(_legacy(2, 16, 45.0, math.nan)))  # a waypoint's NaN: refused
+    assert of_type(out, "MISSION_ACK")[0].type == MissionResult.INVALID_PARAM6_Y
+    assert not rover.server.upload_in_progress
+    rover.handle(wire(mavlink.MAVLink_mission_count_message(1, 1, 3, 0)))
+    rover.handle(wire(wp(0, 0, 0).to_legacy_message(1, 1)))
+    rover.handle(wire(_legacy(1, Cmd.DO_CHANGE_SPEED, math.nan, 0, frame=2)))
+    out = rover.handle(wire(wp(2, 3, 0).to_legacy_message(1, 1)))
+    assert of_type(out, "MISSION_ACK")[0].type == MissionResult.ACCEPTED
+    stored = rover.server.items(MissionType.MISSION)[1]
+    assert (stored.command, stored.x, stored.y) == (Cmd.DO_CHANGE_SPEED, 0, 0)
+
+
 def test_param_options_set_the_parameters_at_start_and_bad_ones_are_exit_2(capsys) -> None:
     from link.sim.app import SimOptions, build_rover, parse_param
     from mission.cli import main as mission

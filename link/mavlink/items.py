@@ -39,6 +39,16 @@ class Frame(IntEnum):
 GLOBAL_FRAMES = frozenset({0, 3, 5, 6, 10, 11})
 
 
+# Commands whose x/y are a location (ArduPilot AP_Mission::stored_in_location: NAV_WAYPOINT,
+# LOITER_UNLIM/TURNS/TIME, LAND, TAKEOFF, CONTINUE_AND_CHANGE_ALT, LOITER_TO_ALT,
+# SPLINE_WAYPOINT, GUIDED_ENABLE, VTOL_TAKEOFF/LAND, PAYLOAD_PLACE, DO_SET_HOME,
+# DO_RETURN_PATH_START, DO_LAND_START, DO_GO_AROUND, DO_SET_ROI), and the fence and rally points.
+LOCATION_COMMANDS = frozenset(
+    {16, 17, 18, 19, 21, 22, 30, 31, 82, 92, 84, 85, 94, 179, 188, 189, 191, 201}
+    | {5000, 5001, 5002, 5003, 5004, 5100}
+)
+
+
 def deg_e7(deg: float) -> int:
     """Degrees as the wire's integer degrees x 1e7 (nearest; about 1 cm of latitude)."""
     return int(round(float(deg) * 1e7))

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import copy
 import math
 import threading
 import time
@@ -40,6 +41,7 @@ from link.mavlink.backlog import trim_backlog
 from link.mavlink.connection import local_port
 from link.mavlink.items import (
     GLOBAL_FRAMES,
+    LOCATION_COMMANDS,
     STORED_TYPES,
     Autopilot,
     Cmd,
@@ -306,17 +308,14 @@ class MissionServer:
         return [self._request(self._upload, now)]
 
     def _on_item(self, msg, sender: Sender, now: float) -> list:
+        bad_xy = 0  # a legacy float x/y that is no number: which one (checked after the seq)
         if msg.get_type() == "MISSION_ITEM" and not (math.isfinite(msg.x) and math.isfinite(msg.y)):
-            # A float latitude/longitude that is no number cannot be stored (nor converted to
-            # degrees x 1e7): refused like an out-of-range coordinate, the upload ends.
-            code = MissionResult.INVALID_PARAM5_X
-            if math.isfinite(msg.x):
-                code = MissionResult.INVALID_PARAM6_Y
-            mtype = int(getattr(msg, "mission_type", 0) or 0)
-            up = self._upload
-            if up is not None and up.sender == sender and up.mission_type == mtype:
-                self._upload = None
-            return [self._ack(sender, code, mtype)]
+            bad_xy = MissionResult.INVALID_PARAM6_Y
+            if not math.isfinite(msg.x):
+                bad_xy = MissionResult.INVALID_PARAM5_X
+            msg = copy.copy(msg)  # not converted to degrees x 1e7: kept as 0
+            msg.x = msg.x if math.isfinite(msg.x) else 0.0
+            msg.y = msg.y if math.isfinite(msg.y) else 0.0
         item = MissionItem.from_message(msg)
         up = self._upload
         if up is None or up.sender != sender or up.mission_type != item.mission_type:
@@ -343,6 +342,12 @@ class MissionServer:
                 # goes on; the request is repeated by update() after 1 s.
                 return [self._ack(sender, MissionResult.INVALID_SEQUENCE, up.mission_type)]
             return []  # PX4 ignores it ("Item sequence not expected, ignore item")
+        if bad_xy and item.command in LOCATION_COMMANDS:
+            # A latitude/longitude that is no number cannot be stored: refused like an
+            # out-of-range coordinate, the upload ends. Other commands' x/y are parameters
+            # ArduPilot passes on; a NaN one is stored as 0 (it has no integer form).
+            self._upload = None
+            return [self._ack(sender, bad_xy, up.mission_type)]
         up.last_progress_t = now
         code = int(self.config.item_check(item))
         if code != MissionResult.ACCEPTED:
