@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 import random
+import time
 from fractions import Fraction
 
 import numpy as np
@@ -476,3 +477,39 @@ def test_param_options_set_the_parameters_at_start_and_bad_ones_are_exit_2(capsy
     for bad in ("NO_SUCH=1", "WP_RADIUS=0", "WP_RADIUS=fast", "FS_GCS_ENABLE"):
         assert mission(["sim", "--origin", "45,7", "--param", bad, "--duration", "1"]) == 2
         assert "--param" in capsys.readouterr().err
+
+
+def test_a_udp_peer_that_went_silent_is_no_longer_sent_to() -> None:
+    """pymavlink's udpin kept every address that ever sent a datagram and sent it everything."""
+    import socket
+
+    from link.sim.rover import UDP_CLIENT_TIMEOUT_S, RoverHost
+
+    host = RoverHost(make_rover(), ["udpin:127.0.0.1:0"])
+    conn = host.conns[0]
+    port = int(host.addresses[0].rsplit(":", 1)[1])
+    peers = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2)]
+    try:
+        hb = mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3).pack(mavlink.MAVLink(None))
+        for p in peers:
+            p.bind(("127.0.0.1", 0))
+            p.settimeout(2.0)
+            p.sendto(hb, ("127.0.0.1", port))
+        for _ in range(100):
+            host._receive()
+            if len(conn.clients) == 2:
+                break
+            time.sleep(0.01)
+        assert len(conn.clients) == 2
+        silent = peers[1].getsockname()
+        conn.clients_last_alive[silent] -= UDP_CLIENT_TIMEOUT_S + 1.0  # as if long ago
+        host._send([host.rover.heartbeat()])
+        assert peers[0].recv(1024)
+        peers[1].settimeout(0.3)
+        with pytest.raises(TimeoutError):
+            peers[1].recv(1024)
+        assert silent not in conn.clients
+    finally:
+        for p in peers:
+            p.close()
+        host.close()

@@ -686,6 +686,12 @@ class Rover:
 # ---------------------------------------------------------------------- the host loop
 
 
+# A udpin: peer silent this many wall seconds gets no more messages (pymavlink's udp_timeout;
+# the last one left is kept). Without it every address that ever sent a datagram was sent
+# everything for the rest of the run.
+UDP_CLIENT_TIMEOUT_S = 10.0
+
+
 def _connection_port(conn) -> int | None:
     for attr in ("listen", "port"):
         sock = getattr(conn, attr, None)
@@ -748,7 +754,10 @@ class RoverHost:
         try:
             for dev in [*listen, *outputs]:
                 conn = mavutil.mavlink_connection(
-                    dev, source_system=cfg.system_id, source_component=cfg.component_id
+                    dev,
+                    source_system=cfg.system_id,
+                    source_component=cfg.component_id,
+                    udp_timeout=UDP_CLIENT_TIMEOUT_S,
                 )
                 self.conns.append(conn)
                 addr = client_address(dev, conn) if dev in listen else None
