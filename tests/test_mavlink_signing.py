@@ -181,3 +181,13 @@ def test_signing_streams_are_capped_at_16_as_in_the_c_library():
     for sysid in range(100, 200):  # forged (wrong key) streams never enter the table
         assert not _heard(rx, _signer(OTHER.secret, sysid=sysid))
     assert len(rx.signing.stream_timestamps) == 16
+
+
+def test_the_developers_signing_key_does_not_reach_the_tests():
+    """tests/conftest.py removes it (run with MISSION_SIGNING_KEY exported to see this fail
+    without the fixture)."""
+    import os
+
+    from link.sim.app import SIGNING_ENV
+
+    assert SIGNING_ENV not in os.environ
