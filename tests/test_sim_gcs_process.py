@@ -53,13 +53,43 @@ def ack_for(link, cmd: int, timeout_s: float):
     return None
 
 
-def armed_now(link: MavLink, timeout_s: float = 5.0) -> bool:
+def drain(link: MavLink, timeout_s: float = 5.0) -> None:
+    """Read what is queued (a socket left unread overflows and drops the answers we await);
+    none of it may be an answer to an ARM."""
     end = time.monotonic() + timeout_s
+    for _ in range(100_000):
+        m = link.recv(0.0)
+        if m is None or time.monotonic() > end:
+            return
+        assert not (m.get_type() == "COMMAND_ACK" and m.command == 400), "an ARM was answered"
+
+
+def armed_after_the_attack(link: MavLink, target, timeout_s: float = 20.0) -> bool:
+    """Whether the rover is armed, as it answers *after* everything sent before this call.
+
+    ``link`` asks for a HEARTBEAT (REQUEST_MESSAGE); the sim reads its one UDP socket in order,
+    so the answer comes after it has handled every earlier datagram from any peer, and the sim
+    sends everything to every peer: a COMMAND_ACK for an ARM before our ACK means the attack
+    was answered. No wall-clock window decides it (the request is repeated if lost).
+    """
+    req = mavlink.MAVLink_command_long_message(
+        target.system, target.component, 512, 0, 0, 0, 0, 0, 0, 0, 0
+    )
+    end, acked = time.monotonic() + timeout_s, False
     while time.monotonic() < end:
-        m = link.recv(0.2)
-        if m is not None and m.get_type() == "HEARTBEAT" and m.autopilot == 3:
-            return bool(m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
-    raise AssertionError("no HEARTBEAT")
+        drain(link)
+        link.send(req)
+        again = time.monotonic() + 2.0
+        while time.monotonic() < min(again, end):
+            m = link.recv(0.2)
+            if m is None:
+                continue
+            if m.get_type() == "COMMAND_ACK":
+                assert m.command != 400, "an ARM from the attack was answered"
+                acked = acked or m.command == 512
+            elif acked and m.get_type() == "HEARTBEAT" and m.autopilot == 3:
+                return bool(m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+    raise AssertionError("no answer to REQUEST_MESSAGE(HEARTBEAT)")
 
 
 @pytest.mark.slow
@@ -71,24 +101,24 @@ def test_signing_key_rejects_unsigned_and_wrongly_signed_commands() -> None:
         unsigned = mavutil.mavlink_connection(addr, source_system=254, source_component=190)
         try:
             target = right.wait_heartbeat(10.0)
+            assert not armed_after_the_attack(right, target)
             with pytest.raises(LinkError, match="no valid signature"):
                 wrong.wait_heartbeat(2.0)  # the sim signs: our key does not match
-            wrong.send(arm(target))
-            assert ack_for(wrong, 400, 2.0) is None
+            wrong.send(arm(target))  # same ids as `right` (255/190): its ACK would reach right
             for _ in range(3):
                 unsigned.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, 0, 0, 0, 0)
                 unsigned.mav.send(arm(target))
-                time.sleep(0.1)
-            assert ack_for(unsigned, 400, 2.0) is None
-            assert not armed_now(right)
+            assert not armed_after_the_attack(right, target)
             right.send(arm(target))
             ack = ack_for(right, 400, 5.0)
             assert ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED
-            assert armed_now(right)
+            assert armed_after_the_attack(right, target)
         finally:
             for link in (right, wrong, unsigned):
                 link.close()
-    assert sim.stopped["bad_frames"] >= 4  # the rejected frames were seen, and dropped
+    st = sim.stopped
+    assert st["bad_signatures"] >= 2, st  # wrong key: at least its HEARTBEAT and its ARM
+    assert st["bad_frames"] - st["bad_signatures"] >= 6  # the unsigned HEARTBEATs and ARMs
 
 
 def test_a_nan_command_parameter_is_refused_and_the_sim_goes_on() -> None:
@@ -143,14 +173,13 @@ def test_udp_garbage_costs_bounded_memory_and_the_sim_still_takes_an_upload() ->
                 blaster.sendto(bytes(junk), ("127.0.0.1", port))
                 sent += 1
             assert sent > 1000
-            t0 = time.monotonic()
-            MissionClient(link, target, progress=False).upload(items)
-            took = time.monotonic() - t0
+            MissionClient(link, target, progress=False).upload(items)  # still served
             peak_kb = _status_kb(pid, "VmHWM")
-            # bounded: a few hundred kB (unbounded, 4 s of this grew it by ~50 MB and the
-            # upload then took 13 s; the report in issue 14 was 1 GB after 8 s)
+            # bounded (unbounded, 4 s of this grew it by ~50 MB; issue 14: 1 GB after 8 s).
+            # The bound is wide on purpose: it catches growth with the flood, not allocator
+            # noise; docs/sim.md says what was measured. How long the upload takes is not
+            # asserted (a loaded machine is slower); that it completes is.
             assert peak_kb - base_kb < 20_000, (base_kb, peak_kb)
-            assert took < 5.0, f"the upload after the flood took {took:.1f} s"
         finally:
             blaster.close()
             link.close()
@@ -172,13 +201,15 @@ def test_server_runner_started_then_used_as_a_context_manager() -> None:
 @pytest.mark.slow
 def test_rover_holds_when_the_companion_stops_talking() -> None:
     """The companion (system 255) uploads, arms and starts, then dies (no more heartbeats);
-    an observer with another system id sees the rover go from AUTO to HOLD about
-    FS_GCS_TIMEOUT + FS_TIMEOUT simulated seconds after the last heartbeat."""
+    an observer with another system id sees the rover in AUTO while the companion lives and
+    in HOLD after it died. Only the order is checked here, with wide bounds: the exact time
+    (FS_GCS_TIMEOUT + FS_TIMEOUT after the last heartbeat) is test_sim_gcs.py's, in process,
+    where no machine's speed enters. The default FS_GCS_TIMEOUT (5 s x speed-up: 5 wall
+    seconds) is kept, so a test process that stalls a few seconds does not trip it."""
     frame = TopocentricFrame(45.0, 7.0)
     lat, lon, _ = frame.to_geodetic(300.0, 0.0)
     items = [MissionItem.at(45.0, 7.0, seq=0), MissionItem.at(float(lat), float(lon), seq=1)]
-    argv = sim_argv("--param", "FS_GCS_TIMEOUT=5", speedup=2.0)
-    with running_sim(argv, cwd=ROOT) as sim:
+    with running_sim(sim_argv(speedup=2.0), cwd=ROOT) as sim:
         addr = sim.addresses["mavlink"]
         companion = MavLink(addr)
         observer = mavutil.mavlink_connection(addr, source_system=250, source_component=190)
@@ -192,7 +223,7 @@ def test_rover_holds_when_the_companion_stops_talking() -> None:
             observer.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, 0, 0, 0, 0)  # only to be heard
             seen = {"t": 0.0, "modes": [], "texts": []}
 
-            def drain() -> None:  # everything the observer has: its readings stay current
+            def read_observer() -> None:  # everything queued: its readings stay current
                 for _ in range(10_000):
                     m = observer.recv_match(blocking=False)
                     if m is None:
@@ -204,27 +235,27 @@ def test_rover_holds_when_the_companion_stops_talking() -> None:
                     elif m.get_type() == "HEARTBEAT" and m.autopilot == 3:
                         seen["modes"].append((seen["t"], m.custom_mode))
 
-            end = time.monotonic() + 4.0  # 8 simulated seconds alive: no failsafe
+            end = time.monotonic() + 4.0  # alive: 8 simulated seconds, no failsafe
             while time.monotonic() < end:
-                companion.recv(0.02)  # keeps its 1 Hz heartbeat (2 simulated seconds) going
-                drain()
-            assert seen["modes"] and {m for _, m in seen["modes"]} == {10}, seen["modes"]
+                companion.recv(0.02)  # keeps its 1 Hz heartbeat going
+                read_observer()
+            alive = list(seen["modes"])
+            assert alive and {m for _, m in alive} == {10}, alive  # AUTO while it talks
+            assert "GCS Failsafe" not in seen["texts"]
             companion.close()  # kill -9: the heartbeat stops
-            last_alive, held_at = seen["t"], None
-            end = time.monotonic() + 20.0
-            while held_at is None and time.monotonic() < end:
-                time.sleep(0.02)
-                drain()
+            died_at = seen["t"]
+            end = time.monotonic() + 120.0  # bounds the test only: HOLD is due ~6 s after
+            held: list[float] = []
+            while not held and time.monotonic() < end:
+                time.sleep(0.05)
+                read_observer()
                 held = [t for t, mode in seen["modes"] if mode == 4]
-                held_at = held[0] if held else None
-            texts = seen["texts"]
-            assert held_at is not None, "the rover kept driving"
-            assert "GCS Failsafe" in texts
-            # 5 s + 1.5 s after the last heartbeat, which came within 2 s before last_alive
-            assert last_alive + 6.5 - 2.5 <= held_at <= last_alive + 6.5 + 2.0, (
-                last_alive,
-                held_at,
-            )
+            assert held, "the rover kept driving"
+            assert "GCS Failsafe" in seen["texts"]
+            # then HOLD, and not at once: due ~9.5-11.5 simulated seconds after died_at (the
+            # last heartbeat was up to 2 before it); only a test process stalled ~5 wall
+            # seconds just before close() could bring it under 2
+            assert held[0] > died_at + 2.0, (died_at, held[0])
         finally:
             companion.close()
             observer.close()

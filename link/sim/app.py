@@ -381,6 +381,8 @@ def serve(
     finally:
         for s, h in old.items():
             signal.signal(s, h)
+        # signed frames whose signature failed (wrong key, replayed, too old); close() forgets
+        bad_signatures = sum(int(c.mav.signing.badsig_count) for c in host.conns)
         host.close()
         if tool is not None:
             tool.close()
@@ -396,6 +398,7 @@ def serve(
         "sent": host.sent,
         "received": host.received,
         "bad_frames": host.bad_frames,
+        "bad_signatures": bad_signatures,  # of the bad_frames
         "dropped_bytes": host.dropped_bytes,
     }
     if tool is not None:
