@@ -132,9 +132,10 @@ def test_param_list_read_and_unknown_names() -> None:
     i = names.index("WP_RADIUS")
     by_name = rover.handle(wire(mavlink.MAVLink_param_request_read_message(1, 1, b"WP_RADIUS", -1)))
     by_index = rover.handle(wire(mavlink.MAVLink_param_request_read_message(1, 1, b"", i)))
-    for out in (by_name, by_index):
+    # ArduPilot echoes the request's index: -1 (65535 on the wire) for a read by name
+    for out, index in ((by_name, 65535), (by_index, i)):
         (v,) = of_type(out, "PARAM_VALUE")
-        assert (v.param_id, v.param_index) == ("WP_RADIUS", i)
+        assert (v.param_id, v.param_index, v.param_count) == ("WP_RADIUS", index, len(PARAMS))
         assert v.param_value == pytest.approx(0.25) and v.param_type == 9
     mygcs = values[names.index("SYSID_MYGCS")]
     assert mygcs.param_type == mavlink.MAV_PARAM_TYPE_INT16 and mygcs.param_value == 255.0
@@ -150,7 +151,13 @@ def test_param_set_answers_the_value_in_force_and_refuses_nonsense() -> None:
     rover = make_rover()
     (v,) = of_type(rover.handle(param_set("FS_ACTION", 5.2)), "PARAM_VALUE")
     assert v.param_value == 5.0 and v.param_type == mavlink.MAV_PARAM_TYPE_INT8
+    assert v.param_index == 65535  # a set is answered as ArduPilot's set-and-notify: index -1
     assert rover.config.fs_action == 5
+    # integers as AP_Param::set_float: +0.01 away from zero, then truncated (not rounded)
+    for sent, kept in ((1.6, 1), (1.995, 2), (2.0, 2), (0.4, 0)):
+        (v,) = of_type(rover.handle(param_set("FS_GCS_ENABLE", sent)), "PARAM_VALUE")
+        assert (v.param_value, rover.config.fs_gcs_enable) == (kept, kept), sent
+    assert rover.set_param("FS_ACTION", 5.7) == "" and rover.config.fs_action == 5
     for bad in (0.0, -1.0, math.nan, math.inf):
         out = rover.handle(param_set("WP_RADIUS", bad))
         assert of_type(out, "PARAM_VALUE")[0].param_value == pytest.approx(0.25)

@@ -10,12 +10,17 @@ where the plan needs them (WP_RADIUS 0.25 m, not 2 m) and are listed in docs/sim
 
 The protocol (mavlink.io/en/services/parameter.html, as ArduPilot answers it, GCS_Param.cpp):
 PARAM_REQUEST_LIST streams one PARAM_VALUE per parameter with ``param_count`` and
-``param_index``; PARAM_REQUEST_READ by name (``param_index`` -1) or by index answers one
-PARAM_VALUE, an unknown one nothing; PARAM_SET answers the PARAM_VALUE now in force. ArduPilot
+``param_index``; PARAM_REQUEST_READ by index answers one PARAM_VALUE with that index, by name
+(``param_index`` -1) one whose ``param_index`` is -1 (65535 on the wire: ArduPilot echoes the
+request's index), an unknown one nothing; PARAM_SET answers the PARAM_VALUE now in force with
+``param_index`` -1 too (AP_Param's set-and-notify, GCS::send_parameter_value). ArduPilot
 sends every value as a float holding the number (C cast: MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT /
-PARAM_ENCODE_C_CAST) with ``param_type`` the real type. Departure from ArduPilot, for safety of
-the simulation: a value outside the range below (or NaN) is not stored; the answer carries the
-unchanged value and a STATUSTEXT says why, so a ground station sees the set did not take.
+PARAM_ENCODE_C_CAST) with ``param_type`` the real type, and stores a float set into an integer
+parameter as AP_Param::set_float does: 0.01 added away from zero, then truncated (1.6 -> 1,
+1.999 -> 2, -0.5 -> 0). Departure from ArduPilot, for safety of the simulation: a value
+outside the range below (or NaN: ArduPilot ignores it silently) is not stored; the answer
+carries the unchanged value and a STATUSTEXT says why, so a ground station sees the set did
+not take.
 """
 
 from __future__ import annotations
@@ -27,6 +32,7 @@ from dataclasses import dataclass
 from link.mavlink import mavutil
 
 mavlink = mavutil.mavlink
+NO_INDEX = 65535  # param_index -1 as the uint16 on the wire
 
 REAL32 = mavlink.MAV_PARAM_TYPE_REAL32
 INT8 = mavlink.MAV_PARAM_TYPE_INT8
@@ -139,13 +145,13 @@ class ParamTable:
             return f"{name}: no such parameter"
         if not math.isfinite(value):
             return f"{name}: {value} is not a number"
-        v = round(value) if p.is_int else value
+        v = as_int(value) if p.is_int else value
         if not p.lo <= v <= p.hi:
             return f"{name}: {value:g} outside {p.lo:g}..{p.hi:g}"
         return ""
 
     def set(self, name: str, value: float) -> str:
-        """Store ``value`` (ints rounded, as ArduPilot does); returns why not ("" if stored).
+        """Store ``value`` (ints as :func:`as_int`, as ArduPilot); returns why not ("" if stored).
 
         Raises nothing: a refusal is for the ground station to see.
         """
@@ -153,7 +159,7 @@ class ParamTable:
         if why:
             return why
         p = BY_NAME[name]
-        stored = int(round(value)) if p.is_int else float(value)
+        stored = as_int(value) if p.is_int else float(value)
         try:
             self.config = _replaced(self.config, p.field, stored)
         except ValueError as exc:  # a dataclass's own check (e.g. CarLimits)
@@ -162,10 +168,13 @@ class ParamTable:
 
     # -- MAVLink ---------------------------------------------------------------------------
 
-    def message(self, index: int):
+    def message(self, index: int, *, wire_index: int | None = None):
+        """PARAM_VALUE of parameter ``index``; ``wire_index`` the ``param_index`` sent (default
+        ``index``; :data:`NO_INDEX` for answers to a read by name and to a set)."""
         p = PARAMS[index]
+        sent = index if wire_index is None else wire_index
         return mavlink.MAVLink_param_value_message(
-            p.name.encode(), self.value(p.name), p.ptype, len(PARAMS), index
+            p.name.encode(), self.value(p.name), p.ptype, len(PARAMS), sent
         )
 
     def index_of(self, name: str) -> int | None:
@@ -173,6 +182,12 @@ class ParamTable:
             if p.name == name:
                 return i
         return None
+
+
+def as_int(value: float) -> int:
+    """A float as ArduPilot stores it in an integer parameter (AP_Param::set_float): 0.01
+    added away from zero, so 2.9999 from a float32 round trip is 3, then truncated."""
+    return math.trunc(value + (-0.01 if value < 0 else 0.01))
 
 
 def param_name(raw) -> str:

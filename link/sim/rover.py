@@ -42,7 +42,7 @@ from link.mavlink.mission_server import MissionServer, ServerConfig, default_ite
 from link.sim.clock import SimClock
 from link.sim.follower import Event, FollowerConfig, MissionExecutor
 from link.sim.gnss import Gnss, GnssConfig, GnssFix
-from link.sim.params import PARAMS, ParamTable, param_name
+from link.sim.params import NO_INDEX, PARAMS, ParamTable, param_name
 from link.sim.vehicle import Car, CarLimits, CarState
 
 mavlink = mavutil.mavlink
@@ -379,16 +379,16 @@ class Rover:
             return [table.message(i) for i in range(len(PARAMS))]
         if mtype == "PARAM_REQUEST_READ":
             index = int(msg.param_index)
-            if index < 0:
-                found = table.index_of(param_name(msg.param_id))
-                index = -1 if found is None else found
-            return [table.message(index)] if 0 <= index < len(PARAMS) else []
+            if index >= 0:
+                return [table.message(index)] if index < len(PARAMS) else []
+            found = table.index_of(param_name(msg.param_id))  # by name: index -1 echoed
+            return [] if found is None else [table.message(found, wire_index=NO_INDEX)]
         name = param_name(msg.param_id)  # PARAM_SET
         index = table.index_of(name)
         if index is None:
             return []  # ArduPilot ignores a set of a parameter it does not have
         why = self.set_param(name, float(msg.param_value))
-        out = [table.message(index)]
+        out = [table.message(index, wire_index=NO_INDEX)]  # as ArduPilot's set-and-notify
         if why:
             out.append(self._text(why, mavlink.MAV_SEVERITY_WARNING))
         return out
