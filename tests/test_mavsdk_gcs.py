@@ -2,7 +2,9 @@
 
 A real, independent MAVLink implementation finds the simulated rover, downloads the mission
 `mission upload` put there and compares it with the plan, reads and sets parameters (the set
-changes the simulator), arms, starts the mission, sees it progress and holds the rover. What
+is echoed and read back; that a set changes what the simulator does is test_sim_gcs.py's),
+arms, starts the mission, sees it progress in MISSION mode, and holds the rover: HOLD mode,
+ground speed zero, no further progress. What
 makes MAVSDK accept the simulator is what makes QGroundControl accept it: HEARTBEAT,
 AUTOPILOT_VERSION with MISSION_INT, the parameter protocol, COMMAND_ACKs.
 """
@@ -77,6 +79,7 @@ def test_mavsdk_downloads_arms_and_starts_the_mission(tmp_path: Path) -> None:
     from mavsdk.plugins.action import Action
     from mavsdk.plugins.mission_raw import MissionRaw
     from mavsdk.plugins.param import Param
+    from mavsdk.plugins.telemetry import FlightMode, Telemetry
 
     plan_file = _plan(tmp_path)
     expected = plan_mission_items(load_plan(plan_file), ardupilot=True)
@@ -110,6 +113,11 @@ def test_mavsdk_downloads_arms_and_starts_the_mission(tmp_path: Path) -> None:
                 assert vehicle is not None, logs[-20:]
                 assert vehicle.get_system_id() == 1
                 mission_raw, action, param = MissionRaw(vehicle), Action(vehicle), Param(vehicle)
+                telemetry = Telemetry(vehicle)
+
+                def ground_speed() -> float:
+                    v = telemetry.velocity_ned()
+                    return float(np.hypot(v.north_m_s, v.east_m_s))
 
                 got = [_as_item(r) for r in mission_raw.download_mission()]
                 assert len(got) == len(expected)
@@ -137,10 +145,16 @@ def test_mavsdk_downloads_arms_and_starts_the_mission(tmp_path: Path) -> None:
                     logs,
                 )
                 assert progress.total == len(expected)
+                # AUTO, as MAVSDK names it (its telemetry follows the HEARTBEATs it gets)
+                _until(lambda: telemetry.flight_mode() == FlightMode.MISSION, 30.0, "no AUTO", logs)
+                assert _until(lambda: ground_speed() > 0.2, 30.0, "not driving", logs)
                 action.hold()
+                _until(lambda: telemetry.flight_mode() == FlightMode.HOLD, 30.0, "no HOLD", logs)
+                _until(lambda: ground_speed() < 0.02, 30.0, "HOLD did not stop the rover", logs)
                 held = mission_raw.mission_progress().current
                 time.sleep(1.0)  # 5 simulated seconds: the rover stays where it held
                 assert mission_raw.mission_progress().current == held
+                assert telemetry.flight_mode() == FlightMode.HOLD and ground_speed() < 0.02
                 action.disarm()
             finally:
                 sdk.destroy()
