@@ -257,7 +257,9 @@ def test_sys_status_fence_is_healthy_and_prearm_follows_the_gnss() -> None:
     st = rover._sys_status()
     fence, prearm = mavlink.MAV_SYS_STATUS_GEOFENCE, mavlink.MAV_SYS_STATUS_PREARM_CHECK
     assert st.onboard_control_sensors_health & fence  # MAVProxy: no "fence breach" on connect
-    assert not st.onboard_control_sensors_present & fence
+    # present with no fence stored: Rover's default FENCE_TYPE 6 includes the home circle
+    assert st.onboard_control_sensors_present & fence
+    assert not st.onboard_control_sensors_enabled & fence
     assert st.onboard_control_sensors_health & prearm
     vertex = mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION
     fence_items = [

@@ -117,8 +117,8 @@ def add_arguments(p: argparse.ArgumentParser, *, robot_numbers: bool = True) -> 
         default=None,
         metavar="KEY",
         help="MAVLink 2 signing: 64 hex digits, or a passphrase hashed with SHA-256 as "
-        f"QGroundControl does (default: ${SIGNING_ENV} if set); unsigned and wrongly signed "
-        "messages are then ignored",
+        f"QGroundControl does (default: ${SIGNING_ENV} if set; prefer it, an argument shows "
+        "in ps); unsigned and wrongly signed messages are then ignored",
     )
     g.add_argument(
         "--can",

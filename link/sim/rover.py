@@ -595,17 +595,17 @@ class Rover:
 
     def _sys_status(self):
         """As ArduPilot's update_sensor_status_flags: a sensor's health bit is set unless it
-        has failed, so a fence that is stored but not enabled (the simulator never enforces
-        one: FENCE_ENABLE 0) is present and healthy, never "breached"; the pre-arm bit is the
-        GNSS check's result."""
-        present = enabled = _SENSORS
+        has failed. The fence is present as on a Rover with the default FENCE_TYPE 6 (circle
+        and polygons: AC_Fence::present() counts the home circle whether or not a polygon is
+        stored), not enabled (the simulator never enforces one: FENCE_ENABLE 0) and healthy,
+        never "breached"; the pre-arm bit is the GNSS check's result."""
+        present = _SENSORS | _FENCE
+        enabled = _SENSORS
         health = _SENSORS | _FENCE
         if not self.fix.valid:
             health &= ~_SENSOR_GPS
             if not self.armed:
                 health &= ~_PREARM
-        if self.server.items(MissionType.FENCE):
-            present |= _FENCE
         return mavlink.MAVLink_sys_status_message(
             present, enabled, health, 100, 12600, -1, -1, 0, 0, 0, 0, 0, 0
         )
