@@ -213,6 +213,9 @@ def test_rover_holds_when_the_companion_stops_talking() -> None:
         addr = sim.addresses["mavlink"]
         companion = MavLink(addr)
         observer = mavutil.mavlink_connection(addr, source_system=250, source_component=190)
+        # room for seconds of telemetry: a test process stalled on a loaded machine must not
+        # lose the STATUSTEXT to a full socket buffer
+        observer.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
         try:
             target = companion.wait_heartbeat(10.0)
             MissionClient(companion, target, progress=False).upload(items)
@@ -220,10 +223,13 @@ def test_rover_holds_when_the_companion_stops_talking() -> None:
             assert ack_for(companion, 400, 5.0).result == 0
             companion.send(mavlink.MAVLink_command_long_message(1, 1, 300, 0, 0, 0, 0, 0, 0, 0, 0))
             assert ack_for(companion, 300, 5.0).result == 0
-            observer.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, 0, 0, 0, 0)  # only to be heard
-            seen = {"t": 0.0, "modes": [], "texts": []}
+            seen = {"t": 0.0, "modes": [], "texts": [], "hb": 0.0}
 
             def read_observer() -> None:  # everything queued: its readings stay current
+                now = time.monotonic()
+                if now >= seen["hb"]:  # a GCS's 1 Hz heartbeat: heard, so sent to (udp_timeout)
+                    observer.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, 0, 0, 0, 0)
+                    seen["hb"] = now + 1.0
                 for _ in range(10_000):
                     m = observer.recv_match(blocking=False)
                     if m is None:
@@ -250,7 +256,7 @@ def test_rover_holds_when_the_companion_stops_talking() -> None:
                 time.sleep(0.05)
                 read_observer()
                 held = [t for t, mode in seen["modes"] if mode == 4]
-            assert held, "the rover kept driving"
+            assert held, ("the rover kept driving", died_at, seen["t"], seen["modes"][-5:])
             assert "GCS Failsafe" in seen["texts"]
             # then HOLD, and not at once: due ~9.5-11.5 simulated seconds after died_at (the
             # last heartbeat was up to 2 before it); only a test process stalled ~5 wall
