@@ -1,6 +1,7 @@
 """Session options: ``--cpu-hogs N`` (or ``CPU_HOGS=N``) runs the tests with N CPU-bound
 processes beside them, the load under which the closed loop must still hold (``make
-test-load``, docs/run.md). The hogs are started once for the session and always killed."""
+test-load``, docs/run.md). The hogs are started once for the session and always killed.
+$MISSION_SIGNING_KEY is removed for every test (see below)."""
 
 from __future__ import annotations
 
@@ -34,3 +35,14 @@ def _session_cpu_hogs(request: pytest.FixtureRequest):
 def pytest_report_header(config: pytest.Config) -> str | None:
     n = int(config.getoption("--cpu-hogs"))
     return f"cpu hogs: {n} CPU-bound processes run beside the tests" if n > 0 else None
+
+
+SIGNING_ENV = "MISSION_SIGNING_KEY"  # read by mission upload / run / sim (link/sim/app.py)
+
+
+@pytest.fixture(autouse=True)
+def _no_signing_key_from_the_developer(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A developer with $MISSION_SIGNING_KEY exported would get a signing `mission sim` (the
+    simulators inherit the environment) and every unsigned test link would fail; a test that
+    wants the variable sets it itself (monkeypatch.setenv)."""
+    monkeypatch.delenv(SIGNING_ENV, raising=False)

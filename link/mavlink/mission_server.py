@@ -29,15 +29,19 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import copy
+import math
 import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from link.mavlink import mavutil
+from link.mavlink.backlog import trim_backlog
 from link.mavlink.connection import local_port
 from link.mavlink.items import (
     GLOBAL_FRAMES,
+    LOCATION_COMMANDS,
     STORED_TYPES,
     Autopilot,
     Cmd,
@@ -47,6 +51,7 @@ from link.mavlink.items import (
     MissionType,
     deg_e7,
 )
+from link.mavlink.signing import setup_signing
 
 mavlink = mavutil.mavlink
 
@@ -303,6 +308,14 @@ class MissionServer:
         return [self._request(self._upload, now)]
 
     def _on_item(self, msg, sender: Sender, now: float) -> list:
+        bad_xy = 0  # a legacy float x/y that is no number: which one (checked after the seq)
+        if msg.get_type() == "MISSION_ITEM" and not (math.isfinite(msg.x) and math.isfinite(msg.y)):
+            bad_xy = MissionResult.INVALID_PARAM6_Y
+            if not math.isfinite(msg.x):
+                bad_xy = MissionResult.INVALID_PARAM5_X
+            msg = copy.copy(msg)  # not converted to degrees x 1e7: kept as 0
+            msg.x = msg.x if math.isfinite(msg.x) else 0.0
+            msg.y = msg.y if math.isfinite(msg.y) else 0.0
         item = MissionItem.from_message(msg)
         up = self._upload
         if up is None or up.sender != sender or up.mission_type != item.mission_type:
@@ -329,6 +342,12 @@ class MissionServer:
                 # goes on; the request is repeated by update() after 1 s.
                 return [self._ack(sender, MissionResult.INVALID_SEQUENCE, up.mission_type)]
             return []  # PX4 ignores it ("Item sequence not expected, ignore item")
+        if bad_xy and item.command in LOCATION_COMMANDS:
+            # A latitude/longitude that is no number cannot be stored: refused like an
+            # out-of-range coordinate, the upload ends. Other commands' x/y are parameters
+            # ArduPilot passes on; a NaN one is stored as 0 (it has no integer form).
+            self._upload = None
+            return [self._ack(sender, bad_xy, up.mission_type)]
         up.last_progress_t = now
         code = int(self.config.item_check(item))
         if code != MissionResult.ACCEPTED:
@@ -517,12 +536,13 @@ class ServerRunner:
             device, source_system=cfg.system_id, source_component=cfg.component_id
         )
         if signing_key is not None:
-            self._conn.setup_signing(signing_key, sign_outgoing=True, allow_unsigned_callback=None)
+            setup_signing(self._conn, signing_key)
         self._hb_interval = heartbeat_interval_s
         self._deadline = time.monotonic() + lifetime_s
         self._stop = threading.Event()
         self._lock = threading.Lock()
         self._thread = threading.Thread(target=self._run, name="mission-server", daemon=True)
+        self._started = False
 
     @property
     def port(self) -> int:
@@ -536,7 +556,11 @@ class ServerRunner:
         return f"udpout:127.0.0.1:{self.port}"
 
     def start(self) -> ServerRunner:
-        self._thread.start()
+        """Start the thread; idempotent, so ``with ServerRunner(...).start() as r`` works."""
+        with self._lock:
+            if not self._thread.is_alive() and not self._started:
+                self._started = True
+                self._thread.start()
         return self
 
     def stop(self) -> None:
@@ -580,6 +604,7 @@ class ServerRunner:
                 msg = self._conn.recv_match(blocking=True, timeout=0.005)
             except (OSError, ConnectionError):
                 msg = None
+            trim_backlog(self._conn)
             now = time.monotonic()
             with self._lock:
                 if msg is not None and msg.get_type() != "BAD_DATA":
