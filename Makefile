@@ -18,8 +18,8 @@ demo: $(STAMP)
 	$(BIN)/python -m mission.demo --out demo
 
 lint: $(STAMP)
-	$(BIN)/ruff check mission planner link replay tests benchmarks
-	$(BIN)/ruff format --check mission planner link replay tests benchmarks
+	$(BIN)/ruff check mission planner link replay geodesy tests benchmarks
+	$(BIN)/ruff format --check mission planner link replay geodesy tests benchmarks
 
 test: $(STAMP) lint
 	$(BIN)/python -m pytest -q
