@@ -46,7 +46,16 @@ def simulator(plan: Path, speedup: float) -> Iterator[dict[str, str]]:
     except RuntimeError as exc:
         raise SystemExit(f"demo: {exc}") from None
     if sim.stopped:  # filled in once running_sim has stopped the child
-        print(f"   simulator: STOPPED {json.dumps(sim.stopped)}")
+        print(f"   simulator: STOPPED {json.dumps(_brief(sim.stopped))}")
+
+
+def _brief(stopped: dict) -> dict:
+    """The simulator's STOPPED summary without its per-weed lists (the run log has those)."""
+    brief = dict(stopped)
+    tool = brief.get("tool")
+    if isinstance(tool, dict):
+        brief["tool"] = {k: v for k, v in tool.items() if not isinstance(v, list)}
+    return brief
 
 
 def main(argv: list[str] | None = None) -> int:
