@@ -46,6 +46,7 @@ from planner.validate import (
     Violation,
     _min_clearance,
     _runs,
+    weeds_to_cover,
 )
 from planner.waypoints import MAX_CHORD_ERROR_M
 
@@ -342,10 +343,7 @@ def validate_legs(
     # Coverage on the legs as sent; the wire's rounding is the only slack (its share of the
     # tracking margin is accounted for above).
     weeds = problem.weeds
-    expected = problem.reachable_mask.copy()
-    for u in unreachable:
-        if 0 <= u.weed_index < len(weeds):
-            expected[u.weed_index] = False
+    expected = weeds_to_cover(problem, unreachable)
     uncovered: list[int] = []
     if expected.any():
         wi = np.flatnonzero(expected)

@@ -104,6 +104,15 @@ class ValidationReport:
         return "\n".join(lines)
 
 
+def weeds_to_cover(problem: Problem, unreachable: Sequence[Unreachable]) -> np.ndarray:
+    """Mask of the weeds a path must cover: reachable ones the plan does not list unreachable."""
+    expected = problem.reachable_mask.copy()
+    for u in unreachable:
+        if 0 <= u.weed_index < len(problem.weeds):
+            expected[u.weed_index] = False
+    return expected
+
+
 def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
     """[first, last] index of each run of True in a boolean array."""
     if not mask.any():
@@ -394,10 +403,7 @@ def validate(
 
     # Coverage of every reachable weed the plan does not list as unreachable.
     weeds = problem.weeds
-    expected = problem.reachable_mask.copy()
-    for u in unreachable:
-        if 0 <= u.weed_index < len(weeds):
-            expected[u.weed_index] = False
+    expected = weeds_to_cover(problem, unreachable)
     uncovered: list[int] = []
     if expected.any():
         idx = np.flatnonzero(expected)
