@@ -23,6 +23,7 @@ import can
 from can.interfaces.virtual import VirtualBus
 
 from link.can.slcan_server import SlcanServerBus, parse_address
+from link.errors import LinkError
 
 try:  # Linux only; elsewhere no bus can be a SocketcanBus
     from can.interfaces.socketcan import SocketcanBus
@@ -37,8 +38,9 @@ _IFNAME = re.compile(r"^[A-Za-z0-9_.-]{1,15}$")  # Linux IFNAMSIZ - 1
 _EXAMPLES = "socketcan:vcan0, virtual:tool, slcan:socket://127.0.0.1:5000, slcan-server:127.0.0.1:0"
 
 
-class BusUnavailableError(OSError):
-    """The spec is valid but the bus cannot be opened here (no such device, nobody listening)."""
+class BusUnavailableError(LinkError, OSError):
+    """The spec is valid but the bus cannot be opened here (no such device, nobody listening);
+    an OSError too."""
 
 
 @dataclass(frozen=True)

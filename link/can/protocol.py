@@ -19,6 +19,8 @@ import cantools
 from cantools.database.can import Database
 from cantools.database.errors import DecodeError, EncodeError
 
+from link.errors import LinkError
+
 # a link to configs/extraction_tool.dbc, so the wheel ships the file inside the package
 DEFAULT_DBC_PATH = Path(__file__).resolve().parent / "extraction_tool.dbc"
 
@@ -26,8 +28,8 @@ DEFAULT_DBC_PATH = Path(__file__).resolve().parent / "extraction_tool.dbc"
 HEARTBEAT_TIMEOUT_CYCLES = 5
 
 
-class ProtocolError(ValueError):
-    """A value that the DBC cannot carry, or a frame that does not decode."""
+class ProtocolError(LinkError, ValueError):
+    """A value that the DBC cannot carry, or a frame that does not decode (a ValueError too)."""
 
 
 class ToolState(IntEnum):

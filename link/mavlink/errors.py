@@ -1,12 +1,15 @@
-"""Link-level failures. ``mission/`` turns them into MissionError with an exit code."""
+"""MAVLink failures: the link could not be opened or the vehicle stopped answering
+(:class:`LinkError`, the root of every link/ error, :mod:`link.errors`), or a mission
+transfer failed (:class:`TransferError`). ``mission/`` turns them into MissionError with an
+exit code (:func:`mission.errors.from_link_error`).
+"""
 
 from __future__ import annotations
 
+from link.errors import LinkError
 from link.mavlink.items import describe_result
 
-
-class LinkError(Exception):
-    """The link could not be opened, or the vehicle stopped answering."""
+__all__ = ["LinkError", "TransferError"]
 
 
 class TransferError(LinkError):
@@ -22,7 +25,3 @@ class TransferError(LinkError):
         if capacity is not None:
             message = f"{message} (the vehicle accepts at most {capacity} items)"
         super().__init__(message)
-
-
-class TransferCancelled(LinkError):
-    """The transfer was cancelled (Ctrl-C); the vehicle was told with OPERATION_CANCELLED."""

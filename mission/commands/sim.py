@@ -12,7 +12,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-from mission.errors import InputError, MissionError
+from mission.errors import InputError, MissionError, link_errors
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -163,7 +163,8 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise InputError(str(exc)) from None
     try:
-        return serve(o, frame, start_xy, start_yaw, truth)
+        with link_errors():
+            return serve(o, frame, start_xy, start_yaw, truth)
     except ValueError as exc:
         raise InputError(str(exc)) from None
     except OSError as exc:

@@ -16,7 +16,7 @@ from link.mavlink.errors import LinkError
 from link.mavlink.items import MissionResult, MissionType
 from link.mavlink.mission_client import MissionClient
 from link.mavlink.signing import SigningKey
-from mission.errors import InputError, MissionError
+from mission.errors import InputError, MissionError, link_errors
 from mission.mission_items import (
     DEFAULT_FENCE_MARGIN_M,
     plan_fence_items,
@@ -120,37 +120,35 @@ def check_link_args(args: argparse.Namespace) -> None:
 
 @contextlib.contextmanager
 def open_client(args: argparse.Namespace) -> Iterator[MissionClient]:
-    """Open the link, wait for the autopilot, yield a client; LinkError -> MissionError."""
+    """Open the link, wait for the autopilot, yield a client; LinkError -> MissionError
+    (:func:`~mission.errors.link_errors`), also for what the caller does with the client."""
     check_link_args(args)
-    try:
+    key = _signing_key(args)
+    with link_errors():
         link = MavLink(
             args.connection,
             baud=args.baud,
             source_system=args.source_system,
-            signing_key=_signing_key(args),
+            signing_key=key,
             mavlink1=args.mavlink1,
         )
-    except LinkError as exc:
-        raise MissionError(str(exc)) from None
-    try:
-        target = link.wait_heartbeat(args.timeout, args.target_system, args.target_component)
-        print(
-            f"connected to {describe(target)} on {args.connection}"
-            f"{' (signed)' if link.signed else ''}",
-            file=sys.stderr,
-        )
-        yield MissionClient(
-            link,
-            target,
-            retries=args.retries,
-            timeout_s=args.timeout,
-            progress=False if args.no_progress else None,
-            statustext=lambda t: print(f"vehicle: {t}", file=sys.stderr),
-        )
-    except LinkError as exc:
-        raise MissionError(str(exc)) from None
-    finally:
-        link.close()
+        try:
+            target = link.wait_heartbeat(args.timeout, args.target_system, args.target_component)
+            print(
+                f"connected to {describe(target)} on {args.connection}"
+                f"{' (signed)' if link.signed else ''}",
+                file=sys.stderr,
+            )
+            yield MissionClient(
+                link,
+                target,
+                retries=args.retries,
+                timeout_s=args.timeout,
+                progress=False if args.no_progress else None,
+                statustext=lambda t: print(f"vehicle: {t}", file=sys.stderr),
+            )
+        finally:
+            link.close()
 
 
 def describe(target: Target) -> str:
