@@ -458,16 +458,8 @@ def test_heartbeat_keeps_a_fixed_schedule():
 def test_repeat_window_does_not_grow_with_consecutive_timeouts():
     """The vehicle asked for item 5 last; our earlier repeats already reached item 7. The
     window stays within two past the highest request instead of one further per timeout."""
-    from link.mavlink.connection import Target
-    from link.mavlink.items import Autopilot
-    from link.mavlink.mission_client import _Upload
+    from link.mavlink.upload import repeat_window
 
-    client = MissionClient(None, Target(1, 1, Autopilot.ARDUPILOTMEGA, 10), progress=False)
-    up = _Upload(client, items(20), MissionType.MISSION)
-    up.highest = 5
-    up.sent_at = {i: 0.0 for i in range(6)}
-    assert list(up._window()) == [5, 6]  # the usual two
-    up.sent_at.update({6: 0.0, 7: 0.0, 8: 0.0})
-    assert list(up._window()) == [5, 6, 7]
-    up.highest, up.sent_at = 18, {i: 0.0 for i in range(20)}
-    assert list(up._window()) == [18, 19]  # never past the last
+    assert list(repeat_window(5, range(6), 20)) == [5, 6]  # the usual two
+    assert list(repeat_window(5, range(9), 20)) == [5, 6, 7]
+    assert list(repeat_window(18, range(20), 20)) == [18, 19]  # never past the last
