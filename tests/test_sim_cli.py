@@ -60,4 +60,4 @@ def test_the_simulated_car_turns_tighter_than_the_plan_by_the_steering_reserve(
         ]
     )
     sim.run(args)
-    assert seen["o"].turning_radius_m == pytest.approx(2.7)  # 3 m planned, 10 % reserve
+    assert seen["o"].robot.turning_radius_m == pytest.approx(2.7)  # 3 m planned, 10 % reserve

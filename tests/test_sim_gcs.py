@@ -476,11 +476,13 @@ def test_a_nan_legacy_item_is_judged_after_the_upload_and_sequence_checks() -> N
 def test_param_options_set_the_parameters_at_start_and_bad_ones_are_exit_2(capsys) -> None:
     from link.sim.app import SimOptions, build_rover, parse_param
     from mission.cli import main as mission
+    from mission.commands.sim import sim_robot
+    from planner.params import RobotParams
 
     assert parse_param("wp_radius=0.5") == ("WP_RADIUS", 0.5)
-    rover = build_rover(
-        SimOptions(speedup=4, params={"WP_RADIUS": 0.5, "FS_ACTION": 0}), FRAME, (0, 0), 0
-    )
+    robot = sim_robot(RobotParams())
+    options = SimOptions(robot=robot, speedup=4, params={"WP_RADIUS": 0.5, "FS_ACTION": 0})
+    rover = build_rover(options, FRAME, (0, 0), 0)
     assert rover.executor.config.wp_radius_m == 0.5 and rover.config.fs_action == 0
     assert rover.config.fs_gcs_timeout_s == 20.0  # 5 s of wall time at speed-up 4
     for bad in ("NO_SUCH=1", "WP_RADIUS=0", "WP_RADIUS=fast", "FS_GCS_ENABLE"):

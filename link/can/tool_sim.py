@@ -65,6 +65,8 @@ from link.can.protocol import (
     TriggerResult,
 )
 from link.can.slcan_server import SlcanServerBus
+from link.errors import LinkInputError
+from link.jsonio import get_list, numbers, read_json
 
 Clock = Callable[[], float]
 PoseSource = Callable[[float], Pose2]
@@ -495,12 +497,20 @@ class ToolSim:
 
 
 def _load_scenario(path: Path | None) -> tuple[Pose2, dict[int, tuple[float, float]]]:
-    """A static truth: ``{"pose": [x, y, yaw], "weeds": [[x, y], ...]}`` (index = position)."""
+    """A static truth: ``{"pose": [x, y, yaw], "weeds": [[x, y], ...]}`` (index = position;
+    either key may be left out: the origin heading east, no weeds). LinkInputError (exit 2)
+    names the file and the field when it is not."""
     if path is None:
         return (0.0, 0.0, 0.0), {}
-    data = json.loads(path.read_text())
-    x, y, yaw = (float(v) for v in data.get("pose", (0.0, 0.0, 0.0)))
-    weeds = {i: (float(w[0]), float(w[1])) for i, w in enumerate(data.get("weeds", []))}
+    source = str(path)
+    data = read_json(path)
+    if not isinstance(data, dict):
+        raise LinkInputError("expected an object with 'pose' and 'weeds'", file=source)
+    x, y, yaw = numbers(data.get("pose", [0.0, 0.0, 0.0]), 3, source, "pose")
+    weeds = {}
+    for i, w in enumerate(get_list(data, "weeds", source, default=[])):
+        wx, wy = numbers(w, 2, source, f"weeds[{i}]")
+        weeds[i] = (wx, wy)
     return (x, y, yaw), weeds
 
 

@@ -1,20 +1,38 @@
 """``python -m link.sim``: the simulated rover with plain numbers (no plan, no robot file).
 
 ``mission sim`` is the front end that reads plan.json / robot.toml; this one is for poking
-at the vehicle by hand. Weed truth: ``--weeds FILE`` with ``{"weeds": [[lat, lon], ...]}``
-(index = position in the list).
+at the vehicle by hand, so the robot's numbers are given on its command line (the values of
+robot.toml's [robot] section; link/ keeps no copy of them). Weed truth: ``--weeds FILE`` with
+``{"weeds": [[lat, lon], ...]}`` (index = position in the list).
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
 from geodesy import TopocentricFrame
+from link.errors import LinkInputError
+from link.jsonio import get_list, numbers, read_json
 from link.mavlink.heading import plan_yaw_from_heading_deg
-from link.sim.app import add_arguments, options_from_args, serve
+from link.sim.app import add_arguments, options_from_args, robot_from_args, serve
+
+
+def _weed_truth(path: Path, frame: TopocentricFrame) -> dict[int, tuple[float, float]]:
+    """Weed index (position in the file's list) -> true ENU (x, y); LinkInputError (exit 2)
+    naming the file and the entry when the file is not ``{"weeds": [[lat, lon], ...]}``."""
+    source = str(path)
+    truth = {}
+    for i, entry in enumerate(get_list(read_json(path), "weeds", source)):
+        lat, lon = numbers(entry, 2, source, f"weeds[{i}]")
+        if not -90.0 <= lat <= 90.0:
+            raise LinkInputError(
+                f"latitude {lat} outside [-90, 90]", file=source, field=f"weeds[{i}]"
+            )
+        x, y, _ = frame.to_enu(lat, lon)
+        truth[i] = (float(x), float(y))
+    return truth
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -28,16 +46,13 @@ def main(argv: list[str] | None = None) -> int:
     add_arguments(p)
     args = p.parse_args(argv)
     try:
-        o = options_from_args(args)
+        o = options_from_args(args, robot_from_args(args))
         frame = TopocentricFrame(args.start_lat, args.start_lon)
         truth = {}
         if args.weeds:
-            data = json.loads(args.weeds.read_text())
-            for i, (lat, lon) in enumerate(data["weeds"]):
-                x, y, _ = frame.to_enu(lat, lon)
-                truth[i] = (float(x), float(y))
+            truth = _weed_truth(args.weeds, frame)
         return serve(o, frame, (0.0, 0.0), plan_yaw_from_heading_deg(args.start_heading), truth)
-    except (ValueError, KeyError, OSError) as exc:
+    except (ValueError, OSError) as exc:
         print(f"link.sim: {exc}", file=sys.stderr)
         return 2
 

@@ -3,6 +3,11 @@
 Shared by ``python -m link.sim`` (plain numbers) and ``mission sim`` (which fills the robot
 numbers from robot.toml / the plan and the weed truth from a file). Everything here takes
 plain values; nothing reads a plan.
+
+The robot's numbers (:class:`SimRobot`) have no defaults here: their one home is
+``planner/params.py`` (``RobotParams``, written out in configs/robot.toml), which link/ may not
+import. ``mission sim`` passes them (:func:`mission.commands.sim.sim_robot`);
+``python -m link.sim`` takes them on its command line.
 """
 
 from __future__ import annotations
@@ -28,8 +33,21 @@ from link.sim.rover import Frame, Rover, RoverConfig, RoverHost
 from link.sim.vehicle import CarLimits
 
 
-@dataclass
+@dataclass(frozen=True)
+class SimRobot:
+    """The robot as the simulator needs it, from the caller (no second copy of the numbers)."""
+
+    turning_radius_m: float  # the car's R (mission sim: the plan's R x (1 - steering_reserve))
+    cruise_speed_mps: float  # WP_SPEED until a DO_CHANGE_SPEED
+    max_speed_mps: float
+    tool_width_m: float
+    tool_length_m: float
+    antenna_to_tool_m: float  # tool centre ahead (+) of the GNSS antenna
+
+
+@dataclass(kw_only=True)
 class SimOptions:
+    robot: SimRobot
     mavlink: list[str] = field(default_factory=lambda: ["udpin:127.0.0.1:14550"])
     mavlink_out: list[str] = field(default_factory=list)
     can: str | None = None
@@ -44,9 +62,6 @@ class SimOptions:
     signing_key: SigningKey | None = None  # sign everything sent, accept only signed messages
     params: dict[str, float] = field(default_factory=dict)  # --param NAME=VALUE, in order
     # vehicle
-    turning_radius_m: float = 2.0
-    cruise_speed_mps: float = 0.8
-    max_speed_mps: float = 1.2
     accel_mps2: float = 0.5
     decel_mps2: float = 1.0
     curvature_rate: float = 1.0
@@ -57,9 +72,6 @@ class SimOptions:
     gnss_dropout_rate_hz: float = 0.0
     gnss_dropout_s: float = 0.0
     # tool
-    tool_width_m: float = 0.6
-    tool_length_m: float = 0.3
-    antenna_to_tool_m: float = 0.0
     extraction_time_s: float = 0.2
     tool_ignore_fraction: float = 0.0
     tool_answer_delay_s: float = 0.0
@@ -231,24 +243,47 @@ def add_arguments(p: argparse.ArgumentParser, *, robot_numbers: bool = True) -> 
     )
     g.add_argument("--tool-no-heartbeat", action="store_true")
     if robot_numbers:
-        g = p.add_argument_group("robot (plain numbers)")
-        g.add_argument("--turning-radius", type=float, default=2.0, help="m")
-        g.add_argument("--speed", type=float, default=0.8, help="default speed WP_SPEED, m/s")
+        g = p.add_argument_group(
+            "robot (plain numbers)",
+            "No defaults here: take your robot's [robot] values from robot.toml "
+            "(configs/robot.toml lists the defaults), or run `mission sim`, which reads them "
+            "from robot.toml or the plan.",
+        )
+        g.add_argument("--turning-radius", type=float, required=True, help="m, the car's R")
+        g.add_argument("--speed", type=float, required=True, help="default speed WP_SPEED, m/s")
         g.add_argument("--max-speed", type=float, help="m/s (default 1.5 x --speed)")
-        g.add_argument("--tool-width", type=float, default=0.6, help="m")
-        g.add_argument("--tool-length", type=float, default=0.3, help="m")
-        g.add_argument("--antenna-to-tool", type=float, default=0.0, help="m, tool ahead (+)")
+        g.add_argument("--tool-width", type=float, required=True, help="m, across track")
+        g.add_argument("--tool-length", type=float, required=True, help="m, along track")
+        g.add_argument(
+            "--antenna-to-tool",
+            type=float,
+            default=0.0,
+            help="m, tool centre ahead (+) of the antenna (default 0: above it)",
+        )
 
 
-def options_from_args(args: argparse.Namespace, **robot: float) -> SimOptions:
-    """SimOptions from parsed arguments; ``robot`` overrides the plain robot numbers."""
+def robot_from_args(args: argparse.Namespace) -> SimRobot:
+    """The robot numbers of :func:`add_arguments` ``(robot_numbers=True)``."""
+    return SimRobot(
+        turning_radius_m=args.turning_radius,
+        cruise_speed_mps=args.speed,
+        max_speed_mps=args.max_speed if args.max_speed else 1.5 * args.speed,
+        tool_width_m=args.tool_width,
+        tool_length_m=args.tool_length,
+        antenna_to_tool_m=args.antenna_to_tool,
+    )
+
+
+def options_from_args(args: argparse.Namespace, robot: SimRobot) -> SimOptions:
+    """SimOptions from parsed arguments and the robot's numbers."""
     rate, dur = parse_dropout(args.gnss_dropout) if args.gnss_dropout else (0.0, 0.0)
     key_text = args.signing_key if args.signing_key is not None else os.environ.get(SIGNING_ENV)
     try:
         key = SigningKey.parse(key_text) if key_text is not None else None
     except ValueError as exc:
         raise ValueError(f"--signing-key: {exc}") from None
-    o = SimOptions(
+    return SimOptions(
+        robot=robot,
         mavlink=args.mavlink or ["udpin:127.0.0.1:14550"],
         mavlink_out=list(args.mavlink_out),
         can=args.can,
@@ -279,24 +314,6 @@ def options_from_args(args: argparse.Namespace, **robot: float) -> SimOptions:
         lockstep_release_wall_s=args.lockstep_release,
         wait_for_companion=args.wait_for_companion,
     )
-    for name in (
-        "turning_radius",
-        "speed",
-        "max_speed",
-        "tool_width",
-        "tool_length",
-        "antenna_to_tool",
-    ):
-        if hasattr(args, name):
-            robot.setdefault(name, getattr(args, name))
-    o.turning_radius_m = float(robot.get("turning_radius", o.turning_radius_m))
-    o.cruise_speed_mps = float(robot.get("speed", o.cruise_speed_mps))
-    max_speed = robot.get("max_speed")
-    o.max_speed_mps = float(max_speed) if max_speed else 1.5 * o.cruise_speed_mps
-    o.tool_width_m = float(robot.get("tool_width", o.tool_width_m))
-    o.tool_length_m = float(robot.get("tool_length", o.tool_length_m))
-    o.antenna_to_tool_m = float(robot.get("antenna_to_tool", o.antenna_to_tool_m))
-    return o
 
 
 def build_rover(
@@ -320,11 +337,15 @@ def build_rover(
         start_xy=start_xy,
         start_yaw=start_yaw,
         limits=CarLimits(
-            o.turning_radius_m, o.max_speed_mps, o.accel_mps2, o.decel_mps2, o.curvature_rate
+            o.robot.turning_radius_m,
+            o.robot.max_speed_mps,
+            o.accel_mps2,
+            o.decel_mps2,
+            o.curvature_rate,
         ),
         follower=FollowerConfig(
             wp_radius_m=o.wp_radius_m,
-            default_speed_mps=o.cruise_speed_mps,
+            default_speed_mps=o.robot.cruise_speed_mps,
             stop_decel_mps2=min(o.decel_mps2, 0.5),
         ),
         gnss=GnssConfig(
@@ -379,9 +400,9 @@ def serve(
                 bus,
                 truth_pose=rover.true_pose,
                 weed_truth=dict(weed_truth),
-                tool_width_m=o.tool_width_m,
-                tool_length_m=o.tool_length_m,
-                antenna_to_tool_m=o.antenna_to_tool_m,
+                tool_width_m=o.robot.tool_width_m,
+                tool_length_m=o.robot.tool_length_m,
+                antenna_to_tool_m=o.robot.antenna_to_tool_m,
                 extraction_time_s=o.extraction_time_s,
                 clock=rover.clock,
                 faults=faults,

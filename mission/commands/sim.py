@@ -10,9 +10,13 @@ from __future__ import annotations
 import argparse
 import math
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from mission.errors import InputError, MissionError, link_errors
+
+if TYPE_CHECKING:
+    from link.sim.app import SimRobot
+    from planner.params import RobotParams
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -93,6 +97,21 @@ def _true_weeds(path: str, frame, plan_ids: list[str] | None) -> dict[int, tuple
     return {i: xy[w] for i, w in enumerate(plan_ids) if w in xy}
 
 
+def sim_robot(robot: RobotParams) -> SimRobot:
+    """The simulator's robot from the planner's (its numbers' one home, planner/params.py):
+    the car turns R x (1 - steering_reserve), its top speed is 1.5 x the fastest planned."""
+    from link.sim.app import SimRobot
+
+    return SimRobot(
+        turning_radius_m=robot.vehicle_turning_radius_m,
+        cruise_speed_mps=robot.v_straight_mps,
+        max_speed_mps=1.5 * max(robot.v_straight_mps, robot.v_curved_mps),
+        tool_width_m=robot.tool_width_m,
+        tool_length_m=robot.tool_length_m,
+        antenna_to_tool_m=robot.antenna_to_tool_m,
+    )
+
+
 def run(args: argparse.Namespace) -> int:
     from link.mavlink.heading import plan_yaw_from_heading_deg
     from link.sim.app import options_from_args, serve
@@ -108,7 +127,6 @@ def run(args: argparse.Namespace) -> int:
         params = load_params(args.robot)
     else:
         params = params_from_dict(plan["robot"], source=args.plan)
-    robot = params.robot
 
     if args.origin:
         origin = Origin.parse(args.origin)
@@ -151,15 +169,7 @@ def run(args: argparse.Namespace) -> int:
         truth = {}
 
     try:
-        o = options_from_args(
-            args,
-            turning_radius=robot.vehicle_turning_radius_m,
-            speed=robot.v_straight_mps,
-            max_speed=1.5 * max(robot.v_straight_mps, robot.v_curved_mps),
-            tool_width=robot.tool_width_m,
-            tool_length=robot.tool_length_m,
-            antenna_to_tool=robot.antenna_to_tool_m,
-        )
+        o = options_from_args(args, sim_robot(params.robot))
     except ValueError as exc:
         raise InputError(str(exc)) from None
     try:
