@@ -1,9 +1,10 @@
-"""GNSS noise and dropouts; the simulated clock (the peer's view of it: test_run_clock.py)."""
+"""GNSS noise and dropouts; the simulated clock and a peer's view of it."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from _peer_clock import PeerClock
 
 from link.sim.clock import SimClock
 from link.sim.gnss import NO_FIX, RTK_FIXED, Gnss, GnssConfig
@@ -64,3 +65,19 @@ def test_sim_clock_paces_and_slips() -> None:
     assert c.slipped_s == pytest.approx(200.0 - c.max_lag_s)
     with pytest.raises(ValueError):
         c.advance(-1.0)
+
+
+def test_peer_clock_follows_time_boot_ms() -> None:
+    wall = FakeWall()
+    p = PeerClock(rate=None, wall=wall)
+    assert not p.synced and p.now() == 0.0
+    p.observe(1000)
+    wall.t += 1.0
+    p.observe(21000)  # 20 s of sim time in 1 s of wall time
+    assert p.estimated_rate() == pytest.approx(20.0)
+    wall.t += 0.5
+    assert p.now() == pytest.approx(31.0)
+    fixed = PeerClock(rate=20.0, wall=wall)
+    fixed.observe(5000)
+    wall.t += 0.1
+    assert fixed.now() == pytest.approx(7.0)

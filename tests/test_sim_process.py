@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 import pytest
+from _peer_clock import PeerClock
 
 from geodesy import TopocentricFrame
 from link.can.bus import open_bus
@@ -22,8 +23,6 @@ from link.mavlink.connection import MavLink
 from link.mavlink.errors import TransferError
 from link.mavlink.items import Cmd, Frame, MissionItem, MissionResult
 from link.mavlink.mission_client import MissionClient
-from link.sim.lockstep import is_named
-from mission.run.clock import VehicleClock
 
 mavlink = mavutil.mavlink
 ROOT = Path(__file__).resolve().parents[1]
@@ -249,9 +248,8 @@ def test_plan_mission_runs_to_completion_with_the_tool_on_can(tmp_path: Path) ->
         MissionClient(link, target, progress=False).upload(items)
         link.send(command(target, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1))
         link.send(command(target, mavlink.MAV_CMD_MISSION_START))
-        # The companion's side of the clock convention (mission run's clock, the announced
-        # SIM_SPEED as its prior): CAN timers on the sim's clock.
-        peer = VehicleClock()
+        # The companion's side of the clock convention: CAN timers on the sim's clock.
+        peer = PeerClock()
         bus = open_bus(fields["can"])
         tool = ToolClient(bus, [w["id"] for w in plan["weeds"]], clock=peer.now)
         last, alive, done = None, 0, False
@@ -260,9 +258,7 @@ def test_plan_mission_runs_to_completion_with_the_tool_on_can(tmp_path: Path) ->
             while not done and proc.poll() is None and time.monotonic() < deadline:
                 m = link.recv(0.02)
                 if m is not None and hasattr(m, "time_boot_ms"):
-                    peer.observe(m.time_boot_ms / 1000.0)
-                if m is not None and is_named(m, "NAMED_VALUE_FLOAT", "SIM_SPEED"):
-                    peer.set_rate(float(m.value))
+                    peer.observe(m.time_boot_ms)
                 if m is not None and m.get_type() == "GLOBAL_POSITION_INT":
                     last = m
                 if m is not None and m.get_type() == "STATUSTEXT":
@@ -277,7 +273,7 @@ def test_plan_mission_runs_to_completion_with_the_tool_on_can(tmp_path: Path) ->
         proc.wait(timeout=20)  # --exit-when-done: at least one wall second later
         assert proc.returncode == 0
         assert alive > 0  # tool heartbeats crossed SLCAN-over-TCP and were fresh in sim time
-        rate = peer.rate
+        rate = peer.estimated_rate()
         end = EnuFrame(plan_origin(plan))
         x, y, _ = end.to_enu(last.lat / 1e7, last.lon / 1e7)
         wx, wy = plan["waypoints"][-1]["x"], plan["waypoints"][-1]["y"]
