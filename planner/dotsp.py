@@ -23,7 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planner.dubins import distance, wrap_angle
+from geodesy.angles import wrap_angle
+from planner.dubins import distance
 from planner.tsp import open_tour, path_length
 
 _PAIRS_PER_CHUNK = 1 << 19  # Dubins evaluations per vectorised call (bounds temporaries)

@@ -29,6 +29,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from geodesy.angles import wrap_angle  # the yaw normalisation of everything returned here
+
 WORDS: tuple[str, ...] = ("LSL", "LSR", "RSL", "RSR", "RLR", "LRL")
 
 # Signed curvature (units of 1/R) of the three pieces of each word, in WORDS order.
@@ -55,11 +57,6 @@ def _mod2pi(x: np.ndarray) -> np.ndarray:
     """Angle in [0, 2 pi), with near-2pi round-off snapped to 0 (see module docstring)."""
     y = np.mod(x, _TWO_PI)
     return np.where(y > _TWO_PI - _ANGLE_SNAP, 0.0, y)
-
-
-def wrap_angle(x: np.ndarray | float) -> np.ndarray:
-    """Angle in [-pi, pi): the one normalisation used for yaws this module returns."""
-    return np.mod(np.asarray(x, dtype=float) + np.pi, _TWO_PI) - np.pi
 
 
 def _check_radius(radius: float) -> float:

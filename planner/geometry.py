@@ -12,7 +12,7 @@ import math
 import numpy as np
 from scipy.spatial import cKDTree
 
-from planner.dubins import wrap_angle  # re-exported: the one angle normalisation
+from geodesy.angles import wrap_angle  # re-exported for the planner's callers
 
 # Pieces shorter than this have no meaningful direction (duplicated samples).
 DEGENERATE_M = 1e-9

@@ -34,8 +34,9 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 
+from geodesy.angles import wrap_angle
 from planner.dubins import advance
-from planner.geometry import within_reach, wrap_angle
+from planner.geometry import within_reach
 from planner.params import PlanParams
 from planner.types import Problem, Unreachable
 from planner.validate import (

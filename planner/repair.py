@@ -25,7 +25,8 @@ import shapely
 from scipy.spatial import cKDTree
 from shapely.geometry.base import BaseGeometry
 
-from planner.dubins import distance, wrap_angle
+from geodesy.angles import wrap_angle
+from planner.dubins import distance
 from planner.geometry import distance_to_polyline, within_reach
 from planner.obstacles.cspace import ObstacleSpace, weed_targets
 from planner.params import PlanParams

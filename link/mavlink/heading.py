@@ -14,26 +14,10 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
+from geodesy.angles import float_if_scalar as _out
+from geodesy.angles import wrap_2pi, wrap_pi  # re-exported: link/sim uses them from here
+
 UNKNOWN_CDEG = 65535  # MAVLink's "heading unknown" for hdg / cog
-
-_TWO_PI = 2.0 * np.pi
-
-
-def _out(v: np.ndarray):
-    return float(v) if np.ndim(v) == 0 else v
-
-
-def wrap_pi(angle: ArrayLike):
-    """Angle in (-pi, pi]."""
-    a = np.asarray(angle, dtype=float)
-    w = np.pi - np.mod(np.pi - a, _TWO_PI)
-    return _out(w)
-
-
-def wrap_2pi(angle: ArrayLike):
-    """Angle in [0, 2 pi)."""
-    a = np.mod(np.asarray(angle, dtype=float), _TWO_PI)
-    return _out(np.where(a >= _TWO_PI, 0.0, a))
 
 
 def mavlink_yaw_from_plan_yaw(yaw: ArrayLike):

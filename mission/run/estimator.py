@@ -24,13 +24,11 @@ from dataclasses import dataclass
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
+from geodesy.angles import wrap_pi_atan2 as wrap_pi
+
 Pose3 = tuple[float, float, float]
 
 X, Y, YAW, V, W = range(5)
-
-
-def wrap_pi(a: float) -> float:
-    return math.atan2(math.sin(a), math.cos(a))
 
 
 @dataclass(frozen=True)

@@ -22,7 +22,7 @@ import numpy as np
 import shapely
 from scipy.spatial import cKDTree
 
-from planner.dubins import wrap_angle
+from geodesy.angles import wrap_angle
 from planner.geometry import COVER_EPS_M, point_segment_distance
 from planner.obstacles.cspace import ObstacleSpace, weed_targets
 from planner.obstacles.detour import JoinPlanner

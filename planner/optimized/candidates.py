@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from planner.dubins import wrap_angle
+from geodesy.angles import wrap_angle
 
 
 def _directions(start_xy: np.ndarray, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import ndimage
 
-from planner.dubins import wrap_angle
+from geodesy.angles import wrap_angle
 
 
 def dense_components(xy: np.ndarray, cell: float, min_density: float, min_weeds: int) -> list:

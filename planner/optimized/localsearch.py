@@ -23,7 +23,7 @@ from collections import deque
 import numpy as np
 from scipy.spatial import cKDTree
 
-from planner.dubins import wrap_angle
+from geodesy.angles import wrap_angle
 from planner.optimized.headings import FieldGuard, JoinCost, pair_costs
 
 _EPS = 1e-6  # a move must gain more than this (cost units)
