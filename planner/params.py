@@ -14,6 +14,8 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field, fields
 from typing import ClassVar
 
+from planner.path import PATH_STEP_M
+
 
 class ParamError(ValueError):
     """A parameter outside its range; ``key`` names it within its section (or, for a check
@@ -352,7 +354,7 @@ class OptimizedParams:
     dense_n_neighbours: int = 40
     # Drop targets the path covers anyway, then re-plan: at most this many rounds.
     prune_rounds: int = 1
-    sample_step_m: float = 0.05
+    sample_step_m: float = PATH_STEP_M
 
     RANGES: ClassVar[dict[str, Range]] = {
         "curved_weight": Range(0.0, 100.0),

@@ -9,8 +9,13 @@ import numpy as np
 from planner import dubins
 from planner.types import Path
 
+# The drivable path's sampling step: every planner samples its path (and every piece spliced
+# into it: lattice arcs, detours, spurs, run-outs) at most this far apart, and the field and
+# clearance checks during planning sample joins as finely.
+PATH_STEP_M = 0.05
 
-def path_through(poses: np.ndarray, radius: float, step: float = 0.05) -> Path:
+
+def path_through(poses: np.ndarray, radius: float, step: float = PATH_STEP_M) -> Path:
     """Dubins-join consecutive poses into one continuous path sampled every <= ``step`` m.
 
     All N-1 joins are solved by a single vectorised :func:`planner.dubins.shortest` call and

@@ -16,9 +16,9 @@ import numpy as np
 from planner.motion import reverse_pieces
 from planner.obstacles.cspace import ObstacleSpace
 from planner.params import PlanParams
+from planner.path import PATH_STEP_M
 from planner.types import Path, Problem, Route
 
-STEP_M = 0.05  # sample spacing along the run-out
 MIN_RUN_OUT_M = 0.05  # shorter than this (no room ahead) and the path is left as it is
 
 
@@ -39,8 +39,8 @@ def add_run_out(
     backwards = bool(rev[-1]) if len(rev) else False
     x, y, yaw = poses[-1]
     direction = yaw + np.pi if backwards else yaw
-    n = int(np.ceil(wanted / STEP_M - 1e-9))
-    s = np.minimum(np.arange(1, n + 1) * STEP_M, wanted)
+    n = int(np.ceil(wanted / PATH_STEP_M - 1e-9))
+    s = np.minimum(np.arange(1, n + 1) * PATH_STEP_M, wanted)
     xy = np.column_stack([x + s * np.cos(direction), y + s * np.sin(direction)])
     space = ObstacleSpace.of(problem, params)
     ok = space.admissible(xy)

@@ -44,11 +44,11 @@ from planner.obstacles.clearance import locate_route_samples
 from planner.obstacles.cspace import ObstacleSpace
 from planner.obstacles.detour import Join, JoinPlanner
 from planner.params import PlanParams
+from planner.path import PATH_STEP_M
 from planner.types import Path, Problem, Route
 
 SPUR_HEADINGS = 72  # headings tried per weed (every 5 degrees)
 LATERAL_FRACTIONS = (0.0, -0.6, 0.6)  # offsets of the spur line from the weed, x reach
-STEP_M = 0.05  # sample spacing along a spur
 PAD_M = 0.1  # forward straight after the return, so that cusp sits on a straight
 REACH_SPARE_M = 1e-3  # the spur line passes within r_i - this of the weed
 # A spur that must stop with the weed under the tool: it lies within tool_length_m / 2 - this
@@ -103,7 +103,7 @@ def spur_anchors(
     For each heading theta, lateral offset e of the spur line from the weed (a fraction of
     ``reach_m`` - REACH_SPARE_M) and offset a of the weed from the tip along theta (from
     ``weed_along_m``, in order of preference), the tip is B = weed - e n - a u; S is a point
-    behind B and the weed (on an ANCHOR_STEP_M grid, at least max(-a, 0) + PAD_M + STEP_M
+    behind B and the weed (on an ANCHOR_STEP_M grid, at least max(-a, 0) + PAD_M + PATH_STEP_M
     back) such that every sample of S -> B, B included, is admissible and both turning
     circles at S lie in the admissible region (their centres in
     :meth:`ObstacleSpace.turn_centres`). Each heading keeps its best (a first, then the
@@ -124,13 +124,13 @@ def spur_anchors(
         - e[None, :, None, None] * n[:, None, None, :]
         - a_off[None, None, :, None] * u[:, None, None, :]
     )  # (H, L, K, 2)
-    t = np.arange(int(np.ceil(MAX_SPUR_M / STEP_M)) + 1) * STEP_M  # (T,)
+    t = np.arange(int(np.ceil(MAX_SPUR_M / PATH_STEP_M)) + 1) * PATH_STEP_M  # (T,)
     pts = tip[..., None, :] - t[:, None] * u[:, None, None, None, :]  # (H, L, K, T, 2)
     ok = space.admissible(pts.reshape(-1, 2)).reshape(pts.shape[:4])
     n_ok = np.cumprod(ok, axis=3).sum(axis=3)  # admissible samples in a row from B back
-    stride = int(round(ANCHOR_STEP_M / STEP_M))
+    stride = int(round(ANCHOR_STEP_M / PATH_STEP_M))
     ks = np.arange(stride, len(t), stride)  # anchor sample indices along the line
-    first = (np.maximum(-a_off, 0.0) + PAD_M + STEP_M) - 1e-9  # S behind the weed and pad
+    first = (np.maximum(-a_off, 0.0) + PAD_M + PATH_STEP_M) - 1e-9  # S behind the weed and pad
     anchor_xy = tip[..., None, :] - t[ks][:, None] * u[:, None, None, None, :]
     valid = ks < n_ok[..., None]  # S and all of S -> B admissible: (H, L, K, A)
     valid &= t[ks] >= first[:, None]
@@ -180,7 +180,7 @@ def cusp_offsets(tool_length_m: float, overshoot_m: float) -> np.ndarray:
     return a[a > -overshoot_m + 1e-9]
 
 
-def spur_samples(anchor: Anchor, step: float = STEP_M) -> tuple[np.ndarray, np.ndarray]:
+def spur_samples(anchor: Anchor, step: float = PATH_STEP_M) -> tuple[np.ndarray, np.ndarray]:
     """Samples S -> B -> S -> S2 (inclusive) and the reverse flag of each piece (K-1,).
 
     The return drives back over the outbound samples exactly, so each cusp folds back on

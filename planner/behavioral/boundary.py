@@ -18,10 +18,10 @@ import shapely
 from shapely.geometry import Polygon
 
 from planner import dubins
+from planner.path import PATH_STEP_M  # the inside test samples joins as the path does
 
 N_HEADINGS = 16  # evenly spaced candidate yaws, besides the chord directions
 MAX_PASSES = 3
-_STEP = 0.05  # sampling step of the inside test, metres (as the drivable path)
 _SCREEN_STRIDE = 8  # the first pass tests every 8th sample only (most failing joins fail there)
 
 
@@ -96,7 +96,7 @@ def _try(poses: np.ndarray, ks: tuple[int, ...], radius: np.ndarray, field: Poly
             if j + 1 == k:
                 q1[:, jj, 2] = combos[:, col]
     r = np.repeat(radius[None, joins], c, axis=0).reshape(-1)
-    inside, length = _inside_joins(q0.reshape(-1, 3), q1.reshape(-1, 3), r, field, _STEP)
+    inside, length = _inside_joins(q0.reshape(-1, 3), q1.reshape(-1, 3), r, field, PATH_STEP_M)
     ok = inside.reshape(c, -1).all(axis=1)
     if not ok.any():
         return False
@@ -120,18 +120,18 @@ def keep_inside(
     radius = np.broadcast_to(np.asarray(radius, dtype=float), (n - 1,)).copy()
     shapely.prepare(field)
     for _ in range(MAX_PASSES):
-        inside, _ = _inside_joins(poses[:-1], poses[1:], radius, field, _STEP)
+        inside, _ = _inside_joins(poses[:-1], poses[1:], radius, field, PATH_STEP_M)
         bad = np.flatnonzero(~inside)
         if bad.size == 0:
             return poses, 0
         for j in bad:
             now, _ = _inside_joins(
-                poses[j : j + 1], poses[j + 1 : j + 2], radius[j : j + 1], field, _STEP
+                poses[j : j + 1], poses[j + 1 : j + 2], radius[j : j + 1], field, PATH_STEP_M
             )
             if now[0]:
                 continue  # fixed by a neighbour's change
             for ks in ((j + 1,), (j,), (j, j + 1)):
                 if 0 not in ks and _try(poses, ks, radius, field):
                     break
-    inside, _ = _inside_joins(poses[:-1], poses[1:], radius, field, _STEP)
+    inside, _ = _inside_joins(poses[:-1], poses[1:], radius, field, PATH_STEP_M)
     return poses, int(np.count_nonzero(~inside))

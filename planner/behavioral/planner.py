@@ -12,12 +12,11 @@ from planner.behavioral.boundary import keep_inside
 from planner.behavioral.config import Settings
 from planner.dotsp import dubins_open_tour
 from planner.params import PlanParams
-from planner.path import concat, path_length, path_through
+from planner.path import PATH_STEP_M, concat, path_length, path_through
 from planner.preprocess import make_targets
 from planner.types import PlanResult, Problem, Route
 
 DOTSP = "dotsp"
-SAMPLE_STEP_M = 0.05  # path sampling step (as planner.path.path_through's default)
 
 
 @dataclass(frozen=True)
@@ -61,7 +60,7 @@ def plan(problem: Problem, params: PlanParams) -> PlanResult:
         pieces.append(_Piece(name, route[first : first + len(poses) + 1], radius, steps))
         first += len(poses)
 
-    paths = [path_through(p.poses, p.radius, SAMPLE_STEP_M) for p in pieces]
+    paths = [path_through(p.poses, p.radius, PATH_STEP_M) for p in pieces]
     path = concat(paths)
     trace = {
         "shift_percentage": order.shift.percentage,

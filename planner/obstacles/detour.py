@@ -29,9 +29,8 @@ from planner.obstacles import lattice
 from planner.obstacles.cspace import ObstacleSpace
 from planner.obstacles.visibility import VisibilityGraph, polyline_poses
 from planner.params import PlanParams
-from planner.path import path_through
+from planner.path import PATH_STEP_M, path_through
 
-SAMPLE_STEP_M = 0.05
 COARSE_STEP_M = 0.4  # first-pass sampling of a candidate join
 N_HEADINGS = 16  # alternative headings for a free-heading end pose
 LATTICE_EXPANSIONS = 800
@@ -85,7 +84,7 @@ class JoinPlanner:
         if len(poses) < 2:
             if not self.check(path_through(poses, self.radius, COARSE_STEP_M).poses):
                 return None
-            path = path_through(poses, self.radius, SAMPLE_STEP_M)
+            path = path_through(poses, self.radius, PATH_STEP_M)
             if self.check(path.poses):
                 return Join(poses, path.poses, path.curvature, how)
             return None
@@ -97,7 +96,7 @@ class JoinPlanner:
         if not self.check(coarse):
             return None
         samples, curvature, _ = dubins.sample_many(
-            poses[:-1], sol.word, sol.segments, self.radius, SAMPLE_STEP_M
+            poses[:-1], sol.word, sol.segments, self.radius, PATH_STEP_M
         )
         if self.check(samples):
             return Join(poses, samples, curvature, how)
@@ -246,7 +245,7 @@ class JoinPlanner:
                 ends.insert(0, b)
         for s_len in (0.5 * np.pi * r, np.pi * r):
             for k in (1.0 / r, -1.0 / r):
-                s = np.linspace(0.0, s_len, int(np.ceil(s_len / SAMPLE_STEP_M)) + 1)
+                s = np.linspace(0.0, s_len, int(np.ceil(s_len / PATH_STEP_M)) + 1)
                 arc = dubins.advance(a, np.full_like(s, k), s)
                 if not self.check(arc):
                     continue

@@ -28,8 +28,8 @@ import numpy as np
 from planner import dubins
 from planner.obstacles.cspace import ObstacleSpace
 from planner.params import ObstacleParams
+from planner.path import PATH_STEP_M
 
-SAMPLE_STEP_M = 0.05  # sampling of lattice arcs (the path sampling of planner.path)
 _HEADING_BINS = 72  # closed-set heading resolution (5 degrees)
 _COARSE_STEP_M = 0.4  # first-pass sampling of a Dubins shot
 _SHOT_GAIN_M = 0.5  # a shot is tried when a node is this much closer to the goal than before
@@ -56,7 +56,7 @@ def auto_step(distance_m: float, params: ObstacleParams) -> float:
 
 def _primitive_table(curvatures: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray]:
     """Samples of every primitive in the frame of its start pose: (P, S, 3), and end poses (P, 3)."""
-    n = max(int(math.ceil(step / SAMPLE_STEP_M)), 1)
+    n = max(int(math.ceil(step / PATH_STEP_M)), 1)
     s = np.linspace(0.0, step, n + 1)[1:]
     zero = np.zeros(3)
     samples = np.stack([dubins.advance(zero, np.full_like(s, k), s) for k in curvatures])
@@ -217,7 +217,7 @@ def _shoot(
         coarse, _ = dubins.sample(p, int(sol.word[g]), sol.segments[g], radius, _COARSE_STEP_M)
         if not space.admissible(coarse[:, :2]).all():
             continue
-        samples, curv = dubins.sample(p, int(sol.word[g]), sol.segments[g], radius, SAMPLE_STEP_M)
+        samples, curv = dubins.sample(p, int(sol.word[g]), sol.segments[g], radius, PATH_STEP_M)
         if via is not None:
             vxy, vr = via
             if not (np.hypot(samples[:, 0] - vxy[0], samples[:, 1] - vxy[1]) <= vr).any():
