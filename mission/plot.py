@@ -61,7 +61,9 @@ def render_plan(plan: dict[str, Any], *, title: str | None = None, dpi: int = 13
             if margin > 0:
                 from shapely.geometry import Polygon
 
-                grown = Polygon(ring).buffer(margin)
+                from planner.obstacles.cspace import grow
+
+                grown = grow(Polygon(ring), margin)
                 gx, gy = grown.exterior.xy
                 ax.plot(
                     gx,

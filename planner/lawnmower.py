@@ -22,6 +22,7 @@ from shapely import affinity
 from shapely.geometry import LineString, MultiLineString
 from shapely.geometry.base import BaseGeometry
 
+from planner.obstacles.cspace import grown_obstacles
 from planner.params import PlanParams
 from planner.path import path_through
 from planner.preprocess import make_targets
@@ -79,8 +80,8 @@ def plan_rows(problem: Problem, params: PlanParams) -> Rows:
 
     field_local = affinity.rotate(problem.field, -theta, origin=(0, 0), use_radians=True)
     drivable = field_local
-    if problem.obstacles is not None and not problem.obstacles.is_empty:
-        grown = problem.obstacles.buffer(params.obstacles.safe_margin_m)
+    grown = grown_obstacles(problem, params)
+    if grown is not None:
         drivable = field_local.difference(
             affinity.rotate(grown, -theta, origin=(0, 0), use_radians=True)
         )

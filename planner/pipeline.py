@@ -18,6 +18,7 @@ from planner.geometry import COVER_EPS_M, within_reach
 from planner.metrics import Metrics, compute_metrics
 from planner.obstacles import clear_route
 from planner.obstacles.components import mark_disconnected
+from planner.obstacles.cspace import grown_obstacles
 from planner.params import PlanParams
 from planner.registry import get_planner
 from planner.repair import repair_coverage
@@ -62,8 +63,9 @@ def _no_turn_room(
     if len(missed) == 0:
         return []
     free = problem.field
-    if problem.obstacles is not None and not problem.obstacles.is_empty:
-        free = free.difference(problem.obstacles.buffer(params.obstacles.safe_margin_m))
+    grown = grown_obstacles(problem, params)
+    if grown is not None:
+        free = free.difference(grown)
     room = turn_room(free, params.robot.turning_radius_m)
     d = (
         shapely.distance(room, shapely.points(problem.weeds.xy[missed]))

@@ -28,7 +28,7 @@ from shapely.geometry.base import BaseGeometry
 from geodesy.angles import wrap_angle
 from planner.dubins import distance
 from planner.geometry import distance_to_polyline, within_reach
-from planner.obstacles.cspace import ObstacleSpace, weed_targets
+from planner.obstacles.cspace import ObstacleSpace, grown_obstacles, weed_targets
 from planner.params import PlanParams
 from planner.path import path_through
 from planner.types import Path, Problem, Route, Targets
@@ -96,8 +96,9 @@ def repair_coverage(
 def _admissible_region(problem: Problem, params: PlanParams) -> BaseGeometry:
     """Where patch samples may go: the field minus the grown obstacles (as the validator has it)."""
     region = problem.field.buffer(1e-6)
-    if problem.obstacles is not None and not problem.obstacles.is_empty:
-        region = region.difference(problem.obstacles.buffer(params.obstacles.safe_margin_m))
+    grown = grown_obstacles(problem, params)
+    if grown is not None:
+        region = region.difference(grown)
     shapely.prepare(region)
     return region
 

@@ -35,6 +35,7 @@ from planner.geometry import (
     wrap_angle,
 )
 from planner.motion import cusp_samples, direction_runs, reverse_pieces
+from planner.obstacles.cspace import grow
 from planner.params import PlanParams
 from planner.types import Path, Problem, Unreachable
 
@@ -425,7 +426,7 @@ def validate(
     min_clearance = None
     if problem.obstacles is not None and not problem.obstacles.is_empty:
         margin = params.obstacles.safe_margin_m
-        grown = problem.obstacles.buffer(margin)
+        grown = grow(problem.obstacles, margin)
         near_zone = problem.obstacles.buffer(margin + NEAR_ZONE_M)
         shapely.prepare(near_zone)
         near = np.flatnonzero(shapely.contains_xy(near_zone, xy[:, 0], xy[:, 1]))

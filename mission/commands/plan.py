@@ -201,7 +201,9 @@ def run(args: argparse.Namespace) -> int:
             column="--start" if args.start else None,
         )
     if obstacles is not None:
-        grown = obstacles.buffer(params.obstacles.safe_margin_m)
+        from planner.obstacles.cspace import grow
+
+        grown = grow(obstacles, params.obstacles.safe_margin_m)
         if grown.contains(Point(start.x, start.y)):
             raise InputError(
                 f"{what} ({start.x:.2f}, {start.y:.2f}) lies inside an obstacle grown by the "

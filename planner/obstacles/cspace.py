@@ -38,6 +38,21 @@ _FINE_QUAD_SEGS = 64
 _PUSH_M = 1e-3  # how far a projected target is pushed into the drivable region, at most
 
 
+def grow(obstacles: BaseGeometry, margin_m: float, quad_segs: int = 16) -> BaseGeometry:
+    """Obstacles grown by the safe margin: THE keep-out rule, with shapely's default buffer
+    resolution (16 segments per quarter circle) unless asked coarser; the validator, the planners
+    and ``mission plan``'s start check all grow obstacles here, so they agree on every corner."""
+    return obstacles.buffer(margin_m, quad_segs=quad_segs)
+
+
+def grown_obstacles(problem: Problem, params: PlanParams) -> BaseGeometry | None:
+    """The problem's obstacles grown by ``params.obstacles.safe_margin_m``; None without any."""
+    raw = problem.obstacles
+    if raw is None or raw.is_empty:
+        return None
+    return grow(raw, params.obstacles.safe_margin_m)
+
+
 @dataclass(frozen=True)
 class ObstacleSpace:
     """The keep-out and drivable region of one problem, prepared for fast point queries."""
@@ -60,7 +75,7 @@ class ObstacleSpace:
         """The keep-out as the validator has it (obstacles grown by the margin)."""
         if self.raw is None:
             return shapely.Polygon()
-        return _prepared(self.raw.buffer(self.margin))
+        return _prepared(grow(self.raw, self.margin))
 
     @cached_property
     def keepout(self) -> BaseGeometry:
@@ -232,9 +247,7 @@ def mark_unreachable(problem: Problem, params: PlanParams) -> Problem:
     codes the validator checks. Weeds already listed (e.g. "uncertainty") keep their entry.
     Every other weed must be covered.
     """
-    raw = problem.obstacles
-    grown = None if raw is None or raw.is_empty else raw.buffer(params.obstacles.safe_margin_m)
-    return mark_unreachable_in_grown(problem, grown)
+    return mark_unreachable_in_grown(problem, grown_obstacles(problem, params))
 
 
 def mark_unreachable_in_grown(problem: Problem, grown: BaseGeometry | None) -> Problem:
