@@ -21,11 +21,7 @@ from shapely import affinity
 from shapely.geometry import Polygon, box
 from shapely.ops import unary_union
 
-# mark_unreachable_in_obstacles moved to planner.obstacles.cspace; the old name stays here.
 from planner.obstacles.cspace import mark_unreachable
-from planner.obstacles.cspace import (
-    mark_unreachable_in_grown as mark_unreachable_in_obstacles,  # noqa: F401
-)
 from planner.params import PlanParams
 from planner.problem import make_problem
 from planner.types import Pose, Problem

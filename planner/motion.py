@@ -51,12 +51,6 @@ def direction_runs(rev: np.ndarray, m: int) -> list[tuple[int, int, bool]]:
     return [(int(s), int(e), bool(rev[s])) for s, e in zip(starts, ends, strict=True)]
 
 
-def motion_headings(chord: np.ndarray, rev: np.ndarray) -> np.ndarray:
-    """Heading the body faces on each piece: the chord direction, turned by pi when reversed."""
-    out = np.where(rev, chord + np.pi, chord)
-    return np.arctan2(np.sin(out), np.cos(out))
-
-
 def reverse_runs(rev: np.ndarray) -> list[list[int]]:
     """[first piece, end piece) of each run of reverse pieces (the compact form plan.json
     stores)."""

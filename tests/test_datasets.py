@@ -17,6 +17,7 @@ from shapely.geometry import Point, Polygon, shape
 from shapely.ops import unary_union
 
 from planner import datasets as ds
+from planner.obstacles.cspace import mark_unreachable_in_grown
 from planner.params import PlanParams
 
 PARAMS = PlanParams()
@@ -190,7 +191,7 @@ def test_mark_unreachable_keeps_existing_entries():
         RobotParams(),
     )
     assert [u.reason for u in problem.unreachable] == ["uncertainty"]
-    out = ds.mark_unreachable_in_obstacles(problem, Point(5, 5).buffer(3))
+    out = mark_unreachable_in_grown(problem, Point(5, 5).buffer(3))
     assert [(u.weed_index, u.reason) for u in out.unreachable] == [
         (0, "inside_obstacle"),
         (1, "uncertainty"),

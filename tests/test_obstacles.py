@@ -64,7 +64,7 @@ def test_validator_accepts_the_unreachable_verdicts():
 
 
 def test_mark_unreachable_keeps_existing_entries_and_matches_datasets_helper():
-    from planner import datasets
+    from planner.obstacles.cspace import mark_unreachable_in_grown
 
     xy = np.array([[30.0, 20.0], [10.0, 10.0]])
     p = make_problem(
@@ -75,7 +75,7 @@ def test_mark_unreachable_keeps_existing_entries_and_matches_datasets_helper():
         (0, "inside_obstacle"),
         (1, "uncertainty"),
     ]
-    legacy = datasets.mark_unreachable_in_obstacles(p, SQUARE.buffer(MARGIN))
+    legacy = mark_unreachable_in_grown(p, SQUARE.buffer(MARGIN))
     assert legacy.unreachable == out.unreachable
 
 

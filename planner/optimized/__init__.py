@@ -1,15 +1,16 @@
 """The ``optimized`` planner: targets as disks, corridor sweeps where the weeds are dense, a
 Dubins-aware tour for the rest. See :mod:`planner.optimized.planner` and docs/planners.md.
 
-``plan`` imports the planner on first call so that :mod:`planner.params` can import
-:class:`OptimizedParams` from here without an import cycle.
+:class:`OptimizedParams` (the ``[optimized]`` section) is defined with the other sections in
+:mod:`planner.params` and re-exported here; ``plan`` imports the planner on first call, so
+importing this package for the parameters costs nothing.
 """
 
 from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-from planner.optimized.params import OptimizedParams
+from planner.params import OptimizedParams
 
 if TYPE_CHECKING:
     from planner.params import PlanParams

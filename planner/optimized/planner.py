@@ -36,9 +36,8 @@ from planner.optimized.hybrid import dense_components, splice
 from planner.optimized.joincost import dubins_price
 from planner.optimized.localsearch import DubinsLocalSearch
 from planner.optimized.orders import strip_order, tsp_order
-from planner.optimized.params import OptimizedParams
 from planner.optimized.prune import covered_elsewhere, uncovered_targets
-from planner.params import PlanParams
+from planner.params import OptimizedParams, PlanParams
 from planner.preprocess import make_targets
 from planner.types import Path, PlanResult, Problem, Route, Targets
 
