@@ -8,7 +8,7 @@ clearance and field containment) -> metrics -> independent validation. Compute t
 planning, repair and clear_route. Variants:
 
 * ``behavioral``: the behavioral planner as it is, made admissible by clear_route only;
-* ``behavioral+alg7-11``: the thesis's obstacle variant (planner.obstacles.planner: Algorithm 10
+* ``behavioral+alg7-11``: the thesis's obstacle variant (planner.behavioral.thesis: Algorithm 10
   on every straight move, Algorithm 11 for the tail), then clear_route.
 
 Targets (benchmark, not tests): zero clearance violations and 100 % coverage of the reachable

@@ -13,7 +13,7 @@ PlannerFn = Callable[[Problem, PlanParams], PlanResult]
 # name -> "module:function"; imported on first use so one planner's cost is not paid by all.
 PLANNERS: dict[str, str] = {
     "behavioral": "planner.behavioral:plan",
-    "behavioral-thesis": "planner.obstacles.planner:plan",  # thesis Algorithms 7-11, as printed
+    "behavioral-thesis": "planner.behavioral.thesis:plan",  # thesis Algorithms 7-11, as printed
     "graph": "planner.graph:plan",
     "lawnmower": "planner.lawnmower:plan",
     "optimized": "planner.optimized:plan",

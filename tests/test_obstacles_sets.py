@@ -16,10 +16,10 @@ from hypothesis import strategies as st
 from shapely import affinity
 from shapely.geometry import box
 
+from planner.behavioral.thesis import plan as thesis_obstacle_plan
 from planner.datasets import obstacle_problem
 from planner.geometry import distance_to_polyline
 from planner.obstacles import clear_route, mark_unreachable
-from planner.obstacles.planner import plan as thesis_obstacle_plan
 from planner.params import PlanParams
 from planner.pipeline import run_planner
 from planner.problem import make_problem

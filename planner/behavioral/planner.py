@@ -11,6 +11,7 @@ from planner.behavioral.algorithm import behavioral_order
 from planner.behavioral.boundary import keep_inside
 from planner.behavioral.config import Settings
 from planner.dotsp import dubins_open_tour
+from planner.obstacles.legs import ObstacleContext
 from planner.params import PlanParams
 from planner.path import PATH_STEP_M, concat, path_length, path_through
 from planner.preprocess import make_targets
@@ -37,8 +38,6 @@ def plan(problem: Problem, params: PlanParams) -> PlanResult:
     t0 = time.perf_counter()
     s = Settings.from_params(params)
     if problem.obstacles is not None and not problem.obstacles.is_empty:
-        from planner.obstacles.legs import ObstacleContext
-
         s = replace(s, line_of_sight=ObstacleContext.of(problem, params).line_of_sight)
     targets = make_targets(problem.weeds, problem.reachable_mask)
     start = problem.start.as_array()

@@ -6,8 +6,9 @@ obstacle), :mod:`collision` (straight-move collision check, salient points), :mo
 (lattice graph + A*, automatic step length), :mod:`visibility` (visibility graph, Algorithm 11's
 graph), :mod:`detour` (Dubins-feasible joins that keep the clearance), :mod:`legs` (Algorithm 10
 with a bounded step-back; per-leg avoidance and the DOTSP-tail routing for the behavioral
-planner), :mod:`clearance` (``clear_route``: any planner's final path made admissible) and
-:mod:`planner` (the behavioral planner with the thesis's obstacle variant, as a wrapper).
+planner), :mod:`clearance` (``clear_route``: any planner's final path made admissible). The
+package knows no planner: the behavioral planner's thesis variant that drives these steps is
+:mod:`planner.behavioral.thesis`.
 """
 
 from planner.obstacles.clearance import clear_route

@@ -1,6 +1,6 @@
 """The behavioral planner with the thesis's obstacle variant (Algorithm 7), as a wrapper.
 
-Runs :func:`planner.behavioral.plan` unchanged, then: the behaviors' route (behaviors 1 and 2)
+Runs :func:`planner.behavioral.planner.plan` unchanged, then: the behaviors' route (behaviors 1 and 2)
 is post-processed straight move by straight move with Algorithm 10
 (:func:`~planner.obstacles.legs.avoid_route`), the DOTSP tail is replaced by Algorithm 11
 (:func:`~planner.obstacles.legs.route_tail`) over the same points plus any the step-backs gave
@@ -9,6 +9,9 @@ all is made admissible by :func:`~planner.obstacles.clearance.clear_route` (past
 its arcs, not only its straight moves, keep the clearance). Targets are returned adjusted
 (:func:`~planner.obstacles.cspace.adjust_targets`) so later coverage repair aims outside the
 keep-out. Without obstacles it is the behavioral planner (plus field containment).
+
+It lives here, not in planner/obstacles, so the dependency runs one way: behavioral uses the
+obstacle machinery; the obstacle package knows no planner.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from planner.behavioral.planner import plan as behavioral_plan
 from planner.obstacles.clearance import clear_route
 from planner.obstacles.cspace import adjust_targets
 from planner.obstacles.legs import ObstacleContext, avoid_route, route_tail
@@ -29,8 +33,6 @@ DOTSP = "dotsp"
 
 
 def plan(problem: Problem, params: PlanParams) -> PlanResult:
-    from planner.behavioral import plan as behavioral_plan
-
     t0 = time.perf_counter()
     raw = behavioral_plan(problem, params)
     if problem.obstacles is None or problem.obstacles.is_empty:
