@@ -79,15 +79,11 @@ def test_auto_step_grows_with_distance_and_respects_the_minimum():
 def test_lattice_search_reaches_a_goal_round_an_obstacle():
     ctx = _ctx()
     r = PARAMS.robot.turning_radius_m
+    spec = lattice.LatticeSpec(
+        radius=r, curvatures=np.array([1 / r, 0.0, -1 / r]), step=1.0, cell=0.4, max_expansions=5000
+    )
     res = lattice.search(
-        np.array([15.0, 20.0, 0.0]),
-        np.array([[45.0, 20.0, 0.0]]),
-        ctx.space,
-        radius=r,
-        curvatures=np.array([1 / r, 0.0, -1 / r]),
-        step=1.0,
-        cell=0.4,
-        max_expansions=5000,
+        np.array([15.0, 20.0, 0.0]), np.array([[45.0, 20.0, 0.0]]), ctx.space, spec
     )
     assert res is not None
     assert np.allclose(res.samples[-1], [45.0, 20.0, 0.0], atol=1e-6)

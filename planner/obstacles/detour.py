@@ -281,16 +281,15 @@ class JoinPlanner:
         room = self.space.turn_room(r)
         if room.is_empty or room.distance(shapely.Point(via)) > slack:
             return None  # no radius-R turn passes within reach (a pocket): futile
-        res = lattice.search(
-            a,
-            np.asarray(c, dtype=float).reshape(1, 3),
-            self.space,
+        spec = lattice.LatticeSpec(
             radius=r,
             curvatures=np.array([1.0 / r, 0.0, -1.0 / r]),
             step=max(0.25 * r, self.params.obstacles.grid_cell_m),
             cell=self.params.obstacles.grid_cell_m,
             max_expansions=2 * LATTICE_EXPANSIONS,
-            via=(via, slack),
+        )
+        res = lattice.search(
+            a, np.asarray(c, dtype=float).reshape(1, 3), self.space, spec, via=(via, slack)
         )
         self._count("failed" if res is None else "lattice_via")
         if res is None:
@@ -388,16 +387,14 @@ class JoinPlanner:
         # rarely succeeds: give it a small budget.
         room = self.space.turn_room(r)
         inside = shapely.intersects_xy(room, [a[0], b[0]], [a[1], b[1]]).all()
-        res = lattice.search(
-            a,
-            goals,
-            self.space,
+        spec = lattice.LatticeSpec(
             radius=r,
             curvatures=np.array([1.0 / r, 0.0, -1.0 / r]),
             step=max(0.5 * r, self.params.obstacles.grid_cell_m),
             cell=self.params.obstacles.grid_cell_m,
             max_expansions=LATTICE_EXPANSIONS if inside else LATTICE_EXPANSIONS // 5,
         )
+        res = lattice.search(a, goals, self.space, spec)
         if res is None:
             self.lattice_failed.add(key)
             return None

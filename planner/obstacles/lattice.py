@@ -73,49 +73,77 @@ def _compose(pose: np.ndarray, local: np.ndarray) -> np.ndarray:
     return out
 
 
+@dataclass(frozen=True)
+class LatticeSpec:
+    """How one search grows the lattice and when it stops.
+
+    ``curvatures`` are the primitives (each one ``step`` long, none tighter than 1/``radius``);
+    nodes are closed per (``cell``, heading bin). The heuristic is ``weight`` times the
+    straight-line distance to the nearest goal: with ``weight`` 1 the search is A* proper
+    (shortest over the lattice); above 1 it is weighted A*, much faster in clutter and at most
+    ``weight`` times longer. With ``shot`` a goal pose is reached by an obstacle-free Dubins path
+    of ``radius`` (tried every ``shot_every``-th expansion and whenever a node gets closer);
+    with ``goal_tol`` a node within that distance of a goal position is a goal (heading free).
+    ``max_expansions`` and ``max_generations`` bound the search.
+    """
+
+    radius: float
+    curvatures: np.ndarray
+    step: float
+    cell: float
+    max_expansions: int = 4000
+    max_generations: int | None = None
+    goal_tol: float | None = None
+    shot: bool = True
+    shot_every: int = 8
+    weight: float = 1.5
+
+
+@dataclass
+class _Tree:
+    """The searched nodes, one list entry per node (index = node id)."""
+
+    poses: list[np.ndarray]
+    parent: list[int]
+    prim: list[int]  # primitive that reached the node (-1: the start)
+    depth: list[int]
+    g_cost: list[float]
+    h_of: list[float]
+    passed: list[bool]  # has the path to the node passed the via point?
+
+    def add(self, pose, parent: int, prim: int, g: float, h: float, passed: bool) -> int:
+        self.poses.append(pose)
+        self.parent.append(parent)
+        self.prim.append(prim)
+        self.depth.append(self.depth[parent] + 1 if parent >= 0 else 0)
+        self.g_cost.append(g)
+        self.h_of.append(h)
+        self.passed.append(passed)
+        return len(self.poses) - 1
+
+
 def search(
     start: np.ndarray,
     goals: np.ndarray,
     space: ObstacleSpace,
-    *,
-    radius: float,
-    curvatures: np.ndarray,
-    step: float,
-    cell: float,
-    max_expansions: int = 4000,
-    max_generations: int | None = None,
-    goal_tol: float | None = None,
-    shot: bool = True,
-    shot_every: int = 8,
-    weight: float = 1.5,
+    spec: LatticeSpec,
     via: tuple[np.ndarray, float] | None = None,
 ) -> LatticeResult | None:
-    """A* from ``start`` to any of ``goals`` (G, 3) over the lattice; None when not found.
+    """A* from ``start`` to any of ``goals`` (G, 3) over the lattice ``spec``; None when not
+    found.
 
-    The heuristic is ``weight`` times the straight-line distance to the nearest goal: with
-    ``weight`` 1 the search is A* proper (shortest over the lattice); above 1 it is weighted A*,
-    much faster in clutter and at most ``weight`` times longer.
-
-    With ``shot`` a goal pose is reached by an obstacle-free Dubins path of ``radius``; with
-    ``goal_tol`` a node within that distance of a goal position is a goal (heading free).
     With ``via = (point, r)`` the path must pass within r of the point on its way (a weed to
     cover): the state carries a "passed" flag, closed per (cell, heading, flag), and only a
     path that has passed (or whose final shot passes) ends the search.
     """
     start = np.asarray(start, dtype=float).reshape(3)
     goals = np.asarray(goals, dtype=float).reshape(-1, 3)
-    curv = np.asarray(curvatures, dtype=float)
+    curv = np.asarray(spec.curvatures, dtype=float)
+    radius, step, weight = spec.radius, spec.step, spec.weight
     if np.any(np.abs(curv) > 1.0 / radius + 1e-12):
         raise ValueError("lattice primitives must not turn tighter than the turning radius")
-    local, ends = _primitive_table(curv, step)
-    bin_w = 2.0 * math.pi / _HEADING_BINS
-
-    def key(p: np.ndarray) -> tuple[int, int, int]:
-        return (
-            int(math.floor(p[0] / cell)),
-            int(math.floor(p[1] / cell)),
-            int(math.floor((p[2] % (2 * math.pi)) / bin_w)),
-        )
+    local, _ = _primitive_table(curv, step)
+    key = _cell_key(spec.cell)
 
     vxy = None if via is None else np.asarray(via[0], dtype=float).reshape(2)
     vr = 0.0 if via is None else float(via[1])
@@ -131,75 +159,88 @@ def search(
         d = np.hypot(p[..., 0] - goals[None, :, 0], p[..., 1] - goals[None, :, 1]).min(axis=1)
         return weight * d
 
-    poses = [start]
-    parent = [-1]
-    prim = [-1]
-    depth = [0]
-    g_cost = [0.0]
-    passed = [vxy is None or float(np.hypot(*(start[:2] - vxy))) <= vr]
-    h_start = float(heuristic(start, passed[0])[0])
+    passed0 = vxy is None or float(np.hypot(*(start[:2] - vxy))) <= vr
+    h_start = float(heuristic(start, passed0)[0])
+    tree = _Tree([start], [-1], [-1], [0], [0.0], [h_start], [passed0])
     heap = [(h_start, 0, 0)]
-    h_of = [h_start]
     best_h = np.inf
     closed: set[tuple[int, int, int, bool]] = set()
     expansions = 0
-    while heap and expansions < max_expansions:
+
+    def done(node: int, tail) -> LatticeResult:
+        return _result(tree, node, local, tail, expansions, step)
+
+    while heap and expansions < spec.max_expansions:
         _, _, node = heapq.heappop(heap)
-        p = poses[node]
-        k = (*key(p), passed[node])
+        p = tree.poses[node]
+        k = (*key(p), tree.passed[node])
         if k in closed:
             continue
         closed.add(k)
         expansions += 1
-        if not passed[node]:
+        tick = expansions % spec.shot_every == 1
+        if not tree.passed[node]:
             # the shot may pass the via point itself
-            if shot and expansions % shot_every == 1:
+            if spec.shot and tick:
                 tail = _shoot(p, goals, space, radius, via=(vxy, vr))
                 if tail is not None:
-                    return _result(poses, parent, prim, depth, node, local, tail, expansions, step)
-        elif goal_tol is not None:
-            near = np.hypot(goals[:, 0] - p[0], goals[:, 1] - p[1]) <= goal_tol
+                    return done(node, tail)
+        elif spec.goal_tol is not None:
+            near = np.hypot(goals[:, 0] - p[0], goals[:, 1] - p[1]) <= spec.goal_tol
             if near.any():
-                return _result(poses, parent, prim, depth, node, local, None, expansions, step)
+                return done(node, None)
         # Shots are the costly part: try one from every node that gets closer to a goal than
         # any before, and from every shot_every-th node.
         if (
-            passed[node]
-            and shot
-            and (h_of[node] < best_h - _SHOT_GAIN_M * weight or expansions % shot_every == 1)
+            tree.passed[node]
+            and spec.shot
+            and (tree.h_of[node] < best_h - _SHOT_GAIN_M * weight or tick)
         ):
-            best_h = min(best_h, h_of[node])
+            best_h = min(best_h, tree.h_of[node])
             tail = _shoot(p, goals, space, radius)
             if tail is not None:
-                return _result(poses, parent, prim, depth, node, local, tail, expansions, step)
-        if max_generations is not None and depth[node] >= max_generations:
+                return done(node, tail)
+        if spec.max_generations is not None and tree.depth[node] >= spec.max_generations:
             continue
-        world = _compose(p, local)  # (P, S, 3)
-        ok = space.admissible(world[..., :2].reshape(-1, 2)).reshape(world.shape[:2]).all(axis=1)
-        if passed[node]:
-            hits = np.ones(len(ok), dtype=bool)
-        else:
-            hits = (np.hypot(world[..., 0] - vxy[0], world[..., 1] - vxy[1]) <= vr).any(axis=1)
-        kids = []
-        for j in np.flatnonzero(ok):
-            child = world[j, -1].copy()
-            child[2] = float(dubins.wrap_angle(child[2]))
-            if (*key(child), bool(hits[j])) not in closed:
-                kids.append((int(j), child, bool(hits[j])))
-        if not kids:
-            continue
-        g = g_cost[node] + step
+        kids = _children(p, local, space, closed, key, None if tree.passed[node] else (vxy, vr))
+        g = tree.g_cost[node] + step
         for j, child, hit in kids:
-            h = float(heuristic(child, hit)[0])
-            poses.append(child)
-            parent.append(node)
-            prim.append(j)
-            depth.append(depth[node] + 1)
-            g_cost.append(g)
-            h_of.append(h)
-            passed.append(hit)
-            heapq.heappush(heap, (g + h, len(poses) - 1, len(poses) - 1))
+            new = tree.add(child, node, j, g, float(heuristic(child, hit)[0]), hit)
+            heapq.heappush(heap, (g + tree.h_of[new], new, new))
     return None
+
+
+def _cell_key(cell: float):
+    """(x cell, y cell, heading bin) of a pose: the closed-set key."""
+    bin_w = 2.0 * math.pi / _HEADING_BINS
+
+    def key(p: np.ndarray) -> tuple[int, int, int]:
+        return (
+            int(math.floor(p[0] / cell)),
+            int(math.floor(p[1] / cell)),
+            int(math.floor((p[2] % (2 * math.pi)) / bin_w)),
+        )
+
+    return key
+
+
+def _children(p, local, space: ObstacleSpace, closed, key, via):
+    """[(primitive, child pose, passed)] of the admissible, not yet closed primitives from p;
+    ``via`` (point, r) while the via point is still to be passed, else None."""
+    world = _compose(p, local)  # (P, S, 3)
+    ok = space.admissible(world[..., :2].reshape(-1, 2)).reshape(world.shape[:2]).all(axis=1)
+    if via is None:
+        hits = np.ones(len(ok), dtype=bool)
+    else:
+        vxy, vr = via
+        hits = (np.hypot(world[..., 0] - vxy[0], world[..., 1] - vxy[1]) <= vr).any(axis=1)
+    kids = []
+    for j in np.flatnonzero(ok):
+        child = world[j, -1].copy()
+        child[2] = float(dubins.wrap_angle(child[2]))
+        if (*key(child), bool(hits[j])) not in closed:
+            kids.append((int(j), child, bool(hits[j])))
+    return kids
 
 
 def _shoot(
@@ -227,7 +268,8 @@ def _shoot(
     return None
 
 
-def _result(poses, parent, prim, depth, node, local, tail, expansions, step) -> LatticeResult:
+def _result(tree: _Tree, node: int, local, tail, expansions: int, step: float) -> LatticeResult:
+    poses, parent, prim = tree.poses, tree.parent, tree.prim
     chain = [node]
     while parent[chain[-1]] >= 0:
         chain.append(parent[chain[-1]])
@@ -251,4 +293,4 @@ def _result(poses, parent, prim, depth, node, local, tail, expansions, step) -> 
         node_poses = np.vstack([node_poses, goal])
     samples[:, 2] = dubins.wrap_angle(samples[:, 2])
     node_poses[:, 2] = dubins.wrap_angle(node_poses[:, 2])
-    return LatticeResult(node_poses, samples, curvature, expansions, depth[node], step)
+    return LatticeResult(node_poses, samples, curvature, expansions, tree.depth[node], step)

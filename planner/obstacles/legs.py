@@ -196,10 +196,7 @@ def _lattice_to(p0: np.ndarray, goal: np.ndarray, ctx: ObstacleContext):
         ctx.budget -= 1
         s = max(o.min_step_m, step * (1.0 - k / (o.step_reductions + 1)), r * theta)
         ctx.count("lattice_searches")
-        res = lattice.search(
-            p0,
-            goals,
-            ctx.space,
+        spec = lattice.LatticeSpec(
             radius=r,
             curvatures=np.array([theta / s, -theta / s]),  # the cone's two extreme angles
             step=s,
@@ -209,6 +206,7 @@ def _lattice_to(p0: np.ndarray, goal: np.ndarray, ctx: ObstacleContext):
             goal_tol=max(0.5 * s, o.grid_cell_m),
             shot=False,
         )
+        res = lattice.search(p0, goals, ctx.space, spec)
         if res is not None:
             return res
         if s <= o.min_step_m:
