@@ -180,7 +180,7 @@ def _resolve(
     fixed_last: bool = False,
     slack_at=None,
 ):
-    """Plan every piece marked None, in route order.
+    """Plan every piece marked None, in route order (:class:`_Resolver` holds the steps).
 
     Piece i runs from pose i (fixed by then) to pose i+1, whose heading may change: first both
     headings kept (direct, then visibility detour); then pose i+1's heading chosen so that the
@@ -196,143 +196,247 @@ def _resolve(
     path, so its end heading may face a boundary (``stop``). The start pose (index 0) never
     changes.
     """
-    poses = poses.copy()
-    # joint[i]: pose i+1's heading is bad; choose it with the joins into and out of it
-    joint = list(joint) if joint is not None else [False] * len(pieces)
-    backtracks = [0] * len(pieces)
-    fixed = [False] * len(pieces)  # fixed[i]: pose i+1 must not be skipped
-    skips = [0] * len(pieces)
-    split = [False] * len(pieces)
-    drops = 0
-    if fixed_last:
-        fixed[-1] = True
-    i = 0
-    for _ in range(10 * len(pieces) + 10):  # bounded: backtracks per piece, skips per pose
-        if i >= len(pieces):
-            break
-        piece = pieces[i]
-        if piece.samples is not None:
-            i += 1
-            continue
-        a, b = poses[i], poses[i + 1]
-        c = poses[i + 2] if i + 1 < len(pieces) else None
-        if not joint[i] and c is not None and planner.trapped(b):
-            joint[i] = True
-        j = None if joint[i] else planner.join_fixed(a, b)
-        if j is not None:
-            _set(piece, j)
-            i += 1
-            continue
-        stop = c is None  # the path ends at b: any heading that reaches it will do
-        both = planner.pair(a, b, c, skip_own=joint[i], stop=stop)
-        if both is None:
-            both = planner.pair(a, b, c, detours=True, skip_own=joint[i], stop=stop)
-        if both is not None:
-            first, second = both
-            _set(piece, first)
-            poses[i + 1, 2] = first.poses[-1, 2]
-            if second is not None:
-                _set(pieces[i + 1], second)
-            i += 1
-            continue
-        j = planner.join(a, b, free_heading=True, skip_own=joint[i], stop=stop)
-        if j is not None:
-            _set(piece, j)
-            if abs(float(wrap_angle(j.poses[-1, 2] - poses[i + 1, 2]))) > 1e-9:
-                poses[i + 1, 2] = j.poses[-1, 2]
-                if i + 1 < len(pieces):
-                    pieces[i + 1].samples = None
-            i += 1
-            continue
-        if not split[i]:
-            # Long or tangled: cut the piece at the vertices of its visibility polyline (new,
-            # skippable route poses) and resolve the shorter pieces one by one.
-            split[i] = True
-            poly = planner.polyline(a, b)
-            if poly is not None and len(poly) > 2:
-                mids = polyline_poses(poly, a[2], b[2])[1:-1]
-                m = len(mids)
-                poses = np.insert(poses, i + 1, mids, axis=0)
-                pieces[i : i + 1] = [_todo() for _ in range(m + 1)]
-                joint[i : i + 1] = [False] * (m + 1)
-                backtracks[i : i + 1] = [0] * (m + 1)
-                fixed[i : i + 1] = [False] * (m + 1)
-                skips[i : i + 1] = [0] * (m + 1)
-                split[i : i + 1] = [True] * (m + 1)
-                trace["split_pieces"] = trace.get("split_pieces", 0) + 1
+    return _Resolver(poses, pieces, planner, trace, joint, fixed_last, slack_at).run()
+
+
+class _Resolver:
+    """The state of one :func:`_resolve` pass and its steps, tried in order on piece ``i``.
+
+    Per piece (index i: pose i -> pose i+1): ``backtracks``, ``skips``, ``split``. Per end pose
+    (index i: pose i+1): ``joint`` (its heading is bad: choose it with the joins into and out of
+    it) and ``fixed`` (it must not be skipped). Each step returns True when it acted (and moved
+    ``i`` where the next step starts), False to hand the piece to the next step.
+    """
+
+    def __init__(self, poses, pieces, planner, trace, joint, fixed_last, slack_at) -> None:
+        n = len(pieces)
+        self.poses = poses.copy()
+        self.pieces = pieces
+        self.planner = planner
+        self.trace = trace
+        self.slack_at = slack_at
+        self.joint = list(joint) if joint is not None else [False] * n
+        self.fixed = [False] * n
+        if fixed_last:
+            self.fixed[-1] = True
+        self.backtracks = [0] * n
+        self.skips = [0] * n
+        self.split = [False] * n
+        self.drops = 0
+        self.i = 0
+
+    def run(self) -> tuple[np.ndarray, list[_Piece]]:
+        steps = (
+            self._direct,
+            self._pair,
+            self._free_heading,
+            self._split_piece,
+            self._backtrack,
+            self._via_next,
+            self._skip_next,
+            self._end_before_last,
+            self._via_prev,
+            self._drop_prev,
+            self._give_up,
+        )
+        for _ in range(10 * len(self.pieces) + 10):  # bounded: backtracks per piece, skips per pose
+            if self.i >= len(self.pieces):
+                break
+            if self.pieces[self.i].samples is not None:
+                self.i += 1
                 continue
-        if i > 0 and backtracks[i] < MAX_BACKTRACKS:
-            backtracks[i] += 1
-            pieces[i - 1].samples = None
-            joint[i - 1] = True
-            i -= 1
-            continue
-        if i + 1 < len(pieces) and slack_at is not None:
-            # Before giving pose i+1 up: a lattice path a -> pose i+2 that still passes
-            # within the slack of pose i+1 (so its weeds stay covered).
-            s_b = slack_at(b[:2])
-            if s_b is not None:
-                j = planner.join_via(a, b, s_b, poses[i + 2])
-                if j is not None:
-                    poses = np.delete(poses, i + 1, axis=0)
-                    del pieces[i + 1], backtracks[i + 1], skips[i + 1], split[i + 1]
-                    del joint[i], fixed[i]
-                    _set(pieces[i], j)
-                    trace["via_pieces"] = trace.get("via_pieces", 0) + 1
-                    i += 1
-                    continue
-        if i + 1 < len(pieces) and not fixed[i] and skips[i] < MAX_SKIPS:
-            skips[i] += 1
-            # Skip pose i+1 (its weeds are re-covered afterwards): plan a -> pose i+2.
-            trace["skipped_poses"] = trace.get("skipped_poses", 0) + 1
-            poses = np.delete(poses, i + 1, axis=0)
-            # per-piece lists lose piece i+1; per-end-pose lists (joint, fixed) lose pose i+1's
-            del pieces[i + 1], backtracks[i + 1], skips[i + 1], split[i + 1]
-            del joint[i], fixed[i]
-            pieces[i] = _todo()
-            continue
-        if i + 1 == len(pieces) and i > 0 and not fixed[i]:
-            # The path's last pose cannot be reached (nothing comes after it to skip to): end
-            # the path at pose i; its weeds are re-covered by the caller, or left to spurs.
-            # Dropping the poses before it instead would only unwind the route.
-            trace["skipped_poses"] = trace.get("skipped_poses", 0) + 1
-            poses = np.delete(poses, i + 1, axis=0)
-            del pieces[i], backtracks[i], skips[i], split[i], joint[i], fixed[i]
-            continue
-        if 0 < i and slack_at is not None:
-            # Before dropping pose i: a lattice path pose i-1 -> pose i+1 that passes within
-            # the slack of pose i.
-            s_a = slack_at(a[:2])
-            if s_a is not None:
-                j = planner.join_via(poses[i - 1], a, s_a, b)
-                if j is not None:
-                    poses = np.delete(poses, i, axis=0)
-                    del pieces[i], backtracks[i], skips[i], split[i]
-                    del joint[i - 1], fixed[i - 1]
-                    _set(pieces[i - 1], j)
-                    trace["via_pieces"] = trace.get("via_pieces", 0) + 1
-                    continue
-        if 0 < i and not fixed[i - 1] and drops < len(pieces):
-            # Pose i itself cannot be driven through (e.g. deep in a concave corner, where no
-            # turn of radius R fits): drop it and join pose i-1 -> pose i+1.
-            drops += 1
-            trace["skipped_poses"] = trace.get("skipped_poses", 0) + 1
-            poses = np.delete(poses, i, axis=0)
-            del pieces[i], backtracks[i], skips[i], split[i]
-            del joint[i - 1], fixed[i - 1]
-            pieces[i - 1] = _todo()
-            i -= 1
-            continue
-        trace["failed"] += 1
-        fp = path_through(poses[i : i + 2], planner.radius)
+            for step in steps:
+                if step():
+                    break
+        return self.poses, self.pieces
+
+    # -- helpers -----------------------------------------------------------------------------
+
+    def _ends(self) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """Poses i, i+1 and i+2 (None when piece i is the last)."""
+        i, poses = self.i, self.poses
+        c = poses[i + 2] if i + 1 < len(self.pieces) else None
+        return poses[i], poses[i + 1], c
+
+    def _count(self, key: str) -> None:
+        self.trace[key] = self.trace.get(key, 0) + 1
+
+    def _remove_pose(self, k: int, piece: int) -> None:
+        """Drop route pose k with the per-piece entries of ``piece`` (the piece after it, or
+        before it when k is the last pose) and the per-end-pose entries of pose k."""
+        self.poses = np.delete(self.poses, k, axis=0)
+        for marks in (self.pieces, self.backtracks, self.skips, self.split):
+            del marks[piece]
+        del self.joint[k - 1], self.fixed[k - 1]
+
+    # -- the steps, in order -------------------------------------------------------------------
+
+    def _direct(self) -> bool:
+        """Both headings kept: the direct join or a visibility detour."""
+        i = self.i
+        a, b, c = self._ends()
+        if not self.joint[i] and c is not None and self.planner.trapped(b):
+            self.joint[i] = True
+        j = None if self.joint[i] else self.planner.join_fixed(a, b)
+        if j is None:
+            return False
+        _set(self.pieces[i], j)
+        self.i += 1
+        return True
+
+    def _pair(self) -> bool:
+        """Pose i+1's heading chosen so that the joins into and out of it are admissible."""
+        i = self.i
+        a, b, c = self._ends()
+        stop = c is None  # the path ends at b: any heading that reaches it will do
+        both = self.planner.pair(a, b, c, skip_own=self.joint[i], stop=stop)
+        if both is None:
+            both = self.planner.pair(a, b, c, detours=True, skip_own=self.joint[i], stop=stop)
+        if both is None:
+            return False
+        first, second = both
+        _set(self.pieces[i], first)
+        self.poses[i + 1, 2] = first.poses[-1, 2]
+        if second is not None:
+            _set(self.pieces[i + 1], second)
+        self.i += 1
+        return True
+
+    def _free_heading(self) -> bool:
+        """Any join into pose i+1 with any heading (the next piece is re-planned if it changed)."""
+        i = self.i
+        a, b, c = self._ends()
+        j = self.planner.join(a, b, free_heading=True, skip_own=self.joint[i], stop=c is None)
+        if j is None:
+            return False
+        _set(self.pieces[i], j)
+        if abs(float(wrap_angle(j.poses[-1, 2] - self.poses[i + 1, 2]))) > 1e-9:
+            self.poses[i + 1, 2] = j.poses[-1, 2]
+            if i + 1 < len(self.pieces):
+                self.pieces[i + 1].samples = None
+        self.i += 1
+        return True
+
+    def _split_piece(self) -> bool:
+        """Long or tangled: cut the piece at the vertices of its visibility polyline (new,
+        skippable route poses) and resolve the shorter pieces one by one. Once per piece."""
+        i = self.i
+        if self.split[i]:
+            return False
+        self.split[i] = True
+        a, b, _ = self._ends()
+        poly = self.planner.polyline(a, b)
+        if poly is None or len(poly) <= 2:
+            return False
+        mids = polyline_poses(poly, a[2], b[2])[1:-1]
+        m = len(mids)
+        self.poses = np.insert(self.poses, i + 1, mids, axis=0)
+        self.pieces[i : i + 1] = [_todo() for _ in range(m + 1)]
+        self.joint[i : i + 1] = [False] * (m + 1)
+        self.backtracks[i : i + 1] = [0] * (m + 1)
+        self.fixed[i : i + 1] = [False] * (m + 1)
+        self.skips[i : i + 1] = [0] * (m + 1)
+        self.split[i : i + 1] = [True] * (m + 1)
+        self._count("split_pieces")
+        return True
+
+    def _backtrack(self) -> bool:
+        """Pose i's heading may be the culprit: re-plan the previous piece choosing it jointly."""
+        i = self.i
+        if i == 0 or self.backtracks[i] >= MAX_BACKTRACKS:
+            return False
+        self.backtracks[i] += 1
+        self.pieces[i - 1].samples = None
+        self.joint[i - 1] = True
+        self.i -= 1
+        return True
+
+    def _via_next(self) -> bool:
+        """Before giving pose i+1 up: a lattice path a -> pose i+2 that still passes within the
+        slack of pose i+1 (so its weeds stay covered)."""
+        i = self.i
+        if i + 1 >= len(self.pieces) or self.slack_at is None:
+            return False
+        a, b, c = self._ends()
+        s_b = self.slack_at(b[:2])
+        if s_b is None:
+            return False
+        j = self.planner.join_via(a, b, s_b, c)
+        if j is None:
+            return False
+        self._remove_pose(i + 1, piece=i + 1)
+        _set(self.pieces[i], j)
+        self._count("via_pieces")
+        self.i += 1
+        return True
+
+    def _skip_next(self) -> bool:
+        """Skip pose i+1 (its weeds are re-covered afterwards): plan a -> pose i+2."""
+        i = self.i
+        if i + 1 >= len(self.pieces) or self.fixed[i] or self.skips[i] >= MAX_SKIPS:
+            return False
+        self.skips[i] += 1
+        self._count("skipped_poses")
+        self._remove_pose(i + 1, piece=i + 1)
+        self.pieces[i] = _todo()
+        return True
+
+    def _end_before_last(self) -> bool:
+        """The path's last pose cannot be reached (nothing comes after it to skip to): end the
+        path at pose i; its weeds are re-covered by the caller, or left to spurs. Dropping the
+        poses before it instead would only unwind the route."""
+        i = self.i
+        if i + 1 != len(self.pieces) or i == 0 or self.fixed[i]:
+            return False
+        self._count("skipped_poses")
+        self._remove_pose(i + 1, piece=i)
+        return True
+
+    def _via_prev(self) -> bool:
+        """Before dropping pose i: a lattice path pose i-1 -> pose i+1 that passes within the
+        slack of pose i."""
+        i = self.i
+        if i == 0 or self.slack_at is None:
+            return False
+        a, b, _ = self._ends()
+        s_a = self.slack_at(a[:2])
+        if s_a is None:
+            return False
+        j = self.planner.join_via(self.poses[i - 1], a, s_a, b)
+        if j is None:
+            return False
+        self._remove_pose(i, piece=i)
+        _set(self.pieces[i - 1], j)
+        self._count("via_pieces")
+        return True
+
+    def _drop_prev(self) -> bool:
+        """Pose i itself cannot be driven through (e.g. deep in a concave corner, where no turn
+        of radius R fits): drop it and join pose i-1 -> pose i+1."""
+        i = self.i
+        if i == 0 or self.fixed[i - 1] or self.drops >= len(self.pieces):
+            return False
+        self.drops += 1
+        self._count("skipped_poses")
+        self._remove_pose(i, piece=i)
+        self.pieces[i - 1] = _todo()
+        self.i -= 1
+        return True
+
+    def _give_up(self) -> bool:
+        """Nothing cleared the piece: keep its plain Dubins join, counted as failed."""
+        i = self.i
+        self.trace["failed"] += 1
+        fp = path_through(self.poses[i : i + 2], self.planner.radius)
+        piece = self.pieces[i]
         piece.samples, piece.curvature, piece.via, piece.how = (
             fp.poses,
             fp.curvature,
             np.zeros((0, 3)),
             "failed",
         )
-        i += 1
-    return poses, pieces
+        self.i += 1
+        return True
 
 
 def _set(piece: _Piece, j) -> None:
