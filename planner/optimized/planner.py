@@ -341,102 +341,25 @@ class _Planner:
 
 
 def plan(problem: Problem, params: PlanParams, opt: OptimizedParams | None = None) -> PlanResult:
+    """Plan with corridor sweeps where the weeds are dense and a tour for the rest (see the
+    module docstring); the cheapest candidate route by the search's own price wins."""
     t0 = time.perf_counter()
     opt = opt or params.optimized
     targets = make_targets(problem.weeds, problem.reachable_mask)
     n_weeds = int((problem.reachable_mask & (problem.weeds.radius > 0)).sum())
     dense = n_weeds >= opt.hybrid_min_weeds
-    if dense:  # dense surveys are searched and compared on their own weights
-        opt = replace(
-            opt,
-            curved_weight=opt.dense_curved_weight,
-            turn_penalty_m=opt.dense_turn_penalty_m,
-            n_neighbours=opt.dense_n_neighbours,
-        )
-    pl = _Planner(problem, params, opt)
+    pl = _Planner(problem, params, _search_weights(opt, dense))
     trace: dict = {"n_targets": len(targets)}
     route = pl.start[None, :]
     if len(targets):
-        # Corridor chunks where the weeds are dense; if they sweep most of the field, a tour
-        # collects the rest and the chunks are spliced into it. Large surveys have the time
-        # to try several density thresholds, and (up to tour_max_weeds) one tour of every
-        # target; the cheapest route wins. Small surveys are one tour.
-        levels = (
-            opt.dense_min_density
-            if n_weeds >= opt.dense_levels_min_weeds
-            else (opt.dense_min_density[:1])
-        )
-        if not dense:
-            levels = ()
-        best = None
-        # Every (density level, corridor width) makes a sweep plan. Plans of one level and
-        # one kind (narrow / wide, split at corridor_wide_m, and backbone: the wide sweeps of
-        # a moderately dense level) are screened with a quick tour of what they miss (the
-        # corridors' own cost misjudges what their misses cost the tour); the best of each
-        # level and kind gets the full tour, and the final routes compete. The quick tour
-        # misranks plans of different kinds and levels: no screening across.
-        groups: dict[tuple[float, str], list] = {}
-        for level in levels:
-            comps = pl.components(level)
-            widths = [
-                (w, "wide" if w >= opt.corridor_wide_m else "narrow") for w in opt.corridor_widths_m
-            ]
-            if comps:
-                density, area_share = pl.extent(comps)
-                if (
-                    density <= opt.corridor_backbone_max_density
-                    and area_share >= opt.corridor_backbone_min_area_share
-                ):
-                    widths += [(w, "backbone") for w in opt.corridor_backbone_widths_m]
-            for width, kind in widths:
-                chunks, covered, specs = pl.chunks(comps, (width,))
-                share = float(covered.sum()) / max(len(problem.weeds), 1)
-                # a backbone sweeps about half the weeds by design: exempt from the share
-                if not chunks or (share < opt.tour_skip_share and kind != "backbone"):
-                    continue
-                groups.setdefault((level, kind), []).append((level, width, chunks, covered, specs))
-        finalists, screened = [], []
-        for plans in groups.values():
-            if len(plans) > 1:
-                priced = []
-                for sweep in plans:
-                    quick = pl.hybrid(sweep[2], sweep[3], {}, quick=True)
-                    if pl.admissible(quick):
-                        priced.append((pl.price(quick), sweep))
-                        screened.append((sweep[0], sweep[1], round(priced[-1][0], 1)))
-                plans = [min(priced, key=lambda c: c[0])[1]] if priced else []
-            finalists += plans
-        finals: list = []
-        for level, width, chunks, covered, specs in finalists:
-            sub: dict = {
-                "builder": "hybrid",
-                "dense": {
-                    "min_density": level,
-                    "width_m": width,
-                    "chunks": len(chunks),
-                    "specs": specs,
-                    "swept_share": round(float(covered.sum()) / len(problem.weeds), 3),
-                    "screened": screened,
-                },
-            }
-            cand = pl.hybrid(chunks, covered, sub)
-            if not pl.admissible(cand):
-                continue
-            price = pl.price(cand)
-            finals.append((level, width, round(price, 1)))
-            if best is None or price < best[0]:
-                best = (price, cand, sub)
-        if best is not None:
-            best[2]["dense"]["finalists"] = finals
-        if best is None or n_weeds <= opt.tour_max_weeds:
+        best = _best_hybrid(pl, _density_levels(pl.opt, n_weeds, dense))
+        if best is None or n_weeds <= pl.opt.tour_max_weeds:
             sub = {"builder": "tour"}
-            cand = pl.tour(targets, pl.start, sub)
-            price = pl.price(cand)
-            if best is None or price < best[0]:
-                best = (price, cand, sub)
-        price, route, sub = best
-        trace.update(sub)
-        trace["price"] = round(price, 1)
+            tour = pl.tour(targets, pl.start, sub)
+            best = _cheaper(best, _Candidate(pl.price(tour), tour, sub))
+        route = best.route
+        trace.update(best.trace)
+        trace["price"] = round(best.price, 1)
     path, _ = (
         pl.sample(route)
         if len(route) > 1
@@ -451,3 +374,139 @@ def plan(problem: Problem, params: PlanParams, opt: OptimizedParams | None = Non
         compute_time_s=time.perf_counter() - t0,
         trace=trace,
     )
+
+
+@dataclass(frozen=True)
+class _Sweep:
+    """Corridor sweeps of the dense components at one density level and one corridor width."""
+
+    level: float  # min_density of the components
+    width: float  # corridor width, metres
+    kind: str  # "narrow" | "wide" | "backbone": plans are screened within one (level, kind)
+    chunks: list[np.ndarray]  # route chunks, one per component
+    covered: np.ndarray  # (W,) bool: the weeds the chunks cover
+    specs: list[str]  # the corridor spec chosen per chunk
+
+
+@dataclass(frozen=True)
+class _Candidate:
+    """A complete route, its price (:meth:`_Planner.price`) and its trace section."""
+
+    price: float
+    route: np.ndarray
+    trace: dict
+
+
+def _cheaper(best: _Candidate | None, cand: _Candidate) -> _Candidate:
+    """The cheaper of the two; the earlier one on a tie."""
+    return cand if best is None or cand.price < best.price else best
+
+
+def _search_weights(opt: OptimizedParams, dense: bool) -> OptimizedParams:
+    """Dense surveys are searched and compared on their own weights (length, not energy)."""
+    if not dense:
+        return opt
+    return replace(
+        opt,
+        curved_weight=opt.dense_curved_weight,
+        turn_penalty_m=opt.dense_turn_penalty_m,
+        n_neighbours=opt.dense_n_neighbours,
+    )
+
+
+def _density_levels(opt: OptimizedParams, n_weeds: int, dense: bool) -> tuple[float, ...]:
+    """Density thresholds to try: none for a small survey, all of them for a large one (which
+    has the time), else the first."""
+    if not dense:
+        return ()
+    if n_weeds >= opt.dense_levels_min_weeds:
+        return tuple(opt.dense_min_density)
+    return tuple(opt.dense_min_density[:1])
+
+
+def _best_hybrid(pl: _Planner, levels: tuple[float, ...]) -> _Candidate | None:
+    """The cheapest hybrid route over all sweep plans, or None when no plan qualifies.
+
+    Every (density level, corridor width) makes a sweep plan. Plans of one level and one kind
+    (narrow / wide, split at corridor_wide_m, and backbone: the wide sweeps of a moderately
+    dense level) are screened with a quick tour of what they miss (the corridors' own cost
+    misjudges what their misses cost the tour); the best of each level and kind gets the full
+    tour, and the final routes compete. The quick tour misranks plans of different kinds and
+    levels: no screening across.
+    """
+    finalists, screened = _screen(pl, _sweep_plans(pl, levels))
+    best = None
+    finals: list[tuple[float, float, float]] = []
+    for sweep in finalists:
+        sub: dict = {
+            "builder": "hybrid",
+            "dense": {
+                "min_density": sweep.level,
+                "width_m": sweep.width,
+                "chunks": len(sweep.chunks),
+                "specs": sweep.specs,
+                "swept_share": round(float(sweep.covered.sum()) / len(pl.problem.weeds), 3),
+                "screened": screened,
+            },
+        }
+        route = pl.hybrid(sweep.chunks, sweep.covered, sub)
+        if not pl.admissible(route):
+            continue
+        price = pl.price(route)
+        finals.append((sweep.level, sweep.width, round(price, 1)))
+        best = _cheaper(best, _Candidate(price, route, sub))
+    if best is not None:
+        best.trace["dense"]["finalists"] = finals
+    return best
+
+
+def _sweep_plans(pl: _Planner, levels: tuple[float, ...]) -> dict[tuple[float, str], list[_Sweep]]:
+    """The sweep plans worth a tour, grouped by (level, kind): those whose chunks cover at
+    least ``tour_skip_share`` of the weeds (a backbone, about half by design, is exempt)."""
+    opt, n_all = pl.opt, len(pl.problem.weeds)
+    groups: dict[tuple[float, str], list[_Sweep]] = {}
+    for level in levels:
+        comps = pl.components(level)
+        for width, kind in _corridor_widths(pl, comps):
+            chunks, covered, specs = pl.chunks(comps, (width,))
+            share = float(covered.sum()) / max(n_all, 1)
+            if not chunks or (share < opt.tour_skip_share and kind != "backbone"):
+                continue
+            sweep = _Sweep(level, width, kind, chunks, covered, specs)
+            groups.setdefault((level, kind), []).append(sweep)
+    return groups
+
+
+def _corridor_widths(pl: _Planner, comps: list[np.ndarray]) -> list[tuple[float, str]]:
+    """(width, kind) to sweep these components with; backbone widths where the components are
+    moderately dense and spread over enough of the field."""
+    opt = pl.opt
+    widths = [(w, "wide" if w >= opt.corridor_wide_m else "narrow") for w in opt.corridor_widths_m]
+    if comps:
+        density, area_share = pl.extent(comps)
+        if (
+            density <= opt.corridor_backbone_max_density
+            and area_share >= opt.corridor_backbone_min_area_share
+        ):
+            widths += [(w, "backbone") for w in opt.corridor_backbone_widths_m]
+    return widths
+
+
+def _screen(
+    pl: _Planner, groups: dict[tuple[float, str], list[_Sweep]]
+) -> tuple[list[_Sweep], list[tuple[float, float, float]]]:
+    """The best plan of each group by a quick tour (a group of one passes as it is), and the
+    (level, width, quick price) of every plan screened."""
+    finalists: list[_Sweep] = []
+    screened: list[tuple[float, float, float]] = []
+    for plans in groups.values():
+        if len(plans) > 1:
+            priced = []
+            for sweep in plans:
+                quick = pl.hybrid(sweep.chunks, sweep.covered, {}, quick=True)
+                if pl.admissible(quick):
+                    priced.append((pl.price(quick), sweep))
+                    screened.append((sweep.level, sweep.width, round(priced[-1][0], 1)))
+            plans = [min(priced, key=lambda c: c[0])[1]] if priced else []
+        finalists += plans
+    return finalists, screened
