@@ -76,58 +76,14 @@ def clear_route(
         return route, path, trace
 
     planner = JoinPlanner(space, params)
-    poses = np.asarray(route.poses, dtype=float).reshape(-1, 3).copy()
-    at = locate_route_samples(poses, samples)
-    poses = samples[at].copy()  # anchor pieces on the samples (see locate_route_samples)
-    curv = np.asarray(path.curvature, dtype=float)
-    pieces = []
-    bad_prefix = np.concatenate([[0], np.cumsum(~ok)])
-    for i in range(len(poses) - 1):
-        a, b = int(at[i]), int(at[i + 1])
-        clean = bad_prefix[b + 1] - bad_prefix[a] == 0
-        if clean:
-            pieces.append(_Piece(samples[a : b + 1], curv[a : b + 1], np.zeros((0, 3))))
-        else:
-            pieces.append(_todo())
-    # Samples after the last route pose (a planner may end its path beyond it) form a piece
-    # to a pseudo pose at the path's end.
-    tail_end = None
-    if at[-1] < len(samples) - 1:
-        tail_end = samples[-1].copy()
-        a = int(at[-1])
-        clean = bad_prefix[len(samples)] - bad_prefix[a] == 0
-        poses = np.vstack([poses, tail_end])
-        pieces.append(_Piece(samples[a:], curv[a:], np.zeros((0, 3))) if clean else _todo())
-
-    # Route poses inside the keep-out: move them out (keeping their heading), replan around.
-    bad_pose = ~space.admissible(poses[:, :2])
-    bad_pose[0] = False  # the start is where the robot is; the caller checks it
-    if bad_pose.any():
-        idx = np.flatnonzero(bad_pose)
-        poses[idx, :2] = space.project(poses[idx, :2])
-        trace["moved_poses"] = int(len(idx))
-        for i in idx:
-            pieces[i - 1].samples = None
-            if i < len(pieces):
-                pieces[i].samples = None
-
-    # Route poses facing the keep-out or the field edge too closely to drive on: choose their
-    # heading jointly with the joins into and out of them.
-    joint = [False] * len(pieces)
-    near = ~space.admissible_within(poses[:, :2], 2.0 * planner.radius)
-    for i in np.flatnonzero(near):
-        # the path's last pose may face a boundary: nothing drives on from it
-        if 0 < i < len(poses) - 1 and planner.trapped(poses[i]):
-            pieces[i - 1].samples = None
-            joint[i - 1] = True
-            if i < len(pieces):
-                pieces[i].samples = None
+    poses, pieces, last_fixed = _cut_pieces(route, path, ok)
+    _free_moved_poses(poses, pieces, space, trace)
+    joint = _trapped_poses(poses, pieces, space, planner)
     trace["trapped_poses"] = int(sum(joint))
 
     weeds = problem.weeds
     reach = np.flatnonzero(problem.reachable_mask & (weeds.radius > 0))
     slack_at = _slack_function(weeds.xy[reach], weeds.radius[reach])
-    last_fixed = tail_end is not None
     poses, pieces = _resolve(poses, pieces, planner, trace, joint, last_fixed, slack_at)
 
     # Re-cover weeds the replanned pieces no longer pass.
@@ -147,21 +103,7 @@ def clear_route(
 
     out_path = _assemble(poses, pieces)
     if attempts:
-        still = set(
-            _uncovered(weeds.xy[reach], weeds.radius[reach], out_path.poses[:, :2], reach).tolist()
-        )
-        trace["recovered_weeds"] = sorted(set(attempts) - still)
-        trace["uncovered_weeds"] = sorted(still)
-        # Diagnosis: a weed farther than r_i from every radius-R circle inside the drivable
-        # region sits where no forward turn fits (a concave corner's pocket); the validator's
-        # reachability rule does not know the turning radius.
-        if still:
-            idx = np.array(sorted(still), dtype=np.intp)
-            room = space.turn_room(planner.radius)
-            d = shapely.distance(room, shapely.points(weeds.xy[idx])) if not room.is_empty else None
-            trace["no_turn_room_weeds"] = (
-                sorted(idx.tolist()) if d is None else idx[d > weeds.radius[idx]].tolist()
-            )
+        _trace_cover(trace, attempts, out_path, problem, reach, space, planner.radius)
     route_poses = [poses[0]]
     for i, p in enumerate(pieces):
         route_poses.extend(p.via)
@@ -169,6 +111,98 @@ def clear_route(
     trace["pieces"] = dict(sorted(planner.stats.items()))
     trace["time_s"] = round(time.perf_counter() - t0, 4)
     return Route(np.vstack(route_poses)), out_path, trace
+
+
+def _cut_pieces(route: Route, path: Path, ok: np.ndarray) -> tuple[np.ndarray, list[_Piece], bool]:
+    """The path cut at its route poses: (poses anchored on their samples, one piece per pair
+    of consecutive poses -- kept when all its samples are admissible (``ok``), else to be
+    planned -- and whether a pseudo pose at the path's end was added, which must stay)."""
+    samples = np.asarray(path.poses, dtype=float)
+    poses = np.asarray(route.poses, dtype=float).reshape(-1, 3).copy()
+    at = locate_route_samples(poses, samples)
+    poses = samples[at].copy()  # anchor pieces on the samples (see locate_route_samples)
+    curv = np.asarray(path.curvature, dtype=float)
+    pieces = []
+    bad_prefix = np.concatenate([[0], np.cumsum(~ok)])
+    for i in range(len(poses) - 1):
+        a, b = int(at[i]), int(at[i + 1])
+        clean = bad_prefix[b + 1] - bad_prefix[a] == 0
+        if clean:
+            pieces.append(_Piece(samples[a : b + 1], curv[a : b + 1], np.zeros((0, 3))))
+        else:
+            pieces.append(_todo())
+    # Samples after the last route pose (a planner may end its path beyond it) form a piece
+    # to a pseudo pose at the path's end.
+    if at[-1] >= len(samples) - 1:
+        return poses, pieces, False
+    a = int(at[-1])
+    clean = bad_prefix[len(samples)] - bad_prefix[a] == 0
+    poses = np.vstack([poses, samples[-1].copy()])
+    pieces.append(_Piece(samples[a:], curv[a:], np.zeros((0, 3))) if clean else _todo())
+    return poses, pieces, True
+
+
+def _free_moved_poses(
+    poses: np.ndarray, pieces: list[_Piece], space: ObstacleSpace, trace: dict
+) -> None:
+    """Route poses inside the keep-out move out (keeping their heading); the pieces on both
+    sides are re-planned. The start is where the robot is: the caller checks it."""
+    bad_pose = ~space.admissible(poses[:, :2])
+    bad_pose[0] = False
+    if not bad_pose.any():
+        return
+    idx = np.flatnonzero(bad_pose)
+    poses[idx, :2] = space.project(poses[idx, :2])
+    trace["moved_poses"] = int(len(idx))
+    for i in idx:
+        pieces[i - 1].samples = None
+        if i < len(pieces):
+            pieces[i].samples = None
+
+
+def _trapped_poses(
+    poses: np.ndarray, pieces: list[_Piece], space: ObstacleSpace, planner: JoinPlanner
+) -> list[bool]:
+    """Route poses facing the keep-out or the field edge too closely to drive on: their pieces
+    are re-planned with the heading chosen jointly with the joins into and out of them
+    (``joint[i]``: pose i+1). The path's last pose may face a boundary: nothing drives on."""
+    joint = [False] * len(pieces)
+    near = ~space.admissible_within(poses[:, :2], 2.0 * planner.radius)
+    for i in np.flatnonzero(near):
+        if 0 < i < len(poses) - 1 and planner.trapped(poses[i]):
+            pieces[i - 1].samples = None
+            joint[i - 1] = True
+            if i < len(pieces):
+                pieces[i].samples = None
+    return joint
+
+
+def _trace_cover(
+    trace: dict,
+    attempts: dict[int, int],
+    out_path: Path,
+    problem: Problem,
+    reach: np.ndarray,
+    space: ObstacleSpace,
+    radius: float,
+) -> None:
+    """Which re-covered weeds the final path covers, which it still misses, and of those which
+    sit where no forward turn fits (farther than r_i from every radius-R circle inside the
+    drivable region: a concave corner's pocket; the validator's reachability rule does not
+    know the turning radius)."""
+    weeds = problem.weeds
+    still = set(
+        _uncovered(weeds.xy[reach], weeds.radius[reach], out_path.poses[:, :2], reach).tolist()
+    )
+    trace["recovered_weeds"] = sorted(set(attempts) - still)
+    trace["uncovered_weeds"] = sorted(still)
+    if still:
+        idx = np.array(sorted(still), dtype=np.intp)
+        room = space.turn_room(radius)
+        d = shapely.distance(room, shapely.points(weeds.xy[idx])) if not room.is_empty else None
+        trace["no_turn_room_weeds"] = (
+            sorted(idx.tolist()) if d is None else idx[d > weeds.radius[idx]].tolist()
+        )
 
 
 def _resolve(
