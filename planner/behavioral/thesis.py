@@ -21,6 +21,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from planner.behavioral.planner import DOTSP
 from planner.behavioral.planner import plan as behavioral_plan
 from planner.obstacles.clearance import clear_route
 from planner.obstacles.cspace import adjust_targets
@@ -28,8 +29,6 @@ from planner.obstacles.legs import ObstacleContext, avoid_route, route_tail
 from planner.params import PlanParams
 from planner.path import path_through
 from planner.types import PlanResult, Problem, Route
-
-DOTSP = "dotsp"
 
 
 def plan(problem: Problem, params: PlanParams) -> PlanResult:
