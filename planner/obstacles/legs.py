@@ -31,7 +31,7 @@ import shapely
 
 from planner.obstacles import lattice
 from planner.obstacles.collision import first_collision, salient_points
-from planner.obstacles.cspace import ObstacleSpace
+from planner.obstacles.cspace import ObstacleSpace, grow
 from planner.obstacles.detour import JoinPlanner
 from planner.obstacles.grid import ObstacleGrid, dynamic_grids
 from planner.obstacles.sight import SightLines
@@ -80,7 +80,7 @@ class ObstacleContext:
     @property
     def _sight(self) -> SightLines:
         if "_sight_lines" not in self.__dict__:
-            coarse = self.space.raw.buffer(self.params.obstacles.safe_margin_m, quad_segs=2)
+            coarse = grow(self.space.raw, self.params.obstacles.safe_margin_m, quad_segs=2)
             self.__dict__["_sight_lines"] = SightLines.of(coarse)
         return self.__dict__["_sight_lines"]
 
@@ -196,10 +196,7 @@ def _lattice_to(p0: np.ndarray, goal: np.ndarray, ctx: ObstacleContext):
         ctx.budget -= 1
         s = max(o.min_step_m, step * (1.0 - k / (o.step_reductions + 1)), r * theta)
         ctx.count("lattice_searches")
-        res = lattice.search(
-            p0,
-            goals,
-            ctx.space,
+        spec = lattice.LatticeSpec(
             radius=r,
             curvatures=np.array([theta / s, -theta / s]),  # the cone's two extreme angles
             step=s,
@@ -209,6 +206,7 @@ def _lattice_to(p0: np.ndarray, goal: np.ndarray, ctx: ObstacleContext):
             goal_tol=max(0.5 * s, o.grid_cell_m),
             shot=False,
         )
+        res = lattice.search(p0, goals, ctx.space, spec)
         if res is not None:
             return res
         if s <= o.min_step_m:
