@@ -1,5 +1,8 @@
 """Field boundary and keep-out obstacles: GeoJSON (WGS84 lon/lat) in, ENU shapely polygons out.
 
+Shapefile, GeoPackage and KML/KMZ layers (by extension) are read by ``mission.gisio`` into the
+same GeoJSON-like features, out of their own CRS, and checked here the same way.
+
 Boundary files come from farm GIS tools and hand-drawn maps, so obstacles are repaired where
 that is safe (self-intersections, overlaps) and rejected with the feature named where it is not.
 Positions without a height are placed at the frame origin's height, the same reference the
@@ -32,14 +35,27 @@ FAR_FROM_SURVEY_M = 50_000.0
 MIN_WIDTH_M = 1e-3
 
 
-def read_field(path: str | Path, frame: EnuFrame, warnings: list[str] | None = None) -> Polygon:
-    """The operational area: a Polygon, or a Feature / FeatureCollection holding exactly one.
+def read_field(
+    path: str | Path,
+    frame: EnuFrame,
+    warnings: list[str] | None = None,
+    *,
+    layer: str | None = None,
+) -> Polygon:
+    """The operational area: a Polygon, or a Feature / FeatureCollection holding exactly one
+    (or a GIS file's ``layer`` holding one polygon feature).
 
     Notes on what was accepted but not as written (an unclosed ring) go to ``warnings``.
     """
     source = str(path)
     notes = warnings if warnings is not None else []
-    doc = _load_json(path)
+    gis = _gis_features(path, layer, "--field-layer")
+    if gis is not None and len(gis[0]) != 1:
+        raise InputError(
+            f"a field boundary is one Polygon, but layer {gis[2]!r} has {len(gis[0])} features",
+            file=source,
+        )
+    doc = {"type": "FeatureCollection", "features": gis[0]} if gis else _load_json(path)
     if isinstance(doc, dict):
         check_geojson_crs(doc, source)
     if isinstance(doc, dict) and doc.get("type") == "FeatureCollection":
@@ -50,7 +66,7 @@ def read_field(path: str | Path, frame: EnuFrame, warnings: list[str] | None = N
                 f"{len(features)} features",
                 file=source,
             )
-        geom, where = _feature_geometry(features[0], 0, source), "features[0]"
+        geom, where = _feature_geometry(features[0], 0, source), _label(gis, 0)
     elif isinstance(doc, dict) and doc.get("type") == "Feature":
         geom, where = _feature_geometry(doc, None, source), "the Feature"
     else:
@@ -106,10 +122,18 @@ class Obstacles:
         return len(self.polygons)
 
 
-def read_obstacles(path: str | Path, frame: EnuFrame, field: Polygon | None = None) -> Obstacles:
-    """Polygon / MultiPolygon features; an empty FeatureCollection means no obstacles."""
+def read_obstacles(
+    path: str | Path,
+    frame: EnuFrame,
+    field: Polygon | None = None,
+    *,
+    layer: str | None = None,
+) -> Obstacles:
+    """Polygon / MultiPolygon features; an empty FeatureCollection (or GIS ``layer``) means no
+    obstacles."""
     source = str(path)
-    doc = _load_json(path)
+    gis = _gis_features(path, layer, "--obstacles-layer")
+    doc = {"type": "FeatureCollection", "features": gis[0]} if gis else _load_json(path)
     if isinstance(doc, dict):
         check_geojson_crs(doc, source)
     if isinstance(doc, dict) and doc.get("type") == "FeatureCollection":
@@ -129,7 +153,7 @@ def read_obstacles(path: str | Path, frame: EnuFrame, field: Polygon | None = No
         geom = _feature_geometry(feat, i, source)
         given = _feature_name(feat)
         name = given if given is not None else f"obstacle {i + 1}"
-        label = f"features[{i}]" + (f" ({given!r})" if given is not None else "")
+        label = _label(gis, i) + (f" ({given!r})" if given is not None else "")
         gtype = geom.get("type")
         if gtype == "Polygon":
             parts = [geom.get("coordinates")]
@@ -216,6 +240,27 @@ def polygon_to_lonlat(poly: Polygon, frame: EnuFrame) -> list[list[list[float]]]
 
 
 # --- helpers --------------------------------------------------------------------------------
+
+
+def _gis_features(
+    path: str | Path, layer: str | None, option: str
+) -> tuple[list[dict], list[str], str] | None:
+    """A GIS file's polygon features, their labels and the layer (``mission.gisio``); None for
+    GeoJSON."""
+    from mission.gisio import is_gis_path, read_polygons
+
+    if is_gis_path(path):
+        return read_polygons(path, layer=layer, option=option)
+    if layer is not None:
+        raise InputError(
+            f"{option} applies to Shapefile, GeoPackage and KML/KMZ files only", file=str(path)
+        )
+    return None
+
+
+def _label(gis: tuple[list[dict], list[str], str] | None, i: int) -> str:
+    """Feature i in messages: ``features[i]`` (GeoJSON), else the GIS layer and feature."""
+    return gis[1][i] if gis else f"features[{i}]"
 
 
 def _load_json(path: str | Path) -> Any:

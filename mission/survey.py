@@ -1,7 +1,8 @@
-"""Read a GNSS weed survey (CSV or GeoJSON) into WGS84 and local ENU coordinates.
+"""Read a GNSS weed survey (CSV, GeoJSON or a GIS file) into WGS84 and local ENU coordinates.
 
-Every rejected value is reported with the file, the physical line (CSV; the header is line 1)
-or ``features[i]`` (GeoJSON), and the column, so a field technician can fix the file at once.
+Every rejected value is reported with the file, the physical line (CSV; the header is line 1),
+``features[i]`` (GeoJSON) or the layer and feature (Shapefile, GeoPackage, KML/KMZ, read by
+``mission.gisio``), and the column, so a field technician can fix the file at once.
 The input formats and the default origin are described in ``docs/survey-format.md``.
 """
 
@@ -63,13 +64,17 @@ class Survey:
     origin: Origin
     attributes: tuple[dict, ...]  # the other CSV columns / GeoJSON properties, per weed
     source: str  # the file read
-    format: str = "csv"  # "csv" | "geojson"
+    format: str = "csv"  # "csv" | "geojson" | "gis" (then ``lines`` holds the fids)
+    layer: str = ""  # the layer read from a GIS file
 
     def __len__(self) -> int:
         return len(self.ids)
 
     def where(self, i: int) -> str:
-        """Location of weed i in its file: ``"line 7"`` or ``"features[3]"``."""
+        """Location of weed i in its file: ``"line 7"``, ``"features[3]"`` or
+        ``"layer 'weeds', feature 3 (fid 4)"``."""
+        if self.format == "gis":
+            return f"layer {self.layer!r}, feature {i} (fid {self.lines[i]})"
         return f"features[{self.lines[i]}]" if self.format == "geojson" else f"line {self.lines[i]}"
 
 
@@ -117,6 +122,9 @@ def read_survey(
     origin: Origin | None = None,
     crs: str | None = None,
     origin_alt_from_weeds: bool = False,
+    layer: str | None = None,
+    id_field: str | None = None,
+    sigma_field: str | None = None,
 ) -> Survey:
     """Read a survey file; ``origin`` defaults to :func:`default_origin` of the weeds.
 
@@ -127,9 +135,28 @@ def read_survey(
 
     ``crs`` names the CRS of the coordinate columns when they are not WGS84 (``"EPSG:…"``):
     projected ``easting``/``northing`` need it; geographic ``lat``/``lon`` may use it too.
+
+    A Shapefile, GeoPackage or KML/KMZ (by extension) is read through ``mission.gisio`` in its
+    own CRS (``crs`` only for a file without one): ``layer``, ``id_field`` and ``sigma_field``
+    choose what to read, and apply to these files only.
     """
     path = Path(path)
     source = str(path)
+    from mission.gisio import is_gis_path
+
+    if is_gis_path(path):
+        rows, layer_name = _gis_rows(path, layer, id_field, sigma_field, crs)
+        return _build(rows, source, "gis", origin, None, origin_alt_from_weeds, layer_name)
+    for option, value in (
+        ("--layer", layer),
+        ("--id-field", id_field),
+        ("--sigma-field", sigma_field),
+    ):
+        if value is not None:
+            raise InputError(
+                f"{option} applies to Shapefile, GeoPackage and KML/KMZ surveys only",
+                file=source,
+            )
     text = _read_text(path)
     if _is_geojson(path, text):
         if crs is not None and _crs_is_not_wgs84(crs, source):
@@ -358,6 +385,30 @@ def _number(cell: str, source: str, line: int, column: str) -> float:
     return value
 
 
+def _gis_rows(
+    path: Path, layer: str | None, id_field: str | None, sigma_field: str | None, crs: str | None
+) -> tuple[_Rows, str]:
+    """A GIS layer's points as lon/lat rows (gisio has taken them out of the file's CRS)."""
+    from mission.gisio import read_points
+
+    pts = read_points(path, layer=layer, id_field=id_field, sigma_field=sigma_field, crs=crs)
+    rows = _Rows(
+        "geographic",
+        list(pts.ids),
+        [int(f) for f in pts.layer.fids],
+        pts.lon.tolist(),
+        pts.lat.tolist(),
+        pts.height.tolist(),
+        pts.sigma.tolist(),
+        list(pts.attributes),
+        "geometry",
+        "geometry",
+        pts.sigma_name or "sigma",
+        pts.id_name or "id",
+    )
+    return rows, pts.layer.name
+
+
 def _geojson_rows(text: str, source: str) -> _Rows:
     doc = parse_json(text, source)
     if isinstance(doc, dict) and doc.get("type") == "Feature":
@@ -504,6 +555,7 @@ def _build(
     origin: Origin | None,
     crs: str | None,
     origin_alt_from_weeds: bool = False,
+    layer: str = "",
 ) -> Survey:
     c1 = np.array(rows.c1, dtype=float)
     c2 = np.array(rows.c2, dtype=float)
@@ -511,12 +563,17 @@ def _build(
     sigma = np.array(rows.sigma, dtype=float)
 
     def where(i: int) -> dict[str, Any]:
-        if fmt == "geojson":
+        if fmt in ("geojson", "gis"):
             return {"file": source}
         return {"file": source, "line": rows.lines[i]}
 
+    def place(i: int) -> str:
+        if fmt == "gis":
+            return f"layer {layer!r}, feature {i} (fid {rows.lines[i]})"
+        return f"features[{rows.lines[i]}]" if fmt == "geojson" else f"line {rows.lines[i]}"
+
     def prefix(i: int) -> str:
-        return f"features[{rows.lines[i]}]: " if fmt == "geojson" else ""
+        return "" if fmt == "csv" else f"{place(i)}: "
 
     bad = np.flatnonzero(sigma < 0)
     if bad.size:
@@ -564,7 +621,9 @@ def _build(
     else:
         lat, lon, alt = c2, c1, height
 
-    height_col = "coordinates[2]" if fmt == "geojson" else ("z" if rows.kind == "local" else "alt")
+    height_col = {"geojson": "coordinates[2]", "gis": "geometry"}.get(
+        fmt, "z" if rows.kind == "local" else "alt"
+    )
     for values, name, lo, hi, col, may_be_absent in (
         (lat, "latitude", -90.0, 90.0, rows.c2_name, False),
         (lon, "longitude", -180.0, 180.0, rows.c1_name, False),
@@ -598,8 +657,7 @@ def _build(
     first_seen: dict[str, int] = {}
     for i, weed_id in enumerate(rows.ids):
         if weed_id in first_seen:
-            j = first_seen[weed_id]
-            other = f"features[{rows.lines[j]}]" if fmt == "geojson" else f"line {rows.lines[j]}"
+            other = place(first_seen[weed_id])
             raise InputError(
                 f"{prefix(i)}duplicate id {weed_id!r} (first on {other})",
                 column=rows.id_name,
@@ -636,4 +694,5 @@ def _build(
         attributes=tuple(rows.attributes),
         source=source,
         format=fmt,
+        layer=layer,
     )

@@ -22,7 +22,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "Writes plan.json (see docs/plan-format.md).",
     )
     p.add_argument(
-        "survey", help="weed survey: CSV (lat/lon, x/y or easting/northing) or GeoJSON points"
+        "survey",
+        help="weed survey: CSV (lat/lon, x/y or easting/northing), GeoJSON points, or points "
+        "in a Shapefile (.shp, zipped .zip), GeoPackage (.gpkg) or KML/KMZ in any CRS "
+        "(docs/survey-format.md)",
     )
     p.add_argument(
         "-o", "--output", default="plan.json", help="plan file to write (default: ./plan.json)"
@@ -45,14 +48,39 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="plan although weeds lie more than 20 km from the origin (up to 200 km; the "
         "frame's metres are then slightly off ground metres, docs/geometry.md)",
     )
-    p.add_argument("--crs", help="CRS of easting/northing columns, e.g. EPSG:32633")
+    p.add_argument(
+        "--crs",
+        help="CRS of easting/northing columns, e.g. EPSG:32633 (a GIS survey's own CRS is used; "
+        "--crs only for one without, e.g. a Shapefile without .prj)",
+    )
+    p.add_argument(
+        "--layer",
+        metavar="NAME",
+        help="the survey's layer in a GIS file with several (GeoPackage, KML folders)",
+    )
+    p.add_argument(
+        "--id-field",
+        metavar="NAME",
+        help="GIS survey attribute holding the weed id (default: 'id', else 1, 2, …)",
+    )
+    p.add_argument(
+        "--sigma-field",
+        metavar="NAME",
+        help="GIS survey attribute holding the 1-sigma uncertainty in m (default: 'sigma', "
+        "'h_acc' or 'accuracy', else 0)",
+    )
     p.add_argument(
         "--field",
-        help="field boundary GeoJSON Polygon (WGS84); default: weeds' bounding box + headland",
+        help="field boundary: GeoJSON Polygon (WGS84), or one polygon in a Shapefile, "
+        "GeoPackage or KML/KMZ; default: weeds' bounding box + headland",
     )
+    p.add_argument("--field-layer", metavar="NAME", help="the field's layer in a GIS file")
     p.add_argument(
-        "--obstacles", help="keep-out zones GeoJSON (Polygon/MultiPolygon features, WGS84)"
+        "--obstacles",
+        help="keep-out zones: GeoJSON (Polygon/MultiPolygon features, WGS84), or polygons in a "
+        "Shapefile, GeoPackage or KML/KMZ",
     )
+    p.add_argument("--obstacles-layer", metavar="NAME", help="the obstacles' layer in a GIS file")
     p.add_argument(
         "--start",
         help="start pose X,Y,YAW_DEG in ENU metres, yaw CCW from east, e.g. --start -5,3,-90 "
@@ -141,10 +169,24 @@ def run(args: argparse.Namespace) -> int:
     for target in (args.output, args.plot, args.geojson):
         if target:
             check_output(target)  # before minutes of planning, not after
+    for option, value, needs in (
+        ("--field-layer", args.field_layer, args.field),
+        ("--obstacles-layer", args.obstacles_layer, args.obstacles),
+    ):
+        if value is not None and not needs:
+            raise InputError(f"{option} needs {option.removesuffix('-layer')} FILE")
     params = load_params(args.robot, args.overrides)
     origin = Origin.parse(args.origin) if args.origin else None
     no_alt = origin is not None and len(str(args.origin).split(",")) == 2
-    survey = read_survey(args.survey, origin=origin, crs=args.crs, origin_alt_from_weeds=no_alt)
+    survey = read_survey(
+        args.survey,
+        origin=origin,
+        crs=args.crs,
+        origin_alt_from_weeds=no_alt,
+        layer=args.layer,
+        id_field=args.id_field,
+        sigma_field=args.sigma_field,
+    )
     frame = EnuFrame(survey.origin)
     warnings: list[str] = []
     for w in check_extent(
@@ -165,7 +207,7 @@ def run(args: argparse.Namespace) -> int:
 
     if args.field:
         field_notes: list[str] = []
-        field = read_field(args.field, frame, field_notes)
+        field = read_field(args.field, frame, field_notes, layer=args.field_layer)
         check_weeds_in_field(survey, field, args.field)
         warnings.extend(field_notes)
         for w in field_notes:
@@ -180,7 +222,7 @@ def run(args: argparse.Namespace) -> int:
     obstacle_names: tuple[str, ...] = ()
     obstacle_polygons: tuple = ()
     if args.obstacles:
-        obs = read_obstacles(args.obstacles, frame, field)
+        obs = read_obstacles(args.obstacles, frame, field, layer=args.obstacles_layer)
         obstacles, obstacle_names, obstacle_polygons = obs.geometry, obs.names, obs.polygons
         warnings.extend(obs.warnings)
         for w in obs.warnings:
