@@ -1,24 +1,28 @@
-"""`mission export --format qgc|waypoints|geojson -o FILE`: the plan for other tools."""
+"""`mission export --format qgc|waypoints|geojson|gpkg|kml|kmz -o FILE`: the plan for other
+tools."""
 
 from __future__ import annotations
 
 import argparse
 
-from mission.atomic import atomic_write_text
+from mission.atomic import write_files
 from mission.exports import render
+from mission.gisexport import GIS_FORMATS, render_gis
 from mission.mission_items import DEFAULT_FENCE_MARGIN_M, read_plan
 
 
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser(
         "export",
-        help="export the plan as QGC .plan, .waypoints or GeoJSON",
+        help="export the plan as QGC .plan, .waypoints, GeoJSON, GeoPackage or KML/KMZ",
         description="qgc: QGroundControl .plan (mission, geoFence, plannedHomePosition); "
         "waypoints: QGC WPL 110 for QGC, Mission Planner, MAVProxy; "
-        "geojson: path, waypoints, weeds, field and obstacles.",
+        "geojson: path, waypoints, weeds, field and obstacles; "
+        "gpkg: a GeoPackage for QGIS, kml / kmz: for Google Earth, each with the layers field, "
+        "obstacles, path, waypoints, weeds and unreachable (with the reason), in EPSG:4326.",
     )
     p.add_argument("--plan", default="plan.json", help="plan file (default ./plan.json)")
-    p.add_argument("--format", required=True, choices=("qgc", "waypoints", "geojson"))
+    p.add_argument("--format", required=True, choices=("qgc", "waypoints", "geojson", *GIS_FORMATS))
     p.add_argument("-o", "--output", required=True, metavar="FILE")
     p.add_argument(
         "--firmware",
@@ -43,6 +47,10 @@ def run(args: argparse.Namespace) -> int:
         if args.format == "qgc"
         else {}
     )
-    atomic_write_text(args.output, render(plan, args.format, **options))
+    if args.format in GIS_FORMATS:
+        content: str | bytes = render_gis(plan, args.format)
+    else:
+        content = render(plan, args.format, **options)
+    write_files([(args.output, content)])
     print(f"wrote {args.output} ({args.format})")
     return 0
