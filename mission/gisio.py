@@ -37,7 +37,7 @@ AREA_MARGIN_DEG = 1.0
 ID_NAMES = ("id",)
 SIGMA_NAMES = ("sigma", "h_acc", "hacc", "accuracy")
 #: Where LIBKML puts a Placemark's XML ``id``, so that an ExtendedData ``id`` stays ``id``.
-_KML_ID_FIELD = "kml_id"
+KML_ID_FIELD = "placemark_id"
 _READ_ERRORS = (pyogrio.errors.DataSourceError, pyogrio.errors.DataLayerError, OSError)
 
 
@@ -105,6 +105,10 @@ def read_points(
     lon, lat, height = coords[:, 0], coords[:, 1], coords[:, 2]
     gis = GisLayer(src.source, src.name, src.crs, src.fids, geoms, src.fields)
     id_name = _choose_field(gis, id_field, ID_NAMES, "--id-field", "id")
+    kml_ids = gis.fields.get(KML_ID_FIELD)
+    if not id_name and id_field is None and kml_ids is not None:
+        if all(_plain(v) is not None for v in kml_ids):
+            id_name = KML_ID_FIELD  # <Placemark id="…">, as GDAL writes an "id" attribute
     sigma_name = _choose_field(gis, sigma_field, SIGMA_NAMES, "--sigma-field", "sigma")
     n = len(gis)
     ids = (
@@ -117,7 +121,7 @@ def read_points(
         if sigma_name
         else np.zeros(n)
     )
-    others = [k for k in gis.fields if k not in (id_name, sigma_name)]
+    others = [k for k in gis.fields if k not in (id_name, sigma_name, KML_ID_FIELD)]
     attributes = [
         {k: _plain(gis.fields[k][i]) for k in others if _plain(gis.fields[k][i]) is not None}
         for i in range(n)
@@ -169,9 +173,9 @@ class _Raw:
 @contextlib.contextmanager
 def _kml_ids() -> Iterator[None]:
     """LIBKML names a Placemark's XML id ``id`` and renames an ExtendedData ``id`` to ``id2``;
-    while reading, the XML id goes to ``kml_id`` instead, so ``id`` is the user's."""
+    while reading, the XML id goes to ``placemark_id`` instead, so ``id`` is the user's."""
     old = pyogrio.get_gdal_config_option("LIBKML_ID_FIELD")
-    pyogrio.set_gdal_config_options({"LIBKML_ID_FIELD": _KML_ID_FIELD})
+    pyogrio.set_gdal_config_options({"LIBKML_ID_FIELD": KML_ID_FIELD})
     try:
         yield
     finally:
@@ -196,8 +200,6 @@ def _read(path: str | Path, layer: str | None, option: str, crs: str | None) -> 
     file_crs = _file_crs(meta.get("crs"), crs, source, name)
     geometry = shapely.from_wkb(wkb) if wkb is not None else np.full(len(fids), None)
     fields = {str(k): np.asarray(v) for k, v in zip(meta["fields"], values, strict=True)}
-    if kml:
-        fields.pop(_KML_ID_FIELD, None)
     horizontal = file_crs.sub_crs_list[0] if file_crs.is_compound else file_crs
     if not (horizontal.is_geographic or horizontal.is_projected):
         raise InputError(
