@@ -1,16 +1,17 @@
-"""The plan as GIS layers: a GeoPackage for QGIS, KML/KMZ for Google Earth (EPSG:4326).
+"""The plan as GIS layers: a GeoPackage for QGIS, KML for Google Earth (EPSG:4326).
 
 One layer each for the field, the obstacles, the path, the waypoints, the weeds (with their
 coverage) and the unreachable weeds (with the reason), written through pyogrio (GDAL). GDAL
-writes to a named file and picks KML or KMZ by the name, so each export is rendered in a private
-temporary directory and returned as bytes; the command writes those atomically like every other
-output (``mission.atomic``). Layers and attributes are listed in ``docs/survey-format.md``.
+writes to a named file and picks the format details by its name, so each export is rendered in a
+private temporary directory and returned as bytes; the command writes those atomically like every
+other output (``mission.atomic``). (No KMZ: GDAL's KMZ reader does not find the attributes of a
+zipped multi-layer KML, so such an export could not be checked the way users would read it.)
+Layers and attributes are listed in ``docs/survey-format.md``.
 """
 
 from __future__ import annotations
 
 import tempfile
-import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -25,8 +26,8 @@ from mission.geo import EnuFrame
 from mission.mission_items import plan_origin
 
 #: ``mission export --format`` values written here.
-GIS_FORMATS = ("gpkg", "kml", "kmz")
-_DRIVERS = {"gpkg": "GPKG", "kml": "LIBKML", "kmz": "LIBKML"}
+GIS_FORMATS = ("gpkg", "kml")
+_DRIVERS = {"gpkg": "GPKG", "kml": "LIBKML"}
 
 
 @dataclass(frozen=True)
@@ -117,19 +118,14 @@ def plan_layers(plan: dict[str, Any]) -> list[Layer]:
 
 
 def render_gis(plan: dict[str, Any], fmt: str) -> bytes:
-    """The plan as the bytes of a GeoPackage (``gpkg``), KML (``kml``) or KMZ (``kmz``)."""
+    """The plan as the bytes of a GeoPackage (``gpkg``) or a KML file (``kml``)."""
     if fmt not in GIS_FORMATS:
         raise ValueError(f"unknown GIS export format {fmt!r}")
     with tempfile.TemporaryDirectory(prefix="mission-export-") as tmp:
-        target = Path(tmp) / f"plan.{'kml' if fmt == 'kmz' else fmt}"
+        target = Path(tmp) / f"plan.{fmt}"
         for k, layer in enumerate(plan_layers(plan)):
             _write_layer(target, layer, _DRIVERS[fmt], append=k > 0)
-        if fmt != "kmz":
-            return target.read_bytes()
-        packed = Path(tmp) / "plan.kmz"
-        with zipfile.ZipFile(packed, "w", zipfile.ZIP_DEFLATED) as kmz:
-            kmz.write(target, "doc.kml")  # KMZ: the first .kml in the archive is the document
-        return packed.read_bytes()
+        return target.read_bytes()
 
 
 def _write_layer(target: Path, layer: Layer, driver: str, *, append: bool) -> None:

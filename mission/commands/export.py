@@ -1,4 +1,4 @@
-"""`mission export --format qgc|waypoints|geojson|gpkg|kml|kmz -o FILE`: the plan for other
+"""`mission export --format qgc|waypoints|geojson|gpkg|kml -o FILE`: the plan for other
 tools."""
 
 from __future__ import annotations
@@ -14,11 +14,11 @@ from mission.mission_items import DEFAULT_FENCE_MARGIN_M, read_plan
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser(
         "export",
-        help="export the plan as QGC .plan, .waypoints, GeoJSON, GeoPackage or KML/KMZ",
+        help="export the plan as QGC .plan, .waypoints, GeoJSON, GeoPackage or KML",
         description="qgc: QGroundControl .plan (mission, geoFence, plannedHomePosition); "
         "waypoints: QGC WPL 110 for QGC, Mission Planner, MAVProxy; "
         "geojson: path, waypoints, weeds, field and obstacles; "
-        "gpkg: a GeoPackage for QGIS, kml / kmz: for Google Earth, each with the layers field, "
+        "gpkg: a GeoPackage for QGIS, kml: for Google Earth, each with the layers field, "
         "obstacles, path, waypoints, weeds and unreachable (with the reason), in EPSG:4326.",
     )
     p.add_argument("--plan", default="plan.json", help="plan file (default ./plan.json)")
