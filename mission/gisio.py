@@ -21,6 +21,7 @@ import numpy as np
 import pyogrio
 import pyogrio.errors
 import shapely
+import shapely.errors
 from pyogrio import raw
 from pyproj import CRS, Transformer
 from pyproj.exceptions import CRSError
@@ -38,6 +39,7 @@ ID_NAMES = ("id",)
 SIGMA_NAMES = ("sigma", "h_acc", "hacc", "accuracy")
 #: Where LIBKML puts a Placemark's XML ``id``, so that an ExtendedData ``id`` stays ``id``.
 KML_ID_FIELD = "placemark_id"
+_TYPE_IDS = {"Point": 0, "Polygon": 3, "MultiPolygon": 6}
 _READ_ERRORS = (pyogrio.errors.DataSourceError, pyogrio.errors.DataLayerError, OSError)
 
 
@@ -116,16 +118,10 @@ def read_points(
         if id_name
         else [str(i + 1) for i in range(n)]
     )
-    sigma = (
-        np.array([_number(gis, i, sigma_name, v) for i, v in enumerate(gis.fields[sigma_name])])
-        if sigma_name
-        else np.zeros(n)
-    )
+    sigma = _numbers(gis, sigma_name) if sigma_name else np.zeros(n)
     others = [k for k in gis.fields if k not in (id_name, sigma_name, KML_ID_FIELD)]
-    attributes = [
-        {k: _plain(gis.fields[k][i]) for k in others if _plain(gis.fields[k][i]) is not None}
-        for i in range(n)
-    ]
+    columns = {k: [_plain(v) for v in gis.fields[k]] for k in others}
+    attributes = [{k: c[i] for k, c in columns.items() if c[i] is not None} for i in range(n)]
     return GisPoints(gis, lon, lat, height, ids, id_name, sigma, sigma_name, attributes)
 
 
@@ -198,7 +194,12 @@ def _read(path: str | Path, layer: str | None, option: str, crs: str | None) -> 
             f"cannot read as Shapefile, GeoPackage or KML/KMZ: {_gdal_message(exc)}", file=source
         ) from None
     file_crs = _file_crs(meta.get("crs"), crs, source, name)
-    geometry = shapely.from_wkb(wkb) if wkb is not None else np.full(len(fids), None)
+    try:
+        geometry = shapely.from_wkb(wkb) if wkb is not None else np.full(len(fids), None)
+    except shapely.errors.GEOSException as exc:
+        raise InputError(
+            f"layer {name!r} holds an unreadable geometry: {exc}", file=source, column="geometry"
+        ) from None
     fields = {str(k): np.asarray(v) for k, v in zip(meta["fields"], values, strict=True)}
     horizontal = file_crs.sub_crs_list[0] if file_crs.is_compound else file_crs
     if not (horizontal.is_geographic or horizontal.is_projected):
@@ -292,7 +293,10 @@ def _check_types(
 ) -> None:
     """Every feature has a non-empty geometry of an allowed type (a one-point MultiPoint
     counts as a Point, a GeometryCollection of polygons as a MultiPolygon)."""
-    for i, geom in enumerate(geometry):
+    types = shapely.get_type_id(geometry)  # -1: no geometry
+    ok = np.isin(types, [_TYPE_IDS[t] for t in allowed]) & ~shapely.is_empty(geometry)
+    for i in map(int, np.flatnonzero(~ok)):  # these may still pass as _kind reads them
+        geom = geometry[i]
         where = feature_label(layer, fids, i)
         if geom is None:
             raise InputError(f"{where} has no geometry", file=source, column="geometry")
@@ -454,6 +458,18 @@ def _id_text(gis: GisLayer, i: int, field: str, value: Any) -> str:
     if not text:
         raise InputError(f"{gis.where(i)}: empty id", file=gis.source, column=field)
     return text
+
+
+def _numbers(gis: GisLayer, field: str) -> np.ndarray:
+    """A numeric attribute column (text columns, as KML's, parsed one by one)."""
+    column = gis.fields[field]
+    if column.dtype.kind in "fiu":
+        values = column.astype(float)
+        bad = np.flatnonzero(~np.isfinite(values))
+        if bad.size:  # null (NaN) or infinite: let the one-value check word the error
+            _number(gis, int(bad[0]), field, column[bad[0]])
+        return values
+    return np.array([_number(gis, i, field, v) for i, v in enumerate(column)], dtype=float)
 
 
 def _number(gis: GisLayer, i: int, field: str, value: Any) -> float:
