@@ -27,6 +27,7 @@ from pyproj import CRS, Transformer
 from pyproj.exceptions import CRSError
 
 from mission.errors import InputError
+from mission.survey import ALIASES
 
 #: File name endings read through GDAL; ``.zip`` is a zipped Shapefile.
 GIS_SUFFIXES = (".shp", ".zip", ".gpkg", ".kml", ".kmz")
@@ -34,9 +35,9 @@ _KML_SUFFIXES = (".kml", ".kmz")
 #: A coordinate this far (degrees) beyond its CRS's area of use means the file names the wrong
 #: CRS; a little beyond is how fields near a zone edge are often kept.
 AREA_MARGIN_DEG = 1.0
-#: Default attribute names (compared case-insensitively), as the CSV reader's column names.
-ID_NAMES = ("id",)
-SIGMA_NAMES = ("sigma", "h_acc", "hacc", "accuracy")
+#: Default attribute names (compared case-insensitively): the CSV reader's column names.
+ID_NAMES = ALIASES["id"]
+SIGMA_NAMES = ALIASES["sigma"]
 #: Where LIBKML puts a Placemark's XML ``id``, so that an ExtendedData ``id`` stays ``id``.
 KML_ID_FIELD = "placemark_id"
 _TYPE_IDS = {"Point": 0, "Polygon": 3, "MultiPolygon": 6}
