@@ -497,3 +497,39 @@ def test_plan_layer_option_without_its_file(tmp_path, capsys):
     gis, _ = grid_survey(tmp_path, 4326)
     assert mission(["plan", str(gis), "--field-layer", "b", "-o", str(tmp_path / "p.json")]) == 2
     assert "--field-layer needs --field FILE" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("suffix", [".gpkg", ".kml", ".zip"])
+def test_truncated_or_corrupted_files_never_crash(tmp_path, suffix):
+    """Cut or scribbled-over files: an exit-2 error naming the file (or, where GDAL still
+    finds every weed, a survey), never a traceback."""
+    if suffix == ".zip":
+        shp, _ = grid_survey(tmp_path, 32633, suffix=".shp")
+        good = zip_files(tmp_path / "weeds.zip", shapefile_parts(shp))
+    else:
+        ids, lat, lon, sigma = weeds(4326)
+        good = write_layer(
+            tmp_path / f"weeds{suffix}", points(lon, lat), {"id": ids, "sigma": list(sigma)}
+        )
+    data = good.read_bytes()
+    rng = np.random.default_rng(3)
+    bad = tmp_path / f"bad{suffix}"
+    variants = [data[: int(len(data) * f)] for f in (0.1, 0.3, 0.5, 0.7, 0.9, 0.99)]
+    for _ in range(6):
+        scribbled = bytearray(data)
+        at = rng.integers(0, len(data), 40)
+        scribbled_values = rng.integers(0, 256, 40, dtype=np.uint8)
+        for k, v in zip(at, scribbled_values, strict=True):
+            scribbled[int(k)] = int(v)
+        variants.append(bytes(scribbled))
+    refused = 0
+    for content in variants:
+        bad.write_bytes(content)
+        try:
+            s = read_survey(bad)
+        except InputError as exc:
+            assert str(exc).startswith(str(bad))
+            refused += 1
+        else:
+            assert len(s) >= 1 and np.all(np.isfinite(s.xy))
+    assert refused >= 3  # most cuts are refused: the test does reach the error paths
