@@ -212,7 +212,10 @@ def test_mavlink_loss_and_segments(tmp_path):
     with simulator(plan, "--capacity", "16", speedup=10) as (sim, mav, can):
         port = int(mav.rsplit(":", 1)[1])
         lossy = LinkProfile(loss=0.10)
-        with LossyProxy(("127.0.0.1", port), up=lossy, down=lossy, seed=3, lifetime_s=150) as proxy:
+        # the proxy outlives the run's own wall bound: on a loaded machine the run is slower
+        with LossyProxy(
+            ("127.0.0.1", port), up=lossy, down=lossy, seed=3, lifetime_s=RUN_WALL_S + 30
+        ) as proxy:
             run = Proc(run_argv(proxy.address, can, plan, log, "--retries", "30"))
             code = run.wait(RUN_WALL_S)
     assert code == 0, run.err
