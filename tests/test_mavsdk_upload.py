@@ -33,8 +33,7 @@ SEED = 15  # the proxy's RNG: the same losses for the same traffic
 # Our HEARTBEAT is due every 1 s; on a loaded 2-core machine (load average 15-20 was seen) the
 # process may be off the CPU for up to a second. The bound is what the peer would notice:
 # MAVSDK times a system out after 3 s without a HEARTBEAT (mavlink/MAVSDK#2727), so no gap
-# may come near that. A 0.5 Hz
-# sender is caught by the average period below (HB_PERIOD_MAX_S).
+# may come near that. A 0.5 Hz sender is caught by the average period below (HB_PERIOD_MAX_S).
 HB_GAP_S = 2.5
 # On average over a transfer: the sender keeps a fixed 1 s schedule (late wake-ups do not add
 # up), so 1.2 s per HEARTBEAT allows for a late last one; a 0.5 Hz sender still fails.
