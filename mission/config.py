@@ -7,18 +7,25 @@ a silently ignored setting.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
-import difflib
-import math
 import re
 import tomllib
-import typing
-from collections.abc import Callable, Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
 from mission.errors import InputError
-from planner.params import ParamError, PlanParams, plan_file_ranges
+from planner.param_values import (
+    ParamValueError,
+    build_params,
+    coerce,
+    lookup_key,
+    lookup_section,
+    params_from_sections,
+    section_types,
+)
+from planner.params import PlanParams
 
 _SET = "--set"
 
@@ -32,37 +39,53 @@ def load_params(
     robot_file: str | Path | None = None, overrides: Sequence[str] | None = ()
 ) -> PlanParams:
     """Defaults, then the robot file's values, then each ``section.key=value`` override."""
-    sections = _section_types()
+    sections = section_types()
     values: dict[str, dict[str, Any]] = {name: {} for name in sections}
 
     if robot_file is not None:
         source = str(robot_file)
         text, doc = _read_toml(robot_file)
         for section, table in doc.items():
-            cls = _lookup_section(section, sections, source, _key_line(text, None, section))
+            header = _key_line(text, None, section)
+            with _named(source, header):
+                cls = lookup_section(section, sections)
             if not isinstance(table, dict):
                 raise InputError(
-                    f"'{section}' must be a [{section}] table of keys",
-                    file=source,
-                    line=_key_line(text, None, section),
+                    f"'{section}' must be a [{section}] table of keys", file=source, line=header
                 )
             for key, value in table.items():
                 line = _key_line(text, section, key)
-                ftype = _lookup_key(section, key, cls, source, line)
-                values[section][key] = _coerce(value, ftype, f"{section}.{key}", source, line)
+                with _named(source, line):
+                    ftype = lookup_key(section, key, cls)
+                    values[section][key] = coerce(value, ftype, f"{section}.{key}")
 
     for item in overrides or ():  # argparse "append" leaves None when no --set is given
         section, key, raw = _split_override(item)
-        cls = _lookup_section(section, sections, _SET, None)
-        ftype = _lookup_key(section, key, cls, _SET, None)
-        values[section][key] = _coerce(
-            _parse_scalar(raw, ftype, item), ftype, f"{section}.{key}", _SET, None
-        )
+        with _named(_SET, None):
+            cls = lookup_section(section, sections)
+            ftype = lookup_key(section, key, cls)
+        value = _parse_scalar(raw, ftype, item)
+        with _named(_SET, None):
+            values[section][key] = coerce(value, ftype, f"{section}.{key}")
 
     source = str(robot_file) if robot_file is not None else None
     if overrides:
         source = f"{source} with --set" if source else _SET
-    return _build(values, source, lambda key: param_origin(key, robot_file, overrides))
+    try:
+        return build_params(values)
+    except ParamValueError as exc:
+        where = param_origin(exc.column or "", robot_file, overrides)
+        file, line = where if where is not None else (source, None)
+        raise InputError(str(exc), file=file, line=line, column=exc.column) from None
+
+
+@contextlib.contextmanager
+def _named(source: str | None, line: int | None) -> Iterator[None]:
+    """A ParamValueError inside becomes an InputError naming ``source`` (and ``line``)."""
+    try:
+        yield
+    except ParamValueError as exc:
+        raise InputError(str(exc), file=source, line=line, column=exc.column) from None
 
 
 def param_origin(
@@ -93,55 +116,15 @@ def params_to_dict(params: PlanParams) -> dict:
     }
 
 
-def params_from_dict(data: dict, source: str = "plan.json") -> PlanParams:
-    """Inverse of :func:`params_to_dict`, e.g. for the ``robot`` block of a plan file.
-
-    Checked like a robot file, but against the loosened ranges
-    (:func:`planner.params.plan_file_ranges`: values older plans legally hold, e.g.
-    R = 0.2 m or step_back_retries = 50, still read); keys a plan does not list keep their
-    defaults.
-    """
-    sections = _section_types()
-    values: dict[str, dict[str, Any]] = {name: {} for name in sections}
-    if not isinstance(data, dict):
-        raise InputError("parameters must be an object of sections", file=source)
-    for section, table in data.items():
-        cls = _lookup_section(section, sections, source, None)
-        if not isinstance(table, dict):
-            raise InputError(f"'{section}' must be an object of keys", file=source, column=section)
-        for key, value in table.items():
-            ftype = _lookup_key(section, key, cls, source, None)
-            values[section][key] = _coerce(value, ftype, f"{section}.{key}", source, None)
-    with plan_file_ranges():  # a plan written before the ranges still reads
-        return _build(values, source)
+def params_from_dict(data: Any, source: str = "plan.json") -> PlanParams:
+    """Inverse of :func:`params_to_dict`, e.g. for the ``robot`` block of a plan file
+    (:func:`planner.param_values.params_from_sections`: checked like a robot file, against
+    the loosened ranges of plan files); an error is an InputError naming ``source``."""
+    with _named(source, None):
+        return params_from_sections(data)
 
 
 # --- helpers --------------------------------------------------------------------------------
-
-
-def _build(
-    values: dict[str, dict[str, Any]],
-    source: str | None = None,
-    origin: Callable[[str], tuple[str, int | None] | None] | None = None,
-) -> PlanParams:
-    """The parameters, range-checked by the dataclasses themselves (planner.params); an
-    error names the file (and line) or ``--set`` the offending key came from."""
-    defaults = PlanParams()
-    built = {}
-    for name, kv in values.items():
-        try:
-            built[name] = dataclasses.replace(getattr(defaults, name), **kv)
-        except ParamError as exc:
-            key = f"{name}.{exc.key}"
-            where = origin(key) if origin is not None else None
-            file, line = where if where is not None else (source, None)
-            raise InputError(str(exc), file=file, line=line, column=key) from None
-    return PlanParams(**built)
-
-
-def _section_types() -> dict[str, type]:
-    hints = typing.get_type_hints(PlanParams)
-    return {f.name: hints[f.name] for f in dataclasses.fields(PlanParams)}
 
 
 def _read_toml(path: str | Path) -> tuple[str, dict[str, Any]]:
@@ -158,90 +141,6 @@ def _read_toml(path: str | Path) -> tuple[str, dict[str, Any]]:
         match = re.search(r"\(at line (\d+), column (\d+)\)", str(exc))
         line = int(match.group(1)) if match else None
         raise InputError(f"invalid TOML: {exc}", file=source, line=line) from None
-
-
-def _lookup_section(section: str, sections: dict[str, type], source: str, line: int | None) -> type:
-    if section in sections:
-        return sections[section]
-    raise InputError(
-        f"unknown section [{section}]{_suggest(section, sections)}; sections are "
-        + ", ".join(f"[{s}]" for s in sections),
-        file=source,
-        line=line,
-        column=section,
-    )
-
-
-def _lookup_key(section: str, key: str, cls: type, source: str, line: int | None) -> type:
-    hints = typing.get_type_hints(cls)
-    names = [f.name for f in dataclasses.fields(cls)]
-    if key in names:
-        return hints[key]
-    raise InputError(
-        f"unknown key '{section}.{key}'{_suggest(key, names, section)}",
-        file=source,
-        line=line,
-        column=f"{section}.{key}",
-    )
-
-
-def _suggest(word: str, choices: Sequence[str] | dict, section: str | None = None) -> str:
-    match = difflib.get_close_matches(word, list(choices), n=1, cutoff=0.6)
-    if not match:
-        return ""
-    full = f"{section}.{match[0]}" if section else match[0]
-    return f" (did you mean '{full}'?)"
-
-
-def _coerce(value: Any, ftype: type, name: str, source: str, line: int | None) -> Any:
-    """TOML value -> the field's type; an integer is accepted where a float is expected."""
-    column = name
-    if ftype is bool:
-        if isinstance(value, bool):
-            return value
-        raise InputError(
-            f"{name} must be true or false, got {value!r}", file=source, line=line, column=column
-        )
-    if ftype is int:
-        if isinstance(value, int) and not isinstance(value, bool):
-            return value
-        raise InputError(
-            f"{name} must be an integer, got {value!r}", file=source, line=line, column=column
-        )
-    if ftype is float:
-        if isinstance(value, int | float) and not isinstance(value, bool):
-            if not math.isfinite(value):
-                raise InputError(
-                    f"{name} must be a finite number, got {value!r}",
-                    file=source,
-                    line=line,
-                    column=column,
-                )
-            return float(value)
-        raise InputError(
-            f"{name} must be a number, got {value!r}", file=source, line=line, column=column
-        )
-    if ftype is str:
-        if isinstance(value, str):
-            return value
-        raise InputError(
-            f"{name} must be a string, got {value!r}", file=source, line=line, column=column
-        )
-    if typing.get_origin(ftype) is tuple:  # tuple[float, ...]: a TOML array
-        (item_type, _) = typing.get_args(ftype)
-        if isinstance(value, list | tuple):
-            return tuple(
-                _coerce(v, item_type, f"{name}[{i}]", source, line) for i, v in enumerate(value)
-            )
-        raise InputError(
-            f"{name} must be a list, e.g. [1.0, 2.0], got {value!r}",
-            file=source,
-            line=line,
-            column=column,
-        )
-    raise InputError(
-        f"{name} has unsupported type {ftype!r}", file=source, line=line, column=column
-    )
 
 
 def _split_override(item: str) -> tuple[str, str, str]:
