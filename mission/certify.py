@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 import sys
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -36,6 +36,7 @@ from planner.legs import (
     max_acceptance_radius,
     validate_legs,
 )
+from planner.plandoc import PlanDocument, PlanPolygon, as_plan
 from planner.validate import ValidationReport, Violation
 from planner.waypoints import MAX_CHORD_ERROR_M
 
@@ -251,9 +252,9 @@ def _distance_within(
 
 
 def _holes_check(
-    kind: str, what: str, entry: dict[str, Any], origin: Origin, out: list[Violation]
+    kind: str, what: str, entry: PlanPolygon, origin: Origin, out: list[Violation]
 ) -> None:
-    enu, wgs = entry.get("holes_enu", []), entry.get("holes_wgs84")
+    enu, wgs = entry.holes_enu, entry.given("holes_wgs84")
     if wgs is None:
         return
     if len(enu) != len(wgs):
@@ -264,24 +265,24 @@ def _holes_check(
 
 
 def _consistency(
-    plan: dict[str, Any], sent: SentMission, warnings: list[str], ardupilot: bool
+    plan: PlanDocument, sent: SentMission, warnings: list[str], ardupilot: bool
 ) -> list[Violation]:
+    from mission.planfile import plan_origin
     from planner.geometry import distance_to_polyline
 
     out: list[Violation] = []
-    o = plan["origin"]
-    origin = Origin(float(o["lat"]), float(o["lon"]), float(o.get("alt", 0.0)))
-    weeds = plan["weeds"]
-    wps = plan["waypoints"]
+    origin = plan_origin(plan)
+    weeds = plan.weeds
+    wps = plan.waypoints
 
     # Origin: the frame is certified within FRAME_RADIUS_M of it (docs/geometry.md).
     from mission.geo import origin_distances
 
-    names = [f"{w['id']}" for w in weeds] + [f"waypoints[{k}]" for k in range(len(wps))]
-    lat_all = [float(w["lat"]) for w in weeds] + [float(w["lat"]) for w in wps]
-    lon_all = [float(w["lon"]) for w in weeds] + [float(w["lon"]) for w in wps]
+    names = [f"{w.id}" for w in weeds] + [f"waypoints[{k}]" for k in range(len(wps))]
+    lat_all = [float(w.lat) for w in weeds] + [float(w.lat) for w in wps]
+    lon_all = [float(w.lon) for w in weeds] + [float(w.lon) for w in wps]
     dist = origin_distances(origin, lat_all, lon_all)
-    far_ok = o.get("far_origin") is True
+    far_ok = plan.origin.far_origin is True
     if dist.size:
         dmax = float(dist.max())
         if dmax > FAR_LIMIT_M or (dmax > FRAME_RADIUS_M and not far_ok):
@@ -300,9 +301,9 @@ def _consistency(
 
     # Weeds: stored lat/lon against x, y through the plan's origin.
     if weeds:
-        lat = np.array([float(w["lat"]) for w in weeds])
-        lon = np.array([float(w["lon"]) for w in weeds])
-        xy = np.array([[float(w["x"]), float(w["y"])] for w in weeds])
+        lat = np.array([float(w.lat) for w in weeds])
+        lon = np.array([float(w.lon) for w in weeds])
+        xy = np.array([[float(w.x), float(w.y)] for w in weeds])
         x, y = independent_enu(origin, lat, lon)
         d = np.hypot(x - xy[:, 0], y - xy[:, 1])
         for i in np.flatnonzero(d > LATLON_TOL_M).tolist():
@@ -310,26 +311,26 @@ def _consistency(
                 Violation(
                     "weed_latlon",
                     i,
-                    f"weeds[{i}] ({weeds[i]['id']}) lat/lon is {d[i]:.3f} m from its x, y",
+                    f"weeds[{i}] ({weeds[i].id}) lat/lon is {d[i]:.3f} m from its x, y",
                 )
             )
 
     # Field and obstacles: both stored rings describe the same polygon.
-    f = plan["field"]
-    if "wgs84" in f:
-        _ring_check("field_latlon", "field", f["enu"], f["wgs84"], origin, out)
+    f = plan.field
+    if "wgs84" not in f.omitted:
+        _ring_check("field_latlon", "field", f.enu, f.wgs84, origin, out)
     _holes_check("field_latlon", "field", f, origin, out)
-    for i, ob in enumerate(plan.get("obstacles", [])):
-        name = f"obstacles[{i}] ({ob.get('name', '')})"
-        if "wgs84" in ob:
-            _ring_check("obstacle_latlon", name, ob["enu"], ob["wgs84"], origin, out)
+    for i, ob in enumerate(plan.obstacles):
+        name = f"obstacles[{i}] ({ob.name})"
+        if "wgs84" not in ob.omitted:
+            _ring_check("obstacle_latlon", name, ob.enu, ob.wgs84, origin, out)
         _holes_check("obstacle_latlon", name, ob, origin, out)
 
     # Waypoints: lat/lon against x, y; x, y on path.poses; the legs and the path within the
     # waypoints' chord tolerance of each other.
-    wlat = np.array([float(w["lat"]) for w in wps])
-    wlon = np.array([float(w["lon"]) for w in wps])
-    wxy = np.array([[float(w["x"]), float(w["y"])] for w in wps]).reshape(-1, 2)
+    wlat = np.array([float(w.lat) for w in wps])
+    wlon = np.array([float(w.lon) for w in wps])
+    wxy = plan.waypoint_xy()
     x, y = independent_enu(origin, wlat, wlon)
     d = np.hypot(x - wxy[:, 0], y - wxy[:, 1])
     for s, e in _runs(d > LATLON_TOL_M):
@@ -341,7 +342,7 @@ def _consistency(
                 f"{where} lat/lon is {float(d[s : e + 1].max()):.3f} m from its x, y",
             )
         )
-    poses = np.asarray(plan["path"].get("poses", []), dtype=float).reshape(-1, 3)[:, :2]
+    poses = plan.path.poses[:, :2]
     if len(poses) and len(wxy):
         d_wp = distance_to_polyline(wxy, poses)
         for s, e in _runs(d_wp > PATH_TOL_M):
@@ -411,7 +412,7 @@ def _consistency(
             out.append(
                 Violation("mission_items", s, f"NAV items {s}..{e} are not at their waypoints")
             )
-        want = np.array([bool(w.get("reverse", False)) for w in wps[:-1]], dtype=bool)
+        want = plan.waypoint_reverse()[:-1]
         if len(want) == len(sent.reverse) and not np.array_equal(want, sent.reverse):
             k = int(np.flatnonzero(want != sent.reverse)[0])
             out.append(
@@ -425,24 +426,26 @@ def _consistency(
     return out
 
 
-def plan_acceptance_radius(plan: dict[str, Any]) -> float:
+def plan_acceptance_radius(plan: PlanDocument | Mapping[str, Any]) -> float:
     """The acceptance radius the plan was certified for (``autopilot.acceptance_radius_m``,
     written by ``mission plan``); older plans: the default."""
-    value = plan.get("autopilot", {}).get("acceptance_radius_m")
+    value = as_plan(plan).acceptance_radius_m
     return DEFAULT_ACCEPTANCE_RADIUS_M if value is None else float(value)
 
 
-def fit_acceptance_radius(plan: dict[str, Any], budget_m: float | None = None) -> float | None:
+def fit_acceptance_radius(
+    plan: PlanDocument | Mapping[str, Any], budget_m: float | None = None
+) -> float | None:
     """The largest acceptance radius, floored to the millimetre, at which the mission as sent
     keeps every corner cut within the tracking margin (inf: no corner binds; None: the wire's
     rounding alone exceeds the margin, so no radius does). ``mission plan`` uses it to
     lower the default radius instead of refusing a plan it can make valid."""
-    from mission.config import params_from_dict
     from mission.mission_items import plan_mission_items
     from mission.planfile import plan_origin
 
+    plan = as_plan(plan)
     if budget_m is None:
-        budget_m = params_from_dict(plan["robot"]).robot.tracking_margin_m
+        budget_m = plan.robot.robot.tracking_margin_m
     sent = decode_mission(plan_mission_items(plan, ardupilot=True), ardupilot=True)
     x, y = independent_enu(plan_origin(plan), sent.lat, sent.lon)
     if len(sent.reverse) != max(len(x) - 1, 0):
@@ -456,7 +459,7 @@ def fit_acceptance_radius(plan: dict[str, Any], budget_m: float | None = None) -
 
 
 def certify(
-    plan: dict[str, Any],
+    plan: PlanDocument | Mapping[str, Any],
     *,
     ardupilot: bool = True,
     items: Sequence[MissionItem] | None = None,
@@ -469,14 +472,14 @@ def certify(
     ``acceptance_radius_m`` defaults to the plan's own (:func:`plan_acceptance_radius`);
     ``path_report`` is the path validator's verdict when the caller has just computed it
     on this very plan (``mission plan``)."""
-    from mission.config import params_from_dict
     from mission.mission_items import plan_mission_items
     from mission.planfile import plan_origin, plan_path, plan_problem
     from planner.validate import validate
 
+    plan = as_plan(plan)
     if acceptance_radius_m is None:
         acceptance_radius_m = plan_acceptance_radius(plan)
-    params = params_from_dict(plan["robot"])
+    params = plan.robot
     problem, unreachable = plan_problem(plan)
     if path_report is None:
         path_report = validate(plan_path(plan), problem, params, unreachable)
@@ -486,7 +489,7 @@ def certify(
     warnings: list[str] = []
     consistency = _consistency(plan, sent, warnings, ardupilot)
     x, y = independent_enu(plan_origin(plan), sent.lat, sent.lon)
-    wxy = np.array([[float(w["x"]), float(w["y"])] for w in plan["waypoints"]]).reshape(-1, 2)
+    wxy = plan.waypoint_xy()
     executed = validate_legs(
         np.column_stack([x, y]),
         sent.reverse,
@@ -507,7 +510,7 @@ def certify(
 
 
 def require_valid(
-    plan: dict[str, Any],
+    plan: PlanDocument | Mapping[str, Any],
     where: str,
     *,
     force: bool,
@@ -534,7 +537,7 @@ def require_valid(
 
 
 def check_segments(
-    plan: dict[str, Any], segments: Sequence[Any], *, ardupilot: bool
+    plan: PlanDocument | Mapping[str, Any], segments: Sequence[Any], *, ardupilot: bool
 ) -> list[Violation]:
     """The segments a run drives (``mission.run.segments.plan_segments``: each its own
     mission, with its home item, first speed and, for a later one, a DO_SET_REVERSE 0),
@@ -542,11 +545,12 @@ def check_segments(
     (to the wire's rounding) in the plan's directions, and together they must run from the
     first waypoint to the last, each starting on the seam of the one before. Then every leg
     driven is one of the certified whole mission's (:func:`certify`)."""
-    wps = plan["waypoints"]
+    plan = as_plan(plan)
+    wps = plan.waypoints
     n = len(wps)
-    lat = np.array([float(w["lat"]) for w in wps])
-    lon = np.array([float(w["lon"]) for w in wps])
-    want = np.array([bool(w.get("reverse", False)) for w in wps[:-1]], dtype=bool)
+    lat = np.array([float(w.lat) for w in wps])
+    lon = np.array([float(w.lon) for w in wps])
+    want = plan.waypoint_reverse()[:-1]
     out: list[Violation] = []
     if not segments:
         return [Violation("mission_items", 0, "no segments")]
@@ -604,7 +608,7 @@ def check_segments(
 
 
 def require_segments(
-    plan: dict[str, Any],
+    plan: PlanDocument | Mapping[str, Any],
     segments: Sequence[Any],
     *,
     ardupilot: bool,

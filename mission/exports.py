@@ -16,7 +16,6 @@ import json
 import math
 from typing import Any
 
-import numpy as np
 from shapely.geometry import Polygon
 
 from link.mavlink.items import Cmd, Frame, MissionItem, renumber
@@ -29,6 +28,7 @@ from mission.mission_items import (
     plan_mission_items,
     plan_origin,
 )
+from planner.plandoc import PlanDocument, PlanPolygon, as_plan
 
 FIRMWARE = {"ardupilot": 3, "px4": 12}  # MAV_AUTOPILOT
 MAV_TYPE_GROUND_ROVER = 10
@@ -39,7 +39,7 @@ def _param(v: float) -> float | None:
 
 
 def qgc_plan(
-    plan: dict[str, Any],
+    plan: PlanDocument | dict[str, Any],
     *,
     firmware: str = "ardupilot",
     fence_margin_m: float = DEFAULT_FENCE_MARGIN_M,
@@ -52,10 +52,11 @@ def qgc_plan(
     if firmware not in FIRMWARE:
         raise ValueError(f"firmware must be one of {sorted(FIRMWARE)}, got {firmware!r}")
     ardupilot = firmware == "ardupilot"
+    plan = as_plan(plan)
     items = plan_mission_items(plan, ardupilot=ardupilot)
     if ardupilot:
         items = renumber(items[1:])  # QGC adds the home item itself
-    o = plan["origin"]
+    o = plan.origin
     qitems = []
     for i, it in enumerate(items):
         entry: dict[str, Any] = {
@@ -85,7 +86,7 @@ def qgc_plan(
         for inc, rings in ((True, inclusions), (False, exclusions))
         for ring in rings
     ]
-    speeds = [float(w["speed_mps"]) for w in plan["waypoints"]]
+    speeds = [float(w.speed_mps) for w in plan.waypoints]
     return {
         "fileType": "Plan",
         "geoFence": {"circles": [], "polygons": polygons, "version": 2},
@@ -96,7 +97,7 @@ def qgc_plan(
             "globalPlanAltitudeMode": 1,
             "hoverSpeed": max(speeds),
             "items": qitems,
-            "plannedHomePosition": [float(o["lat"]), float(o["lon"]), 0.0],
+            "plannedHomePosition": [float(o.lat), float(o.lon), 0.0],
             "vehicleType": MAV_TYPE_GROUND_ROVER,
             "version": 2,
         },
@@ -148,7 +149,7 @@ def downloaded_wpl(items: list[MissionItem], *, has_home: bool) -> str:
     return items_wpl(renumber([home, *items]))
 
 
-def waypoints_wpl(plan: dict[str, Any]) -> str:
+def waypoints_wpl(plan: PlanDocument | dict[str, Any]) -> str:
     """QGC WPL 110 text: home at line 0 (the plan origin), then the mission.
 
     The tools that read it (Mission Planner, MAVProxy) are ArduPilot's: ArduPilot placement.
@@ -156,30 +157,31 @@ def waypoints_wpl(plan: dict[str, Any]) -> str:
     return items_wpl(plan_mission_items(plan, ardupilot=True))
 
 
-def _polygon_lonlat(entry: dict[str, Any], frame: EnuFrame) -> list[list[list[float]]]:
+def _polygon_lonlat(entry: PlanPolygon, frame: EnuFrame) -> list[list[list[float]]]:
     """GeoJSON Polygon coordinates of a plan polygon, holes included (RFC 7946 orientation)."""
-    return polygon_to_lonlat(Polygon(entry["enu"], entry.get("holes_enu", [])), frame)
+    return polygon_to_lonlat(Polygon(entry.enu, entry.holes_enu), frame)
 
 
 def _feature(kind: str, geometry: dict[str, Any], **props: Any) -> dict[str, Any]:
     return {"type": "Feature", "geometry": geometry, "properties": {"kind": kind, **props}}
 
 
-def geojson(plan: dict[str, Any]) -> dict[str, Any]:
+def geojson(plan: PlanDocument | dict[str, Any]) -> dict[str, Any]:
     """A FeatureCollection of path, waypoints, weeds, field and obstacles (lon, lat)."""
+    plan = as_plan(plan)
     frame = EnuFrame(plan_origin(plan))
     features = [
-        _feature("field", {"type": "Polygon", "coordinates": _polygon_lonlat(plan["field"], frame)})
+        _feature("field", {"type": "Polygon", "coordinates": _polygon_lonlat(plan.field, frame)})
     ]
-    for i, ob in enumerate(plan.get("obstacles", [])):
+    for i, ob in enumerate(plan.obstacles):
         features.append(
             _feature(
                 "obstacle",
                 {"type": "Polygon", "coordinates": _polygon_lonlat(ob, frame)},
-                name=ob.get("name") or f"obstacle {i + 1}",
+                name=ob.name or f"obstacle {i + 1}",
             )
         )
-    poses = np.asarray((plan.get("path") or {}).get("poses") or [], dtype=float).reshape(-1, 3)
+    poses = plan.path.poses
     if len(poses) >= 2:
         lat, lon, _ = frame.to_geodetic(poses[:, 0], poses[:, 1])
         features.append(
@@ -192,42 +194,47 @@ def geojson(plan: dict[str, Any]) -> dict[str, Any]:
                         for a, b in zip(lon, lat, strict=True)
                     ],
                 },
-                planner=plan.get("planner"),
+                planner=plan.given("planner"),
                 **(
-                    {"reverse_runs": plan["path"]["reverse_runs"]}
-                    if plan["path"].get("reverse_runs")
+                    {"reverse_runs": _plain_runs(plan.path.reverse_runs)}
+                    if plan.path.reverse_runs
                     else {}
                 ),
             )
         )
-    for w in plan["waypoints"]:
+    for w in plan.waypoints:
         features.append(
             _feature(
                 "waypoint",
-                {"type": "Point", "coordinates": [float(w["lon"]), float(w["lat"])]},
-                seq=w.get("seq"),
-                speed_mps=w.get("speed_mps"),
-                curved=w.get("curved"),
-                **({"reverse": w["reverse"]} if "reverse" in w else {}),
+                {"type": "Point", "coordinates": [float(w.lon), float(w.lat)]},
+                seq=w.given("seq"),
+                speed_mps=w.speed_mps,
+                curved=w.given("curved"),
+                **({"reverse": w.reverse} if "reverse" not in w.omitted else {}),
             )
         )
-    unreachable = {u.get("id"): u.get("reason") for u in plan.get("unreachable", [])}
-    for weed in plan.get("weeds", []):
+    unreachable = {u.id: u.reason for u in plan.unreachable}
+    for weed in plan.weeds:
         features.append(
             _feature(
                 "weed",
-                {"type": "Point", "coordinates": [float(weed["lon"]), float(weed["lat"])]},
-                id=weed.get("id"),
-                sigma=weed.get("sigma"),
-                covered=weed.get("id") not in unreachable,
-                unreachable=unreachable.get(weed.get("id")),
+                {"type": "Point", "coordinates": [float(weed.lon), float(weed.lat)]},
+                id=weed.id,
+                sigma=weed.given("sigma"),
+                covered=weed.id not in unreachable,
+                unreachable=unreachable.get(weed.id),
             )
         )
     return {"type": "FeatureCollection", "features": features}
 
 
-def render(plan: dict[str, Any], fmt: str, **options: Any) -> str:
+def _plain_runs(runs: tuple[tuple[int, int], ...]) -> list[list[int]]:
+    return [list(r) for r in runs]
+
+
+def render(plan: PlanDocument | dict[str, Any], fmt: str, **options: Any) -> str:
     """The export as text, for ``fmt`` in ``qgc``, ``waypoints``, ``geojson``."""
+    plan = as_plan(plan)
     if fmt == "qgc":
         return json.dumps(qgc_plan(plan, **options), indent=4) + "\n"
     if fmt == "waypoints":

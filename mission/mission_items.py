@@ -20,6 +20,7 @@ grows, and never closer than ``margin_m`` to the path).
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -33,6 +34,7 @@ from mission.errors import InputError, MissionError
 from mission.fieldio import polygon_to_lonlat
 from mission.geo import EnuFrame, Origin
 from mission.planfile import load_plan, plan_origin
+from planner.plandoc import PlanDocument, Waypoint, as_plan
 
 DEFAULT_FENCE_MARGIN_M = 0.5  # position error + tracking error the fence must tolerate
 _EXCLUSION_SLACK_M = 0.2  # room an exclusion may grow by when simplified
@@ -67,19 +69,62 @@ def _set_reverse(reverse: bool) -> MissionItem:
     )
 
 
-def home_item(plan: dict[str, Any]) -> MissionItem:
+def home_item(plan: PlanDocument | Mapping[str, Any]) -> MissionItem:
     """Seq 0 for ArduPilot: the plan origin (ArduPilot replaces it with its own home).
 
     Altitude 0 relative to home: the origin's altitude is ellipsoidal (GNSS), and a
     Frame.GLOBAL item would read it as above mean sea level, tens of metres off (the geoid).
     """
-    o = plan["origin"]
+    o = as_plan(plan).origin
     return MissionItem.at(
-        float(o["lat"]), float(o["lon"]), Cmd.NAV_WAYPOINT, frame=Frame.GLOBAL_RELATIVE_ALT, z=0.0
+        float(o.lat), float(o.lon), Cmd.NAV_WAYPOINT, frame=Frame.GLOBAL_RELATIVE_ALT, z=0.0
     )
 
 
-def plan_mission_items(plan: dict[str, Any], *, ardupilot: bool) -> list[MissionItem]:
+@dataclass(frozen=True)
+class MissionLayout:
+    """Where the DO items of a mission for some waypoints go: after the NAV item of each
+    key (an index into those waypoints), the speed change / DO_SET_REVERSE it maps to.
+    :func:`plan_mission_items` builds the items from it, :func:`mission_item_count` counts
+    them (segment sizes, mission.run.segments), so the two cannot disagree."""
+
+    first_speed: float
+    changes: dict[int, float]
+    flips: dict[int, bool]
+
+
+def mission_layout(waypoints: Sequence[Waypoint], *, ardupilot: bool) -> MissionLayout:
+    """The layout of the mission for ``waypoints`` (non-empty); see plan_mission_items."""
+    speed = float(waypoints[0].speed_mps)
+    first_speed = speed
+    lag = 1 if ardupilot else 0
+    changes: dict[int, float] = {}  # NAV index after which a change is placed -> speed
+    reversing = False
+    flips: dict[int, bool] = {}  # NAV index after which a DO_SET_REVERSE is placed -> reverse
+    for i, w in enumerate(waypoints[:-1]):
+        s = float(w.speed_mps)
+        if not math.isclose(s, speed, rel_tol=1e-6):
+            changes[i + lag] = s
+            speed = s
+        r = bool(w.reverse)
+        if r != reversing:
+            flips[i + lag] = r
+            reversing = r
+    return MissionLayout(first_speed, changes, flips)
+
+
+def mission_item_count(waypoints: Sequence[Waypoint], *, ardupilot: bool) -> int:
+    """``len(plan_mission_items(...))`` for a plan with these waypoints, without building
+    the items: home (ArduPilot), the first speed, the waypoints and the DO items."""
+    if not waypoints:
+        return int(ardupilot)
+    layout = mission_layout(waypoints, ardupilot=ardupilot)
+    return int(ardupilot) + 1 + len(waypoints) + len(layout.changes) + len(layout.flips)
+
+
+def plan_mission_items(
+    plan: PlanDocument | Mapping[str, Any], *, ardupilot: bool
+) -> list[MissionItem]:
     """The mission for the plan's waypoints, numbered from 0 (see the module docstring).
 
     Where a DO_CHANGE_SPEED goes depends on the autopilot. PX4 runs DO items in sequence,
@@ -90,8 +135,9 @@ def plan_mission_items(plan: dict[str, Any], *, ardupilot: bool) -> list[Mission
     in the same place (before the speed change there). PX4 has no reverse in rover missions:
     a plan with reverse legs raises MissionError for it.
     """
-    wps = plan["waypoints"]
-    n_reverse = sum(1 for w in wps[:-1] if w.get("reverse", False))
+    plan = as_plan(plan)
+    wps = plan.waypoints
+    n_reverse = sum(1 for w in wps[:-1] if w.reverse)
     if n_reverse and not ardupilot:
         raise MissionError(
             f"the plan has {n_reverse} reverse legs (reverse spurs into corners no forward turn "
@@ -100,35 +146,22 @@ def plan_mission_items(plan: dict[str, Any], *, ardupilot: bool) -> list[Mission
             "or use ArduPilot Rover"
         )
     out: list[MissionItem] = [home_item(plan)] if ardupilot else []
-    speed = float(wps[0]["speed_mps"])
-    out.append(_change_speed(speed))  # also the speed of the approach to the first waypoint
-    lag = 1 if ardupilot else 0
-    changes: dict[int, float] = {}  # NAV index after which a change is placed -> speed
-    reversing = False
-    flips: dict[int, bool] = {}  # NAV index after which a DO_SET_REVERSE is placed -> reverse
-    for i, w in enumerate(wps[:-1]):
-        s = float(w["speed_mps"])
-        if not math.isclose(s, speed, rel_tol=1e-6):
-            changes[i + lag] = s
-            speed = s
-        r = bool(w.get("reverse", False))
-        if r != reversing:
-            flips[i + lag] = r
-            reversing = r
+    layout = mission_layout(wps, ardupilot=ardupilot)
+    out.append(_change_speed(layout.first_speed))  # also the speed of the approach to wp 0
     for i, w in enumerate(wps):
         out.append(
             MissionItem.at(
-                float(w["lat"]),
-                float(w["lon"]),
+                float(w.lat),
+                float(w.lon),
                 Cmd.NAV_WAYPOINT,
                 frame=Frame.GLOBAL_RELATIVE_ALT,
                 z=0.0,
             )
         )
-        if i in flips:
-            out.append(_set_reverse(flips[i]))
-        if i in changes:
-            out.append(_change_speed(changes[i]))
+        if i in layout.flips:
+            out.append(_set_reverse(layout.flips[i]))
+        if i in layout.changes:
+            out.append(_change_speed(layout.changes[i]))
     return [it.with_seq(i) for i, it in enumerate(out)]
 
 
@@ -192,11 +225,10 @@ def simplify_outward(
     )
 
 
-def _plan_path_geometry(plan: dict[str, Any]) -> BaseGeometry:
-    poses = (plan.get("path") or {}).get("poses") or []
-    xy = [(float(p[0]), float(p[1])) for p in poses]
+def _plan_path_geometry(plan: PlanDocument) -> BaseGeometry:
+    xy = [(float(p[0]), float(p[1])) for p in plan.path.poses]
     if len(xy) < 2:
-        xy = [(float(w["x"]), float(w["y"])) for w in plan["waypoints"]]
+        xy = [(float(w.x), float(w.y)) for w in plan.waypoints]
     if len(xy) == 1:
         return Point(xy[0])
     return LineString(xy)
@@ -213,7 +245,7 @@ def _corridor(path: BaseGeometry, distance: float) -> BaseGeometry:
 
 
 def fence_geometry(
-    plan: dict[str, Any],
+    plan: PlanDocument | Mapping[str, Any],
     *,
     margin_m: float = DEFAULT_FENCE_MARGIN_M,
     max_vertices: int = ARDUPILOT_MAX_VERTICES,
@@ -221,9 +253,10 @@ def fence_geometry(
     """Inclusion and exclusion polygons (ENU) for the plan; see the module docstring."""
     if margin_m < 0:
         raise InputError(f"fence margin must be >= 0, got {margin_m}")
+    plan = as_plan(plan)
     path = _plan_path_geometry(plan)
     corridor = _corridor(path, margin_m) if margin_m > 0 else path
-    field = Polygon(plan["field"]["enu"]).buffer(0)
+    field = Polygon(plan.field.enu).buffer(0)
     inc = unary_union([field, corridor])
     if isinstance(inc, MultiPolygon):
         inc = inc.convex_hull  # the path leaves the field and comes back elsewhere: stay simple
@@ -232,14 +265,8 @@ def fence_geometry(
     exclusions: list[Polygon] = []
     keep_out = _corridor(path, margin_m + _EXCLUSION_SLACK_M)
     # Holes in the field (a pond, a building) are kept out like obstacles.
-    areas = [
-        (ob.get("name") or f"obstacle {i + 1}", ob["enu"])
-        for i, ob in enumerate(plan.get("obstacles", []))
-    ]
-    areas += [
-        (f"hole {j + 1} of the field", hole)
-        for j, hole in enumerate(plan["field"].get("holes_enu", []))
-    ]
+    areas = [(ob.name or f"obstacle {i + 1}", ob.enu) for i, ob in enumerate(plan.obstacles)]
+    areas += [(f"hole {j + 1} of the field", hole) for j, hole in enumerate(plan.field.holes_enu)]
     for name, ring in areas:
         raw = Polygon(ring).buffer(0)
         shrunk = raw.difference(keep_out)
@@ -275,12 +302,13 @@ def fence_latlon(
 
 
 def plan_fence_items(
-    plan: dict[str, Any],
+    plan: PlanDocument | Mapping[str, Any],
     *,
     margin_m: float = DEFAULT_FENCE_MARGIN_M,
     max_vertices: int = ARDUPILOT_MAX_VERTICES,
 ) -> list[MissionItem]:
     """FENCE items for the plan (inclusion first, then one polygon per exclusion)."""
+    plan = as_plan(plan)
     geometry = fence_geometry(plan, margin_m=margin_m, max_vertices=max_vertices)
     inclusions, exclusions = fence_latlon(geometry, plan_origin(plan))
     return fence_items(inclusions, exclusions)

@@ -12,7 +12,7 @@ import math
 import numbers
 import re
 import sys
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import replace
 from datetime import UTC, datetime
 from pathlib import Path as FsPath
@@ -36,10 +36,17 @@ from planner.motion import (
     reverse_runs,
 )
 from planner.pipeline import PlanOutcome
+from planner.plandoc import (
+    FORMAT,
+    VERSION,
+    PlanDocError,
+    PlanDocument,
+    PlanPolygon,
+    as_plan,
+    check_version,
+)
 from planner.types import Path, Pose, Problem
 
-FORMAT = "weed-mission-plan"
-VERSION = 1
 # Weeds and targets are rounded to micrometres on write. Path and route poses are written at
 # full float precision: Dubins joins can leave samples nanometres apart, and rounding those
 # would turn their chord headings into noise that the validator rightly flags on re-read.
@@ -87,8 +94,8 @@ def build_plan(
     obstacle_names: Sequence[str] = (),
     warnings: Sequence[str] = (),
     far_origin: bool = False,
-) -> dict[str, Any]:
-    """The plan as a JSON-ready dict (see docs/plan-format.md).
+) -> PlanDocument:
+    """The plan document (see docs/plan-format.md).
 
     ``far_origin``: the weeds lie beyond geo.FRAME_RADIUS_M of the origin and the user said
     so (``--far-origin``); recorded so that the validator warns instead of refusing.
@@ -122,74 +129,77 @@ def build_plan(
     metrics["repaired_weeds"] = [ids[i] for i in result.repaired_weeds]
     metrics["repair_length_m"] = round(result.repair_length_m, 4)
 
-    return {
-        "format": FORMAT,
-        "version": VERSION,
-        "generator": f"weed-mission {__version__}",
-        "created": datetime.now(UTC).isoformat(timespec="seconds"),
-        "frame": "ENU metres around origin: x east, y north, yaw radians CCW from east",
-        "origin": {
-            "lat": origin.lat,
-            "lon": origin.lon,
-            "alt": origin.alt,
-            **({"far_origin": True} if far_origin else {}),
-        },
-        "planner": result.planner,
-        "survey": {"source": survey_source, "weeds": len(weeds)},
-        "robot": params_dict,
-        "start": {"x": problem.start.x, "y": problem.start.y, "yaw": problem.start.yaw},
-        "field": _polygon_entry(problem.field, frame),
-        "obstacles": [
-            _polygon_entry(p, frame, name=n) for p, n in zip(obstacles, names, strict=True)
-        ],
-        "weeds": [
-            {
-                "id": ids[i],
-                "lat": float(weed_lat[i]),
-                "lon": float(weed_lon[i]),
-                "x": round(float(weeds.xy[i, 0]), XY_DECIMALS),
-                "y": round(float(weeds.xy[i, 1]), XY_DECIMALS),
-                "sigma": float(weeds.sigma[i]),
-                "radius": round(float(weeds.radius[i]), XY_DECIMALS),
-            }
-            for i in range(len(weeds))
-        ],
-        "unreachable": [
-            {"id": u.weed_id, "reason": u.reason, "detail": u.detail} for u in result.unreachable
-        ],
-        "targets": [
-            {
-                "x": round(float(result.targets.xy[k, 0]), XY_DECIMALS),
-                "y": round(float(result.targets.xy[k, 1]), XY_DECIMALS),
-                "radius": round(float(result.targets.radius[k]), XY_DECIMALS),
-                "weeds": [ids[j] for j in result.targets.members[k]],
-            }
-            for k in range(len(result.targets))
-        ],
-        "route": _pose_list(result.route.poses),
-        "path": path_entry,
-        "waypoints": [
-            {
-                "seq": i,
-                "lat": round(float(wp_lat[i]), 9),
-                "lon": round(float(wp_lon[i]), 9),
-                "x": round(w.x, 4),
-                "y": round(w.y, 4),
-                "speed_mps": w.speed_mps,
-                "curved": w.curved,
-                **({"reverse": w.reverse} if any_reverse else {}),
-            }
-            for i, w in enumerate(outcome.waypoints)
-        ],
-        "metrics": metrics,
-        "validation": {
-            "ok": outcome.validation.ok,
-            "violations": len(outcome.validation.violations),
-            "min_clearance_m": outcome.validation.min_clearance_m,
-            "summary": outcome.validation.summary(),
-        },
-        "warnings": list(warnings),
-    }
+    return PlanDocument.from_dict(
+        {
+            "format": FORMAT,
+            "version": VERSION,
+            "generator": f"weed-mission {__version__}",
+            "created": datetime.now(UTC).isoformat(timespec="seconds"),
+            "frame": "ENU metres around origin: x east, y north, yaw radians CCW from east",
+            "origin": {
+                "lat": origin.lat,
+                "lon": origin.lon,
+                "alt": origin.alt,
+                **({"far_origin": True} if far_origin else {}),
+            },
+            "planner": result.planner,
+            "survey": {"source": survey_source, "weeds": len(weeds)},
+            "robot": params_dict,
+            "start": {"x": problem.start.x, "y": problem.start.y, "yaw": problem.start.yaw},
+            "field": _polygon_entry(problem.field, frame),
+            "obstacles": [
+                _polygon_entry(p, frame, name=n) for p, n in zip(obstacles, names, strict=True)
+            ],
+            "weeds": [
+                {
+                    "id": ids[i],
+                    "lat": float(weed_lat[i]),
+                    "lon": float(weed_lon[i]),
+                    "x": round(float(weeds.xy[i, 0]), XY_DECIMALS),
+                    "y": round(float(weeds.xy[i, 1]), XY_DECIMALS),
+                    "sigma": float(weeds.sigma[i]),
+                    "radius": round(float(weeds.radius[i]), XY_DECIMALS),
+                }
+                for i in range(len(weeds))
+            ],
+            "unreachable": [
+                {"id": u.weed_id, "reason": u.reason, "detail": u.detail}
+                for u in result.unreachable
+            ],
+            "targets": [
+                {
+                    "x": round(float(result.targets.xy[k, 0]), XY_DECIMALS),
+                    "y": round(float(result.targets.xy[k, 1]), XY_DECIMALS),
+                    "radius": round(float(result.targets.radius[k]), XY_DECIMALS),
+                    "weeds": [ids[j] for j in result.targets.members[k]],
+                }
+                for k in range(len(result.targets))
+            ],
+            "route": _pose_list(result.route.poses),
+            "path": path_entry,
+            "waypoints": [
+                {
+                    "seq": i,
+                    "lat": round(float(wp_lat[i]), 9),
+                    "lon": round(float(wp_lon[i]), 9),
+                    "x": round(w.x, 4),
+                    "y": round(w.y, 4),
+                    "speed_mps": w.speed_mps,
+                    "curved": w.curved,
+                    **({"reverse": w.reverse} if any_reverse else {}),
+                }
+                for i, w in enumerate(outcome.waypoints)
+            ],
+            "metrics": metrics,
+            "validation": {
+                "ok": outcome.validation.ok,
+                "violations": len(outcome.validation.violations),
+                "min_clearance_m": outcome.validation.min_clearance_m,
+                "summary": outcome.validation.summary(),
+            },
+            "warnings": list(warnings),
+        }
+    )
 
 
 def _pose_list(poses: np.ndarray) -> list[list[float]]:
@@ -197,9 +207,11 @@ def _pose_list(poses: np.ndarray) -> list[list[float]]:
     return np.asarray(poses, dtype=float).reshape(-1, 3).tolist()
 
 
-def dumps_plan(plan: dict[str, Any]) -> str:
-    """Readable JSON: indented structure, but each pose / ring point on one line."""
-    return _dump(plan, 0) + "\n"
+def dumps_plan(plan: PlanDocument | Mapping[str, Any]) -> str:
+    """Readable JSON: indented structure, but each pose / ring point on one line. A mapping
+    is laid out as given (any JSON object; tests write partial ones)."""
+    data = plan.to_dict() if isinstance(plan, PlanDocument) else plan
+    return _dump(data, 0) + "\n"
 
 
 def _is_leaf_list(value: Any) -> bool:
@@ -254,14 +266,15 @@ def _dump(value: Any, level: int) -> str:
     return json.dumps(value)
 
 
-def write_plan(path: str | FsPath, plan: dict[str, Any]) -> None:
+def write_plan(path: str | FsPath, plan: PlanDocument | Mapping[str, Any]) -> None:
+    """``plan.json``, atomically (mission.atomic)."""
     atomic_write_text(path, dumps_plan(plan))
 
 
 # --------------------------------------------------------------------------- reading
 
 
-def load_plan(path: str | FsPath) -> dict[str, Any]:
+def load_plan(path: str | FsPath) -> PlanDocument:
     """Read and check a plan file; bad files raise InputError naming file and field."""
     p = FsPath(path)
     if not p.exists():
@@ -274,20 +287,25 @@ def load_plan(path: str | FsPath) -> dict[str, Any]:
         raise InputError(f"cannot read plan: {exc}", file=str(p)) from None
     plan = parse_json(text, str(p))
     check_plan_document(plan, str(p))
-    return plan
+    return document(plan, str(p))
+
+
+def document(plan: Any, file: str) -> PlanDocument:
+    """The typed document of a parsed plan (checked by :func:`check_plan_document`); an
+    error is an InputError naming ``file`` and the field."""
+    try:
+        return PlanDocument.from_dict(plan)
+    except PlanDocError as exc:
+        raise InputError(str(exc), file=file, column=exc.field) from None
 
 
 def check_plan_document(plan: Any, file: str) -> None:
     """A parsed plan document (plan.json, or the copy a run log carries) is one this tool
     reads: format, version, required fields, then :func:`check_plan`."""
-    if not isinstance(plan, dict) or plan.get("format") != FORMAT:
-        raise InputError(f'not a weed-mission plan (expected "format": "{FORMAT}")', file=file)
-    if plan.get("version") != VERSION:
-        raise InputError(
-            f"unsupported plan version {plan.get('version')!r} (this tool reads {VERSION})",
-            file=file,
-            column="version",
-        )
+    try:
+        check_version(plan)
+    except PlanDocError as exc:
+        raise InputError(str(exc), file=file, column=exc.field) from None
     for key in ("origin", "robot", "weeds", "path", "waypoints", "field", "start"):
         if key not in plan:
             raise InputError("missing required field", file=file, column=key)
@@ -503,19 +521,20 @@ def _check_reverse_runs(runs: Any, m: int, file: str) -> None:
         prev_end = end
 
 
-def plan_origin(plan: dict[str, Any]) -> Origin:
-    o = plan["origin"]
-    return Origin(float(o["lat"]), float(o["lon"]), float(o.get("alt", 0.0)))
+def plan_origin(plan: PlanDocument | Mapping[str, Any]) -> Origin:
+    o = as_plan(plan).origin
+    return Origin(float(o.lat), float(o.lon), float(o.alt))
 
 
-def plan_path(plan: dict[str, Any]) -> Path:
+def plan_path(plan: PlanDocument | Mapping[str, Any]) -> Path:
     """The sampled path of a plan, with its reverse pieces. Curvature is re-derived from the
     geometry (per run of one direction, so a cusp reads as no bend), never stored."""
     from planner.geometry import discrete_curvature
 
-    poses = np.asarray(plan["path"]["poses"], dtype=float).reshape(-1, 3)
+    doc_path = as_plan(plan).path
+    poses = np.array(doc_path.poses, dtype=float)
     m = len(poses)
-    reverse = flags_from_runs(plan["path"].get("reverse_runs", []), m)
+    reverse = flags_from_runs([list(r) for r in doc_path.reverse_runs], m)
     curvature = np.zeros(m)
     if m >= 2:
         rev = np.zeros(m - 1, dtype=bool) if reverse is None else reverse[: m - 1]
@@ -525,40 +544,32 @@ def plan_path(plan: dict[str, Any]) -> Path:
     return Path(poses=poses, curvature=curvature, reverse=reverse)
 
 
-def plan_problem(plan: dict[str, Any]) -> tuple[Problem, list]:
+def _polygon(entry: PlanPolygon) -> Polygon:
+    return Polygon(entry.enu, entry.holes_enu)
+
+
+def plan_problem(plan: PlanDocument | Mapping[str, Any]) -> tuple[Problem, list]:
     """Rebuild the Problem (and the listed unreachable weeds) a plan was made for."""
-    from mission.config import params_from_dict
-    from planner.params import PlanParams
     from planner.problem import make_problem
     from planner.types import Unreachable
 
-    params: PlanParams = params_from_dict(plan["robot"])
-    weeds = plan["weeds"]
-    ids = [w["id"] for w in weeds]
-    xy = np.array([[w["x"], w["y"]] for w in weeds], dtype=float).reshape(-1, 2)
-    sigma = np.array([w.get("sigma", 0.0) for w in weeds], dtype=float)
-    field = Polygon(plan["field"]["enu"], plan["field"].get("holes_enu", []))
+    doc = as_plan(plan)
+    ids = [w.id for w in doc.weeds]
+    xy = np.array([[w.x, w.y] for w in doc.weeds], dtype=float).reshape(-1, 2)
+    sigma = np.array([w.sigma for w in doc.weeds], dtype=float)
+    field = _polygon(doc.field)
     obstacles = None
-    if plan.get("obstacles"):
+    if doc.obstacles:
         from shapely.ops import unary_union
 
-        obstacles = unary_union(
-            [Polygon(o["enu"], o.get("holes_enu", [])) for o in plan["obstacles"]]
-        )
-    s = plan["start"]
-    problem = make_problem(
-        ids, xy, sigma, field, Pose(s["x"], s["y"], s["yaw"]), params.robot, obstacles
-    )
+        obstacles = unary_union([_polygon(o) for o in doc.obstacles])
+    s = doc.start
+    problem = make_problem(ids, xy, sigma, field, Pose(s.x, s.y, s.yaw), doc.robot.robot, obstacles)
     index = {w: i for i, w in enumerate(ids)}
     unreachable = [
-        Unreachable(
-            weed_index=index[u["id"]],
-            weed_id=u["id"],
-            reason=u["reason"],
-            detail=u.get("detail", ""),
-        )
-        for u in plan.get("unreachable", [])
-        if u["id"] in index
+        Unreachable(weed_index=index[u.id], weed_id=u.id, reason=u.reason, detail=u.detail)
+        for u in doc.unreachable
+        if u.id in index
     ]
     # The plan's own list is what the validator must judge, so the problem carries it.
     return replace(problem, unreachable=tuple(unreachable)), unreachable
@@ -570,6 +581,7 @@ __all__ = [
     "write_plan",
     "load_plan",
     "check_plan_document",
+    "document",
     "plan_origin",
     "plan_path",
     "plan_problem",

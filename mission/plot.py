@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import io
 import math
+from collections.abc import Mapping
 from pathlib import Path as FsPath
 from typing import Any
 
@@ -16,6 +17,7 @@ import numpy as np  # noqa: E402
 from matplotlib.collections import LineCollection  # noqa: E402
 
 from mission.atomic import atomic_write_bytes  # noqa: E402
+from planner.plandoc import PlanDocument, as_plan  # noqa: E402
 
 STRAIGHT = "#1f77b4"
 CURVED = "#ff7f0e"
@@ -32,13 +34,16 @@ def _curved_mask(poses: np.ndarray, turning_radius: float) -> np.ndarray:
     return k > 0.05 / turning_radius
 
 
-def render_plan(plan: dict[str, Any], *, title: str | None = None, dpi: int = 130) -> bytes:
+def render_plan(
+    plan: PlanDocument | Mapping[str, Any], *, title: str | None = None, dpi: int = 130
+) -> bytes:
     """PNG bytes of the plan (ENU metres, equal axes)."""
-    poses = np.asarray(plan["path"]["poses"], dtype=float).reshape(-1, 3)
-    radius = float(plan["robot"]["robot"]["turning_radius_m"])
+    plan = as_plan(plan)
+    poses = plan.path.poses
+    radius = float(plan.robot.robot.turning_radius_m)
     fig, ax = plt.subplots(figsize=(9, 9))
     try:
-        field = np.asarray(plan["field"]["enu"], dtype=float)
+        field = np.asarray(plan.field.enu, dtype=float)
         ax.fill(
             field[:, 0],
             field[:, 1],
@@ -47,9 +52,9 @@ def render_plan(plan: dict[str, Any], *, title: str | None = None, dpi: int = 13
             lw=1.2,
             label="field",
         )
-        margin = float(plan["robot"].get("obstacles", {}).get("safe_margin_m", 0.0))
-        for i, obs in enumerate(plan.get("obstacles", [])):
-            ring = np.asarray(obs["enu"], dtype=float)
+        margin = float(plan.robot.obstacles.safe_margin_m)
+        for i, obs in enumerate(plan.obstacles):
+            ring = np.asarray(obs.enu, dtype=float)
             ax.fill(
                 ring[:, 0],
                 ring[:, 1],
@@ -77,7 +82,7 @@ def render_plan(plan: dict[str, Any], *, title: str | None = None, dpi: int = 13
 
             seg = np.stack([poses[:-1, :2], poses[1:, :2]], axis=1)
             curved = _curved_mask(poses, radius)
-            flags = flags_from_runs(plan["path"].get("reverse_runs", []), len(poses))
+            flags = flags_from_runs([list(r) for r in plan.path.reverse_runs], len(poses))
             rev = np.zeros(len(seg), dtype=bool) if flags is None else flags[: len(seg)]
             colors = np.where(curved, CURVED, STRAIGHT)
             fwd = ~rev
@@ -95,12 +100,12 @@ def render_plan(plan: dict[str, Any], *, title: str | None = None, dpi: int = 13
                 )
                 ax.plot([], [], color=REVERSE, ls="--", label="path (reverse)")
 
-        weeds = plan.get("weeds", [])
-        unreachable = {u["id"] for u in plan.get("unreachable", [])}
+        weeds = plan.weeds
+        unreachable = plan.unreachable_ids()
         if weeds:
-            wx = np.array([w["x"] for w in weeds])
-            wy = np.array([w["y"] for w in weeds])
-            bad = np.array([w["id"] in unreachable for w in weeds])
+            wx = np.array([w.x for w in weeds])
+            wy = np.array([w.y for w in weeds])
+            bad = np.array([w.id in unreachable for w in weeds])
             ax.scatter(wx[~bad], wy[~bad], s=6, c="#2e7d32", zorder=4, label="weed")
             if bad.any():
                 ax.scatter(
@@ -112,10 +117,10 @@ def render_plan(plan: dict[str, Any], *, title: str | None = None, dpi: int = 13
                     zorder=5,
                     label=f"unreachable ({int(bad.sum())})",
                 )
-        targets = plan.get("targets", [])
+        targets = plan.targets
         if targets and len(targets) < len(weeds):
-            tx = np.array([t["x"] for t in targets])
-            ty = np.array([t["y"] for t in targets])
+            tx = np.array([t.x for t in targets])
+            ty = np.array([t.y for t in targets])
             ax.scatter(
                 tx,
                 ty,
@@ -127,22 +132,23 @@ def render_plan(plan: dict[str, Any], *, title: str | None = None, dpi: int = 13
                 label="target (merged weeds)",
             )
 
-        s = plan["start"]
+        s = plan.start
         arrow = 3.0 * radius
         ax.annotate(
             "",
-            xy=(s["x"] + arrow * math.cos(s["yaw"]), s["y"] + arrow * math.sin(s["yaw"])),
-            xytext=(s["x"], s["y"]),
+            xy=(s.x + arrow * math.cos(s.yaw), s.y + arrow * math.sin(s.yaw)),
+            xytext=(s.x, s.y),
             arrowprops={"arrowstyle": "-|>", "color": "#d32f2f", "lw": 2},
             zorder=6,
         )
-        ax.plot([s["x"]], [s["y"]], "o", color="#d32f2f", ms=6, zorder=6, label="start")
+        ax.plot([s.x], [s.y], "o", color="#d32f2f", ms=6, zorder=6, label="start")
 
-        m = plan.get("metrics", {})
+        m = plan.metrics
+        planner = "?" if "planner" in plan.omitted else plan.planner
         ax.set_title(
             title
             or (
-                f"{plan.get('planner', '?')} — {m.get('weeds', len(weeds))} weeds, "
+                f"{planner} — {m.get('weeds', len(weeds))} weeds, "
                 f"route {m.get('route_length_m', 0):.0f} m, {m.get('turns', 0)} turns, "
                 f"field time {m.get('field_time_s', 0) / 60:.1f} min, coverage {100 * m.get('coverage', 0):.1f} %"
             ),
@@ -161,5 +167,7 @@ def render_plan(plan: dict[str, Any], *, title: str | None = None, dpi: int = 13
         plt.close(fig)
 
 
-def write_plan_plot(path: str | FsPath, plan: dict[str, Any], **kwargs: Any) -> None:
+def write_plan_plot(
+    path: str | FsPath, plan: PlanDocument | Mapping[str, Any], **kwargs: Any
+) -> None:
     atomic_write_bytes(path, render_plan(plan, **kwargs))

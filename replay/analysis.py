@@ -16,6 +16,7 @@ from scipy.spatial import cKDTree
 
 from geodesy import TopocentricFrame
 from planner.geometry import distance_to_polyline
+from planner.plandoc import PlanDocError, PlanDocument
 from replay.logformat import RunLog, RunLogError
 from replay.trajectory import (
     FIX_SIGMA_M,
@@ -31,7 +32,6 @@ from replay.trajectory import (
     path_reverse,
     planned_path,
     project,
-    robot_params,
     rpe,
     rts_smooth,
     window_motion,
@@ -44,7 +44,7 @@ RPE_DELTAS_M = (1.0, 10.0)
 @dataclass(frozen=True)
 class Analysis:
     summary: dict[str, Any]
-    plan: dict[str, Any]
+    plan: PlanDocument
     path: PlannedPath
     raw_xy: np.ndarray  # (N, 2) logged positions, ENU
     track: Track  # analysed tool-centre track (smoothed unless disabled)
@@ -59,21 +59,26 @@ class Analysis:
 
 def analyze(
     log: RunLog,
-    plan: dict[str, Any] | None = None,
+    plan: PlanDocument | None = None,
     *,
     smooth: bool = True,
     accel_sigma: float | None = None,
 ) -> Analysis:
     """Analyse a run against ``plan`` (default: the plan the log carries)."""
     plan_source = "log" if plan is None else "given"
-    plan = plan if plan is not None else log.plan
     if plan is None:
-        raise RunLogError(f"{log.path}: the log carries no plan; pass --plan")
-    robot = robot_params(plan)
+        if log.plan is None:
+            raise RunLogError(f"{log.path}: the log carries no plan; pass --plan")
+        try:
+            plan = PlanDocument.from_dict(log.plan)
+        except PlanDocError as exc:
+            where = f" ({exc.field})" if exc.field else ""
+            raise RunLogError(f"{log.path}: the log's plan is unusable{where}: {exc}") from None
+    robot = plan.robot.robot
     try:
-        poses = np.asarray(plan["path"]["poses"], dtype=float).reshape(-1, 3)
+        poses = plan.path.poses
         pp = planned_path(poses, robot, path_reverse(plan, len(poses)))
-    except (KeyError, ValueError) as exc:
+    except ValueError as exc:
         raise RunLogError(f"plan path unusable: {exc}") from None
 
     t, xy, sigma, yaw_logged, source = _positions(log, plan)
@@ -115,7 +120,7 @@ def analyze(
     field_time = float(t[mv[-1]] - t[mv[0]]) if len(mv) >= 2 else 0.0
     straight_m = float(seg[~curved_seg].sum())
     curved_m = float(seg[curved_seg].sum())
-    pm = plan.get("metrics", {})
+    pm = plan.metrics
 
     ct = Stats.of(proj.cross_track, signed=True)
     at = Stats.of(ate_m)
@@ -182,7 +187,7 @@ def _f(v: Any) -> float | None:
     return None if v is None else float(v)
 
 
-def _positions(log: RunLog, plan: dict[str, Any]):
+def _positions(log: RunLog, plan: PlanDocument):
     """Positions to analyse: GNSS fixes (ENU via the plan's origin), else telemetry x, y.
 
     Returns t, xy, per-sample 1-sigma (m), logged yaw at those times (or None), source name.
@@ -190,8 +195,8 @@ def _positions(log: RunLog, plan: dict[str, Any]):
     tel = log.telemetry
     if len(log.fixes) >= 2:
         f = log.fixes
-        o = plan["origin"]
-        frame = TopocentricFrame(o["lat"], o["lon"], o.get("alt", 0.0))
+        o = plan.origin
+        frame = TopocentricFrame(o.lat, o.lon, o.alt)
         # The plan frame is 2-D (docs/geometry.md): latitude/longitude on the origin's height
         # surface, as the planner placed the weeds and the run loop places the fixes; the
         # fix's height does not move it sideways.
@@ -214,7 +219,7 @@ def _positions(log: RunLog, plan: dict[str, Any]):
 
 
 def _coverage_curves(
-    plan: dict[str, Any], weeds: WeedOutcomes, track: Track
+    plan: PlanDocument, weeds: WeedOutcomes, track: Track
 ) -> tuple[np.ndarray, np.ndarray, float]:
     """Fractions of planned weeds covered (tool within r_i) and extracted, at each track time.
 
@@ -226,7 +231,7 @@ def _coverage_curves(
     n = int(planned.sum())
     if n == 0:
         return np.zeros(n_t), np.zeros(n_t), float("nan")
-    radius = np.array([w.get("radius", 0.0) for w in plan["weeds"]], dtype=float)[planned]
+    radius = np.array([w.radius for w in plan.weeds], dtype=float)[planned]
     wxy = weeds.xy[planned]
     covered = distance_to_polyline(wxy, track.xy) <= radius + 1e-6
     step = float(np.median(np.hypot(*np.diff(track.xy, axis=0).T))) if n_t > 1 else 0.0

@@ -134,6 +134,10 @@ def _outcome(a: Analysis) -> np.ndarray:
     return out
 
 
+def _planner(a: Analysis) -> str:
+    return "?" if "planner" in a.plan.omitted else a.plan.planner
+
+
 def plot_trajectory(a: Analysis) -> bytes:
     """Driven track over the planned path, weeds coloured by outcome."""
     import matplotlib
@@ -142,12 +146,12 @@ def plot_trajectory(a: Analysis) -> bytes:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(9, 9))
-    field = a.plan.get("field", {}).get("enu")
+    field = a.plan.field.enu
     if field:
         f = np.asarray(field, dtype=float)
         ax.fill(f[:, 0], f[:, 1], facecolor="#f3f8ee", edgecolor="#5a7d3a", lw=1.0, label="field")
-    for i, ob in enumerate(a.plan.get("obstacles", [])):
-        r = np.asarray(ob["enu"], dtype=float)
+    for i, ob in enumerate(a.plan.obstacles):
+        r = np.asarray(ob.enu, dtype=float)
         ax.fill(
             r[:, 0],
             r[:, 1],
@@ -189,9 +193,7 @@ def plot_cross_track(a: Analysis) -> bytes:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from replay.trajectory import robot_params
-
-    robot = robot_params(a.plan)
+    robot = a.plan.robot.robot
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(11, 6), sharex=False)
     order = np.argsort(a.projection.s, kind="stable")
     ax1.plot(a.projection.s[order], a.projection.cross_track[order], lw=0.6, color="#1f77b4")
@@ -236,7 +238,7 @@ def plot_coverage(a: Analysis) -> bytes:
     planned = a.weeds.planned
     if planned.any():  # the plan covers a weed when its path passes within r_i
         proj = project(a.weeds.xy[planned], a.path)
-        radius = np.array([w.get("radius", 0.0) for w in a.plan["weeds"]], dtype=float)[planned]
+        radius = np.array([w.radius for w in a.plan.weeds], dtype=float)[planned]
         hit = np.abs(proj.cross_track) <= radius + 1e-6
         tp = np.sort(np.interp(proj.s[hit], a.path.s, a.path.t)) + (a.time_offset_s - t0)
         ax.step(
@@ -282,7 +284,7 @@ def render_report(analyses: Sequence[Analysis], *, max_missed: int = 50) -> dict
             f"- {s['samples']} positions from `{s['trajectory_source']}`"
             f"{', RTS-smoothed' if s['smoothed'] else ''}, {s['duration_s']:.1f} s;"
             f" log {'complete' if s['log_complete'] else '**truncated** (not closed)'}",
-            f"- plan: {a.plan.get('planner', '?')} planner, {len(a.plan.get('weeds', []))} weeds,"
+            f"- plan: {_planner(a)} planner, {len(a.plan.weeds)} weeds,"
             f" {len(a.path.poses)} path samples; start offset {s['time_offset_s']:.3f} s",
         ]
         md += [f"- warning: {w}" for w in s["warnings"]]

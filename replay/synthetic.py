@@ -22,11 +22,12 @@ from geodesy.frames import along_lateral
 from planner.metrics import compute_metrics
 from planner.motion import reverse_runs
 from planner.params import PlanParams
+from planner.plandoc import PlanDocument
 from planner.problem import make_problem
 from planner.types import Path as PlannerPath
 from planner.types import Pose
 from replay.logformat import RunLogWriter
-from replay.trajectory import path_reverse, plan_pose_at, planned_path, project, robot_params
+from replay.trajectory import path_reverse, plan_pose_at, planned_path, project
 
 ORIGIN = (45.0, 7.0, 250.0)
 
@@ -198,11 +199,12 @@ def write_synthetic_run(
     ``log_yaw`` False: telemetry without a heading (the analysis takes the course instead).
     The plan's reverse pieces are driven backwards, yaw unchanged, at the plan's timing.
     """
-    robot = robot_params(plan)
-    poses = np.asarray(plan["path"]["poses"], dtype=float)
-    pp = planned_path(poses, robot, path_reverse(plan, len(poses)))
-    o = plan["origin"]
-    enu = TopocentricFrame(o["lat"], o["lon"], o.get("alt", 0.0))
+    doc = PlanDocument.from_dict(plan)
+    robot = doc.robot.robot
+    poses = doc.path.poses
+    pp = planned_path(poses, robot, path_reverse(doc, len(poses)))
+    o = doc.origin
+    enu = TopocentricFrame(o.lat, o.lon, o.alt)
     rng = np.random.default_rng(seed)
     end = pp.duration + time_shift_s + 2.0
     if stop_at_s is not None:
@@ -254,18 +256,18 @@ def write_synthetic_run(
 
         at(tr[k], step)
 
-    weeds = plan["weeds"]
-    unreachable = {u["id"] for u in plan.get("unreachable", [])}
-    wxy = np.array([[w["x"], w["y"]] for w in weeds], dtype=float).reshape(-1, 2)
+    weeds = doc.weeds
+    unreachable = doc.unreachable_ids()
+    wxy = np.array([[w.x, w.y] for w in weeds], dtype=float).reshape(-1, 2)
     outcomes = outcomes or {}
     if len(weeds):
         proj = project(wxy, pp)
         t_pass = np.interp(proj.s, pp.s, pp.t) + time_shift_s
         for i, w in enumerate(weeds):
-            if w["id"] in unreachable and i not in extracted_unplanned:
+            if w.id in unreachable and i not in extracted_unplanned:
                 continue
             t_w = float(t_pass[i])
-            if t_w >= end or outcomes.get(w["id"]) == "skip":
+            if t_w >= end or outcomes.get(w.id) == "skip":
                 continue
             k = min(int(round(t_w * rate_hz)), len(tr) - 1)
             x, y, yaw = tool[k, 0], tool[k, 1], q[k, 2]
@@ -275,14 +277,14 @@ def write_synthetic_run(
             inside = (
                 abs(along) <= robot.tool_length_m / 2 and abs(lateral) <= robot.tool_width_m / 2
             )
-            result = outcomes.get(w["id"], "extracted" if inside else "missed")
+            result = outcomes.get(w.id, "extracted" if inside else "missed")
             seq = i % 256
             tk = tr[k]
             at(
                 tk,
                 lambda wr, i=i, w=w, seq=seq, x=x, y=y, yaw=yaw, la=lateral, al=along: wr.trigger(
                     weed_index=i,
-                    weed_id=w["id"],
+                    weed_id=w.id,
                     can_seq=seq,
                     attempt=1,
                     lateral_mm=1000 * la,
@@ -299,7 +301,7 @@ def write_synthetic_run(
                     tk + 0.3,
                     lambda wr, i=i, w=w, seq=seq: wr.trigger(
                         weed_index=i,
-                        weed_id=w["id"],
+                        weed_id=w.id,
                         can_seq=seq,
                         attempt=2,
                         lateral_mm=0,
@@ -314,7 +316,7 @@ def write_synthetic_run(
                     tk + 0.02,
                     lambda wr, i=i, w=w, seq=seq, r=result: wr.tool_status(
                         weed_index=i,
-                        weed_id=w["id"],
+                        weed_id=w.id,
                         can_seq=seq,
                         state="fault" if r == "fault" else "busy",
                         result=r,
@@ -326,7 +328,7 @@ def write_synthetic_run(
                 at(
                     tk + 0.02,
                     lambda wr, i=i, w=w, seq=seq: wr.tool_status(
-                        weed_index=i, weed_id=w["id"], can_seq=seq, state="busy", result="accepted"
+                        weed_index=i, weed_id=w.id, can_seq=seq, state="busy", result="accepted"
                     ),
                 )
             final = "no_ack" if result == "no_ack" else result
@@ -334,7 +336,7 @@ def write_synthetic_run(
                 tk + 0.6,
                 lambda wr, i=i, w=w, seq=seq, r=final: wr.tool_status(
                     weed_index=i,
-                    weed_id=w["id"],
+                    weed_id=w.id,
                     can_seq=seq,
                     state="busy" if r == "no_ack" else "ready",
                     result=r,

@@ -15,6 +15,7 @@ from scipy.optimize import minimize_scalar
 from planner.geometry import DEGENERATE_M, SegmentIndex, discrete_curvature, wrap_angle
 from planner.metrics import CURVED_FRACTION
 from planner.params import RobotParams
+from planner.plandoc import PlanDocument
 
 # Constant-velocity smoother defaults.
 ACCEL_SIGMA_MPS2 = 0.5  # white-acceleration process noise: a ground robot's manoeuvres
@@ -88,9 +89,9 @@ def planned_path(
     )
 
 
-def path_reverse(plan: dict, m: int) -> np.ndarray | None:
+def path_reverse(plan: PlanDocument, m: int) -> np.ndarray | None:
     """(M-1,) reverse flags of the plan's ``path.poses`` from ``path.reverse_runs``, or None."""
-    runs = (plan.get("path") or {}).get("reverse_runs") or []
+    runs = plan.path.reverse_runs
     if not runs or m < 2:
         return None
     rev = np.zeros(m - 1, dtype=bool)
@@ -413,16 +414,3 @@ def heading_error(track: Track, proj: Projection) -> np.ndarray:
     """Driven yaw minus the path's yaw at the matched point, wrapped (rad); NaN when standing."""
     e = wrap_angle(track.yaw - proj.yaw)
     return np.where(track.speed >= MOVING_MPS, e, np.nan)
-
-
-def robot_params(plan: dict) -> RobotParams:
-    """The plan's ``robot.robot`` section (defaults for keys it does not list), checked as
-    a plan file's (``plan_file_ranges``: an older plan's R = 0.2 m still reads)."""
-    from dataclasses import fields
-
-    from planner.params import plan_file_ranges
-
-    given = (plan.get("robot") or {}).get("robot") or {}
-    names = {f.name for f in fields(RobotParams)}
-    with plan_file_ranges():
-        return RobotParams(**{k: float(v) for k, v in given.items() if k in names})

@@ -15,6 +15,7 @@ import numpy as np
 from geodesy.frames import along_lateral
 from planner.geometry import distance_to_polyline
 from planner.params import RobotParams
+from planner.plandoc import PlanDocument
 from replay.logformat import Table
 
 # Missed reasons, in the order a weed is checked for them.
@@ -74,7 +75,7 @@ class WeedOutcomes:
 
 
 def weed_outcomes(
-    plan: dict,
+    plan: PlanDocument,
     triggers: Table,
     status: Table,
     track_t: np.ndarray,
@@ -86,11 +87,11 @@ def weed_outcomes(
     Weeds are matched by ``weed_index`` (what travels on CAN); a ``weed_id`` that disagrees
     with the plan's id at that index is reported in ``warnings``.
     """
-    weeds = plan.get("weeds", [])
+    weeds = plan.weeds
     n = len(weeds)
-    ids = tuple(str(w["id"]) for w in weeds)
-    xy = np.array([[w["x"], w["y"]] for w in weeds], dtype=float).reshape(-1, 2)
-    unreachable = {str(u["id"]) for u in plan.get("unreachable", [])}
+    ids = tuple(str(w.id) for w in weeds)
+    xy = np.array([[w.x, w.y] for w in weeds], dtype=float).reshape(-1, 2)
+    unreachable = {str(u.id) for u in plan.unreachable}
     planned = np.array([i not in unreachable for i in ids], dtype=bool)
     warnings: list[str] = []
 

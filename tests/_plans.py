@@ -12,6 +12,7 @@ from mission.geo import EnuFrame, Origin
 from mission.planfile import build_plan
 from planner.params import PlanParams
 from planner.pipeline import PlanOutcome
+from planner.plandoc import PlanDocument
 from planner.types import Problem
 
 
@@ -24,7 +25,8 @@ def plan_dict(
     source: str = "test",
     obstacles: Sequence[Polygon] = (),
 ) -> dict[str, Any]:
-    """The plan as `mission plan` writes it, its weeds placed in WGS84 around ``origin``."""
+    """The plan as `mission plan` writes it (the JSON dict, for tests that edit it), its weeds
+    placed in WGS84 around ``origin``."""
     xy = problem.weeds.xy
     lat, lon, _ = EnuFrame(origin).to_geodetic(xy[:, 0], xy[:, 1])
     return build_plan(
@@ -36,4 +38,31 @@ def plan_dict(
         params_dict=params_to_dict(params),
         survey_source=source,
         obstacle_polygons=list(obstacles),
-    )
+    ).to_dict()
+
+
+# What a plan document needs (planner.plandoc) that a test's partial plan may leave out.
+_REQUIRED: dict[str, Any] = {
+    "format": "weed-mission-plan",
+    "version": 1,
+    "origin": {"lat": 45.0, "lon": 7.0, "alt": 0.0},
+    "robot": {},
+    "start": {"x": 0.0, "y": 0.0, "yaw": 0.0},
+    "field": {"enu": [[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]]},
+    "weeds": [],
+    "path": {"poses": []},
+    "waypoints": [],
+}
+
+
+def complete_plan(partial: dict[str, Any]) -> dict[str, Any]:
+    """``partial`` (a test's plan with only the parts the code under test reads) as a whole
+    plan dict: the missing required parts filled in, weeds given a lat/lon of 0."""
+    plan = {**_REQUIRED, **partial}
+    plan["weeds"] = [{"lat": 0.0, "lon": 0.0, **w} for w in plan["weeds"]]
+    return plan
+
+
+def plan_document(partial: dict[str, Any]) -> PlanDocument:
+    """:func:`complete_plan` as the typed document."""
+    return PlanDocument.from_dict(complete_plan(partial))

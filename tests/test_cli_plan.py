@@ -48,7 +48,7 @@ def test_geojson_output_has_path_weeds_and_field(planned: Path) -> None:
 
 
 def test_plan_file_has_documented_fields(planned: Path) -> None:
-    plan = load_plan(planned / "plan.json")
+    plan = load_plan(planned / "plan.json").to_dict()
     for key in (
         "origin",
         "robot",
@@ -91,7 +91,7 @@ def test_plan_file_has_documented_fields(planned: Path) -> None:
 
 
 def test_plan_lists_the_uncertain_weed_unreachable_with_reason(planned: Path) -> None:
-    plan = load_plan(planned / "plan.json")
+    plan = load_plan(planned / "plan.json").to_dict()
     reasons = {u["id"]: u["reason"] for u in plan["unreachable"]}
     # examples/make_example.py gives weed 8 sigma 0.2 m: r_i = 0.3 - 0.05 - 0.4 < 0
     assert reasons.get("R008") == "uncertainty"
@@ -100,7 +100,7 @@ def test_plan_lists_the_uncertain_weed_unreachable_with_reason(planned: Path) ->
 
 
 def test_path_samples_dense_and_waypoints_follow_path(planned: Path) -> None:
-    plan = load_plan(planned / "plan.json")
+    plan = load_plan(planned / "plan.json").to_dict()
     poses = np.asarray(plan["path"]["poses"])
     steps = np.hypot(*np.diff(poses[:, :2], axis=0).T)
     assert steps.max() <= 0.10 + 1e-9
@@ -149,8 +149,8 @@ def test_plan_is_deterministic(planned: Path, tmp_path: Path) -> None:
         )
         == 0
     )
-    a = load_plan(planned / "plan.json")
-    b = load_plan(tmp_path / "again.json")
+    a = load_plan(planned / "plan.json").to_dict()
+    b = load_plan(tmp_path / "again.json").to_dict()
     assert a["path"]["poses"] == b["path"]["poses"]
     assert a["waypoints"] == b["waypoints"]
 
@@ -232,7 +232,7 @@ def test_explicit_start_and_other_planners_round_trip_through_validate(
         == 0
     )
     assert mission(["validate", "--plan", str(out)]) == 0
-    plan = load_plan(out)
+    plan = load_plan(out).to_dict()
     assert plan["planner"] == planner
     assert plan["start"]["x"] == 30.0 and abs(plan["start"]["yaw"] - math.pi / 2) < 1e-12
     assert plan["path"]["poses"][0][:2] == [30.0, 3.0]
@@ -244,7 +244,7 @@ def test_every_reachable_weed_is_within_reach_of_the_legs_the_autopilot_drives(
     """The autopilot drives straight legs between waypoints, not the sampled curve."""
     from planner.geometry import within_reach
 
-    plan = load_plan(planned / "plan.json")
+    plan = load_plan(planned / "plan.json").to_dict()
     legs = np.array([[w["x"], w["y"]] for w in plan["waypoints"]])
     listed = {u["id"] for u in plan["unreachable"]}
     weeds = [w for w in plan["weeds"] if w["id"] not in listed]
@@ -314,19 +314,26 @@ def test_summary_names_reverse_spurs(capsys) -> None:
     import argparse
 
     from mission.commands.plan import print_summary
+    from planner.params import PlanParams
+    from planner.plandoc import PlanDocument, PlanOrigin, PlanPath, PlanPolygon, StartPose
 
     metrics = {
         "weeds": 3, "targets": 3, "unreachable": 0, "coverage": 1.0, "route_length_m": 80.0,
         "straight_length_m": 60.0, "curved_length_m": 20.0, "turns": 4, "field_time_s": 200.0,
         "energy": 140.0, "compute_time_s": 0.1, "cusps": 4, "reverse_length_m": 9.5,
     }  # fmt: skip
-    plan = {
-        "planner": "behavioral", "origin": {"lat": 48.0, "lon": 11.0}, "metrics": metrics,
-        "waypoints": [], "unreachable": [],
-    }  # fmt: skip
-    print_summary(plan, Path("plan.json"), argparse.Namespace(plot=None, geojson=None))
+
+    def plan(metrics):
+        return PlanDocument(
+            planner="behavioral", origin=PlanOrigin(lat=48.0, lon=11.0), metrics=metrics,
+            waypoints=(), unreachable=(), weeds=(), robot=PlanParams(), robot_sections={},
+            start=StartPose(x=0.0, y=0.0, yaw=0.0), field=PlanPolygon(enu=()),
+            path=PlanPath(poses=np.zeros((0, 3))),
+        )  # fmt: skip
+
+    print_summary(plan(metrics), Path("plan.json"), argparse.Namespace(plot=None, geojson=None))
     out = capsys.readouterr().out
     assert "reverse spurs: 2 (9.5 m backwards, 4 stops" in out
     metrics["cusps"] = 0
-    print_summary(plan, Path("plan.json"), argparse.Namespace(plot=None, geojson=None))
+    print_summary(plan(metrics), Path("plan.json"), argparse.Namespace(plot=None, geojson=None))
     assert "reverse" not in capsys.readouterr().out

@@ -335,10 +335,15 @@ def test_mission_validate_reads_a_plan_written_before_the_ranges(tmp_path: Path,
 
 
 def test_replay_reads_an_older_plans_robot_section():
-    from replay.trajectory import robot_params
+    from planner.plandoc import PlanDocument  # how replay/ reads a logged plan
 
-    plan = {"robot": {"robot": {"turning_radius_m": 0.2, "tool_width_m": 0.6}}}
-    assert robot_params(plan).turning_radius_m == 0.2
+    plan = {
+        "format": "weed-mission-plan", "version": 1, "origin": {"lat": 45.0, "lon": 7.0},
+        "field": {"enu": [[0, 0], [1, 0], [1, 1]]}, "start": {"x": 0, "y": 0, "yaw": 0},
+        "weeds": [], "path": {"poses": []}, "waypoints": [],
+        "robot": {"robot": {"turning_radius_m": 0.2, "tool_width_m": 0.6}},
+    }  # fmt: skip
+    assert PlanDocument.from_dict(plan).robot.robot.turning_radius_m == 0.2
 
 
 def test_the_optimized_sweep_lists_are_capped_together():

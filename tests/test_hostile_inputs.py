@@ -241,7 +241,7 @@ MAIN_LOG = Path(__file__).parent / "data" / "main_run_pasture_tab_ids.mcap"
 def test_plan_and_log_written_by_main_still_load(capsys):
     """Written by main's code (pasture field and obstacles, six of its weeds, two ids holding a
     tab and a CR, which main's survey reader let through): read with a warning, not refused."""
-    plan = load_plan(MAIN_PLAN)
+    plan = load_plan(MAIN_PLAN).to_dict()
     assert [w["id"] for w in plan["weeds"]][2:4] == ["R\t003", "R0\r04"]
     err = capsys.readouterr().err
     assert "weeds[2].id and 1 more hold control characters" in err, err

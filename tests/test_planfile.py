@@ -9,6 +9,7 @@ import pytest
 
 from mission.errors import InputError
 from mission.planfile import dumps_plan, load_plan, write_plan
+from planner.plandoc import PlanDocument
 
 
 def test_dumps_round_trips_and_puts_each_pose_on_one_line() -> None:
@@ -93,17 +94,13 @@ def test_plan_with_reverse_spurs_round_trips_and_revalidates(tmp_path: Path) -> 
     path = plan_path(back)
     assert np.array_equal(path.reverse, outcome.result.path.reverse)
     problem, unreachable = plan_problem(back)
-    report = validate(path, problem, _params_of(back), unreachable)
+    report = validate(path, problem, back.robot, unreachable)
     assert report.ok, report.summary()
     # the same file without its directions folds back on itself: the validator notices
-    del back["path"]["reverse_runs"]
-    assert not validate(plan_path(back), problem, _params_of(back), unreachable).ok
-
-
-def _params_of(plan: dict):
-    from mission.config import params_from_dict
-
-    return params_from_dict(plan["robot"])
+    raw = back.to_dict()
+    del raw["path"]["reverse_runs"]
+    stripped = PlanDocument.from_dict(raw)
+    assert not validate(plan_path(stripped), problem, stripped.robot, unreachable).ok
 
 
 def test_plans_without_directions_load_as_all_forward(tmp_path: Path) -> None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from _plans import plan_document
 
 from planner.params import RobotParams
 from replay.analysis import analyze
@@ -139,7 +140,7 @@ def test_ids_that_disagree_with_the_plan_are_reported_and_strangers_not_planned(
         fault=["none"] * 3,
     )
     xy = np.column_stack([np.linspace(-1, 6, 50), np.zeros(50)])
-    out = weed_outcomes(plan, trig, status, np.arange(50.0), xy, RobotParams())
+    out = weed_outcomes(plan_document(plan), trig, status, np.arange(50.0), xy, RobotParams())
     assert out.extracted.tolist() == [True, True]
     assert out.in_reach.tolist() == [True, True]  # b: no logged pose, its offsets decide
     assert out.extracted_not_planned == ("#99 (ghost)",)
@@ -154,7 +155,7 @@ def test_no_triggers_at_all():
     trig = _empty(JSON_TOPICS[TOPIC_TRIGGER])
     status = _empty(JSON_TOPICS[TOPIC_TOOL_STATUS])
     xy = np.column_stack([np.linspace(-1, 1, 20), np.full(20, 2.0)])
-    out = weed_outcomes(plan, trig, status, np.arange(20.0), xy, RobotParams())
+    out = weed_outcomes(plan_document(plan), trig, status, np.arange(20.0), xy, RobotParams())
     assert out.reason == ("never_reached",) and out.removal_rate == 0.0
 
 
@@ -188,7 +189,7 @@ def test_the_last_final_answer_decides_and_a_later_extraction_wins():
         t=[5.0, 1.5, 4.0, 9.5, 3.5],
     )
     xy = np.column_stack([np.linspace(-1, 5, 60), np.zeros(60)])
-    out = weed_outcomes(plan, trig, status, np.arange(60.0), xy, RobotParams())
+    out = weed_outcomes(plan_document(plan), trig, status, np.arange(60.0), xy, RobotParams())
     assert out.reason == ("", "tool_fault", "tool_missed")
     assert out.t_trigger.tolist() == [1.0, 2.0, 3.0]  # the first trigger of each weed
     assert out.t_extracted[0] == 9.5
@@ -229,7 +230,7 @@ def test_a_retry_after_a_rejection_is_the_trigger_that_counts():
         t=[1.02, 2.6, 6.6],
     )
     xy = np.column_stack([np.linspace(0, 8, 80), np.zeros(80)])
-    out = weed_outcomes(plan, trig, status, np.arange(80.0), xy, RobotParams())
+    out = weed_outcomes(plan_document(plan), trig, status, np.arange(80.0), xy, RobotParams())
     assert out.in_reach.tolist() == [True, True]
     assert out.reason == ("tool_missed", "tool_missed")
     assert out.t_trigger.tolist() == [1.0, 6.0]
@@ -274,7 +275,9 @@ def test_a_trigger_sent_ahead_is_judged_where_the_tool_acted():
     t = np.concatenate([np.linspace(0, 10, 101), np.linspace(20, 30, 101)])
     x = np.concatenate([np.linspace(-0.5, 4.5, 101), np.linspace(-0.5, 4.5, 101)])
     y = np.concatenate([np.zeros(101), np.full(101, 10.0)])
-    out = weed_outcomes(plan, trig, status, t, np.column_stack([x, y]), RobotParams())
+    out = weed_outcomes(
+        plan_document(plan), trig, status, t, np.column_stack([x, y]), RobotParams()
+    )
     assert out.in_reach.tolist() == [True, False]
     assert out.reason == ("tool_missed", "out_of_reach")
 
@@ -336,6 +339,6 @@ def test_a_refresh_is_the_transmission_the_tool_acted_on():
     )
     t = np.linspace(0, 80, 801)
     xy = np.column_stack([t / 10.0, np.zeros_like(t)])  # 0.1 m/s along +x
-    out = weed_outcomes(plan, trig, status, t, xy, RobotParams())
+    out = weed_outcomes(plan_document(plan), trig, status, t, xy, RobotParams())
     assert out.in_reach.tolist() == [True, True]
     assert out.reason == ("tool_missed", "tool_missed")

@@ -227,7 +227,7 @@ def test_mavlink_loss_and_segments(tmp_path):
     # what the tool did.
     first = rl.triggers["attempt"] == 1
     triggered = set(rl.triggers["weed_index"][first].tolist())
-    reachable = len(load_plan(plan)["weeds"]) - len(load_plan(plan).get("unreachable", []))
+    reachable = len(load_plan(plan).weeds) - len(load_plan(plan).unreachable)
     assert len(triggered) >= reachable - 1
     assert t["tool"]["extracted"] >= reachable - 1
     print(f"loss test: extracted {t['tool']['extracted']} of {reachable}")

@@ -10,6 +10,17 @@ from link.mavlink.items import Cmd
 from mission.mission_items import plan_mission_items
 from mission.run.segments import mission_size, plan_segments
 
+# What a plan document needs besides its origin and waypoints (planner.plandoc).
+_DOCUMENT = {
+    "format": "weed-mission-plan",
+    "version": 1,
+    "robot": {},
+    "start": {"x": 0.0, "y": 0.0, "yaw": 0.0},
+    "field": {"enu": [[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]]},
+    "weeds": [],
+    "path": {"poses": []},
+}
+
 
 def _plan(n_straight: int = 30, n_arc: int = 30, blocks: int = 4) -> dict:
     """A plan of straight legs (8 m) then an arc (0.5 m), alternating speeds."""
@@ -26,7 +37,7 @@ def _plan(n_straight: int = 30, n_arc: int = 30, blocks: int = 4) -> dict:
             wps.append({"x": x, "y": y, "speed_mps": 0.4, "curved": True})
     for i, w in enumerate(wps):
         w.update(seq=i, lat=45.0 + w["y"] * 1e-5, lon=15.0 + w["x"] * 1e-5)
-    return {"origin": {"lat": 45.0, "lon": 15.0, "alt": 0.0}, "waypoints": wps}
+    return {**_DOCUMENT, "origin": {"lat": 45.0, "lon": 15.0, "alt": 0.0}, "waypoints": wps}
 
 
 @pytest.mark.parametrize("ardupilot", [True, False])
@@ -96,7 +107,7 @@ def _spur_plan(spurs: int = 6) -> dict:
         add(x, 0.0)
     for i, w in enumerate(wps):
         w.update(seq=i, lat=45.0 + w["y"] * 1e-5, lon=15.0 + w["x"] * 1e-5)
-    return {"origin": {"lat": 45.0, "lon": 15.0, "alt": 0.0}, "waypoints": wps}
+    return {**_DOCUMENT, "origin": {"lat": 45.0, "lon": 15.0, "alt": 0.0}, "waypoints": wps}
 
 
 def _directions(items) -> list[bool]:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from _plans import complete_plan
 
 from link.sim.follower import FollowerConfig, MissionExecutor
 from link.sim.vehicle import Car, CarLimits, CarState
@@ -20,22 +21,24 @@ def _plan() -> dict:
     legs = [(0.0, False), (5.0, False), (10.0, False), (14.0, True), (10.0, False), (20.0, False)]
     x = np.array([p for p, _ in legs])
     lat, lon, _ = FRAME.to_geodetic(x, np.zeros_like(x), np.zeros_like(x))
-    return {
-        "origin": {"lat": ORIGIN.lat, "lon": ORIGIN.lon, "alt": ORIGIN.alt},
-        "waypoints": [
-            {
-                "seq": i,
-                "lat": float(lat[i]),
-                "lon": float(lon[i]),
-                "x": float(x[i]),
-                "y": 0.0,
-                "speed_mps": 0.4 if rev else 0.8,
-                "curved": False,
-                "reverse": rev,
-            }
-            for i, (_, rev) in enumerate(legs)
-        ],
-    }
+    return complete_plan(
+        {
+            "origin": {"lat": ORIGIN.lat, "lon": ORIGIN.lon, "alt": ORIGIN.alt},
+            "waypoints": [
+                {
+                    "seq": i,
+                    "lat": float(lat[i]),
+                    "lon": float(lon[i]),
+                    "x": float(x[i]),
+                    "y": 0.0,
+                    "speed_mps": 0.4 if rev else 0.8,
+                    "curved": False,
+                    "reverse": rev,
+                }
+                for i, (_, rev) in enumerate(legs)
+            ],
+        }
+    )
 
 
 def _to_enu(lat: float, lon: float) -> tuple[float, float]:

@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from mission.errors import InputError
+from planner.plandoc import PlanDocument
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -92,8 +93,9 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _same_plan(a: dict, b: dict) -> bool:
-    """Same path and same weeds: enough to tell a different plan from the logged one."""
-    return a.get("path") == b.get("path") and [w.get("id") for w in a.get("weeds", [])] == [
-        w.get("id") for w in b.get("weeds", [])
+def _same_plan(a: PlanDocument, logged: dict) -> bool:
+    """Same path and same weeds: enough to tell a different plan from the logged one (the
+    log's copy compared as the log holds it, which may be any JSON object)."""
+    return a.path.to_dict() == logged.get("path") and [w.id for w in a.weeds] == [
+        w.get("id") for w in logged.get("weeds", [])
     ]

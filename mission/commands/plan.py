@@ -5,11 +5,13 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+from dataclasses import replace
 from pathlib import Path as FsPath
 
 from shapely.geometry import Point, Polygon
 
 from mission.errors import EXIT_FAILURE, InputError
+from planner.plandoc import AutopilotSettings, PlanDocument
 from planner.registry import DEFAULT_PLANNER, PLANNERS
 from planner.types import Pose
 
@@ -287,7 +289,7 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def choose_acceptance_radius(plan: dict, requested: float | None) -> tuple[float, str]:
+def choose_acceptance_radius(plan: PlanDocument, requested: float | None) -> tuple[float, str]:
     """The acceptance radius to certify and store the plan with, and a note for the user.
 
     ``--acceptance-radius`` is taken as given. Otherwise the default (0.25 m), lowered to the
@@ -296,13 +298,12 @@ def choose_acceptance_radius(plan: dict, requested: float | None) -> tuple[float
     rounding alone exceeds the margin no radius helps, and the note says so.
     """
     from mission.certify import fit_acceptance_radius, wire_rounding_m
-    from mission.config import params_from_dict
     from planner.legs import DEFAULT_ACCEPTANCE_RADIUS_M
 
     fitted = fit_acceptance_radius(plan)
-    margin = params_from_dict(plan["robot"]).robot.tracking_margin_m
+    margin = plan.robot.robot.tracking_margin_m
     if fitted is None:
-        q = wire_rounding_m([float(w["lat"]) for w in plan["waypoints"]])
+        q = wire_rounding_m([float(w.lat) for w in plan.waypoints])
         note = (
             f"robot.tracking_margin_m {margin:g} m is less than the {q * 1000:.1f} mm the "
             "wire's 1e-7 degree rounding can move a waypoint, which the check charges to it: "
@@ -326,28 +327,26 @@ def choose_acceptance_radius(plan: dict, requested: float | None) -> tuple[float
     return DEFAULT_ACCEPTANCE_RADIUS_M, ""
 
 
-def with_acceptance_radius(plan: dict, radius: float) -> dict:
-    """The plan with ``autopilot.acceptance_radius_m`` after ``start`` (docs/plan-format.md)."""
-    out: dict = {}
-    for key, value in plan.items():
-        if key != "autopilot":
-            out[key] = value
-        if key == "start":
-            out["autopilot"] = {"acceptance_radius_m": radius}
-    out.setdefault("autopilot", {"acceptance_radius_m": radius})
-    return out
+def with_acceptance_radius(plan: PlanDocument, radius: float) -> PlanDocument:
+    """The plan with ``autopilot.acceptance_radius_m`` (written after ``start``,
+    docs/plan-format.md)."""
+    return replace(
+        plan,
+        autopilot=AutopilotSettings(acceptance_radius_m=radius),
+        omitted=plan.omitted - {"autopilot"},
+    )
 
 
-def print_summary(plan: dict, output: FsPath, args: argparse.Namespace) -> None:
-    m = plan["metrics"]
+def print_summary(plan: PlanDocument, output: FsPath, args: argparse.Namespace) -> None:
+    m = plan.metrics
     lines = [
-        f"plan: {output}  (planner {plan['planner']}, origin {plan['origin']['lat']:.7f}, {plan['origin']['lon']:.7f})",
+        f"plan: {output}  (planner {plan.planner}, origin {plan.origin.lat:.7f}, {plan.origin.lon:.7f})",
         f"  weeds {m['weeds']}  targets {m['targets']}  unreachable {m['unreachable']}  "
         f"coverage {100 * m['coverage']:.2f} %",
         f"  route {m['route_length_m']:.1f} m  (straight {m['straight_length_m']:.1f} m, "
         f"curved {m['curved_length_m']:.1f} m)  turns {m['turns']}",
         f"  field time {m['field_time_s'] / 60:.1f} min  energy {m['energy']:.0f}  "
-        f"compute {m['compute_time_s']:.2f} s  waypoints {len(plan['waypoints'])}",
+        f"compute {m['compute_time_s']:.2f} s  waypoints {len(plan.waypoints)}",
     ]
     if m.get("cusps"):
         lines.append(
@@ -356,10 +355,10 @@ def print_summary(plan: dict, output: FsPath, args: argparse.Namespace) -> None:
         )
     if m.get("repaired_weeds"):
         lines.append(f"  repaired {len(m['repaired_weeds'])} weeds (+{m['repair_length_m']:.1f} m)")
-    for u in plan["unreachable"][:5]:
-        lines.append(f"  unreachable {u['id']}: {u['reason']} {u['detail']}")
-    if len(plan["unreachable"]) > 5:
-        lines.append(f"  … and {len(plan['unreachable']) - 5} more unreachable (see plan.json)")
+    for u in plan.unreachable[:5]:
+        lines.append(f"  unreachable {u.id}: {u.reason} {u.detail}")
+    if len(plan.unreachable) > 5:
+        lines.append(f"  … and {len(plan.unreachable) - 5} more unreachable (see plan.json)")
     if args.plot:
         lines.append(f"  plot: {args.plot}")
     if args.geojson:

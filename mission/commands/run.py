@@ -15,6 +15,7 @@ import signal
 import sys
 
 from mission.errors import InputError, MissionError
+from planner.plandoc import PlanDocument
 
 DEFAULT_CONNECTION = "udpout:127.0.0.1:14550"  # `mission sim`'s default listening port
 
@@ -169,7 +170,7 @@ def _config(args: argparse.Namespace):
     )
 
 
-def _mission(plan: dict, *, ardupilot: bool):
+def _mission(plan: PlanDocument, *, ardupilot: bool):
     """The whole mission exactly as the loop uploads it (before any cut into segments)."""
     from mission.run.segments import plan_segments
 
@@ -232,7 +233,7 @@ def run(args: argparse.Namespace) -> int:
             loop = CompanionLoop(
                 client.link,
                 client.target,
-                plan,
+                plan.to_dict(),  # the loop still reads the plan as a dict (mission.run.loop)
                 args.log,
                 config,
                 retries=args.retries,

@@ -10,9 +10,9 @@ from __future__ import annotations
 import argparse
 import math
 from pathlib import Path
-from typing import Any
 
 from mission.errors import InputError, MissionError
+from planner.plandoc import PlanDocument
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -96,10 +96,10 @@ def _true_weeds(path: str, frame, plan_ids: list[str] | None) -> dict[int, tuple
 def run(args: argparse.Namespace) -> int:
     from link.mavlink.heading import plan_yaw_from_heading_deg
     from link.sim.app import options_from_args, serve
-    from mission.config import load_params, params_from_dict
+    from mission.config import load_params
     from mission.geo import EnuFrame, Origin
 
-    plan: dict[str, Any] | None = None
+    plan: PlanDocument | None = None
     if args.plan:
         from mission.planfile import load_plan, plan_origin
 
@@ -107,7 +107,7 @@ def run(args: argparse.Namespace) -> int:
     if args.robot or plan is None:
         params = load_params(args.robot)
     else:
-        params = params_from_dict(plan["robot"], source=args.plan)
+        params = plan.robot  # checked by load_plan, errors naming the file
     robot = params.robot
 
     if args.origin:
@@ -128,21 +128,21 @@ def run(args: argparse.Namespace) -> int:
     elif plan is not None:
         if args.origin:  # the plan's start is in the plan's frame: carry it over geodetically
             pf = EnuFrame(plan_origin(plan))
-            lat, lon, _ = pf.to_geodetic(plan["start"]["x"], plan["start"]["y"])
+            lat, lon, _ = pf.to_geodetic(plan.start.x, plan.start.y)
             x, y, _ = frame.to_enu(lat, lon)
             start_xy = (float(x), float(y))
         else:
-            start_xy = (float(plan["start"]["x"]), float(plan["start"]["y"]))
+            start_xy = (float(plan.start.x), float(plan.start.y))
     else:
         start_xy = (0.0, 0.0)
     if args.start_heading is not None:
         start_yaw = plan_yaw_from_heading_deg(args.start_heading)
     elif plan is not None:
-        start_yaw = float(plan["start"]["yaw"])
+        start_yaw = float(plan.start.yaw)
     else:
         start_yaw = plan_yaw_from_heading_deg(0.0)
 
-    plan_ids = [str(w["id"]) for w in plan["weeds"]] if plan is not None else None
+    plan_ids = [str(w.id) for w in plan.weeds] if plan is not None else None
     if args.weeds:
         truth = _true_weeds(args.weeds, frame, plan_ids)
     elif plan is not None:

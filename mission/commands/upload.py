@@ -23,6 +23,7 @@ from mission.mission_items import (
     plan_mission_items,
     read_plan,
 )
+from planner.plandoc import PlanDocument
 
 SIGNING_ENV = "MISSION_SIGNING_KEY"
 # Answers to MISSION_COUNT itself: ArduPilot has not touched its stored mission yet.
@@ -232,7 +233,7 @@ def check_acceptance_radius(args: argparse.Namespace) -> None:
 
 
 def check_plan(
-    plan: dict,
+    plan: PlanDocument,
     path: str,
     *,
     force: bool,

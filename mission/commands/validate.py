@@ -52,11 +52,10 @@ def run(args: argparse.Namespace) -> int:
     for w in cert.warnings:
         print(f"warning: {args.plan}: {w}", file=sys.stderr)
     status = "valid" if cert.ok else "INVALID"
-    n_unreachable = len(plan.get("unreachable", []))
     print(
-        f"{args.plan}: {status} — {len(plan['path']['poses'])} path samples, "
-        f"{len(plan['weeds'])} weeds, {n_unreachable} listed unreachable, "
-        f"{len(plan['waypoints'])} waypoints"
+        f"{args.plan}: {status} — {len(plan.path.poses)} path samples, "
+        f"{len(plan.weeds)} weeds, {len(plan.unreachable)} listed unreachable, "
+        f"{len(plan.waypoints)} waypoints"
     )
     print(cert.summary())
     return 0 if cert.ok else EXIT_FAILURE

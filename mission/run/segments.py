@@ -17,19 +17,21 @@ Reverse spurs (waypoints with ``reverse``) are never split so that the direction
 wrong: a segment does not end on a reverse leg, the handover run into a seam is driven
 forwards, and later segments open with DO_SET_REVERSE 0 (see :func:`segment_items`).
 
-Pure functions over the plan dict; nothing here talks to a vehicle.
+Pure functions over the plan document; nothing here talks to a vehicle.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 
 from link.mavlink.items import Cmd, Frame, MissionItem
-from mission.mission_items import plan_mission_items
+from mission.mission_items import mission_item_count, plan_mission_items
+from planner.plandoc import PlanDocument, Waypoint, as_plan
 
 _STRAIGHT_TOL_RAD = math.radians(1.0)  # legs this close in direction count as one line
 
@@ -64,47 +66,31 @@ class Segment:
         return self.first + i if i < len(seqs) else None
 
 
-def mission_size(plan: dict[str, Any], first: int, stop: int, *, ardupilot: bool) -> int:
+def mission_size(
+    plan: PlanDocument | Mapping[str, Any], first: int, stop: int, *, ardupilot: bool
+) -> int:
     """Items of the mission for waypoints first..stop-1 (home, speed changes, direction
-    changes, waypoints): exactly ``len(segment_items(...)[0])``."""
-    wps = plan["waypoints"][first:stop]
-    speeds = [float(w["speed_mps"]) for w in wps]
-    legs = speeds[:-1] or speeds[:1]  # the last waypoint's speed is for no leg
-    changes = 1 + sum(
-        1 for a, b in zip(legs, legs[1:], strict=False) if not math.isclose(a, b, rel_tol=1e-6)
-    )
-    flips = 0
-    reversing = False
-    for w in wps[:-1]:  # like plan_mission_items: a DO_SET_REVERSE where the direction changes
-        r = bool(w.get("reverse", False))
-        flips += r != reversing
-        reversing = r
-    return (
-        int(ardupilot)
-        + len(speeds)
-        + (changes if speeds else 0)
-        + flips
-        + int(_explicit_forward(plan, first, ardupilot))
+    changes, waypoints): exactly ``len(segment_items(...)[0])``, counted by the code that
+    lays out plan_mission_items (mission.mission_items.mission_item_count)."""
+    plan = as_plan(plan)
+    wps = plan.waypoints[first:stop]
+    return mission_item_count(wps, ardupilot=ardupilot) + int(
+        _explicit_forward(plan, first, ardupilot)
     )
 
 
-def _has_reverse(plan: dict[str, Any]) -> bool:
-    return any(w.get("reverse", False) for w in plan["waypoints"][:-1])
+def _has_reverse(plan: PlanDocument) -> bool:
+    return any(w.reverse for w in plan.waypoints[:-1])
 
 
-def _explicit_forward(plan: dict[str, Any], first: int, ardupilot: bool) -> bool:
+def _explicit_forward(plan: PlanDocument, first: int, ardupilot: bool) -> bool:
     """A later segment of a plan with reverse legs opens with DO_SET_REVERSE 0: the vehicle's
     direction is then the mission's own, whatever the previous segment left it in."""
     return ardupilot and first > 0 and _has_reverse(plan)
 
 
-def _reverse_from(plan: dict[str, Any]) -> np.ndarray:
-    """(n,) True where the leg from that waypoint on is driven backwards."""
-    return np.array([bool(w.get("reverse", False)) for w in plan["waypoints"]], dtype=bool)
-
-
 def segment_items(
-    plan: dict[str, Any], first: int, stop: int, *, ardupilot: bool
+    plan: PlanDocument | Mapping[str, Any], first: int, stop: int, *, ardupilot: bool
 ) -> tuple[list[MissionItem], list[int]]:
     """The mission for waypoints first..stop-1 and the seq of each waypoint in it.
 
@@ -112,8 +98,8 @@ def segment_items(
     reverse legs also gets a DO_SET_REVERSE 0 before its first waypoint (ArduPilot runs the
     DO items ahead of the first NAV item at the mission's start), so it never inherits a
     direction from the segment before it."""
-    sub = dict(plan)
-    sub["waypoints"] = plan["waypoints"][first:stop]
+    plan = as_plan(plan)
+    sub = replace(plan, waypoints=plan.waypoints[first:stop])
     items = plan_mission_items(sub, ardupilot=ardupilot)
     if _explicit_forward(plan, first, ardupilot):
         # after home and the first speed, before the first waypoint: run at the mission's start
@@ -125,18 +111,18 @@ def segment_items(
     return items, seqs
 
 
-def _straight_run_starts(plan: dict[str, Any]) -> np.ndarray:
+def _straight_run_starts(plan: PlanDocument) -> np.ndarray:
     """For each waypoint j, the first waypoint of the straight run ending at j (<= j)."""
-    wps = plan["waypoints"]
-    xy = np.array([[w["x"], w["y"]] for w in wps], dtype=float).reshape(-1, 2)
+    wps = plan.waypoints
+    xy = plan.waypoint_xy()
     n = len(xy)
     start = np.arange(n)
     for j in range(1, n):
-        straight = not wps[j].get("curved", False)
+        straight = not wps[j].curved
         if not straight:
             continue
         start[j] = j - 1
-        if j >= 2 and not wps[j - 1].get("curved", False):
+        if j >= 2 and not wps[j - 1].curved:
             d1, d2 = xy[j - 1] - xy[j - 2], xy[j] - xy[j - 1]
             if np.hypot(*d1) > 1e-6 and np.hypot(*d2) > 1e-6:
                 turn = abs(math.atan2(d1[0] * d2[1] - d1[1] * d2[0], float(d1 @ d2)))
@@ -146,7 +132,11 @@ def _straight_run_starts(plan: dict[str, Any]) -> np.ndarray:
 
 
 def plan_segments(
-    plan: dict[str, Any], capacity: int, *, ardupilot: bool, tail: int | None = None
+    plan: PlanDocument | Mapping[str, Any],
+    capacity: int,
+    *,
+    ardupilot: bool,
+    tail: int | None = None,
 ) -> list[Segment]:
     """Cut the plan's waypoints into overlapping segments of at most ``capacity`` items.
 
@@ -155,7 +145,8 @@ def plan_segments(
     many times faster than wall time) an upload of hundreds of items takes a while.
     ValueError when the capacity cannot hold a useful segment.
     """
-    n = len(plan["waypoints"])
+    plan = as_plan(plan)
+    n = len(plan.waypoints)
     if n == 0:
         raise ValueError("the plan has no waypoints")
     min_items = mission_size(plan, 0, min(n, 4), ardupilot=ardupilot)
@@ -165,7 +156,7 @@ def plan_segments(
             f"(at least {min_items} needed)"
         )
     run_start = _straight_run_starts(plan)
-    rev = _reverse_from(plan)
+    rev = plan.waypoint_reverse()
     # prefix count of reverse legs: any reverse leg among waypoints a..b-1 in O(1)
     rev_cum = np.concatenate([[0], np.cumsum(rev)])
     bounds: list[tuple[int, int, int, int]] = []  # first, stop, handover, seam
@@ -193,9 +184,7 @@ def plan_segments(
         hi_s = max(first + 1, stop - 1 - t)
         lo_s = first + 1 + (hi_s - first - 1) // 2  # the later half: segments make progress
         cands = np.arange(lo_s, hi_s + 1)
-        lengths = np.array(
-            [_run_length(plan["waypoints"], int(run_start[c]), int(c)) for c in cands]
-        )
+        lengths = np.array([_run_length(plan.waypoints, int(run_start[c]), int(c)) for c in cands])
         # The rover reaches the seam forwards on its straight run (the new mission starts
         # forwards): no reverse leg from the run's start to the seam.
         forward = rev_cum[cands] - rev_cum[run_start[cands]] == 0
@@ -219,5 +208,5 @@ def plan_segments(
     return segments
 
 
-def _run_length(wps: list[dict[str, Any]], a: int, b: int) -> float:
-    return math.hypot(wps[b]["x"] - wps[a]["x"], wps[b]["y"] - wps[a]["y"])
+def _run_length(wps: Sequence[Waypoint], a: int, b: int) -> float:
+    return math.hypot(wps[b].x - wps[a].x, wps[b].y - wps[a].y)

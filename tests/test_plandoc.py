@@ -1,0 +1,169 @@
+"""The typed plan document (planner.plandoc) reads and writes plan.json exactly.
+
+``to_dict(from_dict(d)) == d`` with keys in the same order and values of the same types, and
+the text written from the document is the text the dict writer (main's ``dumps_plan`` of
+the plan dict) gives: re-writing a plan through the document changes no byte.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from _plans import plan_dict
+
+from mission.cli import main as mission
+from mission.geo import Origin
+from mission.planfile import dumps_plan, load_plan
+from planner.datasets import OBSTACLE_AREA, OBSTACLE_START, obstacle_sets, obstacle_weeds
+from planner.obstacles import mark_unreachable
+from planner.params import PlanParams
+from planner.pipeline import run_planner
+from planner.plandoc import PlanDocError, PlanDocument, Waypoint, as_plan
+from planner.problem import make_problem
+
+ROOT = Path(__file__).resolve().parent.parent
+EXAMPLE = ROOT / "examples" / "pasture"
+
+
+def _assert_round_trip(d: dict, text: str | None = None) -> PlanDocument:
+    doc = PlanDocument.from_dict(d)
+    back = doc.to_dict()
+    assert back == d
+    # same keys in the same order and the same types (1 stays 1, 1.0 stays 1.0), everywhere
+    assert json.dumps(back) == json.dumps(d)
+    expected = dumps_plan(d)  # the dict writer: what main writes for this plan
+    assert dumps_plan(doc) == expected
+    if text is not None:
+        assert text == expected
+    return doc
+
+
+def test_the_example_plan_round_trips_byte_for_byte(tmp_path: Path) -> None:
+    out = tmp_path / "plan.json"
+    code = mission(
+        [
+            "plan",
+            str(EXAMPLE / "survey.csv"),
+            "--field",
+            str(EXAMPLE / "field.geojson"),
+            "--obstacles",
+            str(EXAMPLE / "obstacles.geojson"),
+            "-o",
+            str(out),
+            "-q",
+        ]
+    )
+    assert code == 0
+    text = out.read_text(encoding="utf-8")
+    doc = _assert_round_trip(json.loads(text), text)
+    loaded = load_plan(out)
+    assert dumps_plan(loaded) == text
+    assert loaded.obstacles and loaded.autopilot is not None
+    assert loaded.robot == doc.robot and len(loaded.waypoints) == len(doc.waypoints)
+
+
+def test_a_thesis_like_plan_with_obstacles_round_trips() -> None:
+    """A part of the thesis's obstacle scenario (chapter 7, set 3): unreachable weeds with
+    their reasons, named obstacles, the behavioral planner's trace in the metrics."""
+    params = PlanParams()
+    obstacles = obstacle_sets()[3]
+    xy = obstacle_weeds()[::20]
+    from shapely.ops import unary_union
+
+    problem = make_problem(
+        [f"w{i}" for i in range(len(xy))],
+        xy,
+        None,
+        OBSTACLE_AREA,
+        OBSTACLE_START,
+        params.robot,
+        unary_union(obstacles),
+    )
+    problem = mark_unreachable(problem, params)
+    outcome = run_planner(problem, params, "behavioral")
+    d = plan_dict(outcome, problem, params, Origin(45.8, 16.0, 120.0), obstacles=obstacles)
+    doc = _assert_round_trip(d)
+    assert doc.unreachable and {u.reason for u in doc.unreachable} <= {
+        "uncertainty",
+        "inside_obstacle",
+        "outside_field",
+        "disconnected",
+        "no_turn_room",
+    }
+    assert len(doc.obstacles) == len(obstacles)
+    assert doc.robot == params
+
+
+def test_a_plan_with_reverse_spurs_round_trips() -> None:
+    from test_planfile import _spur_plan
+
+    d, _ = _spur_plan()
+    doc = _assert_round_trip(d)
+    assert doc.path.reverse_runs and any(w.reverse for w in doc.waypoints)
+
+
+def test_a_plan_written_by_main_round_trips(capsys) -> None:
+    f = ROOT / "tests" / "data" / "main_plan_pasture_tab_ids.json"
+    text = f.read_text(encoding="utf-8")
+    _assert_round_trip(json.loads(text), text)
+    assert dumps_plan(load_plan(f)) == text
+    capsys.readouterr()  # its odd ids are warned about
+
+
+def _minimal() -> dict:
+    return {
+        "format": "weed-mission-plan",
+        "version": 1,
+        "origin": {"lat": 45.0, "lon": 7.0},
+        "robot": {"robot": {"turning_radius_m": 3}},
+        "start": {"x": 0, "y": 0, "yaw": 0},
+        "field": {"enu": [[0, 0], [10, 0], [10, 10]], "note": "kept"},
+        "weeds": [{"id": "a", "lat": 45.0, "lon": 7.0, "x": 1, "y": 2}],
+        "path": {"poses": [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]},
+        "waypoints": [{"lat": 45.0, "lon": 7.0, "x": 0, "y": 0, "speed_mps": 0.8}],
+        "custom": {"a": [1, 2]},
+    }
+
+
+def test_absent_keys_stay_absent_and_unknown_keys_are_carried() -> None:
+    d = _minimal()
+    doc = _assert_round_trip(d)
+    assert doc.origin.alt == 0.0 and "alt" in doc.origin.omitted
+    assert doc.weeds[0].sigma == 0.0 and doc.weeds[0].given("radius") is None
+    assert doc.robot.robot.turning_radius_m == 3.0  # typed, while the block is kept as written
+    assert doc.autopilot is None and doc.acceptance_radius_m is None
+    assert doc.waypoints[0] == Waypoint(lat=45.0, lon=7.0, x=0, y=0, speed_mps=0.8)
+    assert np.array_equal(doc.waypoint_xy(), [[0.0, 0.0]])
+    assert as_plan(doc) is doc
+
+
+@pytest.mark.parametrize(
+    ("mutate", "field"),
+    [
+        (lambda d: d.__setitem__("version", 2), "version"),
+        (lambda d: d.pop("waypoints"), "waypoints"),
+        (lambda d: d["waypoints"][0].pop("speed_mps"), "waypoints[0].speed_mps"),
+        (lambda d: d["robot"].__setitem__("robto", {}), "robto"),
+        (lambda d: d["robot"]["robot"].__setitem__("turning_radius_m", "big"), None),
+    ],
+)
+def test_from_dict_refuses_what_it_cannot_type(mutate, field) -> None:
+    d = _minimal()
+    mutate(d)
+    with pytest.raises(PlanDocError) as err:
+        PlanDocument.from_dict(d)
+    if field is not None:
+        assert err.value.field == field
+
+
+def test_the_document_is_frozen() -> None:
+    doc = PlanDocument.from_dict(_minimal())
+    with pytest.raises(AttributeError):
+        doc.planner = "x"  # type: ignore[misc]
+    with pytest.raises(ValueError):
+        doc.path.poses[0, 0] = 5.0
+    with pytest.raises(TypeError):
+        doc.extra["custom"]["a"] = 1  # type: ignore[index]
