@@ -45,6 +45,7 @@ sys.path.insert(0, str(ROOT))
 from link.lossy import LinkProfile, LossyProxy  # noqa: E402
 from mission.bench import machine_info, replace_section  # noqa: E402
 from mission.geo import EnuFrame, Origin  # noqa: E402
+from mission.planfile import load_plan  # noqa: E402
 from mission.simproc import cpu_hogs, running_sim, sim_argv  # noqa: E402
 
 PLANNERS = ("behavioral", "optimized", "graph", "lawnmower")
@@ -174,9 +175,9 @@ def row(
     head = f"| {survey.name} | {'yes' if obstacles else 'no'} | {planner} | {cond} "
     if plan_path is None or res is None:
         return head + f"| no valid plan: {why} | | | | | | |"
-    p = json.loads(plan_path.read_text())
-    unreachable = {u["id"] for u in p.get("unreachable", [])}
-    planned = {i for i, w in enumerate(p["weeds"]) if w["id"] not in unreachable}
+    p = load_plan(plan_path)
+    unreachable = p.unreachable_ids()
+    planned = {i for i, w in enumerate(p.weeds) if w.id not in unreachable}
     reachable = len(planned)
     truth = res["truth"].get("tool", {})
     if "extracted_weeds" in truth:  # distinct planned weeds, not actuations
@@ -186,7 +187,7 @@ def row(
     rate = 100.0 * extracted / reachable if reachable else math.nan
     run = res.get("run", {})
     ft = run.get("field_time_s", math.nan)
-    plan_ft = p["metrics"].get("field_time_s", math.nan)
+    plan_ft = p.metrics.get("field_time_s", math.nan)
     note = "" if res.get("code") == 0 else f" (run failed: {res.get('error', '')})"
     return (
         head + f"| {extracted} / {reachable} | **{rate:.1f}**{note} | {ft:.0f} | "

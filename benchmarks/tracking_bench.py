@@ -12,9 +12,9 @@ what the reserve buys on full-lock arcs (docs/configuration.md, `steering_reserv
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import tempfile
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -29,6 +29,8 @@ from loop_bench import plan, thesis_like  # noqa: E402
 from link.mavlink.items import Cmd, MissionItem  # noqa: E402
 from link.sim.follower import MissionExecutor  # noqa: E402
 from link.sim.vehicle import Car, CarLimits, CarState  # noqa: E402
+from mission.planfile import load_plan  # noqa: E402
+from planner.plandoc import PlanDocument, Waypoint  # noqa: E402
 
 # MISSION_ITEM_INT carries degrees x 1e7; this flat frame stores metres x 1e5 there
 # (10 um steps), so the "degrees" the follower reads are metres / 100
@@ -37,24 +39,24 @@ _DT_S = 0.02
 _MAX_STEPS = 2_000_000
 
 
-def _items(waypoints: list[dict]) -> list[MissionItem]:
+def _items(waypoints: Sequence[Waypoint]) -> list[MissionItem]:
     items = [MissionItem(0, Cmd.NAV_WAYPOINT)]
     speed = None
     for wp in waypoints:
-        if wp.get("speed_mps") != speed:
-            speed = wp["speed_mps"]
+        if wp.speed_mps != speed:
+            speed = wp.speed_mps
             items.append(MissionItem(len(items), Cmd.DO_CHANGE_SPEED, param2=speed))
-        x, y = round(wp["x"] / _M_PER_DEG * 1e7), round(wp["y"] / _M_PER_DEG * 1e7)
+        x, y = round(wp.x / _M_PER_DEG * 1e7), round(wp.y / _M_PER_DEG * 1e7)
         items.append(MissionItem(len(items), Cmd.NAV_WAYPOINT, x=x, y=y))
     return items
 
 
-def drive(plan_json: dict, car_radius_m: float) -> np.ndarray:
+def drive(plan: PlanDocument, car_radius_m: float) -> np.ndarray:
     """The driven track (N, 2) of the plan's waypoints with a car of this radius."""
     ex = MissionExecutor()
-    ex.load(_items(plan_json["waypoints"]), lambda lat, lon: (lat * _M_PER_DEG, lon * _M_PER_DEG))
-    s = plan_json["start"]
-    car = Car(CarLimits(turning_radius_m=car_radius_m), CarState(s["x"], s["y"], s["yaw"]))
+    ex.load(_items(plan.waypoints), lambda lat, lon: (lat * _M_PER_DEG, lon * _M_PER_DEG))
+    s = plan.start
+    car = Car(CarLimits(turning_radius_m=car_radius_m), CarState(s.x, s.y, s.yaw))
     ex.start(None, (car.state.x, car.state.y))
     track = []
     for _ in range(_MAX_STEPS):
@@ -77,14 +79,14 @@ def main(argv: list[str] | None = None) -> int:
         if path is None:
             print(f"planning failed: {why}", file=sys.stderr)
             return 1
-        plan_json = json.loads(path.read_text())
-    radius = float(plan_json["robot"]["robot"]["turning_radius_m"])
-    planned = shapely.LineString(np.asarray(plan_json["path"]["poses"])[:, :2])
+        plan_doc = load_plan(path)
+    radius = float(plan_doc.robot.robot.turning_radius_m)
+    planned = shapely.LineString(plan_doc.path.poses[:, :2])
     print(f"{survey.name}, planner {args.planner}, plan radius {radius:g} m, no GNSS noise")
     print("| steering reserve | car radius m | cross-track mean m | p95 m | max m |")
     print("|---|---|---|---|---|")
     for reserve in (float(r) for r in args.reserves.split(",")):
-        track = drive(plan_json, radius * (1.0 - reserve))
+        track = drive(plan_doc, radius * (1.0 - reserve))
         err = shapely.distance(shapely.points(track), planned)
         print(
             f"| {reserve:g} | {radius * (1 - reserve):.2f} | {err.mean():.3f} "

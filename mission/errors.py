@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-EXIT_OK = 0
 EXIT_FAILURE = 1  # the work ran but its result is not acceptable (e.g. weeds left uncovered)
 EXIT_USAGE = 2  # bad usage or bad input: nothing was written
 
