@@ -41,6 +41,7 @@ from planner.plandoc import (
     VERSION,
     PlanDocError,
     PlanDocument,
+    PlanOrigin,
     PlanPolygon,
     as_plan,
     check_version,
@@ -522,7 +523,9 @@ def _check_reverse_runs(runs: Any, m: int, file: str) -> None:
 
 
 def plan_origin(plan: PlanDocument | Mapping[str, Any]) -> Origin:
-    o = as_plan(plan).origin
+    """The plan frame's origin. A mapping is read for its ``origin`` only: the run loop
+    (mission.run.loop) still holds the plan as a dict, its tests a partial one."""
+    o = plan.origin if isinstance(plan, PlanDocument) else PlanOrigin.from_dict(plan["origin"])
     return Origin(float(o.lat), float(o.lon), float(o.alt))
 
 

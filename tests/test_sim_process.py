@@ -251,7 +251,7 @@ def test_plan_mission_runs_to_completion_with_the_tool_on_can(tmp_path: Path) ->
         # The companion's side of the clock convention: CAN timers on the sim's clock.
         peer = PeerClock()
         bus = open_bus(fields["can"])
-        tool = ToolClient(bus, [w["id"] for w in plan["weeds"]], clock=peer.now)
+        tool = ToolClient(bus, [w.id for w in plan.weeds], clock=peer.now)
         last, alive, done = None, 0, False
         deadline = time.monotonic() + 40.0
         try:
@@ -276,7 +276,7 @@ def test_plan_mission_runs_to_completion_with_the_tool_on_can(tmp_path: Path) ->
         rate = peer.estimated_rate()
         end = EnuFrame(plan_origin(plan))
         x, y, _ = end.to_enu(last.lat / 1e7, last.lon / 1e7)
-        wx, wy = plan["waypoints"][-1]["x"], plan["waypoints"][-1]["y"]
+        wx, wy = plan.waypoints[-1].x, plan.waypoints[-1].y
         assert abs(float(x) - wx) < 0.2 and abs(float(y) - wy) < 0.2
         link.close()
     finally:
