@@ -382,15 +382,16 @@ class PlanDocument(_Part):
         the ranges and types of values are :func:`mission.planfile.check_plan`'s to judge."""
         check_version(data)
         try:
-            robot = params_from_sections(data.get("robot"))
-        except ParamValueError as exc:
-            raise PlanDocError(str(exc), field=exc.column or "robot") from None
-        try:
-            return cls(robot=robot, **cls._values(data, where))
+            values = cls._values(data, where)
         except PlanDocError:
             raise
         except (TypeError, ValueError, KeyError, IndexError, AttributeError) as exc:
             raise PlanDocError(f"malformed plan: {exc}") from None
+        try:
+            robot = params_from_sections(values["robot_sections"])
+        except ParamValueError as exc:
+            raise PlanDocError(str(exc), field=exc.column or "robot") from None
+        return cls(robot=robot, **values)
 
     # ------------------------------------------------------------------ reading helpers
 
@@ -400,6 +401,7 @@ class PlanDocument(_Part):
         return None if self.autopilot is None else self.autopilot.acceptance_radius_m
 
     def unreachable_ids(self) -> set:
+        """Ids of the weeds the plan lists unreachable."""
         return {u.id for u in self.unreachable}
 
     def waypoint_xy(self) -> np.ndarray:

@@ -167,3 +167,11 @@ def test_the_document_is_frozen() -> None:
         doc.path.poses[0, 0] = 5.0
     with pytest.raises(TypeError):
         doc.extra["custom"]["a"] = 1  # type: ignore[index]
+
+
+def test_a_missing_robot_block_is_named() -> None:
+    d = _minimal()
+    del d["robot"]
+    with pytest.raises(PlanDocError) as err:
+        PlanDocument.from_dict(d)
+    assert err.value.field == "robot" and "missing" in str(err.value)
