@@ -10,9 +10,10 @@ from __future__ import annotations
 import argparse
 import math
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from mission.errors import InputError, MissionError, link_errors
+from planner.plandoc import PlanDocument
 
 if TYPE_CHECKING:
     from link.sim.app import SimRobot
@@ -115,10 +116,10 @@ def sim_robot(robot: RobotParams) -> SimRobot:
 def run(args: argparse.Namespace) -> int:
     from link.mavlink.heading import plan_yaw_from_heading_deg
     from link.sim.app import options_from_args, serve
-    from mission.config import load_params, params_from_dict
+    from mission.config import load_params
     from mission.geo import EnuFrame, Origin
 
-    plan: dict[str, Any] | None = None
+    plan: PlanDocument | None = None
     if args.plan:
         from mission.planfile import load_plan, plan_origin
 
@@ -126,7 +127,7 @@ def run(args: argparse.Namespace) -> int:
     if args.robot or plan is None:
         params = load_params(args.robot)
     else:
-        params = params_from_dict(plan["robot"], source=args.plan)
+        params = plan.robot  # checked by load_plan, errors naming the file
 
     if args.origin:
         origin = Origin.parse(args.origin)
@@ -146,21 +147,21 @@ def run(args: argparse.Namespace) -> int:
     elif plan is not None:
         if args.origin:  # the plan's start is in the plan's frame: carry it over geodetically
             pf = EnuFrame(plan_origin(plan))
-            lat, lon, _ = pf.to_geodetic(plan["start"]["x"], plan["start"]["y"])
+            lat, lon, _ = pf.to_geodetic(plan.start.x, plan.start.y)
             x, y, _ = frame.to_enu(lat, lon)
             start_xy = (float(x), float(y))
         else:
-            start_xy = (float(plan["start"]["x"]), float(plan["start"]["y"]))
+            start_xy = (float(plan.start.x), float(plan.start.y))
     else:
         start_xy = (0.0, 0.0)
     if args.start_heading is not None:
         start_yaw = plan_yaw_from_heading_deg(args.start_heading)
     elif plan is not None:
-        start_yaw = float(plan["start"]["yaw"])
+        start_yaw = float(plan.start.yaw)
     else:
         start_yaw = plan_yaw_from_heading_deg(0.0)
 
-    plan_ids = [str(w["id"]) for w in plan["weeds"]] if plan is not None else None
+    plan_ids = [str(w.id) for w in plan.weeds] if plan is not None else None
     if args.weeds:
         truth = _true_weeds(args.weeds, frame, plan_ids)
     elif plan is not None:
