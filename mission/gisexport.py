@@ -12,6 +12,7 @@ Layers and attributes are listed in ``docs/survey-format.md``.
 from __future__ import annotations
 
 import tempfile
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -24,6 +25,7 @@ from shapely.geometry import Polygon
 from mission.fieldio import polygon_to_lonlat
 from mission.geo import EnuFrame
 from mission.mission_items import plan_origin
+from planner.plandoc import PlanDocument, PlanPolygon, PlanWeed, Waypoint, as_plan
 
 #: ``mission export --format`` values written here.
 GIS_FORMATS = ("gpkg", "kml")
@@ -40,22 +42,21 @@ class Layer:
     fields: dict[str, list[Any]]
 
 
-def plan_layers(plan: dict[str, Any]) -> list[Layer]:
+def plan_layers(plan: PlanDocument | Mapping[str, Any]) -> list[Layer]:
     """field, obstacles, path, waypoints, weeds, unreachable: the plan in WGS84 lon/lat."""
+    plan = as_plan(plan)
     frame = EnuFrame(plan_origin(plan))
-    layers = [
-        Layer("field", "Polygon", [_lonlat_polygon(plan["field"], frame)], {"name": ["field"]})
-    ]
-    obstacles = plan.get("obstacles", [])
+    layers = [Layer("field", "Polygon", [_lonlat_polygon(plan.field, frame)], {"name": ["field"]})]
+    obstacles = plan.obstacles
     layers.append(
         Layer(
             "obstacles",
             "Polygon",
             [_lonlat_polygon(ob, frame) for ob in obstacles],
-            {"name": [ob.get("name") or f"obstacle {i + 1}" for i, ob in enumerate(obstacles)]},
+            {"name": [ob.name or f"obstacle {i + 1}" for i, ob in enumerate(obstacles)]},
         )
     )
-    poses = np.asarray((plan.get("path") or {}).get("poses") or [], dtype=float).reshape(-1, 3)
+    poses = plan.path.poses
     path = []
     if len(poses) >= 2:
         lat, lon, _ = frame.to_geodetic(poses[:, 0], poses[:, 1])
@@ -67,57 +68,56 @@ def plan_layers(plan: dict[str, Any]) -> list[Layer]:
             path,
             {
                 "name": ["path"] * len(path),
-                "planner": [str(plan.get("planner"))] * len(path),
-                "reverse_runs": [len((plan.get("path") or {}).get("reverse_runs") or [])]
-                * len(path),
+                "planner": [str(plan.given("planner"))] * len(path),
+                "reverse_runs": [len(plan.path.reverse_runs)] * len(path),
             },
         )
     )
-    waypoints = plan["waypoints"]
+    waypoints = plan.waypoints
     fields: dict[str, list[Any]] = {
-        "name": [str(w.get("seq")) for w in waypoints],
-        "seq": [int(w["seq"]) for w in waypoints],
-        "x": [float(w["x"]) for w in waypoints],
-        "y": [float(w["y"]) for w in waypoints],
-        "speed_mps": [float(w["speed_mps"]) for w in waypoints],
-        "curved": [bool(w.get("curved")) for w in waypoints],
+        "name": [str(w.given("seq")) for w in waypoints],
+        "seq": [int(w.seq) for w in waypoints],
+        "x": [float(w.x) for w in waypoints],
+        "y": [float(w.y) for w in waypoints],
+        "speed_mps": [float(w.speed_mps) for w in waypoints],
+        "curved": [bool(w.curved) for w in waypoints],
     }
-    if any("reverse" in w for w in waypoints):
-        fields["reverse"] = [bool(w.get("reverse")) for w in waypoints]
+    if any("reverse" not in w.omitted for w in waypoints):
+        fields["reverse"] = [bool(w.reverse) for w in waypoints]
     layers.append(Layer("waypoints", "Point", _points(waypoints), fields))
-    weeds = plan.get("weeds", [])
-    unreachable = {str(u.get("id")): u for u in plan.get("unreachable", [])}
+    weeds = plan.weeds
+    unreachable = {u.id: u for u in plan.unreachable}
     layers.append(
         Layer(
             "weeds",
             "Point",
             _points(weeds),
             {
-                "name": [str(w.get("id")) for w in weeds],
-                "sigma": [float(w.get("sigma") or 0.0) for w in weeds],
-                "covered": [str(w.get("id")) not in unreachable for w in weeds],
-                "reason": [(unreachable.get(str(w.get("id"))) or {}).get("reason") for w in weeds],
+                "name": [w.id for w in weeds],
+                "sigma": [float(w.sigma or 0.0) for w in weeds],
+                "covered": [w.id not in unreachable for w in weeds],
+                "reason": [u.reason if (u := unreachable.get(w.id)) else None for w in weeds],
             },
         )
     )
-    where = {str(w.get("id")): w for w in weeds}
-    lost = [u for u in unreachable.values() if u.get("id") is not None and str(u["id"]) in where]
+    where = {w.id: w for w in weeds}
+    lost = [u for u in unreachable.values() if u.id in where]
     layers.append(
         Layer(
             "unreachable",
             "Point",
-            _points([where[str(u["id"])] for u in lost]),
+            _points([where[u.id] for u in lost]),
             {
-                "name": [str(u["id"]) for u in lost],
-                "reason": [str(u.get("reason")) for u in lost],
-                "detail": [None if u.get("detail") is None else str(u["detail"]) for u in lost],
+                "name": [u.id for u in lost],
+                "reason": [u.reason for u in lost],
+                "detail": [None if "detail" in u.omitted else u.detail for u in lost],
             },
         )
     )
     return layers
 
 
-def render_gis(plan: dict[str, Any], fmt: str) -> bytes:
+def render_gis(plan: PlanDocument | Mapping[str, Any], fmt: str) -> bytes:
     """The plan as the bytes of a GeoPackage (``gpkg``) or a KML file (``kml``)."""
     if fmt not in GIS_FORMATS:
         raise ValueError(f"unknown GIS export format {fmt!r}")
@@ -159,10 +159,10 @@ def _column(values: list[Any]) -> np.ndarray:
     return out
 
 
-def _points(entries: list[dict[str, Any]]) -> list[shapely.Geometry]:
-    return [shapely.Point(float(e["lon"]), float(e["lat"])) for e in entries]
+def _points(entries: Sequence[PlanWeed | Waypoint]) -> list[shapely.Geometry]:
+    return [shapely.Point(float(e.lon), float(e.lat)) for e in entries]
 
 
-def _lonlat_polygon(entry: dict[str, Any], frame: EnuFrame) -> Polygon:
-    rings = polygon_to_lonlat(Polygon(entry["enu"], entry.get("holes_enu", [])), frame)
+def _lonlat_polygon(entry: PlanPolygon, frame: EnuFrame) -> Polygon:
+    rings = polygon_to_lonlat(Polygon(entry.enu, entry.holes_enu), frame)
     return Polygon(rings[0], rings[1:])
