@@ -2,11 +2,10 @@
 
 Besides syntax errors (:class:`json.JSONDecodeError`), the standard parser raises
 :class:`RecursionError` on deeply nested arrays or objects (about 1000 levels). Integer
-literals of more than :data:`INT_DIGITS` digits are read as floats: one beyond the float
-range (about 309 digits) becomes ``±inf`` and is refused as not finite by the field that holds
-it, exactly like ``Infinity``, instead of overflowing later in ``float()`` or
-``math.isfinite()`` (Python's 4300-digit ``int`` limit is then never reached). Every reader of
-a user's JSON (survey, field, obstacles, plan) parses through here.
+literals of more than :data:`INT_DIGITS` digits are read as floats (:mod:`replay.jsonsafe`,
+shared with the run-log reader): one beyond the float range becomes ``±inf`` and is refused
+as not finite by the field that holds it, exactly like ``Infinity``. Every reader of a user's
+JSON (survey, field, obstacles, plan) parses through here.
 """
 
 from __future__ import annotations
@@ -15,21 +14,15 @@ import json
 from typing import Any
 
 from mission.errors import InputError
+from replay.jsonsafe import INT_DIGITS, loads
 
-# Longer integer literals are parsed as floats: every int of this many digits converts to a
-# float without OverflowError (the float range ends near 1.8e308, 309 digits).
-INT_DIGITS = 300
-
-
-def parse_int(text: str) -> int | float:
-    """An integer literal as ``int``, or as ``float`` (possibly ``±inf``) when over-long."""
-    return int(text) if len(text) <= INT_DIGITS else float(text)
+__all__ = ["INT_DIGITS", "parse_json"]
 
 
 def parse_json(text: str | bytes, source: str) -> Any:
     """The document in ``text``; InputError (exit 2) naming ``source`` and the line if not."""
     try:
-        return json.loads(text, parse_int=parse_int)
+        return loads(text)
     except json.JSONDecodeError as exc:
         raise InputError(
             f"not valid JSON: {exc.msg} (column {exc.colno})", file=source, line=exc.lineno
