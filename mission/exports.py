@@ -7,7 +7,9 @@
   home), ``geoFence`` with the same polygons ``mission upload --fence`` sends.
 * ``.waypoints`` (QGC WPL 110, read by Mission Planner, MAVProxy ``wp load`` and QGC): one
   tab-separated line per item, line 0 the home position as those tools expect.
-* GeoJSON (RFC 7946, lon/lat): path, waypoints, weeds (with coverage status), field, obstacles.
+* GeoJSON (RFC 7946, lon/lat): path, waypoints, weeds (with coverage status), field, obstacles;
+  drawn by :func:`replay.geojson.plan_feature_collection`, the home of both GeoJSON drawings of a
+  plan (the run log's ``/plan/geojson`` is the other).
 """
 
 from __future__ import annotations
@@ -16,12 +18,7 @@ import json
 import math
 from typing import Any
 
-import numpy as np
-from shapely.geometry import Polygon
-
 from link.mavlink.items import Cmd, Frame, MissionItem, renumber
-from mission.fieldio import polygon_to_lonlat
-from mission.geo import EnuFrame
 from mission.mission_items import (
     DEFAULT_FENCE_MARGIN_M,
     fence_geometry,
@@ -29,6 +26,7 @@ from mission.mission_items import (
     plan_mission_items,
     plan_origin,
 )
+from replay.geojson import plan_feature_collection
 
 FIRMWARE = {"ardupilot": 3, "px4": 12}  # MAV_AUTOPILOT
 MAV_TYPE_GROUND_ROVER = 10
@@ -156,76 +154,6 @@ def waypoints_wpl(plan: dict[str, Any]) -> str:
     return items_wpl(plan_mission_items(plan, ardupilot=True))
 
 
-def _polygon_lonlat(entry: dict[str, Any], frame: EnuFrame) -> list[list[list[float]]]:
-    """GeoJSON Polygon coordinates of a plan polygon, holes included (RFC 7946 orientation)."""
-    return polygon_to_lonlat(Polygon(entry["enu"], entry.get("holes_enu", [])), frame)
-
-
-def _feature(kind: str, geometry: dict[str, Any], **props: Any) -> dict[str, Any]:
-    return {"type": "Feature", "geometry": geometry, "properties": {"kind": kind, **props}}
-
-
-def geojson(plan: dict[str, Any]) -> dict[str, Any]:
-    """A FeatureCollection of path, waypoints, weeds, field and obstacles (lon, lat)."""
-    frame = EnuFrame(plan_origin(plan))
-    features = [
-        _feature("field", {"type": "Polygon", "coordinates": _polygon_lonlat(plan["field"], frame)})
-    ]
-    for i, ob in enumerate(plan.get("obstacles", [])):
-        features.append(
-            _feature(
-                "obstacle",
-                {"type": "Polygon", "coordinates": _polygon_lonlat(ob, frame)},
-                name=ob.get("name") or f"obstacle {i + 1}",
-            )
-        )
-    poses = np.asarray((plan.get("path") or {}).get("poses") or [], dtype=float).reshape(-1, 3)
-    if len(poses) >= 2:
-        lat, lon, _ = frame.to_geodetic(poses[:, 0], poses[:, 1])
-        features.append(
-            _feature(
-                "path",
-                {
-                    "type": "LineString",
-                    "coordinates": [
-                        [round(float(a), 9), round(float(b), 9)]
-                        for a, b in zip(lon, lat, strict=True)
-                    ],
-                },
-                planner=plan.get("planner"),
-                **(
-                    {"reverse_runs": plan["path"]["reverse_runs"]}
-                    if plan["path"].get("reverse_runs")
-                    else {}
-                ),
-            )
-        )
-    for w in plan["waypoints"]:
-        features.append(
-            _feature(
-                "waypoint",
-                {"type": "Point", "coordinates": [float(w["lon"]), float(w["lat"])]},
-                seq=w.get("seq"),
-                speed_mps=w.get("speed_mps"),
-                curved=w.get("curved"),
-                **({"reverse": w["reverse"]} if "reverse" in w else {}),
-            )
-        )
-    unreachable = {u.get("id"): u.get("reason") for u in plan.get("unreachable", [])}
-    for weed in plan.get("weeds", []):
-        features.append(
-            _feature(
-                "weed",
-                {"type": "Point", "coordinates": [float(weed["lon"]), float(weed["lat"])]},
-                id=weed.get("id"),
-                sigma=weed.get("sigma"),
-                covered=weed.get("id") not in unreachable,
-                unreachable=unreachable.get(weed.get("id")),
-            )
-        )
-    return {"type": "FeatureCollection", "features": features}
-
-
 def render(plan: dict[str, Any], fmt: str, **options: Any) -> str:
     """The export as text, for ``fmt`` in ``qgc``, ``waypoints``, ``geojson``."""
     if fmt == "qgc":
@@ -233,5 +161,5 @@ def render(plan: dict[str, Any], fmt: str, **options: Any) -> str:
     if fmt == "waypoints":
         return waypoints_wpl(plan)
     if fmt == "geojson":
-        return json.dumps(geojson(plan), indent=1) + "\n"
+        return json.dumps(plan_feature_collection(plan), indent=1) + "\n"
     raise ValueError(f"unknown export format {fmt!r}")
