@@ -278,6 +278,20 @@ def test_writer_refuses_an_existing_file(tmp_path: Path) -> None:
         lambda w: w.event("loud", "x"),
         lambda w: w.fix(45, 7, 0, t=-1.0),
         lambda w: w.can_frame("sideways", 1, b""),
+        lambda w: w.telemetry(lat=45.0, lon=7.0),  # fields missing
+        lambda w: w.write(lf.JSON_TOPICS[lf.TOPIC_MISSION_REACHED]),  # no seq
+        lambda w: w.trigger(
+            weed_index=0,
+            weed_id="w",
+            can_seq=0,
+            attempt=1,
+            lateral_mm=0,
+            along_mm=0,
+            x=0,
+            y=0,
+            yaw=0,
+            colour="red",  # a field the topic does not have
+        ),
     ],
 )
 def test_bad_values_raise_and_write_nothing(tmp_path: Path, call) -> None:
