@@ -23,13 +23,14 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tests"))  # the synthetic-run fixture, tests/_synthetic.py
 
 import numpy as np  # noqa: E402
+from _synthetic import lawnmower, synthetic_plan, write_synthetic_run  # noqa: E402
 
 from mission.bench import machine_info, replace_section  # noqa: E402
 from replay.analysis import analyze, json_ready  # noqa: E402
 from replay.logformat import read_run_log  # noqa: E402
-from replay.synthetic import lawnmower, synthetic_plan, write_synthetic_run  # noqa: E402
 from replay.trajectory import rts_smooth  # noqa: E402
 
 TARGET_S = 3.0

@@ -8,11 +8,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _synthetic import arc_chain, synthetic_plan, write_synthetic_run
 
 from mission.cli import main
 from mission.planfile import write_plan
 from replay.logformat import RunLogWriter
-from replay.synthetic import arc_chain, synthetic_plan, write_synthetic_run
 
 ROOT = Path(__file__).resolve().parent.parent
 REQUIRED_KEYS = {

@@ -1,6 +1,6 @@
 """The analysis against answers computed by hand, not by the code under test.
 
-The synthetic runs of replay.synthetic are driven with the same ``planned_path`` and
+The synthetic runs of tests/_synthetic.py are driven with the same ``planned_path`` and
 ``plan_pose_at`` the analysis measures with, so a timing or straight/curved classification bug
 there would cancel out. Here the path, its timing and every fix are written in closed form:
 10 m east at v_straight, then a quarter circle of radius R to the left at v_curved, driven d to
@@ -13,12 +13,12 @@ import math
 
 import numpy as np
 import pytest
+from _synthetic import ORIGIN, synthetic_plan
 
 from geodesy import TopocentricFrame
 from planner.params import RobotParams
 from replay.analysis import analyze
 from replay.logformat import RunLogWriter, read_run_log
-from replay.synthetic import ORIGIN, synthetic_plan
 from replay.trajectory import ate, plan_pose_at, planned_path
 
 ROBOT = RobotParams()

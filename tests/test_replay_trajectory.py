@@ -7,12 +7,12 @@ import math
 
 import numpy as np
 import pytest
+from _synthetic import arc_chain, synthetic_plan, write_synthetic_run
 
 from planner.geometry import distance_to_polyline
 from planner.params import RobotParams
 from replay.analysis import analyze
 from replay.logformat import read_run_log
-from replay.synthetic import arc_chain, synthetic_plan, write_synthetic_run
 from replay.trajectory import (
     Track,
     ate,

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from _synthetic import arc_chain, synthetic_plan, write_synthetic_run
 
 from planner.params import RobotParams
 from replay.analysis import analyze
 from replay.logformat import TOPIC_TOOL_STATUS, TOPIC_TRIGGER, Table, read_run_log
-from replay.synthetic import arc_chain, synthetic_plan, write_synthetic_run
 from replay.weeds import weed_outcomes
 
 WEEDS = np.array(
