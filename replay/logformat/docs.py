@@ -1,9 +1,10 @@
 """The JSON topics' field tables, generated from their specs for docs/mcap-topics.md.
 
 The page carries :func:`topics_markdown` verbatim (tests/test_replay_logformat.py checks it),
-so it cannot drift from the code. Regenerate after changing a spec::
+so it cannot drift from the code. After changing a spec, print the tables and replace the
+page's ``### `/...` `` sections with them::
 
-    python -m replay.logformat.docs    # the tables, to replace the page's `### /...` sections
+    python -c "from replay.logformat import topics_markdown as t; print(t(), end='')"
 """
 
 from __future__ import annotations
@@ -30,7 +31,3 @@ def topics_markdown(specs: Iterable[JsonTopic] = JSON_TOPICS.values()) -> str:
             lines.append(f"| `{f.name}` | {kind} | {f.unit} | {f.doc} |")
         blocks.append("\n".join(lines))
     return "\n\n".join(blocks) + "\n"
-
-
-if __name__ == "__main__":
-    print(topics_markdown(), end="")
