@@ -7,7 +7,9 @@
   home), ``geoFence`` with the same polygons ``mission upload --fence`` sends.
 * ``.waypoints`` (QGC WPL 110, read by Mission Planner, MAVProxy ``wp load`` and QGC): one
   tab-separated line per item, line 0 the home position as those tools expect.
-* GeoJSON (RFC 7946, lon/lat): path, waypoints, weeds (with coverage status), field, obstacles.
+* GeoJSON (RFC 7946, lon/lat): path, waypoints, weeds (with coverage status), field, obstacles;
+  drawn by :func:`replay.geojson.plan_feature_collection`, the home of both GeoJSON drawings of a
+  plan (the run log's ``/plan/geojson`` is the other).
 """
 
 from __future__ import annotations
@@ -16,11 +18,7 @@ import json
 import math
 from typing import Any
 
-from shapely.geometry import Polygon
-
 from link.mavlink.items import Cmd, Frame, MissionItem, renumber
-from mission.fieldio import polygon_to_lonlat
-from mission.geo import EnuFrame
 from mission.mission_items import (
     DEFAULT_FENCE_MARGIN_M,
     fence_geometry,
@@ -28,7 +26,8 @@ from mission.mission_items import (
     plan_mission_items,
     plan_origin,
 )
-from planner.plandoc import PlanDocument, PlanPolygon, as_plan
+from planner.plandoc import PlanDocument, as_plan
+from replay.geojson import plan_feature_collection
 
 FIRMWARE = {"ardupilot": 3, "px4": 12}  # MAV_AUTOPILOT
 MAV_TYPE_GROUND_ROVER = 10
@@ -157,81 +156,6 @@ def waypoints_wpl(plan: PlanDocument | dict[str, Any]) -> str:
     return items_wpl(plan_mission_items(plan, ardupilot=True))
 
 
-def _polygon_lonlat(entry: PlanPolygon, frame: EnuFrame) -> list[list[list[float]]]:
-    """GeoJSON Polygon coordinates of a plan polygon, holes included (RFC 7946 orientation)."""
-    return polygon_to_lonlat(Polygon(entry.enu, entry.holes_enu), frame)
-
-
-def _feature(kind: str, geometry: dict[str, Any], **props: Any) -> dict[str, Any]:
-    return {"type": "Feature", "geometry": geometry, "properties": {"kind": kind, **props}}
-
-
-def geojson(plan: PlanDocument | dict[str, Any]) -> dict[str, Any]:
-    """A FeatureCollection of path, waypoints, weeds, field and obstacles (lon, lat)."""
-    plan = as_plan(plan)
-    frame = EnuFrame(plan_origin(plan))
-    features = [
-        _feature("field", {"type": "Polygon", "coordinates": _polygon_lonlat(plan.field, frame)})
-    ]
-    for i, ob in enumerate(plan.obstacles):
-        features.append(
-            _feature(
-                "obstacle",
-                {"type": "Polygon", "coordinates": _polygon_lonlat(ob, frame)},
-                name=ob.name or f"obstacle {i + 1}",
-            )
-        )
-    poses = plan.path.poses
-    if len(poses) >= 2:
-        lat, lon, _ = frame.to_geodetic(poses[:, 0], poses[:, 1])
-        features.append(
-            _feature(
-                "path",
-                {
-                    "type": "LineString",
-                    "coordinates": [
-                        [round(float(a), 9), round(float(b), 9)]
-                        for a, b in zip(lon, lat, strict=True)
-                    ],
-                },
-                planner=plan.given("planner"),
-                **(
-                    {"reverse_runs": _plain_runs(plan.path.reverse_runs)}
-                    if plan.path.reverse_runs
-                    else {}
-                ),
-            )
-        )
-    for w in plan.waypoints:
-        features.append(
-            _feature(
-                "waypoint",
-                {"type": "Point", "coordinates": [float(w.lon), float(w.lat)]},
-                seq=w.given("seq"),
-                speed_mps=w.speed_mps,
-                curved=w.given("curved"),
-                **({"reverse": w.reverse} if "reverse" not in w.omitted else {}),
-            )
-        )
-    unreachable = {u.id: u.reason for u in plan.unreachable}
-    for weed in plan.weeds:
-        features.append(
-            _feature(
-                "weed",
-                {"type": "Point", "coordinates": [float(weed.lon), float(weed.lat)]},
-                id=weed.id,
-                sigma=weed.given("sigma"),
-                covered=weed.id not in unreachable,
-                unreachable=unreachable.get(weed.id),
-            )
-        )
-    return {"type": "FeatureCollection", "features": features}
-
-
-def _plain_runs(runs: tuple[tuple[int, int], ...]) -> list[list[int]]:
-    return [list(r) for r in runs]
-
-
 def render(plan: PlanDocument | dict[str, Any], fmt: str, **options: Any) -> str:
     """The export as text, for ``fmt`` in ``qgc``, ``waypoints``, ``geojson``."""
     plan = as_plan(plan)
@@ -240,5 +164,5 @@ def render(plan: PlanDocument | dict[str, Any], fmt: str, **options: Any) -> str
     if fmt == "waypoints":
         return waypoints_wpl(plan)
     if fmt == "geojson":
-        return json.dumps(geojson(plan), indent=1) + "\n"
+        return json.dumps(plan_feature_collection(plan), indent=1) + "\n"
     raise ValueError(f"unknown export format {fmt!r}")
