@@ -203,6 +203,34 @@ def test_a_chunk_of_zeros_is_damage_at_once(tmp_path: Path):
         read_run_log(f)
 
 
+def _message(channel: int, data: bytes, *, length: int | None = None) -> bytes:
+    """A Message record in a chunk; ``length`` overrides the record length it declares."""
+    body = struct.pack("<HIQQ", channel, 0, 0, 0) + data
+    return struct.pack("<BQ", 0x05, len(body) if length is None else length) + body
+
+
+def _chunk_damage(tmp_path: Path, records: bytes, crc: int = 0) -> str | None:
+    f = tmp_path / "chunk.mcap"
+    packed = zstandard.ZstdCompressor().compress(records)
+    f.write_bytes(_header() + _chunk(len(records), packed, crc=crc))
+    return read_run_log(f, require_plan=False, require_trajectory=False).damage
+
+
+def test_each_chunk_guard_alone_finds_its_damage(tmp_path: Path):
+    """Each guard of the chunk parser is needed on its own (the tests above may trip several):
+    well-formed records of a channel nobody declared read as no damage at all, the same
+    records with a wrong CRC, a record claiming more bytes than its chunk holds, and zeros
+    that split evenly into records of opcode 0 are each damage."""
+    records = _message(999, b"x" * 10) * 3
+    assert _chunk_damage(tmp_path, records, crc=zlib.crc32(records)) is None
+    bad_crc = _chunk_damage(tmp_path, records, crc=zlib.crc32(records) ^ 1)
+    assert bad_crc is not None and "(ValueError)" in bad_crc  # chunk CRC mismatch
+    overrun = _chunk_damage(tmp_path, records + _message(999, b"x" * 10, length=22 + 1000))
+    assert overrun is not None and "(McapError)" in overrun
+    zeros = _chunk_damage(tmp_path, b"\0" * (9 * 455))  # 455 whole (opcode 0, length 0) records
+    assert zeros is not None and "(McapError)" in zeros
+
+
 def test_real_logs_are_within_the_budget(tmp_path: Path):
     log = read_run_log(_log(tmp_path / "run.mcap"))
     assert log.damage is None and log.plan is not None and len(log.fixes) == 20
