@@ -17,9 +17,7 @@ Usage (``mission run``)::
     with RunLogWriter("run.mcap", plan=plan, clock=sim.now) as log:
         log.event("info", "mission started")
         log.fix(lat, lon, alt, horizontal_accuracy_m=0.02)
-        log.telemetry(lat=..., lon=..., alt=..., x=..., y=..., yaw=..., heading_deg=...,
-                      ground_speed_mps=..., mission_seq=..., mode="AUTO", armed=True,
-                      gps_fix_type=6, satellites=17)
+        log.telemetry(**fields)  # exactly the fields of topics.TELEMETRY, by name
         ...
 
 Crash safety. Messages go into small zstd chunks; a background thread closes the open chunk
