@@ -5,7 +5,8 @@ file, the line (syntax errors) and the field (``weeds[3]``), which the tools rep
 2, as ``mission`` does with its own files (mission/jsonio.py: link may not import mission, so
 this is its small equivalent). As there, deep nesting (RecursionError) is refused and integer
 literals longer than :data:`INT_DIGITS` digits are read as floats, so an over-long one
-becomes ``inf`` and is refused as not finite instead of overflowing later.
+becomes ``inf`` and is refused as not finite instead of overflowing later (the rule of
+replay/jsonsafe.py, which link/ may not import; tests/test_link_inputs.py checks they agree).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""JSON numbers that cannot overflow later: the one guard for every JSON this project reads.
+"""JSON numbers that cannot overflow later: the one guard for the JSON mission/ and replay/ read.
 
 Integer literals of more than :data:`INT_DIGITS` digits are read as floats: one beyond the
 float range (about 309 digits) becomes ``±inf``, which the reader of that value refuses as
@@ -7,7 +7,9 @@ not finite, exactly like ``Infinity``, instead of overflowing later in ``float()
 
 It lives in replay/ because both its users may import it here: the run-log reader
 (replay/logformat) and mission/jsonio.py, the reader of users' files (replay/ may not import
-mission/; planner/ does no JSON and geodesy/ is coordinates only).
+mission/; planner/ does no JSON and geodesy/ is coordinates only). link/ may import neither
+replay/ nor mission/, so link/jsonio.py repeats the rule for the link tools' files;
+tests/test_link_inputs.py checks that the two read every integer alike.
 """
 
 from __future__ import annotations

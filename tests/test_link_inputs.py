@@ -84,3 +84,19 @@ def test_tool_sim_refuses_a_bad_scenario(tmp_path: Path, capsys, doc, where) -> 
     assert tool_sim.main([*args, "--scenario", str(f)]) == 2  # before any bus is opened
     err = capsys.readouterr().err
     assert str(f) in err and where in err
+
+
+@pytest.mark.parametrize("digits", [1, 300, 301, 310, 5000])
+def test_link_json_reads_integers_as_mission_and_replay_do(tmp_path: Path, digits: int) -> None:
+    """link/jsonio.py repeats replay/jsonsafe.py's rule (link/ may not import replay/): an
+    integer literal is an int up to INT_DIGITS digits, a float (inf past the float range)
+    beyond, alike in both."""
+    from link import jsonio
+    from replay import jsonsafe
+
+    assert jsonio.INT_DIGITS == jsonsafe.INT_DIGITS
+    text = f'{{"v": [{"9" * digits}, -{"9" * digits}]}}'
+    f = tmp_path / "n.json"
+    f.write_text(text)
+    got, want = jsonio.read_json(f)["v"], jsonsafe.loads(text)["v"]
+    assert got == want and [type(v) for v in got] == [type(v) for v in want]
