@@ -37,6 +37,7 @@ def test_python_m_link_sim_asks_for_the_robot_numbers(capsys) -> None:
     assert exc.value.code == 2
     err = capsys.readouterr().err
     assert "--turning-radius" in err and "--tool-width" in err
+    assert "robot.toml" in err and "mission sim" in err  # where the numbers come from
 
 
 @pytest.mark.parametrize(

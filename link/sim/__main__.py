@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import NoReturn
 
 from geodesy import TopocentricFrame
 from link.errors import LinkInputError
@@ -35,8 +36,28 @@ def _weed_truth(path: Path, frame: TopocentricFrame) -> dict[int, tuple[float, f
     return truth
 
 
+ROBOT_FLAGS = ("--turning-radius", "--speed", "--tool-width", "--tool-length")
+ROBOT_HINT = (
+    "the robot's numbers have no defaults here: take them from your robot.toml's [robot] "
+    "section (configs/robot.toml lists the defaults), or run `mission sim`, which reads them "
+    "from robot.toml or the plan"
+)
+
+
+class _Parser(argparse.ArgumentParser):
+    """Says where the required robot numbers come from when they are missing."""
+
+    def error(self, message: str) -> NoReturn:
+        head, _, names = message.partition(":")
+        if head == "the following arguments are required" and set(ROBOT_FLAGS) & set(
+            names.replace(",", " ").split()
+        ):
+            message = f"{message}; {ROBOT_HINT}"
+        super().error(message)
+
+
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m link.sim", description=__doc__.split("\n\n")[0])
+    p = _Parser(prog="python -m link.sim", description=__doc__.split("\n\n")[0])
     p.add_argument("--start-lat", type=float, required=True, help="degrees")
     p.add_argument("--start-lon", type=float, required=True, help="degrees")
     p.add_argument(
