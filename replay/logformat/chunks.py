@@ -156,7 +156,7 @@ def scan(fh: IO[bytes], p: Path, warnings: list[str]) -> Scan:
 
 _RECORD_HEAD = struct.Struct("<BQ")  # opcode, record length
 _MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
-_MESSAGE_DATA = 22  # bytes of _MESSAGE_HEAD
+_MESSAGE_DATA = _MESSAGE_HEAD.size  # where a Message record's data begins (22 bytes)
 
 
 def split_chunk(
