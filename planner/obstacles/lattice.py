@@ -136,78 +136,111 @@ def search(
     cover): the state carries a "passed" flag, closed per (cell, heading, flag), and only a
     path that has passed (or whose final shot passes) ends the search.
     """
-    start = np.asarray(start, dtype=float).reshape(3)
-    goals = np.asarray(goals, dtype=float).reshape(-1, 3)
-    curv = np.asarray(spec.curvatures, dtype=float)
-    radius, step, weight = spec.radius, spec.step, spec.weight
-    if np.any(np.abs(curv) > 1.0 / radius + 1e-12):
-        raise ValueError("lattice primitives must not turn tighter than the turning radius")
-    local, _ = _primitive_table(curv, step)
-    key = _cell_key(spec.cell)
+    return _Search(start, goals, space, spec, via).run()
 
-    vxy = None if via is None else np.asarray(via[0], dtype=float).reshape(2)
-    vr = 0.0 if via is None else float(via[1])
-    via_to_goal = 0.0 if vxy is None else float(np.hypot(*(goals[:, :2] - vxy).T).min())
 
-    def heuristic(p: np.ndarray, passed: bool = True) -> np.ndarray:
-        """Weighted straight-line distance from each pose (N, 3) to the nearest goal (through
-        the via point while it is not passed)."""
+class _Search:
+    """One A* run: the tree grown so far, its frontier (``heap``), the closed (cell, heading,
+    passed) states and the goal tests. The steps of a node are :meth:`_goal_from` (does it end
+    the search?) and :meth:`_expand` (its admissible children onto the frontier)."""
+
+    def __init__(
+        self,
+        start: np.ndarray,
+        goals: np.ndarray,
+        space: ObstacleSpace,
+        spec: LatticeSpec,
+        via: tuple[np.ndarray, float] | None,
+    ) -> None:
+        start = np.asarray(start, dtype=float).reshape(3)
+        self.goals = np.asarray(goals, dtype=float).reshape(-1, 3)
+        curv = np.asarray(spec.curvatures, dtype=float)
+        if np.any(np.abs(curv) > 1.0 / spec.radius + 1e-12):
+            raise ValueError("lattice primitives must not turn tighter than the turning radius")
+        self.space = space
+        self.spec = spec
+        self.local, _ = _primitive_table(curv, spec.step)
+        self.key = _cell_key(spec.cell)
+        self.via: tuple[np.ndarray, float] | None = None
+        self.via_to_goal = 0.0
+        if via is not None:
+            vxy = np.asarray(via[0], dtype=float).reshape(2)
+            self.via = (vxy, float(via[1]))
+            self.via_to_goal = float(np.hypot(*(self.goals[:, :2] - vxy).T).min())
+        passed0 = self.via is None or float(np.hypot(*(start[:2] - self.via[0]))) <= self.via[1]
+        h_start = self._heuristic(start, passed0)
+        self.tree = _Tree([start], [-1], [-1], [0], [0.0], [h_start], [passed0])
+        self.heap = [(h_start, 0, 0)]
+        self.best_h = np.inf  # the least heuristic a shot was tried from
+        self.closed: set[tuple[int, int, int, bool]] = set()
+        self.expansions = 0
+
+    def run(self) -> LatticeResult | None:
+        while self.heap and self.expansions < self.spec.max_expansions:
+            _, _, node = heapq.heappop(self.heap)
+            k = (*self.key(self.tree.poses[node]), self.tree.passed[node])
+            if k in self.closed:
+                continue
+            self.closed.add(k)
+            self.expansions += 1
+            found = self._goal_from(node)
+            if found is not None:
+                return found
+            self._expand(node)
+        return None
+
+    def _heuristic(self, p: np.ndarray, passed: bool) -> float:
+        """Weighted straight-line distance from pose p to the nearest goal (through the via
+        point while it is not passed)."""
+        weight, goals = self.spec.weight, self.goals
         p = np.asarray(p, dtype=float).reshape(-1, 1, 3)
         if not passed:
+            vxy, vr = self.via
             d = np.maximum(np.hypot(p[:, 0, 0] - vxy[0], p[:, 0, 1] - vxy[1]) - vr, 0.0)
-            return weight * (d + via_to_goal)
+            return float((weight * (d + self.via_to_goal))[0])
         d = np.hypot(p[..., 0] - goals[None, :, 0], p[..., 1] - goals[None, :, 1]).min(axis=1)
-        return weight * d
+        return float((weight * d)[0])
 
-    passed0 = vxy is None or float(np.hypot(*(start[:2] - vxy))) <= vr
-    h_start = float(heuristic(start, passed0)[0])
-    tree = _Tree([start], [-1], [-1], [0], [0.0], [h_start], [passed0])
-    heap = [(h_start, 0, 0)]
-    best_h = np.inf
-    closed: set[tuple[int, int, int, bool]] = set()
-    expansions = 0
-
-    def done(node: int, tail) -> LatticeResult:
-        return _result(tree, node, local, tail, expansions, step)
-
-    while heap and expansions < spec.max_expansions:
-        _, _, node = heapq.heappop(heap)
+    def _goal_from(self, node: int) -> LatticeResult | None:
+        """The result if the node ends the search: within ``goal_tol`` of a goal position, or
+        by an obstacle-free Dubins shot to a goal pose. Shots are the costly part: one is tried
+        from every node that gets closer to a goal than any before, and from every
+        ``shot_every``-th node (only those while the via point is still to be passed, as the
+        shot may pass it itself)."""
+        tree, spec = self.tree, self.spec
         p = tree.poses[node]
-        k = (*key(p), tree.passed[node])
-        if k in closed:
-            continue
-        closed.add(k)
-        expansions += 1
-        tick = expansions % spec.shot_every == 1
+        tick = self.expansions % spec.shot_every == 1
         if not tree.passed[node]:
-            # the shot may pass the via point itself
             if spec.shot and tick:
-                tail = _shoot(p, goals, space, radius, via=(vxy, vr))
+                tail = _shoot(p, self.goals, self.space, spec.radius, via=self.via)
                 if tail is not None:
-                    return done(node, tail)
-        elif spec.goal_tol is not None:
-            near = np.hypot(goals[:, 0] - p[0], goals[:, 1] - p[1]) <= spec.goal_tol
+                    return self._result(node, tail)
+            return None
+        if spec.goal_tol is not None:
+            near = np.hypot(self.goals[:, 0] - p[0], self.goals[:, 1] - p[1]) <= spec.goal_tol
             if near.any():
-                return done(node, None)
-        # Shots are the costly part: try one from every node that gets closer to a goal than
-        # any before, and from every shot_every-th node.
-        if (
-            tree.passed[node]
-            and spec.shot
-            and (tree.h_of[node] < best_h - _SHOT_GAIN_M * weight or tick)
-        ):
-            best_h = min(best_h, tree.h_of[node])
-            tail = _shoot(p, goals, space, radius)
+                return self._result(node, None)
+        if spec.shot and (tree.h_of[node] < self.best_h - _SHOT_GAIN_M * spec.weight or tick):
+            self.best_h = min(self.best_h, tree.h_of[node])
+            tail = _shoot(p, self.goals, self.space, spec.radius)
             if tail is not None:
-                return done(node, tail)
+                return self._result(node, tail)
+        return None
+
+    def _expand(self, node: int) -> None:
+        """Push the node's admissible, not yet closed children (none past ``max_generations``)."""
+        tree, spec = self.tree, self.spec
         if spec.max_generations is not None and tree.depth[node] >= spec.max_generations:
-            continue
-        kids = _children(p, local, space, closed, key, None if tree.passed[node] else (vxy, vr))
-        g = tree.g_cost[node] + step
+            return
+        via = None if tree.passed[node] else self.via
+        kids = _children(tree.poses[node], self.local, self.space, self.closed, self.key, via)
+        g = tree.g_cost[node] + spec.step
         for j, child, hit in kids:
-            new = tree.add(child, node, j, g, float(heuristic(child, hit)[0]), hit)
-            heapq.heappush(heap, (g + tree.h_of[new], new, new))
-    return None
+            new = tree.add(child, node, j, g, self._heuristic(child, hit), hit)
+            heapq.heappush(self.heap, (g + tree.h_of[new], new, new))
+
+    def _result(self, node: int, tail) -> LatticeResult:
+        return _result(self.tree, node, self.local, tail, self.expansions, self.spec.step)
 
 
 def _cell_key(cell: float):
