@@ -1,7 +1,7 @@
 """The behavioral planner with the thesis's obstacle variant (Algorithm 7), as a wrapper.
 
-Runs :func:`planner.behavioral.planner.plan` unchanged, then: the behaviors' route (behaviors 1 and 2)
-is post-processed straight move by straight move with Algorithm 10
+Runs :func:`planner.behavioral.planner.plan` unchanged, then: the behaviors' route (behaviors 1
+and 2) is post-processed straight move by straight move with Algorithm 10
 (:func:`~planner.obstacles.legs.avoid_route`), the DOTSP tail is replaced by Algorithm 11
 (:func:`~planner.obstacles.legs.route_tail`) over the same points plus any the step-backs gave
 up, route poses lying in the keep-out are moved onto its edge, and the Dubins path through it
