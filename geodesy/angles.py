@@ -1,7 +1,11 @@
-"""Angle normalisation: the one home of every angle wrap in the project.
+"""Angle normalisation: the one home of the project's angle-wrap functions.
 
 Callers need three ranges, and one of them two ways; each function is the exact formula its
-callers always used, so moving here changed no result by a bit:
+callers always used, so moving here changed no result by a bit. Left inline on purpose: the
+exact ``math.remainder(d, 2 pi)`` of a turn between two headings (planner.optimized.corridor,
+planner.behavioral.rollout) and the sweep ``np.remainder(., 2 pi)`` of planner.behavioral.turns,
+whose 2 pi at round-off :func:`wrap_2pi` would turn into 0 (both would change results in the
+last bit). link/sim/follower.py still spells out :func:`wrap_pi_atan2`.
 
 ================  ===========  =================================================================
 function          range        used for
@@ -10,7 +14,8 @@ wrap_angle        [-pi, pi)    planner yaws (Dubins words, paths, validation, re
                                always a numpy value (``np.float64`` for a scalar)
 wrap_pi           (-pi, pi]    MAVLink ATTITUDE.yaw's range; a float for a scalar
 wrap_2pi          [0, 2 pi)    compass headings; a float for a scalar
-wrap_pi_atan2     [-pi, pi]    scalar filter states (the run-time estimator): ``atan2(sin, cos)``
+wrap_pi_atan2     [-pi, pi]    scalar filter states (the run-time estimator), lawnmower row
+                               headings: ``atan2(sin, cos)``
 ================  ===========  =================================================================
 
 Edge cases, pinned by tests/test_angles.py: ``wrap_angle(pi) == -pi`` and

@@ -22,6 +22,7 @@ from shapely import affinity
 from shapely.geometry import LineString, MultiLineString
 from shapely.geometry.base import BaseGeometry
 
+from geodesy.angles import wrap_pi_atan2
 from planner.obstacles.cspace import grown_obstacles
 from planner.params import PlanParams
 from planner.path import path_through
@@ -155,7 +156,7 @@ def plan(problem: Problem, params: PlanParams) -> PlanResult:
                     [
                         c * lx - s * ly,
                         s * lx + c * ly,
-                        math.atan2(math.sin(heading), math.cos(heading)),
+                        wrap_pi_atan2(heading),
                     ]
                 )
             )

@@ -1,5 +1,6 @@
 """geodesy.angles: each wrap's range at its edges (+-pi, 2 pi, -0.0) and the exact formulas
-its callers (planner.dubins, link.mavlink.heading, mission.run.estimator) relied on."""
+its callers (planner.dubins, link.mavlink.heading, mission.run.estimator, planner.lawnmower,
+planner.behavioral.turns) relied on."""
 
 from __future__ import annotations
 
@@ -58,8 +59,10 @@ def test_the_conventions_agree_away_from_the_cut(x):
 def test_callers_use_these_functions():
     from link.mavlink import heading
     from mission.run import estimator
-    from planner import dubins, geometry
+    from planner import dubins, geometry, lawnmower
+    from planner.behavioral import turns
 
     assert dubins.wrap_angle is wrap_angle and geometry.wrap_angle is wrap_angle
+    assert turns.wrap_angle is wrap_angle and lawnmower.wrap_pi_atan2 is wrap_pi_atan2
     assert heading.wrap_pi is wrap_pi and heading.wrap_2pi is wrap_2pi
     assert estimator.wrap_pi is wrap_pi_atan2

@@ -15,6 +15,7 @@ import math
 import numpy as np
 from scipy.spatial import cKDTree
 
+from geodesy.angles import wrap_angle
 from planner.behavioral.config import Settings
 
 CCW, CW = 1, -1
@@ -54,7 +55,7 @@ def select_turn_point(
     outer = next(r for r in s.turn_outers if r >= d.min())
     inside = d <= outer
     idx, dx, dy, d = idx[inside], dx[inside], dy[inside], d[inside]
-    dev = np.abs(np.remainder(np.arctan2(dy, dx) - yaw + math.pi, math.tau) - math.pi)
+    dev = np.abs(wrap_angle(np.arctan2(dy, dx) - yaw))
     dev_n = dev / dev.max() if dev.max() > 0 else np.zeros_like(dev)
     w = s.turn_distance_weight
     cost = w * d / d.max() + (1.0 - w) * dev_n
