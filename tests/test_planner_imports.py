@@ -1,5 +1,6 @@
-"""planner/obstacles is a library the planners use; it imports no planner package, and no
-planner module hides an import inside a function to get round a cycle."""
+"""planner/obstacles is a library the planners use; it imports no planner package, and
+planner/behavioral and planner/obstacles hide no import of each other inside a function (the
+way the cycle between them used to be got round)."""
 
 from __future__ import annotations
 
@@ -11,13 +12,16 @@ PLANNER_PACKAGES = ("planner.behavioral", "planner.optimized")
 
 
 def _imports(path: Path) -> list[tuple[str, bool]]:
-    """(module, at module level?) for every absolute import in the file."""
+    """(module, at module level?) for every absolute import in the file; ``from planner import
+    x`` counts as importing ``planner.x`` (x may be a subpackage)."""
     tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
     top = {id(n) for n in tree.body}
     out = []
     for node in ast.walk(tree):
         if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
             out.append((node.module, id(node) in top))
+            if node.module == "planner":
+                out.extend((f"planner.{a.name}", id(node) in top) for a in node.names)
         elif isinstance(node, ast.Import):
             out.extend((a.name, id(node) in top) for a in node.names)
     return out
