@@ -63,6 +63,19 @@ def test_validator_accepts_the_unreachable_verdicts():
     assert report.ok, report.summary()
 
 
+def test_grow_is_the_one_keepout_rule():
+    from planner.obstacles.cspace import grow, grown_obstacles
+
+    # shapely's default resolution at the corners, as the validator always grew obstacles (a
+    # coarser outline would cut the arcs and let a path the validator rejects through)
+    assert grow(SQUARE, MARGIN).equals_exact(SQUARE.buffer(MARGIN, quad_segs=16), 0.0)
+    p = _problem([[10.0, 10.0]])
+    grown = grown_obstacles(p, PARAMS)
+    assert grown is not None and grown.equals_exact(grow(SQUARE, MARGIN), 0.0)
+    assert ObstacleSpace.of(p, PARAMS).grown.equals_exact(grown, 0.0)
+    assert grown_obstacles(_problem([[10.0, 10.0]], obstacles=None), PARAMS) is None
+
+
 def test_mark_unreachable_keeps_existing_entries_and_matches_datasets_helper():
     from planner.obstacles.cspace import mark_unreachable_in_grown
 

@@ -38,11 +38,11 @@ _FINE_QUAD_SEGS = 64
 _PUSH_M = 1e-3  # how far a projected target is pushed into the drivable region, at most
 
 
-def grow(obstacles: BaseGeometry, margin_m: float, quad_segs: int = 16) -> BaseGeometry:
-    """Obstacles grown by the safe margin: THE keep-out rule, with shapely's default buffer
-    resolution (16 segments per quarter circle) unless asked coarser; the validator, the planners
-    and ``mission plan``'s start check all grow obstacles here, so they agree on every corner."""
-    return obstacles.buffer(margin_m, quad_segs=quad_segs)
+def grow(obstacles: BaseGeometry, margin_m: float) -> BaseGeometry:
+    """Obstacles grown by the safe margin: THE keep-out rule, at shapely's default buffer
+    resolution (16 segments per quarter circle); the validator, the planners, ``mission plan``'s
+    start check and the plot all grow obstacles here, so they agree on every corner."""
+    return obstacles.buffer(margin_m, quad_segs=16)
 
 
 def grown_obstacles(problem: Problem, params: PlanParams) -> BaseGeometry | None:

@@ -31,7 +31,7 @@ import shapely
 
 from planner.obstacles import lattice
 from planner.obstacles.collision import first_collision, salient_points
-from planner.obstacles.cspace import ObstacleSpace, grow
+from planner.obstacles.cspace import ObstacleSpace
 from planner.obstacles.detour import JoinPlanner
 from planner.obstacles.grid import ObstacleGrid, dynamic_grids
 from planner.obstacles.sight import SightLines
@@ -80,7 +80,10 @@ class ObstacleContext:
     @property
     def _sight(self) -> SightLines:
         if "_sight_lines" not in self.__dict__:
-            coarse = grow(self.space.raw, self.params.obstacles.safe_margin_m, quad_segs=2)
+            # A coarse outline (2 segments per quarter circle, inside the true keep-out's
+            # arcs by up to 7.6 % of the margin) keeps the vision-cone test cheap; it is not the
+            # keep-out rule (grow): clear_route enforces that on the final path.
+            coarse = self.space.raw.buffer(self.params.obstacles.safe_margin_m, quad_segs=2)
             self.__dict__["_sight_lines"] = SightLines.of(coarse)
         return self.__dict__["_sight_lines"]
 
