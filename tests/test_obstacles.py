@@ -76,7 +76,7 @@ def test_grow_is_the_one_keepout_rule():
     assert grown_obstacles(_problem([[10.0, 10.0]], obstacles=None), PARAMS) is None
 
 
-def test_mark_unreachable_keeps_existing_entries_and_matches_datasets_helper():
+def test_mark_unreachable_keeps_existing_entries_and_matches_the_grown_rule():
     from planner.obstacles.cspace import mark_unreachable_in_grown
 
     xy = np.array([[30.0, 20.0], [10.0, 10.0]])
@@ -88,8 +88,8 @@ def test_mark_unreachable_keeps_existing_entries_and_matches_datasets_helper():
         (0, "inside_obstacle"),
         (1, "uncertainty"),
     ]
-    legacy = mark_unreachable_in_grown(p, SQUARE.buffer(MARGIN))
-    assert legacy.unreachable == out.unreachable
+    direct = mark_unreachable_in_grown(p, SQUARE.buffer(MARGIN))
+    assert direct.unreachable == out.unreachable
 
 
 def test_adjust_targets_moves_targets_out_of_the_keepout_and_keeps_coverage():
