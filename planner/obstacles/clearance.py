@@ -16,6 +16,7 @@ the same way. Every loop is bounded; see docs/obstacles.md for the order of the 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -212,8 +213,8 @@ def _resolve(
     trace: dict,
     joint: list[bool] | None = None,
     fixed_last: bool = False,
-    slack_at=None,
-):
+    slack_at: Callable[[np.ndarray], float | None] | None = None,
+) -> tuple[np.ndarray, list[_Piece]]:
     """Plan every piece marked None, in route order (:class:`_Resolver` holds the steps).
 
     Piece i runs from pose i (fixed by then) to pose i+1, whose heading may change: first both
@@ -242,7 +243,16 @@ class _Resolver:
     ``i`` where the next step starts), False to hand the piece to the next step.
     """
 
-    def __init__(self, poses, pieces, planner, trace, joint, fixed_last, slack_at) -> None:
+    def __init__(
+        self,
+        poses: np.ndarray,
+        pieces: list[_Piece],
+        planner: JoinPlanner,
+        trace: dict,
+        joint: list[bool] | None,
+        fixed_last: bool,
+        slack_at: Callable[[np.ndarray], float | None] | None,
+    ) -> None:
         n = len(pieces)
         self.poses = poses.copy()
         self.pieces = pieces
