@@ -8,6 +8,7 @@ import math
 from dataclasses import replace
 
 import numpy as np
+import pytest
 import shapely
 from shapely.geometry import Polygon, box
 
@@ -80,7 +81,7 @@ def test_lattice_search_reaches_a_goal_round_an_obstacle():
     ctx = _ctx()
     r = PARAMS.robot.turning_radius_m
     spec = lattice.LatticeSpec(
-        radius=r, curvatures=np.array([1 / r, 0.0, -1 / r]), step=1.0, cell=0.4, max_expansions=5000
+        radius=r, curvatures=(1 / r, 0.0, -1 / r), step=1.0, cell=0.4, max_expansions=5000
     )
     res = lattice.search(
         np.array([15.0, 20.0, 0.0]), np.array([[45.0, 20.0, 0.0]]), ctx.space, spec
@@ -89,6 +90,44 @@ def test_lattice_search_reaches_a_goal_round_an_obstacle():
     assert np.allclose(res.samples[-1], [45.0, 20.0, 0.0], atol=1e-6)
     assert ctx.space.admissible(res.samples[:, :2]).all()
     assert np.hypot(*np.diff(res.samples[:, :2], axis=0).T).max() <= 0.05 + 1e-9
+
+
+def test_lattice_search_with_a_via_point_passes_within_its_reach():
+    ctx = _ctx()
+    r = PARAMS.robot.turning_radius_m
+    spec = lattice.LatticeSpec(
+        radius=r, curvatures=(1 / r, 0.0, -1 / r), step=1.0, cell=0.4, max_expansions=5000
+    )
+    start, goal = np.array([15.0, 20.0, 0.0]), np.array([[45.0, 20.0, 0.0]])
+    south = np.array([30.0, 8.0])  # the square's far side from the plain search's way round
+    plain = lattice.search(start, goal, ctx.space, spec)
+    res = lattice.search(start, goal, ctx.space, spec, via=(south, 0.5))
+    assert plain is not None and res is not None
+    assert np.hypot(*(plain.samples[:, :2] - south).T).min() > 0.5
+    assert np.hypot(*(res.samples[:, :2] - south).T).min() <= 0.5
+    assert np.allclose(res.samples[-1], goal[0], atol=1e-6)
+    assert ctx.space.admissible(res.samples[:, :2]).all()
+
+
+def test_lattice_search_without_shots_stops_within_goal_tol():
+    ctx = _ctx()
+    r = PARAMS.robot.turning_radius_m
+    spec = lattice.LatticeSpec(
+        radius=r, curvatures=(0.3, -0.3), step=1.5, cell=0.4, goal_tol=0.75, shot=False
+    )
+    goal = np.array([[45.0, 20.0, 0.0]])
+    res = lattice.search(np.array([15.0, 20.0, 0.0]), goal, ctx.space, spec)
+    assert res is not None
+    gap = float(np.hypot(*(res.samples[-1, :2] - goal[0, :2])))
+    assert 1e-6 < gap <= 0.75  # a lattice node near the goal, no Dubins shot onto it
+    assert ctx.space.admissible(res.samples[:, :2]).all()
+
+
+def test_lattice_primitives_must_not_turn_tighter_than_the_radius():
+    r = PARAMS.robot.turning_radius_m
+    spec = lattice.LatticeSpec(radius=r, curvatures=(1.01 / r, 0.0), step=1.0, cell=0.4)
+    with pytest.raises(ValueError, match="tighter than the turning radius"):
+        lattice.search(np.zeros(3), np.ones((1, 3)), _ctx().space, spec)
 
 
 def test_obstacle_free_leg_goes_round_the_obstacle():

@@ -283,7 +283,7 @@ class JoinPlanner:
             return None  # no radius-R turn passes within reach (a pocket): futile
         spec = lattice.LatticeSpec(
             radius=r,
-            curvatures=np.array([1.0 / r, 0.0, -1.0 / r]),
+            curvatures=(1.0 / r, 0.0, -1.0 / r),
             step=max(0.25 * r, self.params.obstacles.grid_cell_m),
             cell=self.params.obstacles.grid_cell_m,
             max_expansions=2 * LATTICE_EXPANSIONS,
@@ -389,7 +389,7 @@ class JoinPlanner:
         inside = shapely.intersects_xy(room, [a[0], b[0]], [a[1], b[1]]).all()
         spec = lattice.LatticeSpec(
             radius=r,
-            curvatures=np.array([1.0 / r, 0.0, -1.0 / r]),
+            curvatures=(1.0 / r, 0.0, -1.0 / r),
             step=max(0.5 * r, self.params.obstacles.grid_cell_m),
             cell=self.params.obstacles.grid_cell_m,
             max_expansions=LATTICE_EXPANSIONS if inside else LATTICE_EXPANSIONS // 5,

@@ -88,7 +88,7 @@ class LatticeSpec:
     """
 
     radius: float
-    curvatures: np.ndarray
+    curvatures: tuple[float, ...]  # signed, 1/m: a hashable value, read as an array once
     step: float
     cell: float
     max_expansions: int = 4000

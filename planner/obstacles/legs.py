@@ -201,7 +201,7 @@ def _lattice_to(p0: np.ndarray, goal: np.ndarray, ctx: ObstacleContext):
         ctx.count("lattice_searches")
         spec = lattice.LatticeSpec(
             radius=r,
-            curvatures=np.array([theta / s, -theta / s]),  # the cone's two extreme angles
+            curvatures=(theta / s, -theta / s),  # the cone's two extreme angles
             step=s,
             cell=o.grid_cell_m,
             max_expansions=LATTICE_EXPANSIONS,
