@@ -9,7 +9,12 @@ format and version and the structure it needs to build the values, not the range
 ``to_dict(from_dict(d)) == d``: values are kept as written (an integer stays an integer),
 keys are written in the order ``mission plan`` writes them, an optional key the document did
 not hold (``omitted``) is left out again, and keys this version does not know (``extra``) are
-carried through. So re-writing a plan gives the same text.
+carried through. So re-writing a plan gives the same text; the one exception is the pose
+arrays (``path.poses``, ``route``), read as floats, so a hand-written ``[0, 0, 0]`` comes back
+as ``[0.0, 0.0, 0.0]`` (the same JSON value; ``mission plan`` writes floats).
+
+The pose arrays are the document's own read-only copies: an array given to ``from_dict`` or to
+a constructor is copied, so neither the caller nor a reader can change a document in place.
 """
 
 from __future__ import annotations
@@ -78,13 +83,43 @@ def _rings(value: Any) -> tuple[tuple[tuple[float, ...], ...], ...]:
 
 
 def _poses(value: Any) -> np.ndarray:
-    arr = np.asarray(value if value is not None else [], dtype=float).reshape(-1, 3)
-    arr.flags.writeable = False
-    return arr
+    """(M, 3) float poses, read-only and the document's own: never a view of the caller's
+    array (a new owner array, read-only, so the view's flag cannot be turned back on)."""
+    if _owned(value):
+        return value  # already converted (from_dict, then __post_init__): no second copy
+    owner = np.array(value if value is not None else [], dtype=float)  # always a new array
+    owner.flags.writeable = False
+    return owner.reshape(-1, 3)  # a view of the read-only owner
+
+
+def _owned(value: Any) -> bool:
+    """An array :func:`_poses` made: a read-only (M, 3) view of a read-only owning array."""
+    if not isinstance(value, np.ndarray) or value.flags.writeable or value.ndim != 2:
+        return False
+    owner = value.base
+    return (
+        isinstance(owner, np.ndarray)
+        and owner.base is None
+        and not owner.flags.writeable
+        and value.shape[1] == 3
+        and value.dtype == np.float64
+    )
 
 
 def _runs(value: Any) -> tuple[tuple[int, int], ...]:
     return tuple((r[0], r[1]) for r in value)
+
+
+def _converted(convert: Callable[[Any], Any] | None, value: Any, where: str) -> Any:
+    """``convert(value)``; a value it cannot take is a PlanDocError naming ``where``."""
+    if convert is None:
+        return value
+    try:
+        return convert(value)
+    except PlanDocError:
+        raise
+    except (TypeError, ValueError, KeyError, IndexError, AttributeError) as exc:
+        raise PlanDocError(f"malformed: {exc}", field=where) from None
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -117,7 +152,7 @@ class _Part:
             name = cls.JSON_NAMES.get(key, key)
             if name in data:
                 convert = cls.CONVERT.get(key)
-                values[key] = convert(data[name]) if convert else data[name]
+                values[key] = _converted(convert, data[name], f"{where}.{name}" if where else name)
             elif key in cls.OPTIONAL:
                 omitted.add(key)
             else:
@@ -251,6 +286,9 @@ class PlanPath(_Part):
     poses: np.ndarray
     reverse_runs: tuple[tuple[int, int], ...] = ()
 
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "poses", _poses(self.poses))  # the document's own copy
+
 
 @dataclass(frozen=True, kw_only=True)
 class Waypoint(_Part):
@@ -374,6 +412,9 @@ class PlanDocument(_Part):
     metrics: Mapping[str, Any] = field(default_factory=lambda: MappingProxyType({}))
     validation: PlanVerdict | None = None
     warnings: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "route", _poses(self.route))  # the document's own copy
 
     @classmethod
     def from_dict(cls, data: Any, where: str = "") -> PlanDocument:

@@ -21,7 +21,7 @@ from planner.datasets import OBSTACLE_AREA, OBSTACLE_START, obstacle_sets, obsta
 from planner.obstacles import mark_unreachable
 from planner.params import PlanParams
 from planner.pipeline import run_planner
-from planner.plandoc import PlanDocError, PlanDocument, Waypoint, as_plan
+from planner.plandoc import PlanDocError, PlanDocument, PlanPath, Waypoint, as_plan
 from planner.problem import make_problem
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -175,3 +175,52 @@ def test_a_missing_robot_block_is_named() -> None:
     with pytest.raises(PlanDocError) as err:
         PlanDocument.from_dict(d)
     assert err.value.field == "robot" and "missing" in str(err.value)
+
+
+def test_pose_arrays_are_the_documents_own() -> None:
+    """A caller's array is copied, and the document's read-only flag cannot be turned back."""
+    given = np.zeros((2, 3))
+    d = _minimal()
+    d["path"]["poses"] = given
+    doc = PlanDocument.from_dict(d)
+    given[0, 0] = 9.0
+    assert doc.path.poses[0, 0] == 0.0
+    with pytest.raises(ValueError):
+        doc.path.poses.flags.writeable = True
+    built = PlanPath(poses=given)  # a constructor copies and freezes too
+    given[1, 1] = 7.0
+    assert built.poses[1, 1] == 0.0 and not built.poses.flags.writeable
+    with pytest.raises(ValueError):
+        doc.route.flags.writeable = True
+
+
+@pytest.mark.parametrize(
+    ("key", "value", "field"),
+    [
+        ("route", [[1.0, 2.0]], "route"),
+        ("route", "x", "route"),
+        ("path", {"poses": [[0.0, "a", 0.0]]}, "path.poses"),
+        ("targets", [{"x": 1.0, "y": 2.0, "radius": 0.1, "weeds": 5}], "targets[0].weeds"),
+    ],
+)
+def test_a_part_that_cannot_be_read_is_named(key, value, field) -> None:
+    d = _minimal()
+    d[key] = value
+    with pytest.raises(PlanDocError) as err:
+        PlanDocument.from_dict(d)
+    assert err.value.field == field
+
+
+@pytest.mark.parametrize("holes", [5, "ring", {"a": 1}])
+def test_wgs84_holes_that_are_not_rings_are_judged_not_a_crash(holes) -> None:
+    """The document keeps ``holes_wgs84`` as written (check_plan reads ``holes_enu`` only):
+    the plan check names it as a field inconsistency instead of failing with a TypeError."""
+    from test_planfile import _spur_plan
+
+    from mission.certify import certify
+
+    d, _ = _spur_plan()
+    d["field"]["holes_wgs84"] = holes
+    cert = certify(PlanDocument.from_dict(d))
+    assert set(cert.counts()) == {"field_latlon"}
+    assert "field: the WGS84 holes are not a list of rings" in cert.summary()
