@@ -257,6 +257,9 @@ def _holes_check(
     enu, wgs = entry.holes_enu, entry.given("holes_wgs84")
     if wgs is None:
         return
+    if not isinstance(wgs, Sequence) or isinstance(wgs, str):  # check_plan reads only holes_enu
+        out.append(Violation(kind, 0, f"{what}: the WGS84 holes are not a list of rings"))
+        return
     if len(enu) != len(wgs):
         out.append(Violation(kind, 0, f"{what}: {len(wgs)} WGS84 holes against {len(enu)} ENU"))
         return
