@@ -74,9 +74,11 @@ def plan_layers(plan: PlanDocument | Mapping[str, Any]) -> list[Layer]:
         )
     )
     waypoints = plan.waypoints
+    # An older plan may not number its waypoints: their order in the file is the sequence.
+    seqs = [i if "seq" in w.omitted else int(w.seq) for i, w in enumerate(waypoints)]
     fields: dict[str, list[Any]] = {
-        "name": [str(w.given("seq")) for w in waypoints],
-        "seq": [int(w.seq) for w in waypoints],
+        "name": [str(k) for k in seqs],
+        "seq": seqs,
         "x": [float(w.x) for w in waypoints],
         "y": [float(w.y) for w in waypoints],
         "speed_mps": [float(w.speed_mps) for w in waypoints],
@@ -86,31 +88,32 @@ def plan_layers(plan: PlanDocument | Mapping[str, Any]) -> list[Layer]:
         fields["reverse"] = [bool(w.reverse) for w in waypoints]
     layers.append(Layer("waypoints", "Point", _points(waypoints), fields))
     weeds = plan.weeds
-    unreachable = {u.id: u for u in plan.unreachable}
+    # Ids as text, whatever the plan holds (an older plan may have integer ids): one column type.
+    unreachable = {str(u.id): u for u in plan.unreachable}
     layers.append(
         Layer(
             "weeds",
             "Point",
             _points(weeds),
             {
-                "name": [w.id for w in weeds],
+                "name": [str(w.id) for w in weeds],
                 "sigma": [float(w.sigma or 0.0) for w in weeds],
-                "covered": [w.id not in unreachable for w in weeds],
-                "reason": [u.reason if (u := unreachable.get(w.id)) else None for w in weeds],
+                "covered": [str(w.id) not in unreachable for w in weeds],
+                "reason": [u.reason if (u := unreachable.get(str(w.id))) else None for w in weeds],
             },
         )
     )
-    where = {w.id: w for w in weeds}
-    lost = [u for u in unreachable.values() if u.id in where]
+    where = {str(w.id): w for w in weeds}
+    lost = [u for u in unreachable.values() if str(u.id) in where]
     layers.append(
         Layer(
             "unreachable",
             "Point",
-            _points([where[u.id] for u in lost]),
+            _points([where[str(u.id)] for u in lost]),
             {
-                "name": [u.id for u in lost],
-                "reason": [u.reason for u in lost],
-                "detail": [None if "detail" in u.omitted else u.detail for u in lost],
+                "name": [str(u.id) for u in lost],
+                "reason": [str(u.reason) for u in lost],
+                "detail": [None if u.given("detail") is None else str(u.detail) for u in lost],
             },
         )
     )

@@ -187,3 +187,31 @@ def test_export_is_atomic(planned, tmp_path, capsys):
     before = target.read_bytes()
     assert mission(["export", "--plan", str(bad), "--format", "kml", "-o", str(target)]) == 2
     assert target.read_bytes() == before
+
+
+def test_an_older_plan_without_seq_and_with_integer_ids(planned, tmp_path):
+    """Waypoints without ``seq`` are numbered by their order (not all 0, named "None"), and
+    integer weed ids are written as text like any other id (one column type)."""
+    _, plan = planned
+    old = json.loads(json.dumps(plan))
+    for w in old["waypoints"]:
+        del w["seq"]
+    ids = {w["id"]: k for k, w in enumerate(old["weeds"])}
+    for w in old["weeds"]:
+        w["id"] = ids[w["id"]]
+    for u in old["unreachable"]:
+        u["id"] = ids[u["id"]]
+    plan_file = tmp_path / "old.json"
+    plan_file.write_text(json.dumps(old))
+    gpkg = export(plan_file, "gpkg", tmp_path / "old.gpkg")
+    _, fields, _ = read_layer(gpkg, "waypoints")
+    n = len(old["waypoints"])
+    assert fields["seq"].tolist() == list(range(n))
+    assert fields["name"].tolist() == [str(k) for k in range(n)]
+    _, fields, _ = read_layer(gpkg, "weeds")
+    assert fields["name"].tolist() == [str(k) for k in range(len(old["weeds"]))]
+    assert [not c for c in fields["covered"]] == [
+        w["id"] in {u["id"] for u in old["unreachable"]} for w in old["weeds"]
+    ]
+    _, fields, _ = read_layer(gpkg, "unreachable")
+    assert fields["name"].tolist() == [str(u["id"]) for u in old["unreachable"]]
