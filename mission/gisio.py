@@ -364,8 +364,9 @@ def _check_transformed(
     if bad.size:
         k = int(bad[0])
         raise InputError(
-            f"{feature_label(src.name, src.fids, int(index[k]))}: x {coords[k, 0]!r}, y {coords[k, 1]!r} cannot be "
-            f"taken from {src.crs} to WGS84 (is the layer's CRS right?)",
+            f"{feature_label(src.name, src.fids, int(index[k]))}: x {coords[k, 0]:.10g}, "
+            f"y {coords[k, 1]:.10g} cannot be taken from {src.crs} to WGS84 (is the layer's CRS "
+            "right?)",
             file=src.source,
             column="geometry",
         )
@@ -383,10 +384,11 @@ def _check_transformed(
     if far.size:
         k = int(far[0])
         raise InputError(
-            f"{feature_label(src.name, src.fids, int(index[k]))}: x {coords[k, 0]:.10g}, y {coords[k, 1]:.10g} in "
-            f"{src.crs} is lon {lon[k]:.6f}, lat {lat[k]:.6f}, {out[k]:.1f}° outside the CRS's "
-            f"area of use (lon {west:g}..{east:g}, lat {south:g}..{north:g}); the layer's CRS "
-            "is probably not the one its coordinates were written in",
+            f"{feature_label(src.name, src.fids, int(index[k]))}: x {coords[k, 0]:.10g}, "
+            f"y {coords[k, 1]:.10g} in {src.crs} is lon {lon[k]:.6f}, lat {lat[k]:.6f}, "
+            f"{out[k]:.1f}° outside the CRS's area of use (lon {west:g}..{east:g}, "
+            f"lat {south:g}..{north:g}); the layer's CRS is probably not the one its coordinates "
+            "were written in",
             file=src.source,
             column="geometry",
         )

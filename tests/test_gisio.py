@@ -341,9 +341,60 @@ def test_coordinates_outside_the_crs_area_of_use(tmp_path):
 
 
 def test_points_that_cannot_be_transformed(tmp_path):
+    """pyproj gives inf for x, y the projection cannot invert: named as such (the area-of-use
+    check would also refuse inf, but with a misleading 'inf° outside')."""
     gis = write_layer(tmp_path / "w.gpkg", points([1e9], [1e9]), {"id": ["a"]}, crs="EPSG:27700")
-    with pytest.raises(InputError, match=r"layer 'w', feature 0 \(fid 1\).*(WGS84|area of use)"):
+    with pytest.raises(
+        InputError,
+        match=r"layer 'w', feature 0 \(fid 1\): x 1000000000, y 1000000000 cannot be taken "
+        r"from EPSG:27700 to WGS84",
+    ):
         read_survey(gis)
+
+
+def test_a_field_just_past_its_zone_edge_is_read(tmp_path):
+    """Within AREA_MARGIN_DEG of the area of use (UTM 33N: 12..18 deg E) is how fields near a
+    zone edge are kept; beyond it is refused."""
+    lat = np.array([45.80, 45.81])
+    for lon0, ok in ((18.6, True), (11.3, True), (19.2, False), (10.7, False)):
+        lon = np.array([lon0, lon0 + 0.001])
+        x, y = project(lon, lat, 32633)
+        gis = write_layer(
+            tmp_path / f"w{lon0}.gpkg", points(x, y), {"id": ["a", "b"]}, crs="EPSG:32633"
+        )
+        if ok:
+            s = read_survey(gis)
+            assert np.abs(s.lon - lon).max() < 1e-9 and np.abs(s.lat - lat).max() < 1e-9
+        else:
+            with pytest.raises(InputError, match=r"outside the CRS's area of use \(lon 12\.\.18"):
+                read_survey(gis)
+
+
+def test_area_of_use_across_the_antimeridian(tmp_path):
+    """Fiji Map Grid (EPSG:3460): its area of use runs from 176.81 deg E across 180 to
+    178.15 deg W. Points on either side of the antimeridian are inside; 2 deg east or west
+    of it are not."""
+    lat = np.array([-17.80, -17.81])
+    for lon0, ok in (
+        (178.0, True),
+        (-179.5, True),
+        (-177.6, True),
+        (-176.0, False),
+        (174.7, False),
+    ):
+        lon = np.array([lon0, lon0 + 0.001])
+        x, y = project(lon, lat, 3460)
+        gis = write_layer(
+            tmp_path / f"f{lon0}.gpkg", points(x, y), {"id": ["a", "b"]}, crs="EPSG:3460"
+        )
+        if ok:
+            s = read_survey(gis)
+            assert np.abs(s.lon - lon).max() < 1e-9 and np.abs(s.lat - lat).max() < 1e-9
+        else:
+            with pytest.raises(
+                InputError, match=r"outside the CRS's area of use \(lon 176\.81\.\.-178\.15"
+            ):
+                read_survey(gis)
 
 
 @pytest.mark.parametrize(
