@@ -13,8 +13,9 @@ carried through. So re-writing a plan gives the same text; the one exception is 
 arrays (``path.poses``, ``route``), read as floats, so a hand-written ``[0, 0, 0]`` comes back
 as ``[0.0, 0.0, 0.0]`` (the same JSON value; ``mission plan`` writes floats).
 
-The pose arrays are the document's own read-only copies: an array given to ``from_dict`` or to
-a constructor is copied, so neither the caller nor a reader can change a document in place.
+The pose arrays and the free-form mappings (``metrics``, the robot block, unknown keys) are the
+document's own read-only copies: what is given to ``from_dict`` or to a constructor is copied,
+so neither the caller nor a reader can change a document in place.
 """
 
 from __future__ import annotations
@@ -110,6 +111,14 @@ def _runs(value: Any) -> tuple[tuple[int, int], ...]:
     return tuple((r[0], r[1]) for r in value)
 
 
+def _freeze(part: Any, name: str) -> None:
+    """Field ``name`` of a (frozen) part as a read-only copy, unless it already is one (as
+    from_dict builds it): a mapping given to a constructor is not shared with the caller."""
+    value = getattr(part, name)
+    if not isinstance(value, MappingProxyType):
+        object.__setattr__(part, name, _frozen(value))
+
+
 def _converted(convert: Callable[[Any], Any] | None, value: Any, where: str) -> Any:
     """``convert(value)``; a value it cannot take is a PlanDocError naming ``where``."""
     if convert is None:
@@ -133,7 +142,12 @@ class _Part:
     JSON_NAMES: ClassVar[Mapping[str, str]] = {}  # field -> JSON key, where they differ
 
     omitted: frozenset[str] = field(default=frozenset(), repr=False, compare=False)
-    extra: Mapping[str, Any] = field(default_factory=dict, repr=False, compare=False)
+    extra: Mapping[str, Any] = field(
+        default_factory=lambda: MappingProxyType({}), repr=False, compare=False
+    )
+
+    def __post_init__(self) -> None:
+        _freeze(self, "extra")
 
     @classmethod
     def from_dict(cls, data: Any, where: str = ""):
@@ -287,6 +301,7 @@ class PlanPath(_Part):
     reverse_runs: tuple[tuple[int, int], ...] = ()
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         object.__setattr__(self, "poses", _poses(self.poses))  # the document's own copy
 
 
@@ -414,7 +429,10 @@ class PlanDocument(_Part):
     warnings: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         object.__setattr__(self, "route", _poses(self.route))  # the document's own copy
+        _freeze(self, "robot_sections")
+        _freeze(self, "metrics")
 
     @classmethod
     def from_dict(cls, data: Any, where: str = "") -> PlanDocument:

@@ -8,6 +8,7 @@ the plan dict) gives: re-writing a plan through the document changes no byte.
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -192,6 +193,19 @@ def test_pose_arrays_are_the_documents_own() -> None:
     assert built.poses[1, 1] == 0.0 and not built.poses.flags.writeable
     with pytest.raises(ValueError):
         doc.route.flags.writeable = True
+
+
+def test_mappings_given_to_a_constructor_are_copied_read_only() -> None:
+    doc = PlanDocument.from_dict(_minimal())
+    metrics = {"behaviors": [1, 2]}
+    extra = {"custom": {"a": 1}}
+    built = replace(doc, metrics=metrics, extra=extra, omitted=doc.omitted - {"metrics"})
+    metrics["behaviors"].append(3)
+    extra["custom"]["a"] = 2
+    assert built.to_dict()["metrics"] == {"behaviors": [1, 2]}
+    assert built.to_dict()["custom"] == {"a": 1}
+    with pytest.raises(TypeError):
+        built.metrics["x"] = 1  # type: ignore[index]
 
 
 @pytest.mark.parametrize(
