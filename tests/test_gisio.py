@@ -99,6 +99,16 @@ def test_points_with_height_keep_it(tmp_path):
     assert s.origin.alt == pytest.approx(121.0)  # the weeds' median height, as for a CSV
 
 
+def test_compound_crs_uses_its_horizontal_part(tmp_path):
+    """EPSG:5555 is ETRS89 / UTM 32N + DHHN92 height: x, y are read as UTM 32N (EPSG:25832)."""
+    lat = np.array([50.000, 50.001, 50.002])
+    lon = np.array([9.000, 9.001, 9.003])
+    x, y = project(lon, lat, 25832)
+    pts = list(shapely.points(np.column_stack([x, y, [100.0, 101.0, 102.0]])))
+    s = read_survey(write_layer(tmp_path / "c.gpkg", pts, {"id": ["a", "b", "c"]}, crs="EPSG:5555"))
+    assert np.abs(s.lat - lat).max() < 1e-9 and np.abs(s.lon - lon).max() < 1e-9
+
+
 def test_shapefile_and_zipped_shapefile(tmp_path):
     gis, csv = grid_survey(tmp_path, 32633, suffix=".shp")
     assert gis.with_suffix(".prj").exists()
