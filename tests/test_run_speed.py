@@ -1,5 +1,6 @@
 """The loop slows the rover while a weed comes under the tool, and leaves edge weeds for their
-planned pass: CompanionLoop's decisions on a synthetic plan, with a link that only records."""
+planned pass: CompanionLoop's decisions (its speed and trigger policies) on a synthetic plan,
+with a link that only records."""
 
 from __future__ import annotations
 
@@ -8,7 +9,8 @@ import pytest
 
 from link.mavlink import mavutil
 from link.mavlink.connection import Target
-from mission.run.loop import CompanionLoop, _planned_pass
+from mission.run.loop import CompanionLoop
+from mission.run.weeds import planned_pass
 
 mavlink = mavutil.mavlink
 
@@ -58,30 +60,30 @@ def _speeds(link: RecordingLink) -> list[float]:
 
 def test_a_weed_ahead_slows_the_rover_and_the_plan_speed_comes_back_after_it():
     loop, link = _loop([(5.5, 0.05)], at_x=5.0)
-    loop._manage_speed(1.0)
+    loop.manage_speed(1.0)
     assert _speeds(link) == [0.6]
-    loop._manage_speed(1.01)  # asked already, not yet acknowledged: no flood
+    loop.manage_speed(1.01)  # asked already, not yet acknowledged: no flood
     assert _speeds(link) == [0.6]
-    loop._manage_speed(1.4)  # unacknowledged for 0.3 s: asked again
+    loop.manage_speed(1.4)  # unacknowledged for 0.3 s: asked again
     assert _speeds(link) == [0.6, 0.6]
-    loop._on_command_ack(
+    loop.speed.observe(
         mavlink.MAVLink_command_ack_message(mavlink.MAV_CMD_DO_CHANGE_SPEED, 0, 0, 0, 255, 190)
     )
-    loop._done_weeds[0] = True  # the tool answered for it
-    loop._manage_speed(1.5)
+    loop.weeds.done[0] = True  # the tool answered for it
+    loop.manage_speed(1.5)
     assert _speeds(link) == [0.6, 0.6, 0.8]
 
 
 def test_no_weed_near_no_command():
     loop, link = _loop([(15.0, 0.0), (5.2, 1.0)], at_x=5.0)  # far ahead; beside the tool
-    loop._manage_speed(1.0)
+    loop.manage_speed(1.0)
     assert _speeds(link) == []
 
 
 def test_planned_pass_is_the_leg_closest_to_each_weed():
     plan = _plan([])
     plan["waypoints"] += [{"x": 20.0 - x, "y": 2.0, "speed_mps": 0.8} for x in range(0, 21)]
-    got = _planned_pass(plan, np.array([[3.5, 0.1], [3.5, 1.9], [18.5, 0.2]]))
+    got = planned_pass(plan, np.array([[3.5, 0.1], [3.5, 1.9], [18.5, 0.2]]))
     assert got[0] == 4  # on the outbound leg 3 -> 4
     assert got[1] == 21 + 17  # on the way back, x = 3.5 lies between 4 and 3 (waypoint 38)
     assert got[2] == 19
@@ -92,18 +94,15 @@ def test_an_edge_weed_waits_for_its_planned_pass(later, fired):
     """0.28 m to the side now (footprint half width 0.3): triggered only if no better pass
     is planned later."""
     loop, _ = _loop([(5.3, -0.28)], at_x=5.0)
-    loop._planned_wp[0] = 40 if later else 5
+    loop.weeds.planned_wp[0] = 40 if later else 5
 
     class Tool:
-        max_resends, ack_timeout_s, tool_state = 2, 0.02, None
+        max_resends, ack_timeout_s, tool_state, pending = 2, 0.02, None, False
 
-        def __init__(self) -> None:
-            self.sent: list[str] = []
+        def tool_alive(self) -> bool:
+            return True
 
-        def trigger(self, weed_id, *, lateral_offset_m, along_track_m):
-            self.sent.append(weed_id)
-
-    tool = Tool()
-    loop._trigger_ahead(tool, 1.0, 0.8)
-    assert (tool.sent == ["W0"]) == fired
+    policy = loop.triggers
+    sends = policy.ahead(Tool(), 1.0, 0.8, target_wp=loop.target_wp, latency_s=policy.latency(None))
+    assert ([loop.weeds.ids[t.index] for t in sends] == ["W0"]) == fired
     assert bool(loop.scheduler.fired[0]) == fired

@@ -146,19 +146,12 @@ def _east_spur_plan() -> dict:
 
 
 class _Tool:
-    """What CompanionLoop._trigger_ahead needs of a ToolClient; records the triggers."""
+    """What the trigger policy reads of a ToolClient (mission.run.trigger_policy.ToolView)."""
 
     max_resends, ack_timeout_s, tool_state, pending = 2, 0.05, None, False
 
     def tool_alive(self) -> bool:
         return True
-
-    def __init__(self) -> None:
-        self.sent: list[tuple[str, float, float]] = []
-
-    def trigger(self, weed_id: str, *, lateral_offset_m: float, along_track_m: float) -> int:
-        self.sent.append((weed_id, along_track_m, lateral_offset_m))
-        return len(self.sent)
 
 
 def _loop_at(x: float, v: float, target_wp: int) -> CompanionLoop:
@@ -175,21 +168,28 @@ def _loop_at(x: float, v: float, target_wp: int) -> CompanionLoop:
 
 def test_the_forward_room_ends_at_the_cusp():
     loop = _loop_at(11.0, 0.4, target_wp=2)  # on the spur's way in, heading for B
-    assert loop._forward_room((11.0, 0.0)) == pytest.approx(1.0)
-    assert not loop._reversing()
+    route, speed = loop.route, loop.estimator.speed
+    assert route.forward_room(loop.target_wp, (11.0, 0.0)) == pytest.approx(1.0)
+    assert not route.reversing(loop.target_wp, speed)
     loop.target_wp = 3  # backing out to S
-    assert loop._forward_room((11.0, 0.0)) == float("inf") and loop._reversing()
+    assert route.forward_room(loop.target_wp, (11.0, 0.0)) == float("inf")
+    assert route.reversing(loop.target_wp, speed)
     loop.target_wp = 1  # before S: the cusp is S -> B further on
-    assert loop._forward_room((8.0, 0.0)) == pytest.approx(4.0)
+    assert route.forward_room(loop.target_wp, (8.0, 0.0)) == pytest.approx(4.0)
 
 
 def test_ground_speed_is_signed_by_the_course_and_the_plan():
     loop = _loop_at(11.0, 0.4, target_wp=3)
     east, west = 9000, 27000  # course over ground, cdeg
-    assert loop._speed_sign(east) == 1.0 and loop._speed_sign(west) == -1.0
-    assert loop._speed_sign(65535) == -1.0  # no course (slow): the plan's leg is reversed
+    yaw = float(loop.estimator.state[2])  # the filter's heading (east)
+
+    def sign(cog: int) -> float:
+        return loop.route.speed_sign(cog, yaw, loop.target_wp)
+
+    assert sign(east) == 1.0 and sign(west) == -1.0
+    assert sign(65535) == -1.0  # no course (slow): the plan's leg is reversed
     loop.target_wp = 2
-    assert loop._speed_sign(65535) == 1.0
+    assert sign(65535) == 1.0
 
 
 def test_backing_out_the_filter_runs_backwards():
@@ -201,9 +201,8 @@ def test_backing_out_the_filter_runs_backwards():
 
 def test_the_spur_weed_is_triggered_for_the_cusp_and_nothing_while_reversing():
     loop = _loop_at(11.85, 0.4, target_wp=2)  # 0.15 m before B, the weed 0.25 m ahead
-    tool = _Tool()
-    loop._trigger_ahead(tool, 3.9, 0.4)
-    ((weed, along, lateral),) = tool.sent
+    sends = loop.triggers.ahead(_Tool(), 3.9, 0.4, target_wp=loop.target_wp)
+    ((weed, along, lateral),) = [(loop.weeds.ids[t.index], t.along_m, t.lateral_m) for t in sends]
     assert weed == "spur" and lateral == pytest.approx(0.0, abs=0.01)
     # the rover stops at B (0.15 m on): the tool's mark is short of it, not under the weed
     assert along == pytest.approx(0.15 - loop.cfg.cusp_slack_m, abs=0.02)
@@ -211,9 +210,6 @@ def test_the_spur_weed_is_triggered_for_the_cusp_and_nothing_while_reversing():
     # just backing out of the cusp, the weed not triggered yet (say the tool had rejected it):
     # it lies 0.15 m ahead of the body, but the rover moves away from it
     loop = _loop_at(11.95, -0.4, target_wp=3)
-    loop._started_t = 0.0
-    loop.tool = tool = _Tool()  # type: ignore[assignment]
-    assert loop._reversing()
-    n = len(tool.sent)
-    loop._maybe_trigger(3.9)
-    assert len(tool.sent) == n
+    assert loop.route.reversing(loop.target_wp, loop.estimator.speed)
+    decision = loop.triggers.decide(_Tool(), 3.9, target_wp=loop.target_wp)
+    assert decision.sends == ()

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from link.mavlink import mavutil
 from link.mavlink.errors import LinkError
 from link.mavlink.items import Autopilot
+from link.mavlink.modes import is_auto
 from link.mavlink.signing import SigningKey, allow_unsigned, setup_signing
 
 mavlink = mavutil.mavlink
@@ -23,8 +24,6 @@ GCS_COMPONENT = 190  # MAV_COMP_ID_MISSIONPLANNER
 AUTOPILOT_COMPONENT = 1  # MAV_COMP_ID_AUTOPILOT1
 _OTHER_COMPONENT_GRACE_S = 2.0  # how long to wait for component 1 after another autopilot spoke
 _ARMED = 128  # MAV_MODE_FLAG_SAFETY_ARMED
-_ROVER_AUTO = 10  # ArduPilot Rover custom_mode AUTO
-_PX4_MAIN_AUTO = 4  # PX4 custom_mode main mode AUTO (bits 16..23)
 
 
 def local_port(conn) -> int | None:
@@ -56,11 +55,7 @@ class Target:
     @property
     def in_auto(self) -> bool:
         """Executing its mission (ArduPilot Rover AUTO, PX4 AUTO main mode), as last heard."""
-        if self.autopilot == Autopilot.ARDUPILOTMEGA:
-            return self.custom_mode == _ROVER_AUTO
-        if self.autopilot == Autopilot.PX4:
-            return (self.custom_mode >> 16) & 0xFF == _PX4_MAIN_AUTO
-        return False
+        return is_auto(self.autopilot, self.custom_mode)
 
     @property
     def is_ardupilot(self) -> bool:

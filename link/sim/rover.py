@@ -40,6 +40,7 @@ from link.mavlink.heading import (
 )
 from link.mavlink.items import MissionType, deg_e7
 from link.mavlink.mission_server import MissionServer, ServerConfig, default_item_check
+from link.mavlink.modes import ROVER_MODE_NAMES, RoverMode
 from link.sim import lockstep as lockstep_msgs
 from link.sim.clock import SimClock
 from link.sim.follower import Event, FollowerConfig, MissionExecutor
@@ -52,13 +53,14 @@ mavlink = mavutil.mavlink
 
 
 class Mode:
-    """ArduPilot Rover custom_mode numbers (the ones this simulator drives)."""
+    """ArduPilot Rover custom_mode numbers (the ones this simulator drives), from
+    :mod:`link.mavlink.modes`."""
 
-    MANUAL = 0
-    HOLD = 4
-    AUTO = 10
+    MANUAL = int(RoverMode.MANUAL)
+    HOLD = int(RoverMode.HOLD)
+    AUTO = int(RoverMode.AUTO)
 
-    NAMES = {0: "MANUAL", 4: "HOLD", 10: "AUTO"}
+    NAMES = {m: ROVER_MODE_NAMES[m] for m in (MANUAL, HOLD, AUTO)}
 
 
 FORCE_ARM_MAGIC = 21196  # COMPONENT_ARM_DISARM param2 that skips the pre-arm checks

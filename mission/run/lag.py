@@ -11,14 +11,17 @@ one extraction (the tool can then no longer centre the extraction on the weed: i
 at once, with less of the footprint to spare). Each one is an event in the log and a count
 in the summary.
 
-Also :class:`Deadline`: a timeout on the vehicle clock with a wall-clock safety net.
+Also :class:`Deadline` (from :mod:`link.deadline`, re-exported): a timeout on the vehicle
+clock with a wall-clock safety net.
 """
 
 from __future__ import annotations
 
-import time
-from collections.abc import Callable
 from dataclasses import dataclass
+
+from link.deadline import Deadline
+
+__all__ = ["Deadline", "LagMonitor", "LagStats"]
 
 
 @dataclass
@@ -63,26 +66,3 @@ class LagMonitor:
         self.stats.late_triggers += 1
         self.stats.worst_late_s = max(self.stats.worst_late_s, late)
         return late
-
-
-class Deadline:
-    """``vehicle_s`` on the vehicle clock, or ``wall_s`` of wall time, whichever comes first.
-
-    Outcomes are decided on the vehicle clock (a busy CPU slows it, never breaks it); the wall
-    bound is only a safety net against a peer that stopped altogether, so it is generous.
-    """
-
-    def __init__(
-        self,
-        clock: Callable[[], float],
-        vehicle_s: float,
-        wall_s: float | None = None,
-        *,
-        wall: Callable[[], float] = time.monotonic,
-    ) -> None:
-        self._clock, self._wall = clock, wall
-        self.end = clock() + vehicle_s
-        self.wall_end = wall() + (max(10.0 * vehicle_s, 60.0) if wall_s is None else wall_s)
-
-    def expired(self) -> bool:
-        return self._clock() >= self.end or self._wall() >= self.wall_end

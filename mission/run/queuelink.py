@@ -21,13 +21,33 @@ import queue
 import threading
 import time
 from collections.abc import Callable
-from typing import Any
+from typing import Any, Protocol
 
 _HARD_WALL_S = 30.0  # recv never blocks longer than this, whatever the vehicle clock does
 
 
+class VehicleLink(Protocol):
+    """What the loop and a mission client need of a MAVLink link (link.mavlink.MavLink)."""
+
+    def send(self, msg: Any) -> None: ...
+
+    def recv(self, timeout_s: float) -> Any: ...
+
+    @property
+    def source(self) -> tuple[int, int]: ...
+
+    @property
+    def signed(self) -> bool: ...
+
+    @property
+    def rejected(self) -> int: ...
+
+
 class QueueLink:
-    def __init__(self, link: Any, clock: Callable[[], float]) -> None:
+    """A :class:`VehicleLink` for the worker: its I/O goes through queues, the ids and the
+    signing state are the real link's."""
+
+    def __init__(self, link: VehicleLink | None, clock: Callable[[], float]) -> None:
         self._link = link
         self._clock = clock
         self.inbox: queue.Queue = queue.Queue()
@@ -40,9 +60,18 @@ class QueueLink:
         self._waiting = threading.Event()
         self._fed = False
 
-    def __getattr__(self, name: str):
-        # everything but the I/O (ids, signing state, ...) is the real link's
-        return getattr(self._link, name)
+    @property
+    def source(self) -> tuple[int, int]:
+        assert self._link is not None
+        return self._link.source
+
+    @property
+    def signed(self) -> bool:
+        return self._link is not None and self._link.signed
+
+    @property
+    def rejected(self) -> int:
+        return self._link.rejected if self._link is not None else 0
 
     # -- the loop's side -----------------------------------------------------------------
 

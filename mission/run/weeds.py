@@ -1,0 +1,66 @@
+"""The plan's weeds as the run tracks them: ids, positions, and what the tool answered.
+
+One book both policies read (a weed the tool answered for is neither slowed for nor
+triggered again) and the summary counts from.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from typing import Any
+
+import numpy as np
+
+from link.can.tool_client import Outcome, TriggerOutcome
+
+MAX_REJECTIONS = 3  # a weed the tool rejected is triggered again this often at most
+
+
+class WeedBook:
+    def __init__(self, plan: dict[str, Any]) -> None:
+        weeds = plan["weeds"]
+        self.ids = [str(w["id"]) for w in weeds]
+        self.xy = np.array([[w["x"], w["y"]] for w in weeds], dtype=float).reshape(-1, 2)
+        self.done = np.zeros(len(self.xy), dtype=bool)  # the tool answered
+        self.planned_wp = planned_pass(plan, self.xy)  # waypoint of the closest pass
+        self.rejections: Counter = Counter()  # REJECTED answers per weed index
+        self.unreachable = {str(u["id"]) for u in plan.get("unreachable", [])}
+        self.reachable = len(weeds) - len({u["id"] for u in plan.get("unreachable", [])})
+        self.extracted: set[str] = set()  # weed ids the tool reported extracted
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    def wid(self, index: int) -> str:
+        return self.ids[index] if 0 <= index < len(self.ids) else f"#{index}"
+
+    def record(self, o: TriggerOutcome) -> bool:
+        """Book the tool's final answer; True when the weed may be triggered again (the tool
+        never acted on it: honest, no ground truth involved; a few times at most)."""
+        if o.outcome == Outcome.EXTRACTED:
+            self.extracted.add(o.weed_id)
+        if not 0 <= o.weed_index < len(self.done):
+            return False
+        if o.outcome == Outcome.REJECTED and self.rejections[o.weed_index] < MAX_REJECTIONS:
+            self.rejections[o.weed_index] += 1
+            return True
+        self.done[o.weed_index] = True  # no need to pass it slowly any more
+        return False
+
+    def extracted_reachable(self) -> int:
+        return len(self.extracted - self.unreachable)
+
+
+def planned_pass(plan: dict[str, Any], weeds_xy: np.ndarray) -> np.ndarray:
+    """For each weed, the plan waypoint that ends the leg passing closest to it."""
+    import shapely
+
+    wps = plan["waypoints"]
+    n = len(weeds_xy)
+    if len(wps) < 2 or n == 0:
+        return np.zeros(n, dtype=int)
+    xy = np.array([[w["x"], w["y"]] for w in wps], dtype=float)
+    line = shapely.LineString(xy)
+    s = shapely.line_locate_point(line, shapely.points(weeds_xy))
+    cum = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
+    return np.minimum(np.searchsorted(cum, s, side="right"), len(wps) - 1).astype(int)
