@@ -188,6 +188,7 @@ def run(args: argparse.Namespace) -> int:
 
     from link.can.bus import open_bus, parse_can_spec
     from mission.commands.upload import check_acceptance_radius, check_plan, open_client
+    from mission.config import params_from_dict
     from mission.mission_items import read_plan
     from mission.run.loop import CompanionLoop
 
@@ -215,6 +216,7 @@ def run(args: argparse.Namespace) -> int:
         acceptance_radius_m=args.acceptance_radius,
         action="driving",
     )
+    robot = params_from_dict(plan["robot"]).robot  # before connecting (see CompanionLoop)
     old = signal.signal(signal.SIGTERM, _raise_interrupt)
     loop = None
     try:
@@ -237,6 +239,7 @@ def run(args: argparse.Namespace) -> int:
                 config,
                 retries=args.retries,
                 timeout_s=args.timeout,
+                robot=robot,
             )
             if not cert.ok:
                 loop.note_forced(cert.summary().splitlines()[0])
