@@ -1,13 +1,13 @@
 """The companion computer's loop: the message pump and the run's lifecycle.
 
 One thread owns the MAVLink socket: it reads every message, keeps the clock, the estimator
-and the vehicle's state (:mod:`.vehicle`), polls the tool client and acts on what the
-policies decide: triggers (:mod:`.trigger_policy`), speed (:mod:`.speed`). Mission transfers
-(the first upload and each later segment, :mod:`.handover`) run in a worker thread
-(:mod:`.transfer`) on a :class:`~mission.run.queuelink.QueueLink` that the loop feeds, so a
-segment upload while driving never stops the telemetry or the triggering. Commands go
-through :class:`link.mavlink.command.CommandClient`; CAN frames into the log through
-:class:`~mission.run.canlog.CanLogger`. Every time is the vehicle's clock
+(fed by :mod:`.telemetry`) and the vehicle's state (:mod:`.vehicle`), polls the tool client
+and acts on what the policies decide: triggers (:mod:`.trigger_policy`), speed
+(:mod:`.speed`). Mission transfers (the first upload and each later segment, :mod:`.handover`)
+run in a worker thread (:mod:`.uploads`) on a :class:`~mission.run.queuelink.QueueLink` that
+the loop feeds, so a segment upload while driving never stops the telemetry or the
+triggering. Commands go through :class:`link.mavlink.command.CommandClient`; CAN frames into
+the log through :class:`~mission.run.canlog.CanLogger`. Every time is the vehicle's clock
 (:class:`~mission.run.clock.VehicleClock`).
 
 The loop never sees ground truth: it estimates where the tool is and asks the tool, which
@@ -17,7 +17,6 @@ answers on CAN whether it extracted the weed.
 from __future__ import annotations
 
 import contextlib
-import math
 import queue
 import sys
 import time
@@ -32,10 +31,8 @@ from link.deadline import Deadline
 from link.mavlink import mavutil
 from link.mavlink.command import CommandClient, CommandRefused, Refusal
 from link.mavlink.connection import Target
-from link.mavlink.errors import LinkError, TransferError
-from link.mavlink.heading import plan_yaw_from_heading_deg, plan_yaw_from_mavlink_yaw
-from link.mavlink.items import Autopilot, MissionItem, MissionResult, MissionType
-from link.mavlink.mission_client import MissionClient, RttEstimator
+from link.mavlink.errors import LinkError
+from link.mavlink.items import Autopilot, MissionResult, MissionType
 from link.mavlink.modes import Role
 from link.sim import lockstep as lockstep_proto
 from mission.config import params_from_dict
@@ -50,15 +47,17 @@ from mission.run.lag import LagMonitor
 from mission.run.lockstep import LockstepPeer
 from mission.run.queuelink import QueueLink, VehicleLink
 from mission.run.route import Route
-from mission.run.segments import Segment, plan_segments
+from mission.run.segments import Segment
 from mission.run.settings import LoopConfig
 from mission.run.speed import SpeedPolicy, weed_ahead
 from mission.run.summary import RunSummary
-from mission.run.transfer import Transfer
+from mission.run.telemetry import Telemetry
 from mission.run.trigger_policy import TriggerDecision, TriggerPolicy
 from mission.run.triggers import ToolReach, TriggerScheduler
+from mission.run.uploads import Uploads
 from mission.run.vehicle import VehicleState
 from mission.run.weeds import WeedBook, planned_pass
+from planner.params import RobotParams
 from replay.logformat import RunLogWriter
 
 __all__ = ["CompanionLoop", "LoopConfig", "RunSummary", "planned_pass"]
@@ -94,13 +93,15 @@ class CompanionLoop:
         retries: int = 10,
         timeout_s: float = 10.0,
         out: Callable[[str], None] = lambda s: print(s, file=sys.stderr, flush=True),
+        robot: RobotParams | None = None,
     ) -> None:
         self.cfg = cfg = config or LoopConfig()
         self.link, self.target, self.plan = link, target, plan
         self.log_path = log_path
         self.out = out
-        self._retries, self._timeout_s = retries, timeout_s
-        robot = params_from_dict(plan["robot"]).robot
+        # (``robot``: the plan's, read by the caller before it connects: checking it takes a
+        # while, and the constructor runs while the vehicle's first HEARTBEAT is fresh)
+        robot = robot or params_from_dict(plan["robot"]).robot
         self.tool_width = robot.tool_width_m
         self.tool_length = robot.tool_length_m
         self.antenna_to_tool = robot.antenna_to_tool_m
@@ -134,7 +135,20 @@ class CompanionLoop:
         self._qlink = QueueLink(link, self.clock)
         self._ls = LockstepPeer(enabled=cfg.lockstep)
         self.lag = LagMonitor()
-        self._transfer: Transfer | None = None
+        self.uploads = Uploads(
+            self._qlink,
+            target,
+            self._ls,
+            self.clock.now,
+            self._pump,
+            self._event,
+            retries=retries,
+            timeout_s=timeout_s,
+            verify=cfg.verify,
+        )
+        self.telemetry = Telemetry(
+            self.frame, self.estimator, self.route, self.vehicle, lambda: self.target_wp, self.now
+        )
         self._inner_bus: can.BusABC | None = None
         self._bus: RecordingBus | None = None
         self.log: RunLogWriter | None = None
@@ -154,9 +168,6 @@ class CompanionLoop:
     def log_time(self) -> float:
         """The log's clock: the vehicle clock, shifted to Unix time when the vehicle says."""
         return self.now() + (self.vehicle.epoch_offset_s or 0.0)
-
-    def _lt(self, t: float) -> float:
-        return t + (self.vehicle.epoch_offset_s or 0.0)
 
     @property
     def target_wp(self) -> int:
@@ -189,8 +200,9 @@ class CompanionLoop:
         # (in lockstep, between steps only: what the worker answers to a step's messages,
         # and the report that covers it, go out once the whole step has been handled)
         boundary = not (self._ls.active and self._ls.mid_step)
-        if boundary and self._transfer is not None:
-            self._transfer_done(self._transfer)
+        tr = self.uploads.transfer
+        if boundary and tr is not None:
+            self.uploads.done(tr)
         while boundary:
             try:
                 self._send(self._qlink.outbox.get_nowait())
@@ -228,8 +240,13 @@ class CompanionLoop:
         handler = self._HANDLERS.get(mtype)
         if handler is not None:
             handler(self, msg)
+        else:
+            telemetry = self._TELEMETRY.get(mtype)
+            if telemetry is not None:
+                telemetry(self.telemetry, msg)
         # after the handler: a worker woken by this message sees the state it changed
-        if self._transfer is not None and not self._transfer.done and mtype in _TRANSFER_TYPES:
+        tr = self.uploads.transfer
+        if tr is not None and not tr.done and mtype in _TRANSFER_TYPES:
             self._qlink.feed(msg)
 
     def _on_heartbeat(self, msg) -> None:
@@ -271,57 +288,6 @@ class CompanionLoop:
         self.commands.observe(msg)
         self.speed.observe(msg)
 
-    def _on_gps_raw_int(self, msg) -> None:
-        self.vehicle.on_gps_raw(msg)
-        if msg.fix_type < 3:
-            return
-        t = msg.time_usec / 1e6 if msg.time_usec < 1e12 else self.now()
-        lat, lon, alt = msg.lat / 1e7, msg.lon / 1e7, msg.alt / 1000.0
-        x, y, _ = self.frame.to_enu(lat, lon)
-        h_acc = getattr(msg, "h_acc", 0) or 0
-        sigma = h_acc / 1000.0 if h_acc > 0 else (msg.eph / 100.0 if msg.eph != 65535 else 1.0)
-        speed = msg.vel / 100.0 if msg.vel != 65535 else None
-        if speed is not None:
-            est = self.estimator
-            yaw = float(est.state[2]) if est.initialised else None
-            speed *= self.route.speed_sign(msg.cog, yaw, self.target_wp)
-        self.estimator.update_fix(t, float(x), float(y), sigma, speed)
-        if self.log is not None:
-            self.log.fix(lat, lon, alt, horizontal_accuracy_m=sigma, t=self._lt(t))
-            if self.estimator.initialised:
-                ex, ey, eyaw = self.estimator.predict_pose(self.estimator.t)
-                self.log.estimate(ex, ey, eyaw, self.estimator.tool_covariance(), t=self._lt(t))
-
-    def _on_attitude(self, msg) -> None:
-        self.estimator.update_heading(
-            msg.time_boot_ms / 1000.0, float(plan_yaw_from_mavlink_yaw(msg.yaw))
-        )
-
-    def _on_global_position_int(self, msg) -> None:
-        if self.log is None:
-            return
-        v = self.vehicle
-        lat, lon = msg.lat / 1e7, msg.lon / 1e7
-        x, y, _ = self.frame.to_enu(lat, lon)
-        hdg = msg.hdg / 100.0 if msg.hdg != 65535 else math.nan
-        yaw = float(plan_yaw_from_heading_deg(hdg)) if math.isfinite(hdg) else math.nan
-        self.log.telemetry(
-            lat=lat,
-            lon=lon,
-            alt=msg.alt / 1000.0,
-            x=float(x),
-            y=float(y),
-            yaw=yaw,
-            heading_deg=hdg,
-            ground_speed_mps=math.hypot(msg.vx, msg.vy) / 100.0,
-            mission_seq=v.mission_seq,
-            mode=v.mode_name,
-            armed=v.armed,
-            gps_fix_type=v.fix_type,
-            satellites=v.satellites,
-            t=self._lt(msg.time_boot_ms / 1000.0),
-        )
-
     def _on_mission_current(self, msg) -> None:
         seq = int(msg.seq)
         self.handover.on_current(msg, self.vehicle.mission_seq, self.driving)
@@ -352,12 +318,15 @@ class CompanionLoop:
         "NAMED_VALUE_INT": _on_named_value_int,
         "STATUSTEXT": _on_statustext,
         "COMMAND_ACK": _on_command_ack,
-        "GPS_RAW_INT": _on_gps_raw_int,
-        "ATTITUDE": _on_attitude,
-        "GLOBAL_POSITION_INT": _on_global_position_int,
         "MISSION_CURRENT": _on_mission_current,
         "MISSION_ITEM_REACHED": _on_mission_item_reached,
         "MISSION_ACK": _on_mission_ack,
+    }
+
+    _TELEMETRY: dict[str, Callable[[Telemetry, Any], None]] = {
+        "GPS_RAW_INT": Telemetry.on_gps_raw_int,
+        "ATTITUDE": Telemetry.on_attitude,
+        "GLOBAL_POSITION_INT": Telemetry.on_global_position_int,
     }
 
     def _event(self, level: str, text: str, *, echo: bool | None = None) -> None:
@@ -512,89 +481,9 @@ class CompanionLoop:
 
     # ------------------------------------------------------------------ transfers
 
-    def _client(self) -> MissionClient:
-        # In lockstep a round trip costs a few loop steps of wall time, more on a busy
-        # machine: a retransmission timeout of at least 0.2 s of wall (and 0.25 s of vehicle
-        # time, see QueueLink) keeps a slow machine from causing retransmissions.
-        rtt = RttEstimator(min_s=0.2) if self._ls.active else None
-        return MissionClient(
-            self._qlink,  # type: ignore[arg-type]  # a VehicleLink, as MissionClient uses it
-            self.target,
-            retries=self._retries,
-            timeout_s=self._timeout_s,
-            rtt=rtt,
-            progress=False,
-        )
-
-    def _start_transfer(self, name: str, fn: Callable[[MissionClient], Any]) -> Transfer:
-        self._qlink.drain_inbox()
-        client = self._client()
-        self._qlink.started()
-        self._transfer = Transfer(name, lambda: fn(client))
-        return self._transfer
-
-    def _transfer_done(self, tr: Transfer) -> bool:
-        """Has the worker ended? In lockstep first let it react to what it was fed, so the
-        answer is the same in the same vehicle step on any machine."""
-        if self._ls.active:
-            self._qlink.settle(0.05, done=lambda: tr.done)
-        return tr.done
-
-    def _wait_transfer(self, tr: Transfer, wall_limit: float = 600.0) -> Any:
-        end = time.monotonic() + wall_limit
-        while not self._transfer_done(tr) and time.monotonic() < end:
-            self._pump(0.002)
-        if not tr.done:
-            raise MissionError(f"{tr.name}: no end after {wall_limit:g} s")
-        if tr.error is not None:
-            raise tr.error
-        return tr.result
-
-    def _verify(self, client: MissionClient, items: list[MissionItem]) -> None:
-        if self.cfg.verify:
-            diffs = client.verify(items, MissionType.MISSION)
-            if diffs:
-                raise MissionError("verification failed: " + "; ".join(diffs[:3]))
-
     def _first_upload(self) -> None:
-        """Upload the whole plan, or its first segment when the vehicle holds fewer items.
-
-        The vehicle's capacity is what it says after refusing (ArduPilot's "Only N items are
-        supported"); if that message is lost, the segment size is halved until one fits.
-        """
-        assert self.target is not None
-        ardupilot = self.target.is_ardupilot
-        whole = plan_segments(self.plan, 10**9, ardupilot=ardupilot)[0]
-        capacity = self.cfg.capacity if self.cfg.capacity is not None else len(whole.items)
-
-        def job(c: MissionClient, items: list[MissionItem]) -> None:
-            c.upload(items, MissionType.MISSION)
-            self._verify(c, items)
-
-        for _ in range(12):
-            try:
-                segments = plan_segments(self.plan, capacity, ardupilot=ardupilot)
-            except ValueError as exc:
-                raise MissionError(str(exc)) from None
-            self._certify_segments(segments, ardupilot)
-            first = segments[0]
-            tr = self._start_transfer("upload", lambda c, f=first: job(c, list(f.items)))
-            try:
-                self._wait_transfer(tr)
-                break
-            except TransferError as exc:
-                if exc.result != MissionResult.NO_SPACE:
-                    raise
-                told = exc.capacity is not None and exc.capacity < len(first.items)
-                capacity = exc.capacity if told else len(first.items) // 2
-                self._event(
-                    "info",
-                    f"the vehicle holds {'' if told else 'fewer than '}"
-                    f"{capacity if told else len(first.items)} items, the plan needs "
-                    f"{len(whole.items)}: driving it in segments",
-                )
-        else:
-            raise MissionError("the vehicle refuses every mission size offered")
+        """Upload the whole plan, or its first segment (mission.run.uploads)."""
+        segments = self.uploads.first(self.plan, self.cfg.capacity, self._certify_segments)
         self.handover.begin(segments)
         self.summary.segments = len(segments)
         self.summary.uploads = 1
@@ -606,51 +495,13 @@ class CompanionLoop:
         )
 
     def _maybe_next_segment(self) -> None:
-        tr = self._transfer
-        if tr is not None and self._transfer_done(tr):
-            self._transfer = None
-            if tr.error is not None:
-                self.handover.upload_failed()
-                raise MissionError(f"{tr.name} failed: {tr.error}")
-        nxt = self.handover.next_due(transfer_busy=self._transfer is not None)
+        tr = self.uploads.reap()
+        if tr is not None and tr.error is not None:
+            self.handover.upload_failed()
+            raise MissionError(f"{tr.name} failed: {tr.error}")
+        nxt = self.handover.next_due(transfer_busy=self.uploads.transfer is not None)
         if nxt is not None:
-            self._start_transfer(f"upload segment {nxt.index + 1}", self._segment_job(nxt))
-
-    def _segment_job(self, nxt: Segment) -> Callable[[MissionClient], None]:
-        """The worker's upload of the next segment (its side of the Handoff)."""
-        handoff = self.handover.handoff
-
-        def job(client: MissionClient) -> None:
-            client.upload(list(nxt.items), MissionType.MISSION)
-            handoff.commit()  # the loop switches now if it has not seen the ACK
-            if not handoff.wait_switched(10.0):
-                raise MissionError("the loop did not take up the uploaded segment")
-            # The rover restarted at the seam; if it was already past it, the loop puts it
-            # back on its leg (SegmentHandover.retarget). If it ran out of mission before the
-            # upload (maybe its last REACHED was lost), it is started again from here.
-            ran_out = handoff.take_ran_out()
-            if ran_out or abs(self.estimator.speed) < 0.05:
-                self._worker_commands().command(
-                    mavlink.MAV_CMD_MISSION_START,
-                    what="restart the mission",
-                    tries=5,
-                    timeout_s=1.0,
-                )
-            self._verify(client, list(nxt.items))
-
-        return job
-
-    def _worker_commands(self) -> CommandClient:
-        """A command client for a transfer worker: through the queue link, in its thread."""
-        qlink = self._qlink
-
-        def wait() -> None:
-            msg = qlink.recv(0.05)
-            if msg is not None:
-                client.observe(msg)
-
-        client = CommandClient(qlink.send, self.target, self.clock.now, wait)
-        return client
+            self.uploads.segment(nxt, self.handover.handoff, lambda: self.estimator.speed)
 
     # ------------------------------------------------------------------ the run
 
@@ -719,6 +570,7 @@ class CompanionLoop:
             self.log_path, plan=self.plan, clock=self.log_time, generator="weed-mission mission run"
         )
         self.summary.log = str(self.log_path)
+        self.telemetry.log = self.log
         for level, text, name in self._opening_events:
             self.log.event(level, text, name=name, t=self.log_time())
         try:

@@ -1,0 +1,186 @@
+"""Mission transfers while the loop runs: the first upload, and each later segment.
+
+Each runs in a worker thread (:class:`~mission.run.transfer.Transfer`) with its own
+:class:`~link.mavlink.mission_client.MissionClient` on the loop's
+:class:`~mission.run.queuelink.QueueLink`; the loop's thread keeps pumping (``pump``) while
+it waits, so telemetry and triggering never stop. The worker that uploads the next segment
+talks to the loop only through the :class:`~mission.run.handover.Handoff`.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import Any
+
+from link.mavlink import mavutil
+from link.mavlink.command import CommandClient
+from link.mavlink.errors import TransferError
+from link.mavlink.items import MissionItem, MissionResult, MissionType
+from link.mavlink.mission_client import MissionClient, RttEstimator
+from mission.errors import MissionError
+from mission.run.handover import EventSink, Handoff
+from mission.run.lockstep import LockstepPeer
+from mission.run.queuelink import QueueLink
+from mission.run.segments import Segment, plan_segments
+from mission.run.transfer import Transfer
+
+mavlink = mavutil.mavlink
+
+Job = Callable[[MissionClient], Any]
+
+
+class Uploads:
+    def __init__(
+        self,
+        qlink: QueueLink,
+        target: Any,
+        lockstep: LockstepPeer,
+        clock: Callable[[], float],
+        pump: Callable[[float], None],
+        event: EventSink,
+        *,
+        retries: int,
+        timeout_s: float,
+        verify: bool,
+    ) -> None:
+        self.qlink, self.target, self._ls, self._clock = qlink, target, lockstep, clock
+        self._pump, self._event = pump, event
+        self._retries, self._timeout_s, self._verify = retries, timeout_s, verify
+        self.transfer: Transfer | None = None  # the worker, while one runs (or until reaped)
+
+    # -- the worker ----------------------------------------------------------------------
+
+    def _client(self) -> MissionClient:
+        # In lockstep a round trip costs a few loop steps of wall time, more on a busy
+        # machine: a retransmission timeout of at least 0.2 s of wall (and 0.25 s of vehicle
+        # time, see QueueLink) keeps a slow machine from causing retransmissions.
+        rtt = RttEstimator(min_s=0.2) if self._ls.active else None
+        return MissionClient(
+            self.qlink,  # type: ignore[arg-type]  # a VehicleLink, as MissionClient uses it
+            self.target,
+            retries=self._retries,
+            timeout_s=self._timeout_s,
+            rtt=rtt,
+            progress=False,
+        )
+
+    def start(self, name: str, fn: Job) -> Transfer:
+        self.qlink.drain_inbox()
+        client = self._client()
+        self.qlink.started()
+        self.transfer = Transfer(name, lambda: fn(client))
+        return self.transfer
+
+    def done(self, tr: Transfer) -> bool:
+        """Has the worker ended? In lockstep first let it react to what it was fed, so the
+        answer is the same in the same vehicle step on any machine."""
+        if self._ls.active:
+            self.qlink.settle(0.05, done=lambda: tr.done)
+        return tr.done
+
+    def wait(self, tr: Transfer, wall_limit: float = 600.0) -> Any:
+        end = time.monotonic() + wall_limit
+        while not self.done(tr) and time.monotonic() < end:
+            self._pump(0.002)
+        if not tr.done:
+            raise MissionError(f"{tr.name}: no end after {wall_limit:g} s")
+        if tr.error is not None:
+            raise tr.error
+        return tr.result
+
+    def reap(self) -> Transfer | None:
+        """The worker that has ended, if one has (it is then no longer :attr:`transfer`)."""
+        tr = self.transfer
+        if tr is not None and self.done(tr):
+            self.transfer = None
+            return tr
+        return None
+
+    def verify(self, client: MissionClient, items: list[MissionItem]) -> None:
+        if self._verify:
+            diffs = client.verify(items, MissionType.MISSION)
+            if diffs:
+                raise MissionError("verification failed: " + "; ".join(diffs[:3]))
+
+    # -- the jobs ------------------------------------------------------------------------
+
+    def first(
+        self,
+        plan: dict[str, Any],
+        capacity: int | None,
+        certify: Callable[[list[Segment], bool], None],
+    ) -> list[Segment]:
+        """Upload the whole plan, or its first segment when the vehicle holds fewer items;
+        the segments the plan is driven in.
+
+        The vehicle's capacity is what it says after refusing (ArduPilot's "Only N items are
+        supported"); if that message is lost, the segment size is halved until one fits.
+        """
+        ardupilot = self.target.is_ardupilot
+        whole = plan_segments(plan, 10**9, ardupilot=ardupilot)[0]
+        capacity = capacity if capacity is not None else len(whole.items)
+
+        def job(c: MissionClient, items: list[MissionItem]) -> None:
+            c.upload(items, MissionType.MISSION)
+            self.verify(c, items)
+
+        for _ in range(12):
+            try:
+                segments = plan_segments(plan, capacity, ardupilot=ardupilot)
+            except ValueError as exc:
+                raise MissionError(str(exc)) from None
+            certify(segments, ardupilot)
+            first = segments[0]
+            tr = self.start("upload", lambda c, f=first: job(c, list(f.items)))
+            try:
+                self.wait(tr)
+                return segments
+            except TransferError as exc:
+                if exc.result != MissionResult.NO_SPACE:
+                    raise
+                told = exc.capacity is not None and exc.capacity < len(first.items)
+                capacity = exc.capacity if told else len(first.items) // 2
+                self._event(
+                    "info",
+                    f"the vehicle holds {'' if told else 'fewer than '}"
+                    f"{capacity if told else len(first.items)} items, the plan needs "
+                    f"{len(whole.items)}: driving it in segments",
+                )
+        raise MissionError("the vehicle refuses every mission size offered")
+
+    def segment(self, nxt: Segment, handoff: Handoff, speed: Callable[[], float]) -> Transfer:
+        """Start the worker's upload of the next segment (its side of the Handoff);
+        ``speed()`` is the rover's, as the filter has it."""
+
+        def job(client: MissionClient) -> None:
+            client.upload(list(nxt.items), MissionType.MISSION)
+            handoff.commit()  # the loop switches now if it has not seen the ACK
+            if not handoff.wait_switched(10.0):
+                raise MissionError("the loop did not take up the uploaded segment")
+            # The rover restarted at the seam; if it was already past it, the loop puts it
+            # back on its leg (SegmentHandover.retarget). If it ran out of mission before the
+            # upload (maybe its last REACHED was lost), it is started again from here.
+            ran_out = handoff.take_ran_out()
+            if ran_out or abs(speed()) < 0.05:
+                self._worker_commands().command(
+                    mavlink.MAV_CMD_MISSION_START,
+                    what="restart the mission",
+                    tries=5,
+                    timeout_s=1.0,
+                )
+            self.verify(client, list(nxt.items))
+
+        return self.start(f"upload segment {nxt.index + 1}", job)
+
+    def _worker_commands(self) -> CommandClient:
+        """A command client for a transfer worker: through the queue link, in its thread."""
+        qlink = self.qlink
+
+        def wait() -> None:
+            msg = qlink.recv(0.05)
+            if msg is not None:
+                client.observe(msg)
+
+        client = CommandClient(qlink.send, self.target, self._clock, wait)
+        return client
