@@ -57,9 +57,10 @@ _REQUIRED: dict[str, Any] = {
 
 def complete_plan(partial: dict[str, Any]) -> dict[str, Any]:
     """``partial`` (a test's plan with only the parts the code under test reads) as a whole
-    plan dict: the missing required parts filled in, weeds given a lat/lon of 0."""
+    plan dict: the missing required parts filled in, weeds and waypoints given a lat/lon of 0."""
     plan = {**_REQUIRED, **partial}
     plan["weeds"] = [{"lat": 0.0, "lon": 0.0, **w} for w in plan["weeds"]]
+    plan["waypoints"] = [{"lat": 0.0, "lon": 0.0, **w} for w in plan["waypoints"]]
     return plan
 
 

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import threading
 
+from _plans import plan_document
+
 from link.mavlink import mavutil
 from mission.run.handover import Handoff, SegmentHandover
 from mission.run.segments import plan_segments
@@ -12,7 +14,7 @@ from mission.run.segments import plan_segments
 mavlink = mavutil.mavlink
 
 
-def _plan() -> dict:
+def _plan():
     """Rows of 8 m legs, back and forth: 80 waypoints, more than one segment of 25 items."""
     wps = []
     for row in range(4):
@@ -20,7 +22,7 @@ def _plan() -> dict:
         wps += [{"x": float(x), "y": 4.0 * row, "speed_mps": 0.8, "curved": False} for x in xs]
     for i, w in enumerate(wps):
         w.update(seq=i, lat=45.0 + w["y"] * 1e-5, lon=15.0 + w["x"] * 1e-5)
-    return {"origin": {"lat": 45.0, "lon": 15.0, "alt": 0.0}, "waypoints": wps}
+    return plan_document({"origin": {"lat": 45.0, "lon": 15.0, "alt": 0.0}, "waypoints": wps})
 
 
 class Target:

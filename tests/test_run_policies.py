@@ -6,6 +6,7 @@ import math
 from dataclasses import replace
 
 import pytest
+from _plans import plan_document
 
 from link.can.protocol import FaultCode, Protocol, ToolState, Trigger
 from link.can.tool_client import Outcome, TriggerOutcome
@@ -59,16 +60,19 @@ def test_speed_leaves_slow_legs_and_no_cap_alone():
 
 def _plan(weeds):
     wps = [{"x": float(x), "y": 0.0, "speed_mps": 0.8} for x in range(21)]
-    return {
-        "weeds": [{"id": f"W{i}", "x": x, "y": y} for i, (x, y) in enumerate(weeds)],
-        "unreachable": [{"id": "W1"}] if len(weeds) > 1 else [],
-        "waypoints": wps,
-    }
+    unreachable = [{"id": "W1", "reason": "test"}] if len(weeds) > 1 else []
+    return plan_document(
+        {
+            "weeds": [{"id": f"W{i}", "x": x, "y": y} for i, (x, y) in enumerate(weeds)],
+            "unreachable": unreachable,
+            "waypoints": wps,
+        }
+    )
 
 
 def _policy(weeds, cfg: LoopConfig | None = None, at_x: float = 5.0):
     plan = _plan(weeds)
-    book, route = WeedBook(plan), Route(plan["waypoints"])
+    book, route = WeedBook(plan), Route(plan.waypoints)
     cfg = cfg or LoopConfig()
     sched = TriggerScheduler(book.xy, ToolReach(0.6, 0.3, cfg.extraction_time_s, cfg.margin_m))
     est = ToolEstimator(0.0)

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from _plans import plan_document
 
 from link.mavlink import mavutil
 from link.mavlink.connection import Target
@@ -26,7 +27,8 @@ class RecordingLink:
         return None
 
 
-def _plan(weeds_xy, speed=0.8):
+def _plan_dict(weeds_xy, speed=0.8):
+    """A 20 m run east with these weeds: the parts the loop reads."""
     wps = [{"x": float(x), "y": 0.0, "speed_mps": speed, "curved": False} for x in range(0, 21)]
     return {
         "origin": {"lat": 45.8, "lon": 15.96, "alt": 0.0},
@@ -36,6 +38,11 @@ def _plan(weeds_xy, speed=0.8):
         "waypoints": wps,
         "metrics": {"field_time_s": 30.0},
     }
+
+
+def _plan(weeds_xy, speed=0.8):
+    """:func:`_plan_dict` as the typed document the loop reads."""
+    return plan_document(_plan_dict(weeds_xy, speed))
 
 
 def _loop(weeds_xy, at_x: float):
@@ -81,9 +88,9 @@ def test_no_weed_near_no_command():
 
 
 def test_planned_pass_is_the_leg_closest_to_each_weed():
-    plan = _plan([])
+    plan = _plan_dict([])
     plan["waypoints"] += [{"x": 20.0 - x, "y": 2.0, "speed_mps": 0.8} for x in range(0, 21)]
-    got = planned_pass(plan, np.array([[3.5, 0.1], [3.5, 1.9], [18.5, 0.2]]))
+    got = planned_pass(plan_document(plan), np.array([[3.5, 0.1], [3.5, 1.9], [18.5, 0.2]]))
     assert got[0] == 4  # on the outbound leg 3 -> 4
     assert got[1] == 21 + 17  # on the way back, x = 3.5 lies between 4 and 3 (waypoint 38)
     assert got[2] == 19

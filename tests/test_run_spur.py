@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from _plans import plan_dict
+from _plans import plan_dict, plan_document
 from shapely.geometry import Polygon, box
 
 from mission.geo import EnuFrame, Origin
@@ -129,7 +129,7 @@ def test_spur_weed_is_extracted_on_the_way_in_and_the_log_analyses(tmp_path, cap
 # ---------------------------------------------------------------- the loop's pieces, no I/O
 
 
-def _east_spur_plan() -> dict:
+def _east_spur_plan():
     """East from x = 0 to S (x = 10), spur on to B (x = 12), back to S, on east to x = 20;
     weeds at x = 5 (on the way) and x = 12.1 (0.1 m beyond B: the spur's weed)."""
     legs = [(0.0, False), (10.0, False), (12.0, True), (10.0, False), (10.1, False), (20.0, False)]
@@ -142,7 +142,7 @@ def _east_spur_plan() -> dict:
     weeds = [{"id": "a", "x": 5.0, "y": 0.0}, {"id": "spur", "x": 12.1, "y": 0.0}]
     robot = {"robot": {"tool_width_m": 0.6, "tool_length_m": 0.3, "antenna_to_tool_m": 0.0}}
     origin = {"lat": 45.0, "lon": 7.0, "alt": 0.0}
-    return {"origin": origin, "waypoints": wps, "weeds": weeds, "robot": robot}
+    return plan_document({"origin": origin, "waypoints": wps, "weeds": weeds, "robot": robot})
 
 
 class _Tool:

@@ -189,7 +189,6 @@ def run(args: argparse.Namespace) -> int:
 
     from link.can.bus import open_bus, parse_can_spec
     from mission.commands.upload import check_acceptance_radius, check_plan, open_client
-    from mission.config import params_from_dict
     from mission.mission_items import read_plan
     from mission.run.loop import CompanionLoop
 
@@ -217,7 +216,7 @@ def run(args: argparse.Namespace) -> int:
         acceptance_radius_m=args.acceptance_radius,
         action="driving",
     )
-    robot = params_from_dict(plan["robot"]).robot  # before connecting (see CompanionLoop)
+    robot = plan.robot.robot  # before connecting (see CompanionLoop)
     old = signal.signal(signal.SIGTERM, _raise_interrupt)
     loop = None
     try:
@@ -235,7 +234,7 @@ def run(args: argparse.Namespace) -> int:
             loop = CompanionLoop(
                 client.link,
                 client.target,
-                plan.to_dict(),  # the loop still reads the plan as a dict (mission.run.loop)
+                plan,
                 args.log,
                 config,
                 retries=args.retries,

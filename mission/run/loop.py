@@ -20,7 +20,7 @@ import contextlib
 import queue
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import can
@@ -35,7 +35,6 @@ from link.mavlink.errors import LinkError
 from link.mavlink.items import Autopilot, MissionResult, MissionType
 from link.mavlink.modes import Role
 from link.sim import lockstep as lockstep_proto
-from mission.config import params_from_dict
 from mission.errors import MissionError
 from mission.geo import EnuFrame
 from mission.planfile import plan_origin
@@ -58,6 +57,7 @@ from mission.run.uploads import Uploads
 from mission.run.vehicle import VehicleState
 from mission.run.weeds import WeedBook, planned_pass
 from planner.params import RobotParams
+from planner.plandoc import PlanDocument, as_plan
 from replay.logformat import RunLogWriter
 
 __all__ = ["CompanionLoop", "LoopConfig", "RunSummary", "planned_pass"]
@@ -86,7 +86,7 @@ class CompanionLoop:
         self,
         link: VehicleLink | None,
         target: Target | None,
-        plan: dict[str, Any],
+        plan: PlanDocument | Mapping[str, Any],
         log_path: str,
         config: LoopConfig | None = None,
         *,
@@ -96,12 +96,13 @@ class CompanionLoop:
         robot: RobotParams | None = None,
     ) -> None:
         self.cfg = cfg = config or LoopConfig()
-        self.link, self.target, self.plan = link, target, plan
+        self.plan = plan = as_plan(plan)  # the typed document (a dict is read into one)
+        self.link, self.target = link, target
         self.log_path = log_path
         self.out = out
         # (``robot``: the plan's, read by the caller before it connects: checking it takes a
         # while, and the constructor runs while the vehicle's first HEARTBEAT is fresh)
-        robot = robot or params_from_dict(plan["robot"]).robot
+        robot = robot or plan.robot.robot
         self.tool_width = robot.tool_width_m
         self.tool_length = robot.tool_length_m
         self.antenna_to_tool = robot.antenna_to_tool_m
@@ -109,7 +110,7 @@ class CompanionLoop:
         self.clock = VehicleClock(cfg.rate, fixed=cfg.rate is not None)
         self.estimator = ToolEstimator(self.antenna_to_tool)
         self.weeds = WeedBook(plan)
-        self.route = Route(plan["waypoints"])
+        self.route = Route(plan.waypoints)
         reach = ToolReach(self.tool_width, self.tool_length, cfg.extraction_time_s, cfg.margin_m)
         self.scheduler = TriggerScheduler(self.weeds.xy, reach)
         self._proto = Protocol()
@@ -526,7 +527,7 @@ class CompanionLoop:
     def _max_time(self) -> float:
         if self.cfg.max_time_s is not None:
             return self.cfg.max_time_s
-        ft = float(self.plan.get("metrics", {}).get("field_time_s", 0.0) or 0.0)
+        ft = float(self.plan.metrics.get("field_time_s", 0.0) or 0.0)
         n = len(self.handover.segments)
         return 3.0 * ft + 120.0 + 60.0 * max(n - 1, 0)  # uploads take time
 
@@ -567,7 +568,7 @@ class CompanionLoop:
             self.preflight()
         self._inner_bus = bus
         self.log = RunLogWriter(
-            self.log_path, plan=self.plan, clock=self.log_time, generator="weed-mission mission run"
+            self.log_path, plan=self.plan.to_dict(), clock=self.log_time, generator="weed-mission mission run"
         )
         self.summary.log = str(self.log_path)
         self.telemetry.log = self.log
@@ -639,7 +640,7 @@ class CompanionLoop:
         self._event(
             "info",
             f"connected to {self.target.name}; plan with {len(self.weeds)} "
-            f"weeds, {len(self.plan['waypoints'])} waypoints",
+            f"weeds, {len(self.plan.waypoints)} waypoints",
         )
         self._canlog = CanLogger(
             self.log, self._proto, self.weeds.wid, self._pose_now, self.log_time

@@ -7,19 +7,20 @@ the leg the rover is on (``target_wp``, the waypoint it heads for).
 from __future__ import annotations
 
 import math
-from typing import Any
+from collections.abc import Sequence
 
 import numpy as np
 
 from link.mavlink.heading import plan_yaw_from_heading_deg
+from planner.plandoc import Waypoint
 
 
 class Route:
-    def __init__(self, waypoints: list[dict[str, Any]]) -> None:
+    def __init__(self, waypoints: Sequence[Waypoint]) -> None:
         # reverse spurs: the leg from waypoint k is driven backwards (yaw unchanged)
-        self.reverse_from = np.array([bool(w.get("reverse", False)) for w in waypoints], bool)
-        self.xy = np.array([[w["x"], w["y"]] for w in waypoints], dtype=float).reshape(-1, 2)
-        self.speeds = [float(w.get("speed_mps", 0.0) or 0.0) for w in waypoints]
+        self.reverse_from = np.array([bool(w.reverse) for w in waypoints], bool)
+        self.xy = np.array([[w.x, w.y] for w in waypoints], dtype=float).reshape(-1, 2)
+        self.speeds = [float(w.speed_mps or 0.0) for w in waypoints]
 
     def __len__(self) -> int:
         return len(self.xy)

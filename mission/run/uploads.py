@@ -24,6 +24,7 @@ from mission.run.lockstep import LockstepPeer
 from mission.run.queuelink import QueueLink
 from mission.run.segments import Segment, plan_segments
 from mission.run.transfer import Transfer
+from planner.plandoc import PlanDocument
 
 mavlink = mavutil.mavlink
 
@@ -107,7 +108,7 @@ class Uploads:
 
     def first(
         self,
-        plan: dict[str, Any],
+        plan: PlanDocument,
         capacity: int | None,
         certify: Callable[[list[Segment], bool], None],
     ) -> list[Segment]:

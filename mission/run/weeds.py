@@ -7,25 +7,25 @@ triggered again) and the summary counts from.
 from __future__ import annotations
 
 from collections import Counter
-from typing import Any
 
 import numpy as np
 
 from link.can.tool_client import Outcome, TriggerOutcome
+from planner.plandoc import PlanDocument
 
 MAX_REJECTIONS = 3  # a weed the tool rejected is triggered again this often at most
 
 
 class WeedBook:
-    def __init__(self, plan: dict[str, Any]) -> None:
-        weeds = plan["weeds"]
-        self.ids = [str(w["id"]) for w in weeds]
-        self.xy = np.array([[w["x"], w["y"]] for w in weeds], dtype=float).reshape(-1, 2)
+    def __init__(self, plan: PlanDocument) -> None:
+        weeds = plan.weeds
+        self.ids = [w.id for w in weeds]
+        self.xy = np.array([[w.x, w.y] for w in weeds], dtype=float).reshape(-1, 2)
         self.done = np.zeros(len(self.xy), dtype=bool)  # the tool answered
         self.planned_wp = planned_pass(plan, self.xy)  # waypoint of the closest pass
         self.rejections: Counter = Counter()  # REJECTED answers per weed index
-        self.unreachable = {str(u["id"]) for u in plan.get("unreachable", [])}
-        self.reachable = len(weeds) - len({u["id"] for u in plan.get("unreachable", [])})
+        self.unreachable = plan.unreachable_ids()
+        self.reachable = len(weeds) - len(self.unreachable)
         self.extracted: set[str] = set()  # weed ids the tool reported extracted
 
     def __len__(self) -> int:
@@ -51,15 +51,15 @@ class WeedBook:
         return len(self.extracted - self.unreachable)
 
 
-def planned_pass(plan: dict[str, Any], weeds_xy: np.ndarray) -> np.ndarray:
+def planned_pass(plan: PlanDocument, weeds_xy: np.ndarray) -> np.ndarray:
     """For each weed, the plan waypoint that ends the leg passing closest to it."""
     import shapely
 
-    wps = plan["waypoints"]
+    wps = plan.waypoints
     n = len(weeds_xy)
     if len(wps) < 2 or n == 0:
         return np.zeros(n, dtype=int)
-    xy = np.array([[w["x"], w["y"]] for w in wps], dtype=float)
+    xy = plan.waypoint_xy()
     line = shapely.LineString(xy)
     s = shapely.line_locate_point(line, shapely.points(weeds_xy))
     cum = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
