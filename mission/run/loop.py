@@ -568,7 +568,10 @@ class CompanionLoop:
             self.preflight()
         self._inner_bus = bus
         self.log = RunLogWriter(
-            self.log_path, plan=self.plan.to_dict(), clock=self.log_time, generator="weed-mission mission run"
+            self.log_path,
+            plan=self.plan.to_dict(),
+            clock=self.log_time,
+            generator="weed-mission mission run",
         )
         self.summary.log = str(self.log_path)
         self.telemetry.log = self.log
