@@ -9,7 +9,6 @@ is :class:`link.mavlink.transfer.Session`, whose docstring gives the timeout rul
 
 from __future__ import annotations
 
-import time
 from collections.abc import Sequence
 
 from link.mavlink import mavutil
@@ -105,7 +104,7 @@ class MissionClient(Session):
         self, mission_type: int = MissionType.MISSION
     ) -> tuple[list[MissionItem], TransferStats]:
         stats = TransferStats()
-        t0 = time.monotonic()
+        t0 = self.clock()
         try:
             count = stats.items = self._request_count(mission_type, stats)
             items = self._request_items(count, mission_type, stats)
@@ -114,7 +113,7 @@ class MissionClient(Session):
             # The vehicle may be in its sending state: end it rather than leave it busy.
             self.cancel(mission_type)
             raise
-        stats.duration_s = time.monotonic() - t0
+        stats.duration_s = self.clock() - t0
         stats.srtt_s = self.rtt.srtt
         return items, stats
 

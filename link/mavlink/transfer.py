@@ -12,6 +12,13 @@ retransmitted exchange gives no sample), clamped to [min_rto, max_rto] and doubl
 consecutive timeout; only a clean sample undoes the backoff. After ``retries`` consecutive
 timeouts, or ``timeout_s`` without progress, the transfer fails. Every wait goes through
 :meth:`MavLink.recv`, which keeps our 1 Hz HEARTBEAT going.
+
+All of these times are read from one ``clock``: wall time by default (``mission upload``,
+where the vehicle's clock runs at wall rate), the vehicle's clock when one is given
+(``mission run``, where a simulator in lockstep slows down with a busy machine: a transfer's
+timeouts then slow down with it, and measure round trips in the time the vehicle answers
+in). Because a stopped vehicle clock would stop every timeout, a clock that does not move for
+``stall_s`` of wall time fails the transfer.
 """
 
 from __future__ import annotations
@@ -32,6 +39,29 @@ mavlink = mavutil.mavlink
 _CAPACITY = re.compile(r"Only (\d+) items are supported")
 MAYBE_STALE = frozenset({MissionResult.ERROR, MissionResult.INVALID_SEQUENCE})
 _STALE_STRIKES = 3  # maybe-stale refusals an exchange ignores (then asks again) before failing
+_POLL_S = 0.01  # on a vehicle clock, the longest wall wait before the clock is read again
+
+
+class _StallWatch:
+    """Fails a wait whose vehicle clock has not moved for ``stall_s`` of wall time: the
+    vehicle (or the simulator that drives its clock) stopped, and no timeout would ever
+    fire. A slow clock is not a stalled one: any movement restarts the watch."""
+
+    def __init__(self, clock: Callable[[], float], stall_s: float) -> None:
+        self._clock, self._stall_s = clock, stall_s
+        self._seen = clock()
+        self._wall = time.monotonic()
+
+    def check(self, who: str) -> None:
+        t = self._clock()
+        now = time.monotonic()
+        if t != self._seen:
+            self._seen, self._wall = t, now
+        elif now - self._wall > self._stall_s:
+            raise TransferError(
+                f"the clock of {who} stopped: no vehicle time passed in {self._stall_s:g} s "
+                "(the vehicle or its simulator is no longer running)"
+            )
 
 
 class RttEstimator:
@@ -106,6 +136,8 @@ class Session:
         rtt: RttEstimator | None = None,
         progress: bool | None = None,
         statustext: Callable[[str], None] | None = None,
+        clock: Callable[[], float] | None = None,
+        stall_s: float = 30.0,
     ) -> None:
         self.link = link
         self.target = target
@@ -114,6 +146,9 @@ class Session:
         self.rtt = rtt or RttEstimator()
         self.progress = progress
         self._statustext = statustext
+        self.on_wall = clock is None
+        self.clock: Callable[[], float] = time.monotonic if clock is None else clock
+        self.stall_s = stall_s
 
     # ------------------------------------------------------------------ receiving
 
@@ -128,25 +163,43 @@ class Session:
         return ts is None or ts in (0, self.link.source[0])
 
     def recv(self, until: float, stats: TransferStats):
-        """Next message from the target before ``until`` (monotonic), or None; its
+        """Next message from the target before ``until`` (on :attr:`clock`), or None; its
         STATUSTEXTs go to ``stats`` (and the ``statustext`` callback) on the way."""
-        while (remaining := until - time.monotonic()) > 0:
-            msg = self.link.recv(remaining)
-            if msg is None:
-                # A thread that woke late must not call a timeout while the answer waits.
-                msg = self.link.recv(0.0)
-                if msg is None:
+        watch = None if self.on_wall else _StallWatch(self.clock, self.stall_s)
+        while True:
+            remaining = until - self.clock()
+            if watch is None:
+                if remaining <= 0:
                     return None
-            if not self._from_target(msg):
-                continue
-            if msg.get_type() == "STATUSTEXT":
-                text = msg.text if isinstance(msg.text, str) else msg.text.decode(errors="replace")
-                stats.statustext.append(text)
-                if self._statustext:
-                    self._statustext(text)
-                continue
-            return msg
-        return None
+                msg = self.link.recv(remaining)
+                if msg is None:
+                    # A thread that woke late must not call a timeout while the answer waits.
+                    msg = self.link.recv(0.0)
+                    if msg is None:
+                        return None
+            else:
+                # The link waits in wall time: in short steps, reading the vehicle clock
+                # again; once it is past ``until``, what is already queued is still taken.
+                watch.check(self.target.name)
+                msg = self.link.recv(min(max(remaining, 0.0), _POLL_S))
+                if msg is None:
+                    if remaining <= 0:
+                        return None
+                    continue
+            if self._for_transfer(msg, stats):
+                return msg
+
+    def _for_transfer(self, msg, stats: TransferStats) -> bool:
+        """Is ``msg`` the target's and for the transfer? Its STATUSTEXT is collected instead."""
+        if not self._from_target(msg):
+            return False
+        if msg.get_type() == "STATUSTEXT":
+            text = msg.text if isinstance(msg.text, str) else msg.text.decode(errors="replace")
+            stats.statustext.append(text)
+            if self._statustext:
+                self._statustext(text)
+            return False
+        return True
 
     # ------------------------------------------------------------------ sending
 
@@ -186,14 +239,14 @@ class Session:
         A refusing MISSION_ACK fails it, unless it is for another ``mission_type`` (None: any
         counts), or one of the first few ERROR / INVALID_SEQUENCE (perhaps stale)."""
         tries = 0
-        start = time.monotonic()
+        start = self.clock()
         sent_t = start
         first = True
         strikes = 0
         send()
         while True:
             msg = self.recv(min(sent_t + self.rtt.rto, start + self.timeout_s), stats)
-            now = time.monotonic()
+            now = self.clock()
             if msg is None:
                 if now >= start + self.timeout_s:
                     raise self.silence_error(what, tries, start)
@@ -242,7 +295,7 @@ class Session:
             hint = f"; {self.link.rejected} messages were dropped for a bad or missing signature"
         return TransferError(
             f"no answer from {self.target.name} (system {self.target.system}) while {what} "
-            f"after {tries} retries / {time.monotonic() - since:.1f} s{hint}"
+            f"after {tries} retries / {self.clock() - since:.1f} s{hint}"
         )
 
     def error_grace(self) -> float:
@@ -261,8 +314,8 @@ class Session:
 
     def wait_capacity(self, stats: TransferStats) -> int | None:
         """ArduPilot sends "Only N items are supported" just after ACK(NO_SPACE): wait for it."""
-        until = time.monotonic() + min(max(2.0 * self.rtt.rto, 0.5), 2.0)
-        while (capacity := self.capacity(stats)) is None and time.monotonic() < until:
+        until = self.clock() + min(max(2.0 * self.rtt.rto, 0.5), 2.0)
+        while (capacity := self.capacity(stats)) is None and self.clock() < until:
             if self.recv(until, stats) is None:
                 break
         return capacity

@@ -17,7 +17,6 @@ message (or silence) is one handler that returns True when the upload is done, o
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable, Iterable
 
 from link.mavlink import mavutil
@@ -56,7 +55,7 @@ class Upload:
         self.confirm = confirm
         self.count = len(items)
         self.stats = TransferStats(items=self.count)
-        self.t0 = time.monotonic()
+        self.t0 = self.s.clock()
         self.bar = session.bar(self.count, "upload")
         self.sys, self.comp = session.target.system, session.target.component
         self.sent_at: dict[int, float] = {}
@@ -97,7 +96,7 @@ class Upload:
         finally:
             if self.bar is not None:
                 self.bar.close()
-        self.stats.duration_s = time.monotonic() - self.t0
+        self.stats.duration_s = self.s.clock() - self.t0
         self.stats.srtt_s = self.s.rtt.srtt
         return self.stats
 
@@ -122,7 +121,7 @@ class Upload:
 
     def _next(self, msg) -> bool:
         """Handle one message (None: a silence); True when the upload is done."""
-        now = time.monotonic()
+        now = self.s.clock()
         if msg is None:
             return self._on_silence(now)
         if mission_type_of(msg) != self.mission_type:

@@ -133,7 +133,7 @@ class CompanionLoop:
         self.handover = SegmentHandover(
             self._send, target, self.now, self._event, on_switched=self._count_upload
         )
-        self._qlink = QueueLink(link, self.clock)
+        self._qlink = QueueLink(link)
         self._ls = LockstepPeer(enabled=cfg.lockstep)
         self.lag = LagMonitor()
         self.uploads = Uploads(
@@ -272,7 +272,6 @@ class CompanionLoop:
             return
         if not self._ls.synced:
             self.clock.hold()
-            self._qlink.vehicle_timeout_s = 0.25  # the worker's timeouts, on the vehicle clock
             self.summary.lockstep = True
             self._event("info", f"lockstep with the simulator (delay {self._ls.delay_s:g} s)")
         bus = self._bus if self.tool is not None else None

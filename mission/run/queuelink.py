@@ -4,15 +4,11 @@
 ``recv`` reads what the loop's thread feeds it, ``send`` queues for the loop to send, so only
 the loop's thread ever touches the socket (mission/run/loop.py).
 
-Two things keep a transfer's timing on the vehicle clock when the simulator runs in lockstep
-(mission/run/lockstep.py), so that a busy machine changes nothing:
-
-* ``settle``: after feeding the worker, the loop waits (bounded) until the worker has taken
-  everything and waits again, so its answers leave in the same vehicle step on any machine.
-* ``vehicle_timeout_s``: the client's timeouts are wall time (a retransmission after its
-  round-trip estimate); with this set, ``recv`` reports a timeout only once the vehicle clock,
-  too, has moved this far. A slow machine slows the vehicle clock with it, so it no longer
-  causes retransmissions; a message that was really lost is still sent again.
+When the simulator runs in lockstep (mission/run/lockstep.py) a transfer's timing is the
+vehicle's: the worker's :class:`~link.mavlink.transfer.Session` reads the vehicle clock for its
+timeouts (mission/run/uploads.py), and ``settle`` makes the loop wait (bounded), after feeding
+the worker, until the worker has taken everything and waits again, so its answers leave in the
+same vehicle step on any machine.
 """
 
 from __future__ import annotations
@@ -22,8 +18,6 @@ import threading
 import time
 from collections.abc import Callable
 from typing import Any, Protocol
-
-_HARD_WALL_S = 30.0  # recv never blocks longer than this, whatever the vehicle clock does
 
 
 class VehicleLink(Protocol):
@@ -47,12 +41,10 @@ class QueueLink:
     """A :class:`VehicleLink` for the worker: its I/O goes through queues, the ids and the
     signing state are the real link's."""
 
-    def __init__(self, link: VehicleLink | None, clock: Callable[[], float]) -> None:
+    def __init__(self, link: VehicleLink | None) -> None:
         self._link = link
-        self._clock = clock
         self.inbox: queue.Queue = queue.Queue()
         self.outbox: queue.Queue = queue.Queue()
-        self.vehicle_timeout_s: float | None = None
         self._lock = threading.Lock()
         self._put = 0  # messages fed
         self._got = 0  # messages taken by the worker
@@ -129,16 +121,6 @@ class QueueLink:
             self._idle_at = self._got
             self._waiting.set()
         try:
-            msg = self._take(max(timeout_s, 0.0))
-            if msg is not None or self.vehicle_timeout_s is None:
-                return msg
-            # a wall timeout: also wait until the vehicle clock has moved as far
-            end_v = self._clock() + self.vehicle_timeout_s
-            end_w = time.monotonic() + _HARD_WALL_S
-            while self._clock() < end_v and time.monotonic() < end_w:
-                msg = self._take(0.005)
-                if msg is not None:
-                    return msg
-            return None
+            return self._take(max(timeout_s, 0.0))
         finally:
             self._waiting.clear()

@@ -53,9 +53,11 @@ class Uploads:
     # -- the worker ----------------------------------------------------------------------
 
     def _client(self) -> MissionClient:
-        # In lockstep a round trip costs a few loop steps of wall time, more on a busy
-        # machine: a retransmission timeout of at least 0.2 s of wall (and 0.25 s of vehicle
-        # time, see QueueLink) keeps a slow machine from causing retransmissions.
+        # Every timeout of the transfer is on the vehicle clock, which a simulator in lockstep
+        # slows down with a busy machine: a slow machine then causes no retransmission and no
+        # no-progress failure. In lockstep a round trip costs a few vehicle steps; an RTO of at
+        # least 0.2 s of vehicle time keeps their jitter from causing repeats (ArduPilot itself
+        # re-requests after 1 s).
         rtt = RttEstimator(min_s=0.2) if self._ls.active else None
         return MissionClient(
             self.qlink,  # type: ignore[arg-type]  # a VehicleLink, as MissionClient uses it
@@ -64,6 +66,7 @@ class Uploads:
             timeout_s=self._timeout_s,
             rtt=rtt,
             progress=False,
+            clock=self._clock,
         )
 
     def start(self, name: str, fn: Job) -> Transfer:
