@@ -49,7 +49,7 @@ def _read_ready(proc: subprocess.Popen, timeout_s: float) -> str:
 
 @contextlib.contextmanager
 def running_sim(
-    argv: list[str], *, cwd: Path | None = None, ready_timeout_s: float = 30.0
+    argv: list[str], *, cwd: Path | None = None, ready_timeout_s: float = 180.0
 ) -> Iterator[SimProcess]:
     """Start the simulator, yield it once it is READY, always stop it (SIGTERM, then kill)."""
     with tempfile.TemporaryFile(mode="w+") as err:

@@ -112,7 +112,7 @@ def simulator(plan: Path, *extra: str, speedup: float = 20.0):
         ]
     )
     try:
-        line = sim.readline(20.0)
+        line = sim.readline(120.0)  # a safety net: start-up on a loaded machine
         assert line.startswith("READY"), (line, sim.stop())
         fields = dict(f.split("=", 1) for f in line.split()[1:])
         yield sim, fields["mavlink"], fields["can"]

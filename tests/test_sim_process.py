@@ -29,7 +29,7 @@ ROOT = Path(__file__).resolve().parents[1]
 SQUARE = [(8.0, 0.0), (8.0, 8.0), (0.0, 8.0), (0.0, 0.0)]
 
 
-READY_TIMEOUT_S = 30.0  # interpreter start + imports (+ loading a plan), on a loaded machine
+READY_TIMEOUT_S = 120.0  # interpreter start + imports (+ loading a plan), on a loaded machine
 
 
 def read_line(proc: subprocess.Popen, timeout_s: float) -> str:

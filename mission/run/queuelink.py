@@ -8,16 +8,22 @@ When the simulator runs in lockstep (mission/run/lockstep.py) a transfer's timin
 vehicle's: the worker's :class:`~link.mavlink.transfer.Session` reads the vehicle clock for its
 timeouts (mission/run/uploads.py), and ``settle`` makes the loop wait (bounded), after feeding
 the worker, until the worker has taken everything and waits again, so its answers leave in the
-same vehicle step on any machine.
+same vehicle step on any machine. That wait is bounded only as a safety net (5 s of wall,
+``SETTLE_WALL_S``): a worker held off the CPU on a busy machine must still answer in its step,
+or the round trips it measures on the vehicle clock grow with the load. A worker that waits on
+something other than the link (the loop taking up a segment) says so with ``parked()``.
 """
 
 from __future__ import annotations
 
+import contextlib
 import queue
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import Any, Protocol
+
+SETTLE_WALL_S = 5.0  # the longest the loop waits for the worker to take up a step (safety net)
 
 
 class VehicleLink(Protocol):
@@ -50,6 +56,7 @@ class QueueLink:
         self._got = 0  # messages taken by the worker
         self._idle_at = -1  # _got when the worker last began to wait on an empty inbox
         self._waiting = threading.Event()
+        self._parked = threading.Event()
         self._fed = False
 
     @property
@@ -94,6 +101,8 @@ class QueueLink:
         self._fed = False
         end = time.monotonic() + wall_s
         while time.monotonic() < end and not done():
+            if self._parked.is_set():
+                return
             with self._lock:
                 if self._waiting.is_set() and self._idle_at == self._put:
                     return
@@ -103,6 +112,15 @@ class QueueLink:
 
     def send(self, msg) -> None:
         self.outbox.put(msg)
+
+    @contextlib.contextmanager
+    def parked(self) -> Iterator[None]:
+        """The worker waits on the loop, not on the link: ``settle`` must not wait for it."""
+        self._parked.set()
+        try:
+            yield
+        finally:
+            self._parked.clear()
 
     def _take(self, timeout_s: float):
         try:

@@ -13,6 +13,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+from link.deadline import Deadline
 from link.mavlink import mavutil
 from link.mavlink.command import CommandClient
 from link.mavlink.errors import TransferError
@@ -21,7 +22,7 @@ from link.mavlink.mission_client import MissionClient, RttEstimator
 from mission.errors import MissionError
 from mission.run.handover import EventSink, Handoff
 from mission.run.lockstep import LockstepPeer
-from mission.run.queuelink import QueueLink
+from mission.run.queuelink import SETTLE_WALL_S, QueueLink
 from mission.run.segments import Segment, plan_segments
 from mission.run.transfer import Transfer
 from planner.plandoc import PlanDocument
@@ -80,7 +81,7 @@ class Uploads:
         """Has the worker ended? In lockstep first let it react to what it was fed, so the
         answer is the same in the same vehicle step on any machine."""
         if self._ls.active:
-            self.qlink.settle(0.05, done=lambda: tr.done)
+            self.qlink.settle(SETTLE_WALL_S, done=lambda: tr.done)
         return tr.done
 
     def wait(self, tr: Transfer, wall_limit: float = 600.0) -> Any:
@@ -160,7 +161,11 @@ class Uploads:
         def job(client: MissionClient) -> None:
             client.upload(list(nxt.items), MissionType.MISSION)
             handoff.commit()  # the loop switches now if it has not seen the ACK
-            if not handoff.wait_switched(10.0):
+            deadline = Deadline(self._clock, 10.0, 60.0)
+            with self.qlink.parked():
+                while not (switched := handoff.wait_switched(0.05)) and not deadline.expired():
+                    pass
+            if not switched:
                 raise MissionError("the loop did not take up the uploaded segment")
             # The rover restarted at the seam; if it was already past it, the loop puts it
             # back on its leg (SegmentHandover.retarget). If it ran out of mission before the
