@@ -56,10 +56,12 @@ class Uploads:
     def _client(self) -> MissionClient:
         # Every timeout of the transfer is on the vehicle clock, which a simulator in lockstep
         # slows down with a busy machine: a slow machine then causes no retransmission and no
-        # no-progress failure. In lockstep a round trip costs a few vehicle steps; an RTO of at
-        # least 0.2 s of vehicle time keeps their jitter from causing repeats (ArduPilot itself
-        # re-requests after 1 s).
-        rtt = RttEstimator(min_s=0.2) if self._ls.active else None
+        # no-progress failure. In lockstep a round trip is a fixed few vehicle steps, so a
+        # silence is a lost message, not a congested link: an RTO of 0.2 s to 1 s of vehicle
+        # time (ArduPilot's own re-request period) keeps the steps' jitter from causing
+        # repeats, and a backoff capped there lets a run of losses (10 % each way: one round
+        # trip in five) cost seconds, not the whole no-progress timeout.
+        rtt = RttEstimator(min_s=0.2, max_s=1.0) if self._ls.active else None
         return MissionClient(
             self.qlink,  # type: ignore[arg-type]  # a VehicleLink, as MissionClient uses it
             self.target,
@@ -144,6 +146,7 @@ class Uploads:
             except TransferError as exc:
                 if exc.result != MissionResult.NO_SPACE:
                     raise
+                self._let_answers_pass()
                 told = exc.capacity is not None and exc.capacity < len(first.items)
                 capacity = exc.capacity if told else len(first.items) // 2
                 self._event(
@@ -153,6 +156,14 @@ class Uploads:
                     f"{len(whole.items)}: driving it in segments",
                 )
         raise MissionError("the vehicle refuses every mission size offered")
+
+    def _let_answers_pass(self, vehicle_s: float = 1.0) -> None:
+        """Between two attempts: read (and drop) what the vehicle still answers to the last
+        one (its refusal of a repeated MISSION_COUNT, say) for ``vehicle_s``, so that the next
+        attempt cannot take it for its own answer."""
+        deadline = Deadline(self._clock, vehicle_s, 10.0)
+        while not deadline.expired():
+            self._pump(0.002)
 
     def segment(self, nxt: Segment, handoff: Handoff, speed: Callable[[], float]) -> Transfer:
         """Start the worker's upload of the next segment (its side of the Handoff);
