@@ -122,6 +122,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "outputs as *.invalid.json / *.invalid.png for inspection; exit status stays 1",
     )
     p.add_argument("-q", "--quiet", action="store_true", help="print only errors")
+    from mission.battery import add_arguments as add_battery_arguments
+
+    add_battery_arguments(p)  # --max-run-min, --depot, --out-dir (mission/battery.py)
     p.set_defaults(func=run)
 
 
@@ -167,8 +170,10 @@ def run(args: argparse.Namespace) -> int:
     say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, file=sys.stderr))
     check_acceptance_radius(args)
     from mission.atomic import check_output
+    from mission.battery import check_arguments as check_battery_arguments
 
-    for target in (args.output, args.plot, args.geojson):
+    split = check_battery_arguments(args)  # runs that fit a battery: DIR/part-*.json
+    for target in () if split else (args.output, args.plot, args.geojson):
         if target:
             check_output(target)  # before minutes of planning, not after
     for option, value, needs in (
@@ -265,12 +270,8 @@ def run(args: argparse.Namespace) -> int:
 
     say(f"planning {len(survey.ids)} weeds from {args.survey} with the {args.planner} planner …")
     outcome = run_planner(problem, params, args.planner)
-    plan = build_plan(
-        outcome,
-        problem,
+    doc_args = dict(
         origin=survey.origin,
-        weed_lat=survey.lat,
-        weed_lon=survey.lon,
         params_dict=params_to_dict(params),
         survey_source=str(args.survey),
         obstacle_polygons=obstacle_polygons,
@@ -278,6 +279,7 @@ def run(args: argparse.Namespace) -> int:
         warnings=warnings,
         far_origin=far,
     )
+    plan = build_plan(outcome, problem, weed_lat=survey.lat, weed_lon=survey.lon, **doc_args)
     report = outcome.validation
     # The check `validate`, `upload` and `run` make (the mission as sent, the file's own
     # agreement): a plan written here is one they accept.
@@ -313,6 +315,19 @@ def run(args: argparse.Namespace) -> int:
         return EXIT_FAILURE
     if note:
         print(f"warning: {note}", file=sys.stderr)  # even with -q: the vehicle must match
+    if split:  # runs that fit a battery: the parts and their index instead of one plan
+        from mission.battery import write_parts
+
+        def part_doc(part_outcome, part_problem, weeds):
+            return build_plan(
+                part_outcome,
+                part_problem,
+                weed_lat=survey.lat[weeds],
+                weed_lon=survey.lon[weeds],
+                **doc_args,
+            )
+
+        return write_parts(args, problem, params, outcome, plan, part_doc)
 
     # Render every output, then write them all or none (mission.atomic.write_files).
     from mission.atomic import write_files
