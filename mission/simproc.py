@@ -93,3 +93,43 @@ def cpu_hogs(n: int, max_s: float = 3 * 3600.0) -> Iterator[list[subprocess.Pope
             p.kill()
         for p in procs:
             p.wait(timeout=10)
+
+
+@dataclass
+class DriveResult:
+    """One plan driven by `mission run` against its own `mission sim`."""
+
+    returncode: int
+    stdout: str
+    stderr: str
+    stopped: dict  # the simulator's STOPPED summary (ground truth)
+
+
+def drive_plan(
+    plan: Path,
+    log: Path,
+    *,
+    speedup: float = 25.0,
+    sim_extra: tuple[str, ...] = (),
+    run_extra: tuple[str, ...] = (),
+    timeout_s: float = 900.0,
+    cwd: Path | None = None,
+) -> DriveResult:
+    """Start a simulator on ``plan`` (its start pose, weeds and robot), in lockstep from time 0,
+    drive the plan with `mission run` into ``log`` and stop both: bounded by ``timeout_s`` of
+    wall time (the run is killed then), whatever happens."""
+    argv = sim_argv(
+        plan, speedup, "--exit-when-done", "--wait-for-companion", "--duration", "20000",
+        *sim_extra,
+    )  # fmt: skip
+    with running_sim(argv, cwd=cwd) as sim:
+        run = [
+            sys.executable, "-m", "mission", "run", sim.addresses["mavlink"],
+            "--plan", str(plan), "--can", sim.addresses["can"], "--log", str(log), *run_extra,
+        ]  # fmt: skip
+        try:
+            done = subprocess.run(run, cwd=cwd, capture_output=True, text=True, timeout=timeout_s)
+            code, out, err = done.returncode, done.stdout, done.stderr
+        except subprocess.TimeoutExpired as exc:  # subprocess.run has killed it
+            code, out, err = -9, str(exc.stdout or ""), f"timed out after {timeout_s:g} s"
+    return DriveResult(code, out, err, sim.stopped)

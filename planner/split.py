@@ -51,6 +51,7 @@ LEAD_M = 1.0  # a part joins the planned path this far (arc length) before its f
 LAG_M = 1.0  # and leaves it this far past its last weed
 CUT_TRIES = 4  # cuts tried per end, each CUT_STEP_M farther out, when a transit cannot join
 CUT_STEP_M = 1.0
+CUSP_CLEAR_M = 0.5  # a cut keeps this far (arc length) from a cusp: the cusp's straight
 DEPOT_TOL_M = 1e-6  # the depot may lie this far outside the free space (on its boundary)
 
 
@@ -172,6 +173,7 @@ class _Splitter:
         h = np.hypot(*np.diff(self.poses[:, :2], axis=0).T)
         self.s = np.concatenate([[0.0], np.cumsum(h)])  # arc length at each sample
         self.elapsed = np.concatenate([[0.0], np.cumsum(self._piece_times(h))])
+        self.cusp_s = self.s[cusp_samples(self.rev)]
         self.unreachable = _all_unreachable(problem, res.unreachable)
         listed = {u.weed_index for u in self.unreachable}
         todo = np.array([i for i in range(len(problem.weeds)) if i not in listed], dtype=np.intp)
@@ -240,11 +242,13 @@ class _Splitter:
 
     def _forward_at(self, j: int, *, leaving: bool) -> bool:
         """Sample j can be a cut: the path is driven forward on both sides of it (or at its
-        end), so a forward transit joins it without a cusp."""
+        end), so a forward transit joins it without a cusp, and no cusp is near (a cusp must
+        stay on a straight, which a transit's arc ending there would bend)."""
         n = len(self.rev)
         before = j == 0 or not self.rev[j - 1]
         after = j >= n or not self.rev[j]
-        return before and after and (j < n if leaving else j > 0)
+        clear = len(self.cusp_s) == 0 or np.abs(self.cusp_s - self.s[j]).min() > CUSP_CLEAR_M
+        return before and after and clear and (j < n if leaving else j > 0)
 
     def _cut_before(self, piece: int, extra_m: float = 0.0) -> int | None:
         """The sample to join the path at, LEAD_M (+ extra) before ``piece``."""
@@ -323,10 +327,13 @@ class _Splitter:
         single = built if hi == pos else self._build(number, start, pos, pos)
         if single is None:
             raise SplitError(
-                f"no drivable transit between the depot ({self.depot[0]:.2f}, "
-                f"{self.depot[1]:.2f}) and the planned path at weed {weed}",
+                f"no valid part reaches weed {weed} from "
+                + ("the start" if number == 1 else f"the depot ({self.depot[0]:.2f}, "
+                   f"{self.depot[1]:.2f})")
+                + " and returns: no transit keeping the safe margin inside the field was "
+                "found, or the validator refused it",
                 "--depot",
-            )
+            )  # fmt: skip
         need = single.part.field_time_s
         raise SplitError(
             f"--max-run-min {self.max_run_s / 60:g} is shorter than the round trip to weed "
@@ -337,36 +344,37 @@ class _Splitter:
         )
 
     def _build(self, number: int, start: np.ndarray, pos: int, end: int) -> _Built | None:
-        """Part ``number`` over weeds order[pos..end] from ``start``; None when no transit
-        joins it (after CUT_TRIES cuts farther out at either end)."""
+        """Part ``number`` over weeds order[pos..end] from ``start``, the first that passes
+        the validator; None when none does (CUT_TRIES cuts, each CUT_STEP_M farther out, at
+        either end: a transit that cannot join, or a part the validator refuses)."""
         chunk = self.order[pos : end + 1]
         f0, f1 = int(self.first[chunk[0]]), int(self.first[chunk[-1]])
-        dep: Join | None = None
-        c0 = 0
-        if number > 1:
+        for dep_cut, dep in self._departures(number, start, f0):
             for k in range(CUT_TRIES):
-                cut = self._cut_before(f0, k * CUT_STEP_M)
-                if cut is None:
+                c1 = self._cut_after(f1, k * CUT_STEP_M)
+                if c1 is None:
                     break
-                c0 = cut
-                dep = self.joins.join(start, self.poses[c0])
-                if dep is not None:
-                    break
-            if dep is None:
-                return None
-        back: Join | None = None
+                back = self.joins.join(self.poses[c1], self.depot, free_heading=True)
+                if back is None:
+                    continue
+                part = self._part(number, start, chunk, dep_cut, c1, dep, back)
+                if part.outcome.validation.ok:
+                    return _Built(part, part.field_time_s <= self.max_run_s + 1e-9)
+        return None
+
+    def _departures(self, number: int, start: np.ndarray, f0: int):
+        """(cut, transit) candidates onto the planned path before piece ``f0``: part 1 starts
+        on it (the path begins at the start pose), later parts join it from ``start``."""
+        if number == 1:
+            yield 0, None
+            return
         for k in range(CUT_TRIES):
-            cut = self._cut_after(f1, k * CUT_STEP_M)
-            if cut is None:
-                break
-            c1 = cut
-            back = self.joins.join(self.poses[c1], self.depot, free_heading=True)
-            if back is not None:
-                break
-        if back is None:
-            return None
-        part = self._part(number, start, chunk, c0, c1, dep, back)
-        return _Built(part, part.field_time_s <= self.max_run_s + 1e-9)
+            c0 = self._cut_before(f0, k * CUT_STEP_M)
+            if c0 is None:
+                return
+            dep = self.joins.join(start, self.poses[c0])
+            if dep is not None:
+                yield c0, dep
 
     # ------------------------------------------------------------------ one part, whole
 
