@@ -246,16 +246,20 @@ def index_document(
     }
 
 
+def _count(n: int, what: str) -> str:
+    return f"{n} {what}" if n == 1 else f"{n} {what}s"
+
+
 def summary_text(index: dict[str, Any], out: FsPath, stale: list[FsPath]) -> str:
     o = index["overhead"]
     lines = [
-        f"parts: {out / INDEX_NAME}  ({index['totals']['parts']} parts of at most "
+        f"parts: {out / INDEX_NAME}  ({_count(index['totals']['parts'], 'part')} of at most "
         f"{index['max_run_min']:g} min, depot {index['depot']['x']:.2f}, "
         f"{index['depot']['y']:.2f})",
     ]
     for p in index["parts"]:
         lines.append(
-            f"  {p['file']}: {len(p['weeds'])} weeds, {p['field_time_s'] / 60:.1f} min, "
+            f"  {p['file']}: {_count(len(p['weeds']), 'weed')}, {p['field_time_s'] / 60:.1f} min, "
             f"{p['route_length_m']:.1f} m"
         )
     if o["field_time_ratio"] is not None:
