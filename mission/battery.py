@@ -109,6 +109,20 @@ def parse_depot(text: str) -> tuple[float, float]:
     return x, y
 
 
+def check_before_planning(args: argparse.Namespace, problem: Problem, params: PlanParams) -> None:
+    """The depot (in the field, out of the keep-out, reachable) and a bound no weed's round
+    trip can fit, refused before the planner runs (exit 2)."""
+    from planner.split import SplitError, check_bound, check_depot
+
+    depot = parse_depot(args.depot) if args.depot is not None else None
+    depot = depot or (float(problem.start.x), float(problem.start.y))
+    try:
+        check_depot(problem, params, depot)
+        check_bound(problem, params, depot, 60.0 * args.max_run_min)
+    except SplitError as exc:
+        raise InputError(str(exc), column=exc.option) from None
+
+
 def write_parts(
     args: argparse.Namespace,
     problem: Problem,

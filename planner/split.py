@@ -39,7 +39,7 @@ from planner import dubins
 from planner.geometry import COVER_EPS_M, discrete_curvature, point_segment_distance
 from planner.metrics import CURVED_FRACTION, Metrics, compute_metrics
 from planner.motion import cusp_samples, reverse_pieces
-from planner.obstacles.components import free_parts, start_part
+from planner.obstacles.components import free_parts, mark_disconnected, start_part
 from planner.obstacles.cspace import ObstacleSpace, grown_obstacles
 from planner.obstacles.detour import Join, JoinPlanner
 from planner.params import PlanParams
@@ -124,6 +124,41 @@ def check_depot(problem: Problem, params: PlanParams, depot: tuple[float, float]
         raise SplitError(
             f"the depot ({x:.2f}, {y:.2f}) is cut off from the start by keep-out zones",
             "--depot",
+        )
+
+
+def check_bound(
+    problem: Problem, params: PlanParams, depot: tuple[float, float], max_run_s: float
+) -> None:
+    """Before planning: a weed whose round trip cannot fit even on straight lines at the
+    straight speed (from the start or the depot, back to the depot) is refused now.
+
+    Only weeds the planner cannot list unreachable count: reachable now, not cut off from
+    the start, and with room for a radius-R turn for certain (2R + r_i from the free space's
+    boundary), so this never refuses what the split would accept."""
+    problem = mark_disconnected(problem, params)
+    reach = np.flatnonzero(problem.reachable_mask)
+    if len(reach) == 0:
+        return
+    free = problem.field
+    grown = grown_obstacles(problem, params)
+    if grown is not None and not grown.is_empty:
+        free = free.difference(grown)
+    room = shapely.distance(free.boundary, shapely.points(problem.weeds.xy[reach]))
+    reach = reach[room > 2.0 * params.robot.turning_radius_m + problem.weeds.radius[reach]]
+    if len(reach) == 0:
+        return
+    xy = problem.weeds.xy[reach]
+    back = np.hypot(*(xy - np.asarray(depot)).T)
+    out = np.minimum(back, np.hypot(*(xy - [problem.start.x, problem.start.y]).T))
+    need = (out + back) / params.robot.v_straight_mps
+    worst = int(np.argmax(need))
+    if need[worst] > max_run_s:
+        raise SplitError(
+            f"--max-run-min {max_run_s / 60:g} is shorter than the round trip to weed "
+            f"{problem.weeds.ids[reach[worst]]} (at least {need[worst] / 60:.2f} min: "
+            f"{out[worst] + back[worst]:.0f} m at the straight speed, back to the depot)",
+            "--max-run-min",
         )
 
 
@@ -523,4 +558,4 @@ def _sub_targets(targets: Targets, index: dict[int, int]) -> Targets:
     )
 
 
-__all__ = ["Part", "Split", "SplitError", "check_depot", "split_mission"]
+__all__ = ["Part", "Split", "SplitError", "check_bound", "check_depot", "split_mission"]

@@ -18,7 +18,7 @@ from mission.planfile import load_plan
 from planner.params import PlanParams
 from planner.pipeline import run_planner
 from planner.problem import make_problem
-from planner.split import SplitError, split_mission
+from planner.split import SplitError, check_bound, check_depot, split_mission
 from planner.types import Pose
 from planner.validate import validate
 
@@ -156,6 +156,25 @@ def test_errors_name_the_option(planned):
         split_mission(problem, params, outcome, max_run_s=0.0)
 
 
+def test_the_check_before_planning_is_a_lower_bound(planned):
+    problem, params, outcome = planned
+    depot = (problem.start.x, problem.start.y)
+    with pytest.raises(SplitError, match="at least") as exc:
+        check_bound(problem, params, depot, 20.0)
+    assert exc.value.option == "--max-run-min"
+    # the shortest bound the split accepts passes the early check
+    lo, hi = 20.0, outcome.metrics.field_time_s
+    for _ in range(6):
+        mid = 0.5 * (lo + hi)
+        try:
+            split_mission(problem, params, outcome, max_run_s=mid)
+            hi = mid
+        except SplitError:
+            lo = mid
+    check_bound(problem, params, depot, hi)
+    check_depot(problem, params, depot)
+
+
 def test_a_depot_cut_off_by_a_wall_is_refused():
     wall = box(-1.0, 12.0, 41.0, 13.0)  # across the whole field
     problem, params = _problem(obstacles=wall, n=10)
@@ -235,7 +254,7 @@ def test_the_example_split_writes_valid_parts_and_an_index(example_split, tmp_pa
         (["--max-run-min", "nan", "--out-dir", "d"], "positive"),
         (["--max-run-min", "5", "--out-dir", "d", "--plot", "p.png"], "--plot"),
         (["--max-run-min", "5", "--out-dir", "d", "--depot", "500,0"], "outside the field"),
-        (["--max-run-min", "0.2", "--out-dir", "d"], "round trip"),
+        (["--max-run-min", "0.2", "--out-dir", "d"], "round trip"),  # before planning
         (["--max-run-min", "5", "--out-dir", "afile"], "not a folder"),
     ],
 )
@@ -243,7 +262,9 @@ def test_bad_split_options_exit_2_and_write_nothing(tmp_path, monkeypatch, capsy
     monkeypatch.chdir(tmp_path)
     Path("afile").write_text("x")
     assert mission(["plan", *EXAMPLE_ARGS, *extra]) == 2
-    assert text in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert text in err
+    assert "planning" not in err  # refused before the planner ran
     assert sorted(p.name for p in tmp_path.iterdir()) == ["afile"]
 
 

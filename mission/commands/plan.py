@@ -268,6 +268,10 @@ def run(args: argparse.Namespace) -> int:
 
         problem = mark_unreachable(problem, params)
 
+    if split:  # the depot and --max-run-min, before minutes of planning
+        from mission.battery import check_before_planning
+
+        check_before_planning(args, problem, params)
     say(f"planning {len(survey.ids)} weeds from {args.survey} with the {args.planner} planner …")
     outcome = run_planner(problem, params, args.planner)
     doc_args = dict(
