@@ -282,3 +282,15 @@ def test_a_depot_in_a_keep_out_exits_2(tmp_path, capsys):
     assert code == 2
     assert "inside an obstacle" in capsys.readouterr().err
     assert not (tmp_path / "d").exists()
+
+
+def test_the_set_is_written_all_or_nothing(tmp_path, capsys):
+    out = tmp_path / "parts"
+    out.mkdir()
+    (out / "parts.json").write_text("old index")
+    (out / "part-2.json").mkdir()  # cannot be replaced by a file: the write must fail
+    code = mission(["plan", *EXAMPLE_ARGS, "--max-run-min", "8", "--out-dir", str(out), "-q"])
+    assert code == 2
+    assert "part-2.json" in capsys.readouterr().err
+    assert (out / "parts.json").read_text() == "old index"  # nothing replaced
+    assert sorted(p.name for p in out.iterdir()) == ["part-2.json", "parts.json"]
