@@ -235,6 +235,7 @@ def index_document(
         "survey": plan.survey.to_dict() if plan.survey is not None else {},
         "origin": plan.origin.to_dict(),
         "max_run_min": split.max_run_s / 60.0,
+        "cut_to_min": None if split.cut_to_s is None else round(split.cut_to_s / 60.0, 4),
         "depot": {
             "x": split.depot[0],
             "y": split.depot[1],

@@ -16,7 +16,10 @@ straight at v_straight, curved and reverse at v_curved, a stop per cusp), measur
 part's whole path, transit legs included. Parts are cut greedily: the longest run of weeds
 whose estimated time fits (the slice's time from prefix sums, the transits by their shortest
 Dubins length at the straight speed, a lower bound), then the longest one that fits when built
-and measured (a bisection below the estimate). A weed whose own round trip does not fit is an
+and measured (a bisection below the estimate). The greedy cut leaves its remainder to the
+last part, so the cut is then done again to a bound a little over the mean part, as long as
+that needs no more parts: the runs come out even, each with a margin under M for what a real
+run takes longer than planned. A weed whose own round trip does not fit is an
 error (:class:`SplitError`), as is a depot outside the field, in a keep-out zone or cut off
 from the start.
 
@@ -53,6 +56,7 @@ CUT_TRIES = 4  # cuts tried per end, each CUT_STEP_M farther out, when a transit
 CUT_STEP_M = 1.0
 CUSP_CLEAR_M = 0.5  # a cut keeps this far (arc length) from a cusp: the cusp's straight
 DEPOT_TOL_M = 1e-6  # the depot may lie this far outside the free space (on its boundary)
+BALANCE_FACTORS = (1.03, 1.08, 1.15, 1.25)  # x the mean part: bounds tried to even parts out
 
 
 class SplitError(ValueError):
@@ -91,6 +95,7 @@ class Split:
     max_run_s: float
     unsplit: Metrics  # the mission's own plan, for the overhead
     unreachable: tuple[Unreachable, ...]  # of the mission (listed in part 1)
+    cut_to_s: float | None = None  # the lower bound the parts were evened out to, if any
 
     @property
     def field_time_s(self) -> float:
@@ -169,16 +174,43 @@ def split_mission(
     *,
     max_run_s: float,
     depot: tuple[float, float] | None = None,
+    balance: bool = True,
 ) -> Split:
     """Cut ``outcome`` (the plan of ``problem``) into parts of at most ``max_run_s`` seconds
-    of field time, each ending at ``depot`` (default: the start position). SplitError when
-    that cannot be done."""
+    of field time, each ending at ``depot`` (default: the start position); ``balance``: as
+    few parts as the greedy cut needs, evened out (:func:`_balanced`). SplitError when that
+    cannot be done."""
     if not (math.isfinite(max_run_s) and max_run_s > 0.0):
         raise SplitError(f"the run time must be a positive number, got {max_run_s}")
     if depot is None:
         depot = (float(problem.start.x), float(problem.start.y))
     check_depot(problem, params, depot)
-    return _Splitter(problem, params, outcome, depot, float(max_run_s)).run()
+    splitter = _Splitter(problem, params, outcome, depot, float(max_run_s))
+    split = splitter.run()
+    return _balanced(splitter, split) if balance else split
+
+
+def _balanced(splitter: _Splitter, split: Split) -> Split:
+    """The same number of parts, each shorter: the greedy cut again to a bound a little over
+    the mean part (raised step by step while it needs more parts), so that the last part is
+    not a short remainder and every run keeps a margin under M. Never more parts, never a
+    part over M; the greedy split when no lower bound keeps the count."""
+    k = len(split.parts)
+    if k < 2:
+        return split
+    mean = split.field_time_s / k
+    for factor in BALANCE_FACTORS:
+        bound = factor * mean
+        if bound >= split.max_run_s:
+            break
+        splitter.max_run_s = bound
+        try:
+            trial = splitter.run()
+        except SplitError:
+            continue
+        if len(trial.parts) == k:
+            return replace(trial, max_run_s=split.max_run_s, cut_to_s=bound)
+    return split
 
 
 @dataclass

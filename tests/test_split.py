@@ -100,6 +100,21 @@ def test_parts_fit_the_bound_and_partition_the_weeds(planned):
     assert split.field_time_s == pytest.approx(sum(p.field_time_s for p in split.parts))
 
 
+def test_balanced_parts_are_as_many_and_no_longer(planned):
+    problem, params, outcome = planned
+    max_s = 0.3 * outcome.metrics.field_time_s
+    greedy = split_mission(problem, params, outcome, max_run_s=max_s, balance=False)
+    even = split_mission(problem, params, outcome, max_run_s=max_s)
+    assert greedy.cut_to_s is None and even.max_run_s == greedy.max_run_s == max_s
+    assert len(even.parts) == len(greedy.parts)
+    longest = max(p.field_time_s for p in even.parts)
+    assert longest <= max(p.field_time_s for p in greedy.parts) + 1e-9
+    if even.cut_to_s is not None:
+        assert longest <= even.cut_to_s + 1e-9 < max_s
+    _check_parts(problem, params, outcome, even, (problem.start.x, problem.start.y))
+    _check_parts(problem, params, outcome, greedy, (problem.start.x, problem.start.y))
+
+
 def test_a_depot_elsewhere_and_a_bound_that_holds_the_whole_mission(planned):
     problem, params, outcome = planned
     depot = (36.0, 20.0)
@@ -209,6 +224,8 @@ def test_the_example_split_writes_valid_parts_and_an_index(example_split, tmp_pa
     index = json.loads((out / "parts.json").read_text())
     assert index["format"] == "weed-mission-parts" and index["version"] == 1
     assert index["max_run_min"] == 8
+    times = [p["field_time_s"] for p in index["parts"]]
+    assert index["cut_to_min"] is not None and max(times) <= 60 * index["cut_to_min"] < 8 * 60
     k = index["totals"]["parts"]
     assert k == len(index["parts"]) >= 4
     assert sorted(f.name for f in out.iterdir()) == sorted(
