@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import time
 
 import numpy as np
 import pytest
@@ -43,6 +44,29 @@ def _random_problem(seed: int, n: int, size: float = 50.0, margin: float = 6.0):
         Pose(size / 2, 0.5, math.radians(90.0)),
         PARAMS.robot,
     )
+
+
+def _clustered_problem(seed: int, corner, size: float, n_cluster: int, n_background: int):
+    """A square cluster of weeds in a 40 m field with a uniform background."""
+    rng = np.random.default_rng(seed)
+    cluster = np.array(corner) + rng.random((n_cluster, 2)) * size
+    xy = np.vstack([cluster, rng.random((n_background, 2)) * 40.0])
+    return make_problem(
+        [str(i) for i in range(len(xy))],
+        xy,
+        None,
+        box(-6, -6, 46, 46),
+        Pose(20.0, 0.5, math.radians(90.0)),
+        PARAMS.robot,
+    )
+
+
+def _dense_params(**optimized) -> PlanParams:
+    """Small test surveys planned the way dense ones are (length objective, corridors)."""
+    opt = dataclasses.replace(
+        PARAMS.optimized, hybrid_min_weeds=50, dense_min_weeds=50, **optimized
+    )
+    return dataclasses.replace(PARAMS, optimized=opt)
 
 
 @pytest.fixture(scope="module")
@@ -82,6 +106,42 @@ def test_deterministic() -> None:
     np.testing.assert_array_equal(a.path.poses, b.path.poses)
 
 
+class _SlowClock:
+    """A clock on which every reading is an hour after the previous one: any time budget in
+    the planner runs out at its first check."""
+
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def __call__(self) -> float:
+        self.t += 3600.0
+        return self.t
+
+
+@pytest.mark.parametrize(
+    "problem, params",
+    [
+        (_random_problem(7, 120), PARAMS),  # small survey: one tour, energy search
+        (_clustered_problem(4, (10.0, 10.0), 8.0, 300, 60), _dense_params()),  # hybrid
+    ],
+    ids=["tour", "hybrid"],
+)
+def test_stopping_does_not_depend_on_the_clock(problem, params, monkeypatch) -> None:
+    # Work is bounded by counts: a machine a million times slower (every clock reading an
+    # hour later) plans the same route. A wall- or CPU-time budget anywhere in the planner
+    # (its local search, the TSP under it, the corridors) would stop early here.
+    expected = plan(problem, params)
+    slow = _SlowClock()
+    for name in ("perf_counter", "process_time", "monotonic", "time"):
+        monkeypatch.setattr(time, name, slow)
+    got = plan(problem, params)
+    monkeypatch.undo()
+    assert slow.t > 0.0  # the planner did read the slowed clock
+    assert got.trace.get("builder") == expected.trace.get("builder")
+    np.testing.assert_array_equal(got.route.poses, expected.route.poses)
+    np.testing.assert_array_equal(got.path.poses, expected.path.poses)
+
+
 def test_strip_orders_are_valid_too() -> None:
     problem = _random_problem(5, 300, size=40.0)
     opt = OptimizedParams(strip_widths_m=(1.5,), try_tsp=False, local_search_rounds=1)
@@ -93,29 +153,6 @@ def test_strip_orders_are_valid_too() -> None:
 
     report = validate(result.path, problem, PARAMS, result.unreachable)
     assert report.ok, report.summary()
-
-
-def _clustered_problem(seed: int, corner, size: float, n_cluster: int, n_background: int):
-    """A square cluster of weeds in a 40 m field with a uniform background."""
-    rng = np.random.default_rng(seed)
-    cluster = np.array(corner) + rng.random((n_cluster, 2)) * size
-    xy = np.vstack([cluster, rng.random((n_background, 2)) * 40.0])
-    return make_problem(
-        [str(i) for i in range(len(xy))],
-        xy,
-        None,
-        box(-6, -6, 46, 46),
-        Pose(20.0, 0.5, math.radians(90.0)),
-        PARAMS.robot,
-    )
-
-
-def _dense_params(**optimized) -> PlanParams:
-    """Small test surveys planned the way dense ones are (length objective, corridors)."""
-    opt = dataclasses.replace(
-        PARAMS.optimized, hybrid_min_weeds=50, dense_min_weeds=50, **optimized
-    )
-    return dataclasses.replace(PARAMS, optimized=opt)
 
 
 def test_dense_cluster_goes_to_corridors_and_stays_valid() -> None:
