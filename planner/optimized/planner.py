@@ -22,7 +22,10 @@ without knowing how it was made.
 from __future__ import annotations
 
 import math
+import multiprocessing as mp
+import os
 import time
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -437,19 +440,8 @@ def _best_hybrid(pl: _Planner, levels: tuple[float, ...]) -> _Candidate | None:
     finalists, screened = _screen(pl, _sweep_plans(pl, levels))
     best = None
     finals: list[tuple[float, float, float]] = []
-    for sweep in finalists:
-        sub: dict = {
-            "builder": "hybrid",
-            "dense": {
-                "min_density": sweep.level,
-                "width_m": sweep.width,
-                "chunks": len(sweep.chunks),
-                "specs": sweep.specs,
-                "swept_share": round(float(sweep.covered.sum()) / len(pl.problem.weeds), 3),
-                "screened": screened,
-            },
-        }
-        route = pl.hybrid(sweep.chunks, sweep.covered, sub)
+    for sweep, (route, sub) in zip(finalists, _final_tours(pl, finalists), strict=True):
+        sub["dense"]["screened"] = screened
         if not pl.admissible(route):
             continue
         price = pl.price(route)
@@ -458,6 +450,53 @@ def _best_hybrid(pl: _Planner, levels: tuple[float, ...]) -> _Candidate | None:
     if best is not None:
         best.trace["dense"]["finalists"] = finals
     return best
+
+
+def _final_tour(pl: _Planner, sweep: _Sweep) -> tuple[np.ndarray, dict]:
+    """The hybrid route of one finalist sweep plan and its trace section."""
+    sub: dict = {
+        "builder": "hybrid",
+        "dense": {
+            "min_density": sweep.level,
+            "width_m": sweep.width,
+            "chunks": len(sweep.chunks),
+            "specs": sweep.specs,
+            "swept_share": round(float(sweep.covered.sum()) / len(pl.problem.weeds), 3),
+        },
+    }
+    route = pl.hybrid(sweep.chunks, sweep.covered, sub)
+    return route, sub
+
+
+# The finalists' tours are independent and each is deterministic, so they run in forked
+# worker processes when the machine has the cores: the same routes, in less wall time.
+_JOB: tuple[_Planner, list[_Sweep]] | None = None
+
+
+def _final_tour_job(i: int) -> tuple[np.ndarray, dict]:
+    assert _JOB is not None
+    return _final_tour(_JOB[0], _JOB[1][i])
+
+
+def _cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
+def _final_tours(pl: _Planner, finalists: list[_Sweep]) -> list[tuple[np.ndarray, dict]]:
+    """Every finalist's route and trace, in order; in parallel where cores and fork allow."""
+    global _JOB
+    workers = min(len(finalists), _cores())
+    if workers < 2 or "fork" not in mp.get_all_start_methods():
+        return [_final_tour(pl, sweep) for sweep in finalists]
+    _JOB = (pl, finalists)
+    try:
+        with ProcessPoolExecutor(workers, mp_context=mp.get_context("fork")) as pool:
+            return list(pool.map(_final_tour_job, range(len(finalists))))
+    finally:
+        _JOB = None
 
 
 def _sweep_plans(pl: _Planner, levels: tuple[float, ...]) -> dict[tuple[float, str], list[_Sweep]]:
