@@ -15,8 +15,8 @@ meets it); CPU time is printed beside wall time because the machine may be share
 from __future__ import annotations
 
 import argparse
+import os
 import sys
-import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -35,12 +35,19 @@ HEADER = (
 )
 
 
+def _cpu() -> float:
+    """CPU seconds of this process and of its reaped children (the planner tours its
+    finalists in worker processes)."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+
+
 def row(n: int, case: int, params: PlanParams, thesis_graph, thesis_beh) -> tuple[str, bool]:
     problem = thesis_problem(n, case, params)
     graph = run_planner(problem, params, "graph").metrics
-    cpu0 = time.process_time()
+    cpu0 = _cpu()
     out = run_planner(problem, params, "optimized")
-    cpu = time.process_time() - cpu0
+    cpu = _cpu() - cpu0
     m = out.metrics
     tg = thesis_graph[(n, case)]
     route_ref = tg.route_m if tg.route_m is not None else graph.route_length_m

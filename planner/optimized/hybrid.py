@@ -12,13 +12,14 @@ driven in whichever direction is cheaper.
 from __future__ import annotations
 
 import numpy as np
-from scipy import ndimage
 
 from geodesy.angles import wrap_angle
 
 
 def dense_components(xy: np.ndarray, cell: float, min_density: float, min_weeds: int) -> list:
     """Weed index arrays, one per 8-connected component of dense grid cells."""
+    from scipy import ndimage  # here: small surveys never need it, and it costs 0.1 s to import
+
     if len(xy) == 0:
         return []
     lo = xy.min(axis=0)
