@@ -38,6 +38,7 @@ sys.path.insert(0, str(ROOT))
 from mission.config import load_params  # noqa: E402
 from mission.errors import InputError  # noqa: E402
 from mission.reference import behavioral_table, comparison_table  # noqa: E402
+from mission.workers import fork_map  # noqa: E402
 from planner import registry as planners  # noqa: E402
 from planner.datasets import (  # noqa: E402
     CASES,
@@ -47,6 +48,7 @@ from planner.datasets import (  # noqa: E402
     UNIFORM_SHARE,
     thesis_problem,
 )
+from planner.optimized import set_parallel_map  # noqa: E402
 from planner.params import PlanParams  # noqa: E402
 from planner.pipeline import run_planner  # noqa: E402
 from planner.problem import make_problem  # noqa: E402
@@ -155,6 +157,7 @@ def main() -> int:
         help="override a parameter for every planner of the run (repeatable)",
     )
     args = ap.parse_args()
+    set_parallel_map(fork_map)  # as `mission plan` does: finalists' tours in worker processes
     try:
         params = load_params(None, args.set)
     except InputError as exc:

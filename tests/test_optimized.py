@@ -209,25 +209,29 @@ def test_the_best_narrow_and_the_best_wide_sweep_both_compete_on_their_final_rou
 
 
 def test_finalist_tours_in_worker_processes_give_the_same_plan(monkeypatch) -> None:
-    # two finalists (a narrow and a wide sweep plan): toured in two forked workers or one
-    # after the other, the plan is the same
-    import planner.optimized.planner as opt_planner
+    # two finalists (a narrow and a wide sweep plan): toured in two forked workers (the map
+    # `mission plan` installs) or one after the other, the plan is the same
+    import mission.workers
+    from planner.optimized import set_parallel_map
 
     problem = _clustered_problem(9, (10.0, 10.0), 12.0, 400, 40)
     params = _dense_params(corridor_widths_m=(0.9, 1.6))
-    monkeypatch.setattr(opt_planner, "_cores", lambda: 1)
     serial = plan(problem, params)
     assert len(serial.trace["dense"]["finalists"]) == 2
     spawned = []
-    real = opt_planner.ProcessPoolExecutor
+    real = mission.workers.ProcessPoolExecutor
 
     def pool(*args, **kwargs):
         spawned.append(args)
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(opt_planner, "_cores", lambda: 2)
-    monkeypatch.setattr(opt_planner, "ProcessPoolExecutor", pool)
-    parallel = plan(problem, params)
+    monkeypatch.setattr(mission.workers, "cores", lambda: 2)
+    monkeypatch.setattr(mission.workers, "ProcessPoolExecutor", pool)
+    previous = set_parallel_map(mission.workers.fork_map)
+    try:
+        parallel = plan(problem, params)
+    finally:
+        set_parallel_map(previous)
     assert spawned, "the finalists were not toured in workers"
     np.testing.assert_array_equal(parallel.route.poses, serial.route.poses)
     np.testing.assert_array_equal(parallel.path.poses, serial.path.poses)

@@ -264,6 +264,11 @@ def run(args: argparse.Namespace) -> int:
         problem = mark_unreachable(problem, params)
 
     say(f"planning {len(survey.ids)} weeds from {args.survey} with the {args.planner} planner …")
+    if args.planner == "optimized":  # its independent final tours run in worker processes
+        from mission.workers import fork_map
+        from planner.optimized import set_parallel_map
+
+        set_parallel_map(fork_map)
     outcome = run_planner(problem, params, args.planner)
     plan = build_plan(
         outcome,

@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING
 from planner.params import OptimizedParams
 
 if TYPE_CHECKING:
+    from planner.optimized.planner import ParallelMap
     from planner.params import PlanParams
     from planner.types import PlanResult, Problem
 
@@ -23,4 +24,11 @@ def plan(problem: Problem, params: PlanParams, opt: OptimizedParams | None = Non
     return _plan(problem, params, opt)
 
 
-__all__ = ["OptimizedParams", "plan"]
+def set_parallel_map(fn: ParallelMap | None) -> ParallelMap | None:
+    """Run the finalists' tours through ``fn(job, n)`` (forked workers; None: serially)."""
+    from planner.optimized.planner import set_parallel_map as _set
+
+    return _set(fn)
+
+
+__all__ = ["OptimizedParams", "plan", "set_parallel_map"]

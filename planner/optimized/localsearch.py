@@ -70,9 +70,7 @@ class DubinsLocalSearch:
         _, idx = cKDTree(pts).query(pts, k=kq)
         idx = np.asarray(idx).reshape(len(pts), kq)
         # neighbour targets of each visited target (as an array: moves are built with numpy)
-        self.nbrs = {
-            int(self.order[i]): self.order[row[row != i]] for i, row in enumerate(idx)
-        }
+        self.nbrs = {int(self.order[i]): self.order[row[row != i]] for i, row in enumerate(idx)}
         self.join = self.price(self.q[:-1], self.q[1:])  # join i: pose i -> pose i+1
 
     def price(self, q_from: np.ndarray, q_to: np.ndarray) -> np.ndarray:

@@ -22,10 +22,8 @@ without knowing how it was made.
 from __future__ import annotations
 
 import math
-import multiprocessing as mp
-import os
 import time
-from concurrent.futures import ProcessPoolExecutor
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -468,9 +466,22 @@ def _final_tour(pl: _Planner, sweep: _Sweep) -> tuple[np.ndarray, dict]:
     return route, sub
 
 
-# The finalists' tours are independent and each is deterministic, so they run in forked
-# worker processes when the machine has the cores: the same routes, in less wall time.
+# The finalists' tours are independent and each is deterministic, so a caller that may start
+# processes (the planner itself does no OS work) can have them run in parallel: it installs a
+# map with :func:`set_parallel_map` that calls ``job(i)`` for i in range(n) in *forked*
+# worker processes (the job reads the planner's state from this module, inherited by fork)
+# and returns the results in order. The routes are the same either way.
+ParallelMap = Callable[[Callable[[int], object], int], list]
+_PARALLEL_MAP: ParallelMap | None = None
 _JOB: tuple[_Planner, list[_Sweep]] | None = None
+
+
+def set_parallel_map(fn: ParallelMap | None) -> ParallelMap | None:
+    """Install the map the finalists' tours run through (None: one after the other);
+    returns the previous one."""
+    global _PARALLEL_MAP
+    previous, _PARALLEL_MAP = _PARALLEL_MAP, fn
+    return previous
 
 
 def _final_tour_job(i: int) -> tuple[np.ndarray, dict]:
@@ -478,23 +489,14 @@ def _final_tour_job(i: int) -> tuple[np.ndarray, dict]:
     return _final_tour(_JOB[0], _JOB[1][i])
 
 
-def _cores() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not Linux
-        return os.cpu_count() or 1
-
-
 def _final_tours(pl: _Planner, finalists: list[_Sweep]) -> list[tuple[np.ndarray, dict]]:
-    """Every finalist's route and trace, in order; in parallel where cores and fork allow."""
+    """Every finalist's route and trace, in order; through the parallel map if one is set."""
     global _JOB
-    workers = min(len(finalists), _cores())
-    if workers < 2 or "fork" not in mp.get_all_start_methods():
+    if _PARALLEL_MAP is None or len(finalists) < 2:
         return [_final_tour(pl, sweep) for sweep in finalists]
     _JOB = (pl, finalists)
     try:
-        with ProcessPoolExecutor(workers, mp_context=mp.get_context("fork")) as pool:
-            return list(pool.map(_final_tour_job, range(len(finalists))))
+        return list(_PARALLEL_MAP(_final_tour_job, len(finalists)))
     finally:
         _JOB = None
 
