@@ -10,10 +10,11 @@ nothing that matters here.
 The search prices tens of millions of joins on a large survey. Two things make it cheaper,
 both without changing a single value:
 
-* angles are reduced by ``x - 2 pi floor(x / 2 pi)``, not ``np.mod`` (10x faster; the same
-  value, since both subtract the same multiple of the same float 2 pi once, except where
-  the floor of the rounded quotient is off by one, within an ulp of a full turn, which the
-  snap turns into zero either way);
+* the angles of large arrays are reduced by ``x - 2 pi floor(x / 2 pi)``, not ``np.mod``
+  (10x faster per element; small arrays keep ``np.mod``, fewer calls). The same value:
+  both subtract the same multiple of the same float 2 pi once, except where the floor of
+  the rounded quotient is off by one, within an ulp of a full turn, which the snap turns
+  into zero either way;
 * with no curved weight and no turn penalty (dense surveys: the cost is the length) only
   the length is kept, with no arc or sharp-arc bookkeeping.
 """
@@ -25,10 +26,13 @@ import numpy as np
 _TWO_PI = 2.0 * np.pi
 _INV_TWO_PI = 1.0 / _TWO_PI
 _SNAP = 1e-9  # rad: an arc this close to a full turn is a round-off zero turn
+_FLOOR_MIN = 512  # arrays at least this large are reduced by floor, smaller ones by np.mod
 
 
 def _m(x: np.ndarray) -> np.ndarray:
     """x mod 2 pi in [-_SNAP, 2 pi - _SNAP): a round-off "full turn" comes out as ~0."""
+    if x.size < _FLOOR_MIN:  # three numpy calls beat six on small arrays (call overhead)
+        return np.mod(x + _SNAP, _TWO_PI) - _SNAP
     y = x + _SNAP
     k = np.floor(y * _INV_TWO_PI)
     k *= _TWO_PI
