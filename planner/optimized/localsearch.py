@@ -69,8 +69,10 @@ class DubinsLocalSearch:
         kq = min(n_neighbours + 1, len(pts))
         _, idx = cKDTree(pts).query(pts, k=kq)
         idx = np.asarray(idx).reshape(len(pts), kq)
-        # neighbour targets of each visited target (as an array: moves are built with numpy)
-        self.nbrs = {int(self.order[i]): self.order[row[row != i]] for i, row in enumerate(idx)}
+        self.nbrs = {
+            int(self.order[i]): [int(self.order[j]) for j in row if j != i]
+            for i, row in enumerate(idx)
+        }
         self.join = self.price(self.q[:-1], self.q[1:])  # join i: pose i -> pose i+1
 
     def price(self, q_from: np.ndarray, q_to: np.ndarray) -> np.ndarray:
@@ -113,19 +115,21 @@ class DubinsLocalSearch:
         dst: list[np.ndarray] = []
 
         # relocate: gaps next to t's geometric neighbours (gap g joins pose g and g + 1)
-        j = pos[self.nbrs[t]]
-        j = j[j > 0]
-        g = np.concatenate([j - 1, j])
-        gaps = np.unique(g[(g != i - 1) & (g != i)])  # sorted
-        inner = gaps[gaps < last]
-        append = bool(len(gaps)) and gaps[-1] == last
-        # reverse a..b (joins a-1 -> rev(b), rev(a) -> b+1) to make t and u consecutive
-        up, down = j[j > i], j[j < i]
-        ra = np.concatenate([np.full(len(up), i + 1), np.full(len(up), i), down, down + 1])
-        rb = np.concatenate([up, up - 1, np.full(len(down), i - 1), np.full(len(down), i)])
-        ok = (ra >= 1) & (ra < rb)
-        key = np.unique(ra[ok] * (last + 1) + rb[ok])  # sorted by (a, b), no repeats
-        rv = np.column_stack([key // (last + 1), key % (last + 1)]).astype(np.intp)
+        gaps = set()
+        rev = set()
+        for u in self.nbrs[t]:
+            j = int(pos[u])
+            if j <= 0:
+                continue
+            gaps.update(g for g in (j - 1, j) if g not in (i - 1, i))
+            # reverse a..b (joins a-1 -> rev(b), rev(a) -> b+1) to make t and u consecutive
+            if j > i:
+                rev.update(((i + 1, j), (i, j - 1)))
+            elif j < i:
+                rev.update(((j, i - 1), (j + 1, i)))
+        inner = np.array(sorted(g for g in gaps if g < last), dtype=np.intp)
+        append = last in gaps
+        rv = np.array(sorted((a, b) for a, b in rev if 1 <= a < b), dtype=np.intp).reshape(-1, 2)
         # Euclidean lower bounds on the new joins (a join costs at least its chord, and a
         # pass-by point is at most the slack from the centre): skip hopeless candidates.
         c_t, s_t = self.centres[t], self.offset_fraction * self.slack[t]
