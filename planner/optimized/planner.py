@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -437,19 +438,8 @@ def _best_hybrid(pl: _Planner, levels: tuple[float, ...]) -> _Candidate | None:
     finalists, screened = _screen(pl, _sweep_plans(pl, levels))
     best = None
     finals: list[tuple[float, float, float]] = []
-    for sweep in finalists:
-        sub: dict = {
-            "builder": "hybrid",
-            "dense": {
-                "min_density": sweep.level,
-                "width_m": sweep.width,
-                "chunks": len(sweep.chunks),
-                "specs": sweep.specs,
-                "swept_share": round(float(sweep.covered.sum()) / len(pl.problem.weeds), 3),
-                "screened": screened,
-            },
-        }
-        route = pl.hybrid(sweep.chunks, sweep.covered, sub)
+    for sweep, (route, sub) in zip(finalists, _final_tours(pl, finalists), strict=True):
+        sub["dense"]["screened"] = screened
         if not pl.admissible(route):
             continue
         price = pl.price(route)
@@ -458,6 +448,57 @@ def _best_hybrid(pl: _Planner, levels: tuple[float, ...]) -> _Candidate | None:
     if best is not None:
         best.trace["dense"]["finalists"] = finals
     return best
+
+
+def _final_tour(pl: _Planner, sweep: _Sweep) -> tuple[np.ndarray, dict]:
+    """The hybrid route of one finalist sweep plan and its trace section."""
+    sub: dict = {
+        "builder": "hybrid",
+        "dense": {
+            "min_density": sweep.level,
+            "width_m": sweep.width,
+            "chunks": len(sweep.chunks),
+            "specs": sweep.specs,
+            "swept_share": round(float(sweep.covered.sum()) / len(pl.problem.weeds), 3),
+        },
+    }
+    route = pl.hybrid(sweep.chunks, sweep.covered, sub)
+    return route, sub
+
+
+# The finalists' tours are independent and each is deterministic, so a caller that may start
+# processes (the planner itself does no OS work) can have them run in parallel: it installs a
+# map with :func:`set_parallel_map` that calls ``job(i)`` for i in range(n) in *forked*
+# worker processes (the job reads the planner's state from this module, inherited by fork)
+# and returns the results in order. The routes are the same either way.
+ParallelMap = Callable[[Callable[[int], object], int], list]
+_PARALLEL_MAP: ParallelMap | None = None
+_JOB: tuple[_Planner, list[_Sweep]] | None = None
+
+
+def set_parallel_map(fn: ParallelMap | None) -> ParallelMap | None:
+    """Install the map the finalists' tours run through (None: one after the other);
+    returns the previous one."""
+    global _PARALLEL_MAP
+    previous, _PARALLEL_MAP = _PARALLEL_MAP, fn
+    return previous
+
+
+def _final_tour_job(i: int) -> tuple[np.ndarray, dict]:
+    assert _JOB is not None
+    return _final_tour(_JOB[0], _JOB[1][i])
+
+
+def _final_tours(pl: _Planner, finalists: list[_Sweep]) -> list[tuple[np.ndarray, dict]]:
+    """Every finalist's route and trace, in order; through the parallel map if one is set."""
+    global _JOB
+    if _PARALLEL_MAP is None or len(finalists) < 2:
+        return [_final_tour(pl, sweep) for sweep in finalists]
+    _JOB = (pl, finalists)
+    try:
+        return list(_PARALLEL_MAP(_final_tour_job, len(finalists)))
+    finally:
+        _JOB = None
 
 
 def _sweep_plans(pl: _Planner, levels: tuple[float, ...]) -> dict[tuple[float, str], list[_Sweep]]:
