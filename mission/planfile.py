@@ -35,6 +35,7 @@ from planner.motion import (
     reverse_pieces,
     reverse_runs,
 )
+from planner.param_values import params_from_sections
 from planner.pipeline import PlanOutcome
 from planner.plandoc import (
     FORMAT,
@@ -42,10 +43,18 @@ from planner.plandoc import (
     PlanDocError,
     PlanDocument,
     PlanOrigin,
+    PlanPath,
     PlanPolygon,
+    PlanSurvey,
+    PlanTarget,
+    PlanVerdict,
+    PlanWeed,
+    StartPose,
+    UnreachableWeed,
     as_plan,
     check_version,
 )
+from planner.plandoc import Waypoint as DocWaypoint
 from planner.types import Path, Pose, Problem
 
 # Weeds and targets are rounded to micrometres on write. Path and route poses are written at
@@ -106,9 +115,7 @@ def build_plan(
     weeds = problem.weeds
     ids = weeds.ids
 
-    path_entry: dict[str, Any] = {"poses": _pose_list(result.path.poses)}
-    if has_reverse(result.path):
-        path_entry["reverse_runs"] = reverse_runs(reverse_pieces(result.path))
+    runs = reverse_runs(reverse_pieces(result.path)) if has_reverse(result.path) else None
     any_reverse = any(w.reverse for w in outcome.waypoints)
 
     wp_x = np.array([w.x for w in outcome.waypoints])
@@ -130,89 +137,132 @@ def build_plan(
     metrics["repaired_weeds"] = [ids[i] for i in result.repaired_weeds]
     metrics["repair_length_m"] = round(result.repair_length_m, 4)
 
-    return PlanDocument.from_dict(
-        {
-            "format": FORMAT,
-            "version": VERSION,
-            "generator": f"weed-mission {__version__}",
-            "created": datetime.now(UTC).isoformat(timespec="seconds"),
-            "frame": "ENU metres around origin: x east, y north, yaw radians CCW from east",
-            "origin": {
-                "lat": origin.lat,
-                "lon": origin.lon,
-                "alt": origin.alt,
-                **({"far_origin": True} if far_origin else {}),
-            },
-            "planner": result.planner,
-            "survey": {"source": survey_source, "weeds": len(weeds)},
-            "robot": params_dict,
-            "start": {"x": problem.start.x, "y": problem.start.y, "yaw": problem.start.yaw},
-            "field": _polygon_entry(problem.field, frame),
-            "obstacles": [
-                _polygon_entry(p, frame, name=n) for p, n in zip(obstacles, names, strict=True)
-            ],
-            "weeds": [
-                {
-                    "id": ids[i],
-                    "lat": float(weed_lat[i]),
-                    "lon": float(weed_lon[i]),
-                    "x": round(float(weeds.xy[i, 0]), XY_DECIMALS),
-                    "y": round(float(weeds.xy[i, 1]), XY_DECIMALS),
-                    "sigma": float(weeds.sigma[i]),
-                    "radius": round(float(weeds.radius[i]), XY_DECIMALS),
-                }
-                for i in range(len(weeds))
-            ],
-            "unreachable": [
-                {"id": u.weed_id, "reason": u.reason, "detail": u.detail}
-                for u in result.unreachable
-            ],
-            "targets": [
-                {
-                    "x": round(float(result.targets.xy[k, 0]), XY_DECIMALS),
-                    "y": round(float(result.targets.xy[k, 1]), XY_DECIMALS),
-                    "radius": round(float(result.targets.radius[k]), XY_DECIMALS),
-                    "weeds": [ids[j] for j in result.targets.members[k]],
-                }
-                for k in range(len(result.targets))
-            ],
-            "route": _pose_list(result.route.poses),
-            "path": path_entry,
-            "waypoints": [
-                {
-                    "seq": i,
-                    "lat": round(float(wp_lat[i]), 9),
-                    "lon": round(float(wp_lon[i]), 9),
-                    "x": round(w.x, 4),
-                    "y": round(w.y, 4),
-                    "speed_mps": w.speed_mps,
-                    "curved": w.curved,
-                    **({"reverse": w.reverse} if any_reverse else {}),
-                }
-                for i, w in enumerate(outcome.waypoints)
-            ],
-            "metrics": metrics,
-            "validation": {
-                "ok": outcome.validation.ok,
-                "violations": len(outcome.validation.violations),
-                "min_clearance_m": outcome.validation.min_clearance_m,
-                "summary": outcome.validation.summary(),
-            },
-            "warnings": list(warnings),
-        }
+    # The typed parts directly (not a dict read back by from_dict: at 100 000 weeds that
+    # round trip was seconds); tests/test_planfile.py checks both give the same document.
+    path_doc = PlanPath(
+        poses=result.path.poses,
+        reverse_runs=tuple((r[0], r[1]) for r in runs or ()),
+        omitted=frozenset() if runs is not None else frozenset({"reverse_runs"}),
+    )
+    wx = _rounded(weeds.xy, XY_DECIMALS)
+    wr = _rounded(weeds.radius, XY_DECIMALS)
+    wlat, wlon = np.asarray(weed_lat, dtype=float).tolist(), np.asarray(weed_lon, dtype=float)
+    wsig = weeds.sigma.astype(float).tolist()
+    txy = _rounded(result.targets.xy, XY_DECIMALS)
+    trad = _rounded(result.targets.radius, XY_DECIMALS)
+    wp_rev = frozenset() if any_reverse else frozenset({"reverse"})
+    glat = _rounded(wp_lat, 9)
+    glon = _rounded(wp_lon, 9)
+    field_poly = _polygon_part(_polygon_entry(problem.field, frame))
+    return PlanDocument(
+        format=FORMAT,
+        version=VERSION,
+        generator=f"weed-mission {__version__}",
+        created=datetime.now(UTC).isoformat(timespec="seconds"),
+        frame="ENU metres around origin: x east, y north, yaw radians CCW from east",
+        origin=PlanOrigin(
+            lat=origin.lat,
+            lon=origin.lon,
+            alt=origin.alt,
+            far_origin=far_origin,
+            omitted=frozenset() if far_origin else frozenset({"far_origin"}),
+        ),
+        planner=result.planner,
+        survey=PlanSurvey(source=survey_source, weeds=len(weeds)),
+        robot=params_from_sections(params_dict),
+        robot_sections=params_dict,
+        start=StartPose(x=problem.start.x, y=problem.start.y, yaw=problem.start.yaw),
+        field=field_poly,
+        obstacles=tuple(
+            _polygon_part(_polygon_entry(p, frame, name=n))
+            for p, n in zip(obstacles, names, strict=True)
+        ),
+        weeds=tuple(
+            PlanWeed(
+                id=ids[i],
+                lat=wlat[i],
+                lon=float(wlon[i]),
+                x=wx[i][0],
+                y=wx[i][1],
+                sigma=wsig[i],
+                radius=wr[i],
+            )
+            for i in range(len(weeds))
+        ),
+        unreachable=tuple(
+            UnreachableWeed(id=u.weed_id, reason=u.reason, detail=u.detail)
+            for u in result.unreachable
+        ),
+        targets=tuple(
+            PlanTarget(
+                x=txy[k][0],
+                y=txy[k][1],
+                radius=trad[k],
+                weeds=tuple(ids[j] for j in result.targets.members[k]),
+            )
+            for k in range(len(result.targets))
+        ),
+        route=result.route.poses,
+        path=path_doc,
+        waypoints=tuple(
+            DocWaypoint(
+                seq=i,
+                lat=glat[i],
+                lon=glon[i],
+                x=round(w.x, 4),
+                y=round(w.y, 4),
+                speed_mps=w.speed_mps,
+                curved=w.curved,
+                reverse=w.reverse,
+                omitted=wp_rev,
+            )
+            for i, w in enumerate(outcome.waypoints)
+        ),
+        metrics=metrics,
+        validation=PlanVerdict(
+            ok=outcome.validation.ok,
+            violations=len(outcome.validation.violations),
+            min_clearance_m=outcome.validation.min_clearance_m,
+            summary=outcome.validation.summary(),
+        ),
+        warnings=tuple(warnings),
+        omitted=frozenset({"autopilot"}),
     )
 
 
-def _pose_list(poses: np.ndarray) -> list[list[float]]:
-    """Poses as lists of floats, exactly (see XY_DECIMALS)."""
-    return np.asarray(poses, dtype=float).reshape(-1, 3).tolist()
+def _rounded(values: np.ndarray, decimals: int) -> list:
+    """Python's correctly rounded ``round`` of every value (numpy's differs in the last
+    digit now and then), as nested lists."""
+    arr = np.asarray(values, dtype=float)
+    if arr.ndim == 2:
+        return [[round(v, decimals) for v in row] for row in arr.tolist()]
+    return [round(v, decimals) for v in arr.tolist()]
+
+
+def _polygon_part(entry: dict[str, Any]) -> PlanPolygon:
+    """A :func:`_polygon_entry` as the document's part (what from_dict would make of it)."""
+    return PlanPolygon.from_dict(entry)
 
 
 def dumps_plan(plan: PlanDocument | Mapping[str, Any]) -> str:
     """Readable JSON: indented structure, but each pose / ring point on one line. A mapping
     is laid out as given (any JSON object; tests write partial ones)."""
-    data = plan.to_dict() if isinstance(plan, PlanDocument) else plan
+    if isinstance(plan, PlanDocument):
+        data = plan.to_dict()
+        # The pose arrays straight from numpy, not through lists of lists (see _dump).
+        if "route" in data:
+            data["route"] = plan.route
+        data["path"]["poses"] = plan.path.poses
+    else:
+        data = plan
     return _dump(data, 0) + "\n"
+
+
+# One encoder each, made once: json.dumps with non-default separators builds a new encoder
+# per call, which at 10^5 weeds and 10^6 poses was most of the writing time.
+_ROW = json.JSONEncoder(separators=(",", ":"))
+_FLAT = json.JSONEncoder(separators=(", ", ": "), allow_nan=False)
+_LIST = json.JSONEncoder(separators=(", ", ": "))
 
 
 def _is_leaf_list(value: Any) -> bool:
@@ -235,25 +285,33 @@ def _dump_lines(value: dict[str, Any], level: int) -> str:
     return "{\n" + ",\n".join(items) + "\n" + "  " * level + "}"
 
 
+def _rows(rows: list, level: int) -> str:
+    """A list of number lists, one per line: encoded in one call, then broken at the row
+    joints (a number's JSON text holds no bracket)."""
+    pad = "  " * (level + 1)
+    body = _ROW.encode(rows)[1:-1].replace("],[", "],\n" + pad + "[")
+    return "[\n" + pad + body + "\n" + "  " * level + "]"
+
+
 def _dump(value: Any, level: int) -> str:
     pad = "  " * (level + 1)
     end = "  " * level
+    if isinstance(value, np.ndarray):  # (M, 3) poses of a document: finite floats
+        return _rows(value.tolist(), level) if len(value) else "[]"
     if isinstance(value, dict):
         if not value:
             return "{}"
         if level >= 2 and all(_is_scalar(v) or _is_leaf_list(v) for v in value.values()):
-            return (
-                json.dumps(value, separators=(", ", ": "), allow_nan=False)
-                if _finite(value)
-                else _dump_lines(value, level)
-            )
+            return _FLAT.encode(value) if _finite(value) else _dump_lines(value, level)
         return _dump_lines(value, level)
     if isinstance(value, list):
         if not value:
             return "[]"
         if _is_leaf_list(value) or all(isinstance(v, str) for v in value):
-            return json.dumps(value, separators=(", ", ": "))
+            return _LIST.encode(value)
         if all(_is_leaf_list(v) for v in value):
+            if all(map(_finite_row, value)):
+                return _rows(value, level)
             return (
                 "[\n"
                 + ",\n".join(pad + json.dumps(v, separators=(",", ":")) for v in value)
@@ -265,6 +323,10 @@ def _dump(value: Any, level: int) -> str:
     if isinstance(value, float) and not math.isfinite(value):
         return "null"
     return json.dumps(value)
+
+
+def _finite_row(row: list) -> bool:
+    return all(not (isinstance(v, float) and not math.isfinite(v)) for v in row)
 
 
 def write_plan(path: str | FsPath, plan: PlanDocument | Mapping[str, Any]) -> None:

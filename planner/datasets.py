@@ -228,6 +228,32 @@ def obstacle_problem(set_id: int, params: PlanParams) -> Problem:
 # --- shared ------------------------------------------------------------------------------------
 
 
+# --- field scale (issue 18): a 10 ha pasture, far beyond the thesis's 1.44 ha ---------------
+
+SCALE_SIDE_M = 316.23  # a square of 10 ha
+SCALE_CLUSTERS = 40  # Gaussian patches of 3-12 m sigma, like the thesis's cases 2-4 at field size
+SCALE_SEED = 18
+
+
+def scale_clusters(seed: int = SCALE_SEED, side_m: float = SCALE_SIDE_M):
+    """The patches of :func:`generate_scale` for ``seed``: (mean x, mean y, sigma), metres."""
+    rng = np.random.default_rng(seed)
+    u = rng.random((SCALE_CLUSTERS, 3))
+    return tuple(
+        (round(10.0 + a * (side_m - 20.0), 3), round(10.0 + b * (side_m - 20.0), 3), 3.0 + 9.0 * c)
+        for a, b, c in u
+    )
+
+
+def generate_scale(n: int, seed: int = SCALE_SEED, side_m: float = SCALE_SIDE_M) -> np.ndarray:
+    """``n`` clustered weeds on a ``side_m`` square (default 10 ha), ENU metres: 20 % uniform,
+    80 % in :func:`scale_clusters` patches. The patches depend on ``seed`` only, so the
+    10 000 ... 200 000-weed surveys of one seed are one field at growing infestation."""
+    lo, hi = np.zeros(2), np.full(2, side_m)
+    rng = np.random.default_rng([seed, n])
+    return _sample(rng, n, scale_clusters(seed, side_m), lo, hi, UNIFORM_SHARE)[0]
+
+
 def sha256_of_points(xy: np.ndarray) -> str:
     """SHA-256 of the canonical text ``"x,y\\n"`` per point, fixed 6 decimals (micrometres)."""
     xy = np.round(np.asarray(xy, dtype=float).reshape(-1, 2), _DECIMALS) + 0.0  # no "-0"

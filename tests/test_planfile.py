@@ -136,3 +136,48 @@ def test_bad_directions_are_rejected_naming_the_field(tmp_path: Path, mutate, co
     with pytest.raises(InputError) as err:
         load_plan(f)
     assert column in str(err.value)
+
+
+def test_build_plan_makes_the_document_its_own_dict_reads_back() -> None:
+    """build_plan constructs the typed parts directly (no dict round trip, issue 18): the
+    document equals, part for part, the one from_dict reads from its dict, and re-writing
+    it changes no byte."""
+    import numpy as np
+    from _plans import plan_dict
+    from test_spurs import CORNER_WEED, L_SHAPE, PARAMS, _problem
+
+    from mission.config import params_to_dict
+    from mission.geo import EnuFrame, Origin
+    from mission.planfile import build_plan
+    from planner.pipeline import run_planner
+
+    problem = _problem(L_SHAPE, CORNER_WEED)
+    outcome = run_planner(problem, PARAMS, "behavioral")
+    origin = Origin(45.0, 7.0, 100.0)
+    xy = problem.weeds.xy
+    lat, lon, _ = EnuFrame(origin).to_geodetic(xy[:, 0], xy[:, 1])
+    doc = build_plan(
+        outcome,
+        problem,
+        origin=origin,
+        weed_lat=lat,
+        weed_lon=lon,
+        params_dict=params_to_dict(PARAMS),
+        survey_source="test",
+        obstacle_polygons=[L_SHAPE],
+        warnings=["a note"],
+    )
+    back = PlanDocument.from_dict(json.loads(dumps_plan(doc)))
+    for part in ("origin", "survey", "start", "field", "obstacles", "weeds", "unreachable"):
+        assert getattr(back, part) == getattr(doc, part), part
+    for part in ("targets", "waypoints", "validation", "warnings", "omitted"):
+        assert getattr(back, part) == getattr(doc, part), part
+    assert back.path.reverse_runs == doc.path.reverse_runs and back.path.reverse_runs
+    assert back.path.omitted == doc.path.omitted
+    assert np.array_equal(back.path.poses, doc.path.poses)
+    assert np.array_equal(back.route, doc.route)
+    assert back.robot == doc.robot and dict(back.metrics) == dict(doc.metrics)
+    assert dumps_plan(back) == dumps_plan(doc)
+    assert plan_dict(outcome, problem, PARAMS, origin, obstacles=[L_SHAPE])["weeds"] == [
+        w.to_dict() for w in doc.weeds
+    ]
