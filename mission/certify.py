@@ -437,19 +437,24 @@ def plan_acceptance_radius(plan: PlanDocument | Mapping[str, Any]) -> float:
 
 
 def fit_acceptance_radius(
-    plan: PlanDocument | Mapping[str, Any], budget_m: float | None = None
+    plan: PlanDocument | Mapping[str, Any],
+    budget_m: float | None = None,
+    items: Sequence[MissionItem] | None = None,
 ) -> float | None:
     """The largest acceptance radius, floored to the millimetre, at which the mission as sent
     keeps every corner cut within the tracking margin (inf: no corner binds; None: the wire's
     rounding alone exceeds the margin, so no radius does). ``mission plan`` uses it to
-    lower the default radius instead of refusing a plan it can make valid."""
+    lower the default radius instead of refusing a plan it can make valid; ``items``: the
+    plan's ArduPilot mission items when the caller has built them."""
     from mission.mission_items import plan_mission_items
     from mission.planfile import plan_origin
 
     plan = as_plan(plan)
     if budget_m is None:
         budget_m = plan.robot.robot.tracking_margin_m
-    sent = decode_mission(plan_mission_items(plan, ardupilot=True), ardupilot=True)
+    if items is None:
+        items = plan_mission_items(plan, ardupilot=True)
+    sent = decode_mission(items, ardupilot=True)
     x, y = independent_enu(plan_origin(plan), sent.lat, sent.lon)
     if len(sent.reverse) != max(len(x) - 1, 0):
         return None

@@ -24,6 +24,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
 from shapely.geometry import LineString, MultiPolygon, Point, Polygon
 from shapely.geometry.base import BaseGeometry
 from shapely.ops import unary_union
@@ -226,7 +227,7 @@ def simplify_outward(
 
 
 def _plan_path_geometry(plan: PlanDocument) -> BaseGeometry:
-    xy = [(float(p[0]), float(p[1])) for p in plan.path.poses]
+    xy = np.asarray(plan.path.poses[:, :2], dtype=float)  # millions of samples: no tuples
     if len(xy) < 2:
         xy = [(float(w.x), float(w.y)) for w in plan.waypoints]
     if len(xy) == 1:

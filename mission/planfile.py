@@ -28,6 +28,7 @@ from mission.errors import InputError
 from mission.fieldio import polygon_to_lonlat
 from mission.geo import EnuFrame, Origin
 from mission.jsonio import parse_json
+from planner import pathcodec
 from planner.motion import (
     direction_runs,
     flags_from_runs,
@@ -140,7 +141,7 @@ def build_plan(
     # The typed parts directly (not a dict read back by from_dict: at 100 000 weeds that
     # round trip was seconds); tests/test_planfile.py checks both give the same document.
     path_doc = PlanPath(
-        poses=result.path.poses,
+        pieces=pathcodec.encode(result.path.poses, result.path.curvature, result.path.reverse),
         reverse_runs=tuple((r[0], r[1]) for r in runs or ()),
         omitted=frozenset() if runs is not None else frozenset({"reverse_runs"}),
     )
@@ -219,14 +220,22 @@ def build_plan(
             for i, w in enumerate(outcome.waypoints)
         ),
         metrics=metrics,
-        validation=PlanVerdict(
-            ok=outcome.validation.ok,
-            violations=len(outcome.validation.violations),
-            min_clearance_m=outcome.validation.min_clearance_m,
-            summary=outcome.validation.summary(),
-        ),
+        validation=_verdict(outcome.validation),
         warnings=tuple(warnings),
         omitted=frozenset({"autopilot"}),
+    )
+
+
+def _verdict(report) -> PlanVerdict:
+    """The validator's verdict as written; none yet (the caller validates the path as the
+    file holds it: ``mission plan``): not ok, until it has."""
+    if report is None:
+        return PlanVerdict(ok=False, violations=0, min_clearance_m=None, summary="not validated")
+    return PlanVerdict(
+        ok=report.ok,
+        violations=len(report.violations),
+        min_clearance_m=report.min_clearance_m,
+        summary=report.summary(),
     )
 
 
@@ -252,7 +261,8 @@ def dumps_plan(plan: PlanDocument | Mapping[str, Any]) -> str:
         # The pose arrays straight from numpy, not through lists of lists (see _dump).
         if "route" in data:
             data["route"] = plan.route
-        data["path"]["poses"] = plan.path.poses
+        if "poses" in data["path"]:
+            data["path"]["poses"] = plan.path.poses
     else:
         data = plan
     return _dump(data, 0) + "\n"
@@ -488,16 +498,11 @@ def check_plan(plan: dict[str, Any], file: str) -> None:
         _ring(ob["enu"], file, f"obstacles[{i}].enu")
         _holes(ob, file, f"obstacles[{i}]")
     path = plan.get("path")
-    poses = path.get("poses") if isinstance(path, dict) else None
-    try:
-        arr = np.asarray(poses, dtype=float)
-    except (TypeError, ValueError):
-        arr = None
-    if arr is None or (
-        arr.size and (arr.ndim != 2 or arr.shape[1] != 3 or not np.isfinite(arr).all())
-    ):
-        raise InputError("must be a list of [x, y, yaw] numbers", file=file, column="path.poses")
-    _check_reverse_runs(path.get("reverse_runs", []), len(arr), file)
+    _check_reverse_runs(
+        path.get("reverse_runs", []) if isinstance(path, dict) else [],
+        _path_samples(path, file),
+        file,
+    )
     weeds = plan.get("weeds", [])
     if not isinstance(weeds, list):
         raise InputError("must be a list", file=file, column="weeds")
@@ -557,6 +562,49 @@ def check_plan(plan: dict[str, Any], file: str) -> None:
             raise InputError("must be an object", file=file, column="autopilot")
         if "acceptance_radius_m" in ap:
             _number(ap["acceptance_radius_m"], file, "autopilot.acceptance_radius_m", 0.0)
+
+
+def _path_samples(path: Any, file: str) -> int:
+    """The number of samples of ``path``: its ``poses`` (version 1) or its ``pieces``
+    (version 2, planner.pathcodec), checked for shape and finiteness."""
+    if isinstance(path, dict) and "pieces" in path:
+        if "poses" in path:
+            raise InputError(
+                "holds both 'poses' and 'pieces'; a plan gives one", file=file, column="path"
+            )
+        arr = _numbers(path["pieces"], 6)
+        if arr is None:
+            raise InputError(
+                "must be a list of [x, y, yaw, kappa, ds, n] numbers",
+                file=file,
+                column="path.pieces",
+            )
+        n = arr[:, 5] if arr.size else np.zeros(0)
+        bad = np.flatnonzero((n < 1) | (n != np.floor(n)))
+        if len(bad):
+            raise InputError(
+                f"sample count {path['pieces'][int(bad[0])][5]!r} is not a positive integer",
+                file=file,
+                column=f"path.pieces[{int(bad[0])}][5]",
+            )
+        return int(n.sum())
+    arr = _numbers(path.get("poses") if isinstance(path, dict) else None, 3)
+    if arr is None:
+        raise InputError("must be a list of [x, y, yaw] numbers", file=file, column="path.poses")
+    return len(arr)
+
+
+def _numbers(rows: Any, width: int) -> np.ndarray | None:
+    """``rows`` as a finite (k, width) float array, or None when it is not one."""
+    try:
+        arr = np.asarray(rows, dtype=float)
+    except (TypeError, ValueError, OverflowError):
+        return None
+    if arr.size == 0:
+        return arr.reshape(0, width)
+    if arr.ndim != 2 or arr.shape[1] != width or not np.isfinite(arr).all():
+        return None
+    return arr
 
 
 def _check_reverse_runs(runs: Any, m: int, file: str) -> None:

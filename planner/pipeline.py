@@ -33,7 +33,7 @@ from planner.waypoints import Waypoint, waypoints_from_path
 class PlanOutcome:
     result: PlanResult
     metrics: Metrics
-    validation: ValidationReport
+    validation: ValidationReport | None  # None: the caller validates (run_planner's validate)
     waypoints: list[Waypoint]
 
 
@@ -82,12 +82,15 @@ def _no_turn_room(
     return out
 
 
-def run_planner(problem: Problem, params: PlanParams, planner: str = "behavioral") -> PlanOutcome:
+def run_planner(
+    problem: Problem, params: PlanParams, planner: str = "behavioral", *, validate_path: bool = True
+) -> PlanOutcome:
     """Plan, patch any coverage gap the smoothing left, clear the path of obstacles and the
     field edge, run out straight past the end (``planner.runout``), then measure and validate.
 
     ``compute_time_s`` covers planning, repair, clearance, spurs and the run-out; validation is the judge,
-    not the work. Weeds the clearance step could not reach are given reverse spurs
+    not the work. ``validate_path=False`` leaves the verdict to the caller (``mission plan``
+    judges the path as the plan file holds it, once). Weeds the clearance step could not reach are given reverse spurs
     (``obstacles.reverse_spurs``); those still missed because no radius-R turn fits where they
     are are listed unreachable ("no_turn_room"), a reason the validator re-checks.
 
@@ -133,7 +136,7 @@ def run_planner(problem: Problem, params: PlanParams, planner: str = "behavioral
         n_unreachable=len(result.unreachable),
         compute_time_s=compute_time,
     )
-    report = validate(path, problem, params, result.unreachable)
+    report = validate(path, problem, params, result.unreachable) if validate_path else None
     waypoints = mission_waypoints(path, route, problem, params, result.unreachable)
     return PlanOutcome(result=result, metrics=metrics, validation=report, waypoints=waypoints)
 

@@ -31,7 +31,8 @@ from planner.param_values import ParamValueError, params_from_sections
 from planner.params import PlanParams
 
 FORMAT = "weed-mission-plan"
-VERSION = 1
+VERSION = 2  # 2: the path may be written as its pieces (``path.pieces``, planner.pathcodec)
+READS = (1, 2)  # version 1 (``path.poses`` only) still loads
 
 
 class PlanDocError(ValueError):
@@ -46,9 +47,12 @@ def check_version(data: Any) -> None:
     """The ``format`` and ``version`` a reader of this version accepts."""
     if not isinstance(data, Mapping) or data.get("format") != FORMAT:
         raise PlanDocError(f'not a weed-mission plan (expected "format": "{FORMAT}")')
-    if data.get("version") != VERSION:
+    version = data.get("version")
+    if isinstance(version, bool) or version not in READS:
         raise PlanDocError(
-            f"unsupported plan version {data.get('version')!r} (this tool reads {VERSION})",
+            f"unsupported plan version {version!r} (this tool reads "
+            + " and ".join(map(str, READS))
+            + "; a newer version of weed-mission wrote it)",
             field="version",
         )
 
@@ -86,15 +90,24 @@ def _rings(value: Any) -> tuple[tuple[tuple[float, ...], ...], ...]:
 def _poses(value: Any) -> np.ndarray:
     """(M, 3) float poses, read-only and the document's own: never a view of the caller's
     array (a new owner array, read-only, so the view's flag cannot be turned back on)."""
-    if _owned(value):
+    return _rows(value, 3)
+
+
+def _pieces(value: Any) -> np.ndarray:
+    """(P, 6) path pieces ``[x, y, yaw, kappa, ds, n]`` (planner.pathcodec), read like poses."""
+    return _rows(value, 6)
+
+
+def _rows(value: Any, width: int) -> np.ndarray:
+    if _owned(value, width):
         return value  # already converted (from_dict, then __post_init__): no second copy
     owner = np.array(value if value is not None else [], dtype=float)  # always a new array
     owner.flags.writeable = False
-    return owner.reshape(-1, 3)  # a view of the read-only owner
+    return owner.reshape(-1, width)  # a view of the read-only owner
 
 
-def _owned(value: Any) -> bool:
-    """An array :func:`_poses` made: a read-only (M, 3) view of a read-only owning array."""
+def _owned(value: Any, width: int = 3) -> bool:
+    """An array :func:`_rows` made: a read-only (M, width) view of a read-only owning array."""
     if not isinstance(value, np.ndarray) or value.flags.writeable or value.ndim != 2:
         return False
     owner = value.base
@@ -102,7 +115,7 @@ def _owned(value: Any) -> bool:
         isinstance(owner, np.ndarray)
         and owner.base is None
         and not owner.flags.writeable
-        and value.shape[1] == 3
+        and value.shape[1] == width
         and value.dtype == np.float64
     )
 
@@ -291,18 +304,66 @@ class PlanTarget(_Part):
 
 @dataclass(frozen=True, kw_only=True, eq=False)
 class PlanPath(_Part):
-    """The drivable path: (M, 3) poses [x, y, yaw] and the reverse pieces [first, end)."""
+    """The drivable path: (M, 3) poses [x, y, yaw] and the reverse pieces [first, end).
 
-    KEYS = ("poses", "reverse_runs")
-    OPTIONAL = frozenset({"reverse_runs"})
-    CONVERT = MappingProxyType({"poses": _poses, "reverse_runs": _runs})
+    Written either as the samples (``poses``, version 1) or as its constant-curvature runs
+    (``pieces``, :mod:`planner.pathcodec`): then ``poses`` holds their samples, decoded
+    once here, and only the pieces are written back."""
 
-    poses: np.ndarray
+    KEYS = ("poses", "pieces", "reverse_runs")
+    OPTIONAL = frozenset({"poses", "pieces", "reverse_runs"})
+    CONVERT = MappingProxyType({"poses": _poses, "pieces": _pieces, "reverse_runs": _runs})
+
+    poses: np.ndarray | None = None
+    pieces: np.ndarray | None = None
     reverse_runs: tuple[tuple[int, int], ...] = ()
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        omitted = set(self.omitted)
+        if self.pieces is None:
+            omitted.add("pieces")
+        else:
+            pieces = _pieces(self.pieces)
+            object.__setattr__(self, "pieces", pieces)
+            if self.poses is None or "poses" in omitted:
+                _check_pieces(pieces)
+                from planner.pathcodec import decode
+
+                owner = decode(pieces)  # the document's own: no second copy of a long path
+                owner.flags.writeable = False
+                object.__setattr__(self, "poses", owner.reshape(-1, 3))
+                omitted.add("poses")
+        if self.poses is None:
+            raise PlanDocError("needs 'poses' or 'pieces'", field="path")
         object.__setattr__(self, "poses", _poses(self.poses))  # the document's own copy
+        object.__setattr__(self, "omitted", frozenset(omitted))
+
+    def to_dict(self) -> dict[str, Any]:
+        out = super().to_dict()
+        if "pieces" in out:  # the sample count as the integer it is
+            out["pieces"] = [[*row[:5], int(row[5])] for row in out["pieces"]]
+        return out
+
+
+MAX_PIECE_SAMPLES = 10**8  # a path of 5000 km at 0.05 m: more is not a plan but an error
+
+
+def _check_pieces(pieces: np.ndarray) -> None:
+    """Pieces that can be decoded: finite, ``n`` a positive whole number, a bounded total."""
+    if not np.isfinite(pieces).all():
+        raise PlanDocError("must be finite numbers", field="path.pieces")
+    n = pieces[:, 5]
+    bad = np.flatnonzero((n < 1) | (n != np.floor(n)))
+    if len(bad):
+        raise PlanDocError(
+            f"sample count {n[bad[0]]!r} is not a positive whole number",
+            field=f"path.pieces[{int(bad[0])}][5]",
+        )
+    if n.sum() > MAX_PIECE_SAMPLES:
+        raise PlanDocError(
+            f"{n.sum():.0f} samples, more than {MAX_PIECE_SAMPLES}", field="path.pieces"
+        )
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -480,6 +541,7 @@ def as_plan(plan: PlanDocument | Mapping[str, Any]) -> PlanDocument:
 
 __all__ = [
     "FORMAT",
+    "READS",
     "VERSION",
     "AutopilotSettings",
     "PlanDocError",

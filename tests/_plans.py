@@ -67,3 +67,18 @@ def complete_plan(partial: dict[str, Any]) -> dict[str, Any]:
 def plan_document(partial: dict[str, Any]) -> PlanDocument:
     """:func:`complete_plan` as the typed document."""
     return PlanDocument.from_dict(complete_plan(partial))
+
+
+def path_poses(plan: dict[str, Any]) -> list[list[float]]:
+    """The path samples of a plan dict, whether written as ``path.pieces`` (version 2) or
+    ``path.poses`` (version 1), as lists."""
+    from planner.plandoc import PlanPath
+
+    return PlanPath.from_dict(plan["path"]).poses.tolist()
+
+
+def set_path_poses(plan: dict[str, Any], poses: Any) -> None:
+    """Give a plan dict the path ``poses`` (written sample by sample, ``path.poses``, which
+    every version reads), in place of its pieces or poses; other path keys are kept."""
+    rest = {k: v for k, v in plan["path"].items() if k not in ("poses", "pieces")}
+    plan["path"] = {"poses": [list(p) for p in poses], **rest}

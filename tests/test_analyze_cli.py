@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _plans import path_poses
 from _synthetic import arc_chain, synthetic_plan, write_synthetic_run
 
 from mission.cli import main
@@ -99,7 +100,7 @@ def test_smoothing_can_be_turned_off(runs, capsys):
 def test_plan_override(runs, capsys, tmp_path):
     out = _json(capsys, runs["offset"], "--plan", runs["plan_file"])
     assert out["cross_track_rmse_m"] == pytest.approx(0.10, abs=2e-3)
-    poses = np.asarray(runs["plan"]["path"]["poses"])
+    poses = np.asarray(path_poses(runs["plan"]))
     moved = poses.copy()  # the path 0.1 m to its left: where the offset run drove
     moved[:, 0] -= 0.1 * np.sin(poses[:, 2])
     moved[:, 1] += 0.1 * np.cos(poses[:, 2])

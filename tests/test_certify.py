@@ -12,6 +12,7 @@ import json
 
 import numpy as np
 import pytest
+from _plans import path_poses, set_path_poses
 from pyproj import Geod, Transformer
 
 from geodesy import TopocentricFrame
@@ -195,7 +196,7 @@ def test_origin_edit_is_caught(base):
 def test_path_shifted_3_m_is_refused_by_validate_upload_and_run(base, tmp_path, monkeypatch):
     """The issue: `validate` and `upload` refused it, `run` drove it without a word."""
     plan = copy.deepcopy(base)
-    plan["path"]["poses"] = [[x + 3.0, y, yaw] for x, y, yaw in plan["path"]["poses"]]
+    set_path_poses(plan, [[x + 3.0, y, yaw] for x, y, yaw in path_poses(plan)])
     cert = certify(plan)
     assert "waypoint_path" in _kinds(cert) and not cert.path.ok
     path = _save(tmp_path, plan)
@@ -210,7 +211,7 @@ def test_path_shifted_3_m_is_refused_by_validate_upload_and_run(base, tmp_path, 
 
 def test_refusal_names_force(base, tmp_path, monkeypatch, capsys):
     plan = copy.deepcopy(base)
-    plan["path"]["poses"] = [[x + 3.0, y, yaw] for x, y, yaw in plan["path"]["poses"]]
+    set_path_poses(plan, [[x + 3.0, y, yaw] for x, y, yaw in path_poses(plan)])
     path = _save(tmp_path, plan)
     _no_link(monkeypatch)
     argv = ["run", "udpout:127.0.0.1:9", "--plan", str(path), "--can", "virtual:c", "--log"]

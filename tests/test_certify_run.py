@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 
+from _plans import path_poses, set_path_poses
 from test_run_loop import Proc, _make_plan, run_argv, simulator
 
 from replay.logformat import read_run_log
@@ -14,7 +15,7 @@ def test_forced_run_is_logged_and_summarised(tmp_path):
     plan_file = _make_plan(tmp_path, n=3)
     plan = json.loads(plan_file.read_text())
     # The edit: path.poses shifted by 3 m (the waypoints, which the rover drives, not)
-    plan["path"]["poses"] = [[x + 3.0, y, yaw] for x, y, yaw in plan["path"]["poses"]]
+    set_path_poses(plan, [[x + 3.0, y, yaw] for x, y, yaw in path_poses(plan)])
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps(plan))
     log = tmp_path / "run.mcap"

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _plans import path_poses
 
 from mission.cli import main as mission
 from mission.planfile import load_plan
@@ -101,7 +102,7 @@ def test_plan_lists_the_uncertain_weed_unreachable_with_reason(planned: Path) ->
 
 def test_path_samples_dense_and_waypoints_follow_path(planned: Path) -> None:
     plan = load_plan(planned / "plan.json").to_dict()
-    poses = np.asarray(plan["path"]["poses"])
+    poses = np.asarray(path_poses(plan))
     steps = np.hypot(*np.diff(poses[:, :2], axis=0).T)
     assert steps.max() <= 0.10 + 1e-9
     wps = plan["waypoints"]
@@ -151,7 +152,7 @@ def test_plan_is_deterministic(planned: Path, tmp_path: Path) -> None:
     )
     a = load_plan(planned / "plan.json").to_dict()
     b = load_plan(tmp_path / "again.json").to_dict()
-    assert a["path"]["poses"] == b["path"]["poses"]
+    assert path_poses(a) == path_poses(b)
     assert a["waypoints"] == b["waypoints"]
 
 
@@ -235,7 +236,7 @@ def test_explicit_start_and_other_planners_round_trip_through_validate(
     plan = load_plan(out).to_dict()
     assert plan["planner"] == planner
     assert plan["start"]["x"] == 30.0 and abs(plan["start"]["yaw"] - math.pi / 2) < 1e-12
-    assert plan["path"]["poses"][0][:2] == [30.0, 3.0]
+    assert path_poses(plan)[0][:2] == [30.0, 3.0]
 
 
 def test_every_reachable_weed_is_within_reach_of_the_legs_the_autopilot_drives(
@@ -288,7 +289,7 @@ def test_write_invalid_keeps_a_rejected_plan_for_inspection(tmp_path: Path, caps
 def test_validate_sees_holes_in_the_field(planned: Path, tmp_path: Path, capsys) -> None:
     """A hole in the field (a pond inside the boundary) that the path crosses is a violation."""
     plan = json.loads((planned / "plan.json").read_text())
-    x, y = np.asarray(plan["path"]["poses"])[len(plan["path"]["poses"]) // 2, :2]
+    x, y = np.asarray(path_poses(plan))[len(path_poses(plan)) // 2, :2]
     plan["field"]["holes_enu"] = [
         [[x - 1, y - 1], [x - 1, y + 1], [x + 1, y + 1], [x + 1, y - 1], [x - 1, y - 1]]
     ]

@@ -12,6 +12,7 @@ import pyogrio
 import pytest
 import shapely
 from _gis import points, project, write_layer
+from _plans import path_poses
 from pyogrio import raw
 from shapely.geometry import Polygon
 
@@ -111,7 +112,7 @@ def test_geopackage_path_follows_the_plan(planned, tmp_path):
     gpkg = export(plan_file, "gpkg", tmp_path / "plan.gpkg")
     geoms, fields, _ = read_layer(gpkg, "path")
     assert len(geoms) == 1 and fields["planner"].tolist() == [plan["planner"]]
-    assert len(shapely.get_coordinates(geoms[0])) == len(plan["path"]["poses"])
+    assert len(shapely.get_coordinates(geoms[0])) == len(path_poses(plan))
     # The waypoints lie on the exported path (to the 9-decimal rounding of the waypoints).
     line = geoms[0]
     wp = shapely.points([[w["lon"], w["lat"]] for w in plan["waypoints"]])
@@ -215,3 +216,11 @@ def test_an_older_plan_without_seq_and_with_integer_ids(planned, tmp_path):
     ]
     _, fields, _ = read_layer(gpkg, "unreachable")
     assert fields["name"].tolist() == [str(u["id"]) for u in old["unreachable"]]
+
+
+def test_the_command_line_names_the_gis_formats_the_exporter_writes():
+    """`mission export` lists the GIS formats without importing pyogrio at start-up."""
+    from mission.commands import export
+    from mission.gisexport import GIS_FORMATS
+
+    assert export.GIS_FORMATS == GIS_FORMATS

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 import shapely
 from _paths import build_path
+from _plans import path_poses
 from shapely.geometry import Polygon, box
 
 from mission.cli import main as mission
@@ -166,7 +167,7 @@ def test_cli_plans_the_start_side_of_a_wall_and_validate_agrees(tmp_path: Path, 
     listed = {u["id"]: u["reason"] for u in plan["unreachable"]}
     assert listed == {f"w{k}": "disconnected" for k in range(len(SOUTH), len(SOUTH) + len(NORTH))}
     assert plan["validation"]["ok"]
-    assert not shapely.LineString(np.asarray(plan["path"]["poses"])[:, :2]).intersects(wall)
+    assert not shapely.LineString(np.asarray(path_poses(plan))[:, :2]).intersects(wall)
     assert mission(["validate", "--plan", str(out)]) == 0
     # a plan that claims a start-side weed is cut off fails re-validation
     plan["unreachable"].append({"id": "w0", "reason": "disconnected", "detail": ""})

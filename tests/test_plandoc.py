@@ -144,7 +144,7 @@ def test_absent_keys_stay_absent_and_unknown_keys_are_carried() -> None:
 @pytest.mark.parametrize(
     ("mutate", "field"),
     [
-        (lambda d: d.__setitem__("version", 2), "version"),
+        (lambda d: d.__setitem__("version", 3), "version"),
         (lambda d: d.pop("waypoints"), "waypoints"),
         (lambda d: d["waypoints"][0].pop("speed_mps"), "waypoints[0].speed_mps"),
         (lambda d: d["robot"].__setitem__("robto", {}), "robto"),

@@ -5,15 +5,21 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path as FsPath
+from typing import TYPE_CHECKING
 
 from shapely.geometry import Point, Polygon
 
 from mission.errors import EXIT_FAILURE, InputError
-from planner.plandoc import AutopilotSettings, PlanDocument
+from planner.plandoc import AutopilotSettings, PlanDocument, PlanVerdict
 from planner.registry import DEFAULT_PLANNER, PLANNERS
 from planner.types import Pose
+
+if TYPE_CHECKING:
+    from link.mavlink.items import MissionItem
+    from planner.validate import ValidationReport
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -122,6 +128,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "outputs as *.invalid.json / *.invalid.png for inspection; exit status stays 1",
     )
     p.add_argument("-q", "--quiet", action="store_true", help="print only errors")
+    p.add_argument(
+        "--timings",
+        action="store_true",
+        help="print the wall and CPU time of each stage (read, plan, build, check, write) "
+        "to stderr",
+    )
     p.set_defaults(func=run)
 
 
@@ -160,10 +172,12 @@ def run(args: argparse.Namespace) -> int:
     from mission.fieldio import check_weeds_in_field, default_field, read_field, read_obstacles
     from mission.geo import FRAME_RADIUS_M, EnuFrame, Origin, check_extent, origin_distances
     from mission.planfile import build_plan
+    from mission.stopwatch import NoStopwatch, Stopwatch
     from mission.survey import read_survey
     from planner.pipeline import run_planner
     from planner.problem import make_problem, turn_room_warnings
 
+    watch = Stopwatch() if getattr(args, "timings", False) else NoStopwatch()
     say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, file=sys.stderr))
     check_acceptance_radius(args)
     from mission.atomic import check_output
@@ -264,7 +278,10 @@ def run(args: argparse.Namespace) -> int:
         problem = mark_unreachable(problem, params)
 
     say(f"planning {len(survey.ids)} weeds from {args.survey} with the {args.planner} planner …")
-    outcome = run_planner(problem, params, args.planner)
+    watch.lap("read")  # the survey, field and obstacles, and the problem built from them
+    # The path is judged once, below, as the plan file holds it (certify).
+    outcome = run_planner(problem, params, args.planner, validate_path=False)
+    watch.lap("plan")  # planner, repair, clearance, spurs, run-out, metrics, validation, waypoints
     plan = build_plan(
         outcome,
         problem,
@@ -278,14 +295,20 @@ def run(args: argparse.Namespace) -> int:
         warnings=warnings,
         far_origin=far,
     )
-    report = outcome.validation
-    # The check `validate`, `upload` and `run` make (the mission as sent, the file's own
-    # agreement): a plan written here is one they accept.
+    watch.lap("build")
+    # The check `validate`, `upload` and `run` make (the path, the mission as sent, the
+    # file's own agreement): a plan written here is one they accept. The mission items do
+    # not depend on the acceptance radius: built once for both.
     from mission.certify import certify
+    from mission.mission_items import plan_mission_items
 
-    radius, note = choose_acceptance_radius(plan, args.acceptance_radius)
+    items = plan_mission_items(plan, ardupilot=True)
+    radius, note = choose_acceptance_radius(plan, args.acceptance_radius, items)
     plan = with_acceptance_radius(plan, radius)
-    cert = certify(plan)
+    cert = certify(plan, items=items)
+    report = cert.path
+    plan = with_verdict(plan, report)
+    watch.lap("certify")
     if not report.ok or not cert.ok:
         if args.write_invalid:
             from mission.atomic import write_files
@@ -328,12 +351,16 @@ def run(args: argparse.Namespace) -> int:
 
         outputs.append((args.geojson, render(plan, "geojson")))
     write_files(outputs)
+    watch.lap("write")
+    watch.report()
     if not args.quiet:
         print_summary(plan, FsPath(args.output), args)
     return 0
 
 
-def choose_acceptance_radius(plan: PlanDocument, requested: float | None) -> tuple[float, str]:
+def choose_acceptance_radius(
+    plan: PlanDocument, requested: float | None, items: Sequence[MissionItem] | None = None
+) -> tuple[float, str]:
     """The acceptance radius to certify and store the plan with, and a note for the user.
 
     ``--acceptance-radius`` is taken as given. Otherwise the default (0.25 m), lowered to the
@@ -344,7 +371,7 @@ def choose_acceptance_radius(plan: PlanDocument, requested: float | None) -> tup
     from mission.certify import fit_acceptance_radius, wire_rounding_m
     from planner.legs import DEFAULT_ACCEPTANCE_RADIUS_M
 
-    fitted = fit_acceptance_radius(plan)
+    fitted = fit_acceptance_radius(plan, items=items)
     margin = plan.robot.robot.tracking_margin_m
     if fitted is None:
         q = wire_rounding_m([float(w.lat) for w in plan.waypoints])
@@ -369,6 +396,20 @@ def choose_acceptance_radius(plan: PlanDocument, requested: float | None) -> tup
             "autopilot.acceptance_radius_m)"
         )
     return DEFAULT_ACCEPTANCE_RADIUS_M, ""
+
+
+def with_verdict(plan: PlanDocument, report: ValidationReport) -> PlanDocument:
+    """The plan with the path validator's verdict on its own path (``validation``)."""
+    return replace(
+        plan,
+        validation=PlanVerdict(
+            ok=report.ok,
+            violations=len(report.violations),
+            min_clearance_m=report.min_clearance_m,
+            summary=report.summary(),
+        ),
+        omitted=plan.omitted - {"validation"},
+    )
 
 
 def with_acceptance_radius(plan: PlanDocument, radius: float) -> PlanDocument:
