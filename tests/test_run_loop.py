@@ -238,6 +238,28 @@ def test_mavlink_loss_and_segments(tmp_path):
     assert len(acked) == t["tool"]["extracted"] and acked <= triggered
 
 
+def test_segments_option_drives_the_first_segments_and_holds(tmp_path):
+    """`mission run --segments 1` on a plan of several segments (a vehicle of 16 items): it
+    uploads the second segment during the first, takes it up, then holds and ends, exit 0."""
+    from mission.run.segments import plan_segments
+
+    plan = _make_plan(tmp_path, n=8)
+    assert len(plan_segments(load_plan(plan), 16, ardupilot=True)) >= 3
+    log = tmp_path / "run.mcap"
+    with simulator(plan, "--capacity", "16", speedup=10) as (sim, mav, can):
+        run = Proc(run_argv(mav, can, plan, log, "--segments", "1", "--json"))
+        code = run.wait(RUN_WALL_S)
+    assert code == 0, run.err
+    summary = json.loads([ln for ln in run.out.splitlines() if ln.startswith("{")][-1])
+    assert summary["end"].startswith("stopped after 1 of ") and summary["ok"]
+    assert summary["uploads"] == 2 and summary["segments"] >= 3
+    rl = read_run_log(log)
+    assert [e.text for e in rl.events if "active (waypoints" in e.text]  # one hand-over
+    assert any("vehicle set to HOLD" in e.text for e in rl.events)
+    t = truth(sim)
+    assert 0 < t["reached"] < len(load_plan(plan).waypoints)  # partway: the run was cut
+
+
 def test_gnss_dropout_pauses_triggering_and_resumes(tmp_path):
     plan = _make_plan(tmp_path, n=8)
     log = tmp_path / "run.mcap"

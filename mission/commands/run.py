@@ -120,6 +120,13 @@ def add_parser(subparsers) -> None:
         "(default 3 x the plan's field time + 120 s)",
     )
     g.add_argument(
+        "--segments",
+        type=int,
+        metavar="N",
+        help="drive only the first N mission segments of a plan larger than the vehicle holds: "
+        "HOLD at the hand-over to segment N + 1 and end the run (a partial run; exit 0)",
+    )
+    g.add_argument(
         "--min-removal",
         type=float,
         metavar="PCT",
@@ -153,6 +160,8 @@ def _config(args: argparse.Namespace):
         raise InputError("--min-removal must be a percentage, 0 .. 100")
     if args.capacity is not None and args.capacity < 3:
         raise InputError("--capacity must be at least 3")
+    if args.segments is not None and args.segments < 1:
+        raise InputError("--segments must be at least 1")
     return LoopConfig(
         extraction_time_s=args.extraction_time,
         margin_m=args.margin,
@@ -163,6 +172,7 @@ def _config(args: argparse.Namespace):
         capacity=args.capacity,
         verify=not args.no_verify,
         max_time_s=args.max_time,
+        max_segments=args.segments,
         hold_on_tool_fault=not args.continue_on_tool_fault,
         trigger_ahead_s=None if args.immediate_tool else LoopConfig.trigger_ahead_s,
         weed_speed_mps=args.weed_speed or None,

@@ -725,6 +725,13 @@ class CompanionLoop:
             ):
                 self._complete = True
             self._maybe_next_segment()
+            if self._segments_done():
+                n = self.cfg.max_segments
+                self.hold(f"drove the first {n} segments (--segments {n})")
+                self._drain_tool()
+                s.end = f"stopped after {n} of {len(self.handover.segments)} segments (--segments)"
+                s.ok = True
+                return
             if self.tool is not None and self.tool.tool_state == ToolState.FAULT:
                 self._tool_fault = True
             if self._tool_fault and self.cfg.hold_on_tool_fault:
@@ -743,6 +750,11 @@ class CompanionLoop:
                 raise MissionError(f"the mission did not end within {self._max_time():.0f} s")
             if not v.armed and v.heartbeat_t is not None and v.heartbeat_t > self._started_t + 1.0:
                 raise MissionError("the vehicle disarmed during the mission")
+
+    def _segments_done(self) -> bool:
+        """``max_segments`` segments driven: the rover has taken up the one after them."""
+        n = self.cfg.max_segments
+        return n is not None and self.handover.seg.index >= n
 
     def _drain_tool(self) -> None:
         """Let the last triggers finish, and the tool answer any it was given up on

@@ -47,6 +47,9 @@ class LoopConfig:
     sync_timeout_s: float = 10.0  # wall seconds to wait for telemetry before starting
     link_lost_s: float = 10.0  # vehicle seconds without HEARTBEAT before giving up
     max_time_s: float | None = None  # vehicle seconds for the whole mission (None: from plan)
+    # drive only the first N segments: HOLD and end the run at the hand-over to segment N + 1
+    # (a partial run, e.g. the first hours of a field of days: benchmarks/scale_segments.py)
+    max_segments: int | None = None
     hold_on_tool_fault: bool = True
     rate: float | None = None  # vehicle clock rate if known (else SIM_SPEED, else measured)
     lockstep: bool = True  # report progress to a simulator that offers lockstep
