@@ -231,7 +231,38 @@ def distance_to_polyline(points: np.ndarray, xy: np.ndarray) -> np.ndarray:
     xy = xy[:, :2]
     if len(xy) == 1:
         return np.hypot(*(points - xy[0]).T)
-    return distance_to_segments(points, xy[:-1], xy[1:])
+    return _polyline_index(xy).distance(points)
+
+
+# A field-scale path (millions of samples) is measured against several times in a row: the
+# coverage check, the metrics, the validator, the waypoints (issue 18). Building its index is
+# most of each measurement, so the index of the last long polyline is kept, found again by
+# the polyline's shape and a hash of its coordinates (the same numbers give the same index,
+# so every answer is the one a fresh index gives). Shorter polylines are indexed anew: cheap.
+_CACHE_MIN_VERTICES = 1_000_000
+_cached: list[tuple[tuple[tuple[int, ...], bytes], SegmentIndex]] = []
+
+
+def _polyline_index(xy: np.ndarray) -> SegmentIndex:
+    if len(xy) < _CACHE_MIN_VERTICES:
+        return SegmentIndex(xy[:-1], xy[1:])
+    import hashlib
+
+    own = np.ascontiguousarray(xy)
+    key = (xy.shape, hashlib.blake2b(own.data, digest_size=16).digest())
+    if _cached and _cached[0][0] == key:
+        return _cached[0][1]
+    _cached.clear()  # the old index goes before the new one is built: one at a time in memory
+    if own is xy or own.base is not None:
+        own = own.copy()  # the index's own coordinates: the caller may change xy later
+    index = SegmentIndex(own[:-1], own[1:])
+    _cached.append((key, index))
+    return index
+
+
+def clear_polyline_cache() -> None:
+    """Forget the kept index (its memory is the size of the path's coordinates, several times)."""
+    _cached.clear()
 
 
 COVER_EPS_M = 1e-6  # slack on r_i for floating-point ties

@@ -142,3 +142,24 @@ def test_distance_on_a_path_with_nearly_even_spacing():
     )
     pts = rng.uniform(xy.min(0) - 3, xy.max(0) + 3, (400, 2))
     np.testing.assert_allclose(distance_to_polyline(pts, xy), _brute_distance(pts, xy), atol=1e-12)
+
+
+def test_a_long_polylines_index_is_kept_and_answers_as_a_fresh_one():
+    """distance_to_polyline keeps the index of the last path of >= 1e6 samples (issue 18):
+    the same answers as a new index, and a changed polyline is indexed anew."""
+    import numpy as np
+
+    from planner import geometry as g
+
+    rng = np.random.default_rng(3)
+    xy = np.cumsum(rng.random((g._CACHE_MIN_VERTICES + 10, 2)) * 0.03, axis=0)
+    pts = xy[::5000] + rng.normal(size=(len(xy[::5000]), 2)) * 0.3
+    g.clear_polyline_cache()
+    fresh = g.SegmentIndex(xy[:-1], xy[1:]).distance(pts)
+    assert np.array_equal(g.distance_to_polyline(pts, xy), fresh)
+    assert np.array_equal(g.distance_to_polyline(pts, xy.copy()), fresh)  # found again
+    xy[: len(xy) // 2] += 5.0  # the caller edits its array: not the kept index's coordinates
+    moved = g.SegmentIndex(xy[:-1], xy[1:]).distance(pts)
+    assert np.array_equal(g.distance_to_polyline(pts, xy), moved)
+    assert not np.array_equal(moved, fresh)
+    g.clear_polyline_cache()

@@ -1,0 +1,165 @@
+"""A field-scale plan driven in segments against `mission sim` (issue 18).
+
+    .venv/bin/python benchmarks/scale_segments.py --plan /tmp/weed-scale-bench/plan_behavioral_100000.json
+
+A 100 000-weed plan is some hundreds of mission segments and days of simulated driving, so
+this runs the *first* ``--segments`` of them (default 3): `mission sim` with a mission memory
+of ``--capacity`` items (default 700, what ArduPilot Rover holds on a board without an SD
+card; `mission sim --capacity`), lockstep, and `mission run --segments N`, which uploads
+segment 1, drives, uploads each next segment during the tail of the one before, and holds at
+the hand-over to segment N + 1. Reported: the segment count of the whole plan, uploads and
+hand-overs done, weeds the simulated tool extracted (its ground truth) against the weeds
+the planned path covers over the distance the rover drove, wall, CPU and peak RSS of
+`mission run` (whose start loads, certifies and cuts the whole plan).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+import numpy as np  # noqa: E402
+
+from mission.bench import machine_info, replace_section  # noqa: E402
+from mission.simproc import running_sim, sim_argv  # noqa: E402
+
+
+def run_child(cmd: list[str], timeout_s: float) -> tuple[int, float, float, float, str, str]:
+    """(exit status, wall s, CPU s, peak RSS MB, stdout, stderr) of ``cmd``, bounded."""
+    import subprocess
+
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    with tempfile.TemporaryFile("w+") as out, tempfile.TemporaryFile("w+") as err:
+        t0 = time.perf_counter()
+        proc = subprocess.Popen(cmd, stdout=out, stderr=err, env=env, cwd=ROOT)
+        killer = threading.Timer(timeout_s, proc.kill)
+        killer.start()
+        try:
+            _, status, usage = os.wait4(proc.pid, 0)
+        finally:
+            killer.cancel()
+        wall = time.perf_counter() - t0
+        proc.returncode = os.waitstatus_to_exitcode(status)
+        out.seek(0)
+        err.seek(0)
+        return (
+            proc.returncode,
+            wall,
+            usage.ru_utime + usage.ru_stime,
+            usage.ru_maxrss / 1024.0,
+            out.read(),
+            err.read(),
+        )
+
+
+def covered_by_driven(plan_file: Path, driven_m: float) -> tuple[int, int]:
+    """(weeds the plan's path covers in its first ``driven_m`` metres, reachable weeds)."""
+    from mission.planfile import load_plan, plan_problem
+    from planner.geometry import within_reach
+
+    doc = load_plan(plan_file)
+    poses = doc.path.poses
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(poses[:, :2], axis=0).T))])
+    upto = poses[: int(np.searchsorted(s, driven_m, side="right")), :2]
+    problem, unreachable = plan_problem(doc)
+    skip = {u.weed_index for u in unreachable}
+    idx = np.array([i for i in range(len(problem.weeds)) if i not in skip], dtype=np.intp)
+    if len(upto) == 0:
+        return 0, len(idx)
+    hit, _ = within_reach(problem.weeds.xy[idx], problem.weeds.radius[idx], upto)
+    return int(hit.sum()), len(idx)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument("--plan", required=True, help="a plan file (e.g. from scale_bench.py)")
+    ap.add_argument("--segments", type=int, default=3, help="segments to drive (default 3)")
+    ap.add_argument("--capacity", type=int, default=700, help="vehicle mission items (700)")
+    ap.add_argument("--speedup", type=float, default=50.0, help="simulator speed-up ceiling")
+    ap.add_argument("--timeout", type=float, default=5400.0, help="wall s for the run")
+    ap.add_argument("--log", default="/tmp/weed-scale-bench/segments.mcap")
+    ap.add_argument("--no-docs", action="store_true")
+    args = ap.parse_args()
+    plan = Path(args.plan)
+    log = Path(args.log)
+    log.parent.mkdir(parents=True, exist_ok=True)
+    log.unlink(missing_ok=True)
+    extra = ["--capacity", str(args.capacity), "--seed", "1", "--wait-for-companion"]
+    extra += ["--duration", "1000000"]
+    t0 = time.perf_counter()
+    with running_sim(sim_argv(plan, args.speedup, *extra), cwd=ROOT, ready_timeout_s=1800) as sim:
+        sim_ready_s = time.perf_counter() - t0
+        cmd = [sys.executable, "-m", "mission", "run", sim.addresses["mavlink"]]
+        cmd += ["--plan", str(plan), "--can", sim.addresses["can"], "--log", str(log)]
+        cmd += ["--json", "--retries", "30", "--segments", str(args.segments)]
+        code, wall, cpu, rss, out, err = run_child(cmd, args.timeout)
+    truth = sim.stopped
+    lines = [ln for ln in out.splitlines() if ln.startswith("{")]
+    summary = json.loads(lines[-1]) if lines else {}
+    driven = float(truth.get("odometer_m", 0.0))
+    covered, reachable = covered_by_driven(plan, driven)
+    extracted = int(truth.get("tool", {}).get("extracted", 0))
+    doc_meta = json.loads(plan.read_text())
+    result = {
+        "exit": code,
+        "end": summary.get("end", (err.strip().splitlines() or ["?"])[-1][:200]),
+        "segments_total": summary.get("segments"),
+        "uploads": summary.get("uploads"),
+        "weeds": doc_meta["survey"]["weeds"],
+        "waypoints": len(doc_meta["waypoints"]),
+        "plan_field_time_h": doc_meta["metrics"]["field_time_s"] / 3600,
+        "sim_time_s": truth.get("sim_time_s"),
+        "driven_m": driven,
+        "covered": covered,
+        "reachable": reachable,
+        "extracted": extracted,
+        "late_triggers": summary.get("late_triggers"),
+        "run_wall_s": wall,
+        "run_cpu_s": cpu,
+        "run_rss_mb": rss,
+        "sim_ready_s": sim_ready_s,
+        "load": os.getloadavg()[0],
+    }
+    print(json.dumps(result, indent=1))
+    body = (
+        "## Field scale in segments: the first segments of the 100 000-weed plan against "
+        "`mission sim`\n\n"
+        f"Command: `python benchmarks/scale_segments.py --plan PLAN --segments {args.segments}"
+        f" --capacity {args.capacity} --speedup {args.speedup:g}` (PLAN: scale_bench's "
+        f"{result['weeds']}-weed behavioral plan)\n\n"
+        f"Measured on: {machine_info()}; load average (1 min) at the end {result['load']:.1f}\n\n"
+        f"The whole plan: {result['weeds']} weeds, {result['waypoints']} waypoints, "
+        f"{result['segments_total']} segments of ≤ {args.capacity} mission items, "
+        f"{result['plan_field_time_h']:.1f} h of planned field time. What ran: `mission sim "
+        f"--capacity {args.capacity}` (lockstep, speed-up ceiling {args.speedup:g}) and "
+        f"`mission run --segments {args.segments}`: {result['uploads']} uploads "
+        f"({args.segments} hand-overs), {driven:.0f} m driven in {result['sim_time_s']:.0f} s "
+        "of simulated time, then HOLD.\n\n"
+        "| run end | exit | uploads | driven m | sim s | weeds the path covers over the "
+        "driven distance | extracted (tool) | late triggers | `mission run` wall s | CPU s | "
+        "peak RSS MB | simulator start s |\n|" + "---|" * 12 + "\n"
+        f"| {result['end']} | {code} | {result['uploads']} | {driven:.0f} | "
+        f"{result['sim_time_s']} | {covered} of {reachable} | {extracted} | "
+        f"{result['late_triggers']} | {wall:.0f} | {cpu:.0f} | {rss:.0f} | {sim_ready_s:.0f} |\n\n"
+        "The covered count is the planned path's first *driven* metres, so a weed near the "
+        "stop may fall on either side of it.\n"
+    )
+    print(body)
+    if not args.no_docs:
+        replace_section(ROOT / "docs" / "benchmarks.md", "scale_segments", body)
+    return 0 if code == 0 else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
