@@ -154,6 +154,41 @@ def bench_one(n: int, planner: str, seed: int, work: Path, export: bool, timeout
     return row
 
 
+def rows_from_log(text: str) -> list[Row]:
+    """The rows a run printed to stderr as each size finished (its table lines), for
+    ``--from-log``: the docs and the plot of a run that was stopped before the largest size."""
+    rows = []
+    for line in text.splitlines():
+        c = [x.strip() for x in line.strip().strip("|").split("|")]
+        if len(c) != 16 or not c[0].isdigit():
+            continue
+        names = ("read", "plan", "build", "certify", "write")
+        stages = {
+            k: (float(v), float("nan")) for k, v in zip(names, c[5].split(" / "), strict=True)
+        }
+        samples, pieces = c[8].replace("(", "").replace(")", "").split()
+        val_wall, val_cpu = c[11].replace("(", "").replace(")", "").split()
+        exp = c[13].replace("(", "").replace(")", "").split()
+        row = Row(
+            weeds=int(c[0]),
+            planner=c[1],
+            plan=Run(float(c[2]), float(c[3]), float(c[4]), 0),
+            stages=stages,
+            plan_mb=float(c[7]),
+            samples=int(samples),
+            pieces=int(pieces),
+            waypoints=int(c[9]),
+            route_m=float(c[10]) * 1000,
+            valid=c[14] == "yes",
+            validate=Run(float(val_wall), float(val_cpu), float(c[12]), 0),
+            export=Run(float(exp[0]), float("nan"), float("nan"), 0) if len(exp) == 2 else None,
+            export_mb=float(exp[1]) if len(exp) == 2 else 0.0,
+            load=c[15],
+        )
+        rows.append(row)
+    return rows
+
+
 def table(rows: list[Row]) -> str:
     head = (
         "| weeds | planner | plan wall s | plan CPU s | peak RSS MB | read / plan / build / "
@@ -242,6 +277,11 @@ def main() -> int:
         help="sizes measured at once (on a shared machine, more of its CPU: wall times then "
         "include this benchmark's own contention; CPU time and RSS are each process's own)",
     )
+    ap.add_argument(
+        "--from-log",
+        metavar="FILE",
+        help="no measuring: the table and plot from the rows an earlier run printed to stderr",
+    )
     args = ap.parse_args()
     work = Path(args.work)
     work.mkdir(parents=True, exist_ok=True)
@@ -256,8 +296,11 @@ def main() -> int:
         print(table([row]).splitlines()[-1], file=sys.stderr, flush=True)
         return row
 
-    with ThreadPoolExecutor(max_workers=max(1, args.jobs)) as pool:
-        rows = list(pool.map(one, cases))
+    if args.from_log:
+        rows = rows_from_log(Path(args.from_log).read_text())
+    else:
+        with ThreadPoolExecutor(max_workers=max(1, args.jobs)) as pool:
+            rows = list(pool.map(one, cases))
     body = (
         "## Field scale: 10 000 … 200 000 weeds on 10 ha (issue 18)\n\n"
         "Command: `python benchmarks/scale_bench.py"

@@ -31,8 +31,29 @@ def path_through(poses: np.ndarray, radius: float, step: float = PATH_STEP_M) ->
         single[:, 2] = dubins.wrap_angle(single[:, 2])
         return Path(poses=single, curvature=np.zeros(1))
     sol = dubins.shortest(poses[:-1], poses[1:], radius)
-    samples, curvature, _ = dubins.sample_many(poses[:-1], sol.word, sol.segments, radius, step)
-    return Path(poses=samples, curvature=curvature)
+    n = len(poses) - 1
+    if n <= _JOINS_PER_PASS:
+        samples, curvature, _ = dubins.sample_many(poses[:-1], sol.word, sol.segments, radius, step)
+        return Path(poses=samples, curvature=curvature)
+    # A field-scale route (10^5 joins, 10^7 samples): sampled a slice of joins at a time, so
+    # the vectorised pass's temporaries (some ten arrays the size of the path) stay small.
+    # Each join's samples depend on that join alone: the result is the one-pass result.
+    parts, curvs = [], []
+    for i in range(0, n, _JOINS_PER_PASS):
+        j = min(i + _JOINS_PER_PASS, n)
+        xy, k, _ = dubins.sample_many(
+            poses[i:j], sol.word[i:j], sol.segments[i:j], radius, step, include_end=j == n
+        )
+        parts.append(xy)
+        curvs.append(k)
+    if len(parts[-1]) == 1 and sum(len(k) for k in curvs[:-1]):
+        # the last slice was all zero-length joins: its end sample repeats the curvature of
+        # the last sample before it, as in one pass
+        curvs[-1] = np.array([next(k for k in reversed(curvs[:-1]) if len(k))[-1]])
+    return Path(poses=np.concatenate(parts), curvature=np.concatenate(curvs))
+
+
+_JOINS_PER_PASS = 4096  # joins sampled in one vectorised pass (see path_through)
 
 
 def concat(paths: Sequence[Path], *, tol: float = 1e-6) -> Path:

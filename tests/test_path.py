@@ -113,3 +113,22 @@ def test_path_length_is_exact_on_arcs() -> None:
     assert circle.length < 0.98 * 2 * np.pi * R
     straight = Path(np.array([[0.0, 0.0, 0.0], [3.0, 4.0, 0.0]]), np.zeros(2))
     assert path_length(straight) == pytest.approx(5.0)
+
+
+@pytest.mark.parametrize("tail_repeats", [0, 5])
+def test_path_through_in_slices_is_the_one_pass_result_bit_for_bit(monkeypatch, tail_repeats):
+    """A long route is sampled a slice of joins at a time (issue 18: memory); the samples
+    and curvatures are exactly those of one pass, also when the last slice joins a pose to
+    itself only."""
+    import planner.path as path_mod
+
+    rng = np.random.default_rng(5)
+    poses = np.column_stack(
+        [np.cumsum(rng.random(60) * 6), rng.random(60) * 10, rng.random(60) * 6.3]
+    )
+    poses = np.vstack([poses, np.repeat(poses[-1:], tail_repeats, axis=0)])
+    whole = path_through(poses, 2.0)
+    monkeypatch.setattr(path_mod, "_JOINS_PER_PASS", 7 if tail_repeats == 0 else 5)
+    sliced = path_mod.path_through(poses, 2.0)
+    assert np.array_equal(sliced.poses, whole.poses)
+    assert np.array_equal(sliced.curvature, whole.curvature)
