@@ -460,7 +460,7 @@ def check_plan(plan: dict[str, Any], file: str) -> None:
     wps = plan.get("waypoints")
     if not isinstance(wps, list) or not wps:
         raise InputError("must be a non-empty list", file=file, column="waypoints")
-    for i, w in enumerate(wps):
+    for i, w in enumerate(() if _waypoints_fine(wps) else wps):
         where = f"waypoints[{i}]"
         if not isinstance(w, dict):
             raise InputError("must be an object", file=file, column=where)
@@ -507,7 +507,7 @@ def check_plan(plan: dict[str, Any], file: str) -> None:
     if not isinstance(weeds, list):
         raise InputError("must be a list", file=file, column="weeds")
     odd_ids: list[str] = []
-    for i, w in enumerate(weeds):
+    for i, w in enumerate(() if _weeds_fine(weeds) else weeds):
         if not isinstance(w, dict):
             raise InputError("must be an object", file=file, column=f"weeds[{i}]")
         if "id" not in w:
@@ -605,6 +605,53 @@ def _numbers(rows: Any, width: int) -> np.ndarray | None:
     if arr.ndim != 2 or arr.shape[1] != width or not np.isfinite(arr).all():
         return None
     return arr
+
+
+# A plan of 10^5 weeds and waypoints is checked in bulk first: when every record is a plain
+# object of plain finite numbers in range (what `mission plan` writes), the per-record loop,
+# which names the first bad field, is skipped; otherwise it runs and finds it.
+def _column_fine(rows: list, key: str, lo: float, hi: float, default: Any = None) -> bool:
+    try:
+        col = [r[key] for r in rows] if default is None else [r.get(key, default) for r in rows]
+    except KeyError:
+        return False
+    if not all(type(v) is float or type(v) is int for v in col):  # not bool, not None
+        return False
+    try:
+        a = np.array(col, dtype=float)
+    except OverflowError:
+        return False
+    return bool(np.isfinite(a).all() and (a >= lo).all() and (a <= hi).all())
+
+
+def _waypoints_fine(wps: list) -> bool:
+    """Every waypoint passes check_plan's per-waypoint checks (bulk)."""
+    inf = math.inf
+    return (
+        all(type(w) is dict for w in wps)
+        and _column_fine(wps, "lat", -90, 90)
+        and _column_fine(wps, "lon", -180, 180)
+        and _column_fine(wps, "x", -inf, inf)
+        and _column_fine(wps, "y", -inf, inf)
+        and _column_fine(wps, "speed_mps", math.ulp(0.0), inf)
+        and all(type(w.get("reverse", False)) is bool for w in wps)
+    )
+
+
+def _weeds_fine(weeds: list) -> bool:
+    """Every weed passes check_plan's per-weed checks, ids without control characters."""
+    inf = math.inf
+    if not all(type(w) is dict and type(w.get("id")) is str for w in weeds):
+        return False
+    if _CONTROL.search("|".join(w["id"] for w in weeds)):  # the loop warns or refuses
+        return False
+    return (
+        _column_fine(weeds, "lat", -90, 90)
+        and _column_fine(weeds, "lon", -180, 180)
+        and _column_fine(weeds, "x", -inf, inf)
+        and _column_fine(weeds, "y", -inf, inf)
+        and _column_fine(weeds, "sigma", 0.0, inf, default=0.0)
+    )
 
 
 def _check_reverse_runs(runs: Any, m: int, file: str) -> None:

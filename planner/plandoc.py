@@ -144,6 +144,23 @@ def _converted(convert: Callable[[Any], Any] | None, value: Any, where: str) -> 
         raise PlanDocError(f"malformed: {exc}", field=where) from None
 
 
+_NO_EXTRA: Mapping[str, Any] = MappingProxyType({})
+_NONE_OMITTED: frozenset[str] = frozenset()
+_LAYOUTS: dict[type, tuple[tuple[tuple[str, str, Any, bool], ...], frozenset[str]]] = {}
+
+
+def _layout(cls: type) -> tuple[tuple[tuple[str, str, Any, bool], ...], frozenset[str]]:
+    """(key, JSON name, converter, optional) per field of a part class, and the JSON names
+    it knows: worked out once per class, not once per record."""
+    got = _LAYOUTS.get(cls)
+    if got is None:
+        fields = tuple(
+            (k, cls.JSON_NAMES.get(k, k), cls.CONVERT.get(k), k in cls.OPTIONAL) for k in cls.KEYS
+        )
+        got = _LAYOUTS[cls] = (fields, frozenset(name for _, name, _, _ in fields))
+    return got
+
+
 @dataclass(frozen=True, kw_only=True)
 class _Part:
     """A JSON object of the document: its keys (in written order) are the fields named in
@@ -173,20 +190,28 @@ class _Part:
         """The constructor's keyword arguments for ``data``."""
         if not isinstance(data, Mapping):
             raise PlanDocError("must be an object", field=where or None)
+        fields, known = _layout(cls)
         values: dict[str, Any] = {}
         omitted = set()
-        for key in cls.KEYS:
-            name = cls.JSON_NAMES.get(key, key)
+        for key, name, convert, optional in fields:
             if name in data:
-                convert = cls.CONVERT.get(key)
-                values[key] = _converted(convert, data[name], f"{where}.{name}" if where else name)
-            elif key in cls.OPTIONAL:
+                value = data[name]
+                values[key] = (
+                    value
+                    if convert is None
+                    else _converted(convert, value, f"{where}.{name}" if where else name)
+                )
+            elif optional:
                 omitted.add(key)
             else:
                 raise PlanDocError("missing", field=f"{where}.{name}" if where else name)
-        known = {cls.JSON_NAMES.get(k, k) for k in cls.KEYS}
-        extra = {k: _frozen(v) for k, v in data.items() if k not in known}
-        return {**values, "omitted": frozenset(omitted), "extra": MappingProxyType(extra)}
+        if len(data) == len(values) or all(k in known for k in data):
+            extra = _NO_EXTRA  # the common case: a record of known keys only (10^5 of them)
+        else:
+            extra = MappingProxyType({k: _frozen(v) for k, v in data.items() if k not in known})
+        values["omitted"] = frozenset(omitted) if omitted else _NONE_OMITTED
+        values["extra"] = extra
+        return values
 
     def given(self, key: str) -> Any:
         """The field ``key``, or None when the document did not hold it (for outputs that
