@@ -160,8 +160,8 @@ def rows_from_log(text: str) -> list[Row]:
     rows = []
     for line in text.splitlines():
         c = [x.strip() for x in line.strip().strip("|").split("|")]
-        if len(c) != 16 or not c[0].isdigit():
-            continue
+        if len(c) != 16 or not c[0].isdigit() or "–" in c[5]:
+            continue  # not a row, or a size whose plan did not finish
         names = ("read", "plan", "build", "certify", "write")
         stages = {
             k: (float(v), float("nan")) for k, v in zip(names, c[5].split(" / "), strict=True)
@@ -229,10 +229,10 @@ def plot(rows: list[Row], out: Path) -> None:
     for planner in sorted({r.planner for r in rows}):
         rs = sorted((r for r in rows if r.planner == planner), key=lambda r: r.weeds)
         n = [r.weeds / 1000 for r in rs]
-        axes[0].plot(n, [r.plan.wall_s for r in rs], "o-", label=f"{planner}: plan, wall")
-        axes[0].plot(n, [r.plan.cpu_s for r in rs], "o--", label=f"{planner}: plan, CPU")
+        # CPU, not wall: on a shared machine wall time is mostly waiting for a core
+        axes[0].plot(n, [r.plan.cpu_s for r in rs], "o-", label=f"{planner}: plan, CPU")
         axes[0].plot(
-            n, [r.validate.wall_s if r.validate else None for r in rs], "s-", label="validate"
+            n, [r.validate.cpu_s if r.validate else None for r in rs], "s-", label="validate, CPU"
         )
         axes[1].plot(n, [r.plan.rss_mb for r in rs], "o-", label=f"{planner}: plan")
         axes[1].plot(
@@ -244,7 +244,7 @@ def plot(rows: list[Row], out: Path) -> None:
     axes[2].axhline(100, color="grey", lw=0.8, ls=":")
     for ax, title, unit in zip(
         axes,
-        ("time", "peak RSS", "plan file"),
+        ("CPU time (user + system)", "peak RSS", "plan file"),
         ("s", "MB", "MB"),
         strict=True,
     ):

@@ -31,6 +31,9 @@ mavlink = mavutil.mavlink
 Job = Callable[[MissionClient], Any]
 
 
+MAX_MISSION_COUNT = 65535  # MAVLink MISSION_COUNT.count is a uint16
+
+
 class Uploads:
     def __init__(
         self,
@@ -121,6 +124,9 @@ class Uploads:
         ardupilot = self.target.is_ardupilot
         whole = plan_segments(plan, 10**9, ardupilot=ardupilot)[0]
         capacity = capacity if capacity is not None else len(whole.items)
+        # MISSION_COUNT's count is 16 bits: a field-scale plan (10^5 waypoints) cannot even be
+        # offered whole (packing it raised struct.error), so the first offer is at most that.
+        capacity = min(capacity, MAX_MISSION_COUNT)
 
         def job(c: MissionClient, items: list[MissionItem]) -> None:
             c.upload(items, MissionType.MISSION)
