@@ -133,10 +133,10 @@ def main() -> int:
     }
     print(json.dumps(result, indent=1))
     body = (
-        "## Field scale in segments: the first segments of the 100 000-weed plan against "
-        "`mission sim`\n\n"
+        f"## Field scale in segments: the first segments of a {result['weeds']}-weed plan "
+        "against `mission sim`\n\n"
         f"Command: `python benchmarks/scale_segments.py --plan PLAN --segments {args.segments}"
-        f" --capacity {args.capacity} --speedup {args.speedup:g}` (PLAN: scale_bench's "
+        f" --capacity {args.capacity} --speedup {args.speedup:g}` (PLAN: a "
         f"{result['weeds']}-weed behavioral plan)\n\n"
         f"Measured on: {machine_info()}; load average (1 min) at the end {result['load']:.1f}\n\n"
         f"The whole plan: {result['weeds']} weeds, {result['waypoints']} waypoints, "
