@@ -139,7 +139,7 @@ def write_parts(
     """
     from mission.atomic import write_files
     from mission.certify import certify
-    from mission.commands.plan import with_acceptance_radius
+    from mission.commands.plan import with_acceptance_radius, with_verdict
     from mission.planfile import dumps_plan
     from planner.split import SplitError, split_mission
 
@@ -166,7 +166,7 @@ def write_parts(
                 file=sys.stderr,
             )
             return EXIT_FAILURE
-        docs.append(doc)
+        docs.append(with_verdict(doc, cert.path))  # the verdict on the path as the file holds it
     index = index_document(split, docs, plan, [part_name(p.number) for p in split.parts])
     outputs: list[tuple[FsPath, bytes | str]] = [
         (out / part_name(p.number), dumps_plan(d)) for p, d in zip(split.parts, docs, strict=True)
