@@ -271,7 +271,9 @@ def _check_unreachable(
         r = float(weeds.radius[i])
         p = shapely.Point(weeds.xy[i])
         why = None
-        if u.reason == "uncertainty":
+        if u.reason == "extracted":
+            pass  # an earlier run's tool reported it extracted: its logs say so, not geometry
+        elif u.reason == "uncertainty":
             if r > 0:
                 why = f"r_i = {r:.3f} m > 0"
         elif u.reason in ("inside_obstacle", "outside_field"):

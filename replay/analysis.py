@@ -55,6 +55,9 @@ class Analysis:
     coverage_t: np.ndarray  # (N,) track times, for the curves below
     covered_frac: np.ndarray  # (N,) planned weeds the tool has passed within r_i by then
     removed_frac: np.ndarray  # (N,) planned weeds extracted by then
+    # (log time, pass number, kind) of each /mission/pass: where a resumed or revisit pass
+    # starts (the plots mark them)
+    passes: tuple[tuple[float, int, str], ...] = ()
 
 
 def analyze(
@@ -178,8 +181,10 @@ def analyze(
         "extracted_not_planned_ids": list(weeds.extracted_not_planned),
         "warnings": list(log.warnings) + weeds.warnings,
     }
+    p = log.passes
+    passes = tuple((float(p.t[k]), int(p["pass"][k]), str(p["kind"][k])) for k in np.argsort(p.t))
     return Analysis(
-        summary, plan, pp, xy, track, proj, ate_m, tau, weeds, t, covered_frac, removed_frac
+        summary, plan, pp, xy, track, proj, ate_m, tau, weeds, t, covered_frac, removed_frac, passes
     )
 
 

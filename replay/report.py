@@ -161,9 +161,28 @@ def plot_trajectory(a: Analysis) -> bytes:
         )
     p = a.path.poses
     ax.plot(p[:, 0], p[:, 1], color="#555555", lw=1.6, alpha=0.6, label="planned path")
-    ax.plot(
-        a.track.xy[:, 0], a.track.xy[:, 1], color="#1f77b4", lw=0.8, label="driven (tool centre)"
-    )
+    starts = [t for t, number, kind in a.passes if number > 1]
+    if not starts:
+        ax.plot(
+            a.track.xy[:, 0],
+            a.track.xy[:, 1],
+            color="#1f77b4",
+            lw=0.8,
+            label="driven (tool centre)",
+        )
+    else:  # one colour per pass: the plan's, then each revisit pass
+        edges = [-np.inf, *starts, np.inf]
+        colours = ("#1f77b4", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2")
+        for j in range(len(edges) - 1):
+            m = (a.track.t >= edges[j]) & (a.track.t < edges[j + 1])
+            if m.any():
+                ax.plot(
+                    a.track.xy[m, 0],
+                    a.track.xy[m, 1],
+                    color=colours[j % len(colours)],
+                    lw=0.8,
+                    label=f"driven, pass {j + 1}",
+                )
     outcome = _outcome(a)
     for name, colour in OUTCOME_COLOURS.items():
         m = outcome == name
@@ -250,6 +269,10 @@ def plot_coverage(a: Analysis) -> bytes:
             lw=1.0,
             label="plan (speed profile)",
         )
+    for tp_s, number, kind in a.passes:  # a resumed run's or a revisit pass's start
+        if number > 1 or kind != "plan":
+            ax.axvline(tp_s - t0, color="#d62728", ls=":", lw=1.2)
+            ax.text(tp_s - t0, 3, f" pass {number} ({kind})", color="#d62728", fontsize=8)
     ax.set_xlabel("run time (s)")
     ax.set_ylabel("% of planned weeds")
     ax.set_ylim(0, 102)
@@ -262,10 +285,58 @@ def plot_coverage(a: Analysis) -> bytes:
 # ----------------------------------------------------------------------------- report
 
 
-def render_report(analyses: Sequence[Analysis], *, max_missed: int = 50) -> dict[str, bytes]:
-    """File name -> content: ``report.md`` plus three PNGs per log (prefixed by its stem)."""
+def mission_text(m: dict[str, Any]) -> str:
+    """The result over a chain of logs (replay.chain), for the terminal and the report."""
+    rate = _pct(m["removal_rate"])
+    lines = [
+        f"mission over {len(m['logs'])} log(s): removal {rate} ({m['weeds_extracted']} of "
+        f"{m['weeds_planned']} weeds), extracted twice {m['weeds_extracted_twice']}, "
+        f"triggers after extracted {m['triggers_after_extracted']}",
+    ]
+    for p in m["passes"]:
+        lines.append(
+            f"  {Path(str(p['log'])).name} pass {p['pass']} ({p['kind']}): {p['weeds']} weeds, "
+            f"triggered {p['triggered']}, extracted {p['extracted']}, removal after "
+            f"{_pct(p['removal_after'])}"
+        )
+    return "\n".join(lines)
+
+
+def plot_passes(m: dict[str, Any]) -> bytes:
+    """The mission's removal after each pass of each log (a chain's progress)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ps = m["passes"]
+    fig, ax = plt.subplots(figsize=(max(5.0, 1.2 * len(ps) + 2), 4))
+    labels = [f"{Path(str(p['log'])).stem}\n{p['pass']} {p['kind']}" for p in ps]
+    vals = [100 * (p["removal_after"] or 0.0) for p in ps]
+    colours = {"plan": "#1f77b4", "resume": "#2ca02c", "revisit": "#ff7f0e"}
+    ax.bar(range(len(ps)), vals, color=[colours.get(p["kind"], "#777777") for p in ps])
+    for j, v in enumerate(vals):
+        ax.text(j, v + 1, f"{v:.1f} %", ha="center", fontsize=8)
+    ax.set_xticks(range(len(ps)), labels, fontsize=8)
+    ax.set_ylim(0, 110)
+    ax.set_ylabel("% of the mission's weeds extracted")
+    ax.set_title("Removal after each pass")
+    ax.grid(alpha=0.3, axis="y")
+    return _png(fig)
+
+
+def render_report(
+    analyses: Sequence[Analysis], *, max_missed: int = 50, mission: dict[str, Any] | None = None
+) -> dict[str, bytes]:
+    """File name -> content: ``report.md`` plus three PNGs per log (prefixed by its stem);
+    with ``mission`` (replay.chain's result over logs that form a chain), its section and
+    ``mission-passes.png``."""
     files: dict[str, bytes] = {}
     md = ["# Run analysis", ""]
+    if mission is not None:
+        files["mission-passes.png"] = plot_passes(mission)
+        md += ["## Mission", "", "```", mission_text(mission), "```", ""]
+        md += ["![passes](mission-passes.png)", ""]
     if len(analyses) > 1:
         md += ["## Comparison", "", comparison_table([a.summary for a in analyses]), ""]
     stems: set[str] = set()

@@ -118,6 +118,7 @@ def write_full_log(path: Path, n: int = 50) -> None:
         log.event("warning", "fix lost", name="gnss")
         log.mission_current(3)
         log.mission_reached(2)
+        log.mission_pass(1, "resume", ["w1"], 12, ["run-1.mcap"])
 
 
 @pytest.mark.parametrize("chunked", [True, False])
@@ -150,6 +151,8 @@ def test_round_trip(tmp_path: Path, chunked: bool) -> None:
     assert log.can_frames["data"][0] == "0001ff" and log.can_frames["arbitration_id"][0] == 0x100
     assert log.events[0].level == "warning" and log.events[0].text == "fix lost"
     assert log.mission_current["seq"][0] == 3 and log.mission_reached["seq"][0] == 2
+    assert log.passes["kind"][0] == "resume" and log.passes["weeds"][0] == ("w1",)
+    assert log.passes["continues"][0] == ("run-1.mcap",) and log.passes["pass"][0] == 1
     assert log.metadata["format"] == lf.LOG_FORMAT and log.metadata["version"] == "1"
     kinds = {f["properties"]["kind"] for f in json.loads(log.geojson)["features"]}
     assert kinds == {"field", "path", "weed"}
@@ -204,7 +207,7 @@ def _check_against_schema(schema: dict, msg: dict) -> None:
         if "enum" in prop:
             assert value in prop["enum"]
         if prop["type"] == "array":
-            assert prop["minItems"] <= len(value) <= prop["maxItems"]
+            assert prop.get("minItems", 0) <= len(value) <= prop.get("maxItems", len(value))
 
 
 def _fixes_as_logged(path: Path) -> list[LocationFix]:

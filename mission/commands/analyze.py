@@ -17,7 +17,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="analyse run logs: path following (cross-track, ATE, RPE, heading) and weed outcomes",
         description="Read one or more run logs (MCAP, as `mission run` writes them) and measure "
         "the driven trajectory against the planned path and what happened to every weed. "
-        "The log carries its plan; --plan overrides it. Several logs give a comparison table. "
+        "The log carries its plan; --plan overrides it. Several logs give a comparison table "
+        "and one result for the mission over all of them (weeds matched by id: a resumed run, "
+        "battery parts, several robots). "
         "Definitions: docs/analysis.md. Exit 2 for a file that is not a readable run log.",
     )
     p.add_argument("logs", nargs="+", metavar="LOG", help="run log(s), .mcap")
@@ -25,7 +27,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--json",
         action="store_true",
-        help='print JSON (one object, or {"runs": [...]} for several logs)',
+        help='print JSON (one object, or {"runs": [...]} for several logs; both with '
+        '"mission", the result over all of them)',
     )
     p.add_argument(
         "--report", metavar="DIR", help="write a Markdown report with PNG plots into DIR"
@@ -41,15 +44,16 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from replay.analysis import analyze, json_ready
+    from replay.chain import chain_result
     from replay.logformat import RunLogError, read_run_log
-    from replay.report import comparison_table, render_report, summary_text
+    from replay.report import comparison_table, mission_text, render_report, summary_text
 
     plan = None
     if args.plan:
         from mission.planfile import load_plan
 
         plan = load_plan(args.plan)
-    analyses = []
+    analyses, logs = [], []
     for name in args.logs:
         try:
             log = read_run_log(name, require_plan=plan is None)
@@ -67,6 +71,9 @@ def run(args: argparse.Namespace) -> int:
             if args.plan:
                 a.summary["plan_source"] = str(args.plan)
             analyses.append(a)
+            if log.plan is None and plan is not None:
+                log.plan = plan.to_dict()  # (the chain reads each log's own plan)
+            logs.append(log)
         except RunLogError as exc:
             raise InputError(str(exc).removeprefix(f"{name}: "), file=name) from None
 
@@ -74,20 +81,34 @@ def run(args: argparse.Namespace) -> int:
         for w in a.summary["warnings"]:
             print(f"mission analyze: warning: {w}", file=sys.stderr)
 
+    mission = json_ready(chain_result(logs))
+    # a chain: several logs, or one run with a resumed or revisit pass
+    chained = len(logs) > 1 or any(
+        len(log.passes) > 1 or log.metadata.get("continues") for log in logs
+    )
     if args.json:
         out = [json_ready(a.summary) for a in analyses]
-        print(json.dumps(out[0] if len(out) == 1 else {"runs": out}, indent=2))
+        doc = {**out[0], "mission": mission} if len(out) == 1 else {"runs": out}
+        if len(out) > 1:
+            doc["mission"] = mission
+        print(json.dumps(doc, indent=2))
     else:
         print("\n\n".join(summary_text(a) for a in analyses))
         if len(analyses) > 1:
             print()
             print(comparison_table([a.summary for a in analyses]))
+        if chained:
+            print()
+            print(mission_text(mission))
 
     if args.report:
         from mission.atomic import write_files
 
         out_dir = Path(args.report)
-        write_files([(out_dir / fname, data) for fname, data in render_report(analyses).items()])
+        files = render_report(
+            analyses, mission=mission if chained and any(len(g.passes) for g in logs) else None
+        )
+        write_files([(out_dir / fname, data) for fname, data in files.items()])
         if not args.json:
             print(f"report written to {out_dir / 'report.md'}")
     return 0

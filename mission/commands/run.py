@@ -54,6 +54,24 @@ def add_parser(subparsers) -> None:
         help="drive the plan even if it fails validation (logged in the MCAP and the summary)",
     )
     add_certify_arguments(p)
+    r = p.add_argument_group("interrupted missions (docs/run.md)")
+    r.add_argument(
+        "--resume",
+        action="append",
+        default=[],
+        metavar="LOG",
+        help="continue the mission of these earlier run logs (repeatable; a log cut by a "
+        "crash is read up to its cut): weeds they report extracted are done, the rest is "
+        "planned from the vehicle's pose and driven",
+    )
+    r.add_argument(
+        "--revisit",
+        type=int,
+        default=1,
+        metavar="N",
+        help="clean-up passes at the end for the weeds not reported extracted, each planned "
+        "from where the rover stopped (default 1; 0: none)",
+    )
     g = p.add_argument_group("loop")
     g.add_argument(
         "--capacity",
@@ -153,6 +171,8 @@ def _config(args: argparse.Namespace):
         raise InputError("--min-removal must be a percentage, 0 .. 100")
     if args.capacity is not None and args.capacity < 3:
         raise InputError("--capacity must be at least 3")
+    if args.revisit < 0:
+        raise InputError("--revisit must be >= 0 (0: no clean-up pass)")
     return LoopConfig(
         extraction_time_s=args.extraction_time,
         margin_m=args.margin,
@@ -167,6 +187,7 @@ def _config(args: argparse.Namespace):
         trigger_ahead_s=None if args.immediate_tool else LoopConfig.trigger_ahead_s,
         weed_speed_mps=args.weed_speed or None,
         lockstep=not args.no_lockstep,
+        revisits=args.revisit,
     )
 
 
@@ -206,6 +227,18 @@ def run(args: argparse.Namespace) -> int:
             file=args.log,
         )
     plan = read_plan(args.plan)
+    prior = None
+    if args.resume:
+        from mission.run.resume import read_prior_runs
+
+        prior = read_prior_runs(args.resume, plan, args.log)
+        if not prior.remaining:
+            print(
+                f"mission run: {prior.describe()}: every weed the plan covers is done; "
+                "nothing to drive",
+                file=sys.stderr,
+            )
+            return 0
     # The loop's own whole-mission items, judged before anything is opened (ArduPilot's;
     # PX4's are judged again once the vehicle has said what it is).
     cert = check_plan(
@@ -241,9 +274,24 @@ def run(args: argparse.Namespace) -> int:
                 timeout_s=args.timeout,
                 robot=robot,
             )
-            if not cert.ok:
+            loop.acceptance_radius_m = args.acceptance_radius
+            loop.takeover = prior is not None
+            if prior is None and not cert.ok:
                 loop.note_forced(cert.summary().splitlines()[0])
             loop.preflight()  # a busy vehicle is refused before the tool's bus is touched
+            if prior is not None:
+                from mission.run.resume import resume_plan
+
+                _, cert = resume_plan(
+                    loop,
+                    prior,
+                    where=args.plan,
+                    force=args.force,
+                    acceptance_radius_m=args.acceptance_radius,
+                    mission_items=_mission,
+                )
+                if not cert.ok:
+                    loop.note_forced(cert.summary().splitlines()[0])
             try:
                 bus = open_bus(spec)
             except OSError as exc:

@@ -45,6 +45,7 @@ from mission.run.handover import SegmentHandover
 from mission.run.lag import LagMonitor
 from mission.run.lockstep import LockstepPeer
 from mission.run.queuelink import QueueLink, VehicleLink
+from mission.run.revisit import Passes, left_over, revisit_plan
 from mission.run.route import Route
 from mission.run.segments import Segment
 from mission.run.settings import LoopConfig
@@ -160,6 +161,12 @@ class CompanionLoop:
         self._started_t: float | None = None  # vehicle time of the start (None: not driving)
         self._tool_fault = False
         self._stopping = False
+        # Interrupted missions and revisit passes (docs/run.md, "Interrupted missions"):
+        self.takeover = False  # a vehicle armed in HOLD, standing, may be taken over (--resume)
+        self.continues: tuple[str, ...] = ()  # the logs of the runs this one continues
+        self.acceptance_radius_m: float | None = None  # the plan check's, for revisit plans
+        self.passes = Passes(revisits=cfg.revisits)
+        self._pass_t: float | None = None  # vehicle time the current pass started
 
     # ------------------------------------------------------------------ clock
 
@@ -178,6 +185,21 @@ class CompanionLoop:
     @target_wp.setter
     def target_wp(self, wp: int) -> None:
         self.handover.target_wp = wp
+
+    def set_plan(
+        self, plan: PlanDocument | Mapping[str, Any], extracted_before: frozenset[str] = frozenset()
+    ) -> None:
+        """Follow ``plan`` from now on: a plan for the rest of this mission (mission.replan:
+        the same weeds in the same order). Weeds reported extracted, by this run, an earlier
+        one (``extracted_before``) or as the plan lists them, are never triggered again."""
+        self.plan = plan = as_plan(plan)
+        self.weeds.replan(plan, extracted_before)
+        self.route.replace(plan.waypoints)
+        for i in range(len(self.weeds)):
+            if not self.weeds.may_trigger(i):
+                self.scheduler.fired[i] = True
+        if not self.driving:  # (a revisit pass keeps the run's own count)
+            self.summary.reachable = self.weeds.reachable
 
     @property
     def driving(self) -> bool:
@@ -348,6 +370,8 @@ class CompanionLoop:
 
     def _on_outcome(self, o: TriggerOutcome) -> None:
         self.summary.outcomes[o.outcome.value] += 1
+        if o.outcome == Outcome.EXTRACTED and self.passes.records:
+            self.passes.records[-1].extracted += 1
         if self.weeds.record(o):
             self.triggers.rearm(o.weed_index)
         if o.t_acked is not None and o.sends == 1:
@@ -410,6 +434,11 @@ class CompanionLoop:
         ids = self.weeds.ids
         for send in d.sends:
             wid = ids[send.index]
+            if not self.weeds.may_trigger(send.index):
+                # the policies never pick a weed reported extracted; this is the last guard
+                self.scheduler.mark_fired(send.index)
+                self._event("error", f"trigger for {wid} not sent: it was reported extracted")
+                continue
             if send.refresh:
                 if tool.refresh(wid, lateral_offset_m=send.lateral_m, along_track_m=send.along_m):
                     s.refreshes += 1
@@ -553,12 +582,35 @@ class CompanionLoop:
         self._pump(0.01)
         if self.vehicle.heartbeat_t is None:
             self._sync_heartbeat()
-        if self.vehicle.armed:
+        if self.vehicle.armed and not (self.takeover and self.vehicle.in_mode(Role.HOLD)):
             raise MissionError(
                 f"the vehicle is armed ({self.vehicle.mode_name}): another "
                 "mission is running or someone is driving it; disarm it first"
             )
         self._sync()
+        if self.vehicle.armed:
+            self._take_over()
+
+    def _take_over(self) -> None:
+        """A resumed run: the vehicle the interrupted run left armed in HOLD is taken over,
+        once it is seen standing (half a second of vehicle time, bounded); one that moves or
+        is in another mode is refused as any armed vehicle is."""
+        deadline = Deadline(self.now, 0.5, 10.0)
+        while not deadline.expired():
+            self._pump(0.01)
+            still = abs(self.estimator.speed) < 0.05
+            if not (self.vehicle.armed and self.vehicle.in_mode(Role.HOLD) and still):
+                if not self.vehicle.armed:
+                    return  # disarmed meanwhile: an ordinary start
+                raise MissionError(
+                    f"the vehicle is armed ({self.vehicle.mode_name}) and "
+                    f"{'moving' if not still else 'not in HOLD'}: another mission is running or "
+                    "someone is driving it; stop it first"
+                )
+        self._opening_events.append(
+            ("info", "took over the vehicle the interrupted run left armed in HOLD", "mission")
+        )
+        self.out("mission run: taking over the vehicle left armed in HOLD")
 
     def run(self, bus: can.BusABC) -> RunSummary:
         """Drive the mission with the tool on ``bus`` (the caller opened it and shuts it)."""
@@ -572,6 +624,7 @@ class CompanionLoop:
             plan=self.plan.to_dict(),
             clock=self.log_time,
             generator="weed-mission mission run",
+            continues=self.continues,
         )
         self.summary.log = str(self.log_path)
         self.telemetry.log = self.log
@@ -607,6 +660,8 @@ class CompanionLoop:
         finds to be about the GNSS (:class:`~link.mavlink.command.Refusal`) is retried once
         the fix is back, at most ``tries`` times. Any other refusal is final.
         """
+        if self.vehicle.armed:
+            return  # taken over armed (a resumed run, see _take_over)
         for attempt in range(tries):
             deadline = Deadline(self.now, self.cfg.sync_timeout_s)
             if not self._fix_ok():
@@ -673,7 +728,11 @@ class CompanionLoop:
                 done=lambda: self.vehicle.armed and self.vehicle.in_mode(Role.MISSION),
             )
             self._event("info", "armed; mission started")
+            kind = "resume" if self.continues else "plan"
+            self._begin_pass(kind, left_over(self.weeds), self.continues)
             self._drive()
+            while self._revisit():
+                self._drive()
         except KeyboardInterrupt:
             s.end = (
                 "interrupted: vehicle stopped (HOLD)"
@@ -696,6 +755,65 @@ class CompanionLoop:
         self._finish_counts()
         return s
 
+    def _begin_pass(self, kind: str, todo: list[int], continues: tuple[str, ...] = ()) -> None:
+        """A pass over the field starts: in the log (/mission/pass) and the summary."""
+        assert self.log is not None
+        ids = [self.weeds.ids[i] for i in todo]
+        rec = self.passes.begin(kind, len(ids))
+        self._pass_t = self.now()
+        self.log.mission_pass(
+            rec.number, kind, ids, len(self.plan.waypoints), continues, t=self.log_time()
+        )
+        self._event(
+            "info",
+            f"pass {rec.number} ({kind}): {len(ids)} weeds to visit"
+            + (f", continuing {', '.join(continues)}" if continues else ""),
+        )
+
+    def _revisit(self) -> bool:
+        """At the end of a pass: another one for the weeds the plan covers that are not
+        reported extracted, planned from here (mission.run.revisit), if ``--revisit`` allows
+        one and any are left. False when the run ends here."""
+        if self.passes.revisits_left <= 0 or self._tool_fault:
+            return False
+        todo = left_over(self.weeds)
+        pose = self._pose_now()
+        if not todo or pose is None or self.target is None:
+            return False
+        try:
+            rest, why = revisit_plan(
+                self.plan,
+                self.weeds,
+                pose,
+                ardupilot=self.target.is_ardupilot,
+                acceptance_radius_m=self.acceptance_radius_m,
+            )
+        except (MissionError, ValueError) as exc:
+            self._event("warning", f"no revisit pass: {exc}")
+            return False
+        if why is not None and not self.summary.forced:
+            self._event("warning", f"no revisit pass: its plan fails validation: {why}")
+            return False
+        self.set_plan(rest)
+        for i in todo:
+            self.weeds.again(i)
+            self.scheduler.fired[i] = False
+        self.triggers.to_refresh.clear()
+        planned = [i for i in todo if self.weeds.ids[i] not in self.weeds.unreachable]
+        self._begin_pass("revisit", planned)
+        self.handover = SegmentHandover(
+            self._send, self.target, self.now, self._event, on_switched=self._count_upload
+        )
+        self._complete = False
+        uploads = self.summary.uploads
+        self._first_upload()
+        self.summary.uploads += uploads
+        # (already in AUTO at the end of the last pass: a restart from the new first item;
+        # sent again if unacknowledged, harmless while the rover is still at its start)
+        self.commands.command(mavlink.MAV_CMD_MISSION_START, 0.0, 0.0, what="start the revisit")
+        self._pass_t = self.now()
+        return True
+
     def _wait_tool_alive(self) -> None:
         tool = self.tool
         assert tool is not None
@@ -713,7 +831,7 @@ class CompanionLoop:
     def _drive(self) -> None:
         assert self._started_t is not None
         s, v = self.summary, self.vehicle
-        limit = self._started_t + self._max_time()
+        limit = (self._pass_t or self._started_t) + self._max_time()
         while True:
             self._pump(0.0005)
             now = self.now()
@@ -765,3 +883,5 @@ class CompanionLoop:
         if self._started_t is not None:
             s.field_time_s = self.now() - self._started_t
         s.paused_s += self.triggers.end_pause(self.now())
+        s.passes = [r.as_dict() for r in self.passes.records]
+        s.continues = list(self.continues)

@@ -17,6 +17,11 @@ from planner.plandoc import Waypoint
 
 class Route:
     def __init__(self, waypoints: Sequence[Waypoint]) -> None:
+        self.replace(waypoints)
+
+    def replace(self, waypoints: Sequence[Waypoint]) -> None:
+        """Drive these waypoints from now on (a revisit pass): in place, so every policy
+        holding the route sees the new one."""
         # reverse spurs: the leg from waypoint k is driven backwards (yaw unchanged)
         self.reverse_from = np.array([bool(w.reverse) for w in waypoints], bool)
         self.xy = np.array([[w.x, w.y] for w in waypoints], dtype=float).reshape(-1, 2)

@@ -50,3 +50,6 @@ class LoopConfig:
     hold_on_tool_fault: bool = True
     rate: float | None = None  # vehicle clock rate if known (else SIM_SPEED, else measured)
     lockstep: bool = True  # report progress to a simulator that offers lockstep
+    # Clean-up passes at the end of the run for the weeds the tool did not report extracted
+    # (mission/run/revisit.py); `mission run --revisit N` (default 1) sets it.
+    revisits: int = 0

@@ -33,6 +33,8 @@ class RunSummary:
     log: str = ""
     validation: str = "valid"  # the plan check's verdict (mission.certify), first line
     forced: bool = False  # driven although the plan failed it (--force)
+    passes: list[dict[str, Any]] = field(default_factory=list)  # mission/run/revisit.py
+    continues: list[str] = field(default_factory=list)  # logs of the runs this one continues
 
     def as_dict(self) -> dict[str, Any]:
         """The summary as JSON-ready values (``mission run --json``)."""
@@ -59,6 +61,8 @@ class RunSummary:
             "log": self.log,
             "validation": self.validation,
             "forced": self.forced,
+            "passes": list(self.passes),
+            "continues": list(self.continues),
         }
 
     def removal_pct(self) -> float:
@@ -85,6 +89,18 @@ class RunSummary:
             f"  triggering paused {self.pauses} times, {self.paused_s:.1f} s in all",
             f"  late triggers {self.late_triggers}, largest lag {1000 * self.lag_max_s:.0f} ms "
             f"(vehicle clock){', lockstep with the simulator' if self.lockstep else ''}",
+            *(
+                [
+                    "  passes: "
+                    + "; ".join(
+                        f"{p['pass']} {p['kind']} {p['weeds']} weeds, {p['extracted']} extracted"
+                        for p in self.passes
+                    )
+                ]
+                if self.passes
+                else []
+            ),
+            *([f"  continues {', '.join(self.continues)}"] if self.continues else []),
             f"  log {self.log}",
             *([f"  FORCED: the plan failed validation ({self.validation})"] if self.forced else []),
         ]

@@ -11,6 +11,7 @@ from collections import Counter
 import numpy as np
 
 from link.can.tool_client import Outcome, TriggerOutcome
+from mission.replan import DONE_REASON
 from planner.plandoc import PlanDocument
 
 MAX_REJECTIONS = 3  # a weed the tool rejected is triggered again this often at most
@@ -22,11 +23,41 @@ class WeedBook:
         self.ids = [w.id for w in weeds]
         self.xy = np.array([[w.x, w.y] for w in weeds], dtype=float).reshape(-1, 2)
         self.done = np.zeros(len(self.xy), dtype=bool)  # the tool answered
-        self.planned_wp = planned_pass(plan, self.xy)  # waypoint of the closest pass
         self.rejections: Counter = Counter()  # REJECTED answers per weed index
-        self.unreachable = plan.unreachable_ids()
-        self.reachable = len(weeds) - len(self.unreachable)
         self.extracted: set[str] = set()  # weed ids the tool reported extracted
+        # weed ids an earlier run's tool reported extracted (mission run --resume): never
+        # triggered again, whatever the geometry says
+        self.extracted_before: set[str] = set()
+        self.replan(plan)
+
+    def replan(self, plan: PlanDocument, extracted_before: set[str] | frozenset = frozenset()):
+        """Follow ``plan`` from now on: a plan for the rest of this mission (the same weeds in
+        the same order, mission.replan). Its weeds listed ``extracted`` and
+        ``extracted_before`` are done for good."""
+        if [w.id for w in plan.weeds] != self.ids:
+            raise ValueError("a plan for the rest must keep the mission's weeds, in order")
+        self.planned_wp = planned_pass(plan, self.xy)  # waypoint of the closest pass
+        # the weeds the plan cannot cover (a weed listed done is not among them: counted
+        # where it was extracted), and how many it covers
+        self.unreachable = {u.id for u in plan.unreachable if u.reason != DONE_REASON}
+        self.reachable = len(self.ids) - len(plan.unreachable)
+        self.extracted_before |= set(extracted_before)
+        self.extracted_before |= {u.id for u in plan.unreachable if u.reason == DONE_REASON}
+        for i, wid in enumerate(self.ids):
+            if wid in self.extracted_before:
+                self.done[i] = True
+
+    def may_trigger(self, index: int) -> bool:
+        """False for a weed the tool has reported extracted, in this run or an earlier one:
+        the last guard before a trigger frame leaves (planning already left them out)."""
+        wid = self.wid(index)
+        return wid not in self.extracted and wid not in self.extracted_before
+
+    def again(self, index: int) -> None:
+        """A revisit pass: weed ``index`` is to be triggered once more (never an extracted one)."""
+        if self.may_trigger(index):
+            self.done[index] = False
+            self.rejections.pop(index, None)
 
     def __len__(self) -> int:
         return len(self.ids)

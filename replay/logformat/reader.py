@@ -36,6 +36,7 @@ from replay.logformat.topics import (
     TOPIC_EVENTS,
     TOPIC_FIX,
     TOPIC_MISSION_CURRENT,
+    TOPIC_MISSION_PASS,
     TOPIC_MISSION_REACHED,
     TOPIC_PLAN_GEOJSON,
     TOPIC_PLAN_JSON,
@@ -73,6 +74,7 @@ class RunLog:
     can_frames: Table
     mission_current: Table
     mission_reached: Table
+    passes: Table  # /mission/pass: where each pass over the field starts (may be empty)
     events: list[Event]
     geojson: str | None
     metadata: dict[str, str]
@@ -147,6 +149,7 @@ def read_run_log(
         can_frames=tables[TOPIC_CAN],
         mission_current=tables[TOPIC_MISSION_CURRENT],
         mission_reached=tables[TOPIC_MISSION_REACHED],
+        passes=tables[TOPIC_MISSION_PASS],
         events=sorted(events, key=lambda e: e.t),
         geojson=geojson,
         metadata=metadata,

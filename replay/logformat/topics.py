@@ -38,6 +38,7 @@ TOPIC_TOOL_STATUS = "/tool/status"
 TOPIC_CAN = "/can/frames"
 TOPIC_MISSION_CURRENT = "/mission/current"
 TOPIC_MISSION_REACHED = "/mission/reached"
+TOPIC_MISSION_PASS = "/mission/pass"
 
 #: /events levels, by name: foxglove.Log's own Level enum (DEBUG 1 .. FATAL 5), lower-cased.
 LEVELS = {name.lower(): num for name, num in Log.Level.items() if num}
@@ -52,7 +53,13 @@ TOOL_RESULTS = ("accepted", "extracted", "missed", "fault", "rejected", "no_ack"
 TOOL_FAULTS = ("none", "actuator_stall", "overcurrent", "unspecified")
 CAN_DIRECTIONS = ("tx", "rx")
 
-_DTYPES = {"number": float, "integer": np.int64, "boolean": bool, "string": object}
+_DTYPES = {
+    "number": float,
+    "integer": np.int64,
+    "boolean": bool,
+    "string": object,
+    "string[]": object,
+}
 
 
 @dataclass(frozen=True)
@@ -78,7 +85,9 @@ class Field:
     """One JSON field: how it is declared, written, checked on reading and held in a column."""
 
     name: str
-    kind: str  # "number" (null allowed -> NaN) | "integer" | "boolean" | "string" | "number[9]"
+    # "number" (null allowed -> NaN) | "integer" | "boolean" | "string" | "number[9]"
+    # | "string[]" (a list of strings, held as a tuple per message)
+    kind: str
     unit: str
     doc: str
     enum: tuple[str, ...] = ()
@@ -89,6 +98,8 @@ class Field:
             p: dict[str, Any] = {"type": ["number", "null"]}
         elif self.kind == "number[9]":
             p = {"type": "array", "items": {"type": "number"}, "minItems": 9, "maxItems": 9}
+        elif self.kind == "string[]":
+            p = {"type": "array", "items": {"type": "string"}}
         else:
             p = {"type": self.kind}
         if self.enum:
@@ -112,6 +123,10 @@ class Field:
             if len(v9) != 9:
                 raise ValueError(f"{self.name} needs 9 numbers (3x3), got {len(v9)}")
             return v9
+        if self.kind == "string[]":
+            if isinstance(value, str):
+                raise ValueError(f"{self.name} needs a list of strings, got a string")
+            return [str(v) for v in value]
         s = str(value)
         if self.enum and s not in self.enum:
             raise ValueError(f"{self.name} must be one of {', '.join(self.enum)}, got {s!r}")
@@ -131,6 +146,8 @@ class Field:
                 and len(v) == 9
                 and all(isinstance(x, int | float) and not isinstance(x, bool) for x in v)
             )
+        if self.kind == "string[]":
+            return isinstance(v, list) and all(isinstance(x, str) for x in v)
         return isinstance(v, str)
 
     def column(self, vals: list[Any]) -> np.ndarray:
@@ -139,6 +156,10 @@ class Field:
             return np.array([np.nan if v is None else v for v in vals], dtype=float)
         if self.kind == "number[9]":
             return np.array(vals, dtype=float).reshape(-1, 9)
+        if self.kind == "string[]":
+            col = np.empty(len(vals), dtype=object)
+            col[:] = [tuple(v) for v in vals]
+            return col
         return np.array(vals, dtype=_DTYPES[self.kind])
 
 
@@ -304,6 +325,30 @@ MISSION_REACHED = JsonTopic(
     (_T, Field("seq", "integer", "", "mission item seq")),
 )
 
+PASS_KINDS = ("plan", "resume", "revisit")
+
+MISSION_PASS = JsonTopic(
+    TOPIC_MISSION_PASS,
+    "weed_mission.MissionPass",
+    "A pass over the field starts: every trigger from then until the next pass belongs to it.",
+    (
+        _T,
+        Field("pass", "integer", "", "1 for the run's plan, 2.. for each revisit pass"),
+        Field(
+            "kind",
+            "string",
+            "",
+            "plan: the plan as given; resume: the rest of an interrupted mission, planned "
+            "from the vehicle's pose (--resume); revisit: the weeds not extracted, planned "
+            "from the end pose (--revisit)",
+            PASS_KINDS,
+        ),
+        Field("weeds", "string[]", "", "ids of the weeds this pass plans to bring under the tool"),
+        Field("waypoints", "integer", "", "waypoints of the pass's plan"),
+        Field("continues", "string[]", "", "logs of earlier runs this one continues (pass 1)"),
+    ),
+)
+
 JSON_TOPICS: dict[str, JsonTopic] = {
     t.topic: t
     for t in (
@@ -314,6 +359,7 @@ JSON_TOPICS: dict[str, JsonTopic] = {
         CAN_FRAME,
         MISSION_CURRENT,
         MISSION_REACHED,
+        MISSION_PASS,
     )
 }
 

@@ -33,6 +33,7 @@ from replay.logformat.topics import (
     LOG_VERSION,
     METADATA_NAME,
     MISSION_CURRENT,
+    MISSION_PASS,
     MISSION_REACHED,
     PLAN_SCHEMA,
     PLAN_SCHEMA_NAME,
@@ -81,6 +82,7 @@ class RunLogWriter:
         flush_interval_s: float = 0.5,
         fsync: bool = True,
         generator: str = "weed-mission",
+        continues: Sequence[str] = (),
     ) -> None:
         if not (flush_interval_s > 0):
             raise ValueError("flush_interval_s must be > 0")
@@ -96,13 +98,19 @@ class RunLogWriter:
                 "(choose another name or move it away)"
             ) from None
         try:
-            self._open(plan, generator, flush_interval_s)
+            self._open(plan, generator, flush_interval_s, continues)
         except BaseException:
             self._file.close()
             self.path.unlink(missing_ok=True)  # we created it a moment ago: nothing was logged
             raise
 
-    def _open(self, plan: dict[str, Any], generator: str, flush_interval_s: float) -> None:
+    def _open(
+        self,
+        plan: dict[str, Any],
+        generator: str,
+        flush_interval_s: float,
+        continues: Sequence[str] = (),
+    ) -> None:
         self._sync_dir()
         self._lock = threading.Lock()
         self._closed = False
@@ -124,6 +132,8 @@ class RunLogWriter:
                 "version": str(LOG_VERSION),
                 "generator": generator,
                 "created": datetime.now(UTC).isoformat(timespec="seconds"),
+                # the logs of the earlier runs this one continues (mission run --resume)
+                **({"continues": json.dumps(list(continues))} if continues else {}),
             },
         )
         self._channels: dict[str, int] = {}
@@ -316,6 +326,20 @@ class RunLogWriter:
     def mission_current(self, seq: int, *, t: float | None = None) -> None:
         """The autopilot's current mission item changed (/mission/current)."""
         self.write(MISSION_CURRENT, t, seq=seq)
+
+    def mission_pass(
+        self,
+        number: int,
+        kind: str,
+        weeds: Sequence[str],
+        waypoints: int,
+        continues: Sequence[str] = (),
+        *,
+        t: float | None = None,
+    ) -> None:
+        """A pass over the field starts (/mission/pass; ``number`` is its field ``pass``)."""
+        fields = {"pass": number, "kind": kind, "weeds": list(weeds), "waypoints": waypoints}
+        self.write(MISSION_PASS, t, continues=list(continues), **fields)
 
     def mission_reached(self, seq: int, *, t: float | None = None) -> None:
         """The autopilot reached a mission item (/mission/reached)."""
