@@ -190,6 +190,17 @@ class ToolClient:
         with self._lock:
             return self._weeds.index_of(weed_id) not in self._triggered
 
+    def allow_again(self, weed_id: str) -> bool:
+        """A new pass over ``weed_id`` (a revisit pass for a weed the tool missed or never
+        answered): it may be triggered once more. False, and nothing changes, while a trigger
+        for it waits for its answer. ValueError for a weed that is not in the plan."""
+        with self._lock:
+            index = self._weeds.index_of(weed_id)
+            if any(key[0] == index for key in self._pending):
+                return False
+            self._triggered.discard(index)
+            return True
+
     # -- commands ------------------------------------------------------------------------
 
     def trigger(self, weed_id: str, *, lateral_offset_m: float, along_track_m: float) -> int:

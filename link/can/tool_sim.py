@@ -81,10 +81,17 @@ class ToolFaults:
     fault_after: int | None = None  # the n-th actuation (1-based) ends in FAULT, which latches
     heartbeat: bool = True  # send ToolHeartbeat frames
     seed: int = 0
+    # an extraction of a weed that stayed under the tool still fails (MISSED) this often: a
+    # tool that misses some weeds at random (the reference thesis's robot got 92.4 %). Drawn
+    # per weed and attempt from its own generator (seeded), so the other faults' draws and
+    # the runs without misses are unchanged.
+    miss_fraction: float = 0.0
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.drop_fraction <= 1.0:
             raise ValueError(f"drop_fraction must be in [0, 1], got {self.drop_fraction}")
+        if not 0.0 <= self.miss_fraction <= 1.0:
+            raise ValueError(f"miss_fraction must be in [0, 1], got {self.miss_fraction}")
         if self.answer_delay_s < 0:
             raise ValueError("answer_delay_s must be >= 0")
         if self.fault_after is not None and self.fault_after < 1:
@@ -184,6 +191,7 @@ class ToolSim:
         self._clock = clock
         self._proto = protocol or Protocol()
         self._rng = random.Random(faults.seed)
+        self._miss_rng = random.Random(f"miss-{faults.seed}")
         self._hb_period = self._proto.cycle_time_s(ToolHeartbeat)
         self._companion_timeout = HEARTBEAT_TIMEOUT_CYCLES * self._proto.cycle_time_s(
             CompanionHeartbeat
@@ -218,6 +226,7 @@ class ToolSim:
             "late": 0,  # rejected because the weed had passed before the tool could start
             "malformed": 0,
             "send_errors": 0,
+            "random_misses": 0,  # inside the footprint, missed anyway (miss_fraction)
         }
 
     # -- state ---------------------------------------------------------------------------
@@ -431,6 +440,12 @@ class ToolSim:
             result = TriggerResult.FAULT
         elif job.inside and all(job.inside):
             result = TriggerResult.EXTRACTED
+            if (
+                self.faults.miss_fraction > 0
+                and self._miss_rng.random() < self.faults.miss_fraction
+            ):
+                result = TriggerResult.MISSED
+                self.counts["random_misses"] += 1
         else:
             result = TriggerResult.MISSED
         weed = self._weed_truth.get(job.trigger.weed_index)
@@ -531,6 +546,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--drop-fraction", type=float, default=0.0)
     ap.add_argument("--answer-delay", type=float, default=0.0, help="s")
     ap.add_argument("--fault-after", type=int)
+    ap.add_argument("--miss-fraction", type=float, default=0.0, help="random misses, 0..1")
     ap.add_argument("--no-heartbeat", action="store_true")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument(
@@ -549,6 +565,7 @@ def main(argv: list[str] | None = None) -> int:
             args.fault_after,
             not args.no_heartbeat,
             args.seed,
+            args.miss_fraction,
         )
     except (ValueError, OSError) as exc:
         print(f"tool_sim: {exc}", file=sys.stderr)

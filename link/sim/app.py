@@ -74,6 +74,7 @@ class SimOptions:
     # tool
     extraction_time_s: float = 0.2
     tool_ignore_fraction: float = 0.0
+    tool_miss_fraction: float = 0.0
     tool_answer_delay_s: float = 0.0
     tool_fault_after: int | None = None
     tool_heartbeat: bool = True
@@ -234,6 +235,13 @@ def add_arguments(p: argparse.ArgumentParser, *, robot_numbers: bool = True) -> 
         default=0.0,
         help="fraction of trigger frames the tool ignores (re-sends included)",
     )
+    g.add_argument(
+        "--tool-miss-fraction",
+        type=float,
+        default=0.0,
+        help="fraction of extractions that miss although the weed stayed under the tool "
+        "(random, from --seed)",
+    )
     g.add_argument("--tool-answer-delay", type=float, default=0.0, help="s")
     g.add_argument(
         "--tool-fault-after",
@@ -306,6 +314,7 @@ def options_from_args(args: argparse.Namespace, robot: SimRobot) -> SimOptions:
         gnss_dropout_s=dur,
         extraction_time_s=args.extraction_time,
         tool_ignore_fraction=args.tool_ignore_fraction,
+        tool_miss_fraction=args.tool_miss_fraction,
         tool_answer_delay_s=args.tool_answer_delay,
         tool_fault_after=args.tool_fault_after,
         tool_heartbeat=not args.tool_no_heartbeat,
@@ -393,6 +402,7 @@ def serve(
             o.tool_fault_after,
             o.tool_heartbeat,
             o.seed,
+            o.tool_miss_fraction,
         )
         bus = open_bus(spec)
         try:

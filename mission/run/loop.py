@@ -795,7 +795,10 @@ class CompanionLoop:
             self._event("warning", f"no revisit pass: its plan fails validation: {why}")
             return False
         self.set_plan(rest)
+        tool = self.tool
         for i in todo:
+            if tool is not None and not tool.allow_again(self.weeds.ids[i]):
+                continue  # (still waiting for its answer: drained before, so not expected)
             self.weeds.again(i)
             self.scheduler.fired[i] = False
         self.triggers.to_refresh.clear()
