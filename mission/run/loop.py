@@ -808,12 +808,21 @@ class CompanionLoop:
             self._send, self.target, self.now, self._event, on_switched=self._count_upload
         )
         self._complete = False
+        # As at the run's start: HOLD, upload, MISSION_START (ArduPilot ignores a switch to
+        # AUTO while in AUTO, so a finished mission is left for HOLD first)
+        self.commands.set_mode(
+            Role.HOLD, "switch to HOLD for the revisit pass", lambda: self.vehicle.mode
+        )
         uploads = self.summary.uploads
         self._first_upload()
         self.summary.uploads += uploads
-        # (already in AUTO at the end of the last pass: a restart from the new first item;
-        # sent again if unacknowledged, harmless while the rover is still at its start)
-        self.commands.command(mavlink.MAV_CMD_MISSION_START, 0.0, 0.0, what="start the revisit")
+        self.commands.command(
+            mavlink.MAV_CMD_MISSION_START,
+            0.0,
+            0.0,
+            what="start the revisit pass",
+            done=lambda: self.vehicle.armed and self.vehicle.in_mode(Role.MISSION),
+        )
         self._pass_t = self.now()
         return True
 
