@@ -45,9 +45,10 @@ def _wait_triggers(log: Path, n: int, timeout: float) -> bool:
     return False
 
 
-def _chain(*logs: Path) -> dict:
+def _chain(*logs: Path, report: Path | None = None) -> dict:
+    extra = ["--report", str(report)] if report is not None else []
     out = subprocess.run(
-        [PY, "-m", "mission", "analyze", *map(str, logs), "--json"],
+        [PY, "-m", "mission", "analyze", *map(str, logs), "--json", *extra],
         cwd=ROOT,
         capture_output=True,
         text=True,
@@ -117,7 +118,9 @@ def test_ctrl_c_at_40_percent_then_resume_finishes_the_field(tmp_path):
     # No weed extracted in the first run was triggered in the second.
     assert done1.isdisjoint(set(rl2.triggers["weed_id"].tolist()))
 
-    m = _chain(log1, log2)
+    m = _chain(log1, log2, report=tmp_path / "report")
+    md = (tmp_path / "report" / "report.md").read_text(encoding="utf-8")
+    assert "## Mission" in md and (tmp_path / "report" / "mission-passes.png").exists()
     assert m["weeds_planned"] == 10
     assert m["removal_rate"] >= 0.995, m
     assert m["triggers_after_extracted"] == 0 and m["weeds_extracted_twice"] == 0
