@@ -69,8 +69,9 @@ class RunLogWriter:
     on /plan/json and drawn on /plan/geojson when the writer opens. ``clock`` is the run's
     clock in seconds; every method stamps its message with ``clock()`` unless given ``t``.
     Data reaches the disk at least every ``flush_interval_s`` of wall time (fsync'ed when
-    ``fsync``), so a crash loses no more than that. Raises :class:`RunLogExistsError` if
-    ``path`` exists.
+    ``fsync``), so a crash loses no more than that. ``continues``: the logs of the earlier
+    runs a resumed run continues (metadata ``continues``, a JSON list). Raises
+    :class:`RunLogExistsError` if ``path`` exists.
     """
 
     def __init__(
