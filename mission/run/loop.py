@@ -807,7 +807,6 @@ class CompanionLoop:
         self.handover = SegmentHandover(
             self._send, self.target, self.now, self._event, on_switched=self._count_upload
         )
-        self._complete = False
         # As at the run's start: HOLD, upload, MISSION_START (ArduPilot ignores a switch to
         # AUTO while in AUTO, so a finished mission is left for HOLD first)
         self.commands.set_mode(
@@ -816,6 +815,7 @@ class CompanionLoop:
         uploads = self.summary.uploads
         self._first_upload()
         self.summary.uploads += uploads
+        self._complete = False  # (after the upload: nothing of the last pass's end counts)
         self.commands.command(
             mavlink.MAV_CMD_MISSION_START,
             0.0,
