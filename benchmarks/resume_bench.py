@@ -8,14 +8,15 @@ simulator's STOPPED line (distinct weeds its tool really extracted).
 
 Cases:
 
-* *interrupt*: `mission run --revisit 0` is stopped with SIGINT once ``--at`` (40 %) of the
+* *interrupt*: `mission run --revisit 0` is stopped with SIGTERM (what Ctrl-C does, and a
+  background job cannot be sent SIGINT) once ``--at`` (40 %) of the
   reachable weeds have been triggered, then `mission run --resume run-1.mcap` finishes the
   field on the same simulator (the rover taken over armed in HOLD);
 * *misses*: a tool that misses ``--miss`` (10 %) of the weeds it had under it, at random, and
   one run with ``--revisit 1`` (and, for comparison, ``--revisit 0``).
 
     python benchmarks/resume_bench.py [--planner behavioral] [--speedup 25] [--no-write]
-        [--keep DIR]
+        [--keep DIR] [--cases interrupt,misses0,misses1]
 
 prints a Markdown section and writes it into docs/benchmarks.md (section ``resume_bench``).
 """
@@ -93,7 +94,7 @@ def interrupt_case(plan: Path, reachable: int, d: Path, speedup: float, at: floa
             if first.poll() is not None:
                 break
             time.sleep(0.5)
-        first.send_signal(signal.SIGINT)
+        first.send_signal(signal.SIGTERM)
         out1, _ = first.communicate(timeout=120)
         second = subprocess.run(
             _run_argv(sim, plan, log2, "--resume", str(log1)),
@@ -107,7 +108,7 @@ def interrupt_case(plan: Path, reachable: int, d: Path, speedup: float, at: floa
     m = _chain(log1, log2)
     s1, s2 = _summary(out1), _summary(second.stdout)
     return {
-        "case": f"Ctrl-C at {100 * at:.0f} %, then --resume",
+        "case": f"stopped (SIGTERM) at {100 * at:.0f} %, then --resume",
         "truth": len(sim.stopped.get("tool", {}).get("extracted_weeds", [])),
         "m": m,
         "field_s": [s1.get("field_time_s"), s2.get("field_time_s")],
@@ -148,6 +149,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--speedup", type=float, default=25.0)
     ap.add_argument("--at", type=float, default=0.4, help="interrupt at this fraction")
     ap.add_argument("--miss", type=float, default=0.1, help="the tool's random miss rate")
+    ap.add_argument(
+        "--cases", default="interrupt,misses0,misses1", help="comma-separated, in this order"
+    )
     ap.add_argument("--no-write", action="store_true")
     ap.add_argument("--keep", type=Path, help="keep the plans and logs in DIR")
     args = ap.parse_args(argv)
@@ -164,11 +168,12 @@ def main(argv: list[str] | None = None) -> int:
         doc = json.loads(plan.read_text(encoding="utf-8"))
         reachable = len(doc["weeds"]) - len(doc.get("unreachable", []))
         t0 = time.monotonic()
-        rows = [
-            interrupt_case(plan, reachable, d, args.speedup, args.at),
-            misses_case(plan, d, args.speedup, args.miss, 0),
-            misses_case(plan, d, args.speedup, args.miss, 1),
-        ]
+        cases = {
+            "interrupt": lambda: interrupt_case(plan, reachable, d, args.speedup, args.at),
+            "misses0": lambda: misses_case(plan, d, args.speedup, args.miss, 0),
+            "misses1": lambda: misses_case(plan, d, args.speedup, args.miss, 1),
+        }
+        rows = [cases[c.strip()]() for c in args.cases.split(",") if c.strip()]
         wall = time.monotonic() - t0
     lines = [
         "## Interrupted missions and revisit passes (`benchmarks/resume_bench.py`)",
