@@ -791,7 +791,7 @@ class CompanionLoop:
         except (MissionError, ValueError) as exc:
             self._event("warning", f"no revisit pass: {exc}")
             return False
-        if why is not None and not self.summary.forced:
+        if why is not None:  # (--force was for the plan given, not for one made here)
             self._event("warning", f"no revisit pass: its plan fails validation: {why}")
             return False
         self.set_plan(rest)
