@@ -1,0 +1,409 @@
+"""Plan a fleet: K robots share one field's weeds; the objective is the makespan.
+
+The split (docs/fleet.md): strips across the field's longer axis (:mod:`planner.fleet.strips`),
+first cut at equal weed counts, then re-cut where each robot's measured field time says the
+work lies (``rebalance_rounds`` rounds; the best makespan is kept). Each robot's share is
+planned phase by phase by the chosen planner through the ordinary pipeline and joined
+(:mod:`planner.fleet.combine`). The fleet is then judged by the independent separation check
+(:mod:`planner.fleet.separation`) on the timed plans, and by the seam timing rule the split
+relies on.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import shapely
+from shapely.geometry import LineString, Point
+from shapely.ops import nearest_points
+
+from planner import dubins
+from planner.fleet.combine import Part, combine
+from planner.fleet.separation import (
+    DEFAULT_SEPARATION_M,
+    SeparationReport,
+    Track,
+    antenna_xy,
+    check_separation_value,
+    check_tracks,
+    footprint_radius,
+)
+from planner.fleet.strips import (
+    Strips,
+    band_width,
+    choose_axis,
+    clamp_seams,
+    min_strip_m,
+    part_holding,
+    quantile_seams,
+)
+from planner.fleet.timing import sample_times
+from planner.obstacles.cspace import grown_obstacles
+from planner.params import PlanParams
+from planner.path import PATH_STEP_M
+from planner.pipeline import PlanOutcome, run_planner
+from planner.types import Pose, Problem, Weeds
+
+
+class FleetError(ValueError):
+    """The fleet cannot be planned as asked (bad starts, a field too narrow, ...)."""
+
+
+@dataclass(frozen=True)
+class FleetSettings:
+    separation_m: float = DEFAULT_SEPARATION_M  # antenna to antenna, while driving together
+    footprint_radius_m: float | None = None  # None: the disk holding the tool footprint
+    margin_m: float = 0.5  # on top of the separation: tracking error, corner cuts
+    overhang_m: float | None = None  # e, how far past a seam a path may go (None: R)
+    timing_slack: float = 0.5  # the seam's W phase must end by E start / (1 + slack)
+    rebalance_rounds: int = 3  # plans of the whole fleet (the first at equal weed counts)
+
+
+@dataclass
+class RobotPlan:
+    index: int  # 0-based
+    weeds: np.ndarray  # indices into the fleet problem's weeds
+    problem: Problem  # the robot's: whole field, its weeds, its start
+    outcome: PlanOutcome
+    times: np.ndarray  # per path sample, s (planner.fleet.timing)
+    phases: list[dict]  # name, weeds, t_start_s, t_end_s
+
+    @property
+    def field_time_s(self) -> float:
+        return float(self.outcome.metrics.field_time_s)
+
+    strip: int = 0  # the strip (0-based, along the axis) this robot works
+    antenna_to_tool_m: float = 0.0
+
+    def track(self) -> Track:
+        """The antenna's timed track (parked at the end after its field time)."""
+        poses = self.outcome.result.path.poses
+        return Track(self.times, antenna_xy(poses, self.antenna_to_tool_m))
+
+
+@dataclass
+class FleetPlan:
+    robots: list[RobotPlan]
+    strips: Strips
+    separation: SeparationReport
+    seams: list[dict]  # per seam: W end (east robot), E start (west robot), ok
+    lost: list[int]  # reachable weeds no robot's plan covers (indices into the problem)
+    rounds: list[float] = field(default_factory=list)  # makespan of each round
+    settings: FleetSettings = field(default_factory=FleetSettings)
+
+    @property
+    def makespan_s(self) -> float:
+        return max(r.field_time_s for r in self.robots)
+
+    @property
+    def timing_ok(self) -> bool:
+        return all(s["ok"] for s in self.seams)
+
+    @property
+    def plans_ok(self) -> bool:
+        return all(r.outcome.validation.ok for r in self.robots)
+
+    @property
+    def ok(self) -> bool:
+        return self.separation.ok and self.timing_ok and not self.lost and self.plans_ok
+
+
+def _subset(weeds: Weeds, idx: np.ndarray) -> Weeds:
+    return Weeds(
+        ids=tuple(weeds.ids[i] for i in idx),
+        xy=weeds.xy[idx],
+        sigma=weeds.sigma[idx],
+        radius=weeds.radius[idx],
+    )
+
+
+def _settings_checked(s: FleetSettings, params: PlanParams) -> tuple[float, float]:
+    fp = footprint_radius(params.robot) if s.footprint_radius_m is None else s.footprint_radius_m
+    why = check_separation_value(s.separation_m, fp)
+    if why:
+        raise FleetError(why)
+    if not (math.isfinite(s.margin_m) and s.margin_m >= 0):
+        raise FleetError(f"the margin must be >= 0, got {s.margin_m!r}")
+    if s.rebalance_rounds < 1:
+        raise FleetError("rebalance_rounds must be at least 1")
+    e = params.robot.turning_radius_m if s.overhang_m is None else s.overhang_m
+    return fp, e
+
+
+def default_starts(problem: Problem, strips: Strips, turning_radius_m: float) -> list[Pose]:
+    """One start per robot on the field's low edge across the strips (south for strips
+    across x, west for strips across y), one turning radius inside, facing into the field:
+    robot 1 in the middle of its core, every other robot in the middle of its W zone."""
+    fld = problem.field
+    minx, miny, maxx, maxy = fld.bounds
+    inner = fld.buffer(-turning_radius_m)
+    out = []
+    for k in range(strips.robots):
+        a, b = strips.bounds(k)
+        if k == 0:
+            west, east = strips.region(0, "C")
+            u = 0.5 * (max(west, a) + min(east, b))
+        else:
+            u = a + 0.5 * strips.band_m
+        lo, hi = strips.region(k, "W" if k else "C")
+        room = strips.clip(inner if not inner.is_empty else fld, lo, hi)
+        if room.is_empty:
+            room = strips.clip(fld, lo, hi)
+        wanted = Point(u, miny) if strips.axis == 0 else Point(minx, u)
+        p = nearest_points(room, wanted)[0]
+        yaw = math.pi / 2 if strips.axis == 0 else 0.0
+        out.append(Pose(float(p.x), float(p.y), yaw))
+    return out
+
+
+def _transit(
+    pose: np.ndarray, region, grown, u_target: float, axis: int, radius: float
+) -> np.ndarray | None:
+    """Dubins samples from ``pose`` to a pose ``u_target`` along the axis inside ``region``
+    (clear of the grown obstacles): the shortest of a few candidates, or None."""
+    best = None
+    minx, miny, maxx, maxy = region.bounds
+    v0 = float(pose[1 - axis])
+    vlo, vhi = (miny, maxy) if axis == 0 else (minx, maxx)
+    vs = [min(max(v0, vlo + radius), vhi - radius), 0.5 * (vlo + vhi)]
+    vs += list(np.linspace(vlo + radius, vhi - radius, 5))
+    shapely.prepare(region)
+    for v in vs:
+        for yaw in (0.0, math.pi / 2, -math.pi / 2, math.pi):
+            q1 = np.array([u_target, v, yaw]) if axis == 0 else np.array([v, u_target, yaw])
+            sol = dubins.shortest(pose, q1, radius)
+            if best is not None and float(sol.length) >= best[0]:
+                continue
+            samples, _ = dubins.sample(pose, int(sol.word), sol.segments, radius, PATH_STEP_M)
+            line = LineString(samples[:, :2]) if len(samples) > 1 else Point(samples[0, :2])
+            if not region.buffer(1e-6).covers(line):
+                continue
+            if grown is not None and grown.intersects(line):
+                continue
+            best = (float(sol.length), samples)
+    return None if best is None else best[1]
+
+
+def _robot(
+    k: int,
+    problem: Problem,
+    idx: np.ndarray,
+    start: Pose,
+    strips: Strips,
+    params: PlanParams,
+    planner: str,
+    grown,
+) -> RobotPlan:
+    """Plan robot k's weeds phase by phase (W, transit, C, E) and join them."""
+    from planner.path import path_through
+
+    robot_problem = Problem(
+        weeds=_subset(problem.weeds, idx),
+        field=problem.field,
+        start=start,
+        obstacles=problem.obstacles,
+    )
+    u = strips.u_of(robot_problem.weeds.xy)
+    zones = strips.zone(k, u)
+    pose = start.as_array()
+    parts: list[Part] = []
+    radius = params.robot.turning_radius_m
+    for phase in ("W", "C", "E"):
+        lo, hi = strips.region(k, phase)
+        if phase == "C" and k > 0 and pose[strips.axis] < lo:
+            region = part_holding(
+                strips.clip(problem.field, strips.region(k, "W")[0], hi), pose[0], pose[1]
+            )
+            target = min(lo + radius + 0.5, 0.5 * (lo + hi))
+            samples = None if region is None else _transit(
+                pose, region, grown, target, strips.axis, radius
+            )
+            if samples is None:
+                raise FleetError(
+                    f"robot {k + 1}: no drivable transit from its seam zone into its core"
+                )
+            tp = path_through(samples[[0, -1]], radius)
+            parts.append(Part("transit", tp, np.zeros(0, dtype=np.intp)))
+            pose = tp.poses[-1].copy()
+        mine = np.flatnonzero(zones == phase)
+        if len(mine) == 0:
+            continue
+        region = part_holding(strips.clip(problem.field, lo, hi), pose[0], pose[1])
+        if region is None:
+            raise FleetError(f"robot {k + 1}: its {phase} region holds no part of the field")
+        sub = Problem(
+            weeds=_subset(robot_problem.weeds, mine),
+            field=region,
+            start=Pose(float(pose[0]), float(pose[1]), float(pose[2])),
+            obstacles=problem.obstacles,
+        )
+        outcome = run_planner(sub, params, planner)
+        parts.append(Part(phase, outcome.result.path, mine, outcome))
+        pose = outcome.result.path.poses[-1].copy()
+    if not parts:
+        raise FleetError(f"robot {k + 1} has no weeds: fewer robots would do")
+    outcome, starts = combine(parts, robot_problem, params, planner)
+    times = sample_times(outcome.result.path, params.robot)
+    ends = [*starts[1:], len(times) - 1]
+    phases = [
+        {
+            "phase": p.name,
+            "weeds": len(p.weeds),
+            "t_start_s": round(float(times[s]), 3),
+            "t_end_s": round(float(times[e]), 3),
+        }
+        for p, s, e in zip(parts, starts, ends, strict=True)
+    ]
+    return RobotPlan(
+        k, idx, robot_problem, outcome, times, phases, k, params.robot.antenna_to_tool_m
+    )
+
+
+def _seam_checks(robots: list[RobotPlan], slack: float) -> list[dict]:
+    """Each seam: the east robot's W phase (and transit) must be over well before the west
+    robot begins its E phase, by the factor 1 + slack on the east robot's time."""
+    out = []
+    for j in range(len(robots) - 1):
+        west, east = robots[j], robots[j + 1]
+        e_start = next((p["t_start_s"] for p in west.phases if p["phase"] == "E"), None)
+        w_end = max(
+            (p["t_end_s"] for p in east.phases if p["phase"] in ("W", "transit")), default=0.0
+        )
+        if e_start is None:  # the west robot never works at this seam
+            e_start = math.inf
+        ok = e_start >= (1.0 + slack) * w_end
+        out.append(
+            {
+                "seam": j + 1,
+                "east_robot_leaves_s": round(w_end, 3),
+                "west_robot_arrives_s": None if math.isinf(e_start) else round(e_start, 3),
+                "ok": bool(ok),
+            }
+        )
+    return out
+
+
+def _rebalanced(
+    u: np.ndarray, owner: np.ndarray, times: list[float], k: int
+) -> list[float]:
+    """Seams at equal shares of the measured time, each weed weighted by its robot's field
+    time per weed."""
+    weight = np.zeros(len(u))
+    for r in range(k):
+        mine = owner == r
+        if mine.any():
+            weight[mine] = times[r] / mine.sum()
+    return quantile_seams(u, weight, k)
+
+
+def plan_fleet(
+    problem: Problem,
+    params: PlanParams,
+    k: int,
+    *,
+    planner: str = "behavioral",
+    starts: list[Pose] | None = None,
+    settings: FleetSettings = FleetSettings(),
+) -> FleetPlan:
+    """Split the problem's reachable weeds among ``k`` robots and plan each one's share.
+
+    ``starts``: one per robot, robot i is the i-th given and works the strip its start lies
+    in by order along the axis; default :func:`default_starts`.
+    Raises :class:`FleetError` for settings or starts that cannot work.
+    """
+    if k < 1:
+        raise FleetError(f"--robots must be at least 1, got {k}")
+    if starts is not None and len(starts) != k:
+        raise FleetError(f"{len(starts)} starts given for {k} robots")
+    fp, overhang = _settings_checked(settings, params)
+    reach = np.flatnonzero(problem.reachable_mask)
+    if len(reach) < k:
+        raise FleetError(f"{len(reach)} reachable weeds cannot be shared by {k} robots")
+    axis = choose_axis(problem.field)
+    minx, miny, maxx, maxy = problem.field.bounds
+    lo, hi = (minx, maxx) if axis == 0 else (miny, maxy)
+    band = band_width(settings.separation_m, settings.margin_m, overhang)
+    width = min_strip_m(band, params.robot.turning_radius_m)
+    u_all = problem.weeds.xy[reach, axis]
+
+    order = list(range(k))
+    pinned = [(-math.inf, math.inf)] * (k - 1)
+    if starts is not None:
+        su = [s.x if axis == 0 else s.y for s in starts]
+        order = sorted(range(k), key=lambda i: su[i])  # strip j is robot order[j]
+        us = [su[i] for i in order]
+        pinned = [(us[j] + band, us[j + 1] + overhang) for j in range(k - 1)]
+    grown = grown_obstacles(problem, params)
+
+    seams = quantile_seams(u_all, np.ones(len(u_all)), k)
+    best: FleetPlan | None = None
+    rounds: list[float] = []
+    for _ in range(settings.rebalance_rounds):
+        try:
+            seams = clamp_seams(seams, lo, hi, width, pinned) if k > 1 else []
+        except ValueError as exc:
+            raise FleetError(str(exc)) from None
+        strips = Strips(axis, lo, hi, tuple(seams), band, overhang)
+        strip_starts = (
+            default_starts(problem, strips, params.robot.turning_radius_m)
+            if starts is None
+            else [starts[i] for i in order]
+        )
+        owner = strips.owner(u_all)
+        robots = [
+            _robot(j, problem, reach[owner == j], strip_starts[j], strips, params, planner, grown)
+            for j in range(k)
+        ]
+        times = [r.field_time_s for r in robots]
+        rounds.append(max(times))
+        if best is None or max(times) < best.makespan_s:
+            best = _judge(robots, strips, problem, settings, fp)
+        if k == 1:
+            break
+        seams = _rebalanced(u_all, owner, times, k)
+    assert best is not None
+    best.rounds = rounds
+    if starts is not None:  # back to the order the starts were given in
+        by_robot = {order[j]: best.robots[j] for j in range(k)}
+        best.robots = [by_robot[i] for i in range(k)]
+        for i, r in enumerate(best.robots):
+            r.index = i
+        best.separation = _separation(best.robots, settings, fp)
+    return best
+
+
+def _separation(robots: list[RobotPlan], s: FleetSettings, fp: float) -> SeparationReport:
+    return check_tracks([r.track() for r in robots], s.separation_m, fp)
+
+
+def _judge(
+    robots: list[RobotPlan], strips: Strips, problem: Problem, s: FleetSettings, fp: float
+) -> FleetPlan:
+    covered = set()
+    lost = []
+    for r in robots:
+        missed = {u.weed_index for u in r.outcome.result.unreachable}
+        missed |= {int(i) for i in np.flatnonzero(~_covered(r))}
+        for j, g in enumerate(r.weeds.tolist()):
+            if j in missed:
+                lost.append(g)
+            else:
+                covered.add(g)
+    reach = set(np.flatnonzero(problem.reachable_mask).tolist())
+    lost = sorted(set(lost) | (reach - covered))
+    return FleetPlan(
+        robots=robots,
+        strips=strips,
+        separation=_separation(robots, s, fp),
+        seams=_seam_checks(robots, s.timing_slack),
+        lost=lost,
+        settings=replace(s, footprint_radius_m=fp),
+    )
+
+
+def _covered(r: RobotPlan) -> np.ndarray:
+    from planner.metrics import covered_mask
+
+    return covered_mask(r.outcome.result.path.xy, r.problem)
