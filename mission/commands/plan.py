@@ -122,6 +122,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "outputs as *.invalid.json / *.invalid.png for inspection; exit status stays 1",
     )
     p.add_argument("-q", "--quiet", action="store_true", help="print only errors")
+    from mission.commands.plan_fleet import add_fleet_arguments
+
+    add_fleet_arguments(p)  # --robots K --out-dir DIR: a fleet (docs/fleet.md)
     p.set_defaults(func=run)
 
 
@@ -167,8 +170,10 @@ def run(args: argparse.Namespace) -> int:
     say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, file=sys.stderr))
     check_acceptance_radius(args)
     from mission.atomic import check_output
+    from mission.commands.plan_fleet import check_fleet_args
 
-    for target in (args.output, args.plot, args.geojson):
+    check_fleet_args(args)  # a fleet writes DIR/robot-k.json and DIR/fleet.json instead
+    for target in (args.output if args.robots is None else None, args.plot, args.geojson):
         if target:
             check_output(target)  # before minutes of planning, not after
     for option, value, needs in (
@@ -262,6 +267,22 @@ def run(args: argparse.Namespace) -> int:
         from planner.obstacles import mark_unreachable
 
         problem = mark_unreachable(problem, params)
+
+    if args.robots is not None:  # a fleet: the split, one plan per robot, fleet.json
+        from mission.commands.plan_fleet import run_fleet
+
+        inputs = dict(
+            origin=survey.origin,
+            weed_lat=survey.lat,
+            weed_lon=survey.lon,
+            params_dict=params_to_dict(params),
+            survey_source=str(args.survey),
+            obstacle_polygons=obstacle_polygons,
+            obstacle_names=obstacle_names,
+            warnings=warnings,
+            far_origin=far,
+        )
+        return run_fleet(args, problem, params, inputs)
 
     say(f"planning {len(survey.ids)} weeds from {args.survey} with the {args.planner} planner …")
     outcome = run_planner(problem, params, args.planner)

@@ -120,7 +120,9 @@ def combine(
     )
     report = validate(path, judged, params, unreachable)
     waypoints = mission_waypoints(path, result.route, judged, params, unreachable)
-    return PlanOutcome(result=result, metrics=metrics, validation=report, waypoints=waypoints), starts
+    return PlanOutcome(
+        result=result, metrics=metrics, validation=report, waypoints=waypoints
+    ), starts
 
 
 def lost_weeds(unreachable: list[Unreachable]) -> list[int]:

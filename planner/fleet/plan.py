@@ -40,6 +40,7 @@ from planner.fleet.strips import (
     quantile_seams,
 )
 from planner.fleet.timing import sample_times
+from planner.obstacles.components import mark_disconnected
 from planner.obstacles.cspace import grown_obstacles
 from planner.params import PlanParams
 from planner.path import PATH_STEP_M
@@ -217,8 +218,10 @@ def _robot(
                 strips.clip(problem.field, strips.region(k, "W")[0], hi), pose[0], pose[1]
             )
             target = min(lo + radius + 0.5, 0.5 * (lo + hi))
-            samples = None if region is None else _transit(
-                pose, region, grown, target, strips.axis, radius
+            samples = (
+                None
+                if region is None
+                else _transit(pose, region, grown, target, strips.axis, radius)
             )
             if samples is None:
                 raise FleetError(
@@ -285,9 +288,7 @@ def _seam_checks(robots: list[RobotPlan], slack: float) -> list[dict]:
     return out
 
 
-def _rebalanced(
-    u: np.ndarray, owner: np.ndarray, times: list[float], k: int
-) -> list[float]:
+def _rebalanced(u: np.ndarray, owner: np.ndarray, times: list[float], k: int) -> list[float]:
     """Seams at equal shares of the measured time, each weed weighted by its robot's field
     time per weed."""
     weight = np.zeros(len(u))
@@ -318,6 +319,7 @@ def plan_fleet(
     if starts is not None and len(starts) != k:
         raise FleetError(f"{len(starts)} starts given for {k} robots")
     fp, overhang = _settings_checked(settings, params)
+    problem = mark_disconnected(problem, params)  # as run_planner does for one robot
     reach = np.flatnonzero(problem.reachable_mask)
     if len(reach) < k:
         raise FleetError(f"{len(reach)} reachable weeds cannot be shared by {k} robots")

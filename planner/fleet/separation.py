@@ -40,7 +40,9 @@ class Track:
         t = np.asarray(self.t, dtype=float)
         xy = np.asarray(self.xy, dtype=float)
         if t.ndim != 1 or xy.shape != (len(t), 2) or len(t) == 0:
-            raise ValueError(f"a track needs N times and N x 2 positions, got {t.shape}, {xy.shape}")
+            raise ValueError(
+                f"a track needs N times and N x 2 positions, got {t.shape}, {xy.shape}"
+            )
         if not (np.all(np.isfinite(t)) and np.all(np.isfinite(xy))):
             raise ValueError("a track's times and positions must be finite")
         if np.any(np.diff(t) < 0):

@@ -157,7 +157,10 @@ def clamp_seams(
         out[j] = min(out[j], high)
     for j in range(len(out)):
         west = lo if j == 0 else out[j - 1]
-        if out[j] - west < min_width - 1e-9 or not pinned[j][0] - 1e-9 <= out[j] <= pinned[j][1] + 1e-9:
+        if (
+            out[j] - west < min_width - 1e-9
+            or not pinned[j][0] - 1e-9 <= out[j] <= pinned[j][1] + 1e-9
+        ):
             raise ValueError("the starts given leave no seams with strips wide enough")
     if hi - out[-1] < min_width - 1e-9:
         raise ValueError("the starts given leave no seams with strips wide enough")
