@@ -25,6 +25,7 @@ from typing import TextIO
 
 from link.mavlink.signing import SigningKey, allow_unsigned, setup_signing
 from link.sim.clock import SimClock
+from link.sim.fleet import TrackRecorder
 from link.sim.follower import FollowerConfig
 from link.sim.gnss import GnssConfig
 from link.sim.lockstep import LockstepGate
@@ -82,6 +83,9 @@ class SimOptions:
     lockstep_delay_s: float = 0.06
     lockstep_release_wall_s: float = 10.0
     wait_for_companion: bool = False  # lockstep from time 0: nothing runs before it reports
+    # a fleet (link/sim/fleet.py): this rover's MAVLink system id, its true track's file
+    system_id: int = 1
+    track_path: str | None = None
 
 
 def parse_dropout(text: str) -> tuple[float, float]:
@@ -143,6 +147,19 @@ def add_arguments(p: argparse.ArgumentParser, *, robot_numbers: bool = True) -> 
         metavar="SPEC",
         help="host the extraction-tool simulator on this "
         "bus, e.g. slcan-server:127.0.0.1:0, virtual:tool, socketcan:vcan0",
+    )
+    g.add_argument(
+        "--system-id",
+        type=int,
+        default=1,
+        metavar="N",
+        help="the rover's MAVLink system id, 1-255 (default 1; `mission sim --robots K` gives "
+        "robot k the id k)",
+    )
+    g.add_argument(
+        "--track",
+        metavar="FILE",
+        help="write the rover's true antenna track (JSON, every 0.1 simulated s) here on exit",
     )
     g = p.add_argument_group("time")
     g.add_argument("--speedup", type=float, default=1.0, help="simulated seconds per wall second")
@@ -313,6 +330,8 @@ def options_from_args(args: argparse.Namespace, robot: SimRobot) -> SimOptions:
         lockstep_delay_s=args.lockstep_delay,
         lockstep_release_wall_s=args.lockstep_release,
         wait_for_companion=args.wait_for_companion,
+        system_id=args.system_id,
+        track_path=args.track,
     )
 
 
@@ -331,6 +350,8 @@ def build_rover(
         )
     if o.wait_for_companion and not o.lockstep:
         raise ValueError("--wait-for-companion needs lockstep (drop --no-lockstep)")
+    if not 1 <= o.system_id <= 255:
+        raise ValueError(f"--system-id must be 1-255, got {o.system_id}")
     if o.duration_s is not None and not o.duration_s > 0:
         raise ValueError(f"--duration must be positive, got {o.duration_s}")
     cfg = RoverConfig(
@@ -353,6 +374,7 @@ def build_rover(
         ),
         telemetry_hz=o.telemetry_hz,
         capacity=o.capacity,
+        system_id=o.system_id,
         link_timeout_scale=o.speedup,
         # The companion's HEARTBEAT comes every wall second, i.e. every `speedup` simulated
         # seconds: ArduPilot's 5 s default would fire between two of them at a speed-up.
@@ -415,6 +437,7 @@ def serve(
             can_addr = f"slcan:socket://{bus.host}:{bus.port}"
         else:
             can_addr = str(spec)
+    track = TrackRecorder() if o.track_path else None
     gate = None
     if o.lockstep:
         gate = LockstepGate(o.lockstep_delay_s, release_wall_s=o.lockstep_release_wall_s)
@@ -429,6 +452,7 @@ def serve(
             exit_when_done=o.exit_when_done,
             lockstep=gate,
             wait_for_companion=o.wait_for_companion,
+            on_step=track,
         )
     except Exception as exc:
         if tool is not None:
@@ -458,6 +482,8 @@ def serve(
         # signed frames whose signature failed (wrong key, replayed, too old); close() forgets
         bad_signatures = sum(int(c.mav.signing.badsig_count) for c in host.conns)
         host.close()
+        if track is not None:
+            track.write(o.track_path)
         if tool is not None:
             tool.close()
         if bus is not None:

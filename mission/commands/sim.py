@@ -51,7 +51,16 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="start heading, degrees clockwise from north (default: the plan's)",
     )
     add_arguments(p, robot_numbers=False)
-    p.set_defaults(func=run)
+    g = p.add_argument_group("fleet (docs/sim.md, 'A fleet')")
+    g.add_argument(
+        "--robots",
+        type=int,
+        metavar="K",
+        help="K rovers, one per plan of --fleet DIR, system ids 1..K, each on its own ports "
+        "(port + 10 x (k - 1)); reports their closest approach",
+    )
+    g.add_argument("--fleet", metavar="DIR", help="the output of mission plan --robots K")
+    p.set_defaults(func=run, sim_parser=p)
 
 
 def _true_weeds(path: str, frame, plan_ids: list[str] | None) -> dict[int, tuple[float, float]]:
@@ -119,6 +128,12 @@ def run(args: argparse.Namespace) -> int:
     from mission.config import load_params
     from mission.geo import EnuFrame, Origin
 
+    if args.robots is not None or args.fleet:
+        from mission.commands.sim_fleet import run_fleet_sim
+
+        if args.robots is None:
+            raise InputError("--fleet needs --robots K")
+        return run_fleet_sim(args)
     plan: PlanDocument | None = None
     if args.plan:
         from mission.planfile import load_plan, plan_origin

@@ -288,15 +288,78 @@ def _seam_checks(robots: list[RobotPlan], slack: float) -> list[dict]:
     return out
 
 
-def _rebalanced(u: np.ndarray, owner: np.ndarray, times: list[float], k: int) -> list[float]:
-    """Seams at equal shares of the measured time, each weed weighted by its robot's field
-    time per weed."""
-    weight = np.zeros(len(u))
-    for r in range(k):
-        mine = owner == r
-        if mine.any():
-            weight[mine] = times[r] / mine.sum()
-    return quantile_seams(u, weight, k)
+# Before any plan: a weed in a seam zone costs about this many core weeds (narrow zones
+# need more turning per weed); afterwards the rates are measured.
+SEAM_COST_GUESS = 2.0
+
+
+def phase_rates(robots: list[RobotPlan]) -> dict[str, float]:
+    """Field time per weed of each phase kind, pooled over the robots (transits count to
+    W, the work they follow)."""
+    t = {"W": 0.0, "C": 0.0, "E": 0.0}
+    n = {"W": 0, "C": 0, "E": 0}
+    for r in robots:
+        for p in r.phases:
+            kind = "W" if p["phase"] == "transit" else p["phase"]
+            t[kind] += p["t_end_s"] - p["t_start_s"]
+            n[kind] += p["weeds"]
+    core = t["C"] / n["C"] if n["C"] else 1.0
+    return {k: (t[k] / n[k] if n[k] else SEAM_COST_GUESS * core) for k in t}
+
+
+def predicted_times(u: np.ndarray, strips: Strips, rates: dict[str, float]) -> list[float]:
+    """Each robot's field time if every weed costs its zone's rate."""
+    owner = strips.owner(u)
+    out = []
+    for k in range(strips.robots):
+        zones = strips.zone(k, u[owner == k])
+        out.append(float(sum(rates[z] * np.sum(zones == z) for z in ("W", "C", "E"))))
+    return out
+
+
+def balanced_seams(
+    u: np.ndarray,
+    seams: list[float],
+    strips: Strips,
+    rates: dict[str, float],
+    min_width: float,
+    pinned: list[tuple[float, float]],
+    step_m: float = 0.25,
+    passes: int = 20,
+) -> list[float]:
+    """Seams that minimise the predicted makespan (:func:`predicted_times`): coordinate
+    descent, each seam moved on a ``step_m`` grid to balance its two neighbours, until no
+    seam moves. A seam through sparse weeds is cheap (fewer seam-zone weeds), so this also
+    steers seams into the gaps between clusters."""
+    out = list(seams)
+    k = len(out) + 1
+
+    def pair_cost(j: int, c: float) -> float:
+        trial = out.copy()
+        trial[j] = c
+        s = replace(strips, seams=tuple(trial))
+        lo_, hi_ = (s.lo if j == 0 else trial[j - 1]), (s.hi if j == k - 2 else trial[j + 1])
+        sel = (u > lo_) & (u <= hi_) if j else (u <= hi_)
+        times = predicted_times(u[sel], s, rates)
+        return max(times[j], times[j + 1])
+
+    for _ in range(passes):
+        moved = False
+        for j in range(k - 1):
+            west = (strips.lo if j == 0 else out[j - 1]) + min_width
+            east = (strips.hi if j == k - 2 else out[j + 1]) - min_width
+            west, east = max(west, pinned[j][0]), min(east, pinned[j][1])
+            if east < west:
+                continue
+            grid = np.arange(west, east + 1e-9, step_m)
+            costs = [pair_cost(j, float(c)) for c in grid]
+            best = float(grid[int(np.argmin(costs))])
+            if abs(best - out[j]) > 1e-9 and min(costs) < pair_cost(j, out[j]) - 1e-9:
+                out[j] = best
+                moved = True
+        if not moved:
+            break
+    return out
 
 
 def plan_fleet(
@@ -340,8 +403,17 @@ def plan_fleet(
     grown = grown_obstacles(problem, params)
 
     seams = quantile_seams(u_all, np.ones(len(u_all)), k)
+    rates = {"W": SEAM_COST_GUESS, "C": 1.0, "E": SEAM_COST_GUESS}
+    if k > 1:
+        try:
+            seams = clamp_seams(seams, lo, hi, width, pinned)
+        except ValueError as exc:
+            raise FleetError(str(exc)) from None
+        template = Strips(axis, lo, hi, tuple(seams), band, overhang)
+        seams = balanced_seams(u_all, seams, template, rates, width, pinned)
     best: FleetPlan | None = None
     rounds: list[float] = []
+    failures: list[str] = []
     for _ in range(settings.rebalance_rounds):
         try:
             seams = clamp_seams(seams, lo, hi, width, pinned) if k > 1 else []
@@ -354,18 +426,31 @@ def plan_fleet(
             else [starts[i] for i in order]
         )
         owner = strips.owner(u_all)
-        robots = [
-            _robot(j, problem, reach[owner == j], strip_starts[j], strips, params, planner, grown)
-            for j in range(k)
-        ]
+        try:
+            robots = [
+                _robot(
+                    j, problem, reach[owner == j], strip_starts[j], strips, params, planner, grown
+                )
+                for j in range(k)
+            ]
+        except FleetError as exc:
+            failures.append(str(exc))  # these seams do not work: the next round moves them
+            if k == 1:
+                raise
+            seams = [c + 0.5 * band * (1 if len(failures) % 2 else -1) for c in strips.seams]
+            continue
         times = [r.field_time_s for r in robots]
         rounds.append(max(times))
         if best is None or max(times) < best.makespan_s:
             best = _judge(robots, strips, problem, settings, fp)
         if k == 1:
             break
-        seams = _rebalanced(u_all, owner, times, k)
-    assert best is not None
+        rates = phase_rates(robots)
+        seams = balanced_seams(u_all, list(strips.seams), strips, rates, width, pinned)
+        if all(abs(a - b) < 1e-9 for a, b in zip(seams, strips.seams, strict=True)):
+            break  # the measured rates ask for the same seams: nothing new to plan
+    if best is None:
+        raise FleetError("; ".join(dict.fromkeys(failures)))
     best.rounds = rounds
     if starts is not None:  # back to the order the starts were given in
         by_robot = {order[j]: best.robots[j] for j in range(k)}

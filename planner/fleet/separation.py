@@ -47,6 +47,8 @@ class Track:
             raise ValueError("a track's times and positions must be finite")
         if np.any(np.diff(t) < 0):
             raise ValueError("a track's times must not decrease")
+        object.__setattr__(self, "t", t)
+        object.__setattr__(self, "xy", xy)
 
     def at(self, times: np.ndarray) -> np.ndarray:
         """Positions at ``times`` (parked before the first and after the last time)."""
