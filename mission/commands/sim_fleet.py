@@ -155,13 +155,13 @@ def run_fleet_sim(args: argparse.Namespace) -> int:
                         argv, stdout=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True
                     )
                 )
+            ready = []
             for i, p in enumerate(procs):
                 line = _readline(p, READY_WALL_S)
                 if not line.startswith("READY"):
                     raise MissionError(f"rover {i + 1} did not start (exit {p.poll()}): {line!r}")
-                print(
-                    f"READY robot={i + 1} sysid={i + 1} {line[len('READY ') :].strip()}", flush=True
-                )
+                ready.append(f"READY robot={i + 1} sysid={i + 1} {line[len('READY ') :].strip()}")
+            print("\n".join(ready), flush=True)  # one write: every rover is listening
             while any(p.poll() is None for p in procs):
                 time.sleep(0.2)
         finally:
