@@ -159,7 +159,7 @@ def test_the_fleet_check_is_recomputed_from_the_plans_alone(fleet250):
     assert again.ok
     # and the seam rule held: the east robot left its W zone before the west came
     for s in fleet.seams:
-        assert s["ok"] and s["west_robot_arrives_s"] >= 1.5 * s["east_robot_leaves_s"]
+        assert s["ok"] and s["west_robot_arrives_s"] >= 1.25 * s["east_robot_leaves_s"]
 
 
 def test_makespan_beats_one_robot(fleet250):

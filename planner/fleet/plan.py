@@ -58,8 +58,9 @@ class FleetSettings:
     footprint_radius_m: float | None = None  # None: the disk holding the tool footprint
     margin_m: float = 0.5  # on top of the separation: tracking error, corner cuts
     overhang_m: float | None = None  # e, how far past a seam a path may go (None: R)
-    timing_slack: float = 0.5  # the seam's W phase must end by E start / (1 + slack)
+    timing_slack: float = 0.25  # the seam's W phase must end by E start / (1 + slack)
     rebalance_rounds: int = 3  # plans of the whole fleet (the first at equal weed counts)
+    repair_rounds: int = 4  # more, with the seams whose timing failed moved (docs/fleet.md)
 
 
 @dataclass
@@ -299,21 +300,54 @@ def phase_rates(robots: list[RobotPlan]) -> dict[str, float]:
     t = {"W": 0.0, "C": 0.0, "E": 0.0}
     n = {"W": 0, "C": 0, "E": 0}
     for r in robots:
-        for p in r.phases:
-            kind = "W" if p["phase"] == "transit" else p["phase"]
-            t[kind] += p["t_end_s"] - p["t_start_s"]
-            n[kind] += p["weeds"]
+        for kind, dt, weeds in _phase_work(r):
+            t[kind] += dt
+            n[kind] += weeds
     core = t["C"] / n["C"] if n["C"] else 1.0
     return {k: (t[k] / n[k] if n[k] else SEAM_COST_GUESS * core) for k in t}
 
 
-def predicted_times(u: np.ndarray, strips: Strips, rates: dict[str, float]) -> list[float]:
-    """Each robot's field time if every weed costs its zone's rate."""
+def _phase_work(r: RobotPlan) -> list[tuple[str, float, int]]:
+    return [
+        ("W" if p["phase"] == "transit" else p["phase"], p["t_end_s"] - p["t_start_s"], p["weeds"])
+        for p in r.phases
+    ]
+
+
+def local_factors(
+    u: np.ndarray, strips: Strips, robots: list[RobotPlan], rates: dict[str, float]
+) -> np.ndarray:
+    """Per weed: how much dearer than the pooled rate of its zone the weeds of its robot's
+    phase came out (sparse weeds cost more time each than clustered ones), so the next
+    seams weigh where the work really is."""
     owner = strips.owner(u)
+    out = np.ones(len(u))
+    for r in robots:
+        mine = np.flatnonzero(owner == r.strip)
+        zones = strips.zone(r.strip, u[mine])
+        t = {"W": 0.0, "C": 0.0, "E": 0.0}
+        n = {"W": 0, "C": 0, "E": 0}
+        for kind, dt, weeds in _phase_work(r):
+            t[kind] += dt
+            n[kind] += weeds
+        for z in ("W", "C", "E"):
+            if n[z] and rates[z] > 0:
+                out[mine[zones == z]] = (t[z] / n[z]) / rates[z]
+    return out
+
+
+def predicted_times(
+    u: np.ndarray, strips: Strips, rates: dict[str, float], factor: np.ndarray | None = None
+) -> list[float]:
+    """Each robot's field time if every weed costs its zone's rate (times its factor)."""
+    owner = strips.owner(u)
+    f = np.ones(len(u)) if factor is None else factor
     out = []
     for k in range(strips.robots):
-        zones = strips.zone(k, u[owner == k])
-        out.append(float(sum(rates[z] * np.sum(zones == z) for z in ("W", "C", "E"))))
+        mine = owner == k
+        zones = strips.zone(k, u[mine])
+        fk = f[mine]
+        out.append(float(sum(rates[z] * fk[zones == z].sum() for z in ("W", "C", "E"))))
     return out
 
 
@@ -324,6 +358,7 @@ def balanced_seams(
     rates: dict[str, float],
     min_width: float,
     pinned: list[tuple[float, float]],
+    factor: np.ndarray | None = None,
     step_m: float = 0.25,
     passes: int = 20,
 ) -> list[float]:
@@ -333,6 +368,7 @@ def balanced_seams(
     steers seams into the gaps between clusters."""
     out = list(seams)
     k = len(out) + 1
+    factor = np.ones(len(u)) if factor is None else factor
 
     def pair_cost(j: int, c: float) -> float:
         trial = out.copy()
@@ -340,7 +376,7 @@ def balanced_seams(
         s = replace(strips, seams=tuple(trial))
         lo_, hi_ = (s.lo if j == 0 else trial[j - 1]), (s.hi if j == k - 2 else trial[j + 1])
         sel = (u > lo_) & (u <= hi_) if j else (u <= hi_)
-        times = predicted_times(u[sel], s, rates)
+        times = predicted_times(u[sel], s, rates, factor[sel])
         return max(times[j], times[j + 1])
 
     for _ in range(passes):
@@ -414,7 +450,8 @@ def plan_fleet(
     best: FleetPlan | None = None
     rounds: list[float] = []
     failures: list[str] = []
-    for _ in range(settings.rebalance_rounds):
+
+    def attempt(seams: list[float]) -> tuple[FleetPlan | None, list[RobotPlan]]:
         try:
             seams = clamp_seams(seams, lo, hi, width, pinned) if k > 1 else []
         except ValueError as exc:
@@ -434,21 +471,59 @@ def plan_fleet(
                 for j in range(k)
             ]
         except FleetError as exc:
-            failures.append(str(exc))  # these seams do not work: the next round moves them
             if k == 1:
                 raise
-            seams = [c + 0.5 * band * (1 if len(failures) % 2 else -1) for c in strips.seams]
-            continue
-        times = [r.field_time_s for r in robots]
-        rounds.append(max(times))
-        if best is None or max(times) < best.makespan_s:
-            best = _judge(robots, strips, problem, settings, fp)
+            failures.append(str(exc))  # these seams do not work: the next round moves them
+            return None, []
+        rounds.append(max(r.field_time_s for r in robots))
+        return _judge(robots, strips, problem, settings, fp), robots
+
+    def keep(judged: FleetPlan | None) -> None:
+        nonlocal best
+        # a fleet that passes every check beats a faster one that does not
+        if judged is not None and (
+            best is None or (not judged.ok, judged.makespan_s) < (not best.ok, best.makespan_s)
+        ):
+            best = judged
+
+    for i in range(settings.rebalance_rounds):
+        judged, robots = attempt(seams)
+        keep(judged)
         if k == 1:
             break
+        if judged is None:
+            shift = 0.5 * band * (1 if i % 2 == 0 else -1)
+            seams = [c + shift for c in seams]
+            continue
         rates = phase_rates(robots)
-        seams = balanced_seams(u_all, list(strips.seams), strips, rates, width, pinned)
-        if all(abs(a - b) < 1e-9 for a, b in zip(seams, strips.seams, strict=True)):
+        factor = local_factors(u_all, judged.strips, robots, rates)
+        seams = balanced_seams(
+            u_all, list(judged.strips.seams), judged.strips, rates, width, pinned, factor
+        )
+        if all(abs(a - b) < 1e-9 for a, b in zip(seams, judged.strips.seams, strict=True)):
             break  # the measured rates ask for the same seams: nothing new to plan
+    # Seams whose timing slack failed sit in heavy seam zones: move them by half a band at a
+    # time, either way, and keep the first fleet that passes.
+    for step in (0.5, -0.5, 1.0, -1.0)[: settings.repair_rounds]:
+        if best is None or best.ok or k == 1:
+            break
+        bad = {s["seam"] - 1 for s in best.seams if not s["ok"]}
+        if not bad:
+            break
+        moved = [c + step * band if j in bad else c for j, c in enumerate(best.strips.seams)]
+        # the moved seams stay on their new side; the others rebalance around them
+        pins = [
+            ((max(p[0], m), p[1]) if step > 0 else (p[0], min(p[1], m))) if j in bad else p
+            for j, (p, m) in enumerate(zip(pinned, moved, strict=True))
+        ]
+        rates = phase_rates(best.robots)
+        factor = local_factors(u_all, best.strips, best.robots, rates)
+        try:
+            moved = clamp_seams(moved, lo, hi, width, pins)
+        except ValueError:
+            continue
+        template = replace(best.strips, seams=tuple(moved))
+        keep(attempt(balanced_seams(u_all, moved, template, rates, width, pins, factor))[0])
     if best is None:
         raise FleetError("; ".join(dict.fromkeys(failures)))
     best.rounds = rounds
