@@ -59,7 +59,7 @@ class FleetSettings:
     margin_m: float = 0.5  # on top of the separation: tracking error, corner cuts
     overhang_m: float | None = None  # e, how far past a seam a path may go (None: R)
     timing_slack: float = 0.25  # the seam's W phase must end by E start / (1 + slack)
-    rebalance_rounds: int = 3  # plans of the whole fleet (the first at equal weed counts)
+    rebalance_rounds: int = 4  # plans of the whole fleet (the first at equal weed counts)
     repair_rounds: int = 4  # more, with the seams whose timing failed moved (docs/fleet.md)
 
 
@@ -336,6 +336,18 @@ def local_factors(
     return out
 
 
+def _time_quantiles(u: np.ndarray, strips: Strips, robots: list[RobotPlan], k: int) -> list[float]:
+    """Seams at equal shares of the measured time, each weed weighted by its robot's field
+    time per weed."""
+    owner = strips.owner(u)
+    weight = np.ones(len(u))
+    for r in robots:
+        mine = owner == r.strip
+        if mine.any():
+            weight[mine] = r.field_time_s / mine.sum()
+    return quantile_seams(u, weight, k)
+
+
 def predicted_times(
     u: np.ndarray, strips: Strips, rates: dict[str, float], factor: np.ndarray | None = None
 ) -> list[float]:
@@ -450,6 +462,7 @@ def plan_fleet(
     best: FleetPlan | None = None
     rounds: list[float] = []
     failures: list[str] = []
+    tried_seams: list[list[float]] = []
 
     def attempt(seams: list[float]) -> tuple[FleetPlan | None, list[RobotPlan]]:
         try:
@@ -476,6 +489,7 @@ def plan_fleet(
             failures.append(str(exc))  # these seams do not work: the next round moves them
             return None, []
         rounds.append(max(r.field_time_s for r in robots))
+        tried_seams.append(list(strips.seams))
         return _judge(robots, strips, problem, settings, fp), robots
 
     def keep(judged: FleetPlan | None) -> None:
@@ -500,8 +514,13 @@ def plan_fleet(
         seams = balanced_seams(
             u_all, list(judged.strips.seams), judged.strips, rates, width, pinned, factor
         )
-        if all(abs(a - b) < 1e-9 for a, b in zip(seams, judged.strips.seams, strict=True)):
-            break  # the measured rates ask for the same seams: nothing new to plan
+        tried = {tuple(round(c, 6) for c in f) for f in tried_seams}
+        if tuple(round(c, 6) for c in seams) in tried:
+            # the descent is stuck (a seam in a dense cluster moves the time steeply): cut at
+            # equal shares of each robot's measured time per weed instead
+            seams = _time_quantiles(u_all, judged.strips, robots, k)
+            if tuple(round(c, 6) for c in seams) in tried:
+                break  # nothing new to plan
     # Seams whose timing slack failed sit in heavy seam zones: move them by half a band at a
     # time, either way, and keep the first fleet that passes.
     for step in (0.5, -0.5, 1.0, -1.0)[: settings.repair_rounds]:
