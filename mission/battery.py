@@ -56,17 +56,25 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--out-dir",
         metavar="DIR",
         default=None,
-        help="folder for the part files and their index (with --max-run-min)",
+        help="folder for several plan files: the parts and parts.json (--max-run-min), or "
+        "the robots' plans and fleet.json (--robots)",
     )
 
 
 def check_arguments(args: argparse.Namespace) -> bool:
     """Refuse a bad combination before planning; True when the mission is to be split."""
     if args.max_run_min is None:
-        for option, value in (("--depot", args.depot), ("--out-dir", args.out_dir)):
-            if value is not None:
-                raise InputError(f"{option} needs --max-run-min M", column=option)
+        if args.depot is not None:
+            raise InputError("--depot needs --max-run-min M", column="--depot")
+        if args.out_dir is not None and getattr(args, "robots", None) is None:
+            raise InputError("--out-dir needs --max-run-min M or --robots K", column="--out-dir")
         return False
+    if getattr(args, "robots", None) is not None:
+        raise InputError(
+            "--max-run-min and --robots together are not supported: split the mission per "
+            "robot first, then each robot's plan by battery",
+            column="--max-run-min",
+        )
     m = args.max_run_min
     if not (math.isfinite(m) and m > 0):
         raise InputError(

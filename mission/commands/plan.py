@@ -135,8 +135,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "to stderr",
     )
     from mission.battery import add_arguments as add_battery_arguments
+    from mission.commands.plan_fleet import add_fleet_arguments
 
     add_battery_arguments(p)  # --max-run-min, --depot, --out-dir (mission/battery.py)
+    add_fleet_arguments(p)  # --robots K (with --out-dir DIR): a fleet (docs/fleet.md)
     p.set_defaults(func=run)
 
 
@@ -185,9 +187,12 @@ def run(args: argparse.Namespace) -> int:
     check_acceptance_radius(args)
     from mission.atomic import check_output
     from mission.battery import check_arguments as check_battery_arguments
+    from mission.commands.plan_fleet import check_fleet_args
 
     split = check_battery_arguments(args)  # runs that fit a battery: DIR/part-*.json
-    for target in () if split else (args.output, args.plot, args.geojson):
+    check_fleet_args(args)  # a fleet writes DIR/robot-k.json and DIR/fleet.json instead
+    several = split or args.robots is not None
+    for target in () if several else (args.output, args.plot, args.geojson):
         if target:
             check_output(target)  # before minutes of planning, not after
     for option, value, needs in (
@@ -286,6 +291,22 @@ def run(args: argparse.Namespace) -> int:
         from mission.battery import check_before_planning
 
         check_before_planning(args, problem, params)
+    if args.robots is not None:  # a fleet: the split, one plan per robot, fleet.json
+        from mission.commands.plan_fleet import run_fleet
+
+        inputs = dict(
+            origin=survey.origin,
+            weed_lat=survey.lat,
+            weed_lon=survey.lon,
+            params_dict=params_to_dict(params),
+            survey_source=str(args.survey),
+            obstacle_polygons=obstacle_polygons,
+            obstacle_names=obstacle_names,
+            warnings=warnings,
+            far_origin=far,
+        )
+        return run_fleet(args, problem, params, inputs)
+
     say(f"planning {len(survey.ids)} weeds from {args.survey} with the {args.planner} planner …")
     watch.lap("read")  # the survey, field and obstacles, and the problem built from them
     if args.planner == "optimized":  # its independent final tours run in worker processes
