@@ -235,6 +235,7 @@ def _survey(tmp_path):
         (["--robots", "2"], "needs --out-dir"),
         (["--robots", "0", "--out-dir", "D"], "at least 1"),
         (["--starts", "0,0,90", "--out-dir", "D"], "needs --robots"),
+        (["--robots", "2", "--max-run-min", "10", "--out-dir", "D"], "not supported"),
         (["--robots", "2", "--out-dir", "D", "--starts", "1,2,90"], "1 poses for 2 robots"),
         (["--robots", "2", "--out-dir", "D", "--starts", "1,2,x;3,4,90"], "pose 1"),
         (["--robots", "2", "--out-dir", "D", "--starts", "1,2;3,4,90"], "pose 1"),

@@ -189,8 +189,8 @@ def run(args: argparse.Namespace) -> int:
     from mission.battery import check_arguments as check_battery_arguments
     from mission.commands.plan_fleet import check_fleet_args
 
-    split = check_battery_arguments(args)  # runs that fit a battery: DIR/part-*.json
     check_fleet_args(args)  # a fleet writes DIR/robot-k.json and DIR/fleet.json instead
+    split = check_battery_arguments(args)  # runs that fit a battery: DIR/part-*.json
     several = split or args.robots is not None
     for target in () if several else (args.output, args.plot, args.geojson):
         if target:
