@@ -17,7 +17,8 @@ ignores 5 % of the trigger frames.
 ``--hogs N`` runs everything beside N CPU-bound processes (issue 15: the loop must hold under
 load). The simulator runs in lockstep with `mission run` from time 0 (``--wait-for-companion``,
 docs/sim.md), so the speed-up is a ceiling and a seeded case over a clean link gives the same
-result however busy the machine (over the lossy link not yet: issue 15, docs/benchmarks.md);
+result however busy the machine (over the lossy link the same removal, not the same run to the
+step: the proxy's drops depend on how many datagrams wall-time keepalives add);
 ``--no-lockstep`` measures the free-running simulator instead.
 
 prints a Markdown section and writes it into docs/benchmarks.md (section ``loop_bench``).
