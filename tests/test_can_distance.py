@@ -166,6 +166,26 @@ def test_a_short_companion_gap_disarms_without_losing_the_waiting_weed(drive):
     assert [o.outcome for o in d.outcomes] == [Outcome.EXTRACTED]
 
 
+def test_triggers_of_a_companion_gone_for_good_are_dropped_not_fired_later(drive):
+    """Issue 17: a run stopped with a trigger queued; a later run (a resume) must not find
+    that weed extracted by the stale order as it re-arms the tool. A short gap keeps it
+    (above); silence beyond ABANDON_AFTER_S drops it, REJECTED."""
+    from link.can.tool_sim import ABANDON_AFTER_S
+
+    d = drive([(0.0, 0.0)], speed=0.0, x0=-0.5)  # the rover stands: the weed waits, queued
+    d.trigger(0, along=0.5)
+    d.run(0.5)
+    assert d.tool.actuations == [] and d.client.pending == 1
+    steps = int((ABANDON_AFTER_S + 0.5) / STEP)
+    for _ in range(steps):  # the companion is gone: no heartbeats
+        d.t += STEP
+        d.tool.poll()
+    assert d.tool.counts["abandoned"] == 1
+    d.v = 0.5  # a new companion arms the tool and the rover drives over the weed
+    d.run(2.0)
+    assert d.tool.actuations == []
+
+
 def test_a_rover_that_stops_with_the_weed_under_the_tool_still_extracts_it(drive):
     """The end of a route: the rover stands 10 cm short of the weed, inside the footprint,
     before the moving tool's centred start would have come."""

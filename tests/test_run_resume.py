@@ -59,17 +59,6 @@ def _chain(*logs: Path, report: Path | None = None) -> dict:
     return doc["mission"]
 
 
-def _stale_extractions(log: Path) -> set[str]:
-    """Weeds a log reports extracted by a trigger it never sent: one the tool had queued when
-    the earlier run was interrupted (it waits, disarmed, and acts once the next run arms it)."""
-    rl = read_run_log(log)
-    sent = set(zip(rl.triggers["weed_id"].tolist(), rl.triggers["can_seq"].tolist(), strict=True))
-    st = rl.tool_status
-    ext = st["result"] == "extracted"
-    got = zip(st["weed_id"][ext].tolist(), st["can_seq"][ext].tolist(), strict=True)
-    return {w for w, seq in got if (w, seq) not in sent}
-
-
 def _interrupt_and_resume(tmp_path: Path, sig: int) -> tuple[dict, dict, Proc, Proc]:
     """Drive about 40 % of the plan, stop `mission run` with ``sig``, resume to the end."""
     plan = _make_plan(tmp_path, n=10)
@@ -135,9 +124,9 @@ def test_ctrl_c_at_40_percent_then_resume_finishes_the_field(tmp_path):
     assert m["weeds_planned"] == 10
     assert m["removal_rate"] >= 0.995, m
     assert m["triggers_after_extracted"] == 0
-    # a weed extracted twice only through a trigger the tool kept from the interrupted run
-    # (docs/run.md, "Interrupted missions", known limit)
-    assert m["weeds_extracted_twice"] <= len(_stale_extractions(log2)), m
+    # (the simulated tool drops the triggers of a companion gone for good: none is fired
+    # by the next run's arming, link/can/tool_sim.py ABANDON_AFTER_S)
+    assert m["weeds_extracted_twice"] == 0, m
     assert [r["weeds_extracted"] for r in m["runs"]] == [len(done1), 10 - len(done1)]
     # what the chain reports is what the simulated tool did (a weed the tool was working on
     # at Ctrl-C may have been extracted without its answer logged: the resumed run plans it
@@ -153,7 +142,7 @@ def test_kill_9_then_resume_from_the_cut_log(tmp_path):
     m = _chain(log1, log2)
     assert m["removal_rate"] >= 0.995, m
     assert m["triggers_after_extracted"] == 0
-    assert m["weeds_extracted_twice"] <= len(_stale_extractions(log2)), m
+    assert m["weeds_extracted_twice"] == 0, m
     assert m["runs"][0]["log_complete"] is False
     # (the GCS failsafe held the rover once the killed run's heartbeat stopped, or it was
     # still driving: either way the second run only starts once it stands in HOLD)

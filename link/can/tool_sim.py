@@ -72,6 +72,9 @@ Clock = Callable[[], float]
 PoseSource = Callable[[float], Pose2]
 
 
+ABANDON_AFTER_S = 5.0  # companion silence (clock s) after which queued triggers are dropped
+
+
 @dataclass(frozen=True)
 class ToolFaults:
     """Faults to inject; all drawn from one seeded generator, so runs repeat exactly."""
@@ -227,6 +230,7 @@ class ToolSim:
             "malformed": 0,
             "send_errors": 0,
             "random_misses": 0,  # inside the footprint, missed anyway (miss_fraction)
+            "abandoned": 0,  # queued when their companion went silent for ABANDON_AFTER_S
         }
 
     # -- state ---------------------------------------------------------------------------
@@ -294,6 +298,8 @@ class ToolSim:
         for job in self._active:
             if now > job.t_start:
                 self._sample(job, now)
+        if self._queue and self._companion_gone(now):
+            self._abandon_queue()
         if self._queue and not self._active:
             self._serve_queue(now)
         self._forget(now)
@@ -372,6 +378,21 @@ class ToolSim:
             self._speed += a * (v - self._speed)
             self._poll_dt = dt
         self._odo_t, self._odo_s = now, s
+
+    def _companion_gone(self, now: float) -> bool:
+        """Silent for longer than a short gap: the companion that sent the queue has ended."""
+        seen = self._companion_seen
+        return self.require_armed and seen is not None and now - seen > ABANDON_AFTER_S
+
+    def _abandon_queue(self) -> None:
+        """Drop the triggers of a companion that has gone (REJECTED to each): a short gap
+        keeps them (the tool only disarms), but a companion started later plans from what the
+        log of the earlier one says, and must not find its weeds extracted by stale orders."""
+        for job in self._queue:
+            self.counts["rejected"] += 1
+            self.counts["abandoned"] += 1
+            self._answer(job, TriggerResult.REJECTED)
+        self._queue = []
 
     def _serve_queue(self, now: float) -> None:
         """Start the next extraction when its weed has arrived (see the module docstring)."""
