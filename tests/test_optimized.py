@@ -227,6 +227,8 @@ def test_finalist_tours_in_worker_processes_give_the_same_plan(monkeypatch) -> N
 
     monkeypatch.setattr(mission.workers, "cores", lambda: 2)
     monkeypatch.setattr(mission.workers, "ProcessPoolExecutor", pool)
+    # (idle daemon threads of earlier tests in this process would make it run serially)
+    monkeypatch.setattr(mission.workers.threading, "active_count", lambda: 1)
     previous = set_parallel_map(mission.workers.fork_map)
     try:
         parallel = plan(problem, params)

@@ -24,8 +24,15 @@ def _spy_pool(monkeypatch) -> list:
     return made
 
 
+def _alone(monkeypatch) -> None:
+    """Earlier tests in this pytest process may have left idle daemon threads; the rule
+    "no fork beside another thread" is tested on its own below."""
+    monkeypatch.setattr(workers.threading, "active_count", lambda: 1)
+
+
 def test_results_come_back_in_order_from_worker_processes(monkeypatch) -> None:
     monkeypatch.setattr(workers, "cores", lambda: 2)
+    _alone(monkeypatch)
     made = _spy_pool(monkeypatch)
     out = workers.fork_map(_job, 5)
     assert [sq for sq, _ in out] == [0, 1, 4, 9, 16]

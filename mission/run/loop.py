@@ -158,6 +158,7 @@ class CompanionLoop:
         self.tool: ToolClient | None = None
         self._canlog: CanLogger | None = None
         self._complete = False
+        self._segments_stop = False  # --segments N ended the run part-way (no revisit then)
         self._started_t: float | None = None  # vehicle time of the start (None: not driving)
         self._tool_fault = False
         self._stopping = False
@@ -730,7 +731,8 @@ class CompanionLoop:
             kind = "resume" if self.continues else "plan"
             self._begin_pass(kind, left_over(self.weeds), self.continues)
             self._drive()
-            while self._revisit():
+            # (--segments stops part-way on purpose: the rest is not missed, no revisit)
+            while not self._segments_stop and self._revisit():
                 self._drive()
         except KeyboardInterrupt:
             s.end = (
@@ -860,6 +862,7 @@ class CompanionLoop:
                 self._drain_tool()
                 s.end = f"stopped after {n} of {len(self.handover.segments)} segments (--segments)"
                 s.ok = True
+                self._segments_stop = True
                 return
             if self.tool is not None and self.tool.tool_state == ToolState.FAULT:
                 self._tool_fault = True
