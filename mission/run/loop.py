@@ -617,7 +617,14 @@ class CompanionLoop:
         assert self.link is not None
         wall0 = time.monotonic()
         if not self.estimator.initialised:
-            self.preflight()
+            try:
+                self.preflight()
+            except BaseException:
+                # refused before the log opens (e.g. a vehicle still armed in AUTO): let the
+                # simulator run free at once rather than after its wait for a lost peer
+                with contextlib.suppress(LinkError, OSError):
+                    self._ls.detach(self.link.send)
+                raise
         self._inner_bus = bus
         self.log = RunLogWriter(
             self.log_path,
