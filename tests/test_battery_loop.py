@@ -76,3 +76,10 @@ def test_a_split_mission_driven_part_by_part_extracts_every_weed_once(tmp_path, 
             extracted[w] = extracted.get(w, 0) + 1
     assert all(n == 1 for n in extracted.values())  # no weed extracted in two parts
     assert len(extracted) >= 0.995 * len(planned)
+    # the same in one call over the parts' logs: the mission's result (weeds matched by id)
+    logs = [str(tmp_path / f"run-{entry['part']}.mcap") for entry in index["parts"]]
+    assert mission(["analyze", *logs, "--json"]) == 0
+    whole = json.loads(capsys.readouterr().out)["mission"]
+    assert whole["weeds_planned"] == len(planned)
+    assert whole["weeds_extracted"] == len(extracted)
+    assert whole["weeds_extracted_twice"] == 0 and whole["triggers_after_extracted"] == 0

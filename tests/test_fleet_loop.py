@@ -92,3 +92,15 @@ def test_two_robots_share_the_field_and_keep_apart(tmp_path):
         extracted += res["weeds_extracted"]
     assert planned == n
     assert extracted >= n - 1  # RTK noise may cost one
+    # the same in one call over both logs: the mission's result, weeds matched by id
+    a = subprocess.run(
+        [PY, "-m", "mission", "analyze", *(str(tmp_path / f"run-{k}.mcap") for k in (1, 2))]
+        + ["--json"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert a.returncode == 0, a.stderr
+    whole = json.loads(a.stdout)["mission"]
+    assert whole["weeds_planned"] == planned and whole["weeds_extracted"] == extracted
+    assert whole["weeds_extracted_twice"] == 0 and whole["triggers_after_extracted"] == 0
