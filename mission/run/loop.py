@@ -578,7 +578,19 @@ class CompanionLoop:
         )
 
     def preflight(self) -> None:
-        """Before anything is opened or written: the vehicle is idle, its clock and GNSS on."""
+        """Before anything is opened or written: the vehicle is idle, its clock and GNSS on.
+        A run refused here (a vehicle still armed in AUTO, say) leaves the simulator's
+        lockstep at once, rather than after the simulator's wait for a lost peer: a later
+        run (a resume) then finds the simulated time moving, and its failsafes acting."""
+        try:
+            self._preflight()
+        except BaseException:
+            assert self.link is not None
+            with contextlib.suppress(LinkError, OSError):
+                self._ls.detach(self.link.send)
+            raise
+
+    def _preflight(self) -> None:
         self._pump(0.01)
         if self.vehicle.heartbeat_t is None:
             self._sync_heartbeat()
@@ -617,14 +629,7 @@ class CompanionLoop:
         assert self.link is not None
         wall0 = time.monotonic()
         if not self.estimator.initialised:
-            try:
-                self.preflight()
-            except BaseException:
-                # refused before the log opens (e.g. a vehicle still armed in AUTO): let the
-                # simulator run free at once rather than after its wait for a lost peer
-                with contextlib.suppress(LinkError, OSError):
-                    self._ls.detach(self.link.send)
-                raise
+            self.preflight()
         self._inner_bus = bus
         self.log = RunLogWriter(
             self.log_path,
