@@ -291,20 +291,20 @@ def run(args: argparse.Namespace) -> int:
         from mission.battery import check_before_planning
 
         check_before_planning(args, problem, params)
+    # what every plan document of this survey carries (one plan, a fleet's, a battery's parts)
+    doc_args = dict(
+        origin=survey.origin,
+        params_dict=params_to_dict(params),
+        survey_source=str(args.survey),
+        obstacle_polygons=obstacle_polygons,
+        obstacle_names=obstacle_names,
+        warnings=warnings,
+        far_origin=far,
+    )
     if args.robots is not None:  # a fleet: the split, one plan per robot, fleet.json
         from mission.commands.plan_fleet import run_fleet
 
-        inputs = dict(
-            origin=survey.origin,
-            weed_lat=survey.lat,
-            weed_lon=survey.lon,
-            params_dict=params_to_dict(params),
-            survey_source=str(args.survey),
-            obstacle_polygons=obstacle_polygons,
-            obstacle_names=obstacle_names,
-            warnings=warnings,
-            far_origin=far,
-        )
+        inputs = dict(doc_args, weed_lat=survey.lat, weed_lon=survey.lon)
         return run_fleet(args, problem, params, inputs)
 
     say(f"planning {len(survey.ids)} weeds from {args.survey} with the {args.planner} planner …")
@@ -317,15 +317,6 @@ def run(args: argparse.Namespace) -> int:
     # The path is judged once, below, as the plan file holds it (certify).
     outcome = run_planner(problem, params, args.planner, validate_path=False)
     watch.lap("plan")  # planner, repair, clearance, spurs, run-out, metrics, validation, waypoints
-    doc_args = dict(
-        origin=survey.origin,
-        params_dict=params_to_dict(params),
-        survey_source=str(args.survey),
-        obstacle_polygons=obstacle_polygons,
-        obstacle_names=obstacle_names,
-        warnings=warnings,
-        far_origin=far,
-    )
     plan = build_plan(outcome, problem, weed_lat=survey.lat, weed_lon=survey.lon, **doc_args)
     watch.lap("build")
     # The check `validate`, `upload` and `run` make (the path, the mission as sent, the
