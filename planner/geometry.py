@@ -68,16 +68,23 @@ def _per_sample(poses: np.ndarray, *, curvature: bool) -> np.ndarray:
         return out
     h = segment_lengths(xy)
     keep = np.concatenate(([True], h > DEGENERATE_M))  # sample 0 + every sample that moved
-    idx = np.flatnonzero(keep)
-    if len(idx) < 3:
-        return out
-    d = np.diff(xy[idx], axis=0)
-    hr = np.hypot(d[:, 0], d[:, 1])
+    if keep.all():  # no duplicates (the usual path): the same numbers without index copies
+        d = np.diff(xy, axis=0)
+        hr = h
+    else:
+        idx = np.flatnonzero(keep)
+        if len(idx) < 3:
+            return out
+        d = np.diff(xy[idx], axis=0)
+        hr = np.hypot(d[:, 0], d[:, 1])
+    del h
     turn = wrap_angle(np.diff(np.arctan2(d[:, 1], d[:, 0])))
-    vals = np.zeros(len(idx))
+    del d
+    vals = out if keep.all() else np.zeros(len(idx))
     vals[1:-1] = turn / (0.5 * (hr[:-1] + hr[1:])) if curvature else turn
-    # Each sample takes the value of the last kept sample at or before it.
-    out[:] = vals[np.searchsorted(idx, np.arange(m), side="right") - 1]
+    if vals is not out:
+        # Each sample takes the value of the last kept sample at or before it.
+        out[:] = vals[np.searchsorted(idx, np.arange(m), side="right") - 1]
     return out
 
 
@@ -113,8 +120,31 @@ def discrete_curvature(poses: np.ndarray) -> np.ndarray:
 # Point-to-polyline distance
 
 
+# Points per block of the per-point arithmetic below: a call over millions of samples keeps
+# its temporaries to a few megabytes instead of ~150 bytes per point (issue 18). Each point's
+# result comes from the same operations either way, so blocks change no value.
+BLOCK_POINTS = 1 << 17
+
+
 def point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Exact distance of points p to segments [a, b] (broadcasting over leading axes)."""
+    shape = np.broadcast_shapes(np.shape(p), np.shape(a), np.shape(b))
+    n = shape[0] if len(shape) >= 2 else 0
+    rows = max(1, BLOCK_POINTS // max(1, math.prod(shape[1:-1])))
+    if n <= rows:
+        return _point_segment_distance(p, a, b)
+    # in blocks along the first axis (the inputs that have it; the others broadcast whole)
+    args = [np.asarray(x) for x in (p, a, b)]
+    cut = [x.ndim == len(shape) and x.shape[0] == n for x in args]
+    out = np.empty(shape[:-1])
+    for s in range(0, n, rows):
+        out[s : s + rows] = _point_segment_distance(
+            *(x[s : s + rows] if c else x for x, c in zip(args, cut, strict=True))
+        )
+    return out
+
+
+def _point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     ab = b - a
     ap = p - a
     den = np.einsum("...i,...i->...", ab, ab)
@@ -148,8 +178,9 @@ class SegmentIndex:
             # two would double the tree for no tighter bound.
             ell = longest
         n_sub = np.maximum(np.ceil(length / max(ell, 1e-12)).astype(np.int64), 1)
+        self.parent: np.ndarray | None  # sub-piece -> segment; None: the identity
         if len(n_sub) and int(n_sub.max()) == 1:
-            self.parent = np.arange(len(length))
+            self.parent = None  # one sub-piece per segment: no index array of the path's length
             centres = self.a + 0.5 * (self.b - self.a)
         else:
             self.parent = np.repeat(np.arange(len(length)), n_sub)
@@ -161,6 +192,10 @@ class SegmentIndex:
         # Built for few queries: a faster build beats a slightly faster search.
         self.tree = cKDTree(centres, balanced_tree=False, compact_nodes=False) if self.n else None
 
+    def _segment(self, sub: np.ndarray) -> np.ndarray:
+        """The segment of each sub-piece index."""
+        return sub if self.parent is None else self.parent[sub]
+
     def _exact(self, points: np.ndarray, seg: np.ndarray) -> np.ndarray:
         return point_segment_distance(points[:, None, :], self.a[seg], self.b[seg]).min(axis=1)
 
@@ -170,7 +205,7 @@ class SegmentIndex:
         if self.tree is None or len(points) == 0:
             return np.full(len(points), np.inf), np.full(len(points), np.inf)
         dc, ic = self.tree.query(points, k=1)
-        upper = self._exact(points, self.parent[ic][:, None])
+        upper = self._exact(points, self._segment(ic)[:, None])
         return np.maximum(dc - self.half, 0.0), upper
 
     def distance(self, points: np.ndarray, *, k0: int = 8, k_max: int = 512) -> np.ndarray:
@@ -193,7 +228,7 @@ class SegmentIndex:
             kk = min(k, self.n)
             dc, ic = self.tree.query(points[todo], k=kk)
             dc = dc.reshape(len(todo), kk)
-            d = self._exact(points[todo], self.parent[ic.reshape(len(todo), kk)])
+            d = self._exact(points[todo], self._segment(ic.reshape(len(todo), kk)))
             best[todo] = d
             done = (kk == self.n) | (dc[:, -1] - self.half >= d)
             out[todo[done]] = d[done]
@@ -205,7 +240,7 @@ class SegmentIndex:
             out[todo] = best[todo]
             has = counts > 0  # always, bar floating-point ties: best + ell/2 >= nearest centre
             if has.any():
-                seg = self.parent[np.concatenate([np.asarray(c, dtype=np.int64) for c in balls])]
+                seg = self._segment(np.concatenate([np.asarray(c, dtype=np.int64) for c in balls]))
                 owner = np.repeat(np.arange(len(todo)), counts)
                 d = point_segment_distance(points[todo][owner], self.a[seg], self.b[seg])
                 first = (np.cumsum(counts) - counts)[has]
@@ -232,6 +267,34 @@ def distance_to_polyline(points: np.ndarray, xy: np.ndarray) -> np.ndarray:
     if len(xy) == 1:
         return np.hypot(*(points - xy[0]).T)
     return _polyline_index(xy).distance(points)
+
+
+def pieces_in_order(points: np.ndarray, xy: np.ndarray, within: float, k: int = 8) -> np.ndarray:
+    """For points that follow the polyline ``xy`` in order (waypoints on a path), a piece of
+    it near each: among the pieces of its ``k`` nearest (sub-piece) centres within ``within``,
+    the first one not before the previous point's (a path that crosses itself has a near
+    piece on each pass). Non-decreasing; a point with no such piece repeats the previous one.
+    A guess, not a measurement: callers bound distances with it and measure exactly where the
+    bound is not enough."""
+    xy = np.asarray(xy, dtype=float)[:, :2]
+    points = np.asarray(points, dtype=float).reshape(-1, 2)
+    if len(xy) < 2 or len(points) == 0:
+        return np.zeros(len(points), dtype=np.intp)
+    index = _polyline_index(xy)
+    kk = min(k, index.n)
+    dc, ic = index.tree.query(points, k=kk)
+    seg = index._segment(ic.reshape(len(points), kk))
+    seg = np.where(dc.reshape(len(points), kk) <= within + index.half, seg, -1)
+    seg.sort(axis=1)
+    out = np.empty(len(points), dtype=np.intp)
+    prev = 0
+    for i, row in enumerate(seg.tolist()):
+        for c in row:
+            if c >= prev:
+                prev = c
+                break
+        out[i] = prev
+    return out
 
 
 # A field-scale path (millions of samples) is measured against several times in a row: the

@@ -57,7 +57,7 @@ def _dedup(xy: np.ndarray) -> np.ndarray:
     if len(xy) < 2:
         return xy
     keep = np.concatenate(([True], segment_lengths(xy) > DEGENERATE_M))
-    return xy[keep]
+    return xy if keep.all() else xy[keep]  # no copy of a path without duplicates
 
 
 def curved_runs(xy: np.ndarray, turning_radius_m: float) -> tuple[np.ndarray, np.ndarray]:
@@ -72,7 +72,14 @@ def curved_runs(xy: np.ndarray, turning_radius_m: float) -> tuple[np.ndarray, np
     xy = _dedup(np.asarray(xy, dtype=float)[:, :2])
     if len(xy) < 3:
         return np.zeros((0, 2), dtype=int), np.zeros(0)
-    kappa = discrete_curvature(xy)
+    return _curved_runs(xy, discrete_curvature(xy), turning_radius_m)
+
+
+def _curved_runs(
+    xy: np.ndarray, kappa: np.ndarray, turning_radius_m: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`curved_runs` of a deduplicated polyline of >= 3 samples and its
+    ``discrete_curvature``."""
     sign = np.where(np.abs(kappa) > CURVED_FRACTION / turning_radius_m, np.sign(kappa), 0.0)
     # Run boundaries: where the (curved-and-signed) state changes.
     change = np.flatnonzero(np.diff(sign) != 0) + 1
@@ -107,7 +114,8 @@ def _curved_and_turned(xy: np.ndarray, turning_radius_m: float) -> tuple[float, 
     h = segment_lengths(xy)
     kappa = discrete_curvature(xy)
     curved = float(h[np.abs(kappa) > CURVED_FRACTION / turning_radius_m].sum())
-    _, dtheta = curved_runs(xy, turning_radius_m)
+    del h
+    _, dtheta = _curved_runs(xy, kappa, turning_radius_m)  # the same curvature, once
     return curved, np.abs(dtheta)
 
 

@@ -24,6 +24,7 @@ import numpy as np
 
 from geodesy.angles import wrap_angle
 from planner.dubins import advance
+from planner.geometry import BLOCK_POINTS
 
 TOL_M = 1e-9  # a decoded sample lies within a nanometre of the planner's ...
 TOL_RAD = 1e-9  # ... and faces the same way to a nanoradian
@@ -37,11 +38,18 @@ def decode(pieces: np.ndarray) -> np.ndarray:
     if len(pieces) == 0:
         return np.zeros((0, 3))
     n = pieces[:, 5].astype(np.int64)
-    piece = np.repeat(np.arange(len(pieces)), n)
     first = np.cumsum(n) - n
-    k = np.arange(int(n.sum())) - first[piece]
-    out = advance(pieces[piece, :3], pieces[piece, 3], k * pieces[piece, 4])
-    out[:, 2] = wrap_angle(out[:, 2])
+    total = int(n.sum())
+    out = np.empty((total, 3))
+    # In blocks of samples (millions at field scale: the per-sample temporaries of one pass
+    # were several times the path); every sample is computed the same way either way.
+    for s in range(0, total, BLOCK_POINTS):
+        j = np.arange(s, min(s + BLOCK_POINTS, total))
+        piece = np.searchsorted(first, j, side="right") - 1  # the piece sample j belongs to
+        k = j - first[piece]
+        block = advance(pieces[piece, :3], pieces[piece, 3], k * pieces[piece, 4])
+        block[:, 2] = wrap_angle(block[:, 2])
+        out[j[0] : j[-1] + 1] = block
     out[first] = pieces[:, :3]  # sample 0 of every piece is its pose, bit for bit
     return out
 

@@ -104,9 +104,9 @@ def run_planner(
     t0 = time.perf_counter()
     problem = mark_disconnected(problem, params)
     raw = plan_fn(problem, params)
-    route, path, repaired, added = repair_coverage(
-        raw.route, raw.path, problem, raw.targets, params
-    )
+    route, path = raw.route, raw.path
+    raw.route = raw.path = None  # type: ignore[assignment]  # not kept alive past its repair
+    route, path, repaired, added = repair_coverage(route, path, problem, raw.targets, params)
     route, path, clearance = clear_route(route, path, problem, params)
     trace = {**raw.trace, "clearance": clearance}
     missed = _missed(path, problem, raw.unreachable)

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from planner.dubins import advance
-from planner.geometry import point_segment_distance
+from planner.geometry import BLOCK_POINTS, point_segment_distance
 from planner.metrics import CURVED_FRACTION as _CURVED_FRACTION  # one definition of "curved"
 from planner.motion import reverse_pieces
 from planner.params import RobotParams
@@ -93,6 +93,18 @@ def _insert(
     s_all = np.concatenate([s, s_new])
     order = np.argsort(s_all, kind="stable")
     return s_all[order], np.concatenate([state, state_new])[order]
+
+
+def _leg_error(path_xy: np.ndarray, xy: np.ndarray, leg: np.ndarray) -> np.ndarray:
+    """Distance of each path sample to its leg ``xy[leg] .. xy[leg + 1]``, in blocks: no
+    copy of the legs per sample (millions at field scale)."""
+    err = np.empty(len(leg))
+    for s in range(0, len(leg), BLOCK_POINTS):
+        j = leg[s : s + BLOCK_POINTS]
+        err[s : s + BLOCK_POINTS] = point_segment_distance(
+            path_xy[s : s + BLOCK_POINTS], xy[j], xy[j + 1]
+        )
+    return err
 
 
 def waypoints_from_path(
@@ -178,7 +190,7 @@ def waypoints_from_path(
     for rounds in range(_MAX_REFINE + 1):
         xy = _points_at(poses, k_geom, arc, cum, s_wp)
         leg = np.clip(np.searchsorted(s_wp, cum, side="right") - 1, 0, len(s_wp) - 2)
-        err = point_segment_distance(poses[:, :2], xy[leg], xy[leg + 1])
+        err = _leg_error(poses[:, :2], xy, leg)
         bad = np.unique(leg[err > max_chord_error_m])
         if bad.size == 0:
             break
