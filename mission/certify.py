@@ -228,27 +228,75 @@ def _ring_check(
         )
 
 
-def _distance_within(
-    points: np.ndarray, polyline: np.ndarray, vertices: np.ndarray, bound: float
-) -> np.ndarray:
-    """Distance from each point to ``polyline``, exact wherever it exceeds ``bound``.
+# The legs and the path are measured against each other in both directions, exactly
+# wherever it matters: a cheap upper bound first (the distance to the leg or path pieces the
+# order of the two suggests: a waypoint's nearest piece, and the pieces in between), then the
+# exact distance (planner.geometry.distance_to_polyline) for every point that bound does not
+# clear. Any pieces give an upper bound, so a file whose waypoints are out of order or off
+# the path is judged as exactly, only with more points measured the slow way.
 
-    ``vertices`` are points on the polyline (its samples): the nearest of them bounds the
-    distance from above, so only the points that bound does not clear are measured exactly.
-    Below ``bound`` the value returned is that upper bound.
-    """
-    from scipy.spatial import cKDTree
 
-    from planner.geometry import distance_to_polyline
+def _waypoint_pieces(poses: np.ndarray, wxy: np.ndarray) -> np.ndarray:
+    """A path piece near each waypoint, non-decreasing along the waypoints."""
+    from planner.geometry import pieces_in_order
 
-    if len(points) == 0:
-        return np.zeros(0)
-    tree = cKDTree(vertices, balanced_tree=False, compact_nodes=False)
-    d, _ = tree.query(points, k=1, distance_upper_bound=4.0 * bound + 1.0)
-    far = np.flatnonzero(d > bound)
+    return pieces_in_order(wxy, poses, LEG_PATH_TOL_M)
+
+
+def _path_to_legs(poses: np.ndarray, wxy: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """Distance of each path sample to the legs (the polyline through ``wxy``), exact
+    wherever it exceeds LEG_PATH_TOL_M (below it, an upper bound); ``at``: the waypoints'
+    pieces (:func:`_waypoint_pieces`)."""
+    from planner.geometry import BLOCK_POINTS, distance_to_polyline, point_segment_distance
+
+    m, last = len(poses), len(wxy) - 2
+    d = np.empty(m)
+    for s in range(0, m, BLOCK_POINTS):
+        j = np.arange(s, min(s + BLOCK_POINTS, m))
+        # sample j lies after waypoint k's piece: on leg k (the leg starting at waypoint k)
+        leg = np.clip(np.searchsorted(at, j, side="left") - 1, 0, last)
+        d[j[0] : j[-1] + 1] = point_segment_distance(poses[j], wxy[leg], wxy[leg + 1])
+    far = np.flatnonzero(d > LEG_PATH_TOL_M)
     if len(far):
-        d[far] = distance_to_polyline(points[far], polyline)
+        d[far] = distance_to_polyline(poses[far], wxy)
     return d
+
+
+def _legs_to_path(poses: np.ndarray, wxy: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """For each leg, the largest distance of its samples (every LEG_SAMPLE_M, and the last
+    waypoint) to the path polyline (>= 2 samples), exact wherever it exceeds
+    LEG_PATH_TOL_M; ``at``: the waypoints' pieces."""
+    from planner.geometry import BLOCK_POINTS, distance_to_polyline, point_segment_distance
+
+    seg = np.diff(wxy, axis=0)
+    n = np.maximum(np.ceil(np.hypot(seg[:, 0], seg[:, 1]) / LEG_SAMPLE_M), 1).astype(int)
+    first = np.cumsum(n) - n
+    total = int(n.sum()) + 1  # the legs' samples, then the last waypoint
+    at = at.astype(float)
+    top = len(poses) - 2
+    worst = np.zeros(len(seg))
+    for s in range(0, total, BLOCK_POINTS):
+        j = np.arange(s, min(s + BLOCK_POINTS, total))
+        leg = np.minimum(np.searchsorted(first, j, side="right") - 1, len(seg) - 1)
+        t = np.where(j < total - 1, (j - first[leg]) / n[leg], 1.0)
+        pts = wxy[leg] + seg[leg] * t[:, None]
+        pts[j == total - 1] = wxy[-1]
+        # the path pieces about as far along as the sample is along its leg, and either side
+        near = np.floor(at[leg] + t * (at[np.minimum(leg + 1, len(at) - 1)] - at[leg]))
+        near = near.astype(np.intp)
+        d = np.full(len(j), np.inf)
+        for off in (-1, 0, 1):
+            c = np.clip(near + off, 0, top)
+            d = np.minimum(d, point_segment_distance(pts, poses[c], poses[c + 1]))
+        far = np.flatnonzero(d > LEG_PATH_TOL_M)
+        if len(far):
+            d[far] = distance_to_polyline(pts[far], poses)
+        # leg is non-decreasing: the largest d of each leg in the block
+        cut = np.flatnonzero(np.diff(leg)) + 1
+        starts = np.concatenate(([0], cut))
+        legs = leg[starts]
+        worst[legs] = np.maximum(worst[legs], np.maximum.reduceat(d, starts))
+    return worst
 
 
 def _holes_check(
@@ -370,14 +418,9 @@ def _consistency(
                         f"the {name} waypoint is {gap:.3f} m from the {name} path sample",
                     )
                 )
-        if len(wxy) >= 2:
-            seg = np.diff(wxy, axis=0)
-            n = np.maximum(np.ceil(np.hypot(seg[:, 0], seg[:, 1]) / LEG_SAMPLE_M), 1).astype(int)
-            leg = np.repeat(np.arange(len(seg)), n)
-            t = (np.arange(len(leg)) - np.repeat(np.cumsum(n) - n, n)) / np.repeat(n, n)
-            pts = np.vstack([wxy[leg] + seg[leg] * t[:, None], wxy[-1:]])
-            leg = np.append(leg, len(seg) - 1)
-            d_path = _distance_within(poses, wxy, pts, LEG_PATH_TOL_M)
+        if len(wxy) >= 2 and len(poses) >= 2:
+            at = _waypoint_pieces(poses, wxy)
+            d_path = _path_to_legs(poses, wxy, at)
             for s, e in _runs(d_path > LEG_PATH_TOL_M):
                 out.append(
                     Violation(
@@ -387,16 +430,14 @@ def _consistency(
                         f"the legs (> {LEG_PATH_TOL_M:.3f} m)",
                     )
                 )
-            d_leg = _distance_within(pts, poses, poses, LEG_PATH_TOL_M)
-            bad = np.zeros(len(seg), dtype=bool)
-            bad[leg[d_leg > LEG_PATH_TOL_M]] = True
-            for s, e in _runs(bad):
+            d_leg = _legs_to_path(poses, wxy, at)  # per leg: the farthest of its 5 cm samples
+            for s, e in _runs(d_leg > LEG_PATH_TOL_M):
                 out.append(
                     Violation(
                         "waypoint_path",
                         s,
                         f"the legs from waypoints[{s}] to waypoints[{e + 1}] stray "
-                        f"{float(d_leg[(leg >= s) & (leg <= e)].max()):.3f} m from path.poses "
+                        f"{float(d_leg[s : e + 1].max()):.3f} m from path.poses "
                         f"(> {LEG_PATH_TOL_M:.3f} m)",
                     )
                 )

@@ -692,7 +692,11 @@ def plan_path(plan: PlanDocument | Mapping[str, Any]) -> Path:
     from planner.geometry import discrete_curvature
 
     doc_path = as_plan(plan).path
-    poses = np.array(doc_path.poses, dtype=float)
+    # The document's own poses, read-only (plandoc): shared, not copied (millions of samples
+    # at field scale); a consumer that wrote to them would fail loudly, not change the plan.
+    poses = np.asarray(doc_path.poses, dtype=float)
+    if poses.flags.writeable:
+        poses = poses.copy()
     m = len(poses)
     reverse = flags_from_runs([list(r) for r in doc_path.reverse_runs], m)
     curvature = np.zeros(m)

@@ -317,7 +317,12 @@ def run(args: argparse.Namespace) -> int:
     # The path is judged once, below, as the plan file holds it (certify).
     outcome = run_planner(problem, params, args.planner, validate_path=False)
     watch.lap("plan")  # planner, repair, clearance, spurs, run-out, metrics, validation, waypoints
+    from planner.geometry import clear_polyline_cache
+
+    clear_polyline_cache()  # the planner's path index: the plan's path is judged from the file
     plan = build_plan(outcome, problem, weed_lat=survey.lat, weed_lon=survey.lon, **doc_args)
+    if not split:
+        outcome = None  # only the battery split reads it again: the plan document has it all
     watch.lap("build")
     # The check `validate`, `upload` and `run` make (the path, the mission as sent, the
     # file's own agreement): a plan written here is one they accept. The mission items do
@@ -331,6 +336,8 @@ def run(args: argparse.Namespace) -> int:
     cert = certify(plan, items=items)
     report = cert.path
     plan = with_verdict(plan, report)
+    del items  # a hundred thousand MissionItem objects: not needed to write the plan
+    clear_polyline_cache()  # the index of the plan's path, several times its coordinates
     watch.lap("certify")
     if not report.ok or not cert.ok:
         if args.write_invalid:
