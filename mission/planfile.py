@@ -281,12 +281,19 @@ def _is_leaf_list(value: Any) -> bool:
     )
 
 
+_SCALAR_TYPES = frozenset({str, int, float, bool, type(None)})
+
+
 def _is_scalar(value: Any) -> bool:
-    return value is None or isinstance(value, str | int | float | bool)
+    return type(value) in _SCALAR_TYPES or isinstance(value, str | int | float | bool)
 
 
 def _finite(record: dict[str, Any]) -> bool:
-    return all(not (isinstance(v, float) and not math.isfinite(v)) for v in record.values())
+    return all(
+        not (isinstance(v, float) and not math.isfinite(v))
+        for v in record.values()
+        if type(v) is not str
+    )
 
 
 def _dump_lines(value: dict[str, Any], level: int) -> str:

@@ -57,8 +57,13 @@ def check_version(data: Any) -> None:
         )
 
 
+_SCALAR_TYPES = frozenset({str, int, float, bool, type(None)})
+
+
 def _plain(value: Any) -> Any:
     """A value of the document as JSON-ready Python (lists, dicts, scalars), copied."""
+    if type(value) in _SCALAR_TYPES:  # most values (10^6 at field scale): no isinstance chain
+        return value
     if isinstance(value, _Part):
         return value.to_dict()
     if isinstance(value, np.ndarray):
