@@ -401,6 +401,7 @@ def validate(
                 f"{_span(s, e)}: yaw {np.degrees(err[s : e + 1].max()):.1f} deg off the motion"
             ),
         )
+        del th, ok_piece, tol, err0, err1, off, err  # a path's length each: gone before coverage
 
     v += _cusp_violations(xy, h, rev, kv, R)
 
