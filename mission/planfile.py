@@ -366,6 +366,7 @@ def load_plan(path: str | FsPath) -> PlanDocument:
     except (OSError, UnicodeDecodeError) as exc:
         raise InputError(f"cannot read plan: {exc}", file=str(p)) from None
     plan = parse_json(text, str(p))
+    del text  # tens of megabytes at field scale: gone before the document is built
     check_plan_document(plan, str(p))
     return document(plan, str(p))
 

@@ -189,8 +189,13 @@ class SegmentIndex:
             centres = self.a[self.parent] + frac[:, None] * (self.b - self.a)[self.parent]
         self.half = float(np.max(length / n_sub)) / 2.0 if len(length) else 0.0
         self.n = len(centres)
-        # Built for few queries: a faster build beats a slightly faster search.
-        self.tree = cKDTree(centres, balanced_tree=False, compact_nodes=False) if self.n else None
+        # Built for few queries: a faster build beats a slightly faster search. Leaves of 32
+        # (not 16): half the nodes (a path's tree was ~36 bytes per sample), searches as fast.
+        self.tree = (
+            cKDTree(centres, leafsize=32, balanced_tree=False, compact_nodes=False)
+            if self.n
+            else None
+        )
 
     def _segment(self, sub: np.ndarray) -> np.ndarray:
         """The segment of each sub-piece index."""
