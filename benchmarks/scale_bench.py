@@ -163,8 +163,8 @@ def rows_from_log(text: str) -> list[Row]:
         if len(c) != 16 or not c[0].isdigit() or "–" in c[5]:
             continue  # not a row, or a size whose plan did not finish
         names = ("read", "plan", "build", "certify", "write")
-        stages = {
-            k: (float(v), float("nan")) for k, v in zip(names, c[5].split(" / "), strict=True)
+        stages = {  # the table's stage column is CPU time
+            k: (float("nan"), float(v)) for k, v in zip(names, c[5].split(" / "), strict=True)
         }
         samples, pieces = c[8].replace("(", "").replace(")", "").split()
         val_wall, val_cpu = c[11].replace("(", "").replace(")", "").split()
@@ -189,26 +189,45 @@ def rows_from_log(text: str) -> list[Row]:
     return rows
 
 
+def load_note(rows: list[Row]) -> str:
+    """What the load averages of the rows say about their wall times (a shared machine)."""
+    loads = [float(x) for r in rows for x in r.load.split(" .. ") if x]
+    if not loads:
+        return ""
+    cores = os.cpu_count() or 1
+    top = max(loads)
+    if top <= cores:
+        return (
+            f" Load average during the runs {min(loads):.1f} … {top:.1f} on {cores} cores: "
+            "the wall times are those of a machine this benchmark had (nearly) to itself."
+        )
+    return (
+        f" **The machine was shared**: load average {min(loads):.1f} … {top:.1f} on {cores} "
+        "cores (other work beside this benchmark), so the wall times include waiting for a "
+        "core and say little about the targets; CPU time and peak RSS are each process's own."
+    )
+
+
 def table(rows: list[Row]) -> str:
     head = (
         "| weeds | planner | plan wall s | plan CPU s | peak RSS MB | read / plan / build / "
-        "certify / write s (wall) | start-up s | plan file MB | samples (pieces) | waypoints "
+        "certify / write CPU s | start-up CPU s | plan file MB | samples (pieces) | waypoints "
         "| route km | validate wall s (CPU) | validate RSS MB | poses CSV s (MB) | valid | "
         "load |\n|" + "---|" * 16
     )
     lines = [head]
     for r in rows:
         st = r.stages
-        inner = sum(w for w, _ in st.values())
+        inner = sum(c for _, c in st.values())
         stage_txt = " / ".join(
-            f"{st[k][0]:.1f}" if k in st else "–"
+            f"{st[k][1]:.1f}" if k in st else "–"
             for k in ("read", "plan", "build", "certify", "write")
         )
         v = r.validate
         e = r.export
         lines.append(
             f"| {r.weeds} | {r.planner} | {r.plan.wall_s:.1f} | {r.plan.cpu_s:.1f} | "
-            f"{r.plan.rss_mb:.0f} | {stage_txt} | {r.plan.wall_s - inner:.1f} | "
+            f"{r.plan.rss_mb:.0f} | {stage_txt} | {r.plan.cpu_s - inner:.1f} | "
             f"{r.plan_mb:.1f} | {r.samples} ({r.pieces}) | {r.waypoints} | "
             f"{r.route_m / 1000:.1f} | "
             + (f"{v.wall_s:.1f} ({v.cpu_s:.1f}) | {v.rss_mb:.0f}" if v else "– | –")
@@ -312,14 +331,15 @@ def main() -> int:
         f"Surveys: `planner.datasets.generate_scale(n, seed={args.seed})`, "
         f"{SCALE_SIDE_M:g} m square (10 ha), 40 patches + 20 % uniform, lat/lon CSV; default "
         "field and start. Each command is its own process: wall measured around it, CPU "
-        "(user + system) and peak RSS from its rusage; the stages from `mission plan --timings` "
-        "(start-up = wall − stages: interpreter, imports). Targets at 100 000 weeds: plan ≤ 60 s "
-        "wall, RSS ≤ 1 GB, file ≤ 100 MB, validate ≤ 30 s."
+        "(user + system) and peak RSS from its rusage; the CPU time of each stage from "
+        "`mission plan --timings` (start-up = CPU − stages: interpreter, imports). Targets at "
+        "100 000 weeds: plan ≤ 60 s wall, RSS ≤ 1 GB, file ≤ 100 MB, validate ≤ 30 s."
         + (
             f" {args.jobs} sizes were measured at once (`--jobs {args.jobs}`)."
             if args.jobs > 1
             else ""
         )
+        + load_note(rows)
         + "\n\n"
         + table(rows)
         + "\n"
