@@ -326,6 +326,7 @@ def main() -> int:
         + ("" if args.sizes == ",".join(map(str, SIZES)) else f" --sizes {args.sizes}")
         + ("" if args.planner == "behavioral" else f" --planner {args.planner}")
         + (f" --jobs {args.jobs}" if args.jobs > 1 else "")
+        + (" --no-export" if args.no_export else "")
         + "`\n\n"
         f"Measured on: {machine_info()}\n\n"
         f"Surveys: `planner.datasets.generate_scale(n, seed={args.seed})`, "
