@@ -197,8 +197,8 @@ class SegmentIndex:
             else None
         )
 
-    def _segment(self, sub: np.ndarray) -> np.ndarray:
-        """The segment of each sub-piece index."""
+    def segment_of(self, sub: np.ndarray) -> np.ndarray:
+        """The segment of each sub-piece index (what the tree's queries return)."""
         return sub if self.parent is None else self.parent[sub]
 
     def _exact(self, points: np.ndarray, seg: np.ndarray) -> np.ndarray:
@@ -210,7 +210,7 @@ class SegmentIndex:
         if self.tree is None or len(points) == 0:
             return np.full(len(points), np.inf), np.full(len(points), np.inf)
         dc, ic = self.tree.query(points, k=1)
-        upper = self._exact(points, self._segment(ic)[:, None])
+        upper = self._exact(points, self.segment_of(ic)[:, None])
         return np.maximum(dc - self.half, 0.0), upper
 
     def distance(self, points: np.ndarray, *, k0: int = 8, k_max: int = 512) -> np.ndarray:
@@ -233,7 +233,7 @@ class SegmentIndex:
             kk = min(k, self.n)
             dc, ic = self.tree.query(points[todo], k=kk)
             dc = dc.reshape(len(todo), kk)
-            d = self._exact(points[todo], self._segment(ic.reshape(len(todo), kk)))
+            d = self._exact(points[todo], self.segment_of(ic.reshape(len(todo), kk)))
             best[todo] = d
             done = (kk == self.n) | (dc[:, -1] - self.half >= d)
             out[todo[done]] = d[done]
@@ -245,7 +245,9 @@ class SegmentIndex:
             out[todo] = best[todo]
             has = counts > 0  # always, bar floating-point ties: best + ell/2 >= nearest centre
             if has.any():
-                seg = self._segment(np.concatenate([np.asarray(c, dtype=np.int64) for c in balls]))
+                seg = self.segment_of(
+                    np.concatenate([np.asarray(c, dtype=np.int64) for c in balls])
+                )
                 owner = np.repeat(np.arange(len(todo)), counts)
                 d = point_segment_distance(points[todo][owner], self.a[seg], self.b[seg])
                 first = (np.cumsum(counts) - counts)[has]
@@ -288,7 +290,7 @@ def pieces_in_order(points: np.ndarray, xy: np.ndarray, within: float, k: int = 
     index = _polyline_index(xy)
     kk = min(k, index.n)
     dc, ic = index.tree.query(points, k=kk)
-    seg = index._segment(ic.reshape(len(points), kk))
+    seg = index.segment_of(ic.reshape(len(points), kk))
     seg = np.where(dc.reshape(len(points), kk) <= within + index.half, seg, -1)
     seg.sort(axis=1)
     out = np.empty(len(points), dtype=np.intp)

@@ -273,13 +273,13 @@ def project(
     d_exact = idx.distance(pts)
     k = min(MATCH_CANDIDATES if yaw is not None else 8, idx.n)
     _, ic = idx.tree.query(pts, k=k)
-    cand = idx.parent[np.asarray(ic).reshape(n, k)]
+    cand = idx.segment_of(np.asarray(ic).reshape(n, k))
     d_c, _ = _seg_dist(pts[:, None, :], a[cand], b[cand])
     best = np.argmin(d_c, axis=1)
     near = cand[rows, best]
     for i in np.flatnonzero(d_c[rows, best] > d_exact + 1e-9):  # practically never
         ball = np.asarray(idx.tree.query_ball_point(pts[i], d_exact[i] + idx.half + 1e-9))
-        segs = np.unique(idx.parent[ball])
+        segs = np.unique(idx.segment_of(ball))
         dd, _ = _seg_dist(pts[i][None, :], a[segs], b[segs])
         near[i] = segs[np.argmin(dd)]
     d, _ = _seg_dist(pts, a[near], b[near])
