@@ -204,7 +204,8 @@ def load_note(rows: list[Row]) -> str:
     return (
         f" **The machine was shared**: load average {min(loads):.1f} … {top:.1f} on {cores} "
         "cores (other work beside this benchmark), so the wall times include waiting for a "
-        "core and say little about the targets; CPU time and peak RSS are each process's own."
+        "core and say little about the targets; CPU time and peak RSS are each process's own, "
+        "though CPU time grows too when other processes contend for the cores."
     )
 
 
