@@ -281,12 +281,19 @@ def _is_leaf_list(value: Any) -> bool:
     )
 
 
+_SCALAR_TYPES = frozenset({str, int, float, bool, type(None)})
+
+
 def _is_scalar(value: Any) -> bool:
-    return value is None or isinstance(value, str | int | float | bool)
+    return type(value) in _SCALAR_TYPES or isinstance(value, str | int | float | bool)
 
 
 def _finite(record: dict[str, Any]) -> bool:
-    return all(not (isinstance(v, float) and not math.isfinite(v)) for v in record.values())
+    return all(
+        not (isinstance(v, float) and not math.isfinite(v))
+        for v in record.values()
+        if type(v) is not str
+    )
 
 
 def _dump_lines(value: dict[str, Any], level: int) -> str:
@@ -359,6 +366,7 @@ def load_plan(path: str | FsPath) -> PlanDocument:
     except (OSError, UnicodeDecodeError) as exc:
         raise InputError(f"cannot read plan: {exc}", file=str(p)) from None
     plan = parse_json(text, str(p))
+    del text  # tens of megabytes at field scale: gone before the document is built
     check_plan_document(plan, str(p))
     return document(plan, str(p))
 
@@ -692,7 +700,11 @@ def plan_path(plan: PlanDocument | Mapping[str, Any]) -> Path:
     from planner.geometry import discrete_curvature
 
     doc_path = as_plan(plan).path
-    poses = np.array(doc_path.poses, dtype=float)
+    # The document's own poses, read-only (plandoc): shared, not copied (millions of samples
+    # at field scale); a consumer that wrote to them would fail loudly, not change the plan.
+    poses = np.asarray(doc_path.poses, dtype=float)
+    if poses.flags.writeable:
+        poses = poses.copy()
     m = len(poses)
     reverse = flags_from_runs([list(r) for r in doc_path.reverse_runs], m)
     curvature = np.zeros(m)
