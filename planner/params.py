@@ -348,6 +348,8 @@ class OptimizedParams:
     local_search: bool = True
     local_search_rounds: int = 2
     n_neighbours: int = 8
+    # Or-opt: chains of 2 .. this many consecutive targets moved as one (0 or 1: none).
+    or_opt_max_chain: int = 3
     # Dense surveys' tours (clean-up of what the sweeps miss) have targets at about R apart,
     # where the Euclidean order is far from the Dubins one: more candidates find moves that
     # 8 do not (routes 3-12 % shorter on the thesis's 4000-10000-weed sets).
@@ -389,6 +391,7 @@ class OptimizedParams:
         "search_tries_per_target": Range(1, 100),
         "local_search_rounds": Range(0, 10),
         "n_neighbours": Range(1, 200),
+        "or_opt_max_chain": Range(0, 10),
         "dense_n_neighbours": Range(1, 200),
         "prune_rounds": Range(0, 10),
         "sample_step_m": Range(0.01, 0.1, strict_hi=True),

@@ -388,3 +388,53 @@ def test_a_nan_gain_does_not_hide_a_real_one() -> None:
 
     gain = _finite(np.array([np.nan, 2.0, -1.0]))
     assert int(np.argmax(gain)) == 1 and gain[0] == -np.inf
+
+
+def _search(seed: int, max_chain: int) -> DubinsLocalSearch:
+    problem = _random_problem(seed, 120, size=30.0)
+    targets = make_targets(problem.weeds, problem.reachable_mask)
+    route = np.vstack(
+        [problem.start.as_array(), np.column_stack([targets.xy, np.zeros(len(targets))])]
+    )
+    return DubinsLocalSearch(
+        route,
+        np.arange(len(targets)),
+        targets.xy,
+        targets.radius,
+        JoinCost(radius=R, curved_weight=3.0, turn_penalty=1.0),
+        FieldGuard(problem.field),
+        max_chain=max_chain,
+    )
+
+
+def test_chain_moves_find_what_single_moves_leave_and_never_lengthen_the_tour() -> None:
+    ls = _search(8, max_chain=0)
+    ls.run(max_tries=10_000, max_moves=10_000)
+    ls.max_chain = 3
+    made = 0
+    for t in ls.order.tolist():
+        before = ls.total()
+        if ls.try_chain(t) is not None:
+            made += 1
+            assert ls.total() < before - 1e-9  # every applied chain move gains
+    assert made > 0  # the settled single-move search left chain moves to find
+    # the books match a fresh pricing of the route, which still visits every target once
+    np.testing.assert_allclose(ls.total(), ls.price(ls.q[:-1], ls.q[1:]).sum(), rtol=1e-9)
+    assert sorted(ls.order.tolist()) == list(range(len(ls.order)))
+    assert np.all(ls.pos[ls.order] == np.arange(1, len(ls.order) + 1))
+
+
+def test_chain_search_is_deterministic_and_keeps_its_books() -> None:
+    runs = []
+    for _ in range(2):
+        ls = _search(12, max_chain=3)
+        ls.run()
+        runs.append((ls.total(), ls.order.copy(), ls.q.copy()))
+    assert runs[0][0] == runs[1][0]
+    np.testing.assert_array_equal(runs[0][1], runs[1][1])
+    np.testing.assert_array_equal(runs[0][2], runs[1][2])
+    start = _search(12, max_chain=3).total()
+    assert runs[0][0] < start
+    np.testing.assert_allclose(
+        runs[0][0], _search(12, 3).price(runs[0][2][:-1], runs[0][2][1:]).sum(), rtol=1e-9
+    )

@@ -7,7 +7,12 @@ planner's cost (energy + turn penalty, infinite if it leaves the field). Moves:
   geometric neighbours, with a fresh pose (centre or pass-by point, a few headings);
 * **reverse** the run of poses between two positions. A Dubins path driven backwards is a
   Dubins path between the reversed poses (yaw + pi) with the same geometry, so every join
-  inside the run keeps its cost and only the two joins at its ends change.
+  inside the run keeps its cost and only the two joins at its ends change;
+* **move a chain** (Or-opt) of 2 .. ``max_chain`` consecutive poses, as they are or driven
+  the other way, to a gap near the chain's first or last target: three joins change (the
+  bridge where it was, and its two ends where it goes). Tried on a city only when neither
+  move above gains, so it finds what single moves cannot (a pair that belongs elsewhere
+  together) without repeating their work.
 
 Candidates come from k-nearest-neighbour lists, each city's moves are priced in one
 vectorised call, and a FIFO of active cities (don't-look bits) keeps later passes local.
@@ -52,6 +57,7 @@ class DubinsLocalSearch:
         *,
         n_neighbours: int = 8,
         offset_fraction: float = 0.98,
+        max_chain: int = 0,
     ) -> None:
         """``route`` (K+1, 3): start pose then one pose per visited target ``order`` (K,)."""
         self.q = np.asarray(route, dtype=float).copy()
@@ -61,6 +67,7 @@ class DubinsLocalSearch:
         self.cost = cost
         self.guard = guard
         self.offset_fraction = offset_fraction
+        self.max_chain = max_chain
         self.pos = np.full(
             len(centres), -1, dtype=np.intp
         )  # target -> route index (-1: not visited)
@@ -228,6 +235,141 @@ class DubinsLocalSearch:
         self._reverse(ia, ib, cin, cout)
         return [t, *self._around(ia), *self._around(ib)]
 
+    def try_chain(self, t: int) -> list[int] | None:
+        """Best improving move of a chain of 2 .. max_chain poses starting or ending at target
+        t to a gap near either end of the chain, in either direction; applied. Returns the
+        targets whose surroundings changed, or None."""
+        q, pos, last = self.q, self.pos, len(self.q) - 1
+        i0 = int(pos[t])
+        if i0 <= 0 or self.max_chain < 2:
+            return None
+        chains = sorted(
+            {
+                (a, a + n - 1)
+                for n in range(2, self.max_chain + 1)
+                for a in (i0, i0 - n + 1)
+                if a >= 1 and a + n - 1 <= last
+            }
+        )
+        cands: list[tuple[int, int, int]] = []  # (chain start, chain end, gap)
+        for a, e in chains:
+            gaps = set()
+            for end in (int(self.order[a - 1]), int(self.order[e - 1])):
+                for u in self.nbrs[end]:
+                    j = int(pos[u])
+                    if j > 0:
+                        gaps.update((j - 1, j))
+            if e == last:
+                gaps.discard(last)  # the chain is already at the end
+            cands += [(a, e, g) for g in sorted(gaps) if g < a - 1 or g > e]
+        if not cands:
+            return None
+        c = np.array(cands, dtype=np.intp)
+        a, e, g = c[:, 0], c[:, 1], c[:, 2]
+        has_out = e < last
+        nxt = np.minimum(e + 1, last)
+        gap_end = g < last
+        g_next = np.minimum(g + 1, last)
+        old_gap = np.where(gap_end, self.join[np.minimum(g, last - 1)], 0.0)
+        removed = self.join[a - 1] + np.where(has_out, self.join[np.minimum(e, last - 1)], 0.0)
+        # Euclidean lower bound of the new joins; the bridge is at least its chord
+        bridge_lb = np.where(has_out, _dist(q[a - 1], q[nxt]), 0.0)
+        fwd_lb = _dist(q[g], q[a]) + np.where(gap_end, _dist(q[e], q[g_next]), 0.0)
+        rev_lb = _dist(q[g], q[e]) + np.where(gap_end, _dist(q[a], q[g_next]), 0.0)
+        keep = removed + old_gap - bridge_lb - np.minimum(fwd_lb, rev_lb) > _EPS
+        if not keep.any():
+            return None
+        a, e, g, has_out, nxt = a[keep], e[keep], g[keep], has_out[keep], nxt[keep]
+        gap_end, g_next, old_gap, removed = (
+            gap_end[keep],
+            g_next[keep],
+            old_gap[keep],
+            removed[keep],
+        )
+        m = len(a)
+        head, tail = q[a], q[e]
+        flip_head, flip_tail = head.copy(), tail.copy()
+        flip_head[:, 2] += np.pi
+        flip_tail[:, 2] += np.pi
+        src = np.concatenate([q[a - 1], q[g], tail, q[g], flip_head])
+        dst = np.concatenate([q[nxt], head, q[g_next], flip_tail, q[g_next]])
+        price = self.price(src, dst)
+        bridge = np.where(has_out, price[:m], 0.0)
+        fwd = price[m : 2 * m] + np.where(gap_end, price[2 * m : 3 * m], 0.0)
+        rev = price[3 * m : 4 * m] + np.where(gap_end, price[4 * m : 5 * m], 0.0)
+        with np.errstate(invalid="ignore"):  # inf - inf where a join is inadmissible
+            gain_f = _finite(removed + old_gap - bridge - fwd)
+            gain_r = _finite(removed + old_gap - bridge - rev)
+        both = np.concatenate([gain_f, gain_r])
+        h = int(np.argmax(both))
+        if both[h] <= _EPS:
+            return None
+        flip = h >= m
+        k = h - m if flip else h
+        if flip:
+            cin, cout = float(price[3 * m + k]), float(price[4 * m + k])
+        else:
+            cin, cout = float(price[m + k]), float(price[2 * m + k])
+        ia, ie, ig = int(a[k]), int(e[k]), int(g[k])
+        touched = {int(x) for x in self.order[ia - 1 : ie]}
+        for idx in (ia - 1, ie + 1, ig, ig + 1):
+            if 1 <= idx <= last:
+                touched.add(int(self.order[idx - 1]))
+        self._move_chain(ia, ie, ig, flip, float(bridge[k]), cin, cout)
+        return sorted(touched)
+
+    def _move_chain(
+        self, a: int, e: int, g: int, flip: bool, bridge: float, cin: float, cout: float
+    ) -> None:
+        """Move route poses a..e into gap g (between poses g and g + 1, g outside a - 1..e),
+        reversed if ``flip``; the three changed joins are given, the rest are kept."""
+        last = len(self.q) - 1
+        chain = np.arange(a, e + 1)
+        inner = self.join[a:e]
+        if flip:
+            chain, inner = chain[::-1], inner[::-1]
+        has_out = e < last
+        out_join = [cout] if g < last else []
+        bridge_join = [bridge] if has_out else []
+        if g < a - 1:
+            idx = np.concatenate(
+                [np.arange(0, g + 1), chain, np.arange(g + 1, a), np.arange(e + 1, last + 1)]
+            )
+            join = np.concatenate(
+                [
+                    self.join[:g],
+                    [cin],
+                    inner,
+                    out_join,
+                    self.join[g + 1 : a - 1],
+                    bridge_join,
+                    self.join[e + 1 :],
+                ]
+            )
+        else:
+            idx = np.concatenate(
+                [np.arange(0, a), np.arange(e + 1, g + 1), chain, np.arange(g + 1, last + 1)]
+            )
+            join = np.concatenate(
+                [
+                    self.join[: a - 1],
+                    bridge_join,
+                    self.join[e + 1 : g],
+                    [cin],
+                    inner,
+                    out_join,
+                    self.join[g + 1 :],
+                ]
+            )
+        q = self.q[idx]
+        if flip:
+            sel = np.zeros(len(idx), dtype=bool)
+            sel[np.isin(idx, chain)] = True
+            q[sel, 2] = wrap_angle(q[sel, 2] + np.pi)
+        self.q, self.join = q, join
+        self.order = self.order[idx[1:] - 1]
+        self.pos[self.order] = np.arange(1, len(self.order) + 1)
+
     def _around(self, idx: int) -> list[int]:
         lo, hi = max(idx - 1, 1), min(idx + 2, len(self.q) - 1)
         return [int(x) for x in self.order[lo - 1 : hi]]
@@ -285,6 +427,8 @@ class DubinsLocalSearch:
             t = queue.popleft()
             active.discard(t)
             touched = self.try_move(t)
+            if not touched and self.max_chain >= 2:
+                touched = self.try_chain(t)
             if touched:
                 moves += 1
                 for c in touched:

@@ -131,6 +131,7 @@ class _Planner:
                 self.guard,
                 offset_fraction=self.opt.offset_fraction,
                 n_neighbours=self.opt.n_neighbours,
+                max_chain=self.opt.or_opt_max_chain,
             )
             moves = ls.run(max_tries=self.opt.search_tries_per_target * len(targets))
             if moves == 0:
