@@ -344,7 +344,7 @@ class OptimizedParams:
     # Work budget of each local-search round: cities tried, per target (a count, not a clock,
     # so the plan is the same on every machine; the search usually settles after 1-3).
     search_tries_per_target: int = 6
-    # Dubins-aware relocate / reverse moves on the chosen order.
+    # Dubins-aware relocate / reverse / chain moves on the chosen order.
     local_search: bool = True
     local_search_rounds: int = 2
     n_neighbours: int = 8
@@ -354,6 +354,9 @@ class OptimizedParams:
     # where the Euclidean order is far from the Dubins one: more candidates find moves that
     # 8 do not (routes 3-12 % shorter on the thesis's 4000-10000-weed sets).
     dense_n_neighbours: int = 40
+    # Dense surveys' tours move no chains: on 2000/1 and 2000/3 they made the routes 0.3 % /
+    # 0.1 % shorter for 23 % / 38 % more CPU.
+    dense_or_opt_max_chain: int = 0
     # Drop targets the path covers anyway, then re-plan: at most this many rounds.
     prune_rounds: int = 1
     sample_step_m: float = PATH_STEP_M
@@ -393,6 +396,7 @@ class OptimizedParams:
         "n_neighbours": Range(1, 200),
         "or_opt_max_chain": Range(0, 10),
         "dense_n_neighbours": Range(1, 200),
+        "dense_or_opt_max_chain": Range(0, 10),
         "prune_rounds": Range(0, 10),
         "sample_step_m": Range(0.01, 0.1, strict_hi=True),
     }

@@ -84,13 +84,14 @@ def test_configuration_doc_states_each_range_as_the_code_checks_it():
 
 
 def test_dense_values_fit_the_ranges_of_the_keys_they_replace():
-    """The optimized planner copies dense_* into curved_weight, turn_penalty_m and n_neighbours
-    (dataclasses.replace re-checks them): a legal dense value must be legal there too."""
+    """The optimized planner copies dense_* into curved_weight, turn_penalty_m, n_neighbours
+    and or_opt_max_chain (dataclasses.replace re-checks them): a legal dense value must be legal there too."""
     ranges = type(PlanParams().optimized).RANGES
     for dense, key in [
         ("dense_curved_weight", "curved_weight"),
         ("dense_turn_penalty_m", "turn_penalty_m"),
         ("dense_n_neighbours", "n_neighbours"),
+        ("dense_or_opt_max_chain", "or_opt_max_chain"),
     ]:
         a, b = ranges[dense], ranges[key]
         assert a.lo in b and a.hi in b, (dense, key)

@@ -32,6 +32,9 @@ from geodesy.angles import wrap_angle
 from planner.optimized.headings import FieldGuard, JoinCost, pair_costs
 
 _EPS = 1e-6  # a move must gain more than this (cost units)
+# A chain goes next to one of the nearest few neighbours of its ends only: the dense
+# surveys' 40-long lists would make a chain move 5 x dearer for little more.
+_CHAIN_NEIGHBOURS = 8
 
 
 def _finite(gain: np.ndarray) -> np.ndarray:
@@ -255,7 +258,7 @@ class DubinsLocalSearch:
         for a, e in chains:
             gaps = set()
             for end in (int(self.order[a - 1]), int(self.order[e - 1])):
-                for u in self.nbrs[end]:
+                for u in self.nbrs[end][:_CHAIN_NEIGHBOURS]:
                     j = int(pos[u])
                     if j > 0:
                         gaps.update((j - 1, j))

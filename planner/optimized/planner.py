@@ -258,9 +258,19 @@ class _Planner:
         return self.problem.reachable_mask & (self.problem.weeds.radius > 0)
 
     def _covered(self, route: np.ndarray) -> np.ndarray:
+        """Weeds the route's path covers. Only weeds within their radius of the path's
+        bounding box can be, so only those are measured: a chunk spans one component, and
+        measuring every weed of a 100 000-weed field for each of its chunks was most of the
+        sweep plans' time there. The same answer as measuring all of them."""
         weeds = self.problem.weeds
         path, _ = self.sample(route)
-        return distance_to_polyline(weeds.xy, path.xy) <= weeds.radius
+        xy = path.poses[:, :2]
+        reach = float(weeds.radius.max(initial=0.0))
+        lo, hi = xy.min(axis=0) - reach, xy.max(axis=0) + reach
+        near = np.flatnonzero(np.all((weeds.xy >= lo) & (weeds.xy <= hi), axis=1))
+        out = np.zeros(len(weeds), dtype=bool)
+        out[near] = distance_to_polyline(weeds.xy[near], xy) <= weeds.radius[near]
+        return out
 
     def components(self, min_density: float) -> list[np.ndarray]:
         """Weed indices of each dense component at this density level."""
@@ -413,6 +423,7 @@ def _search_weights(opt: OptimizedParams, dense: bool) -> OptimizedParams:
         curved_weight=opt.dense_curved_weight,
         turn_penalty_m=opt.dense_turn_penalty_m,
         n_neighbours=opt.dense_n_neighbours,
+        or_opt_max_chain=opt.dense_or_opt_max_chain,
     )
 
 
