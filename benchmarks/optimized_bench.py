@@ -127,11 +127,14 @@ def field_problem(n: int, params: PlanParams):
 
 def field_row(n: int, params: PlanParams) -> str:
     problem = field_problem(n, params)
-    beh = planners.get_planner("behavioral")(problem, params)
     cpu0, t0 = _cpu(), time.perf_counter()
     res = planners.get_planner("optimized")(problem, params)
     wall, cpu = time.perf_counter() - t0, _cpu() - cpu0
-    ours, theirs = _length(res.path.poses), _length(beh.path.poses)
+    ours = _length(res.path.poses)
+    # the optimized figures first (stderr), in case the behavioral plan does not finish
+    print(f"{n} weeds: optimized {ours:.0f} m, {wall:.1f} s wall, {cpu:.1f} s cpu", file=sys.stderr)
+    beh = planners.get_planner("behavioral")(problem, params)
+    theirs = _length(beh.path.poses)
     return (
         f"| {n} | {res.trace.get('builder')} | {res.trace.get('tour_targets', '–')} "
         f"| {ours:.0f} | {theirs:.0f} | {ours / theirs:.2f} | {wall:.1f} | {cpu:.1f} "

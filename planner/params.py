@@ -348,14 +348,16 @@ class OptimizedParams:
     local_search: bool = True
     local_search_rounds: int = 2
     n_neighbours: int = 8
-    # Or-opt: chains of 2 .. this many consecutive targets moved as one (0 or 1: none).
-    or_opt_max_chain: int = 3
+    # Or-opt: chains of 2 .. this many consecutive targets moved as one (0 or 1: none). Off
+    # by default: on the 250-500-weed sets 3 saves 2.2 % of the summed energy but costs 38 %
+    # more CPU (250/4), and compute is what misses its target there (docs/benchmarks.md).
+    or_opt_max_chain: int = 0
     # Dense surveys' tours (clean-up of what the sweeps miss) have targets at about R apart,
     # where the Euclidean order is far from the Dubins one: more candidates find moves that
     # 8 do not (routes 3-12 % shorter on the thesis's 4000-10000-weed sets).
     dense_n_neighbours: int = 40
-    # Dense surveys' tours move no chains: on 2000/1 and 2000/3 they made the routes 0.3 % /
-    # 0.1 % shorter for 23 % / 38 % more CPU.
+    # Dense surveys' tours: chains made 2000/1 and 2000/3 0.3 % / 0.1 % shorter for 23 % / 38 %
+    # more CPU.
     dense_or_opt_max_chain: int = 0
     # Drop targets the path covers anyway, then re-plan: at most this many rounds.
     prune_rounds: int = 1

@@ -438,3 +438,24 @@ def test_chain_search_is_deterministic_and_keeps_its_books() -> None:
     np.testing.assert_allclose(
         runs[0][0], _search(12, 3).price(runs[0][2][:-1], runs[0][2][1:]).sum(), rtol=1e-9
     )
+
+
+def test_plans_with_chain_moves_are_valid_and_the_same_twice(monkeypatch) -> None:
+    problem = _random_problem(13, 70, size=30.0)
+    opt = dataclasses.replace(PARAMS.optimized, or_opt_max_chain=3)
+    params = dataclasses.replace(PARAMS, optimized=opt)
+    chains = []
+    real = DubinsLocalSearch.try_chain
+
+    def counted(self, t):
+        out = real(self, t)
+        chains.append(out is not None)
+        return out
+
+    monkeypatch.setattr(DubinsLocalSearch, "try_chain", counted)
+    out = run_planner(problem, params, "optimized")
+    assert out.validation.ok, out.validation.summary()
+    assert out.metrics.coverage == 1.0
+    assert any(chains)  # the planner hands the setting to its local search, which uses it
+    first, again = plan(problem, params), plan(problem, params)
+    np.testing.assert_array_equal(first.route.poses, again.route.poses)
