@@ -8,9 +8,9 @@ import dataclasses
 import json
 import os
 import re
+import resource
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -221,15 +221,17 @@ def test_the_cli_plans_the_strip_and_warns(tmp_path: Path, capsys):
     assert any("no circle of that radius fits" in w for w in plan["warnings"])
 
 
-def _plan_cli(tmp_path: Path, *extra: str, timeout: float = 90.0):
+def _plan_cli(tmp_path: Path, *extra: str, timeout: float = 300.0):
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     args = [sys.executable, "-m", "mission", "plan", str(EXAMPLE / "survey.csv")]
     args += ["--field", str(EXAMPLE / "field.geojson"), "-o", str(tmp_path / "plan.json")]
-    t0 = time.perf_counter()
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     proc = subprocess.run(
         [*args, *extra], capture_output=True, text=True, timeout=timeout, env=env, cwd=tmp_path
     )
-    return proc, time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu_s = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return proc, cpu_s
 
 
 @pytest.mark.parametrize(
@@ -244,13 +246,16 @@ def _plan_cli(tmp_path: Path, *extra: str, timeout: float = 90.0):
     ],
 )
 def test_issue_cases_exit_2_fast_via_the_cli(tmp_path: Path, override: str, fragment: str):
-    proc, elapsed = _plan_cli(tmp_path, "--set", override)
+    proc, cpu_s = _plan_cli(tmp_path, "--set", override)
     key = override.partition("=")[0]
     assert proc.returncode == 2, proc.stderr[-2000:]
     assert fragment in proc.stderr and f"'{key}'" in proc.stderr and "--set" in proc.stderr
     assert "Traceback" not in proc.stderr
     assert not (tmp_path / "plan.json").exists()
-    assert elapsed < 30.0  # start-up and reading the inputs only (about 2 s)
+    # refused before any planning: start-up and reading the inputs only (about 2 s of CPU; the
+    # unchecked values planned for minutes). CPU time, not wall: a busy machine slows the
+    # wall clock, not the work.
+    assert cpu_s < 30.0
 
 
 def test_robot_toml_comments_give_each_range():
