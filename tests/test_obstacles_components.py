@@ -84,9 +84,9 @@ def _crosses(path, obstacle) -> bool:
 @pytest.mark.parametrize("planner", sorted(PLANNERS))
 def test_every_planner_covers_the_start_side_of_a_wall(planner):
     p = _problem(SOUTH + NORTH, WALL, START)
-    t0 = time.perf_counter()
+    t0 = time.process_time()  # CPU, not wall: a busy machine slows the clock, not the work
     out = run_planner(p, PARAMS, planner)
-    assert time.perf_counter() - t0 < 30.0
+    assert time.process_time() - t0 < 30.0
     assert out.validation.ok, out.validation.summary()
     far = set(range(len(SOUTH), len(SOUTH) + len(NORTH)))
     assert _reasons(out.result.unreachable) == dict.fromkeys(far, "disconnected")

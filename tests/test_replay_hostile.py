@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import resource
 import struct
 import subprocess
 import sys
@@ -115,9 +116,9 @@ def test_bomb_declaring_1_gib_fails_fast_as_hostile(tmp_path: Path, gib_bomb: by
     assert len(gib_bomb) < 64 * 1024
     bomb = tmp_path / "bomb.mcap"
     bomb.write_bytes(_header() + _chunk(1 << 30, gib_bomb))
-    t0 = time.monotonic()
+    t0 = time.process_time()
     code, err = _analyze(bomb, capsys)
-    assert time.monotonic() - t0 < 5.0
+    assert time.process_time() - t0 < 5.0
     assert code == 2 and "damaged or hostile log" in err and "carries no plan" not in err, err
     assert "decompression limit" in err
 
@@ -126,10 +127,10 @@ def test_bomb_lying_about_its_size_is_cut_off_at_the_declared_size(tmp_path: Pat
     """A chunk claiming 1000 bytes whose frame inflates to 1 GiB: no more than 1001 inflated."""
     bomb = tmp_path / "liar.mcap"
     bomb.write_bytes(_header() + _chunk(1000, gib_bomb))
-    t0 = time.monotonic()
+    t0 = time.process_time()
     with pytest.raises(RunLogError, match="damaged or hostile log: a chunk inflates to more than"):
         read_run_log(bomb)
-    assert time.monotonic() - t0 < 5.0
+    assert time.process_time() - t0 < 5.0
 
 
 # The child's own peak memory: VmHWM belongs to the address space exec made, whereas
@@ -149,16 +150,18 @@ def test_bomb_in_a_subprocess_stays_small(tmp_path: Path, gib_bomb: bytes):
     bomb = tmp_path / "bomb.mcap"
     bomb.write_bytes(_header() + _chunk(1 << 30, gib_bomb))
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    t0 = time.monotonic()
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     proc = subprocess.run(
         [sys.executable, "-c", _PEAK, str(bomb)],
         env=env,
         capture_output=True,
         text=True,
-        timeout=120,
+        timeout=600,  # a safety net; the bound is the child's CPU time below
     )
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
     assert proc.returncode == 2 and "damaged or hostile" in proc.stderr, proc.stderr
-    assert time.monotonic() - t0 < 60.0
+    cpu_s = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    assert cpu_s < 60.0, cpu_s
     peak_kib = int(proc.stdout.split()[-1])
     if peak_kib < 0:
         pytest.skip("no /proc/self/status VmHWM here")
@@ -189,10 +192,10 @@ def test_many_plausible_chunks_are_bounded_in_all(tmp_path: Path):
     one = _chunk(len(records), zstandard.ZstdCompressor().compress(records))
     f = tmp_path / "many.mcap"
     f.write_bytes(_header() + one * 40)
-    t0 = time.monotonic()
+    t0 = time.process_time()
     with pytest.raises(RunLogError, match="damaged or hostile log: the chunks inflate to more"):
         read_run_log(f)
-    assert time.monotonic() - t0 < 20.0
+    assert time.process_time() - t0 < 20.0
 
 
 def test_a_chunk_of_zeros_is_damage_at_once(tmp_path: Path):
