@@ -129,6 +129,10 @@ def build_plan(
         metrics["shift_percentage"] = result.trace["shift_percentage"]
     metrics["repaired_weeds"] = [ids[i] for i in result.repaired_weeds]
     metrics["repair_length_m"] = round(result.repair_length_m, 4)
+    if "areas" in result.trace:  # area targets (planner.areas): only when the survey has them
+        metrics["areas"] = {
+            k: round(v, 4) if isinstance(v, float) else v for k, v in result.trace["areas"].items()
+        }
 
     return PlanDocument.from_dict(
         {

@@ -10,6 +10,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from planner.areacheck import check_regions
 from planner.geometry import (
     DEGENERATE_M,
     discrete_curvature,
@@ -162,7 +163,11 @@ def compute_metrics(
     xy = _dedup(poses[:, :2])
     reach = problem.reachable_mask
     if reach.any():
-        coverage = float(covered_mask(xy, problem)[reach].mean())
+        covered = covered_mask(xy, problem)
+        if problem.weeds.area_mask.any():  # area targets: their regions swept (areacheck)
+            check = check_regions(poses, problem.weeds, robot, reach)
+            covered[check.index] = check.swept
+        coverage = float(covered[reach].mean())
     else:
         coverage = 1.0
 

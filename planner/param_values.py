@@ -120,5 +120,7 @@ def params_from_sections(data: Any) -> PlanParams:
             raise ParamValueError(f"'{section}' must be an object of keys", column=section)
         for key, value in table.items():
             values[section][key] = coerce(value, lookup_key(section, key, cls), f"{section}.{key}")
+    # A plan written before area targets listed its r_i <= 0 weeds unreachable: read so.
+    values["robot"].setdefault("area_confidence", 0.0)
     with plan_file_ranges():  # a plan written before the ranges still reads
         return build_params(values)

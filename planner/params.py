@@ -132,6 +132,16 @@ class RobotParams:
     # planned with: a follower on an arc planned at the vehicle's own limit cannot correct any
     # error until the arc ends (the simulator drives the vehicle with R x (1 - reserve)).
     steering_reserve: float = 0.05
+    # The robot's camera (its detection footprint): width across track, length along track,
+    # centre ahead (+) of the tool centre. Drone-surveyed weeds are found with it (planner.areas).
+    camera_width_m: float = 1.2
+    camera_length_m: float = 0.6
+    camera_offset_m: float = 0.7
+    # Area targets (planner.areas): a weed one pass of the tool cannot cover (r_i <= 0) with
+    # sigma <= area_max_sigma_m is swept over its confidence disk at this level (0 = off).
+    area_confidence: float = 0.99
+    area_max_sigma_m: float = 2.0
+    area_station_m: float = 0.1  # spacing of the sweep points along a row
 
     # Physical ranges of a field weeding robot (docs/configuration.md says why).
     RANGES: ClassVar[dict[str, Range]] = {
@@ -147,6 +157,12 @@ class RobotParams:
         "cusp_stop_s": Range(0.0, 600.0),
         "end_run_out_m": Range(0.0, 50.0),
         "steering_reserve": Range(0.0, 0.5, "[)", strict_hi=True),
+        "camera_width_m": Range(0.02, 40.0),
+        "camera_length_m": Range(0.01, 10.0),
+        "camera_offset_m": Range(-10.0, 10.0),
+        "area_confidence": Range(0.0, 0.9999, strict_hi=True),
+        "area_max_sigma_m": Range(0.0, 50.0),
+        "area_station_m": Range(0.02, 1.0),
     }
 
     def __post_init__(self) -> None:

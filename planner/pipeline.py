@@ -14,6 +14,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import shapely
 
+from planner.areas import collapse, expand_areas
 from planner.geometry import COVER_EPS_M, within_reach
 from planner.metrics import Metrics, compute_metrics
 from planner.obstacles import clear_route
@@ -97,6 +98,10 @@ def run_planner(problem: Problem, params: PlanParams, planner: str = "behavioral
     wall across the field, a start ringed in by obstacles) are listed unreachable ("disconnected",
     :mod:`planner.obstacles.components`), so every planner plans the start's part only.
     """
+    original = problem
+    expansion = expand_areas(problem, params.robot)
+    if expansion is not None:
+        problem = expansion.problem  # area targets -> sweep points (planner.areas)
     plan_fn = get_planner(planner)
     t0 = time.perf_counter()
     problem = mark_disconnected(problem, params)
@@ -124,7 +129,13 @@ def run_planner(problem: Problem, params: PlanParams, planner: str = "behavioral
         repaired_weeds=list(repaired),
         repair_length_m=float(added),
     )
-    problem = replace(problem, unreachable=tuple(result.unreachable))
+    planned = replace(problem, unreachable=tuple(result.unreachable))
+    if expansion is not None:
+        result = collapse(result, expansion, original)
+        result.trace["areas"]["extra_length_m"] = path.length - _point_only_length(
+            original, params, planner
+        )
+    problem = replace(original, unreachable=tuple(result.unreachable))
     metrics = compute_metrics(
         path,
         problem,
@@ -134,8 +145,24 @@ def run_planner(problem: Problem, params: PlanParams, planner: str = "behavioral
         compute_time_s=compute_time,
     )
     report = validate(path, problem, params, result.unreachable)
-    waypoints = mission_waypoints(path, route, problem, params, result.unreachable)
+    # (the sweep points, not their area weeds, are what the legs must pass)
+    waypoints = mission_waypoints(path, route, planned, params, list(planned.unreachable))
     return PlanOutcome(result=result, metrics=metrics, validation=report, waypoints=waypoints)
+
+
+def _point_only_length(problem: Problem, params: PlanParams, planner: str) -> float:
+    """Route length of the same survey with its area targets left out: what the sweeps add
+    is the plan's length less this."""
+    area = problem.weeds.area_mask
+    if not (problem.reachable_mask & ~area).any():
+        return 0.0
+    aside = tuple(
+        Unreachable(int(i), problem.weeds.ids[i], "uncertainty", "left out")
+        for i in np.flatnonzero(area)
+    )
+    weeds = replace(problem.weeds, region=None)
+    bare = replace(problem, weeds=weeds, unreachable=problem.unreachable + aside)
+    return run_planner(bare, params, planner).metrics.route_length_m
 
 
 def mission_waypoints(

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -29,6 +30,29 @@ def coverage_radius(sigma: np.ndarray, robot: RobotParams) -> np.ndarray:
     return robot.tool_half_width_m - robot.tracking_margin_m - 2.0 * sigma
 
 
+def confidence_radius(sigma: np.ndarray, confidence: float) -> np.ndarray:
+    """Radius of the disk holding a weed with probability ``confidence``.
+
+    A fix with 1-sigma horizontal uncertainty sigma is read as an isotropic 2-D Gaussian, so
+    its distance from the fix is Rayleigh: P(d <= k sigma) = 1 - exp(-k^2 / 2), and
+    k = sqrt(-2 ln(1 - confidence)) (2.45 at 95 %, 3.03 at 99 %).
+    """
+    k = math.sqrt(-2.0 * math.log(1.0 - confidence)) if confidence > 0 else 0.0
+    return k * np.asarray(sigma, dtype=float)
+
+
+def area_mask(sigma: np.ndarray, radius: np.ndarray, robot: RobotParams) -> np.ndarray:
+    """Weeds planned as area targets: one tool pass cannot cover them (r_i <= 0) but the fix
+    is usable (sigma <= area_max_sigma_m), with area targets on (area_confidence > 0).
+
+    The r_i <= 0 rule is today's point-target rule, so every weed planned as a point before
+    is planned exactly as before."""
+    sigma = np.asarray(sigma, dtype=float)
+    if robot.area_confidence <= 0:
+        return np.zeros(len(sigma), dtype=bool)
+    return (np.asarray(radius) <= 0) & np.isfinite(sigma) & (sigma <= robot.area_max_sigma_m)
+
+
 def make_problem(
     ids: Sequence[str],
     xy: np.ndarray,
@@ -38,11 +62,19 @@ def make_problem(
     robot: RobotParams,
     obstacles: BaseGeometry | None = None,
 ) -> Problem:
-    """Weeds with r_i <= 0 are listed unreachable ("uncertainty") before any planner runs."""
+    """Weeds with r_i <= 0 are listed unreachable ("uncertainty") before any planner runs,
+    unless they are area targets (:func:`area_mask`): those carry their confidence radius in
+    ``Weeds.region`` and are swept (:mod:`planner.areas`)."""
     xy = np.asarray(xy, dtype=float).reshape(-1, 2)
     sigma_arr = np.zeros(len(xy)) if sigma is None else np.asarray(sigma, dtype=float)
     radius = coverage_radius(sigma_arr, robot)
-    weeds = Weeds(ids=tuple(str(i) for i in ids), xy=xy, sigma=sigma_arr, radius=radius)
+    area = area_mask(sigma_arr, radius, robot)
+    region = None
+    if area.any():
+        region = np.where(area, confidence_radius(sigma_arr, robot.area_confidence), 0.0)
+    weeds = Weeds(
+        ids=tuple(str(i) for i in ids), xy=xy, sigma=sigma_arr, radius=radius, region=region
+    )
     unreachable = tuple(
         Unreachable(
             weed_index=int(i),
@@ -50,7 +82,7 @@ def make_problem(
             reason="uncertainty",
             detail=_uncertainty_detail(float(radius[i]), float(sigma_arr[i])),
         )
-        for i in np.flatnonzero(radius <= 0)
+        for i in np.flatnonzero((radius <= 0) & ~area)
     )
     return Problem(
         weeds=weeds, field=field, start=start, obstacles=obstacles, unreachable=unreachable

@@ -43,9 +43,19 @@ class Weeds:
     xy: np.ndarray  # (N, 2)
     sigma: np.ndarray  # (N,) 1-sigma horizontal uncertainty, metres (0 when unknown)
     radius: np.ndarray  # (N,) r_i, metres; <= 0 means unreachable
+    # (N,) confidence radius of an *area target* (a weed swept over a disk, planner.areas),
+    # 0 for a point weed; None: no area targets (every weed is a point weed)
+    region: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.ids)
+
+    @property
+    def area_mask(self) -> np.ndarray:
+        """Weeds planned as area targets (swept regions), not as points."""
+        if self.region is None:
+            return np.zeros(len(self.ids), dtype=bool)
+        return np.asarray(self.region) > 0
 
 
 @dataclass(frozen=True)

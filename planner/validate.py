@@ -22,6 +22,7 @@ import numpy as np
 import shapely
 from shapely.geometry.base import BaseGeometry
 
+from planner.areacheck import check_regions, region_samples
 from planner.geometry import (
     COVER_EPS_M,
     DEGENERATE_M,
@@ -56,6 +57,7 @@ KINDS = (
     "heading",
     "cusp",
     "uncovered",
+    "unswept",
     "clearance",
     "outside_field",
     "bad_unreachable",
@@ -106,12 +108,48 @@ class ValidationReport:
 
 
 def weeds_to_cover(problem: Problem, unreachable: Sequence[Unreachable]) -> np.ndarray:
-    """Mask of the weeds a path must cover: reachable ones the plan does not list unreachable."""
-    expected = problem.reachable_mask.copy()
+    """Mask of the point weeds a path must cover: reachable ones the plan does not list
+    unreachable (area targets are swept instead: :func:`areas_to_sweep`)."""
+    expected = problem.reachable_mask & ~problem.weeds.area_mask
     for u in unreachable:
         if 0 <= u.weed_index < len(problem.weeds):
             expected[u.weed_index] = False
     return expected
+
+
+def areas_to_sweep(problem: Problem, unreachable: Sequence[Unreachable]) -> np.ndarray:
+    """Mask of the area targets whose regions the path must sweep."""
+    expected = problem.reachable_mask & problem.weeds.area_mask
+    for u in unreachable:
+        if 0 <= u.weed_index < len(problem.weeds):
+            expected[u.weed_index] = False
+    return expected
+
+
+def _area_violations(
+    poses: np.ndarray, problem: Problem, params: PlanParams, unreachable: Sequence[Unreachable]
+) -> list[Violation]:
+    """Each area target's region swept by the tool and seen by the camera (planner.areacheck)."""
+    weeds = problem.weeds
+    check = check_regions(poses, weeds, params.robot, areas_to_sweep(problem, unreachable))
+    out: list[Violation] = []
+    for n, i in enumerate(check.index.tolist()):
+        what = []
+        if check.tool_missed[n] > 0:
+            what.append(
+                f"{100 * check.tool_missed[n]:.1f} % of its region beyond the tool's reach "
+                f"(farthest point {check.worst_m[n]:.3f} m from the path)"
+            )
+        if check.camera_missed[n] > 0:
+            what.append(f"{100 * check.camera_missed[n]:.1f} % never in the camera footprint")
+        if what:
+            rho = float(weeds.region[i])
+            out.append(
+                Violation(
+                    "unswept", i, f"weed {weeds.ids[i]} (region {rho:.3f} m): " + "; ".join(what)
+                )
+            )
+    return out
 
 
 def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
@@ -250,6 +288,7 @@ def _check_unreachable(
     grown: BaseGeometry | None,
     turning_radius: float,
     margin: float = 0.0,
+    robot_reach: float = 0.0,
 ) -> list[Violation]:
     """Each listed weed must be unreachable for the stated reason (see docs/metrics.md)."""
     weeds = problem.weeds
@@ -274,6 +313,21 @@ def _check_unreachable(
         if u.reason == "uncertainty":
             if r > 0:
                 why = f"r_i = {r:.3f} m > 0"
+            elif weeds.area_mask[i]:
+                why = "an area target: its region must be swept"
+        elif u.reason == "area_blocked":
+            if not weeds.area_mask[i]:
+                why = "not an area target"
+            else:
+                reach = robot_reach
+                q = region_samples(weeds.xy[i], float(weeds.region[i]))
+                d = (
+                    np.full(len(q), np.inf)
+                    if free.is_empty
+                    else shapely.distance(free, shapely.points(q))
+                )
+                if float(np.max(d)) <= reach + COVER_EPS_M:
+                    why = f"the free field is within the tool's reach ({reach:.3f} m) of all its region"
         elif u.reason in ("inside_obstacle", "outside_field"):
             d_free = float("inf") if free.is_empty else float(free.distance(p))
             if d_free <= r + COVER_EPS_M:
@@ -465,7 +519,16 @@ def validate(
         "outside_field", outside, lambda s, e: f"{_span(s, e)}: outside the field"
     )
 
+    v += _area_violations(poses, problem, params, unreachable)
+    uncovered += [x.index for x in v if x.kind == "unswept"]
+
+    robot = params.robot
     v += _check_unreachable(
-        unreachable, problem, grown, params.robot.turning_radius_m, params.obstacles.safe_margin_m
+        unreachable,
+        problem,
+        grown,
+        robot.turning_radius_m,
+        params.obstacles.safe_margin_m,
+        robot.tool_half_width_m - robot.tracking_margin_m,
     )
     return ValidationReport(v, uncovered, min_clearance, max_curv, max_spacing)

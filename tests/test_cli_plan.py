@@ -90,11 +90,14 @@ def test_plan_file_has_documented_fields(planned: Path) -> None:
     assert m["weeds"] == len(plan["weeds"])
 
 
-def test_plan_lists_the_uncertain_weed_unreachable_with_reason(planned: Path) -> None:
+def test_plan_sweeps_the_uncertain_weed_as_an_area_target(planned: Path) -> None:
     plan = load_plan(planned / "plan.json").to_dict()
     reasons = {u["id"]: u["reason"] for u in plan["unreachable"]}
-    # examples/make_example.py gives weed 8 sigma 0.2 m: r_i = 0.3 - 0.05 - 0.4 < 0
-    assert reasons.get("R008") == "uncertainty"
+    # examples/make_example.py gives weed 8 sigma 0.2 m: r_i = 0.3 - 0.05 - 0.4 < 0, one tool
+    # pass cannot cover it; since area targets (issue 20) its region is swept instead
+    assert "R008" not in reasons
+    assert plan["metrics"]["areas"]["weeds"] == 1
+    assert any(t["weeds"] == ["R008"] for t in plan["targets"])
     radius = {w["id"]: w["radius"] for w in plan["weeds"]}
     assert all(radius[i] <= 0 for i in reasons if reasons[i] == "uncertainty")
 
@@ -247,7 +250,8 @@ def test_every_reachable_weed_is_within_reach_of_the_legs_the_autopilot_drives(
     plan = load_plan(planned / "plan.json").to_dict()
     legs = np.array([[w["x"], w["y"]] for w in plan["waypoints"]])
     listed = {u["id"] for u in plan["unreachable"]}
-    weeds = [w for w in plan["weeds"] if w["id"] not in listed]
+    # (area targets, radius <= 0, are swept, not passed: tests/test_areas.py)
+    weeds = [w for w in plan["weeds"] if w["id"] not in listed and w["radius"] > 0]
     ok, d = within_reach(
         np.array([[w["x"], w["y"]] for w in weeds]), np.array([w["radius"] for w in weeds]), legs
     )

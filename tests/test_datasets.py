@@ -188,7 +188,7 @@ def test_mark_unreachable_keeps_existing_entries():
         np.array([0.0, 0.2, 0.0]),
         ds.OBSTACLE_AREA,
         ds.OBSTACLE_START,
-        RobotParams(),
+        RobotParams(area_confidence=0.0),  # weed b unreachable, not an area target
     )
     assert [u.reason for u in problem.unreachable] == ["uncertainty"]
     out = mark_unreachable_in_grown(problem, Point(5, 5).buffer(3))

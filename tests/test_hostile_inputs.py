@@ -58,7 +58,12 @@ def test_sigma_1e308_gives_a_sane_message():
     assert u.weed_id == "a" and u.reason == "uncertainty"
     assert len(u.detail) < 100 and "1e+308" in u.detail, u.detail
     small = make_problem(
-        ["c"], np.zeros((1, 2)), np.array([0.2]), problem.field, Pose(0, 0, 0), RobotParams()
+        ["c"],
+        np.zeros((1, 2)),
+        np.array([0.2]),
+        problem.field,
+        Pose(0, 0, 0),
+        RobotParams(area_confidence=0.0),  # else an area target (test_areas)
     )
     assert small.unreachable[0].detail == "r_i = -0.150 m <= 0 (sigma 0.200 m)"
 

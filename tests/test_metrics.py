@@ -13,7 +13,7 @@ from planner.params import RobotParams
 from planner.problem import make_problem
 from planner.types import Path, Pose
 
-ROBOT = RobotParams()
+ROBOT = RobotParams(area_confidence=0.0)  # point weeds only (area targets: test_areas)
 STEP = 0.05
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import shapely
@@ -81,7 +83,13 @@ def test_mark_unreachable_keeps_existing_entries_and_matches_the_grown_rule():
 
     xy = np.array([[30.0, 20.0], [10.0, 10.0]])
     p = make_problem(
-        ["a", "b"], xy, np.array([0.0, 0.5]), FIELD, Pose(5, 20, 0), PARAMS.robot, SQUARE
+        ["a", "b"],
+        xy,
+        np.array([0.0, 0.5]),
+        FIELD,
+        Pose(5, 20, 0),
+        replace(PARAMS.robot, area_confidence=0.0),  # weed b unreachable, not an area target
+        SQUARE,
     )
     out = mark_unreachable(p, PARAMS)
     assert [(u.weed_index, u.reason) for u in out.unreachable] == [

@@ -20,7 +20,8 @@ def _problem(xy=(), sigma=None, obstacles=None, field=FIELD, start=None):
     start = Pose(0.0, 0.0, 0.0) if start is None else start
     xy = np.asarray(xy, dtype=float).reshape(-1, 2)
     ids = [f"w{i}" for i in range(len(xy))]
-    return make_problem(ids, xy, sigma, field, start, RobotParams(), obstacles)
+    # point weeds only (r_i <= 0 is "uncertainty"); area targets: tests/test_areas.py
+    return make_problem(ids, xy, sigma, field, start, RobotParams(area_confidence=0.0), obstacles)
 
 
 def _kinds(report):
