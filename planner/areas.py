@@ -32,9 +32,10 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 import shapely
+import shapely.affinity
 
-from planner.params import RobotParams
-from planner.types import PlanResult, Problem, Targets, Unreachable, Weeds
+from planner.params import PlanParams, RobotParams
+from planner.types import PlanResult, Problem, Route, Targets, Unreachable, Weeds
 
 _MIN_SLACK_M = 0.01  # least slack r_s a sweep point keeps (the planners' pass-by tolerance)
 _GUARD_M = 1e-9  # float rounding of the distance sums
@@ -49,6 +50,24 @@ class Expansion:
     owner: np.ndarray  # (P,) original index of the area weed of each sweep point
     rows: int  # lattice rows holding sweep points
     regions: dict[int, list[int]]  # area weed -> the sweep points (0-based) it needs
+    cells: np.ndarray  # (P, 2) lattice cell (row j, station k) of each sweep point
+    origin: np.ndarray  # lattice frame: world = origin + x u + y v
+    angle: float  # sweep direction (u), radians CCW from east
+    strip_m: float  # w
+    station_m: float  # a
+
+    def _axes(self) -> tuple[np.ndarray, np.ndarray]:
+        u = np.array([math.cos(self.angle), math.sin(self.angle)])
+        return u, np.array([-u[1], u[0]])
+
+    def world(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        u, v = self._axes()
+        return self.origin + np.asarray(x)[:, None] * u + np.asarray(y)[:, None] * v
+
+    def local(self, xy: np.ndarray) -> np.ndarray:
+        u, v = self._axes()
+        d = np.asarray(xy, dtype=float).reshape(-1, 2) - self.origin
+        return np.stack([d @ u, d @ v], axis=1)
 
 
 def sweep_angle(problem: Problem) -> float:
@@ -135,6 +154,11 @@ def expand_areas(problem: Problem, robot: RobotParams) -> Expansion | None:
         owner=own,
         rows=rows,
         regions=_regions(weeds, origin, u, v, w, a, cells),
+        cells=jk.astype(int),
+        origin=origin,
+        angle=angle,
+        strip_m=w,
+        station_m=a,
     )
 
 
@@ -149,6 +173,90 @@ def _regions(weeds, origin, u, v, w, a, cells) -> dict[int, list[int]]:
             for c in lattice_cells(float(d @ u), float(d @ v), float(weeds.region[i]), w, a)
         ]
     return out
+
+
+SWEPT = "swept by the area rows"
+
+
+def planning_view(exp: Expansion, p: Problem) -> Problem:
+    """What a planner is given (``p``: the expanded problem, marked as the pipeline marks it):
+    the point weeds only, the sweep points set aside; the rows that cover them are added by
+    :func:`add_sweeps`."""
+    aside = tuple(
+        Unreachable(exp.n_weeds + k, p.weeds.ids[exp.n_weeds + k], "uncertainty", SWEPT)
+        for k in range(len(exp.owner))
+    )
+    return replace(p, unreachable=p.unreachable + aside)
+
+
+def sweep_segments(exp: Expansion, problem: Problem, params: PlanParams) -> np.ndarray:
+    """(S, 5) straight passes (y, x0, x1, piece start, piece end) in the lattice frame: each
+    lattice row's sweep points, runs closer than a U-turn's length (2 pi R) merged, clipped to
+    the field less the grown obstacles (the drivable piece of the row is kept for the lead)."""
+    from planner.lawnmower import _row_pieces
+    from planner.obstacles.cspace import grown_obstacles
+
+    R = params.robot.turning_radius_m
+    w, a = exp.strip_m, exp.station_m
+    drivable = problem.field
+    grown = grown_obstacles(problem, params)
+    if grown is not None:
+        drivable = drivable.difference(grown)
+    c = exp.origin
+    local = shapely.affinity.rotate(
+        shapely.affinity.translate(drivable, -c[0], -c[1]),
+        -exp.angle,
+        origin=(0, 0),
+        use_radians=True,
+    )
+    xmin, _, xmax, _ = local.bounds
+    out = []
+    for j in np.unique(exp.cells[:, 0]).tolist():
+        ks = np.sort(exp.cells[exp.cells[:, 0] == j, 1])
+        split = np.flatnonzero(np.diff(ks) * a > 2 * math.pi * R)
+        y = (j + 0.5) * w
+        pieces = _row_pieces(local, y, xmin, xmax)
+        for run in np.split(ks, split + 1):
+            x0, x1 = float(run[0] * a), float(run[-1] * a)
+            for pa, pb in pieces:
+                lo, hi = max(x0, pa), min(x1, pb)
+                if hi >= lo:
+                    out.append((y, lo, max(hi, lo + 0.05), pa, pb))
+    return np.array(out, dtype=float).reshape(-1, 5)
+
+
+def add_sweeps(raw: PlanResult, exp: Expansion, problem: Problem, params: PlanParams) -> PlanResult:
+    """The planner's path for the point weeds, then the area rows as straight passes in
+    boustrophedon order (the lawnmower's row order, from where the planner's path ends),
+    each entered ``camera_offset_m + camera_length_m / 2`` early (the camera, ahead of the
+    tool, must see a row's first weeds before the tool gets there), Dubins-joined."""
+    from planner.lawnmower import order_rows
+    from planner.path import concat, path_through
+
+    robot = params.robot
+    R = robot.turning_radius_m
+    lead = max(robot.camera_offset_m + robot.camera_length_m / 2.0, 0.0)
+    seg = sweep_segments(exp, problem, params)
+    unreachable = [u for u in raw.unreachable if u.detail != SWEPT]
+    if len(seg) == 0:
+        return replace(raw, unreachable=unreachable)
+    end = raw.path.poses[-1]
+    end_local = exp.local(end[None, :2])[0]
+    order = order_rows(seg[:, :3], float(end_local[1]), 2.0 * R)
+    xs, ys, yaws = [], [], []
+    for idx, ltr in order:
+        y, x0, x1, pa, pb = seg[idx]
+        xs += [max(x0 - lead, pa), x1] if ltr else [min(x1 + lead, pb), x0]
+        ys += [y, y]
+        yaws += [exp.angle if ltr else exp.angle + math.pi] * 2
+    xy = exp.world(np.array(xs), np.array(ys))
+    yaw = np.mod(np.array(yaws) + math.pi, 2 * math.pi) - math.pi
+    poses = np.column_stack([xy, yaw])
+    sweep = path_through(np.vstack([end[None, :], poses]), R)
+    path = concat([raw.path, sweep])
+    route = Route(np.vstack([raw.route.poses, poses]))
+    trace = {**raw.trace, "area_passes": len(order), "area_length_m": path.length - raw.path.length}
+    return replace(raw, route=route, path=path, unreachable=unreachable, trace=trace)
 
 
 def _owner_of(exp: Expansion, j: int) -> int:
@@ -190,7 +298,13 @@ def collapse(result: PlanResult, exp: Expansion, original: Problem) -> PlanResul
     repaired = sorted({_owner_of(exp, j) for j in result.repaired_weeds})
     trace = {
         **result.trace,
-        "areas": {"weeds": int(area.sum()), "sweep_points": len(exp.owner), "rows": exp.rows},
+        "areas": {
+            "weeds": int(area.sum()),
+            "sweep_points": len(exp.owner),
+            "rows": exp.rows,
+            "passes": int(result.trace.get("area_passes", 0)),
+            "extra_length_m": float(result.trace.get("area_length_m", 0.0)),
+        },
     }
     return replace(
         result, targets=targets, unreachable=unreachable, repaired_weeds=repaired, trace=trace

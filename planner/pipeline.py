@@ -14,18 +14,19 @@ from dataclasses import dataclass, replace
 import numpy as np
 import shapely
 
-from planner.areas import collapse, expand_areas
+from planner.areas import add_sweeps, collapse, expand_areas, planning_view
 from planner.geometry import COVER_EPS_M, within_reach
 from planner.metrics import Metrics, compute_metrics
 from planner.obstacles import clear_route
 from planner.obstacles.components import mark_disconnected
 from planner.obstacles.cspace import grown_obstacles
 from planner.params import PlanParams
+from planner.path import path_through
 from planner.registry import get_planner
 from planner.repair import repair_coverage
 from planner.runout import add_run_out
 from planner.spurs import add_spurs
-from planner.types import Path, PlanResult, Problem, Route, Unreachable
+from planner.types import Path, PlanResult, Problem, Route, Targets, Unreachable
 from planner.validate import ValidationReport, turn_room, validate
 from planner.waypoints import Waypoint, waypoints_from_path
 
@@ -105,7 +106,15 @@ def run_planner(problem: Problem, params: PlanParams, planner: str = "behavioral
     plan_fn = get_planner(planner)
     t0 = time.perf_counter()
     problem = mark_disconnected(problem, params)
-    raw = plan_fn(problem, params)
+    if expansion is None:
+        raw = plan_fn(problem, params)
+    else:  # the planner plans the point weeds, the area rows follow (planner.areas)
+        raw = add_sweeps(
+            _plan_points(plan_fn, planning_view(expansion, problem), params, planner),
+            expansion,
+            problem,
+            params,
+        )
     route, path, repaired, added = repair_coverage(
         raw.route, raw.path, problem, raw.targets, params
     )
@@ -132,9 +141,6 @@ def run_planner(problem: Problem, params: PlanParams, planner: str = "behavioral
     planned = replace(problem, unreachable=tuple(result.unreachable))
     if expansion is not None:
         result = collapse(result, expansion, original)
-        result.trace["areas"]["extra_length_m"] = path.length - _point_only_length(
-            original, params, planner
-        )
     problem = replace(original, unreachable=tuple(result.unreachable))
     metrics = compute_metrics(
         path,
@@ -150,19 +156,19 @@ def run_planner(problem: Problem, params: PlanParams, planner: str = "behavioral
     return PlanOutcome(result=result, metrics=metrics, validation=report, waypoints=waypoints)
 
 
-def _point_only_length(problem: Problem, params: PlanParams, planner: str) -> float:
-    """Route length of the same survey with its area targets left out: what the sweeps add
-    is the plan's length less this."""
-    area = problem.weeds.area_mask
-    if not (problem.reachable_mask & ~area).any():
-        return 0.0
-    aside = tuple(
-        Unreachable(int(i), problem.weeds.ids[i], "uncertainty", "left out")
-        for i in np.flatnonzero(area)
+def _plan_points(plan_fn, problem: Problem, params: PlanParams, name: str) -> PlanResult:
+    """The planner on the point weeds; a survey of area targets only starts the rows from
+    the start pose."""
+    if (problem.reachable_mask & (problem.weeds.radius > 0)).any():
+        return plan_fn(problem, params)
+    start = problem.start.as_array()[None, :]
+    return PlanResult(
+        planner=name,
+        targets=Targets(np.zeros((0, 2)), np.zeros(0), ()),
+        route=Route(start),
+        path=path_through(start, params.robot.turning_radius_m),
+        unreachable=list(problem.unreachable),
     )
-    weeds = replace(problem.weeds, region=None)
-    bare = replace(problem, weeds=weeds, unreachable=problem.unreachable + aside)
-    return run_planner(bare, params, planner).metrics.route_length_m
 
 
 def mission_waypoints(

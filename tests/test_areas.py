@@ -102,8 +102,9 @@ def test_every_planner_sweeps_the_regions(planner):
     assert out.metrics.coverage == 1.0
     areas = out.result.trace["areas"]
     assert areas["weeds"] == 2 and areas["sweep_points"] > 0
-    assert areas["extra_length_m"] > 0
-    assert {m for mem in out.result.targets.members for m in mem} == {0, 1, 2}
+    assert areas["extra_length_m"] > 0 and areas["passes"] >= 2
+    # the planner planned the point weed; the regions were swept by the rows after it
+    assert {m for mem in out.result.targets.members for m in mem} == {0}
     # the validator is the judge: the same path without its sweeps fails it
     from planner.validate import validate
 

@@ -97,7 +97,7 @@ def test_plan_sweeps_the_uncertain_weed_as_an_area_target(planned: Path) -> None
     # pass cannot cover it; since area targets (issue 20) its region is swept instead
     assert "R008" not in reasons
     assert plan["metrics"]["areas"]["weeds"] == 1
-    assert any(t["weeds"] == ["R008"] for t in plan["targets"])
+    assert plan["metrics"]["areas"]["passes"] >= 1
     radius = {w["id"]: w["radius"] for w in plan["weeds"]}
     assert all(radius[i] <= 0 for i in reasons if reasons[i] == "uncertainty")
 

@@ -118,6 +118,18 @@ def write_full_log(path: Path, n: int = 50) -> None:
         log.event("warning", "fix lost", name="gnss")
         log.mission_current(3)
         log.mission_reached(2)
+        log.detection(
+            weed_index=0,
+            weed_id="w1",
+            along_mm=712.0,
+            lateral_mm=-250.0,
+            confidence=0.9,
+            x=1.0,
+            y=2.0,
+            est_x=1.01,
+            est_y=2.02,
+            est_sigma_m=0.03,
+        )
 
 
 @pytest.mark.parametrize("chunked", [True, False])

@@ -121,8 +121,34 @@ class ToolHeartbeat:
     }
 
 
-ToolMessage = Trigger | ToolStatus | CompanionHeartbeat | ToolHeartbeat
-_TYPES: tuple[type, ...] = (Trigger, ToolStatus, CompanionHeartbeat, ToolHeartbeat)
+@dataclass(frozen=True)
+class CameraDetection:
+    """Camera -> companion: a weed seen in the camera footprint, relative to the tool."""
+
+    frame: int
+    along_m: float  # + ahead of the tool centre
+    lateral_m: float  # + left of the heading
+    confidence: float  # 0..1
+    sigma_m: float  # 1-sigma error of each offset
+
+    DBC_NAME: ClassVar[str] = "CameraDetection"
+    SIGNALS: ClassVar[dict[str, str]] = {
+        "frame": "Frame",
+        "along_m": "AlongOffset",
+        "lateral_m": "LateralOffset",
+        "confidence": "Confidence",
+        "sigma_m": "PositionSigma",
+    }
+
+
+ToolMessage = Trigger | ToolStatus | CompanionHeartbeat | ToolHeartbeat | CameraDetection
+_TYPES: tuple[type, ...] = (
+    Trigger,
+    ToolStatus,
+    CompanionHeartbeat,
+    ToolHeartbeat,
+    CameraDetection,
+)
 
 
 class Protocol:
@@ -202,7 +228,7 @@ class Protocol:
         return msg_type(**kwargs)
 
 
-_INT_FIELDS = frozenset({"weed_index", "seq", "counter", "extractions"})
+_INT_FIELDS = frozenset({"weed_index", "seq", "counter", "extractions", "frame"})
 # Decoded numbers become these field types; any other field is a float.
 _CONVERT: dict[str, Callable[[Any], Any]] = {
     "state": ToolState,

@@ -26,6 +26,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from enum import StrEnum
+from typing import Any
 
 import can
 
@@ -150,6 +151,9 @@ class ToolClient:
         self.result_timeout_s = result_timeout_s
         self.armed = armed
         self._on_outcome = on_outcome
+        # called (message, clock time) for decoded frames that are neither the tool's answers
+        # nor its heartbeat: the camera's CameraDetection (mission/run/detections.py)
+        self.on_message: Callable[[Any, float], None] | None = None
         self.outcomes: queue.SimpleQueue[TriggerOutcome] = queue.SimpleQueue()
         self.stats = ClientStats()
         self.late_statuses: list[ToolStatus] = []
@@ -283,6 +287,8 @@ class ToolClient:
                 elif isinstance(msg, ToolHeartbeat):
                     self._tool_seen = now
                     self.tool_state, self.tool_fault = msg.state, msg.fault
+                elif msg is not None and self.on_message is not None:
+                    self.on_message(msg, now)  # another node's (the camera's detections)
             for key, p in list(self._pending.items()):
                 if now < p.deadline:
                     continue

@@ -485,6 +485,12 @@ class ToolSim:
         self._event_count += 1
         heapq.heappush(self._events, (t, self._event_count, kind, key))
 
+    def send(self, msg: ToolMessage) -> None:
+        """Send another node's message through the tool's adapter: the simulated camera
+        (link/sim/camera.py) shares the bus, and its frames count in
+        :attr:`frames_delivered`, so the simulator's lockstep waits for them too."""
+        self._send(msg)
+
     def _send(self, msg: ToolMessage) -> None:
         try:
             self._bus.send(self._proto.encode(msg))

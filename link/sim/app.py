@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 from typing import TextIO
 
 from link.mavlink.signing import SigningKey, allow_unsigned, setup_signing
+from link.sim.camera import CameraModel
 from link.sim.clock import SimClock
 from link.sim.follower import FollowerConfig
 from link.sim.gnss import GnssConfig
@@ -77,6 +78,8 @@ class SimOptions:
     tool_answer_delay_s: float = 0.0
     tool_fault_after: int | None = None
     tool_heartbeat: bool = True
+    # the weed camera on the tool's bus (link/sim/camera.py); None: no camera
+    camera: CameraModel | None = None
     # lockstep (link/sim/lockstep.py): wait for a companion that reports its progress
     lockstep: bool = True
     lockstep_delay_s: float = 0.06
@@ -411,6 +414,18 @@ def serve(
         except Exception:
             bus.shutdown()
             raise
+        if o.camera is not None:
+            from link.sim.camera import CameraSim, ToolWithCamera
+
+            camera = CameraSim(
+                o.camera,
+                tool.send,
+                rover.true_pose,
+                weed_truth,
+                rover.clock,
+                o.robot.antenna_to_tool_m,
+            )
+            tool = ToolWithCamera(tool, camera)
         if spec.interface == "slcan-server":
             can_addr = f"slcan:socket://{bus.host}:{bus.port}"
         else:
@@ -488,5 +503,7 @@ def serve(
             misses=[a.as_dict() for a in tool.actuations if a.result.name != "EXTRACTED"],
             actuations=[a.as_dict() for a in tool.actuations],
         )
+        if isinstance(tool, ToolWithCamera):
+            summary["camera"] = tool.camera.summary()
     print("STOPPED " + json.dumps(summary), file=out, flush=True)
     return 0

@@ -38,9 +38,33 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--robot", help="robot.toml (default: the plan's robot block, else defaults)")
     p.add_argument(
         "--weeds",
+        "--truth",
+        dest="weeds",
         help="TRUE weed positions: a JSON file with a 'weeds' list of "
         "{id, lat, lon} (a plan.json qualifies) or a survey CSV/GeoJSON; matched to "
-        "the plan's weeds by id (default: the plan's own weeds)",
+        "the plan's weeds by id (default: the plan's own weeds; an area target's, a "
+        "drone fix the plan sweeps, drawn from its position and sigma with --seed)",
+    )
+    cam = p.add_argument_group("camera (docs/sim.md)")
+    cam.add_argument(
+        "--camera",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="simulate the weed camera on the CAN bus (default: on when the plan has area targets)",
+    )
+    cam.add_argument(
+        "--camera-detect",
+        type=float,
+        default=0.98,
+        metavar="P",
+        help="share of the weeds in view the camera detects on a pass (default 0.98)",
+    )
+    cam.add_argument(
+        "--camera-noise",
+        type=float,
+        default=0.02,
+        metavar="M",
+        help="1-sigma position error of a detection per axis, metres (default 0.02)",
     )
     p.add_argument("--origin", help="LAT,LON[,ALT] of the ENU frame (default: the plan's)")
     p.add_argument("--start-lat", type=float, help="start latitude, degrees")
@@ -96,6 +120,31 @@ def _true_weeds(path: str, frame, plan_ids: list[str] | None) -> dict[int, tuple
             f"none of the plan's weed ids are in the weeds file (first: {plan_ids[0]!r})", file=path
         )
     return {i: xy[w] for i, w in enumerate(plan_ids) if w in xy}
+
+
+def _area_targets(plan: PlanDocument) -> list[int]:
+    """Indices of the plan's area targets (drone fixes it sweeps, planner.areas)."""
+    from mission.planfile import plan_problem
+
+    problem, _ = plan_problem(plan)
+    import numpy as np
+
+    return np.flatnonzero(problem.weeds.area_mask & problem.reachable_mask).tolist()
+
+
+def draw_truth(plan: PlanDocument, areas: list[int], seed: int) -> dict[int, tuple[float, float]]:
+    """A true position for each area target: its fix plus an isotropic Gaussian of its
+    sigma per axis (what the survey's sigma says), seeded; a point weed's truth stays its
+    fix."""
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    out = {}
+    for i in areas:
+        w = plan.weeds[i]
+        dx, dy = rng.normal(0.0, w.sigma, 2)
+        out[i] = (float(w.x + dx), float(w.y + dy))
+    return out
 
 
 def sim_robot(robot: RobotParams) -> SimRobot:
@@ -162,10 +211,12 @@ def run(args: argparse.Namespace) -> int:
         start_yaw = plan_yaw_from_heading_deg(0.0)
 
     plan_ids = [str(w.id) for w in plan.weeds] if plan is not None else None
+    areas = _area_targets(plan) if plan is not None and not args.origin else []
     if args.weeds:
         truth = _true_weeds(args.weeds, frame, plan_ids)
     elif plan is not None:
         truth = _true_weeds(args.plan, frame, plan_ids)
+        truth.update(draw_truth(plan, areas, args.seed))
     else:
         truth = {}
 
@@ -173,6 +224,21 @@ def run(args: argparse.Namespace) -> int:
         o = options_from_args(args, sim_robot(params.robot))
     except ValueError as exc:
         raise InputError(str(exc)) from None
+    if args.camera or (args.camera is None and areas):
+        from link.sim.camera import CameraModel
+
+        r = params.robot
+        try:
+            o.camera = CameraModel(
+                r.camera_width_m,
+                r.camera_length_m,
+                r.camera_offset_m,
+                p_detect=args.camera_detect,
+                noise_m=args.camera_noise,
+                seed=args.seed,
+            )
+        except ValueError as exc:
+            raise InputError(str(exc)) from None
     try:
         with link_errors():
             return serve(o, frame, start_xy, start_yaw, truth)

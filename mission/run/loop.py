@@ -25,7 +25,7 @@ from typing import Any
 
 import can
 
-from link.can.protocol import Protocol, ToolState, Trigger
+from link.can.protocol import CameraDetection, Protocol, ToolState, Trigger
 from link.can.tool_client import Outcome, ToolClient, TriggerOutcome
 from link.deadline import Deadline
 from link.mavlink import mavutil
@@ -40,6 +40,7 @@ from mission.geo import EnuFrame
 from mission.planfile import plan_origin
 from mission.run.canlog import CanLogger, RecordingBus
 from mission.run.clock import VehicleClock
+from mission.run.detections import DetectionBook, on_detection
 from mission.run.estimator import ToolEstimator
 from mission.run.handover import SegmentHandover
 from mission.run.lag import LagMonitor
@@ -113,6 +114,8 @@ class CompanionLoop:
         self.route = Route(plan.waypoints)
         reach = ToolReach(self.tool_width, self.tool_length, cfg.extraction_time_s, cfg.margin_m)
         self.scheduler = TriggerScheduler(self.weeds.xy, reach)
+        self.camera = DetectionBook(plan, robot)  # area targets wait for the camera
+        self.scheduler.held[self.camera.area] = True
         self._proto = Protocol()
         self.triggers = TriggerPolicy(
             cfg,
@@ -345,6 +348,12 @@ class CompanionLoop:
     def _pose_now(self) -> tuple[float, float, float] | None:
         est = self.estimator
         return est.predict_pose(self.now()) if est.initialised else None
+
+    def _on_camera(self, msg: Any, _t: float) -> None:
+        if isinstance(msg, CameraDetection):
+            on_detection(
+                self.camera, msg, self._pose_now(), self.scheduler, self.log, self.log_time()
+            )
 
     def _on_outcome(self, o: TriggerOutcome) -> None:
         self.summary.outcomes[o.outcome.value] += 1
@@ -659,6 +668,7 @@ class CompanionLoop:
             armed=True,
             on_outcome=self._on_outcome,
         )
+        self.tool.on_message = self._on_camera
         try:
             self._first_upload()
             self._wait_tool_alive()
@@ -761,6 +771,8 @@ class CompanionLoop:
         if self.tool is not None:
             s.resends = self.tool.stats.resends
         s.not_triggered = int((~self.scheduler.fired).sum())
+        if self.camera.area.any():
+            s.camera = {**self.camera.counts(), "not_detected": self.camera.not_detected()}
         s.extracted_reachable = self.weeds.extracted_reachable()
         if self._started_t is not None:
             s.field_time_s = self.now() - self._started_t

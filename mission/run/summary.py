@@ -33,6 +33,8 @@ class RunSummary:
     log: str = ""
     validation: str = "valid"  # the plan check's verdict (mission.certify), first line
     forced: bool = False  # driven although the plan failed it (--force)
+    # the camera's figures when the plan has area targets (mission/run/detections.py)
+    camera: dict[str, Any] | None = None
 
     def as_dict(self) -> dict[str, Any]:
         """The summary as JSON-ready values (``mission run --json``)."""
@@ -59,6 +61,7 @@ class RunSummary:
             "log": self.log,
             "validation": self.validation,
             "forced": self.forced,
+            **({"camera": self.camera} if self.camera is not None else {}),
         }
 
     def removal_pct(self) -> float:
@@ -85,6 +88,17 @@ class RunSummary:
             f"  triggering paused {self.pauses} times, {self.paused_s:.1f} s in all",
             f"  late triggers {self.late_triggers}, largest lag {1000 * self.lag_max_s:.0f} ms "
             f"(vehicle clock){', lockstep with the simulator' if self.lockstep else ''}",
+            *([self._camera_line()] if self.camera is not None else []),
             f"  log {self.log}",
             *([f"  FORCED: the plan failed validation ({self.validation})"] if self.forced else []),
         ]
+
+    def _camera_line(self) -> str:
+        c = self.camera or {}
+        nd = c.get("not_detected", [])
+        shown = ", ".join(nd[:5]) + (" ..." if len(nd) > 5 else "")
+        return (
+            f"  camera: {c.get('detected', 0)} of {c.get('area_targets', 0)} area targets "
+            f"detected ({c.get('detections', 0)} detections); not_detected {len(nd)}"
+            + (f": {shown}" if nd else "")
+        )

@@ -86,10 +86,20 @@ class TriggerScheduler:
         self.xy = np.asarray(weeds_xy, dtype=float).reshape(-1, 2)
         self.reach = reach
         self.fired = np.zeros(len(self.xy), dtype=bool)
+        # held: not to be triggered until released (an area target the camera has not seen
+        # yet, mission/run/detections.py)
+        self.held = np.zeros(len(self.xy), dtype=bool)
         self._tree = cKDTree(self.xy) if len(self.xy) else None
 
     def mark_fired(self, index: int) -> None:
         self.fired[index] = True
+
+    def move(self, index: int, xy: tuple[float, float]) -> None:
+        """A weed's position estimate changed (a camera detection): trigger on the new one,
+        and release it if it was held."""
+        self.xy[index] = xy
+        self.held[index] = False
+        self._tree = cKDTree(self.xy)
 
     def candidates_all(self, xy: tuple[float, float], radius: float) -> np.ndarray:
         """Indices of all weeds within ``radius`` of ``xy``, fired or not."""
@@ -102,7 +112,7 @@ class TriggerScheduler:
         if self._tree is None:
             return np.zeros(0, dtype=int)
         idx = np.asarray(self._tree.query_ball_point(tool_xy, radius), dtype=int)
-        return idx[~self.fired[idx]] if len(idx) else idx
+        return idx[~self.fired[idx] & ~self.held[idx]] if len(idx) else idx
 
     def choose(
         self,

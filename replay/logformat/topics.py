@@ -38,6 +38,7 @@ TOPIC_TOOL_STATUS = "/tool/status"
 TOPIC_CAN = "/can/frames"
 TOPIC_MISSION_CURRENT = "/mission/current"
 TOPIC_MISSION_REACHED = "/mission/reached"
+TOPIC_DETECTION = "/camera/detection"
 
 #: /events levels, by name: foxglove.Log's own Level enum (DEBUG 1 .. FATAL 5), lower-cased.
 LEVELS = {name.lower(): num for name, num in Log.Level.items() if num}
@@ -304,6 +305,26 @@ MISSION_REACHED = JsonTopic(
     (_T, Field("seq", "integer", "", "mission item seq")),
 )
 
+DETECTION = JsonTopic(
+    TOPIC_DETECTION,
+    "weed_mission.CameraDetection",
+    "A CameraDetection CAN frame from the weed camera, placed in the field from the estimated "
+    "tool pose and associated with a planned weed (mission/run/detections.py).",
+    (
+        _T,
+        Field("weed_index", "integer", "", "associated weed in plan.weeds; -1: none"),
+        Field("weed_id", "string", "", "associated plan weed id; empty: none"),
+        Field("along_mm", "number", "mm", "seen weed along track from the tool centre, + ahead"),
+        Field("lateral_mm", "number", "mm", "seen weed across track from the tool centre, + left"),
+        Field("confidence", "number", "", "the detector's confidence, 0..1"),
+        Field("x", "number", "m", "the detection in the field, ENU east"),
+        Field("y", "number", "m", "the detection in the field, ENU north"),
+        Field("est_x", "number", "m", "the weed's position estimate after this detection, east"),
+        Field("est_y", "number", "m", "... north"),
+        Field("est_sigma_m", "number", "m", "1-sigma of that estimate per axis"),
+    ),
+)
+
 JSON_TOPICS: dict[str, JsonTopic] = {
     t.topic: t
     for t in (
@@ -314,6 +335,7 @@ JSON_TOPICS: dict[str, JsonTopic] = {
         CAN_FRAME,
         MISSION_CURRENT,
         MISSION_REACHED,
+        DETECTION,
     )
 }
 

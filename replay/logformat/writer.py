@@ -26,6 +26,7 @@ from mcap_protobuf.schema import build_file_descriptor_set
 from replay.geojson import plan_geojson
 from replay.logformat.topics import (
     CAN_FRAME,
+    DETECTION,
     ESTIMATE,
     JSON_TOPICS,
     LEVELS,
@@ -293,6 +294,11 @@ class RunLogWriter:
         ToolState / TriggerResult / FaultCode (e.g. ``ToolState.READY.name.lower()``).
         """
         self.write(TOOL_STATUS, t, fault=fault, **fields)
+
+    def detection(self, *, t: float | None = None, **fields: Any) -> None:
+        """A camera detection as the companion placed and associated it (/camera/detection,
+        fields of topics.DETECTION)."""
+        self.write(DETECTION, t, **fields)
 
     def can_frame(
         self,
