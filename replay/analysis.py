@@ -17,6 +17,7 @@ from scipy.spatial import cKDTree
 from geodesy import TopocentricFrame
 from planner.geometry import distance_to_polyline
 from planner.plandoc import PlanDocError, PlanDocument
+from replay.camera import camera_figures
 from replay.logformat import RunLog, RunLogError
 from replay.trajectory import (
     FIX_SIGMA_M,
@@ -63,8 +64,10 @@ def analyze(
     *,
     smooth: bool = True,
     accel_sigma: float | None = None,
+    truth: dict[int, tuple[float, float]] | None = None,
 ) -> Analysis:
-    """Analyse a run against ``plan`` (default: the plan the log carries)."""
+    """Analyse a run against ``plan`` (default: the plan the log carries); ``truth``: the true
+    weed positions by plan index, for the camera's refinement error (replay.camera)."""
     plan_source = "log" if plan is None else "given"
     if plan is None:
         if log.plan is None:
@@ -178,6 +181,9 @@ def analyze(
         "extracted_not_planned_ids": list(weeds.extracted_not_planned),
         "warnings": list(log.warnings) + weeds.warnings,
     }
+    camera = camera_figures(plan, log, weeds, truth)
+    if camera is not None:
+        summary["camera"] = camera
     return Analysis(
         summary, plan, pp, xy, track, proj, ate_m, tau, weeds, t, covered_frac, removed_frac
     )

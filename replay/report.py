@@ -71,6 +71,20 @@ def summary_text(a: Analysis) -> str:
         f" straight {_fmt(s['straight_m'], ' m', 1)}, curved {_fmt(s['curved_m'], ' m', 1)}"
         f"   energy {_fmt(s['energy'], '', 1)} (plan {_fmt(s['energy_planned'], '', 1)})",
     ]
+    cam = s.get("camera")
+    if cam is not None:
+        lines.append(
+            f"  camera: {cam['detected']} of {cam['area_targets']} area targets detected "
+            f"({100 * cam['detection_rate']:.1f} %), removal {100 * cam['removal_rate']:.1f} % "
+            f"of them, not_detected {len(cam['not_detected_ids'])}"
+        )
+        ref = cam.get("refinement_error_m")
+        if ref is not None and ref["mean"] is not None:
+            fix = cam["fix_error_m"]
+            lines.append(
+                f"  refinement error mean {ref['mean']:.3f} m, p95 {ref['p95']:.3f} m "
+                f"(drone fix: mean {fix['mean']:.3f} m, p95 {fix['p95']:.3f} m)"
+            )
     lines += [f"  warning: {w}" for w in s["warnings"]]
     return "\n".join(lines)
 

@@ -23,6 +23,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("logs", nargs="+", metavar="LOG", help="run log(s), .mcap")
     p.add_argument("--plan", help="plan file to analyse against instead of the one in the log")
     p.add_argument(
+        "--truth",
+        help="TRUE weed positions (as mission sim --truth takes them), matched by id: the "
+        "camera's refinement error for area targets",
+    )
+    p.add_argument(
         "--json",
         action="store_true",
         help='print JSON (one object, or {"runs": [...]} for several logs)',
@@ -63,7 +68,10 @@ def run(args: argparse.Namespace) -> int:
                 log.warnings.append(
                     f"{args.plan} is not the plan this run logged; analysing against it as asked"
                 )
-            a = analyze(log, plan, smooth=args.smooth)
+            truth = None
+            if args.truth:
+                truth = _truth(args.truth, plan, log)
+            a = analyze(log, plan, smooth=args.smooth, truth=truth)
             if args.plan:
                 a.summary["plan_source"] = str(args.plan)
             analyses.append(a)
@@ -99,3 +107,15 @@ def _same_plan(a: PlanDocument, logged: dict) -> bool:
     return a.path.to_dict() == logged.get("path") and [w.id for w in a.weeds] == [
         w.get("id") for w in logged.get("weeds", [])
     ]
+
+
+def _truth(path: str, plan, log) -> dict[int, tuple[float, float]]:
+    """True positions by plan index, in the plan's frame (mission sim's reader)."""
+    from mission.commands.sim import _true_weeds
+    from mission.geo import EnuFrame
+    from mission.planfile import plan_origin
+    from planner.plandoc import PlanDocument
+
+    doc = plan if plan is not None else PlanDocument.from_dict(log.plan)
+    ids = [str(w.id) for w in doc.weeds]
+    return _true_weeds(path, EnuFrame(plan_origin(doc)), ids)

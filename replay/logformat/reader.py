@@ -32,6 +32,7 @@ from replay.logformat.topics import (
     PLAN_FORMAT,
     PROTOBUF_TOPICS,
     TOPIC_CAN,
+    TOPIC_DETECTION,
     TOPIC_ESTIMATE,
     TOPIC_EVENTS,
     TOPIC_FIX,
@@ -73,6 +74,7 @@ class RunLog:
     can_frames: Table
     mission_current: Table
     mission_reached: Table
+    detections: Table  # /camera/detection (empty without a camera)
     events: list[Event]
     geojson: str | None
     metadata: dict[str, str]
@@ -147,6 +149,7 @@ def read_run_log(
         can_frames=tables[TOPIC_CAN],
         mission_current=tables[TOPIC_MISSION_CURRENT],
         mission_reached=tables[TOPIC_MISSION_REACHED],
+        detections=tables[TOPIC_DETECTION],
         events=sorted(events, key=lambda e: e.t),
         geojson=geojson,
         metadata=metadata,

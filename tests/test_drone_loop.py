@@ -1,0 +1,90 @@
+"""A drone survey through the whole loop: `mission plan` sweeps the uncertain weeds, `mission
+sim` places the true weeds (--truth) and simulates the camera, `mission run` refines each
+weed from the camera's detections and triggers on the estimate, `mission analyze` reports
+the camera's figures. Started and stopped as in test_run_loop (lockstep, bounded, every
+process stopped); ground truth from the simulator's STOPPED line.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+
+import numpy as np
+import pytest
+from test_run_loop import PY, RUN_WALL_S, Proc, run_argv, simulator, truth
+
+from mission.cli import main as mission
+from mission.geo import EnuFrame, Origin
+from mission.planfile import load_plan
+from replay.logformat import read_run_log
+
+pytestmark = pytest.mark.slow
+SIGMA = 0.3
+
+
+def _drone_plan(tmp, n: int = 5):
+    """n weeds along a row, fixes with sigma 0.3 m; truth: each fix moved by a seeded draw."""
+    frame = EnuFrame(Origin(45.8, 15.96, 0.0))
+    x = 2.0 + 3.0 * np.arange(n)
+    y = 0.2 * np.sin(np.arange(n))
+    lat, lon, _ = frame.to_geodetic(x, y)
+    survey = tmp / "survey.csv"
+    survey.write_text(
+        "id,lat,lon,sigma\n"
+        + "".join(f"D{i},{lat[i]:.9f},{lon[i]:.9f},{SIGMA}\n" for i in range(n))
+    )
+    plan = tmp / "plan.json"
+    argv = ["plan", str(survey), "--planner", "graph", "--set", "field.headland_margin_m=10"]
+    assert mission([*argv, "-o", str(plan), "-q"]) == 0
+    rng = np.random.default_rng(5)
+    tx, ty = x + rng.normal(0, SIGMA, n), y + rng.normal(0, SIGMA, n)
+    tlat, tlon, _ = frame.to_geodetic(tx, ty)
+    true = tmp / "truth.csv"
+    true.write_text(
+        "id,lat,lon\n" + "".join(f"D{i},{tlat[i]:.9f},{tlon[i]:.9f}\n" for i in range(n))
+    )
+    return plan, true, n
+
+
+def test_drone_survey_is_found_by_the_camera_and_extracted(tmp_path):
+    plan, true, n = _drone_plan(tmp_path)
+    doc = load_plan(plan)
+    assert not doc.unreachable and doc.metrics["areas"]["weeds"] == n
+    log = tmp_path / "run.mcap"
+    with simulator(plan, "--exit-when-done", "--truth", str(true), "--seed", "2") as (
+        sim,
+        mav,
+        can,
+    ):
+        run = Proc(run_argv(mav, can, plan, log, "--json"))
+        code = run.wait(RUN_WALL_S)
+        sim.wait(30)
+    assert code == 0, run.err
+    t = truth(sim)
+    cam = t["camera"]
+    assert cam["detections_sent"] > 0 and cam["detected_passes"] <= cam["passes"]
+    # The tool (ground truth) extracted the weeds where they really are, off their fixes:
+    # the triggers came from the camera's estimates.
+    assert t["tool"]["extracted"] >= n - 1
+    summary = json.loads(run.out[run.out.index("{") :])
+    assert summary["camera"]["area_targets"] == n
+    assert summary["camera"]["detected"] + len(summary["camera"]["not_detected"]) == n
+    rl = read_run_log(log)
+    assert len(rl.detections) > 0
+    matched = rl.detections["weed_index"] >= 0
+    assert matched.mean() > 0.9
+
+    analyze = subprocess.run(
+        [PY, "-m", "mission", "analyze", str(log), "--json", "--truth", str(true)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert analyze.returncode == 0, analyze.stderr
+    a = json.loads(analyze.stdout)["camera"]
+    assert a["area_targets"] == n and a["detection_rate"] >= (n - 1) / n
+    assert a["removal_rate"] == pytest.approx(t["tool"]["extracted"] / n)
+    # the camera's estimate is far closer to the truth than the drone fix
+    assert a["refinement_error_m"]["max"] < 0.06
+    assert a["fix_error_m"]["mean"] > 3 * a["refinement_error_m"]["mean"]
