@@ -35,8 +35,9 @@ import numpy as np
 import shapely
 
 from geodesy.angles import wrap_angle
+from planner.areacheck import region_samples
 from planner.dubins import advance
-from planner.geometry import within_reach
+from planner.geometry import COVER_EPS_M, distance_to_polyline, within_reach
 from planner.params import PlanParams
 from planner.types import Problem, Unreachable
 from planner.validate import (
@@ -47,6 +48,7 @@ from planner.validate import (
     Violation,
     _min_clearance,
     _runs,
+    areas_to_sweep,
     weeds_to_cover,
 )
 from planner.waypoints import MAX_CHORD_ERROR_M
@@ -63,6 +65,7 @@ LEG_KINDS = (
     "leg_cusp",
     "leg_corner_cut",
     "leg_uncovered",
+    "leg_unswept",
     "leg_clearance",
     "leg_outside_field",
 )
@@ -360,6 +363,26 @@ def validate_legs(
                     f"{weeds.radius[i]:.3f} m (+ {wire_slack_m * 1000:.1f} mm wire rounding)",
                 )
             )
+
+    # Area targets: every sample of each region within the tool's reach of the legs (the
+    # camera's footprint is the path's check: the legs' few vertices carry no pose samples).
+    area = areas_to_sweep(problem, unreachable)
+    if area.any():
+        reach = params.robot.tool_half_width_m - params.robot.tracking_margin_m + wire_slack_m
+        for i in np.flatnonzero(area).tolist():
+            q = region_samples(weeds.xy[i], float(weeds.region[i]))
+            d = distance_to_polyline(q, p0)
+            if float(d.max()) > reach + COVER_EPS_M:
+                v.append(
+                    Violation(
+                        "leg_unswept",
+                        i,
+                        f"weed {weeds.ids[i]}: {100 * float(np.mean(d > reach + COVER_EPS_M)):.1f} % "
+                        f"of its region beyond the tool's reach of the legs (farthest "
+                        f"{float(d.max()):.3f} m)",
+                    )
+                )
+                uncovered.append(i)
 
     # Clearance and field, exactly, on every segment of both extremes.
     if len(p0) >= 2:

@@ -110,3 +110,25 @@ def test_every_planner_sweeps_the_regions(planner):
 
     bare = validate(replace(out.result.path, poses=out.result.path.poses[:5]), p, PlanParams(), [])
     assert "unswept" in bare.counts()
+
+
+def test_the_executed_legs_must_sweep_the_regions_too():
+    from planner.legs import validate_legs
+
+    p = _problem([0.02, 0.3, 0.02])
+    rho = float(p.weeds.region[1])
+    reach = ROBOT.tool_half_width_m - ROBOT.tracking_margin_m
+    n = math.ceil(2 * rho / (2 * reach))
+    ys = [5.0 - rho + reach * (2 * k + 1) for k in range(n)]
+
+    def legs(rows):
+        pts = []
+        for k, y in enumerate(rows):  # one straight leg per row, alternating direction
+            xs = (12.0, 18.0) if k % 2 == 0 else (18.0, 12.0)
+            pts += [(xs[0], y), (xs[1], y)]
+        xy = np.array(pts)
+        return validate_legs(xy, np.zeros(len(xy) - 1, bool), p, PlanParams(), [])
+
+    assert "leg_unswept" not in {x.kind for x in legs(ys).violations}
+    short = legs(ys[:-1])
+    assert [x.index for x in short.violations if x.kind == "leg_unswept"] == [1]
