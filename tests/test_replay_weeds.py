@@ -7,7 +7,7 @@ import pytest
 from _plans import plan_document
 from _synthetic import arc_chain, synthetic_plan, write_synthetic_run
 
-from planner.params import RobotParams
+from planner.params import PlanParams, RobotParams
 from replay.analysis import analyze
 from replay.logformat import TOPIC_TOOL_STATUS, TOPIC_TRIGGER, Table, read_run_log
 from replay.weeds import weed_outcomes
@@ -41,7 +41,9 @@ SCRIPT = {
 @pytest.fixture(scope="module")
 def scripted(tmp_path_factory):
     poses = arc_chain([("S", 60.0)])
-    plan = synthetic_plan(poses, WEEDS, sigma=SIGMA)
+    # w8 is unreachable by its sigma (a point-weed plan: area targets off, tests/test_areas.py)
+    params = PlanParams(robot=RobotParams(area_confidence=0.0))
+    plan = synthetic_plan(poses, WEEDS, sigma=SIGMA, params=params)
     path = tmp_path_factory.mktemp("weeds") / "run.mcap"
     write_synthetic_run(path, plan, outcomes=SCRIPT, extracted_unplanned=(8,), stop_at_s=50.0 / 0.8)
     return analyze(read_run_log(path))
