@@ -5,8 +5,8 @@ For each survey (its ids and positions are the TRUE weeds):
 1. the drone fixes are the true positions moved by a seeded isotropic Gaussian of sigma per
    axis (sigma 0.3 m), written with ``sigma`` = 0.3;
 2. ``mission plan`` the drone survey (area targets swept) and, for comparison, the same
-   survey at RTK accuracy (the true positions, sigma 0.02 m), and a lawnmower over the whole
-   field (a grid of weeds every 2 m along rows one swath apart: its rows cover the field);
+   survey at RTK accuracy (the true positions, sigma 0.02 m); a lawnmower over the whole
+   field is estimated from the field's geometry (:func:`mow_estimate`);
 3. ``mission sim --truth`` (the true positions; camera: detects 98 % of the weeds in view on
    a pass, 2 cm noise) with ``mission run`` in lockstep, then ``mission analyze --truth``.
 
@@ -78,36 +78,57 @@ def rtk(truth: Path, out: Path) -> None:
     )
 
 
-def field_grid(field: Path, out: Path) -> None:
-    """Weeds every 2 m along rows 0.5 m apart (one swath) over the field's bounding box."""
+def mow_estimate(field: Path, robot_v=(0.8, 0.4), radius: float = 2.0, swath: float = 0.5) -> float:
+    """Field time of a lawnmower over the whole field, from geometry: rows one swath
+    (2 x (tool half-width - tracking margin)) apart along the field's long axis, each driven
+    over its chord at v_straight, one half-turn of radius R at v_curved between rows (a
+    lower bound: the row skipping's turns are at least that long). Not the lawnmower planner
+    on a grid of weeds: on the thesis field that plan took over 20 min under load and failed
+    validation (curvature), on the pasture it missed grid points at the irregular edge."""
+    import shapely
+    from shapely import affinity
+
     g = json.loads(field.read_text())
     feat = g["features"][0] if "features" in g else g
     ring = np.array(feat["geometry"]["coordinates"][0], dtype=float)
-    lon0, lat0 = ring[:, 0].min(), ring[:, 1].min()
+    lat0 = ring[:, 1].min()
     m_lat = 111_132.9
     m_lon = m_lat * math.cos(math.radians(lat0))
-    w = (ring[:, 0].max() - lon0) * m_lon
-    h = (ring[:, 1].max() - lat0) * m_lat
-    import shapely
-
     poly = shapely.Polygon(
-        np.column_stack([(ring[:, 0] - lon0) * m_lon, (ring[:, 1] - lat0) * m_lat])
+        np.column_stack([(ring[:, 0] - ring[:, 0].min()) * m_lon, (ring[:, 1] - lat0) * m_lat])
     )
-    rows = []
-    for y in np.arange(0.25, h, 0.5):
-        for x in np.arange(1.0, w, 2.0):
-            if poly.buffer(-0.3).contains(shapely.Point(x, y)):
-                rows.append(
-                    (f"g{len(rows)}", f"{lat0 + y / m_lat:.9f}", f"{lon0 + x / m_lon:.9f}", 0.0)
-                )
-    _write(out, rows, ("id", "lat", "lon", "sigma"))
+    rect = np.array(poly.minimum_rotated_rectangle.exterior.coords)
+    e = np.diff(rect, axis=0)
+    k = int(np.argmax(np.hypot(e[:, 0], e[:, 1])))
+    poly = affinity.rotate(poly, -math.atan2(e[k, 1], e[k, 0]), origin=(0, 0), use_radians=True)
+    x0, y0, x1, y1 = poly.bounds
+    rows = [
+        poly.intersection(shapely.LineString([(x0 - 1, y), (x1 + 1, y)])).length
+        for y in np.arange(y0 + swath / 2, y1, swath)
+    ]
+    rows = [r for r in rows if r > 0]
+    return sum(rows) / robot_v[0] + (len(rows) - 1) * math.pi * radius / robot_v[1]
 
 
-def plan(survey: Path, field: Path, out: Path, *extra: str) -> dict:
-    r = mission("plan", str(survey), "--field", str(field), "-o", str(out), "-q", *extra)
-    if r.returncode != 0:
-        raise RuntimeError(f"plan {survey}: {r.stderr[-2000:]}")
-    return json.loads(out.read_text())["metrics"]
+def plan(survey: Path, field: Path, out: Path, *extra: str, estimate: bool = False) -> dict:
+    """The plan's metrics (an existing ``out`` is reused). ``estimate``: a baseline whose
+    plan may fail validation (the whole-field lawnmower misses a few grid points at an
+    irregular field edge); its metrics are kept, marked ``valid`` False."""
+    bad = out.with_suffix(".invalid.json")
+    if not out.exists() and estimate and bad.exists():
+        bad.replace(out)
+    if not out.exists():
+        flags = ["--write-invalid"] if estimate else []
+        r = mission(
+            "plan", str(survey), "--field", str(field), "-o", str(out), "-q", *flags, *extra
+        )
+        bad = out.with_suffix(".invalid.json")
+        if r.returncode != 0 and estimate and bad.exists():
+            bad.replace(out)
+        elif r.returncode != 0:
+            raise RuntimeError(f"plan {survey}: {r.stderr[-2000:]}")
+    doc = json.loads(out.read_text())
+    return {**doc["metrics"], "valid": doc["validation"]["ok"]}
 
 
 def loop(plan_path: Path, truth: Path, log: Path, speedup: float, seed: int) -> dict:
@@ -167,12 +188,14 @@ def main() -> int:
         d.mkdir(exist_ok=True)
         drone_fixes(truth, d / "drone.csv", args.seed)
         rtk(truth, d / "rtk.csv")
-        field_grid(field, d / "grid.csv")
         m_drone = plan(d / "drone.csv", field, d / "drone_plan.json")
+        if (d / "result.json").exists():
+            res = json.loads((d / "result.json").read_text())
+        else:
+            res = loop(d / "drone_plan.json", truth, d / "run.mcap", args.speedup, args.seed)
+            (d / "result.json").write_text(json.dumps(res, indent=1))
         m_rtk = plan(d / "rtk.csv", field, d / "rtk_plan.json")
-        m_mow = plan(d / "grid.csv", field, d / "mow_plan.json", "--planner", "lawnmower")
-        res = loop(d / "drone_plan.json", truth, d / "run.mcap", args.speedup, args.seed)
-        (d / "result.json").write_text(json.dumps(res, indent=1))
+        mow_s = mow_estimate(field)
         n = int(m_drone["weeds"])
         ext = len(res["sim"].get("tool", {}).get("extracted_weeds", []))
         cam = res["camera"]
@@ -184,7 +207,7 @@ def main() -> int:
             f"{ref.get('mean', float('nan')):.3f} / {ref.get('p95', float('nan')):.3f} | "
             f"{fix.get('mean', float('nan')):.3f} | "
             f"{res['run'].get('field_time_s', float('nan')):.0f} | {m_drone['field_time_s']:.0f} | "
-            f"{m_rtk['field_time_s']:.0f} | {m_mow['field_time_s']:.0f} | "
+            f"{m_rtk['field_time_s']:.0f} | {mow_s:.0f} | "
             f"{m_drone['areas']['passes']} | {res['wall_s']:.0f} |"
         )
         print(rows[-1], flush=True)
