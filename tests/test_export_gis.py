@@ -47,6 +47,9 @@ def planned(tmp_path_factory) -> tuple[Path, dict]:
             str(EXAMPLE / "field.geojson"),
             "--obstacles",
             str(EXAMPLE / "obstacles.geojson"),
+            # R008 (sigma 0.2) stays an unreachable weed, not an area target (test_areas.py)
+            "--set",
+            "robot.area_confidence=0",
             "-o",
             str(out),
             "-q",

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 from typing import TextIO
 
 from link.mavlink.signing import SigningKey, allow_unsigned, setup_signing
-from link.sim.camera import CameraModel
+from link.sim.camera import CameraModel, CameraSim, ToolWithCamera
 from link.sim.clock import SimClock
 from link.sim.follower import FollowerConfig
 from link.sim.gnss import GnssConfig
@@ -415,8 +415,6 @@ def serve(
             bus.shutdown()
             raise
         if o.camera is not None:
-            from link.sim.camera import CameraSim, ToolWithCamera
-
             camera = CameraSim(
                 o.camera,
                 tool.send,
