@@ -134,16 +134,19 @@ def on_detection(
     scheduler: TriggerScheduler,
     log: RunLogWriter | None,
     t: float,
-) -> None:
+) -> int | None:
     """The loop's hook for one CameraDetection: match it, move an area target in the
-    scheduler (which releases it), log it (/camera/detection)."""
+    scheduler (which releases it), log it (/camera/detection). Returns the index of the area
+    target it moved, else None."""
     if pose is None:  # no tool pose yet: the detection cannot be placed
-        return
+        return None
     m = book.update(det, pose)
     if m is None:
-        return
+        return None
+    moved = None
     if m.index >= 0 and book.area[m.index]:
         scheduler.move(m.index, (m.est_x, m.est_y))
+        moved = m.index
     if log is not None:
         log.detection(
             t=t,
@@ -158,3 +161,4 @@ def on_detection(
             est_y=m.est_y,
             est_sigma_m=m.est_sigma_m,
         )
+    return moved

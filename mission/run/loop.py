@@ -351,9 +351,11 @@ class CompanionLoop:
 
     def _on_camera(self, msg: Any, _t: float) -> None:
         if isinstance(msg, CameraDetection):
-            on_detection(
+            i = on_detection(
                 self.camera, msg, self._pose_now(), self.scheduler, self.log, self.log_time()
             )
+            if i is not None:  # its planned pass: the leg closest to the refined position
+                self.weeds.planned_wp[i] = planned_pass(self.plan, self.scheduler.xy[i : i + 1])[0]
 
     def _on_outcome(self, o: TriggerOutcome) -> None:
         self.summary.outcomes[o.outcome.value] += 1
