@@ -65,3 +65,24 @@ def test_placement_turns_with_the_heading():
     book = _book()
     x, y = book.place(CameraDetection(0, 1.0, 0.5, 1.0, 0.0), (2.0, 3.0, math.pi / 2))
     assert (x, y) == pytest.approx((1.5, 4.0))
+
+
+def test_a_refined_weed_keeps_its_detections_from_an_unseen_neighbour():
+    plan = plan_document(
+        {
+            "robot": {"robot": {"area_confidence": 0.99}},
+            "weeds": [
+                {"id": "a", "x": 5.0, "y": 0.0, "sigma": 0.3},
+                {"id": "b", "x": 5.6, "y": 0.0, "sigma": 0.3},
+            ],
+        }
+    )
+    book = DetectionBook(plan, ROBOT)
+    for _ in range(10):  # weed a really at (5.3, 0): refined there
+        book.update(CameraDetection(1, 1.3, 0.0, 0.9, 0.02), (4.0, 0.0, 0.0))
+    assert book.seen.tolist() == [10, 0]
+    # 4 cm from a's estimate, 0.26 m from b's unrefined fix: still a's
+    m = book.update(CameraDetection(1, 1.34, 0.0, 0.9, 0.02), (4.0, 0.0, 0.0))
+    assert m.index == 0
+    # b itself, at its fix: b's
+    assert book.update(CameraDetection(1, 1.6, 0.0, 0.9, 0.02), (4.0, 0.0, 0.0)).index == 1

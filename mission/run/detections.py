@@ -5,7 +5,8 @@ An area target (a drone fix the plan sweeps, :mod:`planner.areas`) is *held* by 
 scheduler until the camera sees it: the tool never fires on a drone fix, only on a position
 the camera refined. A detection (:class:`~link.can.protocol.CameraDetection`: offsets from the
 tool centre) is placed with the estimated tool pose at its arrival and associated with the
-planned weed nearest in the Mahalanobis sense among those whose gate holds it:
+most likely planned weed (the 2-D Gaussian likelihood of the detection given the weed's
+estimate and its variance plus the measurement's) among those whose gate holds it:
 
 - an area target's gate is its confidence disk (the plan's region radius) grown by three
   measurement sigmas, around the drone fix;
@@ -104,7 +105,11 @@ class DetectionBook:
             self.unmatched += 1
             return Match(-1, px, py, math.nan, math.nan, math.nan)
         d2 = (self.est[cand, 0] - px) ** 2 + (self.est[cand, 1] - py) ** 2
-        i = int(cand[np.argmin(d2 / (self.var[cand] + var_m))])
+        s = self.var[cand] + var_m
+        # the most likely weed (2-D Gaussian negative log-likelihood, not the Mahalanobis
+        # distance alone: that would give a detection 5 cm from a refined estimate to an
+        # unseen neighbour whose 0.3 m fix is 0.3 m away)
+        i = int(cand[np.argmin(d2 / s + 2.0 * np.log(s))])
         self.seen[i] += 1
         if self.area[i]:
             w_prior, w_meas = 1.0 / self.var[i], 1.0 / var_m
