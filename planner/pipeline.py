@@ -14,17 +14,19 @@ from dataclasses import dataclass, replace
 import numpy as np
 import shapely
 
+from planner.areas import add_sweeps, collapse, expand_areas, planning_view
 from planner.geometry import COVER_EPS_M, within_reach
 from planner.metrics import Metrics, compute_metrics
 from planner.obstacles import clear_route
 from planner.obstacles.components import mark_disconnected
 from planner.obstacles.cspace import grown_obstacles
 from planner.params import PlanParams
+from planner.path import path_through
 from planner.registry import get_planner
 from planner.repair import repair_coverage
 from planner.runout import add_run_out
 from planner.spurs import add_spurs
-from planner.types import Path, PlanResult, Problem, Route, Unreachable
+from planner.types import Path, PlanResult, Problem, Route, Targets, Unreachable
 from planner.validate import ValidationReport, turn_room, validate
 from planner.waypoints import Waypoint, waypoints_from_path
 
@@ -100,10 +102,22 @@ def run_planner(
     wall across the field, a start ringed in by obstacles) are listed unreachable ("disconnected",
     :mod:`planner.obstacles.components`), so every planner plans the start's part only.
     """
+    original = problem
+    expansion = expand_areas(problem, params.robot)
+    if expansion is not None:
+        problem = expansion.problem  # area targets -> sweep points (planner.areas)
     plan_fn = get_planner(planner)
     t0 = time.perf_counter()
     problem = mark_disconnected(problem, params)
-    raw = plan_fn(problem, params)
+    if expansion is None:
+        raw = plan_fn(problem, params)
+    else:  # the planner plans the point weeds, the area rows follow (planner.areas)
+        raw = add_sweeps(
+            _plan_points(plan_fn, planning_view(expansion, problem), params, planner),
+            expansion,
+            problem,
+            params,
+        )
     route, path, repaired, added = repair_coverage(
         raw.route, raw.path, problem, raw.targets, params
     )
@@ -127,7 +141,10 @@ def run_planner(
         repaired_weeds=list(repaired),
         repair_length_m=float(added),
     )
-    problem = replace(problem, unreachable=tuple(result.unreachable))
+    planned = replace(problem, unreachable=tuple(result.unreachable))
+    if expansion is not None:
+        result = collapse(result, expansion, original)
+    problem = replace(original, unreachable=tuple(result.unreachable))
     metrics = compute_metrics(
         path,
         problem,
@@ -137,8 +154,24 @@ def run_planner(
         compute_time_s=compute_time,
     )
     report = validate(path, problem, params, result.unreachable) if validate_path else None
-    waypoints = mission_waypoints(path, route, problem, params, result.unreachable)
+    # (the sweep points, not their area weeds, are what the legs must pass)
+    waypoints = mission_waypoints(path, route, planned, params, list(planned.unreachable))
     return PlanOutcome(result=result, metrics=metrics, validation=report, waypoints=waypoints)
+
+
+def _plan_points(plan_fn, problem: Problem, params: PlanParams, name: str) -> PlanResult:
+    """The planner on the point weeds; a survey of area targets only starts the rows from
+    the start pose."""
+    if (problem.reachable_mask & (problem.weeds.radius > 0)).any():
+        return plan_fn(problem, params)
+    start = problem.start.as_array()[None, :]
+    return PlanResult(
+        planner=name,
+        targets=Targets(np.zeros((0, 2)), np.zeros(0), ()),
+        route=Route(start),
+        path=path_through(start, params.robot.turning_radius_m),
+        unreachable=list(problem.unreachable),
+    )
 
 
 def mission_waypoints(

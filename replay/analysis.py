@@ -17,6 +17,7 @@ from scipy.spatial import cKDTree
 from geodesy import TopocentricFrame
 from planner.geometry import distance_to_polyline
 from planner.plandoc import PlanDocError, PlanDocument
+from replay.camera import camera_figures
 from replay.logformat import RunLog, RunLogError
 from replay.trajectory import (
     FIX_SIGMA_M,
@@ -66,8 +67,10 @@ def analyze(
     *,
     smooth: bool = True,
     accel_sigma: float | None = None,
+    truth: dict[int, tuple[float, float]] | None = None,
 ) -> Analysis:
-    """Analyse a run against ``plan`` (default: the plan the log carries)."""
+    """Analyse a run against ``plan`` (default: the plan the log carries); ``truth``: the true
+    weed positions by plan index, for the camera's refinement error (replay.camera)."""
     plan_source = "log" if plan is None else "given"
     if plan is None:
         if log.plan is None:
@@ -183,6 +186,9 @@ def analyze(
     }
     p = log.passes
     passes = tuple((float(p.t[k]), int(p["pass"][k]), str(p["kind"][k])) for k in np.argsort(p.t))
+    camera = camera_figures(plan, log, weeds, truth)
+    if camera is not None:
+        summary["camera"] = camera
     return Analysis(
         summary, plan, pp, xy, track, proj, ate_m, tau, weeds, t, covered_frac, removed_frac, passes
     )

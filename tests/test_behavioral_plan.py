@@ -20,9 +20,13 @@ from planner.types import Pose
 from planner.validate import validate
 
 PARAMS = PlanParams()
+# point weeds only: sigma 1 m is then unreachable, not an area target (those: test_areas)
+POINT_ROBOT = replace(PARAMS.robot, area_confidence=0.0)
 
 
-def uniform_problem(n: int, seed: int, sigma: np.ndarray | None = None, margin: float = 8.0):
+def uniform_problem(
+    n: int, seed: int, sigma: np.ndarray | None = None, margin: float = 8.0, robot=None
+):
     rng = np.random.default_rng(seed)
     xy = rng.uniform(0.0, 60.0, (n, 2))
     return make_problem(
@@ -31,7 +35,7 @@ def uniform_problem(n: int, seed: int, sigma: np.ndarray | None = None, margin: 
         sigma,
         box(-margin, -margin, 60 + margin, 60 + margin),
         Pose(30.0, 0.5, math.radians(100)),
-        PARAMS.robot,
+        robot or PARAMS.robot,
     )
 
 
@@ -122,7 +126,7 @@ def test_registry_resolves_the_behavioral_planner():
 def test_unreachable_weeds_are_passed_through_and_not_visited():
     sigma = np.zeros(40)
     sigma[[3, 7]] = 1.0  # r_i <= 0
-    problem = uniform_problem(40, seed=5, sigma=sigma)
+    problem = uniform_problem(40, seed=5, sigma=sigma, robot=POINT_ROBOT)
     result = plan(problem, PARAMS)
     assert [u.weed_index for u in result.unreachable] == [3, 7]
     members = {m for ms in result.targets.members for m in ms}
@@ -131,7 +135,7 @@ def test_unreachable_weeds_are_passed_through_and_not_visited():
 
 
 def test_no_targets_gives_the_start_pose_only():
-    problem = uniform_problem(3, seed=1, sigma=np.ones(3))
+    problem = uniform_problem(3, seed=1, sigma=np.ones(3), robot=POINT_ROBOT)
     result = plan(problem, PARAMS)
     assert len(result.targets) == 0
     assert result.route.poses.shape == (1, 3)

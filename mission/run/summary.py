@@ -35,6 +35,8 @@ class RunSummary:
     forced: bool = False  # driven although the plan failed it (--force)
     passes: list[dict[str, Any]] = field(default_factory=list)  # mission/run/revisit.py
     continues: list[str] = field(default_factory=list)  # logs of the runs this one continues
+    # the camera's figures when the plan has area targets (mission/run/detections.py)
+    camera: dict[str, Any] | None = None
 
     def as_dict(self) -> dict[str, Any]:
         """The summary as JSON-ready values (``mission run --json``)."""
@@ -63,6 +65,7 @@ class RunSummary:
             "forced": self.forced,
             "passes": list(self.passes),
             "continues": list(self.continues),
+            **({"camera": self.camera} if self.camera is not None else {}),
         }
 
     def removal_pct(self) -> float:
@@ -101,6 +104,17 @@ class RunSummary:
                 else []
             ),
             *([f"  continues {', '.join(self.continues)}"] if self.continues else []),
+            *([self._camera_line()] if self.camera is not None else []),
             f"  log {self.log}",
             *([f"  FORCED: the plan failed validation ({self.validation})"] if self.forced else []),
         ]
+
+    def _camera_line(self) -> str:
+        c = self.camera or {}
+        nd = c.get("not_detected", [])
+        shown = ", ".join(nd[:5]) + (" ..." if len(nd) > 5 else "")
+        return (
+            f"  camera: {c.get('detected', 0)} of {c.get('area_targets', 0)} area targets "
+            f"detected ({c.get('detections', 0)} detections); not_detected {len(nd)}"
+            + (f": {shown}" if nd else "")
+        )

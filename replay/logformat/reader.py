@@ -32,6 +32,7 @@ from replay.logformat.topics import (
     PLAN_FORMAT,
     PROTOBUF_TOPICS,
     TOPIC_CAN,
+    TOPIC_DETECTION,
     TOPIC_ESTIMATE,
     TOPIC_EVENTS,
     TOPIC_FIX,
@@ -75,6 +76,7 @@ class RunLog:
     mission_current: Table
     mission_reached: Table
     passes: Table  # /mission/pass: where each pass over the field starts (may be empty)
+    detections: Table  # /camera/detection (empty without a camera)
     events: list[Event]
     geojson: str | None
     metadata: dict[str, str]
@@ -150,6 +152,7 @@ def read_run_log(
         mission_current=tables[TOPIC_MISSION_CURRENT],
         mission_reached=tables[TOPIC_MISSION_REACHED],
         passes=tables[TOPIC_MISSION_PASS],
+        detections=tables[TOPIC_DETECTION],
         events=sorted(events, key=lambda e: e.t),
         geojson=geojson,
         metadata=metadata,
