@@ -40,7 +40,7 @@ from mission.geo import EnuFrame
 from mission.planfile import plan_origin
 from mission.run.canlog import CanLogger, RecordingBus
 from mission.run.clock import VehicleClock
-from mission.run.detections import DetectionBook, on_detection
+from mission.run.detections import DetectionBook, apply_changes, on_detection
 from mission.run.estimator import ToolEstimator
 from mission.run.handover import SegmentHandover
 from mission.run.lag import LagMonitor
@@ -115,6 +115,7 @@ class CompanionLoop:
         self.route = Route(plan.waypoints)
         reach = ToolReach(self.tool_width, self.tool_length, cfg.extraction_time_s, cfg.margin_m)
         self.scheduler = TriggerScheduler(self.weeds.xy, reach)
+        self._robot = robot
         self.camera = DetectionBook(plan, robot)  # area targets wait for the camera
         self.scheduler.held[self.camera.area] = True
         self._proto = Protocol()
@@ -373,14 +374,25 @@ class CompanionLoop:
 
     def _on_camera(self, msg: Any, _t: float) -> None:
         if isinstance(msg, CameraDetection):
-            i = on_detection(
+            moved = on_detection(
                 self.camera, msg, self._pose_now(), self.scheduler, self.log, self.log_time()
             )
-            if i is not None:  # its planned pass: the leg closest to the refined position
-                self.weeds.planned_wp[i] = planned_pass(self.plan, self.scheduler.xy[i : i + 1])[0]
+            if moved:  # their planned pass: the leg closest to the refined position
+                wp = planned_pass(self.plan, self.scheduler.xy[moved])
+                self.weeds.planned_wp[moved] = wp
 
     def _on_outcome(self, o: TriggerOutcome) -> None:
         self.summary.outcomes[o.outcome.value] += 1
+        if o.outcome == Outcome.MISSED and 0 <= o.weed_index < len(self.weeds):
+            # maybe its track was a neighbour's: the camera's association reconsidered
+            self.camera.changed.clear()
+            if self.camera.on_missed(o.weed_index):
+                moved = apply_changes(self.camera, self.scheduler)
+                if moved:
+                    wp = planned_pass(self.plan, self.scheduler.xy[moved])
+                    self.weeds.planned_wp[moved] = wp
+        if o.outcome == Outcome.EXTRACTED and 0 <= o.weed_index < len(self.weeds):
+            self.camera.on_extracted(o.weed_index)
         if o.outcome == Outcome.EXTRACTED and self.passes.records:
             self.passes.records[-1].extracted += 1
         if self.weeds.record(o):
@@ -805,9 +817,11 @@ class CompanionLoop:
         pose = self._pose_now()
         if not todo or pose is None or self.target is None:
             return False
+        # (the area targets the camera refined are revisited where it saw them, as points)
+        plan = self.camera.refined_plan(self.plan, self._robot, self.frame)
         try:
             rest, why = revisit_plan(
-                self.plan,
+                plan,
                 self.weeds,
                 pose,
                 ardupilot=self.target.is_ardupilot,

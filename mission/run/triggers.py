@@ -101,6 +101,13 @@ class TriggerScheduler:
         self.held[index] = False
         self._tree = cKDTree(self.xy)
 
+    def hold(self, index: int, xy: tuple[float, float]) -> None:
+        """The camera took its detections for another weed: back to ``xy`` (the fix), held
+        until seen again."""
+        self.xy[index] = xy
+        self.held[index] = True
+        self._tree = cKDTree(self.xy)
+
     def candidates_all(self, xy: tuple[float, float], radius: float) -> np.ndarray:
         """Indices of all weeds within ``radius`` of ``xy``, fired or not."""
         if self._tree is None:
