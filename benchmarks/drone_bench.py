@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 PY = sys.executable
 SIGMA = 0.3
 
@@ -201,8 +202,14 @@ def main() -> int:
         cam = res["camera"]
         ref = cam.get("refinement_error_m", {})
         fix = cam.get("fix_error_m", {})
+        passes = res["run"].get("passes", [])
+        by_pass = " + ".join(f"{p['extracted']} ({p['kind']})" for p in passes) or "?"
+        from drone_trace import trace
+
+        lost = trace(str(d / "run.mcap"), str(truth), str(d / "result.json"))["causes"]
         rows.append(
-            f"| {name} ({n} weeds) | {ext} / {n} | **{100 * ext / n:.1f}** | "
+            f"| {name} ({n} weeds) | {ext} / {n} | **{100 * ext / n:.1f}** | {by_pass} | "
+            f"{', '.join(f'{k} {v}' for k, v in sorted(lost.items())) or '-'} | "
             f"{100 * cam.get('detection_rate', float('nan')):.1f} | "
             f"{ref.get('mean', float('nan')):.3f} / {ref.get('p95', float('nan')):.3f} | "
             f"{fix.get('mean', float('nan')):.3f} | "
@@ -213,11 +220,12 @@ def main() -> int:
         print(rows[-1], flush=True)
     print()
     print(
-        "| survey | extracted (tool) | removal % | detected % | refined error mean / p95 m | "
+        "| survey | extracted (tool) | removal % | extracted per pass | lost (cause) | "
+        "detected % | refined error mean / p95 m | "
         "drone fix error mean m | field time s (loop) | plan field time s: drone | RTK | "
         "lawnmower, whole field | area passes | wall s |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     print("\n".join(rows))
     return 0
 

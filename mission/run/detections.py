@@ -93,6 +93,7 @@ class DetectionBook:
         self.var = self.prior_var.copy()
         self.seen = np.zeros(len(self.ids), dtype=int)  # detections of the weed's track
         self.track_of = np.full(len(self.ids), -1, dtype=int)  # weed -> track
+        self.ever = np.zeros(len(self.ids), dtype=bool)  # ever given a track (seen)
         # tracks: sum of xy / var, sum of 1 / var, detections, the weed it is assigned to
         self._t_sum = np.zeros((0, 2))
         self._t_w = np.zeros(0)
@@ -250,6 +251,7 @@ class DetectionBook:
         """Weed ``i``'s estimate from its fix and its track (its fix alone without one)."""
         k = int(self.track_of[i])
         self.seen[i] = int(self._t_n[k]) if k >= 0 else 0
+        self.ever[i] |= k >= 0
         if self.area[i]:
             w0 = 1.0 / self.prior_var[i]
             if k >= 0:
@@ -291,13 +293,14 @@ class DetectionBook:
         return replace(plan, weeds=tuple(weeds))
 
     def not_detected(self) -> list[str]:
-        """Ids of the area targets the camera never saw."""
-        return [self.ids[i] for i in np.flatnonzero(self.area & (self.seen == 0))]
+        """Ids of the area targets the camera never saw (no detection was ever theirs; as
+        ``mission analyze`` counts them)."""
+        return [self.ids[i] for i in np.flatnonzero(self.area & ~self.ever)]
 
     def counts(self) -> dict[str, int]:
         return {
             "area_targets": int(self.area.sum()),
-            "detected": int((self.area & (self.seen > 0)).sum()),
+            "detected": int((self.area & self.ever).sum()),
             "detections": self.received,
             "unmatched": self.unmatched,
         }
