@@ -25,7 +25,7 @@ SIGMA = 0.3
 
 def _drone_plan(tmp, n: int = 5):
     """n weeds along a row, the last two a pair 0.45 m apart (their 0.3 m fixes overlap),
-    fixes with sigma 0.3 m; truth: each fix moved by a seeded draw."""
+    fixes with sigma 0.3 m; truth: each fix moved by a seeded draw, the pair's placed."""
     frame = EnuFrame(Origin(45.8, 15.96, 0.0))
     x = 2.0 + 3.0 * np.arange(n)
     y = 0.2 * np.sin(np.arange(n))
@@ -41,6 +41,11 @@ def _drone_plan(tmp, n: int = 5):
     assert mission([*argv, "-o", str(plan), "-q"]) == 0
     rng = np.random.default_rng(5)
     tx, ty = x + rng.normal(0, SIGMA, n), y + rng.normal(0, SIGMA, n)
+    # the pair: weed n-2 lies nearer weed n-1's fix (0.14 m) than its own (0.32 m), weed n-1
+    # 0.18 m from its own: one detection at a time the first seen would take the wrong fix,
+    # the joint assignment gives each its own
+    tx[-2], ty[-2] = x[-2] + 0.3, y[-2] + 0.1
+    tx[-1], ty[-1] = x[-2] + 0.55, y[-2] + 0.3
     tlat, tlon, _ = frame.to_geodetic(tx, ty)
     true = tmp / "truth.csv"
     true.write_text(

@@ -100,7 +100,7 @@ class DetectionBook:
         self._t_n = np.zeros(0, dtype=int)
         self._t_weed = np.zeros(0, dtype=int)
         self._banned: set[tuple[int, int]] = set()  # (track, weed): the tool missed it there
-        self._pinned: set[int] = set()  # weeds the tool extracted at their track: kept so
+        self._pinned: set[int] = set()  # extracted at their track: theirs for good
         self._tree = cKDTree(self.prior) if len(self.prior) else None
         self._max_gate = float(self.region.max(initial=0.0)) + 1.0
         self.pose_var = pose_sigma_m**2
