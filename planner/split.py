@@ -182,6 +182,15 @@ def split_mission(
     cannot be done."""
     if not (math.isfinite(max_run_s) and max_run_s > 0.0):
         raise SplitError(f"the run time must be a positive number, got {max_run_s}")
+    area = problem.weeds.area_mask & problem.reachable_mask
+    if area.any():  # (a region's sweep rows would be cut between parts: not supported yet)
+        shown = ", ".join(problem.weeds.ids[i] for i in np.flatnonzero(area)[:5])
+        raise SplitError(
+            f"{int(area.sum())} weed(s) are area targets ({shown}): a plan that sweeps drone "
+            "fixes cannot be split into battery parts yet; plan without the split, or with "
+            "--set robot.area_confidence=0 (they are then listed unreachable)",
+            "--max-run-min",
+        )
     if depot is None:
         depot = (float(problem.start.x), float(problem.start.y))
     check_depot(problem, params, depot)

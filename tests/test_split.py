@@ -15,7 +15,7 @@ from shapely.geometry import Polygon, box
 from mission.certify import certify
 from mission.cli import main as mission
 from mission.planfile import load_plan
-from planner.params import PlanParams
+from planner.params import PlanParams, RobotParams
 from planner.pipeline import run_planner
 from planner.problem import make_problem
 from planner.split import SplitError, check_bound, check_depot, split_mission
@@ -34,8 +34,8 @@ def _problem(obstacles=None, n: int = 30, seed: int = 4):
         c = obstacles.representative_point()
         xy = np.vstack([xy, [c.x, c.y]])
     sigma = np.full(len(xy), 0.02)
-    sigma[0] = 0.3  # r_i <= 0: unreachable ("uncertainty")
-    params = PlanParams()
+    sigma[0] = 0.3  # r_i <= 0: unreachable ("uncertainty"; point weeds only, no area targets)
+    params = PlanParams(robot=RobotParams(area_confidence=0.0))
     ids = [f"W{i}" for i in range(len(xy))]
     start = Pose(20.0, 2.0, math.pi / 2)
     problem = make_problem(ids, xy, sigma, field, start, params.robot, obstacles)
@@ -207,6 +207,10 @@ EXAMPLE_ARGS = [
     str(EXAMPLE / "field.geojson"),
     "--obstacles",
     str(EXAMPLE / "obstacles.geojson"),
+    # (point weeds only: R008, sigma 0.2 m, is listed unreachable, not an area target; a plan
+    # with area targets is not split, planner.split)
+    "--set",
+    "robot.area_confidence=0",
 ]
 
 
