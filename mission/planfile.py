@@ -137,6 +137,10 @@ def build_plan(
         metrics["shift_percentage"] = result.trace["shift_percentage"]
     metrics["repaired_weeds"] = [ids[i] for i in result.repaired_weeds]
     metrics["repair_length_m"] = round(result.repair_length_m, 4)
+    if "areas" in result.trace:  # area targets (planner.areas): only when the survey has them
+        metrics["areas"] = {
+            k: round(v, 4) if isinstance(v, float) else v for k, v in result.trace["areas"].items()
+        }
 
     # The typed parts directly (not a dict read back by from_dict: at 100 000 weeds that
     # round trip was seconds); tests/test_planfile.py checks both give the same document.

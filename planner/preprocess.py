@@ -65,6 +65,15 @@ def make_targets(
         raise ValueError(f"min_slack_m must be a finite value >= 0, got {min_slack_m!r}")
     idx = np.flatnonzero(mask)
     xy, r = xy_all[idx], r_all[idx]
+    area = weeds.area_mask[idx]
+    if area.any():
+        shown = ", ".join(weeds.ids[i] for i in idx[area][:5]) + (" ..." if area.sum() > 5 else "")
+        raise ValueError(
+            f"{int(area.sum())} selected weed(s) are area targets ({shown}): their fix is too "
+            "uncertain for one tool pass, and a planner plans point weeds only; plan them "
+            "with planner.pipeline.run_planner (it sweeps their regions, planner.areas) or "
+            "set robot.area_confidence = 0 (then they are listed unreachable)"
+        )
     if not (np.all(np.isfinite(xy)) and np.all(np.isfinite(r))):
         raise ValueError("selected weeds must have finite positions and radii")
     if np.any(r < 0):

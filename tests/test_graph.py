@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from shapely.geometry import box
@@ -83,14 +85,14 @@ def test_unreachable_weeds_are_left_out_and_reported() -> None:
     rng = np.random.default_rng(4)
     xy = rng.uniform(0, 40, (60, 2))
     sigma = np.zeros(60)
-    sigma[[3, 17, 42]] = 1.0  # r_i = 0.3 - 0.05 - 2 <= 0
+    sigma[[3, 17, 42]] = 1.0  # r_i = 0.3 - 0.05 - 2 <= 0 (point weeds only: no area targets)
     problem = make_problem(
         ids=[f"w{i}" for i in range(60)],
         xy=xy,
         sigma=sigma,
         field=box(-6, -6, 46, 46),
         start=Pose(20.0, -2.0, np.pi / 2),
-        robot=PARAMS.robot,
+        robot=replace(PARAMS.robot, area_confidence=0.0),
     )
     result = plan(problem, PARAMS)
     assert sorted(u.weed_index for u in result.unreachable) == [3, 17, 42]

@@ -26,13 +26,14 @@ R = PARAMS.robot.turning_radius_m
 
 
 def _problem(xy: np.ndarray, sigma: np.ndarray | None = None):
+    # (point weeds only: a sigma-1 m weed is listed unreachable, not swept; test_areas)
     return make_problem(
         ids=[str(i) for i in range(len(xy))],
         xy=xy,
         sigma=sigma,
         field=box(-20, -20, 90, 20),
         start=Pose(0.0, 0.0, 0.0),
-        robot=PARAMS.robot,
+        robot=replace(PARAMS.robot, area_confidence=0.0),
     )
 
 

@@ -25,7 +25,7 @@ from typing import Any
 
 import can
 
-from link.can.protocol import Protocol, ToolState, Trigger
+from link.can.protocol import CameraDetection, Protocol, ToolState, Trigger
 from link.can.tool_client import Outcome, ToolClient, TriggerOutcome
 from link.deadline import Deadline
 from link.mavlink import mavutil
@@ -40,6 +40,7 @@ from mission.geo import EnuFrame
 from mission.planfile import plan_origin
 from mission.run.canlog import CanLogger, RecordingBus
 from mission.run.clock import VehicleClock
+from mission.run.detections import DetectionBook, apply_changes, on_detection
 from mission.run.estimator import ToolEstimator
 from mission.run.handover import SegmentHandover
 from mission.run.lag import LagMonitor
@@ -114,6 +115,9 @@ class CompanionLoop:
         self.route = Route(plan.waypoints)
         reach = ToolReach(self.tool_width, self.tool_length, cfg.extraction_time_s, cfg.margin_m)
         self.scheduler = TriggerScheduler(self.weeds.xy, reach)
+        self._robot = robot
+        self.camera = DetectionBook(plan, robot)  # area targets wait for the camera
+        self.scheduler.held[self.camera.area] = True
         self._proto = Protocol()
         self.triggers = TriggerPolicy(
             cfg,
@@ -368,8 +372,27 @@ class CompanionLoop:
         est = self.estimator
         return est.predict_pose(self.now()) if est.initialised else None
 
+    def _on_camera(self, msg: Any, _t: float) -> None:
+        if isinstance(msg, CameraDetection):
+            moved = on_detection(
+                self.camera, msg, self._pose_now(), self.scheduler, self.log, self.log_time()
+            )
+            if moved:  # their planned pass: the leg closest to the refined position
+                wp = planned_pass(self.plan, self.scheduler.xy[moved])
+                self.weeds.planned_wp[moved] = wp
+
     def _on_outcome(self, o: TriggerOutcome) -> None:
         self.summary.outcomes[o.outcome.value] += 1
+        if o.outcome == Outcome.MISSED and 0 <= o.weed_index < len(self.weeds):
+            # maybe its track was a neighbour's: the camera's association reconsidered
+            self.camera.changed.clear()
+            if self.camera.on_missed(o.weed_index):
+                moved = apply_changes(self.camera, self.scheduler)
+                if moved:
+                    wp = planned_pass(self.plan, self.scheduler.xy[moved])
+                    self.weeds.planned_wp[moved] = wp
+        if o.outcome == Outcome.EXTRACTED and 0 <= o.weed_index < len(self.weeds):
+            self.camera.on_extracted(o.weed_index)
         if o.outcome == Outcome.EXTRACTED and self.passes.records:
             self.passes.records[-1].extracted += 1
         if self.weeds.record(o):
@@ -726,6 +749,7 @@ class CompanionLoop:
             armed=True,
             on_outcome=self._on_outcome,
         )
+        self.tool.on_message = self._on_camera
         try:
             self._first_upload()
             self._wait_tool_alive()
@@ -793,9 +817,11 @@ class CompanionLoop:
         pose = self._pose_now()
         if not todo or pose is None or self.target is None:
             return False
+        # (the area targets the camera refined are revisited where it saw them, as points)
+        plan = self.camera.refined_plan(self.plan, self._robot, self.frame)
         try:
             rest, why = revisit_plan(
-                self.plan,
+                plan,
                 self.weeds,
                 pose,
                 ardupilot=self.target.is_ardupilot,
@@ -917,6 +943,8 @@ class CompanionLoop:
         if self.tool is not None:
             s.resends = self.tool.stats.resends
         s.not_triggered = int((~self.scheduler.fired).sum())
+        if self.camera.area.any():
+            s.camera = {**self.camera.counts(), "not_detected": self.camera.not_detected()}
         s.extracted_reachable = self.weeds.extracted_reachable()
         if self._started_t is not None:
             s.field_time_s = self.now() - self._started_t
