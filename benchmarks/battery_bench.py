@@ -56,6 +56,9 @@ def run(args: argparse.Namespace, work: Path) -> str:
         "--field", str(EXAMPLE / "field.geojson"),
         "--obstacles", str(EXAMPLE / "obstacles.geojson"),
         "--planner", args.planner,
+        # point weeds only: the example's R008 (sigma 0.2 m) would be an area target, and a
+        # plan with area targets is not split (docs/run.md, "Runs that fit a battery")
+        "--set", "robot.area_confidence=0",
     ]  # fmt: skip
     out = work / "parts"
     code, _ = _quiet(
@@ -102,7 +105,9 @@ def run(args: argparse.Namespace, work: Path) -> str:
         f"{load:.1f} after the runs); wall {wall_all:.0f} s, CPU (user+sys of the simulator "
         f"and run processes) {cpu_all:.0f} s",
         "",
-        f"The example survey (148 weeds, field and obstacles, {args.planner}) split into "
+        f"The example survey (148 weeds, field and obstacles, {args.planner}, point weeds "
+        "only: `--set robot.area_confidence=0`, as a plan with area targets is not split) "
+        "split into "
         f"{t['parts']} parts of at most {args.max_run_min:g} min of field time, depot = the "
         f"start position. Split: {t['field_time_s'] / 60:.1f} min and "
         f"{t['route_length_m']:.0f} m against {u['field_time_s'] / 60:.1f} min and "
