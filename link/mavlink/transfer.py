@@ -315,9 +315,11 @@ class Session:
     def wait_capacity(self, stats: TransferStats) -> int | None:
         """ArduPilot sends "Only N items are supported" just after ACK(NO_SPACE): wait for it."""
         until = self.clock() + min(max(2.0 * self.rtt.rto, 0.5), 2.0)
-        while (capacity := self.capacity(stats)) is None and self.clock() < until:
-            if self.recv(until, stats) is None:
-                break
+        # recv() collects a STATUSTEXT into ``stats`` and reads on (it is no transfer
+        # message), so read in short steps and look again after each: the text counts
+        # whenever it arrives before ``until``.
+        while (capacity := self.capacity(stats)) is None and (now := self.clock()) < until:
+            self.recv(min(until, now + 0.05), stats)
         return capacity
 
     # ------------------------------------------------------------------ progress
