@@ -308,7 +308,10 @@ class ToolClient:
                 else:
                     detail = f"no ack after {p.sends} sends"
                     done.append(self._finish(key, Outcome.NO_ACK, now, None, detail))
-            if now >= self._next_hb:
+            # (or the clock stepped back: the companion's vehicle clock, extrapolated through a
+            # busy spell, resyncs to the vehicle's readings, and the schedule must follow it,
+            # or the tool goes without a heartbeat, DISARMED, until the clock catches up)
+            if now >= self._next_hb or self._next_hb > now + self._hb_period:
                 self._heartbeat(now)
         for outcome in done:
             self.outcomes.put(outcome)
@@ -387,7 +390,7 @@ class ToolClient:
     def _heartbeat(self, now: float) -> None:
         self._send(self._proto.encode(CompanionHeartbeat(self._hb_counter, self.armed)))
         self._hb_counter = (self._hb_counter + 1) % 256
-        self._next_hb = max(self._next_hb + self._hb_period, now)
+        self._next_hb = min(max(self._next_hb + self._hb_period, now), now + self._hb_period)
 
     def _send(self, frame: can.Message) -> None:
         try:
