@@ -61,6 +61,20 @@ def run_child(cmd: list[str], timeout_s: float) -> tuple[int, float, float, floa
         )
 
 
+def proc_usage(pid: int) -> tuple[float, float]:
+    """(CPU s so far, peak RSS MB) of a live child, from /proc (Linux): the simulator is
+    stopped by running_sim, whose wait would not give its own usage."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        status = Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return float("nan"), float("nan")
+    tick = os.sysconf("SC_CLK_TCK")
+    cpu = (int(stat[11]) + int(stat[12])) / tick  # utime, stime (fields 14, 15)
+    hwm = [ln.split()[1] for ln in status.splitlines() if ln.startswith("VmHWM:")]
+    return cpu, (int(hwm[0]) / 1024.0 if hwm else float("nan"))
+
+
 def covered_by_driven(plan_file: Path, driven_m: float) -> tuple[int, int]:
     """(weeds the plan's path covers in its first ``driven_m`` metres, reachable weeds)."""
     from mission.planfile import load_plan, plan_problem
@@ -100,11 +114,15 @@ def main() -> int:
     t0 = time.perf_counter()
     with running_sim(sim_argv(plan, args.speedup, *extra), cwd=ROOT, ready_timeout_s=1800) as sim:
         sim_ready_s = time.perf_counter() - t0
+        sim_ready_cpu, sim_ready_rss = proc_usage(sim.proc.pid)
         cmd = [sys.executable, "-m", "mission", "run", sim.addresses["mavlink"]]
         cmd += ["--plan", str(plan), "--can", sim.addresses["can"], "--log", str(log)]
         cmd += ["--json", "--retries", "30", "--segments", str(args.segments)]
         code, wall, cpu, rss, out, err = run_child(cmd, args.timeout)
+        sim_cpu, sim_rss = proc_usage(sim.proc.pid)
     truth = sim.stopped
+    log.with_suffix(".run.err").write_text(err)  # beside the log, for a failed run's story
+    log.with_suffix(".sim.err").write_text(sim.stderr)
     lines = [ln for ln in out.splitlines() if ln.startswith("{")]
     summary = json.loads(lines[-1]) if lines else {}
     driven = float(truth.get("odometer_m", 0.0))
@@ -129,6 +147,10 @@ def main() -> int:
         "run_cpu_s": cpu,
         "run_rss_mb": rss,
         "sim_ready_s": sim_ready_s,
+        "sim_ready_cpu_s": sim_ready_cpu,
+        "sim_cpu_s": sim_cpu,
+        "sim_rss_mb": sim_rss,
+        "sim_ready_rss_mb": sim_ready_rss,
         "load": os.getloadavg()[0],
     }
     print(json.dumps(result, indent=1))

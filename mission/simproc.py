@@ -32,6 +32,7 @@ class SimProcess:
     proc: subprocess.Popen
     addresses: dict[str, str]  # from the READY line: mavlink=…, can=…
     stopped: dict = field(default_factory=dict)  # the STOPPED summary, once stopped
+    stderr: str = ""  # all it wrote there, once stopped
 
 
 def _read_ready(proc: subprocess.Popen, timeout_s: float) -> str:
@@ -71,6 +72,8 @@ def running_sim(
             except subprocess.TimeoutExpired:
                 proc.kill()
                 out, _ = proc.communicate()
+            err.seek(0)
+            sim.stderr = err.read()
             stopped = [ln for ln in (out or "").splitlines() if ln.startswith("STOPPED ")]
             if stopped:
                 sim.stopped = json.loads(stopped[-1].removeprefix("STOPPED "))
