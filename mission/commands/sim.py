@@ -12,6 +12,8 @@ import math
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 from mission.errors import InputError, MissionError, link_errors
 from planner.plandoc import PlanDocument
 
@@ -65,7 +67,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def _true_weeds(path: str, frame, plan_ids: list[str] | None) -> dict[int, tuple[float, float]]:
     """Weed index (the plan's list order, else the file's) -> true ENU (x, y)."""
-    entries: list[tuple[str, float, float]] = []
+    ids: list[str] = []
+    lats: list[float] = []
+    lons: list[float] = []
     p = Path(path)
     if p.suffix.lower() == ".json":
         from mission.jsonio import parse_json
@@ -83,7 +87,9 @@ def _true_weeds(path: str, frame, plan_ids: list[str] | None) -> dict[int, tuple
                 lat, lon = float(w["lat"]), float(w["lon"])
                 if not (math.isfinite(lat) and math.isfinite(lon)):
                     raise ValueError("not finite")
-                entries.append((str(w.get("id", i)), lat, lon))
+                ids.append(str(w.get("id", i)))
+                lats.append(lat)
+                lons.append(lon)
             except (AttributeError, KeyError, TypeError, ValueError, OverflowError):
                 raise InputError(
                     "must be an object with numeric lat and lon", file=path, column=f"weeds[{i}]"
@@ -92,13 +98,26 @@ def _true_weeds(path: str, frame, plan_ids: list[str] | None) -> dict[int, tuple
         from mission.survey import read_survey
 
         s = read_survey(path)
-        entries = [(s.ids[i], float(s.lat[i]), float(s.lon[i])) for i in range(len(s))]
-    xy = {}
-    for wid, lat, lon in entries:
-        x, y, _ = frame.to_enu(lat, lon)
-        xy[wid] = (float(x), float(y))
+        ids = [str(s.ids[i]) for i in range(len(s))]
+        lats, lons = [float(v) for v in s.lat], [float(v) for v in s.lon]
+    return _weeds_in_frame(ids, lats, lons, frame, plan_ids, path)
+
+
+def _weeds_in_frame(
+    ids: list[str],
+    lats: list[float],
+    lons: list[float],
+    frame,
+    plan_ids: list[str] | None,
+    path: str,
+) -> dict[int, tuple[float, float]]:
+    """The weeds (id, lat, lon) in ``frame``, keyed as :func:`_true_weeds` says: one
+    conversion of all of them (a field's 10^5 weeds one by one took most of the start-up)."""
+    x, y, _ = frame.to_enu(np.asarray(lats, dtype=float), np.asarray(lons, dtype=float))
+    pairs = list(zip(np.atleast_1d(x).tolist(), np.atleast_1d(y).tolist(), strict=True))
+    xy = dict(zip(ids, pairs, strict=True))
     if plan_ids is None:
-        return {i: xy[wid] for i, (wid, _, _) in enumerate(entries)}
+        return {i: xy[wid] for i, wid in enumerate(ids)}
     missing = [w for w in plan_ids if w not in xy]
     if len(missing) == len(plan_ids) and plan_ids:
         raise InputError(
@@ -179,8 +198,11 @@ def run(args: argparse.Namespace) -> int:
     plan_ids = [str(w.id) for w in plan.weeds] if plan is not None else None
     if args.weeds:
         truth = _true_weeds(args.weeds, frame, plan_ids)
-    elif plan is not None:
-        truth = _true_weeds(args.plan, frame, plan_ids)
+    elif plan is not None:  # the plan's own weeds, as load_plan read and checked them
+        ws = plan.weeds
+        ids = [str(w.id) for w in ws]
+        lats, lons = [float(w.lat) for w in ws], [float(w.lon) for w in ws]
+        truth = _weeds_in_frame(ids, lats, lons, frame, plan_ids, args.plan)
     else:
         truth = {}
 
