@@ -67,6 +67,7 @@ class _Vehicle:
         self.qlink = qlink
         self.t = 0.0
         self.counts: list[int] = []  # every MISSION_COUNT offered
+        self.pumps = 0
         self._mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
         self._vehicle_mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
         self._parser = mavlink.MAVLink(None)
@@ -78,6 +79,7 @@ class _Vehicle:
                 self.qlink.feed(got)
 
     def pump(self, _timeout_s: float) -> None:
+        self.pumps += 1
         self.t += 0.01
         self.qlink.settle(0.5)
         while not self.qlink.outbox.empty():
@@ -110,12 +112,20 @@ def test_a_plan_over_65535_items_is_offered_at_most_that_and_then_cut_to_the_cap
         timeout_s=2.0,
         verify=False,
     )
-    segments = uploads.first(plan, None, lambda segs, _ap: certified.append(len(segs)))
+    pumps_at_certify: list[int] = []
+
+    def certify(segs, _ardupilot, _event):
+        certified.append(len(segs))
+        pumps_at_certify.append(vehicle.pumps)
+
+    segments = uploads.first(plan, None, certify)
     assert vehicle.counts[0] == MAX_MISSION_COUNT  # never more than a uint16 holds
     assert max(vehicle.counts) <= MAX_MISSION_COUNT
     assert vehicle.counts[-1] == len(segments[0].items) <= 700
     assert len(segments) > 100 and all(len(s.items) <= 700 for s in segments)
     assert certified == [2, len(segments)]  # 65 535 items, then the vehicle's 700: told once
+    # each cut is made and certified in the worker while the loop's thread pumps on
+    assert pumps_at_certify[1] > pumps_at_certify[0] > 0
 
     def key(items):
         return [(i.seq, int(i.command), i.x, i.y) for i in items[1:]]  # home: the vehicle's

@@ -560,12 +560,15 @@ class CompanionLoop:
         n = len(self.handover.segments)
         return 3.0 * ft + 120.0 + 60.0 * max(n - 1, 0)  # uploads take time
 
-    def _certify_segments(self, segments: list[Segment], ardupilot: bool) -> None:
-        """Each segment's items as sent are the validated mission's (mission.certify)."""
+    def _certify_segments(
+        self, segments: list[Segment], ardupilot: bool, event: Callable[..., None]
+    ) -> None:
+        """Each segment's items as sent are the validated mission's (mission.certify); in the
+        upload's worker, so what a forced run logs goes to ``event`` for the loop to log."""
         from mission.certify import require_segments
 
         require_segments(
-            self.plan, segments, ardupilot=ardupilot, force=self.summary.forced, event=self._event
+            self.plan, segments, ardupilot=ardupilot, force=self.summary.forced, event=event
         )
 
     def note_forced(self, verdict: str) -> None:

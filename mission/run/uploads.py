@@ -23,13 +23,16 @@ from mission.errors import MissionError
 from mission.run.handover import EventSink, Handoff
 from mission.run.lockstep import LockstepPeer
 from mission.run.queuelink import SETTLE_WALL_S, QueueLink
-from mission.run.segments import Segment, plan_segments
+from mission.run.segments import Segment, mission_size, plan_segments
 from mission.run.transfer import Transfer
 from planner.plandoc import PlanDocument
 
 mavlink = mavutil.mavlink
 
 Job = Callable[[MissionClient], Any]
+# (segments, ardupilot, event): refuse (MissionError) segments that are not the validated
+# mission; ``event(level, text)`` for what a forced run logs (mission.certify.require_segments)
+Certify = Callable[[list[Segment], bool, Callable[..., None]], None]
 
 
 MAX_MISSION_COUNT = 65535  # MAVLink MISSION_COUNT.count is a uint16
@@ -119,48 +122,65 @@ class Uploads:
         self,
         plan: PlanDocument,
         capacity: int | None,
-        certify: Callable[[list[Segment], bool], None],
+        certify: Certify,
     ) -> list[Segment]:
         """Upload the whole plan, or its first segment when the vehicle holds fewer items;
         the segments the plan is driven in.
 
         The vehicle's capacity is what it says after refusing (ArduPilot's "Only N items are
         supported"); if that message is lost, the segment size is halved until one fits.
+
+        Each attempt's cut into segments and its certification run in the worker, before it
+        offers the mission, while this thread keeps pumping: at field scale (10^5 waypoints)
+        they take seconds to minutes of wall time, and a loop that did not pump meanwhile
+        would leave the simulator's lockstep (it runs free after 10 s without a report) and
+        come back to a clock thousands of vehicle seconds on, past every transfer timeout.
         """
         ardupilot = self.target.is_ardupilot
-        whole = plan_segments(plan, 10**9, ardupilot=ardupilot)[0]
-        capacity = capacity if capacity is not None else len(whole.items)
+        n_wp = len(plan.waypoints)
+        if n_wp == 0:
+            raise MissionError("the plan has no waypoints")
+        whole = mission_size(plan, 0, n_wp, ardupilot=ardupilot)
+        capacity = capacity if capacity is not None else whole
         # MISSION_COUNT's count is 16 bits: a field-scale plan (10^5 waypoints) cannot even be
         # offered whole (packing it raised struct.error), so the first offer is at most that.
         capacity = min(capacity, MAX_MISSION_COUNT)
 
-        def job(c: MissionClient, items: list[MissionItem]) -> None:
+        def job(c: MissionClient, cap: int, found: list[Segment], said: list) -> None:
+            with self.qlink.parked():  # computing, not waiting on the link
+                try:
+                    segments = plan_segments(plan, cap, ardupilot=ardupilot)
+                except ValueError as exc:
+                    raise MissionError(str(exc)) from None
+                certify(segments, ardupilot, lambda *a, **k: said.append((a, k)))
+            found.extend(segments)
+            items = list(segments[0].items)
             c.upload(items, MissionType.MISSION)
             self.verify(c, items)
 
         for _ in range(12):
-            try:
-                segments = plan_segments(plan, capacity, ardupilot=ardupilot)
-            except ValueError as exc:
-                raise MissionError(str(exc)) from None
-            certify(segments, ardupilot)
-            first = segments[0]
-            tr = self.start("upload", lambda c, f=first: job(c, list(f.items)))
+            found: list[Segment] = []
+            said: list = []  # the certificate's events, for this thread to log
+            tr = self.start("upload", lambda c, k=capacity, f=found, e=said: job(c, k, f, e))
             try:
                 self.wait(tr)
-                return segments
+                return found
             except TransferError as exc:
                 if exc.result != MissionResult.NO_SPACE:
                     raise
                 self._let_answers_pass()
-                told = exc.capacity is not None and exc.capacity < len(first.items)
-                capacity = exc.capacity if told else len(first.items) // 2
+                offered = len(found[0].items)
+                told = exc.capacity is not None and exc.capacity < offered
+                capacity = exc.capacity if told else offered // 2
                 self._event(
                     "info",
                     f"the vehicle holds {'' if told else 'fewer than '}"
-                    f"{capacity if told else len(first.items)} items, the plan needs "
-                    f"{len(whole.items)}: driving it in segments",
+                    f"{capacity if told else offered} items, the plan needs "
+                    f"{whole}: driving it in segments",
                 )
+            finally:
+                for a, k in said:
+                    self._event(*a, **k)
         raise MissionError("the vehicle refuses every mission size offered")
 
     def _let_answers_pass(self, vehicle_s: float = 1.0) -> None:
