@@ -83,7 +83,14 @@ class WeedBook:
 
 
 def planned_pass(plan: PlanDocument, weeds_xy: np.ndarray) -> np.ndarray:
-    """For each weed, the plan waypoint that ends the leg passing closest to it."""
+    """For each weed, the plan waypoint that ends the leg passing closest to it.
+
+    Each weed's nearest leg comes from a spatial index over the legs (the first of equally
+    near ones), then its arc length along the path as ``line_locate_point`` on the whole
+    line gives it. That call alone, as this did before, visits every leg for every weed:
+    10^5 x 3 x 10^5 at field scale, which kept ``mission run`` busy for over 20 min before
+    its first upload. (A weed exactly on a waypoint may go to the other of its two legs
+    than before, by rounding: 1 of the 3000 weeds of the segment benchmark's plan.)"""
     import shapely
 
     wps = plan.waypoints
@@ -91,7 +98,17 @@ def planned_pass(plan: PlanDocument, weeds_xy: np.ndarray) -> np.ndarray:
     if len(wps) < 2 or n == 0:
         return np.zeros(n, dtype=int)
     xy = plan.waypoint_xy()
-    line = shapely.LineString(xy)
-    s = shapely.line_locate_point(line, shapely.points(weeds_xy))
-    cum = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
+    d = np.diff(xy, axis=0)
+    seg_len = np.hypot(*d.T)
+    cum = np.concatenate([[0.0], np.cumsum(seg_len)])
+    legs = shapely.linestrings(np.stack([xy[:-1], xy[1:]], axis=1))
+    w = np.asarray(weeds_xy, dtype=float).reshape(-1, 2)
+    which, leg = shapely.STRtree(legs).query_nearest(shapely.points(w), all_matches=True)
+    first = np.full(n, len(legs), dtype=np.intp)
+    np.minimum.at(first, which, leg)  # the first of the equally near legs
+    l2 = seg_len[first] ** 2
+    t = np.einsum("ij,ij->i", w - xy[first], d[first]) / np.where(l2 > 0, l2, 1.0)
+    # the arc length of the nearest point, as line_locate_point gives it (a leg's end: the
+    # next leg's start)
+    s = np.where(t >= 1.0, cum[first + 1], cum[first] + np.clip(t, 0.0, 1.0) * seg_len[first])
     return np.minimum(np.searchsorted(cum, s, side="right"), len(wps) - 1).astype(int)
