@@ -89,8 +89,9 @@ def planned_pass(plan: PlanDocument, weeds_xy: np.ndarray) -> np.ndarray:
     near ones), then its arc length along the path as ``line_locate_point`` on the whole
     line gives it. That call alone, as this did before, visits every leg for every weed:
     10^5 x 3 x 10^5 at field scale, which kept ``mission run`` busy for over 20 min before
-    its first upload. (A weed exactly on a waypoint may go to the other of its two legs
-    than before, by rounding: 1 of the 3000 weeds of the segment benchmark's plan.)"""
+    its first upload (75 s of CPU at 20 000 weeds, now 1 s). A weed exactly on a waypoint
+    may go to the other of its two legs than before, by rounding: 1 of the 3000 weeds of
+    the segment benchmark's plan, 9 of the 20 000 (one waypoint earlier)."""
     import shapely
 
     wps = plan.waypoints
