@@ -61,6 +61,7 @@ class FleetSettings:
     timing_slack: float = 0.25  # the seam's W phase must end by E start / (1 + slack)
     rebalance_rounds: int = 4  # plans of the whole fleet (the first at equal weed counts)
     repair_rounds: int = 4  # more, with the seams whose timing failed moved (docs/fleet.md)
+    refine_rounds: int = 10  # last: one seam of the slowest robot moved, two robots replanned
 
 
 @dataclass
@@ -410,6 +411,34 @@ def balanced_seams(
     return out
 
 
+def shed_work(fleet: FleetPlan, u: np.ndarray, shares=(1.0, 0.5, 0.25, 1.5)) -> list[list[float]]:
+    """Seams that move work from the slowest robot to a neighbour, the faster neighbour
+    first: the number of weeds that would even the pair at each robot's time per weed
+    (times each of ``shares``), moved across the seam between them."""
+    strips = fleet.strips
+    by_strip = {r.strip: r for r in fleet.robots}
+    slow = max(range(strips.robots), key=lambda j: by_strip[j].field_time_s)
+    owner = strips.owner(u)
+    mine = np.sort(u[owner == slow])
+    rate = {j: by_strip[j].field_time_s / max(int((owner == j).sum()), 1) for j in by_strip}
+    out = []
+    near = [j for j in (slow - 1, slow + 1) if 0 <= j < strips.robots]
+    for n in sorted(near, key=lambda j: by_strip[j].field_time_s):
+        if len(mine) < 2:
+            continue
+        gap = by_strip[slow].field_time_s - by_strip[n].field_time_s
+        for share in shares:
+            m = int(round(share * gap / (rate[slow] + rate[n])))
+            m = min(max(m, 1), len(mine) - 1)
+            seams = list(strips.seams)
+            if n < slow:  # the slow strip's first m weeds go west
+                seams[n] = float(0.5 * (mine[m - 1] + mine[m]))
+            else:  # its last m weeds go east
+                seams[slow] = float(0.5 * (mine[-m - 1] + mine[-m]))
+            out.append(seams)
+    return out
+
+
 def plan_fleet(
     problem: Problem,
     params: PlanParams,
@@ -463,6 +492,7 @@ def plan_fleet(
     rounds: list[float] = []
     failures: list[str] = []
     tried_seams: list[list[float]] = []
+    cache: dict[tuple, RobotPlan] = {}
 
     def attempt(seams: list[float]) -> tuple[FleetPlan | None, list[RobotPlan]]:
         try:
@@ -477,12 +507,17 @@ def plan_fleet(
         )
         owner = strips.owner(u_all)
         try:
-            robots = [
-                _robot(
-                    j, problem, reach[owner == j], strip_starts[j], strips, params, planner, grown
-                )
-                for j in range(k)
-            ]
+            robots = []
+            for j in range(k):
+                # a robot's plan depends only on its own strip (bounds, start): replan only
+                # the robots whose strip changed
+                key = (j, *(round(b, 9) for b in strips.bounds(j)))
+                if key not in cache:
+                    cache[key] = _robot(
+                        j, problem, reach[owner == j], strip_starts[j], strips, params, planner,
+                        grown,
+                    )  # fmt: skip
+                robots.append(cache[key])
         except FleetError as exc:
             if k == 1:
                 raise
@@ -543,6 +578,24 @@ def plan_fleet(
             continue
         template = replace(best.strips, seams=tuple(moved))
         keep(attempt(balanced_seams(u_all, moved, template, rates, width, pins, factor))[0])
+    # Last, local moves: the slowest robot sheds work to a neighbour across one seam; only
+    # those two robots are planned again, and the move is kept when the fleet is faster.
+    for _ in range(settings.refine_rounds if k > 1 else 0):
+        if best is None:
+            break
+        tried = {tuple(round(c, 6) for c in f) for f in tried_seams}
+        proposal = None
+        for seams in shed_work(best, u_all):
+            try:
+                seams = clamp_seams(seams, lo, hi, width, pinned)
+            except ValueError:
+                continue
+            if tuple(round(c, 6) for c in seams) not in tried:
+                proposal = seams
+                break
+        if proposal is None:
+            break
+        keep(attempt(proposal)[0])
     if best is None:
         raise FleetError("; ".join(dict.fromkeys(failures)))
     best.rounds = rounds
