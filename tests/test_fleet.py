@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -13,6 +15,7 @@ from mission.cli import main as mission
 from mission.geo import EnuFrame, Origin
 from planner.datasets import thesis_problem
 from planner.fleet import FleetError, FleetSettings, Track, check_tracks, plan_fleet
+from planner.fleet.plan import shed_work
 from planner.fleet.separation import check_separation_value, closest_pair, footprint_radius
 from planner.fleet.strips import Strips, clamp_seams, quantile_seams
 from planner.fleet.timing import sample_times
@@ -166,6 +169,47 @@ def test_makespan_beats_one_robot(fleet250):
     problem, params, fleet = fleet250
     single = run_planner(problem, params, "graph").metrics.field_time_s
     assert fleet.makespan_s < 0.75 * single
+
+
+def test_the_slowest_robot_sheds_weeds_to_its_faster_neighbour_first():
+    strips = Strips(axis=0, lo=0.0, hi=90.0, seams=(30.0, 60.0), band_m=5.5, overhang_m=2.0)
+    u = np.arange(0.5, 90.0, 1.0)  # one weed a metre: 30 per strip
+    robots = [SimpleNamespace(strip=j, field_time_s=t) for j, t in enumerate((100.0, 200.0, 150.0))]
+    proposals = shed_work(SimpleNamespace(strips=strips, robots=robots), u)
+    # the west neighbour is the faster: the 10 weeds that even the pair at their times per
+    # weed (100 s / (200/30 + 100/30) s) move west, the east seam stays
+    assert proposals[0] == pytest.approx([40.0, 60.0])
+    for seams in proposals:  # each proposal moves one seam, and only weeds out of strip 2
+        moved = [j for j in range(2) if seams[j] != strips.seams[j]]
+        assert len(moved) == 1
+        assert np.sum(strips.owner(u) == 1) > np.sum(
+            Strips(0, 0.0, 90.0, tuple(seams), 5.5, 2.0).owner(u) == 1
+        )
+    east = [p for p in proposals if p[1] != 60.0]
+    assert east and east[0][1] == pytest.approx(60.0 - round(50.0 / (200 / 30 + 150 / 30)))
+    assert proposals.index(east[0]) > 0  # after every west proposal
+
+
+def test_refinement_keeps_a_fleet_only_when_faster():
+    params = PlanParams()
+    problem = thesis_problem(250, 4, params)
+    once = FleetSettings(rebalance_rounds=1, refine_rounds=0)
+    plain = plan_fleet(problem, params, 3, planner="graph", settings=once)
+    fleet = plan_fleet(problem, params, 3, planner="graph", settings=replace(once, refine_rounds=3))
+    assert fleet.ok and fleet.makespan_s <= plain.makespan_s
+    assert len(fleet.rounds) > len(plain.rounds)
+    # after the replanning of changed strips only, each robot's plan is still its own
+    # strip's: exactly the reachable weeds the final seams give it, each covered once
+    owner = fleet.strips.owner(fleet.strips.u_of(problem.weeds.xy))
+    reach = problem.reachable_mask
+    seen = np.zeros(len(problem.weeds), dtype=int)
+    for r in fleet.robots:
+        assert sorted(r.weeds.tolist()) == np.flatnonzero(reach & (owner == r.strip)).tolist()
+        assert covered_mask(r.outcome.result.path.xy, r.problem).all()
+        seen[r.weeds] += 1
+    assert (seen[reach] == 1).all() and (seen[~reach] == 0).all()
+    tracks = [r.track() for r in fleet.robots]
+    assert check_tracks(tracks, 3.0, footprint_radius(params.robot)).ok
 
 
 def test_split_errors():
