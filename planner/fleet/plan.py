@@ -2,7 +2,8 @@
 
 The split (docs/fleet.md): strips across the field's longer axis (:mod:`planner.fleet.strips`),
 first cut at equal weed counts, then re-cut where each robot's measured field time says the
-work lies (``rebalance_rounds`` rounds; the best makespan is kept). Each robot's share is
+work lies (``rebalance_rounds`` rounds; the best makespan is kept), then evened by local moves
+of one seam of the slowest robot (``refine_rounds``, :func:`shed_work`). Each robot's share is
 planned phase by phase by the chosen planner through the ordinary pipeline and joined
 (:mod:`planner.fleet.combine`). The fleet is then judged by the independent separation check
 (:mod:`planner.fleet.separation`) on the timed plans, and by the seam timing rule the split
