@@ -581,10 +581,11 @@ def plan_fleet(
         keep(attempt(balanced_seams(u_all, moved, template, rates, width, pins, factor))[0])
     # Last, local moves: the slowest robot sheds work to a neighbour across one seam; only
     # those two robots are planned again, and the move is kept when the fleet is faster.
+    proposed: set[tuple[float, ...]] = set()  # includes proposals whose plan failed
     for _ in range(settings.refine_rounds if k > 1 else 0):
         if best is None:
             break
-        tried = {tuple(round(c, 6) for c in f) for f in tried_seams}
+        tried = proposed | {tuple(round(c, 6) for c in f) for f in tried_seams}
         proposal = None
         for seams in shed_work(best, u_all):
             try:
@@ -596,6 +597,7 @@ def plan_fleet(
                 break
         if proposal is None:
             break
+        proposed.add(tuple(round(c, 6) for c in proposal))
         keep(attempt(proposal)[0])
     if best is None:
         raise FleetError("; ".join(dict.fromkeys(failures)))
