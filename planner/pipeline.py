@@ -19,7 +19,7 @@ from planner.geometry import COVER_EPS_M, within_reach
 from planner.metrics import Metrics, compute_metrics
 from planner.obstacles import clear_route
 from planner.obstacles.components import mark_disconnected
-from planner.obstacles.cspace import grown_obstacles
+from planner.obstacles.cspace import grown_obstacles, mark_unreachable
 from planner.params import PlanParams
 from planner.path import path_through
 from planner.registry import get_planner
@@ -106,6 +106,8 @@ def run_planner(
     expansion = expand_areas(problem, params.robot)
     if expansion is not None:
         problem = expansion.problem  # area targets -> sweep points (planner.areas)
+        if problem.obstacles is not None:  # sweep points no tool position reaches, listed
+            problem = mark_unreachable(problem, params)  # before planning (as weeds are)
     plan_fn = get_planner(planner)
     t0 = time.perf_counter()
     problem = mark_disconnected(problem, params)

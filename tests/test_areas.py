@@ -143,3 +143,37 @@ def test_the_executed_legs_must_sweep_the_regions_too():
     assert "leg_unswept" not in {x.kind for x in legs(ys).violations}
     short = legs(ys[:-1])
     assert [x.index for x in short.violations if x.kind == "leg_unswept"] == [1]
+
+
+def test_obstacles_leave_area_targets_to_their_sweep_points():
+    """The obstacle reachability step skips area targets (their r_i <= 0 listed every drone
+    fix "outside_field" once obstacles were given): one beside an obstacle is swept, one
+    whose whole disk lies in the grown obstacle is listed unreachable by its sweep points."""
+    from shapely.geometry import box
+
+    from planner.obstacles.cspace import mark_unreachable
+
+    params = PlanParams()
+    xy = np.array([[10.0, 8.0], [15.0, 5.0], [22.0, 8.0]])
+    obstacle = box(20.0, 6.0, 24.0, 10.0)  # b's disk is clear of it, c's inside it
+    sigma = np.array([0.02, 0.3, 0.3])
+    p = make_problem(["a", "b", "c"], xy, sigma, FIELD, START, ROBOT, obstacle)
+    assert p.weeds.area_mask.tolist() == [False, True, True]
+    marked = mark_unreachable(p, params)
+    assert marked.unreachable == ()
+    out = run_planner(marked, params, "behavioral")
+    assert out.validation.ok, out.validation.summary()
+    assert out.metrics.coverage == 1.0
+    assert [u.weed_id for u in out.result.unreachable] == ["c"]
+
+
+def test_a_fleet_lists_area_targets_unreachable_instead_of_failing():
+    """A fleet's strips split point weeds; its area targets are listed unreachable with the
+    point-weed reason (r_i <= 0), never planned by a planner that would refuse them."""
+    from planner.fleet.plan import areas_unplanned
+
+    p = _problem([0.02, 0.3, 0.02])
+    out = areas_unplanned(p)
+    assert [(u.weed_id, u.reason) for u in out.unreachable] == [("b", "uncertainty")]
+    assert "fleet" in out.unreachable[0].detail
+    assert areas_unplanned(out) is out  # nothing left to list

@@ -141,6 +141,7 @@ def run_fleet(args: argparse.Namespace, problem, params, plan_inputs: dict) -> i
     from mission.commands.plan import choose_acceptance_radius, with_acceptance_radius
     from mission.planfile import build_plan, dumps_plan
     from planner.fleet import FleetError, FleetSettings, plan_fleet
+    from planner.fleet.plan import areas_unplanned
     from planner.obstacles.cspace import grown_obstacles
 
     say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, file=sys.stderr))
@@ -154,6 +155,16 @@ def run_fleet(args: argparse.Namespace, problem, params, plan_inputs: dict) -> i
         **({"separation_m": args.separation} if args.separation is not None else {}),
         footprint_radius_m=args.footprint_radius,
     )
+    before = len(problem.unreachable)
+    problem = areas_unplanned(problem)  # listed in fleet.json as the robots' plans miss them
+    if len(problem.unreachable) > before:
+        shown = [u.weed_id for u in problem.unreachable if u.detail.startswith("area target")]
+        print(
+            f"warning: {len(shown)} weed(s) are area targets ({', '.join(shown[:5])}): a fleet "
+            "plan does not sweep drone fixes yet; they are listed unreachable (plan them with "
+            "one robot)",
+            file=sys.stderr,
+        )
     say(f"planning {len(problem.weeds)} weeds for {k} robots with the {args.planner} planner …")
     try:
         fleet = plan_fleet(

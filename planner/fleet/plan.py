@@ -46,7 +46,7 @@ from planner.obstacles.cspace import grown_obstacles
 from planner.params import PlanParams
 from planner.path import PATH_STEP_M
 from planner.pipeline import PlanOutcome, run_planner
-from planner.types import Pose, Problem, Weeds
+from planner.types import Pose, Problem, Unreachable, Weeds
 
 
 class FleetError(ValueError):
@@ -440,6 +440,30 @@ def shed_work(fleet: FleetPlan, u: np.ndarray, shares=(1.0, 0.5, 0.25, 1.5)) -> 
     return out
 
 
+def areas_unplanned(problem: Problem) -> Problem:
+    """The problem with its area targets (drone fixes, :mod:`planner.areas`) listed
+    unreachable ("uncertainty", the point-weed rule: r_i <= 0): a fleet's strips and seams
+    split point weeds; sweeping a confidence disk across a seam is not supported yet."""
+    area = np.flatnonzero(problem.weeds.area_mask & problem.reachable_mask)
+    if len(area) == 0:
+        return problem
+    w = problem.weeds
+    added = tuple(
+        Unreachable(
+            weed_index=int(i),
+            weed_id=w.ids[i],
+            reason="uncertainty",
+            detail=(
+                f"area target (sigma {float(w.sigma[i]):.3f} m, r_i = {float(w.radius[i]):.3f} m "
+                "<= 0): a fleet plan does not sweep drone fixes yet; plan them with one robot"
+            ),
+        )
+        for i in area
+    )
+    merged = tuple(sorted(problem.unreachable + added, key=lambda u: u.weed_index))
+    return replace(problem, unreachable=merged)
+
+
 def plan_fleet(
     problem: Problem,
     params: PlanParams,
@@ -461,6 +485,7 @@ def plan_fleet(
         raise FleetError(f"{len(starts)} starts given for {k} robots")
     fp, overhang = _settings_checked(settings, params)
     problem = mark_disconnected(problem, params)  # as run_planner does for one robot
+    problem = areas_unplanned(problem)
     reach = np.flatnonzero(problem.reachable_mask)
     if len(reach) < k:
         raise FleetError(f"{len(reach)} reachable weeds cannot be shared by {k} robots")

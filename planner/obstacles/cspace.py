@@ -253,7 +253,9 @@ def mark_unreachable(problem: Problem, params: PlanParams) -> Problem:
 def mark_unreachable_in_grown(problem: Problem, grown: BaseGeometry | None) -> Problem:
     """:func:`mark_unreachable` with the grown obstacles given (``None``: no obstacles)."""
     weeds = problem.weeds
-    cand = np.flatnonzero(problem.reachable_mask)
+    # An area target (planner.areas) has r_i <= 0 and is planned by its sweep points: the
+    # pipeline judges those, and lists the target "area_blocked" where they cannot be reached.
+    cand = np.flatnonzero(problem.reachable_mask & ~weeds.area_mask)
     if len(cand) == 0:
         return problem
     if grown is not None and grown.is_empty:
