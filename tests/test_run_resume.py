@@ -63,7 +63,9 @@ def _interrupt_and_resume(tmp_path: Path, sig: int) -> tuple[dict, dict, Proc, P
     """Drive about 40 % of the plan, stop `mission run` with ``sig``, resume to the end."""
     plan = _make_plan(tmp_path, n=10)
     log1, log2 = tmp_path / "run-1.mcap", tmp_path / "run-2.mcap"
-    with simulator(plan) as (sim, mav, can):
+    # 5 x real time, not 20 x: the test stops the run on what it reads from the log, so on a
+    # loaded machine its own lag lets the run drive on (at 20 x it once finished the plan)
+    with simulator(plan, speedup=5) as (sim, mav, can):
         first = Proc(run_argv(mav, can, plan, log1))
         try:
             assert _wait_triggers(log1, 4, RUN_WALL_S), first.stop()
