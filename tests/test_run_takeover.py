@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import pytest
 from _plans import plan_document
+from test_run_speed import RecordingLink
 
 from link.mavlink import mavutil
 from link.mavlink.connection import Target
@@ -16,17 +17,6 @@ from mission.run.loop import CompanionLoop
 
 mavlink = mavutil.mavlink
 ARDUPILOT = mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
-
-
-class RecordingLink:
-    def __init__(self) -> None:
-        self.sent: list = []
-
-    def send(self, msg) -> None:
-        self.sent.append(msg)
-
-    def recv(self, _timeout_s: float):
-        return None
 
 
 def _plan():

@@ -16,6 +16,7 @@ import sys
 from datetime import UTC, datetime
 from pathlib import Path as FsPath
 
+import numpy as np
 from shapely.geometry import Point
 
 from mission.errors import EXIT_FAILURE, InputError
@@ -155,10 +156,10 @@ def run_fleet(args: argparse.Namespace, problem, params, plan_inputs: dict) -> i
         **({"separation_m": args.separation} if args.separation is not None else {}),
         footprint_radius_m=args.footprint_radius,
     )
-    before = len(problem.unreachable)
+    areas = np.flatnonzero(problem.weeds.area_mask & problem.reachable_mask)
     problem = areas_unplanned(problem)  # listed in fleet.json as the robots' plans miss them
-    if len(problem.unreachable) > before:
-        shown = [u.weed_id for u in problem.unreachable if u.detail.startswith("area target")]
+    if len(areas):
+        shown = [problem.weeds.ids[i] for i in areas]
         print(
             f"warning: {len(shown)} weed(s) are area targets ({', '.join(shown[:5])}): a fleet "
             "plan does not sweep drone fixes yet; they are listed unreachable (plan them with "
