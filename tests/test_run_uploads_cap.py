@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import math
 
+from test_run_segments import _DOCUMENT as _SEGMENTS_DOCUMENT
+
 from link.mavlink import mavutil
 from link.mavlink.connection import Target
 from link.mavlink.items import Autopilot
@@ -23,16 +25,7 @@ from planner.plandoc import as_plan
 
 mavlink = mavutil.mavlink
 
-_DOCUMENT = {
-    "format": "weed-mission-plan",
-    "version": 1,
-    "robot": {},
-    "start": {"x": 0.0, "y": 0.0, "yaw": 0.0},
-    "field": {"enu": [[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]]},
-    "weeds": [],
-    "path": {"poses": []},
-    "origin": {"lat": 45.0, "lon": 15.0, "alt": 0.0},
-}
+_DOCUMENT = {**_SEGMENTS_DOCUMENT, "origin": {"lat": 45.0, "lon": 15.0, "alt": 0.0}}
 
 
 def _big_plan(n: int) -> dict:

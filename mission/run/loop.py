@@ -377,9 +377,12 @@ class CompanionLoop:
             moved = on_detection(
                 self.camera, msg, self._pose_now(), self.scheduler, self.log, self.log_time()
             )
-            if moved:  # their planned pass: the leg closest to the refined position
-                wp = planned_pass(self.plan, self.scheduler.xy[moved])
-                self.weeds.planned_wp[moved] = wp
+            self._repass(moved)
+
+    def _repass(self, moved: list[int]) -> None:
+        """Weeds the camera moved: their planned pass is the leg closest to the new estimate."""
+        if moved:
+            self.weeds.planned_wp[moved] = planned_pass(self.plan, self.scheduler.xy[moved])
 
     def _on_outcome(self, o: TriggerOutcome) -> None:
         self.summary.outcomes[o.outcome.value] += 1
@@ -387,10 +390,7 @@ class CompanionLoop:
             # maybe its track was a neighbour's: the camera's association reconsidered
             self.camera.changed.clear()
             if self.camera.on_missed(o.weed_index):
-                moved = apply_changes(self.camera, self.scheduler)
-                if moved:
-                    wp = planned_pass(self.plan, self.scheduler.xy[moved])
-                    self.weeds.planned_wp[moved] = wp
+                self._repass(apply_changes(self.camera, self.scheduler))
         if o.outcome == Outcome.EXTRACTED and 0 <= o.weed_index < len(self.weeds):
             self.camera.on_extracted(o.weed_index)
         if o.outcome == Outcome.EXTRACTED and self.passes.records:
