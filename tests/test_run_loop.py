@@ -332,12 +332,9 @@ def test_kill_9_leaves_a_readable_log(tmp_path):
 
 
 def test_second_run_against_a_busy_vehicle_fails_and_ctrl_c_holds(tmp_path):
-    # The first run must still be driving when the second is refused: a mission of some
-    # 100 m at 2 x real time outlasts the second run's start-up on a loaded machine (8
-    # weeds at 4 x were done before a starved second run got to ask: exit 0, not 130).
-    plan = _make_plan(tmp_path, n=40)
+    plan = _make_plan(tmp_path, n=8)
     log1, log2 = tmp_path / "run1.mcap", tmp_path / "run2.mcap"
-    with simulator(plan, speedup=2) as (sim, mav, can):
+    with simulator(plan, speedup=4) as (sim, mav, can):
         first = Proc(run_argv(mav, can, plan, log1))
         try:
             assert _wait_event(log1, "mission started", 60), first.stop()
