@@ -332,20 +332,26 @@ def test_kill_9_leaves_a_readable_log(tmp_path):
 
 
 def test_second_run_against_a_busy_vehicle_fails_and_ctrl_c_holds(tmp_path):
-    plan = _make_plan(tmp_path, n=8)
+    # Weeds 15 m apart at 1 x: the first run's mission lasts over 120 s of vehicle time, so
+    # at least that long in wall time (lockstep only ever slows the simulator), longer than
+    # the second run may take to be refused (60 s): however busy the machine, the first run
+    # is still driving when the test presses Ctrl-C.
+    plan = _make_plan(tmp_path, n=8, spacing=15.0)
     log1, log2 = tmp_path / "run1.mcap", tmp_path / "run2.mcap"
-    with simulator(plan, speedup=4) as (sim, mav, can):
+    with simulator(plan, speedup=1) as (sim, mav, can):
         first = Proc(run_argv(mav, can, plan, log1))
         try:
             assert _wait_event(log1, "mission started", 60), first.stop()
             second = Proc(run_argv(mav, can, plan, log2))
             code2 = second.wait(60)
+            ended = first.p.poll()
         finally:
             code1 = first.stop(signal.SIGINT)
+    assert ended is None, ("the first run ended before Ctrl-C", first.err[-3000:])
     assert code2 == 1
     assert "armed" in second.err and "another" in second.err
     assert not log2.exists()  # refused before anything was logged
-    assert code1 == 130  # interrupted
+    assert code1 == 130, (first.out[-2000:], first.err[-3000:])  # interrupted
     rl = read_run_log(log1)
     assert not rl.warnings  # Ctrl-C closed the log cleanly
     assert any("vehicle set to HOLD" in e.text for e in rl.events)

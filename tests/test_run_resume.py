@@ -36,12 +36,26 @@ def _first_triggers(log: Path) -> int:
     return int((rl.triggers["attempt"] == 1).sum()) if len(rl.triggers) else 0
 
 
-def _wait_triggers(log: Path, n: int, timeout: float) -> bool:
+def _step_until_triggers(sim: Proc, log: Path, n: int, timeout: float) -> bool:
+    """Let the simulator run in short wall slices (SIGCONT ... SIGSTOP) until the run's log
+    holds ``n`` first triggers; True with the simulator stopped there, False on timeout.
+
+    Each count is read while the simulator stands: in lockstep the run's clock stands with
+    it (mission/run/clock.py, ``hold``), so however slowly this test reads on a busy
+    machine, the run cannot drive on past the count before the test acts. The stop lasts
+    longer than the log's flush interval (0.5 s), so what was done is on disk when read; the
+    simulator's clock slips instead of catching up after a stop (link/sim/clock.py)."""
     end = time.monotonic() + timeout
     while time.monotonic() < end:
-        if _first_triggers(log) >= n:
-            return True
-        time.sleep(0.1)
+        os.kill(sim.p.pid, signal.SIGCONT)
+        time.sleep(0.4)
+        os.kill(sim.p.pid, signal.SIGSTOP)
+        settle = time.monotonic() + 0.8
+        while time.monotonic() < settle:
+            if _first_triggers(log) >= n:
+                return True
+            time.sleep(0.1)
+    os.kill(sim.p.pid, signal.SIGCONT)
     return False
 
 
@@ -63,18 +77,21 @@ def _interrupt_and_resume(tmp_path: Path, sig: int) -> tuple[dict, dict, Proc, P
     """Drive about 40 % of the plan, stop `mission run` with ``sig``, resume to the end."""
     plan = _make_plan(tmp_path, n=10)
     log1, log2 = tmp_path / "run-1.mcap", tmp_path / "run-2.mcap"
-    # 5 x real time, not 20 x: the test stops the run on what it reads from the log, so on a
-    # loaded machine its own lag lets the run drive on (at 20 x it once finished the plan)
+    # The test decides where to stop with the simulator stopped (_step_until_triggers): at a
+    # free-running 20 x (or 5 x) its own lag on a loaded machine once let the run finish.
     with simulator(plan, speedup=5) as (sim, mav, can):
         first = Proc(run_argv(mav, can, plan, log1))
         try:
-            assert _wait_triggers(log1, 4, RUN_WALL_S), first.stop()
+            stepped = _step_until_triggers(sim, log1, 4, RUN_WALL_S)
+            ended = first.p.poll()  # (the simulator stands: the run cannot end meanwhile)
             if sig == signal.SIGKILL:
-                os.kill(first.p.pid, signal.SIGKILL)
-                time.sleep(0.5)
-            code1 = first.stop(sig)
+                first.p.kill()
+                first.p.wait(10)
         finally:
-            first.stop()
+            os.kill(sim.p.pid, signal.SIGCONT)
+            code1 = first.stop(sig)  # Ctrl-C now (kill -9: already dead, no signal)
+        assert stepped, (first.out[-2000:], first.err[-3000:])
+        assert ended is None, ("the run ended before it was stopped", first.err[-3000:])
         refusals = 0
         end = time.monotonic() + 120.0
         while True:
