@@ -21,8 +21,11 @@ lint: $(STAMP)
 	$(BIN)/ruff check mission planner link replay geodesy tests benchmarks
 	$(BIN)/ruff format --check mission planner link replay geodesy tests benchmarks
 
+# Two test processes (pytest-xdist; WORKERS=N to change): the closed-loop tests spend much of
+# their wall time waiting on a simulator, and they must hold beside other work anyway.
+WORKERS ?= 2
 test: $(STAMP) lint
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n $(WORKERS) --dist worksteal
 
 # The closed-loop tests with two CPU-bound processes beside them (HOGS=N to change): the
 # loop must hold under load (lockstep with the simulator, docs/run.md).

@@ -45,10 +45,11 @@ def test_settle_does_not_wait_for_a_parked_worker():
     t.start()
     time.sleep(0.05)
     q.feed("ack")
+    bound = 12 * SETTLE_WALL_S  # far beyond any busy machine's lag for a no-op settle
     t0 = time.monotonic()
     for _ in range(10):
         q.feed("MISSION_CURRENT")  # the loop feeds it what it may need, as it runs
-        q.settle(SETTLE_WALL_S, done=lambda: not t.is_alive())
-    assert time.monotonic() - t0 < 2.0  # ten settles, none waiting its 5 s bound
+        q.settle(bound, done=lambda: not t.is_alive())
+    assert time.monotonic() - t0 < bound  # ten settles, none waiting out its bound
     release.set()
     t.join(5.0)

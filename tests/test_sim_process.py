@@ -196,12 +196,17 @@ def test_ground_station_drives_a_square_at_speedup_20() -> None:
         assert currents[-4:] == [1, 2, 3, 4]
         (s0, w0), (s1, w1) = clock[0], clock[-1]
         assert s1 - s0 > 20.0  # the square takes ~40 simulated seconds
-        assert 20.0 / 3 < (s1 - s0) / (w1 - w0) < 20.0 * 3  # loosely: the sim clock runs x20
+        assert (s1 - s0) / (w1 - w0) < 20.0 * 1.5  # never faster than asked
         link.close()
     finally:
         rc, out = stop(proc)
     assert rc == 0
-    assert json.loads(out.split("STOPPED ", 1)[1])["reached"] == 4
+    stopped = json.loads(out.split("STOPPED ", 1)[1])
+    assert stopped["reached"] == 4
+    # x 20 where the machine keeps up; on a busy one the clock slips instead of racing to
+    # catch up (link/sim/clock.py), and says how much: what ran plus what slipped is the
+    # asked pace (loosely: the wall stamps are this test's, taken as it reads)
+    assert (s1 - s0) + stopped["slipped_s"] > 20.0 * (w1 - w0) / 2
 
 
 @pytest.mark.slow
