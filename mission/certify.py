@@ -585,53 +585,61 @@ def require_valid(
     return cert
 
 
-def check_segments(
-    plan: PlanDocument | Mapping[str, Any], segments: Sequence[Any], *, ardupilot: bool
-) -> list[Violation]:
-    """The segments a run drives (``mission.run.segments.plan_segments``: each its own
-    mission, with its home item, first speed and, for a later one, a DO_SET_REVERSE 0),
-    decoded as sent: each must hold exactly the NAV items of waypoints ``first .. stop - 1``
-    (to the wire's rounding) in the plan's directions, and together they must run from the
-    first waypoint to the last, each starting on the seam of the one before. Then every leg
-    driven is one of the certified whole mission's (:func:`certify`)."""
-    plan = as_plan(plan)
-    wps = plan.waypoints
-    n = len(wps)
-    lat = np.array([float(w.lat) for w in wps])
-    lon = np.array([float(w.lon) for w in wps])
-    want = plan.waypoint_reverse()[:-1]
-    out: list[Violation] = []
-    if not segments:
-        return [Violation("mission_items", 0, "no segments")]
-    if segments[0].first != 0 or segments[-1].stop != n:
-        out.append(
-            Violation(
-                "mission_items",
-                0,
-                f"the segments run from waypoint {segments[0].first} to "
-                f"{segments[-1].stop - 1}, not 0 to {n - 1}",
-            )
-        )
-    for prev, seg in zip(segments, segments[1:], strict=False):
-        if not (prev.first < seg.first == prev.seam < prev.stop):
+class SegmentCheck:
+    """:func:`check_segments` a piece at a time: the run cuts a field-scale plan into some
+    thousand segments and builds and checks each only when it is about to be uploaded
+    (mission.run.cutting), so the plan's waypoints are read once, here, and each segment
+    costs a pass over its own items."""
+
+    def __init__(self, plan: PlanDocument | Mapping[str, Any], *, ardupilot: bool) -> None:
+        plan = as_plan(plan)
+        wps = plan.waypoints
+        self.n = len(wps)
+        self.ardupilot = ardupilot
+        self._lat = np.array([float(w.lat) for w in wps])
+        self._lon = np.array([float(w.lon) for w in wps])
+        self._want = plan.waypoint_reverse()[:-1]
+
+    def seams(self, segments: Sequence[Any]) -> list[Violation]:
+        """Together the segments (anything with ``index``, ``first``, ``stop``, ``seam``) run
+        from the first waypoint to the last, each starting on the seam of the one before."""
+        if not segments:
+            return [Violation("mission_items", 0, "no segments")]
+        out: list[Violation] = []
+        if segments[0].first != 0 or segments[-1].stop != self.n:
             out.append(
                 Violation(
                     "mission_items",
-                    seg.index,
-                    f"segment {seg.index + 1} starts at waypoint {seg.first}, not on segment "
-                    f"{prev.index + 1}'s seam {prev.seam} inside it ({prev.first}..{prev.stop - 1})",
+                    0,
+                    f"the segments run from waypoint {segments[0].first} to "
+                    f"{segments[-1].stop - 1}, not 0 to {self.n - 1}",
                 )
             )
-    for seg in segments:
+        for prev, seg in zip(segments, segments[1:], strict=False):
+            if not (prev.first < seg.first == prev.seam < prev.stop):
+                out.append(
+                    Violation(
+                        "mission_items",
+                        seg.index,
+                        f"segment {seg.index + 1} starts at waypoint {seg.first}, not on "
+                        f"segment {prev.index + 1}'s seam {prev.seam} inside it "
+                        f"({prev.first}..{prev.stop - 1})",
+                    )
+                )
+        return out
+
+    def items(self, seg: Any) -> list[Violation]:
+        """The segment's items, decoded as sent, are exactly the NAV items of waypoints
+        ``first .. stop - 1`` (to the wire's rounding) in the plan's directions."""
         name = f"segment {seg.index + 1} (waypoints {seg.first}..{seg.stop - 1})"
-        sent = decode_mission(list(seg.items), ardupilot=ardupilot)
+        sent = decode_mission(list(seg.items), ardupilot=self.ardupilot)
         k = seg.stop - seg.first
         if len(sent.lat) != k:
-            out.append(Violation("mission_items", seg.index, f"{name}: {len(sent.lat)} NAV items"))
-            continue
+            return [Violation("mission_items", seg.index, f"{name}: {len(sent.lat)} NAV items")]
+        out: list[Violation] = []
         off = np.maximum(
-            np.abs(sent.lat - lat[seg.first : seg.stop]),
-            np.abs(sent.lon - lon[seg.first : seg.stop]),
+            np.abs(sent.lat - self._lat[seg.first : seg.stop]),
+            np.abs(sent.lon - self._lon[seg.first : seg.stop]),
         )
         for a, b in _runs(off > E7_SLACK_DEG):
             out.append(
@@ -642,7 +650,7 @@ def check_segments(
                     "at those waypoints",
                 )
             )
-        legs = want[seg.first : seg.stop - 1]
+        legs = self._want[seg.first : seg.stop - 1]
         if len(legs) == len(sent.reverse) and not np.array_equal(legs, sent.reverse):
             j = int(np.flatnonzero(legs != sent.reverse)[0])
             out.append(
@@ -653,6 +661,22 @@ def check_segments(
                     f"{'backwards' if sent.reverse[j] else 'forwards'}; the plan says otherwise",
                 )
             )
+        return out
+
+
+def check_segments(
+    plan: PlanDocument | Mapping[str, Any], segments: Sequence[Any], *, ardupilot: bool
+) -> list[Violation]:
+    """The segments a run drives (``mission.run.segments.plan_segments``: each its own
+    mission, with its home item, first speed and, for a later one, a DO_SET_REVERSE 0),
+    decoded as sent: each must hold exactly the NAV items of waypoints ``first .. stop - 1``
+    (to the wire's rounding) in the plan's directions, and together they must run from the
+    first waypoint to the last, each starting on the seam of the one before. Then every leg
+    driven is one of the certified whole mission's (:func:`certify`)."""
+    check = SegmentCheck(plan, ardupilot=ardupilot)
+    out = check.seams(segments)
+    for seg in segments:
+        out += check.items(seg)
     return out
 
 
@@ -668,11 +692,17 @@ def require_segments(
     the certified mission, or, when the run is forced, log each finding with ``event``
     (``event(level, text)``)."""
     bad = check_segments(plan, segments, ardupilot=ardupilot)
+    refuse_segments(bad, f"the {len(segments)} mission segments are", force=force, event=event)
+
+
+def refuse_segments(bad: Sequence[Violation], what: str, *, force: bool, event: Any) -> None:
+    """Findings of :class:`SegmentCheck` on ``what`` ("segment 7 of 1015 is"): refuse them
+    (MissionError) or, when the run is forced, log each with ``event(level, text)``."""
     if not bad:
         return
     if not force:
         raise MissionError(
-            f"the {len(segments)} mission segments are not the validated mission: "
+            f"{what} not the validated mission: "
             + "; ".join(v.detail for v in bad[:3])
             + (f" (and {len(bad) - 3} more)" if len(bad) > 3 else "")
         )
@@ -682,6 +712,7 @@ def require_segments(
 
 __all__ = [
     "Certificate",
+    "SegmentCheck",
     "SentMission",
     "certify",
     "check_segments",
@@ -689,6 +720,7 @@ __all__ = [
     "fit_acceptance_radius",
     "independent_enu",
     "plan_acceptance_radius",
+    "refuse_segments",
     "require_segments",
     "require_valid",
 ]

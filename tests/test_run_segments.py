@@ -8,7 +8,7 @@ import pytest
 
 from link.mavlink.items import Cmd
 from mission.mission_items import plan_mission_items
-from mission.run.segments import mission_size, plan_segments
+from mission.run.segments import cut_plan, mission_size, plan_segments
 
 # What a plan document needs besides its origin and waypoints (planner.plandoc).
 _DOCUMENT = {
@@ -142,3 +142,23 @@ def test_segments_of_a_plan_with_spurs_keep_every_spur_whole(capacity):
         if not s.last:
             # the rover drives forwards along the whole handover run into the seam
             assert not any(rev[s.handover - 1 : s.seam])
+
+
+@pytest.mark.parametrize("capacity", [14, 17, 26, 40])
+@pytest.mark.parametrize("spurs", [True, False])
+def test_each_segment_is_the_longest_that_fits(capacity, spurs):
+    """cut_plan counts every stop's items in one pass (_longest_stop): each segment is as
+    long as the capacity allows, up to the rule that it never ends on a reverse leg."""
+    plan = _spur_plan() if spurs else _plan(n_straight=5, n_arc=5, blocks=12)
+    wps = plan["waypoints"]
+    rev = [bool(w.get("reverse", False)) for w in wps]
+    cuts = cut_plan(plan, capacity, ardupilot=True)
+    assert [(c.first, c.stop, c.handover, c.seam) for c in cuts] == [
+        (s.first, s.stop, s.handover, s.seam) for s in plan_segments(plan, capacity, ardupilot=True)
+    ]
+    for c in cuts[:-1]:
+        assert mission_size(plan, c.first, c.stop, ardupilot=True) <= capacity
+        longer = c.stop
+        while longer < len(wps) and rev[longer - 1]:  # (it stopped before a reverse leg)
+            longer += 1
+        assert mission_size(plan, c.first, longer + 1, ardupilot=True) > capacity

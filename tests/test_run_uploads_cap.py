@@ -5,11 +5,17 @@ whole (packing the message fails). ``Uploads.first`` offers at most 65 535; the 
 refusal (ArduPilot's ACK NO_SPACE + "Only N items are supported") then cuts the plan into
 segments of N. Here the vehicle is the in-process MissionServer, fed through the same
 QueueLink the loop uses, every message packed and parsed as on the wire (no sockets).
+
+Each attempt cuts the whole plan and checks the seams, but builds and certifies only the
+segment it offers: the first upload does not wait for the other segments, which are made
+ready one at a time later (a refused one is never uploaded: test_run_cutting.py).
 """
 
 from __future__ import annotations
 
 import math
+import queue
+from collections.abc import Iterator
 
 from test_run_segments import _DOCUMENT as _SEGMENTS_DOCUMENT
 
@@ -17,9 +23,10 @@ from link.mavlink import mavutil
 from link.mavlink.connection import Target
 from link.mavlink.items import Autopilot
 from link.mavlink.mission_server import MissionServer, ServerConfig
-from mission.mission_items import plan_mission_items
+from mission.run.cutting import SegmentGate
 from mission.run.lockstep import LockstepPeer
 from mission.run.queuelink import QueueLink
+from mission.run.segments import mission_size
 from mission.run.uploads import MAX_MISSION_COUNT, Uploads
 from planner.plandoc import as_plan
 
@@ -71,12 +78,21 @@ class _Vehicle:
                 (got,) = self._parser.parse_buffer(msg.pack(self._vehicle_mav))
                 self.qlink.feed(got)
 
-    def pump(self, _timeout_s: float) -> None:
+    def _sent(self, timeout_s: float) -> Iterator:
+        """What the worker sent: waiting up to ``timeout_s`` for the first, as the loop's
+        pump waits on its socket (a pump that spun instead would starve the worker)."""
+        try:
+            yield self.qlink.outbox.get(timeout=timeout_s)
+        except queue.Empty:
+            return
+        while not self.qlink.outbox.empty():
+            yield self.qlink.outbox.get_nowait()
+
+    def pump(self, timeout_s: float) -> None:
         self.pumps += 1
         self.t += 0.01
         self.qlink.settle(0.5)
-        while not self.qlink.outbox.empty():
-            msg = self.qlink.outbox.get_nowait()
+        for msg in self._sent(timeout_s):
             if msg.get_type() == "MISSION_COUNT":
                 self.counts.append(msg.count)
             (got,) = self._parser.parse_buffer(msg.pack(self._mav))
@@ -87,8 +103,9 @@ class _Vehicle:
 def test_a_plan_over_65535_items_is_offered_at_most_that_and_then_cut_to_the_capacity():
     doc = _big_plan(70_000)
     plan = as_plan(doc)
-    whole = plan_mission_items(plan, ardupilot=True)
-    assert len(whole) > MAX_MISSION_COUNT  # the case: the whole mission cannot be counted
+    # (mission_size is len(plan_mission_items(...)) without building them: test_run_segments)
+    whole = mission_size(plan, 0, len(plan.waypoints), ardupilot=True)
+    assert whole > MAX_MISSION_COUNT  # the case: the whole mission cannot be counted
     qlink = QueueLink(_Ids())  # type: ignore[arg-type]  # no I/O: the pump is it
     vehicle = _Vehicle(qlink, capacity=700)
     target = Target(1, 1, Autopilot.ARDUPILOTMEGA, mavlink.MAV_TYPE_GROUND_ROVER)
@@ -106,22 +123,40 @@ def test_a_plan_over_65535_items_is_offered_at_most_that_and_then_cut_to_the_cap
         verify=False,
     )
     pumps_at_certify: list[int] = []
+    built: list[tuple[int, int]] = []  # (segment index, MISSION_COUNTs offered before it)
 
-    def certify(segs, _ardupilot, _event):
-        certified.append(len(segs))
-        pumps_at_certify.append(vehicle.pumps)
+    class Recording:
+        """The run's own gate, noting what it was asked when."""
 
-    segments = uploads.first(plan, None, certify)
+        def __init__(self, ardupilot: bool) -> None:
+            self.gate = SegmentGate(plan, ardupilot=ardupilot, force=False)
+
+        def seams(self, cuts, event):
+            certified.append(len(cuts))
+            pumps_at_certify.append(vehicle.pumps)
+            self.gate.seams(cuts, event)
+
+        def segment(self, seg, event):
+            built.append((seg.index, len(vehicle.counts)))
+            return self.gate.segment(seg, event)
+
+    segments = uploads.first(plan, None, Recording)
     assert vehicle.counts[0] == MAX_MISSION_COUNT  # never more than a uint16 holds
     assert max(vehicle.counts) <= MAX_MISSION_COUNT
     assert vehicle.counts[-1] == len(segments[0].items) <= 700
-    assert len(segments) > 100 and all(len(s.items) <= 700 for s in segments)
     assert certified == [2, len(segments)]  # 65 535 items, then the vehicle's 700: told once
     # each cut is made and certified in the worker while the loop's thread pumps on
     assert pumps_at_certify[1] > pumps_at_certify[0] > 0
+    # each attempt built and certified the one segment it offered, before offering it
+    assert built == [(0, 0), (0, 1)] and segments.ready == 1
+    assert len(segments) > 100
+    # the rest, made ready one by one (as the worker does while driving), fit and pass
+    for k in range(1, len(segments)):
+        assert len(segments.prepare(k, events.append).items) <= 700
+    assert [k for k, _ in built[2:]] == list(range(1, len(segments)))
 
     def key(items):
         return [(i.seq, int(i.command), i.x, i.y) for i in items[1:]]  # home: the vehicle's
 
     assert key(vehicle.server.items()) == key(segments[0].items)  # segment 1 is on board
-    assert any("holds 700 items" in e and f"needs {len(whole)}" in e for e in events)
+    assert any("holds 700 items" in e and f"needs {whole}" in e for e in events)

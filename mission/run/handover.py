@@ -13,10 +13,12 @@ from __future__ import annotations
 
 import math
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from link.mavlink import mavutil
+from mission.errors import MissionError
+from mission.run.cutting import Segments
 from mission.run.estimator import ToolEstimator
 from mission.run.route import Route
 from mission.run.segments import Segment
@@ -88,7 +90,7 @@ class SegmentHandover:
         self._send, self.target, self._clock, self._event = send, target, clock, event
         self._on_switched = on_switched
         self.handoff = Handoff()
-        self.segments: list[Segment] = []
+        self.segments: Segments | None = None
         self.seg: Segment | None = None
         self.target_wp = 0  # the plan waypoint the rover heads for
         self.uploading = False  # the next segment is being uploaded
@@ -97,9 +99,17 @@ class SegmentHandover:
         self._retarget_sent = -math.inf  # vehicle time of the last MISSION_SET_CURRENT for it
         self._still_since: float | None = None
 
-    def begin(self, segments: list[Segment]) -> None:
+    def begin(self, segments: Segments | Sequence[Segment]) -> None:
+        """The run's segments (the first one ready: it is on board)."""
+        if not isinstance(segments, Segments):
+            segments = Segments.ready_made(segments)
         self.segments = segments
         self.seg = segments[0]
+
+    @property
+    def count(self) -> int:
+        """How many segments the plan is driven in (0 before the first upload)."""
+        return len(self.segments) if self.segments is not None else 0
 
     # -- the vehicle's messages ----------------------------------------------------------
 
@@ -140,9 +150,11 @@ class SegmentHandover:
         at the telemetry rate, so the switch is seen at once even when the MISSION_ACK is
         lost, and the rover is put back on its leg before it has turned for the seam."""
         seg = self.seg
-        if seg is None or seg.last or not started:
+        if seg is None or seg.last or not started or self.segments is None:
             return False
-        nxt = self.segments[seg.index + 1]
+        nxt = self.segments.get(seg.index + 1)
+        if nxt is None:  # not ready, so not uploaded
+            return False
         total = getattr(msg, "total", None)
         seam_seq = nxt.waypoint_seqs[0]
         return (
@@ -179,8 +191,8 @@ class SegmentHandover:
         """The next segment is the vehicle's mission now (its ACK, or the client confirmed
         the upload by reading the list back when the ACK was lost)."""
         if self.uploading:
-            assert self.seg is not None
-            old, nxt = self.seg, self.segments[self.seg.index + 1]
+            assert self.seg is not None and self.segments is not None
+            old, nxt = self.seg, self.segments[self.seg.index + 1]  # (ready: it was uploaded)
             # where the rover must go on: the waypoint it was heading for (or, if it stopped
             # at the end of the old segment, the one after it)
             ran_out = self.handoff.ran_out
@@ -194,7 +206,7 @@ class SegmentHandover:
             self._on_switched()
             self._event(
                 "info",
-                f"segment {nxt.index + 1}/{len(self.segments)} active "
+                f"segment {nxt.index + 1}/{self.count} active "
                 f"(waypoints {nxt.first}..{nxt.stop - 1})",
             )
         self.handoff.switched()
@@ -203,7 +215,9 @@ class SegmentHandover:
 
     def next_due(self, transfer_busy: bool) -> Segment | None:
         """The segment to upload now (the rover heads for the handover or later), if any;
-        the upload is then under way (:attr:`uploading`)."""
+        the upload is then under way (:attr:`uploading`). None while the next segment is
+        not ready yet (:meth:`to_prepare`); MissionError when it was refused (it failed its
+        check: it is never uploaded, and the run holds here)."""
         if self.uploading and self.handoff.committed:
             self.switch()
         seg = self.seg
@@ -211,16 +225,34 @@ class SegmentHandover:
             return None
         if self.target_wp < seg.handover:
             return None
-        nxt = self.segments[seg.index + 1]
+        assert self.segments is not None
+        k = seg.index + 1
+        refused = self.segments.failure(k)
+        if refused is not None:
+            raise MissionError(f"segment {k + 1}/{self.count} is not uploaded: {refused}")
+        nxt = self.segments.get(k)
+        if nxt is None:
+            return None
         self.handoff.begin()
         self.uploading = True
         self.handover_wp = nxt.first
         self._event(
             "info",
-            f"uploading segment {nxt.index + 1}/{len(self.segments)} "
+            f"uploading segment {nxt.index + 1}/{self.count} "
             f"(the rover heads for waypoint {self.target_wp})",
         )
         return nxt
+
+    def to_prepare(self) -> int | None:
+        """The next segment, if it is neither ready nor refused: to be made ready now, while
+        the rover drives this one."""
+        seg, segments = self.seg, self.segments
+        if seg is None or seg.last or segments is None:
+            return None
+        k = seg.index + 1
+        if segments.get(k) is not None or segments.failure(k) is not None:
+            return None
+        return k
 
     def upload_failed(self) -> None:
         self.uploading = False

@@ -40,6 +40,7 @@ from mission.geo import EnuFrame
 from mission.planfile import plan_origin
 from mission.run.canlog import CanLogger, RecordingBus
 from mission.run.clock import VehicleClock
+from mission.run.cutting import SegmentGate
 from mission.run.detections import DetectionBook, apply_changes, on_detection
 from mission.run.estimator import ToolEstimator
 from mission.run.handover import SegmentHandover
@@ -48,7 +49,6 @@ from mission.run.lockstep import LockstepPeer
 from mission.run.queuelink import QueueLink, VehicleLink
 from mission.run.revisit import Passes, left_over, revisit_plan
 from mission.run.route import Route
-from mission.run.segments import Segment
 from mission.run.settings import LoopConfig
 from mission.run.speed import SpeedPolicy, weed_ahead
 from mission.run.summary import RunSummary
@@ -274,7 +274,7 @@ class CompanionLoop:
                 telemetry(self.telemetry, msg)
         # after the handler: a worker woken by this message sees the state it changed
         tr = self.uploads.transfer
-        if tr is not None and not tr.done and mtype in _TRANSFER_TYPES:
+        if tr is not None and tr.uses_link and not tr.done and mtype in _TRANSFER_TYPES:
             self._qlink.feed(msg)
 
     def _on_heartbeat(self, msg) -> None:
@@ -536,7 +536,7 @@ class CompanionLoop:
 
     def _first_upload(self) -> None:
         """Upload the whole plan, or its first segment (mission.run.uploads)."""
-        segments = self.uploads.first(self.plan, self.cfg.capacity, self._certify_segments)
+        segments = self.uploads.first(self.plan, self.cfg.capacity, self._segment_gate)
         self.handover.begin(segments)
         self.summary.segments = len(segments)
         self.summary.uploads = 1
@@ -548,13 +548,7 @@ class CompanionLoop:
         )
 
     def _maybe_next_segment(self) -> None:
-        tr = self.uploads.reap()
-        if tr is not None and tr.error is not None:
-            self.handover.upload_failed()
-            raise MissionError(f"{tr.name} failed: {tr.error}")
-        nxt = self.handover.next_due(transfer_busy=self.uploads.transfer is not None)
-        if nxt is not None:
-            self.uploads.segment(nxt, self.handover.handoff, lambda: self.estimator.speed)
+        self.uploads.step(self.handover, lambda: self.estimator.speed)
 
     # ------------------------------------------------------------------ the run
 
@@ -580,19 +574,13 @@ class CompanionLoop:
         if self.cfg.max_time_s is not None:
             return self.cfg.max_time_s
         ft = float(self.plan.metrics.get("field_time_s", 0.0) or 0.0)
-        n = len(self.handover.segments)
+        n = self.handover.count
         return 3.0 * ft + 120.0 + 60.0 * max(n - 1, 0)  # uploads take time
 
-    def _certify_segments(
-        self, segments: list[Segment], ardupilot: bool, event: Callable[..., None]
-    ) -> None:
-        """Each segment's items as sent are the validated mission's (mission.certify); in the
-        upload's worker, so what a forced run logs goes to ``event`` for the loop to log."""
-        from mission.certify import require_segments
-
-        require_segments(
-            self.plan, segments, ardupilot=ardupilot, force=self.summary.forced, event=event
-        )
+    def _segment_gate(self, ardupilot: bool) -> SegmentGate:
+        """What each segment passes before it leaves (mission.run.cutting): its items as
+        sent are the validated mission's; a forced run logs the findings instead."""
+        return SegmentGate(self.plan, ardupilot=ardupilot, force=self.summary.forced)
 
     def note_forced(self, verdict: str) -> None:
         """The plan failed the plan check and ``--force`` drives it anyway: say so in the
@@ -901,7 +889,7 @@ class CompanionLoop:
                 n = self.cfg.max_segments
                 self.hold(f"drove the first {n} segments (--segments {n})")
                 self._drain_tool()
-                s.end = f"stopped after {n} of {len(self.handover.segments)} segments (--segments)"
+                s.end = f"stopped after {n} of {self.handover.count} segments (--segments)"
                 s.ok = True
                 self._segments_stop = True
                 return
