@@ -32,15 +32,34 @@ import numpy as np  # noqa: E402
 from mission.bench import machine_info, replace_section  # noqa: E402
 from mission.simproc import running_sim, sim_argv  # noqa: E402
 
+FIRST_UPLOAD = "uploaded and verified"  # mission run's line once segment 1 is on board
 
-def run_child(cmd: list[str], timeout_s: float) -> tuple[int, float, float, float, str, str]:
-    """(exit status, wall s, CPU s, peak RSS MB, stdout, stderr) of ``cmd``, bounded."""
+
+def run_child(cmd: list[str], timeout_s: float) -> tuple[int, float, float, float, str, str, dict]:
+    """(exit status, wall s, CPU s, peak RSS MB, stdout, stderr, first upload) of ``cmd``,
+    bounded. ``first upload``: wall s, CPU s and peak RSS MB of the child when it printed
+    that segment 1 was on board (its stderr is read as it comes, /proc for the usage)."""
     import subprocess
 
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    with tempfile.TemporaryFile("w+") as out, tempfile.TemporaryFile("w+") as err:
+    first: dict = {}
+    err_lines: list[str] = []
+    with tempfile.TemporaryFile("w+") as out:
         t0 = time.perf_counter()
-        proc = subprocess.Popen(cmd, stdout=out, stderr=err, env=env, cwd=ROOT)
+        proc = subprocess.Popen(
+            cmd, stdout=out, stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT
+        )
+
+        def read_err() -> None:
+            assert proc.stderr is not None
+            for line in proc.stderr:  # ends when the child closes it (exits)
+                if FIRST_UPLOAD in line and not first:
+                    cpu, rss = proc_usage(proc.pid)
+                    first.update(wall_s=time.perf_counter() - t0, cpu_s=cpu, rss_mb=rss)
+                err_lines.append(line)
+
+        reader = threading.Thread(target=read_err, daemon=True)
+        reader.start()
         killer = threading.Timer(timeout_s, proc.kill)
         killer.start()
         try:
@@ -48,16 +67,17 @@ def run_child(cmd: list[str], timeout_s: float) -> tuple[int, float, float, floa
         finally:
             killer.cancel()
         wall = time.perf_counter() - t0
+        reader.join(30.0)
         proc.returncode = os.waitstatus_to_exitcode(status)
         out.seek(0)
-        err.seek(0)
         return (
             proc.returncode,
             wall,
             usage.ru_utime + usage.ru_stime,
             usage.ru_maxrss / 1024.0,
             out.read(),
-            err.read(),
+            "".join(err_lines),
+            first,
         )
 
 
@@ -118,7 +138,7 @@ def main() -> int:
         cmd = [sys.executable, "-m", "mission", "run", sim.addresses["mavlink"]]
         cmd += ["--plan", str(plan), "--can", sim.addresses["can"], "--log", str(log)]
         cmd += ["--json", "--retries", "30", "--segments", str(args.segments)]
-        code, wall, cpu, rss, out, err = run_child(cmd, args.timeout)
+        code, wall, cpu, rss, out, err, first = run_child(cmd, args.timeout)
         sim_cpu, sim_rss = proc_usage(sim.proc.pid)
     truth = sim.stopped
     log.with_suffix(".run.err").write_text(err)  # beside the log, for a failed run's story
@@ -143,6 +163,9 @@ def main() -> int:
         "reachable": reachable,
         "extracted": extracted,
         "late_triggers": summary.get("late_triggers"),
+        "first_upload_wall_s": first.get("wall_s"),
+        "first_upload_cpu_s": first.get("cpu_s"),
+        "first_upload_rss_mb": first.get("rss_mb"),
         "run_wall_s": wall,
         "run_cpu_s": cpu,
         "run_rss_mb": rss,

@@ -541,10 +541,11 @@ class CompanionLoop:
         self.summary.segments = len(segments)
         self.summary.uploads = 1
         n = len(segments)
-        self._event(
+        self._event(  # (printed: at field scale the first minute is the start's work)
             "info",
             f"uploaded and verified {len(segments[0].items)} items"
             + (f" (segment 1 of {n})" if n > 1 else ""),
+            echo=True,
         )
 
     def _maybe_next_segment(self) -> None:
