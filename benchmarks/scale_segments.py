@@ -113,6 +113,31 @@ def covered_by_driven(plan_file: Path, driven_m: float) -> tuple[int, int]:
     return int(hit.sum()), len(idx)
 
 
+def _fig(v: float | None, fmt: str = ".0f") -> str:
+    return "–" if v is None else format(v, fmt)
+
+
+def _docs_body(r: dict, args: argparse.Namespace, machine: str) -> str:
+    """The latest run at this plan size, for its block in docs/benchmarks.md."""
+    return (
+        f"Latest run at {r['weeds']} weeds: `python benchmarks/scale_segments.py --plan PLAN "
+        f"--segments {args.segments} --capacity {args.capacity} --speedup {args.speedup:g}`; "
+        f"{machine}; load average (1 min) at the end {r['load']:.1f}. The plan: "
+        f"{r['waypoints']} waypoints, {r['segments_total']} segments of ≤ {args.capacity} "
+        f"items, {r['plan_field_time_h']:.1f} h of planned field time.\n\n"
+        "| run end | exit | uploads | driven m | sim s | covered (path over the driven "
+        "distance) | triggered | extracted (tool) | late triggers | `mission run` CPU s / "
+        "peak RSS MB / wall s | first upload on board: wall s / CPU s | simulator READY: "
+        "wall s / CPU s / RSS MB | simulator CPU s in all |\n|" + "---|" * 13 + "\n"
+        f"| {r['end']} | {r['exit']} | {r['uploads']} | {r['driven_m']:.1f} | "
+        f"{_fig(r['sim_time_s'])} | {r['covered']} | {r['triggered']} | {r['extracted']} | "
+        f"{r['late_triggers']} | {r['run_cpu_s']:.0f} / {r['run_rss_mb']:.0f} / "
+        f"{r['run_wall_s']:.0f} | {_fig(r['first_upload_wall_s'])} / "
+        f"{_fig(r['first_upload_cpu_s'])} | {r['sim_ready_s']:.0f} / "
+        f"{r['sim_ready_cpu_s']:.1f} / {r['sim_ready_rss_mb']:.0f} | {r['sim_cpu_s']:.0f} |\n"
+    )
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -162,6 +187,8 @@ def main() -> int:
         "covered": covered,
         "reachable": reachable,
         "extracted": extracted,
+        "triggered": summary.get("triggered"),
+        "outcomes": summary.get("outcomes"),
         "late_triggers": summary.get("late_triggers"),
         "first_upload_wall_s": first.get("wall_s"),
         "first_upload_cpu_s": first.get("cpu_s"),
@@ -177,32 +204,11 @@ def main() -> int:
         "load": os.getloadavg()[0],
     }
     print(json.dumps(result, indent=1))
-    body = (
-        f"## Field scale in segments: the first segments of a {result['weeds']}-weed plan "
-        "against `mission sim`\n\n"
-        f"Command: `python benchmarks/scale_segments.py --plan PLAN --segments {args.segments}"
-        f" --capacity {args.capacity} --speedup {args.speedup:g}` (PLAN: a "
-        f"{result['weeds']}-weed behavioral plan)\n\n"
-        f"Measured on: {machine_info()}; load average (1 min) at the end {result['load']:.1f}\n\n"
-        f"The whole plan: {result['weeds']} weeds, {result['waypoints']} waypoints, "
-        f"{result['segments_total']} segments of ≤ {args.capacity} mission items, "
-        f"{result['plan_field_time_h']:.1f} h of planned field time. What ran: `mission sim "
-        f"--capacity {args.capacity}` (lockstep, speed-up ceiling {args.speedup:g}) and "
-        f"`mission run --segments {args.segments}`: {result['uploads']} uploads "
-        f"({args.segments} hand-overs), {driven:.0f} m driven in {result['sim_time_s']:.0f} s "
-        "of simulated time, then HOLD.\n\n"
-        "| run end | exit | uploads | driven m | sim s | weeds the path covers over the "
-        "driven distance | extracted (tool) | late triggers | `mission run` wall s | CPU s | "
-        "peak RSS MB | simulator start s |\n|" + "---|" * 12 + "\n"
-        f"| {result['end']} | {code} | {result['uploads']} | {driven:.0f} | "
-        f"{result['sim_time_s']} | {covered} of {reachable} | {extracted} | "
-        f"{result['late_triggers']} | {wall:.0f} | {cpu:.0f} | {rss:.0f} | {sim_ready_s:.0f} |\n\n"
-        "The covered count is the planned path's first *driven* metres, so a weed near the "
-        "stop may fall on either side of it.\n"
-    )
+    body = _docs_body(result, args, machine_info())
     print(body)
     if not args.no_docs:
-        replace_section(ROOT / "docs" / "benchmarks.md", "scale_segments", body)
+        # its own block inside the hand-written section (whose table keeps the other runs)
+        replace_section(ROOT / "docs" / "benchmarks.md", f"scale_segments_{result['weeds']}", body)
     return 0 if code == 0 else 1
 
 
