@@ -25,6 +25,7 @@ class Transfer:
         self.events: list[tuple[tuple, dict]] = []  # (args, kwargs) of the loop's event log
         self.offered_items = 0
         self._offered = threading.Event()
+        self._computed = threading.Event()  # offered, or ended without offering
         self._fn = fn
         self.thread = threading.Thread(target=self._run, name=f"transfer {name}", daemon=True)
         self.thread.start()
@@ -34,11 +35,18 @@ class Transfer:
             self.result = self._fn(self)
         except BaseException as exc:  # reported to the loop, which decides
             self.error = exc
+        finally:
+            self._computed.set()
 
     def offer(self, items: int) -> None:
         """The worker: the computing is over, a mission of ``items`` is offered now."""
         self.offered_items = items
         self._offered.set()
+        self._computed.set()
+
+    def wait_computed(self, wall_s: float) -> bool:
+        """The loop: wait (at most ``wall_s``) until the job offered a mission or ended."""
+        return self._computed.wait(wall_s)
 
     @property
     def offered(self) -> bool:

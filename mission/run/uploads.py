@@ -107,10 +107,17 @@ class Uploads:
         return (2 * items + 4) * self._timeout_s
 
     def wait(self, tr: Transfer) -> Any:
-        """The worker's end (its result, or what it raised). Timed from its offer on, on the
-        vehicle clock (:meth:`transfer_bound_s`, with the Deadline's generous wall net);
-        before the offer the worker computes, which only a wall safety net bounds."""
+        """The worker's end (its result, or what it raised), the loop pumping meanwhile.
+        Timed from its offer on, on the vehicle clock (:meth:`transfer_bound_s`, with the
+        Deadline's generous wall net); before the offer the worker computes, which only a
+        wall safety net bounds."""
         safety = time.monotonic() + COMPUTE_WALL_S
+        if self._ls.active:
+            # the worker's computing (one segment's, a second or two at 10^5 waypoints) within
+            # the vehicle step it started in, so the offer falls in the same step on any
+            # machine; beyond SETTLE_WALL_S the loop pumps on (the simulator's lockstep
+            # would run free after 10 s without a report)
+            tr.wait_computed(SETTLE_WALL_S)
         deadline: Deadline | None = None
         bound = 0.0
         while not self.done(tr):
