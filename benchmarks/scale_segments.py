@@ -32,15 +32,34 @@ import numpy as np  # noqa: E402
 from mission.bench import machine_info, replace_section  # noqa: E402
 from mission.simproc import running_sim, sim_argv  # noqa: E402
 
+FIRST_UPLOAD = "uploaded and verified"  # mission run's line once segment 1 is on board
 
-def run_child(cmd: list[str], timeout_s: float) -> tuple[int, float, float, float, str, str]:
-    """(exit status, wall s, CPU s, peak RSS MB, stdout, stderr) of ``cmd``, bounded."""
+
+def run_child(cmd: list[str], timeout_s: float) -> tuple[int, float, float, float, str, str, dict]:
+    """(exit status, wall s, CPU s, peak RSS MB, stdout, stderr, first upload) of ``cmd``,
+    bounded. ``first upload``: wall s, CPU s and peak RSS MB of the child when it printed
+    that segment 1 was on board (its stderr is read as it comes, /proc for the usage)."""
     import subprocess
 
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    with tempfile.TemporaryFile("w+") as out, tempfile.TemporaryFile("w+") as err:
+    first: dict = {}
+    err_lines: list[str] = []
+    with tempfile.TemporaryFile("w+") as out:
         t0 = time.perf_counter()
-        proc = subprocess.Popen(cmd, stdout=out, stderr=err, env=env, cwd=ROOT)
+        proc = subprocess.Popen(
+            cmd, stdout=out, stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT
+        )
+
+        def read_err() -> None:
+            assert proc.stderr is not None
+            for line in proc.stderr:  # ends when the child closes it (exits)
+                if FIRST_UPLOAD in line and not first:
+                    cpu, rss = proc_usage(proc.pid)
+                    first.update(wall_s=time.perf_counter() - t0, cpu_s=cpu, rss_mb=rss)
+                err_lines.append(line)
+
+        reader = threading.Thread(target=read_err, daemon=True)
+        reader.start()
         killer = threading.Timer(timeout_s, proc.kill)
         killer.start()
         try:
@@ -48,16 +67,17 @@ def run_child(cmd: list[str], timeout_s: float) -> tuple[int, float, float, floa
         finally:
             killer.cancel()
         wall = time.perf_counter() - t0
+        reader.join(30.0)
         proc.returncode = os.waitstatus_to_exitcode(status)
         out.seek(0)
-        err.seek(0)
         return (
             proc.returncode,
             wall,
             usage.ru_utime + usage.ru_stime,
             usage.ru_maxrss / 1024.0,
             out.read(),
-            err.read(),
+            "".join(err_lines),
+            first,
         )
 
 
@@ -93,6 +113,31 @@ def covered_by_driven(plan_file: Path, driven_m: float) -> tuple[int, int]:
     return int(hit.sum()), len(idx)
 
 
+def _fig(v: float | None, fmt: str = ".0f") -> str:
+    return "–" if v is None else format(v, fmt)
+
+
+def _docs_body(r: dict, args: argparse.Namespace, machine: str) -> str:
+    """The latest run at this plan size, for its block in docs/benchmarks.md."""
+    return (
+        f"Latest run at {r['weeds']} weeds: `python benchmarks/scale_segments.py --plan PLAN "
+        f"--segments {args.segments} --capacity {args.capacity} --speedup {args.speedup:g}`; "
+        f"{machine}; load average (1 min) at the end {r['load']:.1f}. The plan: "
+        f"{r['waypoints']} waypoints, {r['segments_total']} segments of ≤ {args.capacity} "
+        f"items, {r['plan_field_time_h']:.1f} h of planned field time.\n\n"
+        "| run end | exit | uploads | driven m | sim s | covered (path over the driven "
+        "distance) | triggered | extracted (tool) | late triggers | `mission run` CPU s / "
+        "peak RSS MB / wall s | first upload on board: wall s / CPU s | simulator READY: "
+        "wall s / CPU s / RSS MB | simulator CPU s in all |\n|" + "---|" * 13 + "\n"
+        f"| {r['end']} | {r['exit']} | {r['uploads']} | {r['driven_m']:.1f} | "
+        f"{_fig(r['sim_time_s'])} | {r['covered']} | {r['triggered']} | {r['extracted']} | "
+        f"{r['late_triggers']} | {r['run_cpu_s']:.0f} / {r['run_rss_mb']:.0f} / "
+        f"{r['run_wall_s']:.0f} | {_fig(r['first_upload_wall_s'])} / "
+        f"{_fig(r['first_upload_cpu_s'])} | {r['sim_ready_s']:.0f} / "
+        f"{r['sim_ready_cpu_s']:.1f} / {r['sim_ready_rss_mb']:.0f} | {r['sim_cpu_s']:.0f} |\n"
+    )
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -118,7 +163,7 @@ def main() -> int:
         cmd = [sys.executable, "-m", "mission", "run", sim.addresses["mavlink"]]
         cmd += ["--plan", str(plan), "--can", sim.addresses["can"], "--log", str(log)]
         cmd += ["--json", "--retries", "30", "--segments", str(args.segments)]
-        code, wall, cpu, rss, out, err = run_child(cmd, args.timeout)
+        code, wall, cpu, rss, out, err, first = run_child(cmd, args.timeout)
         sim_cpu, sim_rss = proc_usage(sim.proc.pid)
     truth = sim.stopped
     log.with_suffix(".run.err").write_text(err)  # beside the log, for a failed run's story
@@ -142,7 +187,12 @@ def main() -> int:
         "covered": covered,
         "reachable": reachable,
         "extracted": extracted,
+        "triggered": summary.get("triggered"),
+        "outcomes": summary.get("outcomes"),
         "late_triggers": summary.get("late_triggers"),
+        "first_upload_wall_s": first.get("wall_s"),
+        "first_upload_cpu_s": first.get("cpu_s"),
+        "first_upload_rss_mb": first.get("rss_mb"),
         "run_wall_s": wall,
         "run_cpu_s": cpu,
         "run_rss_mb": rss,
@@ -154,32 +204,11 @@ def main() -> int:
         "load": os.getloadavg()[0],
     }
     print(json.dumps(result, indent=1))
-    body = (
-        f"## Field scale in segments: the first segments of a {result['weeds']}-weed plan "
-        "against `mission sim`\n\n"
-        f"Command: `python benchmarks/scale_segments.py --plan PLAN --segments {args.segments}"
-        f" --capacity {args.capacity} --speedup {args.speedup:g}` (PLAN: a "
-        f"{result['weeds']}-weed behavioral plan)\n\n"
-        f"Measured on: {machine_info()}; load average (1 min) at the end {result['load']:.1f}\n\n"
-        f"The whole plan: {result['weeds']} weeds, {result['waypoints']} waypoints, "
-        f"{result['segments_total']} segments of ≤ {args.capacity} mission items, "
-        f"{result['plan_field_time_h']:.1f} h of planned field time. What ran: `mission sim "
-        f"--capacity {args.capacity}` (lockstep, speed-up ceiling {args.speedup:g}) and "
-        f"`mission run --segments {args.segments}`: {result['uploads']} uploads "
-        f"({args.segments} hand-overs), {driven:.0f} m driven in {result['sim_time_s']:.0f} s "
-        "of simulated time, then HOLD.\n\n"
-        "| run end | exit | uploads | driven m | sim s | weeds the path covers over the "
-        "driven distance | extracted (tool) | late triggers | `mission run` wall s | CPU s | "
-        "peak RSS MB | simulator start s |\n|" + "---|" * 12 + "\n"
-        f"| {result['end']} | {code} | {result['uploads']} | {driven:.0f} | "
-        f"{result['sim_time_s']} | {covered} of {reachable} | {extracted} | "
-        f"{result['late_triggers']} | {wall:.0f} | {cpu:.0f} | {rss:.0f} | {sim_ready_s:.0f} |\n\n"
-        "The covered count is the planned path's first *driven* metres, so a weed near the "
-        "stop may fall on either side of it.\n"
-    )
+    body = _docs_body(result, args, machine_info())
     print(body)
     if not args.no_docs:
-        replace_section(ROOT / "docs" / "benchmarks.md", "scale_segments", body)
+        # its own block inside the hand-written section (whose table keeps the other runs)
+        replace_section(ROOT / "docs" / "benchmarks.md", f"scale_segments_{result['weeds']}", body)
     return 0 if code == 0 else 1
 
 
