@@ -14,6 +14,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from planner.behavioral.config import Settings
+from planner.behavioral.grid import MIN_POOL, ConeGrid
 from planner.behavioral.rollout import best_rollout
 from planner.behavioral.sight import SightHook, SightMemo
 from planner.behavioral.turns import (
@@ -38,6 +39,7 @@ class Coverage:
     tree: cKDTree
     centroid: np.ndarray  # (2,) of all targets
     sight: SightMemo | None = None  # line of sight between targets, with obstacles
+    grid: ConeGrid | None = None  # for the cone queries of a large pool (made when first needed)
 
     @classmethod
     def of(cls, xy: np.ndarray, line_of_sight: SightHook | None = None) -> Coverage:
@@ -76,7 +78,13 @@ def behavior_step(cov: Coverage, pose: np.ndarray, behavior: str, s: Settings) -
         raise ValueError(f"unknown behavior {behavior!r}")
     pool = np.flatnonzero(cov.alive)
     sight = (cov.sight, pool) if cov.sight is not None else None
-    line = best_rollout(cov.xy[pool, 0], cov.xy[pool, 1], pose, s, sight)
+    near = None
+    if len(pool) >= MIN_POOL:  # field scale: each cone query over the cells near the pose
+        if cov.grid is None or cov.grid.settings is not s:
+            cov.grid = ConeGrid(cov.xy, s)
+        cov.grid.use_pool(pool)
+        near = cov.grid.near
+    line = best_rollout(cov.xy[pool, 0], cov.xy[pool, 1], pose, s, sight, near)
     idx = pool[line.indices]
     cov.alive[idx] = False
     poses = np.column_stack([cov.xy[idx], line.yaws]) if len(idx) else np.zeros((0, 3))

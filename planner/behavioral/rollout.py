@@ -16,6 +16,7 @@ restriction is exact, and it cuts each cone query to a fraction of the remaining
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -75,6 +76,7 @@ def rollout(
     s: Settings,
     sight: tuple[SightMemo, np.ndarray] | None = None,
     lines_from: dict[tuple[int, ...], Line] | None = None,
+    near: Callable[[float, float, float], np.ndarray] | None = None,
 ) -> Line:
     """Drive cone-to-cone from (x, y, yaw) over the pool (px, py) until nothing is visible.
 
@@ -85,6 +87,12 @@ def rollout(
     points taken by the first step fix everything after it (where the robot is, its heading,
     what is left; the wedge is exact, so it does not matter), so a rollout whose first step
     took the same points as an earlier one's returns that rollout's line.
+
+    ``near(x, y, yaw)``: the pool points that can be in the cone or be intermediate points
+    from that pose, ascending (a superset: :class:`~planner.behavioral.grid.ConeGrid`); each
+    step then looks at those of them in the wedge instead of the whole wedge: the same
+    points are taken, in the same order (every value is computed per point, ties go by
+    index).
     """
     memo, ids = sight if sight is not None else (None, None)
     n = len(px)
@@ -94,15 +102,25 @@ def rollout(
     half = _wedge_half_angle(s)
     use_wedge = half < math.radians(89.0)
     tan_half = math.tan(half) if use_wedge else 0.0
-    all_idx = np.arange(n)
     axis = yaw
-    sub = _wedge(px, py, all_idx, x, y, axis, tan_half) if use_wedge else all_idx
-    sx, sy = px[sub], py[sub]
+    if near is None:
+        all_idx = np.arange(n)
+        sub = _wedge(px, py, all_idx, x, y, axis, tan_half) if use_wedge else all_idx
+        sx, sy = px[sub], py[sub]
+    apex = (x, y)  # the wedge's apex
     first: tuple[int, ...] | None = None
     for step in range(n):  # every step takes at least one point
         if use_wedge and abs(math.remainder(yaw - axis, math.tau)) > WEDGE_DRIFT:
             axis = yaw
-            sub = _wedge(px, py, np.flatnonzero(alive), x, y, axis, tan_half)
+            apex = (x, y)
+            if near is None:
+                sub = _wedge(px, py, np.flatnonzero(alive), x, y, axis, tan_half)
+                sx, sy = px[sub], py[sub]
+        if near is not None:  # the wedge's alive points near the pose (see the docstring)
+            sub = near(x, y, yaw)
+            sub = sub[alive[sub]]
+            if use_wedge:
+                sub = _wedge(px, py, sub, apex[0], apex[1], axis, tan_half)
             sx, sy = px[sub], py[sub]
         dx, dy = sx - x, sy - y
         d2 = dx * dx + dy * dy
@@ -144,15 +162,17 @@ def best_rollout(
     pose: np.ndarray,
     s: Settings,
     sight: tuple[SightMemo, np.ndarray] | None = None,
+    near: Callable[[float, float, float], np.ndarray] | None = None,
 ) -> Line:
-    """The line covering most points over the sampled orientations (``sight``: see rollout).
+    """The line covering most points over the sampled orientations (``sight``, ``near``: see
+    rollout).
 
     Ties go to the orientation closest to the current heading (the straighter continuation),
     then to the leftmost.
     """
     x, y, yaw = float(pose[0]), float(pose[1]), float(pose[2])
     shared: dict[tuple[int, ...], Line] = {}
-    lines = [rollout(px, py, x, y, o, s, sight, shared) for o in sample_orientations(yaw, s)]
+    lines = [rollout(px, py, x, y, o, s, sight, shared, near) for o in sample_orientations(yaw, s)]
     half = (s.n_orientations - 1) / 2.0
     key = [(-len(line), abs(half - k), k) for k, line in enumerate(lines)]
     return lines[min(range(len(lines)), key=key.__getitem__)]
