@@ -266,7 +266,7 @@ def _legs_to_path(poses: np.ndarray, wxy: np.ndarray, at: np.ndarray) -> np.ndar
     """For each leg, the largest distance of its samples (every LEG_SAMPLE_M, and the last
     waypoint) to the path polyline (>= 2 samples), exact wherever it exceeds
     LEG_PATH_TOL_M; ``at``: the waypoints' pieces."""
-    from planner.geometry import BLOCK_POINTS, distance_to_polyline, point_segment_distance
+    from planner.geometry import BLOCK_POINTS, point_segment_distance, polyline_index
 
     seg = np.diff(wxy, axis=0)
     n = np.maximum(np.ceil(np.hypot(seg[:, 0], seg[:, 1]) / LEG_SAMPLE_M), 1).astype(int)
@@ -275,6 +275,7 @@ def _legs_to_path(poses: np.ndarray, wxy: np.ndarray, at: np.ndarray) -> np.ndar
     at = at.astype(float)
     top = len(poses) - 2
     worst = np.zeros(len(seg))
+    index = None
     for s in range(0, total, BLOCK_POINTS):
         j = np.arange(s, min(s + BLOCK_POINTS, total))
         leg = np.minimum(np.searchsorted(first, j, side="right") - 1, len(seg) - 1)
@@ -290,7 +291,8 @@ def _legs_to_path(poses: np.ndarray, wxy: np.ndarray, at: np.ndarray) -> np.ndar
             d = np.minimum(d, point_segment_distance(pts, poses[c], poses[c + 1]))
         far = np.flatnonzero(d > LEG_PATH_TOL_M)
         if len(far):
-            d[far] = distance_to_polyline(pts[far], poses)
+            index = polyline_index(poses) if index is None else index  # once, not per block
+            d[far] = index.distance(pts[far])
         # leg is non-decreasing: the largest d of each leg in the block
         cut = np.flatnonzero(np.diff(leg)) + 1
         starts = np.concatenate(([0], cut))

@@ -276,6 +276,16 @@ def distance_to_polyline(points: np.ndarray, xy: np.ndarray) -> np.ndarray:
     return _polyline_index(xy).distance(points)
 
 
+def polyline_index(xy: np.ndarray) -> SegmentIndex:
+    """The index :func:`distance_to_polyline` measures against, for a polyline of >= 2
+    samples: for a caller that measures many batches of points against one polyline (its
+    ``distance`` is distance_to_polyline's, found once instead of once per batch)."""
+    xy = np.asarray(xy, dtype=float)[:, :2]
+    if len(xy) < 2:
+        raise ValueError("a polyline index needs at least two samples")
+    return _polyline_index(xy)
+
+
 def pieces_in_order(points: np.ndarray, xy: np.ndarray, within: float, k: int = 8) -> np.ndarray:
     """For points that follow the polyline ``xy`` in order (waypoints on a path), a piece of
     it near each: among the pieces of its ``k`` nearest (sub-piece) centres within ``within``,

@@ -226,8 +226,29 @@ def turn_segments(xy: np.ndarray, rev: np.ndarray, rho: float) -> tuple[np.ndarr
     return np.stack([pts[:-1][pair], pts[1:][pair]], axis=1), corner[:-1][pair]
 
 
-def _segments_geoms(xy: np.ndarray) -> np.ndarray:
-    return shapely.linestrings(np.stack([xy[:-1], xy[1:]], axis=1))
+# Segments made into shapely geometries at a time: a field-scale mission has a million
+# (its legs and the chords of its modelled turns), some 200 bytes each as geometries.
+SEGMENT_BLOCK = 1 << 16
+
+
+def _clearance_and_field(
+    p0: np.ndarray, segs: np.ndarray | None, obstacles, field
+) -> tuple[np.ndarray | None, np.ndarray]:
+    """Each segment's distance to the obstacles (None without them) and whether it leaves
+    the prepared ``field``; ``segs`` (N, 2, 2), or None: the single point ``p0``. In blocks
+    of segments; each segment's answer is its own, so blocks change no value."""
+    if segs is None:
+        geoms = shapely.points(p0)
+        dist = shapely.distance(obstacles, geoms) if obstacles is not None else None
+        return dist, ~shapely.covers(field, geoms)
+    dist = np.empty(len(segs)) if obstacles is not None else None
+    out = np.empty(len(segs), dtype=bool)
+    for s in range(0, len(segs), SEGMENT_BLOCK):
+        geoms = shapely.linestrings(segs[s : s + SEGMENT_BLOCK])
+        if dist is not None:
+            dist[s : s + SEGMENT_BLOCK] = shapely.distance(obstacles, geoms)
+        out[s : s + SEGMENT_BLOCK] = ~shapely.covers(field, geoms)
+    return dist, out
 
 
 def validate_legs(
@@ -386,18 +407,22 @@ def validate_legs(
 
     # Clearance and field, exactly, on every segment of both extremes.
     if len(p0) >= 2:
-        geoms = np.concatenate([_segments_geoms(p0), shapely.linestrings(arcs)])
+        segs = np.concatenate([np.stack([p0[:-1], p0[1:]], axis=1), arcs.reshape(-1, 2, 2)])
         leg_of = np.concatenate([np.arange(len(p0) - 1), arc_leg])
     else:
-        geoms, leg_of = shapely.points(p0), np.zeros(len(p0), dtype=int)
+        segs, leg_of = None, np.zeros(len(p0), dtype=int)
+    obstacles = problem.obstacles
+    has_obstacles = obstacles is not None and not obstacles.is_empty
+    field = problem.field.buffer(FIELD_EPS_M)
+    shapely.prepare(field)
+    dist, out = _clearance_and_field(p0, segs, obstacles if has_obstacles else None, field)
     min_clearance = None
-    if problem.obstacles is not None and not problem.obstacles.is_empty:
+    if has_obstacles:
         margin = params.obstacles.safe_margin_m
         # The legs are chords of a path planned at the margin: up to the chord tolerance (and
         # the wire's rounding) inside its arcs. That, not the full margin, is what the
         # executed mission keeps (docs/metrics.md).
         keep = margin - chord_error_m - wire_slack_m
-        dist = shapely.distance(problem.obstacles, geoms)
         close = np.zeros(max(len(p0) - 1, 1), dtype=bool)
         close[np.clip(leg_of[dist < keep - CLEARANCE_EPS_M], 0, len(close) - 1)] = True
         for s, e in _runs(close):
@@ -413,9 +438,6 @@ def validate_legs(
                 )
             )
         min_clearance = min(_min_clearance(p0, problem.obstacles), float(dist.min()))
-    field = problem.field.buffer(FIELD_EPS_M)
-    shapely.prepare(field)
-    out = ~shapely.covers(field, geoms)
     outside = np.zeros(max(len(p0) - 1, 1), dtype=bool)
     outside[np.clip(leg_of[out], 0, len(outside) - 1)] = True
     for s, e in _runs(outside):

@@ -216,3 +216,25 @@ def test_turn_segments_are_the_arcs_of_the_modelled_turns_only():
     for k in range(3):
         np.testing.assert_allclose(length[leg == k].sum(), r[k] * abs(turn[k]), rtol=1e-4)
     assert turn_segments(xy, rev, 0.0)[0].shape == (0, 2, 2)
+
+
+@pytest.mark.parametrize("block", [1, 2, 3, 7, 1 << 16])
+def test_clearance_and_field_in_blocks_of_segments_are_the_whole_answer(monkeypatch, block):
+    """The legs and turn chords are made into geometries a block at a time
+    (planner.legs.SEGMENT_BLOCK); every verdict and distance is the one-pass answer, with a
+    block boundary anywhere, also between the violations' runs."""
+    import planner.legs as legs
+
+    field = Polygon([(-5, -8), (60, -8), (60, 8), (32, 8), (32, -2), (28, -2), (28, 8), (-5, 8)])
+    obstacles = shapely.union_all([box(14.0, 0.6, 16.0, 2.0), box(44.0, -2.2, 46.0, -1.0)])
+    t = np.linspace(0.0, 55.0, 23)
+    xy = np.column_stack([t, 0.8 * np.sin(t / 3.0)])
+    rev = np.zeros(len(xy) - 1, bool)
+    problem = _problem(field=field, obstacles=obstacles)
+    monkeypatch.setattr(legs, "SEGMENT_BLOCK", 1 << 30)
+    whole = validate_legs(xy, rev, problem, PARAMS, [], acceptance_radius_m=1.0)
+    assert {"leg_clearance", "leg_outside_field"} <= _kinds(whole)
+    monkeypatch.setattr(legs, "SEGMENT_BLOCK", block)
+    parts = validate_legs(xy, rev, problem, PARAMS, [], acceptance_radius_m=1.0)
+    assert parts.violations == whole.violations
+    assert parts.min_clearance_m == whole.min_clearance_m
