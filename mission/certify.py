@@ -483,21 +483,24 @@ def fit_acceptance_radius(
     plan: PlanDocument | Mapping[str, Any],
     budget_m: float | None = None,
     items: Sequence[MissionItem] | None = None,
+    sent: SentMission | None = None,
 ) -> float | None:
     """The largest acceptance radius, floored to the millimetre, at which the mission as sent
     keeps every corner cut within the tracking margin (inf: no corner binds; None: the wire's
     rounding alone exceeds the margin, so no radius does). ``mission plan`` uses it to
     lower the default radius instead of refusing a plan it can make valid; ``items``: the
-    plan's ArduPilot mission items when the caller has built them."""
+    plan's ArduPilot mission items when the caller has built them, or ``sent``, those items
+    decoded (:func:`decode_mission`)."""
     from mission.mission_items import plan_mission_items
     from mission.planfile import plan_origin
 
     plan = as_plan(plan)
     if budget_m is None:
         budget_m = plan.robot.robot.tracking_margin_m
-    if items is None:
-        items = plan_mission_items(plan, ardupilot=True)
-    sent = decode_mission(items, ardupilot=True)
+    if sent is None:
+        if items is None:
+            items = plan_mission_items(plan, ardupilot=True)
+        sent = decode_mission(items, ardupilot=True)
     x, y = independent_enu(plan_origin(plan), sent.lat, sent.lon)
     if len(sent.reverse) != max(len(x) - 1, 0):
         return None
@@ -516,13 +519,16 @@ def certify(
     items: Sequence[MissionItem] | None = None,
     acceptance_radius_m: float | None = None,
     path_report: ValidationReport | None = None,
+    sent: SentMission | None = None,
 ) -> Certificate:
     """Judge the plan, the mission items it becomes (built here unless ``items`` are given:
     the list the caller will send) and the file's agreement with itself.
 
     ``acceptance_radius_m`` defaults to the plan's own (:func:`plan_acceptance_radius`);
     ``path_report`` is the path validator's verdict when the caller has just computed it
-    on this very plan (``mission plan``)."""
+    on this very plan (``mission plan``); ``sent``: the items the caller will send, already
+    decoded (:func:`decode_mission`, for ``ardupilot``), so that a caller need not keep a
+    field-scale item list alive through the check."""
     from mission.mission_items import plan_mission_items
     from mission.planfile import plan_origin, plan_path, plan_problem
     from planner.validate import validate
@@ -534,11 +540,15 @@ def certify(
     problem, unreachable = plan_problem(plan)
     if path_report is None:
         path_report = validate(plan_path(plan), problem, params, unreachable)
-    if items is None:
-        items = plan_mission_items(plan, ardupilot=ardupilot)
-    sent = decode_mission(items, ardupilot=ardupilot)
+    if sent is None:
+        if items is None:
+            items = plan_mission_items(plan, ardupilot=ardupilot)
+        sent = decode_mission(items, ardupilot=ardupilot)
     warnings: list[str] = []
     consistency = _consistency(plan, sent, warnings, ardupilot)
+    from planner.geometry import clear_polyline_cache
+
+    clear_polyline_cache()  # the path's index (validator, file check): the legs need none
     x, y = independent_enu(plan_origin(plan), sent.lat, sent.lon)
     wxy = plan.waypoint_xy()
     executed = validate_legs(

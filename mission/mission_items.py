@@ -51,10 +51,10 @@ read_plan = load_plan
 # ---------------------------------------------------------------------- mission items
 
 
-def _change_speed(speed: float) -> MissionItem:
+def _change_speed(speed: float, seq: int = 0) -> MissionItem:
     # param1 1 = ground speed, param3 -1 = throttle unchanged, param4 0 = absolute speed.
     return MissionItem(
-        seq=0,
+        seq=seq,
         command=Cmd.DO_CHANGE_SPEED,
         frame=Frame.MISSION,
         param1=1.0,
@@ -63,10 +63,10 @@ def _change_speed(speed: float) -> MissionItem:
     )
 
 
-def _set_reverse(reverse: bool) -> MissionItem:
+def _set_reverse(reverse: bool, seq: int = 0) -> MissionItem:
     # param1 1 = drive backwards, 0 = forwards (ArduPilot Rover's DO_SET_REVERSE).
     return MissionItem(
-        seq=0, command=Cmd.DO_SET_REVERSE, frame=Frame.MISSION, param1=1.0 if reverse else 0.0
+        seq=seq, command=Cmd.DO_SET_REVERSE, frame=Frame.MISSION, param1=1.0 if reverse else 0.0
     )
 
 
@@ -146,24 +146,26 @@ def plan_mission_items(
             "`--set obstacles.reverse_spurs=false` (those weeds are then listed no_turn_room) "
             "or use ArduPilot Rover"
         )
-    out: list[MissionItem] = [home_item(plan)] if ardupilot else []
+    out: list[MissionItem] = [home_item(plan)] if ardupilot else []  # seq 0
     layout = mission_layout(wps, ardupilot=ardupilot)
-    out.append(_change_speed(layout.first_speed))  # also the speed of the approach to wp 0
+    # each item numbered as it is made (its index in the list): no second copy of 10^5 items
+    out.append(_change_speed(layout.first_speed, len(out)))  # also the approach to wp 0
     for i, w in enumerate(wps):
         out.append(
             MissionItem.at(
                 float(w.lat),
                 float(w.lon),
                 Cmd.NAV_WAYPOINT,
+                seq=len(out),
                 frame=Frame.GLOBAL_RELATIVE_ALT,
                 z=0.0,
             )
         )
         if i in layout.flips:
-            out.append(_set_reverse(layout.flips[i]))
+            out.append(_set_reverse(layout.flips[i], len(out)))
         if i in layout.changes:
-            out.append(_change_speed(layout.changes[i]))
-    return [it.with_seq(i) for i, it in enumerate(out)]
+            out.append(_change_speed(layout.changes[i], len(out)))
+    return out
 
 
 # ---------------------------------------------------------------------- fence geometry

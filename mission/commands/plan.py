@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path as FsPath
 from typing import TYPE_CHECKING
@@ -18,7 +17,7 @@ from planner.registry import DEFAULT_PLANNER, PLANNERS
 from planner.types import Pose
 
 if TYPE_CHECKING:
-    from link.mavlink.items import MissionItem
+    from mission.certify import SentMission
     from planner.validate import ValidationReport
 
 
@@ -327,16 +326,16 @@ def run(args: argparse.Namespace) -> int:
     # The check `validate`, `upload` and `run` make (the path, the mission as sent, the
     # file's own agreement): a plan written here is one they accept. The mission items do
     # not depend on the acceptance radius: built once for both.
-    from mission.certify import certify
+    from mission.certify import certify, decode_mission
     from mission.mission_items import plan_mission_items
 
-    items = plan_mission_items(plan, ardupilot=True)
-    radius, note = choose_acceptance_radius(plan, args.acceptance_radius, items)
+    # decoded at once: the item list (10^5 MissionItem objects) is not kept through the check
+    sent = decode_mission(plan_mission_items(plan, ardupilot=True), ardupilot=True)
+    radius, note = choose_acceptance_radius(plan, args.acceptance_radius, sent)
     plan = with_acceptance_radius(plan, radius)
-    cert = certify(plan, items=items)
+    cert = certify(plan, sent=sent)
     report = cert.path
     plan = with_verdict(plan, report)
-    del items  # a hundred thousand MissionItem objects: not needed to write the plan
     clear_polyline_cache()  # the index of the plan's path, several times its coordinates
     watch.lap("certify")
     if not report.ok or not cert.ok:
@@ -402,7 +401,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def choose_acceptance_radius(
-    plan: PlanDocument, requested: float | None, items: Sequence[MissionItem] | None = None
+    plan: PlanDocument, requested: float | None, sent: SentMission | None = None
 ) -> tuple[float, str]:
     """The acceptance radius to certify and store the plan with, and a note for the user.
 
@@ -414,7 +413,7 @@ def choose_acceptance_radius(
     from mission.certify import fit_acceptance_radius, wire_rounding_m
     from planner.legs import DEFAULT_ACCEPTANCE_RADIUS_M
 
-    fitted = fit_acceptance_radius(plan, items=items)
+    fitted = fit_acceptance_radius(plan, sent=sent)
     margin = plan.robot.robot.tracking_margin_m
     if fitted is None:
         q = wire_rounding_m([float(w.lat) for w in plan.waypoints])
