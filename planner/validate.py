@@ -24,6 +24,7 @@ from shapely.geometry.base import BaseGeometry
 
 from planner.areacheck import check_regions, region_samples
 from planner.geometry import (
+    BLOCK_POINTS,
     COVER_EPS_M,
     DEGENERATE_M,
     SegmentIndex,
@@ -220,6 +221,33 @@ def _min_clearance(xy: np.ndarray, raw: BaseGeometry) -> float:
             if shapely.intersects(raw, pieces).any():
                 return 0.0
     return best
+
+
+def _heading_errors(
+    xy: np.ndarray, yaw: np.ndarray, h: np.ndarray, rev: np.ndarray, radius: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per sample: is its yaw off the motion of a piece it ends (beyond h/R + the tolerance),
+    and the larger of its two errors. In blocks of pieces (planner.geometry.BLOCK_POINTS):
+    the half-dozen per-piece temporaries of a field-scale path were each its length; every
+    value is computed per piece, and a sample's error is the maximum of its two pieces'
+    (both >= 0), so blocks change nothing."""
+    m = len(xy)
+    off = np.zeros(m, dtype=bool)
+    err = np.zeros(m)
+    for s in range(0, m - 1, BLOCK_POINTS):
+        t = min(s + BLOCK_POINTS, m - 1)  # pieces s .. t - 1: samples s .. t
+        th = chord_headings(xy[s : t + 1])
+        th = np.where(rev[s:t], wrap_angle(th + np.pi), th)  # NaN (degenerate) stays NaN
+        hb = h[s:t]
+        ok_piece = hb > DEGENERATE_M
+        tol = hb / radius + HEADING_TOL_RAD
+        err0 = np.abs(wrap_angle(yaw[s:t] - th))
+        err1 = np.abs(wrap_angle(yaw[s + 1 : t + 1] - th))
+        off[s:t] |= ok_piece & (err0 > tol)
+        off[s + 1 : t + 1] |= ok_piece & (err1 > tol)
+        err[s:t] = np.maximum(err[s:t], np.where(ok_piece, err0, 0.0))
+        err[s + 1 : t + 1] = np.maximum(err[s + 1 : t + 1], np.where(ok_piece, err1, 0.0))
+    return off, err
 
 
 def _cusp_violations(
@@ -436,18 +464,7 @@ def validate(
     # Heading: yaw along the chord (against it on reverse pieces); a curve of radius >= R
     # allows h/R between the two.
     if m >= 2:
-        th = chord_headings(xy)
-        th = np.where(rev, wrap_angle(th + np.pi), th)  # NaN (degenerate) stays NaN
-        ok_piece = h > DEGENERATE_M
-        tol = h / R + HEADING_TOL_RAD
-        err0 = np.abs(wrap_angle(yaw[:-1] - th))
-        err1 = np.abs(wrap_angle(yaw[1:] - th))
-        off = np.zeros(m, dtype=bool)
-        off[:-1] |= ok_piece & (err0 > tol)
-        off[1:] |= ok_piece & (err1 > tol)
-        err = np.zeros(m)
-        err[:-1] = np.where(ok_piece, err0, 0.0)
-        err[1:] = np.maximum(err[1:], np.where(ok_piece, err1, 0.0))
+        off, err = _heading_errors(xy, yaw, h, rev, R)
         v += _sample_violations(
             "heading",
             off,
@@ -455,7 +472,7 @@ def validate(
                 f"{_span(s, e)}: yaw {np.degrees(err[s : e + 1].max()):.1f} deg off the motion"
             ),
         )
-        del th, ok_piece, tol, err0, err1, off, err  # a path's length each: gone before coverage
+        del off, err  # a path's length each: gone before coverage
 
     v += _cusp_violations(xy, h, rev, kv, R)
 

@@ -330,3 +330,36 @@ def test_malformed_reverse_flags_are_reported():
     bad = Path(p.poses, p.curvature, reverse=p.reverse[:-5])
     r = _check(bad, _problem())
     assert any(v.kind == "cusp" and "reverse flags" in v.detail for v in r.violations)
+
+
+@pytest.mark.parametrize("block", [1, 2, 5, 64, 1 << 17])
+def test_heading_check_in_blocks_of_pieces_is_the_whole_answer(monkeypatch, block):
+    """The heading check runs over blocks of pieces (planner.geometry.BLOCK_POINTS): the same
+    runs and the same worst errors as one pass, with block boundaries on and between the
+    bad samples, a reverse piece and a duplicated sample."""
+    import planner.validate as pv
+
+    p = build_path([("S", 3.0), ("L", 1.0), ("S", 2.0), ("R", 1.5), ("S", 2.0)])
+    poses = p.poses.copy()
+    poses[[7, 8, 9, 40, 63, 64, 120, len(poses) - 1], 2] += [
+        0.3,
+        -0.4,
+        0.1,
+        0.05,
+        1.0,
+        0.2,
+        -3.0,
+        0.5,
+    ]
+    poses = np.insert(poses, 90, poses[90], axis=0)  # a zero-length piece
+    curv = np.zeros(len(poses))
+    rev = np.zeros(len(poses), dtype=bool)
+    rev[30:31] = True  # one piece flagged reverse: its heading is off by pi
+    path = Path(poses, curv, rev)
+    monkeypatch.setattr(pv, "BLOCK_POINTS", 1 << 30)
+    whole = _check(path, _problem())
+    assert len([v for v in whole.violations if v.kind == "heading"]) >= 5
+    monkeypatch.setattr(pv, "BLOCK_POINTS", block)
+    parts = _check(path, _problem())
+    assert parts.violations == whole.violations
+    assert parts.summary() == whole.summary()
