@@ -210,3 +210,29 @@ def test_upload_rechecks_the_px4_items_it_sends(survey, tmp_path, monkeypatch):
     sent.clear()
     assert mission(argv) == 1
     assert sent == []
+
+
+def test_the_decoded_mission_gives_the_items_own_verdict(survey, tmp_path):
+    """`mission plan` hands certify and fit_acceptance_radius the decoded items (``sent``)
+    instead of the item list: the same radius and the same certificate, also on a plan whose
+    items do not match its waypoints (a waypoint moved after planning)."""
+    from mission.certify import decode_mission
+    from mission.mission_items import plan_mission_items
+    from planner.plandoc import PlanDocument
+
+    out = tmp_path / "plan.json"
+    assert _plan(survey, out, "--set", "robot.tracking_margin_m=0.02") == 0
+    doc = json.loads(out.read_text())
+    plan = PlanDocument.from_dict(doc)
+    items = plan_mission_items(plan, ardupilot=True)
+    assert [it.seq for it in items] == list(range(len(items)))  # numbered as made
+    sent = decode_mission(items, ardupilot=True)
+    assert fit_acceptance_radius(plan, sent=sent) == fit_acceptance_radius(plan, items=items)
+    a, b = certify(plan, items=items), certify(plan, sent=sent)
+    assert a.ok and b.ok and a.summary() == b.summary()
+    doc["waypoints"][3]["lat"] += 2e-6  # about 0.2 m north: the file and the items disagree
+    moved = PlanDocument.from_dict(doc)
+    items = plan_mission_items(moved, ardupilot=True)
+    a = certify(moved, items=items)
+    b = certify(moved, sent=decode_mission(items, ardupilot=True))
+    assert not a.ok and a.violations == b.violations
