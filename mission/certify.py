@@ -266,7 +266,7 @@ def _legs_to_path(poses: np.ndarray, wxy: np.ndarray, at: np.ndarray) -> np.ndar
     """For each leg, the largest distance of its samples (every LEG_SAMPLE_M, and the last
     waypoint) to the path polyline (>= 2 samples), exact wherever it exceeds
     LEG_PATH_TOL_M; ``at``: the waypoints' pieces."""
-    from planner.geometry import BLOCK_POINTS, distance_to_polyline, point_segment_distance
+    from planner.geometry import BLOCK_POINTS, point_segment_distance, polyline_index
 
     seg = np.diff(wxy, axis=0)
     n = np.maximum(np.ceil(np.hypot(seg[:, 0], seg[:, 1]) / LEG_SAMPLE_M), 1).astype(int)
@@ -275,6 +275,7 @@ def _legs_to_path(poses: np.ndarray, wxy: np.ndarray, at: np.ndarray) -> np.ndar
     at = at.astype(float)
     top = len(poses) - 2
     worst = np.zeros(len(seg))
+    index = None
     for s in range(0, total, BLOCK_POINTS):
         j = np.arange(s, min(s + BLOCK_POINTS, total))
         leg = np.minimum(np.searchsorted(first, j, side="right") - 1, len(seg) - 1)
@@ -290,7 +291,8 @@ def _legs_to_path(poses: np.ndarray, wxy: np.ndarray, at: np.ndarray) -> np.ndar
             d = np.minimum(d, point_segment_distance(pts, poses[c], poses[c + 1]))
         far = np.flatnonzero(d > LEG_PATH_TOL_M)
         if len(far):
-            d[far] = distance_to_polyline(pts[far], poses)
+            index = polyline_index(poses) if index is None else index  # once, not per block
+            d[far] = index.distance(pts[far])
         # leg is non-decreasing: the largest d of each leg in the block
         cut = np.flatnonzero(np.diff(leg)) + 1
         starts = np.concatenate(([0], cut))
@@ -481,21 +483,24 @@ def fit_acceptance_radius(
     plan: PlanDocument | Mapping[str, Any],
     budget_m: float | None = None,
     items: Sequence[MissionItem] | None = None,
+    sent: SentMission | None = None,
 ) -> float | None:
     """The largest acceptance radius, floored to the millimetre, at which the mission as sent
     keeps every corner cut within the tracking margin (inf: no corner binds; None: the wire's
     rounding alone exceeds the margin, so no radius does). ``mission plan`` uses it to
     lower the default radius instead of refusing a plan it can make valid; ``items``: the
-    plan's ArduPilot mission items when the caller has built them."""
+    plan's ArduPilot mission items when the caller has built them, or ``sent``, those items
+    decoded (:func:`decode_mission`)."""
     from mission.mission_items import plan_mission_items
     from mission.planfile import plan_origin
 
     plan = as_plan(plan)
     if budget_m is None:
         budget_m = plan.robot.robot.tracking_margin_m
-    if items is None:
-        items = plan_mission_items(plan, ardupilot=True)
-    sent = decode_mission(items, ardupilot=True)
+    if sent is None:
+        if items is None:
+            items = plan_mission_items(plan, ardupilot=True)
+        sent = decode_mission(items, ardupilot=True)
     x, y = independent_enu(plan_origin(plan), sent.lat, sent.lon)
     if len(sent.reverse) != max(len(x) - 1, 0):
         return None
@@ -514,13 +519,16 @@ def certify(
     items: Sequence[MissionItem] | None = None,
     acceptance_radius_m: float | None = None,
     path_report: ValidationReport | None = None,
+    sent: SentMission | None = None,
 ) -> Certificate:
     """Judge the plan, the mission items it becomes (built here unless ``items`` are given:
     the list the caller will send) and the file's agreement with itself.
 
     ``acceptance_radius_m`` defaults to the plan's own (:func:`plan_acceptance_radius`);
     ``path_report`` is the path validator's verdict when the caller has just computed it
-    on this very plan (``mission plan``)."""
+    on this very plan (``mission plan``); ``sent``: the items the caller will send, already
+    decoded (:func:`decode_mission`, for ``ardupilot``), so that a caller need not keep a
+    field-scale item list alive through the check."""
     from mission.mission_items import plan_mission_items
     from mission.planfile import plan_origin, plan_path, plan_problem
     from planner.validate import validate
@@ -532,11 +540,15 @@ def certify(
     problem, unreachable = plan_problem(plan)
     if path_report is None:
         path_report = validate(plan_path(plan), problem, params, unreachable)
-    if items is None:
-        items = plan_mission_items(plan, ardupilot=ardupilot)
-    sent = decode_mission(items, ardupilot=ardupilot)
+    if sent is None:
+        if items is None:
+            items = plan_mission_items(plan, ardupilot=ardupilot)
+        sent = decode_mission(items, ardupilot=ardupilot)
     warnings: list[str] = []
     consistency = _consistency(plan, sent, warnings, ardupilot)
+    from planner.geometry import clear_polyline_cache
+
+    clear_polyline_cache()  # the path's index (validator, file check): the legs need none
     x, y = independent_enu(plan_origin(plan), sent.lat, sent.lon)
     wxy = plan.waypoint_xy()
     executed = validate_legs(
