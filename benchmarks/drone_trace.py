@@ -6,6 +6,8 @@ result.json), and for each weed the tool did not extract says which step failed 
 
 - ``never_detected``: no detection within 0.1 m of its true position (never in view, or the
   camera's 2 % per pass);
+- ``unmatched``: it was detected, but every detection of it was matched to no fix (its
+  drone fix lies outside the disk the association gates by: ``robot.area_confidence``);
 - ``swapped``: detections of it went to another weed's fix (the association failed);
 - ``not_triggered``: its own detections refined it, but no trigger was sent for it;
 - ``triggered_missed``: triggered (the tool answered ``missed`` or nothing), at an estimate
@@ -77,6 +79,8 @@ def trace(log_path: str, truth_path: str, result_path: str | None, reach_m: floa
         own = near & (dw == i)
         if not near.any():
             cause = "never_detected"
+        elif not (dw[near] >= 0).any():
+            cause = "unmatched"
         elif not own.any():
             cause = "swapped"
         elif i not in trig:
