@@ -47,7 +47,7 @@ def turning_angles(poses: np.ndarray) -> np.ndarray:
     return _per_sample(poses, curvature=False)
 
 
-def vertex_curvature(poses: np.ndarray) -> np.ndarray:
+def vertex_curvature(poses: np.ndarray, *, min_chord_m: float = DEGENERATE_M) -> np.ndarray:
     """Signed curvature at every sample (M,), from the turn of the chords meeting there.
 
     kappa_j = wrap(theta_j - theta_{j-1}) / ((h_{j-1} + h_j) / 2), where theta are chord
@@ -56,11 +56,19 @@ def vertex_curvature(poses: np.ndarray) -> np.ndarray:
     never below 1/R and above it by a relative (h/R)^2/24 (2.6e-5 at h = 0.05 m, R = 2 m),
     even for uneven spacing. A conservative estimate; a kink shows as a large value.
     The two end samples read 0; duplicates repeat the sample they duplicate.
+
+    ``min_chord_m`` > DEGENERATE_M also skips every sample within that distance of the last
+    sample kept (see :func:`_apart`): the direction of a chord of a few nanometres between
+    coordinates of hundreds of metres is rounding noise (1e-6 rad at 3e-8 m, 300 m), enough
+    to read 0.506 1/m on an arc of radius 2 m (issue 18). A skipped sample's turn is not lost:
+    the turns of the kept samples still add up to the same change of direction.
     """
-    return _per_sample(poses, curvature=True)
+    return _per_sample(poses, curvature=True, min_chord=min_chord_m)
 
 
-def _per_sample(poses: np.ndarray, *, curvature: bool) -> np.ndarray:
+def _per_sample(
+    poses: np.ndarray, *, curvature: bool, min_chord: float = DEGENERATE_M
+) -> np.ndarray:
     xy = np.asarray(poses, dtype=float)[:, :2]
     m = len(xy)
     out = np.zeros(m)
@@ -68,6 +76,8 @@ def _per_sample(poses: np.ndarray, *, curvature: bool) -> np.ndarray:
         return out
     h = segment_lengths(xy)
     keep = np.concatenate(([True], h > DEGENERATE_M))  # sample 0 + every sample that moved
+    if min_chord > DEGENERATE_M:
+        keep = _apart(xy, h, keep, min_chord)
     if keep.all():  # no duplicates (the usual path): the same numbers without index copies
         d = np.diff(xy, axis=0)
         hr = h
@@ -86,6 +96,29 @@ def _per_sample(poses: np.ndarray, *, curvature: bool) -> np.ndarray:
         # Each sample takes the value of the last kept sample at or before it.
         out[:] = vals[np.searchsorted(idx, np.arange(m), side="right") - 1]
     return out
+
+
+def _apart(xy: np.ndarray, h: np.ndarray, keep: np.ndarray, min_chord: float) -> np.ndarray:
+    """``keep`` without the samples within ``min_chord`` of the last sample kept before them.
+
+    Only samples that close to their predecessor start a scan (a few per segment joint, not
+    per sample), and each scan runs on while the samples stay that close to where it began,
+    so a creep of short steps still keeps a sample every ``min_chord``."""
+    keep = keep.copy()
+    m = len(xy)
+    done = 0
+    for j in (np.flatnonzero(h <= min_chord) + 1).tolist():
+        if j < done:
+            continue
+        a = j - 1  # kept: a sample a scan drops is followed by the scan to the next kept one
+        k = j
+        while k < m and float(np.hypot(*(xy[k] - xy[a]))) <= min_chord:
+            keep[k] = False
+            k += 1
+        if k < m:
+            keep[k] = True  # farther than min_chord from a: kept (even if it repeats k - 1)
+        done = k + 1
+    return keep
 
 
 def discrete_curvature(poses: np.ndarray) -> np.ndarray:

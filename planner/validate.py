@@ -50,6 +50,11 @@ NEAR_ZONE_M = (
 )
 SPACING_EPS_M = 1e-9  # floating-point slack on max_spacing_m
 GAP_FACTOR = 5.0  # a piece longer than GAP_FACTOR * max_spacing is a jump ("gap")
+# Samples closer than this to the last one kept are skipped by the curvature estimate: a
+# chord that short has no direction at the coordinates' precision (planner.geometry._apart).
+# At 0.1 mm and coordinates within 10 km the rounding moves kappa by at most ~5e-4 1/m (0.1 % of
+# 1/R at R = 2 m); a kink stays a kink (its turn moves to the neighbouring kept sample).
+CURVATURE_MIN_CHORD_M = 1e-4
 CUSP_CURVATURE_FRACTION = 0.05  # a cusp's straight: |kappa| <= this / R (the metrics' "curved")
 KINDS = (
     "gap",
@@ -451,7 +456,7 @@ def validate(
     # one direction (run ends read 0; the cusps between runs are judged below).
     kv = np.zeros(m)
     for s0, s1, _ in direction_runs(rev, m):
-        k_run = vertex_curvature(xy[s0 : s1 + 1])
+        k_run = vertex_curvature(xy[s0 : s1 + 1], min_chord_m=CURVATURE_MIN_CHORD_M)
         kv[s0 : s1 + 1] = np.where(np.abs(k_run) > np.abs(kv[s0 : s1 + 1]), k_run, kv[s0 : s1 + 1])
     max_curv = float(np.abs(kv).max()) if m else 0.0
     limit = (1.0 + CURVATURE_TOL) / R

@@ -7,7 +7,9 @@ import pytest
 from _paths import build_path
 from shapely.geometry import Point, Polygon, box
 
+from planner.geometry import vertex_curvature
 from planner.params import ObstacleParams, PlanParams, RobotParams
+from planner.pathcodec import decode
 from planner.problem import make_problem
 from planner.types import Path, Pose, Unreachable
 from planner.validate import validate
@@ -363,3 +365,64 @@ def test_heading_check_in_blocks_of_pieces_is_the_whole_answer(monkeypatch, bloc
     parts = _check(path, _problem())
     assert parts.violations == whole.violations
     assert parts.summary() == whole.summary()
+
+
+# Issue 18: the 200 000-weed plan's samples 151 481 .. 151 583, as its pieces [x, y, yaw, kappa,
+# ds, n] (planner.pathcodec): a straight, the 3e-8 m end of one Dubins join's right arc, the
+# 4.8e-4 m start of the next join's right arc (radius 2 m), a straight. The arc is exact; the
+# 3e-8 m chord's direction, 300 m from the origin, is rounding noise (1.5e-6 rad), which read
+# |kappa| 0.5062 > 0.505 there.
+FIELD_SCALE_PIECES = [
+    [303.2513505358818, 288.4899044300265, -0.033052549655238295, 0.0, 0.04991370897872011, 40],
+    [305.2468084086832, 288.42392543113556, -0.033052549655238295, -0.5, 3.039212968648553e-08, 1],
+    [305.2468084390587, 288.42392543013125, -0.033052564851316024, -0.5, 0.00047655300590307675, 1],
+    [305.24728472989716, 288.4239096249554, -0.03329084135427074, 0.0, 0.04996014863159696, 60],
+    [308.2432327060178, 288.32413513409153, -0.03329084135427074, 0.0, 0.0, 1],
+]
+
+
+def _field_scale_path(pieces=FIELD_SCALE_PIECES):
+    poses = decode(np.array(pieces, dtype=float))
+    return Path(poses, np.zeros(len(poses))), _problem(
+        field=box(300, 280, 320, 300), start=Pose(*poses[0])
+    )
+
+
+def test_nanometre_chord_at_a_join_is_no_curvature_violation():
+    path, problem = _field_scale_path()
+    h = np.hypot(*np.diff(path.poses[:, :2], axis=0).T)
+    assert h.min() < 1e-7  # the construct: a chord of a few nanometres beside a short arc
+    assert np.abs(vertex_curvature(path.poses)).max() > 0.505  # the raw estimate's noise
+    r = _check(path, problem)
+    assert r.ok, r.summary()
+    assert r.max_curvature <= 0.5 * (1 + 1e-4)
+
+
+def test_a_kink_behind_a_near_duplicate_sample_is_still_a_violation():
+    a = build_path([("S", 5.0)])
+    b = build_path([("S", 5.0)], start=(5.0 + 5e-5, 0.0, np.pi / 2))
+    kink = np.vstack([a.poses, b.poses])  # 0.05 mm east, then north: the corner is still there
+    r = _check(Path(kink, np.zeros(len(kink))), _problem())
+    assert "curvature" in _kinds(r)
+    assert r.max_curvature > 10.0
+
+
+def test_short_chords_on_an_arc_still_read_at_least_one_over_r():
+    p = build_path([("S", 1.0), ("L", 1.0), ("S", 1.0)], start=(300.0, 300.0, 0.3))
+    # extra samples 1e-8 .. 5e-5 m along the arc after some of its samples
+    s = np.array([25, 26, 30, 31, 32])
+    extra = np.array([1e-8, 3e-6, 5e-5, 2e-5, 1e-7])
+    kappa, yaw = 0.5, p.poses[s, 2]
+    chord = 2 * np.sin(kappa * extra / 2) / kappa
+    add = np.column_stack(
+        [
+            p.poses[s, 0] + chord * np.cos(yaw + kappa * extra / 2),
+            p.poses[s, 1] + chord * np.sin(yaw + kappa * extra / 2),
+            yaw + kappa * extra,
+        ]
+    )
+    poses = np.insert(p.poses, s + 1, add, axis=0)
+    prob = _problem(field=box(290, 290, 320, 320), start=Pose(300.0, 300.0, 0.3))
+    r = _check(Path(poses, np.zeros(len(poses))), prob)
+    assert r.ok, r.summary()
+    assert r.max_curvature == pytest.approx(0.5, rel=1e-3)
