@@ -1,11 +1,13 @@
 """Session options: ``--cpu-hogs N`` (or ``CPU_HOGS=N``) runs the tests with N CPU-bound
 processes beside them, the load under which the closed loop must still hold (``make
 test-load``, docs/run.md). The hogs are started once for the session and always killed.
-$MISSION_SIGNING_KEY is removed for every test (see below)."""
+$MISSION_SIGNING_KEY is removed for every test (see below). SIGINT is made to interrupt
+again where the run was started with it ignored (see pytest_configure)."""
 
 from __future__ import annotations
 
 import os
+import signal
 
 import pytest
 
@@ -30,6 +32,15 @@ def _session_cpu_hogs(request: pytest.FixtureRequest):
         return
     with cpu_hogs(n):
         yield n
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    # A run started in the background of a shell without job control (`make test &`, a CI
+    # step) inherits SIGINT ignored, and so does every process the tests start: the Ctrl-C
+    # tests' `mission run` would never see their SIGINT (it drove on and exited 0, or was
+    # killed after the grace). Python's own handler again, which the children get too.
+    if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def pytest_report_header(config: pytest.Config) -> str | None:
