@@ -6,7 +6,7 @@ from __future__ import annotations
 import json
 
 from _plans import path_poses, set_path_poses
-from test_run_loop import Proc, _make_plan, run_argv, simulator
+from test_run_loop import _make_plan, drive_to_end
 
 from replay.logformat import read_run_log
 
@@ -19,10 +19,7 @@ def test_forced_run_is_logged_and_summarised(tmp_path):
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps(plan))
     log = tmp_path / "run.mcap"
-    with simulator(bad, "--exit-when-done") as (sim, mav, can):
-        run = Proc(run_argv(mav, can, bad, log, "--force", "--json"))
-        code = run.wait(120)
-        sim.wait(30)
+    code, run, sim = drive_to_end(bad, log, run_extra=("--force", "--json"), wall_s=120)
     assert code == 0, run.err
     assert "fails validation; driving anyway (--force)" in run.err
     summary = json.loads(run.out.strip().splitlines()[-1])

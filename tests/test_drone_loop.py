@@ -12,7 +12,7 @@ import subprocess
 
 import numpy as np
 import pytest
-from test_run_loop import PY, RUN_WALL_S, Proc, run_argv, simulator, truth
+from test_run_loop import PY, drive_to_end, truth
 
 from mission.cli import main as mission
 from mission.geo import EnuFrame, Origin
@@ -59,14 +59,9 @@ def test_drone_survey_is_found_by_the_camera_and_extracted(tmp_path):
     doc = load_plan(plan)
     assert not doc.unreachable and doc.metrics["areas"]["weeds"] == n
     log = tmp_path / "run.mcap"
-    with simulator(plan, "--exit-when-done", "--truth", str(true), "--seed", "2") as (
-        sim,
-        mav,
-        can,
-    ):
-        run = Proc(run_argv(mav, can, plan, log, "--json"))
-        code = run.wait(RUN_WALL_S)
-        sim.wait(30)
+    code, run, sim = drive_to_end(
+        plan, log, "--truth", str(true), "--seed", "2", run_extra=("--json",)
+    )
     assert code == 0, run.err
     t = truth(sim)
     cam = t["camera"]

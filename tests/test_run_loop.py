@@ -146,6 +146,23 @@ def run_argv(mav: str, can: str, plan: Path, log: Path, *extra: str) -> list[str
     ]
 
 
+def drive_to_end(
+    plan: Path,
+    log: Path,
+    *sim_extra: str,
+    run_extra: tuple[str, ...] = (),
+    speedup: float = 20.0,
+    wall_s: float = RUN_WALL_S,
+) -> tuple[int, Proc, Proc]:
+    """`mission run` over the whole plan against `mission sim --exit-when-done`: the run's
+    exit code, the run and the simulator (both stopped; the simulator's truth readable)."""
+    with simulator(plan, "--exit-when-done", *sim_extra, speedup=speedup) as (sim, mav, can):
+        run = Proc(run_argv(mav, can, plan, log, *run_extra))
+        code = run.wait(wall_s)
+        sim.wait(30)
+    return code, run, sim
+
+
 def _wait_event(log: Path, text: str, timeout: float) -> bool:
     end = time.monotonic() + timeout
     while time.monotonic() < end:
@@ -160,10 +177,7 @@ def _wait_event(log: Path, text: str, timeout: float) -> bool:
 def test_full_loop_extracts_the_weeds_and_logs_everything(tmp_path):
     plan = _make_plan(tmp_path)
     log = tmp_path / "run.mcap"
-    with simulator(plan, "--exit-when-done") as (sim, mav, can):
-        run = Proc(run_argv(mav, can, plan, log))
-        code = run.wait(RUN_WALL_S)
-        sim.wait(30)
+    code, run, sim = drive_to_end(plan, log)
     assert code == 0, run.err
     assert "mission complete" in run.out
     t = truth(sim)
@@ -263,14 +277,7 @@ def test_segments_option_drives_the_first_segments_and_holds(tmp_path):
 def test_gnss_dropout_pauses_triggering_and_resumes(tmp_path):
     plan = _make_plan(tmp_path, n=8)
     log = tmp_path / "run.mcap"
-    with simulator(plan, "--exit-when-done", "--gnss-dropout", "0.15/1.5", "--seed", "2") as (
-        sim,
-        mav,
-        can,
-    ):
-        run = Proc(run_argv(mav, can, plan, log))
-        code = run.wait(RUN_WALL_S)
-        sim.wait(30)
+    code, run, sim = drive_to_end(plan, log, "--gnss-dropout", "0.15/1.5", "--seed", "2")
     assert code == 0, run.err
     rl = read_run_log(log)
     paused = [e.t for e in rl.events if e.text.startswith("triggering paused")]
@@ -287,12 +294,9 @@ def test_gnss_dropout_pauses_triggering_and_resumes(tmp_path):
 def test_tool_that_ignores_triggers_gets_resends(tmp_path):
     plan = _make_plan(tmp_path, n=8)
     log = tmp_path / "run.mcap"
-    with simulator(
-        plan, "--exit-when-done", "--tool-ignore-fraction", "0.3", "--seed", "5", speedup=10
-    ) as (sim, mav, can):
-        run = Proc(run_argv(mav, can, plan, log))
-        code = run.wait(RUN_WALL_S)
-        sim.wait(30)
+    code, run, sim = drive_to_end(
+        plan, log, "--tool-ignore-fraction", "0.3", "--seed", "5", speedup=10
+    )
     assert code == 0, run.err
     rl = read_run_log(log)
     assert np.any(rl.triggers["attempt"] > 1)

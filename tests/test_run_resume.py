@@ -20,7 +20,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_run_loop import PY, ROOT, RUN_WALL_S, Proc, _make_plan, run_argv, simulator, truth
+from test_run_loop import (
+    PY,
+    ROOT,
+    RUN_WALL_S,
+    Proc,
+    _make_plan,
+    drive_to_end,
+    run_argv,
+    simulator,
+    truth,
+)
 
 from replay.logformat import read_run_log
 
@@ -174,14 +184,9 @@ def test_random_tool_misses_are_finished_by_one_revisit_pass(tmp_path):
     # 10 % random misses; with seed 2 the tool's own generator misses 4 of its first 20
     # extractions and none of the next 10 (link/can/tool_sim.py: one draw per weed the tool
     # had under it), and lockstep makes the run repeat: the revisit pass must get all four.
-    with simulator(plan, "--exit-when-done", "--tool-miss-fraction", "0.1", "--seed", "2") as (
-        sim,
-        mav,
-        can,
-    ):
-        run = Proc(run_argv(mav, can, plan, log, "--json"))
-        code = run.wait(RUN_WALL_S)
-        sim.wait(30)
+    code, run, sim = drive_to_end(
+        plan, log, "--tool-miss-fraction", "0.1", "--seed", "2", run_extra=("--json",)
+    )
     assert code == 0, run.err
     t = truth(sim)
     assert t["tool"]["random_misses"] >= 1  # the tool did miss weeds it had under it
